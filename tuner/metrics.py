@@ -1,0 +1,280 @@
+"""Step-response and tracking metrics (SPEC section 3), defined once.
+
+Every metric is a function of one sampled trajectory: sample times ``t_k = k*h``
+(``k = 0 .. N``), positions ``x_k``, reference ``ref_k`` and applied wheel-speed
+commands ``w``. The batch kernel in :mod:`tuner.simulate` accumulates the same
+quantities on the fly; :func:`from_accumulators` turns those into the same
+numbers, and the tests check both forms against each other.
+
+Definitions (``Delta = ref_N - x_0`` is the step, ``s = sign(Delta)``):
+
+overshoot
+    ``max(0, max_k s*(x_k - ref_k)) / |Delta| * 100`` (%). For a step this is
+    SPEC's ``(max x - R)/(R - x_0)*100``; for a moving reference it is the
+    largest lead of the robot over the reference, relative to the step.
+peak_time
+    First sample time of that maximum.
+settling_time
+    First sample time after which ``|ref_k - x_k| <= band*|Delta|`` holds to the
+    end; 0 if always inside; ``None`` (with ``settled = False``) if outside at the
+    last sample.
+rise_time
+    Time from first reaching 10 % to first reaching 90 % of the step
+    (``s*(x_k - x_0) >= 0.1*|Delta|`` and ``0.9*|Delta|``); ``None`` if never.
+steady_state_error
+    ``|ref_N - x_N|``.
+iae, ise, itae
+    ``h*sum |e_k|``, ``h*sum e_k^2``, ``h*sum t_k*|e_k|`` over ``k = 0 .. N-1``
+    (left rectangle: ``e_k`` holds over ``[t_k, t_{k+1})``), ``e_k = ref_k - x_k``.
+effort, peak_w, w_std
+    ``h*sum |w|``, ``max |w|`` and the standard deviation of ``w`` over the ``N``
+    applied commands.
+saturation
+    Fraction of the ``N`` steps on which the wheel-speed limit was active.
+
+Conventions for overshoot, settling and rise (``convention=``):
+
+``"reference"`` (default)
+    As above: against the reference (SPEC section 3).
+``"final-value"``
+    python-control's ``step_info``: against the final value ``y_f = x_N``, step
+    ``y_f - x_0``, settled once ``|x - y_f| < band*|y_f - x_0|`` to the end.
+``"peak-error"``
+    MATLAB's ``stepinfo``: as ``"final-value"``, but settled once
+    ``|x - y_f| <= band*max_k |x_k - y_f|`` (2 % of the peak error) to the end.
+
+When the steady-state error vanishes (``x_N == ref_N``, constant reference) the
+first two agree; when the largest error is the initial one (overshoot below
+100 %) the last two agree on settling as well.
+"""
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+__all__ = [
+    "CONVENTIONS",
+    "METRIC_NAMES",
+    "Metrics",
+    "compute_metrics",
+    "from_accumulators",
+]
+
+CONVENTIONS = ("reference", "final-value", "peak-error")
+
+METRIC_NAMES = (
+    "overshoot",
+    "peak_time",
+    "settling_time",
+    "rise_time",
+    "steady_state_error",
+    "iae",
+    "ise",
+    "itae",
+    "effort",
+    "peak_w",
+    "w_std",
+    "saturation",
+)
+
+#: Absolute error (in units of the step) beyond which a run counts as diverged.
+DIVERGENCE_LIMIT = 1e6
+
+
+@dataclass(frozen=True)
+class Metrics:
+    """Metrics of one closed-loop run (see the module docstring for definitions).
+
+    ``settling_time`` and ``rise_time`` are ``None`` when never reached;
+    ``settled`` says whether the response is inside the band at the end;
+    ``diverged`` flags runs whose error left ``1e6`` steps or became non-finite.
+    """
+
+    overshoot: float
+    peak_time: float
+    settling_time: float | None
+    rise_time: float | None
+    steady_state_error: float
+    iae: float
+    ise: float
+    itae: float
+    effort: float
+    peak_w: float
+    w_std: float
+    saturation: float
+    settled: bool
+    diverged: bool
+
+    def to_dict(self):
+        """Plain dict for JSON: non-finite floats become ``None``."""
+        out = {}
+        for key, value in asdict(self).items():
+            if isinstance(value, float) and not np.isfinite(value):
+                value = None
+            out[key] = value
+        return out
+
+
+def _check_convention(convention):
+    if convention not in CONVENTIONS:
+        raise ValueError(
+            f"unknown metrics convention {convention!r}; expected one of {', '.join(CONVENTIONS)}"
+        )
+
+
+def compute_metrics(t, x, ref, w, band=0.02, convention="reference", saturated=None):
+    """Metrics of one sampled trajectory.
+
+    Parameters
+    ----------
+    t, x, ref : array_like, shape (N + 1,)
+        Sample times (uniform spacing ``h``), positions and reference.
+    w : array_like, shape (N + 1,) or (N,)
+        Wheel-speed commands; only the first ``N`` (the applied ones) are used.
+    band : float
+        Settling band as a fraction of the step (default 2 %).
+    convention : {"reference", "final-value", "peak-error"}
+        Which target overshoot, settling and rise are measured against.
+    saturated : array_like of bool, shape (N,), optional
+        Steps on which the actuator limit was active.
+
+    Returns
+    -------
+    Metrics
+    """
+    _check_convention(convention)
+    t = np.asarray(t, dtype=float)
+    x = np.asarray(x, dtype=float)
+    ref = np.asarray(ref, dtype=float)
+    n = x.shape[0] - 1
+    if n < 1 or t.shape != x.shape or ref.shape != x.shape:
+        raise ValueError("t, x and ref must be 1-D arrays of the same length >= 2")
+    h = t[1] - t[0]
+    w = np.asarray(w, dtype=float)[:n]
+    x0 = x[0]
+    e = ref - x
+    err = np.abs(e)
+    with np.errstate(invalid="ignore", over="ignore"):
+        diverged = bool(not np.isfinite(x[-1]) or np.nanmax(err) > DIVERGENCE_LIMIT * abs(ref[-1] - x0))
+
+        if convention == "reference":
+            step = ref[-1] - x0
+            target = ref
+        else:
+            step = x[-1] - x0
+            target = np.full_like(x, x[-1])
+        sgn = 1.0 if step >= 0 else -1.0
+        size = abs(step)
+        lead = sgn * (x - target)
+        k_peak = int(np.argmax(lead)) if np.all(np.isfinite(lead)) else int(np.nanargmax(lead))
+        overshoot = max(0.0, float(lead[k_peak])) / size * 100.0
+
+        dist = np.abs(x - target)
+        if convention == "reference":
+            outside = dist > band * size
+        elif convention == "final-value":
+            outside = dist >= band * size
+        else:
+            outside = dist > band * np.nanmax(dist)
+        outside |= ~np.isfinite(x)
+        idx = np.flatnonzero(outside)
+        if idx.size == 0:
+            settling, settled = 0.0, True
+        elif idx[-1] == n:
+            settling, settled = None, False
+        else:
+            settling, settled = float(t[idx[-1] + 1]), True
+
+        progress = sgn * (x - x0)
+        hit10 = np.flatnonzero(progress >= 0.1 * size)
+        hit90 = np.flatnonzero(progress >= 0.9 * size)
+        rise = float(t[hit90[0]] - t[hit10[0]]) if hit10.size and hit90.size else None
+
+        ea = err[:n]
+        sat = 0.0 if saturated is None else float(np.mean(np.asarray(saturated, dtype=bool)[:n]))
+        return Metrics(
+            overshoot=float(overshoot),
+            peak_time=float(t[k_peak]),
+            settling_time=settling,
+            rise_time=rise,
+            steady_state_error=float(err[-1]),
+            iae=float(h * np.sum(ea)),
+            ise=float(h * np.sum(ea * ea)),
+            itae=float(h * np.sum(t[:n] * ea)),
+            effort=float(h * np.sum(np.abs(w))),
+            peak_w=float(np.max(np.abs(w))),
+            w_std=float(np.std(w)),
+            saturation=sat,
+            settled=settled,
+            diverged=diverged,
+        )
+
+
+def from_accumulators(acc, n, h, ref_final, x0):
+    """Metric arrays from the batch kernel's per-run accumulators.
+
+    Parameters
+    ----------
+    acc : ndarray, shape (runs, len(ACC))
+        Accumulators written by the batch kernel (columns named in ``ACC``).
+    n : int
+        Number of steps ``N``.
+    h : float
+        Controller step (s).
+    ref_final, x0 : float
+        Final reference ``ref_N`` and initial position ``x_0``.
+
+    Returns
+    -------
+    dict of str to ndarray
+        One array per name in :data:`METRIC_NAMES`, plus boolean ``settled``
+        and ``diverged``. Never-reached times are NaN (and ``settled`` False).
+    """
+    a = {name: acc[:, i] for i, name in enumerate(ACC)}
+    size = abs(ref_final - x0)
+    with np.errstate(invalid="ignore", over="ignore"):
+        kout = a["k_out"]
+        settled = kout < n
+        settling = np.where(kout < 0, 0.0, (kout + 1.0) * h)
+        settling = np.where(settled, settling, np.nan)
+        both = np.isfinite(a["k10"]) & np.isfinite(a["k90"])
+        rise = np.where(both, (a["k90"] - a["k10"]) * h, np.nan)
+        mean_w = a["w_sum"] / n
+        var_w = np.maximum(a["w_sq"] / n - mean_w * mean_w, 0.0)
+        diverged = ~np.isfinite(a["x_final"]) | ~(a["err_max"] <= DIVERGENCE_LIMIT * size)
+        return {
+            "overshoot": np.maximum(a["lead_max"], 0.0) / size * 100.0,
+            "peak_time": a["k_peak"] * h,
+            "settling_time": settling,
+            "rise_time": rise,
+            "steady_state_error": np.abs(ref_final - a["x_final"]),
+            "iae": a["iae"] * h,
+            "ise": a["ise"] * h,
+            "itae": a["itae"] * (h * h),
+            "effort": a["effort"] * h,
+            "peak_w": a["peak_w"],
+            "w_std": np.sqrt(var_w),
+            "saturation": a["n_sat"] / n,
+            "settled": settled,
+            "diverged": diverged,
+        }
+
+
+#: Column names of the batch kernel's accumulator array, in order.
+ACC = (
+    "lead_max",
+    "k_peak",
+    "k_out",
+    "k10",
+    "k90",
+    "iae",
+    "ise",
+    "itae",
+    "effort",
+    "peak_w",
+    "w_sum",
+    "w_sq",
+    "n_sat",
+    "x_final",
+    "err_max",
+)

@@ -1,0 +1,190 @@
+"""Simulation settings: one frozen, validated record of everything a run depends on.
+
+Defaults are the paper's loop ("paper mode", SPEC section 1). Unknown names raise
+``TypeError``; bad values raise ``ValueError`` naming the setting.
+"""
+
+import math
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+
+from tuner.metrics import CONVENTIONS
+from tuner.numerics import DERIVATIVE_RULES, INTEGRAL_RULES
+
+__all__ = ["ANTI_WINDUP", "SCENARIOS", "SimulationSettings", "make_settings"]
+
+SCENARIOS = ("step", "ramp", "sine", "csv")
+ANTI_WINDUP = ("none", "clamping", "back-calculation")
+DERIVATIVE_INPUTS = ("error", "measurement")
+
+
+@dataclass(frozen=True)
+class SimulationSettings:
+    """Settings of one closed-loop simulation.
+
+    Parameters
+    ----------
+    h : float
+        Controller step (s). Paper: 0.01.
+    horizon : float
+        Simulated time (s), a multiple of ``h``. Paper: 30.
+    dt_kin : float
+        Kinematic (plant) step (s). Paper: 0.02, twice ``h``; ``dt_kin = h`` is
+        the consistent mode.
+    r : float
+        Wheel radius (m). Paper: 0.05.
+    x0 : float
+        Initial distance (m).
+    integral : str
+        Integral rule, one of ``tuner.numerics.INTEGRAL_RULES``.
+    derivative : str
+        Derivative rule, one of ``tuner.numerics.DERIVATIVE_RULES``.
+    derivative_filter : float
+        First-order derivative filter time constant ``Tf`` (s); 0 = off.
+    derivative_on : {"error", "measurement"}
+        Differentiate the error (paper) or minus the measured distance (no
+        derivative kick on reference changes).
+    scenario : {"step", "ramp", "sine", "csv"}
+        What the hand does: hold at ``ref``; move away at ``ramp_speed``; move as
+        ``ref + sine_amplitude*sin(2*pi*sine_frequency*t)``; follow the samples of
+        ``reference_csv`` (columns ``t,ref``; linear interpolation, held at the end).
+    ref : float
+        Reference distance (m), the step target. Paper: 1.
+    ramp_speed, sine_amplitude, sine_frequency : float
+        Parameters of the moving references (m/s, m, Hz).
+    reference_csv : str or None
+        Path of the sampled reference for ``scenario="csv"``.
+    disturbance : float
+        Constant wheel-speed bias (rad/s) added to the applied command from
+        ``disturbance_start`` on (wheel slip, miscalibration).
+    disturbance_start : float
+        Time the disturbance starts (s).
+    noise_std : float
+        Standard deviation of the distance-sensor noise (m); 0 = off.
+    seed : int
+        Seed of the noise generator (same seed, same noise).
+    w_max : float or None
+        Wheel-speed limit (rad/s); ``None`` = unlimited.
+    anti_windup : {"none", "clamping", "back-calculation"}
+        Anti-windup when ``w_max`` is set. Clamping holds the integral while the
+        output is saturated and the error pushes further into saturation;
+        back-calculation feeds ``(w_sat - u)/Tt`` back into the integral.
+    tracking_time : float or None
+        Back-calculation time constant ``Tt`` (s); ``None`` = Åström's rule
+        ``sqrt(Ti*Td)`` (``Ti`` for PI), per gain triple.
+    accel_max : float or None
+        Wheel acceleration limit (rad/s^2), applied per kinematic step.
+    motor_tau : float
+        First-order motor lag time constant (s); 0 = off.
+    band : float
+        Settling band as a fraction of the step. Default 0.02.
+    convention : {"reference", "final-value", "peak-error"}
+        Metric convention (see :mod:`tuner.metrics`).
+    """
+
+    h: float = 0.01
+    horizon: float = 30.0
+    dt_kin: float = 0.02
+    r: float = 0.05
+    x0: float = 0.0
+    integral: str = "simpson-paper"
+    derivative: str = "backward3"
+    derivative_filter: float = 0.0
+    derivative_on: str = "error"
+    scenario: str = "step"
+    ref: float = 1.0
+    ramp_speed: float = 0.2
+    sine_amplitude: float = 0.2
+    sine_frequency: float = 0.1
+    reference_csv: str | None = None
+    disturbance: float = 0.0
+    disturbance_start: float = 0.0
+    noise_std: float = 0.0
+    seed: int = 0
+    w_max: float | None = None
+    anti_windup: str = "clamping"
+    tracking_time: float | None = None
+    accel_max: float | None = None
+    motor_tau: float = 0.0
+    band: float = 0.02
+    convention: str = "reference"
+
+    def __post_init__(self):
+        for name in ("h", "horizon", "dt_kin", "r"):
+            _require(name, getattr(self, name), positive=True)
+        for name in ("x0", "ref", "ramp_speed", "sine_amplitude", "disturbance"):
+            _require(name, getattr(self, name))
+        for name in ("sine_frequency", "disturbance_start", "noise_std", "derivative_filter",
+                     "motor_tau"):
+            _require(name, getattr(self, name), nonnegative=True)
+        for name in ("w_max", "tracking_time", "accel_max"):
+            if getattr(self, name) is not None:
+                _require(name, getattr(self, name), positive=True)
+        _require("band", self.band, positive=True)
+        if self.band >= 1:
+            raise ValueError(f"band: must be < 1 (a fraction of the step; got {self.band!r})")
+        steps = self.horizon / self.h
+        if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
+            raise ValueError(f"horizon: must be a whole number of steps h={self.h} (got {self.horizon!r})")
+        if round(steps) < 2:
+            raise ValueError(f"horizon: must hold at least 2 steps of h (got {self.horizon!r})")
+        _choice("integral", self.integral, INTEGRAL_RULES)
+        _choice("derivative", self.derivative, DERIVATIVE_RULES)
+        _choice("derivative_on", self.derivative_on, DERIVATIVE_INPUTS)
+        _choice("scenario", self.scenario, SCENARIOS)
+        _choice("anti_windup", self.anti_windup, ANTI_WINDUP)
+        _choice("convention", self.convention, CONVENTIONS)
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"seed: must be an integer >= 0 (got {self.seed!r})")
+        if self.scenario == "csv":
+            if self.reference_csv is None:
+                raise ValueError("reference_csv: required when scenario is 'csv'")
+            path = Path(self.reference_csv)
+            if not path.is_file():
+                raise ValueError(f"reference_csv: no such file {str(path)!r}")
+
+    @property
+    def steps(self):
+        """Number of controller steps ``N`` (samples ``k = 0 .. N``)."""
+        return int(round(self.horizon / self.h))
+
+    def to_dict(self):
+        """Plain dict of all settings."""
+        return asdict(self)
+
+
+def make_settings(settings=None, **overrides):
+    """Build :class:`SimulationSettings`, rejecting unknown names with ``TypeError``.
+
+    Parameters
+    ----------
+    settings : SimulationSettings or None
+        Base settings (default: paper mode).
+    **overrides
+        Settings to change, by name.
+    """
+    known = {f.name for f in fields(SimulationSettings)}
+    unknown = sorted(set(overrides) - known)
+    if unknown:
+        raise TypeError(
+            f"unknown setting {unknown[0]!r}; known settings: {', '.join(sorted(known))}"
+        )
+    base = asdict(settings) if settings is not None else {}
+    base.update(overrides)
+    return SimulationSettings(**base)
+
+
+def _require(name, value, positive=False, nonnegative=False):
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise TypeError(f"{name}: must be a number (got {type(value).__name__} {value!r})")
+    if not math.isfinite(value):
+        raise ValueError(f"{name}: must be finite (got {value!r})")
+    if positive and not value > 0:
+        raise ValueError(f"{name}: must be > 0 (got {value!r})")
+    if nonnegative and not value >= 0:
+        raise ValueError(f"{name}: must be >= 0 (got {value!r})")
+
+
+def _choice(name, value, options):
+    if value not in options:
+        raise ValueError(f"{name}: unknown value {value!r}; expected one of {', '.join(options)}")

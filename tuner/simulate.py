@@ -1,0 +1,468 @@
+"""The closed loop: scalar and batch simulation of the discrete PID on the robot.
+
+Paper mode (the defaults of :class:`~tuner.settings.SimulationSettings`) is SPEC
+section 1 exactly: at step ``m = 1 .. N`` the controller sees ``e_m = ref - x_{m-1}``,
+outputs ``w_m = kp*e_m + ki*I_m + kd*D_m`` with the paper's Simpson integral and
+3-point derivative, and the plant moves ``x_m = x_{m-1} + w_m*r*dt_kin``.
+
+One numba kernel serves both entry points. It runs over blocks of gain triples
+with time as the outer loop and the triples of a block as the inner loop, so the
+inner loop has no dependence between iterations and compiles to SIMD code; the
+blocks run in parallel. Everything that does not depend on the gains (the rule
+stencils, reference, noise, disturbance) is precomputed per step outside it.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit, prange
+
+from models.actuator import lag_coefficient, lag_step, rate_limit, saturate
+from models.kinematics import straight_line_step
+from tuner.metrics import ACC, Metrics, compute_metrics, from_accumulators
+from tuner.numerics import filter_coefficient, stencil_table
+from tuner.settings import SimulationSettings, make_settings
+
+__all__ = ["BatchResult", "SimulationResult", "reference", "simulate", "simulate_many"]
+
+_AW_CODES = {"none": 0, "clamping": 1, "back-calculation": 2}
+_BLOCK = 64  # gain triples per block: measured fastest (state stays in L1)
+_NACC = len(ACC)
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    """One simulated closed-loop run.
+
+    Attributes
+    ----------
+    t : ndarray, shape (N + 1,)
+        Sample times ``k*h``.
+    x : ndarray, shape (N + 1,)
+        Distance at each sample.
+    e : ndarray, shape (N + 1,)
+        Error the controller saw at each sample (``ref - measured x``).
+    w : ndarray, shape (N + 1,)
+        Wheel-speed command computed at each sample (after saturation); the
+        last one is computed but not applied within the horizon.
+    ref : ndarray, shape (N + 1,)
+        Reference at each sample.
+    gains : dict
+        ``{"kp", "ki", "kd"}``.
+    settings : SimulationSettings
+    metrics : Metrics
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    e: np.ndarray
+    w: np.ndarray
+    ref: np.ndarray
+    gains: dict
+    settings: SimulationSettings
+    metrics: Metrics = field(repr=False)
+
+
+@dataclass(frozen=True)
+class BatchResult:
+    """Metrics of many runs that share settings and differ in gains.
+
+    Attributes
+    ----------
+    kp, ki, kd : ndarray, shape (n,)
+    metrics : dict of str to ndarray
+        One array of length ``n`` per metric name (``tuner.metrics.METRIC_NAMES``);
+        never-reached times are NaN.
+    settled, diverged : ndarray of bool, shape (n,)
+    settings : SimulationSettings
+    x, w : ndarray, shape (n, N + 1), or None
+        Trajectories, only when asked for (``store=True``).
+    """
+
+    kp: np.ndarray
+    ki: np.ndarray
+    kd: np.ndarray
+    metrics: dict
+    settled: np.ndarray
+    diverged: np.ndarray
+    settings: SimulationSettings
+    x: np.ndarray | None = None
+    w: np.ndarray | None = None
+
+    def __len__(self):
+        return self.kp.shape[0]
+
+
+def reference(settings):
+    """Reference ``ref_k`` at the samples ``k = 0 .. N`` of a scenario.
+
+    Parameters
+    ----------
+    settings : SimulationSettings
+
+    Returns
+    -------
+    ndarray, shape (N + 1,)
+    """
+    s = settings
+    t = np.arange(s.steps + 1) * s.h
+    if s.scenario == "step":
+        return np.full(t.shape, float(s.ref))
+    if s.scenario == "ramp":
+        return s.ref + s.ramp_speed * t
+    if s.scenario == "sine":
+        return s.ref + s.sine_amplitude * np.sin(2.0 * np.pi * s.sine_frequency * t)
+    return _csv_reference(s.reference_csv, t)
+
+
+def _csv_reference(path, t):
+    try:
+        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"reference_csv: cannot read {path!r} as CSV with header t,ref ({exc})") from None
+    if data.shape[1] < 2 or data.shape[0] < 1:
+        raise ValueError(f"reference_csv: {path!r} needs two columns t,ref and at least one row")
+    ts, rs = data[:, 0], data[:, 1]
+    if not (np.all(np.isfinite(ts)) and np.all(np.isfinite(rs))):
+        raise ValueError(f"reference_csv: {path!r} holds non-finite values")
+    if np.any(np.diff(ts) <= 0):
+        raise ValueError(f"reference_csv: {path!r} times must increase strictly")
+    return np.interp(t, ts, rs)
+
+
+@dataclass(frozen=True)
+class _Prepared:
+    """Per-step arrays and scalars shared by every gain triple of one setting."""
+
+    table: np.ndarray  # (N + 2, 9) stencils by step m
+    ref: np.ndarray  # (N + 1,) reference by sample k
+    seen: np.ndarray  # (N + 1,) reference minus sensor noise by sample k
+    dref: np.ndarray  # (N + 2,) derivative-on-measurement correction by step m
+    dist: np.ndarray  # (N + 1,) wheel-speed disturbance by sample k
+    scalars: tuple
+    flags: tuple
+
+
+def _prepare(s):
+    n = s.steps
+    ref = reference(s)
+    step = ref[-1] - s.x0
+    if step == 0:
+        raise ValueError("ref: the final reference must differ from x0 (metrics are relative to the step)")
+    # one extra controller step evaluates the command at the last sample
+    table = stencil_table(s.integral, s.derivative, n + 1, s.h)
+    noise = np.zeros(n + 1)
+    if s.noise_std > 0:
+        noise = np.random.default_rng(s.seed).normal(0.0, s.noise_std, n + 1)
+    seen = ref - noise
+    dref = np.zeros(n + 2)
+    if s.derivative_on == "measurement":
+        # D of (-y) = D of e minus D of ref: the ref part is the same for all gains
+        seen_by_m = np.concatenate(([0.0, 0.0], ref))  # index m+1 -> ref_{m-1}
+        m = np.arange(1, n + 2)
+        dref[1:] = (table[1:, 6] * seen_by_m[m + 1] + table[1:, 7] * seen_by_m[m]
+                    + table[1:, 8] * seen_by_m[m - 1])
+    t = np.arange(n + 1) * s.h
+    dist = np.where(t >= s.disturbance_start, float(s.disturbance), 0.0)
+    w_max = np.inf if s.w_max is None else float(s.w_max)
+    dw_max = np.inf if s.accel_max is None else float(s.accel_max) * s.dt_kin
+    scalars = (
+        float(s.x0), float(s.r), float(s.dt_kin), filter_coefficient(s.derivative_filter, s.h),
+        w_max, _AW_CODES[s.anti_windup], dw_max, lag_coefficient(s.motor_tau, s.dt_kin),
+        float(s.band) * abs(step), 1.0 if step > 0 else -1.0, abs(step),
+    )
+    flags = (s.derivative_filter > 0, s.w_max is not None, s.accel_max is not None,
+             s.motor_tau > 0)
+    return _Prepared(table, ref, seen, dref, dist, scalars, flags)
+
+
+def _back_calculation_gains(kp, ki, kd, s):
+    """Per-triple back-calculation gain ``h/(Tt*ki)`` (0 where ki == 0)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if s.tracking_time is not None:
+            tt = np.full(kp.shape, float(s.tracking_time))
+        else:
+            ti = kp / ki
+            td = kd / kp
+            tt = np.where(kd > 0, np.sqrt(np.abs(ti * td)), np.abs(ti))
+        tt = np.where(np.isfinite(tt) & (tt > 0), tt, s.h)
+        kb = np.where(ki != 0, s.h / (tt * ki), 0.0)
+    return kb
+
+
+# Rows of the per-block state array. Module-level ints are compile-time constants
+# to numba, so every row is a fixed offset from one allocation and the compiler
+# can prove the rows never overlap (which lets it vectorise the inner loop).
+(_X, _E1, _E2, _S, _KP, _KI, _KD, _KB, _DF, _AW, _IPREV, _WPREV, _WACT,
+ _LEAD, _KPEAK, _KOUT, _K10, _K90, _IAE, _ISE, _ITAE, _EFF, _PEAKW, _WSUM, _WSQ, _NSAT,
+ _EMAX, _NSTATE) = range(28)
+# where each accumulator of tuner.metrics.ACC lives in the state array
+_ACC_ROWS = (_LEAD, _KPEAK, _KOUT, _K10, _K90, _IAE, _ISE, _ITAE, _EFF, _PEAKW, _WSUM, _WSQ,
+             _NSAT, _X, _EMAX)
+
+
+@njit(cache=True, inline="always")
+def _row(table, m):
+    """Stencil row m as a tuple: scalars the compiler keeps in registers."""
+    return (table[m, 0], table[m, 1], table[m, 2], table[m, 3], table[m, 4], table[m, 5],
+            table[m, 6], table[m, 7], table[m, 8])
+
+
+@njit(cache=True, inline="always")
+def _observe(st, j, xj, ref_k, kf, sgn, x0, band_abs, lo10, lo90):
+    """Update the per-sample metrics of sample k (time index ``kf``); return |e_k|."""
+    et = ref_k - xj
+    aet = abs(et)
+    lead = sgn * (xj - ref_k)
+    st[_KPEAK, j] = kf if lead > st[_LEAD, j] else st[_KPEAK, j]
+    st[_LEAD, j] = max(st[_LEAD, j], lead)
+    st[_KOUT, j] = kf if aet > band_abs else st[_KOUT, j]  # k only grows: last wins
+    prog = sgn * (xj - x0)
+    st[_K10, j] = min(st[_K10, j], kf if prog >= lo10 else np.inf)
+    st[_K90, j] = min(st[_K90, j], kf if prog >= lo90 else np.inf)
+    st[_EMAX, j] = max(st[_EMAX, j], aet)
+    return aet
+
+
+@njit(cache=True, inline="always")
+def _control(st, j, e, c, dref_m, alpha, w_max, aw, has_filter, has_sat):
+    """Controller step for triple j with stencil row c; return the command w."""
+    e1 = st[_E1, j]
+    e2 = st[_E2, j]
+    s_new = st[_S, j] + c[0] * e + c[1] * e1 + c[2] * e2
+    integ = s_new + c[3] * e + c[4] * e1 + c[5] * e2
+    deriv = c[6] * e + c[7] * e1 + c[8] * e2 - dref_m
+    if has_filter:
+        deriv = st[_DF, j] + alpha * (deriv - st[_DF, j])
+        st[_DF, j] = deriv
+    if has_sat:
+        integ_eff = integ + st[_AW, j]
+    else:
+        integ_eff = integ
+    u = st[_KP, j] * e + st[_KI, j] * integ_eff + st[_KD, j] * deriv
+    w = u
+    if has_sat:
+        w = saturate(u, w_max)
+        if w != u:
+            st[_NSAT, j] += 1.0
+            if aw == 1 and u * e > 0.0:
+                # clamping: hold the effective integral where it was
+                st[_AW, j] -= integ - st[_IPREV, j]
+                u = st[_KP, j] * e + st[_KI, j] * (integ + st[_AW, j]) + st[_KD, j] * deriv
+                w = saturate(u, w_max)
+        if aw == 2:
+            st[_AW, j] += st[_KB, j] * (w - u)
+        st[_IPREV, j] = integ
+    st[_S, j] = s_new
+    st[_E2, j] = e1
+    st[_E1, j] = e
+    return w
+
+
+@njit(cache=True, inline="always")
+def _run_block(gains, lo, nb, table, ref, seen, dref, dist, x0, r, dt_kin, alpha, w_max, aw,
+               dw_max, beta, band_abs, sgn, size, acc, xs, es, ws,
+               has_filter, has_sat, has_rate, has_lag, extras, store):
+    """Simulate the triples ``lo .. lo + nb`` over the whole horizon."""
+    n = ref.shape[0] - 1
+    lo10 = 0.1 * size
+    lo90 = 0.9 * size
+    st = np.zeros((_NSTATE, _BLOCK))
+    for j in range(nb):
+        st[_X, j] = x0
+        st[_KP, j] = gains[0, lo + j]
+        st[_KI, j] = gains[1, lo + j]
+        st[_KD, j] = gains[2, lo + j]
+        st[_KB, j] = gains[3, lo + j]
+        st[_LEAD, j] = -np.inf
+        st[_KOUT, j] = -1.0
+        st[_K10, j] = np.inf
+        st[_K90, j] = np.inf
+    for m in range(1, n + 1):
+        k = m - 1
+        kf = float(k)
+        c = _row(table, m)
+        ref_k = ref[k]
+        seen_k = seen[k]
+        dref_m = dref[m]
+        dist_k = dist[k]
+        for j in range(nb):
+            xj = st[_X, j]
+            aet = _observe(st, j, xj, ref_k, kf, sgn, x0, band_abs, lo10, lo90)
+            st[_IAE, j] += aet
+            e = seen_k - xj
+            w = _control(st, j, e, c, dref_m, alpha, w_max, aw, has_filter, has_sat)
+            aw_abs = abs(w)
+            st[_PEAKW, j] = max(st[_PEAKW, j], aw_abs)
+            if extras:
+                st[_ISE, j] += aet * aet
+                st[_ITAE, j] += kf * aet
+                st[_EFF, j] += aw_abs
+                st[_WSUM, j] += w
+                st[_WSQ, j] += w * w
+            if store:
+                xs[lo + j, k] = xj
+                es[lo + j, k] = e
+                ws[lo + j, k] = w
+            if has_rate:
+                w = rate_limit(w, st[_WPREV, j], dw_max)
+                st[_WPREV, j] = w
+            if has_lag:
+                w = lag_step(st[_WACT, j], w, beta)
+                st[_WACT, j] = w
+            st[_X, j] = straight_line_step(xj, w + dist_k, r, dt_kin)
+    # the last sample: its metrics, and (for stored runs) the command it would get
+    kf = float(n)
+    for j in range(nb):
+        xj = st[_X, j]
+        _observe(st, j, xj, ref[n], kf, sgn, x0, band_abs, lo10, lo90)
+        if store:
+            e = seen[n] - xj
+            xs[lo + j, n] = xj
+            es[lo + j, n] = e
+            ws[lo + j, n] = _control(st, j, e, _row(table, n + 1), dref[n + 1], alpha, w_max, aw,
+                                     has_filter, has_sat)
+        for q in range(_NACC):
+            acc[lo + j, q] = st[_ACC_ROWS[q], j]
+
+
+# Two entry points share _run_block. The linear one passes constant feature flags,
+# so after inlining the compiler drops every unused feature from the hot loop.
+@njit(cache=True, parallel=True, fastmath={"contract"}, error_model="numpy")
+def _linear_kernel(gains, table, ref, seen, dref, dist, x0, r, dt_kin, alpha, w_max, aw,
+                   dw_max, beta, band_abs, sgn, size, acc, xs, es, ws):
+    n_runs = gains.shape[1]
+    for blk in prange((n_runs + _BLOCK - 1) // _BLOCK):
+        lo = blk * _BLOCK
+        _run_block(gains, lo, min(n_runs, lo + _BLOCK) - lo, table, ref, seen, dref, dist,
+                   x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, size,
+                   acc, xs, es, ws, False, False, False, False, True, False)
+
+
+@njit(cache=True, parallel=True, fastmath={"contract"}, error_model="numpy")
+def _general_kernel(gains, table, ref, seen, dref, dist, x0, r, dt_kin, alpha, w_max, aw,
+                    dw_max, beta, band_abs, sgn, size, acc, xs, es, ws,
+                    has_filter, has_sat, has_rate, has_lag, extras, store):
+    n_runs = gains.shape[1]
+    for blk in prange((n_runs + _BLOCK - 1) // _BLOCK):
+        lo = blk * _BLOCK
+        _run_block(gains, lo, min(n_runs, lo + _BLOCK) - lo, table, ref, seen, dref, dist,
+                   x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, size,
+                   acc, xs, es, ws, has_filter, has_sat, has_rate, has_lag, extras, store)
+
+
+def _as_gain_arrays(kp, ki, kd):
+    arrays = []
+    for name, value in (("kp", kp), ("ki", ki), ("kd", kd)):
+        arr = np.atleast_1d(np.asarray(value, dtype=float))
+        if arr.ndim != 1:
+            raise ValueError(f"{name}: must be a scalar or a 1-D array (got shape {arr.shape})")
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"{name}: must be finite")
+        arrays.append(arr)
+    sizes = {a.shape[0] for a in arrays}
+    if len(sizes) > 1:
+        raise ValueError(f"kp, ki, kd: must have the same length (got {[a.shape[0] for a in arrays]})")
+    return [np.ascontiguousarray(a) for a in arrays]
+
+
+def _run(kp, ki, kd, s, store, extras=True):
+    kp, ki, kd = _as_gain_arrays(kp, ki, kd)
+    p = _prepare(s)
+    n_runs = kp.shape[0]
+    n = s.steps
+    acc = np.empty((n_runs, _NACC))
+    shape = (n_runs, n + 1) if store else (0, 0)
+    xs, es, ws = np.empty(shape), np.empty(shape), np.empty(shape)
+    gains = np.stack([kp, ki, kd, _back_calculation_gains(kp, ki, kd, s)])
+    args = (gains, p.table, p.ref, p.seen, p.dref, p.dist, *p.scalars, acc, xs, es, ws)
+    if store or not extras or any(p.flags):
+        _general_kernel(*args, *p.flags, bool(extras), bool(store))
+    else:
+        _linear_kernel(*args)
+    return kp, ki, kd, p, acc, xs, es, ws
+
+
+def simulate(kp, ki, kd, *, settings=None, **overrides):
+    """Simulate the closed loop for one gain triple.
+
+    Parameters
+    ----------
+    kp, ki, kd : float
+        Proportional, integral and derivative gains.
+    settings : SimulationSettings, optional
+        Base settings; paper mode by default.
+    **overrides
+        Any field of :class:`~tuner.settings.SimulationSettings` by name.
+        Unknown names raise ``TypeError``.
+
+    Returns
+    -------
+    SimulationResult
+
+    Examples
+    --------
+    >>> res = simulate(10.8, 17.7, 3.2)
+    >>> round(res.metrics.overshoot, 2)
+    40.15
+    """
+    s = make_settings(settings, **overrides)
+    for name, value in (("kp", kp), ("ki", ki), ("kd", kd)):
+        if np.ndim(value) != 0:
+            raise TypeError(f"{name}: simulate takes scalar gains; use simulate_many for arrays")
+    kp_a, ki_a, kd_a, p, _, xs, es, ws = _run(kp, ki, kd, s, True)
+    t = np.arange(s.steps + 1) * s.h
+    w = ws[0]
+    saturated = np.zeros(s.steps, dtype=bool)
+    if s.w_max is not None:
+        saturated = np.abs(w[:-1]) >= s.w_max
+    metrics = compute_metrics(t, xs[0], p.ref, w, band=s.band, convention=s.convention,
+                              saturated=saturated)
+    gains = {"kp": float(kp_a[0]), "ki": float(ki_a[0]), "kd": float(kd_a[0])}
+    return SimulationResult(t=t, x=xs[0], e=es[0], w=w, ref=p.ref, gains=gains,
+                            settings=s, metrics=metrics)
+
+
+def simulate_many(kp, ki, kd, *, settings=None, store=False, **overrides):
+    """Simulate many gain triples that share one setting.
+
+    Parameters
+    ----------
+    kp, ki, kd : array_like, shape (n,)
+        Gains; scalars broadcast only if all three are scalars.
+    settings : SimulationSettings, optional
+        Base settings; paper mode by default.
+    store : bool
+        Keep the trajectories ``x`` and ``w`` (memory ``2*n*(N + 1)`` doubles).
+    **overrides
+        Any field of :class:`~tuner.settings.SimulationSettings`.
+
+    Returns
+    -------
+    BatchResult
+
+    Notes
+    -----
+    The kernel measures overshoot, settling and rise against the reference
+    (``convention="reference"``). Other conventions need the final value before
+    the run is over, so they are computed from stored trajectories (slower).
+    Noise is the same sequence for every triple of the batch (common random
+    numbers), so differences between gains are not masked by noise draws.
+    """
+    s = make_settings(settings, **overrides)
+    need_traj = store or s.convention != "reference"
+    kp_a, ki_a, kd_a, p, acc, xs, es, ws = _run(kp, ki, kd, s, need_traj)
+    metrics = from_accumulators(acc, s.steps, s.h, p.ref[-1], s.x0)
+    if s.convention != "reference":
+        t = np.arange(s.steps + 1) * s.h
+        for i in range(kp_a.shape[0]):
+            mi = compute_metrics(t, xs[i], p.ref, ws[i], band=s.band, convention=s.convention)
+            for name in ("overshoot", "peak_time", "settling_time", "rise_time"):
+                value = getattr(mi, name)
+                metrics[name][i] = np.nan if value is None else value
+            metrics["settled"][i] = mi.settled
+    settled = metrics.pop("settled")
+    diverged = metrics.pop("diverged")
+    return BatchResult(kp=kp_a, ki=ki_a, kd=kd_a, metrics=metrics, settled=settled,
+                       diverged=diverged, settings=s,
+                       x=xs if store else None, w=ws if store else None)
