@@ -122,7 +122,7 @@ def _check_convention(convention):
         )
 
 
-def compute_metrics(t, x, ref, w, band=0.02, convention="reference", saturated=None):
+def compute_metrics(t, x, ref, w, band=0.02, convention="reference", saturation=0.0):
     """Metrics of one sampled trajectory.
 
     Parameters
@@ -135,8 +135,9 @@ def compute_metrics(t, x, ref, w, band=0.02, convention="reference", saturated=N
         Settling band as a fraction of the step (default 2 %).
     convention : {"reference", "final-value", "peak-error"}
         Which target overshoot, settling and rise are measured against.
-    saturated : array_like of bool, shape (N,), optional
-        Steps on which the actuator limit was active.
+    saturation : float
+        Fraction of steps on which the actuator limit was active (known only to
+        the simulator, which sees the unsaturated demand).
 
     Returns
     -------
@@ -191,7 +192,6 @@ def compute_metrics(t, x, ref, w, band=0.02, convention="reference", saturated=N
         rise = float(t[hit90[0]] - t[hit10[0]]) if hit10.size and hit90.size else None
 
         ea = err[:n]
-        sat = 0.0 if saturated is None else float(np.mean(np.asarray(saturated, dtype=bool)[:n]))
         return Metrics(
             overshoot=float(overshoot),
             peak_time=float(t[k_peak]),
@@ -204,7 +204,7 @@ def compute_metrics(t, x, ref, w, band=0.02, convention="reference", saturated=N
             effort=float(h * np.sum(np.abs(w))),
             peak_w=float(np.max(np.abs(w))),
             w_std=float(np.std(w)),
-            saturation=sat,
+            saturation=float(saturation),
             settled=settled,
             diverged=diverged,
         )

@@ -410,16 +410,13 @@ def simulate(kp, ki, kd, *, settings=None, **overrides):
     for name, value in (("kp", kp), ("ki", ki), ("kd", kd)):
         if np.ndim(value) != 0:
             raise TypeError(f"{name}: simulate takes scalar gains; use simulate_many for arrays")
-    kp_a, ki_a, kd_a, p, _, xs, es, ws = _run(kp, ki, kd, s, True)
+    kp_a, ki_a, kd_a, p, acc, xs, es, ws = _run(kp, ki, kd, s, True)
     t = np.arange(s.steps + 1) * s.h
-    w = ws[0]
-    saturated = np.zeros(s.steps, dtype=bool)
-    if s.w_max is not None:
-        saturated = np.abs(w[:-1]) >= s.w_max
-    metrics = compute_metrics(t, xs[0], p.ref, w, band=s.band, convention=s.convention,
-                              saturated=saturated)
+    saturation = acc[0, ACC.index("n_sat")] / s.steps
+    metrics = compute_metrics(t, xs[0], p.ref, ws[0], band=s.band, convention=s.convention,
+                              saturation=saturation)
     gains = {"kp": float(kp_a[0]), "ki": float(ki_a[0]), "kd": float(kd_a[0])}
-    return SimulationResult(t=t, x=xs[0], e=es[0], w=w, ref=p.ref, gains=gains,
+    return SimulationResult(t=t, x=xs[0], e=es[0], w=ws[0], ref=p.ref, gains=gains,
                             settings=s, metrics=metrics)
 
 
