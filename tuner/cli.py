@@ -1,0 +1,149 @@
+"""The ``tuner`` command: argument parsing and exit codes only.
+
+Exit status: 0 success; 2 bad input (one line on stderr, no traceback);
+1 internal error (traceback only with ``--debug``); 130 interrupted.
+"""
+
+import argparse
+import math
+import sys
+import traceback
+from dataclasses import fields
+
+from tuner.errors import InputError
+
+__all__ = ["main"]
+
+_EXIT_OK, _EXIT_INTERNAL, _EXIT_INPUT, _EXIT_INTERRUPT = 0, 1, 2, 130
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports bad arguments as one line, exit status 2."""
+
+    def error(self, message):
+        raise InputError(f"{self.prog}: {message}")
+
+
+def _finite_float(text):
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be finite (got {text!r})")
+    return value
+
+
+def _add_settings_options(parser):
+    """One option per field of SimulationSettings (``--dt-kin`` for ``dt_kin``)."""
+    from tuner.settings import SimulationSettings
+
+    group = parser.add_argument_group("simulation settings (defaults: the paper's loop)")
+    for f in fields(SimulationSettings):
+        flag = "--" + f.name.replace("_", "-")
+        default = f.default
+        if isinstance(default, bool):
+            continue
+        if isinstance(default, int) and not isinstance(default, bool):
+            kind = int
+        elif isinstance(default, str) or f.name == "reference_csv":
+            kind = str
+        else:
+            kind = _finite_float
+        group.add_argument(flag, dest=f.name, type=kind, default=None, metavar=f.name.upper(),
+                           help=f"default {default!r}")
+
+
+def _settings_from_args(args):
+    from tuner.settings import SimulationSettings
+
+    return {f.name: getattr(args, f.name) for f in fields(SimulationSettings)
+            if getattr(args, f.name, None) is not None}
+
+
+def _cmd_simulate(args):
+    from rich.console import Console
+    from rich.table import Table
+
+    from tuner.io import dumps, write_csv
+    from tuner.plots import plot_response
+    from tuner.simulate import simulate
+
+    try:
+        res = simulate(args.kp, args.ki, args.kd, **_settings_from_args(args))
+    except (TypeError, ValueError) as exc:
+        raise InputError(str(exc)) from None
+    # write files only after the run succeeded, each atomically
+    if args.csv:
+        write_csv(args.csv, {"t": res.t, "x": res.x, "e": res.e, "w": res.w}, force=args.force)
+    if args.plot:
+        plot_response(res, args.plot, force=args.force)
+    metrics = res.metrics.to_dict()
+    if args.json:
+        print(dumps({**metrics, "gains": res.gains}))
+        return
+    table = Table(title=f"kp={args.kp:g}  ki={args.ki:g}  kd={args.kd:g}")
+    table.add_column("metric")
+    table.add_column("value", justify="right")
+    units = {"overshoot": "%", "peak_time": "s", "settling_time": "s", "rise_time": "s",
+             "steady_state_error": "m", "peak_w": "rad/s"}
+    for key, value in metrics.items():
+        if value is None:
+            text = "not reached"
+        elif isinstance(value, bool):
+            text = "yes" if value else "no"
+        else:
+            text = f"{value:.6g} {units.get(key, '')}".strip()
+        table.add_row(key, text)
+    Console().print(table)
+
+
+def _build_parser():
+    parser = _Parser(prog="tuner", description="Automatic PID tuning for the follower robot.")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks of internal errors")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    p = sub.add_parser("simulate", help="simulate one gain triple")
+    p.add_argument("--kp", type=_finite_float, default=10.8)
+    p.add_argument("--ki", type=_finite_float, default=17.7)
+    p.add_argument("--kd", type=_finite_float, default=3.2)
+    p.add_argument("--csv", metavar="PATH", help="write t,x,e,w at full precision")
+    p.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
+    p.add_argument("--plot", metavar="PATH", help="write a PNG of x(t)")
+    p.add_argument("--force", action="store_true", help="overwrite existing output files")
+    _add_settings_options(p)
+    p.set_defaults(func=_cmd_simulate)
+    return parser
+
+
+def main(argv=None):
+    """Run the ``tuner`` command; return its exit status."""
+    argv = sys.argv[1:] if argv is None else argv
+    debug = "--debug" in argv
+    try:
+        args = _build_parser().parse_args(argv)
+        args.func(args)
+        return _EXIT_OK
+    except InputError as exc:
+        print(f"tuner: error: {exc}", file=sys.stderr)
+        return _EXIT_INPUT
+    except KeyboardInterrupt:
+        print("tuner: interrupted", file=sys.stderr)
+        return _EXIT_INTERRUPT
+    except BrokenPipeError:
+        return _EXIT_OK
+    except Exception as exc:  # noqa: BLE001 - the last line of defence
+        if debug:
+            traceback.print_exc()
+        print(f"tuner: internal error: {type(exc).__name__}: {exc} (rerun with --debug for details)",
+              file=sys.stderr)
+        return _EXIT_INTERNAL
+
+
+def _entry():
+    """Console-script entry point."""
+    sys.exit(main())
+
+
+if __name__ == "__main__":
+    _entry()

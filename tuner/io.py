@@ -1,0 +1,112 @@
+"""Atomic output: files appear complete or not at all, folders are never clobbered."""
+
+import json
+import os
+import tempfile
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+
+from tuner.errors import InputError
+
+__all__ = ["atomic_path", "json_default", "new_output_dir", "write_csv", "write_json", "write_text"]
+
+
+@contextmanager
+def atomic_path(path, force=False):
+    """Yield a temporary path beside ``path``; rename it onto ``path`` on success.
+
+    Parameters
+    ----------
+    path : str or Path
+        Final location.
+    force : bool
+        Allow replacing an existing file. Without it an existing ``path`` is an
+        :class:`~tuner.errors.InputError`.
+    """
+    path = Path(path)
+    if path.exists() and not force:
+        raise InputError(f"{path}: already exists (use --force to overwrite)")
+    if path.is_dir():
+        raise InputError(f"{path}: is a directory")
+    parent = path.parent
+    if not parent.is_dir():
+        raise InputError(f"{path}: folder {str(parent)!r} does not exist")
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=parent)
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_text(path, text, force=False):
+    """Write ``text`` to ``path`` atomically."""
+    with atomic_path(path, force=force) as tmp:
+        tmp.write_text(text)
+
+
+def json_default(obj):
+    """JSON encoder for numpy scalars and arrays (non-finite floats become null)."""
+    if isinstance(obj, np.ndarray):
+        return [json_default(v) if isinstance(v, np.generic) else v for v in obj.tolist()]
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.floating):
+        return _finite_or_none(float(obj))
+    if isinstance(obj, Path):
+        return str(obj)
+    raise TypeError(f"cannot encode {type(obj).__name__} as JSON")
+
+
+def _finite_or_none(value):
+    return value if np.isfinite(value) else None
+
+
+def _clean(obj):
+    """Replace non-finite floats by None so the output is strict JSON."""
+    if isinstance(obj, float):
+        return _finite_or_none(obj)
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    return obj
+
+
+def dumps(obj, indent=None):
+    """Strict JSON text (no NaN/Infinity) of ``obj``."""
+    return json.dumps(_clean(obj), indent=indent, default=json_default, allow_nan=False)
+
+
+def write_json(path, obj, force=False):
+    """Write ``obj`` as indented strict JSON, atomically."""
+    write_text(path, dumps(obj, indent=2) + "\n", force=force)
+
+
+def write_csv(path, columns, force=False):
+    """Write named columns of equal length as CSV at full double precision (``%.17g``)."""
+    names = list(columns)
+    data = np.column_stack([np.asarray(columns[k], dtype=float) for k in names])
+    with atomic_path(path, force=force) as tmp:
+        np.savetxt(tmp, data, delimiter=",", header=",".join(names), comments="", fmt="%.17g")
+
+
+def new_output_dir(path, force=False):
+    """Create an output folder; refuse an existing one unless ``force``.
+
+    Returns the folder as a :class:`~pathlib.Path`.
+    """
+    path = Path(path)
+    if path.exists():
+        if not path.is_dir():
+            raise InputError(f"{path}: exists and is not a folder")
+        if not force and any(path.iterdir()):
+            raise InputError(f"{path}: output folder already exists (use --force to overwrite)")
+    path.mkdir(parents=True, exist_ok=True)
+    return path

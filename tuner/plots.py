@@ -1,0 +1,60 @@
+"""Figures: step responses with their metrics marked."""
+
+import matplotlib
+
+matplotlib.use("Agg")  # files only; no display on servers and in CI
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from tuner.io import atomic_path  # noqa: E402
+
+__all__ = ["plot_response", "plot_responses"]
+
+
+def _mark_metrics(ax, res, color):
+    m = res.metrics
+    x0 = res.x[0]
+    final_ref = res.ref[-1]
+    band = res.settings.band * abs(final_ref - x0)
+    ax.axhspan(final_ref - band, final_ref + band, color=color, alpha=0.08, lw=0)
+    k = int(round(m.peak_time / res.settings.h))
+    if m.overshoot > 0:
+        ax.plot(res.t[k], res.x[k], "v", color=color, ms=6)
+        ax.annotate(f"{m.overshoot:.1f} % at {m.peak_time:.2f} s", (res.t[k], res.x[k]),
+                    textcoords="offset points", xytext=(6, 6), fontsize=8, color=color)
+    if m.settling_time is not None and m.settling_time > 0:
+        ax.axvline(m.settling_time, color=color, ls=":", lw=1)
+
+
+def plot_responses(results, labels, path, title=None, force=False, mark=True):
+    """Overlay the responses ``x(t)`` of several runs with the reference; write a PNG."""
+    fig, ax = plt.subplots(figsize=(8, 4.5), dpi=110)
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for i, (res, label) in enumerate(zip(results, labels)):
+        color = colors[i % len(colors)]
+        x = np.where(np.abs(res.x) < 1e6, res.x, np.nan)  # keep diverged runs on the chart
+        ax.plot(res.t, x, color=color, lw=1.4, label=label)
+        if mark and not res.metrics.diverged:
+            _mark_metrics(ax, res, color)
+    ref = results[0]
+    ax.plot(ref.t, ref.ref, "k--", lw=1, label="reference")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("x (m)")
+    if title:
+        ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="best")
+    fig.tight_layout()
+    with atomic_path(path, force=force) as tmp:
+        fig.savefig(tmp, format="png")
+    plt.close(fig)
+
+
+def plot_response(res, path, force=False):
+    """Write a PNG of one run's ``x(t)`` with reference, settling band and metrics."""
+    g = res.gains
+    m = res.metrics
+    settle = "not settled" if m.settling_time is None else f"settling {m.settling_time:.2f} s"
+    title = (f"Kp={g['kp']:g}, Ki={g['ki']:g}, Kd={g['kd']:g}: overshoot {m.overshoot:.2f} %, "
+             f"{settle}")
+    plot_responses([res], ["x(t)"], path, title=title, force=force)
