@@ -1,0 +1,20 @@
+"""Tuning engines: objects with keyword-only settings and one ``tune(objective)``.
+
+Every engine returns a :class:`~tuner.result.TuneResult` whose cost and
+metrics come from re-simulating its answer.
+"""
+
+from tuner.engines.nelder_mead import NelderMead
+
+__all__ = ["ENGINES", "NelderMead", "make_engine"]
+
+ENGINES = {"nelder-mead": NelderMead}
+
+
+def make_engine(name, **settings):
+    """Engine by name with its settings; unknown names or settings raise."""
+    try:
+        cls = ENGINES[name]
+    except KeyError:
+        raise ValueError(f"unknown engine {name!r}; expected one of {', '.join(ENGINES)}") from None
+    return cls(**settings)

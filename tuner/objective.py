@@ -1,0 +1,322 @@
+"""The closed loop as an objective: gains -> one finite cost, evaluated in batch.
+
+An :class:`Objective` holds one or more named scenarios (each a full
+:class:`~tuner.settings.SimulationSettings`), metric weights, box bounds on the
+gains and the gains held fixed (that is how P, PI and PD are expressed). Its
+cost for a gain triple is
+
+    cost = aggregate over scenarios of  sum_metric weight[metric] * metric
+           (+ effort_weight * effort + saturation_weight * saturation)
+
+with ``aggregate`` the weighted sum or the worst case over scenarios. Under
+parameter uncertainty each scenario is simulated for several sampled plants
+(wheel radius ``r``, kinematic step ``dt_kin``, motor lag ``motor_tau``) and its
+cost is the mean or the worst over the samples.
+
+Failure is priced, never NaN:
+
+* a settling time that is never reached counts as the horizon (the least it
+  could be);
+* a gain triple that is unstable by the exact test (linear scenarios, see
+  :mod:`tuner.stability`) or whose simulation diverged costs
+  ``UNSTABLE_PENALTY * (1 + excess)``, ``excess`` being how far the spectral
+  radius exceeds 1 (0 where only the simulation is available), so that
+  optimisers still see which way is back;
+* any remaining non-finite metric costs ``UNSTABLE_PENALTY``.
+"""
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from tuner.metrics import METRIC_NAMES
+from tuner.settings import SimulationSettings, make_settings
+from tuner.simulate import simulate, simulate_many
+
+__all__ = [
+    "GAIN_NAMES",
+    "UNSTABLE_PENALTY",
+    "Evaluation",
+    "Objective",
+    "Scenario",
+    "Uncertainty",
+]
+
+GAIN_NAMES = ("kp", "ki", "kd")
+UNSTABLE_PENALTY = 1e4
+DEFAULT_WEIGHTS = {"overshoot": 1.0, "settling_time": 1.0, "steady_state_error": 100.0}
+DEFAULT_BOUNDS = {"kp": (0.0, 30.0), "ki": (0.0, 40.0), "kd": (0.0, 6.0)}
+_UNCERTAIN = ("r", "dt_kin", "motor_tau")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A named closed-loop setting with its weight in the aggregate."""
+
+    name: str
+    settings: SimulationSettings = field(default_factory=SimulationSettings)
+    weight: float = 1.0
+
+
+@dataclass(frozen=True)
+class Uncertainty:
+    """Sampled plant parameters for a robust cost.
+
+    Parameters
+    ----------
+    samples : int
+        Plants drawn per scenario (Latin-hypercube-free uniform draws; the
+        nominal plant is always sample 0).
+    seed : int
+        Seed of the draws.
+    ranges : dict
+        ``{"r": (lo, hi), "dt_kin": (lo, hi), "motor_tau": (lo, hi)}``, any subset.
+    robust : {"mean", "worst"}
+        How a scenario's samples are combined.
+    """
+
+    samples: int = 8
+    seed: int = 0
+    ranges: dict = field(default_factory=dict)
+    robust: str = "mean"
+
+    def __post_init__(self):
+        if not isinstance(self.samples, int) or self.samples < 1:
+            raise ValueError(f"uncertainty.samples: must be an integer >= 1 (got {self.samples!r})")
+        unknown = sorted(set(self.ranges) - set(_UNCERTAIN))
+        if unknown:
+            raise ValueError(f"uncertainty.ranges: unknown parameter {unknown[0]!r}; "
+                             f"expected any of {', '.join(_UNCERTAIN)}")
+        for key, (lo, hi) in self.ranges.items():
+            if not (np.isfinite(lo) and np.isfinite(hi) and lo <= hi):
+                raise ValueError(f"uncertainty.ranges.{key}: need finite lo <= hi (got {lo}, {hi})")
+        if self.robust not in ("mean", "worst"):
+            raise ValueError(f"uncertainty.robust: must be 'mean' or 'worst' (got {self.robust!r})")
+
+    def plants(self, settings):
+        """The sampled settings for one scenario; the nominal plant first."""
+        rng = np.random.default_rng(self.seed)
+        out = [settings]
+        for _ in range(self.samples - 1):
+            draw = {k: float(rng.uniform(lo, hi)) for k, (lo, hi) in sorted(self.ranges.items())}
+            out.append(replace(settings, **draw))
+        return out
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """Cost of a batch of gain triples, with its parts.
+
+    Attributes
+    ----------
+    cost : ndarray, shape (n,)
+        Aggregate cost (finite).
+    scenario_costs : dict of str to ndarray
+        Cost of each scenario (after the robust combination).
+    stable : ndarray of bool
+        Exactly stable (linear scenarios) and not diverged, in every scenario.
+    metrics : dict of str to dict of str to ndarray
+        Metric arrays of the nominal plant per scenario.
+    """
+
+    cost: np.ndarray
+    scenario_costs: dict
+    stable: np.ndarray
+    metrics: dict
+
+
+class Objective:
+    """Gains -> cost over scenarios, with bounds and fixed gains.
+
+    Parameters
+    ----------
+    scenarios : sequence of Scenario, optional
+        Default: the paper's step in paper mode, named ``"step"``.
+    weights : dict, optional
+        Metric name -> weight; default the paper's three criteria
+        ``{"overshoot": 1 (per %), "settling_time": 1 (per s),
+        "steady_state_error": 100 (per m)}``.
+    aggregate : {"sum", "worst"}
+        Weighted sum or worst case over scenarios.
+    bounds : dict, optional
+        Gain name -> ``(low, high)``; default Kp in [0, 30], Ki in [0, 40],
+        Kd in [0, 6].
+    fixed : dict, optional
+        Gain name -> value held fixed (e.g. ``{"ki": 0, "kd": 0}`` for P).
+    effort_weight, saturation_weight : float
+        Weights of the control effort and the saturated fraction of steps.
+    uncertainty : Uncertainty, optional
+        Robust cost over sampled plants.
+    """
+
+    def __init__(self, scenarios=None, *, weights=None, aggregate="sum", bounds=None, fixed=None,
+                 effort_weight=0.0, saturation_weight=0.0, uncertainty=None):
+        self.scenarios = tuple(scenarios) if scenarios is not None else (Scenario("step"),)
+        if not self.scenarios:
+            raise ValueError("scenarios: need at least one scenario")
+        names = [s.name for s in self.scenarios]
+        if len(set(names)) != len(names):
+            raise ValueError(f"scenarios: names must be unique (got {names})")
+        self.weights = dict(DEFAULT_WEIGHTS if weights is None else weights)
+        for key, value in self.weights.items():
+            if key not in METRIC_NAMES:
+                raise ValueError(f"weights.{key}: unknown metric; expected one of {', '.join(METRIC_NAMES)}")
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"weights.{key}: must be finite and >= 0 (got {value!r})")
+        if aggregate not in ("sum", "worst"):
+            raise ValueError(f"aggregate: must be 'sum' or 'worst' (got {aggregate!r})")
+        self.aggregate = aggregate
+        self.bounds = dict(DEFAULT_BOUNDS)
+        for key, (lo, hi) in (bounds or {}).items():
+            if key not in GAIN_NAMES:
+                raise ValueError(f"bounds.{key}: unknown gain; expected kp, ki or kd")
+            if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
+                raise ValueError(f"bounds.{key}: need finite low < high (got {lo}, {hi})")
+            self.bounds[key] = (float(lo), float(hi))
+        self.fixed = {}
+        for key, value in (fixed or {}).items():
+            if key not in GAIN_NAMES:
+                raise ValueError(f"fixed.{key}: unknown gain; expected kp, ki or kd")
+            if not np.isfinite(value):
+                raise ValueError(f"fixed.{key}: must be finite (got {value!r})")
+            self.fixed[key] = float(value)
+        self.free = tuple(g for g in GAIN_NAMES if g not in self.fixed)
+        if not self.free:
+            raise ValueError("fixed: every gain is fixed; nothing to tune")
+        for name, value in (("effort_weight", effort_weight), ("saturation_weight", saturation_weight)):
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"{name}: must be finite and >= 0 (got {value!r})")
+        self.effort_weight = float(effort_weight)
+        self.saturation_weight = float(saturation_weight)
+        self.uncertainty = uncertainty
+
+    # -- gains ---------------------------------------------------------------
+    @property
+    def dimension(self):
+        """Number of free gains."""
+        return len(self.free)
+
+    @property
+    def lower(self):
+        """Lower bounds of the free gains, in the order of :attr:`free`."""
+        return np.array([self.bounds[g][0] for g in self.free])
+
+    @property
+    def upper(self):
+        """Upper bounds of the free gains, in the order of :attr:`free`."""
+        return np.array([self.bounds[g][1] for g in self.free])
+
+    def full(self, z):
+        """Free-gain vectors ``z`` (shape ``(n, d)`` or ``(d,)``) -> (kp, ki, kd) arrays."""
+        z = np.atleast_2d(np.asarray(z, dtype=float))
+        if z.shape[1] != self.dimension:
+            raise ValueError(f"expected {self.dimension} free gains {self.free}, got shape {z.shape}")
+        cols = {}
+        for g in GAIN_NAMES:
+            cols[g] = (np.full(z.shape[0], self.fixed[g]) if g in self.fixed
+                       else z[:, self.free.index(g)])
+        return cols["kp"], cols["ki"], cols["kd"]
+
+    def free_vector(self, gains):
+        """Dict of gains -> vector of the free ones."""
+        return np.array([float(gains[g]) for g in self.free])
+
+    def gains_dict(self, z):
+        """Free-gain vector -> ``{"kp", "ki", "kd"}`` dict of floats."""
+        kp, ki, kd = self.full(z)
+        return {"kp": float(kp[0]), "ki": float(ki[0]), "kd": float(kd[0])}
+
+    def clip(self, z):
+        """Project free-gain vectors onto the bounds."""
+        return np.clip(z, self.lower, self.upper)
+
+    # -- cost ----------------------------------------------------------------
+    def __call__(self, z):
+        """Cost of one free-gain vector (a float)."""
+        return float(self.evaluate(np.atleast_2d(z)).cost[0])
+
+    def evaluate(self, z):
+        """Cost of a batch of free-gain vectors ``z`` with shape ``(n, d)``.
+
+        Returns
+        -------
+        Evaluation
+        """
+        kp, ki, kd = self.full(z)
+        n = kp.shape[0]
+        stable = np.ones(n, dtype=bool)
+        scenario_costs, metrics = {}, {}
+        for sc in self.scenarios:
+            plants = [sc.settings] if self.uncertainty is None else self.uncertainty.plants(sc.settings)
+            per_plant = []
+            for i, s in enumerate(plants):
+                cost, ok, m = self._plant_cost(kp, ki, kd, s)
+                per_plant.append(cost)
+                stable &= ok
+                if i == 0:
+                    metrics[sc.name] = m
+            per_plant = np.array(per_plant)
+            robust = "mean" if self.uncertainty is None else self.uncertainty.robust
+            scenario_costs[sc.name] = per_plant.max(axis=0) if robust == "worst" else per_plant.mean(axis=0)
+        stacked = np.array([scenario_costs[sc.name] for sc in self.scenarios])
+        w = np.array([sc.weight for sc in self.scenarios])[:, None]
+        total = (w * stacked).max(axis=0) if self.aggregate == "worst" else (w * stacked).sum(axis=0)
+        return Evaluation(cost=total, scenario_costs=scenario_costs, stable=stable, metrics=metrics)
+
+    def _plant_cost(self, kp, ki, kd, s):
+        batch = simulate_many(kp, ki, kd, settings=s)
+        m = batch.metrics
+        cost = np.zeros(kp.shape[0])
+        for key, weight in self.weights.items():
+            if weight == 0:
+                continue
+            value = m[key]
+            if key == "settling_time":
+                value = np.where(np.isnan(value), s.horizon, value)
+            cost += weight * value
+        cost += self.effort_weight * m["effort"] + self.saturation_weight * m["saturation"]
+        radius = _spectral_radius(kp, ki, kd, s)
+        exact_unstable = radius >= 1.0
+        bad = batch.diverged | exact_unstable
+        excess = np.where(np.isfinite(radius), np.maximum(radius - 1.0, 0.0), 0.0)
+        cost = np.where(bad, UNSTABLE_PENALTY * (1.0 + excess), cost)
+        cost = np.where(np.isfinite(cost), cost, UNSTABLE_PENALTY)
+        return cost, ~bad, m
+
+    def metrics_of(self, gains):
+        """Re-simulate one gain dict in every scenario (nominal plant).
+
+        Returns ``{scenario name: Metrics}`` from the scalar simulator.
+        """
+        return {sc.name: simulate(gains["kp"], gains["ki"], gains["kd"], settings=sc.settings).metrics
+                for sc in self.scenarios}
+
+    def describe(self):
+        """Plain-dict description (for results files)."""
+        return {
+            "scenarios": [{"name": sc.name, "weight": sc.weight, "settings": sc.settings.to_dict()}
+                          for sc in self.scenarios],
+            "weights": self.weights,
+            "aggregate": self.aggregate,
+            "bounds": {g: list(self.bounds[g]) for g in GAIN_NAMES},
+            "fixed": self.fixed,
+            "free": list(self.free),
+            "effort_weight": self.effort_weight,
+            "saturation_weight": self.saturation_weight,
+        }
+
+
+def _spectral_radius(kp, ki, kd, s):
+    """Exact spectral radius where the loop is linear; NaN where it is not."""
+    try:
+        from tuner.stability import is_linear, spectral_radius
+    except ImportError:  # pragma: no cover - stability module not built
+        return np.full(kp.shape[0], np.nan)
+    if not is_linear(s):
+        return np.full(kp.shape[0], np.nan)
+    return np.asarray(spectral_radius(kp, ki, kd, settings=s), dtype=float)
+
+
+def scenario(name, weight=1.0, **settings):
+    """Shorthand: a :class:`Scenario` from keyword settings (unknown names raise)."""
+    return Scenario(name=name, settings=make_settings(**settings), weight=weight)

@@ -1,0 +1,71 @@
+"""The one result type every engine returns."""
+
+from dataclasses import dataclass, field
+
+__all__ = ["TuneResult"]
+
+
+@dataclass(frozen=True)
+class TuneResult:
+    """Outcome of one engine on one objective.
+
+    Attributes
+    ----------
+    engine : str
+        Engine name (``"nelder-mead"``, ``"optuna"``, ...).
+    gains : dict
+        ``{"kp", "ki", "kd"}`` of the best point (fixed gains included).
+    cost : float
+        Objective cost of ``gains``, re-evaluated (not the engine's estimate).
+    metrics : dict
+        Scenario name -> metric dict, from re-simulating ``gains``.
+    stable : bool
+        Stable by the exact test (and not diverged) in every scenario.
+    evaluations : int
+        Objective evaluations (gain triples simulated) the engine used.
+    wall_time_s : float
+        Wall time of ``tune`` (s).
+    settings : dict
+        The engine's settings.
+    seed : int or None
+    trace : tuple of (int, float)
+        ``(evaluations so far, best cost so far)`` after each batch.
+    status : str
+        ``"ok"`` or ``"failed"``; a failed engine still reports what it has.
+    message : str
+        Solver status text (IPOPT return status, cvxpy problem status, ...).
+    extra : dict
+        Engine-specific outputs (Pareto front, surrogate cost, design criterion).
+    """
+
+    engine: str
+    gains: dict
+    cost: float
+    metrics: dict
+    stable: bool
+    evaluations: int
+    wall_time_s: float
+    settings: dict
+    seed: int | None
+    trace: tuple = ()
+    status: str = "ok"
+    message: str = ""
+    extra: dict = field(default_factory=dict)
+
+    def to_dict(self):
+        """Plain dict for results.json."""
+        return {
+            "engine": self.engine,
+            "gains": dict(self.gains),
+            "cost": self.cost,
+            "metrics": self.metrics,
+            "stable": self.stable,
+            "evaluations": self.evaluations,
+            "wall_time_s": self.wall_time_s,
+            "settings": self.settings,
+            "seed": self.seed,
+            "status": self.status,
+            "message": self.message,
+            "trace": [list(p) for p in self.trace],
+            "extra": self.extra,
+        }
