@@ -98,6 +98,66 @@ def _cmd_simulate(args):
     Console().print(table)
 
 
+def _progress_reporter(args):
+    """A rich progress display for long commands, or None (quiet / not a terminal)."""
+    if args.quiet or not (args.progress or sys.stdout.isatty()):
+        return None, None
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    bar = Progress(TextColumn("{task.description:<12}"), BarColumn(),
+                   TextColumn("{task.fields[evals]:>6} evals"),
+                   TextColumn("best {task.fields[best]}"), TimeElapsedColumn())
+    tasks = {}
+
+    def report(engine, evaluations, best, done=False):
+        if engine not in tasks:
+            tasks[engine] = bar.add_task(engine, total=None, evals=0, best="—")
+        text = f"{best:.5g}" if best == best else "—"
+        bar.update(tasks[engine], evals=evaluations, best=text)
+        if done:
+            bar.update(tasks[engine], total=1, completed=1)
+
+    return bar, report
+
+
+def _cmd_run(args):
+    from rich.console import Console
+
+    from tuner.study import run_study
+
+    bar, report = _progress_reporter(args)
+    if bar is None:
+        outcome = run_study(args.config, args.out, resume=args.resume, workers=args.workers,
+                            force=args.force)
+    else:
+        with bar:
+            outcome = run_study(args.config, args.out, resume=args.resume, workers=args.workers,
+                                force=args.force, progress=report)
+    if not args.quiet:
+        console = Console()
+        console.print(f"results in {outcome.out_dir}/")
+        for line in outcome.results["conclusions"]:
+            console.print(f"- {line}", highlight=False)
+
+
+def _cmd_validate(args):
+    from tuner.config import load_config
+
+    cfg, settings = load_config(args.config)
+    engines = ", ".join(e.name for e in cfg.engines)
+    print(f"{args.config}: ok ({len(settings)} scenario(s): {', '.join(settings)}; engines: {engines})")
+
+
+def _positive_int(text):
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1 (got {value})")
+    return value
+
+
 def _build_parser():
     parser = _Parser(prog="tuner", description="Automatic PID tuning for the follower robot.")
     parser.add_argument("--debug", action="store_true", help="show tracebacks of internal errors")
@@ -113,6 +173,20 @@ def _build_parser():
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
     _add_settings_options(p)
     p.set_defaults(func=_cmd_simulate)
+
+    p = sub.add_parser("run", help="run a study config: reference gains and every engine")
+    p.add_argument("config", help="YAML study config, e.g. configs/baseline.yaml")
+    p.add_argument("--out", metavar="DIR", help="output folder (default runs/<name>-<timestamp>/)")
+    p.add_argument("--resume", action="store_true", help="continue the interrupted run in --out")
+    p.add_argument("--workers", type=_positive_int, default=1, help="processes for optuna")
+    p.add_argument("--force", action="store_true", help="write into an existing output folder")
+    p.add_argument("--quiet", action="store_true", help="no progress and no summary")
+    p.add_argument("--progress", action="store_true", help="show progress even without a terminal")
+    p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("validate", help="check a config without running it")
+    p.add_argument("config")
+    p.set_defaults(func=_cmd_validate)
     return parser
 
 

@@ -58,3 +58,41 @@ def plot_response(res, path, force=False):
     title = (f"Kp={g['kp']:g}, Ki={g['ki']:g}, Kd={g['kd']:g}: overshoot {m.overshoot:.2f} %, "
              f"{settle}")
     plot_responses([res], ["x(t)"], path, title=title, force=force)
+
+
+def plot_convergence(results, path, force=False):
+    """Best cost so far against evaluations, one line per engine (log scale)."""
+    fig, ax = plt.subplots(figsize=(7, 4.2), dpi=110)
+    for res in results:
+        if not res.trace:
+            continue
+        ev, cost = np.array(res.trace, dtype=float).T
+        ax.step(ev, cost, where="post", label=f"{res.engine} ({res.cost:.3g})")
+    ax.set_xscale("symlog", linthresh=10)
+    ax.set_yscale("log")
+    ax.set_xlabel("objective evaluations")
+    ax.set_ylabel("best cost so far")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    with atomic_path(path, force=force) as tmp:
+        fig.savefig(tmp, format="png")
+    plt.close(fig)
+
+
+def plot_pareto(result, path, force=False):
+    """The Pareto front of a multi-objective engine."""
+    front = result.extra["pareto"]
+    names = result.extra["pareto_metrics"]
+    vals = np.array([p["values"] for p in front], dtype=float)
+    order = np.argsort(vals[:, 0])
+    fig, ax = plt.subplots(figsize=(6, 4.2), dpi=110)
+    ax.plot(vals[order, 0], vals[order, 1], "o-", ms=4)
+    ax.set_xlabel(names[0])
+    ax.set_ylabel(names[1])
+    ax.set_title(f"Pareto front ({result.engine}, {len(front)} points)")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    with atomic_path(path, force=force) as tmp:
+        fig.savefig(tmp, format="png")
+    plt.close(fig)

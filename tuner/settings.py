@@ -11,7 +11,7 @@ from pathlib import Path
 from tuner.metrics import CONVENTIONS
 from tuner.numerics import DERIVATIVE_RULES, INTEGRAL_RULES
 
-__all__ = ["ANTI_WINDUP", "SCENARIOS", "SimulationSettings", "make_settings"]
+__all__ = ["ANTI_WINDUP", "DERIVATIVE_INPUTS", "SCENARIOS", "SimulationSettings", "make_settings"]
 
 SCENARIOS = ("step", "ramp", "sine", "csv")
 ANTI_WINDUP = ("none", "clamping", "back-calculation")

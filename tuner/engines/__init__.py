@@ -5,10 +5,11 @@ metrics come from re-simulating its answer.
 """
 
 from tuner.engines.nelder_mead import NelderMead
+from tuner.engines.optuna_engine import OptunaEngine
 
-__all__ = ["ENGINES", "NelderMead", "make_engine"]
+__all__ = ["ENGINES", "NelderMead", "OptunaEngine", "make_engine"]
 
-ENGINES = {"nelder-mead": NelderMead}
+ENGINES = {"nelder-mead": NelderMead, "optuna": OptunaEngine}
 
 
 def make_engine(name, **settings):

@@ -25,19 +25,27 @@ class Tracker:
         self.started = time.perf_counter()
         self._progress = progress
 
-    def evaluate(self, z):
-        """Costs of the free-gain vectors ``z`` (shape ``(n, d)``), clipped to the bounds."""
+    def run(self, z):
+        """Evaluate free-gain vectors ``z`` (shape ``(n, d)``), clipped to the bounds.
+
+        Returns the objective's :class:`~tuner.objective.Evaluation` and records
+        the evaluations, the best point and the trace.
+        """
         z = self.objective.clip(np.atleast_2d(np.asarray(z, dtype=float)))
-        cost = self.objective.evaluate(z).cost
+        ev = self.objective.evaluate(z)
         self.evaluations += z.shape[0]
-        i = int(np.argmin(cost))
-        if cost[i] < self.best_cost:
-            self.best_cost = float(cost[i])
+        i = int(np.argmin(ev.cost))
+        if ev.cost[i] < self.best_cost:
+            self.best_cost = float(ev.cost[i])
             self.best_z = z[i].copy()
         self.trace.append((self.evaluations, self.best_cost))
         if self._progress is not None:
             self._progress(self.evaluations, self.best_cost)
-        return cost
+        return ev
+
+    def evaluate(self, z):
+        """Costs of the free-gain vectors ``z``; see :meth:`run`."""
+        return self.run(z).cost
 
     def scalar(self, z):
         """Cost of one vector, for scalar optimisers."""

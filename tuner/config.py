@@ -1,0 +1,465 @@
+"""Strict schemas for the YAML study configs (``configs/*.yaml``).
+
+Every key is checked: unknown keys are rejected, types must match exactly (no
+string-to-number coercion), numbers must be finite, ranges must be non-empty,
+and simulation settings go through the same validation as
+:class:`~tuner.settings.SimulationSettings`. Errors are one line naming the
+file, the full key path and the problem, e.g.
+``configs/x.yaml: engines[1].budget: must be > 0 (got -5)``.
+"""
+
+import re
+from dataclasses import MISSING, fields
+from pathlib import Path
+from typing import Annotated, Literal, Optional, Union
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from tuner.errors import ConfigError
+from tuner.metrics import CONVENTIONS, METRIC_NAMES
+from tuner.numerics import DERIVATIVE_RULES, INTEGRAL_RULES
+from tuner.settings import ANTI_WINDUP, DERIVATIVE_INPUTS, SCENARIOS, SimulationSettings
+
+__all__ = [
+    "StudyConfig",
+    "config_reference",
+    "load_config",
+    "load_yaml",
+]
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+PositiveInt = Annotated[int, Field(gt=0)]
+Seed = Annotated[int, Field(ge=0)]
+Range = Annotated[list[Finite], Field(min_length=2, max_length=2)]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+
+
+# -- simulation settings: one field per SimulationSettings field ----------------
+
+_CHOICES = {
+    "integral": INTEGRAL_RULES, "derivative": DERIVATIVE_RULES, "derivative_on": DERIVATIVE_INPUTS,
+    "scenario": SCENARIOS, "anti_windup": ANTI_WINDUP, "convention": CONVENTIONS,
+}
+
+
+def _settings_docs():
+    """Parameter descriptions from SimulationSettings' numpydoc docstring."""
+    docs, name = {}, None
+    text = SimulationSettings.__doc__.split("Parameters\n    ----------\n", 1)[1]
+    for line in text.splitlines():
+        head = re.match(r"    (\w+(?:, \w+)*) : ", line)
+        if head:
+            name = head.group(1).split(", ")
+            for n in name:
+                docs[n] = ""
+        elif name and line.strip():
+            for n in name:
+                docs[n] = (docs[n] + " " + line.strip()).strip()
+    return docs
+
+
+def _simulation_model():
+    docs = _settings_docs()
+    spec = {}
+    for f in fields(SimulationSettings):
+        default = f.default if f.default is not MISSING else None
+        if f.name in _CHOICES:
+            kind = Literal[_CHOICES[f.name]]
+        elif f.name == "seed":
+            kind = Seed
+        elif f.name == "reference_csv":
+            kind = Optional[str]
+        elif default is None:
+            kind = Optional[Finite]
+        else:
+            kind = Finite
+        spec[f.name] = (Optional[kind], Field(default=None, description=(
+            f"{docs.get(f.name, '')} Default: {default!r}.")))
+    from pydantic import create_model
+
+    return create_model("SimulationModel", __base__=_Strict, **spec)
+
+
+SimulationModel = _simulation_model()
+
+
+def _set(model):
+    """The keys of a settings model that were given (None means: use the default)."""
+    return {k: v for k, v in model.model_dump().items() if v is not None}
+
+
+class ScenarioModel(_Strict):
+    """One named scenario: simulation settings on top of the study's ``simulation``."""
+
+    name: str = Field(description="Scenario name, as it appears in results.json.")
+    weight: NonNegative = Field(1.0, description="Weight of this scenario in the aggregate cost.")
+    settings: SimulationModel = Field(default_factory=SimulationModel,
+                                      description="Simulation settings for this scenario only.")
+
+
+class UncertaintyModel(_Strict):
+    """Sampled plant parameters for a robust cost."""
+
+    samples: PositiveInt = Field(8, description="Plants per scenario (the nominal one included).")
+    seed: Seed = Field(0, description="Seed of the plant draws.")
+    robust: Literal["mean", "worst"] = Field("mean", description="Combine samples by mean or worst case.")
+    r: Optional[Range] = Field(None, description="Range [low, high] of the wheel radius (m).")
+    dt_kin: Optional[Range] = Field(None, description="Range [low, high] of the kinematic step (s).")
+    motor_tau: Optional[Range] = Field(None, description="Range [low, high] of the motor lag (s).")
+
+    @model_validator(mode="after")
+    def _ranges(self):
+        for key in ("r", "dt_kin", "motor_tau"):
+            value = getattr(self, key)
+            if value is not None and not value[0] <= value[1]:
+                raise ValueError(f"{key}: empty range [{value[0]}, {value[1]}]")
+        return self
+
+
+_WeightMap = dict[Literal[METRIC_NAMES], NonNegative]
+
+
+class ObjectiveModel(_Strict):
+    """How the cost is formed from the metrics."""
+
+    weights: _WeightMap = Field(default_factory=lambda: {"overshoot": 1.0, "settling_time": 1.0,
+                                                         "steady_state_error": 100.0},
+                                description="Metric -> weight (per %, s, m, ...).")
+    aggregate: Literal["sum", "worst"] = Field("sum", description="Weighted sum or worst case over scenarios.")
+    effort_weight: NonNegative = Field(0.0, description="Weight of the control effort h*sum|w|.")
+    saturation_weight: NonNegative = Field(0.0, description="Weight of the saturated fraction of steps.")
+    uncertainty: Optional[UncertaintyModel] = Field(None, description="Robust cost over sampled plants.")
+
+
+class BoundsModel(_Strict):
+    """Box bounds [low, high] of each gain."""
+
+    kp: Range = Field([0.0, 30.0], description="Bounds of Kp.")
+    ki: Range = Field([0.0, 40.0], description="Bounds of Ki.")
+    kd: Range = Field([0.0, 6.0], description="Bounds of Kd.")
+
+    @model_validator(mode="after")
+    def _nonempty(self):
+        for key in ("kp", "ki", "kd"):
+            lo, hi = getattr(self, key)
+            if not lo < hi:
+                raise ValueError(f"{key}: empty range [{lo}, {hi}] (need low < high)")
+        return self
+
+
+class GainsModel(_Strict):
+    """A gain triple."""
+
+    kp: Finite = Field(description="Proportional gain.")
+    ki: Finite = Field(description="Integral gain.")
+    kd: Finite = Field(description="Derivative gain.")
+
+
+class FixedModel(_Strict):
+    """Gains held fixed (how P, PI and PD are expressed)."""
+
+    kp: Optional[Finite] = Field(None, description="Fixed Kp.")
+    ki: Optional[Finite] = Field(None, description="Fixed Ki.")
+    kd: Optional[Finite] = Field(None, description="Fixed Kd.")
+
+
+class NelderMeadModel(_Strict):
+    """scipy Nelder–Mead with bounds and seeded restarts."""
+
+    name: Literal["nelder-mead"]
+    budget: PositiveInt = Field(600, description="Maximum evaluations over all restarts.")
+    restarts: PositiveInt = Field(4, description="Starts: the reference gains, then random ones.")
+    xatol: Positive = Field(1e-4, description="Simplex size tolerance.")
+    fatol: Positive = Field(1e-6, description="Cost tolerance.")
+    seed: Optional[Seed] = Field(None, description="Seed (default: the study's seed).")
+
+
+class OptunaModel(_Strict):
+    """optuna search, evaluated in batches."""
+
+    name: Literal["optuna"]
+    sampler: Literal["tpe", "gp", "cmaes", "random", "nsga2"] = Field(
+        "tpe", description="Sampler; 'gp' needs the gp extra (PyTorch); 'nsga2' is multi-objective.")
+    trials: PositiveInt = Field(300, description="Finished trials wanted.")
+    batch: PositiveInt = Field(16, description="Trials simulated together per round.")
+    storage: str = Field("sqlite", description=(
+        "'memory', 'sqlite' (optuna.db in the output folder), 'journal' (optuna.journal in the "
+        "output folder), or a database URL such as postgresql://user@host/db."))
+    multi_objective: bool = Field(False, description="Pareto front of (overshoot, settling time).")
+    seed: Optional[Seed] = Field(None, description="Seed (default: the study's seed).")
+
+
+EngineModel = Annotated[Union[NelderMeadModel, OptunaModel], Field(discriminator="name")]
+
+
+class OutputModel(_Strict):
+    """Where results go."""
+
+    dir: Optional[str] = Field(None, description="Output folder; default runs/<name>-<timestamp>/.")
+    trajectories: bool = Field(True, description="Write trajectories.csv.")
+    plots: bool = Field(True, description="Write PNG figures.")
+
+
+class StudyConfig(_Strict):
+    """A study: scenarios, objective, bounds, reference gains and engines."""
+
+    name: Optional[str] = Field(None, description="Study name (default: the file name).")
+    seed: Seed = Field(0, description="Seed shared by engines that do not set their own.")
+    simulation: SimulationModel = Field(default_factory=SimulationModel,
+                                        description="Simulation settings shared by all scenarios.")
+    scenarios: Annotated[list[ScenarioModel], Field(min_length=1)] = Field(
+        default_factory=lambda: [ScenarioModel(name="step")], description="Scenarios of the objective.")
+    objective: ObjectiveModel = Field(default_factory=ObjectiveModel, description="Cost definition.")
+    bounds: BoundsModel = Field(default_factory=BoundsModel, description="Gain bounds.")
+    fixed: FixedModel = Field(default_factory=FixedModel, description="Gains held fixed.")
+    reference: GainsModel = Field(default_factory=lambda: GainsModel(kp=10.8, ki=17.7, kd=3.2),
+                                  description="Reference gains (the paper's), evaluated and used as a start.")
+    engines: Annotated[list[EngineModel], Field(min_length=1)] = Field(description="Engines to run, in order.")
+    output: OutputModel = Field(default_factory=OutputModel, description="Output options.")
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        names = [s.name for s in self.scenarios]
+        if len(set(names)) != len(names):
+            raise ValueError(f"scenarios: names must be unique (got {names})")
+        for g in ("kp", "ki", "kd"):
+            lo, hi = getattr(self.bounds, g)
+            value = getattr(self.reference, g)
+            fixed = getattr(self.fixed, g)
+            if fixed is None and not lo <= value <= hi:
+                raise ValueError(f"reference.{g}: {value} is outside bounds.{g} [{lo}, {hi}]")
+        return self
+
+    def scenario_settings(self):
+        """``{scenario name: SimulationSettings}`` (shared settings, then the scenario's)."""
+        base = _set(self.simulation)
+        out = {}
+        for i, sc in enumerate(self.scenarios):
+            merged = {**base, **_set(sc.settings)}
+            try:
+                out[sc.name] = SimulationSettings(**merged)
+            except (TypeError, ValueError) as exc:
+                where = "simulation" if not _set(sc.settings) else f"scenarios[{i}].settings"
+                raise ConfigError(f"{where}.{exc}") from None
+        return out
+
+
+# -- loading -------------------------------------------------------------------
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """SafeLoader that rejects duplicate keys instead of keeping the last one."""
+
+
+def _mapping(loader, node, deep=False):
+    seen = set()
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=deep)
+        if key in seen:
+            mark = key_node.start_mark
+            raise yaml.constructor.ConstructorError(
+                None, None, f"duplicate key {key!r}", mark)
+        seen.add(key)
+    return loader.construct_mapping(node, deep=deep)
+
+
+_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _mapping)
+
+
+def load_yaml(path):
+    """Read a YAML mapping; every failure is a one-line :class:`ConfigError`."""
+    path = Path(path)
+    if not path.exists():
+        raise ConfigError(f"{path}: no such file")
+    if path.is_dir():
+        raise ConfigError(f"{path}: is a directory, not a config file")
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot read ({exc.__class__.__name__}: {exc})") from None
+    try:
+        data = yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 - a SafeLoader subclass
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f":{mark.line + 1}:{mark.column + 1}" if mark is not None else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise ConfigError(f"{path}{where}: YAML syntax error: {problem}") from None
+    if data is None:
+        raise ConfigError(f"{path}: empty config file")
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: the top level must be a mapping of keys (got {type(data).__name__})")
+    return data
+
+
+def _loc(parts):
+    out = ""
+    for part in parts:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        else:
+            out += ("." if out else "") + str(part)
+    return out
+
+
+_MESSAGES = {
+    "greater_than": "must be > {gt}",
+    "greater_than_equal": "must be >= {ge}",
+    "less_than": "must be < {lt}",
+    "less_than_equal": "must be <= {le}",
+    "finite_number": "must be finite",
+    "extra_forbidden": "unknown key",
+    "missing": "required key is missing",
+    "float_type": "must be a number",
+    "int_type": "must be an integer",
+    "string_type": "must be a string",
+    "bool_type": "must be true or false",
+    "list_type": "must be a list",
+    "dict_type": "must be a mapping",
+    "model_type": "must be a mapping",
+    "too_short": "needs at least {min_length} item(s)",
+    "too_long": "takes at most {max_length} item(s)",
+}
+
+
+def _format_error(err, model):
+    kind = err["type"]
+    loc = list(err["loc"])
+    # discriminated unions put the engine name into the path: drop it
+    if len(loc) >= 3 and loc[0] == "engines" and isinstance(loc[1], int) and isinstance(loc[2], str) \
+            and loc[2] in ("nelder-mead", "optuna", "casadi", "cvxpy", "classical"):
+        del loc[2]
+    # Literal-keyed dicts report the key as a path element with '[key]'
+    loc = [p for p in loc if p != "[key]"]
+    ctx = err.get("ctx", {})
+    if kind in _MESSAGES:
+        msg = _MESSAGES[kind].format(**ctx)
+    elif kind == "literal_error":
+        msg = f"must be one of {ctx.get('expected', '')}"
+    elif kind == "union_tag_invalid":
+        msg = f"unknown engine {ctx.get('tag')!r}; expected one of {ctx.get('expected_tags')}"
+    elif kind == "union_tag_not_found":
+        msg = "needs a 'name' naming the engine"
+    elif kind == "value_error":
+        msg = str(ctx.get("error", err["msg"]))
+        # our validators name the sub-key first: "kp: empty range" -> path.kp: empty range
+        head = re.match(r"(\w+(?:\.\w+)*): (.*)", msg)
+        if head:
+            loc.append(head.group(1))
+            msg = head.group(2)
+    else:
+        msg = err["msg"]
+    got = ""
+    if kind not in ("missing", "union_tag_not_found") and "input" in err and not isinstance(
+            err["input"], (dict, BaseModel)):
+        got = f" (got {err['input']!r})"
+    return f"{_loc(loc) or '<top>'}: {msg}{got}"
+
+
+def load_config(path):
+    """Read and validate a study config.
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    tuple of (StudyConfig, dict of str to SimulationSettings)
+        The validated config and each scenario's settings.
+
+    Raises
+    ------
+    ConfigError
+        One line: ``file: key.path: problem``.
+    """
+    path = Path(path)
+    data = load_yaml(path)
+    try:
+        cfg = StudyConfig.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(f"{path}: {_format_error(exc.errors()[0], StudyConfig)}") from None
+    try:
+        settings = cfg.scenario_settings()
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
+    if cfg.name is None:
+        cfg = cfg.model_copy(update={"name": path.stem})
+    return cfg, settings
+
+
+def config_reference():
+    """Markdown reference of every config key, generated from the schema."""
+    lines = ["# Configuration reference", "",
+             "Generated from `tuner/config.py` by `python -m tuner.config` — do not edit by hand.",
+             "Unknown keys are errors; numbers must be finite; types are not coerced.", ""]
+    seen = set()
+
+    def walk(model, prefix):
+        if model.__name__ in seen and prefix:
+            return
+        lines.append(f"## `{prefix or '<top level>'}` ({model.__name__})")
+        lines.append("")
+        if model.__doc__:
+            lines.append(model.__doc__.strip().splitlines()[0])
+            lines.append("")
+        lines.append("| key | type | default | description |")
+        lines.append("|---|---|---|---|")
+        nested = []
+        for name, f in model.model_fields.items():
+            kind = _type_name(f.annotation)
+            default = "required" if f.is_required() else (
+                "{}" if f.default_factory is not None else repr(f.default))
+            if f.default_factory is not None:
+                try:
+                    value = f.default_factory()
+                    default = repr(value.model_dump(exclude_none=True) if isinstance(value, BaseModel)
+                                   else value)
+                except TypeError:
+                    default = "{}"
+            desc = (f.description or "").replace("|", "\\|")
+            lines.append(f"| `{name}` | {kind} | `{default}` | {desc} |")
+            for sub in _models_in(f.annotation):
+                nested.append((sub, f"{prefix + '.' if prefix else ''}{name}"))
+        lines.append("")
+        seen.add(model.__name__)
+        for sub, where in nested:
+            walk(sub, where)
+
+    walk(StudyConfig, "")
+    return "\n".join(lines) + "\n"
+
+
+def _type_name(annotation):
+    text = repr(annotation)
+    text = re.sub(r"typing\.|tuner\.config\.|<class '|'>", "", text)
+    text = re.sub(r"Annotated\[(\w+), FieldInfo\([^]]*\)\]", r"\1", text)
+    text = re.sub(r", FieldInfo\([^)]*\)", "", text)
+    return f"`{text}`".replace("|", "\\|")
+
+
+def _models_in(annotation):
+    found = []
+
+    def visit(a):
+        if isinstance(a, type) and issubclass(a, BaseModel):
+            found.append(a)
+            return
+        for arg in getattr(a, "__args__", ()) or ():
+            visit(arg)
+        meta = getattr(a, "__metadata__", None)
+        if meta:
+            visit(a.__origin__)
+
+    visit(annotation)
+    return found
+
+
+if __name__ == "__main__":  # python -m tuner.config > docs/config.md
+    import sys
+
+    sys.stdout.write(config_reference())

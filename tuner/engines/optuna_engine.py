@@ -1,0 +1,243 @@
+"""Bayesian and evolutionary search with optuna, evaluated in batches.
+
+optuna's per-trial overhead dominates when each trial is a single simulation,
+so the engine asks a batch of trials, evaluates the whole batch with one call of
+the batch simulator, and tells the results back (ask-and-tell). The reference
+gains are enqueued as the first trial. Trials are kept in a storage: in memory,
+a sqlite file (resumable), a journal file, or a database URL (PostgreSQL for
+many machines); several worker processes can share one storage.
+"""
+
+import contextlib
+import multiprocessing
+
+import numpy as np
+
+from tuner.engines._base import Tracker, finish
+
+__all__ = ["OptunaEngine", "SAMPLERS"]
+
+SAMPLERS = ("tpe", "gp", "cmaes", "random", "nsga2")
+_MULTI = ("overshoot", "settling_time")
+
+
+@contextlib.contextmanager
+def _quiet_optuna():
+    """Silence optuna's per-trial INFO logging while we run, then restore it."""
+    import optuna
+
+    before = optuna.logging.get_verbosity()
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    try:
+        yield
+    finally:
+        optuna.logging.set_verbosity(before)
+
+
+def _storage(spec):
+    """optuna storage object for ``"memory"``, ``"journal:PATH"`` or a database URL."""
+    import optuna
+
+    if spec == "memory":
+        return optuna.storages.InMemoryStorage()
+    if spec.startswith("journal:"):
+        from optuna.storages.journal import JournalFileBackend, JournalStorage
+
+        return JournalStorage(JournalFileBackend(spec[len("journal:"):]))
+    return optuna.storages.RDBStorage(spec)
+
+
+def _sampler(name, seed, batch, multi):
+    import optuna
+
+    if name == "tpe":
+        # constant liar keeps a batch of asked trials from piling onto one point
+        return optuna.samplers.TPESampler(seed=seed, constant_liar=True, multivariate=True)
+    if name == "cmaes":
+        return optuna.samplers.CmaEsSampler(seed=seed, popsize=max(batch, 4))
+    if name == "random":
+        return optuna.samplers.RandomSampler(seed=seed)
+    if name == "nsga2":
+        return optuna.samplers.NSGAIISampler(seed=seed, population_size=max(batch, 8))
+    try:
+        import torch  # noqa: F401
+    except ImportError:
+        raise ValueError("sampler 'gp' needs PyTorch: pip install 'tuner[gp]'") from None
+    return optuna.samplers.GPSampler(seed=seed)
+
+
+class OptunaEngine:
+    """optuna search (TPE, GP, CMA-ES, random; NSGA-II for multi-objective).
+
+    Parameters
+    ----------
+    sampler : {"tpe", "gp", "cmaes", "random", "nsga2"}
+        ``"gp"`` needs the optional ``gp`` extra (PyTorch).
+    trials : int
+        Total finished trials wanted in the study (a resumed study counts the
+        ones it already has).
+    batch : int
+        Trials asked, simulated together and told per round.
+    storage : str
+        ``"memory"``, a database URL (``"sqlite:///path.db"``,
+        ``"postgresql://..."``) or ``"journal:PATH"``.
+    study_name : str
+        Name of the study inside the storage.
+    resume : bool
+        Continue an existing study of that name; without it an existing study is
+        an error (finished trials are never silently mixed).
+    workers : int
+        Processes sharing the storage (not with ``"memory"``).
+    multi_objective : bool
+        Minimise (overshoot, settling time) of the first scenario as a Pareto
+        problem; the reported gains are the front's point of lowest scalar cost.
+    seed : int
+        Sampler seed (worker ``i`` uses ``seed + i``).
+    start : dict, optional
+        Gains enqueued as the first trial (e.g. the paper's).
+    """
+
+    name = "optuna"
+
+    def __init__(self, *, sampler="tpe", trials=300, batch=16, storage="memory",
+                 study_name="tuner", resume=False, workers=1, multi_objective=False, seed=0,
+                 start=None):
+        if sampler not in SAMPLERS:
+            raise ValueError(f"sampler: unknown {sampler!r}; expected one of {', '.join(SAMPLERS)}")
+        for key, value in (("trials", trials), ("batch", batch), ("workers", workers)):
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{key}: must be an integer >= 1 (got {value!r})")
+        if workers > 1 and storage == "memory":
+            raise ValueError("workers: several workers need a shared storage, not 'memory'")
+        if sampler == "nsga2" and not multi_objective:
+            raise ValueError("sampler: 'nsga2' is for multi_objective: true")
+        self.sampler, self.trials, self.batch, self.storage = sampler, trials, batch, storage
+        self.study_name, self.resume, self.workers = study_name, resume, workers
+        self.multi_objective, self.seed, self.start = multi_objective, seed, start
+
+    def settings(self):
+        """The engine's settings as a dict."""
+        return {"sampler": self.sampler, "trials": self.trials, "batch": self.batch,
+                "storage": self.storage, "study_name": self.study_name, "resume": self.resume,
+                "workers": self.workers, "multi_objective": self.multi_objective,
+                "start": self.start}
+
+    def _open_study(self, storage, seed):
+        import optuna
+
+        kwargs = {"directions": ["minimize"] * len(_MULTI)} if self.multi_objective else {
+            "direction": "minimize"}
+        return optuna.create_study(storage=storage, study_name=self.study_name,
+                                   sampler=_sampler(self.sampler, seed, self.batch,
+                                                    self.multi_objective),
+                                   load_if_exists=True, **kwargs)
+
+    def tune(self, objective, progress=None):
+        """Search; return a :class:`~tuner.result.TuneResult`."""
+        import optuna
+
+        with _quiet_optuna():
+            storage = _storage(self.storage)
+            names = [s.study_name for s in optuna.study.get_all_study_summaries(storage)]
+            exists = self.study_name in names
+            if exists and not self.resume:
+                raise ValueError(f"storage: study {self.study_name!r} already exists in "
+                                 f"{self.storage!r}; use --resume to continue it")
+            study = self._open_study(storage, self.seed)
+            if not exists and self.start is not None:
+                study.enqueue_trial({g: float(self.start[g]) for g in objective.free})
+            _fail_stale(study)
+            done = _complete(study)
+            waiting = sum(t.state == optuna.trial.TrialState.WAITING for t in study.trials)
+            target = len(study.trials) - waiting + max(self.trials - done, 0)
+            tracker = Tracker(objective, progress)
+            helpers = []
+            if self.workers > 1:
+                ctx = multiprocessing.get_context("spawn")
+                for i in range(1, self.workers):
+                    proc = ctx.Process(target=_worker, args=(self, objective, self.seed + i, target))
+                    proc.start()
+                    helpers.append(proc)
+            try:
+                _search(self, study, objective, tracker, target)
+            finally:
+                for proc in helpers:
+                    proc.join()
+            return self._result(study, objective, tracker)
+
+    def _result(self, study, objective, tracker):
+        import optuna
+
+        finished = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
+        extra = {"trials_complete": len(finished), "study_name": self.study_name}
+        if self.multi_objective:
+            front = study.best_trials
+            z = np.array([[t.params[g] for g in objective.free] for t in front])
+            costs = objective.evaluate(z).cost
+            extra["pareto"] = [{"gains": objective.gains_dict(zi), "values": list(t.values),
+                                "cost": float(c)} for zi, t, c in zip(z, front, costs)]
+            extra["pareto_metrics"] = list(_MULTI)
+            best = z[int(np.argmin(costs))]
+        else:
+            best = np.array([study.best_trial.params[g] for g in objective.free])
+        # with several workers the study, not this process, saw every trial
+        return finish(tracker, self.name, self.settings(), self.seed, z=best, extra=extra,
+                      message=f"{len(finished)} trials complete")
+
+
+def _complete(study):
+    import optuna
+
+    return sum(t.state == optuna.trial.TrialState.COMPLETE for t in study.trials)
+
+
+def _fail_stale(study):
+    """Trials left RUNNING by an interrupted run will never finish: mark them failed."""
+    import optuna
+
+    for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
+        with contextlib.suppress(Exception):
+            study._storage.set_trial_state_values(t._trial_id, optuna.trial.TrialState.FAIL)
+
+
+def _search(engine, study, objective, tracker, target):
+    """Ask/evaluate/tell in batches until trial numbers reach ``target``."""
+    import optuna
+
+    while True:
+        asked = []
+        for _ in range(engine.batch):
+            trial = study.ask()
+            if trial.number >= target:
+                # another worker already took the last slots
+                study.tell(trial, state=optuna.trial.TrialState.PRUNED)
+                break
+            asked.append(trial)
+        if not asked:
+            return
+        z = np.array([[t.suggest_float(g, float(objective.lower[i]), float(objective.upper[i]))
+                       for i, g in enumerate(objective.free)] for t in asked])
+        ev = tracker.run(z)
+        first = objective.scenarios[0].name
+        for i, trial in enumerate(asked):
+            if engine.multi_objective:
+                values = [_finite(ev.metrics[first][k][i], ev.cost[i]) for k in _MULTI]
+                if not ev.stable[i]:
+                    values = [float(ev.cost[i])] * len(_MULTI)
+                study.tell(trial, values)
+            else:
+                study.tell(trial, float(ev.cost[i]))
+        if len(asked) < engine.batch:
+            return
+
+
+def _finite(value, fallback):
+    return float(value) if np.isfinite(value) else float(fallback)
+
+
+def _worker(engine, objective, seed, target):
+    """A helper process: same study, its own sampler seed."""
+    with _quiet_optuna():
+        storage = _storage(engine.storage)
+        study = engine._open_study(storage, seed)
+        _search(engine, study, objective, Tracker(objective), target)

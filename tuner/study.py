@@ -1,0 +1,235 @@
+"""Run one study config: reference gains, every engine, and the output folder.
+
+The output folder holds ``results.json``, ``trajectories.csv``, PNG figures and
+``report.md``. It is marked ``INCOMPLETE`` from the moment it is created until
+the last file is written, so an interrupted or failed run never leaves a
+folder that looks finished. Every file is written atomically.
+"""
+
+import hashlib
+import platform
+import sys
+import time
+from dataclasses import dataclass
+from datetime import datetime
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+
+from tuner import __version__
+from tuner.config import load_config
+from tuner.engines import make_engine
+from tuner.errors import InputError
+from tuner.io import new_output_dir, write_csv, write_json, write_text
+from tuner.objective import Objective, Scenario, Uncertainty
+from tuner.result import TuneResult
+from tuner.simulate import simulate
+
+__all__ = ["StudyOutcome", "build_objective", "run_study"]
+
+_MARKER = "INCOMPLETE"
+_PACKAGES = ("numpy", "scipy", "numba", "optuna", "casadi", "cvxpy", "matplotlib", "pydantic",
+             "PyYAML", "rich")
+
+
+@dataclass(frozen=True)
+class StudyOutcome:
+    """What a study produced: its folder and the parsed results."""
+
+    out_dir: Path
+    results: dict
+
+
+def build_objective(cfg, settings):
+    """The :class:`~tuner.objective.Objective` a validated config describes."""
+    o = cfg.objective
+    uncertainty = None
+    if o.uncertainty is not None:
+        u = o.uncertainty
+        ranges = {k: tuple(getattr(u, k)) for k in ("r", "dt_kin", "motor_tau")
+                  if getattr(u, k) is not None}
+        uncertainty = Uncertainty(samples=u.samples, seed=u.seed, ranges=ranges, robust=u.robust)
+    scenarios = [Scenario(sc.name, settings[sc.name], sc.weight) for sc in cfg.scenarios]
+    fixed = {g: v for g, v in cfg.fixed.model_dump().items() if v is not None}
+    bounds = {g: tuple(v) for g, v in cfg.bounds.model_dump().items()}
+    return Objective(scenarios, weights=dict(o.weights), aggregate=o.aggregate, bounds=bounds,
+                     fixed=fixed, effort_weight=o.effort_weight,
+                     saturation_weight=o.saturation_weight, uncertainty=uncertainty)
+
+
+def _engine_kwargs(model, cfg, out_dir, resume, workers):
+    kwargs = model.model_dump()
+    name = kwargs.pop("name")
+    if kwargs.get("seed", 0) is None:
+        kwargs["seed"] = cfg.seed
+    kwargs["start"] = cfg.reference.model_dump()
+    if name == "optuna":
+        storage = kwargs["storage"]
+        if storage == "sqlite":
+            storage = f"sqlite:///{(out_dir / 'optuna.db').resolve()}"
+        elif storage == "journal":
+            storage = f"journal:{(out_dir / 'optuna.journal').resolve()}"
+        kwargs.update(storage=storage, study_name=cfg.name, resume=resume, workers=workers)
+    return name, kwargs
+
+
+def _default_out_dir(name):
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    base = Path("runs") / f"{name}-{stamp}"
+    path, i = base, 1
+    while path.exists():
+        i += 1
+        path = Path(f"{base}-{i}")
+    return path
+
+
+def _versions():
+    out = {"tuner": __version__, "python": sys.version.split()[0], "platform": platform.platform()}
+    for pkg in _PACKAGES:
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            out[pkg] = None
+    return out
+
+
+def _failed(name, exc, seed, settings):
+    return TuneResult(engine=name, gains={}, cost=float("nan"), metrics={}, stable=False,
+                      evaluations=0, wall_time_s=0.0, settings=settings, seed=seed,
+                      status="failed", message=f"{type(exc).__name__}: {exc}")
+
+
+def run_study(path, out_dir=None, *, resume=False, workers=1, force=False, progress=None):
+    """Run the study in config file ``path``.
+
+    Parameters
+    ----------
+    path : str or Path
+        YAML config.
+    out_dir : str or Path, optional
+        Output folder; default ``runs/<name>-<timestamp>/`` (never reused).
+    resume : bool
+        Continue an interrupted run in ``out_dir`` (optuna studies resume from
+        their storage; other engines run again).
+    workers : int
+        Processes for engines that can share work (optuna).
+    force : bool
+        Allow writing into an existing, non-empty ``out_dir``.
+    progress : callable, optional
+        ``progress(engine, evaluations, best_cost)``, called while engines run.
+
+    Returns
+    -------
+    StudyOutcome
+    """
+    cfg, settings = load_config(path)
+    objective = build_objective(cfg, settings)
+    engines = []
+    for i, model in enumerate(cfg.engines):
+        name, kwargs = _engine_kwargs(model, cfg, Path(out_dir or "."), resume, workers)
+        try:
+            make_engine(name, **kwargs)  # validate settings before anything is written
+        except (TypeError, ValueError) as exc:
+            raise InputError(f"{path}: engines[{i}]: {exc}") from None
+        engines.append((name, model))
+    if resume and out_dir is None:
+        raise InputError("--resume needs --out DIR naming the interrupted run's folder")
+    out = Path(out_dir) if out_dir is not None else _default_out_dir(cfg.name)
+    if resume:
+        if not (out / _MARKER).exists():
+            raise InputError(f"{out}: nothing to resume (no {_MARKER} marker)")
+    else:
+        new_output_dir(out, force=force)
+    (out / _MARKER).write_text("this run has not finished; results here are partial\n")
+
+    ref_gains = cfg.reference.model_dump()
+    ref_z = objective.free_vector(ref_gains)
+    ref_eval = objective.evaluate(np.atleast_2d(ref_z))
+    reference = {"gains": ref_gains, "cost": float(ref_eval.cost[0]), "stable": bool(ref_eval.stable[0]),
+                 "metrics": {k: m.to_dict() for k, m in objective.metrics_of(ref_gains).items()}}
+
+    results = []
+    for name, model in engines:
+        _, kwargs = _engine_kwargs(model, cfg, out, resume, workers)
+        engine = make_engine(name, **kwargs)
+        callback = None if progress is None else (lambda e, c, _n=name: progress(_n, e, c))
+        t0 = time.perf_counter()
+        try:
+            res = engine.tune(objective, progress=callback)
+        except KeyboardInterrupt:
+            raise
+        except Exception as exc:  # noqa: BLE001 - one engine failing must not sink the others
+            res = _failed(name, exc, kwargs.get("seed"), engine.settings())
+            res = TuneResult(**{**res.__dict__, "wall_time_s": time.perf_counter() - t0})
+        results.append(res)
+        if progress is not None:
+            progress(name, res.evaluations, res.cost, done=True)
+
+    config_bytes = Path(path).read_bytes()
+    doc = {
+        "config": cfg.model_dump(),
+        "config_file": str(path),
+        "config_sha256": hashlib.sha256(config_bytes).hexdigest(),
+        "versions": _versions(),
+        "seeds": {"study": cfg.seed, **{r.engine: r.seed for r in results}},
+        "objective": objective.describe(),
+        "reference": reference,
+        "engines": [r.to_dict() for r in results],
+    }
+    from tuner.report import conclusions, write_report
+
+    doc["conclusions"] = conclusions(doc)
+    if cfg.output.trajectories:
+        _write_trajectories(out / "trajectories.csv", objective, ref_gains, results, force=True)
+    if cfg.output.plots:
+        _write_plots(out, objective, ref_gains, results)
+    write_report(out / "report.md", doc, force=True)
+    write_json(out / "results.json", doc, force=True)
+    (out / _MARKER).unlink()
+    return StudyOutcome(out_dir=out, results=doc)
+
+
+def _runs(objective, ref_gains, results):
+    """(label, scenario name, SimulationResult) for the reference and each engine's gains."""
+    sources = [("reference", ref_gains)] + [(r.engine, r.gains) for r in results if r.gains]
+    out = []
+    for sc in objective.scenarios:
+        for label, g in sources:
+            out.append((label, sc.name, simulate(g["kp"], g["ki"], g["kd"], settings=sc.settings)))
+    return out
+
+
+def _write_trajectories(path, objective, ref_gains, results, force):
+    runs = _runs(objective, ref_gains, results)
+    length = max(res.t.shape[0] for _, _, res in runs)
+
+    def pad(a):
+        out = np.full(length, np.nan)
+        out[:a.shape[0]] = a
+        return out
+
+    columns = {}
+    for label, sc, res in runs:
+        if f"{sc}.t" not in columns:
+            columns[f"{sc}.t"] = pad(res.t)
+            columns[f"{sc}.ref"] = pad(res.ref)
+        columns[f"{sc}.{label}"] = pad(res.x)
+    write_csv(path, columns, force=force)
+
+
+def _write_plots(out, objective, ref_gains, results):
+    from tuner.plots import plot_convergence, plot_pareto, plot_responses
+
+    runs = _runs(objective, ref_gains, results)
+    for i, sc in enumerate(objective.scenarios):
+        mine = [(label, res) for label, name, res in runs if name == sc.name]
+        fname = "step.png" if i == 0 else f"{sc.name}.png"
+        labels = [f"{label}: kp={res.gains['kp']:.3g} ki={res.gains['ki']:.3g} "
+                  f"kd={res.gains['kd']:.3g}" for label, res in mine]
+        plot_responses([res for _, res in mine], labels, out / fname,
+                       title=f"scenario {sc.name}", force=True, mark=False)
+    plot_convergence(results, out / "convergence.png", force=True)
+    multi = [r for r in results if "pareto" in r.extra]
+    if multi:
+        plot_pareto(multi[0], out / "pareto.png", force=True)
