@@ -141,11 +141,12 @@ def _cmd_run(args):
 
 
 def _cmd_validate(args):
-    from tuner.config import load_config
+    from tuner.study import prepare_study
 
-    cfg, settings = load_config(args.config)
-    engines = ", ".join(e.name for e in cfg.engines)
-    print(f"{args.config}: ok ({len(settings)} scenario(s): {', '.join(settings)}; engines: {engines})")
+    cfg, objective, engines = prepare_study(args.config)
+    names = ", ".join(sc.name for sc in objective.scenarios)
+    print(f"{args.config}: ok ({len(objective.scenarios)} scenario(s): {names}; "
+          f"engines: {', '.join(name for name, _ in engines)})")
 
 
 def _positive_int(text):

@@ -417,8 +417,12 @@ def config_reference():
             if f.default_factory is not None:
                 try:
                     value = f.default_factory()
-                    default = repr(value.model_dump(exclude_none=True) if isinstance(value, BaseModel)
-                                   else value)
+                    if isinstance(value, list):
+                        value = [v.model_dump(exclude_none=True) if isinstance(v, BaseModel) else v
+                                 for v in value]
+                    elif isinstance(value, BaseModel):
+                        value = value.model_dump(exclude_none=True)
+                    default = repr(value)
                 except TypeError:
                     default = "{}"
             desc = (f.description or "").replace("|", "\\|")
@@ -435,11 +439,26 @@ def config_reference():
 
 
 def _type_name(annotation):
-    text = repr(annotation)
-    text = re.sub(r"typing\.|tuner\.config\.|<class '|'>", "", text)
-    text = re.sub(r"Annotated\[(\w+), FieldInfo\([^]]*\)\]", r"\1", text)
-    text = re.sub(r", FieldInfo\([^)]*\)", "", text)
-    return f"`{text}`".replace("|", "\\|")
+    return f"`{_spell(annotation)}`".replace("|", "\\|")
+
+
+def _spell(a):
+    """Readable spelling of a type annotation."""
+    import typing
+
+    origin = typing.get_origin(a)
+    args = typing.get_args(a)
+    if origin is typing.Annotated:
+        return _spell(args[0])
+    if origin is Literal:
+        return " | ".join(repr(v) for v in args)
+    if origin is Union:
+        parts = [_spell(x) for x in args if x is not type(None)]
+        text = " | ".join(parts)
+        return f"{text} | null" if type(None) in args else text
+    if origin in (list, dict):
+        return f"{origin.__name__}[{', '.join(_spell(x) for x in args)}]"
+    return getattr(a, "__name__", repr(a))
 
 
 def _models_in(annotation):
@@ -462,4 +481,7 @@ def _models_in(annotation):
 if __name__ == "__main__":  # python -m tuner.config > docs/config.md
     import sys
 
-    sys.stdout.write(config_reference())
+    # import the module proper, so class names are not spelt __main__.X
+    from tuner.config import config_reference as _reference
+
+    sys.stdout.write(_reference())

@@ -26,7 +26,7 @@ from tuner.objective import Objective, Scenario, Uncertainty
 from tuner.result import TuneResult
 from tuner.simulate import simulate
 
-__all__ = ["StudyOutcome", "build_objective", "run_study"]
+__all__ = ["StudyOutcome", "build_objective", "prepare_study", "run_study"]
 
 _MARKER = "INCOMPLETE"
 _PACKAGES = ("numpy", "scipy", "numba", "optuna", "casadi", "cvxpy", "matplotlib", "pydantic",
@@ -100,6 +100,30 @@ def _failed(name, exc, seed, settings):
                       status="failed", message=f"{type(exc).__name__}: {exc}")
 
 
+def prepare_study(path, out_dir=None, workers=1):
+    """Validate a config completely, engines included, without writing anything.
+
+    Returns
+    -------
+    tuple
+        ``(config, objective, [(engine name, engine config model), ...])``.
+    """
+    cfg, settings = load_config(path)
+    try:
+        objective = build_objective(cfg, settings)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{path}: {exc}") from None
+    engines = []
+    for i, model in enumerate(cfg.engines):
+        name, kwargs = _engine_kwargs(model, cfg, Path(out_dir or "."), False, workers)
+        try:
+            make_engine(name, **kwargs)
+        except (TypeError, ValueError) as exc:
+            raise InputError(f"{path}: engines[{i}]: {exc}") from None
+        engines.append((name, model))
+    return cfg, objective, engines
+
+
 def run_study(path, out_dir=None, *, resume=False, workers=1, force=False, progress=None):
     """Run the study in config file ``path``.
 
@@ -123,16 +147,7 @@ def run_study(path, out_dir=None, *, resume=False, workers=1, force=False, progr
     -------
     StudyOutcome
     """
-    cfg, settings = load_config(path)
-    objective = build_objective(cfg, settings)
-    engines = []
-    for i, model in enumerate(cfg.engines):
-        name, kwargs = _engine_kwargs(model, cfg, Path(out_dir or "."), resume, workers)
-        try:
-            make_engine(name, **kwargs)  # validate settings before anything is written
-        except (TypeError, ValueError) as exc:
-            raise InputError(f"{path}: engines[{i}]: {exc}") from None
-        engines.append((name, model))
+    cfg, objective, engines = prepare_study(path, out_dir, workers=workers)
     if resume and out_dir is None:
         raise InputError("--resume needs --out DIR naming the interrupted run's folder")
     out = Path(out_dir) if out_dir is not None else _default_out_dir(cfg.name)

@@ -1,0 +1,93 @@
+"""One contract, every engine, the same reference problem."""
+
+import numpy as np
+import pytest
+
+from tuner import simulate
+from tuner.engines import ENGINES, make_engine
+from tuner.objective import Objective, scenario
+from tuner.result import TuneResult
+
+PAPER = {"kp": 10.8, "ki": 17.7, "kd": 3.2}
+# small budgets: the contract, not the optimum, is under test here
+SMALL = {
+    "nelder-mead": {"budget": 120, "restarts": 2},
+    "optuna": {"trials": 48, "batch": 16},
+    "casadi": {"starts": 1, "max_iter": 30},
+    "cvxpy": {"max_iter": 8},
+    "classical": {},
+}
+
+
+def _objective(**kw):
+    # the paper's step on a 15 s horizon keeps the contract suite quick
+    return Objective([scenario("step", horizon=15.0)], **kw)
+
+
+@pytest.fixture(scope="module", params=sorted(ENGINES))
+def engine_name(request):
+    return request.param
+
+
+def _tune(name, objective, seed=0):
+    return make_engine(name, seed=seed, start=PAPER, **SMALL.get(name, {})).tune(objective)
+
+
+def test_contract(engine_name):
+    objective = _objective()
+    res = _tune(engine_name, objective)
+    assert isinstance(res, TuneResult) and res.engine == engine_name
+    assert res.status == "ok", res.message
+    g = res.gains
+    for k in ("kp", "ki", "kd"):
+        lo, hi = objective.bounds[k]
+        assert lo <= g[k] <= hi
+    # the reported cost and metrics are a re-simulation of the reported gains
+    assert res.cost == pytest.approx(objective([g["kp"], g["ki"], g["kd"]]), rel=1e-12)
+    sim = simulate(g["kp"], g["ki"], g["kd"], horizon=15.0).metrics.to_dict()
+    assert res.metrics["step"] == sim
+    assert res.stable
+    assert res.evaluations > 0 and res.wall_time_s > 0
+    costs = [c for _, c in res.trace]
+    assert all(a >= b for a, b in zip(costs, costs[1:]))
+    assert res.seed == 0 and isinstance(res.settings, dict)
+    assert res.to_dict()["gains"] == g
+
+
+def test_no_worse_than_start(engine_name):
+    if engine_name in ("cvxpy", "classical"):
+        pytest.skip("design rules do not start from the reference gains")
+    objective = _objective()
+    res = _tune(engine_name, objective)
+    assert res.cost <= objective([PAPER["kp"], PAPER["ki"], PAPER["kd"]]) + 1e-9
+
+
+def test_same_seed_same_gains(engine_name):
+    a = _tune(engine_name, _objective(), seed=3)
+    b = _tune(engine_name, _objective(), seed=3)
+    assert a.gains == b.gains and a.cost == b.cost
+
+
+def test_fixed_gains_are_respected(engine_name):
+    objective = _objective(fixed={"kd": 0.0})
+    res = _tune(engine_name, objective)
+    assert res.gains["kd"] == 0.0
+    assert res.status == "ok", res.message
+
+
+def test_unknown_setting_raises(engine_name):
+    with pytest.raises(TypeError):
+        make_engine(engine_name, no_such_setting=1)
+
+
+def test_unknown_engine():
+    with pytest.raises(ValueError, match="unknown engine"):
+        make_engine("simulated-annealing")
+
+
+def test_objective_failure_is_priced_not_nan():
+    objective = _objective()
+    ev = objective.evaluate(np.array([[10.8, 17.7, 5.9], [30, 40, 6], [0.0, 0.0, 0.0]]))
+    assert np.all(np.isfinite(ev.cost))
+    assert not ev.stable[0] and not ev.stable[1]
+    assert ev.cost[0] >= 1e4 and ev.cost[1] >= 1e4
