@@ -1,0 +1,783 @@
+"""Exact stability of the linear closed loop, built from the simulator's own stencils.
+
+For a constant reference (and without saturation or acceleration limits) the loop
+of :mod:`tuner.simulate` is linear in its state. Before controller step ``m`` the
+state is
+
+    z = (e_m, e_{m-1}, e_{m-2}, S_{m-1}, Df_{m-1}, wa_{m-1})
+
+where ``S`` is the running sum of the integral rule, ``Df`` the filtered derivative
+(only with ``derivative_filter > 0``), ``wa`` the applied wheel speed behind the
+motor lag (only with ``motor_tau > 0``); ``e_{m-2}`` is kept only when some steady
+stencil reads it. One controller step is ``z -> A_m z`` with ``A_m`` built from row
+``m`` of :func:`tuner.numerics.stencil_table`. From step ``STEADY_FROM`` on the
+stencils repeat with the rule's period ``p`` (2 for Simpson, 1 otherwise), so the
+monodromy matrix ``M = A_{m0+p-1} ... A_{m0}`` maps the state over one period and the
+loop is asymptotically stable iff the spectral radius of ``M`` is below 1.
+
+The gains enter each step only through the scalar command ``w_m``, so ``A_m`` is
+affine in ``(kp, ki, kd)`` and ``det(zI - M)`` is a polynomial of total degree at
+most ``p`` in the gains (the lifted feedback is strictly causal within a period).
+Its coefficients are fitted once per setting by least squares on a tensor grid of
+gain nodes (exact up to rounding, and checked) and evaluated in closed form in the
+batch kernel, where the Schur-Cohn step-down recursion decides stability.
+
+With ``ki == 0`` the running sum never feeds back: ``S`` adds an eigenvalue exactly 1
+that is not a property of the loop. It is factored out exactly by dropping ``S``
+from the state, so the polynomial tested at ``ki == 0`` has degree one less.
+"""
+
+import math
+from dataclasses import dataclass, field
+from itertools import product
+from types import MappingProxyType
+
+import numpy as np
+from numba import njit, prange
+from scipy.optimize import brentq
+
+from models.actuator import lag_coefficient
+from tuner.numerics import PERIOD, STEADY_FROM, filter_coefficient, stencil_table
+from tuner.settings import make_settings
+
+__all__ = [
+    "GAINS",
+    "Boundary",
+    "StabilityReport",
+    "analyze",
+    "boundary",
+    "characteristic_polynomial",
+    "is_stable",
+    "monodromy",
+    "spectral_radius",
+]
+
+#: Gain names, in the order of the axes of every gain monomial.
+GAINS = ("kp", "ki", "kd")
+
+_DEFAULT_RANGE = MappingProxyType({"kp": (0.0, 30.0), "ki": (0.0, 40.0), "kd": (0.0, 6.0)})
+_BLOCK = 512  # points per parallel task of the batch kernel
+# the fitted polynomial must reproduce the node values to this relative accuracy,
+# otherwise the degree bound (total degree <= period) does not hold for the rule
+_FIT_TOL = 1e-9
+
+
+# ----------------------------------------------------------------------------
+# result types
+
+
+@dataclass(frozen=True)
+class StabilityReport:
+    """Detailed stability analysis of one gain triple.
+
+    Attributes
+    ----------
+    kp, ki, kd : float
+        The gains.
+    spectral_radius : float
+        Largest eigenvalue modulus of the monodromy matrix (one period).
+    stable : bool
+        ``spectral_radius < 1`` (asymptotic stability).
+    critical_eigenvalue : complex
+        The eigenvalue of largest modulus (imaginary part >= 0 of a pair).
+    eigenvalues : tuple of complex
+        All eigenvalues of the (reduced, at ``ki == 0``) monodromy matrix.
+    polynomial : tuple of float
+        Characteristic polynomial of the tested matrix, highest power first.
+    unit_root_factored : bool
+        True when ``ki == 0`` and the integral state's eigenvalue 1 was removed.
+    period : int
+        Steps per period of the monodromy matrix.
+    per_step_growth : float
+        ``spectral_radius ** (1/period)``: asymptotic growth factor of ``|e|``
+        per controller step.
+    step_ratios : tuple of complex
+        ``e_{m+1}/e_m`` along the critical mode for the ``period`` steps of one
+        period (their product is the critical eigenvalue); ratios near -1 mean a
+        sample-rate (every-step sign flip) oscillation.
+    """
+
+    kp: float
+    ki: float
+    kd: float
+    spectral_radius: float
+    stable: bool
+    critical_eigenvalue: complex
+    eigenvalues: tuple
+    polynomial: tuple
+    unit_root_factored: bool
+    period: int
+    per_step_growth: float
+    step_ratios: tuple
+
+    def to_dict(self):
+        """Plain dict for JSON (complex numbers as ``[re, im]``)."""
+        return {
+            "kp": self.kp, "ki": self.ki, "kd": self.kd,
+            "spectral_radius": self.spectral_radius,
+            "stable": self.stable,
+            "critical_eigenvalue": _pair(self.critical_eigenvalue),
+            "eigenvalues": [_pair(v) for v in self.eigenvalues],
+            "polynomial": list(self.polynomial),
+            "unit_root_factored": self.unit_root_factored,
+            "period": self.period,
+            "per_step_growth": self.per_step_growth,
+            "step_ratios": [_pair(v) for v in self.step_ratios],
+        }
+
+
+@dataclass(frozen=True)
+class Boundary:
+    """Stability crossings along one gain axis with the other two gains fixed.
+
+    Attributes
+    ----------
+    axis : {"kp", "ki", "kd"}
+    lo, hi : float
+        The searched range.
+    crossings : tuple of float
+        Every gain value in ``(lo, hi)`` where the spectral radius crosses 1,
+        ascending, each to about 1e-12.
+    intervals : tuple of tuple of float
+        The stable sub-intervals ``(a, b)`` of ``[lo, hi]``.
+    eigenvalue : complex or None
+        The eigenvalue on the unit circle at the first crossing (imaginary part
+        >= 0), ``None`` without crossings.
+    step_ratios : tuple of complex
+        Per-step error ratios of that mode (see :class:`StabilityReport`).
+    fixed : dict
+        The other two gains.
+    settings : dict
+        Settings that differ from paper mode.
+    """
+
+    axis: str
+    lo: float
+    hi: float
+    crossings: tuple
+    intervals: tuple
+    eigenvalue: complex | None
+    fixed: dict
+    step_ratios: tuple = ()
+    settings: dict = field(default_factory=dict)
+
+    @property
+    def boundary(self):
+        """The first crossing, or ``None`` if the stability does not change."""
+        return self.crossings[0] if self.crossings else None
+
+    def to_dict(self):
+        """Plain dict for JSON: ``axis, boundary, crossings, intervals, fixed,
+        eigenvalue ([re, im] or None), settings, lo, hi``."""
+        return {
+            "axis": self.axis,
+            "boundary": self.boundary,
+            "crossings": list(self.crossings),
+            "intervals": [list(iv) for iv in self.intervals],
+            "fixed": dict(self.fixed),
+            "eigenvalue": None if self.eigenvalue is None else _pair(self.eigenvalue),
+            "step_ratios": [_pair(v) for v in self.step_ratios],
+            "settings": dict(self.settings),
+            "lo": self.lo,
+            "hi": self.hi,
+        }
+
+
+def _pair(z):
+    return [float(np.real(z)), float(np.imag(z))]
+
+
+# ----------------------------------------------------------------------------
+# the linear model of one setting
+
+
+@dataclass(frozen=True)
+class _Model:
+    """Monodromy matrix and characteristic polynomial as polynomials in the gains."""
+
+    period: int
+    state: tuple  # names of the state components
+    s_index: int  # position of the running sum S
+    expo: np.ndarray  # (q, 3) exponents of the gain monomials
+    mats: np.ndarray  # (q, n, n): M = sum_q mono_q * mats[q]
+    steps: np.ndarray  # (p, 4, n, n): affine parts (A0, Akp, Aki, Akd) of each step
+    full: np.ndarray  # (n + 1, q): coefficient of z^i is sum_q full[i, q]*mono_q
+    reduced: np.ndarray  # (n, q): same for ki == 0 with S dropped
+
+
+def _linear_settings(settings, overrides):
+    s = make_settings(settings, **overrides)
+    if s.w_max is not None:
+        raise ValueError("w_max: wheel-speed saturation makes the loop nonlinear; "
+                         "exact linear stability needs w_max=None")
+    if s.accel_max is not None:
+        raise ValueError("accel_max: the acceleration limit makes the loop nonlinear; "
+                         "exact linear stability needs accel_max=None")
+    return s
+
+
+def _step_parts(row, depth, has_filter, has_lag, alpha, beta, g):
+    """Affine parts ``(A0, Akp, Aki, Akd)`` of one step matrix for stencil ``row``."""
+    ne = depth + 1
+    i_s = ne
+    i_f = i_s + 1 if has_filter else None
+    i_w = i_s + 1 + int(has_filter) if has_lag else None
+    n = i_s + 1 + int(has_filter) + int(has_lag)
+
+    def unit(i):
+        v = np.zeros(n)
+        v[i] = 1.0
+        return v
+
+    s_part, i_part, d_part = row[0:3], row[3:6], row[6:9]
+    sigma = unit(i_s)  # S_m
+    sigma[:ne] += s_part[:ne]
+    iota = sigma.copy()  # I_m
+    iota[:ne] += i_part[:ne]
+    delta = np.zeros(n)  # D_m
+    delta[:ne] = d_part[:ne]
+    phi = (1.0 - alpha) * unit(i_f) + alpha * delta if has_filter else delta  # Df_m
+    # w_m = kp*e_m + ki*I_m + kd*Df_m; the lag (if any) filters w before the plant
+    by_gain = (unit(0), iota, phi)
+
+    a0 = np.zeros((n, n))
+    a0[0] = unit(0)  # e_{m+1} = e_m - g*wa_m
+    for j in range(1, ne):
+        a0[j] = unit(j - 1)  # shift the error history
+    a0[i_s] = sigma
+    if has_filter:
+        a0[i_f] = phi
+    if has_lag:
+        a0[i_w] = (1.0 - beta) * unit(i_w)
+        a0[0] -= g * (1.0 - beta) * unit(i_w)
+    parts = [a0]
+    for v in by_gain:
+        a = np.zeros((n, n))
+        a[0] = -g * beta * v
+        if has_lag:
+            a[i_w] = beta * v
+        parts.append(a)
+    return parts
+
+
+def _monomials(period):
+    return np.array([e for e in product(range(period + 1), repeat=3) if sum(e) <= period],
+                    dtype=np.int64)
+
+
+def _mono_values(expo, kp, ki, kd):
+    """Gain monomials, shape ``(q,) + broadcast shape``."""
+    return np.stack([kp ** a * ki ** b * kd ** c for a, b, c in expo])
+
+
+def _build_model(s):
+    p = PERIOD[s.integral]
+    table = stencil_table(s.integral, s.derivative, STEADY_FROM + p - 1, s.h)
+    rows = table[STEADY_FROM:STEADY_FROM + p]
+    # keep only the error history the steady stencils actually read
+    used = np.abs(rows[:, 0:3]) + np.abs(rows[:, 3:6]) + np.abs(rows[:, 6:9])
+    lags = np.flatnonzero(used.max(axis=0) > 0)
+    depth = int(lags.max()) if lags.size else 0
+    has_filter = s.derivative_filter > 0
+    has_lag = s.motor_tau > 0
+    alpha = filter_coefficient(s.derivative_filter, s.h)
+    beta = lag_coefficient(s.motor_tau, s.dt_kin) if has_lag else 1.0
+    g = s.r * s.dt_kin
+    state = (("e_m", "e_m-1", "e_m-2")[:depth + 1] + ("S",) + (("Df",) if has_filter else ())
+             + (("wa",) if has_lag else ()))
+    n = len(state)
+    i_s = depth + 1
+
+    # expand the product of affine step matrices: dict monomial -> matrix
+    poly = {(0, 0, 0): np.eye(n)}
+    steps = []
+    for row in rows:
+        parts = _step_parts(row, depth, has_filter, has_lag, alpha, beta, g)
+        steps.append(parts)
+        new = {}
+        for key, mat in poly.items():
+            for j, a in enumerate(parts):
+                k2 = key if j == 0 else tuple(key[i] + (i == j - 1) for i in range(3))
+                new[k2] = new.get(k2, 0.0) + a @ mat
+        poly = new
+    expo = _monomials(p)
+    mats = np.stack([poly.get(tuple(e), np.zeros((n, n))) for e in expo])
+
+    # scale the interpolation nodes so that each gain moves the loop by O(1)
+    w_rows = np.abs(rows)
+    scale = np.array([
+        1.0 / g,
+        1.0 / (g * max(w_rows[:, 0:6].sum(axis=1).max(), s.h)),
+        1.0 / (g * max(w_rows[:, 6:9].sum(axis=1).max(), 1.0 / s.h)),
+    ]) * 0.5
+    full = _fit_polynomial(expo, mats, scale, keep=None)
+    keep = [i for i in range(n) if i != i_s]
+    reduced = _fit_polynomial(expo, mats, scale, keep=keep)
+    return _Model(p, state, i_s, expo, mats, np.array(steps), full, reduced)
+
+
+def _fit_polynomial(expo, mats, scale, keep):
+    """Coefficients of ``det(zI - M)`` in the gain monomials (ascending powers of z).
+
+    ``keep`` selects a principal submatrix (``ki`` is then fixed at 0).
+    """
+    p = int(expo.sum(axis=1).max())
+    nodes = np.linspace(-1.0, 1.0, p + 1)
+    if keep is None:
+        grid = np.array(list(product(nodes, repeat=3)))
+        cols = np.arange(expo.shape[0])
+    else:
+        grid = np.array([(a, 0.0, c) for a, c in product(nodes, repeat=2)])
+        cols = np.flatnonzero(expo[:, 1] == 0)
+    u = grid  # normalised gains
+    k = u * scale
+    mono_k = _mono_values(expo, k[:, 0], k[:, 1], k[:, 2])  # (q, nodes)
+    m_nodes = np.einsum("qt,qij->tij", mono_k, mats)
+    if keep is not None:
+        m_nodes = m_nodes[:, keep][:, :, keep]
+    n = m_nodes.shape[1]
+    values = np.array([_charpoly(m) for m in m_nodes])  # ascending powers
+    # the gain-free part comes straight from M(0), so structural roots such as the
+    # plant's 1 without control are not blurred by the fit; the fit takes the rest
+    m_zero = mats[0] if keep is None else mats[0][np.ix_(keep, keep)]
+    base = _charpoly(m_zero)
+    design = _mono_values(expo[cols], u[:, 0], u[:, 1], u[:, 2]).T  # (nodes, q')
+    coef_u = np.zeros((cols.size, n + 1))
+    coef_u[0] = base  # expo[0] is the constant monomial
+    coef_u[1:], *_ = np.linalg.lstsq(design[:, 1:], values - base, rcond=None)
+    resid = np.abs(design @ coef_u - values).max()
+    if not resid <= _FIT_TOL * max(1.0, np.abs(values).max()):
+        raise RuntimeError(
+            f"internal error: det(zI - M) is not of degree <= {p} in the gains (residual {resid:g})"
+        )
+    out = np.zeros((n + 1, expo.shape[0]))
+    # back from normalised to actual gains: u^e = k^e / scale^e
+    out[:, cols] = (coef_u / np.prod(scale ** expo[cols], axis=1)[:, None]).T
+    out[n] = 0.0
+    out[n, 0] = 1.0  # monic by construction; remove the fit's rounding
+    return out
+
+
+def _charpoly(m):
+    """Characteristic polynomial of a small matrix, ascending powers (Faddeev-LeVerrier).
+
+    Division-free apart from the integers ``k``, so integer-valued matrices give
+    exact coefficients (``numpy.poly`` goes through eigenvalues and does not).
+    """
+    n = m.shape[0]
+    c = np.zeros(n + 1)
+    c[n] = 1.0
+    mk = np.zeros_like(m)
+    eye = np.eye(n)
+    for k in range(1, n + 1):
+        mk = m @ mk + c[n - k + 1] * eye
+        c[n - k] = -np.trace(m @ mk) / k
+    return c
+
+
+# ----------------------------------------------------------------------------
+# argument handling
+
+
+def _gain_arrays(kp, ki, kd):
+    arrays = []
+    for name, value in (("kp", kp), ("ki", ki), ("kd", kd)):
+        arr = np.asarray(value)
+        if arr.dtype == bool or arr.dtype.kind not in "iuf":
+            raise TypeError(f"{name}: must be a real number or an array of real numbers "
+                            f"(got {type(value).__name__})")
+        arr = arr.astype(float, copy=False)
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"{name}: must be finite")
+        arrays.append(arr)
+    try:
+        return np.broadcast_arrays(*arrays)
+    except ValueError:
+        raise ValueError("kp, ki, kd: shapes do not broadcast "
+                         f"({', '.join(str(a.shape) for a in arrays)})") from None
+
+
+def _matrices(model, kp, ki, kd, reduced):
+    mono = _mono_values(model.expo, kp, ki, kd)
+    m = np.einsum("q...,qij->...ij", mono, model.mats)
+    if reduced:
+        keep = [i for i in range(m.shape[-1]) if i != model.s_index]
+        m = m[..., keep, :][..., keep]
+    return m
+
+
+def _eigenvalues(model, kp, ki, kd):
+    """Eigenvalues per point, ``(size, n)`` complex; NaN-padded where ki == 0."""
+    kp, ki, kd = (np.ravel(a) for a in (kp, ki, kd))
+    n = model.mats.shape[1]
+    out = np.full((kp.shape[0], n), np.nan + 0j)
+    zero = ki == 0
+    if np.any(~zero):
+        sel = ~zero
+        out[sel] = np.linalg.eigvals(_matrices(model, kp[sel], ki[sel], kd[sel], False))
+    if np.any(zero):
+        out[zero, :n - 1] = np.linalg.eigvals(_matrices(model, kp[zero], ki[zero], kd[zero], True))
+    return out
+
+
+def _radius(model, kp, ki, kd):
+    shape = np.shape(kp)
+    lam = _eigenvalues(model, kp, ki, kd)
+    return np.nanmax(np.abs(lam), axis=1).reshape(shape)
+
+
+# ----------------------------------------------------------------------------
+# the batch kernel
+
+
+# Schur-Cohn loses accuracy as a root nears the unit circle (a reflection
+# coefficient nears modulus 1 and its rounding decides). Within this distance the
+# kernel does not decide and the point is settled by eigenvalues instead, so near
+# the boundary is_stable agrees with spectral_radius and boundary().
+_UNSURE = 1e-7
+
+
+@njit(cache=True, inline="always")
+def _point_stable(kp, ki, kd, expo, full, reduced, mono, buf):
+    """1 stable, 0 unstable, 2 too close to the unit circle to decide here."""
+    table = full if ki != 0.0 else reduced
+    deg = table.shape[0] - 1
+    top = mono.shape[1] - 1  # highest power of a gain (the period)
+    mono[0, 0] = 1.0
+    mono[1, 0] = 1.0
+    mono[2, 0] = 1.0
+    for e in range(1, top + 1):  # powers by multiplication: pow() is slow
+        mono[0, e] = mono[0, e - 1] * kp
+        mono[1, e] = mono[1, e - 1] * ki
+        mono[2, e] = mono[2, e - 1] * kd
+    for i in range(deg + 1):
+        acc = 0.0
+        for q in range(expo.shape[0]):
+            acc += table[i, q] * (mono[0, expo[q, 0]] * mono[1, expo[q, 1]] * mono[2, expo[q, 2]])
+        buf[0, i] = acc
+    # Schur-Cohn step-down: all roots strictly inside the unit circle iff every
+    # reflection coefficient a_0/a_d has modulus < 1
+    cur = 0
+    d = deg
+    while d > 0:
+        k = buf[cur, 0] / buf[cur, d]
+        if abs(abs(k) - 1.0) < _UNSURE:
+            return 2
+        if not abs(k) < 1.0:  # also rejects NaN
+            return 0
+        nxt = 1 - cur
+        for i in range(d):
+            buf[nxt, i] = buf[cur, i + 1] - k * buf[cur, d - 1 - i]
+        cur = nxt
+        d -= 1
+    return 1
+
+
+@njit(cache=True, parallel=True)
+def _stable_kernel(kp, ki, kd, expo, full, reduced, out):
+    n_pts = kp.shape[0]
+    top = 0
+    for q in range(expo.shape[0]):
+        top = max(top, expo[q, 0], expo[q, 1], expo[q, 2])
+    for blk in prange((n_pts + _BLOCK - 1) // _BLOCK):
+        mono = np.empty((3, top + 1))
+        buf = np.empty((2, full.shape[0]))
+        lo = blk * _BLOCK
+        hi = min(n_pts, lo + _BLOCK)
+        for j in range(lo, hi):
+            out[j] = _point_stable(kp[j], ki[j], kd[j], expo, full, reduced, mono, buf)
+
+
+def _stable(model, kp, ki, kd):
+    shape = np.shape(kp)
+    kp, ki, kd = (np.ascontiguousarray(np.ravel(a)) for a in (kp, ki, kd))
+    code = np.empty(kp.shape[0], dtype=np.int8)
+    _stable_kernel(kp, ki, kd, model.expo, model.full, model.reduced, code)
+    out = code == 1
+    unsure = np.flatnonzero(code == 2)
+    if unsure.size:
+        out[unsure] = _radius(model, kp[unsure], ki[unsure], kd[unsure]) < 1.0
+    return out.reshape(shape)
+
+
+# ----------------------------------------------------------------------------
+# public functions
+
+
+def monodromy(kp, ki, kd, *, settings=None, **overrides):
+    """Monodromy matrix of the loop's error dynamics over one stencil period.
+
+    Parameters
+    ----------
+    kp, ki, kd : float
+        Gains.
+    settings : SimulationSettings, optional
+        Base settings; paper mode by default.
+    **overrides
+        Fields of :class:`~tuner.settings.SimulationSettings`; unknown names raise
+        ``TypeError``. ``w_max`` and ``accel_max`` must be ``None`` (``ValueError``
+        otherwise: the loop is then nonlinear).
+
+    Returns
+    -------
+    ndarray, shape (n, n)
+        ``M`` with ``z_{m0+p} = M z_{m0}`` for ``m0 >= STEADY_FROM``,
+        ``m0 = STEADY_FROM (mod p)``; the state ``z`` before step ``m`` is
+        ``(e_m, e_{m-1}[, e_{m-2}], S_{m-1}[, Df_{m-1}][, wa_{m-1}])`` (see the
+        module docstring). The full state is kept, also at ``ki == 0``.
+    """
+    s = _linear_settings(settings, overrides)
+    for name, value in (("kp", kp), ("ki", ki), ("kd", kd)):
+        if np.ndim(value) != 0:
+            raise TypeError(f"{name}: monodromy takes scalar gains")
+    kp, ki, kd = _gain_arrays(kp, ki, kd)
+    return _matrices(_build_model(s), kp, ki, kd, False)
+
+
+def characteristic_polynomial(kp, ki, kd, *, settings=None, **overrides):
+    """Coefficients of ``det(zI - M)`` from the closed form in the gains.
+
+    Parameters
+    ----------
+    kp, ki, kd : float or array_like
+        Gains (broadcast together).
+    settings, **overrides
+        As for :func:`monodromy`.
+
+    Returns
+    -------
+    ndarray, shape broadcast + (n + 1,)
+        Highest power first (the :func:`numpy.roots` convention), monic. At
+        ``ki == 0`` this is the full polynomial, with the root 1 of the integral
+        state; :func:`is_stable` tests it with that factor removed.
+    """
+    s = _linear_settings(settings, overrides)
+    kp, ki, kd = _gain_arrays(kp, ki, kd)
+    model = _build_model(s)
+    mono = _mono_values(model.expo, kp, ki, kd)
+    return np.moveaxis(np.tensordot(model.full[::-1], mono, axes=(1, 0)), 0, -1)
+
+
+def spectral_radius(kp, ki, kd, *, settings=None, **overrides):
+    """Spectral radius of the monodromy matrix, by eigenvalues.
+
+    At ``ki == 0`` the running sum's eigenvalue 1 is excluded (the state ``S`` is
+    removed, not an eigenvalue near 1 ignored).
+
+    Parameters
+    ----------
+    kp, ki, kd : float or array_like
+        Gains (broadcast together).
+    settings, **overrides
+        As for :func:`monodromy`.
+
+    Returns
+    -------
+    float or ndarray
+        ``max |lambda|`` per gain triple; a float for scalar gains.
+    """
+    s = _linear_settings(settings, overrides)
+    kp, ki, kd = _gain_arrays(kp, ki, kd)
+    rho = _radius(_build_model(s), kp, ki, kd)
+    return float(rho) if rho.ndim == 0 else rho
+
+
+def is_stable(kp, ki, kd, *, settings=None, **overrides):
+    """Asymptotic stability of the loop (spectral radius < 1), vectorised.
+
+    Evaluates the characteristic polynomial in closed form and applies the
+    Schur-Cohn test in a parallel numba kernel; scalars and arrays take the same
+    path, so ``is_stable(x)`` equals ``is_stable([x])[0]``.
+
+    Parameters
+    ----------
+    kp, ki, kd : float or array_like
+        Gains (broadcast together).
+    settings, **overrides
+        As for :func:`monodromy`.
+
+    Returns
+    -------
+    bool or ndarray of bool
+    """
+    s = _linear_settings(settings, overrides)
+    kp, ki, kd = _gain_arrays(kp, ki, kd)
+    out = _stable(_build_model(s), kp, ki, kd)
+    return bool(out) if out.ndim == 0 else out
+
+
+def analyze(kp, ki, kd, *, settings=None, **overrides):
+    """Detailed stability analysis of one gain triple (eigenvalue path).
+
+    Parameters
+    ----------
+    kp, ki, kd : float
+        Gains.
+    settings, **overrides
+        As for :func:`monodromy`.
+
+    Returns
+    -------
+    StabilityReport
+    """
+    s = _linear_settings(settings, overrides)
+    for name, value in (("kp", kp), ("ki", ki), ("kd", kd)):
+        if np.ndim(value) != 0:
+            raise TypeError(f"{name}: analyze takes scalar gains")
+    kp, ki, kd = _gain_arrays(kp, ki, kd)
+    model = _build_model(s)
+    lam, crit, ratios = _critical_mode(model, kp, ki, kd)
+    rho = float(np.abs(lam).max())
+    factored = bool(ki == 0)
+    table = model.reduced if factored else model.full
+    mono = _mono_values(model.expo, kp, ki, kd)
+    poly = table @ mono
+    return StabilityReport(
+        kp=float(kp), ki=float(ki), kd=float(kd), spectral_radius=rho, stable=rho < 1.0,
+        critical_eigenvalue=crit, eigenvalues=tuple(complex(v) for v in lam),
+        polynomial=tuple(float(c) for c in poly[::-1]), unit_root_factored=factored,
+        period=model.period, per_step_growth=rho ** (1.0 / model.period),
+        step_ratios=ratios,
+    )
+
+
+def _critical(lam):
+    z = complex(lam[np.argmax(np.abs(lam))])
+    return z.conjugate() if z.imag < 0 else z
+
+
+def _critical_mode(model, kp, ki, kd):
+    """Eigenvalues, the critical one, and its per-step error ratios ``e_{m+1}/e_m``.
+
+    Over a period the ratios multiply to the eigenvalue; they tell a sample-rate
+    alternation (ratios near -1, monodromy eigenvalue +1 for period 2) from a
+    slow mode (ratios near +1), which the lifted eigenvalue alone cannot.
+    """
+    reduced = ki == 0
+    m = _matrices(model, np.asarray(kp), np.asarray(ki), np.asarray(kd), reduced)
+    lam, vec = np.linalg.eig(m)
+    i = int(np.argmax(np.abs(lam)))
+    crit = complex(lam[i])
+    v = vec[:, i]
+    if crit.imag < 0:
+        crit, v = crit.conjugate(), v.conjugate()
+    keep = [j for j in range(model.mats.shape[1]) if not (reduced and j == model.s_index)]
+    ratios = []
+    for parts in model.steps:
+        a = parts[0] + kp * parts[1] + ki * parts[2] + kd * parts[3]
+        a = a[np.ix_(keep, keep)]
+        v_next = a @ v
+        # a mode that lives (almost) only in S or the filters has no error ratio
+        visible = abs(v[0]) > 1e-9 * np.linalg.norm(v)
+        ratios.append(complex(v_next[0] / v[0]) if visible else complex(np.nan))
+        v = v_next
+    return lam, crit, tuple(ratios)
+
+
+def boundary(axis, lo=None, hi=None, *, samples=2001, settings=None, **fixed_and_settings):
+    """Every stability crossing along one gain axis, the other two gains fixed.
+
+    Parameters
+    ----------
+    axis : {"kp", "ki", "kd"}
+        The gain that varies.
+    lo, hi : float, optional
+        Searched range; defaults ``kp`` 0..30, ``ki`` 0..40, ``kd`` 0..6.
+    samples : int
+        Scan resolution: the spectral radius is evaluated at this many equally
+        spaced points, and every change of stability between neighbours is refined
+        by Brent's method on ``spectral_radius - 1``. Stable or unstable pieces
+        narrower than ``(hi - lo)/(samples - 1)`` can be missed, and so can
+        tangencies (radius touching 1 without crossing).
+    settings : SimulationSettings, optional
+        Base settings; paper mode by default.
+    **fixed_and_settings
+        The two other gains (required) and any settings overrides.
+
+    Returns
+    -------
+    Boundary
+
+    Examples
+    --------
+    >>> b = boundary("kd", kp=10.8, ki=17.7)
+    >>> round(b.boundary, 6)  # doctest: +SKIP
+    """
+    if axis not in GAINS:
+        raise ValueError(f"axis: unknown gain {axis!r}; expected one of {', '.join(GAINS)}")
+    if axis in fixed_and_settings:
+        raise TypeError(f"{axis}: is the axis being searched and cannot also be fixed")
+    others = [g for g in GAINS if g != axis]
+    missing = [g for g in others if g not in fixed_and_settings]
+    if missing:
+        raise TypeError(f"boundary along {axis} needs the fixed gains {' and '.join(missing)}")
+    fixed = {g: fixed_and_settings.pop(g) for g in others}
+    for g, v in fixed.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+            raise TypeError(f"{g}: must be a real number (got {type(v).__name__})")
+        if not math.isfinite(v):
+            raise ValueError(f"{g}: must be finite")
+    fixed = {g: float(v) for g, v in fixed.items()}
+    d_lo, d_hi = _DEFAULT_RANGE[axis]
+    lo = d_lo if lo is None else float(lo)
+    hi = d_hi if hi is None else float(hi)
+    if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+        raise ValueError(f"lo, hi: need finite lo < hi (got {lo!r}, {hi!r})")
+    if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 3:
+        raise ValueError(f"samples: must be an integer >= 3 (got {samples!r})")
+    s = _linear_settings(settings, fixed_and_settings)
+    model = _build_model(s)
+
+    def gains_at(x):
+        x = np.asarray(x, dtype=float)
+        g = {axis: x, **{k: np.full(x.shape, v) for k, v in fixed.items()}}
+        return g["kp"], g["ki"], g["kd"]
+
+    def excess(x):
+        return float(_radius(model, *gains_at(np.array([x])))[0]) - 1.0
+
+    xs = np.linspace(lo, hi, samples)
+    f = _radius(model, *gains_at(xs)) - 1.0
+    crossings = []
+    for i in range(samples - 1):
+        a, b = f[i], f[i + 1]
+        if a == 0.0 and 0 < i:
+            crossings.append(float(xs[i]))
+        elif (a < 0) != (b < 0) and a != 0.0 and b != 0.0:
+            if axis == "ki" and xs[i] < 0.0 < xs[i + 1] and _integral_root_at_zero(model, fixed):
+                # the integral mode's eigenvalue passes 1 exactly at ki = 0
+                # (det(I - M) is proportional to ki); Brent would stop 1e-13 short
+                crossings.append(0.0)
+                continue
+            crossings.append(brentq(excess, xs[i], xs[i + 1], xtol=1e-13,
+                                    rtol=4 * np.finfo(float).eps))
+    crossings = tuple(crossings)
+    intervals = _stable_intervals(lo, hi, crossings, lambda x: excess(x) < 0.0)
+    eig, ratios = None, ()
+    if crossings:
+        kp, ki, kd = (float(v[0]) for v in gains_at(np.array([crossings[0]])))
+        _, eig, ratios = _critical_mode(model, kp, ki, kd)
+    paper = make_settings().to_dict()
+    changed = {k: v for k, v in s.to_dict().items() if v != paper[k]}
+    return Boundary(axis=axis, lo=lo, hi=hi, crossings=crossings, intervals=intervals,
+                    eigenvalue=eig, fixed=fixed, step_ratios=ratios, settings=changed)
+
+
+def _integral_root_at_zero(model, fixed):
+    """True if, at ki = 0, the full (unreduced) loop has only the integral root on
+    the unit circle, so the crossing through ki = 0 is the integral mode's."""
+    kp, kd = fixed["kp"], fixed["kd"]
+    rho_reduced = _radius(model, np.array([kp]), np.array([0.0]), np.array([kd]))[0]
+    return rho_reduced < 1.0
+
+
+def _stable_intervals(lo, hi, crossings, stable_at):
+    edges = [lo, *crossings, hi]
+    out = []
+    for a, b in zip(edges[:-1], edges[1:]):
+        if b > a and stable_at(0.5 * (a + b)):
+            if out and out[-1][1] == a:
+                out[-1] = (out[-1][0], b)
+            else:
+                out.append((a, b))
+    return tuple(out)
