@@ -1,0 +1,62 @@
+"""Throughput of the exact stability test ``tuner.stability.is_stable``.
+
+Prints one JSON object: points per second of ``is_stable`` on ``n`` random gain
+triples (Kp in [0, 30], Ki in [0, 40], Kd in [0, 6]; paper mode unless
+``--consistent``), the compile/first-call time measured separately, the stable
+fraction, and the scalar ``spectral_radius`` latency.
+
+Run: ``python benchmarks/bench_stability.py [--n 1000000] [--repeat 5]``
+"""
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+from tuner.stability import is_stable, spectral_radius
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--n", type=int, default=1_000_000)
+    parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--consistent", action="store_true", help="dt_kin = h instead of paper mode")
+    args = parser.parse_args()
+    settings = {"dt_kin": 0.01} if args.consistent else {}
+
+    rng = np.random.default_rng(args.seed)
+    kp = rng.uniform(0, 30, args.n)
+    ki = rng.uniform(0, 40, args.n)
+    kd = rng.uniform(0, 6, args.n)
+
+    t0 = time.perf_counter()
+    is_stable(kp[:10], ki[:10], kd[:10], **settings)  # compile or load from cache
+    first_call = time.perf_counter() - t0
+
+    best = np.inf
+    for _ in range(args.repeat):
+        t0 = time.perf_counter()
+        stable = is_stable(kp, ki, kd, **settings)
+        best = min(best, time.perf_counter() - t0)
+
+    lat = []
+    for _ in range(50):
+        t0 = time.perf_counter()
+        spectral_radius(10.8, 17.7, 3.2, **settings)
+        lat.append(time.perf_counter() - t0)
+
+    print(json.dumps({
+        "points_per_s": args.n / best,
+        "n": args.n,
+        "batch_seconds": best,
+        "first_call_seconds": first_call,
+        "stable_fraction": float(np.mean(stable)),
+        "scalar_spectral_radius_ms_median": 1e3 * float(np.median(lat)),
+        "settings": settings or "paper",
+    }))
+
+
+if __name__ == "__main__":
+    main()
