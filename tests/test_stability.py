@@ -160,9 +160,12 @@ def test_scalar_paths_agree_with_reference(kp, ki, kd, mode):
     kw = MODES[mode]
     rho_ref = float(_reference_radius(kp, ki, kd, **kw))
     rep = analyze(kp, ki, kd, **kw)
-    assert abs(rep.spectral_radius - rho_ref) < 1e-10
-    assert abs(spectral_radius(kp, ki, kd, **kw) - rho_ref) < 1e-10
-    if abs(rho_ref - 1.0) > 1e-9:
+    # at kp ~ ki ~ 0 the plant's and the integral's eigenvalues 1 form a nearly
+    # defective pair, which any eigenvalue solver resolves only to ~sqrt(eps)
+    tol = 1e-10 if abs(rho_ref - 1.0) > 1e-6 else 1e-7
+    assert abs(rep.spectral_radius - rho_ref) < tol
+    assert abs(spectral_radius(kp, ki, kd, **kw) - rho_ref) < tol
+    if abs(rho_ref - 1.0) > 1e-7:
         assert is_stable(kp, ki, kd, **kw) == (rho_ref < 1.0) == rep.stable
     # the per-step ratios of the critical mode multiply to its eigenvalue
     if all(np.isfinite(rep.step_ratios)):
