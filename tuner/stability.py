@@ -27,6 +27,7 @@ that is not a property of the loop. It is factored out exactly by dropping ``S``
 from the state, so the polynomial tested at ``ki == 0`` has degree one less.
 """
 
+import functools
 import math
 from dataclasses import dataclass, field
 from itertools import product
@@ -47,6 +48,7 @@ __all__ = [
     "analyze",
     "boundary",
     "characteristic_polynomial",
+    "is_linear",
     "is_stable",
     "monodromy",
     "spectral_radius",
@@ -205,6 +207,15 @@ class _Model:
     reduced: np.ndarray  # (n, q): same for ki == 0 with S dropped
 
 
+def is_linear(settings):
+    """Whether the exact (linear) analysis applies to these settings.
+
+    Saturation (``w_max``) and the acceleration limit (``accel_max``) make the
+    loop nonlinear; everything else the simulator offers is linear.
+    """
+    return settings.w_max is None and settings.accel_max is None
+
+
 def _linear_settings(settings, overrides):
     s = make_settings(settings, **overrides)
     if s.w_max is not None:
@@ -271,6 +282,16 @@ def _mono_values(expo, kp, ki, kd):
 
 
 def _build_model(s):
+    return _model_for(s.integral, s.derivative, s.h, s.dt_kin, s.r, s.derivative_filter,
+                      s.motor_tau)
+
+
+@functools.lru_cache(maxsize=64)
+def _model_for(integral, derivative, h, dt_kin, r, derivative_filter, motor_tau):
+    """The loop model of one setting: a pure function of these fields, memoised
+    because objectives ask for the same setting at every evaluation."""
+    s = make_settings(integral=integral, derivative=derivative, h=h, dt_kin=dt_kin, r=r,
+                      derivative_filter=derivative_filter, motor_tau=motor_tau)
     p = PERIOD[s.integral]
     table = stencil_table(s.integral, s.derivative, STEADY_FROM + p - 1, s.h)
     rows = table[STEADY_FROM:STEADY_FROM + p]
