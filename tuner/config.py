@@ -22,9 +22,11 @@ from tuner.numerics import DERIVATIVE_RULES, INTEGRAL_RULES
 from tuner.settings import ANTI_WINDUP, DERIVATIVE_INPUTS, SCENARIOS, SimulationSettings
 
 __all__ = [
+    "MapConfig",
     "StudyConfig",
     "config_reference",
     "load_config",
+    "load_map_config",
     "load_yaml",
 ]
 
@@ -250,6 +252,66 @@ class StudyConfig(_Strict):
         return out
 
 
+# -- stability maps ------------------------------------------------------------
+
+class AxisModel(_Strict):
+    """One axis of a map."""
+
+    axis: Literal["kp", "ki", "kd"] = Field(description="The gain along this axis.")
+    range: Range = Field(description="[low, high] of the gain.")
+    points: Annotated[int, Field(ge=2, le=4000)] = Field(400, description="Grid points along the axis.")
+
+    @model_validator(mode="after")
+    def _nonempty(self):
+        if not self.range[0] < self.range[1]:
+            raise ValueError(f"range: empty range [{self.range[0]}, {self.range[1]}] (need low < high)")
+        return self
+
+
+class MapModel(_Strict):
+    """A 2-D map over two gains with the third fixed."""
+
+    name: Annotated[str, Field(pattern=r"^[A-Za-z0-9_.-]+$")] = Field(
+        description="Map name; its files go to <out>/<name>/.")
+    x: AxisModel = Field(description="Horizontal axis.")
+    y: AxisModel = Field(description="Vertical axis.")
+    fixed: FixedModel = Field(description="The third gain's value (exactly one).")
+    metrics: bool = Field(True, description="Simulate every cell for overshoot, settling and steady-state error.")
+
+    @model_validator(mode="after")
+    def _axes(self):
+        if self.x.axis == self.y.axis:
+            raise ValueError(f"y.axis: same gain as x.axis ({self.x.axis!r})")
+        third = ({"kp", "ki", "kd"} - {self.x.axis, self.y.axis}).pop()
+        given = {g for g, v in self.fixed.model_dump().items() if v is not None}
+        if given != {third}:
+            raise ValueError(f"fixed: must give exactly the third gain {third!r} (got {sorted(given)})")
+        return self
+
+
+class MapConfig(_Strict):
+    """A stability-map study: ``tuner map CONFIG``."""
+
+    name: Optional[str] = Field(None, description="Study name (default: the file name).")
+    simulation: SimulationModel = Field(default_factory=SimulationModel,
+                                        description="Simulation settings (paper mode by default).")
+    objective: ObjectiveModel = Field(default_factory=ObjectiveModel,
+                                      description="Weights of the simulated cost contours.")
+    reference: GainsModel = Field(default_factory=lambda: GainsModel(kp=10.8, ki=17.7, kd=3.2),
+                                  description="Gains marked on every map (the paper's).")
+    unstable: Optional[GainsModel] = Field(
+        default_factory=lambda: GainsModel(kp=10.8, ki=17.7, kd=5.1),
+        description="A second marked point (the paper's unstable Kd = 5.1).")
+    maps: Annotated[list[MapModel], Field(min_length=1)] = Field(description="The maps to draw.")
+
+    @model_validator(mode="after")
+    def _unique(self):
+        names = [m.name for m in self.maps]
+        if len(set(names)) != len(names):
+            raise ValueError(f"maps: names must be unique (got {names})")
+        return self
+
+
 # -- loading -------------------------------------------------------------------
 
 class _UniqueKeyLoader(yaml.SafeLoader):
@@ -360,6 +422,23 @@ def _format_error(err, model):
     return f"{_loc(loc) or '<top>'}: {msg}{got}"
 
 
+def load_map_config(path):
+    """Read and validate a map config; returns ``(MapConfig, SimulationSettings)``."""
+    path = Path(path)
+    data = load_yaml(path)
+    try:
+        cfg = MapConfig.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(f"{path}: {_format_error(exc.errors()[0], MapConfig)}") from None
+    try:
+        settings = SimulationSettings(**_set(cfg.simulation))
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{path}: simulation.{exc}") from None
+    if cfg.name is None:
+        cfg = cfg.model_copy(update={"name": path.stem})
+    return cfg, settings
+
+
 def load_config(path):
     """Read and validate a study config.
 
@@ -435,6 +514,8 @@ def config_reference():
             walk(sub, where)
 
     walk(StudyConfig, "")
+    lines += ["# Map configs (`tuner map`)", ""]
+    walk(MapConfig, "")
     return "\n".join(lines) + "\n"
 
 
