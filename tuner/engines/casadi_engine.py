@@ -1,0 +1,644 @@
+"""CasADi engine: the loop unrolled symbolically, smooth surrogates, exact stability, IPOPT.
+
+The closed loop of every scenario (and every sampled plant of a robust
+objective) is written once as a symbolic one-step map ``step(state, gains,
+inputs) -> (state', w)`` built from the very stencils the simulator uses
+(:func:`tuner.numerics.stencil_table`), and unrolled over the ``N`` steps with
+``Function.mapaccum``. The per-step inputs (stencil row, reference seen by the
+controller, derivative-on-measurement correction, disturbance) are numeric
+constants, so the graph depends on the gains only.
+
+Surrogates of the objective's metrics
+-------------------------------------
+Let ``Delta = ref_N - x_0``, ``s = sign(Delta)``, ``e_k = ref_k - x_k`` and
+``|a|_s = sqrt(a^2 + eps^2) - eps`` a smooth absolute value
+(``eps = 1e-4*|Delta|``; ``1e-4`` rad/s for commands). ``LSE_b(v)`` is the
+soft maximum ``log(sum exp(b*v))/b``; it exceeds ``max v`` by at most
+``log(len(v))/b``. ``b`` is ``softmax_sharpness`` in the unit of the metric
+(per %, per s, per rad/s).
+
+=====================  ==========================================================
+objective metric       surrogate
+=====================  ==========================================================
+overshoot (%)          ``LSE_b([0, 100*s*(x_k - ref_k)/|Delta|, k = 0..N])``
+settling_time (s)      ``surrogate="itae"``: ``ln(1/band)*sqrt(ITAE_s/|Delta|)``,
+                       exact for an exponential decay ``e = Delta*exp(-t/T)``
+                       (ITAE ``= |Delta|*T^2``, settling ``= T*ln(1/band)``).
+                       ``surrogate="band"``: ``LSE_b(t_{k+1}*sigmoid((|e_k|_s -
+                       band*|Delta|)/(band_softness*band*|Delta|)))``, a soft
+                       "last time outside the band".
+steady_state_error     ``|e_N|_s``
+iae, ise, itae         ``h*sum |e_k|_s``, ``h*sum e_k^2``, ``h*sum t_k*|e_k|_s``
+                       (``k = 0..N-1``, as :mod:`tuner.metrics`)
+effort                 ``h*sum |w_m|_s`` (objective's ``effort_weight``)
+peak_w                 ``LSE_b(|w_m|_s)``
+w_std                  ``sqrt(var(w) + 1e-12)``
+saturation             0: saturation is not supported, so it is exactly 0
+rise_time, peak_time   not supported (``ValueError`` when weighted)
+=====================  ==========================================================
+
+Scenario costs are combined as the objective does: the mean over sampled
+plants (or the worst, through epigraph variables), then the weighted sum over
+scenarios (or the worst, again through an epigraph variable).
+
+Exact stability as smooth constraints
+-------------------------------------
+The step map is affine in the state, so its Jacobian with respect to the state
+at a stencil row is the loop's one-step matrix; the product over one period of
+the stencils (2 steps for Simpson, 1 otherwise; SPEC section 4) is the
+monodromy matrix ``M(gains)``. Its characteristic polynomial ``det(zI - M)``
+comes from the Faddeev-LeVerrier recursion. With the integral gain fixed at 0
+the running sum never feeds back and adds the eigenvalue exactly 1; that state
+is dropped before the polynomial is formed. The roots are pushed inside the
+circle of radius ``1 - margin`` by substituting ``z = (1 - margin)*zeta``; the
+Schur-Cohn-Jury recursion ``q(z) = (a_n p(z) - a_0 p*(z))/z`` (division-free,
+each level rescaled to unit coefficient norm) then gives one polynomial
+inequality ``(a_n^2 - a_0^2)/(a_n^2 + a_0^2) >= 0`` per degree: all hold iff the spectral radius
+is at most ``1 - margin``.
+
+Verification
+------------
+IPOPT's answer from each start is re-simulated with the exact objective
+(through :class:`~tuner.engines._base.Tracker`); the best verified point is
+reported, with the exact cost and metrics.
+"""
+
+import copy
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from tuner.engines._base import Tracker, finish
+from tuner.numerics import PERIOD, filter_coefficient, stencil_table
+from tuner.objective import GAIN_NAMES
+from tuner.simulate import reference
+
+__all__ = ["CasadiEngine", "SurrogateModel", "SURROGATES"]
+
+SURROGATES = ("itae", "band")
+
+#: Weighted metrics the surrogate can represent (saturation is exactly 0 here).
+_SUPPORTED_METRICS = ("overshoot", "settling_time", "steady_state_error", "iae", "ise", "itae",
+                      "effort", "peak_w", "w_std", "saturation")
+
+#: IPOPT return statuses whose point is worth verifying.
+_USABLE_STATUS = ("Solve_Succeeded", "Solved_To_Acceptable_Level", "Maximum_Iterations_Exceeded",
+                  "Maximum_CpuTime_Exceeded", "Maximum_WallTime_Exceeded",
+                  "Search_Direction_Becomes_Too_Small", "Feasible_Point_Found")
+
+# draws per random start before accepting an unstable one: starting IPOPT from an
+# unstable point lets the 3000-step unrolled loop overflow on the first evaluation
+_START_DRAWS = 200
+
+
+@dataclass(frozen=True)
+class SurrogateModel:
+    """The symbolic problem of one objective, as CasADi functions of the free gains.
+
+    Attributes
+    ----------
+    cost : casadi.Function
+        ``z -> surrogate cost`` (free gains ``z`` in the order of
+        ``objective.free``); epigraph variables for worst-case aggregates are
+        eliminated here by taking the maximum directly (non-smooth only there).
+    nlp_cost : casadi.Function
+        ``(z, t) -> smooth surrogate`` with epigraph variables ``t``.
+    epigraph : casadi.Function
+        ``(z, t) -> constraints >= 0`` that tie ``t`` to the worst cases.
+    n_aux : int
+        Number of epigraph variables.
+    stability : casadi.Function
+        ``z -> Schur-Cohn-Jury values``; all ``>= 0`` iff every distinct plant's
+        monodromy matrix has spectral radius ``<= 1 - margin``.
+    monodromy : tuple of casadi.Function
+        ``gains (kp, ki, kd) -> M`` per distinct plant dynamics (integral state
+        already dropped when ``ki`` is fixed at 0).
+    aux_start : casadi.Function
+        ``z -> t`` that makes the epigraph constraints hold with equality.
+    """
+
+    cost: ca.Function
+    nlp_cost: ca.Function
+    epigraph: ca.Function
+    n_aux: int
+    stability: ca.Function
+    monodromy: tuple
+    aux_start: ca.Function
+
+
+class CasadiEngine:
+    """Gradient-based tuning of a smooth surrogate with IPOPT, verified exactly.
+
+    Parameters
+    ----------
+    starts : int
+        Number of IPOPT starts: ``start`` first (when given), then seeded
+        uniform draws inside the bounds (stable ones preferred).
+    max_iter : int
+        IPOPT iteration limit per start.
+    margin : float
+        Stability margin, ``0 <= margin < 1``: the constraints keep the
+        spectral radius of the monodromy matrix at most ``1 - margin``.
+    softmax_sharpness : float
+        Sharpness ``b`` of the soft maxima, in the unit of each metric (per %,
+        per s, per rad/s). Larger is closer to the exact maximum but less smooth.
+    surrogate : {"itae", "band"}
+        Settling-time surrogate (see the module docstring).
+    band_softness : float
+        Width of the smoothed band indicator relative to the band
+        (``surrogate="band"`` only).
+    tol : float
+        IPOPT's convergence tolerance.
+    seed : int
+        Seed of the random starts.
+    start : dict, optional
+        Gains ``{"kp", "ki", "kd"}`` to start from first (e.g. the paper's).
+    """
+
+    name = "casadi"
+
+    def __init__(self, *, starts=3, max_iter=200, margin=1e-3, softmax_sharpness=10.0,
+                 surrogate="itae", band_softness=0.25, tol=1e-6, seed=0, start=None):
+        _require_int("starts", starts, 1)
+        _require_int("max_iter", max_iter, 1)
+        _require_int("seed", seed, 0)
+        _require_real("margin", margin)
+        if not 0.0 <= margin < 1.0:
+            raise ValueError(f"margin: must satisfy 0 <= margin < 1 (got {margin!r})")
+        for name, value in (("softmax_sharpness", softmax_sharpness),
+                            ("band_softness", band_softness), ("tol", tol)):
+            _require_real(name, value)
+            if not value > 0:
+                raise ValueError(f"{name}: must be > 0 (got {value!r})")
+        if surrogate not in SURROGATES:
+            raise ValueError(f"surrogate: must be one of {', '.join(SURROGATES)} (got {surrogate!r})")
+        if start is not None:
+            if not isinstance(start, dict) or set(start) - set(GAIN_NAMES):
+                raise ValueError(f"start: must be a dict with keys among kp, ki, kd (got {start!r})")
+            for key, value in start.items():
+                _require_real(f"start.{key}", value)
+        self.starts, self.max_iter, self.margin = starts, max_iter, float(margin)
+        self.softmax_sharpness, self.surrogate = float(softmax_sharpness), surrogate
+        self.band_softness, self.tol, self.seed = float(band_softness), float(tol), seed
+        self.start = None if start is None else {k: float(v) for k, v in start.items()}
+
+    def settings(self):
+        """The engine's settings as a dict."""
+        return {"starts": self.starts, "max_iter": self.max_iter, "margin": self.margin,
+                "softmax_sharpness": self.softmax_sharpness, "surrogate": self.surrogate,
+                "band_softness": self.band_softness, "tol": self.tol, "seed": self.seed,
+                "start": self.start}
+
+    def model(self, objective):
+        """Build the symbolic surrogate and stability constraints of ``objective``.
+
+        Parameters
+        ----------
+        objective : tuner.objective.Objective
+
+        Returns
+        -------
+        SurrogateModel
+
+        Raises
+        ------
+        ValueError
+            If a scenario uses settings or the objective weights metrics that
+            have no smooth form here (the message lists them).
+        """
+        return _build_model(objective, self.softmax_sharpness, self.surrogate,
+                            self.band_softness, self.margin)
+
+    def tune(self, objective, progress=None):
+        """Minimise the surrogate of ``objective`` with IPOPT from several starts.
+
+        Parameters
+        ----------
+        objective : tuner.objective.Objective
+        progress : callable, optional
+            ``progress(evaluations, best_cost)`` after each verified point.
+
+        Returns
+        -------
+        TuneResult
+            Gains, exact cost and metrics of the best verified IPOPT answer;
+            ``message`` holds the IPOPT statuses, ``extra`` the surrogate values
+            and every start's outcome. ``status="failed"`` when no start gave a
+            usable point.
+
+        Notes
+        -----
+        When ``ki`` is free with lower bound 0, the stable set is not connected:
+        as ``ki -> 0+`` the integral mode's eigenvalue tends to 1 and the margin
+        cuts it off, while at ``ki = 0`` exactly that mode is excluded and the
+        loop (P or PD) may be stable. The ``ki = 0`` face is therefore solved
+        as well, from the same starts, with the integral state dropped.
+        """
+        tracker = Tracker(objective, progress)
+        starts = None
+        runs, best = [], {"cost": np.inf, "surrogate": None}
+        for face, lift in _faces(objective):
+            model = self.model(face)
+            if starts is None:
+                starts = self._starts(objective, model)
+            keep = [objective.free.index(g) for g in face.free]
+            self._solve_face(face, model, [z0[keep] for z0 in starts], lift, tracker, runs, best)
+
+        statuses = [r["status"] for r in runs]
+        message = "; ".join(f"{s} x{statuses.count(s)}" for s in sorted(set(statuses)))
+        extra = {"surrogate": best["surrogate"], "surrogate_kind": self.surrogate, "runs": runs,
+                 "ipopt_iterations": int(sum(max(r["iterations"], 0) for r in runs))}
+        if tracker.best_z is None:
+            return finish(tracker, self.name, self.settings(), self.seed, status="failed",
+                          message=f"IPOPT gave no usable point: {message}", extra=extra)
+        return finish(tracker, self.name, self.settings(), self.seed, message=message, extra=extra)
+
+    def _solve_face(self, face, model, starts, lift, tracker, runs, best):
+        """IPOPT from each start on one face; verify usable answers through ``tracker``."""
+        lo, hi = face.lower, face.upper
+        span = hi - lo
+        d = face.dimension
+        # gains scaled to [0, 1]: the bounds differ by an order of magnitude
+        u = ca.MX.sym("u", d)
+        t = ca.MX.sym("t", model.n_aux)
+        z = lo + span * u
+        g = ca.vertcat(model.stability(z), model.epigraph(z, t))
+        nlp = {"x": ca.vertcat(u, t), "f": model.nlp_cost(z, t), "g": g}
+        opts = {"print_time": False, "error_on_fail": False, "show_eval_warnings": False,
+                "ipopt": {"print_level": 0, "sb": "yes", "max_iter": self.max_iter,
+                          "tol": self.tol, "constr_viol_tol": 1e-9,
+                          "hessian_approximation": "limited-memory"}}
+        solver = ca.nlpsol("tuner_pid", "ipopt", nlp, opts)
+        n_g = g.size1()
+        lbx = np.concatenate([np.zeros(d), np.full(model.n_aux, -np.inf)])
+        ubx = np.concatenate([np.ones(d), np.full(model.n_aux, np.inf)])
+        for z0 in starts:
+            t0 = np.asarray(model.aux_start(z0)).ravel()
+            sol = solver(x0=np.concatenate([(z0 - lo) / span, t0]), lbx=lbx, ubx=ubx,
+                         lbg=np.zeros(n_g), ubg=np.full(n_g, np.inf))
+            stats = solver.stats()
+            status = str(stats.get("return_status", "unknown"))
+            z_opt = np.clip(lo + span * np.asarray(sol["x"]).ravel()[:d], lo, hi)
+            stab = np.asarray(model.stability(z_opt)).ravel()
+            surrogate = float(model.cost(z_opt))
+            run = {"face": "ki=0" if "ki" in face.fixed and face.fixed["ki"] == 0.0 else "all",
+                   "start": face.gains_dict(z0), "status": status,
+                   "iterations": int(stats.get("iter_count", -1)),
+                   "surrogate": surrogate if np.isfinite(surrogate) else None,
+                   "gains": face.gains_dict(z_opt), "cost": None}
+            usable = (status in _USABLE_STATUS and np.all(np.isfinite(z_opt))
+                      and np.isfinite(surrogate) and (stab.size == 0 or stab.min() >= -1e-8))
+            if usable:
+                cost = float(tracker.evaluate(lift(z_opt))[0])
+                run["cost"] = cost
+                if cost < best["cost"]:
+                    best["cost"], best["surrogate"] = cost, surrogate
+            runs.append(run)
+
+    def _starts(self, objective, model):
+        """Free-gain start vectors: ``start`` first, then seeded stable draws."""
+        rng = np.random.default_rng(self.seed)
+        lo, hi = objective.lower, objective.upper
+        out = []
+        if self.start is not None:
+            gains = {g: objective.fixed.get(g, 0.0) for g in GAIN_NAMES}
+            gains.update(self.start)
+            out.append(np.clip(objective.free_vector(gains), lo, hi))
+        while len(out) < self.starts:
+            for _ in range(_START_DRAWS):
+                z0 = rng.uniform(lo, hi)
+                stab = np.asarray(model.stability(z0)).ravel()
+                if stab.size == 0 or stab.min() > 0:
+                    break
+            out.append(z0)
+        return out
+
+
+def _faces(objective):
+    """``(objective, lift)`` pairs to solve: the objective, and its ``ki = 0`` face.
+
+    ``lift`` maps the face's free gains back to the objective's free gains.
+    """
+    faces = [(objective, lambda z: z)]
+    if "ki" in objective.free and objective.bounds["ki"][0] == 0.0 and objective.dimension > 1:
+        face = copy.copy(objective)
+        face.fixed = {**objective.fixed, "ki": 0.0}
+        face.free = tuple(g for g in objective.free if g != "ki")
+        at = objective.free.index("ki")
+        faces.append((face, lambda z: np.insert(np.asarray(z, dtype=float), at, 0.0)))
+    return faces
+
+
+# -- model building ----------------------------------------------------------
+
+def _require_int(name, value, low):
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise TypeError(f"{name}: must be an integer (got {type(value).__name__} {value!r})")
+    if value < low:
+        raise ValueError(f"{name}: must be >= {low} (got {value!r})")
+
+
+def _require_real(name, value):
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise TypeError(f"{name}: must be a number (got {type(value).__name__} {value!r})")
+    if not np.isfinite(value):
+        raise ValueError(f"{name}: must be finite (got {value!r})")
+
+
+def _unsupported(s):
+    """Names of the settings of ``s`` that have no smooth form here."""
+    bad = []
+    if s.w_max is not None:
+        bad.append("w_max (saturation)")
+    if s.accel_max is not None:
+        bad.append("accel_max (rate limit)")
+    if s.convention != "reference":
+        bad.append(f"convention={s.convention!r}")
+    return bad
+
+
+def _check_objective(objective):
+    problems = []
+    for key, weight in objective.weights.items():
+        if weight != 0 and key not in _SUPPORTED_METRICS:
+            problems.append(f"weights.{key}")
+    plants = _plants(objective)
+    for name, _, settings_list in plants:
+        for s in settings_list:
+            for item in _unsupported(s):
+                entry = f"scenario {name!r}: {item}"
+                if entry not in problems:
+                    problems.append(entry)
+    if problems:
+        raise ValueError("casadi engine: no smooth surrogate for " + ", ".join(problems)
+                         + "; use another engine or drop these settings")
+    return plants
+
+
+def _plants(objective):
+    """``(scenario name, weight, [settings per plant])`` for every scenario."""
+    out = []
+    for sc in objective.scenarios:
+        plants = ([sc.settings] if objective.uncertainty is None
+                  else objective.uncertainty.plants(sc.settings))
+        out.append((sc.name, sc.weight, plants))
+    return out
+
+
+def _layout(s):
+    """State names of the symbolic loop for settings ``s``."""
+    names = ["x", "e1", "e2", "S"]
+    if s.derivative_filter > 0:
+        names.append("Df")
+    if s.motor_tau > 0:
+        names.append("wact")
+    return names
+
+
+def _step_function(s):
+    """SX one-step map ``(state, gains, inputs) -> (state', w)`` mirroring the simulator.
+
+    ``inputs`` is the stencil row (9), the reference seen by the controller,
+    the derivative-on-measurement correction and the disturbance of the step.
+    """
+    names = _layout(s)
+    state = ca.SX.sym("state", len(names))
+    gains = ca.SX.sym("gains", 3)
+    inp = ca.SX.sym("inputs", 12)
+    v = {name: state[i] for i, name in enumerate(names)}
+    kp, ki, kd = gains[0], gains[1], gains[2]
+    c = [inp[i] for i in range(9)]
+    seen, dref, dist = inp[9], inp[10], inp[11]
+    x, e1, e2 = v["x"], v["e1"], v["e2"]
+    e = seen - x
+    s_new = v["S"] + c[0] * e + c[1] * e1 + c[2] * e2
+    integ = s_new + c[3] * e + c[4] * e1 + c[5] * e2
+    deriv = c[6] * e + c[7] * e1 + c[8] * e2 - dref
+    new = {"e1": e, "e2": e1, "S": s_new}
+    if "Df" in v:
+        alpha = filter_coefficient(s.derivative_filter, s.h)
+        deriv = v["Df"] + alpha * (deriv - v["Df"])
+        new["Df"] = deriv
+    w = kp * e + ki * integ + kd * deriv
+    applied = w
+    if "wact" in v:
+        beta = -np.expm1(-s.dt_kin / s.motor_tau)  # models.actuator.lag_coefficient
+        applied = v["wact"] + beta * (w - v["wact"])
+        new["wact"] = applied
+    new["x"] = x + (applied + dist) * s.r * s.dt_kin
+    out = ca.vertcat(*[new[name] for name in names])
+    return ca.Function("step", [state, gains, inp], [out, w])
+
+
+def _inputs(s):
+    """Numeric per-step inputs ``(12, N)`` and the metric reference ``(N + 1,)``."""
+    n = s.steps
+    ref = reference(s)
+    table = stencil_table(s.integral, s.derivative, n, s.h)
+    noise = np.zeros(n + 1)
+    if s.noise_std > 0:
+        # the simulator's noise draw, so the surrogate sees the same sequence
+        noise = np.random.default_rng(s.seed).normal(0.0, s.noise_std, n + 1)
+    seen = ref - noise
+    dref = np.zeros(n + 1)
+    if s.derivative_on == "measurement":
+        ref_by_m = np.concatenate(([0.0, 0.0], ref))  # index m + 1 -> ref_{m-1}
+        m = np.arange(1, n + 1)
+        dref[1:] = (table[1:, 6] * ref_by_m[m + 1] + table[1:, 7] * ref_by_m[m]
+                    + table[1:, 8] * ref_by_m[m - 1])
+    t = np.arange(n + 1) * s.h
+    dist = np.where(t >= s.disturbance_start, float(s.disturbance), 0.0)
+    inputs = np.vstack([table[1:].T, seen[:n], dref[1:], dist[:n]])
+    return inputs, ref
+
+
+def _full_gains(objective, z):
+    """Free gains ``z`` (casadi or numpy vector) -> 3-vector with the fixed ones."""
+    parts = []
+    for g in GAIN_NAMES:
+        parts.append(objective.fixed[g] if g in objective.fixed else z[objective.free.index(g)])
+    return ca.vertcat(*parts)
+
+
+def _smooth_abs(a, eps):
+    return ca.sqrt(a * a + eps * eps) - eps
+
+
+def _soft_max(v, sharpness):
+    """``log(sum exp(b*v))/b`` computed stably (the shift cancels in the derivative)."""
+    bv = sharpness * v
+    top = ca.mmax(bv)
+    return (top + ca.log(ca.sum2(ca.exp(bv - top)))) / sharpness
+
+
+def _plant_surrogate(s, objective, gains, sharpness, surrogate, band_softness):
+    """Smooth surrogate cost (MX) of one plant of one scenario."""
+    n = s.steps
+    step = _step_function(s)
+    inputs, ref = _inputs(s)
+    names = _layout(s)
+    state0 = np.zeros(len(names))
+    state0[0] = s.x0
+    states, w = step.mapaccum("loop", n)(state0, gains, inputs)
+    x = ca.horzcat(s.x0, states[0, :])  # x_0 .. x_N
+    delta = ref[-1] - s.x0
+    if delta == 0:
+        raise ValueError("ref: the final reference must differ from x0 (metrics are relative to the step)")
+    size, sgn = abs(delta), float(np.sign(delta))
+    eps = 1e-4 * size
+    e = ca.DM(ref).T - x
+    ae = _smooth_abs(e[:, :n], eps)
+    tk = ca.DM(np.arange(n) * s.h).T
+    h = s.h
+    terms = {}
+    weights = dict(objective.weights)
+    if weights.get("overshoot", 0):
+        lead = 100.0 * sgn * (x - ca.DM(ref).T) / size
+        terms["overshoot"] = _soft_max(ca.horzcat(0.0, lead), sharpness)
+    if weights.get("settling_time", 0):
+        band_abs = s.band * size
+        if surrogate == "itae":
+            itae = h * ca.sum2(tk * ae)
+            terms["settling_time"] = np.log(1.0 / s.band) * ca.sqrt(itae / size + 1e-12)
+        else:
+            ae_all = _smooth_abs(e, eps)
+            outside = 1.0 / (1.0 + ca.exp(-(ae_all - band_abs) / (band_softness * band_abs)))
+            tnext = ca.DM(np.arange(1, n + 2) * s.h).T
+            terms["settling_time"] = _soft_max(ca.horzcat(0.0, tnext * outside), sharpness)
+    if weights.get("steady_state_error", 0):
+        terms["steady_state_error"] = _smooth_abs(e[0, n], eps)
+    if weights.get("iae", 0):
+        terms["iae"] = h * ca.sum2(ae)
+    if weights.get("ise", 0):
+        terms["ise"] = h * ca.sum2(e[:, :n] * e[:, :n])
+    if weights.get("itae", 0):
+        terms["itae"] = h * ca.sum2(tk * ae)
+    aw = _smooth_abs(w, 1e-4)
+    if weights.get("effort", 0) or objective.effort_weight:
+        terms["effort"] = h * ca.sum2(aw)
+    if weights.get("peak_w", 0):
+        terms["peak_w"] = _soft_max(aw, sharpness)
+    if weights.get("w_std", 0):
+        mean = ca.sum2(w) / n
+        terms["w_std"] = ca.sqrt(ca.sum2(w * w) / n - mean * mean + 1e-12)
+    cost = 0.0
+    for key, value in terms.items():
+        weight = weights.get(key, 0.0) + (objective.effort_weight if key == "effort" else 0.0)
+        cost = cost + weight * value
+    return cost
+
+
+def _dynamics_key(s):
+    return (s.integral, s.derivative, s.h, s.r, s.dt_kin, s.derivative_filter, s.motor_tau)
+
+
+def _monodromy(s, drop_integral):
+    """SX ``gains -> M``: product of the step Jacobians over one stencil period."""
+    step = _step_function(s)
+    names = _layout(s)
+    state = ca.SX.sym("state", len(names))
+    gains = ca.SX.sym("gains", 3)
+    period = PERIOD.get(s.integral, 1)
+    n = max(s.steps, 2 * period + 3)
+    table = stencil_table(s.integral, s.derivative, n, s.h)
+    mono = ca.SX.eye(len(names))
+    for row in table[n - period + 1:]:
+        # the map is affine in the state: its Jacobian is the one-step matrix
+        inp = ca.DM(np.concatenate([row, [0.0, 0.0, 0.0]]))
+        new, _ = step(state, gains, inp)
+        mono = ca.mtimes(ca.jacobian(new, state), mono)
+    mono = ca.substitute(mono, state, ca.DM.zeros(len(names)))
+    if drop_integral:
+        # ki = 0: the running sum never feeds back and only adds the eigenvalue 1
+        keep = [i for i, name in enumerate(names) if name != "S"]
+        mono = mono[keep, keep]
+    return ca.Function("monodromy", [gains], [mono])
+
+
+def _char_poly(mat):
+    """Coefficients ``a_0 .. a_n`` (ascending, monic) of ``det(zI - mat)``, Faddeev-LeVerrier."""
+    n = mat.shape[0]
+    coeff = [None] * (n + 1)
+    coeff[n] = 1.0
+    mk = ca.SX.zeros(n, n)
+    eye = ca.SX.eye(n)
+    for k in range(1, n + 1):
+        mk = ca.mtimes(mat, mk) + coeff[n - k + 1] * eye
+        coeff[n - k] = -ca.trace(ca.mtimes(mat, mk)) / k
+    return coeff
+
+
+def _schur_cohn(coeff, radius):
+    """Schur-Cohn-Jury values: all ``>= 0`` iff every root has modulus ``<= radius``."""
+    n = len(coeff) - 1
+    a = [coeff[i] * radius ** i for i in range(n + 1)]
+    out = []
+    while n >= 1:
+        # rescaling keeps every level O(1); the test is invariant to it
+        norm = ca.sqrt(sum(ai * ai for ai in a) + 1e-300)
+        a = [ai / norm for ai in a]
+        # (a_n^2 - a_0^2)/(a_n^2 + a_0^2) in [-1, 1]: same sign as Jury's |a_0| < |a_n|,
+        # but O(1) near the boundary where the raw difference is tiny
+        lead, last = a[n] * a[n], a[0] * a[0]
+        out.append((lead - last) / (lead + last + 1e-300))
+        a = [a[n] * a[k + 1] - a[0] * a[n - 1 - k] for k in range(n)]
+        n -= 1
+    return out
+
+
+def _build_model(objective, sharpness, surrogate, band_softness, margin):
+    plants = _check_objective(objective)
+    d = objective.dimension
+    z = ca.MX.sym("z", d)
+    gains = _full_gains(objective, z)
+    robust = "mean" if objective.uncertainty is None else objective.uncertainty.robust
+    # aux_start: where each epigraph variable is tight (the worst case it bounds)
+    aux, aux_start, epi, scen_exact, scen_smooth = [], [], [], [], []
+    for name, weight, settings_list in plants:
+        costs = [_plant_surrogate(s, objective, gains, sharpness, surrogate, band_softness)
+                 for s in settings_list]
+        if robust == "worst" and len(costs) > 1:
+            t_s = ca.MX.sym(f"t_{name}")
+            aux.append(t_s)
+            aux_start.append(ca.mmax(ca.vertcat(*costs)))
+            epi.extend(t_s - c for c in costs)
+            scen_smooth.append(weight * t_s)
+            scen_exact.append(weight * ca.mmax(ca.vertcat(*costs)))
+        else:
+            mean = sum(costs) / len(costs)
+            scen_smooth.append(weight * mean)
+            scen_exact.append(weight * mean)
+    if objective.aggregate == "worst" and len(scen_smooth) > 1:
+        t_all = ca.MX.sym("t_all")
+        epi.extend(t_all - c for c in scen_smooth)
+        total_smooth = t_all
+        aux.append(t_all)
+        aux_start.append(ca.mmax(ca.vertcat(*scen_exact)))
+        total_exact = ca.mmax(ca.vertcat(*scen_exact))
+    else:
+        total_smooth = sum(scen_smooth)
+        total_exact = sum(scen_exact)
+    t = ca.vertcat(*aux) if aux else ca.MX.zeros(0, 1)
+    cost = ca.Function("surrogate", [z], [total_exact])
+    nlp_cost = ca.Function("nlp_cost", [z, t], [total_smooth])
+    epigraph = ca.Function("epigraph", [z, t], [ca.vertcat(*epi) if epi else ca.MX.zeros(0, 1)])
+    aux_start = ca.Function("aux_start", [z], [ca.vertcat(*aux_start) if aux_start
+                                                else ca.MX.zeros(0, 1)])
+
+    drop = objective.fixed.get("ki", None) == 0.0
+    seen, monos, stab = set(), [], []
+    zs = ca.SX.sym("z", d)
+    gs = _full_gains(objective, zs)
+    for _, _, settings_list in plants:
+        for s in settings_list:
+            key = _dynamics_key(s)
+            if key in seen:
+                continue
+            seen.add(key)
+            mono = _monodromy(s, drop)
+            monos.append(mono)
+            stab.extend(_schur_cohn(_char_poly(mono(gs)), 1.0 - margin))
+    stability = ca.Function("stability", [zs], [ca.vertcat(*stab)])
+    return SurrogateModel(cost=cost, nlp_cost=nlp_cost, epigraph=epigraph, n_aux=len(aux),
+                          stability=stability, monodromy=tuple(monos), aux_start=aux_start)
