@@ -170,3 +170,12 @@ def test_unsupported_settings_are_listed():
         CasadiEngine().model(obj)
     with pytest.raises(ValueError, match="weights.rise_time"):
         CasadiEngine().model(Objective(weights={"rise_time": 1.0}))
+
+
+def test_all_starts_failing_gives_failed_result():
+    # every kd in [5.5, 6] is unstable at the paper's kp, ki: no feasible point
+    obj = Objective(bounds={"kd": (5.5, 6.0)}, fixed={"kp": 10.8, "ki": 17.7})
+    res = CasadiEngine(starts=2, max_iter=50).tune(obj)
+    assert res.status == "failed"
+    assert "IPOPT gave no usable point" in res.message
+    assert all(run["cost"] is None for run in res.extra["runs"])

@@ -593,15 +593,15 @@ def _build_model(objective, sharpness, surrogate, band_softness, margin):
     z = ca.MX.sym("z", d)
     gains = _full_gains(objective, z)
     robust = "mean" if objective.uncertainty is None else objective.uncertainty.robust
-    # aux_start: where each epigraph variable is tight (the worst case it bounds)
-    aux, aux_start, epi, scen_exact, scen_smooth = [], [], [], [], []
+    # aux_tight: where each epigraph variable is tight (the worst case it bounds)
+    aux, aux_tight, epi, scen_exact, scen_smooth = [], [], [], [], []
     for name, weight, settings_list in plants:
         costs = [_plant_surrogate(s, objective, gains, sharpness, surrogate, band_softness)
                  for s in settings_list]
         if robust == "worst" and len(costs) > 1:
             t_s = ca.MX.sym(f"t_{name}")
             aux.append(t_s)
-            aux_start.append(ca.mmax(ca.vertcat(*costs)))
+            aux_tight.append(ca.mmax(ca.vertcat(*costs)))
             epi.extend(t_s - c for c in costs)
             scen_smooth.append(weight * t_s)
             scen_exact.append(weight * ca.mmax(ca.vertcat(*costs)))
@@ -614,7 +614,7 @@ def _build_model(objective, sharpness, surrogate, band_softness, margin):
         epi.extend(t_all - c for c in scen_smooth)
         total_smooth = t_all
         aux.append(t_all)
-        aux_start.append(ca.mmax(ca.vertcat(*scen_exact)))
+        aux_tight.append(ca.mmax(ca.vertcat(*scen_exact)))
         total_exact = ca.mmax(ca.vertcat(*scen_exact))
     else:
         total_smooth = sum(scen_smooth)
@@ -623,7 +623,7 @@ def _build_model(objective, sharpness, surrogate, band_softness, margin):
     cost = ca.Function("surrogate", [z], [total_exact])
     nlp_cost = ca.Function("nlp_cost", [z, t], [total_smooth])
     epigraph = ca.Function("epigraph", [z, t], [ca.vertcat(*epi) if epi else ca.MX.zeros(0, 1)])
-    aux_start = ca.Function("aux_start", [z], [ca.vertcat(*aux_start) if aux_start
+    aux_start = ca.Function("aux_start", [z], [ca.vertcat(*aux_tight) if aux_tight
                                                 else ca.MX.zeros(0, 1)])
 
     drop = objective.fixed.get("ki", None) == 0.0
