@@ -30,7 +30,7 @@ settling_time (s)      ``surrogate="itae"``: ``ln(1/band)*sqrt(ITAE_s/|Delta|)``
 steady_state_error     ``|e_N|_s``
 iae, ise, itae         ``h*sum |e_k|_s``, ``h*sum e_k^2``, ``h*sum t_k*|e_k|_s``
                        (``k = 0..N-1``, as :mod:`tuner.metrics`)
-effort                 ``h*sum |w_m|_s`` (objective's ``effort_weight``)
+effort                 ``h*sum |w_m|_s`` (weight ``weights["effort"] + effort_weight``)
 peak_w                 ``LSE_b(|w_m|_s)``
 w_std                  ``sqrt(var(w) + 1e-12)``
 saturation             0: saturation is not supported, so it is exactly 0
@@ -52,9 +52,22 @@ the running sum never feeds back and adds the eigenvalue exactly 1; that state
 is dropped before the polynomial is formed. The roots are pushed inside the
 circle of radius ``1 - margin`` by substituting ``z = (1 - margin)*zeta``; the
 Schur-Cohn-Jury recursion ``q(z) = (a_n p(z) - a_0 p*(z))/z`` (division-free,
-each level rescaled to unit coefficient norm) then gives one polynomial
-inequality ``(a_n^2 - a_0^2)/(a_n^2 + a_0^2) >= 0`` per degree: all hold iff the spectral radius
-is at most ``1 - margin``.
+each level rescaled to unit coefficient norm) then gives one smooth inequality
+``(a_n^2 - a_0^2)/(a_n^2 + a_0^2) >= 0`` per degree (Jury's ``|a_0| < |a_n|``,
+scaled to [-1, 1]): all hold iff the spectral radius is at most ``1 - margin``.
+
+When ``ki`` is free with lower bound 0 the stable set is split: as
+``ki -> 0+`` the integral mode's eigenvalue tends to 1 and the margin cuts it
+off, while at ``ki = 0`` that mode is excluded. The ``ki = 0`` face (P or PD)
+is therefore solved too, from the same starts, with the integral state dropped.
+
+Supported settings
+------------------
+Any reference (step, ramp, sine, csv), disturbance, measurement noise (the
+simulator's seeded draw), derivative on error or measurement, derivative
+filter, motor lag, every integral and derivative rule, sampled plants. Not
+supported (``ValueError`` listing them): ``w_max`` (saturation and
+anti-windup), ``accel_max`` and conventions other than ``"reference"``.
 
 Verification
 ------------
@@ -139,7 +152,10 @@ class CasadiEngine:
         IPOPT iteration limit per start.
     margin : float
         Stability margin, ``0 <= margin < 1``: the constraints keep the
-        spectral radius of the monodromy matrix at most ``1 - margin``.
+        spectral radius of the monodromy matrix (one stencil period) at most
+        ``1 - margin``. This also bounds the slowest mode: in paper mode
+        (2-step period, ``h = 0.01``) ``1e-3`` means a time constant of at
+        most about 20 s, which is what keeps a free ``ki`` away from 0+.
     softmax_sharpness : float
         Sharpness ``b`` of the soft maxima, in the unit of each metric (per %,
         per s, per rad/s). Larger is closer to the exact maximum but less smooth.
