@@ -25,3 +25,6 @@ engines:
     trials: 300
     batch: 16
     storage: sqlite
+  - name: casadi
+    starts: 3
+    max_iter: 200

@@ -197,7 +197,22 @@ class OptunaModel(_Strict):
     seed: Optional[Seed] = Field(None, description="Seed (default: the study's seed).")
 
 
-EngineModel = Annotated[Union[NelderMeadModel, OptunaModel], Field(discriminator="name")]
+class CasadiModel(_Strict):
+    """The loop unrolled in CasADi, smooth surrogates, Jury constraints, IPOPT."""
+
+    name: Literal["casadi"]
+    starts: PositiveInt = Field(3, description="IPOPT starts: the reference gains, then seeded draws.")
+    max_iter: PositiveInt = Field(200, description="IPOPT iterations per start.")
+    margin: Annotated[float, Field(ge=0, lt=1, allow_inf_nan=False)] = Field(
+        1e-3, description="Stability margin: eigenvalues kept inside radius 1 - margin.")
+    softmax_sharpness: Positive = Field(10.0, description="Sharpness of the soft maximum (overshoot).")
+    surrogate: Literal["itae", "band"] = Field("itae", description="Smooth settling-time surrogate.")
+    band_softness: Positive = Field(0.25, description="Softness of the smoothed band indicator.")
+    tol: Positive = Field(1e-6, description="IPOPT tolerance.")
+    seed: Optional[Seed] = Field(None, description="Seed (default: the study's seed).")
+
+
+EngineModel = Annotated[Union[NelderMeadModel, OptunaModel, CasadiModel], Field(discriminator="name")]
 
 
 class OutputModel(_Strict):

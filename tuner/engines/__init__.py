@@ -4,12 +4,13 @@ Every engine returns a :class:`~tuner.result.TuneResult` whose cost and
 metrics come from re-simulating its answer.
 """
 
+from tuner.engines.casadi_engine import CasadiEngine
 from tuner.engines.nelder_mead import NelderMead
 from tuner.engines.optuna_engine import OptunaEngine
 
-__all__ = ["ENGINES", "NelderMead", "OptunaEngine", "make_engine"]
+__all__ = ["ENGINES", "CasadiEngine", "NelderMead", "OptunaEngine", "make_engine"]
 
-ENGINES = {"nelder-mead": NelderMead, "optuna": OptunaEngine}
+ENGINES = {"nelder-mead": NelderMead, "optuna": OptunaEngine, "casadi": CasadiEngine}
 
 
 def make_engine(name, **settings):
