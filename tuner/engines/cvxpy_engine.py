@@ -1,0 +1,428 @@
+"""Convex-concave PID design on the loop's frequency response (cvxpy).
+
+Hast, Åström, Bernhardsson and Boyd, "PID design by convex-concave
+optimization", European Control Conference 2013: maximise the integral gain
+subject to a bound ``Ms`` on the sensitivity ``|S| = 1/|1 + L|`` (and
+optionally ``Mks`` on the noise sensitivity ``|C*S|``) over a frequency grid.
+"""
+
+import numpy as np
+
+from tuner.engines._base import Tracker, finish
+from tuner.engines._loop import _frequency_grid, _loop_model
+
+__all__ = ["CvxpyEngine"]
+
+_GAINS = ("kp", "ki", "kd")
+_SELECT = ("cost", "ms")
+_FINE_GRID = 20000  # off-grid check of max |S|: dense enough to see peaks between grid points
+
+
+class CvxpyEngine:
+    """PID by convex-concave optimisation of the frequency response.
+
+    The loop is ``L = P*C`` with the integrating plant ``P(z) = g/(z - 1)``
+    (``g = r*dt_kin``; the ``z^{-1}`` is the loop's one-step delay,
+    ``e_m = ref - x_{m-1}``; a motor lag adds its first-order factor) and the
+    time-invariant controller ``C(z) = kp + ki*I(z) + kd*D(z)`` built from the
+    steady-state stencils of :mod:`tuner.numerics`, e.g. the trapezoid integral
+    ``I = h/2*(1 + z^{-1})/(1 - z^{-1})`` and the paper's 3-point derivative
+    ``D = (3 - 4z^{-1} + z^{-2})/(2h)``. The paper's Simpson rule alternates
+    with period 2 and has no transfer function: for the design it is
+    approximated by the trapezoid rule; the answer is then verified in the time
+    domain by the real (Simpson) simulator through the objective. The gains
+    enter ``C`` affinely, so ``1 + L = a + A@z`` is affine in the free gains.
+
+    Design problem at one ``Ms`` (all frequencies of the grid, every scenario)::
+
+        maximise    k_target - prox*||(z - z_k)/(upper - lower)||^2
+        subject to  Re(conj(u_k)*(1 + L)) >= 1/Ms           (|S| <= Ms)
+                    |C| <= Mks*Re(conj(u_k)*(1 + L))         (|C*S| <= Mks, optional)
+                    lower <= z <= upper
+
+    ``|1 + L| >= 1/Ms`` is reverse-convex. With ``u_k = (1 + L_k)/|1 + L_k|``
+    at the previous iterate, ``Re(conj(u_k)*(1 + L)) <= |1 + L|``, so the
+    linearised constraints are an inner (conservative) approximation: every
+    iterate satisfies the true constraints on the grid, and the problem is
+    re-solved until the gains change by less than ``tol`` (relative) — the
+    convex-concave procedure. ``k_target`` is ``ki`` when ki is free (Hast et
+    al.: the integral gain sets the low-frequency load-disturbance rejection),
+    else ``kp``, else ``kd``. The small proximal term only makes the solution
+    unique where the target leaves the other gains undetermined; it vanishes
+    at a fixed point. If a new iterate makes the design model unstable (the
+    grid constraint cannot see encirclements), the step is halved back towards
+    the previous, stable iterate.
+
+    Start: ``start`` if given, else ``kp`` with ``g*kp = 0.02`` (a slow, stable
+    P loop with ``max|S| = 2/(2 - 0.02)``), ``ki``, ``kd`` at their lower bounds,
+    all clipped to the bounds, fixed gains at their values. If the start
+    violates ``|S| <= Ms``, a first phase maximises the smallest
+    ``Re(conj(u_k)*(1 + L))`` until it reaches ``1/Ms``.
+
+    Choice of the answer: the design is computed for every Ms in
+    ``{ms} ∪ sweep``; every design (and the start) is simulated through the
+    objective. ``select="cost"`` reports the design with the lowest
+    time-domain cost, ``select="ms"`` the design at ``ms``. ``extra`` holds, per
+    Ms, the achieved target gain, ``max|S|`` and ``max|C*S|`` on the grid and
+    on a 20000-point grid, iterations, status and time-domain cost, and
+    ``criterion_agrees``: whether the design criterion (larger ``k_target``)
+    picks the same design as the time-domain cost and improves on the start.
+
+    Parameters
+    ----------
+    ms : float
+        Sensitivity bound, > 1. Default 1.4 (Hast et al. use 1.4 and 2.0).
+    sweep : sequence of float
+        Further Ms values designed and compared in the time domain; ``()`` for
+        none.
+    select : {"cost", "ms"}
+        Which design to report (see above).
+    mks : float or None
+        Bound on ``|C*S|`` (rad/s per m); ``None`` = no bound.
+    n_freq : int
+        Grid points per scenario, log-spaced from ``1e-4*pi/h`` to ``pi/h``.
+    max_iter : int
+        Convex-concave iterations per Ms (and per feasibility phase).
+    tol : float
+        Relative change of the gains that ends the iteration.
+    prox : float
+        Weight of the proximal term, >= 0.
+    solver : str
+        cvxpy solver name (``"CLARABEL"``, ``"SCS"``, ...; ``"OSQP"`` and
+        ``"HIGHS"`` cannot take the ``Mks`` cone).
+    seed : int
+        Accepted for the common engine interface; the design is deterministic.
+    start : dict, optional
+        Start gains ``{"kp", "ki", "kd"}``; must give a stable design model.
+
+    References
+    ----------
+    M. Hast, K. J. Åström, B. Bernhardsson, S. Boyd, "PID design by
+    convex-concave optimization", Proc. European Control Conference, 2013,
+    pp. 4460-4465.
+    """
+
+    name = "cvxpy"
+
+    def __init__(self, *, ms=1.4, sweep=(1.2, 1.6, 2.0), select="cost", mks=None, n_freq=200,
+                 max_iter=30, tol=1e-6, prox=1e-3, solver="CLARABEL", seed=0, start=None):
+        self.ms = _bound("ms", ms)
+        try:
+            self.sweep = tuple(_bound("sweep", v) for v in sweep)
+        except TypeError:
+            raise TypeError(f"sweep: must be a sequence of numbers (got {sweep!r})") from None
+        if select not in _SELECT:
+            raise ValueError(f"select: must be one of {', '.join(_SELECT)} (got {select!r})")
+        self.select = select
+        self.mks = None if mks is None else _positive("mks", mks)
+        self.n_freq = _integer("n_freq", n_freq, 10)
+        self.max_iter = _integer("max_iter", max_iter, 1)
+        self.tol = _positive("tol", tol)
+        if isinstance(prox, bool) or not isinstance(prox, (int, float)) or not (
+                np.isfinite(prox) and prox >= 0):
+            raise ValueError(f"prox: must be a finite number >= 0 (got {prox!r})")
+        self.prox = float(prox)
+        import cvxpy as cp
+        if not isinstance(solver, str) or solver.upper() not in cp.installed_solvers():
+            raise ValueError(f"solver: must be one of {', '.join(cp.installed_solvers())} "
+                             f"(got {solver!r})")
+        self.solver = solver.upper()
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise ValueError(f"seed: must be an integer >= 0 (got {seed!r})")
+        self.seed = seed
+        if start is not None:
+            if not isinstance(start, dict) or set(start) - set(_GAINS):
+                raise ValueError(f"start: must be a dict with keys among kp, ki, kd (got {start!r})")
+        self.start = None if start is None else {k: float(v) for k, v in start.items()}
+
+    def settings(self):
+        """The engine's settings as a dict."""
+        return {"ms": self.ms, "sweep": list(self.sweep), "select": self.select, "mks": self.mks,
+                "n_freq": self.n_freq, "max_iter": self.max_iter, "tol": self.tol,
+                "prox": self.prox, "solver": self.solver, "seed": self.seed, "start": self.start}
+
+    def tune(self, objective, progress=None):
+        """Design by the convex-concave procedure; return a :class:`~tuner.result.TuneResult`.
+
+        Parameters
+        ----------
+        objective : Objective
+        progress : callable, optional
+            ``progress(evaluations, best_cost)`` after each time-domain batch.
+        """
+        tracker = Tracker(objective, progress)
+        design = _Design(objective, self)
+        z0 = design.start_point(self.start)
+        if design.radius(z0) >= 1.0:
+            return finish(tracker, self.name, self.settings(), self.seed, status="failed",
+                          message="start gains give an unstable design model",
+                          extra={"start": objective.gains_dict(z0)})
+        start_cost = float(tracker.evaluate(z0)[0])
+        levels = sorted(set((self.ms,) + self.sweep))
+        designs = []
+        for ms in levels:
+            row = design.solve(ms, z0)
+            row["cost"] = float(tracker.evaluate(row["z"])[0]) if row["ok"] else None
+            designs.append(row)
+        good = [d for d in designs if d["ok"]]
+        extra = {
+            "target": design.target,
+            "integral_rule_in_design": design.models[0].integral_rule,
+            "start": objective.gains_dict(z0),
+            "start_cost": start_cost,
+            "designs": [_public(d, objective) for d in designs],
+        }
+        if not good:
+            bad = next(d for d in designs if d["ms"] == self.ms)
+            # the start was simulated, so the report still carries a verified point
+            return finish(tracker, self.name, self.settings(), self.seed, z=z0, status="failed",
+                          message=f"cvxpy: {bad['status']}", extra=extra)
+        by_cost = min(good, key=lambda d: d["cost"])
+        best_target = max(d["z"][design.target_index] for d in good)
+        # designs within tol of the largest target are tied for the criterion (e.g. all at a bound)
+        tied = [d for d in good if d["z"][design.target_index] >= best_target - self.tol * max(
+            1.0, abs(best_target))]
+        by_criterion = by_cost if by_cost in tied else tied[0]
+        nominal = next((d for d in designs if d["ms"] == self.ms), None)
+        if self.select == "cost" or nominal is None or not nominal["ok"]:
+            chosen = by_cost
+        else:
+            chosen = nominal
+        agrees = by_criterion is by_cost and by_cost["cost"] <= start_cost
+        extra.update({
+            "chosen_ms": chosen["ms"],
+            "achieved_" + design.target: float(chosen["z"][design.target_index]),
+            "max_abs_s": chosen["max_s"],
+            "max_abs_s_fine": chosen["max_s_fine"],
+            "max_abs_cs": chosen["max_cs"],
+            "iterations": chosen["iterations"],
+            "criterion_agrees": bool(agrees),
+            "criterion_tied_ms": [d["ms"] for d in tied],
+            "at_bounds": [g for i, g in enumerate(objective.free)
+                          if chosen["z"][i] <= objective.lower[i] + 1e-9 * max(1.0, abs(objective.lower[i]))
+                          or chosen["z"][i] >= objective.upper[i] - 1e-9 * max(1.0, abs(objective.upper[i]))],
+            "criterion_note": _note(by_criterion, by_cost, start_cost, design.target),
+            "rank_correlation": _rank_correlation(
+                [d["z"][design.target_index] for d in good], [-d["cost"] for d in good]),
+        })
+        message = chosen["status"] + ("" if chosen["converged"] else
+                                      f"; not converged in {self.max_iter} iterations")
+        return finish(tracker, self.name, self.settings(), self.seed, z=chosen["z"],
+                      message=message, extra=extra)
+
+
+class _Design:
+    """The convex-concave subproblem of one objective, built once (DPP) and re-solved."""
+
+    def __init__(self, objective, engine):
+        import cvxpy as cp
+
+        self.objective = objective
+        self.engine = engine
+        self.free = objective.free
+        self.lower, self.upper = objective.lower, objective.upper
+        self.target = next(g for g in ("ki", "kp", "kd") if g in self.free)
+        self.target_index = self.free.index(self.target)
+        seen, self.models = set(), []
+        for sc in objective.scenarios:
+            model = _loop_model(sc.settings)
+            key = (model.h, model.g, repr(model.plant), repr(model.basis))
+            if key not in seen:
+                seen.add(key)
+                self.models.append(model)
+        fixed = np.array([objective.fixed.get(g, 0.0) for g in _GAINS])
+        cols = [_GAINS.index(g) for g in self.free]
+        # 1 + L = a + A@z and C = c + Cm@z on each model's grid, stacked
+        self.a, self.amat, self.c, self.cmat = [], [], [], []
+        self.fine = []
+        for model in self.models:
+            omega = _frequency_grid(model.h, engine.n_freq)
+            self._append(model, omega, fixed, cols, self.a, self.amat, self.c, self.cmat)
+            fine = ([], [], [], [])
+            self._append(model, _frequency_grid(model.h, _FINE_GRID), fixed, cols, *fine)
+            self.fine.append(tuple(np.concatenate(f) for f in fine))
+        self.a, self.amat = np.concatenate(self.a), np.concatenate(self.amat)
+        self.c, self.cmat = np.concatenate(self.c), np.concatenate(self.cmat)
+        self.fixed_vector = fixed
+        self.cols = cols
+
+        n, d = self.a.shape[0], len(self.free)
+        self._z = cp.Variable(d)
+        self._ur = cp.Parameter(n)
+        self._ui = cp.Parameter(n)
+        self._zk = cp.Parameter(d)
+        self._inv_ms = cp.Parameter(nonneg=True)
+        re = self.a.real + self.amat.real @ self._z
+        im = self.a.imag + self.amat.imag @ self._z
+        # Re(conj(u)*(1 + L)) <= |1 + L|: the linear lower bound of the reverse-convex term
+        lin = cp.multiply(self._ur, re) + cp.multiply(self._ui, im)
+        scale = self.upper - self.lower
+        prox = engine.prox * cp.sum_squares(cp.multiply(1.0 / scale, self._z - self._zk))
+        box = [self._z >= self.lower, self._z <= self.upper]
+        cons = [lin >= self._inv_ms] + box
+        if engine.mks is not None:
+            cre = self.c.real + self.cmat.real @ self._z
+            cim = self.c.imag + self.cmat.imag @ self._z
+            cons.append(cp.norm(cp.vstack([cre, cim]), 2, axis=0) <= engine.mks * lin)
+        self._design = cp.Problem(cp.Maximize(self._z[self.target_index] - prox), cons)
+        # feasibility phase: push the worst linearised distance to -1 up to 1/Ms
+        self._t = cp.Variable()
+        self._phase1 = cp.Problem(cp.Maximize(self._t - prox),
+                                  [lin >= self._t, self._t <= self._inv_ms] + box)
+
+    @staticmethod
+    def _append(model, omega, fixed, cols, a, amat, c, cmat):
+        p, b = model.response(omega)
+        c0 = b.T @ fixed
+        a.append(1.0 + p * c0)
+        amat.append(p[:, None] * b[cols].T)
+        c.append(c0)
+        cmat.append(b[cols].T)
+
+    def start_point(self, start):
+        """Free-gain start vector (see the class docstring)."""
+        if start is not None:
+            z = np.array([start.get(g, self.objective.fixed.get(g, 0.0)) for g in self.free])
+        else:
+            kp0 = 0.02 / max(m.g for m in self.models)
+            z = np.array([kp0 if g == "kp" else self.objective.bounds[g][0] for g in self.free])
+        return np.clip(z, self.lower, self.upper)
+
+    def radius(self, z):
+        """Worst closed-loop spectral radius of the design models at free gains ``z``."""
+        gains = self.fixed_vector.copy()
+        gains[self.cols] = z
+        return max(m.spectral_radius(gains) for m in self.models)
+
+    def margins(self, z, fine=False):
+        """``(max |S|, max |C*S|)`` at ``z`` on the design grid or the fine grid."""
+        if fine:
+            parts = [(a + am @ z, c + cm @ z) for a, am, c, cm in self.fine]
+            one_l = np.concatenate([p[0] for p in parts])
+            cc = np.concatenate([p[1] for p in parts])
+        else:
+            one_l, cc = self.a + self.amat @ z, self.c + self.cmat @ z
+        mag = np.abs(one_l)
+        return float(np.max(1.0 / mag)), float(np.max(np.abs(cc) / mag))
+
+    def _linearise(self, z):
+        one_l = self.a + self.amat @ z
+        u = one_l / np.abs(one_l)
+        self._ur.value, self._ui.value = u.real, u.imag
+        self._zk.value = z
+
+    def _step(self, problem, z):
+        """One convex-concave step from ``z``: (new z or None, cvxpy status)."""
+        import cvxpy as cp
+
+        self._linearise(z)
+        try:
+            problem.solve(solver=self.engine.solver)
+        except cp.error.SolverError as exc:
+            return None, f"solver error: {exc}"
+        if problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or self._z.value is None:
+            return None, str(problem.status)
+        new = np.clip(np.asarray(self._z.value, dtype=float), self.lower, self.upper)
+        # the grid constraint cannot see an encirclement of -1: halve back to stability
+        t = 1.0
+        while self.radius(z + t * (new - z)) >= 1.0 and t > 1e-6:
+            t *= 0.5
+        return z + t * (new - z), str(problem.status)
+
+    def solve(self, ms, z0):
+        """Run the procedure at one Ms from ``z0``; a dict describing the design."""
+        self._inv_ms.value = 1.0 / ms
+        z, status, iterations, converged = z0.copy(), "not run", 0, False
+        smax, _ = self.margins(z)
+        if smax > ms:
+            for _ in range(self.engine.max_iter):
+                iterations += 1
+                new, status = self._step(self._phase1, z)
+                if new is None:
+                    return self._row(ms, z, False, iterations, False, f"phase 1: {status}")
+                z = new
+                if self.margins(z)[0] <= ms * (1 + 1e-9):
+                    break
+            else:
+                return self._row(ms, z, False, iterations, False,
+                                 f"phase 1: no gains with max|S| <= {ms} found")
+        for _ in range(self.engine.max_iter):
+            iterations += 1
+            new, status = self._step(self._design, z)
+            if new is None:
+                return self._row(ms, z, False, iterations, False, status)
+            change = np.max(np.abs(new - z) / np.maximum(1.0, np.abs(z)))
+            gain = abs(new[self.target_index] - z[self.target_index]) / max(
+                1.0, abs(z[self.target_index]))
+            z = new
+            if change < self.engine.tol:
+                converged, status = True, status + "; gains converged"
+                break
+            if gain < self.engine.tol and iterations > 1:
+                # a target pinned at its bound leaves the other gains to the solver's
+                # tolerance, so the gains may creep while the criterion no longer moves
+                converged, status = True, status + f"; {self.target} converged"
+                break
+        return self._row(ms, z, True, iterations, converged, status)
+
+    def _row(self, ms, z, ok, iterations, converged, status):
+        max_s, max_cs = self.margins(z)
+        max_s_fine, max_cs_fine = self.margins(z, fine=True)
+        return {"ms": ms, "z": z, "ok": ok, "iterations": iterations, "converged": converged,
+                "status": status, "max_s": max_s, "max_cs": max_cs, "max_s_fine": max_s_fine,
+                "max_cs_fine": max_cs_fine, "radius": self.radius(z)}
+
+
+def _public(row, objective):
+    out = {k: v for k, v in row.items() if k != "z"}
+    out["gains"] = objective.gains_dict(row["z"])
+    return out
+
+
+def _note(by_criterion, by_cost, start_cost, target):
+    if by_criterion is by_cost and by_cost["cost"] <= start_cost:
+        return (f"agree: the largest {target} (Ms={by_criterion['ms']}) also has the lowest "
+                f"time-domain cost {by_cost['cost']:.4g}")
+    parts = []
+    if by_criterion is not by_cost:
+        parts.append(f"the largest {target} is at Ms={by_criterion['ms']} (cost "
+                     f"{by_criterion['cost']:.4g}) but the lowest time-domain cost is at "
+                     f"Ms={by_cost['ms']} (cost {by_cost['cost']:.4g})")
+    if by_cost["cost"] > start_cost:
+        parts.append(f"every design costs more than the start ({start_cost:.4g})")
+    return "disagree: " + "; ".join(parts)
+
+
+def _rank_correlation(a, b):
+    """Spearman rank correlation (ties broken by order); NaN for fewer than 2 points."""
+    if len(a) < 2:
+        return float("nan")
+    ra = np.argsort(np.argsort(a)).astype(float)
+    rb = np.argsort(np.argsort(b)).astype(float)
+    if ra.std() == 0 or rb.std() == 0:
+        return float("nan")
+    return float(np.corrcoef(ra, rb)[0, 1])
+
+
+def _bound(name, value):
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise TypeError(f"{name}: must be a number (got {type(value).__name__} {value!r})")
+    if not (np.isfinite(value) and value > 1):
+        raise ValueError(f"{name}: must be a finite number > 1 (got {value!r})")
+    return float(value)
+
+
+def _positive(name, value):
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise TypeError(f"{name}: must be a number (got {type(value).__name__} {value!r})")
+    if not (np.isfinite(value) and value > 0):
+        raise ValueError(f"{name}: must be a finite number > 0 (got {value!r})")
+    return float(value)
+
+
+def _integer(name, value, least):
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise TypeError(f"{name}: must be an integer (got {type(value).__name__} {value!r})")
+    if value < least:
+        raise ValueError(f"{name}: must be >= {least} (got {value!r})")
+    return value
