@@ -28,8 +28,6 @@ from models.actuator import lag_coefficient
 
 __all__ = []  # private to the engines
 
-_GAINS = ("kp", "ki", "kd")
-
 
 @dataclass(frozen=True)
 class _LoopModel:

@@ -57,7 +57,9 @@ class CvxpyEngine:
     P loop with ``max|S| = 2/(2 - 0.02)``), ``ki``, ``kd`` at their lower bounds,
     all clipped to the bounds, fixed gains at their values. If the start
     violates ``|S| <= Ms``, a first phase maximises the smallest
-    ``Re(conj(u_k)*(1 + L))`` until it reaches ``1/Ms``.
+    ``Re(conj(u_k)*(1 + L))`` until it reaches ``1/Ms``. That phase does not
+    enforce ``Mks``: a start violating it makes the first design step
+    infeasible, reported as ``status="failed"`` with cvxpy's status.
 
     Choice of the answer: the design is computed for every Ms in
     ``{ms} ∪ sweep``; every design (and the start) is simulated through the
