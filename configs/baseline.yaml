@@ -28,3 +28,7 @@ engines:
   - name: casadi
     starts: 3
     max_iter: 200
+  - name: cvxpy
+    ms: 1.4
+  - name: classical
+    rule: best

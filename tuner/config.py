@@ -212,7 +212,36 @@ class CasadiModel(_Strict):
     seed: Optional[Seed] = Field(None, description="Seed (default: the study's seed).")
 
 
-EngineModel = Annotated[Union[NelderMeadModel, OptunaModel, CasadiModel], Field(discriminator="name")]
+class CvxpyModel(_Strict):
+    """Convex-concave PID design on the frequency response (Hast et al., ECC 2013)."""
+
+    name: Literal["cvxpy"]
+    ms: Annotated[float, Field(gt=1, allow_inf_nan=False)] = Field(1.4, description="Sensitivity bound Ms (> 1).")
+    sweep: list[Annotated[float, Field(gt=1, allow_inf_nan=False)]] = Field(
+        [1.2, 1.6, 2.0], description="Further Ms values designed and compared in the time domain.")
+    select: Literal["cost", "ms"] = Field("cost", description="Report the lowest-cost design or the one at ms.")
+    mks: Optional[Positive] = Field(None, description="Bound on |C*S| (none if null).")
+    n_freq: Annotated[int, Field(ge=8)] = Field(200, description="Frequency grid points.")
+    max_iter: PositiveInt = Field(30, description="Convex-concave iterations per Ms.")
+    tol: Positive = Field(1e-6, description="Relative gain change that ends the iteration.")
+    prox: NonNegative = Field(1e-3, description="Weight of the proximal term.")
+    solver: Literal["CLARABEL", "SCS", "ECOS", "OSQP", "HIGHS"] = Field("CLARABEL", description="cvxpy solver.")
+    seed: Optional[Seed] = Field(None, description="Accepted for the common interface (deterministic).")
+
+
+class ClassicalModel(_Strict):
+    """Rule-based baselines: SIMC for integrating processes, Ziegler–Nichols from the exact Ku."""
+
+    name: Literal["classical"]
+    rule: Literal["simc", "zn-pid", "zn-pi", "best"] = Field("best", description="Rule; 'best' tries all.")
+    tau_c: Optional[Union[Literal["auto"], NonNegative]] = Field(
+        None, description="SIMC closed-loop time constant (s); null = theta; 'auto' = smallest inside the bounds.")
+    theta: Optional[Positive] = Field(None, description="SIMC effective delay (s); null = h.")
+    seed: Optional[Seed] = Field(None, description="Accepted for the common interface (deterministic).")
+
+
+EngineModel = Annotated[Union[NelderMeadModel, OptunaModel, CasadiModel, CvxpyModel, ClassicalModel],
+                        Field(discriminator="name")]
 
 
 class OutputModel(_Strict):

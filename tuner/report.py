@@ -78,10 +78,19 @@ def conclusions(doc):
                    f"{_fmt(r.get('settling_time'))} s), steady-state error "
                    f"{_fmt(m['steady_state_error'])} m.")
     for e in ok:
-        note = e.get("extra", {}).get("agreement")
+        note = e.get("extra", {}).get("criterion_note")
         if note:
-            out.append(f"{e['engine']}: {note}")
+            out.append(f"{e['engine']} (its own check): {note}")
+    for e in ok:
+        if e["engine"] in _DESIGN_RULES and e is not best and e["cost"] > 1.5 * best["cost"]:
+            out.append(f"{e['engine']} designs by its own criterion ({_DESIGN_RULES[e['engine']]}), "
+                       f"not by this cost: its gains cost {e['cost']:.4g}, {e['cost'] / best['cost']:.1f}x "
+                       f"the best, so here the criterion disagrees with the time-domain cost.")
     return out
+
+
+_DESIGN_RULES = {"cvxpy": "largest integral gain under a sensitivity bound",
+                 "classical": "tuning rules for integrating processes"}
 
 
 def write_report(path, doc, force=False):

@@ -5,12 +5,16 @@ metrics come from re-simulating its answer.
 """
 
 from tuner.engines.casadi_engine import CasadiEngine
+from tuner.engines.classical import ClassicalEngine
+from tuner.engines.cvxpy_engine import CvxpyEngine
 from tuner.engines.nelder_mead import NelderMead
 from tuner.engines.optuna_engine import OptunaEngine
 
-__all__ = ["ENGINES", "CasadiEngine", "NelderMead", "OptunaEngine", "make_engine"]
+__all__ = ["ENGINES", "CasadiEngine", "ClassicalEngine", "CvxpyEngine", "NelderMead",
+           "OptunaEngine", "make_engine"]
 
-ENGINES = {"nelder-mead": NelderMead, "optuna": OptunaEngine, "casadi": CasadiEngine}
+ENGINES = {"nelder-mead": NelderMead, "optuna": OptunaEngine, "casadi": CasadiEngine,
+           "cvxpy": CvxpyEngine, "classical": ClassicalEngine}
 
 
 def make_engine(name, **settings):

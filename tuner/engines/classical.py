@@ -110,6 +110,8 @@ class ClassicalEngine:
         Effective delay (s) for SIMC; ``None`` = ``h``.
     seed : int
         Accepted for the common engine interface; the rules are deterministic.
+    start : dict, optional
+        Accepted for the common engine interface; rules do not start anywhere.
 
     References
     ----------
@@ -122,7 +124,7 @@ class ClassicalEngine:
 
     name = "classical"
 
-    def __init__(self, *, rule="best", tau_c=None, theta=None, seed=0):
+    def __init__(self, *, rule="best", tau_c=None, theta=None, seed=0, start=None):
         if rule not in _RULES:
             raise ValueError(f"rule: must be one of {', '.join(_RULES)} (got {rule!r})")
         self.rule = rule
@@ -135,6 +137,7 @@ class ClassicalEngine:
         if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
             raise ValueError(f"seed: must be an integer >= 0 (got {seed!r})")
         self.seed = seed
+        self.start = start
 
     def settings(self):
         """The engine's settings as a dict."""
