@@ -123,16 +123,16 @@ def _progress_reporter(args):
 def _cmd_run(args):
     from rich.console import Console
 
-    from tuner.study import run_study
+    from tuner.study import run_config
 
     bar, report = _progress_reporter(args)
     if bar is None:
-        outcome = run_study(args.config, args.out, resume=args.resume, workers=args.workers,
-                            force=args.force)
+        outcome = run_config(args.config, args.out, resume=args.resume, workers=args.workers,
+                             force=args.force)
     else:
         with bar:
-            outcome = run_study(args.config, args.out, resume=args.resume, workers=args.workers,
-                                force=args.force, progress=report)
+            outcome = run_config(args.config, args.out, resume=args.resume, workers=args.workers,
+                                 force=args.force, progress=report)
     if not args.quiet:
         console = Console()
         console.print(f"results in {outcome.out_dir}/")

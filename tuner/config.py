@@ -22,12 +22,21 @@ from tuner.numerics import DERIVATIVE_RULES, INTEGRAL_RULES
 from tuner.settings import ANTI_WINDUP, DERIVATIVE_INPUTS, SCENARIOS, SimulationSettings
 
 __all__ = [
+    "BoundsModel",
+    "EngineModel",
+    "FixedModel",
+    "GainsModel",
     "MapConfig",
+    "ObjectiveModel",
+    "ScenarioModel",
+    "SimulationModel",
     "StudyConfig",
     "config_reference",
     "load_config",
     "load_map_config",
     "load_yaml",
+    "simulation_settings",
+    "validate_config",
 ]
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
@@ -255,6 +264,9 @@ class OutputModel(_Strict):
 class StudyConfig(_Strict):
     """A study: scenarios, objective, bounds, reference gains and engines."""
 
+    study: Literal["tuning"] = Field("tuning", description=(
+        "Kind of study. 'tuning' (this schema) runs engines; any other name runs the script "
+        "studies/<name>.py beside the configs folder, which validates its own keys."))
     name: Optional[str] = Field(None, description="Study name (default: the file name).")
     seed: Seed = Field(0, description="Seed shared by engines that do not set their own.")
     simulation: SimulationModel = Field(default_factory=SimulationModel,
@@ -464,6 +476,33 @@ def _format_error(err, model):
             err["input"], (dict, BaseModel)):
         got = f" (got {err['input']!r})"
     return f"{_loc(loc) or '<top>'}: {msg}{got}"
+
+
+def validate_config(model, path):
+    """Read ``path`` and validate it against a pydantic ``model`` (one-line errors).
+
+    For study scripts with their own schema built from this module's parts.
+    """
+    path = Path(path)
+    data = load_yaml(path)
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(f"{path}: {_format_error(exc.errors()[0], model)}") from None
+
+
+def simulation_settings(*layers, where="simulation"):
+    """SimulationSettings from SimulationModel layers (later layers win).
+
+    Errors are :class:`ConfigError` prefixed with ``where`` (the key path).
+    """
+    merged = {}
+    for layer in layers:
+        merged.update(_set(layer) if isinstance(layer, BaseModel) else dict(layer))
+    try:
+        return SimulationSettings(**merged)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{where}.{exc}") from None
 
 
 def load_map_config(path):

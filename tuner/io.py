@@ -10,7 +10,11 @@ import numpy as np
 
 from tuner.errors import InputError
 
-__all__ = ["atomic_path", "json_default", "new_output_dir", "write_csv", "write_json", "write_text"]
+__all__ = ["INCOMPLETE", "atomic_path", "default_out_dir", "dumps", "json_default",
+           "new_output_dir", "output_folder", "write_csv", "write_json", "write_text"]
+
+#: Marker file present in an output folder from its creation until the run finished.
+INCOMPLETE = "INCOMPLETE"
 
 
 @contextmanager
@@ -110,3 +114,45 @@ def new_output_dir(path, force=False):
             raise InputError(f"{path}: output folder already exists (use --force to overwrite)")
     path.mkdir(parents=True, exist_ok=True)
     return path
+
+
+def default_out_dir(name, root="runs"):
+    """``runs/<name>-<timestamp>/``, with a numeric suffix if that already exists."""
+    from datetime import datetime
+
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    base = Path(root) / f"{name}-{stamp}"
+    path, i = base, 1
+    while path.exists():
+        i += 1
+        path = Path(f"{base}-{i}")
+    return path
+
+
+@contextmanager
+def output_folder(path, force=False, resume=False):
+    """An output folder marked :data:`INCOMPLETE` until the ``with`` block succeeds.
+
+    Parameters
+    ----------
+    path : str or Path
+    force : bool
+        Allow an existing, non-empty folder.
+    resume : bool
+        Reopen the folder of an interrupted run (it must carry the marker).
+
+    Yields
+    ------
+    Path
+        The folder. On success the marker is removed; on any failure or
+        interruption it stays, so a partial folder never looks finished.
+    """
+    path = Path(path)
+    if resume:
+        if not (path / INCOMPLETE).exists():
+            raise InputError(f"{path}: nothing to resume (no {INCOMPLETE} marker)")
+    else:
+        new_output_dir(path, force=force)
+    (path / INCOMPLETE).write_text("this run has not finished; results here are partial\n")
+    yield path
+    (path / INCOMPLETE).unlink()

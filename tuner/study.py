@@ -11,7 +11,6 @@ import platform
 import sys
 import time
 from dataclasses import dataclass
-from datetime import datetime
 from importlib import metadata
 from pathlib import Path
 
@@ -21,14 +20,14 @@ from tuner import __version__
 from tuner.config import load_config
 from tuner.engines import make_engine
 from tuner.errors import InputError
-from tuner.io import new_output_dir, write_csv, write_json, write_text
+from tuner.io import default_out_dir, output_folder, write_csv, write_json
 from tuner.objective import Objective, Scenario, Uncertainty
 from tuner.result import TuneResult
 from tuner.simulate import simulate
 
-__all__ = ["StudyOutcome", "build_objective", "prepare_study", "run_study"]
+__all__ = ["StudyOutcome", "build_objective", "load_study_script", "prepare_study", "run_config",
+           "run_study", "versions"]
 
-_MARKER = "INCOMPLETE"
 _PACKAGES = ("numpy", "scipy", "numba", "optuna", "casadi", "cvxpy", "matplotlib", "pydantic",
              "PyYAML", "rich")
 
@@ -74,17 +73,8 @@ def _engine_kwargs(model, cfg, out_dir, resume, workers):
     return name, kwargs
 
 
-def _default_out_dir(name):
-    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
-    base = Path("runs") / f"{name}-{stamp}"
-    path, i = base, 1
-    while path.exists():
-        i += 1
-        path = Path(f"{base}-{i}")
-    return path
-
-
-def _versions():
+def versions():
+    """tuner, Python and package versions, for results files."""
     out = {"tuner": __version__, "python": sys.version.split()[0], "platform": platform.platform()}
     for pkg in _PACKAGES:
         try:
@@ -124,6 +114,43 @@ def prepare_study(path, out_dir=None, workers=1):
     return cfg, objective, engines
 
 
+def run_config(path, out_dir=None, *, resume=False, workers=1, force=False, progress=None):
+    """Run any study config: tuning studies here, other kinds by their script.
+
+    A config whose ``study`` key names something other than ``"tuning"`` is run
+    by ``studies/<study>.py`` beside the config's folder (the repository's
+    ``studies/``), whose ``run(path, out_dir, *, resume, workers, force,
+    progress)`` returns a :class:`StudyOutcome`.
+    """
+    from tuner.config import load_yaml
+
+    kind = load_yaml(path).get("study", "tuning")
+    if kind == "tuning":
+        return run_study(path, out_dir, resume=resume, workers=workers, force=force,
+                         progress=progress)
+    module = load_study_script(path, kind)
+    return module.run(path, out_dir, resume=resume, workers=workers, force=force, progress=progress)
+
+
+def load_study_script(path, kind):
+    """Import ``studies/<kind>.py`` for the config at ``path``."""
+    import importlib.util
+
+    if not isinstance(kind, str) or not kind.replace("_", "").isalnum():
+        raise InputError(f"{path}: study: must be a study name such as 'p_vs_pid' (got {kind!r})")
+    candidates = [Path(path).resolve().parent.parent / "studies" / f"{kind}.py",
+                  Path.cwd() / "studies" / f"{kind}.py"]
+    script = next((c for c in candidates if c.is_file()), None)
+    if script is None:
+        raise InputError(f"{path}: study: no script studies/{kind}.py for study {kind!r}")
+    spec = importlib.util.spec_from_file_location(f"_tuner_study_{kind}", script)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    if not callable(getattr(module, "run", None)):
+        raise InputError(f"{path}: study: studies/{kind}.py has no run() function")
+    return module
+
+
 def run_study(path, out_dir=None, *, resume=False, workers=1, force=False, progress=None):
     """Run the study in config file ``path``.
 
@@ -150,14 +177,13 @@ def run_study(path, out_dir=None, *, resume=False, workers=1, force=False, progr
     cfg, objective, engines = prepare_study(path, out_dir, workers=workers)
     if resume and out_dir is None:
         raise InputError("--resume needs --out DIR naming the interrupted run's folder")
-    out = Path(out_dir) if out_dir is not None else _default_out_dir(cfg.name)
-    if resume:
-        if not (out / _MARKER).exists():
-            raise InputError(f"{out}: nothing to resume (no {_MARKER} marker)")
-    else:
-        new_output_dir(out, force=force)
-    (out / _MARKER).write_text("this run has not finished; results here are partial\n")
+    out = Path(out_dir) if out_dir is not None else default_out_dir(cfg.name)
+    with output_folder(out, force=force, resume=resume):
+        doc = _run_engines(path, cfg, objective, engines, out, resume, workers, progress)
+    return StudyOutcome(out_dir=out, results=doc)
 
+
+def _run_engines(path, cfg, objective, engines, out, resume, workers, progress):
     ref_gains = cfg.reference.model_dump()
     ref_z = objective.free_vector(ref_gains)
     ref_eval = objective.evaluate(np.atleast_2d(ref_z))
@@ -186,7 +212,7 @@ def run_study(path, out_dir=None, *, resume=False, workers=1, force=False, progr
         "config": cfg.model_dump(),
         "config_file": str(path),
         "config_sha256": hashlib.sha256(config_bytes).hexdigest(),
-        "versions": _versions(),
+        "versions": versions(),
         "seeds": {"study": cfg.seed, **{r.engine: r.seed for r in results}},
         "objective": objective.describe(),
         "reference": reference,
@@ -201,8 +227,7 @@ def run_study(path, out_dir=None, *, resume=False, workers=1, force=False, progr
         _write_plots(out, objective, ref_gains, results)
     write_report(out / "report.md", doc, force=True)
     write_json(out / "results.json", doc, force=True)
-    (out / _MARKER).unlink()
-    return StudyOutcome(out_dir=out, results=doc)
+    return doc
 
 
 def _runs(objective, ref_gains, results):
