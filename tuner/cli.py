@@ -149,6 +149,43 @@ def _cmd_validate(args):
           f"engines: {', '.join(name for name, _ in engines)})")
 
 
+def _cmd_map(args):
+    from tuner.maps import run_maps
+
+    out, summary = run_maps(args.config, args.out, overlay=args.overlay, force=args.force)
+    if not args.quiet:
+        for m in summary:
+            print(f"{m['name']}: stable fraction {m['stable_fraction']:.4f} ({m['seconds']:.2f} s)")
+        print(f"maps in {out}/")
+
+
+def _cmd_boundary(args):
+    from tuner.io import dumps
+    from tuner.stability import boundary
+
+    fixed = {g: getattr(args, g) for g in ("kp", "ki", "kd") if g != args.axis}
+    missing = [g for g, v in fixed.items() if v is None]
+    if missing:
+        raise InputError(f"boundary along {args.axis} needs --{' and --'.join(missing)}")
+    if getattr(args, args.axis) is not None:
+        raise InputError(f"--{args.axis}: is the axis being searched (--axis {args.axis})")
+    try:
+        b = boundary(args.axis, args.lo, args.hi, **fixed, **_settings_from_args(args))
+    except (TypeError, ValueError) as exc:
+        raise InputError(str(exc)) from None
+    d = b.to_dict()
+    if args.json:
+        print(dumps(d))
+        return
+    if not b.crossings:
+        print(f"no stability crossing along {args.axis} in [{b.lo:g}, {b.hi:g}]")
+        return
+    eig = d["eigenvalue"]
+    print(f"{args.axis} boundary at {b.crossings[0]:.10g} (critical eigenvalue {eig[0]:.6g}"
+          f"{eig[1]:+.6g}j); all crossings: {', '.join(f'{c:.10g}' for c in b.crossings)}")
+    print("stable for " + ", ".join(f"[{lo:.6g}, {hi:.6g}]" for lo, hi in b.intervals))
+
+
 def _positive_int(text):
     try:
         value = int(text)
@@ -184,6 +221,25 @@ def _build_parser():
     p.add_argument("--quiet", action="store_true", help="no progress and no summary")
     p.add_argument("--progress", action="store_true", help="show progress even without a terminal")
     p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("map", help="draw stability and cost maps of a map config")
+    p.add_argument("config", help="YAML map config, e.g. configs/stability.yaml")
+    p.add_argument("--out", metavar="DIR", help="output folder (default runs/<name>-<timestamp>/)")
+    p.add_argument("--overlay", metavar="RESULTS", help="results.json whose engines to draw")
+    p.add_argument("--force", action="store_true", help="write into an existing output folder")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_cmd_map)
+
+    p = sub.add_parser("boundary", help="exact stability boundary along one gain axis")
+    p.add_argument("--axis", choices=("kp", "ki", "kd"), required=True)
+    p.add_argument("--kp", type=_finite_float)
+    p.add_argument("--ki", type=_finite_float)
+    p.add_argument("--kd", type=_finite_float)
+    p.add_argument("--lo", type=_finite_float, help="start of the searched range")
+    p.add_argument("--hi", type=_finite_float, help="end of the searched range")
+    p.add_argument("--json", action="store_true", help="print the boundary as one JSON object")
+    _add_settings_options(p)
+    p.set_defaults(func=_cmd_boundary)
 
     p = sub.add_parser("validate", help="check a config without running it")
     p.add_argument("config")

@@ -30,6 +30,9 @@ class TuneResult:
     seed : int or None
     trace : tuple of (int, float)
         ``(evaluations so far, best cost so far)`` after each batch.
+    path : tuple of (int, float, float, float)
+        ``(evaluations so far, kp, ki, kd)`` each time the best point improved:
+        the engine's search path, drawn on stability maps.
     status : str
         ``"ok"`` or ``"failed"``; a failed engine still reports what it has.
     message : str
@@ -48,6 +51,7 @@ class TuneResult:
     settings: dict
     seed: int | None
     trace: tuple = ()
+    path: tuple = ()
     status: str = "ok"
     message: str = ""
     extra: dict = field(default_factory=dict)
@@ -67,5 +71,6 @@ class TuneResult:
             "status": self.status,
             "message": self.message,
             "trace": [list(p) for p in self.trace],
+            "path": [list(p) for p in self.path],
             "extra": self.extra,
         }

@@ -22,6 +22,7 @@ class Tracker:
         self.best_cost = np.inf
         self.best_z = None
         self.trace = []
+        self.path = []
         self.started = time.perf_counter()
         self._progress = progress
 
@@ -38,6 +39,8 @@ class Tracker:
         if ev.cost[i] < self.best_cost:
             self.best_cost = float(ev.cost[i])
             self.best_z = z[i].copy()
+            kp, ki, kd = self.objective.full(self.best_z)
+            self.path.append((self.evaluations, float(kp[0]), float(ki[0]), float(kd[0])))
         self.trace.append((self.evaluations, self.best_cost))
         if self._progress is not None:
             self._progress(self.evaluations, self.best_cost)
@@ -71,7 +74,8 @@ def finish(tracker, engine, settings, seed, z=None, status="ok", message="", ext
     if z is None:
         return TuneResult(engine=engine, gains={}, cost=float("nan"), metrics={}, stable=False,
                           evaluations=tracker.evaluations, wall_time_s=wall, settings=settings,
-                          seed=seed, trace=tuple(tracker.trace), status="failed",
+                          seed=seed, trace=tuple(tracker.trace), path=tuple(tracker.path),
+                          status="failed",
                           message=message or "no point evaluated", extra=extra or {})
     ev = objective.evaluate(np.atleast_2d(z))
     gains = objective.gains_dict(z)
@@ -79,4 +83,4 @@ def finish(tracker, engine, settings, seed, z=None, status="ok", message="", ext
     return TuneResult(engine=engine, gains=gains, cost=float(ev.cost[0]), metrics=metrics,
                       stable=bool(ev.stable[0]), evaluations=tracker.evaluations,
                       wall_time_s=wall, settings=settings, seed=seed, trace=tuple(tracker.trace),
-                      status=status, message=message, extra=extra or {})
+                      path=tuple(tracker.path), status=status, message=message, extra=extra or {})
