@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from tuner.errors import InputError
-from tuner.io import default_out_dir, dumps, output_folder, write_csv, write_json
+from tuner.io import default_out_dir, output_folder, write_csv, write_json
 from tuner.simulate import simulate_many
 from tuner.stability import is_stable, spectral_radius
 

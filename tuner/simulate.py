@@ -23,7 +23,8 @@ from tuner.metrics import ACC, Metrics, compute_metrics, from_accumulators
 from tuner.numerics import filter_coefficient, stencil_table
 from tuner.settings import SimulationSettings, make_settings
 
-__all__ = ["BatchResult", "SimulationResult", "reference", "simulate", "simulate_many"]
+__all__ = ["BatchResult", "LoopInputs", "SimulationResult", "loop_inputs", "reference", "simulate",
+           "simulate_many"]
 
 _AW_CODES = {"none": 0, "clamping": 1, "back-calculation": 2}
 _BLOCK = 64  # gain triples per block: measured fastest (state stays in L1)
@@ -131,25 +132,42 @@ def _csv_reference(path, t):
 
 
 @dataclass(frozen=True)
-class _Prepared:
-    """Per-step arrays and scalars shared by every gain triple of one setting."""
+class LoopInputs:
+    """Per-step inputs of the loop that do not depend on the gains.
 
-    table: np.ndarray  # (N + 2, 9) stencils by step m
-    ref: np.ndarray  # (N + 1,) reference by sample k
-    seen: np.ndarray  # (N + 1,) reference minus sensor noise by sample k
-    dref: np.ndarray  # (N + 2,) derivative-on-measurement correction by step m
-    dist: np.ndarray  # (N + 1,) wheel-speed disturbance by sample k
-    scalars: tuple
-    flags: tuple
+    Attributes
+    ----------
+    table : ndarray, shape (N + 2, 9)
+        Stencils by step ``m`` (one extra step evaluates the command at the
+        last sample).
+    ref : ndarray, shape (N + 1,)
+        Reference by sample ``k``.
+    seen : ndarray, shape (N + 1,)
+        Reference minus sensor noise by sample ``k`` (the controller's error is
+        ``seen_k - x_k``).
+    dref : ndarray, shape (N + 2,)
+        Derivative-on-measurement correction by step ``m``: the derivative
+        stencil applied to the reference (zero when differentiating the error).
+    dist : ndarray, shape (N + 1,)
+        Wheel-speed disturbance by sample ``k``.
+    """
+
+    table: np.ndarray
+    ref: np.ndarray
+    seen: np.ndarray
+    dref: np.ndarray
+    dist: np.ndarray
 
 
-def _prepare(s):
+def loop_inputs(settings):
+    """The gain-independent per-step inputs of one setting (see :class:`LoopInputs`).
+
+    Other formulations of the same loop (the CasADi engine) use these so that
+    they see exactly the simulator's reference, noise draw and disturbance.
+    """
+    s = settings
     n = s.steps
     ref = reference(s)
-    step = ref[-1] - s.x0
-    if step == 0:
-        raise ValueError("ref: the final reference must differ from x0 (metrics are relative to the step)")
-    # one extra controller step evaluates the command at the last sample
     table = stencil_table(s.integral, s.derivative, n + 1, s.h)
     noise = np.zeros(n + 1)
     if s.noise_std > 0:
@@ -158,12 +176,29 @@ def _prepare(s):
     dref = np.zeros(n + 2)
     if s.derivative_on == "measurement":
         # D of (-y) = D of e minus D of ref: the ref part is the same for all gains
-        seen_by_m = np.concatenate(([0.0, 0.0], ref))  # index m+1 -> ref_{m-1}
+        ref_by_m = np.concatenate(([0.0, 0.0], ref))  # index m+1 -> ref_{m-1}
         m = np.arange(1, n + 2)
-        dref[1:] = (table[1:, 6] * seen_by_m[m + 1] + table[1:, 7] * seen_by_m[m]
-                    + table[1:, 8] * seen_by_m[m - 1])
+        dref[1:] = (table[1:, 6] * ref_by_m[m + 1] + table[1:, 7] * ref_by_m[m]
+                    + table[1:, 8] * ref_by_m[m - 1])
     t = np.arange(n + 1) * s.h
     dist = np.where(t >= s.disturbance_start, float(s.disturbance), 0.0)
+    return LoopInputs(table, ref, seen, dref, dist)
+
+
+@dataclass(frozen=True)
+class _Prepared:
+    """Loop inputs plus the kernel's scalar parameters and feature flags."""
+
+    inputs: LoopInputs
+    scalars: tuple
+    flags: tuple
+
+
+def _prepare(s):
+    inp = loop_inputs(s)
+    step = inp.ref[-1] - s.x0
+    if step == 0:
+        raise ValueError("ref: the final reference must differ from x0 (metrics are relative to the step)")
     w_max = np.inf if s.w_max is None else float(s.w_max)
     dw_max = np.inf if s.accel_max is None else float(s.accel_max) * s.dt_kin
     scalars = (
@@ -173,7 +208,7 @@ def _prepare(s):
     )
     flags = (s.derivative_filter > 0, s.w_max is not None, s.accel_max is not None,
              s.motor_tau > 0)
-    return _Prepared(table, ref, seen, dref, dist, scalars, flags)
+    return _Prepared(inp, scalars, flags)
 
 
 def _back_calculation_gains(kp, ki, kd, s):
@@ -375,7 +410,8 @@ def _run(kp, ki, kd, s, store, extras=True):
     shape = (n_runs, n + 1) if store else (0, 0)
     xs, es, ws = np.empty(shape), np.empty(shape), np.empty(shape)
     gains = np.stack([kp, ki, kd, _back_calculation_gains(kp, ki, kd, s)])
-    args = (gains, p.table, p.ref, p.seen, p.dref, p.dist, *p.scalars, acc, xs, es, ws)
+    i = p.inputs
+    args = (gains, i.table, i.ref, i.seen, i.dref, i.dist, *p.scalars, acc, xs, es, ws)
     if store or not extras or any(p.flags):
         _general_kernel(*args, *p.flags, bool(extras), bool(store))
     else:
@@ -413,10 +449,10 @@ def simulate(kp, ki, kd, *, settings=None, **overrides):
     kp_a, ki_a, kd_a, p, acc, xs, es, ws = _run(kp, ki, kd, s, True)
     t = np.arange(s.steps + 1) * s.h
     saturation = acc[0, ACC.index("n_sat")] / s.steps
-    metrics = compute_metrics(t, xs[0], p.ref, ws[0], band=s.band, convention=s.convention,
+    metrics = compute_metrics(t, xs[0], p.inputs.ref, ws[0], band=s.band, convention=s.convention,
                               saturation=saturation)
     gains = {"kp": float(kp_a[0]), "ki": float(ki_a[0]), "kd": float(kd_a[0])}
-    return SimulationResult(t=t, x=xs[0], e=es[0], w=ws[0], ref=p.ref, gains=gains,
+    return SimulationResult(t=t, x=xs[0], e=es[0], w=ws[0], ref=p.inputs.ref, gains=gains,
                             settings=s, metrics=metrics)
 
 
@@ -449,11 +485,11 @@ def simulate_many(kp, ki, kd, *, settings=None, store=False, **overrides):
     s = make_settings(settings, **overrides)
     need_traj = store or s.convention != "reference"
     kp_a, ki_a, kd_a, p, acc, xs, es, ws = _run(kp, ki, kd, s, need_traj)
-    metrics = from_accumulators(acc, s.steps, s.h, p.ref[-1], s.x0)
+    metrics = from_accumulators(acc, s.steps, s.h, p.inputs.ref[-1], s.x0)
     if s.convention != "reference":
         t = np.arange(s.steps + 1) * s.h
         for i in range(kp_a.shape[0]):
-            mi = compute_metrics(t, xs[i], p.ref, ws[i], band=s.band, convention=s.convention)
+            mi = compute_metrics(t, xs[i], p.inputs.ref, ws[i], band=s.band, convention=s.convention)
             for name in ("overshoot", "peak_time", "settling_time", "rise_time"):
                 value = getattr(mi, name)
                 metrics[name][i] = np.nan if value is None else value

@@ -82,10 +82,11 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from models.actuator import lag_coefficient
 from tuner.engines._base import Tracker, finish
 from tuner.numerics import PERIOD, filter_coefficient, stencil_table
 from tuner.objective import GAIN_NAMES
-from tuner.simulate import reference
+from tuner.simulate import loop_inputs
 
 __all__ = ["CasadiEngine", "SurrogateModel", "SURROGATES"]
 
@@ -439,7 +440,7 @@ def _step_function(s):
     w = kp * e + ki * integ + kd * deriv
     applied = w
     if "wact" in v:
-        beta = -np.expm1(-s.dt_kin / s.motor_tau)  # models.actuator.lag_coefficient
+        beta = lag_coefficient(s.motor_tau, s.dt_kin)
         applied = v["wact"] + beta * (w - v["wact"])
         new["wact"] = applied
     new["x"] = x + (applied + dist) * s.r * s.dt_kin
@@ -448,25 +449,15 @@ def _step_function(s):
 
 
 def _inputs(s):
-    """Numeric per-step inputs ``(12, N)`` and the metric reference ``(N + 1,)``."""
+    """Numeric per-step inputs ``(12, N)`` and the metric reference ``(N + 1,)``.
+
+    Taken from the simulator's own :func:`~tuner.simulate.loop_inputs`, so the
+    surrogate sees the same reference, noise draw and disturbance.
+    """
     n = s.steps
-    ref = reference(s)
-    table = stencil_table(s.integral, s.derivative, n, s.h)
-    noise = np.zeros(n + 1)
-    if s.noise_std > 0:
-        # the simulator's noise draw, so the surrogate sees the same sequence
-        noise = np.random.default_rng(s.seed).normal(0.0, s.noise_std, n + 1)
-    seen = ref - noise
-    dref = np.zeros(n + 1)
-    if s.derivative_on == "measurement":
-        ref_by_m = np.concatenate(([0.0, 0.0], ref))  # index m + 1 -> ref_{m-1}
-        m = np.arange(1, n + 1)
-        dref[1:] = (table[1:, 6] * ref_by_m[m + 1] + table[1:, 7] * ref_by_m[m]
-                    + table[1:, 8] * ref_by_m[m - 1])
-    t = np.arange(n + 1) * s.h
-    dist = np.where(t >= s.disturbance_start, float(s.disturbance), 0.0)
-    inputs = np.vstack([table[1:].T, seen[:n], dref[1:], dist[:n]])
-    return inputs, ref
+    li = loop_inputs(s)
+    inputs = np.vstack([li.table[1:n + 1].T, li.seen[:n], li.dref[1:n + 1], li.dist[:n]])
+    return inputs, li.ref
 
 
 def _full_gains(objective, z):
