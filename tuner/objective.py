@@ -190,6 +190,13 @@ class Objective:
         self.saturation_weight = float(saturation_weight)
         self.uncertainty = uncertainty
 
+    def with_fixed(self, **gains):
+        """The same objective with more gains held fixed (e.g. ``ki=0`` for PD)."""
+        return Objective(self.scenarios, weights=self.weights, aggregate=self.aggregate,
+                         bounds=self.bounds, fixed={**self.fixed, **gains},
+                         effort_weight=self.effort_weight, saturation_weight=self.saturation_weight,
+                         uncertainty=self.uncertainty)
+
     # -- gains ---------------------------------------------------------------
     @property
     def dimension(self):

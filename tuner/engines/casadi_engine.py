@@ -76,7 +76,6 @@ IPOPT's answer from each start is re-simulated with the exact objective
 reported, with the exact cost and metrics.
 """
 
-import copy
 from dataclasses import dataclass
 
 import casadi as ca
@@ -339,9 +338,7 @@ def _faces(objective):
     """
     faces = [(objective, lambda z: z)]
     if "ki" in objective.free and objective.bounds["ki"][0] == 0.0 and objective.dimension > 1:
-        face = copy.copy(objective)
-        face.fixed = {**objective.fixed, "ki": 0.0}
-        face.free = tuple(g for g in objective.free if g != "ki")
+        face = objective.with_fixed(ki=0.0)
         at = objective.free.index("ki")
         faces.append((face, lambda z: np.insert(np.asarray(z, dtype=float), at, 0.0)))
     return faces
