@@ -361,7 +361,8 @@ def _run_block(gains, lo, nb, table, ref, seen, dref, dist, x0, r, dt_kin, alpha
             acc[lo + j, q] = st[_ACC_ROWS[q], j]
 
 
-# Two entry points share _run_block. The linear one passes constant feature flags,
+# Three entry points share _run_block: serial for one block, parallel otherwise. The
+# linear one passes constant feature flags,
 # so after inlining the compiler drops every unused feature from the hot loop.
 @njit(cache=True, parallel=True, fastmath={"contract"}, error_model="numpy")
 def _linear_kernel(gains, table, ref, seen, dref, dist, x0, r, dt_kin, alpha, w_max, aw,
@@ -384,6 +385,16 @@ def _general_kernel(gains, table, ref, seen, dref, dist, x0, r, dt_kin, alpha, w
         _run_block(gains, lo, min(n_runs, lo + _BLOCK) - lo, table, ref, seen, dref, dist,
                    x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, size,
                    acc, xs, es, ws, has_filter, has_sat, has_rate, has_lag, extras, store)
+
+
+@njit(cache=True, fastmath={"contract"}, error_model="numpy")
+def _serial_kernel(gains, table, ref, seen, dref, dist, x0, r, dt_kin, alpha, w_max, aw,
+                   dw_max, beta, band_abs, sgn, size, acc, xs, es, ws,
+                   has_filter, has_sat, has_rate, has_lag, extras, store):
+    # one block needs no thread pool: scalar runs skip its start-up latency
+    _run_block(gains, 0, gains.shape[1], table, ref, seen, dref, dist, x0, r, dt_kin, alpha,
+               w_max, aw, dw_max, beta, band_abs, sgn, size, acc, xs, es, ws,
+               has_filter, has_sat, has_rate, has_lag, extras, store)
 
 
 def _as_gain_arrays(kp, ki, kd):
@@ -412,7 +423,9 @@ def _run(kp, ki, kd, s, store, extras=True):
     gains = np.stack([kp, ki, kd, _back_calculation_gains(kp, ki, kd, s)])
     i = p.inputs
     args = (gains, i.table, i.ref, i.seen, i.dref, i.dist, *p.scalars, acc, xs, es, ws)
-    if store or not extras or any(p.flags):
+    if n_runs <= _BLOCK:
+        _serial_kernel(*args, *p.flags, bool(extras), bool(store))
+    elif store or not extras or any(p.flags):
         _general_kernel(*args, *p.flags, bool(extras), bool(store))
     else:
         _linear_kernel(*args)
