@@ -362,8 +362,8 @@ def _run_block(gains, lo, nb, table, ref, seen, dref, dist, x0, r, dt_kin, alpha
 
 
 # Three entry points share _run_block: serial for one block, parallel otherwise. The
-# linear one passes constant feature flags,
-# so after inlining the compiler drops every unused feature from the hot loop.
+# linear one passes constant feature flags, so after inlining the compiler drops
+# every unused feature from its hot loop.
 @njit(cache=True, parallel=True, fastmath={"contract"}, error_model="numpy")
 def _linear_kernel(gains, table, ref, seen, dref, dist, x0, r, dt_kin, alpha, w_max, aw,
                    dw_max, beta, band_abs, sgn, size, acc, xs, es, ws):
