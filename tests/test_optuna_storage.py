@@ -190,6 +190,32 @@ def test_sigint_leaves_incomplete_folder_and_resume_completes(tmp_path):
     assert all({t.number: t.params for t in done}[n] == p for n, p in finished.items())
 
 
+def test_sigint_to_main_process_stops_the_helpers_too(tmp_path):
+    # a supervisor (CI timeout, kill -INT) may signal only the main process;
+    # before the fix it waited for its helper to run the whole study
+    cfg, out = _config(tmp_path, 5000), tmp_path / "run"
+    db = out / "optuna.db"
+    proc = _cli(cfg, "--out", out, "--workers", "2")
+    try:
+        deadline = time.monotonic() + 45
+        while _sqlite_complete(db) < 16:
+            assert proc.poll() is None, f"run ended early: {proc.communicate()}"
+            assert time.monotonic() < deadline, "no trials completed in 45 s"
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err  # helpers stop quietly
+    count = _sqlite_complete(db)
+    time.sleep(1.0)
+    assert _sqlite_complete(db) == count  # nobody is still adding trials
+    assert (out / "INCOMPLETE").exists() and not (out / "results.json").exists()
+
+
 def _postgres_url():
     url = os.environ.get("TUNER_TEST_POSTGRES_URL")
     if not url:

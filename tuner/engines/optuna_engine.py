@@ -10,6 +10,8 @@ many machines); several worker processes can share one storage.
 
 import contextlib
 import multiprocessing
+import os
+import signal
 
 import numpy as np
 
@@ -160,6 +162,11 @@ class OptunaEngine:
                     helpers.append(proc)
             try:
                 _search(self, study, objective, tracker, target)
+            except BaseException:
+                # an interrupted or failed main process must not wait for the
+                # helpers to run the whole study to its end
+                _stop(helpers)
+                raise
             finally:
                 for proc in helpers:
                     proc.join()
@@ -180,9 +187,14 @@ class OptunaEngine:
             best = z[int(np.argmin(costs))]
         else:
             best = np.array([study.best_trial.params[g] for g in objective.free])
+        # a helper that died leaves its trials unfinished: say so rather than "ok"
+        status = "ok" if len(finished) >= self.trials else "incomplete"
+        message = f"{len(finished)} trials complete"
+        if status != "ok":
+            message += f" of {self.trials} requested; --resume adds the missing ones"
         # with several workers the study, not this process, saw every trial
-        return finish(tracker, self.name, self.settings(), self.seed, z=best, extra=extra,
-                      message=f"{len(finished)} trials complete")
+        return finish(tracker, self.name, self.settings(), self.seed, z=best, status=status,
+                      extra=extra, message=message)
 
 
 def _complete(study):
@@ -231,13 +243,35 @@ def _search(engine, study, objective, tracker, target):
             return
 
 
+def _stop(helpers, grace=10.0):
+    """Interrupt helper processes like Ctrl-C would, then kill any that linger.
+
+    SIGINT first, so that a helper unwinds cleanly (database transaction
+    rolled back, journal lock released); its asked trials stay RUNNING and the
+    next resumed run marks them failed.
+    """
+    for proc in helpers:
+        if proc.is_alive():
+            with contextlib.suppress(OSError):  # it may have exited meanwhile
+                os.kill(proc.pid, signal.SIGINT)
+    for proc in helpers:
+        proc.join(grace)
+        if proc.is_alive():
+            proc.terminate()
+
+
 def _finite(value, fallback):
     return float(value) if np.isfinite(value) else float(fallback)
 
 
 def _worker(engine, objective, seed, target):
     """A helper process: same study, its own sampler seed."""
-    with _quiet_optuna():
-        storage = _storage(engine.storage)
-        study = engine._open_study(storage, seed)
-        _search(engine, study, objective, Tracker(objective), target)
+    try:
+        with _quiet_optuna():
+            storage = _storage(engine.storage)
+            study = engine._open_study(storage, seed)
+            _search(engine, study, objective, Tracker(objective), target)
+    except KeyboardInterrupt:
+        # Ctrl-C reaches the whole process group; the main process reports it,
+        # a traceback from each helper would only bury that one line
+        return
