@@ -229,7 +229,7 @@ def _postgres_url():
             pass
         engine.dispose()
     except Exception as exc:  # noqa: BLE001 - any failure to reach the server is a skip
-        pytest.skip(f"PostgreSQL at TUNER_TEST_POSTGRES_URL unreachable: "
+        pytest.skip(f"PostgreSQL at TUNER_TEST_POSTGRES_URL not usable (server or driver): "
                     f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}")
     return url
 
