@@ -1,0 +1,114 @@
+"""Wall time of ``tuner run`` on a config, and the optuna engine's overhead per trial.
+
+Prints one JSON object:
+
+* ``run``: ``tuner.study.run_study`` on the config (default
+  ``configs/baseline.yaml``) into a temporary folder, as ``tuner run`` does:
+  the total wall time and, per engine, its wall time and evaluations (the
+  optuna engine with the config's storage, sqlite by default);
+* ``optuna``: the config's optuna engine again, but with in-memory storage, on
+  the real objective, against optuna's own TPE on a trivial function (sum of
+  squares) with the same sampler configuration
+  (``tuner.engines.optuna_engine._sampler``), the same three parameters and
+  bounds, the same batched ask/tell and trial count, in memory. ``ratio`` is
+  the engine's time per trial over the trivial one's; the project's target is
+  ``ratio <= 1.2``. Each side is the best of ``--repeat`` runs, after a warm-up
+  that compiles the simulator.
+
+Run: ``python benchmarks/bench_run.py [--config configs/baseline.yaml] [--repeat 3]``
+"""
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+TARGET_RATIO = 1.2
+
+
+def _trivial_tpe(objective, trials, batch, seed):
+    """Seconds for optuna's TPE to run ``trials`` batched ask/tell trials on a trivial cost."""
+    import optuna
+
+    from tuner.engines.optuna_engine import _sampler
+
+    names = list(objective.free)
+    lower, upper = objective.lower, objective.upper
+    study = optuna.create_study(storage=optuna.storages.InMemoryStorage(),
+                                sampler=_sampler("tpe", seed, batch, False), direction="minimize")
+    t0 = time.perf_counter()
+    told = 0
+    while told < trials:
+        asked = [study.ask() for _ in range(min(batch, trials - told))]
+        for t in asked:
+            x = [t.suggest_float(g, float(lower[i]), float(upper[i])) for i, g in enumerate(names)]
+            study.tell(t, sum(((v - lo) / (hi - lo) - 0.5) ** 2
+                              for v, lo, hi in zip(x, lower, upper)))
+        told += len(asked)
+    return time.perf_counter() - t0
+
+
+def _engine_memory(objective, model, seed, start):
+    """Seconds for the config's optuna engine, storage in memory, on the real objective."""
+    from tuner.engines import make_engine
+
+    kwargs = {k: v for k, v in model.model_dump().items() if k not in ("name", "storage", "seed")}
+    engine = make_engine("optuna", storage="memory", seed=seed, start=start, **kwargs)
+    t0 = time.perf_counter()
+    res = engine.tune(objective)
+    return time.perf_counter() - t0, res
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--config", default=str(ROOT / "configs" / "baseline.yaml"))
+    parser.add_argument("--repeat", type=int, default=3)
+    args = parser.parse_args()
+
+    import optuna
+
+    from tuner.study import prepare_study, run_study
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    cfg, objective, engines = prepare_study(args.config)
+    t0 = time.perf_counter()
+    objective.evaluate(objective.clip(objective.lower[None, :]))  # compile or load the cache
+    warmup = time.perf_counter() - t0
+
+    with tempfile.TemporaryDirectory(prefix="tuner-bench-") as tmp:
+        t0 = time.perf_counter()
+        outcome = run_study(args.config, Path(tmp) / "run")
+        total = time.perf_counter() - t0
+    run = {"config": args.config, "wall_time_s": total, "engines": [
+        {"engine": e["engine"], "wall_time_s": e["wall_time_s"], "evaluations": e["evaluations"],
+         "status": e["status"], "storage": e["settings"].get("storage")}
+        for e in outcome.results["engines"]]}
+
+    doc = {"run": run, "warmup_s": warmup}
+    models = [m for name, m in engines if name == "optuna" and not m.multi_objective]
+    if models:
+        model = models[0]
+        seed = cfg.seed if model.seed is None else model.seed
+        start = cfg.reference.model_dump()
+        engine_s, res = min((_engine_memory(objective, model, seed, start)
+                             for _ in range(args.repeat)), key=lambda r: r[0])
+        trials = res.extra["trials_complete"]
+        trivial_s = min(_trivial_tpe(objective, trials, model.batch, seed)
+                        for _ in range(args.repeat))
+        ratio = (engine_s / trials) / (trivial_s / trials)
+        doc["optuna"] = {
+            "sampler": model.sampler, "trials": trials, "batch": model.batch, "repeat": args.repeat,
+            "engine_memory_s": engine_s, "engine_trials_per_s": trials / engine_s,
+            "engine_evaluations": res.evaluations,
+            "trivial_tpe_s": trivial_s, "trivial_trials_per_s": trials / trivial_s,
+            "ratio": ratio, "target_ratio": TARGET_RATIO, "within_target": ratio <= TARGET_RATIO,
+        }
+        if model.sampler != "tpe":
+            doc["optuna"]["note"] = "the trivial reference is always TPE, as the target is stated"
+    print(json.dumps(doc, indent=2))
+
+
+if __name__ == "__main__":
+    main()
