@@ -10,7 +10,7 @@ Prints one JSON object:
   the real objective, against optuna's own TPE on a trivial function (sum of
   squares) with the same sampler configuration
   (``tuner.engines.optuna_engine._sampler``), the same three parameters and
-  bounds, the same batched ask/tell and trial count, in memory. ``ratio`` is
+  bounds, the same batched ask/tell (start enqueued) and trial count, in memory. ``ratio`` is
   the engine's time per trial over the trivial one's; the project's target is
   ``ratio <= 1.2``. Each side is the best of ``--repeat`` runs, after a warm-up
   that compiles the simulator.
@@ -28,8 +28,14 @@ ROOT = Path(__file__).resolve().parent.parent
 TARGET_RATIO = 1.2
 
 
-def _trivial_tpe(objective, trials, batch, seed):
-    """Seconds for optuna's TPE to run ``trials`` batched ask/tell trials on a trivial cost."""
+def _trivial_tpe(objective, trials, batch, seed, start):
+    """Seconds for optuna's TPE to run ``trials`` trials on a trivial cost, batched as the engine.
+
+    The same pattern as the engine (enqueue the start, ask a batch, suggest
+    every trial, then tell them all) matters: with the constant liar, the
+    RUNNING trials of a batch are part of what TPE sees while sampling it.
+    """
+    import numpy as np
     import optuna
 
     from tuner.engines.optuna_engine import _sampler
@@ -38,14 +44,16 @@ def _trivial_tpe(objective, trials, batch, seed):
     lower, upper = objective.lower, objective.upper
     study = optuna.create_study(storage=optuna.storages.InMemoryStorage(),
                                 sampler=_sampler("tpe", seed, batch, False), direction="minimize")
+    study.enqueue_trial({g: float(start[g]) for g in names})
     t0 = time.perf_counter()
     told = 0
     while told < trials:
         asked = [study.ask() for _ in range(min(batch, trials - told))]
-        for t in asked:
-            x = [t.suggest_float(g, float(lower[i]), float(upper[i])) for i, g in enumerate(names)]
-            study.tell(t, sum(((v - lo) / (hi - lo) - 0.5) ** 2
-                              for v, lo, hi in zip(x, lower, upper)))
+        z = np.array([[t.suggest_float(g, float(lower[i]), float(upper[i]))
+                       for i, g in enumerate(names)] for t in asked])
+        cost = (((z - lower) / (upper - lower) - 0.5) ** 2).sum(axis=1)
+        for t, c in zip(asked, cost):
+            study.tell(t, float(c))
         told += len(asked)
     return time.perf_counter() - t0
 
@@ -92,11 +100,15 @@ def main():
         model = models[0]
         seed = cfg.seed if model.seed is None else model.seed
         start = cfg.reference.model_dump()
-        engine_s, res = min((_engine_memory(objective, model, seed, start)
-                             for _ in range(args.repeat)), key=lambda r: r[0])
-        trials = res.extra["trials_complete"]
-        trivial_s = min(_trivial_tpe(objective, trials, model.batch, seed)
-                        for _ in range(args.repeat))
+        # alternate the two sides so that a change in the shared machine's load
+        # between them does not bias the ratio; keep the best of each
+        engine_s, trivial_s, res = float("inf"), float("inf"), None
+        for _ in range(args.repeat):
+            t, r = _engine_memory(objective, model, seed, start)
+            if t < engine_s:
+                engine_s, res = t, r
+            trials = r.extra["trials_complete"]
+            trivial_s = min(trivial_s, _trivial_tpe(objective, trials, model.batch, seed, start))
         ratio = (engine_s / trials) / (trivial_s / trials)
         doc["optuna"] = {
             "sampler": model.sampler, "trials": trials, "batch": model.batch, "repeat": args.repeat,
