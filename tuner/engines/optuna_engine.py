@@ -12,6 +12,7 @@ import contextlib
 import multiprocessing
 import os
 import signal
+import threading
 
 import numpy as np
 
@@ -154,18 +155,22 @@ class OptunaEngine:
             target = len(study.trials) - waiting + max(self.trials - done, 0)
             tracker = Tracker(objective, progress)
             helpers = []
+            stop = None
             if self.workers > 1:
                 ctx = multiprocessing.get_context("spawn")
-                for i in range(1, self.workers):
-                    proc = ctx.Process(target=_worker, args=(self, objective, self.seed + i, target))
-                    proc.start()
-                    helpers.append(proc)
+                stop = ctx.Event()
+                with _sigint_ignored():
+                    for i in range(1, self.workers):
+                        proc = ctx.Process(target=_worker,
+                                           args=(self, objective, self.seed + i, target, stop))
+                        proc.start()
+                        helpers.append(proc)
             try:
                 _search(self, study, objective, tracker, target)
             except BaseException:
                 # an interrupted or failed main process must not wait for the
                 # helpers to run the whole study to its end
-                _stop(helpers)
+                _stop(helpers, stop)
                 raise
             finally:
                 for proc in helpers:
@@ -243,13 +248,34 @@ def _search(engine, study, objective, tracker, target):
             return
 
 
-def _stop(helpers, grace=10.0):
-    """Interrupt helper processes like Ctrl-C would, then kill any that linger.
+@contextlib.contextmanager
+def _sigint_ignored():
+    """Start helpers with SIGINT ignored; they turn it back on once they run.
 
-    SIGINT first, so that a helper unwinds cleanly (database transaction
-    rolled back, journal lock released); its asked trials stay RUNNING and the
+    A spawned helper spends its first seconds importing; Ctrl-C then would
+    print a traceback from the middle of an import. The ignored disposition is
+    inherited through exec, and :func:`_worker` restores the handler.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield  # signal handlers can only be changed from the main thread
+        return
+    before = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, before)
+
+
+def _stop(helpers, stop, grace=10.0):
+    """Stop helper processes like Ctrl-C would, then kill any that linger.
+
+    ``stop`` catches a helper still starting up (SIGINT ignored); SIGINT
+    interrupts a running one, so that it unwinds cleanly (database transaction
+    rolled back, journal lock released). Its asked trials stay RUNNING and the
     next resumed run marks them failed.
     """
+    if stop is not None:
+        stop.set()
     for proc in helpers:
         if proc.is_alive():
             with contextlib.suppress(OSError):  # it may have exited meanwhile
@@ -264,8 +290,12 @@ def _finite(value, fallback):
     return float(value) if np.isfinite(value) else float(fallback)
 
 
-def _worker(engine, objective, seed, target):
+def _worker(engine, objective, seed, target, stop):
     """A helper process: same study, its own sampler seed."""
+    # handler first, then the flag: a stop sent after the check arrives as SIGINT
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    if stop.is_set():
+        return
     try:
         with _quiet_optuna():
             storage = _storage(engine.storage)
