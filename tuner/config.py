@@ -201,7 +201,8 @@ class OptunaModel(_Strict):
     batch: PositiveInt = Field(16, description="Trials simulated together per round.")
     storage: str = Field("sqlite", description=(
         "'memory', 'sqlite' (optuna.db in the output folder), 'journal' (optuna.journal in the "
-        "output folder), or a database URL such as postgresql://user@host/db."))
+        "output folder), or a database URL such as postgresql+psycopg2://user:pw@host/db "
+        "(pip install 'tuner[postgres]')."))
     multi_objective: bool = Field(False, description="Pareto front of (overshoot, settling time).")
     seed: Optional[Seed] = Field(None, description="Seed (default: the study's seed).")
 
