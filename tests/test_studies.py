@@ -1,0 +1,153 @@
+"""The three studies in studies/: tiny configs, invariants and computed conclusions."""
+
+import copy
+import json
+from pathlib import Path
+
+import pytest
+
+from tuner.errors import ConfigError
+from tuner.study import load_study_script, run_config
+
+ROOT = Path(__file__).resolve().parent.parent
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+def _script(kind):
+    return load_study_script(ROOT / "configs" / "paper.yaml", kind)
+
+
+def _write(tmp_path, name, text):
+    path = tmp_path / "configs" / name
+    path.parent.mkdir(exist_ok=True)
+    path.write_text(text)
+    # run_config finds studies/<kind>.py beside the configs folder or in the cwd
+    (tmp_path / "studies").mkdir(exist_ok=True)
+    for f in (ROOT / "studies").glob("*.py"):
+        (tmp_path / "studies" / f.name).write_text(f.read_text())
+    return path
+
+
+def _png_ok(path):
+    return path.is_file() and path.read_bytes()[:8] == PNG
+
+
+@pytest.fixture(scope="module")
+def paper_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("paper") / "out"
+    return run_config(ROOT / "configs" / "paper.yaml", out)
+
+
+def test_paper_figures_exist_and_kd51_diverges(paper_run):
+    out, doc = paper_run.out_dir, paper_run.results
+    for name in ("kp5", "ki30", "kd51", "final", "sin_check", "modes"):
+        assert _png_ok(out / f"{name}.png"), name
+    assert not (out / "INCOMPLETE").exists()
+    kd51 = doc["figures"]["kd51"]
+    assert kd51["stable"] is False and kd51["spectral_radius"] > 1
+    assert kd51["metrics"]["settled"] is False and kd51["late_error_growth"] > 1
+    assert doc["kd_boundary"]["paper"]["boundary"] == pytest.approx(4.97307, abs=1e-5)
+    final = doc["figures"]["final"]["metrics"]
+    assert final["overshoot"] == pytest.approx(40.15, abs=0.01)
+    saved = json.loads((out / "results.json").read_text())
+    for key in ("figures", "claims", "kd_boundary", "simulation_view", "sin_check", "modes",
+                "conclusions", "versions"):
+        assert key in saved
+
+
+def test_paper_claims_follow_the_numbers(paper_run):
+    mod = _script("paper_figures")
+    doc = copy.deepcopy(paper_run.results)
+    row = next(r for r in mod.evaluate_claims(doc) if r["claim"].startswith("final response overshoot"))
+    assert row["holds"] is True
+    doc["figures"]["final"]["metrics"]["overshoot"] = 60.0
+    row = next(r for r in mod.evaluate_claims(doc) if r["claim"].startswith("final response overshoot"))
+    assert row["holds"] is False
+    doc["claims"] = mod.evaluate_claims(doc)
+    assert any("does not hold" in c for c in mod.conclusions(doc))
+
+
+def test_paper_config_rejects_unknown_keys(tmp_path):
+    path = _write(tmp_path, "bad.yaml", "study: paper_figures\nfigures: []\nbogus: 1\n")
+    with pytest.raises(ConfigError) as exc:
+        run_config(path, tmp_path / "out")
+    assert "\n" not in str(exc.value)
+
+
+P_VS_PID = """
+study: p_vs_pid
+engine: {name: nelder-mead, budget: 40, restarts: 1}
+structures: [P, PI, PID]
+scenarios:
+  - name: step
+  - name: ramp
+    settings: {scenario: ramp, ramp_speed: 0.2}
+    objective: {weights: {iae: 10.0, steady_state_error: 100.0}}
+    key_metric: steady_state_error
+combined: {}
+"""
+
+
+def test_p_vs_pid_tiny(tmp_path):
+    path = _write(tmp_path, "pvp.yaml", P_VS_PID)
+    outcome = run_config(path, tmp_path / "out")
+    doc = outcome.results
+    by = {s["structure"]: s for s in doc["structures"]}
+    assert set(by) == {"P", "PI", "PID"}
+    for s in doc["structures"]:
+        assert {"structure", "gains", "metrics", "per_scenario"} <= set(s)
+        assert set(s["per_scenario"]) == {"step", "ramp"}
+    # an integrating plant under P tracks a ramp with a constant, nonzero error; PI removes it
+    assert by["P"]["per_scenario"]["ramp"]["metrics"]["steady_state_error"] > 1e-3
+    assert by["PI"]["per_scenario"]["ramp"]["metrics"]["steady_state_error"] < 1e-4
+    for name in ("heatmap", "step", "ramp"):
+        assert _png_ok(outcome.out_dir / f"{name}.png")
+    saved = json.loads((outcome.out_dir / "results.json").read_text())
+    assert "structures" in saved and "conclusions" in saved
+
+
+def test_p_vs_pid_conclusions_follow_the_numbers():
+    mod = _script("p_vs_pid")
+    assert mod.simplest_within({"P": 1.01, "PI": 1.0, "PID": 1.0}, 0.02) == "P"
+    assert mod.simplest_within({"P": 1.05, "PI": 1.0, "PID": 1.0}, 0.02) == "PI"
+    assert mod.simplest_within({"P": 1.5, "PI": 1.2, "PID": 1.0}, 0.02) == "PID"
+    metrics = {"settling_time": 1.0}
+    doc = {"tolerance": 0.02, "combined": None, "config": {"bounds": {"kp": [0, 30], "ki": [0, 40],
+                                                                      "kd": [0, 6]}},
+           "scenarios": [{"name": "step", "key_metric": "settling_time"}],
+           "structures": [{"structure": s, "gains": None, "per_scenario": {"step": {
+               "cost": c, "metrics": metrics, "gains": {"kp": 1, "ki": 0, "kd": 0}}}}
+               for s, c in (("P", 1.01), ("PID", 1.0))]}
+    assert "P suffices" in mod.conclusions(doc)[0]
+    doc["structures"][0]["per_scenario"]["step"]["cost"] = 1.5
+    assert "PID earns its place" in mod.conclusions(doc)[0]
+
+
+NUMERICS = """
+study: numerics
+integral: [simpson-paper, trapezoid]
+derivative: [backward3]
+h: [0.01]
+noise: {samples: 2000, seed: 0}
+timing: {repeats: 1, batch: 8}
+"""
+
+
+def test_numerics_tiny(tmp_path):
+    pytest.importorskip("control")
+    path = _write(tmp_path, "num.yaml", NUMERICS)
+    outcome = run_config(path, tmp_path / "out")
+    doc = outcome.results
+    assert len(doc["grid"]) == 2
+    paper = next(r for r in doc["grid"] if r["integral"] == "simpson-paper")
+    assert paper["kd_boundary"] == pytest.approx(4.97307, abs=1e-5)
+    c = doc["control"]
+    assert c["startup_modelled"]["max"] < 1e-9 < c["naive"]["max"]
+    assert c["simpson_vs_trapezoid_tf"]["simpson-paper"]["max"] > 1e-9
+    for ng in doc["noise_gain"]:
+        assert ng["ratio"] == pytest.approx(1.0, abs=0.1)
+    assert _png_ok(outcome.out_dir / "control.png") and _png_ok(outcome.out_dir / "rules.png")
+    mod = _script("numerics")
+    doc2 = copy.deepcopy(doc)
+    doc2["control"]["agrees"] = False
+    assert any("NOT within" in line for line in mod.conclusions(doc2))
