@@ -11,7 +11,6 @@ difference from tuner's trajectory. Outputs: ``results.json``, ``grid.csv``,
 :func:`conclusions`).
 """
 
-import argparse
 import hashlib
 import sys
 import time
@@ -282,7 +281,7 @@ def _plot_control(c, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from tuner.io import atomic_path
+    from tuner.plots import save_figure
 
     tr = c["_traces"]
     fig, (ax, ax2) = plt.subplots(2, 1, figsize=(8, 6), dpi=110, sharex=True)
@@ -299,9 +298,7 @@ def _plot_control(c, path):
     ax2.legend(fontsize=8)
     ax2.grid(alpha=0.3, which="both")
     fig.tight_layout()
-    with atomic_path(path, force=True) as tmp:
-        fig.savefig(tmp, format="png")
-    plt.close(fig)
+    save_figure(fig, path, force=True)
 
 
 # -- the study ----------------------------------------------------------------------
@@ -433,24 +430,7 @@ def _report(doc):
     return "\n".join(L)
 
 
-def _main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("config")
-    parser.add_argument("--out")
-    parser.add_argument("--force", action="store_true")
-    args = parser.parse_args(argv)
-    from tuner.errors import InputError
-
-    try:
-        outcome = run(args.config, args.out, force=args.force)
-    except InputError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    print(f"results in {outcome.out_dir}/")
-    for line in outcome.results["conclusions"]:
-        print(f"- {line}")
-    return 0
-
-
 if __name__ == "__main__":
-    sys.exit(_main())
+    from tuner.study import script_main
+
+    sys.exit(script_main(run, __doc__))

@@ -13,7 +13,6 @@ Outputs: ``results.json`` (``structures[]`` with per-scenario gains and metrics)
 whose conclusions come from :func:`conclusions` on those numbers.
 """
 
-import argparse
 import hashlib
 import sys
 import time
@@ -291,7 +290,7 @@ def _plot_heatmap(doc, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from tuner.io import atomic_path
+    from tuner.plots import save_figure
 
     structs = [s["structure"] for s in doc["structures"]]
     cols = [sc["name"] for sc in doc["scenarios"]] + (["combined"] if doc.get("combined") else [])
@@ -321,9 +320,7 @@ def _plot_heatmap(doc, path):
     fig.colorbar(im, ax=ax, label="log10(cost / best in column)")
     ax.set_title("tuned cost (and key metric) per structure and scenario", fontsize=9)
     fig.tight_layout()
-    with atomic_path(path, force=True) as tmp:
-        fig.savefig(tmp, format="png")
-    plt.close(fig)
+    save_figure(fig, path, force=True)
 
 
 def _report(doc):
@@ -472,24 +469,7 @@ def _write_outputs(out, doc, cfg, settings):
     write_json(out / "results.json", doc, force=True)
 
 
-def _main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("config")
-    parser.add_argument("--out")
-    parser.add_argument("--force", action="store_true")
-    args = parser.parse_args(argv)
-    from tuner.errors import InputError
-
-    try:
-        outcome = run(args.config, args.out, force=args.force)
-    except InputError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    print(f"results in {outcome.out_dir}/")
-    for line in outcome.results["conclusions"]:
-        print(f"- {line}")
-    return 0
-
-
 if __name__ == "__main__":
-    sys.exit(_main())
+    from tuner.study import script_main
+
+    sys.exit(script_main(run, __doc__))

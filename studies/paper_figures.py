@@ -8,7 +8,6 @@ numbers in ``results.json`` by the ``verdict_*`` / ``conclusions`` functions
 below; none is written in advance.
 """
 
-import argparse
 import hashlib
 import sys
 import time
@@ -311,7 +310,7 @@ def _plot_figure(res, row, caption, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from tuner.io import atomic_path
+    from tuner.plots import save_figure
 
     m = res.metrics
     g = res.gains
@@ -348,9 +347,7 @@ def _plot_figure(res, row, caption, path):
     if caption:
         fig.suptitle(f"paper: {caption}", fontsize=9)
     fig.tight_layout()
-    with atomic_path(path, force=True) as tmp:
-        fig.savefig(tmp, format="png")
-    plt.close(fig)
+    save_figure(fig, path, force=True)
 
 
 def _plot_sin(t, integral, derivative, check, path):
@@ -359,7 +356,7 @@ def _plot_sin(t, integral, derivative, check, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from tuner.io import atomic_path
+    from tuner.plots import save_figure
 
     fig, axes = plt.subplots(2, 2, figsize=(9, 5.5), dpi=110, sharex=True)
     axes[0, 0].plot(t, integral, label=f"{check['integral_rule']}")
@@ -379,9 +376,7 @@ def _plot_sin(t, integral, derivative, check, path):
     for ax in axes[1]:
         ax.set_xlabel("t")
     fig.tight_layout()
-    with atomic_path(path, force=True) as tmp:
-        fig.savefig(tmp, format="png")
-    plt.close(fig)
+    save_figure(fig, path, force=True)
 
 
 # -- the study ------------------------------------------------------------------
@@ -550,24 +545,7 @@ def _report(doc):
     return "\n".join(L)
 
 
-def _main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("config")
-    parser.add_argument("--out")
-    parser.add_argument("--force", action="store_true")
-    args = parser.parse_args(argv)
-    from tuner.errors import InputError
-
-    try:
-        outcome = run(args.config, args.out, force=args.force)
-    except InputError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    print(f"results in {outcome.out_dir}/")
-    for line in outcome.results["conclusions"]:
-        print(f"- {line}")
-    return 0
-
-
 if __name__ == "__main__":
-    sys.exit(_main())
+    from tuner.study import script_main
+
+    sys.exit(script_main(run, __doc__))

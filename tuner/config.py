@@ -509,11 +509,7 @@ def simulation_settings(*layers, where="simulation"):
 def load_map_config(path):
     """Read and validate a map config; returns ``(MapConfig, SimulationSettings)``."""
     path = Path(path)
-    data = load_yaml(path)
-    try:
-        cfg = MapConfig.model_validate(data)
-    except ValidationError as exc:
-        raise ConfigError(f"{path}: {_format_error(exc.errors()[0], MapConfig)}") from None
+    cfg = validate_config(MapConfig, path)
     try:
         settings = SimulationSettings(**_set(cfg.simulation))
     except (TypeError, ValueError) as exc:
@@ -541,11 +537,7 @@ def load_config(path):
         One line: ``file: key.path: problem``.
     """
     path = Path(path)
-    data = load_yaml(path)
-    try:
-        cfg = StudyConfig.model_validate(data)
-    except ValidationError as exc:
-        raise ConfigError(f"{path}: {_format_error(exc.errors()[0], StudyConfig)}") from None
+    cfg = validate_config(StudyConfig, path)
     try:
         settings = cfg.scenario_settings()
     except ConfigError as exc:

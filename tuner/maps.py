@@ -197,7 +197,7 @@ def write_map(gm, folder, marks=(), overlay=None):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from tuner.io import atomic_path
+    from tuner.plots import save_figure
 
     folder.mkdir(parents=True, exist_ok=True)
     kp, ki, kd = (a.ravel() for a in gm.gains())
@@ -247,9 +247,7 @@ def write_map(gm, folder, marks=(), overlay=None):
     if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=7, loc="upper right")
     fig.tight_layout()
-    with atomic_path(folder / "map.png", force=True) as tmp:
-        fig.savefig(tmp, format="png")
-    plt.close(fig)
+    save_figure(fig, folder / "map.png", force=True)
 
     doc = {
         "name": gm.name,

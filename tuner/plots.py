@@ -8,7 +8,14 @@ import numpy as np  # noqa: E402
 
 from tuner.io import atomic_path  # noqa: E402
 
-__all__ = ["plot_response", "plot_responses"]
+__all__ = ["plot_convergence", "plot_pareto", "plot_response", "plot_responses", "save_figure"]
+
+
+def save_figure(fig, path, force=False):
+    """Write ``fig`` as a PNG atomically (never half-written) and close it."""
+    with atomic_path(path, force=force) as tmp:
+        fig.savefig(tmp, format="png")
+    plt.close(fig)
 
 
 def _mark_metrics(ax, res, color):
@@ -45,9 +52,7 @@ def plot_responses(results, labels, path, title=None, force=False, mark=True):
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="best")
     fig.tight_layout()
-    with atomic_path(path, force=force) as tmp:
-        fig.savefig(tmp, format="png")
-    plt.close(fig)
+    save_figure(fig, path, force=force)
 
 
 def plot_response(res, path, force=False):
@@ -75,9 +80,7 @@ def plot_convergence(results, path, force=False):
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    with atomic_path(path, force=force) as tmp:
-        fig.savefig(tmp, format="png")
-    plt.close(fig)
+    save_figure(fig, path, force=force)
 
 
 def plot_pareto(result, path, force=False):
@@ -93,6 +96,4 @@ def plot_pareto(result, path, force=False):
     ax.set_title(f"Pareto front ({result.engine}, {len(front)} points)")
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    with atomic_path(path, force=force) as tmp:
-        fig.savefig(tmp, format="png")
-    plt.close(fig)
+    save_figure(fig, path, force=force)
