@@ -152,7 +152,13 @@ def _cmd_validate(args):
 def _cmd_map(args):
     from tuner.maps import run_maps
 
-    out, summary = run_maps(args.config, args.out, overlay=args.overlay, force=args.force)
+    bar, report = _progress_reporter(args)
+    if bar is None:
+        out, summary = run_maps(args.config, args.out, overlay=args.overlay, force=args.force)
+    else:
+        with bar:
+            out, summary = run_maps(args.config, args.out, overlay=args.overlay, force=args.force,
+                                    progress=lambda name, i, n: report(name, i, float("nan"), True))
     if not args.quiet:
         for m in summary:
             print(f"{m['name']}: stable fraction {m['stable_fraction']:.4f} ({m['seconds']:.2f} s)")
@@ -227,7 +233,8 @@ def _build_parser():
     p.add_argument("--out", metavar="DIR", help="output folder (default runs/<name>-<timestamp>/)")
     p.add_argument("--overlay", metavar="RESULTS", help="results.json whose engines to draw")
     p.add_argument("--force", action="store_true", help="write into an existing output folder")
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--quiet", action="store_true", help="no progress and no summary")
+    p.add_argument("--progress", action="store_true", help="show progress even without a terminal")
     p.set_defaults(func=_cmd_map)
 
     p = sub.add_parser("boundary", help="exact stability boundary along one gain axis")

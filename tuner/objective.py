@@ -282,10 +282,8 @@ class Objective:
                 value = np.where(np.isnan(value), s.horizon, value)
             cost += weight * value
         cost += self.effort_weight * m["effort"] + self.saturation_weight * m["saturation"]
-        radius = _spectral_radius(kp, ki, kd, s)
-        exact_unstable = radius >= 1.0
-        bad = batch.diverged | exact_unstable
-        excess = np.where(np.isfinite(radius), np.maximum(radius - 1.0, 0.0), 0.0)
+        stable, excess = _exact_stability(kp, ki, kd, s)
+        bad = batch.diverged | ~stable
         cost = np.where(bad, UNSTABLE_PENALTY * (1.0 + excess), cost)
         cost = np.where(np.isfinite(cost), cost, UNSTABLE_PENALTY)
         return cost, ~bad, m
@@ -313,15 +311,27 @@ class Objective:
         }
 
 
-def _spectral_radius(kp, ki, kd, s):
-    """Exact spectral radius where the loop is linear; NaN where it is not."""
-    try:
-        from tuner.stability import is_linear, spectral_radius
-    except ImportError:  # pragma: no cover - stability module not built
-        return np.full(kp.shape[0], np.nan)
+def _exact_stability(kp, ki, kd, s):
+    """Exact stability where the loop is linear, and how far unstable points are out.
+
+    Returns ``(stable, excess)``: ``excess`` is the spectral radius minus 1 at
+    unstable points (0 elsewhere). Nonlinear settings (saturation, acceleration
+    limit) have no exact test: every point counts as stable there and only the
+    simulation's divergence flag prices failure.
+    """
+    from tuner.stability import is_linear, is_stable, spectral_radius
+
+    n = kp.shape[0]
     if not is_linear(s):
-        return np.full(kp.shape[0], np.nan)
-    return np.asarray(spectral_radius(kp, ki, kd, settings=s), dtype=float)
+        return np.ones(n, dtype=bool), np.zeros(n)
+    stable = np.asarray(is_stable(kp, ki, kd, settings=s), dtype=bool).reshape(n)
+    excess = np.zeros(n)
+    if not stable.all():
+        # the fast test decides; eigenvalues only for the points that fail it
+        bad = ~stable
+        radius = np.asarray(spectral_radius(kp[bad], ki[bad], kd[bad], settings=s), dtype=float)
+        excess[bad] = np.maximum(radius - 1.0, 0.0)
+    return stable, excess
 
 
 def scenario(name, weight=1.0, **settings):

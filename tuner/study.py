@@ -254,10 +254,12 @@ def _run_engines(path, cfg, objective, engines, out, resume, workers, progress):
     from tuner.report import conclusions, write_report
 
     doc["conclusions"] = conclusions(doc)
-    if cfg.output.trajectories:
-        _write_trajectories(out / "trajectories.csv", objective, ref_gains, results, force=True)
-    if cfg.output.plots:
-        _write_plots(out, objective, ref_gains, results)
+    if cfg.output.trajectories or cfg.output.plots:
+        runs = _runs(objective, ref_gains, results)  # simulated once, for the CSV and the plots
+        if cfg.output.trajectories:
+            _write_trajectories(out / "trajectories.csv", runs, force=True)
+        if cfg.output.plots:
+            _write_plots(out, objective, runs, results)
     write_report(out / "report.md", doc, force=True)
     write_json(out / "results.json", doc, force=True)
     return doc
@@ -273,8 +275,7 @@ def _runs(objective, ref_gains, results):
     return out
 
 
-def _write_trajectories(path, objective, ref_gains, results, force):
-    runs = _runs(objective, ref_gains, results)
+def _write_trajectories(path, runs, force):
     length = max(res.t.shape[0] for _, _, res in runs)
 
     def pad(a):
@@ -291,10 +292,9 @@ def _write_trajectories(path, objective, ref_gains, results, force):
     write_csv(path, columns, force=force)
 
 
-def _write_plots(out, objective, ref_gains, results):
+def _write_plots(out, objective, runs, results):
     from tuner.plots import plot_convergence, plot_pareto, plot_responses
 
-    runs = _runs(objective, ref_gains, results)
     for i, sc in enumerate(objective.scenarios):
         mine = [(label, res) for label, name, res in runs if name == sc.name]
         fname = "step.png" if i == 0 else f"{sc.name}.png"
