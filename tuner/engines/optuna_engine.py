@@ -213,8 +213,9 @@ def _fail_stale(study):
     import optuna
 
     for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
-        with contextlib.suppress(Exception):
-            study._storage.set_trial_state_values(t._trial_id, optuna.trial.TrialState.FAIL)
+        # another process may have finished it meanwhile: then there is nothing to do
+        with contextlib.suppress(RuntimeError, ValueError):
+            study.tell(t.number, state=optuna.trial.TrialState.FAIL)
 
 
 def _search(engine, study, objective, tracker, target):
