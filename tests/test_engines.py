@@ -91,3 +91,33 @@ def test_objective_failure_is_priced_not_nan():
     assert np.all(np.isfinite(ev.cost))
     assert not ev.stable[0] and not ev.stable[1]
     assert ev.cost[0] >= 1e4 and ev.cost[1] >= 1e4
+
+
+def test_optuna_multi_objective_pareto_front(tmp_path):
+    objective = _objective()
+    res = make_engine("optuna", sampler="nsga2", multi_objective=True, trials=48, batch=16,
+                      seed=0, start=PAPER).tune(objective)
+    front = res.extra["pareto"]
+    assert res.extra["pareto_metrics"] == ["overshoot", "settling_time"]
+    assert len(front) >= 1
+    values = np.array([p["values"] for p in front])
+    # no point of the front dominates another
+    for i in range(len(values)):
+        others = np.delete(values, i, axis=0)
+        assert not np.any(np.all(others <= values[i], axis=1) & np.any(others < values[i], axis=1))
+    assert res.cost == pytest.approx(min(p["cost"] for p in front))
+    from tuner.plots import plot_pareto
+
+    plot_pareto(res, tmp_path / "pareto.png")
+    assert (tmp_path / "pareto.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_optuna_gp_sampler_needs_the_gp_extra():
+    try:
+        import torch  # noqa: F401
+    except ImportError:
+        with pytest.raises(ValueError, match=r"tuner\[gp\]"):
+            make_engine("optuna", sampler="gp", trials=4).tune(_objective())
+        return
+    res = make_engine("optuna", sampler="gp", trials=12, batch=4, seed=0, start=PAPER).tune(_objective())
+    assert res.status == "ok" and res.evaluations == 12
