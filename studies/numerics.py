@@ -431,6 +431,6 @@ def _report(doc):
 
 
 if __name__ == "__main__":
-    from tuner.study import script_main
+    from tuner.cli import script_main
 
     sys.exit(script_main(run, __doc__))

@@ -470,6 +470,6 @@ def _write_outputs(out, doc, cfg, settings):
 
 
 if __name__ == "__main__":
-    from tuner.study import script_main
+    from tuner.cli import script_main
 
     sys.exit(script_main(run, __doc__))

@@ -12,7 +12,7 @@ from dataclasses import fields
 
 from tuner.errors import InputError
 
-__all__ = ["main"]
+__all__ = ["main", "script_main"]
 
 _EXIT_OK, _EXIT_INTERNAL, _EXIT_INPUT, _EXIT_INTERRUPT = 0, 1, 2, 130
 
@@ -276,6 +276,37 @@ def main(argv=None):
         print(f"tuner: internal error: {type(exc).__name__}: {exc} (rerun with --debug for details)",
               file=sys.stderr)
         return _EXIT_INTERNAL
+
+
+def script_main(run, description, argv=None):
+    """Command line of a study script: ``python studies/NAME.py CONFIG [--out DIR] [--force]``.
+
+    Parameters
+    ----------
+    run : callable
+        The script's ``run(path, out_dir, *, force)``.
+    description : str
+        Help text (the script's docstring).
+
+    Returns
+    -------
+    int
+        Exit status: 0, or 2 with one line on stderr for bad input.
+    """
+    parser = argparse.ArgumentParser(description=description.splitlines()[0])
+    parser.add_argument("config")
+    parser.add_argument("--out")
+    parser.add_argument("--force", action="store_true")
+    args = parser.parse_args(argv)
+    try:
+        outcome = run(args.config, args.out, force=args.force)
+    except InputError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(f"results in {outcome.out_dir}/")
+    for line in outcome.results["conclusions"]:
+        print(f"- {line}")
+    return 0
 
 
 def _entry():

@@ -26,7 +26,7 @@ from tuner.result import TuneResult
 from tuner.simulate import simulate
 
 __all__ = ["StudyOutcome", "build_objective", "load_study_script", "prepare_study", "run_config",
-           "run_study", "script_main", "versions"]
+           "run_study", "versions"]
 
 _PACKAGES = ("numpy", "scipy", "numba", "optuna", "casadi", "cvxpy", "matplotlib", "pydantic",
              "PyYAML", "rich")
@@ -130,39 +130,6 @@ def run_config(path, out_dir=None, *, resume=False, workers=1, force=False, prog
                          progress=progress)
     module = load_study_script(path, kind)
     return module.run(path, out_dir, resume=resume, workers=workers, force=force, progress=progress)
-
-
-def script_main(run, description, argv=None):
-    """Command line of a study script: ``python studies/NAME.py CONFIG [--out DIR] [--force]``.
-
-    Parameters
-    ----------
-    run : callable
-        The script's ``run(path, out_dir, *, force)``.
-    description : str
-        Help text (the script's docstring).
-
-    Returns
-    -------
-    int
-        Exit status: 0, or 2 with one line on stderr for bad input.
-    """
-    import argparse
-
-    parser = argparse.ArgumentParser(description=description.splitlines()[0])
-    parser.add_argument("config")
-    parser.add_argument("--out")
-    parser.add_argument("--force", action="store_true")
-    args = parser.parse_args(argv)
-    try:
-        outcome = run(args.config, args.out, force=args.force)
-    except InputError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    print(f"results in {outcome.out_dir}/")
-    for line in outcome.results["conclusions"]:
-        print(f"- {line}")
-    return 0
 
 
 def load_study_script(path, kind):
