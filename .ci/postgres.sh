@@ -77,11 +77,13 @@ fi
 # the driver named explicitly: SQLAlchemy 2.1 maps a bare postgresql:// to psycopg 3
 URL="postgresql+psycopg2://$USER_NAME:$PASSWORD@localhost:$PORT/$DB_NAME"
 # the URL works only if a password login over TCP does (pg_hba.conf's 'host' lines)
-python - "$URL" >&2 <<'PY' || fail "cannot log in as $USER_NAME over TCP"
+# checked with the driver alone: this runs before the project (and SQLAlchemy) is installed
+python - "$USER_NAME" "$PASSWORD" "$PORT" "$DB_NAME" >&2 <<'PY' || fail "cannot log in as $USER_NAME over TCP"
 import sys
-import sqlalchemy
-engine = sqlalchemy.create_engine(sys.argv[1], connect_args={"connect_timeout": 5})
-engine.connect().close()
+import psycopg2
+user, password, port, db = sys.argv[1:]
+psycopg2.connect(host="localhost", port=int(port), user=user, password=password, dbname=db,
+                 connect_timeout=5).close()
 PY
 log "ready: database $DB_NAME on port $PORT"
 echo "$URL"
