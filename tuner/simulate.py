@@ -12,6 +12,7 @@ blocks run in parallel. Everything that does not depend on the gains (the rule
 stencils, reference, noise, disturbance) is precomputed per step outside it.
 """
 
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -118,7 +119,10 @@ def reference(settings):
 
 def _csv_reference(path, t):
     try:
-        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+        with warnings.catch_warnings():
+            # an empty or header-only file: numpy warns, then we raise one clear error
+            warnings.simplefilter("ignore", UserWarning)
+            data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
     except (OSError, ValueError) as exc:
         raise ValueError(f"reference_csv: cannot read {path!r} as CSV with header t,ref ({exc})") from None
     if data.shape[1] < 2 or data.shape[0] < 1:
@@ -251,7 +255,8 @@ def _observe(st, j, xj, ref_k, kf, sgn, x0, band_abs, lo10, lo90):
     lead = sgn * (xj - ref_k)
     st[_KPEAK, j] = kf if lead > st[_LEAD, j] else st[_KPEAK, j]
     st[_LEAD, j] = max(st[_LEAD, j], lead)
-    st[_KOUT, j] = kf if aet > band_abs else st[_KOUT, j]  # k only grows: last wins
+    # k only grows: last wins; a non-finite error (overflowed run) counts as outside
+    st[_KOUT, j] = kf if not aet <= band_abs else st[_KOUT, j]
     prog = sgn * (xj - x0)
     st[_K10, j] = min(st[_K10, j], kf if prog >= lo10 else np.inf)
     st[_K90, j] = min(st[_K90, j], kf if prog >= lo90 else np.inf)
