@@ -130,6 +130,10 @@ class UncertaintyModel(_Strict):
             value = getattr(self, key)
             if value is not None and not value[0] <= value[1]:
                 raise ValueError(f"{key}: empty range [{value[0]}, {value[1]}]")
+            # every draw becomes a SimulationSettings value: r, dt_kin > 0, motor_tau >= 0
+            if value is not None and not (value[0] >= 0 if key == "motor_tau" else value[0] > 0):
+                bound = ">= 0" if key == "motor_tau" else "> 0"
+                raise ValueError(f"{key}: low end must be {bound} (got {value[0]})")
         return self
 
 
@@ -302,7 +306,7 @@ class StudyConfig(_Strict):
         for i, sc in enumerate(self.scenarios):
             merged = {**base, **_set(sc.settings)}
             try:
-                out[sc.name] = SimulationSettings(**merged)
+                out[sc.name] = _runnable(SimulationSettings(**merged))
             except (TypeError, ValueError) as exc:
                 where = "simulation" if not _set(sc.settings) else f"scenarios[{i}].settings"
                 raise ConfigError(f"{where}.{exc}") from None
@@ -492,6 +496,14 @@ def validate_config(model, path):
         raise ConfigError(f"{path}: {_format_error(exc.errors()[0], model)}") from None
 
 
+def _runnable(settings):
+    """``settings``, after checking it can be simulated (reference CSV readable, step != 0)."""
+    from tuner.simulate import check_settings
+
+    check_settings(settings)
+    return settings
+
+
 def simulation_settings(*layers, where="simulation"):
     """SimulationSettings from SimulationModel layers (later layers win).
 
@@ -501,7 +513,7 @@ def simulation_settings(*layers, where="simulation"):
     for layer in layers:
         merged.update(_set(layer) if isinstance(layer, BaseModel) else dict(layer))
     try:
-        return SimulationSettings(**merged)
+        return _runnable(SimulationSettings(**merged))
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"{where}.{exc}") from None
 
@@ -511,7 +523,7 @@ def load_map_config(path):
     path = Path(path)
     cfg = validate_config(MapConfig, path)
     try:
-        settings = SimulationSettings(**_set(cfg.simulation))
+        settings = _runnable(SimulationSettings(**_set(cfg.simulation)))
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"{path}: simulation.{exc}") from None
     if cfg.name is None:

@@ -90,6 +90,9 @@ class Uncertainty:
         for key, (lo, hi) in self.ranges.items():
             if not (np.isfinite(lo) and np.isfinite(hi) and lo <= hi):
                 raise ValueError(f"uncertainty.ranges.{key}: need finite lo <= hi (got {lo}, {hi})")
+            if not (lo >= 0 if key == "motor_tau" else lo > 0):
+                bound = ">= 0" if key == "motor_tau" else "> 0"
+                raise ValueError(f"uncertainty.ranges.{key}: low end must be {bound} (got {lo})")
         if self.robust not in ("mean", "worst"):
             raise ValueError(f"uncertainty.robust: must be 'mean' or 'worst' (got {self.robust!r})")
 

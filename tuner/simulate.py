@@ -24,8 +24,8 @@ from tuner.metrics import ACC, Metrics, compute_metrics, from_accumulators
 from tuner.numerics import filter_coefficient, stencil_table
 from tuner.settings import SimulationSettings, make_settings
 
-__all__ = ["BatchResult", "LoopInputs", "SimulationResult", "loop_inputs", "reference", "simulate",
-           "simulate_many"]
+__all__ = ["BatchResult", "LoopInputs", "SimulationResult", "check_settings", "loop_inputs",
+           "reference", "simulate", "simulate_many"]
 
 _AW_CODES = {"none": 0, "clamping": 1, "back-calculation": 2}
 _BLOCK = 64  # gain triples per block: measured fastest (state stays in L1)
@@ -213,6 +213,17 @@ def _prepare(s):
     flags = (s.derivative_filter > 0, s.w_max is not None, s.accel_max is not None,
              s.motor_tau > 0)
     return _Prepared(inp, scalars, flags)
+
+
+def check_settings(settings):
+    """Raise ``ValueError`` naming the setting if ``settings`` cannot be simulated.
+
+    :class:`~tuner.settings.SimulationSettings` checks each value; this also reads
+    the reference (an unreadable or empty ``reference_csv``) and rejects a zero step
+    (final reference equal to ``x0``), so config loaders can refuse such settings
+    before any output is written.
+    """
+    _prepare(settings)
 
 
 def _back_calculation_gains(kp, ki, kd, s):
