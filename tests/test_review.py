@@ -54,3 +54,74 @@ def test_batch_overflowed_run_is_not_settled():
         m = simulate(*g).metrics
         assert m.diverged and not m.settled and m.settling_time is None
         assert bool(batch.settled[i]) == m.settled
+
+
+def _config(tmp_path, text):
+    path = tmp_path / "cfg.yaml"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize("body,needle", [
+    # validated, then the run crashed with exit 1 and left an INCOMPLETE folder
+    ("simulation: {ref: 0}\n", "simulation.ref"),
+    ("simulation: {scenario: csv, reference_csv: REF}\n", "simulation.reference_csv"),
+    ("scenarios: [{name: a, settings: {x0: 1}}]\n", "scenarios[0].settings.ref"),
+    ("objective: {uncertainty: {r: [-1.0, 0.06]}}\n", "objective.uncertainty.r"),
+    ("objective: {uncertainty: {dt_kin: [0.0, 0.02]}}\n", "objective.uncertainty.dt_kin"),
+])
+@pytest.mark.parametrize("command", ["validate", "run"])
+def test_config_that_cannot_run_is_rejected_before_writing(capsys, tmp_path, body, needle, command):
+    empty = tmp_path / "empty.csv"
+    empty.write_text("t,ref\n")
+    path = _config(tmp_path, body.replace("REF", str(empty)) + "engines: [{name: classical}]\n")
+    out = tmp_path / "out"
+    argv = [command, str(path)] + (["--out", str(out), "--quiet"] if command == "run" else [])
+    code, _, err = run(capsys, *argv)
+    assert code == 2, err
+    assert err.count("\n") == 1 and needle in err and "internal error" not in err
+    assert not out.exists()
+
+
+def test_map_config_with_zero_step_is_bad_input(capsys, tmp_path):
+    path = _config(tmp_path, "simulation: {ref: 0}\nmaps:\n  - name: a\n"
+                   "    x: {axis: kp, range: [0, 30], points: 4}\n"
+                   "    y: {axis: kd, range: [0, 6], points: 4}\n    fixed: {ki: 17.7}\n")
+    out = tmp_path / "out"
+    code, _, err = run(capsys, "map", str(path), "--out", str(out), "--quiet")
+    assert code == 2 and "simulation.ref" in err and err.count("\n") == 1
+    assert not out.exists()
+
+
+def test_uncertainty_rejects_unphysical_ranges():
+    from tuner.objective import Uncertainty
+
+    with pytest.raises(ValueError, match="ranges.r"):
+        Uncertainty(ranges={"r": (-0.1, 0.05)})
+    with pytest.raises(ValueError, match="ranges.motor_tau"):
+        Uncertainty(ranges={"motor_tau": (-0.1, 0.05)})
+    Uncertainty(ranges={"motor_tau": (0.0, 0.05), "r": (0.04, 0.06)})
+
+
+def test_stability_of_overflowing_gains_is_unstable_not_an_error():
+    # kp**2 overflows the monodromy polynomial: spectral_radius raised LinAlgError,
+    # which also crashed Objective.evaluate on such points
+    import warnings
+
+    from tuner import stability
+    from tuner.objective import Objective
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        rho = stability.spectral_radius([10.8, 1e300, 1e300], [17.7, 17.7, 0.0], [3.2, 3.2, 3.2])
+        assert rho[0] < 1 and np.isinf(rho[1]) and np.isinf(rho[2])
+        assert stability.spectral_radius(1e300, 17.7, 3.2) == np.inf
+        assert not stability.is_stable(1e300, 17.7, 3.2)
+        with pytest.raises(ValueError, match="overflow"):
+            stability.analyze(1e300, 17.7, 3.2)
+        b = stability.boundary("kd", kp=1e300, ki=17.7)
+        assert b.crossings == () or len(b.crossings) == 0
+    objective = Objective(bounds={"kp": (0.0, 1e300), "ki": (0.0, 40.0), "kd": (0.0, 6.0)})
+    with np.errstate(all="ignore"):
+        cost = objective.evaluate(np.array([[1e300, 17.7, 3.2], [10.8, 17.7, 3.2]])).cost
+    assert np.all(np.isfinite(cost)) and cost[0] > cost[1]

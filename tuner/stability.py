@@ -433,11 +433,17 @@ def _eigenvalues(model, kp, ki, kd):
     n = model.mats.shape[1]
     out = np.full((kp.shape[0], n), np.nan + 0j)
     zero = ki == 0
-    if np.any(~zero):
-        sel = ~zero
-        out[sel] = np.linalg.eigvals(_matrices(model, kp[sel], ki[sel], kd[sel], False))
-    if np.any(zero):
-        out[zero, :n - 1] = np.linalg.eigvals(_matrices(model, kp[zero], ki[zero], kd[zero], True))
+    for sel, reduced, cols in ((~zero, False, n), (zero, True, n - 1)):
+        if not np.any(sel):
+            continue
+        with np.errstate(over="ignore", invalid="ignore"):
+            m = _matrices(model, kp[sel], ki[sel], kd[sel], reduced)
+        # gains so large that the monodromy matrix overflows: unstable, radius inf
+        ok = np.all(np.isfinite(m), axis=(-2, -1))
+        lam = np.full((m.shape[0], cols), np.inf + 0j)
+        if np.any(ok):
+            lam[ok] = np.linalg.eigvals(m[ok])
+        out[sel, :cols] = lam
     return out
 
 
@@ -675,7 +681,11 @@ def _critical_mode(model, kp, ki, kd):
     slow mode (ratios near +1), which the lifted eigenvalue alone cannot.
     """
     reduced = ki == 0
-    m = _matrices(model, np.asarray(kp), np.asarray(ki), np.asarray(kd), reduced)
+    with np.errstate(over="ignore", invalid="ignore"):
+        m = _matrices(model, np.asarray(kp), np.asarray(ki), np.asarray(kd), reduced)
+    if not np.all(np.isfinite(m)):
+        raise ValueError(f"kp, ki, kd: gains ({float(kp):g}, {float(ki):g}, {float(kd):g}) overflow "
+                         "the monodromy matrix (spectral radius inf: unstable)")
     lam, vec = np.linalg.eig(m)
     i = int(np.argmax(np.abs(lam)))
     crit = complex(lam[i])
