@@ -125,3 +125,24 @@ def test_stability_of_overflowing_gains_is_unstable_not_an_error():
     with np.errstate(all="ignore"):
         cost = objective.evaluate(np.array([[1e300, 17.7, 3.2], [10.8, 17.7, 3.2]])).cost
     assert np.all(np.isfinite(cost)) and cost[0] > cost[1]
+
+
+def test_yaml_merge_keys_and_exponent_floats(tmp_path):
+    from tuner.config import load_config, load_yaml
+
+    # '<<: *anchor' was "could not determine a constructor for the tag ...merge";
+    # 1e-6 (no dot) was read as the string '1e-6' and rejected as "must be a number"
+    path = _config(tmp_path, "shared: &s {h: 0.02, horizon: 10}\n")
+    assert load_yaml(path)["shared"] == {"h": 0.02, "horizon": 10}
+    path = _config(tmp_path, "simulation:\n  <<: {h: 0.02, horizon: 10.0}\n  horizon: 12.0\n"
+                   "engines: [{name: casadi, tol: 1e-6}, {name: nelder-mead, xatol: 1E-3}]\n")
+    cfg, settings = load_config(path)
+    assert settings["step"].h == 0.02 and settings["step"].horizon == 12.0
+    assert cfg.engines[0].tol == 1e-6 and cfg.engines[1].xatol == 1e-3
+    # still strict: duplicate own keys and quoted numbers are errors
+    from tuner.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="duplicate key"):
+        load_yaml(_config(tmp_path, "a: 1\na: 2\n"))
+    with pytest.raises(ConfigError, match="must be a number"):
+        load_config(_config(tmp_path, "simulation: {h: '1e-2'}\nengines: [{name: classical}]\n"))
