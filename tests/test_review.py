@@ -146,3 +146,13 @@ def test_yaml_merge_keys_and_exponent_floats(tmp_path):
         load_yaml(_config(tmp_path, "a: 1\na: 2\n"))
     with pytest.raises(ConfigError, match="must be a number"):
         load_config(_config(tmp_path, "simulation: {h: '1e-2'}\nengines: [{name: classical}]\n"))
+
+
+def test_out_below_a_file_is_bad_input(capsys, tmp_path):
+    # mkdir under a regular file raised NotADirectoryError: exit 1 'internal error'
+    blocker = tmp_path / "file"
+    blocker.write_text("keep\n")
+    path = _config(tmp_path, "engines: [{name: classical}]\n")
+    code, _, err = run(capsys, "run", str(path), "--out", str(blocker / "sub"), "--quiet")
+    assert code == 2 and err.count("\n") == 1 and "cannot create output folder" in err
+    assert blocker.read_text() == "keep\n"

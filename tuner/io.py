@@ -112,7 +112,10 @@ def new_output_dir(path, force=False):
             raise InputError(f"{path}: exists and is not a folder")
         if not force and any(path.iterdir()):
             raise InputError(f"{path}: output folder already exists (use --force to overwrite)")
-    path.mkdir(parents=True, exist_ok=True)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:  # a parent that is a file, no permission, read-only disk
+        raise InputError(f"{path}: cannot create output folder ({exc.strerror or exc})") from None
     return path
 
 
