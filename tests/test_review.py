@@ -156,3 +156,25 @@ def test_out_below_a_file_is_bad_input(capsys, tmp_path):
     code, _, err = run(capsys, "run", str(path), "--out", str(blocker / "sub"), "--quiet")
     assert code == 2 and err.count("\n") == 1 and "cannot create output folder" in err
     assert blocker.read_text() == "keep\n"
+
+
+def test_saturation_fraction_counts_applied_steps_only():
+    # the stored run's extra command at the last sample was counted as a saturated
+    # step: saturation 1.00033 (> 1) from simulate(), 1.0 from simulate_many()
+    kw = dict(w_max=5.0, accel_max=1e-300)
+    scalar = simulate(10.8, 17.7, 3.2, **kw).metrics.saturation
+    batch = simulate_many([10.8], [17.7], [3.2], **kw).metrics["saturation"][0]
+    stored = simulate_many([10.8], [17.7], [3.2], store=True, **kw).metrics["saturation"][0]
+    assert scalar == batch == stored == 1.0
+
+
+def test_output_files_get_ordinary_permissions(capsys, tmp_path):
+    # atomic writes via mkstemp left every output file mode 0600 (unreadable by the group)
+    old = os.umask(0o022)
+    try:
+        csv = tmp_path / "run.csv"
+        code, _, _ = run(capsys, "simulate", "--csv", str(csv), "--json")
+    finally:
+        os.umask(old)
+    assert code == 0
+    assert csv.stat().st_mode & 0o777 == 0o644

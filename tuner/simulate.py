@@ -371,8 +371,10 @@ def _run_block(gains, lo, nb, table, ref, seen, dref, dist, x0, r, dt_kin, alpha
             e = seen[n] - xj
             xs[lo + j, n] = xj
             es[lo + j, n] = e
+            n_sat = st[_NSAT, j]  # this command is not applied: not a saturated step
             ws[lo + j, n] = _control(st, j, e, _row(table, n + 1), dref[n + 1], alpha, w_max, aw,
                                      has_filter, has_sat)
+            st[_NSAT, j] = n_sat
         for q in range(_NACC):
             acc[lo + j, q] = st[_ACC_ROWS[q], j]
 
