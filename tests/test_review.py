@@ -178,3 +178,19 @@ def test_output_files_get_ordinary_permissions(capsys, tmp_path):
         os.umask(old)
     assert code == 0
     assert csv.stat().st_mode & 0o777 == 0o644
+
+
+@pytest.mark.parametrize("name", sorted(p.name for p in (ROOT / "configs").glob("*.yaml")))
+def test_validate_accepts_every_shipped_config(capsys, monkeypatch, name):
+    # 'tuner validate' only knew tuning configs: the map config and the three
+    # script studies, all runnable, were reported as bad input (exit 2)
+    monkeypatch.chdir(ROOT)
+    code, out, err = run(capsys, "validate", f"configs/{name}")
+    assert code == 0 and err == "" and ": ok" in out
+
+
+def test_validate_script_study_uses_its_schema(capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(ROOT)
+    path = _config(tmp_path, "study: p_vs_pid\nbogus: 1\n")
+    code, _, err = run(capsys, "validate", str(path))
+    assert code == 2 and err.count("\n") == 1

@@ -141,12 +141,9 @@ def _cmd_run(args):
 
 
 def _cmd_validate(args):
-    from tuner.study import prepare_study
+    from tuner.study import validate_any
 
-    cfg, objective, engines = prepare_study(args.config)
-    names = ", ".join(sc.name for sc in objective.scenarios)
-    print(f"{args.config}: ok ({len(objective.scenarios)} scenario(s): {names}; "
-          f"engines: {', '.join(name for name, _ in engines)})")
+    print(f"{args.config}: {validate_any(args.config)}")
 
 
 def _cmd_map(args):

@@ -26,7 +26,7 @@ from tuner.result import TuneResult
 from tuner.simulate import simulate
 
 __all__ = ["StudyOutcome", "build_objective", "load_study_script", "prepare_study", "run_config",
-           "run_study", "versions"]
+           "run_study", "validate_any", "versions"]
 
 _PACKAGES = ("numpy", "scipy", "numba", "optuna", "casadi", "cvxpy", "matplotlib", "pydantic",
              "PyYAML", "rich")
@@ -112,6 +112,30 @@ def prepare_study(path, out_dir=None, workers=1):
             raise InputError(f"{path}: engines[{i}]: {exc}") from None
         engines.append((name, model))
     return cfg, objective, engines
+
+
+def validate_any(path):
+    """Validate a tuning, map or script-study config without writing anything.
+
+    Returns a one-line summary; raises :class:`~tuner.errors.InputError` on bad input.
+    """
+    from tuner.config import load_map_config, load_yaml
+
+    data = load_yaml(path)
+    kind = data.get("study", "tuning")
+    if kind != "tuning":
+        module = load_study_script(path, kind)
+        loader = getattr(module, "_load", None)  # each script's own schema
+        if loader is not None:
+            loader(path)
+        return f"ok (study {kind!r}, run by studies/{kind}.py)"
+    if "maps" in data and "engines" not in data:
+        cfg, _ = load_map_config(path)
+        return f"ok (map config; maps: {', '.join(m.name for m in cfg.maps)})"
+    cfg, objective, engines = prepare_study(path)
+    names = ", ".join(sc.name for sc in objective.scenarios)
+    return (f"ok ({len(objective.scenarios)} scenario(s): {names}; "
+            f"engines: {', '.join(name for name, _ in engines)})")
 
 
 def run_config(path, out_dir=None, *, resume=False, workers=1, force=False, progress=None):
