@@ -130,6 +130,10 @@ class UncertaintyModel(_Strict):
             value = getattr(self, key)
             if value is not None and not value[0] <= value[1]:
                 raise ValueError(f"{key}: empty range [{value[0]}, {value[1]}]")
+            # every draw becomes a SimulationSettings value: r, dt_kin > 0, motor_tau >= 0
+            if value is not None and not (value[0] >= 0 if key == "motor_tau" else value[0] > 0):
+                bound = ">= 0" if key == "motor_tau" else "> 0"
+                raise ValueError(f"{key}: low end must be {bound} (got {value[0]})")
         return self
 
 
@@ -302,7 +306,7 @@ class StudyConfig(_Strict):
         for i, sc in enumerate(self.scenarios):
             merged = {**base, **_set(sc.settings)}
             try:
-                out[sc.name] = SimulationSettings(**merged)
+                out[sc.name] = _runnable(SimulationSettings(**merged))
             except (TypeError, ValueError) as exc:
                 where = "simulation" if not _set(sc.settings) else f"scenarios[{i}].settings"
                 raise ConfigError(f"{where}.{exc}") from None
@@ -378,6 +382,8 @@ class _UniqueKeyLoader(yaml.SafeLoader):
 def _mapping(loader, node, deep=False):
     seen = set()
     for key_node, _ in node.value:
+        if key_node.tag == "tag:yaml.org,2002:merge":
+            continue  # '<<: *anchor' merge keys: construct_mapping merges them (own keys win)
         key = loader.construct_object(key_node, deep=deep)
         if key in seen:
             mark = key_node.start_mark
@@ -388,6 +394,11 @@ def _mapping(loader, node, deep=False):
 
 
 _UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _mapping)
+# YAML 1.1 (PyYAML) reads 1e-6 and 1E+3 as strings: accept exponents without a dot as floats
+_UniqueKeyLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"))
 
 
 def load_yaml(path):
@@ -492,6 +503,14 @@ def validate_config(model, path):
         raise ConfigError(f"{path}: {_format_error(exc.errors()[0], model)}") from None
 
 
+def _runnable(settings):
+    """``settings``, after checking it can be simulated (reference CSV readable, step != 0)."""
+    from tuner.simulate import check_settings
+
+    check_settings(settings)
+    return settings
+
+
 def simulation_settings(*layers, where="simulation"):
     """SimulationSettings from SimulationModel layers (later layers win).
 
@@ -501,7 +520,7 @@ def simulation_settings(*layers, where="simulation"):
     for layer in layers:
         merged.update(_set(layer) if isinstance(layer, BaseModel) else dict(layer))
     try:
-        return SimulationSettings(**merged)
+        return _runnable(SimulationSettings(**merged))
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"{where}.{exc}") from None
 
@@ -511,7 +530,7 @@ def load_map_config(path):
     path = Path(path)
     cfg = validate_config(MapConfig, path)
     try:
-        settings = SimulationSettings(**_set(cfg.simulation))
+        settings = _runnable(SimulationSettings(**_set(cfg.simulation)))
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"{path}: simulation.{exc}") from None
     if cfg.name is None:

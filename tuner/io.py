@@ -41,6 +41,10 @@ def atomic_path(path, force=False):
     os.close(fd)
     try:
         yield Path(tmp)
+        # mkstemp creates the file 0600; give it the permissions of an ordinary new file
+        mask = os.umask(0)
+        os.umask(mask)
+        os.chmod(tmp, 0o666 & ~mask)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -112,7 +116,10 @@ def new_output_dir(path, force=False):
             raise InputError(f"{path}: exists and is not a folder")
         if not force and any(path.iterdir()):
             raise InputError(f"{path}: output folder already exists (use --force to overwrite)")
-    path.mkdir(parents=True, exist_ok=True)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:  # a parent that is a file, no permission, read-only disk
+        raise InputError(f"{path}: cannot create output folder ({exc.strerror or exc})") from None
     return path
 
 

@@ -12,6 +12,7 @@ blocks run in parallel. Everything that does not depend on the gains (the rule
 stencils, reference, noise, disturbance) is precomputed per step outside it.
 """
 
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -23,8 +24,8 @@ from tuner.metrics import ACC, Metrics, compute_metrics, from_accumulators
 from tuner.numerics import filter_coefficient, stencil_table
 from tuner.settings import SimulationSettings, make_settings
 
-__all__ = ["BatchResult", "LoopInputs", "SimulationResult", "loop_inputs", "reference", "simulate",
-           "simulate_many"]
+__all__ = ["BatchResult", "LoopInputs", "SimulationResult", "check_settings", "loop_inputs",
+           "reference", "simulate", "simulate_many"]
 
 _AW_CODES = {"none": 0, "clamping": 1, "back-calculation": 2}
 _BLOCK = 64  # gain triples per block: measured fastest (state stays in L1)
@@ -118,7 +119,10 @@ def reference(settings):
 
 def _csv_reference(path, t):
     try:
-        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+        with warnings.catch_warnings():
+            # an empty or header-only file: numpy warns, then we raise one clear error
+            warnings.simplefilter("ignore", UserWarning)
+            data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
     except (OSError, ValueError) as exc:
         raise ValueError(f"reference_csv: cannot read {path!r} as CSV with header t,ref ({exc})") from None
     if data.shape[1] < 2 or data.shape[0] < 1:
@@ -211,6 +215,17 @@ def _prepare(s):
     return _Prepared(inp, scalars, flags)
 
 
+def check_settings(settings):
+    """Raise ``ValueError`` naming the setting if ``settings`` cannot be simulated.
+
+    :class:`~tuner.settings.SimulationSettings` checks each value; this also reads
+    the reference (an unreadable or empty ``reference_csv``) and rejects a zero step
+    (final reference equal to ``x0``), so config loaders can refuse such settings
+    before any output is written.
+    """
+    _prepare(settings)
+
+
 def _back_calculation_gains(kp, ki, kd, s):
     """Per-triple back-calculation gain ``h/(Tt*ki)`` (0 where ki == 0)."""
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -251,7 +266,8 @@ def _observe(st, j, xj, ref_k, kf, sgn, x0, band_abs, lo10, lo90):
     lead = sgn * (xj - ref_k)
     st[_KPEAK, j] = kf if lead > st[_LEAD, j] else st[_KPEAK, j]
     st[_LEAD, j] = max(st[_LEAD, j], lead)
-    st[_KOUT, j] = kf if aet > band_abs else st[_KOUT, j]  # k only grows: last wins
+    # k only grows: last wins; a non-finite error (overflowed run) counts as outside
+    st[_KOUT, j] = kf if not aet <= band_abs else st[_KOUT, j]
     prog = sgn * (xj - x0)
     st[_K10, j] = min(st[_K10, j], kf if prog >= lo10 else np.inf)
     st[_K90, j] = min(st[_K90, j], kf if prog >= lo90 else np.inf)
@@ -355,8 +371,10 @@ def _run_block(gains, lo, nb, table, ref, seen, dref, dist, x0, r, dt_kin, alpha
             e = seen[n] - xj
             xs[lo + j, n] = xj
             es[lo + j, n] = e
+            n_sat = st[_NSAT, j]  # this command is not applied: not a saturated step
             ws[lo + j, n] = _control(st, j, e, _row(table, n + 1), dref[n + 1], alpha, w_max, aw,
                                      has_filter, has_sat)
+            st[_NSAT, j] = n_sat
         for q in range(_NACC):
             acc[lo + j, q] = st[_ACC_ROWS[q], j]
 
