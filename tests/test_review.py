@@ -194,3 +194,54 @@ def test_validate_script_study_uses_its_schema(capsys, tmp_path, monkeypatch):
     path = _config(tmp_path, "study: p_vs_pid\nbogus: 1\n")
     code, _, err = run(capsys, "validate", str(path))
     assert code == 2 and err.count("\n") == 1
+
+
+# -- second round: sharp edges found in review, fixed after it ------------------
+
+def test_bad_optuna_storage_is_bad_input(tmp_path, capsys):
+    import yaml
+
+    from tuner.cli import main
+
+    doc = yaml.safe_load(open("configs/baseline.yaml"))
+    doc["engines"] = [{"name": "optuna", "trials": 4, "storage": "foo://bar"}]
+    cfg = tmp_path / "s.yaml"
+    cfg.write_text(yaml.safe_dump(doc))
+    assert main(["validate", str(cfg)]) == 2
+    assert "storage" in capsys.readouterr().err
+
+
+def test_too_many_steps_is_bad_input(capsys):
+    from tuner.cli import main
+
+    assert main(["simulate", "--horizon", "1e7", "--h", "1e-3"]) == 2
+    err = capsys.readouterr().err
+    assert "at most" in err and err.count("\n") == 1
+
+
+def test_empty_output_path_and_bool_gains(capsys):
+    from tuner import simulate
+    from tuner.cli import main
+
+    assert main(["simulate", "--csv", ""]) == 2
+    assert "--csv: empty path" in capsys.readouterr().err
+    with pytest.raises(TypeError):
+        simulate(True, 1.0, 1.0)
+
+
+def test_all_zero_weights_are_rejected():
+    from tuner.objective import Objective
+
+    with pytest.raises(ValueError, match="weights"):
+        Objective(weights={})
+    with pytest.raises(ValueError, match="weights"):
+        Objective(weights={"overshoot": 0.0})
+
+
+def test_reference_csv_with_extra_columns(tmp_path):
+    from tuner import simulate
+
+    path = tmp_path / "r.csv"
+    path.write_text("t,ref,extra\n0,1,5\n30,1,5\n")
+    with pytest.raises(ValueError, match="exactly two columns"):
+        simulate(1, 1, 1, scenario="csv", reference_csv=str(path))

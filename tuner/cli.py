@@ -69,6 +69,9 @@ def _cmd_simulate(args):
     from tuner.plots import plot_response
     from tuner.simulate import simulate
 
+    for flag, value in (("--csv", args.csv), ("--plot", args.plot)):
+        if value is not None and not value.strip():
+            raise InputError(f"{flag}: empty path")
     try:
         res = simulate(args.kp, args.ki, args.kd, **_settings_from_args(args))
     except (TypeError, ValueError) as exc:

@@ -191,6 +191,12 @@ class Objective:
                 raise ValueError(f"{name}: must be finite and >= 0 (got {value!r})")
         self.effort_weight = float(effort_weight)
         self.saturation_weight = float(saturation_weight)
+        if not (any(w > 0 for w in self.weights.values()) or self.effort_weight > 0
+                or self.saturation_weight > 0):
+            raise ValueError("weights: at least one metric weight (or effort_weight, "
+                             "saturation_weight) must be > 0, or every gain costs the same")
+        if not any(sc.weight > 0 for sc in self.scenarios):
+            raise ValueError("scenarios: at least one scenario weight must be > 0")
         self.uncertainty = uncertainty
 
     def with_fixed(self, **gains):

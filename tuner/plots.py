@@ -74,11 +74,14 @@ def plot_convergence(results, path, force=False):
         ev, cost = np.array(res.trace, dtype=float).T
         ax.step(ev, cost, where="post", label=f"{res.engine} ({res.cost:.3g})")
     ax.set_xscale("symlog", linthresh=10)
-    ax.set_yscale("log")
+    costs = [c for res in results for _, c in res.trace]
+    if costs and min(costs) > 0:
+        ax.set_yscale("log")
     ax.set_xlabel("objective evaluations")
     ax.set_ylabel("best cost so far")
     ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=8)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=8)
     fig.tight_layout()
     save_figure(fig, path, force=force)
 

@@ -16,6 +16,9 @@ __all__ = ["ANTI_WINDUP", "DERIVATIVE_INPUTS", "SCENARIOS", "SimulationSettings"
 SCENARIOS = ("step", "ramp", "sine", "csv")
 ANTI_WINDUP = ("none", "clamping", "back-calculation")
 DERIVATIVE_INPUTS = ("error", "measurement")
+#: Most controller steps one run may take: stored trajectories of a longer run
+#: would not fit in memory (3 arrays of 8 bytes per step).
+MAX_STEPS = 10_000_000
 
 
 @dataclass(frozen=True)
@@ -128,6 +131,9 @@ class SimulationSettings:
             raise ValueError(f"horizon: must be a whole number of steps h={self.h} (got {self.horizon!r})")
         if round(steps) < 2:
             raise ValueError(f"horizon: must hold at least 2 steps of h (got {self.horizon!r})")
+        if round(steps) > MAX_STEPS:
+            raise ValueError(f"horizon: at most {MAX_STEPS:,} steps of h (got {round(steps):,}: "
+                             f"horizon {self.horizon!r}, h {self.h!r})")
         _choice("integral", self.integral, INTEGRAL_RULES)
         _choice("derivative", self.derivative, DERIVATIVE_RULES)
         _choice("derivative_on", self.derivative_on, DERIVATIVE_INPUTS)

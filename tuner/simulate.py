@@ -125,8 +125,8 @@ def _csv_reference(path, t):
             data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
     except (OSError, ValueError) as exc:
         raise ValueError(f"reference_csv: cannot read {path!r} as CSV with header t,ref ({exc})") from None
-    if data.shape[1] < 2 or data.shape[0] < 1:
-        raise ValueError(f"reference_csv: {path!r} needs two columns t,ref and at least one row")
+    if data.shape[1] != 2 or data.shape[0] < 1:
+        raise ValueError(f"reference_csv: {path!r} needs exactly two columns t,ref and at least one row")
     ts, rs = data[:, 0], data[:, 1]
     if not (np.all(np.isfinite(ts)) and np.all(np.isfinite(rs))):
         raise ValueError(f"reference_csv: {path!r} holds non-finite values")
@@ -418,7 +418,10 @@ def _serial_kernel(gains, table, ref, seen, dref, dist, x0, r, dt_kin, alpha, w_
 def _as_gain_arrays(kp, ki, kd):
     arrays = []
     for name, value in (("kp", kp), ("ki", ki), ("kd", kd)):
-        arr = np.atleast_1d(np.asarray(value, dtype=float))
+        raw = np.asarray(value)
+        if raw.dtype == bool or raw.dtype.kind not in "iuf":
+            raise TypeError(f"{name}: gains must be real numbers (got {raw.dtype} {value!r})")
+        arr = np.atleast_1d(raw.astype(float))
         if arr.ndim != 1:
             raise ValueError(f"{name}: must be a scalar or a 1-D array (got shape {arr.shape})")
         if not np.all(np.isfinite(arr)):

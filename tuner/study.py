@@ -102,7 +102,11 @@ def prepare_study(path, out_dir=None, workers=1):
     try:
         objective = build_objective(cfg, settings)
     except (TypeError, ValueError) as exc:
-        raise InputError(f"{path}: {exc}") from None
+        msg = str(exc)
+        # the Objective names its own arguments; in a config they sit under objective.
+        if msg.startswith(("weights", "aggregate", "effort_weight", "saturation_weight")):
+            msg = f"objective.{msg}"
+        raise InputError(f"{path}: {msg}") from None
     engines = []
     for i, model in enumerate(cfg.engines):
         name, kwargs = _engine_kwargs(model, cfg, Path(out_dir or "."), False, workers)

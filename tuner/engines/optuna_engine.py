@@ -50,6 +50,31 @@ def _storage(spec):
     return optuna.storages.RDBStorage(spec)
 
 
+_DIALECTS = ("sqlite", "postgresql", "mysql")
+
+
+def _check_storage(spec):
+    """Reject a storage spec optuna could not open, before anything runs."""
+    if not isinstance(spec, str) or not spec:
+        raise ValueError(f"storage: must be 'memory', 'journal:PATH' or a database URL (got {spec!r})")
+    if spec == "memory":
+        return
+    if spec.startswith("journal:"):
+        if not spec[len("journal:"):]:
+            raise ValueError("storage: 'journal:' needs a file path")
+        return
+    from sqlalchemy.engine import make_url
+    from sqlalchemy.exc import ArgumentError
+
+    try:
+        url = make_url(spec)
+    except ArgumentError:
+        raise ValueError(f"storage: not a database URL: {spec!r}") from None
+    if url.get_backend_name() not in _DIALECTS:
+        raise ValueError(f"storage: unsupported database {url.get_backend_name()!r} in {spec!r}; "
+                         f"expected one of {', '.join(_DIALECTS)}")
+
+
 def _sampler(name, seed, batch, multi):
     import optuna
 
@@ -115,6 +140,7 @@ class OptunaEngine:
         if sampler == "nsga2" and not multi_objective:
             raise ValueError("sampler: 'nsga2' is for multi_objective: true")
         self.sampler, self.trials, self.batch, self.storage = sampler, trials, batch, storage
+        _check_storage(storage)
         self.study_name, self.resume, self.workers = study_name, resume, workers
         self.multi_objective, self.seed, self.start = multi_objective, seed, start
 
