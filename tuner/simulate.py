@@ -30,6 +30,7 @@ __all__ = ["BatchResult", "LoopInputs", "SimulationResult", "check_settings", "l
 _AW_CODES = {"none": 0, "clamping": 1, "back-calculation": 2}
 _BLOCK = 64  # gain triples per block: measured fastest (state stays in L1)
 _NACC = len(ACC)
+_RISE_CHUNK = 64  # steps between checks whether a block still needs rise tracking
 
 
 @dataclass(frozen=True)
@@ -259,8 +260,12 @@ def _row(table, m):
 
 
 @njit(cache=True, inline="always")
-def _observe(st, j, xj, ref_k, kf, sgn, x0, band_abs, lo10, lo90):
-    """Update the per-sample metrics of sample k (time index ``kf``); return |e_k|."""
+def _observe(st, j, xj, ref_k, kf, sgn, x0, band_abs, lo10, lo90, rise):
+    """Update the per-sample metrics of sample k (time index ``kf``); return |e_k|.
+
+    ``rise=False`` skips the first-reach tracking of 10 %/90 % of the step, for
+    triples that have reached both already (the indices cannot change any more).
+    """
     et = ref_k - xj
     aet = abs(et)
     lead = sgn * (xj - ref_k)
@@ -268,9 +273,10 @@ def _observe(st, j, xj, ref_k, kf, sgn, x0, band_abs, lo10, lo90):
     st[_LEAD, j] = max(st[_LEAD, j], lead)
     # k only grows: last wins; a non-finite error (overflowed run) counts as outside
     st[_KOUT, j] = kf if not aet <= band_abs else st[_KOUT, j]
-    prog = sgn * (xj - x0)
-    st[_K10, j] = min(st[_K10, j], kf if prog >= lo10 else np.inf)
-    st[_K90, j] = min(st[_K90, j], kf if prog >= lo90 else np.inf)
+    if rise:
+        prog = sgn * (xj - x0)
+        st[_K10, j] = min(st[_K10, j], kf if prog >= lo10 else np.inf)
+        st[_K90, j] = min(st[_K90, j], kf if prog >= lo90 else np.inf)
     st[_EMAX, j] = max(st[_EMAX, j], aet)
     return aet
 
@@ -311,25 +317,15 @@ def _control(st, j, e, c, dref_m, alpha, w_max, aw, has_filter, has_sat):
 
 
 @njit(cache=True, inline="always")
-def _run_block(gains, lo, nb, table, ref, seen, dref, dist, x0, r, dt_kin, alpha, w_max, aw,
-               dw_max, beta, band_abs, sgn, size, acc, xs, es, ws,
-               has_filter, has_sat, has_rate, has_lag, extras, store):
-    """Simulate the triples ``lo .. lo + nb`` over the whole horizon."""
-    n = ref.shape[0] - 1
-    lo10 = 0.1 * size
-    lo90 = 0.9 * size
-    st = np.zeros((_NSTATE, _BLOCK))
-    for j in range(nb):
-        st[_X, j] = x0
-        st[_KP, j] = gains[0, lo + j]
-        st[_KI, j] = gains[1, lo + j]
-        st[_KD, j] = gains[2, lo + j]
-        st[_KB, j] = gains[3, lo + j]
-        st[_LEAD, j] = -np.inf
-        st[_KOUT, j] = -1.0
-        st[_K10, j] = np.inf
-        st[_K90, j] = np.inf
-    for m in range(1, n + 1):
+def _steps(st, m0, m1, lo, nb, table, ref, seen, dref, dist, par, xs, es, ws,
+           has_filter, has_sat, has_rate, has_lag, extras, store, rise):
+    """Steps ``m0 .. m1-1`` of the triples ``lo .. lo + nb`` (see :func:`_run_block`).
+
+    ``par`` packs the scalar parameters: CPython passes calls of more than 30
+    arguments as ``*args``, which numba cannot inline.
+    """
+    x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, lo10, lo90 = par
+    for m in range(m0, m1):
         k = m - 1
         kf = float(k)
         c = _row(table, m)
@@ -339,7 +335,7 @@ def _run_block(gains, lo, nb, table, ref, seen, dref, dist, x0, r, dt_kin, alpha
         dist_k = dist[k]
         for j in range(nb):
             xj = st[_X, j]
-            aet = _observe(st, j, xj, ref_k, kf, sgn, x0, band_abs, lo10, lo90)
+            aet = _observe(st, j, xj, ref_k, kf, sgn, x0, band_abs, lo10, lo90, rise)
             st[_IAE, j] += aet
             e = seen_k - xj
             w = _control(st, j, e, c, dref_m, alpha, w_max, aw, has_filter, has_sat)
@@ -362,11 +358,53 @@ def _run_block(gains, lo, nb, table, ref, seen, dref, dist, x0, r, dt_kin, alpha
                 w = lag_step(st[_WACT, j], w, beta)
                 st[_WACT, j] = w
             st[_X, j] = straight_line_step(xj, w + dist_k, r, dt_kin)
+
+
+@njit(cache=True, inline="always")
+def _run_block(gains, lo, nb, table, ref, seen, dref, dist, x0, r, dt_kin, alpha, w_max, aw,
+               dw_max, beta, band_abs, sgn, size, acc, xs, es, ws,
+               has_filter, has_sat, has_rate, has_lag, extras, store):
+    """Simulate the triples ``lo .. lo + nb`` over the whole horizon."""
+    n = ref.shape[0] - 1
+    lo10 = 0.1 * size
+    lo90 = 0.9 * size
+    par = (x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, lo10, lo90)
+    st = np.zeros((_NSTATE, _BLOCK))
+    for j in range(nb):
+        st[_X, j] = x0
+        st[_KP, j] = gains[0, lo + j]
+        st[_KI, j] = gains[1, lo + j]
+        st[_KD, j] = gains[2, lo + j]
+        st[_KB, j] = gains[3, lo + j]
+        st[_LEAD, j] = -np.inf
+        st[_KOUT, j] = -1.0
+        st[_K10, j] = np.inf
+        st[_K90, j] = np.inf
+    # Rise tracking (first reach of 10 %/90 %) is a sixth of the per-step work but
+    # is needed only until every triple of the block has reached 90 % (which implies
+    # 10 %): on average ~12 % of the horizon for random paper-mode gains. So time
+    # runs in chunks; each chunk checks the block once and runs the step loop
+    # compiled with or without rise tracking. The numbers are those of tracking
+    # every step, since a found first-reach index never changes.
+    for m0 in range(1, n + 1, _RISE_CHUNK):
+        m1 = min(n + 1, m0 + _RISE_CHUNK)
+        rising = False
+        for j in range(nb):
+            if st[_K90, j] == np.inf:
+                rising = True
+        # two calls with a literal flag, not one with `rising`: LLVM does not
+        # unswitch the runtime flag out of the hot loop (measured: no gain)
+        if rising:
+            _steps(st, m0, m1, lo, nb, table, ref, seen, dref, dist, par, xs, es, ws,
+                   has_filter, has_sat, has_rate, has_lag, extras, store, True)
+        else:
+            _steps(st, m0, m1, lo, nb, table, ref, seen, dref, dist, par, xs, es, ws,
+                   has_filter, has_sat, has_rate, has_lag, extras, store, False)
     # the last sample: its metrics, and (for stored runs) the command it would get
     kf = float(n)
     for j in range(nb):
         xj = st[_X, j]
-        _observe(st, j, xj, ref[n], kf, sgn, x0, band_abs, lo10, lo90)
+        _observe(st, j, xj, ref[n], kf, sgn, x0, band_abs, lo10, lo90, True)
         if store:
             e = seen[n] - xj
             xs[lo + j, n] = xj
