@@ -117,3 +117,19 @@ def test_bad_gains():
         simulate_many([1, 2], [1], [1, 1])
     with pytest.raises(TypeError):
         simulate([1, 2], 1, 1)
+
+
+def test_metrics_on_demand_are_the_same_numbers():
+    kp, ki, kd = (np.array(v) for v in zip(*_random_triples(200, seed=11)))
+    full = simulate_many(kp, ki, kd)
+    for wanted in (("overshoot",), ("rise_time",), ("ise", "settling_time")):
+        part = simulate_many(kp, ki, kd, metrics=wanted)
+        assert set(wanted) <= set(part.metrics)
+        assert "settling_time" in part.metrics and "steady_state_error" in part.metrics
+        for name, value in part.metrics.items():
+            assert np.array_equal(value, full.metrics[name], equal_nan=True), name
+        assert np.array_equal(part.settled, full.settled)
+        assert np.array_equal(part.diverged, full.diverged)
+    assert "iae" not in simulate_many(kp, ki, kd, metrics=["overshoot"]).metrics
+    with pytest.raises(ValueError, match="metrics"):
+        simulate_many(kp, ki, kd, metrics=["bogus"])

@@ -280,7 +280,7 @@ class Objective:
         return Evaluation(cost=total, scenario_costs=scenario_costs, stable=stable, metrics=metrics)
 
     def _plant_cost(self, kp, ki, kd, s):
-        batch = simulate_many(kp, ki, kd, settings=s)
+        batch = simulate_many(kp, ki, kd, settings=s, metrics=self._metric_names())
         m = batch.metrics
         cost = np.zeros(kp.shape[0])
         for key, weight in self.weights.items():
@@ -290,12 +290,24 @@ class Objective:
             if key == "settling_time":
                 value = np.where(np.isnan(value), s.horizon, value)
             cost += weight * value
-        cost += self.effort_weight * m["effort"] + self.saturation_weight * m["saturation"]
+        if self.effort_weight != 0:
+            cost += self.effort_weight * m["effort"]
+        if self.saturation_weight != 0:
+            cost += self.saturation_weight * m["saturation"]
         stable, excess = _exact_stability(kp, ki, kd, s)
         bad = batch.diverged | ~stable
         cost = np.where(bad, UNSTABLE_PENALTY * (1.0 + excess), cost)
         cost = np.where(np.isfinite(cost), cost, UNSTABLE_PENALTY)
         return cost, ~bad, m
+
+    def _metric_names(self):
+        """The metrics the cost uses: the kernel skips tracking the others."""
+        names = {key for key, weight in self.weights.items() if weight != 0}
+        if self.effort_weight != 0:
+            names.add("effort")
+        if self.saturation_weight != 0:
+            names.add("saturation")
+        return names
 
     def metrics_of(self, gains):
         """Re-simulate one gain dict in every scenario (nominal plant).

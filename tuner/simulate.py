@@ -20,7 +20,7 @@ from numba import njit, prange
 
 from models.actuator import lag_coefficient, lag_step, rate_limit, saturate
 from models.kinematics import straight_line_step
-from tuner.metrics import ACC, Metrics, compute_metrics, from_accumulators
+from tuner.metrics import ACC, METRIC_NAMES, Metrics, compute_metrics, from_accumulators
 from tuner.numerics import filter_coefficient, stencil_table
 from tuner.settings import SimulationSettings, make_settings
 
@@ -336,12 +336,12 @@ def _steps(st, m0, m1, lo, nb, table, ref, seen, dref, dist, par, xs, es, ws,
         for j in range(nb):
             xj = st[_X, j]
             aet = _observe(st, j, xj, ref_k, kf, sgn, x0, band_abs, lo10, lo90, rise)
-            st[_IAE, j] += aet
             e = seen_k - xj
             w = _control(st, j, e, c, dref_m, alpha, w_max, aw, has_filter, has_sat)
-            aw_abs = abs(w)
-            st[_PEAKW, j] = max(st[_PEAKW, j], aw_abs)
             if extras:
+                aw_abs = abs(w)
+                st[_IAE, j] += aet
+                st[_PEAKW, j] = max(st[_PEAKW, j], aw_abs)
                 st[_ISE, j] += aet * aet
                 st[_ITAE, j] += kf * aet
                 st[_EFF, j] += aw_abs
@@ -363,8 +363,15 @@ def _steps(st, m0, m1, lo, nb, table, ref, seen, dref, dist, par, xs, es, ws,
 @njit(cache=True, inline="always")
 def _run_block(gains, lo, nb, table, ref, seen, dref, dist, x0, r, dt_kin, alpha, w_max, aw,
                dw_max, beta, band_abs, sgn, size, acc, xs, es, ws,
-               has_filter, has_sat, has_rate, has_lag, extras, store):
-    """Simulate the triples ``lo .. lo + nb`` over the whole horizon."""
+               has_filter, has_sat, has_rate, has_lag, wanted, store):
+    """Simulate the triples ``lo .. lo + nb`` over the whole horizon.
+
+    ``wanted = (extras, rise)`` says which optional metrics to track: ``extras``
+    the sums (IAE, ISE, ITAE, effort, peak and moments of w), ``rise`` the
+    first reach of 10 %/90 %. Peak, settling, final error, divergence and
+    saturation are always tracked (they decide what a run is worth).
+    """
+    extras, rise = wanted
     n = ref.shape[0] - 1
     lo10 = 0.1 * size
     lo90 = 0.9 * size
@@ -389,7 +396,7 @@ def _run_block(gains, lo, nb, table, ref, seen, dref, dist, x0, r, dt_kin, alpha
     for m0 in range(1, n + 1, _RISE_CHUNK):
         m1 = min(n + 1, m0 + _RISE_CHUNK)
         rising = False
-        for j in range(nb):
+        for j in range(nb if rise else 0):
             if st[_K90, j] == np.inf:
                 rising = True
         # two calls with a literal flag, not one with `rising`: LLVM does not
@@ -422,35 +429,42 @@ def _run_block(gains, lo, nb, table, ref, seen, dref, dist, x0, r, dt_kin, alpha
 # every unused feature from its hot loop.
 @njit(cache=True, parallel=True, fastmath={"contract"}, error_model="numpy")
 def _linear_kernel(gains, table, ref, seen, dref, dist, x0, r, dt_kin, alpha, w_max, aw,
-                   dw_max, beta, band_abs, sgn, size, acc, xs, es, ws):
+                   dw_max, beta, band_abs, sgn, size, acc, xs, es, ws, extras, rise):
     n_runs = gains.shape[1]
     for blk in prange((n_runs + _BLOCK - 1) // _BLOCK):
         lo = blk * _BLOCK
-        _run_block(gains, lo, min(n_runs, lo + _BLOCK) - lo, table, ref, seen, dref, dist,
-                   x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, size,
-                   acc, xs, es, ws, False, False, False, False, True, False)
+        nb = min(n_runs, lo + _BLOCK) - lo
+        # a literal extras flag each: the sums are most of the hot loop
+        if extras:
+            _run_block(gains, lo, nb, table, ref, seen, dref, dist,
+                       x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, size,
+                       acc, xs, es, ws, False, False, False, False, (True, rise), False)
+        else:
+            _run_block(gains, lo, nb, table, ref, seen, dref, dist,
+                       x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, size,
+                       acc, xs, es, ws, False, False, False, False, (False, rise), False)
 
 
 @njit(cache=True, parallel=True, fastmath={"contract"}, error_model="numpy")
 def _general_kernel(gains, table, ref, seen, dref, dist, x0, r, dt_kin, alpha, w_max, aw,
                     dw_max, beta, band_abs, sgn, size, acc, xs, es, ws,
-                    has_filter, has_sat, has_rate, has_lag, extras, store):
+                    has_filter, has_sat, has_rate, has_lag, extras, rise, store):
     n_runs = gains.shape[1]
     for blk in prange((n_runs + _BLOCK - 1) // _BLOCK):
         lo = blk * _BLOCK
         _run_block(gains, lo, min(n_runs, lo + _BLOCK) - lo, table, ref, seen, dref, dist,
                    x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, size,
-                   acc, xs, es, ws, has_filter, has_sat, has_rate, has_lag, extras, store)
+                   acc, xs, es, ws, has_filter, has_sat, has_rate, has_lag, (extras, rise), store)
 
 
 @njit(cache=True, fastmath={"contract"}, error_model="numpy")
 def _serial_kernel(gains, table, ref, seen, dref, dist, x0, r, dt_kin, alpha, w_max, aw,
                    dw_max, beta, band_abs, sgn, size, acc, xs, es, ws,
-                   has_filter, has_sat, has_rate, has_lag, extras, store):
+                   has_filter, has_sat, has_rate, has_lag, extras, rise, store):
     # one block needs no thread pool: scalar runs skip its start-up latency
     _run_block(gains, 0, gains.shape[1], table, ref, seen, dref, dist, x0, r, dt_kin, alpha,
                w_max, aw, dw_max, beta, band_abs, sgn, size, acc, xs, es, ws,
-               has_filter, has_sat, has_rate, has_lag, extras, store)
+               has_filter, has_sat, has_rate, has_lag, (extras, rise), store)
 
 
 def _as_gain_arrays(kp, ki, kd):
@@ -471,7 +485,7 @@ def _as_gain_arrays(kp, ki, kd):
     return [np.ascontiguousarray(a) for a in arrays]
 
 
-def _run(kp, ki, kd, s, store, extras=True):
+def _run(kp, ki, kd, s, store, extras=True, rise=True):
     kp, ki, kd = _as_gain_arrays(kp, ki, kd)
     p = _prepare(s)
     n_runs = kp.shape[0]
@@ -482,12 +496,13 @@ def _run(kp, ki, kd, s, store, extras=True):
     gains = np.stack([kp, ki, kd, _back_calculation_gains(kp, ki, kd, s)])
     i = p.inputs
     args = (gains, i.table, i.ref, i.seen, i.dref, i.dist, *p.scalars, acc, xs, es, ws)
+    wanted = (bool(extras), bool(rise))
     if n_runs <= _BLOCK:
-        _serial_kernel(*args, *p.flags, bool(extras), bool(store))
-    elif store or not extras or any(p.flags):
-        _general_kernel(*args, *p.flags, bool(extras), bool(store))
+        _serial_kernel(*args, *p.flags, *wanted, bool(store))
+    elif store or any(p.flags):
+        _general_kernel(*args, *p.flags, *wanted, bool(store))
     else:
-        _linear_kernel(*args)
+        _linear_kernel(*args, *wanted)
     return kp, ki, kd, p, acc, xs, es, ws
 
 
@@ -528,7 +543,28 @@ def simulate(kp, ki, kd, *, settings=None, **overrides):
                             settings=s, metrics=metrics)
 
 
-def simulate_many(kp, ki, kd, *, settings=None, store=False, **overrides):
+# metrics the batch kernel always tracks (cheap, and they decide what a run is worth),
+# and the optional groups it tracks only when one of their metrics is asked for
+_ALWAYS = ("overshoot", "peak_time", "settling_time", "steady_state_error", "saturation")
+_EXTRAS = ("iae", "ise", "itae", "effort", "peak_w", "w_std")
+_RISE = ("rise_time",)
+
+
+def _wanted_metrics(metrics):
+    """The metric names :func:`simulate_many` returns for its ``metrics`` argument."""
+    if metrics is None:
+        return METRIC_NAMES
+    if isinstance(metrics, str):
+        metrics = (metrics,)
+    asked = set(metrics)
+    unknown = sorted(asked - set(METRIC_NAMES))
+    if unknown:
+        raise ValueError(f"metrics: unknown metric {unknown[0]!r}; expected names from "
+                         f"{', '.join(METRIC_NAMES)}")
+    return tuple(name for name in METRIC_NAMES if name in asked or name in _ALWAYS)
+
+
+def simulate_many(kp, ki, kd, *, settings=None, store=False, metrics=None, **overrides):
     """Simulate many gain triples that share one setting.
 
     Parameters
@@ -539,12 +575,19 @@ def simulate_many(kp, ki, kd, *, settings=None, store=False, **overrides):
         Base settings; paper mode by default.
     store : bool
         Keep the trajectories ``x`` and ``w`` (memory ``2*n*(N + 1)`` doubles).
+    metrics : iterable of str, optional
+        Metric names to compute (default: all of ``tuner.metrics.METRIC_NAMES``).
+        Overshoot, peak time, settling time, steady-state error and saturation
+        come always; the error and command sums (``iae``, ``ise``, ``itae``,
+        ``effort``, ``peak_w``, ``w_std``) and ``rise_time`` only when asked for,
+        which makes the kernel up to ~2x faster. The numbers are the same either way.
     **overrides
         Any field of :class:`~tuner.settings.SimulationSettings`.
 
     Returns
     -------
     BatchResult
+        ``metrics`` holds the computed names only.
 
     Notes
     -----
@@ -555,14 +598,20 @@ def simulate_many(kp, ki, kd, *, settings=None, store=False, **overrides):
     numbers), so differences between gains are not masked by noise draws.
     """
     s = make_settings(settings, **overrides)
+    names = _wanted_metrics(metrics)
     need_traj = store or s.convention != "reference"
-    kp_a, ki_a, kd_a, p, acc, xs, es, ws = _run(kp, ki, kd, s, need_traj)
-    metrics = from_accumulators(acc, s.steps, s.h, p.inputs.ref[-1], s.x0)
+    kp_a, ki_a, kd_a, p, acc, xs, es, ws = _run(
+        kp, ki, kd, s, need_traj, extras=any(m in names for m in _EXTRAS),
+        rise=any(m in names for m in _RISE))
+    everything = from_accumulators(acc, s.steps, s.h, p.inputs.ref[-1], s.x0)
+    metrics = {name: everything[name] for name in (*names, "settled", "diverged")}
     if s.convention != "reference":
         t = np.arange(s.steps + 1) * s.h
         for i in range(kp_a.shape[0]):
             mi = compute_metrics(t, xs[i], p.inputs.ref, ws[i], band=s.band, convention=s.convention)
             for name in ("overshoot", "peak_time", "settling_time", "rise_time"):
+                if name not in metrics:
+                    continue
                 value = getattr(mi, name)
                 metrics[name][i] = np.nan if value is None else value
             metrics["settled"][i] = mi.settled
