@@ -1,7 +1,8 @@
 """Throughput of the batch closed loop in paper mode.
 
 Prints one JSON object: simulations per second on ``n`` random gain triples
-(Kp in [0, 30], Ki in [0, 40], Kd in [0, 6]), the number of samples per run,
+(Kp in [0, 30], Ki in [0, 40], Kd in [0, 6]) with every metric, and with only the
+paper's three criteria (what the baseline objective asks for), the number of samples per run,
 the compile/first-call time (measured separately) and the scalar ``simulate``
 latency after warm-up.
 
@@ -39,6 +40,15 @@ def main():
         batch = simulate_many(kp, ki, kd)
         best = min(best, time.perf_counter() - t0)
 
+    # what an objective with the paper's three criteria asks the kernel for
+    lean = ("overshoot", "settling_time", "steady_state_error")
+    simulate_many(kp[:10], ki[:10], kd[:10], metrics=lean)
+    best_lean = np.inf
+    for _ in range(args.repeat):
+        t0 = time.perf_counter()
+        simulate_many(kp, ki, kd, metrics=lean)
+        best_lean = min(best_lean, time.perf_counter() - t0)
+
     simulate(10.8, 17.7, 3.2)
     lat = []
     for _ in range(50):
@@ -48,6 +58,7 @@ def main():
 
     print(json.dumps({
         "sims_per_s": args.n / best,
+        "sims_per_s_objective_metrics": args.n / best_lean,
         "steps": batch.settings.steps + 1,
         "n": args.n,
         "batch_seconds": best,
