@@ -152,24 +152,32 @@ def _cli(*args):
                             text=True)
 
 
+def _interrupt_after_progress(proc, db, timeout, trials=16):
+    """SIGINT ``proc`` once ``trials`` trials are complete in ``db``; return its stderr.
+
+    Waits for real progress rather than a fixed time (a few batches told).
+    """
+    try:
+        deadline = time.monotonic() + 45
+        while _sqlite_complete(db) < trials:
+            assert proc.poll() is None, f"run ended early: {proc.communicate()}"
+            assert time.monotonic() < deadline, "no trials completed in 45 s"
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=timeout)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    return err
+
+
 def test_sigint_leaves_incomplete_folder_and_resume_completes(tmp_path):
     trials = 120
     cfg, out = _config(tmp_path, trials), tmp_path / "run"
     db = out / "optuna.db"
     proc = _cli(cfg, "--out", out)
-    try:
-        # wait for real progress rather than a fixed time: a few batches told
-        deadline = time.monotonic() + 45
-        while _sqlite_complete(db) < 16:
-            assert proc.poll() is None, f"run ended early: {proc.communicate()}"
-            assert time.monotonic() < deadline, "no trials completed in 45 s"
-            time.sleep(0.05)
-        proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=30)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+    err = _interrupt_after_progress(proc, db, timeout=30)
     assert proc.returncode == 130, err
     assert "interrupted" in err and "Traceback" not in err
     assert (out / "INCOMPLETE").exists() and not (out / "results.json").exists()
@@ -196,18 +204,7 @@ def test_sigint_to_main_process_stops_the_helpers_too(tmp_path):
     cfg, out = _config(tmp_path, 5000), tmp_path / "run"
     db = out / "optuna.db"
     proc = _cli(cfg, "--out", out, "--workers", "2")
-    try:
-        deadline = time.monotonic() + 45
-        while _sqlite_complete(db) < 16:
-            assert proc.poll() is None, f"run ended early: {proc.communicate()}"
-            assert time.monotonic() < deadline, "no trials completed in 45 s"
-            time.sleep(0.05)
-        proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=20)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+    err = _interrupt_after_progress(proc, db, timeout=20)
     assert proc.returncode == 130, err
     assert "Traceback" not in err  # helpers stop quietly
     count = _sqlite_complete(db)
