@@ -244,9 +244,9 @@ def _back_calculation_gains(kp, ki, kd, s):
 # Rows of the per-block state array. Module-level ints are compile-time constants
 # to numba, so every row is a fixed offset from one allocation and the compiler
 # can prove the rows never overlap (which lets it vectorise the inner loop).
-(_X, _E1, _E2, _S, _KP, _KI, _KD, _KB, _DF, _AW, _IPREV, _WPREV, _WACT,
+(_X, _E1, _E2, _E3, _S, _KP, _KI, _KD, _KB, _DF, _AW, _IPREV, _WPREV, _WACT,
  _LEAD, _KPEAK, _KOUT, _K10, _K90, _IAE, _ISE, _ITAE, _EFF, _PEAKW, _WSUM, _WSQ, _NSAT,
- _EMAX, _NSTATE) = range(28)
+ _EMAX, _NSTATE) = range(29)
 # where each accumulator of tuner.metrics.ACC lives in the state array
 _ACC_ROWS = (_LEAD, _KPEAK, _KOUT, _K10, _K90, _IAE, _ISE, _ITAE, _EFF, _PEAKW, _WSUM, _WSQ,
              _NSAT, _X, _EMAX)
@@ -269,10 +269,13 @@ def _observe(st, j, xj, ref_k, kf, sgn, x0, band_abs, lo10, lo90, rise):
     et = ref_k - xj
     aet = abs(et)
     lead = sgn * (xj - ref_k)
-    st[_KPEAK, j] = kf if lead > st[_LEAD, j] else st[_KPEAK, j]
+    # conditional stores (masked stores once vectorised), cheaper than select + store
+    if lead > st[_LEAD, j]:
+        st[_KPEAK, j] = kf
     st[_LEAD, j] = max(st[_LEAD, j], lead)
     # k only grows: last wins; a non-finite error (overflowed run) counts as outside
-    st[_KOUT, j] = kf if not aet <= band_abs else st[_KOUT, j]
+    if not aet <= band_abs:
+        st[_KOUT, j] = kf
     if rise:
         prog = sgn * (xj - x0)
         st[_K10, j] = min(st[_K10, j], kf if prog >= lo10 else np.inf)
@@ -282,10 +285,15 @@ def _observe(st, j, xj, ref_k, kf, sgn, x0, band_abs, lo10, lo90, rise):
 
 
 @njit(cache=True, inline="always")
-def _control(st, j, e, c, dref_m, alpha, w_max, aw, has_filter, has_sat):
-    """Controller step for triple j with stencil row c; return the command w."""
-    e1 = st[_E1, j]
-    e2 = st[_E2, j]
+def _control(st, j, e, c, dref_m, alpha, w_max, aw, has_filter, has_sat, rows):
+    """Controller step for triple j with stencil row c; return the command w.
+
+    ``rows = (r1, r2, r3)``: the rows holding e_{m-1}, e_{m-2} and the free one
+    that receives e_m (a ring of three rows: one store per step, not a shift).
+    """
+    r1, r2, r3 = rows
+    e1 = st[r1, j]
+    e2 = st[r2, j]
     s_new = st[_S, j] + c[0] * e + c[1] * e1 + c[2] * e2
     integ = s_new + c[3] * e + c[4] * e1 + c[5] * e2
     deriv = c[6] * e + c[7] * e1 + c[8] * e2 - dref_m
@@ -311,9 +319,19 @@ def _control(st, j, e, c, dref_m, alpha, w_max, aw, has_filter, has_sat):
             st[_AW, j] += st[_KB, j] * (w - u)
         st[_IPREV, j] = integ
     st[_S, j] = s_new
-    st[_E2, j] = e1
-    st[_E1, j] = e
+    st[r3, j] = e
     return w
+
+
+@njit(cache=True)
+def _ring_rows(m):
+    """(row of e_{m-1}, row of e_{m-2}, row for e_m) in the ring of error rows."""
+    ph = m % 3
+    if ph == 0:
+        return (_E3, _E2, _E1)
+    if ph == 1:
+        return (_E1, _E3, _E2)
+    return (_E2, _E1, _E3)
 
 
 @njit(cache=True, inline="always")
@@ -324,40 +342,59 @@ def _steps(st, m0, m1, lo, nb, table, ref, seen, dref, dist, par, xs, es, ws,
     ``par`` packs the scalar parameters: CPython passes calls of more than 30
     arguments as ``*args``, which numba cannot inline.
     """
-    x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, lo10, lo90 = par
+    # The previous errors live in a ring of three rows, so a step stores one error,
+    # not a shift of two. The ring's rows must be constants inside the loop over
+    # triples (the compiler then still proves no rows overlap): one call per phase.
     for m in range(m0, m1):
-        k = m - 1
-        kf = float(k)
-        c = _row(table, m)
-        ref_k = ref[k]
-        seen_k = seen[k]
-        dref_m = dref[m]
-        dist_k = dist[k]
-        for j in range(nb):
-            xj = st[_X, j]
-            aet = _observe(st, j, xj, ref_k, kf, sgn, x0, band_abs, lo10, lo90, rise)
-            e = seen_k - xj
-            w = _control(st, j, e, c, dref_m, alpha, w_max, aw, has_filter, has_sat)
-            if extras:
-                aw_abs = abs(w)
-                st[_IAE, j] += aet
-                st[_PEAKW, j] = max(st[_PEAKW, j], aw_abs)
-                st[_ISE, j] += aet * aet
-                st[_ITAE, j] += kf * aet
-                st[_EFF, j] += aw_abs
-                st[_WSUM, j] += w
-                st[_WSQ, j] += w * w
-            if store:
-                xs[lo + j, k] = xj
-                es[lo + j, k] = e
-                ws[lo + j, k] = w
-            if has_rate:
-                w = rate_limit(w, st[_WPREV, j], dw_max)
-                st[_WPREV, j] = w
-            if has_lag:
-                w = lag_step(st[_WACT, j], w, beta)
-                st[_WACT, j] = w
-            st[_X, j] = straight_line_step(xj, w + dist_k, r, dt_kin)
+        ph = m % 3
+        if ph == 0:
+            _step(st, m, lo, nb, table, ref, seen, dref, dist, par, xs, es, ws,
+                  has_filter, has_sat, has_rate, has_lag, extras, store, rise, (_E3, _E2, _E1))
+        elif ph == 1:
+            _step(st, m, lo, nb, table, ref, seen, dref, dist, par, xs, es, ws,
+                  has_filter, has_sat, has_rate, has_lag, extras, store, rise, (_E1, _E3, _E2))
+        else:
+            _step(st, m, lo, nb, table, ref, seen, dref, dist, par, xs, es, ws,
+                  has_filter, has_sat, has_rate, has_lag, extras, store, rise, (_E2, _E1, _E3))
+
+
+@njit(cache=True, inline="always")
+def _step(st, m, lo, nb, table, ref, seen, dref, dist, par, xs, es, ws,
+          has_filter, has_sat, has_rate, has_lag, extras, store, rise, rows):
+    """Step m of the triples ``lo .. lo + nb``; ``rows`` as in :func:`_control`."""
+    x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, lo10, lo90 = par
+    k = m - 1
+    kf = float(k)
+    c = _row(table, m)
+    ref_k = ref[k]
+    seen_k = seen[k]
+    dref_m = dref[m]
+    dist_k = dist[k]
+    for j in range(nb):
+        xj = st[_X, j]
+        aet = _observe(st, j, xj, ref_k, kf, sgn, x0, band_abs, lo10, lo90, rise)
+        e = seen_k - xj
+        w = _control(st, j, e, c, dref_m, alpha, w_max, aw, has_filter, has_sat, rows)
+        if extras:
+            aw_abs = abs(w)
+            st[_IAE, j] += aet
+            st[_PEAKW, j] = max(st[_PEAKW, j], aw_abs)
+            st[_ISE, j] += aet * aet
+            st[_ITAE, j] += kf * aet
+            st[_EFF, j] += aw_abs
+            st[_WSUM, j] += w
+            st[_WSQ, j] += w * w
+        if store:
+            xs[lo + j, k] = xj
+            es[lo + j, k] = e
+            ws[lo + j, k] = w
+        if has_rate:
+            w = rate_limit(w, st[_WPREV, j], dw_max)
+            st[_WPREV, j] = w
+        if has_lag:
+            w = lag_step(st[_WACT, j], w, beta)
+            st[_WACT, j] = w
+        st[_X, j] = straight_line_step(xj, w + dist_k, r, dt_kin)
 
 
 @njit(cache=True, inline="always")
@@ -418,7 +455,7 @@ def _run_block(gains, lo, nb, table, ref, seen, dref, dist, x0, r, dt_kin, alpha
             es[lo + j, n] = e
             n_sat = st[_NSAT, j]  # this command is not applied: not a saturated step
             ws[lo + j, n] = _control(st, j, e, _row(table, n + 1), dref[n + 1], alpha, w_max, aw,
-                                     has_filter, has_sat)
+                                     has_filter, has_sat, _ring_rows(n + 1))
             st[_NSAT, j] = n_sat
         for q in range(_NACC):
             acc[lo + j, q] = st[_ACC_ROWS[q], j]
