@@ -11,7 +11,6 @@ difference from tuner's trajectory. Outputs: ``results.json``, ``grid.csv``,
 :func:`conclusions`).
 """
 
-import hashlib
 import sys
 import time
 from itertools import product
@@ -26,7 +25,7 @@ from tuner.config import GainsModel, SimulationModel, simulation_settings, valid
 from tuner.io import default_out_dir, output_folder, write_json, write_text
 from tuner.numerics import DERIVATIVE_RULES, INTEGRAL_RULES, derivative_stencil, differentiate
 from tuner.stability import boundary
-from tuner.study import StudyOutcome, versions
+from tuner.study import StudyOutcome, provenance
 
 __all__ = ["NumericsConfig", "conclusions", "control_comparison", "noise_gain", "run"]
 
@@ -349,10 +348,7 @@ def run(path, out_dir=None, *, resume=False, workers=1, force=False, progress=No
         _plot_rules(runs, out / "rules.png")
         doc = {
             "study": "numerics",
-            "config": cfg.model_dump(),
-            "config_file": str(path),
-            "config_sha256": hashlib.sha256(Path(path).read_bytes()).hexdigest(),
-            "versions": versions(),
+            **provenance(cfg, path),
             "grid": grid,
             "noise_gain": noise,
             "timing": timing,

@@ -13,7 +13,6 @@ Outputs: ``results.json`` (``structures[]`` with per-scenario gains and metrics)
 whose conclusions come from :func:`conclusions` on those numbers.
 """
 
-import hashlib
 import sys
 import time
 from pathlib import Path
@@ -29,7 +28,7 @@ from tuner.engines import make_engine
 from tuner.io import default_out_dir, output_folder, write_json, write_text
 from tuner.metrics import METRIC_NAMES
 from tuner.objective import Evaluation, Objective, Scenario, Uncertainty
-from tuner.study import StudyOutcome, versions
+from tuner.study import StudyOutcome, provenance
 
 __all__ = ["STRUCTURES", "PvsPidConfig", "conclusions", "run", "simplest_within"]
 
@@ -418,10 +417,7 @@ def run(path, out_dir=None, *, resume=False, workers=1, force=False, progress=No
             structures.append(entry)
         doc = {
             "study": "p_vs_pid",
-            "config": cfg.model_dump(),
-            "config_file": str(path),
-            "config_sha256": hashlib.sha256(Path(path).read_bytes()).hexdigest(),
-            "versions": versions(),
+            **provenance(cfg, path),
             "engine": cfg.engine.model_dump(),
             "tolerance": cfg.tolerance,
             "scenarios": [{"name": sc.name, "key_metric": sc.key_metric,

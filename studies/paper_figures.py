@@ -8,7 +8,6 @@ numbers in ``results.json`` by the ``verdict_*`` / ``conclusions`` functions
 below; none is written in advance.
 """
 
-import hashlib
 import sys
 import time
 from pathlib import Path
@@ -22,7 +21,7 @@ from tuner.config import GainsModel, SimulationModel, simulation_settings, valid
 from tuner.io import default_out_dir, output_folder, write_json, write_text
 from tuner.numerics import differentiate, integrate
 from tuner.stability import boundary, spectral_radius
-from tuner.study import StudyOutcome, versions
+from tuner.study import StudyOutcome, provenance
 
 __all__ = ["PaperConfig", "conclusions", "count_oscillations", "evaluate_claims", "run"]
 
@@ -434,10 +433,7 @@ def run(path, out_dir=None, *, resume=False, workers=1, force=False, progress=No
                        title="final gains in paper and corrected modes", force=True, mark=False)
         doc = {
             "study": "paper_figures",
-            "config": cfg.model_dump(),
-            "config_file": str(path),
-            "config_sha256": hashlib.sha256(Path(path).read_bytes()).hexdigest(),
-            "versions": versions(),
+            **provenance(cfg, path),
             "settings": base.to_dict(),
             "figures": figures,
             "kd_boundary": kd_b,

@@ -73,6 +73,21 @@ def _engine_kwargs(model, cfg, out_dir, resume, workers):
     return name, kwargs
 
 
+def provenance(cfg, path):
+    """What a results file records about where it came from.
+
+    Returns ``{"config", "config_file", "config_sha256", "versions"}``: the
+    validated config, its file, the hash of the file's bytes and the versions
+    of tuner, Python and the packages.
+    """
+    return {
+        "config": cfg.model_dump(),
+        "config_file": str(path),
+        "config_sha256": hashlib.sha256(Path(path).read_bytes()).hexdigest(),
+        "versions": versions(),
+    }
+
+
 def versions():
     """tuner, Python and package versions, for results files."""
     out = {"tuner": __version__, "python": sys.version.split()[0], "platform": platform.platform()}
@@ -235,12 +250,8 @@ def _run_engines(path, cfg, objective, engines, out, resume, workers, progress):
         if progress is not None:
             progress(name, res.evaluations, res.cost, done=True)
 
-    config_bytes = Path(path).read_bytes()
     doc = {
-        "config": cfg.model_dump(),
-        "config_file": str(path),
-        "config_sha256": hashlib.sha256(config_bytes).hexdigest(),
-        "versions": versions(),
+        **provenance(cfg, path),
         "seeds": {"study": cfg.seed, **{r.engine: r.seed for r in results}},
         "objective": objective.describe(),
         "reference": reference,
