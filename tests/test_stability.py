@@ -9,7 +9,7 @@ import zlib
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings as hsettings, strategies as hst
+from hypothesis import HealthCheck, example, given, settings as hsettings, strategies as hst
 
 from models.actuator import lag_coefficient
 from tuner.numerics import PERIOD, STEADY_FROM, filter_coefficient, stencil_table
@@ -156,6 +156,8 @@ def test_is_stable_matches_oracle_in_every_mode(mode):
     kp=hst.floats(0, 30), ki=hst.one_of(hst.just(0.0), hst.floats(0, 40)),
     kd=hst.one_of(hst.just(0.0), hst.floats(0, 12)), mode=hst.sampled_from(sorted(MODES)),
 )
+# a nearly defective pair of eigenvalues at 1 (tiny ki) that once failed the ratio check
+@example(kp=10.0, ki=5.960464477539063e-08, kd=0.0, mode="backward2")
 def test_scalar_paths_agree_with_reference(kp, ki, kd, mode):
     kw = MODES[mode]
     rho_ref = float(_reference_radius(kp, ki, kd, **kw))
@@ -168,8 +170,11 @@ def test_scalar_paths_agree_with_reference(kp, ki, kd, mode):
     if abs(rho_ref - 1.0) > 1e-7:
         assert is_stable(kp, ki, kd, **kw) == (rho_ref < 1.0) == rep.stable
     # the per-step ratios of the critical mode multiply to its eigenvalue
+    # (near a double eigenvalue at 1 the mode's eigenvector, hence its ratios, is
+    # only good to about sqrt(eps): the same conditioning as the radius above)
     if all(np.isfinite(rep.step_ratios)):
-        assert abs(np.prod(rep.step_ratios) - rep.critical_eigenvalue) < 1e-8 * max(1, rho_ref)
+        ratio_tol = 1e-8 if abs(rho_ref - 1.0) > 1e-6 else 1e-7
+        assert abs(np.prod(rep.step_ratios) - rep.critical_eigenvalue) < ratio_tol * max(1, rho_ref)
 
 
 def test_characteristic_polynomial_closed_form_matches_matrix():
