@@ -192,11 +192,19 @@ def loop_inputs(settings):
 
 @dataclass(frozen=True)
 class _Prepared:
-    """Loop inputs plus the kernel's scalar parameters and feature flags."""
+    """Loop inputs plus the kernel's scalar parameters and feature flags.
+
+    ``plain`` says the controller sees the true error (no noise) and there is no
+    disturbance or derivative-on-measurement term; ``split`` says every stencil
+    row has a zero half (see ``_UPDATE``/``_CARRY``). Both are read off the
+    inputs themselves, so the fast kernel is used only where it is exact.
+    """
 
     inputs: LoopInputs
     scalars: tuple
     flags: tuple
+    plain: bool
+    split: bool
 
 
 def _prepare(s):
@@ -213,7 +221,11 @@ def _prepare(s):
     )
     flags = (s.derivative_filter > 0, s.w_max is not None, s.accel_max is not None,
              s.motor_tau > 0)
-    return _Prepared(inp, scalars, flags)
+    plain = bool(np.array_equal(inp.seen, inp.ref) and not np.any(inp.dist)
+                 and not np.any(inp.dref))
+    t = inp.table
+    split = bool(np.all(np.all(t[:, 0:3] == 0, axis=1) | np.all(t[:, 3:6] == 0, axis=1)))
+    return _Prepared(inp, scalars, flags, plain, split)
 
 
 def check_settings(settings):
@@ -241,15 +253,25 @@ def _back_calculation_gains(kp, ki, kd, s):
     return kb
 
 
-# Rows of the per-block state array. Module-level ints are compile-time constants
-# to numba, so every row is a fixed offset from one allocation and the compiler
-# can prove the rows never overlap (which lets it vectorise the inner loop).
-(_X, _E1, _E2, _E3, _S, _KP, _KI, _KD, _KB, _DF, _AW, _IPREV, _WPREV, _WACT,
+# Rows of the per-block state, as offsets into one flat array of _BLOCK values per
+# row. Module-level ints are compile-time constants to numba and a 1-D contiguous
+# array is indexed without its runtime strides, so every row is a fixed offset from
+# one pointer, even in a function that receives the array: the compiler proves the
+# rows never overlap (which lets it vectorise the inner loop).
+(_X, _EA, _EB, _S, _KP, _KI, _KD, _KB, _DF, _AW, _IPREV, _WPREV, _WACT,
  _LEAD, _KPEAK, _KOUT, _K10, _K90, _IAE, _ISE, _ITAE, _EFF, _PEAKW, _WSUM, _WSQ, _NSAT,
- _EMAX, _NSTATE) = range(29)
+ _EMAX, _NSTATE) = range(0, 28 * _BLOCK, _BLOCK)
 # where each accumulator of tuner.metrics.ACC lives in the state array
 _ACC_ROWS = (_LEAD, _KPEAK, _KOUT, _K10, _K90, _IAE, _ISE, _ITAE, _EFF, _PEAKW, _WSUM, _WSQ,
              _NSAT, _X, _EMAX)
+# How a step applies its integral stencil (see _control): every rule of
+# tuner.numerics either extends the running sum (c3..c5 zero) or adds a partial
+# panel to it (c0..c2 zero) at each step, so the other half of the stencil is
+# skipped instead of multiplied by zeros.
+_BOTH, _UPDATE, _CARRY = 0, 1, 2
+# Which error and command sums a run tracks: none, IAE and peak |w|, or all
+# (IAE, ISE, ITAE, effort, peak and moments of w)
+_NO_SUMS, _BASIC_SUMS, _ALL_SUMS = 0, 1, 2
 
 
 @njit(cache=True, inline="always")
@@ -260,109 +282,143 @@ def _row(table, m):
 
 
 @njit(cache=True, inline="always")
-def _observe(st, j, xj, ref_k, kf, sgn, x0, band_abs, lo10, lo90, rise):
+def _ring(m):
+    """``(row of e_{m-1}, row of e_{m-2})`` at step m; e_m overwrites e_{m-2}."""
+    if m % 2 == 0:
+        return (_EA, _EB)
+    return (_EB, _EA)
+
+
+@njit(cache=True, inline="always")
+def _observe(st, j, xj, et, kf, sgn, x0, band_abs, lo10, lo90, rise):
     """Update the per-sample metrics of sample k (time index ``kf``); return |e_k|.
 
-    ``rise=False`` skips the first-reach tracking of 10 %/90 % of the step, for
-    triples that have reached both already (the indices cannot change any more).
+    ``et`` is the true error ``ref_k - x_k``. ``rise=False`` skips the first-reach
+    tracking of 10 %/90 % of the step, for triples that have reached both already
+    (the indices cannot change any more).
     """
-    et = ref_k - xj
     aet = abs(et)
-    lead = sgn * (xj - ref_k)
+    # how far x is past the reference: sgn*(x - ref) exactly, one multiply
+    lead = -sgn * et
     # conditional stores (masked stores once vectorised), cheaper than select + store
-    if lead > st[_LEAD, j]:
-        st[_KPEAK, j] = kf
-    st[_LEAD, j] = max(st[_LEAD, j], lead)
+    if lead > st[_LEAD + j]:
+        st[_KPEAK + j] = kf
+    st[_LEAD + j] = max(st[_LEAD + j], lead)
     # k only grows: last wins; a non-finite error (overflowed run) counts as outside
     if not aet <= band_abs:
-        st[_KOUT, j] = kf
+        st[_KOUT + j] = kf
     if rise:
         prog = sgn * (xj - x0)
-        st[_K10, j] = min(st[_K10, j], kf if prog >= lo10 else np.inf)
-        st[_K90, j] = min(st[_K90, j], kf if prog >= lo90 else np.inf)
-    st[_EMAX, j] = max(st[_EMAX, j], aet)
+        st[_K10 + j] = min(st[_K10 + j], kf if prog >= lo10 else np.inf)
+        st[_K90 + j] = min(st[_K90 + j], kf if prog >= lo90 else np.inf)
+    st[_EMAX + j] = max(st[_EMAX + j], aet)
     return aet
 
 
 @njit(cache=True, inline="always")
-def _control(st, j, e, c, dref_m, alpha, w_max, aw, has_filter, has_sat, rows):
+def _control(st, j, e, c, dref_m, alpha, w_max, aw, features, rows, kind):
     """Controller step for triple j with stencil row c; return the command w.
 
-    ``rows = (r1, r2, r3)``: the rows holding e_{m-1}, e_{m-2} and the free one
-    that receives e_m (a ring of three rows: one store per step, not a shift).
+    ``rows = (r1, r2)``: the rows holding e_{m-1} and e_{m-2}; e_m replaces
+    e_{m-2} (a ring of two rows: one store per step, not a shift). ``kind`` says
+    which half of the integral stencil is non-zero (``_BOTH`` for any).
     """
-    r1, r2, r3 = rows
-    e1 = st[r1, j]
-    e2 = st[r2, j]
-    s_new = st[_S, j] + c[0] * e + c[1] * e1 + c[2] * e2
-    integ = s_new + c[3] * e + c[4] * e1 + c[5] * e2
-    deriv = c[6] * e + c[7] * e1 + c[8] * e2 - dref_m
+    has_filter, has_sat, _, _, plain = features
+    r1, r2 = rows
+    e1 = st[r1 + j]
+    e2 = st[r2 + j]
+    if kind == _CARRY:
+        s_new = st[_S + j]
+        integ = s_new + c[3] * e + c[4] * e1 + c[5] * e2
+    else:
+        s_new = st[_S + j] + c[0] * e + c[1] * e1 + c[2] * e2
+        integ = s_new
+        if kind == _BOTH:
+            integ = s_new + c[3] * e + c[4] * e1 + c[5] * e2
+    deriv = c[6] * e + c[7] * e1 + c[8] * e2
+    if not plain:
+        deriv = deriv - dref_m
     if has_filter:
-        deriv = st[_DF, j] + alpha * (deriv - st[_DF, j])
-        st[_DF, j] = deriv
+        deriv = st[_DF + j] + alpha * (deriv - st[_DF + j])
+        st[_DF + j] = deriv
     if has_sat:
-        integ_eff = integ + st[_AW, j]
+        integ_eff = integ + st[_AW + j]
     else:
         integ_eff = integ
-    u = st[_KP, j] * e + st[_KI, j] * integ_eff + st[_KD, j] * deriv
+    u = st[_KP + j] * e + st[_KI + j] * integ_eff + st[_KD + j] * deriv
     w = u
     if has_sat:
         w = saturate(u, w_max)
         if w != u:
-            st[_NSAT, j] += 1.0
+            st[_NSAT + j] += 1.0
             if aw == 1 and u * e > 0.0:
                 # clamping: hold the effective integral where it was
-                st[_AW, j] -= integ - st[_IPREV, j]
-                u = st[_KP, j] * e + st[_KI, j] * (integ + st[_AW, j]) + st[_KD, j] * deriv
+                st[_AW + j] -= integ - st[_IPREV + j]
+                u = st[_KP + j] * e + st[_KI + j] * (integ + st[_AW + j]) + st[_KD + j] * deriv
                 w = saturate(u, w_max)
         if aw == 2:
-            st[_AW, j] += st[_KB, j] * (w - u)
-        st[_IPREV, j] = integ
-    st[_S, j] = s_new
-    st[r3, j] = e
+            st[_AW + j] += st[_KB + j] * (w - u)
+        st[_IPREV + j] = integ
+    if kind != _CARRY:
+        st[_S + j] = s_new
+    st[r2 + j] = e
     return w
-
-
-@njit(cache=True)
-def _ring_rows(m):
-    """(row of e_{m-1}, row of e_{m-2}, row for e_m) in the ring of error rows."""
-    ph = m % 3
-    if ph == 0:
-        return (_E3, _E2, _E1)
-    if ph == 1:
-        return (_E1, _E3, _E2)
-    return (_E2, _E1, _E3)
 
 
 @njit(cache=True, inline="always")
 def _steps(st, m0, m1, lo, nb, table, ref, seen, dref, dist, par, xs, es, ws,
-           has_filter, has_sat, has_rate, has_lag, extras, store, rise):
+           features, store, rise, sums):
     """Steps ``m0 .. m1-1`` of the triples ``lo .. lo + nb`` (see :func:`_run_block`).
 
     ``par`` packs the scalar parameters: CPython passes calls of more than 30
     arguments as ``*args``, which numba cannot inline.
     """
-    # The previous errors live in a ring of three rows, so a step stores one error,
-    # not a shift of two. The ring's rows must be constants inside the loop over
-    # triples (the compiler then still proves no rows overlap): one call per phase.
+    # The ring's rows must be constants inside the loop over triples, so the
+    # compiler still proves no rows overlap: one call per phase.
     for m in range(m0, m1):
-        ph = m % 3
-        if ph == 0:
+        if m % 2 == 0:
             _step(st, m, lo, nb, table, ref, seen, dref, dist, par, xs, es, ws,
-                  has_filter, has_sat, has_rate, has_lag, extras, store, rise, (_E3, _E2, _E1))
-        elif ph == 1:
-            _step(st, m, lo, nb, table, ref, seen, dref, dist, par, xs, es, ws,
-                  has_filter, has_sat, has_rate, has_lag, extras, store, rise, (_E1, _E3, _E2))
+                  features, store, (rise, sums, _BOTH), (_EA, _EB))
         else:
             _step(st, m, lo, nb, table, ref, seen, dref, dist, par, xs, es, ws,
-                  has_filter, has_sat, has_rate, has_lag, extras, store, rise, (_E2, _E1, _E3))
+                  features, store, (rise, sums, _BOTH), (_EB, _EA))
+
+
+@njit(cache=True, inline="always")
+def _split_steps(st, m0, m1, lo, nb, table, ref, seen, dref, dist, par, xs, es, ws,
+                 features, store, rise, sums):
+    """:func:`_steps` for stencils whose every row has a zero half (``_UPDATE`` or
+    ``_CARRY``, checked by the caller): the cheaper form of each step."""
+    for m in range(m0, m1):
+        carry = table[m, 0] == 0.0 and table[m, 1] == 0.0 and table[m, 2] == 0.0
+        if m % 2 == 0:
+            if carry:
+                _step(st, m, lo, nb, table, ref, seen, dref, dist, par, xs, es, ws,
+                      features, store, (rise, sums, _CARRY), (_EA, _EB))
+            else:
+                _step(st, m, lo, nb, table, ref, seen, dref, dist, par, xs, es, ws,
+                      features, store, (rise, sums, _UPDATE), (_EA, _EB))
+        elif carry:
+            _step(st, m, lo, nb, table, ref, seen, dref, dist, par, xs, es, ws,
+                  features, store, (rise, sums, _CARRY), (_EB, _EA))
+        else:
+            _step(st, m, lo, nb, table, ref, seen, dref, dist, par, xs, es, ws,
+                  features, store, (rise, sums, _UPDATE), (_EB, _EA))
 
 
 @njit(cache=True, inline="always")
 def _step(st, m, lo, nb, table, ref, seen, dref, dist, par, xs, es, ws,
-          has_filter, has_sat, has_rate, has_lag, extras, store, rise, rows):
-    """Step m of the triples ``lo .. lo + nb``; ``rows`` as in :func:`_control`."""
+          features, store, mode, rows):
+    """Step m of the triples ``lo .. lo + nb``.
+
+    ``features = (has_filter, has_sat, has_rate, has_lag, plain)``; ``plain``
+    says the controller sees the true error and there is no disturbance or
+    derivative-on-measurement term. ``mode = (rise, sums, kind)``; ``rows`` and
+    ``kind`` as in :func:`_control`.
+    """
     x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, lo10, lo90 = par
+    _, _, has_rate, has_lag, plain = features
+    rise, sums, kind = mode
     k = m - 1
     kf = float(k)
     c = _row(table, m)
@@ -371,137 +427,173 @@ def _step(st, m, lo, nb, table, ref, seen, dref, dist, par, xs, es, ws,
     dref_m = dref[m]
     dist_k = dist[k]
     for j in range(nb):
-        xj = st[_X, j]
-        aet = _observe(st, j, xj, ref_k, kf, sgn, x0, band_abs, lo10, lo90, rise)
-        e = seen_k - xj
-        w = _control(st, j, e, c, dref_m, alpha, w_max, aw, has_filter, has_sat, rows)
-        if extras:
-            aw_abs = abs(w)
-            st[_IAE, j] += aet
-            st[_PEAKW, j] = max(st[_PEAKW, j], aw_abs)
-            st[_ISE, j] += aet * aet
-            st[_ITAE, j] += kf * aet
-            st[_EFF, j] += aw_abs
-            st[_WSUM, j] += w
-            st[_WSQ, j] += w * w
+        xj = st[_X + j]
+        et = ref_k - xj
+        aet = _observe(st, j, xj, et, kf, sgn, x0, band_abs, lo10, lo90, rise)
+        e = et if plain else seen_k - xj
+        w = _control(st, j, e, c, dref_m, alpha, w_max, aw, features, rows, kind)
+        aw_abs = abs(w)
+        if sums != _NO_SUMS:
+            st[_IAE + j] += aet
+            st[_PEAKW + j] = max(st[_PEAKW + j], aw_abs)
+        if sums == _ALL_SUMS:
+            st[_ISE + j] += aet * aet
+            st[_ITAE + j] += kf * aet
+            st[_EFF + j] += aw_abs
+            st[_WSUM + j] += w
+            st[_WSQ + j] += w * w
         if store:
             xs[lo + j, k] = xj
             es[lo + j, k] = e
             ws[lo + j, k] = w
         if has_rate:
-            w = rate_limit(w, st[_WPREV, j], dw_max)
-            st[_WPREV, j] = w
+            w = rate_limit(w, st[_WPREV + j], dw_max)
+            st[_WPREV + j] = w
         if has_lag:
-            w = lag_step(st[_WACT, j], w, beta)
-            st[_WACT, j] = w
-        st[_X, j] = straight_line_step(xj, w + dist_k, r, dt_kin)
+            w = lag_step(st[_WACT + j], w, beta)
+            st[_WACT + j] = w
+        if not plain:
+            w = w + dist_k
+        st[_X + j] = straight_line_step(xj, w, r, dt_kin)
 
 
 @njit(cache=True, inline="always")
-def _run_block(gains, lo, nb, table, ref, seen, dref, dist, x0, r, dt_kin, alpha, w_max, aw,
-               dw_max, beta, band_abs, sgn, size, acc, xs, es, ws,
-               has_filter, has_sat, has_rate, has_lag, wanted, store):
-    """Simulate the triples ``lo .. lo + nb`` over the whole horizon.
-
-    ``wanted = (extras, rise)`` says which optional metrics to track: ``extras``
-    the sums (IAE, ISE, ITAE, effort, peak and moments of w), ``rise`` the
-    first reach of 10 %/90 %. Peak, settling, final error, divergence and
-    saturation are always tracked (they decide what a run is worth).
-    """
-    extras, rise = wanted
-    n = ref.shape[0] - 1
-    lo10 = 0.1 * size
-    lo90 = 0.9 * size
-    par = (x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, lo10, lo90)
-    st = np.zeros((_NSTATE, _BLOCK))
+def _start_block(gains, lo, nb, x0):
+    """The state array of the triples ``lo .. lo + nb`` at the start of a run."""
+    st = np.zeros(_NSTATE)
     for j in range(nb):
-        st[_X, j] = x0
-        st[_KP, j] = gains[0, lo + j]
-        st[_KI, j] = gains[1, lo + j]
-        st[_KD, j] = gains[2, lo + j]
-        st[_KB, j] = gains[3, lo + j]
-        st[_LEAD, j] = -np.inf
-        st[_KOUT, j] = -1.0
-        st[_K10, j] = np.inf
-        st[_K90, j] = np.inf
-    # Rise tracking (first reach of 10 %/90 %) is a sixth of the per-step work but
-    # is needed only until every triple of the block has reached 90 % (which implies
-    # 10 %): on average ~12 % of the horizon for random paper-mode gains. So time
-    # runs in chunks; each chunk checks the block once and runs the step loop
-    # compiled with or without rise tracking. The numbers are those of tracking
-    # every step, since a found first-reach index never changes.
-    for m0 in range(1, n + 1, _RISE_CHUNK):
-        m1 = min(n + 1, m0 + _RISE_CHUNK)
-        rising = False
-        for j in range(nb if rise else 0):
-            if st[_K90, j] == np.inf:
-                rising = True
-        # two calls with a literal flag, not one with `rising`: LLVM does not
-        # unswitch the runtime flag out of the hot loop (measured: no gain)
-        if rising:
-            _steps(st, m0, m1, lo, nb, table, ref, seen, dref, dist, par, xs, es, ws,
-                   has_filter, has_sat, has_rate, has_lag, extras, store, True)
-        else:
-            _steps(st, m0, m1, lo, nb, table, ref, seen, dref, dist, par, xs, es, ws,
-                   has_filter, has_sat, has_rate, has_lag, extras, store, False)
-    # the last sample: its metrics, and (for stored runs) the command it would get
+        st[_X + j] = x0
+        st[_KP + j] = gains[0, lo + j]
+        st[_KI + j] = gains[1, lo + j]
+        st[_KD + j] = gains[2, lo + j]
+        st[_KB + j] = gains[3, lo + j]
+        st[_LEAD + j] = -np.inf
+        st[_KOUT + j] = -1.0
+        st[_K10 + j] = np.inf
+        st[_K90 + j] = np.inf
+    return st
+
+
+@njit(cache=True, inline="always")
+def _still_rising(st, nb):
+    """Whether some triple of the block has not reached 90 % of the step yet."""
+    rising = False
+    for j in range(nb):
+        if st[_K90 + j] == np.inf:
+            rising = True
+    return rising
+
+
+@njit(cache=True, inline="always")
+def _finish_block(st, lo, nb, table, ref, seen, dref, par, acc, xs, es, ws, features, store):
+    """The last sample: its metrics, the command it would get (stored runs only),
+    and the accumulators out to ``acc``."""
+    x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, lo10, lo90 = par
+    n = ref.shape[0] - 1
     kf = float(n)
     for j in range(nb):
-        xj = st[_X, j]
-        _observe(st, j, xj, ref[n], kf, sgn, x0, band_abs, lo10, lo90, True)
+        xj = st[_X + j]
+        _observe(st, j, xj, ref[n] - xj, kf, sgn, x0, band_abs, lo10, lo90, True)
         if store:
             e = seen[n] - xj
             xs[lo + j, n] = xj
             es[lo + j, n] = e
-            n_sat = st[_NSAT, j]  # this command is not applied: not a saturated step
+            n_sat = st[_NSAT + j]  # this command is not applied: not a saturated step
             ws[lo + j, n] = _control(st, j, e, _row(table, n + 1), dref[n + 1], alpha, w_max, aw,
-                                     has_filter, has_sat, _ring_rows(n + 1))
-            st[_NSAT, j] = n_sat
+                                     features, _ring(n + 1), _BOTH)
+            st[_NSAT + j] = n_sat
         for q in range(_NACC):
-            acc[lo + j, q] = st[_ACC_ROWS[q], j]
+            acc[lo + j, q] = st[_ACC_ROWS[q] + j]
 
 
-# Three entry points share _run_block: serial for one block, parallel otherwise. The
-# linear one passes constant feature flags, so after inlining the compiler drops
-# every unused feature from its hot loop.
-@njit(cache=True, parallel=True, fastmath={"contract"}, error_model="numpy")
-def _linear_kernel(gains, table, ref, seen, dref, dist, x0, r, dt_kin, alpha, w_max, aw,
-                   dw_max, beta, band_abs, sgn, size, acc, xs, es, ws, extras, rise):
-    n_runs = gains.shape[1]
-    for blk in prange((n_runs + _BLOCK - 1) // _BLOCK):
-        lo = blk * _BLOCK
-        nb = min(n_runs, lo + _BLOCK) - lo
-        # a literal extras flag each: the sums are most of the hot loop
-        if extras:
-            _run_block(gains, lo, nb, table, ref, seen, dref, dist,
-                       x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, size,
-                       acc, xs, es, ws, False, False, False, False, (True, rise), False)
+def _make_kernel(parallel, linear, sums, rise):
+    """Compile-on-first-use kernel for one combination of constant options.
+
+    Parameters
+    ----------
+    parallel : bool
+        Blocks of triples in parallel (``prange``), or one block serially
+        (scalar runs skip the thread pool's start-up latency).
+    linear : bool
+        The plain linear loop: no filter, saturation, rate limit or lag; true
+        error; split stencils; no stored trajectories. The features are then
+        constants, so the compiler drops them from the hot loop, and each step
+        runs the ``_UPDATE`` or ``_CARRY`` form of its integral.
+    sums : int
+        ``_NO_SUMS``, ``_BASIC_SUMS`` (IAE and peak |w|) or ``_ALL_SUMS``.
+    rise : bool
+        Track the first reach of 10 %/90 % of the step (the rise time).
+
+    Notes
+    -----
+    The options are constants of a closure, not arguments: numba drops the
+    branches they rule out before it inlines the step loops, so each kernel
+    compiles only its own forms (a few seconds each, and only when first used),
+    where one kernel holding every form took minutes. Closures are cached per
+    value of their constants.
+    """
+
+    @njit(cache=True, parallel=parallel, fastmath={"contract"}, error_model="numpy")
+    def kernel(gains, table, ref, seen, dref, dist, x0, r, dt_kin, alpha, w_max, aw, dw_max,
+               beta, band_abs, sgn, size, acc, xs, es, ws, has_filter, has_sat, has_rate,
+               has_lag, store):
+        # numba keys a closure's cache entry on its code and cell values, and
+        # `parallel` would otherwise appear only in the decorator: reading it here
+        # keeps the serial and parallel kernels from loading each other's code
+        _ = parallel
+        n_runs = gains.shape[1]
+        n = ref.shape[0] - 1
+        par = (x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, 0.1 * size,
+               0.9 * size)
+        if linear:
+            features = _LINEAR_FEATURES
+            keep = False
         else:
-            _run_block(gains, lo, nb, table, ref, seen, dref, dist,
-                       x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, size,
-                       acc, xs, es, ws, False, False, False, False, (False, rise), False)
+            features = (has_filter, has_sat, has_rate, has_lag, False)
+            keep = store
+        for blk in prange((n_runs + _BLOCK - 1) // _BLOCK):
+            lo = blk * _BLOCK
+            nb = min(n_runs, lo + _BLOCK) - lo
+            st = _start_block(gains, lo, nb, x0)
+            # Rise tracking (first reach of 10 %/90 %) is a sixth of the per-step
+            # work but is needed only until every triple of the block has reached
+            # 90 % (which implies 10 %): on average ~12 % of the horizon for random
+            # paper-mode gains. So time runs in chunks; each chunk checks the block
+            # once and runs the step loop compiled with or without rise tracking.
+            # The numbers are those of tracking every step, since a found
+            # first-reach index never changes.
+            for m0 in range(1, n + 1, _RISE_CHUNK):
+                m1 = min(n + 1, m0 + _RISE_CHUNK)
+                if rise:
+                    if _still_rising(st, nb):
+                        _steps(st, m0, m1, lo, nb, table, ref, seen, dref, dist, par, xs, es,
+                               ws, features, keep, True, sums)
+                    elif linear:
+                        _split_steps(st, m0, m1, lo, nb, table, ref, seen, dref, dist, par, xs,
+                                     es, ws, features, keep, False, sums)
+                    else:
+                        _steps(st, m0, m1, lo, nb, table, ref, seen, dref, dist, par, xs, es,
+                               ws, features, keep, False, sums)
+                elif linear:
+                    _split_steps(st, m0, m1, lo, nb, table, ref, seen, dref, dist, par, xs, es,
+                                 ws, features, keep, False, sums)
+                else:
+                    _steps(st, m0, m1, lo, nb, table, ref, seen, dref, dist, par, xs, es, ws,
+                           features, keep, False, sums)
+            _finish_block(st, lo, nb, table, ref, seen, dref, par, acc, xs, es, ws, features,
+                          keep)
+
+    return kernel
 
 
-@njit(cache=True, parallel=True, fastmath={"contract"}, error_model="numpy")
-def _general_kernel(gains, table, ref, seen, dref, dist, x0, r, dt_kin, alpha, w_max, aw,
-                    dw_max, beta, band_abs, sgn, size, acc, xs, es, ws,
-                    has_filter, has_sat, has_rate, has_lag, extras, rise, store):
-    n_runs = gains.shape[1]
-    for blk in prange((n_runs + _BLOCK - 1) // _BLOCK):
-        lo = blk * _BLOCK
-        _run_block(gains, lo, min(n_runs, lo + _BLOCK) - lo, table, ref, seen, dref, dist,
-                   x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, size,
-                   acc, xs, es, ws, has_filter, has_sat, has_rate, has_lag, (extras, rise), store)
-
-
-@njit(cache=True, fastmath={"contract"}, error_model="numpy")
-def _serial_kernel(gains, table, ref, seen, dref, dist, x0, r, dt_kin, alpha, w_max, aw,
-                   dw_max, beta, band_abs, sgn, size, acc, xs, es, ws,
-                   has_filter, has_sat, has_rate, has_lag, extras, rise, store):
-    # one block needs no thread pool: scalar runs skip its start-up latency
-    _run_block(gains, 0, gains.shape[1], table, ref, seen, dref, dist, x0, r, dt_kin, alpha,
-               w_max, aw, dw_max, beta, band_abs, sgn, size, acc, xs, es, ws,
-               has_filter, has_sat, has_rate, has_lag, (extras, rise), store)
+_LINEAR_FEATURES = (False, False, False, False, True)
+# every kernel by (form, sums, rise), form "serial", "general" or "linear"
+_KERNELS = {
+    (form, sums, rise): _make_kernel(form != "serial", form == "linear", sums, rise)
+    for form in ("serial", "general", "linear")
+    for sums in (_NO_SUMS, _BASIC_SUMS, _ALL_SUMS)
+    for rise in (False, True)
+}
 
 
 def _as_gain_arrays(kp, ki, kd):
@@ -522,7 +614,7 @@ def _as_gain_arrays(kp, ki, kd):
     return [np.ascontiguousarray(a) for a in arrays]
 
 
-def _run(kp, ki, kd, s, store, extras=True, rise=True):
+def _run(kp, ki, kd, s, store, sums=_ALL_SUMS, rise=True):
     kp, ki, kd = _as_gain_arrays(kp, ki, kd)
     p = _prepare(s)
     n_runs = kp.shape[0]
@@ -533,13 +625,13 @@ def _run(kp, ki, kd, s, store, extras=True, rise=True):
     gains = np.stack([kp, ki, kd, _back_calculation_gains(kp, ki, kd, s)])
     i = p.inputs
     args = (gains, i.table, i.ref, i.seen, i.dref, i.dist, *p.scalars, acc, xs, es, ws)
-    wanted = (bool(extras), bool(rise))
     if n_runs <= _BLOCK:
-        _serial_kernel(*args, *p.flags, *wanted, bool(store))
-    elif store or any(p.flags):
-        _general_kernel(*args, *p.flags, *wanted, bool(store))
+        form = "serial"
+    elif store or any(p.flags) or not (p.plain and p.split):
+        form = "general"
     else:
-        _linear_kernel(*args, *wanted)
+        form = "linear"
+    _KERNELS[form, int(sums), bool(rise)](*args, *p.flags, bool(store))
     return kp, ki, kd, p, acc, xs, es, ws
 
 
@@ -583,7 +675,8 @@ def simulate(kp, ki, kd, *, settings=None, **overrides):
 # metrics the batch kernel always tracks (cheap, and they decide what a run is worth),
 # and the optional groups it tracks only when one of their metrics is asked for
 _ALWAYS = ("overshoot", "peak_time", "settling_time", "steady_state_error", "saturation")
-_EXTRAS = ("iae", "ise", "itae", "effort", "peak_w", "w_std")
+_BASIC = ("iae", "peak_w")
+_FULL = ("ise", "itae", "effort", "w_std")
 _RISE = ("rise_time",)
 
 
@@ -601,6 +694,15 @@ def _wanted_metrics(metrics):
     return tuple(name for name in METRIC_NAMES if name in asked or name in _ALWAYS)
 
 
+def _sums_level(names):
+    """The kernel's sums level for the metric names asked for."""
+    if any(name in names for name in _FULL):
+        return _ALL_SUMS
+    if any(name in names for name in _BASIC):
+        return _BASIC_SUMS
+    return _NO_SUMS
+
+
 def simulate_many(kp, ki, kd, *, settings=None, store=False, metrics=None, **overrides):
     """Simulate many gain triples that share one setting.
 
@@ -615,9 +717,11 @@ def simulate_many(kp, ki, kd, *, settings=None, store=False, metrics=None, **ove
     metrics : iterable of str, optional
         Metric names to compute (default: all of ``tuner.metrics.METRIC_NAMES``).
         Overshoot, peak time, settling time, steady-state error and saturation
-        come always; the error and command sums (``iae``, ``ise``, ``itae``,
-        ``effort``, ``peak_w``, ``w_std``) and ``rise_time`` only when asked for,
-        which makes the kernel up to ~2x faster. The numbers are the same either way.
+        come always; ``iae`` and ``peak_w`` (one cheap pair of sums), the other
+        sums (``ise``, ``itae``, ``effort``, ``w_std``) and ``rise_time`` only
+        when asked for, which makes the kernel up to ~2x faster. The numbers are
+        the same either way. Each combination compiles its own kernel on first
+        use (seconds; cached on disk after that).
     **overrides
         Any field of :class:`~tuner.settings.SimulationSettings`.
 
@@ -638,7 +742,7 @@ def simulate_many(kp, ki, kd, *, settings=None, store=False, metrics=None, **ove
     names = _wanted_metrics(metrics)
     need_traj = store or s.convention != "reference"
     kp_a, ki_a, kd_a, p, acc, xs, es, ws = _run(
-        kp, ki, kd, s, need_traj, extras=any(m in names for m in _EXTRAS),
+        kp, ki, kd, s, need_traj, sums=_sums_level(names),
         rise=any(m in names for m in _RISE))
     everything = from_accumulators(acc, s.steps, s.h, p.inputs.ref[-1], s.x0)
     metrics = {name: everything[name] for name in (*names, "settled", "diverged")}
