@@ -1,3 +1,5 @@
+import sys
+
 import numpy as np
 import pytest
 
@@ -122,7 +124,8 @@ def test_bad_gains():
 def test_metrics_on_demand_are_the_same_numbers():
     kp, ki, kd = (np.array(v) for v in zip(*_random_triples(200, seed=11)))
     full = simulate_many(kp, ki, kd)
-    for wanted in (("overshoot",), ("rise_time",), ("ise", "settling_time")):
+    for wanted in (("overshoot",), ("rise_time",), ("ise", "settling_time"), ("iae", "peak_w"),
+                   ("peak_w", "rise_time")):
         part = simulate_many(kp, ki, kd, metrics=wanted)
         assert set(wanted) <= set(part.metrics)
         assert "settling_time" in part.metrics and "steady_state_error" in part.metrics
@@ -133,3 +136,27 @@ def test_metrics_on_demand_are_the_same_numbers():
     assert "iae" not in simulate_many(kp, ki, kd, metrics=["overshoot"]).metrics
     with pytest.raises(ValueError, match="metrics"):
         simulate_many(kp, ki, kd, metrics=["bogus"])
+
+
+@pytest.mark.parametrize("integral", ["simpson-paper", "simpson", "trapezoid", "rectangle"])
+def test_split_stencil_form_is_the_general_form(integral):
+    """The linear kernel runs only the non-zero half of each integral stencil; the
+    general kernel (taken for stored runs) runs all of it: the same numbers, up to
+    the products each compiled loop contracts into FMAs."""
+    kp, ki, kd = (np.array(v) for v in zip(*_random_triples(300, seed=5)))
+    fast = simulate_many(kp, ki, kd, integral=integral)
+    full = simulate_many(kp, ki, kd, integral=integral, store=True)
+    ok = ~full.diverged
+    assert ok.sum() > 200
+    assert np.array_equal(fast.diverged, full.diverged)
+    for name in fast.metrics:
+        np.testing.assert_allclose(fast.metrics[name][ok], full.metrics[name][ok], rtol=1e-9,
+                                   atol=1e-12, equal_nan=True, err_msg=name)
+
+
+def test_every_kernel_has_its_own_cache_key():
+    """numba keys a cached closure on its code and cell values: two kernels with
+    equal cells would load each other's machine code (say, serial for parallel)."""
+    kernels = sys.modules["tuner.simulate"]._KERNELS
+    cells = {key: tuple(c.cell_contents for c in k.py_func.__closure__) for key, k in kernels.items()}
+    assert len(set(cells.values())) == len(kernels)

@@ -210,7 +210,11 @@ def compute_metrics(t, x, ref, w, band=0.02, convention="reference", saturation=
         )
 
 
-def from_accumulators(acc, n, h, ref_final, x0):
+def _std(mean, mean_sq):
+    return np.sqrt(np.maximum(mean_sq - mean * mean, 0.0))
+
+
+def from_accumulators(acc, n, h, ref_final, x0, names=None):
     """Metric arrays from the batch kernel's per-run accumulators.
 
     Parameters
@@ -223,41 +227,39 @@ def from_accumulators(acc, n, h, ref_final, x0):
         Controller step (s).
     ref_final, x0 : float
         Final reference ``ref_N`` and initial position ``x_0``.
+    names : iterable of str, optional
+        The metrics to compute (default: all of :data:`METRIC_NAMES`); fewer
+        names mean fewer passes over arrays as long as the batch.
 
     Returns
     -------
     dict of str to ndarray
-        One array per name in :data:`METRIC_NAMES`, plus boolean ``settled``
-        and ``diverged``. Never-reached times are NaN (and ``settled`` False).
+        One array per name asked for, plus boolean ``settled`` and
+        ``diverged``. Never-reached times are NaN (and ``settled`` False).
     """
     a = {name: acc[:, i] for i, name in enumerate(ACC)}
     size = abs(ref_final - x0)
+    formulas = {
+        "overshoot": lambda: np.maximum(a["lead_max"], 0.0) / size * 100.0,
+        "peak_time": lambda: a["k_peak"] * h,
+        # k_out is the last sample outside the band, -1 if none: settled at 0 s
+        "settling_time": lambda: np.where(a["k_out"] < n, (a["k_out"] + 1.0) * h, np.nan),
+        "rise_time": lambda: np.where(np.isfinite(a["k10"]) & np.isfinite(a["k90"]),
+                                      (a["k90"] - a["k10"]) * h, np.nan),
+        "steady_state_error": lambda: np.abs(ref_final - a["x_final"]),
+        "iae": lambda: a["iae"] * h,
+        "ise": lambda: a["ise"] * h,
+        "itae": lambda: a["itae"] * (h * h),
+        "effort": lambda: a["effort"] * h,
+        "peak_w": lambda: a["peak_w"].copy(),
+        "w_std": lambda: _std(a["w_sum"] / n, a["w_sq"] / n),
+        "saturation": lambda: a["n_sat"] / n,
+    }
     with np.errstate(invalid="ignore", over="ignore"):
-        kout = a["k_out"]
-        settled = kout < n
-        settling = np.where(kout < 0, 0.0, (kout + 1.0) * h)
-        settling = np.where(settled, settling, np.nan)
-        both = np.isfinite(a["k10"]) & np.isfinite(a["k90"])
-        rise = np.where(both, (a["k90"] - a["k10"]) * h, np.nan)
-        mean_w = a["w_sum"] / n
-        var_w = np.maximum(a["w_sq"] / n - mean_w * mean_w, 0.0)
-        diverged = ~np.isfinite(a["x_final"]) | ~(a["err_max"] <= DIVERGENCE_LIMIT * size)
-        return {
-            "overshoot": np.maximum(a["lead_max"], 0.0) / size * 100.0,
-            "peak_time": a["k_peak"] * h,
-            "settling_time": settling,
-            "rise_time": rise,
-            "steady_state_error": np.abs(ref_final - a["x_final"]),
-            "iae": a["iae"] * h,
-            "ise": a["ise"] * h,
-            "itae": a["itae"] * (h * h),
-            "effort": a["effort"] * h,
-            "peak_w": a["peak_w"],
-            "w_std": np.sqrt(var_w),
-            "saturation": a["n_sat"] / n,
-            "settled": settled,
-            "diverged": diverged,
-        }
+        out = {name: formulas[name]() for name in (METRIC_NAMES if names is None else names)}
+        out["settled"] = a["k_out"] < n
+        out["diverged"] = ~np.isfinite(a["x_final"]) | ~(a["err_max"] <= DIVERGENCE_LIMIT * size)
+    return out
 
 
 #: Column names of the batch kernel's accumulator array, in order.

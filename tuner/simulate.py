@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numba import njit, prange
+from numba.core import types
+from numba.extending import intrinsic
 
 from models.actuator import lag_coefficient, lag_step, rate_limit, saturate
 from models.kinematics import straight_line_step
@@ -503,10 +505,29 @@ def _finish_block(st, lo, nb, table, ref, seen, dref, par, acc, xs, es, ws, feat
                                      features, _ring(n + 1), _BOTH)
             st[_NSAT + j] = n_sat
         for q in range(_NACC):
-            acc[lo + j, q] = st[_ACC_ROWS[q] + j]
+            acc[q, lo + j] = st[_ACC_ROWS[q] + j]
 
 
-def _make_kernel(parallel, linear, sums, rise):
+@intrinsic
+def _prefer_wide_vectors(typingctx):
+    """Ask LLVM to vectorise the calling function with 512-bit registers.
+
+    LLVM's tuning for AVX-512 CPUs prefers 256-bit vectors (the safe choice for
+    code that mixes a little vector work with much scalar work). The step loop is
+    nothing but independent lanes of arithmetic, where twice the lanes per
+    instruction pays. This sets the function attribute clang sets for
+    ``-mprefer-vector-width=512``; without AVX-512 LLVM uses the widest
+    registers the CPU has, as before. llvmlite accepts only enum attributes, so
+    the string attribute is added to its attribute set directly.
+    """
+    def codegen(context, builder, signature, args):
+        set.add(builder.function.attributes, '"prefer-vector-width"="512"')
+        return context.get_dummy_value()
+
+    return types.none(), codegen
+
+
+def _make_kernel(parallel, linear, sums, rise, wide=True):
     """Compile-on-first-use kernel for one combination of constant options.
 
     Parameters
@@ -523,6 +544,9 @@ def _make_kernel(parallel, linear, sums, rise):
         ``_NO_SUMS``, ``_BASIC_SUMS`` (IAE and peak |w|) or ``_ALL_SUMS``.
     rise : bool
         Track the first reach of 10 %/90 % of the step (the rise time).
+    wide : bool
+        Vectorise with 512-bit registers where the CPU has them (see
+        :func:`_prefer_wide_vectors`).
 
     Notes
     -----
@@ -552,6 +576,8 @@ def _make_kernel(parallel, linear, sums, rise):
             features = (has_filter, has_sat, has_rate, has_lag, False)
             keep = store
         for blk in prange((n_runs + _BLOCK - 1) // _BLOCK):
+            if wide:
+                _prefer_wide_vectors()  # in the loop body: the function parfor compiles it into
             lo = blk * _BLOCK
             nb = min(n_runs, lo + _BLOCK) - lo
             st = _start_block(gains, lo, nb, x0)
@@ -587,9 +613,14 @@ def _make_kernel(parallel, linear, sums, rise):
 
 
 _LINEAR_FEATURES = (False, False, False, False, True)
-# every kernel by (form, sums, rise), form "serial", "general" or "linear"
+# Every kernel by (form, sums, rise), form "serial", "general" or "linear". Wide
+# vectors only where measured faster (python benchmarks/bench_simulate.py on a
+# 2-core AVX-512 machine, 1M paper-mode triples): the linear loop without sums
+# 0.85M -> 1.12M sims/s, with IAE and peak |w| 0.71M -> 0.98M; with every sum
+# and the rise the wider loop was slower (0.50M -> 0.44M).
 _KERNELS = {
-    (form, sums, rise): _make_kernel(form != "serial", form == "linear", sums, rise)
+    (form, sums, rise): _make_kernel(form != "serial", form == "linear", sums, rise,
+                                     wide=form == "linear" and sums != _ALL_SUMS)
     for form in ("serial", "general", "linear")
     for sums in (_NO_SUMS, _BASIC_SUMS, _ALL_SUMS)
     for rise in (False, True)
@@ -602,7 +633,7 @@ def _as_gain_arrays(kp, ki, kd):
         raw = np.asarray(value)
         if raw.dtype == bool or raw.dtype.kind not in "iuf":
             raise TypeError(f"{name}: gains must be real numbers (got {raw.dtype} {value!r})")
-        arr = np.atleast_1d(raw.astype(float))
+        arr = np.atleast_1d(np.asarray(raw, dtype=np.float64))  # no copy if already float64
         if arr.ndim != 1:
             raise ValueError(f"{name}: must be a scalar or a 1-D array (got shape {arr.shape})")
         if not np.all(np.isfinite(arr)):
@@ -619,10 +650,14 @@ def _run(kp, ki, kd, s, store, sums=_ALL_SUMS, rise=True):
     p = _prepare(s)
     n_runs = kp.shape[0]
     n = s.steps
-    acc = np.empty((n_runs, _NACC))
+    # one row per accumulator, so each metric's column is contiguous for numpy
+    acc = np.empty((_NACC, n_runs))
     shape = (n_runs, n + 1) if store else (0, 0)
     xs, es, ws = np.empty(shape), np.empty(shape), np.empty(shape)
-    gains = np.stack([kp, ki, kd, _back_calculation_gains(kp, ki, kd, s)])
+    gains = np.empty((4, n_runs))
+    gains[0], gains[1], gains[2] = kp, ki, kd
+    # the back-calculation gain is read only by that anti-windup
+    gains[3] = _back_calculation_gains(kp, ki, kd, s) if s.anti_windup == "back-calculation" else 0.0
     i = p.inputs
     args = (gains, i.table, i.ref, i.seen, i.dref, i.dist, *p.scalars, acc, xs, es, ws)
     if n_runs <= _BLOCK:
@@ -632,7 +667,7 @@ def _run(kp, ki, kd, s, store, sums=_ALL_SUMS, rise=True):
     else:
         form = "linear"
     _KERNELS[form, int(sums), bool(rise)](*args, *p.flags, bool(store))
-    return kp, ki, kd, p, acc, xs, es, ws
+    return kp, ki, kd, p, acc.T, xs, es, ws
 
 
 def simulate(kp, ki, kd, *, settings=None, **overrides):
@@ -744,8 +779,7 @@ def simulate_many(kp, ki, kd, *, settings=None, store=False, metrics=None, **ove
     kp_a, ki_a, kd_a, p, acc, xs, es, ws = _run(
         kp, ki, kd, s, need_traj, sums=_sums_level(names),
         rise=any(m in names for m in _RISE))
-    everything = from_accumulators(acc, s.steps, s.h, p.inputs.ref[-1], s.x0)
-    metrics = {name: everything[name] for name in (*names, "settled", "diverged")}
+    metrics = from_accumulators(acc, s.steps, s.h, p.inputs.ref[-1], s.x0, names)
     if s.convention != "reference":
         t = np.arange(s.steps + 1) * s.h
         for i in range(kp_a.shape[0]):
