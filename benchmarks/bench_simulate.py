@@ -7,7 +7,8 @@ time, steady-state error, IAE and peak |w|, plus the diverged and settled
 flags, which always come). Beside it: the same with only the paper's three criteria
 (what the baseline objective asks for) and with every metric, the number of
 samples per run, the compile/first-call time (measured separately, per metric
-set), numba's thread count and the scalar ``simulate`` latency after warm-up.
+set; the first, for the required set, comes after one untimed full-size run),
+numba's thread count and the scalar ``simulate`` latency after warm-up.
 
 Run: ``python benchmarks/bench_simulate.py [--n 1000000] [--repeat 5]``
 """
@@ -49,7 +50,13 @@ def main():
     ki = rng.uniform(0, 40, args.n)
     kd = rng.uniform(0, 6, args.n)
 
-    best, first_call, batch = _best_time(kp, ki, kd, REQUIRED, args.repeat)
+    # one untimed full-size run: the thread pool, first-touch memory and the CPU
+    # clock settle (the first full-size call measured up to 2x slower here)
+    t0 = time.perf_counter()
+    simulate_many(kp[:100], ki[:100], kd[:100], metrics=REQUIRED)  # compile or load from cache
+    first_call = time.perf_counter() - t0
+    simulate_many(kp, ki, kd, metrics=REQUIRED)
+    best, _, batch = _best_time(kp, ki, kd, REQUIRED, args.repeat)
     best_lean, first_lean, _ = _best_time(kp, ki, kd, OBJECTIVE, args.repeat)
     best_all, first_all, _ = _best_time(kp, ki, kd, None, args.repeat)
 
