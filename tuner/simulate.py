@@ -5,11 +5,15 @@ section 1 exactly: at step ``m = 1 .. N`` the controller sees ``e_m = ref - x_{m
 outputs ``w_m = kp*e_m + ki*I_m + kd*D_m`` with the paper's Simpson integral and
 3-point derivative, and the plant moves ``x_m = x_{m-1} + w_m*r*dt_kin``.
 
-One numba kernel serves both entry points. It runs over blocks of gain triples
+One step loop serves both entry points. It runs over blocks of gain triples
 with time as the outer loop and the triples of a block as the inner loop, so the
 inner loop has no dependence between iterations and compiles to SIMD code; the
 blocks run in parallel. Everything that does not depend on the gains (the rule
 stencils, reference, noise, disturbance) is precomputed per step outside it.
+Each combination of constant options (serial or parallel, the plain linear loop
+or the general one, which sums and whether the rise time is tracked) is its own
+numba kernel, compiled the first time it is used and cached on disk
+(see :func:`_make_kernel`).
 """
 
 import warnings
