@@ -531,7 +531,7 @@ def _prefer_wide_vectors(typingctx):
     return types.none(), codegen
 
 
-def _make_kernel(parallel, linear, sums, rise, wide=True):
+def _make_kernel(parallel, linear, plain, sums, rise, wide=True):
     """Compile-on-first-use kernel for one combination of constant options.
 
     Parameters
@@ -540,10 +540,14 @@ def _make_kernel(parallel, linear, sums, rise, wide=True):
         Blocks of triples in parallel (``prange``), or one block serially
         (scalar runs skip the thread pool's start-up latency).
     linear : bool
-        The plain linear loop: no filter, saturation, rate limit or lag; true
-        error; split stencils; no stored trajectories. The features are then
-        constants, so the compiler drops them from the hot loop, and each step
-        runs the ``_UPDATE`` or ``_CARRY`` form of its integral.
+        The linear loop: no filter, saturation, rate limit or lag; split
+        stencils; no stored trajectories. The features are then constants, so
+        the compiler drops them from the hot loop, and each step runs the
+        ``_UPDATE`` or ``_CARRY`` form of its integral.
+    plain : bool
+        With ``linear``: the controller sees the true error (no noise) and there
+        is no disturbance or derivative-on-measurement term, so the loop drops
+        those three operations too.
     sums : int
         ``_NO_SUMS``, ``_BASIC_SUMS`` (IAE and peak |w|) or ``_ALL_SUMS``.
     rise : bool
@@ -574,7 +578,7 @@ def _make_kernel(parallel, linear, sums, rise, wide=True):
         par = (x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, 0.1 * size,
                0.9 * size)
         if linear:
-            features = _LINEAR_FEATURES
+            features = (False, False, False, False, plain)
             keep = False
         else:
             features = (has_filter, has_sat, has_rate, has_lag, False)
@@ -616,16 +620,17 @@ def _make_kernel(parallel, linear, sums, rise, wide=True):
     return kernel
 
 
-_LINEAR_FEATURES = (False, False, False, False, True)
-# Every kernel by (form, sums, rise), form "serial", "general" or "linear". Wide
-# vectors only where measured faster (python benchmarks/bench_simulate.py on a
-# 2-core AVX-512 machine, 1M paper-mode triples): the linear loop without sums
-# 0.85M -> 1.12M sims/s, with IAE and peak |w| 0.71M -> 0.98M; with every sum
-# and the rise the wider loop was slower (0.50M -> 0.44M).
+# Every kernel by (form, sums, rise), form "serial", "general", "linear" or
+# "plain" (linear and plain). Wide vectors only where measured faster (the plain
+# kernel alone on 1M paper-mode triples, best of 3, 2-core AVX-512 machine):
+# without sums 0.85M -> 1.12M sims/s, with IAE and peak |w| 0.71M -> 0.98M; with
+# every sum and the rise the wider loop was slower (0.50M -> 0.44M), and the
+# general loop gained nothing (saturation 111k -> 120k, noise 139k -> 130k).
 _KERNELS = {
-    (form, sums, rise): _make_kernel(form != "serial", form == "linear", sums, rise,
-                                     wide=form == "linear" and sums != _ALL_SUMS)
-    for form in ("serial", "general", "linear")
+    (form, sums, rise): _make_kernel(form != "serial", form in ("linear", "plain"),
+                                     form == "plain", sums, rise,
+                                     wide=form in ("linear", "plain") and sums != _ALL_SUMS)
+    for form in ("serial", "general", "linear", "plain")
     for sums in (_NO_SUMS, _BASIC_SUMS, _ALL_SUMS)
     for rise in (False, True)
 }
@@ -666,10 +671,10 @@ def _run(kp, ki, kd, s, store, sums=_ALL_SUMS, rise=True):
     args = (gains, i.table, i.ref, i.seen, i.dref, i.dist, *p.scalars, acc, xs, es, ws)
     if n_runs <= _BLOCK:
         form = "serial"
-    elif store or any(p.flags) or not (p.plain and p.split):
+    elif store or any(p.flags) or not p.split:
         form = "general"
     else:
-        form = "linear"
+        form = "plain" if p.plain else "linear"
     _KERNELS[form, int(sums), bool(rise)](*args, *p.flags, bool(store))
     return kp, ki, kd, p, acc.T, xs, es, ws
 
