@@ -6,7 +6,7 @@ import numpy as np
 
 from tuner.result import TuneResult
 
-__all__ = ["Tracker", "finish"]
+__all__ = ["Tracker", "check_number", "finish"]
 
 
 class Tracker:
@@ -84,3 +84,22 @@ def finish(tracker, engine, settings, seed, z=None, status="ok", message="", ext
                       stable=bool(ev.stable[0]), evaluations=tracker.evaluations,
                       wall_time_s=wall, settings=settings, seed=seed, trace=tuple(tracker.trace),
                       path=tuple(tracker.path), status=status, message=message, extra=extra or {})
+
+
+def check_number(name, value, low, *, strict):
+    """``float(value)`` for a finite real number above ``low`` (or equal to it,
+    unless ``strict``).
+
+    Raises
+    ------
+    TypeError
+        ``value`` is not an int or float (bools included).
+    ValueError
+        ``value`` is not finite or lies below the bound; the message names ``name``.
+    """
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise TypeError(f"{name}: must be a number (got {type(value).__name__} {value!r})")
+    if not (np.isfinite(value) and (value > low if strict else value >= low)):
+        raise ValueError(f"{name}: must be a finite number {'>' if strict else '>='} {low} "
+                         f"(got {value!r})")
+    return float(value)

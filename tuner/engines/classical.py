@@ -3,7 +3,7 @@
 import numpy as np
 from scipy.optimize import brentq
 
-from tuner.engines._base import Tracker, finish
+from tuner.engines._base import Tracker, check_number, finish
 from tuner.engines._loop import _loop_model
 
 __all__ = ["ClassicalEngine", "ultimate_gain"]
@@ -129,10 +129,10 @@ class ClassicalEngine:
             raise ValueError(f"rule: must be one of {', '.join(_RULES)} (got {rule!r})")
         self.rule = rule
         if tau_c is not None and tau_c != "auto":
-            _check_time("tau_c", tau_c, strict=False)
+            check_number("tau_c", tau_c, 0, strict=False)
         self.tau_c = tau_c if tau_c in (None, "auto") else float(tau_c)
         if theta is not None:
-            _check_time("theta", theta, strict=True)
+            check_number("theta", theta, 0, strict=True)
         self.theta = None if theta is None else float(theta)
         if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
             raise ValueError(f"seed: must be an integer >= 0 (got {seed!r})")
@@ -230,10 +230,3 @@ class ClassicalEngine:
         return finish(tracker, self.name, self.settings(), self.seed,
                       z=objective.free_vector(candidates[best]["gains"]),
                       message=f"rule {candidates[best]['rule']}", extra=extra)
-
-
-def _check_time(name, value, strict):
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise TypeError(f"{name}: must be a number (got {type(value).__name__} {value!r})")
-    if not np.isfinite(value) or value < 0 or (strict and value == 0):
-        raise ValueError(f"{name}: must be a finite number {'>' if strict else '>='} 0 (got {value!r})")

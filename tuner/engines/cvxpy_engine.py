@@ -8,7 +8,7 @@ optionally ``Mks`` on the noise sensitivity ``|C*S|``) over a frequency grid.
 
 import numpy as np
 
-from tuner.engines._base import Tracker, finish
+from tuner.engines._base import Tracker, check_number, finish
 from tuner.engines._loop import _frequency_grid, _loop_model
 
 __all__ = ["CvxpyEngine"]
@@ -108,18 +108,18 @@ class CvxpyEngine:
 
     def __init__(self, *, ms=1.4, sweep=(1.2, 1.6, 2.0), select="cost", mks=None, n_freq=200,
                  max_iter=30, tol=1e-6, prox=1e-3, solver="CLARABEL", seed=0, start=None):
-        self.ms = _bound("ms", ms)
+        self.ms = check_number("ms", ms, 1, strict=True)
         try:
-            self.sweep = tuple(_bound("sweep", v) for v in sweep)
+            self.sweep = tuple(check_number("sweep", v, 1, strict=True) for v in sweep)
         except TypeError:
             raise TypeError(f"sweep: must be a sequence of numbers (got {sweep!r})") from None
         if select not in _SELECT:
             raise ValueError(f"select: must be one of {', '.join(_SELECT)} (got {select!r})")
         self.select = select
-        self.mks = None if mks is None else _positive("mks", mks)
+        self.mks = None if mks is None else check_number("mks", mks, 0, strict=True)
         self.n_freq = _integer("n_freq", n_freq, 10)
         self.max_iter = _integer("max_iter", max_iter, 1)
-        self.tol = _positive("tol", tol)
+        self.tol = check_number("tol", tol, 0, strict=True)
         if isinstance(prox, bool) or not isinstance(prox, (int, float)) or not (
                 np.isfinite(prox) and prox >= 0):
             raise ValueError(f"prox: must be a finite number >= 0 (got {prox!r})")
@@ -404,22 +404,6 @@ def _rank_correlation(a, b):
     if ra.std() == 0 or rb.std() == 0:
         return float("nan")
     return float(np.corrcoef(ra, rb)[0, 1])
-
-
-def _bound(name, value):
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise TypeError(f"{name}: must be a number (got {type(value).__name__} {value!r})")
-    if not (np.isfinite(value) and value > 1):
-        raise ValueError(f"{name}: must be a finite number > 1 (got {value!r})")
-    return float(value)
-
-
-def _positive(name, value):
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise TypeError(f"{name}: must be a number (got {type(value).__name__} {value!r})")
-    if not (np.isfinite(value) and value > 0):
-        raise ValueError(f"{name}: must be a finite number > 0 (got {value!r})")
-    return float(value)
 
 
 def _integer(name, value, least):
