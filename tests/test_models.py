@@ -44,3 +44,11 @@ def test_actuator_pieces():
     for _ in range(50):
         w = lag_step(w, 1.0, beta)
     assert w == pytest.approx(1 - np.exp(-50 * 0.02 / 0.1), rel=1e-12)
+
+
+def test_hypothesis_has_no_deadline():
+    # the first call of a numba function compiles it: a wall-clock deadline made
+    # the property tests above fail on a cold cache (tests/conftest.py)
+    from hypothesis import settings
+
+    assert settings.default.deadline is None

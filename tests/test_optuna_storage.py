@@ -155,13 +155,15 @@ def _cli(*args):
 def _interrupt_after_progress(proc, db, timeout, trials=16):
     """SIGINT ``proc`` once ``trials`` trials are complete in ``db``; return its stderr.
 
-    Waits for real progress rather than a fixed time (a few batches told).
+    Waits for real progress rather than a fixed time (a few batches told). The
+    limit only guards against a hung run: a cold numba cache compiles the kernels
+    in the child first, which takes tens of seconds on a small machine.
     """
     try:
-        deadline = time.monotonic() + 45
+        deadline = time.monotonic() + 600
         while _sqlite_complete(db) < trials:
             assert proc.poll() is None, f"run ended early: {proc.communicate()}"
-            assert time.monotonic() < deadline, "no trials completed in 45 s"
+            assert time.monotonic() < deadline, "no trials completed in 600 s"
             time.sleep(0.05)
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=timeout)
