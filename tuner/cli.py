@@ -186,10 +186,32 @@ def _cmd_boundary(args):
     if not b.crossings:
         print(f"no stability crossing along {args.axis} in [{b.lo:g}, {b.hi:g}]")
         return
-    eig = d["eigenvalue"]
-    print(f"{args.axis} boundary at {b.crossings[0]:.10g} (critical eigenvalue {eig[0]:.6g}"
-          f"{eig[1]:+.6g}j); all crossings: {', '.join(f'{c:.10g}' for c in b.crossings)}")
+    print(f"{args.axis} boundary at {b.crossings[0]:.10g}; all crossings: "
+          f"{', '.join(f'{c:.10g}' for c in b.crossings)}")
+    print(f"critical mode at {args.axis} = {b.crossings[0]:.10g}:")
+    print(f"  per-step mode: {_describe_mode(b.per_step_mode)}")
+    ratios = ", ".join(_complex(r) for r in b.step_ratios)
+    print(f"  monodromy eigenvalue (over the {b.period}-step period): "
+          f"{_complex(b.monodromy_eigenvalue)}; per-step ratios e[m+1]/e[m]: {ratios}")
     print("stable for " + ", ".join(f"[{lo:.6g}, {hi:.6g}]" for lo, hi in b.intervals))
+
+
+def _complex(z):
+    """``-1``, ``+0.9997+0.0232j``: real numbers without a zero imaginary part."""
+    return f"{z.real:+.6g}" if z.imag == 0 else f"{z.real:+.6g}{z.imag:+.6g}j"
+
+
+def _describe_mode(mode):
+    if mode is None:
+        return "not visible in the error (the mode lives in the integral or filter states)"
+    text = f"factor {_complex(mode.factor)} per controller step"
+    if mode.nyquist:
+        return (f"{text} (the error changes sign at every step): {mode.frequency_hz:.6g} Hz = "
+                f"{mode.frequency:.6g} rad/s, the Nyquist frequency pi/h")
+    if mode.angle == 0:
+        return f"{text} (no oscillation: 0 Hz)"
+    return (f"{text} (modulus {mode.growth:.6g}, {mode.angle:.6g} rad per step): "
+            f"{mode.frequency_hz:.6g} Hz = {mode.frequency:.6g} rad/s")
 
 
 def _positive_int(text):

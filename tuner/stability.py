@@ -38,6 +38,7 @@ from numba import njit, prange
 from scipy.optimize import brentq
 
 from models.actuator import lag_coefficient
+from tuner.modes import StepMode, mode_fields
 from tuner.numerics import PERIOD, STEADY_FROM, filter_coefficient, stencil_table
 from tuner.settings import make_settings
 
@@ -97,6 +98,12 @@ class StabilityReport:
         ``e_{m+1}/e_m`` along the critical mode for the ``period`` steps of one
         period (their product is the critical eigenvalue); ratios near -1 mean a
         sample-rate (every-step sign flip) oscillation.
+
+    The critical eigenvalue is the mode's factor over a whole period (the
+    monodromy eigenvalue); :attr:`per_step_mode` is its factor per controller
+    step, which tells the sample-rate mode (factor -1, monodromy eigenvalue +1
+    for period 2) from a slow one. The report does not know ``h``, so its
+    frequency is in rad per step only (:meth:`Boundary.to_dict` has rad/s, Hz).
     """
 
     kp: float
@@ -112,13 +119,38 @@ class StabilityReport:
     per_step_growth: float
     step_ratios: tuple
 
+    @property
+    def monodromy_eigenvalue(self):
+        """The critical eigenvalue by its full name: the mode's factor over one period."""
+        return self.critical_eigenvalue
+
+    @property
+    def per_step_mode(self):
+        """The critical mode per controller step (:class:`~tuner.modes.StepMode`, no ``h``),
+        or ``None`` if it does not reach the error."""
+        return StepMode.from_period(self.critical_eigenvalue, self.step_ratios)
+
+    @property
+    def per_step_factor(self):
+        """The critical mode's factor per controller step (complex), or ``None``."""
+        mode = self.per_step_mode
+        return None if mode is None else mode.factor
+
     def to_dict(self):
-        """Plain dict for JSON (complex numbers as ``[re, im]``)."""
+        """Plain dict for JSON (complex numbers as ``[re, im]``).
+
+        ``critical_eigenvalue`` and ``monodromy_eigenvalue`` are the same number
+        (the older key is kept); ``per_step_factor`` and ``mode_frequency``
+        (``rad_per_step``, ``nyquist``; ``rad_per_s`` and ``hz`` null, the
+        report does not know ``h``) describe the mode per controller step.
+        """
         return {
             "kp": self.kp, "ki": self.ki, "kd": self.kd,
             "spectral_radius": self.spectral_radius,
             "stable": self.stable,
             "critical_eigenvalue": _pair(self.critical_eigenvalue),
+            "monodromy_eigenvalue": _pair(self.critical_eigenvalue),
+            **mode_fields(self.per_step_mode),
             "eigenvalues": [_pair(v) for v in self.eigenvalues],
             "polynomial": list(self.polynomial),
             "unit_root_factored": self.unit_root_factored,
@@ -143,8 +175,9 @@ class Boundary:
     intervals : tuple of tuple of float
         The stable sub-intervals ``(a, b)`` of ``[lo, hi]``.
     eigenvalue : complex or None
-        The eigenvalue on the unit circle at the first crossing (imaginary part
-        >= 0), ``None`` without crossings.
+        The monodromy eigenvalue on the unit circle at the first crossing
+        (imaginary part >= 0), ``None`` without crossings: the mode's factor over
+        one period, not per step (see :attr:`per_step_mode`).
     step_ratios : tuple of complex
         Per-step error ratios of that mode (see :class:`StabilityReport`).
     fixed : dict
@@ -168,16 +201,60 @@ class Boundary:
         """The first crossing, or ``None`` if the stability does not change."""
         return self.crossings[0] if self.crossings else None
 
+    @property
+    def monodromy_eigenvalue(self):
+        """``eigenvalue`` by its full name: the critical mode's factor over one period."""
+        return self.eigenvalue
+
+    @property
+    def period(self):
+        """Controller steps per period of the monodromy matrix (``None`` without crossings)."""
+        return len(self.step_ratios) or None
+
+    @property
+    def h(self):
+        """Controller step (s) of the analysed loop."""
+        return float(self.settings.get("h", make_settings().h))
+
+    @property
+    def per_step_mode(self):
+        """The critical mode at the first crossing per controller step
+        (:class:`~tuner.modes.StepMode`), ``None`` without crossings."""
+        if self.eigenvalue is None:
+            return None
+        return StepMode.from_period(self.eigenvalue, self.step_ratios, h=self.h)
+
+    @property
+    def per_step_factor(self):
+        """The critical mode's factor per controller step (complex; -1 for the
+        sample-rate mode), ``None`` without crossings."""
+        mode = self.per_step_mode
+        return None if mode is None else mode.factor
+
+    @property
+    def mode_frequency(self):
+        """The critical mode's angular frequency (rad/s; ``pi/h`` at Nyquist), or ``None``."""
+        mode = self.per_step_mode
+        return None if mode is None else mode.frequency
+
     def to_dict(self):
         """Plain dict for JSON: ``axis, boundary, crossings, intervals, fixed,
-        eigenvalue ([re, im] or None), settings, lo, hi``."""
+        monodromy_eigenvalue, period, per_step_factor, mode_frequency, step_ratios,
+        settings, lo, hi`` (complex numbers as ``[re, im]``, ``None`` without
+        crossings). ``eigenvalue`` is ``monodromy_eigenvalue`` under its older
+        name. ``mode_frequency`` holds ``rad_per_step``, ``rad_per_s``, ``hz`` and
+        ``nyquist`` (true for the sample-rate mode, frequency ``pi/h``)."""
+        eig = None if self.eigenvalue is None else _pair(self.eigenvalue)
         return {
             "axis": self.axis,
             "boundary": self.boundary,
             "crossings": list(self.crossings),
             "intervals": [list(iv) for iv in self.intervals],
             "fixed": dict(self.fixed),
-            "eigenvalue": None if self.eigenvalue is None else _pair(self.eigenvalue),
+            "eigenvalue": eig,
+            "monodromy_eigenvalue": eig,
+            "period": self.period,
+            **mode_fields(self.per_step_mode),
             "step_ratios": [_pair(v) for v in self.step_ratios],
             "settings": dict(self.settings),
             "lo": self.lo,
