@@ -127,7 +127,13 @@ def test_criterion_disagreement_is_reported(wide):
     _, result = wide
     extra = result.extra
     assert isinstance(extra["criterion_agrees"], bool)
-    assert extra["criterion_note"].startswith("agree" if extra["criterion_agrees"] else "disagree")
+    note = extra["criterion_note"]
+    # the note speaks of the sweep only, in words that name what differs
+    assert note.startswith("within its Ms sweep (") and "agree" not in note
+    picks_cheapest = not any(w in note for w in ("is not its lowest-cost", "costs more than the start"))
+    assert picks_cheapest == extra["criterion_agrees"]
+    cheapest = min((d for d in extra["designs"] if d["ok"]), key=lambda d: d["cost"])
+    assert f"Ms={cheapest['ms']:g} (cost {cheapest['cost']:.4g})" in note
 
 
 def test_deterministic_with_same_seed():

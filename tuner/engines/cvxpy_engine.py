@@ -203,7 +203,8 @@ class CvxpyEngine:
             "at_bounds": [g for i, g in enumerate(objective.free)
                           if chosen["z"][i] <= objective.lower[i] + 1e-9 * max(1.0, abs(objective.lower[i]))
                           or chosen["z"][i] >= objective.upper[i] - 1e-9 * max(1.0, abs(objective.upper[i]))],
-            "criterion_note": _note(by_criterion, by_cost, start_cost, design.target),
+            "criterion_note": _note(good, tied, by_criterion, by_cost, start_cost, design.target,
+                                    best_target),
             "rank_correlation": _rank_correlation(
                 [d["z"][design.target_index] for d in good], [-d["cost"] for d in good]),
         })
@@ -381,18 +382,28 @@ def _public(row, objective):
     return out
 
 
-def _note(by_criterion, by_cost, start_cost, target):
-    if by_criterion is by_cost and by_cost["cost"] <= start_cost:
-        return (f"agree: the largest {target} (Ms={by_criterion['ms']}) also has the lowest "
-                f"time-domain cost {by_cost['cost']:.4g}")
-    parts = []
-    if by_criterion is not by_cost:
-        parts.append(f"the largest {target} is at Ms={by_criterion['ms']} (cost "
-                     f"{by_criterion['cost']:.4g}) but the lowest time-domain cost is at "
-                     f"Ms={by_cost['ms']} (cost {by_cost['cost']:.4g})")
+def _note(good, tied, by_criterion, by_cost, start_cost, target, best_target):
+    """The design criterion against the time-domain cost, within the Ms sweep only
+    (the report compares the design with the other engines)."""
+    def ms_list(rows):
+        return ", ".join(f"{d['ms']:g}" for d in rows)
+
+    text = f"within its Ms sweep ({ms_list(good)}), "
+    cheapest = f"Ms={by_cost['ms']:g} (cost {by_cost['cost']:.4g})"
+    if len(tied) == len(good) > 1:
+        text += (f"every design reaches the same largest {target} ({best_target:.4g}), so the "
+                 f"criterion does not choose; the lowest-cost one is {cheapest}")
+    elif by_criterion is not by_cost:
+        text += (f"its largest-{target} design, Ms={by_criterion['ms']:g} (cost "
+                 f"{by_criterion['cost']:.4g}), is not its lowest-cost one, {cheapest}")
+    elif len(tied) > 1:
+        text += (f"the designs at Ms {ms_list(tied)} tie for the largest {target} "
+                 f"({best_target:.4g}); the lowest-cost of them is {cheapest}")
+    else:
+        text += f"its largest-{target} design, {cheapest}, is also its lowest-cost one"
     if by_cost["cost"] > start_cost:
-        parts.append(f"every design costs more than the start ({start_cost:.4g})")
-    return "disagree: " + "; ".join(parts)
+        text += f", and every design costs more than the start gains ({start_cost:.4g})"
+    return text
 
 
 def _rank_correlation(a, b):
