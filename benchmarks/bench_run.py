@@ -90,12 +90,13 @@ def main():
         outcome = run_study(args.config, Path(tmp) / "run")
         total = time.perf_counter() - t0
     run = {"config": args.config, "wall_time_s": total, "engines": [
-        {"engine": e["engine"], "wall_time_s": e["wall_time_s"], "evaluations": e["evaluations"],
-         "status": e["status"], "storage": e["settings"].get("storage")}
+        {"engine": e["engine"], "label": e["label"], "wall_time_s": e["wall_time_s"],
+         "evaluations": e["evaluations"], "status": e["status"],
+         "storage": e["settings"].get("storage")}
         for e in outcome.results["engines"]]}
 
     doc = {"run": run, "warmup_s": warmup}
-    models = [m for name, m in engines if name == "optuna" and not m.multi_objective]
+    models = [e.model for e in engines if e.name == "optuna" and not e.model.multi_objective]
     if models:
         model = models[0]
         seed = cfg.seed if model.seed is None else model.seed

@@ -21,7 +21,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from tuner import simulate, simulate_many
-from tuner.config import GainsModel, SimulationModel, simulation_settings, validate_config
+from tuner.config import PAPER_GAINS, GainsModel, SimulationModel, simulation_settings, validate_config
 from tuner.io import default_out_dir, output_folder, write_json, write_text
 from tuner.numerics import DERIVATIVE_RULES, INTEGRAL_RULES, derivative_stencil, differentiate
 from tuner.stability import boundary
@@ -64,7 +64,7 @@ class NumericsConfig(_Strict):
     name: Optional[str] = Field(None, description="Study name (default: the file name).")
     simulation: SimulationModel = Field(default_factory=SimulationModel,
                                         description="Base settings (paper mode by default).")
-    gains: GainsModel = Field(default_factory=lambda: GainsModel(kp=10.8, ki=17.7, kd=3.2),
+    gains: GainsModel = Field(default_factory=lambda: GainsModel(**PAPER_GAINS),
                               description="Gains simulated (the paper's).")
     integral: Annotated[list[Literal[INTEGRAL_RULES]], Field(min_length=1)] = Field(
         list(INTEGRAL_RULES), description="Integral rules compared.")

@@ -22,8 +22,8 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from tuner import simulate
-from tuner.config import (BoundsModel, EngineModel, GainsModel, ObjectiveModel, SimulationModel,
-                          simulation_settings, validate_config)
+from tuner.config import (PAPER_GAINS, BoundsModel, EngineModel, GainsModel, ObjectiveModel,
+                          SimulationModel, simulation_settings, validate_config)
 from tuner.engines import make_engine
 from tuner.io import default_out_dir, output_folder, write_json, write_text
 from tuner.metrics import METRIC_NAMES
@@ -73,7 +73,7 @@ class PvsPidConfig(_Strict):
     structures: Annotated[list[Literal["P", "PI", "PD", "PID"]], Field(min_length=1)] = Field(
         ["P", "PI", "PD", "PID"], description="Structures compared (PID should be among them).")
     bounds: BoundsModel = Field(default_factory=BoundsModel, description="Gain bounds.")
-    reference: GainsModel = Field(default_factory=lambda: GainsModel(kp=10.8, ki=17.7, kd=3.2),
+    reference: GainsModel = Field(default_factory=lambda: GainsModel(**PAPER_GAINS),
                                   description="First start of the engine (fixed gains set to 0).")
     engine: EngineModel = Field(description="The one engine used for every structure.")
     warm_start: bool = Field(True, description=(
@@ -150,7 +150,7 @@ class _Combined(Objective):
 
 
 def _engine(cfg, start):
-    kwargs = cfg.engine.model_dump()
+    kwargs = cfg.engine.model_dump(exclude={"label"})  # the label names it in the report only
     name = kwargs.pop("name")
     if kwargs.get("seed") is None:
         kwargs["seed"] = cfg.seed
@@ -325,7 +325,8 @@ def _plot_heatmap(doc, path):
 def _report(doc):
     cols = [sc["name"] for sc in doc["scenarios"]] + (["combined"] if doc.get("combined") else [])
     L = [f"# P-only versus PID ({doc['config']['name']})", "",
-         f"Engine: {doc['engine']['name']} with the same settings for every structure "
+         f"Engine: {doc['engine'].get('label') or doc['engine']['name']} with the same settings "
+         "for every structure "
          f"({doc['engine']}); warm start from nested structures: {doc['config']['warm_start']}. "
          f"Tolerance for 'a simpler controller suffices': {100 * doc['tolerance']:g} % of PID's cost. "
          f"Wall time {doc['wall_time_s']:.1f} s.", "", "## Conclusions", ""]

@@ -309,7 +309,7 @@ def _plot_figure(res, row, caption, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from tuner.plots import save_figure
+    from tuner.plots import SET_POINT, save_figure
 
     m = res.metrics
     g = res.gains
@@ -330,7 +330,7 @@ def _plot_figure(res, row, caption, path):
         ax.axhspan(res.ref[-1] - band, res.ref[-1] + band, color="C0", alpha=0.08, lw=0)
         if m.settling_time:
             ax.axvline(m.settling_time, color="C0", ls=":", lw=1)
-    ax.plot(res.t, res.ref, "k--", lw=1, label="reference")
+    ax.plot(res.t, res.ref, "k--", lw=1, label=SET_POINT)
     settle = "not settled" if m.settling_time is None else f"settling {m.settling_time:.2f} s"
     overshoot = "diverged" if m.diverged else f"overshoot {m.overshoot:.2f} %"
     ax.set_title(f"Kp={g['kp']:g}, Ki={g['ki']:g}, Kd={g['kd']:g}: {overshoot}, {settle}, "

@@ -108,8 +108,10 @@ def test_optuna_multi_objective_pareto_front(tmp_path):
     assert res.cost == pytest.approx(min(p["cost"] for p in front))
     from tuner.plots import plot_pareto
 
-    plot_pareto(res, tmp_path / "pareto.png")
+    fig = plot_pareto([res], tmp_path / "pareto.png")
     assert (tmp_path / "pareto.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert [t.get_text() for t in fig.axes[0].get_legend().get_texts()] == [
+        f"optuna ({len(front)} points)"]
 
 
 def test_optuna_gp_sampler_needs_the_gp_extra():

@@ -125,3 +125,189 @@ def test_boundary_command_prints_both_modes(capsys):
                        "--hi", "4", "--json")
     d = json.loads(out)
     assert d["per_step_factor"] is None and d["mode_frequency"] is None and d["period"] is None
+
+
+# ----------------------------------------------------------------------------
+# 1, 3, 4: a real study with two optuna engines, read back from its outputs
+
+ENGINES = [
+    {"name": "nelder-mead", "budget": 40, "restarts": 1},
+    {"name": "optuna", "sampler": "cmaes", "trials": 32},               # sqlite storage, shared
+    {"name": "optuna", "sampler": "tpe", "multi_objective": True, "trials": 32},
+    {"name": "cvxpy", "sweep": [1.2, 2.0]},
+    {"name": "classical"},
+]
+LABELS = ["nelder-mead", "optuna (cmaes)", "optuna (tpe, multi-objective)", "cvxpy", "classical"]
+
+
+def _write_config(path, engines, **top):
+    import yaml
+
+    doc = {"name": path.stem, "simulation": {"horizon": 15.0}, "engines": engines, **top}
+    path.write_text(yaml.safe_dump(doc))
+    return path
+
+
+def _run_capturing_figures(argv):
+    """Run the CLI and keep every figure it saves, by file name."""
+    import tuner.plots
+
+    figures = {}
+    save = tuner.plots.save_figure
+
+    def keep(fig, path, force=False):
+        figures[path.name] = fig
+        save(fig, path, force=force)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(tuner.plots, "save_figure", keep)
+        assert main(argv) == 0
+    return figures
+
+
+def _legend(fig):
+    return [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("outputs")
+    out = tmp / "out"
+    figures = _run_capturing_figures(
+        ["run", str(_write_config(tmp / "two_optuna.yaml", ENGINES)), "--out", str(out), "--quiet"])
+    doc = json.loads((out / "results.json").read_text())
+    return out, doc, (out / "report.md").read_text(), figures
+
+
+def _table_rows(report):
+    rows = [line for line in report.splitlines() if line.startswith("| ")]
+    return [[cell.strip() for cell in row.strip("|").split("|")] for row in rows[1:]]
+
+
+def test_every_engine_entry_is_named_by_its_label(study):
+    out, doc, report, figures = study
+    assert [e["label"] for e in doc["engines"]] == LABELS
+    assert [e["engine"] for e in doc["engines"]] == [e["name"] for e in ENGINES]
+    for e in doc["engines"]:
+        assert e["status"] == "ok", (e["label"], e["message"])
+    assert doc["seeds"] == {"study": 0, **{label: 0 for label in LABELS}}
+    # report.md: one row per entry, by label, after the paper gains' row
+    assert [row[0] for row in _table_rows(report)] == ["paper gains"] + LABELS
+    # the step plot and the convergence plot, legends read back from the figures
+    step = _legend(figures["step.png"])
+    assert [t.split(":")[0] for t in step] == ["paper gains"] + LABELS + ["set-point"]
+    by_label = {e["label"]: e for e in doc["engines"]}
+    assert _legend(figures["convergence.png"]) == [
+        f"{label} ({by_label[label]['cost']:.3g})" for label in LABELS]
+    multi = by_label["optuna (tpe, multi-objective)"]
+    assert _legend(figures["pareto.png"]) == [
+        f"optuna (tpe, multi-objective) ({len(multi['extra']['pareto'])} points)"]
+    # trajectories.csv: one column per entry (the comma in a label is quoted)
+    import csv
+
+    with open(out / "trajectories.csv", newline="") as fh:
+        header = next(csv.reader(fh))
+    assert header == ["step.t", "step.ref", "step.reference"] + [f"step.{label}" for label in LABELS]
+    data = np.loadtxt(out / "trajectories.csv", delimiter=",", skiprows=1)
+    g = multi["gains"]
+    again = simulate(g["kp"], g["ki"], g["kd"], horizon=15.0).x
+    assert np.array_equal(data[:, header.index("step.optuna (tpe, multi-objective)")], again)
+
+
+def test_two_optuna_engines_keep_separate_studies_in_one_storage(study):
+    import optuna
+
+    out, doc, _, _ = study
+    names = [e["settings"]["study_name"] for e in doc["engines"] if e["engine"] == "optuna"]
+    assert names == ["two_optuna: optuna (cmaes)", "two_optuna: optuna (tpe, multi-objective)"]
+    storage = f"sqlite:///{out / 'optuna.db'}"
+    stored = {s.study_name: s for s in optuna.get_all_study_summaries(storage)}
+    assert set(stored) == set(names)
+    for name in names:
+        trials = optuna.load_study(study_name=name, storage=storage).trials
+        assert sum(t.state == optuna.trial.TrialState.COMPLETE for t in trials) == 32
+    assert len(optuna.load_study(study_name=names[1], storage=storage).directions) == 2
+
+
+def test_cvxpy_is_judged_once_within_its_sweep_and_once_against_the_best(study):
+    _, doc, report, _ = study
+    cvx = next(e for e in doc["engines"] if e["engine"] == "cvxpy")
+    best = min(doc["engines"], key=lambda e: e["cost"])
+    said = [c for c in doc["conclusions"] if c.startswith("cvxpy")]
+    assert len(said) == 1  # one sentence, not two that read as opposites
+    text = said[0]
+    assert "agree" not in text  # neither "agree" nor "disagree"
+    # within the sweep: the design with the largest ki against the lowest-cost design,
+    # worked out here from the designs it reports
+    designs = [d for d in cvx["extra"]["designs"] if d["ok"]]
+    top_ki = max(d["gains"]["ki"] for d in designs)
+    top = [d for d in designs if d["gains"]["ki"] >= top_ki - 1e-6 * max(1.0, top_ki)]
+    cheapest = min(designs, key=lambda d: d["cost"])
+    assert text.count("within its Ms sweep (1.2, 1.4, 2)") == 1
+    if len(top) == len(designs):
+        expected = f"every design reaches the same largest ki ({top_ki:.4g})"
+    elif cheapest not in top:
+        expected = "is not its lowest-cost one"
+    elif len(top) > 1:
+        expected = "tie for the largest ki"
+    else:
+        expected = "is also its lowest-cost one"
+    assert expected in text
+    assert f"Ms={cheapest['ms']:g} (cost {cheapest['cost']:.4g})" in text
+    # against the best engine: named, with the factor
+    assert best["label"] != "cvxpy"
+    factor = cvx["cost"] / best["cost"]
+    assert (f"against the best engine ({best['label']}, cost {best['cost']:.4g}) its gains cost "
+            f"{cvx['cost']:.4g}, {factor:.1f}x as much") in text
+    assert f"- {text}" in report
+
+
+def test_the_reference_gains_are_named_by_where_they_come_from(study, tmp_path):
+    _, doc, report, figures = study
+    assert doc["reference"]["label"] == "paper gains"
+    assert "reference (paper)" not in report and "for the paper gains" in report
+    assert "set-point" in _legend(figures["step.png"])
+    assert "reference" not in [t.split(":")[0] for t in _legend(figures["step.png"])]
+    # other reference gains are "reference gains", in the table, the text and the plot
+    cfg = _write_config(tmp_path / "other.yaml", [{"name": "classical"}],
+                        reference={"kp": 12.0, "ki": 17.7, "kd": 3.2})
+    figures = _run_capturing_figures(["run", str(cfg), "--out", str(tmp_path / "o"), "--quiet"])
+    report = (tmp_path / "o" / "report.md").read_text()
+    doc = json.loads((tmp_path / "o" / "results.json").read_text())
+    assert doc["reference"]["label"] == "reference gains"
+    assert _table_rows(report)[0][0] == "reference gains" and "paper gains" not in report
+    assert _legend(figures["step.png"])[0] == "reference gains: kp=12 ki=17.7 kd=3.2"
+
+
+def test_a_duplicate_label_is_bad_input(tmp_path, capsys):
+    engines = [{"name": "nelder-mead", "label": "mine"}, {"name": "classical", "label": "mine"}]
+    cfg = _write_config(tmp_path / "dup.yaml", engines)
+    code, _, err = run(capsys, "run", str(cfg), "--out", str(tmp_path / "o"))
+    assert code == 2 and err.count("\n") == 1 and "Traceback" not in err
+    assert "engines[1].label: 'mine' is already the label of engines[0]" in err
+    assert not (tmp_path / "o").exists()
+    # a default label can collide with a given one too
+    engines = [{"name": "nelder-mead", "label": "optuna"}, {"name": "optuna"}]
+    code, _, err = run(capsys, "validate", str(_write_config(tmp_path / "dup2.yaml", engines)))
+    assert code == 2 and "engines[1].label: 'optuna' (its default label)" in err
+    for label, needle in (("reference", "names something else"), (" x", "leading or trailing"),
+                          ("", "non-empty"), (5, "must be a string")):
+        cfg = _write_config(tmp_path / "bad.yaml", [{"name": "classical", "label": label}])
+        code, _, err = run(capsys, "validate", str(cfg))
+        assert code == 2 and "engines[0].label" in err and needle in err, err
+
+
+@pytest.mark.parametrize("engines, labels", [
+    (ENGINES, LABELS),
+    ([{"name": "optuna"}, {"name": "optuna"}], ["optuna #1", "optuna #2"]),
+    ([{"name": "optuna", "label": "fast"}, {"name": "optuna"}], ["fast", "optuna"]),
+    ([{"name": "optuna", "trials": 100}, {"name": "optuna", "trials": 300}],
+     ["optuna (trials=100)", "optuna (trials=300)"]),
+    ([{"name": "classical", "rule": "simc"}, {"name": "classical"}, {"name": "cvxpy"}],
+     ["classical (simc)", "classical (best)", "cvxpy"]),
+    ([{"name": "cvxpy"}, {"name": "cvxpy", "ms": 2.0}], ["cvxpy (ms=1.4)", "cvxpy (ms=2)"]),
+])
+def test_default_labels(engines, labels):
+    from tuner.config import StudyConfig
+
+    assert StudyConfig.model_validate({"engines": engines}).engine_labels() == labels

@@ -82,7 +82,8 @@ def test_same_seed_same_gains(two_runs):
 def test_conclusions_follow_the_numbers():
     from tuner.report import conclusions
 
-    doc = {"reference": {"cost": 50.0, "metrics": {"step": {"overshoot": 40.0, "settling_time": 9.0}}},
+    doc = {"reference": {"gains": {"kp": 12.0, "ki": 17.7, "kd": 3.2}, "cost": 50.0,
+                         "metrics": {"step": {"overshoot": 40.0, "settling_time": 9.0}}},
            "objective": {"bounds": {"kp": [0, 30], "ki": [0, 40], "kd": [0, 6]}, "fixed": {}},
            "engines": [{"engine": "nelder-mead", "status": "ok", "cost": 1.3, "stable": True,
                         "gains": {"kp": 30.0, "ki": 0.0, "kd": 0.0}, "extra": {},

@@ -112,13 +112,13 @@ def _progress_reporter(args):
                    TextColumn("best {task.fields[best]}"), TimeElapsedColumn())
     tasks = {}
 
-    def report(engine, evaluations, best, done=False):
-        if engine not in tasks:
-            tasks[engine] = bar.add_task(engine, total=None, evals=0, best="—")
+    def report(label, evaluations, best, done=False):
+        if label not in tasks:
+            tasks[label] = bar.add_task(label, total=None, evals=0, best="—")
         text = f"{best:.5g}" if best == best else "—"
-        bar.update(tasks[engine], evals=evaluations, best=text)
+        bar.update(tasks[label], evals=evaluations, best=text)
         if done:
-            bar.update(tasks[engine], total=1, completed=1)
+            bar.update(tasks[label], total=1, completed=1)
 
     return bar, report
 

@@ -11,10 +11,11 @@ file, the full key path and the problem, e.g.
 import re
 from dataclasses import MISSING, fields
 from pathlib import Path
+from types import MappingProxyType
 from typing import Annotated, Literal, Optional, Union
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from tuner.errors import ConfigError
 from tuner.metrics import CONVENTIONS, METRIC_NAMES
@@ -28,13 +29,17 @@ __all__ = [
     "GainsModel",
     "MapConfig",
     "ObjectiveModel",
+    "PAPER_GAINS",
+    "RESERVED_LABELS",
     "ScenarioModel",
     "SimulationModel",
     "StudyConfig",
     "config_reference",
+    "engine_labels",
     "load_config",
     "load_map_config",
     "load_yaml",
+    "reference_label",
     "simulation_settings",
     "validate_config",
 ]
@@ -49,6 +54,51 @@ Range = Annotated[list[Finite], Field(min_length=2, max_length=2)]
 
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+
+
+#: The paper's hand-tuned gains, the default reference of every study and map.
+PAPER_GAINS = MappingProxyType({"kp": 10.8, "ki": 17.7, "kd": 3.2})
+
+#: Names the outputs already use for something else: the reference gains' row and
+#: line, the set-point line, the study's seed in ``seeds`` and the time and
+#: set-point columns of trajectories.csv. No engine may be labelled so.
+RESERVED_LABELS = ("paper gains", "reference gains", "reference", "set-point", "study", "t", "ref")
+
+
+def reference_label(gains):
+    """What the outputs call a study's reference gains.
+
+    ``"paper gains"`` when they are the paper's (10.8, 17.7, 3.2), else
+    ``"reference gains"`` (the config's ``reference`` key).
+
+    Examples
+    --------
+    >>> reference_label({"kp": 10.8, "ki": 17.7, "kd": 3.2})
+    'paper gains'
+    >>> reference_label({"kp": 5.0, "ki": 17.7, "kd": 3.2})
+    'reference gains'
+    """
+    same = all(gains.get(g) == v for g, v in PAPER_GAINS.items())
+    return "paper gains" if same else "reference gains"
+
+
+def _check_label(text):
+    if not text or text != text.strip() or any(not c.isprintable() for c in text):
+        raise ValueError("must be a non-empty name without leading or trailing spaces, line "
+                         "breaks or control characters")
+    if text in RESERVED_LABELS:
+        raise ValueError("names something else in the outputs (reserved: "
+                         f"{', '.join(RESERVED_LABELS)})")
+    return text
+
+
+_Label = Annotated[Optional[Annotated[str, AfterValidator(_check_label)]], Field(
+    default=None, description=(
+        "Name of this entry's results in report.md, results.json (label), the plots, "
+        "trajectories.csv and (optuna, when a study has several) the study name in the storage; "
+        "unique within the study. Default: the engine name, followed, when the study has several "
+        "entries of that engine, by the settings that tell them apart, e.g. 'optuna (cmaes)' and "
+        "'optuna (tpe, multi-objective)'."))]
 
 
 # -- simulation settings: one field per SimulationSettings field ----------------
@@ -193,6 +243,7 @@ class NelderMeadModel(_Strict):
     xatol: Positive = Field(1e-4, description="Simplex size tolerance.")
     fatol: Positive = Field(1e-6, description="Cost tolerance.")
     seed: Optional[Seed] = Field(None, description="Seed (default: the study's seed).")
+    label: _Label
 
 
 class OptunaModel(_Strict):
@@ -209,6 +260,7 @@ class OptunaModel(_Strict):
         "(pip install 'tuner[postgres]')."))
     multi_objective: bool = Field(False, description="Pareto front of (overshoot, settling time).")
     seed: Optional[Seed] = Field(None, description="Seed (default: the study's seed).")
+    label: _Label
 
 
 class CasadiModel(_Strict):
@@ -224,6 +276,7 @@ class CasadiModel(_Strict):
     band_softness: Positive = Field(0.25, description="Softness of the smoothed band indicator.")
     tol: Positive = Field(1e-6, description="IPOPT tolerance.")
     seed: Optional[Seed] = Field(None, description="Seed (default: the study's seed).")
+    label: _Label
 
 
 class CvxpyModel(_Strict):
@@ -241,6 +294,7 @@ class CvxpyModel(_Strict):
     prox: NonNegative = Field(1e-3, description="Weight of the proximal term.")
     solver: Literal["CLARABEL", "SCS", "ECOS", "OSQP", "HIGHS"] = Field("CLARABEL", description="cvxpy solver.")
     seed: Optional[Seed] = Field(None, description="Accepted for the common interface (deterministic).")
+    label: _Label
 
 
 class ClassicalModel(_Strict):
@@ -252,6 +306,7 @@ class ClassicalModel(_Strict):
         None, description="SIMC closed-loop time constant (s); null = theta; 'auto' = smallest inside the bounds.")
     theta: Optional[Positive] = Field(None, description="SIMC effective delay (s); null = h.")
     seed: Optional[Seed] = Field(None, description="Accepted for the common interface (deterministic).")
+    label: _Label
 
 
 EngineModel = Annotated[Union[NelderMeadModel, OptunaModel, CasadiModel, CvxpyModel, ClassicalModel],
@@ -281,8 +336,9 @@ class StudyConfig(_Strict):
     objective: ObjectiveModel = Field(default_factory=ObjectiveModel, description="Cost definition.")
     bounds: BoundsModel = Field(default_factory=BoundsModel, description="Gain bounds.")
     fixed: FixedModel = Field(default_factory=FixedModel, description="Gains held fixed.")
-    reference: GainsModel = Field(default_factory=lambda: GainsModel(kp=10.8, ki=17.7, kd=3.2),
-                                  description="Reference gains (the paper's), evaluated and used as a start.")
+    reference: GainsModel = Field(default_factory=lambda: GainsModel(**PAPER_GAINS), description=(
+        "Reference gains, evaluated and used as a start; named 'paper gains' in the outputs when "
+        "they are the paper's (the default), else 'reference gains'."))
     engines: Annotated[list[EngineModel], Field(min_length=1)] = Field(description="Engines to run, in order.")
     output: OutputModel = Field(default_factory=OutputModel, description="Output options.")
 
@@ -297,7 +353,19 @@ class StudyConfig(_Strict):
             fixed = getattr(self.fixed, g)
             if fixed is None and not lo <= value <= hi:
                 raise ValueError(f"reference.{g}: {value} is outside bounds.{g} [{lo}, {hi}]")
+        seen = {}
+        for i, label in enumerate(engine_labels(self.engines)):
+            if label in seen:
+                j = seen[label]
+                how = "" if self.engines[i].label is not None else " (its default label)"
+                raise ValueError(f"engines[{i}].label: {label!r}{how} is already the label of "
+                                 f"engines[{j}]; labels must be unique within a study")
+            seen[label] = i
         return self
+
+    def engine_labels(self):
+        """The label of each entry of ``engines`` (see :func:`engine_labels`)."""
+        return engine_labels(self.engines)
 
     def scenario_settings(self):
         """``{scenario name: SimulationSettings}`` (shared settings, then the scenario's)."""
@@ -311,6 +379,70 @@ class StudyConfig(_Strict):
                 where = "simulation" if not _set(sc.settings) else f"scenarios[{i}].settings"
                 raise ConfigError(f"{where}.{exc}") from None
         return out
+
+
+# the settings whose value alone names the method ("cmaes", not "sampler=cmaes")
+_BARE_SETTINGS = ("sampler", "rule")
+
+
+def _qualifier(key, value):
+    if value is None or value is False:
+        return None
+    if value is True:
+        return key.replace("_", "-")
+    if key in _BARE_SETTINGS:
+        return str(value)
+    if isinstance(value, float):
+        value = f"{value:g}"
+    elif isinstance(value, list):
+        value = "[" + ", ".join(f"{v:g}" if isinstance(v, float) else str(v) for v in value) + "]"
+    return f"{key}={value}"
+
+
+def engine_labels(engines):
+    """The label of each engine entry: its own ``label``, or a default.
+
+    The default is the engine name when the study has one entry of that
+    engine. Entries of the same engine are told apart by the settings in which
+    they differ, in schema order: a choice of method by its value (``sampler``,
+    ``rule``), a switch that is on by its name (``multi-objective``), any other
+    setting as ``key=value``; entries that do not differ at all are numbered
+    (``optuna #2``). Uniqueness is checked by :class:`StudyConfig`.
+
+    Parameters
+    ----------
+    engines : sequence of engine config models
+
+    Returns
+    -------
+    list of str
+
+    Examples
+    --------
+    >>> labels = StudyConfig.model_validate({"engines": [
+    ...     {"name": "optuna", "sampler": "cmaes"}, {"name": "nelder-mead"},
+    ...     {"name": "optuna", "multi_objective": True}]}).engine_labels()
+    >>> labels
+    ['optuna (cmaes)', 'nelder-mead', 'optuna (tpe, multi-objective)']
+    """
+    dumps = [e.model_dump(exclude={"label"}) for e in engines]
+    out = []
+    for i, (engine, d) in enumerate(zip(engines, dumps)):
+        if engine.label is not None:
+            out.append(engine.label)
+            continue
+        same = [x for x in dumps if x["name"] == d["name"]]
+        if len(same) == 1:
+            out.append(d["name"])
+            continue
+        keys = [k for k in d if k != "name" and any(x[k] != d[k] for x in same)]
+        words = [w for w in (_qualifier(k, d[k]) for k in keys) if w]
+        label = f"{d['name']} ({', '.join(words)})" if words else d["name"]
+        twins = [j for j, x in enumerate(dumps) if x == d and engines[j].label is None]
+        if len(twins) > 1:
+            label += f" #{twins.index(i) + 1}"
+        out.append(label)
+    return out
 
 
 # -- stability maps ------------------------------------------------------------
@@ -358,10 +490,10 @@ class MapConfig(_Strict):
                                         description="Simulation settings (paper mode by default).")
     objective: ObjectiveModel = Field(default_factory=ObjectiveModel,
                                       description="Weights of the simulated cost contours.")
-    reference: GainsModel = Field(default_factory=lambda: GainsModel(kp=10.8, ki=17.7, kd=3.2),
+    reference: GainsModel = Field(default_factory=lambda: GainsModel(**PAPER_GAINS),
                                   description="Gains marked on every map (the paper's).")
     unstable: Optional[GainsModel] = Field(
-        default_factory=lambda: GainsModel(kp=10.8, ki=17.7, kd=5.1),
+        default_factory=lambda: GainsModel(**{**PAPER_GAINS, "kd": 5.1}),
         description="A second marked point (the paper's unstable Kd = 5.1).")
     maps: Annotated[list[MapModel], Field(min_length=1)] = Field(description="The maps to draw.")
 
@@ -477,7 +609,7 @@ def _format_error(err, model):
     elif kind == "value_error":
         msg = str(ctx.get("error", err["msg"]))
         # our validators name the sub-key first: "kp: empty range" -> path.kp: empty range
-        head = re.match(r"(\w+(?:\.\w+)*): (.*)", msg)
+        head = re.match(r"(\w+(?:\[\d+\]|\.\w+)*): (.*)", msg)
         if head:
             loc.append(head.group(1))
             msg = head.group(2)

@@ -98,11 +98,22 @@ def write_json(path, obj, force=False):
 
 
 def write_csv(path, columns, force=False):
-    """Write named columns of equal length as CSV at full double precision (``%.17g``)."""
+    """Write named columns of equal length as CSV at full double precision (``%.17g``).
+
+    A name with a comma or a double quote is quoted as RFC 4180 says (``"a, b"``),
+    so a label such as ``optuna (tpe, multi-objective)`` stays one column.
+    """
     names = list(columns)
     data = np.column_stack([np.asarray(columns[k], dtype=float) for k in names])
+    header = ",".join(_csv_field(k) for k in names)
     with atomic_path(path, force=force) as tmp:
-        np.savetxt(tmp, data, delimiter=",", header=",".join(names), comments="", fmt="%.17g")
+        np.savetxt(tmp, data, delimiter=",", header=header, comments="", fmt="%.17g")
+
+
+def _csv_field(name):
+    if "," in name or '"' in name:
+        return '"' + name.replace('"', '""') + '"'
+    return name
 
 
 def new_output_dir(path, force=False):

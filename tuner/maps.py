@@ -18,6 +18,7 @@ import numpy as np
 
 from tuner.errors import InputError
 from tuner.io import default_out_dir, output_folder, write_csv, write_json
+from tuner.result import entry_label
 from tuner.simulate import simulate_many
 from tuner.stability import is_stable, spectral_radius
 
@@ -236,7 +237,7 @@ def write_map(gm, folder, marks=(), overlay=None):
                 ax.plot(path[:, idx[gm.x_axis]], path[:, idx[gm.y_axis]], "-", lw=0.8, alpha=0.8)
             g = e["gains"]
             ax.plot(g[gm.x_axis], g[gm.y_axis], "o", ms=7, mec="k",
-                    label=f"{e['engine']} ({third}={g[third]:.3g})")
+                    label=f"{entry_label(e)} ({third}={g[third]:.3g})")
     ax.set_xlim(gm.x[0], gm.x[-1])
     ax.set_ylim(gm.y[0], gm.y[-1])
     ax.set_xlabel(gm.x_axis)
@@ -276,7 +277,7 @@ def run_maps(path, out_dir=None, *, overlay=None, force=False, progress=None):
     progress : callable, optional
         ``progress(map name, done, total)``.
     """
-    from tuner.config import load_map_config
+    from tuner.config import load_map_config, reference_label
 
     cfg, settings = load_map_config(path)
     doc = None
@@ -287,7 +288,7 @@ def run_maps(path, out_dir=None, *, overlay=None, force=False, progress=None):
             raise InputError(f"--overlay {overlay}: cannot read results JSON ({exc})") from None
         if not isinstance(doc, dict) or not isinstance(doc.get("engines"), list):
             raise InputError(f"--overlay {overlay}: not a tuner results.json (no engines list)")
-    marks = [("paper gains", cfg.reference.model_dump())]
+    marks = [(reference_label(cfg.reference.model_dump()), cfg.reference.model_dump())]
     if cfg.unstable is not None:
         marks.append(("paper's unstable Kd", cfg.unstable.model_dump()))
     out = Path(out_dir) if out_dir is not None else default_out_dir(cfg.name)

@@ -8,7 +8,11 @@ import numpy as np  # noqa: E402
 
 from tuner.io import atomic_path  # noqa: E402
 
-__all__ = ["plot_convergence", "plot_pareto", "plot_response", "plot_responses", "save_figure"]
+__all__ = ["SET_POINT", "plot_convergence", "plot_pareto", "plot_response", "plot_responses",
+           "save_figure"]
+
+#: Legend text of the set-point line r(t) (what the hand asks for).
+SET_POINT = "set-point"
 
 
 def save_figure(fig, path, force=False):
@@ -34,7 +38,13 @@ def _mark_metrics(ax, res, color):
 
 
 def plot_responses(results, labels, path, title=None, force=False, mark=True):
-    """Overlay the responses ``x(t)`` of several runs with the reference; write a PNG."""
+    """Overlay the responses ``x(t)`` of several runs with the set-point; write a PNG.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure written (closed; its axes and legend can still be read).
+    """
     fig, ax = plt.subplots(figsize=(8, 4.5), dpi=110)
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for i, (res, label) in enumerate(zip(results, labels)):
@@ -44,7 +54,7 @@ def plot_responses(results, labels, path, title=None, force=False, mark=True):
         if mark and not res.metrics.diverged:
             _mark_metrics(ax, res, color)
     ref = results[0]
-    ax.plot(ref.t, ref.ref, "k--", lw=1, label="reference")
+    ax.plot(ref.t, ref.ref, "k--", lw=1, label=SET_POINT)
     ax.set_xlabel("t (s)")
     ax.set_ylabel("x (m)")
     if title:
@@ -53,26 +63,31 @@ def plot_responses(results, labels, path, title=None, force=False, mark=True):
     ax.legend(fontsize=8, loc="best")
     fig.tight_layout()
     save_figure(fig, path, force=force)
+    return fig
 
 
 def plot_response(res, path, force=False):
-    """Write a PNG of one run's ``x(t)`` with reference, settling band and metrics."""
+    """Write a PNG of one run's ``x(t)`` with set-point, settling band and metrics; return
+    the figure."""
     g = res.gains
     m = res.metrics
     settle = "not settled" if m.settling_time is None else f"settling {m.settling_time:.2f} s"
     title = (f"Kp={g['kp']:g}, Ki={g['ki']:g}, Kd={g['kd']:g}: overshoot {m.overshoot:.2f} %, "
              f"{settle}")
-    plot_responses([res], ["x(t)"], path, title=title, force=force)
+    return plot_responses([res], ["x(t)"], path, title=title, force=force)
 
 
 def plot_convergence(results, path, force=False):
-    """Best cost so far against evaluations, one line per engine (log scale)."""
+    """Best cost so far against evaluations, one line per engine entry (log scale).
+
+    Each line is named by the result's label and its final cost; returns the figure.
+    """
     fig, ax = plt.subplots(figsize=(7, 4.2), dpi=110)
     for res in results:
         if not res.trace:
             continue
         ev, cost = np.array(res.trace, dtype=float).T
-        ax.step(ev, cost, where="post", label=f"{res.engine} ({res.cost:.3g})")
+        ax.step(ev, cost, where="post", label=f"{res.label} ({res.cost:.3g})")
     ax.set_xscale("symlog", linthresh=10)
     costs = [c for res in results for _, c in res.trace]
     if costs and min(costs) > 0:
@@ -84,19 +99,30 @@ def plot_convergence(results, path, force=False):
         ax.legend(fontsize=8)
     fig.tight_layout()
     save_figure(fig, path, force=force)
+    return fig
 
 
-def plot_pareto(result, path, force=False):
-    """The Pareto front of a multi-objective engine."""
-    front = result.extra["pareto"]
-    names = result.extra["pareto_metrics"]
-    vals = np.array([p["values"] for p in front], dtype=float)
-    order = np.argsort(vals[:, 0])
+def plot_pareto(results, path, force=False):
+    """The Pareto fronts of multi-objective engine results, one line each; return the figure.
+
+    Parameters
+    ----------
+    results : sequence of TuneResult
+        Results with ``extra["pareto"]``, named in the legend by their labels.
+    """
     fig, ax = plt.subplots(figsize=(6, 4.2), dpi=110)
-    ax.plot(vals[order, 0], vals[order, 1], "o-", ms=4)
+    for result in results:
+        front = result.extra["pareto"]
+        vals = np.array([p["values"] for p in front], dtype=float)
+        order = np.argsort(vals[:, 0])
+        ax.plot(vals[order, 0], vals[order, 1], "o-", ms=4,
+                label=f"{result.label} ({len(front)} points)")
+    names = results[0].extra["pareto_metrics"]
     ax.set_xlabel(names[0])
     ax.set_ylabel(names[1])
-    ax.set_title(f"Pareto front ({result.engine}, {len(front)} points)")
+    ax.set_title("Pareto front" + ("s" if len(results) > 1 else ""))
     ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
     fig.tight_layout()
     save_figure(fig, path, force=force)
+    return fig

@@ -2,7 +2,9 @@
 
 import numpy as np
 
+from tuner.config import reference_label
 from tuner.io import write_text
+from tuner.result import entry_label
 
 __all__ = ["conclusions", "write_report"]
 
@@ -21,8 +23,16 @@ def _fmt(value, digits=4):
     return f"{value:.{digits}g}"
 
 
+def _reference_name(doc):
+    ref = doc["reference"]
+    return ref.get("label") or reference_label(ref["gains"])
+
+
 def conclusions(doc):
     """Sentences drawn from a study's numbers (never written in advance).
+
+    Results are named by their labels, the reference gains by
+    :func:`~tuner.config.reference_label` ("paper gains" or "reference gains").
 
     Parameters
     ----------
@@ -35,25 +45,26 @@ def conclusions(doc):
     """
     out = []
     ref = doc["reference"]
+    ref_name = _reference_name(doc)
     ok = [e for e in doc["engines"] if e["status"] == "ok" and e["gains"]]
     failed = [e for e in doc["engines"] if e["status"] != "ok"]
     for e in failed:
-        out.append(f"Engine {e['engine']} failed: {e['message']}. The other results stand.")
+        out.append(f"Engine {entry_label(e)} failed: {e['message']}. The other results stand.")
     if not ok:
         out.append("No engine produced a result.")
         return out
     best = min(ok, key=lambda e: e["cost"])
     gain = (ref["cost"] - best["cost"]) / ref["cost"] * 100 if ref["cost"] > 0 else float("nan")
     g = best["gains"]
-    out.append(f"Best: {best['engine']} with Kp={g['kp']:.4g}, Ki={g['ki']:.4g}, Kd={g['kd']:.4g}, "
-               f"cost {best['cost']:.4g} against {ref['cost']:.4g} for the reference gains "
-               f"({gain:.1f} % lower).")
-    worse = [e["engine"] for e in ok if e["cost"] > ref["cost"] * (1 + 1e-9)]
+    out.append(f"Best: {entry_label(best)} with Kp={g['kp']:.4g}, Ki={g['ki']:.4g}, "
+               f"Kd={g['kd']:.4g}, cost {best['cost']:.4g} against {ref['cost']:.4g} for the "
+               f"{ref_name} ({gain:.1f} % lower).")
+    worse = [entry_label(e) for e in ok if e["cost"] > ref["cost"] * (1 + 1e-9)]
     if worse:
-        out.append(f"Worse than the reference gains: {', '.join(worse)}.")
+        out.append(f"Worse than the {ref_name}: {', '.join(worse)}.")
     else:
-        out.append("Every engine reached a cost no worse than the reference gains.")
-    unstable = [e["engine"] for e in ok if not e["stable"]]
+        out.append(f"Every engine reached a cost no worse than the {ref_name}.")
+    unstable = [entry_label(e) for e in ok if not e["stable"]]
     out.append("Every reported optimum is stable by the exact test." if not unstable else
                f"Unstable optima (penalised): {', '.join(unstable)}.")
     bounds = doc["objective"]["bounds"]
@@ -73,20 +84,33 @@ def conclusions(doc):
                    "action do not pay under these criteria.")
     for name, m in best["metrics"].items():
         r = ref["metrics"].get(name, {})
-        out.append(f"Scenario {name}: overshoot {_fmt(m['overshoot'])} % (reference "
-                   f"{_fmt(r.get('overshoot'))} %), settling {_fmt(m['settling_time'])} s (reference "
-                   f"{_fmt(r.get('settling_time'))} s), steady-state error "
+        out.append(f"Scenario {name}: overshoot {_fmt(m['overshoot'])} % ({ref_name} "
+                   f"{_fmt(r.get('overshoot'))} %), settling {_fmt(m['settling_time'])} s "
+                   f"({ref_name} {_fmt(r.get('settling_time'))} s), steady-state error "
                    f"{_fmt(m['steady_state_error'])} m.")
     for e in ok:
-        note = e.get("extra", {}).get("criterion_note")
-        if note:
-            out.append(f"{e['engine']} (its own check): {note}")
-    for e in ok:
-        if e["engine"] in _DESIGN_RULES and e is not best and e["cost"] > 1.5 * best["cost"]:
-            out.append(f"{e['engine']} designs by its own criterion ({_DESIGN_RULES[e['engine']]}), "
-                       f"not by this cost: its gains cost {e['cost']:.4g}, {e['cost'] / best['cost']:.1f}x "
-                       f"the best, so here the criterion disagrees with the time-domain cost.")
+        sentence = _own_criterion(e, best)
+        if sentence:
+            out.append(sentence)
     return out
+
+
+def _own_criterion(e, best):
+    """One sentence on an engine that designs by its own criterion: how its designs
+    compare among themselves (its note) and how its answer compares with the best."""
+    label = entry_label(e)
+    note = e.get("extra", {}).get("criterion_note")
+    rule = _DESIGN_RULES.get(e["engine"])
+    if rule is None:
+        return f"{label}: {note}." if note else None
+    parts = [note] if note else []
+    if e is best:
+        parts.append("it is also the best engine of this run")
+    else:
+        times = f", {e['cost'] / best['cost']:.1f}x as much" if best["cost"] > 0 else ""
+        parts.append(f"against the best engine ({entry_label(best)}, cost {best['cost']:.4g}) its "
+                     f"gains cost {e['cost']:.4g}{times}")
+    return f"{label} designs by its own criterion ({rule}), not by this cost: {'; '.join(parts)}."
 
 
 _DESIGN_RULES = {"cvxpy": "largest integral gain under a sensitivity bound",
@@ -106,20 +130,21 @@ def write_report(path, doc, force=False):
               "| engine | Kp | Ki | Kd | cost | overshoot (%) | settling (s) | steady-state error (m) "
               "| stable | evaluations | wall time (s) |",
               "|---|---|---|---|---|---|---|---|---|---|---|"]
-    rows = [dict(doc["reference"], engine="reference (paper)", evaluations=None, wall_time_s=None,
-                 status="ok")] + doc["engines"]
+    rows = [dict(doc["reference"], label=_reference_name(doc), evaluations=None, wall_time_s=None,
+                 status="ok")] + [dict(e, label=entry_label(e)) for e in doc["engines"]]
     for e in rows:
         if not e.get("gains"):
-            lines.append(f"| {e['engine']} | — | — | — | — | — | — | — | — | {_fmt(e['evaluations'])} "
+            lines.append(f"| {e['label']} | — | — | — | — | — | — | — | — | {_fmt(e['evaluations'])} "
                          f"| {_fmt(e['wall_time_s'], 3)} |")
             continue
         m = e["metrics"][first]
         g = e["gains"]
         lines.append(
-            f"| {e['engine']} | {_fmt(g['kp'])} | {_fmt(g['ki'])} | {_fmt(g['kd'])} | {_fmt(e['cost'])} "
+            f"| {e['label']} | {_fmt(g['kp'])} | {_fmt(g['ki'])} | {_fmt(g['kd'])} | {_fmt(e['cost'])} "
             f"| {_fmt(m['overshoot'])} | {_fmt(m['settling_time'])} | {_fmt(m['steady_state_error'], 3)} "
             f"| {_fmt(e['stable'])} | {_fmt(e['evaluations'])} | {_fmt(e['wall_time_s'], 3)} |")
     lines += ["", "## Conclusions", ""] + [f"- {c}" for c in doc["conclusions"]] + [""]
+    pareto = ", `pareto.png`" if any("pareto" in e.get("extra", {}) for e in doc["engines"]) else ""
     lines += ["## Files", "", "`results.json` (everything above, machine-readable), "
-              "`trajectories.csv` (x(t) of every run), `step.png`, `convergence.png`.", ""]
+              f"`trajectories.csv` (x(t) of every run), `step.png`, `convergence.png`{pareto}.", ""]
     write_text(path, "\n".join(lines), force=force)

@@ -2,7 +2,13 @@
 
 from dataclasses import dataclass, field
 
-__all__ = ["TuneResult"]
+__all__ = ["TuneResult", "entry_label"]
+
+
+def entry_label(entry):
+    """The label of an engine entry of a results document (its engine name in files
+    written before entries had labels)."""
+    return entry.get("label") or entry["engine"]
 
 
 @dataclass(frozen=True)
@@ -39,6 +45,9 @@ class TuneResult:
         Solver status text (IPOPT return status, cvxpy problem status, ...).
     extra : dict
         Engine-specific outputs (Pareto front, surrogate cost, design criterion).
+    label : str
+        The name of this result in reports, files and plots: the config entry's
+        label (see :func:`tuner.config.engine_labels`); ``engine`` if not given.
     """
 
     engine: str
@@ -55,11 +64,17 @@ class TuneResult:
     status: str = "ok"
     message: str = ""
     extra: dict = field(default_factory=dict)
+    label: str = ""
+
+    def __post_init__(self):
+        if not self.label:
+            object.__setattr__(self, "label", self.engine)
 
     def to_dict(self):
         """Plain dict for results.json."""
         return {
             "engine": self.engine,
+            "label": self.label,
             "gains": dict(self.gains),
             "cost": self.cost,
             "metrics": self.metrics,

@@ -10,14 +10,14 @@ import hashlib
 import platform
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from importlib import metadata
 from pathlib import Path
 
 import numpy as np
 
 from tuner import __version__
-from tuner.config import load_config
+from tuner.config import load_config, reference_label
 from tuner.engines import make_engine
 from tuner.errors import InputError
 from tuner.io import default_out_dir, output_folder, write_csv, write_json
@@ -25,11 +25,20 @@ from tuner.objective import Objective, Scenario, Uncertainty
 from tuner.result import TuneResult
 from tuner.simulate import simulate
 
-__all__ = ["StudyOutcome", "build_objective", "load_study_script", "prepare_study", "run_config",
-           "run_study", "validate_any", "versions"]
+__all__ = ["EngineEntry", "StudyOutcome", "build_objective", "load_study_script", "prepare_study",
+           "run_config", "run_study", "validate_any", "versions"]
 
 _PACKAGES = ("numpy", "scipy", "numba", "optuna", "casadi", "cvxpy", "matplotlib", "pydantic",
              "PyYAML", "rich")
+
+
+@dataclass(frozen=True)
+class EngineEntry:
+    """One entry of a study's ``engines``: the engine, its label and its config model."""
+
+    name: str
+    label: str
+    model: object
 
 
 @dataclass(frozen=True)
@@ -57,20 +66,27 @@ def build_objective(cfg, settings):
                      saturation_weight=o.saturation_weight, uncertainty=uncertainty)
 
 
-def _engine_kwargs(model, cfg, out_dir, resume, workers):
-    kwargs = model.model_dump()
-    name = kwargs.pop("name")
+def _engine_kwargs(entry, cfg, out_dir, resume, workers):
+    kwargs = entry.model.model_dump(exclude={"name", "label"})
     if kwargs.get("seed", 0) is None:
         kwargs["seed"] = cfg.seed
     kwargs["start"] = cfg.reference.model_dump()
-    if name == "optuna":
+    if entry.name == "optuna":
         storage = kwargs["storage"]
         if storage == "sqlite":
             storage = f"sqlite:///{(out_dir / 'optuna.db').resolve()}"
         elif storage == "journal":
             storage = f"journal:{(out_dir / 'optuna.journal').resolve()}"
-        kwargs.update(storage=storage, study_name=cfg.name, resume=resume, workers=workers)
-    return name, kwargs
+        kwargs.update(storage=storage, study_name=_study_name(entry, cfg), resume=resume,
+                      workers=workers)
+    return kwargs
+
+
+def _study_name(entry, cfg):
+    """The optuna study's name in its storage: the study's name, and the entry's label
+    when the study has several optuna entries (they share optuna.db otherwise)."""
+    several = sum(e.name == "optuna" for e in cfg.engines) > 1
+    return f"{cfg.name}: {entry.label}" if several else cfg.name
 
 
 def provenance(cfg, path):
@@ -99,10 +115,11 @@ def versions():
     return out
 
 
-def _failed(name, exc, seed, settings):
-    return TuneResult(engine=name, gains={}, cost=float("nan"), metrics={}, stable=False,
-                      evaluations=0, wall_time_s=0.0, settings=settings, seed=seed,
-                      status="failed", message=f"{type(exc).__name__}: {exc}")
+def _failed(entry, exc, seed, settings, wall_time_s):
+    return TuneResult(engine=entry.name, label=entry.label, gains={}, cost=float("nan"),
+                      metrics={}, stable=False, evaluations=0, wall_time_s=wall_time_s,
+                      settings=settings, seed=seed, status="failed",
+                      message=f"{type(exc).__name__}: {exc}")
 
 
 def prepare_study(path, out_dir=None, workers=1):
@@ -111,7 +128,7 @@ def prepare_study(path, out_dir=None, workers=1):
     Returns
     -------
     tuple
-        ``(config, objective, [(engine name, engine config model), ...])``.
+        ``(config, objective, [EngineEntry, ...])``.
     """
     cfg, settings = load_config(path)
     try:
@@ -123,13 +140,14 @@ def prepare_study(path, out_dir=None, workers=1):
             msg = f"objective.{msg}"
         raise InputError(f"{path}: {msg}") from None
     engines = []
-    for i, model in enumerate(cfg.engines):
-        name, kwargs = _engine_kwargs(model, cfg, Path(out_dir or "."), False, workers)
+    for i, (model, label) in enumerate(zip(cfg.engines, cfg.engine_labels())):
+        entry = EngineEntry(name=model.name, label=label, model=model)
+        kwargs = _engine_kwargs(entry, cfg, Path(out_dir or "."), False, workers)
         try:
-            make_engine(name, **kwargs)
+            make_engine(entry.name, **kwargs)
         except (TypeError, ValueError) as exc:
             raise InputError(f"{path}: engines[{i}]: {exc}") from None
-        engines.append((name, model))
+        engines.append(entry)
     return cfg, objective, engines
 
 
@@ -154,7 +172,7 @@ def validate_any(path):
     cfg, objective, engines = prepare_study(path)
     names = ", ".join(sc.name for sc in objective.scenarios)
     return (f"ok ({len(objective.scenarios)} scenario(s): {names}; "
-            f"engines: {', '.join(name for name, _ in engines)})")
+            f"engines: {', '.join(e.label for e in engines)})")
 
 
 def run_config(path, out_dir=None, *, resume=False, workers=1, force=False, progress=None):
@@ -211,7 +229,8 @@ def run_study(path, out_dir=None, *, resume=False, workers=1, force=False, progr
     force : bool
         Allow writing into an existing, non-empty ``out_dir``.
     progress : callable, optional
-        ``progress(engine, evaluations, best_cost)``, called while engines run.
+        ``progress(label, evaluations, best_cost)``, called while engines run
+        (``label`` names the engine entry).
 
     Returns
     -------
@@ -230,29 +249,31 @@ def _run_engines(path, cfg, objective, engines, out, resume, workers, progress):
     ref_gains = cfg.reference.model_dump()
     ref_z = objective.free_vector(ref_gains)
     ref_eval = objective.evaluate(np.atleast_2d(ref_z))
-    reference = {"gains": ref_gains, "cost": float(ref_eval.cost[0]), "stable": bool(ref_eval.stable[0]),
+    reference = {"label": reference_label(ref_gains), "gains": ref_gains,
+                 "cost": float(ref_eval.cost[0]), "stable": bool(ref_eval.stable[0]),
                  "metrics": {k: m.to_dict() for k, m in objective.metrics_of(ref_gains).items()}}
 
     results = []
-    for name, model in engines:
-        _, kwargs = _engine_kwargs(model, cfg, out, resume, workers)
-        engine = make_engine(name, **kwargs)
-        callback = None if progress is None else (lambda e, c, _n=name: progress(_n, e, c))
+    for entry in engines:
+        kwargs = _engine_kwargs(entry, cfg, out, resume, workers)
+        engine = make_engine(entry.name, **kwargs)
+        callback = None if progress is None else (lambda e, c, _n=entry.label: progress(_n, e, c))
         t0 = time.perf_counter()
         try:
-            res = engine.tune(objective, progress=callback)
+            res = replace(engine.tune(objective, progress=callback), label=entry.label)
         except KeyboardInterrupt:
             raise
         except Exception as exc:  # noqa: BLE001 - one engine failing must not sink the others
-            res = _failed(name, exc, kwargs.get("seed"), engine.settings())
-            res = TuneResult(**{**res.__dict__, "wall_time_s": time.perf_counter() - t0})
+            res = _failed(entry, exc, kwargs.get("seed"), engine.settings(),
+                          time.perf_counter() - t0)
         results.append(res)
         if progress is not None:
-            progress(name, res.evaluations, res.cost, done=True)
+            progress(entry.label, res.evaluations, res.cost, done=True)
 
     doc = {
         **provenance(cfg, path),
-        "seeds": {"study": cfg.seed, **{r.engine: r.seed for r in results}},
+        # keyed by label: entries of one engine kind would otherwise overwrite each other
+        "seeds": {"study": cfg.seed, **{r.label: r.seed for r in results}},
         "objective": objective.describe(),
         "reference": reference,
         "engines": [r.to_dict() for r in results],
@@ -261,7 +282,7 @@ def _run_engines(path, cfg, objective, engines, out, resume, workers, progress):
 
     doc["conclusions"] = conclusions(doc)
     if cfg.output.trajectories or cfg.output.plots:
-        runs = _runs(objective, ref_gains, results)  # simulated once, for the CSV and the plots
+        runs = _runs(objective, reference, results)  # simulated once, for the CSV and the plots
         if cfg.output.trajectories:
             _write_trajectories(out / "trajectories.csv", runs, force=True)
         if cfg.output.plots:
@@ -271,18 +292,27 @@ def _run_engines(path, cfg, objective, engines, out, resume, workers, progress):
     return doc
 
 
-def _runs(objective, ref_gains, results):
-    """(label, scenario name, SimulationResult) for the reference and each engine's gains."""
-    sources = [("reference", ref_gains)] + [(r.engine, r.gains) for r in results if r.gains]
-    out = []
-    for sc in objective.scenarios:
-        for label, g in sources:
-            out.append((label, sc.name, simulate(g["kp"], g["ki"], g["kd"], settings=sc.settings)))
-    return out
+@dataclass(frozen=True)
+class _Run:
+    """One simulated gain triple in one scenario, for trajectories.csv and the plots."""
+
+    column: str  # its column in trajectories.csv
+    label: str  # its name in the legends
+    scenario: str
+    result: object  # SimulationResult
+
+
+def _runs(objective, reference, results):
+    """The reference gains' and every engine's runs, in every scenario."""
+    # the reference gains' column keeps its name ("reference", the config key) for CSV readers
+    sources = [("reference", reference["label"], reference["gains"])] + [
+        (r.label, r.label, r.gains) for r in results if r.gains]
+    return [_Run(column, label, sc.name, simulate(g["kp"], g["ki"], g["kd"], settings=sc.settings))
+            for sc in objective.scenarios for column, label, g in sources]
 
 
 def _write_trajectories(path, runs, force):
-    length = max(res.t.shape[0] for _, _, res in runs)
+    length = max(run.result.t.shape[0] for run in runs)
 
     def pad(a):
         out = np.full(length, np.nan)
@@ -290,11 +320,12 @@ def _write_trajectories(path, runs, force):
         return out
 
     columns = {}
-    for label, sc, res in runs:
+    for run in runs:
+        sc, res = run.scenario, run.result
         if f"{sc}.t" not in columns:
             columns[f"{sc}.t"] = pad(res.t)
             columns[f"{sc}.ref"] = pad(res.ref)
-        columns[f"{sc}.{label}"] = pad(res.x)
+        columns[f"{sc}.{run.column}"] = pad(res.x)
     write_csv(path, columns, force=force)
 
 
@@ -302,13 +333,13 @@ def _write_plots(out, objective, runs, results):
     from tuner.plots import plot_convergence, plot_pareto, plot_responses
 
     for i, sc in enumerate(objective.scenarios):
-        mine = [(label, res) for label, name, res in runs if name == sc.name]
+        mine = [run for run in runs if run.scenario == sc.name]
         fname = "step.png" if i == 0 else f"{sc.name}.png"
-        labels = [f"{label}: kp={res.gains['kp']:.3g} ki={res.gains['ki']:.3g} "
-                  f"kd={res.gains['kd']:.3g}" for label, res in mine]
-        plot_responses([res for _, res in mine], labels, out / fname,
+        labels = [f"{run.label}: kp={run.result.gains['kp']:.3g} ki={run.result.gains['ki']:.3g} "
+                  f"kd={run.result.gains['kd']:.3g}" for run in mine]
+        plot_responses([run.result for run in mine], labels, out / fname,
                        title=f"scenario {sc.name}", force=True, mark=False)
     plot_convergence(results, out / "convergence.png", force=True)
     multi = [r for r in results if "pareto" in r.extra]
     if multi:
-        plot_pareto(multi[0], out / "pareto.png", force=True)
+        plot_pareto(multi, out / "pareto.png", force=True)
