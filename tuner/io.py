@@ -37,7 +37,10 @@ def atomic_path(path, force=False):
     parent = path.parent
     if not parent.is_dir():
         raise InputError(f"{path}: folder {str(parent)!r} does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=parent)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=parent)
+    except OSError as exc:  # no permission, read-only disk, a folder that takes no files (/proc)
+        raise InputError(f"{path}: cannot write ({exc.strerror or exc})") from None
     os.close(fd)
     try:
         yield Path(tmp)
