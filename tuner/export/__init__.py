@@ -1,0 +1,43 @@
+"""Take the tuned controller to the robot: exports that compute what the simulator computes.
+
+tuner's metrics and stability margin hold for its controller *implementation*
+(the integral and derivative rules with their start-up steps, the filter,
+saturation and anti-windup), not for the gains alone. These exports carry that
+implementation:
+
+- :func:`c_source`: a self-contained C99 header (``tuner_pid_init``,
+  ``tuner_pid_step``), for firmware such as an Arduino sketch;
+- :func:`python_source`: a dependency-free Python module (``PID().step``),
+  MicroPython-friendly;
+- :func:`ros2_parameters`: ros2_control parameters for control_toolbox's generic
+  PID, with the differences to tuner's controller named.
+
+The C and Python exports reproduce ``tuner simulate`` to 1e-12 relative when run
+in the simulator's plant (tested). :data:`FORMATS` is the registry the command
+line ``tuner export`` uses; :func:`load_results` reads gains and settings from a
+study's ``results.json``. See ``docs/export.md``.
+"""
+
+from tuner.export.c_header import c_source
+from tuner.export.controller import Controller, controller
+from tuner.export.formats import FORMATS, ExportFormat, export_text
+from tuner.export.margin import StabilityMargin, stability_margin
+from tuner.export.python_module import python_source
+from tuner.export.results import ExportSource, Provenance, load_results
+from tuner.export.ros2_yaml import ros2_parameters
+
+__all__ = [
+    "FORMATS",
+    "Controller",
+    "ExportFormat",
+    "ExportSource",
+    "Provenance",
+    "StabilityMargin",
+    "c_source",
+    "controller",
+    "export_text",
+    "load_results",
+    "python_source",
+    "ros2_parameters",
+    "stability_margin",
+]

@@ -1,0 +1,230 @@
+"""``--format c``: the controller as one self-contained C99 header.
+
+The header holds the gains, step, rules and limits as ``TUNER_PID_*`` macros, the
+stencil rows as a constant table, the state as ``tuner_pid``, and two functions
+(``static inline``, so any number of translation units may include it):
+
+    void   tuner_pid_init(tuner_pid *c);
+    double tuner_pid_step(tuner_pid *c, double error);            derivative of the error
+    double tuner_pid_step_rm(tuner_pid *c, double reference,
+                             double measurement);                 derivative on measurement
+
+Only one of the two step functions exists, per ``derivative_on``. No allocation,
+no library calls at all (the clips are comparisons), C99 and C++ compatible, so
+an Arduino sketch (compiled as C++) can include it. Numbers are written as the
+shortest decimal that reads back as the same double (``repr``).
+"""
+
+from tuner.export.controller import controller
+from tuner.export.header import header_lines, literal, wrap
+
+__all__ = ["c_source"]
+
+_GUARANTEE = [
+    "Guarantee   Called once per sample inside the plant above (x += w*r*dt_kin), the step "
+    "returns tuner simulate's command w to 1e-12 relative from the first sample on (start-up "
+    "steps m = 1, 2 included): tests/test_export.py compiles this format with "
+    "cc -std=c99 -Wall -Wextra -Werror -pedantic, runs it in that loop and compares.",
+    "Needs       IEEE-754 64-bit double (on AVR boards such as the Uno, double is 32-bit: the "
+    "controller runs but its numbers differ from the simulation by ~1e-7 relative), a compiler "
+    "that rounds decimal literals correctly (GCC, Clang and MSVC do) and no -ffast-math; fused "
+    "multiply-adds change only the last bits.",
+]
+
+
+def _num(x):
+    text = literal(x)
+    return f"({text})" if text.startswith("-") else text
+
+
+def _define(name, value, comment):
+    return f"#define TUNER_PID_{name:<25} {value}  /* {comment} */"
+
+
+def _defines(c):
+    s = c.settings
+    out = [
+        _define("KP", _num(c.kp), "proportional gain"),
+        _define("KI", _num(c.ki), "integral gain"),
+        _define("KD", _num(c.kd), "derivative gain"),
+        _define("H", _num(s.h), "controller step (s): call the step every H seconds"),
+        _define("INTEGRAL", f'"{s.integral}"', "integral rule"),
+        _define("DERIVATIVE", f'"{s.derivative}"', "derivative rule"),
+        _define("DERIVATIVE_ON_MEASUREMENT", int(c.on_measurement),
+                "1: use tuner_pid_step_rm(c, reference, measurement)"),
+        _define("HAS_FILTER", int(c.has_filter), "first-order derivative filter"),
+        _define("DERIVATIVE_FILTER", _num(s.derivative_filter), "filter time constant Tf (s)"),
+    ]
+    if c.has_filter:
+        out.append(_define("ALPHA", _num(c.alpha), "filter coefficient h/(Tf + h)"))
+    out += [
+        _define("HAS_SATURATION", int(c.has_saturation), "wheel-speed limit inside the step"),
+        _define("ANTI_WINDUP", f'"{c.anti_windup}"', "anti-windup in effect"),
+    ]
+    if c.has_saturation:
+        out.append(_define("W_MAX", _num(s.w_max), "wheel-speed limit (rad/s)"))
+    if c.anti_windup == "back-calculation":
+        out.append(_define("KB", _num(c.kb), "back-calculation gain h/(Tt*ki)"))
+    out.append(_define("HAS_SLEW_LIMIT", int(c.dw_max is not None), "command slew limit"))
+    if c.dw_max is not None:
+        out.append(_define("DW_MAX", _num(c.dw_max), "largest command change per step (rad/s)"))
+    out += [
+        _define("STENCIL_ROWS", len(c.rows), "rows of tuner_pid_stencil (steps m = 1 ..)"),
+        _define("FIRST_PERIODIC", c.first_periodic, "row the steps wrap back to"),
+    ]
+    return out
+
+
+def _table(c):
+    out = ["/* Stencil row of step m: s0 s1 s2 (running sum S), i0 i1 i2 (integral), d0 d1 d2",
+           " * (derivative), applied to (e_m, e_(m-1), e_(m-2)); after the last row the steps",
+           f" * continue at row {c.first_periodic} (tuner.numerics.stencil_table). */",
+           "static const double tuner_pid_stencil[TUNER_PID_STENCIL_ROWS][9] = {"]
+    for m, row in enumerate(c.rows, start=1):
+        out.append("    {" + ", ".join(literal(v) for v in row) + "},  /* " + c.row_steps(m) + " */")
+    out.append("};")
+    return out
+
+
+def _struct(c):
+    out = ["typedef struct {",
+           "    int m;          /* stencil row of the next step, 1 .. TUNER_PID_STENCIL_ROWS */",
+           "    double e1, e2;  /* the errors of the two previous steps, e_(m-1) and e_(m-2) */",
+           "    double s;       /* running sum S of the integral rule (Simpson prefix sum) */"]
+    if c.on_measurement:
+        out.append("    double r1, r2;  /* the references of the two previous steps */")
+    if c.has_filter:
+        out.append("    double df;      /* filtered derivative */")
+    if c.anti_windup != "none":
+        out.append("    double aw;      /* anti-windup correction added to the integral */")
+    if c.anti_windup == "clamping":
+        out.append("    double i_prev;  /* integral of the previous step */")
+    if c.dw_max is not None:
+        out.append("    double w_out;   /* last command returned (after the slew limit) */")
+    out += ["    double w;       /* last command before the slew limit: tuner simulate's w */",
+            "} tuner_pid;"]
+    return out
+
+
+def _init(c):
+    fields = ["e1", "e2", "s"]
+    fields += ["r1", "r2"] if c.on_measurement else []
+    fields += ["df"] if c.has_filter else []
+    fields += ["aw"] if c.anti_windup != "none" else []
+    fields += ["i_prev"] if c.anti_windup == "clamping" else []
+    fields += ["w_out"] if c.dw_max is not None else []
+    fields += ["w"]
+    return (["/* The state before the first sample. */",
+             "static inline void tuner_pid_init(tuner_pid *c)",
+             "{",
+             "    c->m = 1;"]
+            + [f"    c->{f} = 0.0;" for f in fields]
+            + ["}"])
+
+
+def _step(c):
+    if c.on_measurement:
+        out = ["/* One controller step: the reference and the measured distance -> the command.",
+               " * The derivative acts on minus the measurement (the reference's stencil is",
+               " * subtracted from the error's, as tuner's simulator does). */",
+               "static inline double tuner_pid_step_rm(tuner_pid *c, double reference, "
+               "double measurement)",
+               "{",
+               "    const double e = reference - measurement;"]
+    else:
+        out = ["/* One controller step: the error e_m = reference - measurement -> the command.",
+               " * (With derivative on measurement tuner_pid_step_rm replaces it.) */",
+               "static inline double tuner_pid_step(tuner_pid *c, double error)",
+               "{",
+               "    const double e = error;"]
+    out += ["    const double *k = tuner_pid_stencil[c->m - 1];",
+            "    const double s = c->s + k[0] * e + k[1] * c->e1 + k[2] * c->e2;",
+            "    const double integ = s + k[3] * e + k[4] * c->e1 + k[5] * c->e2;",
+            "    double deriv = k[6] * e + k[7] * c->e1 + k[8] * c->e2;",
+            "    double u, w;" if c.has_saturation else "    double w;"]
+    if c.on_measurement:
+        out.append("    deriv = deriv - (k[6] * reference + k[7] * c->r1 + k[8] * c->r2);")
+    if c.has_filter:
+        out += ["    deriv = c->df + TUNER_PID_ALPHA * (deriv - c->df);",
+                "    c->df = deriv;"]
+    if c.has_saturation:
+        integral = "(integ + c->aw)" if c.anti_windup != "none" else "integ"
+        out += [f"    u = TUNER_PID_KP * e + TUNER_PID_KI * {integral} + TUNER_PID_KD * deriv;",
+                "    w = tuner_pid_clip_(u, -TUNER_PID_W_MAX, TUNER_PID_W_MAX);"]
+        if c.anti_windup == "clamping":
+            out += ["    if (w != u && u * e > 0.0) {",
+                    "        /* clamping: hold the effective integral where it was */",
+                    "        c->aw -= integ - c->i_prev;",
+                    "        u = TUNER_PID_KP * e + TUNER_PID_KI * (integ + c->aw) "
+                    "+ TUNER_PID_KD * deriv;",
+                    "        w = tuner_pid_clip_(u, -TUNER_PID_W_MAX, TUNER_PID_W_MAX);",
+                    "    }"]
+        elif c.anti_windup == "back-calculation":
+            out.append("    c->aw += TUNER_PID_KB * (w - u);")
+        if c.anti_windup == "clamping":
+            out.append("    c->i_prev = integ;")
+    else:
+        out.append("    w = TUNER_PID_KP * e + TUNER_PID_KI * integ + TUNER_PID_KD * deriv;")
+    out += ["    c->s = s;",
+            "    c->e2 = c->e1;",
+            "    c->e1 = e;"]
+    if c.on_measurement:
+        out += ["    c->r2 = c->r1;",
+                "    c->r1 = reference;"]
+    out += ["    c->m = c->m == TUNER_PID_STENCIL_ROWS ? TUNER_PID_FIRST_PERIODIC : c->m + 1;",
+            "    c->w = w;"]
+    if c.dw_max is not None:
+        out += ["    w = tuner_pid_clip_(w, c->w_out - TUNER_PID_DW_MAX, c->w_out + TUNER_PID_DW_MAX);",
+                "    c->w_out = w;"]
+    out += ["    return w;", "}"]
+    return out
+
+
+def render(c):
+    """The C header text of a :class:`~tuner.export.controller.Controller`."""
+    head = wrap(header_lines(c, "C99 header", _GUARANTEE), 100, " * ")
+    lines = ["/* tuner_pid.h", " *"] + head + [" */",
+             "#ifndef TUNER_PID_INCLUDED",
+             "#define TUNER_PID_INCLUDED",
+             "",
+             *_defines(c),
+             "",
+             *_table(c),
+             "",
+             *_struct(c),
+             ""]
+    if c.has_saturation or c.dw_max is not None:
+        lines += ["/* lo <= v <= hi by comparisons: no libm, the simulator's min(max(v, lo), hi) */",
+                  "static inline double tuner_pid_clip_(double v, double lo, double hi)",
+                  "{",
+                  "    return v < lo ? lo : (v > hi ? hi : v);",
+                  "}",
+                  ""]
+    lines += _init(c) + [""] + _step(c) + ["", "#endif /* TUNER_PID_INCLUDED */", ""]
+    return "\n".join(lines)
+
+
+def c_source(gains, settings=None, *, provenance=None):
+    """The controller as a self-contained C99 header.
+
+    Parameters
+    ----------
+    gains : mapping
+        ``{"kp", "ki", "kd"}``.
+    settings : SimulationSettings or mapping, optional
+        The simulated loop (paper mode by default).
+    provenance : Provenance, optional
+        Where the gains came from (printed in the comment header).
+
+    Returns
+    -------
+    str
+        The header's text.
+
+    Examples
+    --------
+    >>> text = c_source({"kp": 10.8, "ki": 17.7, "kd": 3.2})
+    >>> "double tuner_pid_step(tuner_pid *c, double error)" in text
+    True
+    """
+    return render(controller(gains, settings, provenance))

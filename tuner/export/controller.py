@@ -1,0 +1,190 @@
+"""The controller exactly as tuner simulates it: the one description every export renders.
+
+:func:`controller` reads a gain triple and :class:`~tuner.settings.SimulationSettings`
+and returns a :class:`Controller`: the gains, the stencil rows of the integral and
+derivative rules (start-up rows and one period, as :func:`tuner.numerics.stencil_table`
+builds them), the filter coefficient, the saturation, anti-windup and slew limits,
+and the stability margin. The renderers (C, Python, ROS 2) only format it, so
+every format states the same numbers.
+
+One controller step, in the simulator's order of operations (``_control`` in
+:mod:`tuner.simulate`), with ``k`` the stencil row of step ``m`` and ``e1, e2``
+the two previous errors::
+
+    S'    = S + k0*e + k1*e1 + k2*e2                    running sum
+    I     = S' + k3*e + k4*e1 + k5*e2                   integral
+    D     = k6*e + k7*e1 + k8*e2                        derivative of the error
+    D     = D - (k6*ref + k7*ref1 + k8*ref2)            on measurement: of -y
+    D     = Df + alpha*(D - Df); Df = D                 filter (Tf > 0)
+    u     = kp*e + ki*(I + aw) + kd*D                   aw only with w_max
+    w     = clip(u, w_max); anti-windup (clamping or back-calculation)
+    w_out = clip(w, w_prev - dw_max, w_prev + dw_max)   slew limit (accel_max)
+
+Rows repeat with the rule's period from ``tuner.numerics.STEADY_FROM`` on, so the
+state holds a row index that wraps instead of a step counter that would overflow.
+"""
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from tuner.export.margin import StabilityMargin, stability_margin
+from tuner.export.results import Provenance
+from tuner.numerics import PERIOD, STEADY_FROM, filter_coefficient, stencil_table
+from tuner.settings import SimulationSettings, make_settings
+from tuner.stability import GAINS
+
+__all__ = ["Controller", "controller"]
+
+
+@dataclass(frozen=True)
+class Controller:
+    """Everything an export needs to reproduce tuner's controller step.
+
+    Attributes
+    ----------
+    kp, ki, kd : float
+        Gains.
+    settings : SimulationSettings
+        The simulated loop (controller rules and the plant the margin assumes).
+    rows : tuple of tuple of float
+        Stencil rows ``(s0, s1, s2, i0, i1, i2, d0, d1, d2)`` of steps ``m = 1 ..
+        len(rows)``; after the last row the steps continue at row ``first_periodic``.
+    first_periodic : int
+        Step ``m`` (1-based row) the rows wrap back to.
+    alpha : float
+        Derivative filter coefficient ``h/(Tf + h)`` (used only when ``has_filter``).
+    kb : float
+        Back-calculation gain ``h/(Tt*ki)`` of the simulator (0 unless back-calculation).
+    dw_max : float or None
+        Largest change of the applied command per controller step (``accel_max*dt_kin``).
+    margin : StabilityMargin
+    provenance : Provenance or None
+    """
+
+    kp: float
+    ki: float
+    kd: float
+    settings: SimulationSettings
+    rows: tuple
+    first_periodic: int
+    alpha: float
+    kb: float
+    dw_max: float | None
+    margin: StabilityMargin
+    provenance: Provenance | None = None
+
+    @property
+    def h(self):
+        """Controller step (s)."""
+        return self.settings.h
+
+    @property
+    def has_filter(self):
+        return self.settings.derivative_filter > 0
+
+    @property
+    def has_saturation(self):
+        return self.settings.w_max is not None
+
+    @property
+    def on_measurement(self):
+        """Derivative of minus the measurement instead of the error."""
+        return self.settings.derivative_on == "measurement"
+
+    @property
+    def anti_windup(self):
+        """The anti-windup in effect: ``"none"`` without ``w_max``."""
+        return self.settings.anti_windup if self.has_saturation else "none"
+
+    @property
+    def tracking_time(self):
+        """Back-calculation time constant ``Tt`` in effect (s), or None."""
+        if self.anti_windup != "back-calculation" or self.kb == 0.0:
+            return None
+        return self.h / (self.kb * self.ki)
+
+    def row_steps(self, m):
+        """Which steps row ``m`` serves, as text: ``"m = 3, 5, 7, ..."``."""
+        if m < self.first_periodic:
+            return f"m = {m}"
+        p = len(self.rows) - self.first_periodic + 1
+        return f"m = {m}, {m + p}, {m + 2 * p}, ..."
+
+    def next_row(self, m):
+        """The stencil row (1-based) of the step after a step with row ``m``."""
+        return self.first_periodic if m == len(self.rows) else m + 1
+
+
+def _gains(gains):
+    if not isinstance(gains, Mapping):
+        raise TypeError(f"gains: must be a mapping with keys {', '.join(GAINS)} "
+                        f"(got {type(gains).__name__})")
+    unknown = sorted(set(gains) - set(GAINS))
+    if unknown:
+        raise ValueError(f"gains: unknown key {unknown[0]!r}; expected {', '.join(GAINS)}")
+    missing = [g for g in GAINS if g not in gains]
+    if missing:
+        raise ValueError(f"gains: missing {', '.join(missing)}")
+    out = []
+    for g in GAINS:
+        v = gains[g]
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+            raise TypeError(f"{g}: must be a real number (got {type(v).__name__} {v!r})")
+        if not math.isfinite(v):
+            raise ValueError(f"{g}: must be finite (got {v!r})")
+        out.append(float(v))
+    return out
+
+
+def _settings(settings):
+    if settings is None or isinstance(settings, SimulationSettings):
+        return make_settings(settings)
+    if isinstance(settings, Mapping):
+        return make_settings(**settings)
+    raise TypeError(f"settings: must be SimulationSettings, a mapping of settings or None "
+                    f"(got {type(settings).__name__})")
+
+
+def controller(gains, settings=None, provenance=None):
+    """The exportable description of tuner's controller for one gain triple.
+
+    Parameters
+    ----------
+    gains : mapping
+        ``{"kp": ..., "ki": ..., "kd": ...}``.
+    settings : SimulationSettings or mapping, optional
+        The simulated loop; paper mode by default. A mapping is read by
+        :func:`~tuner.settings.make_settings` (unknown names raise).
+    provenance : Provenance, optional
+        Where the gains came from (a results file).
+
+    Returns
+    -------
+    Controller
+
+    Examples
+    --------
+    >>> c = controller({"kp": 10.8, "ki": 17.7, "kd": 3.2})
+    >>> len(c.rows), c.first_periodic, c.next_row(4)   # m = 1, 2, then Simpson's odd/even pair
+    (4, 3, 3)
+    """
+    kp, ki, kd = _gains(gains)
+    s = _settings(settings)
+    period = PERIOD[s.integral]
+    last = STEADY_FROM + period - 1
+    # stencil_table rows 1..last are the start-up rows and one period; later rows repeat them
+    table = stencil_table(s.integral, s.derivative, last, s.h)
+    rows = tuple(tuple(float(v) for v in table[m]) for m in range(1, last + 1))
+    kb = 0.0
+    if s.w_max is not None and s.anti_windup == "back-calculation":
+        from tuner.simulate import _back_calculation_gains  # the simulator's own Tt rule
+
+        kb = float(_back_calculation_gains(np.array([kp]), np.array([ki]), np.array([kd]), s)[0])
+    # as the simulator applies it: the change per controller step is accel_max*dt_kin
+    dw_max = None if s.accel_max is None else float(s.accel_max) * s.dt_kin
+    return Controller(kp=kp, ki=ki, kd=kd, settings=s, rows=rows, first_periodic=last + 1 - period,
+                      alpha=filter_coefficient(s.derivative_filter, s.h), kb=kb, dw_max=dw_max,
+                      margin=stability_margin(kp, ki, kd, s), provenance=provenance)

@@ -1,0 +1,75 @@
+"""The export formats, in one registry.
+
+Each format is an :class:`ExportFormat`: a name (the ``--format`` value), what it
+produces, the usual file name, and a renderer from a
+:class:`~tuner.export.controller.Controller` to text. The command line's choices,
+:func:`export_text` and the documentation's list come from :data:`FORMATS`; a new
+format is one more entry here.
+"""
+
+from dataclasses import dataclass
+from types import MappingProxyType
+
+from tuner.export import c_header, python_module, ros2_yaml
+from tuner.export.controller import controller
+
+__all__ = ["FORMATS", "ExportFormat", "export_text"]
+
+
+@dataclass(frozen=True)
+class ExportFormat:
+    """One export format.
+
+    Attributes
+    ----------
+    name : str
+        The ``--format`` value.
+    description : str
+        What it produces (one line).
+    filename : str
+        The usual output file name.
+    render : callable
+        ``render(controller) -> str``.
+    """
+
+    name: str
+    description: str
+    filename: str
+    render: object
+
+
+FORMATS = MappingProxyType({f.name: f for f in (
+    ExportFormat("c", "self-contained C99 header: tuner_pid_init / tuner_pid_step", "tuner_pid.h",
+                 c_header.render),
+    ExportFormat("python", "dependency-free Python module (MicroPython-friendly): PID().step",
+                 "tuner_pid.py", python_module.render),
+    ExportFormat("ros2", "ros2_control parameters for control_toolbox's PID (pid_controller)",
+                 "tuner_pid.yaml", ros2_yaml.render),
+)})
+
+
+def export_text(fmt, gains, settings=None, *, provenance=None):
+    """The text of one export format.
+
+    Parameters
+    ----------
+    fmt : str
+        A name in :data:`FORMATS`.
+    gains : mapping
+        ``{"kp", "ki", "kd"}``.
+    settings : SimulationSettings or mapping, optional
+        The simulated loop (paper mode by default).
+    provenance : Provenance, optional
+
+    Returns
+    -------
+    str
+
+    Examples
+    --------
+    >>> export_text("python", {"kp": 1.0, "ki": 0.0, "kd": 0.0}).startswith("# tuner_pid.py")
+    True
+    """
+    if fmt not in FORMATS:
+        raise ValueError(f"format: unknown format {fmt!r}; expected one of {', '.join(FORMATS)}")
+    return FORMATS[fmt].render(controller(gains, settings, provenance))

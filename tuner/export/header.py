@@ -1,0 +1,152 @@
+"""The comment header every export starts with: what it is, where it came from,
+what it computes, how stable the loop is, and what the file guarantees.
+
+Each renderer wraps these lines in its own comment syntax, so the C header, the
+Python module and the ROS 2 parameters state the same facts in the same words.
+"""
+
+import re
+import textwrap
+
+from tuner import __version__
+
+__all__ = ["header_lines", "literal", "wrap"]
+
+_INTEGRAL = {
+    "simpson-paper": "the paper's composite Simpson over the whole error history, as an O(1) "
+                     "running sum: odd steps close a Simpson panel, even steps add a trapezoid on "
+                     "the last interval, with the paper's m = 2 quirk I_2 = 2h/3*e_1 + h/2*(e_1 + e_2)",
+    "simpson": "composite Simpson over the whole error history, as an O(1) running sum: odd "
+               "steps close a Simpson panel, even steps add a trapezoid on the last interval "
+               "(I_2 = h/2*(e_1 + e_2), without the paper's m = 2 quirk)",
+    "trapezoid": "composite trapezoid h*(e_1/2 + e_2 + ... + e_{m-1} + e_m/2)",
+    "rectangle": "left Riemann sum h*(e_1 + ... + e_{m-1}) (e_m enters one step later)",
+}
+_DERIVATIVE = {
+    "backward3": "3-point backward difference (e_{m-2} - 4e_{m-1} + 3e_m)/(2h); (e_2 - e_1)/h at "
+                 "m = 2; 0 at m = 1",
+    "backward2": "2-point backward difference (e_m - e_{m-1})/h; 0 at m = 1",
+}
+
+
+def literal(x):
+    """The shortest decimal that reads back as exactly the double ``x`` (``repr``)."""
+    return repr(float(x))
+
+
+def _limits(c):
+    s = c.settings
+    if not c.has_saturation:
+        out = ["none: no wheel-speed limit (w_max not set), so no anti-windup"]
+    else:
+        out = [f"|w| <= w_max = {literal(s.w_max)} rad/s, saturation inside the step"]
+        if c.anti_windup == "clamping":
+            out.append("anti-windup clamping: while saturated with u*e > 0 the integral is held "
+                       "at its previous value and the command recomputed")
+        elif c.anti_windup == "back-calculation":
+            if c.kb == 0.0:
+                out.append("anti-windup back-calculation: inactive (ki = 0)")
+            else:
+                rule = ("tracking_time" if s.tracking_time is not None
+                        else "Astrom's rule sqrt(Ti*Td), Ti for PI")
+                out.append(f"anti-windup back-calculation: aw += kb*(w - u), kb = h/(Tt*ki) = "
+                           f"{literal(c.kb)}, Tt = {c.tracking_time:.12g} s ({rule})")
+        else:
+            out.append("no anti-windup (anti_windup 'none'): the integral winds up while saturated")
+    if c.dw_max is None:
+        out.append("no slew limit (accel_max not set)")
+    else:
+        out.append(f"slew limit: the returned command changes by at most dw_max = accel_max*dt_kin "
+                   f"= {literal(c.dw_max)} rad/s per step")
+    return out
+
+
+def _plant(c):
+    s = c.settings
+    out = [f"x_m = x_(m-1) + w_m*r*dt_kin with r = {literal(s.r)} m, dt_kin = {literal(s.dt_kin)} s"
+           + (" (paper mode: dt_kin = 2h)" if s.dt_kin == 2 * s.h else "")]
+    if s.motor_tau > 0:
+        out.append(f"first-order motor lag tau = {literal(s.motor_tau)} s between command and wheels")
+    if s.disturbance != 0:
+        out.append(f"wheel-speed disturbance {literal(s.disturbance)} rad/s from "
+                   f"t = {literal(s.disturbance_start)} s")
+    if s.noise_std > 0:
+        out.append(f"sensor noise std {literal(s.noise_std)} m (seed {s.seed})")
+    return out
+
+
+def _decisions(c):
+    out = ["Inside      the integral and derivative rules with their start-up steps, the derivative "
+           "filter, saturation and anti-windup: the simulator's controller."]
+    if c.dw_max is not None:
+        out.append("            The slew limit too: the simulator limits the command before the "
+                   "motor sees it, so on the robot the firmware must (a motor driver with its own "
+                   "ramp makes it redundant, not wrong). The value before the limit stays in the "
+                   "state as w, which is what tuner simulate records as w.")
+    out.append("Not inside  the motor lag (physics of the motor), disturbance and sensor noise "
+               "(the world), and the plant itself.")
+    return out
+
+
+def header_lines(c, target, guarantee, notes=None):
+    """Header lines (no comment markers) for one export.
+
+    Parameters
+    ----------
+    c : Controller
+    target : str
+        What the file is (``"C99 header"``, ...).
+    guarantee : list of str
+        The format's own guarantee sentences.
+    notes : list of str, optional
+        Closing notes; default: what is inside the exported step and what is not.
+    """
+    s = c.settings
+    on = ("minus the measurement (no derivative kick; the reference part is subtracted "
+          "exactly as the simulator does)" if c.on_measurement else "the error")
+    filt = (f"first-order filter Tf = {literal(s.derivative_filter)} s, "
+            f"Df += alpha*(D - Df), alpha = h/(Tf + h) = {literal(c.alpha)}"
+            if c.has_filter else "no filter")
+    lines = [f"PID controller exported by tuner {__version__} as a {target} "
+             "(generated: export again instead of editing).", ""]
+    if c.provenance is not None:
+        lines += ["Source"] + ["  " + x for x in c.provenance.describe()]
+    else:
+        lines += ["Source", "  gains and settings given directly (no results file, no config hash)"]
+    lines += [
+        "",
+        f"Gains       kp = {literal(c.kp)}, ki = {literal(c.ki)}, kd = {literal(c.kd)}",
+        f"Step        h = {literal(s.h)} s: one step every h seconds, starting from the initial state",
+        f"Integral    {s.integral}: {_INTEGRAL[s.integral]}",
+        f"Derivative  {s.derivative}: {_DERIVATIVE[s.derivative]}; of {on}; {filt}",
+        "Limits      " + _limits(c)[0],
+        *["            " + x for x in _limits(c)[1:]],
+        "Stability   exact (tuner.stability), for the plant below:",
+        *["            " + x for x in c.margin.describe()],
+        "Plant       (assumed by the margin and the tests; not in this file)",
+        *["            " + x for x in _plant(c)],
+        "",
+        *guarantee,
+        "",
+        *(_decisions(c) if notes is None else notes),
+    ]
+    return lines
+
+
+def wrap(lines, width, prefix):
+    """Wrap header lines to ``width`` columns behind a comment ``prefix``.
+
+    Continuation lines align under the text after a label (``"Gains       "``) or
+    an indent, so the header reads as a table.
+    """
+    out = []
+    for line in lines:
+        if not line:
+            out.append(prefix.rstrip())
+            continue
+        # a bullet, a 12-column label ("Not inside  "), or an indent
+        label = re.match(r"^(\s*- |[^ ].{9}  |\s+)", line)
+        hang = " " * (len(label.group(1)) if label else 2)
+        out.extend(prefix + x for x in textwrap.wrap(line, width - len(prefix), subsequent_indent=hang,
+                                                     break_on_hyphens=False, break_long_words=False))
+    return out

@@ -1,0 +1,208 @@
+"""Reading the gains and settings to export from a study's ``results.json``.
+
+A results file (written by :func:`tuner.study.run_study`) lists each engine's
+result under ``engines`` and each scenario's settings under
+``objective.scenarios[i].settings``. :func:`load_results` picks one engine (the
+lowest cost among those with status ``ok`` by default) and one scenario (the
+first by default) and records where they came from in a :class:`Provenance`,
+which the exports print in their headers.
+"""
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+from tuner.errors import InputError
+from tuner.settings import SimulationSettings, make_settings
+from tuner.stability import GAINS
+
+__all__ = ["BEST", "ExportSource", "Provenance", "load_results"]
+
+#: How the default engine is chosen, as the headers say it.
+BEST = "lowest cost among engines with status ok"
+
+
+@dataclass(frozen=True)
+class Provenance:
+    """Where exported gains came from, when they came from a results file.
+
+    Attributes
+    ----------
+    results_file : str
+    engine : str
+        The engine whose gains are exported.
+    selection : str
+        How it was chosen (``"lowest cost among engines with status ok"`` or ``"--engine"``).
+    cost : float or None
+        Its objective cost as recorded.
+    scenario : str
+        The scenario whose settings are exported.
+    scenarios : tuple of str
+        Every scenario of the objective, in order.
+    config_file, config_sha256 : str or None
+        The config the study ran and the SHA-256 of its bytes.
+    tuned_with : str or None
+        The tuner version that wrote the results file.
+    """
+
+    results_file: str
+    engine: str
+    selection: str
+    cost: float | None
+    scenario: str
+    scenarios: tuple
+    config_file: str | None
+    config_sha256: str | None
+    tuned_with: str | None
+
+    def describe(self):
+        """Provenance as lines for an export's comment header."""
+        index = self.scenarios.index(self.scenario)
+        others = [s for s in self.scenarios if s != self.scenario]
+        where = "the first scenario" if index == 0 else f"scenario {index + 1} of {len(self.scenarios)}"
+        cost = "" if self.cost is None else f", cost {self.cost:.6g}"
+        lines = [f"results {self.results_file}",
+                 f"engine {self.engine} ({self.selection}){cost}",
+                 f"settings of scenario {self.scenario!r} ({where} of objective.scenarios"
+                 + (f"; others: {', '.join(others)}; choose with --scenario-name)" if others else ")")]
+        if self.config_file is not None:
+            lines.append(f"config {self.config_file}, sha256 {self.config_sha256}")
+        if self.tuned_with is not None:
+            lines.append(f"tuned with tuner {self.tuned_with}")
+        return lines
+
+
+@dataclass(frozen=True)
+class ExportSource:
+    """Gains and settings read from a results file, with their provenance."""
+
+    gains: dict
+    settings: SimulationSettings
+    provenance: Provenance
+
+
+def _read(path):
+    p = Path(path)
+    if not p.exists():
+        raise InputError(f"{path}: no such file")
+    if p.is_dir():
+        raise InputError(f"{path}: is a directory, not a results file")
+    try:
+        text = p.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"{path}: cannot read ({getattr(exc, 'strerror', None) or exc})") from None
+    try:
+        doc = json.loads(text)
+    except ValueError as exc:
+        raise InputError(f"{path}: not JSON ({exc})") from None
+    if not isinstance(doc, dict) or not isinstance(doc.get("engines"), list):
+        raise InputError(f"{path}: not a tuner results file (no engines list)")
+    objective = doc.get("objective")
+    scenarios = objective.get("scenarios") if isinstance(objective, dict) else None
+    if (not isinstance(scenarios, list) or not scenarios
+            or not all(isinstance(s, dict) and isinstance(s.get("name"), str)
+                       and isinstance(s.get("settings"), dict) for s in scenarios)):
+        raise InputError(f"{path}: not a tuner results file (no objective.scenarios with "
+                         "names and settings)")
+    if not all(isinstance(e, dict) and isinstance(e.get("engine"), str) for e in doc["engines"]):
+        raise InputError(f"{path}: not a tuner results file (an engines entry has no engine name)")
+    return doc
+
+
+def _usable(e):
+    cost = e.get("cost")
+    return (e.get("status") == "ok" and isinstance(e.get("gains"), dict) and bool(e["gains"])
+            and isinstance(cost, (int, float)) and math.isfinite(cost))
+
+
+def _labels(engines):
+    """Each engine's label: its name, or ``name#k`` where several share a name."""
+    counts = {}
+    for e in engines:
+        counts[e["engine"]] = counts.get(e["engine"], 0) + 1
+    seen = {}
+    labels = []
+    for e in engines:
+        name = e["engine"]
+        seen[name] = seen.get(name, 0) + 1
+        labels.append(name if counts[name] == 1 else f"{name}#{seen[name]}")
+    return labels
+
+
+def _pick_engine(path, engines, label):
+    labels = _labels(engines)
+    listing = ", ".join(f"{lab} ({e.get('status', '?')})" for lab, e in zip(labels, engines)) or "none"
+    if label is None:
+        usable = [(lab, e) for lab, e in zip(labels, engines) if _usable(e)]
+        if not usable:
+            raise InputError(f"{path}: no engine with status ok to export (engines: {listing})")
+        return min(usable, key=lambda pair: pair[1]["cost"]) + (BEST,)
+    if label not in labels:
+        shared = [lab for lab in labels if lab.split("#")[0] == label]
+        hint = f"; several share this name: use {', '.join(shared)}" if shared else ""
+        raise InputError(f"--engine {label}: no such engine in {path} (engines: {listing}){hint}")
+    e = engines[labels.index(label)]
+    if e.get("status") != "ok":
+        raise InputError(f"--engine {label}: the engine failed ({e.get('message') or 'no message'}); "
+                         "nothing to export")
+    if not _usable(e):
+        raise InputError(f"--engine {label}: no gains with a finite cost in {path}")
+    return label, e, "--engine"
+
+
+def _engine_gains(path, label, e):
+    g = e["gains"]
+    if set(g) != set(GAINS) or not all(
+            isinstance(g[k], (int, float)) and not isinstance(g[k], bool) and math.isfinite(g[k])
+            for k in GAINS):
+        raise InputError(f"{path}: not a tuner results file (engine {label}: gains must be "
+                         f"finite numbers {', '.join(GAINS)})")
+    return {k: float(g[k]) for k in GAINS}
+
+
+def load_results(path, engine=None, scenario=None):
+    """Gains of one engine and settings of one scenario from a results file.
+
+    Parameters
+    ----------
+    path : str or Path
+        A ``results.json`` written by ``tuner run``.
+    engine : str, optional
+        Engine label (its name; ``name#k`` for the k-th of several with one name).
+        Default: the lowest cost among engines with status ``ok``.
+    scenario : str, optional
+        Scenario name; default the first of ``objective.scenarios``.
+
+    Returns
+    -------
+    ExportSource
+
+    Raises
+    ------
+    InputError
+        Missing or unreadable file, not JSON, not a results file, no such engine or
+        scenario, a failed engine, settings this tuner cannot read.
+    """
+    doc = _read(path)
+    label, e, selection = _pick_engine(path, doc["engines"], engine)
+    gains = _engine_gains(path, label, e)
+    entries = doc["objective"]["scenarios"]
+    names = tuple(s["name"] for s in entries)
+    if scenario is None:
+        index = 0
+    elif scenario in names:
+        index = names.index(scenario)
+    else:
+        raise InputError(f"--scenario-name {scenario}: no such scenario in {path} "
+                         f"(scenarios: {', '.join(names)})")
+    try:
+        settings = make_settings(**entries[index]["settings"])
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{path}: objective.scenarios[{index}].settings: {exc}") from None
+    versions = doc.get("versions") if isinstance(doc.get("versions"), dict) else {}
+    prov = Provenance(results_file=str(path), engine=label, selection=selection,
+                      cost=float(e["cost"]), scenario=names[index], scenarios=names,
+                      config_file=doc.get("config_file"), config_sha256=doc.get("config_sha256"),
+                      tuned_with=versions.get("tuner"))
+    return ExportSource(gains=gains, settings=settings, provenance=prov)
