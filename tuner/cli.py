@@ -192,6 +192,60 @@ def _cmd_boundary(args):
     print("stable for " + ", ".join(f"[{lo:.6g}, {hi:.6g}]" for lo, hi in b.intervals))
 
 
+def _cmd_export(args):
+    from tuner.export import FORMATS, export_text, load_results
+    from tuner.io import write_text
+
+    if not args.out.strip():
+        raise InputError("--out: empty path")
+    settings = _settings_from_args(args)
+    gains = {g: getattr(args, g) for g in ("kp", "ki", "kd")}
+    given = [g for g, v in gains.items() if v is not None]
+    provenance = None
+    if args.results is not None:
+        if given:
+            raise InputError(f"--{given[0]}: give a results file or --kp/--ki/--kd, not both")
+        if settings:
+            flag = "--" + next(iter(settings)).replace("_", "-")
+            raise InputError(f"{flag}: simulation options go with --kp/--ki/--kd; a results file "
+                             "brings its scenarios' settings (choose one with --scenario-name)")
+        src = load_results(args.results, engine=args.engine, scenario=args.scenario_name)
+        gains, settings, provenance = src.gains, src.settings, src.provenance
+    else:
+        for dest, flag in (("engine", "--engine"), ("scenario_name", "--scenario-name")):
+            if getattr(args, dest) is not None:
+                raise InputError(f"{flag}: needs a results file (tuner export RESULTS.json ...)")
+        missing = [g for g in gains if gains[g] is None]
+        if missing:
+            raise InputError("export needs a results file or all of --kp, --ki, --kd "
+                             f"(missing --{', --'.join(missing)})")
+    try:
+        text = export_text(args.format, gains, settings, provenance=provenance)
+    except (TypeError, ValueError) as exc:
+        raise InputError(str(exc)) from None
+    write_text(args.out, text, force=args.force)
+    origin = (f"{provenance.engine} in {provenance.results_file}, scenario {provenance.scenario}"
+              if provenance is not None else "the given gains")
+    print(f"{args.out}: {FORMATS[args.format].description} ({origin})")
+
+
+class _ExportFormats:
+    """The export format names, read from ``tuner.export.FORMATS`` only when argparse
+    checks or lists them: the import costs ~0.3 s that other commands need not pay."""
+
+    @staticmethod
+    def _names():
+        from tuner.export import FORMATS
+
+        return tuple(FORMATS)
+
+    def __contains__(self, name):
+        return name in self._names()
+
+    def __iter__(self):
+        return iter(self._names())
+
+
 def _positive_int(text):
     try:
         value = int(text)
@@ -247,6 +301,24 @@ def _build_parser():
     p.add_argument("--json", action="store_true", help="print the boundary as one JSON object")
     _add_settings_options(p)
     p.set_defaults(func=_cmd_boundary)
+
+    p = sub.add_parser("export", help="export tuned gains as C, Python or ROS 2 parameters")
+    p.add_argument("results", nargs="?", metavar="RESULTS.json",
+                   help="a study's results.json (default engine: the lowest cost among engines "
+                        "with status ok)")
+    p.add_argument("--engine", metavar="LABEL", help="export this engine's gains (name, or "
+                                                     "name#k where several share a name)")
+    p.add_argument("--scenario-name", dest="scenario_name", metavar="NAME",
+                   help="the results file's scenario whose settings to use (default: the first; "
+                        "--scenario is the simulation option step/ramp/...)")
+    p.add_argument("--format", required=True, choices=_ExportFormats(), help="what to write")
+    p.add_argument("--out", required=True, metavar="PATH", help="the file to write")
+    p.add_argument("--force", action="store_true", help="overwrite an existing file")
+    p.add_argument("--kp", type=_finite_float, help="gains instead of a results file")
+    p.add_argument("--ki", type=_finite_float)
+    p.add_argument("--kd", type=_finite_float)
+    _add_settings_options(p)
+    p.set_defaults(func=_cmd_export)
 
     p = sub.add_parser("validate", help="check a config without running it")
     p.add_argument("config")
