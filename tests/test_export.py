@@ -363,6 +363,16 @@ def test_ros2_parameters():
     assert "conditional_integration" in rm
 
 
+def test_docs_header_excerpt_is_the_real_header():
+    doc = (Path(__file__).parent.parent / "docs" / "export.md").read_text()
+    excerpt = doc.split("(the C one, for the paper's gains):")[1].split("```")[1]
+    lines = [line for line in excerpt.splitlines() if line.strip()]
+    assert len(lines) > 10
+    header = c_source(PAPER).splitlines()
+    for line in lines:
+        assert line in header, line
+
+
 def test_api_bad_input():
     with pytest.raises(ValueError, match="gains: unknown key 'kx'"):
         c_source({"kp": 1.0, "ki": 0.0, "kx": 0.0})
@@ -413,7 +423,7 @@ def test_cli_export_best_engine_first_scenario(results, tmp_path, capsys):
     text = out.read_text()
     flat = " ".join(text.split())
     assert f"engine {best['engine']} (lowest cost among engines with status ok)" in flat
-    assert doc["config_sha256"] in flat and "scenario 'step' (the first scenario" in flat
+    assert doc["config_sha256"] in flat and "scenario 'step' (objective.scenarios[0], the first" in flat
     assert "others: saturated" in flat
     src = load_results(results)
     assert src.gains == best["gains"] and src.settings.horizon == 10.0

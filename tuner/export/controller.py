@@ -34,6 +34,7 @@ from tuner.export.margin import StabilityMargin, stability_margin
 from tuner.export.results import Provenance
 from tuner.numerics import PERIOD, STEADY_FROM, filter_coefficient, stencil_table
 from tuner.settings import SimulationSettings, make_settings
+from tuner.simulate import _back_calculation_gains
 from tuner.stability import GAINS
 
 __all__ = ["Controller", "controller"]
@@ -180,8 +181,7 @@ def controller(gains, settings=None, provenance=None):
     rows = tuple(tuple(float(v) for v in table[m]) for m in range(1, last + 1))
     kb = 0.0
     if s.w_max is not None and s.anti_windup == "back-calculation":
-        from tuner.simulate import _back_calculation_gains  # the simulator's own Tt rule
-
+        # the simulator's own rule for Tt (tracking_time, or Astrom's sqrt(Ti*Td))
         kb = float(_back_calculation_gains(np.array([kp]), np.array([ki]), np.array([kd]), s)[0])
     # as the simulator applies it: the change per controller step is accel_max*dt_kin
     dw_max = None if s.accel_max is None else float(s.accel_max) * s.dt_kin

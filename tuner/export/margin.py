@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq
 
+from tuner.numerics import PERIOD
 from tuner.stability import is_linear, spectral_radius
 
 __all__ = ["KAPPA_MAX", "SCAN_SAMPLES", "StabilityMargin", "stability_margin"]
@@ -107,8 +108,6 @@ def stability_margin(kp, ki, kd, settings, *, kappa_max=KAPPA_MAX, samples=SCAN_
     >>> m.stable, 1.0 < m.gain_margin < 2.0
     (True, True)
     """
-    from tuner.numerics import PERIOD
-
     period = PERIOD[settings.integral]
     if not is_linear(settings):
         return StabilityMargin(False, None, period, None, float(kappa_max))

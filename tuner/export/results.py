@@ -60,11 +60,11 @@ class Provenance:
         """Provenance as lines for an export's comment header."""
         index = self.scenarios.index(self.scenario)
         others = [s for s in self.scenarios if s != self.scenario]
-        where = "the first scenario" if index == 0 else f"scenario {index + 1} of {len(self.scenarios)}"
+        where = f"objective.scenarios[{index}]" + (", the first" if index == 0 else "")
         cost = "" if self.cost is None else f", cost {self.cost:.6g}"
         lines = [f"results {self.results_file}",
                  f"engine {self.engine} ({self.selection}){cost}",
-                 f"settings of scenario {self.scenario!r} ({where} of objective.scenarios"
+                 f"settings of scenario {self.scenario!r} ({where}"
                  + (f"; others: {', '.join(others)}; choose with --scenario-name)" if others else ")")]
         if self.config_file is not None:
             lines.append(f"config {self.config_file}, sha256 {self.config_sha256}")
