@@ -17,6 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 
 from models.actuator import lag_coefficient
 from reference_loop import paper_loop
@@ -72,10 +74,11 @@ def _plant(settings):
     return inp.ref, inp.seen, inp.dist, beta
 
 
-def _close(got, want, what):
-    scale = np.max(np.abs(want))
-    err = np.max(np.abs(got - want)) / scale
-    assert err <= 1e-12, f"{what}: max deviation {err:.3g} relative to max |{what}|"
+def _close(got, want, what, scale=None):
+    """Agreement to 1e-12 relative to max |want| (or to a given scale)."""
+    scale = np.max(np.abs(want)) if scale is None else scale
+    err = np.max(np.abs(got - want))
+    assert err <= 1e-12 * scale, f"{what}: max deviation {err:.3g}, max |{what}| {scale:.3g}"
     np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * scale)
 
 
@@ -169,6 +172,34 @@ def test_python_export_reproduces_simulate(name, gains, overrides):
     x, w = _python_loop(python_source(gains, s), s)
     _close(x, res.x, "x")
     _close(w, res.w, "w")
+
+
+@settings(max_examples=60)
+@given(kp=st.floats(0.0, 30.0), ki=st.floats(0.0, 40.0), kd=st.floats(0.0, 4.0),
+       integral=st.sampled_from(INTEGRAL_RULES), derivative=st.sampled_from(DERIVATIVE_RULES),
+       on=st.sampled_from(("error", "measurement")), tf=st.sampled_from((0.0, 0.003, 0.05)),
+       w_max=st.sampled_from((None, 3.0, 8.0)),
+       aw=st.sampled_from(("none", "clamping", "back-calculation")),
+       tt=st.sampled_from((None, 0.05, 1.0)), accel=st.sampled_from((None, 40.0, 400.0)),
+       scenario=st.sampled_from(("step", "ramp", "sine")))
+def test_python_export_reproduces_simulate_for_any_setting(kp, ki, kd, integral, derivative, on,
+                                                           tf, w_max, aw, tt, accel, scenario):
+    s = make_settings(horizon=2.0, integral=integral, derivative=derivative, derivative_on=on,
+                      derivative_filter=tf, w_max=w_max, anti_windup=aw, tracking_time=tt,
+                      accel_max=accel, scenario=scenario)
+    gains = {"kp": kp, "ki": ki, "kd": kd}
+    res = simulate(**gains, settings=s)
+    assume(np.all(np.isfinite(res.w)) and np.max(np.abs(res.w)) < 1e8)  # not overflowing
+    x, w = _python_loop(python_source(gains, s), s)
+    # The simulator may fuse multiply-adds, the export does not: the last-bit difference of
+    # the derivative stencil (|d| up to 2/h on errors and references of size ~1) is
+    # absolute, so where w is a small difference of large derivative terms (kp = 0, tiny
+    # commands) it is measured against the size of those terms, not against max |w|.
+    terms = kd * 4.0 / s.h * max(np.max(np.abs(res.e)), np.max(np.abs(res.ref)))
+    scale_w = max(np.max(np.abs(res.w)), terms)
+    scale_x = max(np.max(np.abs(res.x)), scale_w * s.r * s.dt_kin * s.steps)
+    _close(x, res.x, "x", scale_x)
+    _close(w, res.w, "w", scale_w)
 
 
 @needs_cc

@@ -23,7 +23,8 @@ __all__ = ["c_source"]
 _GUARANTEE = [
     "Guarantee   Called once per sample inside the plant above (x += w*r*dt_kin), the step "
     "returns tuner simulate's command w to 1e-12 relative from the first sample on (start-up "
-    "steps m = 1, 2 included): tests/test_export.py compiles this format with "
+    "steps m = 1, 2 included; relative to max |w|, or to the size of the derivative terms where "
+    "w is a small difference of them, since the simulator may fuse multiply-adds): tests/test_export.py compiles this format with "
     "cc -std=c99 -Wall -Wextra -Werror -pedantic, runs it in that loop and compares.",
     "Needs       IEEE-754 64-bit double (on AVR boards such as the Uno, double is 32-bit: the "
     "controller runs but its numbers differ from the simulation by ~1e-7 relative), a compiler "

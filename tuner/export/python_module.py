@@ -20,7 +20,8 @@ __all__ = ["python_source"]
 _GUARANTEE = [
     "Guarantee   Called once per sample inside the plant above (x += w*r*dt_kin), the step "
     "returns tuner simulate's command w to 1e-12 relative from the first sample on (start-up "
-    "steps m = 1, 2 included): tests/test_export.py runs this format in that loop and compares.",
+    "steps m = 1, 2 included; relative to max |w|, or to the size of the derivative terms where "
+    "w is a small difference of them, since the simulator may fuse multiply-adds): tests/test_export.py runs this format in that loop and compares.",
     "Needs       64-bit floats: CPython, or a MicroPython built with double-precision floats "
     "(MICROPY_FLOAT_IMPL_DOUBLE); most MicroPython ports use 32-bit floats, where the "
     "controller runs but differs from the simulation by ~1e-7 relative.",
