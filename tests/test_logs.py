@@ -1,0 +1,141 @@
+"""Experiment logs (tuner.logs): reading, checks, one-line errors."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from tuner.errors import InputError
+from tuner.io import write_csv
+from tuner.logs import MIN_ROWS, SAMPLING_TOLERANCE, ExperimentLog, log_from_arrays, read_log
+
+
+def _write(tmp_path, text, name="log.csv"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def _rows(n=12, dt=0.1, start=0.0):
+    return [f"{start + k * dt!r},{float(np.sin(k))!r},{float(np.cos(k))!r}" for k in range(n)]
+
+
+def test_reads_columns_in_any_order_and_the_reference(tmp_path):
+    lines = [f"{k * 0.05!r},{k!r},{2 * k!r},{3 * k!r}" for k in range(15)]
+    log = read_log(_write(tmp_path, "y, t ,r,u\n" + "\n".join(lines) + "\n"))
+    k = np.arange(15)
+    assert np.array_equal(log.y, k * 0.05) and np.array_equal(log.t, k.astype(float))
+    assert np.array_equal(log.r, 2.0 * k) and np.array_equal(log.u, 3.0 * k)
+    assert log.dt == 1.0 and len(log) == 15 and log.path.name == "log.csv"
+
+
+def test_open_loop_log_has_no_reference_and_is_frozen(tmp_path):
+    log = read_log(_write(tmp_path, "t,u,y\n" + "\n".join(_rows()) + "\n"))
+    assert log.r is None
+    assert log.dt == 0.1  # mean step rounded to 12 digits: 1.1/11 is not 0.1 in binary
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        log.dt = 1.0
+    with pytest.raises(ValueError):
+        log.y[0] = 5.0  # arrays are read-only
+
+
+def test_blank_lines_are_skipped_but_counted_in_line_numbers(tmp_path):
+    rows = _rows()
+    rows[5] = "0.5,abc,1"
+    text = "t,u,y\n\n" + "\n".join(rows[:3]) + "\n\n" + "\n".join(rows[3:]) + "\n"
+    with pytest.raises(InputError) as err:
+        read_log(_write(tmp_path, text))
+    # header line 1, blank line 2, rows 1-3 on lines 3-5, blank line 6, rows 4-6 on lines 7-9
+    assert "line 9 (data row 6), column u: not a number ('abc')" in str(err.value)
+
+
+@pytest.mark.parametrize("edit,needle", [
+    (lambda r: r.__setitem__(4, "0.4,nan,1"), "line 6 (data row 5), column u: not a finite number ('nan')"),
+    (lambda r: r.__setitem__(4, "0.4,1,inf"), "line 6 (data row 5), column y: not a finite number"),
+    (lambda r: r.__setitem__(2, "0.2,1,hello"), "line 4 (data row 3), column y: not a number ('hello')"),
+    (lambda r: r.__setitem__(2, "0.2,,1"), "line 4 (data row 3), column u: empty field"),
+    (lambda r: r.__setitem__(3, "0.3,1"), "line 5 (data row 4): 2 field(s) where the header names 3"),
+    (lambda r: r.__setitem__(6, "0.5,1,1"), "line 8 (data row 7), column t: time does not increase"),
+    (lambda r: r.__setitem__(6, "0.45,1,1"), "line 8 (data row 7), column t: time does not increase"),
+    (lambda r: r.__setitem__(6, "0.61,1,1"), "line 8 (data row 7), column t: irregular sampling"),
+    (lambda r: r.__delitem__(6), "line 8 (data row 7), column t: irregular sampling"),
+])
+def test_bad_rows_name_line_row_and_column(tmp_path, edit, needle):
+    rows = _rows(14)
+    edit(rows)
+    with pytest.raises(InputError) as err:
+        read_log(_write(tmp_path, "t,u,y\n" + "\n".join(rows) + "\n"))
+    msg = str(err.value)
+    assert needle in msg and "\n" not in msg and msg.startswith(str(tmp_path / "log.csv"))
+
+
+@pytest.mark.parametrize("text,needle", [
+    ("", "empty file"),
+    ("\n\n", "empty file"),
+    ("t,u,y\n", f"0 data row(s); a log needs at least {MIN_ROWS}"),
+    ("t,u,y\n" + "\n".join(_rows(MIN_ROWS - 1)), f"9 data row(s); a log needs at least {MIN_ROWS}"),
+    ("t,u,y,w\n" + "\n".join(r + ",1" for r in _rows()), "line 1: unknown column(s) 'w'"),
+    ("t,u\n" + "\n".join(r.rsplit(",", 1)[0] for r in _rows()), "line 1: missing column(s) y"),
+    ("t,u,y,y\n" + "\n".join(r + ",1" for r in _rows()), "line 1: column 'y' appears twice"),
+    ("\nt,u,y\n" + "\n".join(_rows()), "line 1: empty"),
+])
+def test_bad_files_are_one_line_errors(tmp_path, text, needle):
+    with pytest.raises(InputError) as err:
+        read_log(_write(tmp_path, text))
+    assert needle in str(err.value) and "\n" not in str(err.value)
+
+
+def test_missing_file_and_directory(tmp_path):
+    with pytest.raises(InputError, match="no such file"):
+        read_log(tmp_path / "nope.csv")
+    with pytest.raises(InputError, match="is a directory"):
+        read_log(tmp_path)
+
+
+def test_irregular_sampling_tolerance_is_relative_to_the_step(tmp_path):
+    dt = 0.01
+    t = dt * np.arange(20)
+    ok, bad = t.copy(), t.copy()
+    ok[7] += 0.4 * SAMPLING_TOLERANCE * dt   # moves two steps by 0.4 tol: accepted
+    bad[7] += 2.0 * SAMPLING_TOLERANCE * dt  # by 2 tol: the step into row 8 is flagged
+    assert log_from_arrays(ok, t, t).dt == dt
+    with pytest.raises(InputError, match=r"row 8, column t: irregular sampling"):
+        log_from_arrays(bad, t, t)
+
+
+@settings(max_examples=40)
+@given(n=st.integers(MIN_ROWS, 60), start=st.floats(-1e3, 1e3),
+       dt=st.floats(1e-4, 10.0), seed=st.integers(0, 2**32 - 1), closed=st.booleans())
+def test_round_trip_through_write_csv(tmp_path_factory, n, start, dt, seed, closed):
+    rng = np.random.default_rng(seed)
+    t = start + dt * np.arange(n)
+    cols = {"t": t, "u": rng.normal(size=n), "y": rng.normal(size=n) * 1e6}
+    if closed:
+        cols["r"] = rng.normal(size=n)
+    path = tmp_path_factory.mktemp("log") / "log.csv"
+    write_csv(path, cols)
+    log = read_log(path)
+    for name, values in cols.items():
+        assert np.array_equal(getattr(log, name), values)  # %.17g round-trips exactly
+    assert (log.r is None) == (not closed)
+    assert log.dt == pytest.approx(dt, rel=1e-9)
+
+
+def test_arrays_are_checked_like_files():
+    t = np.arange(12.0)
+    log = log_from_arrays(t, t, t, r=t)
+    assert isinstance(log, ExperimentLog) and log.dt == 1.0 and log.path is None
+    y = t.copy()
+    y[3] = np.nan
+    with pytest.raises(InputError, match=r"^log: row 4, column y: not a finite number"):
+        log_from_arrays(t, t, y)
+    with pytest.raises(InputError, match="columns differ in length"):
+        log_from_arrays(t, t[:-1], t)
+    with pytest.raises(InputError, match="column u: must be one-dimensional"):
+        log_from_arrays(t, np.ones((12, 2)), t)
+    with pytest.raises(InputError, match="column u: not an array of numbers"):
+        log_from_arrays(t, ["a"] * 12, t)
+    with pytest.raises(InputError, match="row 2, column t: time does not increase"):
+        log_from_arrays(np.zeros(12), t, t)

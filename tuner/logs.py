@@ -1,0 +1,244 @@
+"""Experiment logs: one reader for the CSV files that identification and VRFT use.
+
+A log is a CSV file with a header line naming its columns, in any order:
+
+``t``
+    Sample time (s), strictly increasing and uniformly spaced.
+``u``
+    Plant input (the controller output; the wheel speed ``w`` for the robot).
+``y``
+    Measured plant output (the distance ``x`` for the robot).
+``r`` (optional)
+    Reference, present in closed-loop logs.
+
+Any other column is an error, as are NaN or infinite values, text where a number
+belongs, fewer than :data:`MIN_ROWS` rows, and non-increasing or irregular time.
+Errors are one line and name the file, the *file line* (the header is line 1,
+the first data row line 2), the data row (1-based) and the column.
+
+Timing convention
+-----------------
+``y_k`` is measured at ``t_k``; ``u_k`` is applied over ``[t_k, t_{k+1})``
+(zero-order hold), so ``u_k`` first affects ``y_{k+1}``. This is how the arrays
+of ``tuner.simulate(...)`` line up as well: ``res.x[k + 1]`` follows from
+``res.w[k]``, and the controller output ``w[k]`` is computed from the error
+``e[k] = ref[k] - x[k]``.
+
+Examples
+--------
+>>> import numpy as np, tempfile, os
+>>> from tuner.logs import read_log
+>>> t = 0.1 * np.arange(20)
+>>> path = os.path.join(tempfile.mkdtemp(), "step.csv")
+>>> rows = "\\n".join(f"{a:.6g},1,{1 - np.exp(-a):.6g}" for a in t)
+>>> _ = open(path, "w").write("t,u,y\\n" + rows + "\\n")
+>>> log = read_log(path)
+>>> len(log), log.dt, log.r is None
+(20, 0.1, True)
+"""
+
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from tuner.errors import InputError
+
+__all__ = ["COLUMNS", "MIN_ROWS", "SAMPLING_TOLERANCE", "ExperimentLog", "log_from_arrays",
+           "read_log"]
+
+#: Required columns, then the optional reference.
+COLUMNS = ("t", "u", "y", "r")
+_REQUIRED = COLUMNS[:3]
+
+#: Fewest data rows a log may have.
+MIN_ROWS = 10
+
+#: Largest allowed deviation of a time step from the log's step, relative to the step.
+SAMPLING_TOLERANCE = 1e-6
+
+
+@dataclass(frozen=True)
+class ExperimentLog:
+    """One logged experiment, uniformly sampled (see the module docstring).
+
+    Attributes
+    ----------
+    t, u, y : ndarray, shape (n,)
+        Sample times (s), plant input and measured output; read-only.
+    r : ndarray, shape (n,), or None
+        Reference of a closed-loop log.
+    dt : float
+        Sample time (s): ``(t[-1] - t[0])/(n - 1)`` rounded to 12 significant digits.
+    path : Path or None
+        The file it was read from.
+    """
+
+    t: np.ndarray
+    u: np.ndarray
+    y: np.ndarray
+    r: np.ndarray | None
+    dt: float
+    path: Path | None = None
+
+    def __len__(self):
+        return self.t.shape[0]
+
+    @property
+    def name(self):
+        """How errors name this log: its path, or ``"log"``."""
+        return str(self.path) if self.path is not None else "log"
+
+
+def _where(row, line):
+    """Location text; ``line`` is the file line, or None for arrays."""
+    if line is None:
+        return f"row {row}"
+    return f"line {line} (data row {row})"
+
+
+def _check_time(t, name, lines):
+    """Raise unless ``t`` increases strictly with a uniform step; return the step."""
+    steps = np.diff(t)
+    bad = np.flatnonzero(steps <= 0)
+    if bad.size:
+        i = int(bad[0]) + 1  # 0-based index of the offending sample
+        raise InputError(f"{name}: {_where(i + 1, lines[i] if lines else None)}, column t: time "
+                         f"does not increase ({t[i]!r} after {t[i - 1]!r})")
+    # the median step is the log's step even if one gap or jitter spoils the mean
+    step = float(np.median(steps))
+    off = np.flatnonzero(np.abs(steps - step) > SAMPLING_TOLERANCE * step)
+    if off.size:
+        i = int(off[0]) + 1
+        raise InputError(f"{name}: {_where(i + 1, lines[i] if lines else None)}, column t: "
+                         f"irregular sampling: step {steps[i - 1]!r} s where the log's step is "
+                         f"{step!r} s (uniform to {SAMPLING_TOLERANCE:g} of the step required)")
+    # the mean step, rounded to 12 significant digits: a log written at 0.01 s reads as
+    # exactly 0.01 (the rounding is far below the sampling tolerance)
+    return float(f"{(float(t[-1]) - float(t[0])) / (t.shape[0] - 1):.12g}")
+
+
+def _build(columns, name, path, lines=None):
+    n = columns["t"].shape[0]
+    if n < MIN_ROWS:
+        raise InputError(f"{name}: {n} data row(s); a log needs at least {MIN_ROWS}")
+    dt = _check_time(columns["t"], name, lines)
+    for array in columns.values():
+        array.setflags(write=False)
+    return ExperimentLog(columns["t"], columns["u"], columns["y"], columns.get("r"), dt, path)
+
+
+def _header(names, name):
+    clean = [c.strip() for c in names]
+    unknown = [c for c in clean if c not in COLUMNS]
+    if unknown:
+        raise InputError(f"{name}: line 1: unknown column(s) {', '.join(map(repr, unknown))}; a log "
+                         f"has columns t,u,y and optionally r")
+    dupes = sorted({c for c in clean if clean.count(c) > 1})
+    if dupes:
+        raise InputError(f"{name}: line 1: column {dupes[0]!r} appears twice")
+    missing = [c for c in _REQUIRED if c not in clean]
+    if missing:
+        raise InputError(f"{name}: line 1: missing column(s) {', '.join(missing)}; a log has "
+                         f"columns t,u,y and optionally r")
+    return clean
+
+
+def _number(text, name, row, line, column):
+    where = f"{name}: {_where(row, line)}, column {column}"
+    if not text.strip():
+        raise InputError(f"{where}: empty field")
+    try:
+        value = float(text)
+    except ValueError:
+        raise InputError(f"{where}: not a number ({text.strip()!r})") from None
+    if not math.isfinite(value):
+        raise InputError(f"{where}: not a finite number ({text.strip()!r})")
+    return value
+
+
+def read_log(path):
+    """Read and check an experiment log.
+
+    Parameters
+    ----------
+    path : str or Path
+        CSV file with header ``t,u,y`` (any order) and optionally ``r``.
+
+    Returns
+    -------
+    ExperimentLog
+
+    Raises
+    ------
+    InputError
+        One line naming the file, line, data row and column of the first problem.
+    """
+    path = Path(path)
+    name = str(path)
+    if not path.exists():
+        raise InputError(f"{name}: no such file")
+    if path.is_dir():
+        raise InputError(f"{name}: is a directory, not a log")
+    try:
+        with path.open(newline="") as fh:
+            records = [(i, rec) for i, rec in enumerate(csv.reader(fh), start=1)
+                       if any(field.strip() for field in rec)]  # blank lines carry no sample
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise InputError(f"{name}: cannot read ({exc.__class__.__name__}: {exc})") from None
+    if not records:
+        raise InputError(f"{name}: empty file; a log starts with a header line t,u,y")
+    head_line, head = records[0]
+    if head_line != 1:
+        raise InputError(f"{name}: line 1: empty; a log starts with a header line t,u,y")
+    names = _header(head, name)
+    values = {c: [] for c in names}
+    lines = []
+    for row, (line, rec) in enumerate(records[1:], start=1):
+        if len(rec) != len(names):
+            raise InputError(f"{name}: {_where(row, line)}: {len(rec)} field(s) where the header "
+                             f"names {len(names)}")
+        for column, text in zip(names, rec):
+            values[column].append(_number(text, name, row, line, column))
+        lines.append(line)
+    columns = {c: np.asarray(v, dtype=float) for c, v in values.items()}
+    return _build(columns, name, path, lines)
+
+
+def log_from_arrays(t, u, y, r=None, *, path=None):
+    """An :class:`ExperimentLog` from arrays, with the checks of :func:`read_log`.
+
+    Rows in error messages are 1-based sample numbers.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from tuner.logs import log_from_arrays
+    >>> log = log_from_arrays(0.5 * np.arange(12), np.ones(12), np.zeros(12))
+    >>> log.dt
+    0.5
+    """
+    name = str(path) if path is not None else "log"
+    columns = {"t": t, "u": u, "y": y} | ({} if r is None else {"r": r})
+    arrays = {}
+    for column, values in columns.items():
+        try:
+            a = np.array(values, dtype=float)
+        except (TypeError, ValueError):
+            raise InputError(f"{name}: column {column}: not an array of numbers") from None
+        if a.ndim != 1:
+            raise InputError(f"{name}: column {column}: must be one-dimensional (got shape "
+                             f"{a.shape})")
+        arrays[column] = a
+    lengths = {a.shape[0] for a in arrays.values()}
+    if len(lengths) != 1:
+        raise InputError(f"{name}: columns differ in length "
+                         f"({', '.join(f'{c}: {a.shape[0]}' for c, a in arrays.items())})")
+    for column, a in arrays.items():
+        bad = np.flatnonzero(~np.isfinite(a))
+        if bad.size:
+            raise InputError(f"{name}: row {int(bad[0]) + 1}, column {column}: not a finite "
+                             f"number ({a[bad[0]]!r})")
+    return _build(arrays, name, None if path is None else Path(path))
