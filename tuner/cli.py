@@ -192,6 +192,44 @@ def _cmd_boundary(args):
     print("stable for " + ", ".join(f"[{lo:.6g}, {hi:.6g}]" for lo, hi in b.intervals))
 
 
+def _cmd_identify(args):
+    from tuner.identify import identify, write_identification
+    from tuner.io import dumps
+    from tuner.logs import read_log
+
+    if args.out is not None and not args.out.strip():
+        raise InputError("--out: empty path")
+    log = read_log(args.log)
+    validation = read_log(args.validate) if args.validate else None
+    res = identify(log, args.model, validate=validation)
+    if args.out:
+        write_identification(res, args.out, log, validation=validation, force=args.force)
+    if args.json:
+        print(dumps(res.to_dict()))
+        return
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=f"{res.model} fitted to {log.name}")
+    table.add_column("parameter")
+    table.add_column("value", justify="right")
+    table.add_column("std. error", justify="right")
+    for name, value in res.params.items():
+        se = res.stderr.get(name)
+        table.add_row(name, f"{value:.6g}", "fixed" if se is None else f"{se:.3g}")
+    console = Console(soft_wrap=True)
+    console.print(table)
+    console.print(f"fit {res.fit_percent:.2f} %"
+                  + ("" if res.validation_fit_percent is None
+                     else f", validation fit {res.validation_fit_percent:.2f} %"), highlight=False)
+    console.print(f"plant: {dumps(res.plant)}", highlight=False)
+    if res.delay_samples is not None:
+        console.print(f"(the plant's delay is rounded to {res.delay_samples} sample(s) of "
+                      f"{res.dt:g} s; fit as rounded {res.rounded_fit_percent:.2f} %)", highlight=False)
+    if args.out:
+        console.print(f"results in {args.out}/", highlight=False)
+
+
 def _positive_int(text):
     try:
         value = int(text)
@@ -247,6 +285,17 @@ def _build_parser():
     p.add_argument("--json", action="store_true", help="print the boundary as one JSON object")
     _add_settings_options(p)
     p.set_defaults(func=_cmd_boundary)
+
+    from tuner.identify import AUTO, MODELS
+
+    p = sub.add_parser("identify", help="fit a continuous plant model to an open-loop log")
+    p.add_argument("log", help="CSV log with columns t,u,y")
+    p.add_argument("--model", required=True, choices=MODELS + (AUTO,))
+    p.add_argument("--out", metavar="DIR", help="write model.yaml, identify.json and fit.png")
+    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    p.add_argument("--validate", metavar="LOG2", help="second log for the validation fit")
+    p.add_argument("--force", action="store_true", help="write into an existing output folder")
+    p.set_defaults(func=_cmd_identify)
 
     p = sub.add_parser("validate", help="check a config without running it")
     p.add_argument("config")

@@ -1,4 +1,4 @@
-"""Figures: step responses with their metrics marked."""
+"""Figures: step responses with their metrics marked, identified models against data."""
 
 import matplotlib
 
@@ -8,7 +8,8 @@ import numpy as np  # noqa: E402
 
 from tuner.io import atomic_path  # noqa: E402
 
-__all__ = ["plot_convergence", "plot_pareto", "plot_response", "plot_responses", "save_figure"]
+__all__ = ["plot_convergence", "plot_identification", "plot_pareto", "plot_response",
+           "plot_responses", "save_figure"]
 
 
 def save_figure(fig, path, force=False):
@@ -98,5 +99,40 @@ def plot_pareto(result, path, force=False):
     ax.set_ylabel(names[1])
     ax.set_title(f"Pareto front ({result.engine}, {len(front)} points)")
     ax.grid(alpha=0.3)
+    fig.tight_layout()
+    save_figure(fig, path, force=force)
+
+
+def plot_identification(result, log, path, validation=None, force=False):
+    """Measured output against the identified model (and the input below), as a PNG.
+
+    Parameters
+    ----------
+    result : tuner.identify.Identification
+    log : tuner.logs.ExperimentLog
+        The identification log.
+    validation : tuner.logs.ExperimentLog, optional
+        The validation log, drawn in a second column with ``result.y_validation``.
+    """
+    panels = [(log, result.y_fit, f"identification: fit {result.fit_percent:.1f} %")]
+    if validation is not None:
+        panels.append((validation, result.y_validation,
+                       f"validation: fit {result.validation_fit_percent:.1f} %"))
+    fig, axes = plt.subplots(2, len(panels), figsize=(6.5 * len(panels), 5.2), dpi=110,
+                             sharex="col", squeeze=False, height_ratios=(3, 1))
+    for col, (data, yhat, title) in enumerate(panels):
+        top, bottom = axes[0, col], axes[1, col]
+        top.plot(data.t, data.y, lw=0.8, color="0.55", label="measured y")
+        top.plot(data.t, yhat, lw=1.6, color="C3", label=f"{result.model} model")
+        top.set_title(title, fontsize=10)
+        top.set_ylabel("y")
+        top.grid(alpha=0.3)
+        top.legend(fontsize=8, loc="best")
+        bottom.step(data.t, data.u, where="post", lw=1, color="C1")  # u held over [t_k, t_k+1)
+        bottom.set_ylabel("u")
+        bottom.set_xlabel("t (s)")
+        bottom.grid(alpha=0.3)
+    fig.suptitle(f"{result.model}: " + ", ".join(f"{k} = {v:.4g}" for k, v in result.params.items()),
+                 fontsize=10)
     fig.tight_layout()
     save_figure(fig, path, force=force)
