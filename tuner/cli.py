@@ -230,6 +230,26 @@ def _cmd_identify(args):
         console.print(f"results in {args.out}/", highlight=False)
 
 
+def _cmd_vrft(args):
+    from tuner.io import dumps
+    from tuner.logs import read_log
+    from tuner.vrft import read_reference_model, vrft
+
+    log = read_log(args.log)
+    model = read_reference_model(args.reference_model)
+    instrument = read_log(args.instrument) if args.instrument else None
+    res = vrft(log, model, structure=args.structure, integral=args.integral,
+               derivative=args.derivative, h=args.h, prefilter=args.prefilter,
+               instrument=instrument)
+    if args.json:
+        print(dumps(res.to_dict()))
+        return
+    g = res.gains
+    print(f"kp={g['kp']:.8g}  ki={g['ki']:.8g}  kd={g['kd']:.8g}  ({res.structure}, "
+          f"{res.integral}/{res.derivative}, h={res.h:g} s; VRFT cost {res.cost:.6g}"
+          f"{', instrumental variables' if res.instrumental else ''})")
+
+
 def _positive_int(text):
     try:
         value = int(text)
@@ -287,6 +307,8 @@ def _build_parser():
     p.set_defaults(func=_cmd_boundary)
 
     from tuner.identify import AUTO, MODELS
+    from tuner.numerics import DERIVATIVE_RULES, INTEGRAL_RULES
+    from tuner.vrft import PREFILTERS, STRUCTURES
 
     p = sub.add_parser("identify", help="fit a continuous plant model to an open-loop log")
     p.add_argument("log", help="CSV log with columns t,u,y")
@@ -296,6 +318,21 @@ def _build_parser():
     p.add_argument("--validate", metavar="LOG2", help="second log for the validation fit")
     p.add_argument("--force", action="store_true", help="write into an existing output folder")
     p.set_defaults(func=_cmd_identify)
+
+    p = sub.add_parser("vrft", help="tune the PID from one experiment by VRFT")
+    p.add_argument("log", help="CSV log with columns t,u,y (and r for closed loop)")
+    p.add_argument("--reference-model", required=True, metavar="MODEL.yaml",
+                   help="{tf: {num: [...], den: [...]}, dt: ...} (continuous without dt)")
+    p.add_argument("--structure", choices=tuple(STRUCTURES), default="PID")
+    p.add_argument("--integral", choices=INTEGRAL_RULES, default=INTEGRAL_RULES[0])
+    p.add_argument("--derivative", choices=DERIVATIVE_RULES, default=DERIVATIVE_RULES[0])
+    p.add_argument("--h", type=_finite_float, help="controller step of the rules (default: "
+                   "the log's sample time)")
+    p.add_argument("--prefilter", choices=PREFILTERS, default="model")
+    p.add_argument("--instrument", metavar="LOG2", help="second experiment (same input) for "
+                   "instrumental variables")
+    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    p.set_defaults(func=_cmd_vrft)
 
     p = sub.add_parser("validate", help="check a config without running it")
     p.add_argument("config")

@@ -1,0 +1,391 @@
+"""VRFT (tuner.vrft): exact gains on achievable models, the flexible-transmission benchmark
+against an independently built least-squares problem, instrumental variables under noise."""
+
+import json
+
+import control
+import numpy as np
+import pytest
+from scipy.linalg import solve_triangular
+from scipy.signal import lfilter
+
+from reference_loop import backward3, simpson_paper_integral
+from tuner.cli import main
+from tuner.errors import InputError
+from tuner.io import write_csv
+from tuner.logs import log_from_arrays
+from tuner.vrft import GAINS, read_reference_model, vrft
+
+H = 0.01
+ROBOT = control.c2d(control.tf([0.05], [1, 0]), H)        # the robot, consistent mode (dt_kin = h)
+LAGS = control.c2d(control.tf([1.0], [0.5, 1.5, 1.0]), 0.05)  # 1/((s + 1)(0.5 s + 1))
+
+
+def pid_tf(gains, integral, derivative, h, dt):
+    """The PID's transfer function, from the rules' steady stencils (written out here)."""
+    kp, ki, kd = gains
+    z = control.tf([1, 0], [1], dt)
+    c = kp + 0 * z
+    if ki:
+        c = c + ki * {"trapezoid": h / 2 * (z + 1) / (z - 1), "rectangle": h / (z - 1)}[integral]
+    if kd:
+        c = c + kd * {"backward2": (z - 1) / (h * z),
+                      "backward3": (1.5 * z**2 - 2 * z + 0.5) / (h * z**2)}[derivative]
+    return c
+
+
+def reference_model(plant, gains, integral, derivative, h=None):
+    dt = plant.dt
+    return control.feedback(pid_tf(gains, integral, derivative, h or dt, dt) * plant, 1)
+
+
+def prbs(n, seed, hold=20, rest=5):
+    u = np.repeat(np.random.default_rng(seed).choice([-1.0, 1.0], n // hold + 1), hold)[:n]
+    u[:rest] = 0.0  # the experiment starts at rest
+    return u
+
+
+def open_loop_log(plant, u, noise=None):
+    y = control.forced_response(plant, U=u).outputs
+    if noise is not None:
+        y = y + noise
+    return log_from_arrays(plant.dt * np.arange(len(u)), u, y)
+
+
+def close(gains, expected, tol=1e-6):
+    return all(abs(gains[g] - e) <= tol * max(1.0, abs(e)) for g, e in zip(GAINS, expected))
+
+
+# -- (a) exact gains when the reference model is achievable ---------------------
+
+LTI_CASES = [
+    (ROBOT, (10.8, 17.7, 3.2), "PID", "trapezoid", "backward2"),
+    (ROBOT, (10.8, 17.7, 3.2), "PID", "trapezoid", "backward3"),
+    (ROBOT, (10.8, 17.7, 3.2), "PID", "rectangle", "backward3"),
+    (ROBOT, (10.8, 17.7, 0.0), "PI", "trapezoid", "backward3"),
+    (ROBOT, (10.8, 0.0, 3.2), "PD", "trapezoid", "backward2"),
+    (LAGS, (2.0, 1.5, 0.3), "PID", "trapezoid", "backward2"),
+    (LAGS, (2.0, 1.5, 0.0), "PI", "rectangle", "backward2"),
+]
+
+
+@pytest.mark.parametrize("prefilter", ["model", "spectrum", "none"])
+@pytest.mark.parametrize("plant,gains,structure,integral,derivative", LTI_CASES)
+def test_exact_gains_for_an_achievable_model(plant, gains, structure, integral, derivative,
+                                             prefilter):
+    m = reference_model(plant, gains, integral, derivative)
+    log = open_loop_log(plant, prbs(2000, seed=1))
+    res = vrft(log, m, structure=structure, integral=integral, derivative=derivative,
+               prefilter=prefilter)
+    assert close(res.gains, gains), res.gains
+    assert res.cost < 1e-12 * np.mean(log.u ** 2) * 1e3
+    assert res.structure == structure and not res.instrumental
+
+
+@pytest.mark.parametrize("rule,quirk", [("simpson-paper", True), ("simpson", False)])
+@pytest.mark.parametrize("h", [H, H / 2])
+def test_exact_gains_with_the_simpson_rules(rule, quirk, h):
+    # A Simpson PID is 2-periodic: with an LTI plant no LTI M is exactly achievable.
+    # Achievable data are made the other way round: pick the virtual reference,
+    # y = M rbar, e = rbar - y, and u = the Simpson PID of e (the SPEC's O(n^2)
+    # transcription, tests/reference_loop.py); (u, y) then come from the plant
+    # for which this M is achieved exactly by those gains.
+    gains = (10.8, 17.7, 3.2)
+    m = reference_model(ROBOT, gains, "trapezoid", "backward3")
+    n = 600
+    rbar = np.zeros(n)
+    rbar[5:] = np.repeat(np.random.default_rng(2).normal(size=n // 20 + 1), 20)[:n - 5]
+    y = control.forced_response(m, U=rbar).outputs
+    e = rbar - y
+    kp, ki, kd = gains
+    u = np.array([kp * e[k] + ki * simpson_paper_integral(e[:k + 1], h, quirk)
+                  + kd * backward3(e[:k + 1], h) for k in range(n)])
+    res = vrft(log_from_arrays(H * np.arange(n), u, y), m, integral=rule,
+               derivative="backward3", h=h)
+    assert close(res.gains, gains), res.gains
+    assert res.h == h and res.dt == H
+
+
+def test_simpson_rule_does_not_match_an_lti_model_exactly():
+    # the same data and M that the trapezoid PID matches exactly
+    gains = (10.8, 17.7, 3.2)
+    m = reference_model(ROBOT, gains, "trapezoid", "backward3")
+    log = open_loop_log(ROBOT, prbs(2000, seed=1))
+    exact = vrft(log, m, integral="trapezoid", derivative="backward3")
+    simpson = vrft(log, m, integral="simpson-paper", derivative="backward3")
+    assert simpson.cost > 1e6 * exact.cost
+    # not exact, though close: on this slowly switching input the two rules differ little
+    assert not close(simpson.gains, gains, tol=1e-6)
+    assert close(simpson.gains, gains, tol=1e-3)
+
+
+def test_timing_is_that_of_tuner_simulate(tmp_path):
+    # a closed-loop log of tuner's own loop (paper mode: h = 0.01, dt_kin = 0.02), the
+    # reference stepping after a few samples so the rules' start-up sees zero error;
+    # VRFT with the loop's transfer function returns the simulated gains
+    from tuner import simulate
+
+    ref_csv = tmp_path / "ref.csv"
+    write_csv(ref_csv, {"t": [0.0, 0.05, 0.06, 3.0], "ref": [0.0, 0.0, 1.0, 1.0]})
+    gains = (10.8, 17.7, 3.2)
+    res = simulate(*gains, integral="trapezoid", derivative="backward2", scenario="csv",
+                   reference_csv=str(ref_csv), horizon=3.0)
+    log = log_from_arrays(res.t, res.w, res.x, r=res.ref)
+    plant = control.c2d(control.tf([0.05 * 0.02 / 0.01], [1, 0]), 0.01)  # x_{k+1} = x_k + r dt_kin w_k
+    m = reference_model(plant, gains, "trapezoid", "backward2")
+    out = vrft(log, m, integral="trapezoid", derivative="backward2")
+    assert close(out.gains, gains), out.gains
+
+
+def test_matching_error_is_the_tuner_loop_against_the_model():
+    from tuner import simulate
+
+    gains = (10.8, 17.7, 3.2)
+    m = reference_model(ROBOT, gains, "trapezoid", "backward2")
+    log = open_loop_log(ROBOT, prbs(1500, seed=4))
+    res = vrft(log, m, integral="trapezoid", derivative="backward2",
+               plant=control.tf([0.05], [1, 0]))  # continuous: discretised at the log's step
+    loop = simulate(*(res.gains[g] for g in GAINS), integral="trapezoid", derivative="backward2",
+                    dt_kin=H, horizon=(len(log) - 1) * H)
+    y_m = control.forced_response(m, U=np.ones(len(log))).outputs
+    assert loop.x.shape == y_m.shape
+    expected = np.linalg.norm(loop.x - y_m) / np.linalg.norm(y_m)
+    assert res.matching_error == pytest.approx(expected, rel=1e-9)
+    # the tuned loop differs from M only by the rules' start-up (derivative kick at t_0)
+    assert 0 < res.matching_error < 0.05
+
+
+# -- (b) the flexible transmission benchmark -----------------------------------
+
+TS = 0.05
+FLEX = control.tf([0.28261, 0.50666], [1, -1.41833, 1.58939, -1.31608, 0.88642], TS)
+ALPHA = np.exp(-TS * 10.0)
+# M(z) = z^-3 (1 - alpha)^2 / (1 - alpha z^-1)^2: three samples of delay, the plant's
+# relative degree; powers of z^-1 below
+M_B = np.array([0.0, 0.0, 0.0, (1 - ALPHA) ** 2])
+M_A = np.array([1.0, -2 * ALPHA, ALPHA**2, 0.0])
+FLEX_M = control.tf(M_B, M_A, TS)
+BETA = {"backward2": np.array([1.0, -1.0]) / TS, "backward3": np.array([1.5, -2.0, 0.5]) / TS}
+
+
+def _flex_log(n=512, seed=0):
+    u = np.random.default_rng(seed).normal(size=n)
+    u[:3] = 0.0
+    return open_loop_log(FLEX, u)
+
+
+def _solve(phi, target):
+    return np.linalg.lstsq(phi, target, rcond=None)[0]
+
+
+@pytest.mark.parametrize("derivative", ["backward2", "backward3"])
+def test_flexible_transmission_against_the_causal_form(derivative):
+    # With L = M(1 - M) the filtered virtual error is L (M^-1 - 1) y = (1 - M)^2 y:
+    # no inverse of M. The controller basis (1, trapezoid, difference) as transfer
+    # functions, applied after that filter (they commute: LTI, zero start).
+    log = _flex_log()
+    y, u = np.asarray(log.y), np.asarray(log.u)
+    w = lfilter(M_A - M_B, M_A, lfilter(M_A - M_B, M_A, y))
+    phi = np.column_stack([w, lfilter([TS / 2, TS / 2], [1.0, -1.0], w),
+                           lfilter(BETA[derivative], [1.0], w)])
+    target = lfilter(M_B, M_A, lfilter(M_A - M_B, M_A, u))
+    for structure, cols in (("PID", [0, 1, 2]), ("PI", [0, 1])):
+        res = vrft(log, FLEX_M, structure=structure, integral="trapezoid", derivative=derivative,
+                   plant=FLEX)
+        want = np.zeros(3)
+        want[cols] = _solve(phi[:, cols], target)
+        assert np.allclose([res.gains[g] for g in GAINS], want, rtol=1e-9, atol=1e-12)
+        assert res.samples == len(log)
+        assert np.isfinite(res.matching_error)
+
+
+def test_flexible_transmission_unfiltered_against_a_triangular_solve():
+    # L = 1: the virtual reference from the lower-triangular Toeplitz system of M's
+    # impulse response (M rbar = y on the samples where it is determined)
+    log = _flex_log(n=400, seed=3)
+    y, u = np.asarray(log.y), np.asarray(log.u)
+    n, d = len(y), 3
+    g = lfilter(M_B, M_A, np.eye(1, n, 0)[0])  # impulse response, g[:3] == 0
+    toeplitz = np.array([[g[i - j + d] if i >= j else 0.0 for j in range(n - d)]
+                         for i in range(n - d)])
+    rbar = solve_triangular(toeplitz, y[d:], lower=True)
+    e = rbar - y[:n - d]
+    phi = np.column_stack([e, lfilter([TS / 2, TS / 2], [1.0, -1.0], e),
+                           lfilter(BETA["backward2"], [1.0], e)])
+    want = _solve(phi, u[:n - d])
+    res = vrft(log, FLEX_M, integral="trapezoid", derivative="backward2", prefilter="none")
+    assert np.allclose([res.gains[g] for g in GAINS], want, rtol=1e-8)
+    assert res.samples == n - d
+
+
+# -- (c) noise: least squares is biased, instrumental variables are not --------
+
+def test_instrumental_variables_are_unbiased_over_seeds():
+    gains = (2.0, 1.5, 0.3)
+    m = reference_model(LAGS, gains, "trapezoid", "backward2")
+    u = prbs(1000, seed=123, hold=10)
+    clean = control.forced_response(LAGS, U=u).outputs
+    sigma = 0.01 * np.ptp(clean)
+    t = LAGS.dt * np.arange(len(u))
+    ls, iv = [], []
+    for seed in range(20):
+        rng = np.random.default_rng(seed)
+        first = log_from_arrays(t, u, clean + rng.normal(0, sigma, len(u)))
+        second = log_from_arrays(t, u, clean + rng.normal(0, sigma, len(u)))
+        opts = dict(integral="trapezoid", derivative="backward2")
+        ls.append([vrft(first, m, **opts).gains[g] for g in GAINS])
+        res = vrft(first, m, instrument=second, **opts)
+        assert res.instrumental
+        iv.append([res.gains[g] for g in GAINS])
+    ls, iv = np.array(ls), np.array(iv)
+    truth = np.array(gains)
+    sem_iv = iv.std(axis=0, ddof=1) / np.sqrt(len(iv))
+    sem_ls = ls.std(axis=0, ddof=1) / np.sqrt(len(ls))
+    assert np.all(np.abs(iv.mean(axis=0) - truth) <= 3 * sem_iv), (iv.mean(axis=0), sem_iv)
+    assert np.all(np.abs(iv.mean(axis=0) - truth) <= 0.1 * truth)
+    # plain least squares: ki and kd far off, by many of their own standard errors
+    bias = np.abs(ls.mean(axis=0) - truth)
+    assert np.all(bias[1:] > 10 * sem_ls[1:]) and np.all(bias[1:] > 0.3 * truth[1:]), bias
+
+
+# -- bad input --------------------------------------------------------------------
+
+def _good_log():
+    return open_loop_log(ROBOT, prbs(300, seed=0))
+
+
+@pytest.mark.parametrize("kwargs,needle", [
+    (dict(reference_model=control.tf([0.5, 0], [1, -0.5], H)), "must be strictly proper"),
+    (dict(reference_model=control.tf([1.0, 0, 0], [1.0, -0.5], H)), "improper"),
+    (dict(reference_model=control.tf([1.0], [1.0, -1.5], H)), "is unstable"),
+    (dict(reference_model=control.tf([1.0, 2.0], [1.0, -0.5, 0.0], H)), "zeros on or outside"),
+    (dict(reference_model=control.tf([1.0], [1.0, -0.5], 0.02)), "sample time 0.02 s differs"),
+    (dict(structure="PIDF"), "structure: unknown structure 'PIDF'"),
+    (dict(integral="euler"), "integral: unknown integral 'euler'"),
+    (dict(derivative="central"), "derivative: unknown derivative 'central'"),
+    (dict(prefilter="wiener"), "prefilter: unknown prefilter 'wiener'"),
+    (dict(h=-0.01), "h: must be a finite number > 0"),
+    (dict(h=float("nan")), "h: must be a finite number > 0"),
+    (dict(ar_order=0), "ar_order: must be an integer >= 1"),
+    (dict(instrument=open_loop_log(ROBOT, prbs(200, seed=0))), "must match"),
+])
+def test_bad_arguments_are_one_line_errors(kwargs, needle):
+    args = dict(reference_model=control.tf([0.5], [1.0, -0.5], H)) | kwargs
+    with pytest.raises(InputError) as err:
+        vrft(_good_log(), **args)
+    assert needle in str(err.value) and "\n" not in str(err.value)
+
+
+def test_no_excitation_and_wrong_types():
+    m = control.tf([0.5], [1.0, -0.5], H)
+    flat = log_from_arrays(H * np.arange(50), np.zeros(50), np.zeros(50))
+    with pytest.raises(InputError, match="do not determine kp, ki, kd"):
+        vrft(flat, m)
+    with pytest.raises(TypeError, match="python-control"):
+        vrft(_good_log(), ([0.5], [1, -0.5]))
+    mimo = control.ss(np.eye(2) * 0.5, np.eye(2), np.eye(2), np.zeros((2, 2)), H)
+    with pytest.raises(InputError, match="single-input single-output"):
+        vrft(_good_log(), mimo)
+    with pytest.raises(InputError, match="not strictly proper"):
+        vrft(_good_log(), m, plant=control.tf([1.0, 0.0], [1.0, -0.5], H))
+
+
+def test_result_json_is_strict():
+    res = vrft(_good_log(), control.tf([0.5], [1.0, -0.5], H), plant=ROBOT)
+    data = json.loads(json.dumps(res.to_dict(), allow_nan=False))
+    assert set(data["gains"]) == set(GAINS) and data["matching_error"] == res.matching_error
+
+
+# -- reference models from YAML and the command line ------------------------------
+
+def test_reference_model_files(tmp_path):
+    disc = tmp_path / "m.yaml"
+    disc.write_text("tf: {num: [0.5], den: [1, -0.5]}\ndt: 0.01\n")
+    m = read_reference_model(disc)
+    assert m.isdtime() and m.dt == 0.01
+    assert np.allclose(m.num[0][0], [0.5]) and np.allclose(m.den[0][0], [1, -0.5])
+    cont = tmp_path / "c.yaml"
+    cont.write_text("tf: {num: [20], den: [1, 20]}\n")
+    mc = read_reference_model(cont)
+    assert mc.isctime()
+    log = _good_log()
+    a = vrft(log, mc, integral="trapezoid", derivative="backward2")
+    b = vrft(log, control.c2d(mc, H, "zoh"), integral="trapezoid", derivative="backward2")
+    assert a.gains == b.gains
+
+
+@pytest.mark.parametrize("text,needle", [
+    ("tff: {num: [1], den: [1, 1]}\n", "tff: unknown key"),
+    ("tf: {num: [1], den: [1, 1], gain: 2}\n", "tf.gain: unknown key"),
+    ("tf: {num: [.nan], den: [1, 1]}\n", "tf.num[0]: must be finite"),
+    ("tf: {num: [], den: [1, 1]}\n", "tf.num: needs at least 1 item"),
+    ("tf: {num: ['a'], den: [1, 1]}\n", "tf.num[0]: must be a number"),
+    ("tf: {num: [1], den: [1, 1]}\ndt: -1\n", "dt: must be > 0"),
+    ("tf: {num: [1, 0, 0], den: [1, 1]}\n", "tf: improper"),
+    ("tf: {num: [1], den: [0, 0]}\n", "tf.den: the denominator is zero"),
+    ("tf: {num: [1], den: [1, 1]}\ntf: {num: [1], den: [1, 1]}\n", "duplicate key"),
+    ("dt: 0.1\n", "tf: required key is missing"),
+])
+def test_bad_reference_model_files(tmp_path, text, needle):
+    path = tmp_path / "m.yaml"
+    path.write_text(text)
+    with pytest.raises(InputError) as err:
+        read_reference_model(path)
+    assert needle in str(err.value) and "\n" not in str(err.value)
+
+
+def run(capsys, *argv):
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def _files(tmp_path):
+    gains = (10.8, 17.7, 0.0)
+    u = prbs(800, seed=6)
+    y = control.forced_response(ROBOT, U=u).outputs
+    t = H * np.arange(len(u))
+    write_csv(tmp_path / "log.csv", {"t": t, "u": u, "y": y})
+    write_csv(tmp_path / "inst.csv", {"t": t, "u": u, "y": y})
+    m = control.tf(reference_model(ROBOT, gains, "trapezoid", "backward2"))
+    num = ", ".join(repr(float(c)) for c in m.num[0][0])
+    den = ", ".join(repr(float(c)) for c in m.den[0][0])
+    (tmp_path / "m.yaml").write_text(f"tf: {{num: [{num}], den: [{den}]}}\ndt: {H}\n")
+    return gains
+
+
+def test_cli_vrft_json_equals_the_library(capsys, tmp_path):
+    gains = _files(tmp_path)
+    argv = ["vrft", tmp_path / "log.csv", "--reference-model", tmp_path / "m.yaml",
+            "--structure", "PI", "--integral", "trapezoid", "--derivative", "backward2"]
+    code, out, err = run(capsys, *argv, "--json")
+    assert code == 0 and err == ""
+    data = json.loads(out)
+    lib = vrft(tmp_path / "log.csv", read_reference_model(tmp_path / "m.yaml"), structure="PI",
+               integral="trapezoid", derivative="backward2")
+    assert data == json.loads(json.dumps(lib.to_dict()))
+    assert close(data["gains"], gains, tol=1e-6)
+    code, out, err = run(capsys, *argv, "--instrument", tmp_path / "inst.csv")
+    assert code == 0 and "kp=10.8" in out and "instrumental variables" in out
+    code, out, _ = run(capsys, *argv, "--h", "0.005", "--json")
+    assert code == 0 and json.loads(out)["h"] == 0.005
+
+
+@pytest.mark.parametrize("edit,needle", [
+    (lambda p: (p / "log.csv").write_text("t,u,y\n0,1,1\n"), "1 data row(s)"),
+    (lambda p: (p / "m.yaml").write_text("tf: {num: [1, 0], den: [1, -0.5]}\ndt: 0.01\n"),
+     "strictly proper"),
+    (lambda p: (p / "m.yaml").write_text("tf: {num: [1], den: [1, -0.5]}\ndt: 0.02\n"),
+     "sample time 0.02 s differs"),
+    (lambda p: (p / "m.yaml").unlink(), "no such file"),
+    (lambda p: (p / "inst.csv").write_text("t,u,y\n" + "".join(f"{k},1,1\n" for k in range(20))),
+     "must match"),
+])
+def test_cli_vrft_bad_input_exit_2_one_line(capsys, tmp_path, edit, needle):
+    _files(tmp_path)
+    edit(tmp_path)
+    before = sorted(tmp_path.iterdir())
+    code, out, err = run(capsys, "vrft", tmp_path / "log.csv", "--reference-model",
+                         tmp_path / "m.yaml", "--instrument", tmp_path / "inst.csv")
+    assert code == 2 and needle in err and err.count("\n") == 1 and "Traceback" not in err
+    assert out == "" and sorted(tmp_path.iterdir()) == before

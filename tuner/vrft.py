@@ -1,0 +1,466 @@
+"""Virtual reference feedback tuning (VRFT) of the toolkit's discrete PID.
+
+VRFT (Campi, Lecchini, Savaresi, Automatica 38, 2002) tunes a controller from one
+experiment and a reference model ``M(z)`` of the wanted closed loop, with no
+plant model: if the loop were ``M``, the measured ``y`` would have come from the
+*virtual reference* ``rbar = M^{-1} y``, the controller would have seen the
+*virtual error* ``ebar = rbar - y`` and should have answered with the measured
+``u``. The controller is linear in its gains, so the gains that best reproduce
+``u`` from ``ebar`` are a linear least-squares problem.
+
+Timing (the toolkit's loop)
+---------------------------
+In tuner's loop the controller at step ``m`` sees ``e_m = ref_m - y_{m-1}`` and
+its output drives the plant over the next interval. On a log's samples
+(:mod:`tuner.logs`: ``y_k`` at ``t_k``, ``u_k`` held over ``[t_k, t_{k+1})``)
+that is, with ``k = m - 1``::
+
+    e_k = ref_k - y_k,    u_k = kp e_k + ki I_k + kd D_k,    u_k first moves y_{k+1}
+
+with ``I`` and ``D`` the chosen rules of :mod:`tuner.numerics` applied to
+``e_0 .. e_k`` from the start of the log (``integrate``, ``differentiate``).
+The plant from ``u`` to ``y`` is therefore strictly proper, and so is every
+achievable closed loop ``y = M ref``: ``M`` must have at least one sample of
+delay (its relative degree must be >= 1, and should equal the plant's). With
+``M = z^{-d} Bt(z^{-1})/A(z^{-1})`` (``Bt(0) != 0``) the virtual reference is
+``rbar_j = (A/Bt) y_{j+d}``, defined for ``j = 0 .. n-1-d``, and
+``ebar_j = rbar_j - y_j``. ``Bt`` must have its zeros inside the unit circle
+(else ``rbar`` grows without bound and the problem is refused).
+
+The regression
+--------------
+``phi_k = (ebar_k, I_k(ebar), D_k(ebar))`` with the toolkit's own rules, so the
+fitted gains are those of the controller the toolkit simulates, Simpson rules
+included (they are linear in the gains although not time-invariant). The rows
+are filtered by ``L`` (``lfilter``) and the gains minimise
+``J_VR = mean_k (L u - L phi theta)_k^2`` (``numpy.linalg.lstsq``); gains outside
+the structure are fixed at 0 (``PI``: ``kd = 0``). ``L`` is causal with at least
+``d`` samples of delay, so ``L phi`` needs ``phi`` only up to ``n-1-d``: all
+``n`` rows are used.
+
+Prefilter ``L``
+    ``"model"`` (default): ``L = M (1 - M)``, the filter that makes ``J_VR``
+    approximate the model-reference criterion ``||(M - T(theta)) ref||`` for a
+    white input (Campi et al. 2002, section 3). ``"spectrum"``: ``M (1 - M)`` times
+    ``A_u(z)``, the inverse of an AR model of ``u`` (order ``ar_order``, least
+    squares), which divides out the input spectrum ``Phi_u = s^2/|A_u|^2`` as
+    the paper's ``|L|^2 = |M|^2 |1 - M|^2 / Phi_u`` asks. ``"none"``: ``L = 1``
+    (rows ``0 .. n-1-d``).
+
+Data
+    ``y`` is used as the deviation from its first sample (the experiment starts
+    at rest) and ``u`` as logged (log it as the deviation from the resting input,
+    0 for the robot). Closed-loop logs (with ``r``) are used the same way: VRFT
+    needs only ``u`` and ``y``.
+
+Noise and instrumental variables
+    Measurement noise enters ``phi`` through ``y`` and biases least squares. With
+    a second experiment (``instrument``: the same input, or in closed loop the same
+    reference, independent noise) the instruments ``zeta`` are built from its
+    ``y`` exactly as ``phi`` is, and ``theta = (zeta^T L phi)^{-1} zeta^T L u``
+    (Campi et al. 2002, section 4): consistent because the second experiment's
+    noise is independent of the first's.
+
+When is the answer exact? If ``M`` is achieved by the PID with gains ``theta0``
+on the plant that made the data, then ``u = C(theta0) ebar`` on the data and
+VRFT returns ``theta0`` (noiseless data). Two caveats follow from the rules'
+definitions: (1) they start at the first sample (``I_1 = 0``, ``D_1 = 0``), which
+an LTI ``M`` computed from the transfer function of the PID does not see, so
+the data must start at rest (``u`` zero for the first few samples) for the
+equality to hold; (2) a Simpson rule is 2-periodic, so no LTI ``M`` is exactly
+achievable by a Simpson PID on an LTI plant; VRFT then returns the best fit
+in the least-squares sense above.
+
+Examples
+--------
+The robot's plant ``0.05/s`` at ``h = 0.01`` s with the reference model it
+reaches with a trapezoid PI controller; VRFT recovers the gains from a
+noiseless open-loop log:
+
+>>> import control, numpy as np
+>>> from tuner.logs import log_from_arrays
+>>> from tuner.vrft import vrft
+>>> h = 0.01
+>>> plant = control.c2d(control.tf([0.05], [1, 0]), h)
+>>> z = control.tf([1, 0], [1], h)
+>>> pi = 20.0 + 30.0 * h / 2 * (z + 1) / (z - 1)
+>>> ref_model = control.feedback(pi * plant, 1)
+>>> u = np.where(np.arange(500) % 100 < 50, 1.0, -1.0); u[:5] = 0
+>>> y = control.forced_response(plant, U=u).outputs
+>>> res = vrft(log_from_arrays(h * np.arange(500), u, y), ref_model, structure="PI",
+...            integral="trapezoid", derivative="backward2")
+>>> {k: round(v, 6) for k, v in res.gains.items()}
+{'kp': 20.0, 'ki': 30.0, 'kd': 0.0}
+"""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from tuner.errors import InputError
+from tuner.logs import ExperimentLog, read_log
+from tuner.numerics import DERIVATIVE_RULES, INTEGRAL_RULES, differentiate, integrate
+
+__all__ = ["GAINS", "PREFILTERS", "STRUCTURES", "VRFTResult", "read_reference_model", "vrft"]
+
+GAINS = ("kp", "ki", "kd")
+#: The gains each structure tunes; the others are fixed at 0.
+STRUCTURES = {"P": ("kp",), "PI": ("kp", "ki"), "PD": ("kp", "kd"), "PID": GAINS}
+PREFILTERS = ("model", "spectrum", "none")
+
+_AR_ORDER = 10        # default order of the input's AR model (prefilter "spectrum")
+_UNIT_CIRCLE = 1.0 - 1e-9  # zeros and poles of M must lie strictly inside
+_DT_RTOL = 1e-9       # a discrete M's dt must equal the log's to this relative tolerance
+
+
+@dataclass(frozen=True)
+class VRFTResult:
+    """Gains tuned by VRFT (see the module docstring).
+
+    Attributes
+    ----------
+    gains : dict
+        ``{"kp", "ki", "kd"}``; gains outside the structure are 0.
+    cost : float
+        ``J_VR``: mean square of the filtered residual ``L u - L phi theta`` on the
+        (first) experiment.
+    structure : str
+        ``"P"``, ``"PI"``, ``"PD"`` or ``"PID"``.
+    integral, derivative : str
+        The rules of the tuned controller.
+    h : float
+        Controller step the rules use (s).
+    dt : float
+        The log's sample time (s).
+    prefilter : str
+        One of :data:`PREFILTERS`.
+    instrumental : bool
+        Whether instrumental variables from a second experiment were used.
+    samples : int
+        Rows of the regression.
+    matching_error : float or None
+        With a known plant: ``||y_loop - y_M|| / ||y_M||`` over unit-step responses
+        as long as the log, ``y_loop`` simulated with the tuned gains on the plant.
+    """
+
+    gains: dict
+    cost: float
+    structure: str
+    integral: str
+    derivative: str
+    h: float
+    dt: float
+    prefilter: str
+    instrumental: bool
+    samples: int
+    matching_error: float | None = None
+
+    def to_dict(self):
+        """Plain dict for JSON."""
+        return {"gains": dict(self.gains), "cost": self.cost, "structure": self.structure,
+                "integral": self.integral, "derivative": self.derivative, "h": self.h,
+                "dt": self.dt, "prefilter": self.prefilter, "instrumental": self.instrumental,
+                "samples": self.samples, "matching_error": self.matching_error}
+
+
+@dataclass(frozen=True)
+class _Model:
+    """Discrete ``M = b/a`` in powers of ``z^{-1}`` (equal lengths, ``a[0] = 1``), delay ``d``."""
+
+    b: np.ndarray
+    a: np.ndarray
+    d: int
+
+
+def _lfilter(b, a, x, axis=-1):
+    """``scipy.signal.lfilter``, imported on first use (it takes ~1 s; the CLI needs only names)."""
+    from scipy.signal import lfilter
+
+    return lfilter(b, a, x, axis=axis)
+
+
+def _siso_tf(sys, what):
+    """A SISO python-control system as a TransferFunction (continuous or discrete)."""
+    import control
+
+    if not isinstance(sys, control.LTI):
+        raise TypeError(f"{what}: expected a python-control TransferFunction or StateSpace "
+                        f"(got {type(sys).__name__})")
+    if sys.ninputs != 1 or sys.noutputs != 1:
+        raise InputError(f"{what}: must be single-input single-output "
+                         f"(got {sys.noutputs}x{sys.ninputs})")
+    return control.tf(sys)
+
+
+def _discretised(sys, dt, what):
+    """A SISO python-control system at sample time ``dt`` (ZOH if continuous)."""
+    import control
+
+    tf = _siso_tf(sys, what)
+    if tf.isctime():
+        return control.c2d(tf, dt, "zoh")
+    if tf.dt is not True and not math.isclose(tf.dt, dt, rel_tol=_DT_RTOL):
+        raise InputError(f"{what}: sample time {tf.dt!r} s differs from the log's {dt!r} s")
+    return tf
+
+
+def _reference(reference_model, dt):
+    tf = _discretised(reference_model, dt, "reference_model")
+    num = np.atleast_1d(np.asarray(tf.num[0][0], dtype=float))
+    den = np.atleast_1d(np.asarray(tf.den[0][0], dtype=float))
+    den = np.trim_zeros(den, "f")
+    if den.size == 0:
+        raise InputError("reference_model: the denominator is zero")
+    num = np.trim_zeros(num, "f")
+    if num.size == 0:
+        raise InputError("reference_model: the numerator is zero")
+    if num.size > den.size:
+        raise InputError("reference_model: improper (numerator degree above the denominator's)")
+    d = den.size - num.size
+    if d == 0:
+        raise InputError("reference_model: must be strictly proper (at least one sample of "
+                         "delay): in tuner's loop u_k first moves y_{k+1}")
+    for kind, poly in (("poles", den), ("zeros", num)):
+        roots = np.roots(poly)
+        if roots.size and np.max(np.abs(roots)) >= _UNIT_CIRCLE:
+            problem = ("is unstable" if kind == "poles" else
+                       "has zeros on or outside the unit circle: its inverse (the virtual "
+                       "reference) would grow without bound")
+            raise InputError(f"reference_model: {problem} (largest |{kind[:-1]}| "
+                             f"{np.max(np.abs(roots)):.6g})")
+    a = den / den[0]
+    b = np.concatenate((np.zeros(d), num / den[0]))
+    return _Model(b, a, d)
+
+
+def _check_choice(name, value, known):
+    if value not in known:
+        raise InputError(f"{name}: unknown {name} {value!r}; expected one of {', '.join(known)}")
+
+
+def _as_log(log, what):
+    if isinstance(log, ExperimentLog):
+        return log
+    if isinstance(log, (str, bytes)) or hasattr(log, "__fspath__"):
+        return read_log(log)
+    raise TypeError(f"{what}: expected an ExperimentLog or a path (got {type(log).__name__})")
+
+
+def _regressors(y, model, integral, derivative, h):
+    """``phi`` (kp, ki, kd columns) on the virtual error, padded with zeros to ``len(y)`` rows."""
+    y = np.asarray(y, dtype=float)
+    y = y - y[0]
+    n, d = y.shape[0], model.d
+    rbar = _lfilter(model.a, model.b[d:], y[d:])
+    ebar = rbar - y[:n - d]
+    phi = np.zeros((n, 3))
+    phi[:n - d, 0] = ebar
+    phi[:n - d, 1] = integrate(integral, ebar, h)
+    phi[:n - d, 2] = differentiate(derivative, ebar, h)
+    return phi
+
+
+def _ar_inverse(u, order):
+    """``A_u`` (``[1, a_1 .. a_p]``) of the least-squares AR model ``A_u(z) u = white``."""
+    u = np.asarray(u, dtype=float)
+    n = u.shape[0]
+    if order >= n:
+        raise InputError(f"ar_order: must be below the log's {n} samples (got {order})")
+    lags = np.column_stack([u[order - i - 1:n - i - 1] for i in range(order)])
+    coef = np.linalg.lstsq(lags, u[order:], rcond=None)[0]
+    return np.concatenate(([1.0], -coef))
+
+
+def _prefilter(kind, model, u, ar_order):
+    """``(bL, aL)`` of the prefilter, powers of ``z^{-1}``."""
+    if kind == "none":
+        return np.array([1.0]), np.array([1.0])
+    b = np.convolve(model.b, model.a - model.b)
+    a = np.convolve(model.a, model.a)
+    if kind == "spectrum":
+        b = np.convolve(b, _ar_inverse(u, ar_order))
+    return b, a
+
+
+def _delay_of(b):
+    nonzero = np.flatnonzero(b)
+    return int(nonzero[0]) if nonzero.size else 0
+
+
+def _closed_loop_step(plant, gains, integral, derivative, h, n):
+    """Unit-step response of tuner's loop (timing of the module docstring) on a discrete plant.
+
+    The controller output at each sample is the rules applied to all errors so far,
+    from :mod:`tuner.numerics`' public functions (O(n^2), for checking only).
+    """
+    import control
+
+    ss = control.ss(plant)
+    a, b, c, dd = (np.asarray(m, dtype=float) for m in (ss.A, ss.B, ss.C, ss.D))
+    if np.any(dd != 0):
+        raise InputError("plant: not strictly proper (D != 0): the PID and the plant would "
+                         "form an algebraic loop")
+    x = np.zeros(a.shape[0])
+    e = np.zeros(n)
+    y = np.zeros(n)
+    kp, ki, kd = (gains[g] for g in GAINS)
+    with np.errstate(over="ignore", invalid="ignore"):
+        for k in range(n):
+            y[k] = (c @ x)[0]
+            e[k] = 1.0 - y[k]
+            u = (kp * e[k] + ki * integrate(integral, e[:k + 1], h)[-1]
+                 + kd * differentiate(derivative, e[:k + 1], h)[-1])
+            x = a @ x + b[:, 0] * u
+    return y
+
+
+def _matching_error(plant, gains, model, integral, derivative, h, dt, n):
+    p = _discretised(plant, dt, "plant")
+    y_loop = _closed_loop_step(p, gains, integral, derivative, h, n)
+    y_model = _lfilter(model.b, model.a, np.ones(n))
+    with np.errstate(over="ignore", invalid="ignore"):
+        err = float(np.linalg.norm(y_loop - y_model) / np.linalg.norm(y_model))
+    return err if math.isfinite(err) else math.inf
+
+
+def vrft(log, reference_model, *, structure="PID", integral=INTEGRAL_RULES[0],
+         derivative=DERIVATIVE_RULES[0], h=None, prefilter="model", instrument=None,
+         ar_order=_AR_ORDER, plant=None):
+    """Tune the toolkit's PID from one experiment by VRFT.
+
+    Parameters
+    ----------
+    log : ExperimentLog or path
+        Open-loop log, or closed-loop log (``r`` column, not needed by VRFT).
+    reference_model : control.TransferFunction or control.StateSpace
+        Wanted closed loop ``M`` from reference to output; discrete at the log's
+        sample time, or continuous (discretised by zero-order hold).
+    structure : {"PID", "PI", "PD", "P"}
+        Gains to tune; the others are fixed at 0.
+    integral, derivative : str
+        Rules of :mod:`tuner.numerics` (defaults: the paper's, ``simpson-paper``
+        and ``backward3``).
+    h : float, optional
+        Controller step the rules use (default: the log's sample time).
+    prefilter : {"model", "spectrum", "none"}
+        The filter ``L`` (module docstring).
+    instrument : ExperimentLog or path, optional
+        Second experiment (same input, independent noise) for instrumental variables.
+    ar_order : int
+        Order of the input's AR model for ``prefilter="spectrum"``.
+    plant : control.TransferFunction or control.StateSpace, optional
+        The true plant, only to report ``matching_error`` (continuous: ZOH at the log's step).
+
+    Returns
+    -------
+    VRFTResult
+    """
+    _check_choice("structure", structure, tuple(STRUCTURES))
+    _check_choice("integral", integral, INTEGRAL_RULES)
+    _check_choice("derivative", derivative, DERIVATIVE_RULES)
+    _check_choice("prefilter", prefilter, PREFILTERS)
+    if isinstance(ar_order, bool) or not isinstance(ar_order, int) or ar_order < 1:
+        raise InputError(f"ar_order: must be an integer >= 1 (got {ar_order!r})")
+    log = _as_log(log, "log")
+    dt = log.dt
+    if h is None:
+        h = dt
+    if isinstance(h, bool) or not isinstance(h, (int, float)) or not (math.isfinite(h) and h > 0):
+        raise InputError(f"h: must be a finite number > 0 (got {h!r})")
+    h = float(h)
+    model = _reference(reference_model, dt)
+    n = len(log)
+    if model.d >= n - 1:
+        raise InputError(f"reference_model: its delay of {model.d} samples leaves nothing of "
+                         f"the {n}-sample log")
+    inst = None
+    if instrument is not None:
+        inst = _as_log(instrument, "instrument")
+        if len(inst) != n or not math.isclose(inst.dt, dt, rel_tol=_DT_RTOL):
+            raise InputError(f"{inst.name}: the instrument experiment must match {log.name} in "
+                             f"length and sample time ({len(inst)} samples of {inst.dt!r} s, "
+                             f"not {n} of {dt!r} s)")
+    free = [GAINS.index(g) for g in STRUCTURES[structure]]
+    u = np.asarray(log.u, dtype=float)
+    bl, al = _prefilter(prefilter, model, u, ar_order)
+    rows = min(n, n - model.d + _delay_of(bl))
+    phi = _lfilter(bl, al, _regressors(log.y, model, integral, derivative, h), axis=0)[:rows, free]
+    target = _lfilter(bl, al, u)[:rows]
+    if not (np.all(np.isfinite(phi)) and np.all(np.isfinite(target))):
+        raise InputError(f"{log.name}: the virtual error overflows (values too large)")
+    rank = np.linalg.matrix_rank(phi)
+    if rank < len(free):
+        raise InputError(f"{log.name}: the data do not determine {', '.join(STRUCTURES[structure])} "
+                         f"(regressor rank {rank} < {len(free)}): the input does not excite the loop")
+    # columns scaled to unit norm: e, I and D differ by orders of magnitude
+    scale = np.linalg.norm(phi, axis=0)
+    if inst is None:
+        theta = np.linalg.lstsq(phi / scale, target, rcond=None)[0] / scale
+    else:
+        zeta = _lfilter(bl, al, _regressors(inst.y, model, integral, derivative, h),
+                       axis=0)[:rows, free]
+        zscale = np.linalg.norm(zeta, axis=0)
+        theta = np.linalg.solve((zeta / zscale).T @ (phi / scale),
+                                (zeta / zscale).T @ target) / scale
+    residual = target - phi @ theta
+    gains = dict.fromkeys(GAINS, 0.0)
+    for i, value in zip(free, theta):
+        gains[GAINS[i]] = float(value)
+    matching = None
+    if plant is not None:
+        matching = _matching_error(plant, gains, model, integral, derivative, h, dt, n)
+    return VRFTResult(gains=gains, cost=float(np.mean(residual ** 2)), structure=structure,
+                      integral=integral, derivative=derivative, h=h, dt=dt, prefilter=prefilter,
+                      instrumental=inst is not None, samples=rows, matching_error=matching)
+
+
+# -- reference models from YAML --------------------------------------------------
+
+def _model_from_config(mapping, where):
+    """A python-control transfer function from ``{tf: {num, den}[, dt]}``.
+
+    Stands in for ``Plant.from_config`` (the plant issue) until that exists.
+    """
+    import control
+    from pydantic import Field, ValidationError
+
+    from tuner.config import Finite, Positive, _format_error, _Strict
+
+    class _TF(_Strict):
+        num: list[Finite] = Field(min_length=1)
+        den: list[Finite] = Field(min_length=1)
+
+    class _ReferenceModel(_Strict):
+        tf: _TF
+        dt: Positive | None = None
+
+    try:
+        cfg = _ReferenceModel.model_validate(mapping)
+    except ValidationError as exc:
+        errors = exc.errors()
+        # a misspelt key also makes the right one missing: name the misspelling
+        first = next((e for e in errors if e["type"] == "extra_forbidden"), errors[0])
+        raise InputError(f"{where}: {_format_error(first, _ReferenceModel)}") from None
+    num, den = (np.trim_zeros(np.array(c, dtype=float), "f") for c in (cfg.tf.num, cfg.tf.den))
+    if den.size == 0:
+        raise InputError(f"{where}: tf.den: the denominator is zero")
+    if num.size > den.size:
+        raise InputError(f"{where}: tf: improper (numerator degree above the denominator's)")
+    num = num if num.size else np.zeros(1)
+    return control.tf(num, den) if cfg.dt is None else control.tf(num, den, cfg.dt)
+
+
+def read_reference_model(path):
+    """Read a reference model from YAML: ``{tf: {num: [...], den: [...]}, dt: 0.05}``.
+
+    Without ``dt`` the transfer function is continuous (in ``s``); :func:`vrft`
+    discretises it by zero-order hold at the log's sample time.
+
+    Returns
+    -------
+    control.TransferFunction
+    """
+    from tuner.config import load_yaml
+
+    return _model_from_config(load_yaml(path), str(path))
