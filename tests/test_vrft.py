@@ -288,6 +288,9 @@ def test_no_excitation_and_wrong_types():
         vrft(_good_log(), mimo)
     with pytest.raises(InputError, match="not strictly proper"):
         vrft(_good_log(), m, plant=control.tf([1.0, 0.0], [1.0, -0.5], H))
+    silent = log_from_arrays(H * np.arange(300), np.zeros(300), np.zeros(300))
+    with pytest.raises(InputError, match="instruments are uncorrelated"):
+        vrft(_good_log(), m, instrument=silent)
 
 
 def test_result_json_is_strict():

@@ -391,10 +391,9 @@ def _starts(prob, duration):
     return [x for _, x in scored[:_STARTS]]
 
 
-def _jacobian(fun, x, lower, upper):
+def _jacobian(fun, x, lower, upper, rows):
     """Central differences (one-sided at a bound) with steps relative to each parameter."""
-    f0 = fun(x)
-    jac = np.empty((f0.shape[0], x.shape[0]))
+    jac = np.empty((rows, x.shape[0]))
     for i in range(x.shape[0]):
         step = 1e-6 * max(abs(x[i]), 1e-3)
         up, down = x.copy(), x.copy()
@@ -405,7 +404,7 @@ def _jacobian(fun, x, lower, upper):
 
 
 def _stderr(prob, x, r):
-    jac = _jacobian(prob.residual, x, prob.lower, prob.upper)
+    jac = _jacobian(prob.residual, x, prob.lower, prob.upper, r.shape[0])
     n, p = jac.shape
     dof = n - p
     s2 = float(r @ r) / dof if dof > 0 else np.nan
@@ -443,8 +442,8 @@ def _fit(model, log, offset):
             arr[[1, 2]] = arr[[2, 1]]
     span = prob.upper - prob.lower
     tol = 1e-9 * np.where(np.isfinite(span), span, 1.0)
-    at_bound = tuple(n for n, v, lo, hi in zip(names, x, prob.lower, prob.upper)
-                     if abs(v - lo) <= tol[names.index(n)] or abs(v - hi) <= tol[names.index(n)])
+    at_bound = tuple(name for name, v, lo, hi, t in zip(names, x, prob.lower, prob.upper, tol)
+                     if v - lo <= t or hi - v <= t)
     params = prob.params(x)
     params = {k: params[k] for k in _PARAMS[model] + (OFFSET,)}
     stderr = dict(zip(names, (float(s) for s in se)))

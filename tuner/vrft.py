@@ -389,20 +389,23 @@ def vrft(log, reference_model, *, structure="PID", integral=INTEGRAL_RULES[0],
     target = _lfilter(bl, al, u)[:rows]
     if not (np.all(np.isfinite(phi)) and np.all(np.isfinite(target))):
         raise InputError(f"{log.name}: the virtual error overflows (values too large)")
-    rank = np.linalg.matrix_rank(phi)
+    # columns scaled to unit norm: e, I and D differ by orders of magnitude
+    scale = np.linalg.norm(phi, axis=0)
+    rank = np.linalg.matrix_rank(phi / np.where(scale > 0, scale, 1.0))
     if rank < len(free):
         raise InputError(f"{log.name}: the data do not determine {', '.join(STRUCTURES[structure])} "
                          f"(regressor rank {rank} < {len(free)}): the input does not excite the loop")
-    # columns scaled to unit norm: e, I and D differ by orders of magnitude
-    scale = np.linalg.norm(phi, axis=0)
     if inst is None:
         theta = np.linalg.lstsq(phi / scale, target, rcond=None)[0] / scale
     else:
         zeta = _lfilter(bl, al, _regressors(inst.y, model, integral, derivative, h),
-                       axis=0)[:rows, free]
+                        axis=0)[:rows, free]
         zscale = np.linalg.norm(zeta, axis=0)
-        theta = np.linalg.solve((zeta / zscale).T @ (phi / scale),
-                                (zeta / zscale).T @ target) / scale
+        cross = (zeta / np.where(zscale > 0, zscale, 1.0)).T @ (phi / scale)
+        if not np.all(np.isfinite(cross)) or np.linalg.cond(cross) > 1e12:
+            raise InputError(f"{inst.name}: the instruments are uncorrelated with the regressors "
+                             f"(was the experiment repeated with the same input?)")
+        theta = np.linalg.solve(cross, (zeta / zscale).T @ target) / scale
     residual = target - phi @ theta
     gains = dict.fromkeys(GAINS, 0.0)
     for i, value in zip(free, theta):
