@@ -9,7 +9,8 @@ from hypothesis import strategies as st
 
 from tuner.errors import InputError
 from tuner.io import write_csv
-from tuner.logs import MIN_ROWS, SAMPLING_TOLERANCE, ExperimentLog, log_from_arrays, read_log
+from tuner.logs import (MIN_ROWS, SAMPLING_TOLERANCE, ExperimentLog, as_log, log_from_arrays,
+                        read_log)
 
 
 def _write(tmp_path, text, name="log.csv"):
@@ -139,3 +140,13 @@ def test_arrays_are_checked_like_files():
         log_from_arrays(t, ["a"] * 12, t)
     with pytest.raises(InputError, match="row 2, column t: time does not increase"):
         log_from_arrays(np.zeros(12), t, t)
+
+
+def test_as_log_takes_logs_and_paths(tmp_path):
+    path = _write(tmp_path, "t,u,y\n" + "\n".join(_rows()) + "\n")
+    log = read_log(path)
+    assert as_log(log) is log
+    for given_path in (path, str(path)):
+        assert np.array_equal(as_log(given_path).y, log.y)
+    with pytest.raises(TypeError, match="instrument: expected an ExperimentLog or a path"):
+        as_log(np.zeros(3), "instrument")

@@ -87,7 +87,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from tuner.errors import InputError
-from tuner.logs import ExperimentLog, read_log
+from tuner.logs import as_log
 
 __all__ = ["AUTO", "MODELS", "OFFSET", "Identification", "fit_percent", "identify",
            "model_response", "write_identification"]
@@ -483,14 +483,6 @@ def _check_excited(log):
         raise InputError(f"{log.name}: values too large to fit (overflow)")
 
 
-def _as_log(log, what):
-    if isinstance(log, ExperimentLog):
-        return log
-    if isinstance(log, (str, bytes)) or hasattr(log, "__fspath__"):
-        return read_log(log)
-    raise TypeError(f"{what}: expected an ExperimentLog or a path (got {type(log).__name__})")
-
-
 def _validation_fit(model, params, val, offset):
     g = _response(model, params, np.asarray(val.u, dtype=float), val.dt)
     y = np.asarray(val.y, dtype=float)
@@ -522,8 +514,8 @@ def identify(log, model=AUTO, *, validate=None, offset=True):
                          f"{', '.join(MODELS + (AUTO,))}")
     if not isinstance(offset, bool):
         raise TypeError(f"offset: must be True or False (got {offset!r})")
-    log = _as_log(log, "log")
-    val = None if validate is None else _as_log(validate, "validate")
+    log = as_log(log, "log")
+    val = None if validate is None else as_log(validate, "validate")
     if val is not None and not math.isclose(val.dt, log.dt, rel_tol=1e-9):
         raise InputError(f"{val.name}: sample time {val.dt!r} s differs from the identification "
                          f"log's {log.dt!r} s")

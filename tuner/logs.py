@@ -46,8 +46,8 @@ import numpy as np
 
 from tuner.errors import InputError
 
-__all__ = ["COLUMNS", "MIN_ROWS", "SAMPLING_TOLERANCE", "ExperimentLog", "log_from_arrays",
-           "read_log"]
+__all__ = ["COLUMNS", "MIN_ROWS", "SAMPLING_TOLERANCE", "ExperimentLog", "as_log",
+           "log_from_arrays", "read_log"]
 
 #: Required columns, then the optional reference.
 COLUMNS = ("t", "u", "y", "r")
@@ -242,3 +242,15 @@ def log_from_arrays(t, u, y, r=None, *, path=None):
             raise InputError(f"{name}: row {int(bad[0]) + 1}, column {column}: not a finite "
                              f"number ({a[bad[0]]!r})")
     return _build(arrays, name, None if path is None else Path(path))
+
+
+def as_log(log, what="log"):
+    """``log`` itself if it is an :class:`ExperimentLog`, else :func:`read_log` of the path.
+
+    ``what`` names the argument in the ``TypeError`` for anything else.
+    """
+    if isinstance(log, ExperimentLog):
+        return log
+    if isinstance(log, (str, bytes)) or hasattr(log, "__fspath__"):
+        return read_log(log)
+    raise TypeError(f"{what}: expected an ExperimentLog or a path (got {type(log).__name__})")

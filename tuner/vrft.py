@@ -99,7 +99,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from tuner.errors import InputError
-from tuner.logs import ExperimentLog, read_log
+from tuner.logs import as_log
 from tuner.numerics import DERIVATIVE_RULES, INTEGRAL_RULES, differentiate, integrate
 
 __all__ = ["GAINS", "PREFILTERS", "STRUCTURES", "VRFTResult", "read_reference_model", "vrft"]
@@ -239,14 +239,6 @@ def _check_choice(name, value, known):
         raise InputError(f"{name}: unknown {name} {value!r}; expected one of {', '.join(known)}")
 
 
-def _as_log(log, what):
-    if isinstance(log, ExperimentLog):
-        return log
-    if isinstance(log, (str, bytes)) or hasattr(log, "__fspath__"):
-        return read_log(log)
-    raise TypeError(f"{what}: expected an ExperimentLog or a path (got {type(log).__name__})")
-
-
 def _regressors(y, model, integral, derivative, h):
     """``phi`` (kp, ki, kd columns) on the virtual error, padded with zeros to ``len(y)`` rows."""
     y = np.asarray(y, dtype=float)
@@ -362,7 +354,7 @@ def vrft(log, reference_model, *, structure="PID", integral=INTEGRAL_RULES[0],
     _check_choice("prefilter", prefilter, PREFILTERS)
     if isinstance(ar_order, bool) or not isinstance(ar_order, int) or ar_order < 1:
         raise InputError(f"ar_order: must be an integer >= 1 (got {ar_order!r})")
-    log = _as_log(log, "log")
+    log = as_log(log, "log")
     dt = log.dt
     if h is None:
         h = dt
@@ -376,7 +368,7 @@ def vrft(log, reference_model, *, structure="PID", integral=INTEGRAL_RULES[0],
                          f"the {n}-sample log")
     inst = None
     if instrument is not None:
-        inst = _as_log(instrument, "instrument")
+        inst = as_log(instrument, "instrument")
         if len(inst) != n or not math.isclose(inst.dt, dt, rel_tol=_DT_RTOL):
             raise InputError(f"{inst.name}: the instrument experiment must match {log.name} in "
                              f"length and sample time ({len(inst)} samples of {inst.dt!r} s, "
