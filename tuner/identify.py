@@ -87,7 +87,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from tuner.errors import InputError
-from tuner.logs import as_log
+from tuner.logs import STEP_RTOL, as_log
 
 __all__ = ["AUTO", "MODELS", "OFFSET", "Identification", "fit_percent", "identify",
            "model_response", "write_identification"]
@@ -516,7 +516,7 @@ def identify(log, model=AUTO, *, validate=None, offset=True):
         raise TypeError(f"offset: must be True or False (got {offset!r})")
     log = as_log(log, "log")
     val = None if validate is None else as_log(validate, "validate")
-    if val is not None and not math.isclose(val.dt, log.dt, rel_tol=1e-9):
+    if val is not None and not math.isclose(val.dt, log.dt, rel_tol=STEP_RTOL):
         raise InputError(f"{val.name}: sample time {val.dt!r} s differs from the identification "
                          f"log's {log.dt!r} s")
     _check_excited(log)

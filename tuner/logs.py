@@ -46,7 +46,7 @@ import numpy as np
 
 from tuner.errors import InputError
 
-__all__ = ["COLUMNS", "MIN_ROWS", "SAMPLING_TOLERANCE", "ExperimentLog", "as_log",
+__all__ = ["COLUMNS", "MIN_ROWS", "SAMPLING_TOLERANCE", "STEP_RTOL", "ExperimentLog", "as_log",
            "log_from_arrays", "read_log"]
 
 #: Required columns, then the optional reference.
@@ -58,6 +58,10 @@ MIN_ROWS = 10
 
 #: Largest allowed deviation of a time step from the log's step, relative to the step.
 SAMPLING_TOLERANCE = 1e-6
+
+#: Two sample times (of two logs, of a log and a discrete model) are the same to this
+#: relative tolerance.
+STEP_RTOL = 1e-9
 
 
 @dataclass(frozen=True)

@@ -99,7 +99,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from tuner.errors import InputError
-from tuner.logs import as_log
+from tuner.logs import STEP_RTOL, as_log
 from tuner.numerics import DERIVATIVE_RULES, INTEGRAL_RULES, differentiate, integrate
 
 __all__ = ["GAINS", "PREFILTERS", "STRUCTURES", "VRFTResult", "read_reference_model", "vrft"]
@@ -111,7 +111,6 @@ PREFILTERS = ("model", "spectrum", "none")
 
 _AR_ORDER = 10        # default order of the input's AR model (prefilter "spectrum")
 _UNIT_CIRCLE = 1.0 - 1e-9  # zeros and poles of M must lie strictly inside
-_DT_RTOL = 1e-9       # a discrete M's dt must equal the log's to this relative tolerance
 
 
 @dataclass(frozen=True)
@@ -200,7 +199,7 @@ def _discretised(sys, dt, what):
     tf = _siso_tf(sys, what)
     if tf.isctime():
         return control.c2d(tf, dt, "zoh")
-    if tf.dt is not True and not math.isclose(tf.dt, dt, rel_tol=_DT_RTOL):
+    if tf.dt is not True and not math.isclose(tf.dt, dt, rel_tol=STEP_RTOL):
         raise InputError(f"{what}: sample time {tf.dt!r} s differs from the log's {dt!r} s")
     return tf
 
@@ -369,7 +368,7 @@ def vrft(log, reference_model, *, structure="PID", integral=INTEGRAL_RULES[0],
     inst = None
     if instrument is not None:
         inst = as_log(instrument, "instrument")
-        if len(inst) != n or not math.isclose(inst.dt, dt, rel_tol=_DT_RTOL):
+        if len(inst) != n or not math.isclose(inst.dt, dt, rel_tol=STEP_RTOL):
             raise InputError(f"{inst.name}: the instrument experiment must match {log.name} in "
                              f"length and sample time ({len(inst)} samples of {inst.dt!r} s, "
                              f"not {n} of {dt!r} s)")
