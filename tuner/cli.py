@@ -268,6 +268,64 @@ class _ExportFormats:
         return iter(self._names())
 
 
+def _cmd_identify(args):
+    from tuner.identify import identify, write_identification
+    from tuner.io import dumps
+    from tuner.logs import read_log
+
+    if args.out is not None and not args.out.strip():
+        raise InputError("--out: empty path")
+    log = read_log(args.log)
+    validation = read_log(args.validate) if args.validate else None
+    res = identify(log, args.model, validate=validation)
+    if args.out:
+        write_identification(res, args.out, log, validation=validation, force=args.force)
+    if args.json:
+        print(dumps(res.to_dict()))
+        return
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=f"{res.model} fitted to {log.name}")
+    table.add_column("parameter")
+    table.add_column("value", justify="right")
+    table.add_column("std. error", justify="right")
+    for name, value in res.params.items():
+        se = res.stderr.get(name)
+        table.add_row(name, f"{value:.6g}", "fixed" if se is None else f"{se:.3g}")
+    console = Console(soft_wrap=True)
+    console.print(table)
+    console.print(f"fit {res.fit_percent:.2f} %"
+                  + ("" if res.validation_fit_percent is None
+                     else f", validation fit {res.validation_fit_percent:.2f} %"), highlight=False)
+    console.print(f"plant: {dumps(res.plant)}", highlight=False)
+    if res.delay_samples is not None:
+        console.print(f"(the plant's delay is rounded to {res.delay_samples} sample(s) of "
+                      f"{res.dt:g} s; fit as rounded {res.rounded_fit_percent:.2f} %)", highlight=False)
+    if args.out:
+        console.print(f"results in {args.out}/", highlight=False)
+
+
+def _cmd_vrft(args):
+    from tuner.io import dumps
+    from tuner.logs import read_log
+    from tuner.vrft import read_reference_model, vrft
+
+    log = read_log(args.log)
+    model = read_reference_model(args.reference_model)
+    instrument = read_log(args.instrument) if args.instrument else None
+    res = vrft(log, model, structure=args.structure, integral=args.integral,
+               derivative=args.derivative, h=args.h, prefilter=args.prefilter,
+               instrument=instrument)
+    if args.json:
+        print(dumps(res.to_dict()))
+        return
+    g = res.gains
+    print(f"kp={g['kp']:.8g}  ki={g['ki']:.8g}  kd={g['kd']:.8g}  ({res.structure}, "
+          f"{res.integral}/{res.derivative}, h={res.h:g} s; VRFT cost {res.cost:.6g}"
+          f"{', instrumental variables' if res.instrumental else ''})")
+
+
 def _positive_int(text):
     try:
         value = int(text)
@@ -341,6 +399,35 @@ def _build_parser():
     p.add_argument("--kd", type=_finite_float)
     _add_settings_options(p)
     p.set_defaults(func=_cmd_export)
+
+
+    from tuner.identify import AUTO, MODELS
+    from tuner.numerics import DERIVATIVE_RULES, INTEGRAL_RULES
+    from tuner.vrft import PREFILTERS, STRUCTURES
+
+    p = sub.add_parser("identify", help="fit a continuous plant model to an open-loop log")
+    p.add_argument("log", help="CSV log with columns t,u,y")
+    p.add_argument("--model", required=True, choices=MODELS + (AUTO,))
+    p.add_argument("--out", metavar="DIR", help="write model.yaml, identify.json and fit.png")
+    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    p.add_argument("--validate", metavar="LOG2", help="second log for the validation fit")
+    p.add_argument("--force", action="store_true", help="write into an existing output folder")
+    p.set_defaults(func=_cmd_identify)
+
+    p = sub.add_parser("vrft", help="tune the PID from one experiment by VRFT")
+    p.add_argument("log", help="CSV log with columns t,u,y (and r for closed loop)")
+    p.add_argument("--reference-model", required=True, metavar="MODEL.yaml",
+                   help="{tf: {num: [...], den: [...]}, dt: ...} (continuous without dt)")
+    p.add_argument("--structure", choices=tuple(STRUCTURES), default="PID")
+    p.add_argument("--integral", choices=INTEGRAL_RULES, default=INTEGRAL_RULES[0])
+    p.add_argument("--derivative", choices=DERIVATIVE_RULES, default=DERIVATIVE_RULES[0])
+    p.add_argument("--h", type=_finite_float, help="controller step of the rules (default: "
+                   "the log's sample time)")
+    p.add_argument("--prefilter", choices=PREFILTERS, default="model")
+    p.add_argument("--instrument", metavar="LOG2", help="second experiment (same input) for "
+                   "instrumental variables")
+    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    p.set_defaults(func=_cmd_vrft)
 
     p = sub.add_parser("validate", help="check a config without running it")
     p.add_argument("config")
