@@ -24,7 +24,7 @@ engines:
     sampler: tpe
     trials: 300
     batch: 16
-    storage: sqlite
+    storage: journal           # optuna.journal in the run folder (also: sqlite, memory, a URL)
   - name: casadi
     starts: 3
     max_iter: 200

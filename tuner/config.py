@@ -203,10 +203,12 @@ class OptunaModel(_Strict):
         "tpe", description="Sampler; 'gp' needs the gp extra (PyTorch); 'nsga2' is multi-objective.")
     trials: PositiveInt = Field(300, description="Finished trials wanted.")
     batch: PositiveInt = Field(16, description="Trials simulated together per round.")
-    storage: str = Field("sqlite", description=(
-        "'memory', 'sqlite' (optuna.db in the output folder), 'journal' (optuna.journal in the "
-        "output folder), or a database URL such as postgresql+psycopg2://user:pw@host/db "
-        "(pip install 'tuner[postgres]')."))
+    storage: str = Field("journal", description=(
+        "'journal' (optuna.journal in the output folder, written once per batch by a single "
+        "process), 'sqlite' (optuna.db in the output folder), 'memory' (not resumable), or a "
+        "database URL such as postgresql+psycopg2://user:pw@host/db "
+        "(pip install 'tuner[postgres]'). All but 'memory' resume with --resume and are shared "
+        "by --workers N."))
     multi_objective: bool = Field(False, description="Pareto front of (overshoot, settling time).")
     seed: Optional[Seed] = Field(None, description="Seed (default: the study's seed).")
 

@@ -4,8 +4,17 @@ optuna's per-trial overhead dominates when each trial is a single simulation,
 so the engine asks a batch of trials, evaluates the whole batch with one call of
 the batch simulator, and tells the results back (ask-and-tell). The reference
 gains are enqueued as the first trial. Trials are kept in a storage: in memory,
-a sqlite file (resumable), a journal file, or a database URL (PostgreSQL for
+a journal file (resumable), a sqlite file, or a database URL (PostgreSQL for
 many machines); several worker processes can share one storage.
+
+A single process writes its journal once per batch: the storage operations of
+a batch (creating each trial, its parameters, the sampler's notes, the result)
+are kept in memory and appended to the file with one lock and one fsync when
+the batch has been told, and on the way out of an interrupted run. Written one
+by one, each with its own fsync, they cost three times the sampler's own work.
+The file is the one per-operation writing would have produced, so a batched
+study can be resumed by several workers and the other way round. Workers write
+every operation at once, since each must see the others' trials.
 """
 
 import contextlib
@@ -37,8 +46,12 @@ def _quiet_optuna():
         optuna.logging.set_verbosity(before)
 
 
-def _storage(spec):
-    """optuna storage object for ``"memory"``, ``"journal:PATH"`` or a database URL."""
+def _storage(spec, batched=False):
+    """optuna storage object for ``"memory"``, ``"journal:PATH"`` or a database URL.
+
+    ``batched`` (one writing process only) keeps a journal's writes in memory
+    until :func:`_flush` (:mod:`tuner.engines._journal`).
+    """
     import optuna
 
     if spec == "memory":
@@ -46,8 +59,21 @@ def _storage(spec):
     if spec.startswith("journal:"):
         from optuna.storages.journal import JournalFileBackend, JournalStorage
 
-        return JournalStorage(JournalFileBackend(spec[len("journal:"):]))
+        path = spec[len("journal:"):]
+        if batched:
+            from tuner.engines._journal import BatchedJournalStorage
+
+            return BatchedJournalStorage(path)
+        return JournalStorage(JournalFileBackend(path))
     return optuna.storages.RDBStorage(spec)
+
+
+def _flush(storage):
+    """Write a batched journal's pending operations (other storages wrote them already)."""
+    from tuner.engines._journal import BatchedJournalStorage
+
+    if isinstance(storage, BatchedJournalStorage):
+        storage.flush()
 
 
 _DIALECTS = ("sqlite", "postgresql", "mysql")
@@ -163,45 +189,54 @@ class OptunaEngine:
 
     def tune(self, objective, progress=None):
         """Search; return a :class:`~tuner.result.TuneResult`."""
+        with _quiet_optuna():
+            # one process writes its journal per batch; workers must see each other's trials
+            storage = _storage(self.storage, batched=self.workers == 1)
+            try:
+                return self._tune(storage, objective, progress)
+            finally:
+                # also after Ctrl-C: what was told is kept, what was asked is RUNNING
+                # and the next resumed run marks it failed
+                _flush(storage)
+
+    def _tune(self, storage, objective, progress):
         import optuna
 
-        with _quiet_optuna():
-            storage = _storage(self.storage)
-            names = [s.study_name for s in optuna.study.get_all_study_summaries(storage)]
-            exists = self.study_name in names
-            if exists and not self.resume:
-                raise ValueError(f"storage: study {self.study_name!r} already exists in "
-                                 f"{self.storage!r}; use --resume to continue it")
-            study = self._open_study(storage, self.seed)
-            if not exists and self.start is not None:
-                study.enqueue_trial({g: float(self.start[g]) for g in objective.free})
-            _fail_stale(study)
-            done = _complete(study)
-            waiting = sum(t.state == optuna.trial.TrialState.WAITING for t in study.trials)
-            target = len(study.trials) - waiting + max(self.trials - done, 0)
-            tracker = Tracker(objective, progress)
-            helpers = []
-            stop = None
-            if self.workers > 1:
-                ctx = multiprocessing.get_context("spawn")
-                stop = ctx.Event()
-                with _sigint_ignored():
-                    for i in range(1, self.workers):
-                        proc = ctx.Process(target=_worker,
-                                           args=(self, objective, self.seed + i, target, stop))
-                        proc.start()
-                        helpers.append(proc)
-            try:
-                _search(self, study, objective, tracker, target)
-            except BaseException:
-                # an interrupted or failed main process must not wait for the
-                # helpers to run the whole study to its end
-                _stop(helpers, stop)
-                raise
-            finally:
-                for proc in helpers:
-                    proc.join()
-            return self._result(study, objective, tracker)
+        names = [s.study_name for s in optuna.study.get_all_study_summaries(storage)]
+        exists = self.study_name in names
+        if exists and not self.resume:
+            raise ValueError(f"storage: study {self.study_name!r} already exists in "
+                             f"{self.storage!r}; use --resume to continue it")
+        study = self._open_study(storage, self.seed)
+        if not exists and self.start is not None:
+            study.enqueue_trial({g: float(self.start[g]) for g in objective.free})
+        _fail_stale(study)
+        done = _complete(study)
+        waiting = sum(t.state == optuna.trial.TrialState.WAITING for t in study.trials)
+        target = len(study.trials) - waiting + max(self.trials - done, 0)
+        tracker = Tracker(objective, progress)
+        helpers = []
+        stop = None
+        if self.workers > 1:
+            ctx = multiprocessing.get_context("spawn")
+            stop = ctx.Event()
+            with _sigint_ignored():
+                for i in range(1, self.workers):
+                    proc = ctx.Process(target=_worker,
+                                       args=(self, objective, self.seed + i, target, stop))
+                    proc.start()
+                    helpers.append(proc)
+        try:
+            _search(self, study, storage, objective, tracker, target)
+        except BaseException:
+            # an interrupted or failed main process must not wait for the
+            # helpers to run the whole study to its end
+            _stop(helpers, stop)
+            raise
+        finally:
+            for proc in helpers:
+                proc.join()
+        return self._result(study, objective, tracker)
 
     def _result(self, study, objective, tracker):
         import optuna
@@ -244,8 +279,8 @@ def _fail_stale(study):
             study.tell(t.number, state=optuna.trial.TrialState.FAIL)
 
 
-def _search(engine, study, objective, tracker, target):
-    """Ask/evaluate/tell in batches until trial numbers reach ``target``."""
+def _search(engine, study, storage, objective, tracker, target):
+    """Ask/evaluate/tell in batches until trial numbers reach ``target``; flush each batch."""
     import optuna
 
     while True:
@@ -271,6 +306,7 @@ def _search(engine, study, objective, tracker, target):
                 study.tell(trial, values)
             else:
                 study.tell(trial, float(ev.cost[i]))
+        _flush(storage)
         if len(asked) < engine.batch:
             return
 
@@ -327,7 +363,7 @@ def _worker(engine, objective, seed, target, stop):
         with _quiet_optuna():
             storage = _storage(engine.storage)
             study = engine._open_study(storage, seed)
-            _search(engine, study, objective, Tracker(objective), target)
+            _search(engine, study, storage, objective, Tracker(objective), target)
     except KeyboardInterrupt:
         # Ctrl-C reaches the whole process group; the main process reports it,
         # a traceback from each helper would only bury that one line
