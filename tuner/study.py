@@ -65,6 +65,11 @@ def _engine_kwargs(model, cfg, out_dir, resume, workers):
     kwargs["start"] = cfg.reference.model_dump()
     if name == "optuna":
         storage = kwargs["storage"]
+        if (resume and storage == "journal" and (out_dir / "optuna.db").exists()
+                and not (out_dir / "optuna.journal").exists()):
+            # runs made while sqlite was the default: resuming must not start a new study beside them
+            raise InputError(f"{out_dir}: its optuna trials are in optuna.db; set storage: sqlite "
+                             f"for the optuna engine to resume them")
         if storage == "sqlite":
             storage = f"sqlite:///{(out_dir / 'optuna.db').resolve()}"
         elif storage == "journal":

@@ -8,8 +8,15 @@ Here the operations of one process wait in memory and :meth:`BatchedJournalStora
 appends them all with one lock and one fsync. The file holds exactly the lines
 per-operation writing would have produced, so any journal storage can open it.
 
+A batch is appended whole, once: Ctrl-C during the write takes effect when it
+is done (a batch appended twice, or half, would not replay).
+
 Imported only by the optuna engine, which imports optuna lazily.
 """
+
+import contextlib
+import signal
+import threading
 
 from optuna.storages.journal import BaseJournalBackend, JournalFileBackend, JournalStorage
 
@@ -29,22 +36,47 @@ class _PendingJournal(BaseJournalBackend):
         self._in_file = None  # operations in the file, counted on the first read
 
     def read_logs(self, log_number_from):
-        if self._in_file is None or log_number_from < self._in_file:
-            count = log_number_from
-            for log in self._file.read_logs(log_number_from):
-                count += 1
-                yield log
-            self._in_file = max(count, self._in_file or 0)
+        if self._in_file is None:
+            logs = list(self._file.read_logs(0))
+            self._in_file = len(logs)
+            yield from logs[log_number_from:]
+        elif log_number_from < self._in_file:
+            yield from self._file.read_logs(log_number_from)
         yield from self._pending[max(log_number_from - self._in_file, 0):]
 
     def append_logs(self, logs):
         self._pending.extend(logs)
 
     def flush(self):
-        if self._pending:
-            self._file.append_logs(self._pending)  # one lock, one write, one fsync
-            self._in_file += len(self._pending)
-            self._pending = []
+        # taken off first: whatever happens next, no operation is ever appended twice
+        logs, self._pending = self._pending, []
+        if logs:
+            with _sigint_deferred():
+                self._file.append_logs(logs)  # one lock, one write, one fsync
+                self._in_file += len(logs)
+
+
+@contextlib.contextmanager
+def _sigint_deferred():
+    """Hold a Ctrl-C that arrives during the block; act on it once the block is done.
+
+    A handler, not a blocked signal mask: the kernel may hand the signal to any
+    thread (numba's, for one), and Python acts on it in the main thread anyway.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield  # handlers can only be changed from the main thread
+        return
+    caught = []
+    before = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(frame))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, before)
+    if caught:
+        if callable(before):
+            before(signal.SIGINT, caught[0])
+        elif before == signal.SIG_DFL:
+            raise KeyboardInterrupt
 
 
 class BatchedJournalStorage(JournalStorage):
