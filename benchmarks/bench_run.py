@@ -1,125 +1,87 @@
-"""Wall time of ``tuner run`` on a config, and the optuna engine's overhead per trial.
+"""Wall time of ``tuner run CONFIG`` as a user runs it, first and warm, and per engine.
 
-Prints one JSON object:
+Prints one JSON object. The command (``python -m tuner.cli run CONFIG --out
+TMP --quiet``, default ``configs/baseline.yaml``) runs ``--repeat`` times in
+fresh processes, each into a new temporary folder, timed from outside: process
+start, imports, every engine, the output files.
 
-* ``run``: ``tuner.study.run_study`` on the config (default
-  ``configs/baseline.yaml``) into a temporary folder, as ``tuner run`` does:
-  the total wall time and, per engine, its wall time and evaluations (the
-  optuna engine with the config's storage, sqlite by default);
-* ``optuna``: the config's optuna engine again, but with in-memory storage, on
-  the real objective, against optuna's own TPE on a trivial function (sum of
-  squares) with the same sampler configuration
-  (``tuner.engines.optuna_engine._sampler``), the same three parameters and
-  bounds, the same batched ask/tell (start enqueued) and trial count, in memory. ``ratio`` is
-  the engine's time per trial over the trivial one's; the project's target is
-  ``ratio <= 1.2``. Each side is the best of ``--repeat`` runs, after a warm-up
-  that compiles the simulator.
+* ``first_s``: the first run, which compiles the simulator's numba kernels if
+  their cache is empty (with ``--cold`` it always is: the runs get a fresh,
+  empty ``NUMBA_CACHE_DIR``);
+* ``warm_s``: the later runs, which load the kernels from the cache; the
+  target (issue 13) is a warm run within 20 s;
+* ``engines``: each engine's wall time in every run, from its results.json,
+  and the optuna engine's storage.
 
-Run: ``python benchmarks/bench_run.py [--config configs/baseline.yaml] [--repeat 3]``
+``benchmarks/bench_optuna.py`` measures the optuna engine against optuna's own
+TPE. The machine's load varies between processes, so every run is kept, with
+the range.
+
+Run: ``python benchmarks/bench_run.py [--config configs/baseline.yaml] [--repeat 3] [--cold]``
 """
 
 import argparse
 import json
+import os
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-TARGET_RATIO = 1.2
+TARGET_WARM_S = 20.0
 
 
-def _trivial_tpe(objective, trials, batch, seed, start):
-    """Seconds for optuna's TPE to run ``trials`` trials on a trivial cost, batched as the engine.
-
-    The same pattern as the engine (enqueue the start, ask a batch, suggest
-    every trial, then tell them all) matters: with the constant liar, the
-    RUNNING trials of a batch are part of what TPE sees while sampling it.
-    """
-    import numpy as np
-    import optuna
-
-    from tuner.engines.optuna_engine import _sampler
-
-    names = list(objective.free)
-    lower, upper = objective.lower, objective.upper
-    study = optuna.create_study(storage=optuna.storages.InMemoryStorage(),
-                                sampler=_sampler("tpe", seed, batch, False), direction="minimize")
-    study.enqueue_trial({g: float(start[g]) for g in names})
+def _run(config, out, env):
+    """Seconds for one ``tuner run`` in a new process, and its results document."""
     t0 = time.perf_counter()
-    told = 0
-    while told < trials:
-        asked = [study.ask() for _ in range(min(batch, trials - told))]
-        z = np.array([[t.suggest_float(g, float(lower[i]), float(upper[i]))
-                       for i, g in enumerate(names)] for t in asked])
-        cost = (((z - lower) / (upper - lower) - 0.5) ** 2).sum(axis=1)
-        for t, c in zip(asked, cost):
-            study.tell(t, float(c))
-        told += len(asked)
-    return time.perf_counter() - t0
+    proc = subprocess.run([sys.executable, "-m", "tuner.cli", "run", config, "--out", str(out),
+                           "--quiet"], env=env, cwd=ROOT, capture_output=True, text=True)
+    seconds = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise RuntimeError(f"tuner run exited {proc.returncode}: {proc.stderr.strip()}")
+    return seconds, json.loads((out / "results.json").read_text())
 
 
-def _engine_memory(objective, model, seed, start):
-    """Seconds for the config's optuna engine, storage in memory, on the real objective."""
-    from tuner.engines import make_engine
-
-    kwargs = {k: v for k, v in model.model_dump().items() if k not in ("name", "storage", "seed")}
-    engine = make_engine("optuna", storage="memory", seed=seed, start=start, **kwargs)
-    t0 = time.perf_counter()
-    res = engine.tune(objective)
-    return time.perf_counter() - t0, res
+def _range(values):
+    return [min(values), max(values)] if values else None
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--config", default=str(ROOT / "configs" / "baseline.yaml"))
-    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--repeat", type=int, default=3, help="runs in all (the first included)")
+    parser.add_argument("--cold", action="store_true",
+                        help="start from an empty numba cache (a temporary NUMBA_CACHE_DIR)")
     args = parser.parse_args()
+    if args.repeat < 2:
+        parser.error("--repeat must be >= 2 (one first run and at least one warm run)")
 
-    import optuna
-
-    from tuner.study import prepare_study, run_study
-
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
-    cfg, objective, engines = prepare_study(args.config)
-    t0 = time.perf_counter()
-    objective.evaluate(objective.clip(objective.lower[None, :]))  # compile or load the cache
-    warmup = time.perf_counter() - t0
-
-    with tempfile.TemporaryDirectory(prefix="tuner-bench-") as tmp:
-        t0 = time.perf_counter()
-        outcome = run_study(args.config, Path(tmp) / "run")
-        total = time.perf_counter() - t0
-    run = {"config": args.config, "wall_time_s": total, "engines": [
-        {"engine": e["engine"], "wall_time_s": e["wall_time_s"], "evaluations": e["evaluations"],
-         "status": e["status"], "storage": e["settings"].get("storage")}
-        for e in outcome.results["engines"]]}
-
-    doc = {"run": run, "warmup_s": warmup}
-    models = [m for name, m in engines if name == "optuna" and not m.multi_objective]
-    if models:
-        model = models[0]
-        seed = cfg.seed if model.seed is None else model.seed
-        start = cfg.reference.model_dump()
-        # alternate the two sides so that a change in the shared machine's load
-        # between them does not bias the ratio; keep the best of each
-        engine_s, trivial_s, res = float("inf"), float("inf"), None
-        for _ in range(args.repeat):
-            t, r = _engine_memory(objective, model, seed, start)
-            if t < engine_s:
-                engine_s, res = t, r
-            trials = r.extra["trials_complete"]
-            trivial_s = min(trivial_s, _trivial_tpe(objective, trials, model.batch, seed, start))
-        ratio = (engine_s / trials) / (trivial_s / trials)
-        doc["optuna"] = {
-            "sampler": model.sampler, "trials": trials, "batch": model.batch, "repeat": args.repeat,
-            "engine_memory_s": engine_s, "engine_trials_per_s": trials / engine_s,
-            "engine_evaluations": res.evaluations,
-            "trivial_tpe_s": trivial_s, "trivial_trials_per_s": trials / trivial_s,
-            "ratio": ratio, "target_ratio": TARGET_RATIO, "within_target": ratio <= TARGET_RATIO,
-        }
-        if model.sampler != "tpe":
-            doc["optuna"]["note"] = "the trivial reference is always TPE, as the target is stated"
-    print(json.dumps(doc, indent=2))
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    runs, engines = [], {}
+    with tempfile.TemporaryDirectory(prefix="tuner-bench-run-") as tmp:
+        if args.cold:
+            env["NUMBA_CACHE_DIR"] = str(Path(tmp) / "numba-cache")
+        for i in range(args.repeat):
+            seconds, doc = _run(args.config, Path(tmp) / f"run-{i}", env)
+            runs.append(seconds)
+            for e in doc["engines"]:
+                entry = engines.setdefault(e["engine"], {"wall_time_s": [], "status": []})
+                entry["wall_time_s"].append(e["wall_time_s"])
+                entry["status"].append(e["status"])
+                if "storage" in e["settings"]:
+                    entry["storage"] = e["settings"]["storage"].split(":", 1)[0]
+    warm = runs[1:]
+    for entry in engines.values():
+        entry["warm_range_s"] = _range(entry["wall_time_s"][1:])
+    print(json.dumps({
+        "config": args.config, "repeat": args.repeat, "cold_cache": args.cold,
+        "numba_cache_dir": env.get("NUMBA_CACHE_DIR", "default (beside the sources)"),
+        "first_s": runs[0], "warm_s": warm, "warm_range_s": _range(warm),
+        "target_warm_s": TARGET_WARM_S, "warm_within_target": max(warm) <= TARGET_WARM_S,
+        "engines": engines,
+    }, indent=2))
 
 
 if __name__ == "__main__":

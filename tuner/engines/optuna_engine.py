@@ -212,8 +212,8 @@ class OptunaEngine:
             study.enqueue_trial({g: float(self.start[g]) for g in objective.free})
         _fail_stale(study)
         done = _complete(study)
-        waiting = sum(t.state == optuna.trial.TrialState.WAITING for t in study.trials)
-        target = len(study.trials) - waiting + max(self.trials - done, 0)
+        waiting = len(study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.WAITING,)))
+        target = len(study.get_trials(deepcopy=False)) - waiting + max(self.trials - done, 0)
         tracker = Tracker(objective, progress)
         helpers = []
         stop = None
@@ -241,7 +241,7 @@ class OptunaEngine:
     def _result(self, study, objective, tracker):
         import optuna
 
-        finished = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
+        finished = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
         extra = {"trials_complete": len(finished), "study_name": self.study_name}
         if self.multi_objective:
             front = study.best_trials
@@ -266,7 +266,7 @@ class OptunaEngine:
 def _complete(study):
     import optuna
 
-    return sum(t.state == optuna.trial.TrialState.COMPLETE for t in study.trials)
+    return len(study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)))
 
 
 def _fail_stale(study):
