@@ -65,22 +65,27 @@ def _cmd_simulate(args):
     from rich.console import Console
     from rich.table import Table
 
-    from tuner.io import dumps, write_csv
+    from tuner.io import check_output, dumps, figure_format, write_csv
     from tuner.plots import plot_response
     from tuner.simulate import simulate
 
-    for flag, value in (("--csv", args.csv), ("--plot", args.plot)):
-        if value is not None and not value.strip():
-            raise InputError(f"{flag}: empty path")
+    # every output checked before the run, so that a bad one leaves nothing written
+    if args.plot:
+        figure_format(args.plot, option="--plot")
+    outputs = {flag: check_output(value, force=args.force, option=flag)
+               for flag, value in (("--csv", args.csv), ("--plot", args.plot)) if value is not None}
+    if len(outputs) == 2 and outputs["--csv"].resolve() == outputs["--plot"].resolve():
+        raise InputError(f"--plot {args.plot}: the same file as --csv")
     try:
         res = simulate(args.kp, args.ki, args.kd, **_settings_from_args(args))
     except (TypeError, ValueError) as exc:
         raise InputError(str(exc)) from None
     # write files only after the run succeeded, each atomically
-    if args.csv:
-        write_csv(args.csv, {"t": res.t, "x": res.x, "e": res.e, "w": res.w}, force=args.force)
-    if args.plot:
-        plot_response(res, args.plot, force=args.force)
+    if args.csv is not None:
+        write_csv(args.csv, {"t": res.t, "x": res.x, "e": res.e, "w": res.w}, force=args.force,
+                  option="--csv")
+    if args.plot is not None:
+        plot_response(res, args.plot, force=args.force, option="--plot")
     metrics = res.metrics.to_dict()
     if args.json:
         print(dumps({**metrics, "gains": res.gains}))
@@ -213,7 +218,8 @@ def _build_parser():
     p.add_argument("--kd", type=_finite_float, default=3.2)
     p.add_argument("--csv", metavar="PATH", help="write t,x,e,w at full precision")
     p.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
-    p.add_argument("--plot", metavar="PATH", help="write a PNG of x(t)")
+    p.add_argument("--plot", metavar="PATH",
+                   help="write a figure of x(t); .png, .svg or .pdf, as the extension says")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
     _add_settings_options(p)
     p.set_defaults(func=_cmd_simulate)

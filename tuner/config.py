@@ -334,7 +334,8 @@ class AxisModel(_Strict):
 class MapModel(_Strict):
     """A 2-D map over two gains with the third fixed."""
 
-    name: Annotated[str, Field(pattern=r"^[A-Za-z0-9_.-]+$")] = Field(
+    # at least one character that is not a dot: "." and ".." would put the files outside <out>
+    name: Annotated[str, Field(pattern=r"^[A-Za-z0-9_.-]*[A-Za-z0-9_-][A-Za-z0-9_.-]*$")] = Field(
         description="Map name; its files go to <out>/<name>/.")
     x: AxisModel = Field(description="Horizontal axis.")
     y: AxisModel = Field(description="Vertical axis.")

@@ -1,5 +1,13 @@
-"""Atomic output: files appear complete or not at all, folders are never clobbered."""
+"""Atomic output: files appear complete or not at all, folders are never clobbered.
 
+Every output path, named by a user or by the program, is checked here before
+anything is written: a path that exists (without ``force``), names a folder,
+lies in a missing folder or in one where nothing can be written (``/proc``, a
+read-only disk) is an :class:`~tuner.errors.InputError`, one line naming the
+option and the path. Figures are written in the format their extension names.
+"""
+
+import errno
 import json
 import os
 import tempfile
@@ -10,15 +18,123 @@ import numpy as np
 
 from tuner.errors import InputError
 
-__all__ = ["INCOMPLETE", "atomic_path", "default_out_dir", "dumps", "json_default",
-           "new_output_dir", "output_folder", "write_csv", "write_json", "write_text"]
+__all__ = ["FIGURE_FORMATS", "INCOMPLETE", "atomic_path", "check_output", "default_out_dir",
+           "dumps", "figure_format", "json_default", "new_output_dir", "output_folder",
+           "write_csv", "write_json", "write_text"]
 
 #: Marker file present in an output folder from its creation until the run finished.
 INCOMPLETE = "INCOMPLETE"
 
+#: Figure formats, by file extension (matplotlib writes each).
+FIGURE_FORMATS = ("png", "svg", "pdf")
+
+# errors that mean "this place cannot be written", not a bug of ours
+_UNWRITABLE = frozenset({errno.EACCES, errno.EPERM, errno.EROFS, errno.ENOSPC, errno.EDQUOT,
+                         errno.EFBIG, errno.ENOENT, errno.ENOTDIR, errno.EISDIR})
+
+
+def _label(path, option):
+    return f"{option} {path}" if option else str(path)
+
+
+def _reason(exc):
+    return exc.strerror or type(exc).__name__
+
+
+def figure_format(path, option=None):
+    """The figure format ``path``'s extension names, one of :data:`FIGURE_FORMATS`.
+
+    Parameters
+    ----------
+    path : str or Path
+    option : str, optional
+        The command-line option that named the path, for the error message.
+
+    Raises
+    ------
+    InputError
+        For any other extension (a PNG in a ``.txt`` file helps nobody).
+
+    Examples
+    --------
+    >>> figure_format("step.SVG")
+    'svg'
+    >>> figure_format("out.txt", option="--plot")
+    Traceback (most recent call last):
+    ...
+    tuner.errors.InputError: --plot out.txt: unknown figure format '.txt' (expected .png, .svg or .pdf)
+    """
+    suffix = Path(path).suffix
+    fmt = suffix[1:].lower()
+    if fmt not in FIGURE_FORMATS:
+        known = ", ".join(f".{f}" for f in FIGURE_FORMATS[:-1]) + f" or .{FIGURE_FORMATS[-1]}"
+        shown = repr(suffix) if suffix else "(no extension)"
+        raise InputError(f"{_label(path, option)}: unknown figure format {shown} (expected {known})")
+    return fmt
+
+
+def _check_target(path, force, option):
+    """The checks on ``path`` itself and its folder that need no writing."""
+    if not str(path).strip():
+        raise InputError(f"{option or 'output'}: empty path")
+    path = Path(path)
+    label = _label(path, option)
+    if path.is_dir():
+        raise InputError(f"{label}: is a directory")
+    if path.exists() and not force:
+        raise InputError(f"{label}: already exists (use --force to overwrite)")
+    parent = path.parent
+    if not parent.exists():
+        raise InputError(f"{label}: folder {str(parent)!r} does not exist")
+    if not parent.is_dir():
+        raise InputError(f"{label}: {str(parent)!r} is not a folder")
+    return path
+
+
+def _temporary(path, option):
+    """A new empty file beside ``path`` (its name), or the reason none can be made."""
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as exc:
+        raise InputError(f"{_label(path, option)}: cannot write in folder {str(path.parent)!r} "
+                         f"({_reason(exc)})") from None
+    os.close(fd)
+    return Path(tmp)
+
+
+def check_output(path, force=False, option=None):
+    """Refuse an output file that could not be written, before anything is computed.
+
+    Checks what :func:`atomic_path` will need, including a trial file in the
+    folder (removed at once), so that a command fails before its work and
+    before writing any of its other outputs.
+
+    Parameters
+    ----------
+    path : str or Path
+    force : bool
+        An existing file may be replaced.
+    option : str, optional
+        The command-line option that named the path, for the error message.
+
+    Returns
+    -------
+    Path
+
+    Examples
+    --------
+    >>> check_output("no/such/folder/x.csv", option="--csv")
+    Traceback (most recent call last):
+    ...
+    tuner.errors.InputError: --csv no/such/folder/x.csv: folder 'no/such/folder' does not exist
+    """
+    path = _check_target(path, force, option)
+    _temporary(path, option).unlink()
+    return path
+
 
 @contextmanager
-def atomic_path(path, force=False):
+def atomic_path(path, force=False, option=None):
     """Yield a temporary path beside ``path``; rename it onto ``path`` on success.
 
     Parameters
@@ -28,32 +144,37 @@ def atomic_path(path, force=False):
     force : bool
         Allow replacing an existing file. Without it an existing ``path`` is an
         :class:`~tuner.errors.InputError`.
+    option : str, optional
+        The command-line option that named the path, for error messages.
+
+    Raises
+    ------
+    InputError
+        For the cases :func:`check_output` refuses, and when the disk refuses
+        the writing itself (full, read-only, no permission).
     """
-    path = Path(path)
-    if path.exists() and not force:
-        raise InputError(f"{path}: already exists (use --force to overwrite)")
-    if path.is_dir():
-        raise InputError(f"{path}: is a directory")
-    parent = path.parent
-    if not parent.is_dir():
-        raise InputError(f"{path}: folder {str(parent)!r} does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=parent)
-    os.close(fd)
+    path = _check_target(path, force, option)
+    tmp = _temporary(path, option)
     try:
-        yield Path(tmp)
-        # mkstemp creates the file 0600; give it the permissions of an ordinary new file
-        mask = os.umask(0)
-        os.umask(mask)
-        os.chmod(tmp, 0o666 & ~mask)
-        os.replace(tmp, path)
+        try:
+            yield tmp
+            # mkstemp creates the file 0600; give it the permissions of an ordinary new file
+            mask = os.umask(0)
+            os.umask(mask)
+            os.chmod(tmp, 0o666 & ~mask)
+            os.replace(tmp, path)
+        except OSError as exc:
+            if exc.errno not in _UNWRITABLE:
+                raise
+            raise InputError(f"{_label(path, option)}: cannot write ({_reason(exc)})") from None
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
 
 
-def write_text(path, text, force=False):
+def write_text(path, text, force=False, option=None):
     """Write ``text`` to ``path`` atomically."""
-    with atomic_path(path, force=force) as tmp:
+    with atomic_path(path, force=force, option=option) as tmp:
         tmp.write_text(text)
 
 
@@ -92,22 +213,24 @@ def dumps(obj, indent=None):
     return json.dumps(_clean(obj), indent=indent, default=json_default, allow_nan=False)
 
 
-def write_json(path, obj, force=False):
+def write_json(path, obj, force=False, option=None):
     """Write ``obj`` as indented strict JSON, atomically."""
-    write_text(path, dumps(obj, indent=2) + "\n", force=force)
+    write_text(path, dumps(obj, indent=2) + "\n", force=force, option=option)
 
 
-def write_csv(path, columns, force=False):
+def write_csv(path, columns, force=False, option=None):
     """Write named columns of equal length as CSV at full double precision (``%.17g``)."""
     names = list(columns)
     data = np.column_stack([np.asarray(columns[k], dtype=float) for k in names])
-    with atomic_path(path, force=force) as tmp:
+    with atomic_path(path, force=force, option=option) as tmp:
         np.savetxt(tmp, data, delimiter=",", header=",".join(names), comments="", fmt="%.17g")
 
 
 def new_output_dir(path, force=False):
     """Create an output folder; refuse an existing one unless ``force``.
 
+    The folder must take files: a folder where none can be written (``/proc``,
+    a read-only disk) is refused, and any folders made for it are removed.
     Returns the folder as a :class:`~pathlib.Path`.
     """
     path = Path(path)
@@ -116,10 +239,19 @@ def new_output_dir(path, force=False):
             raise InputError(f"{path}: exists and is not a folder")
         if not force and any(path.iterdir()):
             raise InputError(f"{path}: output folder already exists (use --force to overwrite)")
+    made = [p for p in (path, *path.parents) if not p.exists()]
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError as exc:  # a parent that is a file, no permission, read-only disk
-        raise InputError(f"{path}: cannot create output folder ({exc.strerror or exc})") from None
+        raise InputError(f"{path}: cannot create output folder ({_reason(exc)})") from None
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".tuner-probe.", dir=path)
+    except OSError as exc:
+        for folder in made:  # innermost first; they are empty
+            folder.rmdir()
+        raise InputError(f"{path}: cannot write in output folder ({_reason(exc)})") from None
+    os.close(fd)
+    os.unlink(probe)
     return path
 
 
@@ -160,6 +292,9 @@ def output_folder(path, force=False, resume=False):
             raise InputError(f"{path}: nothing to resume (no {INCOMPLETE} marker)")
     else:
         new_output_dir(path, force=force)
-    (path / INCOMPLETE).write_text("this run has not finished; results here are partial\n")
+    try:
+        (path / INCOMPLETE).write_text("this run has not finished; results here are partial\n")
+    except OSError as exc:  # a resumed folder made read-only meanwhile
+        raise InputError(f"{path}: cannot write in output folder ({_reason(exc)})") from None
     yield path
     (path / INCOMPLETE).unlink()

@@ -6,16 +6,24 @@ matplotlib.use("Agg")  # files only; no display on servers and in CI
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from tuner.io import atomic_path  # noqa: E402
+from tuner.io import atomic_path, figure_format  # noqa: E402
 
 __all__ = ["plot_convergence", "plot_pareto", "plot_response", "plot_responses", "save_figure"]
 
 
-def save_figure(fig, path, force=False):
-    """Write ``fig`` as a PNG atomically (never half-written) and close it."""
-    with atomic_path(path, force=force) as tmp:
-        fig.savefig(tmp, format="png")
-    plt.close(fig)
+def save_figure(fig, path, force=False, option=None):
+    """Write ``fig`` atomically (never half-written) in the format ``path``'s extension names.
+
+    ``.png``, ``.svg`` or ``.pdf`` (:data:`tuner.io.FIGURE_FORMATS`); any other
+    extension is an :class:`~tuner.errors.InputError` naming ``option``. The
+    figure is closed either way.
+    """
+    try:
+        fmt = figure_format(path, option=option)
+        with atomic_path(path, force=force, option=option) as tmp:
+            fig.savefig(tmp, format=fmt)  # the temporary name's extension says nothing
+    finally:
+        plt.close(fig)
 
 
 def _mark_metrics(ax, res, color):
@@ -33,8 +41,11 @@ def _mark_metrics(ax, res, color):
         ax.axvline(m.settling_time, color=color, ls=":", lw=1)
 
 
-def plot_responses(results, labels, path, title=None, force=False, mark=True):
-    """Overlay the responses ``x(t)`` of several runs with the reference; write a PNG."""
+def plot_responses(results, labels, path, title=None, force=False, mark=True, option=None):
+    """Overlay the responses ``x(t)`` of several runs with the reference; write the figure.
+
+    The format follows ``path``'s extension (see :func:`save_figure`).
+    """
     fig, ax = plt.subplots(figsize=(8, 4.5), dpi=110)
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for i, (res, label) in enumerate(zip(results, labels)):
@@ -52,17 +63,17 @@ def plot_responses(results, labels, path, title=None, force=False, mark=True):
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="best")
     fig.tight_layout()
-    save_figure(fig, path, force=force)
+    save_figure(fig, path, force=force, option=option)
 
 
-def plot_response(res, path, force=False):
-    """Write a PNG of one run's ``x(t)`` with reference, settling band and metrics."""
+def plot_response(res, path, force=False, option=None):
+    """Write a figure of one run's ``x(t)`` with reference, settling band and metrics."""
     g = res.gains
     m = res.metrics
     settle = "not settled" if m.settling_time is None else f"settling {m.settling_time:.2f} s"
     title = (f"Kp={g['kp']:g}, Ki={g['ki']:g}, Kd={g['kd']:g}: overshoot {m.overshoot:.2f} %, "
              f"{settle}")
-    plot_responses([res], ["x(t)"], path, title=title, force=force)
+    plot_responses([res], ["x(t)"], path, title=title, force=force, option=option)
 
 
 def plot_convergence(results, path, force=False):
