@@ -63,8 +63,11 @@ def _sigint_deferred():
     A handler, not a blocked signal mask: the kernel may hand the signal to any
     thread (numba's, for one), and Python acts on it in the main thread anyway.
     """
-    if threading.current_thread() is not threading.main_thread():
-        yield  # handlers can only be changed from the main thread
+    if (threading.current_thread() is not threading.main_thread()
+            or signal.getsignal(signal.SIGINT) is None):
+        # handlers can only be changed from the main thread, and one set outside
+        # Python could not be put back
+        yield
         return
     caught = []
     before = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(frame))
