@@ -34,6 +34,7 @@ from optuna.storages.journal import JournalFileBackend, JournalStorage  # noqa: 
 from tuner.engines import _journal, make_engine  # noqa: E402
 from tuner.engines import optuna_engine as engine_module  # noqa: E402
 from tuner.objective import Objective, scenario  # noqa: E402
+from tuner.study import OPTUNA_FILES  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = {"kp": 10.8, "ki": 17.7, "kd": 3.2}
@@ -42,7 +43,6 @@ RUNNING = optuna.trial.TrialState.RUNNING
 FAIL = optuna.trial.TrialState.FAIL
 PRUNED = optuna.trial.TrialState.PRUNED
 KINDS = ("journal", "sqlite")
-_FILES = {"journal": "optuna.journal", "sqlite": "optuna.db"}
 BATCH = 8
 
 
@@ -59,8 +59,8 @@ def _engine(storage, trials, **kw):
 def _spec(folder, kind):
     """The engine's storage spec for a file storage of ``kind`` in ``folder``."""
     if kind == "sqlite":
-        return f"sqlite:///{folder / 'optuna.db'}"
-    return f"journal:{folder / 'optuna.journal'}"
+        return f"sqlite:///{folder / OPTUNA_FILES[kind]}"
+    return f"journal:{folder / OPTUNA_FILES[kind]}"
 
 
 def _reader(spec):
@@ -219,7 +219,7 @@ def test_batched_journal_is_the_per_operation_file(tmp_path, objective, monkeypa
 
 def test_batched_journal_appends_each_batch_once_after_it_is_told(tmp_path, monkeypatch):
     spec = _spec(tmp_path, "journal")
-    path = tmp_path / "optuna.journal"
+    path = tmp_path / OPTUNA_FILES["journal"]
     appends = []
     append = JournalFileBackend.append_logs
 
@@ -344,7 +344,7 @@ class SharedObjective(Objective):
 @pytest.mark.parametrize("kind", KINDS)
 def test_two_workers_share_the_trials(tmp_path, kind):
     spec = _spec(tmp_path, kind)
-    objective = SharedObjective(tmp_path / _FILES[kind], batch=4)
+    objective = SharedObjective(tmp_path / OPTUNA_FILES[kind], batch=4)
     res = _engine(spec, 64, batch=4, workers=2).tune(objective)
     assert res.status == "ok" and res.extra["trials_complete"] == 64
     trials = _trials(spec)
@@ -360,7 +360,7 @@ def test_one_process_and_two_workers_resume_each_other(tmp_path):
     spec = _spec(tmp_path, "journal")
     _engine(spec, 16).tune(_objective())
     first = {t.number: t.params for t in _complete(spec)}
-    shared = SharedObjective(tmp_path / "optuna.journal", batch=4)
+    shared = SharedObjective(tmp_path / OPTUNA_FILES["journal"], batch=4)
     res = _engine(spec, 40, batch=4, workers=2, resume=True).tune(shared)
     assert res.extra["trials_complete"] == 40 and 0 < res.evaluations < 24
     res = _engine(spec, 56, resume=True).tune(_objective())
@@ -442,7 +442,7 @@ def _interrupt_after_progress(proc, path, timeout, trials=16):
 def test_sigint_leaves_incomplete_folder_and_resume_completes(tmp_path, kind):
     trials = 120
     cfg, out = _config(tmp_path, trials, kind), tmp_path / "run"
-    path = out / _FILES[kind]
+    path = out / OPTUNA_FILES[kind]
     spec = _spec(out, kind)
     proc = _cli(cfg, "--out", out, held=True)
     err = _interrupt_after_progress(proc, path, timeout=30)
@@ -477,7 +477,7 @@ def test_sigint_to_main_process_stops_the_helpers_too(tmp_path, kind):
     # before the fix it waited for its helper to run the whole study. 5000
     # trials cannot finish before the signal, however fast they are.
     cfg, out = _config(tmp_path, 5000, kind), tmp_path / "run"
-    path = out / _FILES[kind]
+    path = out / OPTUNA_FILES[kind]
     proc = _cli(cfg, "--out", out, "--workers", "2")
     err = _interrupt_after_progress(proc, path, timeout=20)
     assert proc.returncode == 130, err
@@ -496,11 +496,12 @@ def test_resume_of_a_sqlite_run_under_the_journal_default_is_refused(tmp_path, c
     out = tmp_path / "run"
     out.mkdir()
     (out / "INCOMPLETE").write_text("")
-    (out / "optuna.db").write_bytes(b"")
+    db = OPTUNA_FILES["sqlite"]
+    (out / db).write_bytes(b"")
     assert main(["run", str(cfg), "--out", str(out), "--resume", "--quiet"]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "optuna.db" in err and "storage: sqlite" in err
-    assert sorted(p.name for p in out.iterdir()) == ["INCOMPLETE", "optuna.db"]
+    assert err.count("\n") == 1 and db in err and "storage: sqlite" in err
+    assert sorted(p.name for p in out.iterdir()) == sorted(["INCOMPLETE", db])
 
 
 def _postgres_url():

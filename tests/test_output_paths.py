@@ -168,11 +168,16 @@ def test_disk_refusing_the_write_is_bad_input_and_leaves_nothing(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-def test_other_os_errors_in_the_write_stay_internal(tmp_path):
+@pytest.mark.parametrize("error", [
+    OSError(errno.EBADF, os.strerror(errno.EBADF)),
+    # another file missing while the figure is drawn (a font, say) is no fault of the output path
+    FileNotFoundError(errno.ENOENT, os.strerror(errno.ENOENT), "/usr/share/fonts/x.ttf"),
+])
+def test_other_os_errors_in_the_write_stay_internal(tmp_path, error):
     with pytest.raises(OSError) as info:
         with atomic_path(tmp_path / "x.csv"):
-            raise OSError(errno.EBADF, os.strerror(errno.EBADF))
-    assert not isinstance(info.value, InputError) and list(tmp_path.iterdir()) == []
+            raise error
+    assert info.value is error and list(tmp_path.iterdir()) == []
 
 
 def test_check_output_leaves_no_trial_file(tmp_path):

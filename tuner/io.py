@@ -28,7 +28,7 @@ INCOMPLETE = "INCOMPLETE"
 #: Figure formats, by file extension (matplotlib writes each).
 FIGURE_FORMATS = ("png", "svg", "pdf")
 
-# errors that mean "this place cannot be written", not a bug of ours
+# errors on the output file that mean "this place cannot be written", not a bug of ours
 _UNWRITABLE = frozenset({errno.EACCES, errno.EPERM, errno.EROFS, errno.ENOSPC, errno.EDQUOT,
                          errno.EFBIG, errno.ENOENT, errno.ENOTDIR, errno.EISDIR})
 
@@ -164,7 +164,9 @@ def atomic_path(path, force=False, option=None):
             os.chmod(tmp, 0o666 & ~mask)
             os.replace(tmp, path)
         except OSError as exc:
-            if exc.errno not in _UNWRITABLE:
+            # a write names no file; any other file named (a font, say) is not the output
+            ours = exc.filename is None or Path(exc.filename) in (tmp, path)
+            if exc.errno not in _UNWRITABLE or not ours:
                 raise
             raise InputError(f"{_label(path, option)}: cannot write ({_reason(exc)})") from None
     except BaseException:

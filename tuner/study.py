@@ -25,8 +25,11 @@ from tuner.objective import Objective, Scenario, Uncertainty
 from tuner.result import TuneResult
 from tuner.simulate import simulate
 
-__all__ = ["StudyOutcome", "build_objective", "load_study_script", "prepare_study", "run_config",
-           "run_study", "validate_any", "versions"]
+__all__ = ["OPTUNA_FILES", "StudyOutcome", "build_objective", "load_study_script", "prepare_study",
+           "run_config", "run_study", "validate_any", "versions"]
+
+#: The optuna storages that live in a run's output folder, by config name, and their files.
+OPTUNA_FILES = {"journal": "optuna.journal", "sqlite": "optuna.db"}
 
 _PACKAGES = ("numpy", "scipy", "numba", "optuna", "casadi", "cvxpy", "matplotlib", "pydantic",
              "PyYAML", "rich")
@@ -65,15 +68,16 @@ def _engine_kwargs(model, cfg, out_dir, resume, workers):
     kwargs["start"] = cfg.reference.model_dump()
     if name == "optuna":
         storage = kwargs["storage"]
-        if (resume and storage == "journal" and (out_dir / "optuna.db").exists()
-                and not (out_dir / "optuna.journal").exists()):
+        files = {kind: out_dir / file for kind, file in OPTUNA_FILES.items()}
+        old_default = files["sqlite"].exists() and not files["journal"].exists()
+        if resume and storage == "journal" and old_default:
             # runs made while sqlite was the default: resuming must not start a new study beside them
-            raise InputError(f"{out_dir}: its optuna trials are in optuna.db; set storage: sqlite "
-                             f"for the optuna engine to resume them")
+            raise InputError(f"{out_dir}: its optuna trials are in {OPTUNA_FILES['sqlite']}; set "
+                             f"storage: sqlite for the optuna engine to resume them")
         if storage == "sqlite":
-            storage = f"sqlite:///{(out_dir / 'optuna.db').resolve()}"
+            storage = f"sqlite:///{files['sqlite'].resolve()}"
         elif storage == "journal":
-            storage = f"journal:{(out_dir / 'optuna.journal').resolve()}"
+            storage = f"journal:{files['journal'].resolve()}"
         kwargs.update(storage=storage, study_name=cfg.name, resume=resume, workers=workers)
     return name, kwargs
 
