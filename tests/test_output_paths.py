@@ -42,7 +42,8 @@ def _refused(capsys, folder, *argv, needle):
 @needs_proc
 @pytest.mark.parametrize("flag,name", [("--csv", "x.csv"), ("--plot", "x.png")])
 def test_simulate_into_an_unwritable_folder_is_bad_input(capsys, tmp_path, flag, name):
-    err = _refused(capsys, tmp_path, "simulate", flag, f"/proc/{name}", needle=f"{flag} /proc/{name}")
+    err = _refused(capsys, tmp_path, "simulate", flag, f"/proc/{name}",
+                   needle=f"{flag} /proc/{name}")
     assert "cannot write in folder '/proc'" in err
     assert not Path(f"/proc/{name}").exists()
 

@@ -69,7 +69,8 @@ def figure_format(path, option=None):
     if fmt not in FIGURE_FORMATS:
         known = ", ".join(f".{f}" for f in FIGURE_FORMATS[:-1]) + f" or .{FIGURE_FORMATS[-1]}"
         shown = repr(suffix) if suffix else "(no extension)"
-        raise InputError(f"{_label(path, option)}: unknown figure format {shown} (expected {known})")
+        raise InputError(f"{_label(path, option)}: unknown figure format {shown} "
+                         f"(expected {known})")
     return fmt
 
 

@@ -71,7 +71,7 @@ def _engine_kwargs(model, cfg, out_dir, resume, workers):
         files = {kind: out_dir / file for kind, file in OPTUNA_FILES.items()}
         old_default = files["sqlite"].exists() and not files["journal"].exists()
         if resume and storage == "journal" and old_default:
-            # runs made while sqlite was the default: resuming must not start a new study beside them
+            # a run from when sqlite was the default: resuming must not start a new study
             raise InputError(f"{out_dir}: its optuna trials are in {OPTUNA_FILES['sqlite']}; set "
                              f"storage: sqlite for the optuna engine to resume them")
         if storage == "sqlite":
