@@ -155,9 +155,9 @@ def _run_capturing_figures(argv):
     figures = {}
     save = tuner.plots.save_figure
 
-    def keep(fig, path, force=False):
+    def keep(fig, path, force=False, option=None):
         figures[path.name] = fig
-        save(fig, path, force=force)
+        save(fig, path, force=force, option=option)
 
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(tuner.plots, "save_figure", keep)
@@ -220,7 +220,10 @@ def test_two_optuna_engines_keep_separate_studies_in_one_storage(study):
     out, doc, _, _ = study
     names = [e["settings"]["study_name"] for e in doc["engines"] if e["engine"] == "optuna"]
     assert names == ["two_optuna: optuna (cmaes)", "two_optuna: optuna (tpe, multi-objective)"]
-    storage = f"sqlite:///{out / 'optuna.db'}"
+    from optuna.storages.journal import JournalFileBackend, JournalStorage
+
+    # the default storage: one journal file in the run folder for both entries
+    storage = JournalStorage(JournalFileBackend(str(out / "optuna.journal")))
     stored = {s.study_name: s for s in optuna.get_all_study_summaries(storage)}
     assert set(stored) == set(names)
     for name in names:
