@@ -157,6 +157,8 @@ def test_split_stencil_form_is_the_general_form(integral):
 def test_every_kernel_has_its_own_cache_key():
     """numba keys a cached closure on its code and cell values: two kernels with
     equal cells would load each other's machine code (say, serial for parallel)."""
-    kernels = sys.modules["tuner.simulate"]._KERNELS
-    cells = {key: tuple(c.cell_contents for c in k.py_func.__closure__) for key, k in kernels.items()}
-    assert len(set(cells.values())) == len(kernels)
+    sim = sys.modules["tuner.simulate"]
+    kernels = [*sim._PLAIN_KERNELS.values(), *sim._GENERAL_KERNELS.values()]
+    cells = {tuple((type(c.cell_contents), c.cell_contents) for c in k.py_func.__closure__)
+             for k in kernels}
+    assert len(cells) == len(kernels)

@@ -223,7 +223,8 @@ def _state_before(res, m, model_state, **kw):
         d = c[6:9] @ hist
         df = df + alpha * (d - df) if s.derivative_filter > 0 else d
     g = s.r * s.dt_kin
-    values = {"e_m": e[m + 1], "e_m-1": e[m], "e_m-2": e[m - 1], "S": ssum, "Df": df,
+    # the robot's state x in deviation from the constant reference: e_m = -z0
+    values = {"z0": -e[m + 1], "e_m-1": e[m], "e_m-2": e[m - 1], "S": ssum, "Df": df,
               "wa": (res.x[m - 1] - res.x[m - 2]) / g}
     return np.array([values[name] for name in model_state])
 
@@ -236,7 +237,8 @@ def test_monodromy_reproduces_simulation(mode, gains):
 
     kw = MODES[mode]
     s = make_settings(**kw)
-    names = _build_model(s).state
+    model = _build_model(s)
+    names = model.state
     res = simulate(*gains, **kw)
     m = monodromy(*gains, **kw)
     assert m.shape == (len(names), len(names))
@@ -247,18 +249,18 @@ def test_monodromy_reproduces_simulation(mode, gains):
     scale = max(1.0, np.abs(res.e).max())
     for k in range(1, (s.steps - m0) // p + 1):
         z = m @ z
-        worst = max(worst, abs(z[0] - res.e[m0 + k * p - 1]))
+        worst = max(worst, abs(model.e_row @ z - res.e[m0 + k * p - 1]))
     assert worst < 1e-9 * scale
 
 
 def test_minimal_state_drops_unused_history():
     from tuner.stability import _build_model
 
-    assert _build_model(make_settings()).state == ("e_m", "e_m-1", "e_m-2", "S")
+    assert _build_model(make_settings()).state == ("z0", "e_m-1", "e_m-2", "S")
     small = _build_model(make_settings(integral="trapezoid", derivative="backward2"))
-    assert small.state == ("e_m", "e_m-1", "S")
+    assert small.state == ("z0", "e_m-1", "S")
     full = _build_model(make_settings(derivative_filter=0.1, motor_tau=0.1))
-    assert full.state == ("e_m", "e_m-1", "e_m-2", "S", "Df", "wa")
+    assert full.state == ("z0", "e_m-1", "e_m-2", "S", "Df", "wa")
 
 
 # ----------------------------------------------------------------------------

@@ -44,6 +44,11 @@ def _add_settings_options(parser):
         default = f.default
         if isinstance(default, bool):
             continue
+        if f.name == "plant":
+            group.add_argument(flag, dest=f.name, default=None, metavar="PLANT.yaml",
+                               help="a YAML file holding one plant mapping (docs/plants.md); "
+                                    "default: the paper's robot")
+            continue
         if isinstance(default, int) and not isinstance(default, bool):
             kind = int
         elif isinstance(default, str) or f.name == "reference_csv":
@@ -57,8 +62,23 @@ def _add_settings_options(parser):
 def _settings_from_args(args):
     from tuner.settings import SimulationSettings
 
-    return {f.name: getattr(args, f.name) for f in fields(SimulationSettings)
-            if getattr(args, f.name, None) is not None}
+    out = {f.name: getattr(args, f.name) for f in fields(SimulationSettings)
+           if getattr(args, f.name, None) is not None}
+    if "plant" in out:
+        out["plant"] = _read_plant(out["plant"])
+    return out
+
+
+def _read_plant(path):
+    """The plant mapping of a ``--plant`` file, as a :class:`~tuner.plant.Plant`."""
+    from tuner.config import load_yaml
+    from tuner.plant import Plant, PlantError
+
+    data = load_yaml(path)
+    try:
+        return Plant.from_config(data)
+    except PlantError as exc:
+        raise InputError(f"--plant {path}: {exc}") from None
 
 
 def _cmd_simulate(args):

@@ -136,12 +136,21 @@ def _simulation_model():
             kind = Seed
         elif f.name == "reference_csv":
             kind = Optional[str]
+        elif f.name == "plant":
+            kind = Optional[dict]
         elif default is None:
             kind = Optional[Finite]
         else:
             kind = Finite
+        text = docs.get(f.name, "")
+        if f.name == "plant":
+            text = ("The plant: a mapping with one of `tf: {num: [...], den: [...]}`, `zpk: "
+                    "{zeros: [...], poles: [...], gain: k}`, `ss: {A: ..., B: ..., C: ..., D: 0}` "
+                    "or `robot: {r: 0.05}`, and optional `delay: seconds` (a whole number of "
+                    "plant steps) and `dt: seconds` (a discrete plant, dt = dt_kin). Null is the "
+                    "paper's robot with wheel radius r. See docs/plants.md.")
         spec[f.name] = (Optional[kind], Field(default=None, description=(
-            f"{docs.get(f.name, '')} Default: {default!r}.")))
+            f"{text} Default: {default!r}.")))
     from pydantic import create_model
 
     return create_model("SimulationModel", __base__=_Strict, **spec)

@@ -5,7 +5,7 @@ Defaults are the paper's loop ("paper mode", SPEC section 1). Unknown names rais
 """
 
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 from tuner.metrics import CONVENTIONS
@@ -19,6 +19,7 @@ DERIVATIVE_INPUTS = ("error", "measurement")
 #: Most controller steps one run may take: stored trajectories of a longer run
 #: would not fit in memory (3 arrays of 8 bytes per step).
 MAX_STEPS = 10_000_000
+_DEFAULT_R = 0.05
 
 
 @dataclass(frozen=True)
@@ -35,9 +36,17 @@ class SimulationSettings:
         Kinematic (plant) step (s). Paper: 0.02, twice ``h``; ``dt_kin = h`` is
         the consistent mode.
     r : float
-        Wheel radius (m). Paper: 0.05.
+        Wheel radius (m) of the default plant, the paper's robot. Paper: 0.05.
+    plant : Plant, python-control system, mapping or None
+        The plant (see :mod:`tuner.plant`): a :class:`~tuner.plant.Plant`, a
+        python-control ``TransferFunction`` or ``StateSpace`` (continuous,
+        sampled by zero-order hold at ``dt_kin``, or discrete with
+        ``dt == dt_kin``), or a plant mapping such as
+        ``{"tf": {"num": [1], "den": [1, 1]}, "delay": 0.1}``. ``None`` (default)
+        is the paper's robot ``r/s`` with wheel radius ``r``; a robot plant
+        without delay is stored as ``None`` with its ``r``.
     x0 : float
-        Initial distance (m).
+        Initial distance (m) of the robot; other plants start at rest (state 0).
     integral : str
         Integral rule, one of ``tuner.numerics.INTEGRAL_RULES``.
     derivative : str
@@ -88,7 +97,8 @@ class SimulationSettings:
     h: float = 0.01
     horizon: float = 30.0
     dt_kin: float = 0.02
-    r: float = 0.05
+    r: float = _DEFAULT_R
+    plant: object = None
     x0: float = 0.0
     integral: str = "simpson-paper"
     derivative: str = "backward3"
@@ -113,6 +123,7 @@ class SimulationSettings:
     convention: str = "reference"
 
     def __post_init__(self):
+        self._normalise_plant()
         for name in ("h", "horizon", "dt_kin", "r"):
             _require(name, getattr(self, name), positive=True)
         for name in ("x0", "ref", "ramp_speed", "sine_amplitude", "disturbance"):
@@ -149,14 +160,37 @@ class SimulationSettings:
             if not path.is_file():
                 raise ValueError(f"reference_csv: no such file {str(path)!r}")
 
+    def _normalise_plant(self):
+        from tuner.plant import as_plant
+
+        plant = as_plant(self.plant)
+        if plant is not None and plant.is_robot and plant.delay == 0:
+            # the robot without delay is the default plant: one home for r
+            if self.r not in (_DEFAULT_R, plant.robot_r):
+                raise ValueError(f"r: {self.r!r} conflicts with the robot plant's r = "
+                                 f"{plant.robot_r!r}; give the wheel radius once")
+            object.__setattr__(self, "r", plant.robot_r)
+            plant = None
+        object.__setattr__(self, "plant", plant)
+        if plant is not None:
+            if self.r != _DEFAULT_R:
+                raise ValueError(f"r: the wheel radius belongs to the default robot plant; with "
+                                 f"plant set it is unused (got r = {self.r!r})")
+            if self.x0 != 0 and not plant.is_robot:
+                raise ValueError(f"x0: a plant other than the robot starts at rest with output 0 "
+                                 f"(got x0 = {self.x0!r})")
+
     @property
     def steps(self):
         """Number of controller steps ``N`` (samples ``k = 0 .. N``)."""
         return int(round(self.horizon / self.h))
 
     def to_dict(self):
-        """Plain dict of all settings."""
-        return asdict(self)
+        """Plain dict of all settings (the plant as its mapping, ``None`` for the robot)."""
+        out = {f.name: getattr(self, f.name) for f in fields(self)}
+        if self.plant is not None:
+            out["plant"] = self.plant.to_config()
+        return out
 
 
 def make_settings(settings=None, **overrides):
@@ -175,7 +209,8 @@ def make_settings(settings=None, **overrides):
         raise TypeError(
             f"unknown setting {unknown[0]!r}; known settings: {', '.join(sorted(known))}"
         )
-    base = asdict(settings) if settings is not None else {}
+    # shallow: the plant stays a Plant (asdict would take it apart)
+    base = {f.name: getattr(settings, f.name) for f in fields(settings)} if settings is not None else {}
     base.update(overrides)
     return SimulationSettings(**base)
 

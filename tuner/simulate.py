@@ -16,18 +16,18 @@ numba kernel, compiled the first time it is used and cached on disk
 (see :func:`_make_kernel`).
 """
 
-import warnings
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit, prange
+from numba import get_num_threads, njit
 from numba.core import types
 from numba.extending import intrinsic
 
-from models.actuator import lag_coefficient, lag_step, rate_limit, saturate
+from models.actuator import lag_step, rate_limit, saturate
 from models.kinematics import straight_line_step
 from tuner.metrics import ACC, METRIC_NAMES, Metrics, compute_metrics, from_accumulators
-from tuner.numerics import filter_coefficient, stencil_table
+from tuner.loop import Loop, LoopInputs, describe, loop_inputs, reference
 from tuner.settings import SimulationSettings, make_settings
 
 __all__ = ["BatchResult", "LoopInputs", "SimulationResult", "check_settings", "loop_inputs",
@@ -102,145 +102,45 @@ class BatchResult:
         return self.kp.shape[0]
 
 
-def reference(settings):
-    """Reference ``ref_k`` at the samples ``k = 0 .. N`` of a scenario.
-
-    Parameters
-    ----------
-    settings : SimulationSettings
-
-    Returns
-    -------
-    ndarray, shape (N + 1,)
-    """
-    s = settings
-    t = np.arange(s.steps + 1) * s.h
-    if s.scenario == "step":
-        return np.full(t.shape, float(s.ref))
-    if s.scenario == "ramp":
-        return s.ref + s.ramp_speed * t
-    if s.scenario == "sine":
-        return s.ref + s.sine_amplitude * np.sin(2.0 * np.pi * s.sine_frequency * t)
-    return _csv_reference(s.reference_csv, t)
-
-
-def _csv_reference(path, t):
-    try:
-        with warnings.catch_warnings():
-            # an empty or header-only file: numpy warns, then we raise one clear error
-            warnings.simplefilter("ignore", UserWarning)
-            data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-    except (OSError, ValueError) as exc:
-        raise ValueError(f"reference_csv: cannot read {path!r} as CSV with header t,ref ({exc})") from None
-    if data.shape[1] != 2 or data.shape[0] < 1:
-        raise ValueError(f"reference_csv: {path!r} needs exactly two columns t,ref and at least one row")
-    ts, rs = data[:, 0], data[:, 1]
-    if not (np.all(np.isfinite(ts)) and np.all(np.isfinite(rs))):
-        raise ValueError(f"reference_csv: {path!r} holds non-finite values")
-    if np.any(np.diff(ts) <= 0):
-        raise ValueError(f"reference_csv: {path!r} times must increase strictly")
-    return np.interp(t, ts, rs)
-
-
-@dataclass(frozen=True)
-class LoopInputs:
-    """Per-step inputs of the loop that do not depend on the gains.
-
-    Attributes
-    ----------
-    table : ndarray, shape (N + 2, 9)
-        Stencils by step ``m`` (one extra step evaluates the command at the
-        last sample).
-    ref : ndarray, shape (N + 1,)
-        Reference by sample ``k``.
-    seen : ndarray, shape (N + 1,)
-        Reference minus sensor noise by sample ``k`` (the controller's error is
-        ``seen_k - x_k``).
-    dref : ndarray, shape (N + 2,)
-        Derivative-on-measurement correction by step ``m``: the derivative
-        stencil applied to the reference (zero when differentiating the error).
-    dist : ndarray, shape (N + 1,)
-        Wheel-speed disturbance by sample ``k``.
-    """
-
-    table: np.ndarray
-    ref: np.ndarray
-    seen: np.ndarray
-    dref: np.ndarray
-    dist: np.ndarray
-
-
-def loop_inputs(settings):
-    """The gain-independent per-step inputs of one setting (see :class:`LoopInputs`).
-
-    Other formulations of the same loop (the CasADi engine) use these so that
-    they see exactly the simulator's reference, noise draw and disturbance.
-    """
-    s = settings
-    n = s.steps
-    ref = reference(s)
-    table = stencil_table(s.integral, s.derivative, n + 1, s.h)
-    noise = np.zeros(n + 1)
-    if s.noise_std > 0:
-        noise = np.random.default_rng(s.seed).normal(0.0, s.noise_std, n + 1)
-    seen = ref - noise
-    dref = np.zeros(n + 2)
-    if s.derivative_on == "measurement":
-        # D of (-y) = D of e minus D of ref: the ref part is the same for all gains
-        ref_by_m = np.concatenate(([0.0, 0.0], ref))  # index m+1 -> ref_{m-1}
-        m = np.arange(1, n + 2)
-        dref[1:] = (table[1:, 6] * ref_by_m[m + 1] + table[1:, 7] * ref_by_m[m]
-                    + table[1:, 8] * ref_by_m[m - 1])
-    t = np.arange(n + 1) * s.h
-    dist = np.where(t >= s.disturbance_start, float(s.disturbance), 0.0)
-    return LoopInputs(table, ref, seen, dref, dist)
-
-
 @dataclass(frozen=True)
 class _Prepared:
-    """Loop inputs plus the kernel's scalar parameters and feature flags.
+    """The loop of one setting plus the kernels' scalar parameters.
 
-    ``plain`` says the controller sees the true error (no noise) and there is no
-    disturbance or derivative-on-measurement term; ``split`` says every stencil
-    row has a zero half (see ``_UPDATE``/``_CARRY``). Both are read off the
-    inputs themselves, so the fast kernel is used only where it is exact.
+    ``plain`` says the paper-mode fast kernel applies: the robot without delay,
+    no filter, saturation, rate limit or lag, the controller sees the true
+    error (no noise), no disturbance or derivative-on-measurement term, and
+    every stencil row has a zero half (see ``_UPDATE``/``_CARRY``). It is read off
+    the loop itself, so the fast kernel is used only where it is exact.
     """
 
-    inputs: LoopInputs
+    loop: Loop
     scalars: tuple
-    flags: tuple
     plain: bool
-    split: bool
 
 
 def _prepare(s):
-    inp = loop_inputs(s)
-    step = inp.ref[-1] - s.x0
-    if step == 0:
-        raise ValueError("ref: the final reference must differ from x0 (metrics are relative to the step)")
-    w_max = np.inf if s.w_max is None else float(s.w_max)
-    dw_max = np.inf if s.accel_max is None else float(s.accel_max) * s.dt_kin
+    loop = describe(s)
+    inp, dyn = loop.inputs, loop.dynamics
+    step = loop.step_size
     scalars = (
-        float(s.x0), float(s.r), float(s.dt_kin), filter_coefficient(s.derivative_filter, s.h),
-        w_max, _AW_CODES[s.anti_windup], dw_max, lag_coefficient(s.motor_tau, s.dt_kin),
-        float(s.band) * abs(step), 1.0 if step > 0 else -1.0, abs(step),
+        loop.x0, float(s.r), float(s.dt_kin), dyn.alpha, loop.w_max, _AW_CODES[s.anti_windup],
+        loop.dw_max, dyn.beta, float(s.band) * abs(step), 1.0 if step > 0 else -1.0, abs(step),
     )
-    flags = (s.derivative_filter > 0, s.w_max is not None, s.accel_max is not None,
-             s.motor_tau > 0)
-    plain = bool(np.array_equal(inp.seen, inp.ref) and not np.any(inp.dist)
-                 and not np.any(inp.dref))
     t = inp.table
-    split = bool(np.all(np.all(t[:, 0:3] == 0, axis=1) | np.all(t[:, 3:6] == 0, axis=1)))
-    return _Prepared(inp, scalars, flags, plain, split)
+    plain = bool(loop.robot and loop.linear and not dyn.has_filter and not dyn.has_lag
+                 and np.array_equal(inp.seen, inp.ref) and not np.any(inp.dist)
+                 and not np.any(inp.dref)
+                 and np.all(np.all(t[:, 0:3] == 0, axis=1) | np.all(t[:, 3:6] == 0, axis=1)))
+    return _Prepared(loop, scalars, plain)
 
 
 def check_settings(settings):
     """Raise ``ValueError`` naming the setting if ``settings`` cannot be simulated.
 
     :class:`~tuner.settings.SimulationSettings` checks each value; this also reads
-    the reference (an unreadable or empty ``reference_csv``) and rejects a zero step
-    (final reference equal to ``x0``), so config loaders can refuse such settings
-    before any output is written.
+    the reference (an unreadable or empty ``reference_csv``), samples the plant at
+    ``dt_kin`` and rejects a zero step (final reference equal to ``x0``), so config
+    loaders can refuse such settings before any output is written.
     """
     _prepare(settings)
 
@@ -280,14 +180,14 @@ _BOTH, _UPDATE, _CARRY = 0, 1, 2
 _NO_SUMS, _BASIC_SUMS, _ALL_SUMS = 0, 1, 2
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _row(table, m):
     """Stencil row m as a tuple: scalars the compiler keeps in registers."""
     return (table[m, 0], table[m, 1], table[m, 2], table[m, 3], table[m, 4], table[m, 5],
             table[m, 6], table[m, 7], table[m, 8])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _ring(m):
     """``(row of e_{m-1}, row of e_{m-2})`` at step m; e_m overwrites e_{m-2}."""
     if m % 2 == 0:
@@ -295,7 +195,7 @@ def _ring(m):
     return (_EB, _EA)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _observe(st, j, xj, et, kf, sgn, x0, band_abs, lo10, lo90, rise):
     """Update the per-sample metrics of sample k (time index ``kf``); return |e_k|.
 
@@ -321,7 +221,7 @@ def _observe(st, j, xj, et, kf, sgn, x0, band_abs, lo10, lo90, rise):
     return aet
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _control(st, j, e, c, dref_m, alpha, w_max, aw, features, rows, kind):
     """Controller step for triple j with stencil row c; return the command w.
 
@@ -371,7 +271,7 @@ def _control(st, j, e, c, dref_m, alpha, w_max, aw, features, rows, kind):
     return w
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _steps(st, m0, m1, lo, nb, table, ref, seen, dref, dist, par, xs, es, ws,
            features, store, rise, sums):
     """Steps ``m0 .. m1-1`` of the triples ``lo .. lo + nb`` (see :func:`_run_block`).
@@ -390,7 +290,7 @@ def _steps(st, m0, m1, lo, nb, table, ref, seen, dref, dist, par, xs, es, ws,
                   features, store, (rise, sums, _BOTH), (_EB, _EA))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _split_steps(st, m0, m1, lo, nb, table, ref, seen, dref, dist, par, xs, es, ws,
                  features, store, rise, sums):
     """:func:`_steps` for stencils whose every row has a zero half (``_UPDATE`` or
@@ -412,7 +312,7 @@ def _split_steps(st, m0, m1, lo, nb, table, ref, seen, dref, dist, par, xs, es, 
                   features, store, (rise, sums, _UPDATE), (_EB, _EA))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _step(st, m, lo, nb, table, ref, seen, dref, dist, par, xs, es, ws,
           features, store, mode, rows):
     """Step m of the triples ``lo .. lo + nb``.
@@ -463,7 +363,7 @@ def _step(st, m, lo, nb, table, ref, seen, dref, dist, par, xs, es, ws,
         st[_X + j] = straight_line_step(xj, w, r, dt_kin)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _start_block(gains, lo, nb, x0):
     """The state array of the triples ``lo .. lo + nb`` at the start of a run."""
     st = np.zeros(_NSTATE)
@@ -480,7 +380,7 @@ def _start_block(gains, lo, nb, x0):
     return st
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _still_rising(st, nb):
     """Whether some triple of the block has not reached 90 % of the step yet."""
     rising = False
@@ -490,7 +390,7 @@ def _still_rising(st, nb):
     return rising
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _finish_block(st, lo, nb, table, ref, seen, dref, par, acc, xs, es, ws, features, store):
     """The last sample: its metrics, the command it would get (stored runs only),
     and the accumulators out to ``acc``."""
@@ -531,23 +431,16 @@ def _prefer_wide_vectors(typingctx):
     return types.none(), codegen
 
 
-def _make_kernel(parallel, linear, plain, sums, rise, wide=True):
-    """Compile-on-first-use kernel for one combination of constant options.
+def _make_plain_kernel(sums, rise, wide):
+    """Compile-on-first-use paper-mode kernel for one sums level and rise option.
+
+    The paper-mode fast path: the robot plant, no filter, saturation, rate limit
+    or lag, no noise, disturbance or derivative-on-measurement term, split
+    stencils (see :class:`_Prepared`); each step runs the ``_UPDATE`` or
+    ``_CARRY`` form of its integral.
 
     Parameters
     ----------
-    parallel : bool
-        Blocks of triples in parallel (``prange``), or one block serially
-        (scalar runs skip the thread pool's start-up latency).
-    linear : bool
-        The linear loop: no filter, saturation, rate limit or lag; split
-        stencils; no stored trajectories. The features are then constants, so
-        the compiler drops them from the hot loop, and each step runs the
-        ``_UPDATE`` or ``_CARRY`` form of its integral.
-    plain : bool
-        With ``linear``: the controller sees the true error (no noise) and there
-        is no disturbance or derivative-on-measurement term, so the loop drops
-        those three operations too.
     sums : int
         ``_NO_SUMS``, ``_BASIC_SUMS`` (IAE and peak |w|) or ``_ALL_SUMS``.
     rise : bool
@@ -559,33 +452,30 @@ def _make_kernel(parallel, linear, plain, sums, rise, wide=True):
     Notes
     -----
     The options are constants of a closure, not arguments: numba drops the
-    branches they rule out before it inlines the step loops, so each kernel
-    compiles only its own forms (a few seconds each, and only when first used),
-    where one kernel holding every form took minutes. Closures are cached per
+    branches they rule out, so each kernel compiles only its own forms. The
+    step functions are ordinary numba functions that LLVM inlines (numba-level
+    inlining and a parallel ``prange`` made every kernel take 10-40 s to compile;
+    now about 5 s); blocks of triples run on several threads through
+    :func:`_run_blocks` (the kernel releases the GIL). Closures are cached per
     value of their constants.
     """
+    linear = plain = True  # the forms this kernel is for: numba prunes the others
 
-    @njit(cache=True, parallel=parallel, fastmath={"contract"}, error_model="numpy")
-    def kernel(gains, table, ref, seen, dref, dist, x0, r, dt_kin, alpha, w_max, aw, dw_max,
-               beta, band_abs, sgn, size, acc, xs, es, ws, has_filter, has_sat, has_rate,
-               has_lag, store):
-        # numba keys a closure's cache entry on its code and cell values, and
-        # `parallel` would otherwise appear only in the decorator: reading it here
-        # keeps the serial and parallel kernels from loading each other's code
-        _ = parallel
+    @njit(cache=True, nogil=True, fastmath={"contract"}, error_model="numpy")
+    def kernel(b0, b1, gains, table, ref, seen, dref, dist, x0, r, dt_kin, alpha, w_max, aw,
+               dw_max, beta, band_abs, sgn, size, acc, xs, es, ws):
+        # numba keys a closure's cache entry on its code and cell values: the
+        # options must appear in the body to tell the kernels apart
+        _ = (sums, rise, wide)
+        if wide:
+            _prefer_wide_vectors()
         n_runs = gains.shape[1]
         n = ref.shape[0] - 1
         par = (x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, 0.1 * size,
                0.9 * size)
-        if linear:
-            features = (False, False, False, False, plain)
-            keep = False
-        else:
-            features = (has_filter, has_sat, has_rate, has_lag, False)
-            keep = store
-        for blk in prange((n_runs + _BLOCK - 1) // _BLOCK):
-            if wide:
-                _prefer_wide_vectors()  # in the loop body: the function parfor compiles it into
+        features = (False, False, False, False, plain)
+        keep = False
+        for blk in range(b0, b1):
             lo = blk * _BLOCK
             nb = min(n_runs, lo + _BLOCK) - lo
             st = _start_block(gains, lo, nb, x0)
@@ -605,35 +495,306 @@ def _make_kernel(parallel, linear, plain, sums, rise, wide=True):
                     elif linear:
                         _split_steps(st, m0, m1, lo, nb, table, ref, seen, dref, dist, par, xs,
                                      es, ws, features, keep, False, sums)
-                    else:
-                        _steps(st, m0, m1, lo, nb, table, ref, seen, dref, dist, par, xs, es,
-                               ws, features, keep, False, sums)
                 elif linear:
                     _split_steps(st, m0, m1, lo, nb, table, ref, seen, dref, dist, par, xs, es,
                                  ws, features, keep, False, sums)
-                else:
-                    _steps(st, m0, m1, lo, nb, table, ref, seen, dref, dist, par, xs, es, ws,
-                           features, keep, False, sums)
             _finish_block(st, lo, nb, table, ref, seen, dref, par, acc, xs, es, ws, features,
                           keep)
 
     return kernel
 
 
-# Every kernel by (form, sums, rise), form "serial", "general", "linear" or
-# "plain" (linear and plain). Wide vectors only where measured faster (the plain
-# kernel alone on 1M paper-mode triples, best of 3, 2-core AVX-512 machine):
-# without sums 0.85M -> 1.12M sims/s, with IAE and peak |w| 0.71M -> 0.98M; with
-# every sum and the rise the wider loop was slower (0.50M -> 0.44M), and the
-# general loop gained nothing (saturation 111k -> 120k, noise 139k -> 130k).
-_KERNELS = {
-    (form, sums, rise): _make_kernel(form != "serial", form in ("linear", "plain"),
-                                     form == "plain", sums, rise,
-                                     wide=form in ("linear", "plain") and sums != _ALL_SUMS)
-    for form in ("serial", "general", "linear", "plain")
+# The paper-mode kernels by (sums, rise). Wide vectors only where measured faster
+# (1M paper-mode triples, best of 3, 2-core AVX-512 machine): without sums
+# 0.85M -> 1.12M sims/s, with IAE and peak |w| 0.71M -> 0.98M; with every sum and
+# the rise the wider loop was slower (0.50M -> 0.44M).
+_PLAIN_KERNELS = {
+    (sums, rise): _make_plain_kernel(sums, rise, wide=sums != _ALL_SUMS)
     for sums in (_NO_SUMS, _BASIC_SUMS, _ALL_SUMS)
     for rise in (False, True)
 }
+
+
+# ----------------------------------------------------------------------------
+# the general kernel: every plant, actuator element and input
+#
+# One main step loop holds the controller and the actuator for every setting:
+# saturation with either anti-windup, rate limit, motor lag, filter, noise,
+# disturbance and derivative on measurement are all applied every step, without
+# branches the vectoriser cannot turn into selects (off means a limit of inf, a
+# gain of 0 or a select on a flag), so one compiled loop serves every
+# combination at SIMD speed. The plant follows in its own pass over the block:
+# the robot's integrator, or a state space of a constant order (1, 2, 4 or 8
+# states, smaller plants padded with zeros) whose coefficients stay in
+# registers. The sums, the rise tracking and the stored trajectories are passes
+# of their own, run only when asked for. No floating-point contraction: every
+# operation rounds as written, so the scalar path is reproducible operation by
+# operation (the exported controllers of tuner.export compute the same).
+
+(_GX, _GE1, _GE2, _GS, _GKP, _GKI, _GKD, _GKB, _GDF, _GAW, _GIPREV, _GWPREV, _GWACT, _GV,
+ _GEK, _GWK, _GAK, _GLEAD, _GKPEAK, _GKOUT, _GK10, _GK90, _GIAE, _GISE, _GITAE, _GEFF,
+ _GPEAKW, _GWSUM, _GWSQ, _GNSAT, _GEMAX, _GZ) = range(0, 32 * _BLOCK, _BLOCK)
+_G_ACC_ROWS = (_GLEAD, _GKPEAK, _GKOUT, _GK10, _GK90, _GIAE, _GISE, _GITAE, _GEFF, _GPEAKW,
+               _GWSUM, _GWSQ, _GNSAT, _GX, _GEMAX)
+#: Plant orders with a kernel of their own; a plant takes the smallest that fits.
+_ORDERS = (1, 2, 4, 8)
+
+
+@njit(cache=True, nogil=True)
+def _g_start(gains, lo, nb, x0, z0, nz):
+    """Block state of the triples ``lo .. lo + nb``; the plant rows hold two
+    copies of the state (read one, write the other, by step parity)."""
+    st = np.zeros(_GZ + 2 * nz * _BLOCK)
+    for j in range(nb):
+        st[_GX + j] = x0
+        st[_GKP + j] = gains[0, lo + j]
+        st[_GKI + j] = gains[1, lo + j]
+        st[_GKD + j] = gains[2, lo + j]
+        st[_GKB + j] = gains[3, lo + j]
+        st[_GLEAD + j] = -np.inf
+        st[_GKOUT + j] = -1.0
+        st[_GK10 + j] = np.inf
+        st[_GK90 + j] = np.inf
+        for i in range(z0.shape[0]):
+            st[_GZ + i * _BLOCK + j] = z0[i]
+    return st
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_filter, has_lag, robot):
+    """Step m of a block: observe sample ``k = m - 1``, the controller and the
+    actuator; the plant input goes to row ``_GV``."""
+    _prefer_wide_vectors()
+    x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, lo10, lo90 = par
+    k = m - 1
+    kf = float(k)
+    c0, c1, c2, c3, c4, c5, c6, c7, c8 = (table[m, 0], table[m, 1], table[m, 2], table[m, 3],
+                                          table[m, 4], table[m, 5], table[m, 6], table[m, 7],
+                                          table[m, 8])
+    ref_k = ref[k]
+    seen_k = seen[k]
+    dref_m = dref[m]
+    dist_k = dist[k]
+    for j in range(nb):
+        xj = st[_GX + j]
+        et = ref_k - xj
+        aet = abs(et)
+        lead = -sgn * et
+        if lead > st[_GLEAD + j]:
+            st[_GKPEAK + j] = kf
+        st[_GLEAD + j] = max(st[_GLEAD + j], lead)
+        # k only grows: last wins; a non-finite error (overflowed run) counts as outside
+        if not aet <= band_abs:
+            st[_GKOUT + j] = kf
+        st[_GEMAX + j] = max(st[_GEMAX + j], aet)
+        e = seen_k - xj
+        e1 = st[_GE1 + j]
+        e2 = st[_GE2 + j]
+        s_new = st[_GS + j] + c0 * e + c1 * e1 + c2 * e2
+        integ = s_new + c3 * e + c4 * e1 + c5 * e2
+        deriv = c6 * e + c7 * e1 + c8 * e2 - dref_m
+        # selects, not branches: the loop must stay one straight line to vectorise
+        filtered = st[_GDF + j] + alpha * (deriv - st[_GDF + j])
+        deriv = filtered if has_filter else deriv
+        st[_GDF + j] = deriv
+        kp = st[_GKP + j]
+        ki = st[_GKI + j]
+        kd = st[_GKD + j]
+        held = st[_GAW + j]  # anti-windup correction of the integral
+        u = kp * e + ki * (integ + held) + kd * deriv
+        w = min(max(u, -w_max), w_max)
+        sat = w != u
+        st[_GNSAT + j] += 1.0 if sat else 0.0
+        # clamping: where the command saturates and the error pushes further,
+        # hold the effective integral where it was
+        clamp = (aw == 1) & sat & (u * e > 0.0)
+        held = held - (integ - st[_GIPREV + j]) if clamp else held
+        u_held = kp * e + ki * (integ + held) + kd * deriv
+        u = u_held if clamp else u
+        w = min(max(u, -w_max), w_max)
+        back = held + st[_GKB + j] * (w - u)
+        held = back if aw == 2 else held
+        st[_GAW + j] = held
+        st[_GIPREV + j] = integ
+        st[_GS + j] = s_new
+        st[_GE2 + j] = e1
+        st[_GE1 + j] = e
+        st[_GEK + j] = e
+        st[_GWK + j] = w
+        st[_GAK + j] = aet
+        # actuator: rate limit (dw_max = inf when off), then the motor lag
+        w_prev = st[_GWPREV + j]
+        w = min(max(w, w_prev - dw_max), w_prev + dw_max)
+        st[_GWPREV + j] = w
+        lagged = st[_GWACT + j] + beta * (w - st[_GWACT + j])
+        w = lagged if has_lag else w
+        st[_GWACT + j] = w
+        if robot:  # a constant: the robot's integrator in the paper's order
+            st[_GX + j] = xj + (w + dist_k) * r * dt_kin
+        else:
+            st[_GV + j] = w + dist_k
+
+
+@njit(cache=True, nogil=True)
+def _g_sums(st, nb, kf, level):
+    """The error and command sums of sample ``kf`` (level ``_BASIC_SUMS`` or ``_ALL_SUMS``)."""
+    for j in range(nb):
+        st[_GIAE + j] += st[_GAK + j]
+        st[_GPEAKW + j] = max(st[_GPEAKW + j], abs(st[_GWK + j]))
+    if level == _ALL_SUMS:
+        for j in range(nb):
+            aet = st[_GAK + j]
+            w = st[_GWK + j]
+            st[_GISE + j] += aet * aet
+            st[_GITAE + j] += kf * aet
+            st[_GEFF + j] += abs(w)
+            st[_GWSUM + j] += w
+            st[_GWSQ + j] += w * w
+
+
+@njit(cache=True, nogil=True)
+def _g_rise(st, nb, kf, x0, sgn, lo10, lo90):
+    """First reach of 10 % and 90 % of the step at sample ``kf``."""
+    for j in range(nb):
+        prog = sgn * (st[_GX + j] - x0)
+        st[_GK10 + j] = min(st[_GK10 + j], kf if prog >= lo10 else np.inf)
+        st[_GK90 + j] = min(st[_GK90 + j], kf if prog >= lo90 else np.inf)
+
+
+@njit(cache=True, nogil=True)
+def _g_rising(st, nb):
+    """Whether some triple of the block has not reached 90 % of the step yet."""
+    for j in range(nb):
+        if st[_GK90 + j] == np.inf:
+            return True
+    return False
+
+
+@njit(cache=True, nogil=True)
+def _g_robot(st, nb, r, dt_kin):
+    """The robot: ``x + w*r*dt_kin`` in the paper's order of operations."""
+    for j in range(nb):
+        st[_GX + j] = st[_GX + j] + st[_GV + j] * r * dt_kin
+
+
+@njit(cache=True, nogil=True)
+def _g_state_space(st, nb, pm, nz, z_in, z_out):
+    """``z' = A z + B v`` and ``y = C z'`` for the block (``pm`` = A by rows, B, C)."""
+    for j in range(nb):
+        v = st[_GV + j]
+        y = 0.0
+        for i in range(nz):
+            acc = pm[nz * nz + i] * v
+            for q in range(nz):
+                acc += pm[i * nz + q] * st[z_in + q * _BLOCK + j]
+            st[z_out + i * _BLOCK + j] = acc
+            y += pm[nz * nz + nz + i] * acc
+        st[_GX + j] = y
+
+
+@njit(cache=True, nogil=True)
+def _g_plant(st, delay_line, m, nb, nd, pm, nz):
+    """The input delay (a ring of ``nd`` steps) and the plant's state-space step."""
+    if nd > 0:
+        slot = (m % nd) * _BLOCK  # holds the input of step m - nd
+        for j in range(nb):
+            v = st[_GV + j]
+            st[_GV + j] = delay_line[slot + j]
+            delay_line[slot + j] = v
+    # constant row offsets in each call, so the compiler proves the rows apart
+    if m % 2 == 1:
+        _g_state_space(st, nb, pm, nz, _GZ, _GZ + nz * _BLOCK)
+    else:
+        _g_state_space(st, nb, pm, nz, _GZ + nz * _BLOCK, _GZ)
+
+
+@njit(cache=True, nogil=True)
+def _g_store_x(st, lo, nb, k, xs):
+    """Store the output of sample k (before the step moves the plant)."""
+    for j in range(nb):
+        xs[lo + j, k] = st[_GX + j]
+
+
+@njit(cache=True, nogil=True)
+def _g_store_command(st, lo, nb, k, es, ws):
+    """Store the error and the command of sample k (after the controller step)."""
+    for j in range(nb):
+        es[lo + j, k] = st[_GEK + j]
+        ws[lo + j, k] = st[_GWK + j]
+
+
+def _make_general_kernel(order):
+    """Compile-on-first-use general kernel for one plant kind: ``"robot"`` (the
+    exact integrator) or a state space of ``order`` states (see above)."""
+    robot = order == "robot"
+    nz = 1 if robot else order
+
+    @njit(cache=True, nogil=True, error_model="numpy")
+    def kernel(b0, b1, gains, table, ref, seen, dref, dist, par, pm, z0, nd, has_filter,
+               has_lag, sums, rise, store, acc, xs, es, ws):
+        _ = (robot, nz)  # in the body, so the closures' cache entries differ
+        x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, lo10, lo90 = par
+        n_runs = gains.shape[1]
+        n = ref.shape[0] - 1
+        for blk in range(b0, b1):
+            lo = blk * _BLOCK
+            nb = min(n_runs, lo + _BLOCK) - lo
+            st = _g_start(gains, lo, nb, x0, z0, nz)
+            delay_line = np.zeros(max(nd, 1) * _BLOCK)
+            rising = rise
+            for m in range(1, n + 1):
+                k = m - 1
+                kf = float(k)
+                # rise tracking only while some triple has not reached 90 %
+                if rising and k % _RISE_CHUNK == 0:
+                    rising = _g_rising(st, nb)
+                if rising:
+                    _g_rise(st, nb, kf, x0, sgn, lo10, lo90)
+                if store:
+                    _g_store_x(st, lo, nb, k, xs)
+                _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_filter, has_lag, robot)
+                if store:
+                    _g_store_command(st, lo, nb, k, es, ws)
+                if sums != _NO_SUMS:
+                    _g_sums(st, nb, kf, sums)
+                if not robot:
+                    _g_plant(st, delay_line, m, nb, nd, pm, nz)
+            # the last sample: observed, and its command computed (stored runs)
+            # but not applied, so it is not a saturated step
+            if rise:
+                _g_rise(st, nb, float(n), x0, sgn, lo10, lo90)
+            if store:
+                _g_store_x(st, lo, nb, n, xs)
+            n_sat = st[_GNSAT:_GNSAT + nb].copy()
+            x_last = st[_GX:_GX + nb].copy()
+            _g_main(st, n + 1, nb, table, ref, seen, dref, dist, par, has_filter, has_lag, robot)
+            st[_GX:_GX + nb] = x_last
+            st[_GNSAT:_GNSAT + nb] = n_sat
+            if store:
+                _g_store_command(st, lo, nb, n, es, ws)
+            for q in range(_NACC):
+                for j in range(nb):
+                    acc[q, lo + j] = st[_G_ACC_ROWS[q] + j]
+
+    return kernel
+
+
+_GENERAL_KERNELS = {order: _make_general_kernel(order) for order in ("robot",) + _ORDERS}
+
+
+def _run_blocks(kernel, n_runs, args):
+    """Run ``kernel(b0, b1, *args)`` over the blocks of ``n_runs`` triples, the
+    blocks split among numba's threads (the kernels release the GIL)."""
+    n_blocks = (n_runs + _BLOCK - 1) // _BLOCK
+    workers = min(get_num_threads(), n_blocks)
+    if workers <= 1:
+        kernel(0, n_blocks, *args)
+        return
+    edges = np.linspace(0, n_blocks, workers + 1).round().astype(int)
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        jobs = [pool.submit(kernel, int(a), int(b), *args) for a, b in zip(edges[:-1], edges[1:])]
+        for job in jobs:
+            job.result()
 
 
 def _as_gain_arrays(kp, ki, kd):
@@ -654,9 +815,25 @@ def _as_gain_arrays(kp, ki, kd):
     return [np.ascontiguousarray(a) for a in arrays]
 
 
+def _plant_args(loop):
+    """Kernel order, packed coefficients (A by rows, B, C, padded) and initial state."""
+    if loop.robot:
+        return "robot", (0.0,), np.ascontiguousarray(loop.z0, dtype=float)
+    dyn = loop.dynamics
+    a, b, c = dyn.matrices()
+    n = b.shape[0]
+    order = next(o for o in _ORDERS if o >= n)
+    pa = np.zeros((order, order))
+    pa[:n, :n] = a
+    pb, pc, z0 = np.zeros(order), np.zeros(order), np.zeros(order)
+    pb[:n], pc[:n], z0[:n] = b, c, loop.z0
+    return order, tuple(float(v) for v in np.concatenate([pa.ravel(), pb, pc])), z0
+
+
 def _run(kp, ki, kd, s, store, sums=_ALL_SUMS, rise=True):
     kp, ki, kd = _as_gain_arrays(kp, ki, kd)
     p = _prepare(s)
+    loop = p.loop
     n_runs = kp.shape[0]
     n = s.steps
     # one row per accumulator, so each metric's column is contiguous for numpy
@@ -667,15 +844,20 @@ def _run(kp, ki, kd, s, store, sums=_ALL_SUMS, rise=True):
     gains[0], gains[1], gains[2] = kp, ki, kd
     # the back-calculation gain is read only by that anti-windup
     gains[3] = _back_calculation_gains(kp, ki, kd, s) if s.anti_windup == "back-calculation" else 0.0
-    i = p.inputs
-    args = (gains, i.table, i.ref, i.seen, i.dref, i.dist, *p.scalars, acc, xs, es, ws)
-    if n_runs <= _BLOCK:
-        form = "serial"
-    elif store or any(p.flags) or not p.split:
-        form = "general"
+    i = loop.inputs
+    if p.plain and not store:
+        kernel = _PLAIN_KERNELS[int(sums), bool(rise)]
+        args = (gains, i.table, i.ref, i.seen, i.dref, i.dist, *p.scalars, acc, xs, es, ws)
     else:
-        form = "plain" if p.plain else "linear"
-    _KERNELS[form, int(sums), bool(rise)](*args, *p.flags, bool(store))
+        order, pm, z0 = _plant_args(loop)
+        x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, size = p.scalars
+        par = (x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, 0.1 * size,
+               0.9 * size)
+        kernel = _GENERAL_KERNELS[order]
+        d = loop.dynamics
+        args = (gains, i.table, i.ref, i.seen, i.dref, i.dist, par, pm, z0, d.delay,
+                d.has_filter, d.has_lag, int(sums), bool(rise), bool(store), acc, xs, es, ws)
+    _run_blocks(kernel, n_runs, args)
     return kp, ki, kd, p, acc.T, xs, es, ws
 
 
@@ -709,10 +891,10 @@ def simulate(kp, ki, kd, *, settings=None, **overrides):
     kp_a, ki_a, kd_a, p, acc, xs, es, ws = _run(kp, ki, kd, s, True)
     t = np.arange(s.steps + 1) * s.h
     saturation = acc[0, ACC.index("n_sat")] / s.steps
-    metrics = compute_metrics(t, xs[0], p.inputs.ref, ws[0], band=s.band, convention=s.convention,
+    metrics = compute_metrics(t, xs[0], p.loop.inputs.ref, ws[0], band=s.band, convention=s.convention,
                               saturation=saturation)
     gains = {"kp": float(kp_a[0]), "ki": float(ki_a[0]), "kd": float(kd_a[0])}
-    return SimulationResult(t=t, x=xs[0], e=es[0], w=ws[0], ref=p.inputs.ref, gains=gains,
+    return SimulationResult(t=t, x=xs[0], e=es[0], w=ws[0], ref=p.loop.inputs.ref, gains=gains,
                             settings=s, metrics=metrics)
 
 
@@ -788,11 +970,11 @@ def simulate_many(kp, ki, kd, *, settings=None, store=False, metrics=None, **ove
     kp_a, ki_a, kd_a, p, acc, xs, es, ws = _run(
         kp, ki, kd, s, need_traj, sums=_sums_level(names),
         rise=any(m in names for m in _RISE))
-    metrics = from_accumulators(acc, s.steps, s.h, p.inputs.ref[-1], s.x0, names)
+    metrics = from_accumulators(acc, s.steps, s.h, p.loop.inputs.ref[-1], p.loop.x0, names)
     if s.convention != "reference":
         t = np.arange(s.steps + 1) * s.h
         for i in range(kp_a.shape[0]):
-            mi = compute_metrics(t, xs[i], p.inputs.ref, ws[i], band=s.band, convention=s.convention)
+            mi = compute_metrics(t, xs[i], p.loop.inputs.ref, ws[i], band=s.band, convention=s.convention)
             for name in ("overshoot", "peak_time", "settling_time", "rise_time"):
                 if name not in metrics:
                     continue

@@ -37,9 +37,10 @@ import numpy as np
 from numba import njit, prange
 from scipy.optimize import brentq
 
-from models.actuator import lag_coefficient
 from tuner.modes import StepMode, mode_fields
-from tuner.numerics import PERIOD, STEADY_FROM, filter_coefficient, stencil_table
+from tuner.frequency import _crossover_gain
+from tuner.loop import describe
+from tuner.numerics import STEADY_FROM, stencil_table
 from tuner.settings import make_settings
 
 __all__ = [
@@ -63,6 +64,13 @@ _BLOCK = 512  # points per parallel task of the batch kernel
 # the fitted polynomial must reproduce the node values to this relative accuracy,
 # otherwise the degree bound (total degree <= period) does not hold for the rule
 _FIT_TOL = 1e-9
+# Above this many states the characteristic polynomial's coefficients lose too much
+# accuracy for Schur-Cohn to decide near the circle: eigenvalues decide instead.
+_POLY_MAX_STATES = 12
+
+
+class _FitError(ArithmeticError):
+    """The characteristic polynomial could not be fitted to its degree bound."""
 
 
 # ----------------------------------------------------------------------------
@@ -280,8 +288,9 @@ class _Model:
     expo: np.ndarray  # (q, 3) exponents of the gain monomials
     mats: np.ndarray  # (q, n, n): M = sum_q mono_q * mats[q]
     steps: np.ndarray  # (p, 4, n, n): affine parts (A0, Akp, Aki, Akd) of each step
-    full: np.ndarray  # (n + 1, q): coefficient of z^i is sum_q full[i, q]*mono_q
-    reduced: np.ndarray  # (n, q): same for ki == 0 with S dropped
+    full: np.ndarray | None  # (n + 1, q): coefficient of z^i is sum_q full[i, q]*mono_q
+    reduced: np.ndarray | None  # (n, q): same for ki == 0 with S dropped
+    e_row: np.ndarray  # e_m = e_row @ state (the error the controller sees)
 
 
 def is_linear(settings):
@@ -304,48 +313,72 @@ def _linear_settings(settings, overrides):
     return s
 
 
-def _step_parts(row, depth, has_filter, has_lag, alpha, beta, g):
-    """Affine parts ``(A0, Akp, Aki, Akd)`` of one step matrix for stencil ``row``."""
-    ne = depth + 1
-    i_s = ne
-    i_f = i_s + 1 if has_filter else None
-    i_w = i_s + 1 + int(has_filter) if has_lag else None
-    n = i_s + 1 + int(has_filter) + int(has_lag)
+def _layout(dyn, depth):
+    """State names before step m: the plant state ``z_{m-1}`` (so ``e_m = -C z`` for
+    a constant reference), the error history, ``S``, the filter, the lag and the
+    delay line (the inputs of the last ``delay`` steps, newest first)."""
+    return (tuple(f"z{i}" for i in range(dyn.order)) + ("e_m-1", "e_m-2")[:depth] + ("S",)
+            + (("Df",) if dyn.has_filter else ()) + (("wa",) if dyn.has_lag else ())
+            + tuple(f"u_m-{i + 1}" for i in range(dyn.delay)))
 
-    def unit(i):
+
+def _step_parts(row, dyn, state):
+    """Affine parts ``(A0, Akp, Aki, Akd)`` of one step matrix for stencil ``row``.
+
+    The homogeneous loop (reference 0): ``e_m = -C z``; ``w_m = kp*e_m + ki*I_m
+    + kd*Df_m`` is affine in the gains, and so is every state that depends on it
+    (the lag, the delay line's newest entry, the plant).
+    """
+    n = len(state)
+    idx = {name: i for i, name in enumerate(state)}
+    ad, bd, c = dyn.matrices()
+    nz = dyn.order
+
+    def unit(name):
         v = np.zeros(n)
-        v[i] = 1.0
+        v[idx[name]] = 1.0
         return v
 
+    zero = np.zeros(n)
+    e_now = np.zeros(n)
+    e_now[:nz] = -c
+    errors = [e_now] + [unit(name) if name in idx else zero for name in ("e_m-1", "e_m-2")]
     s_part, i_part, d_part = row[0:3], row[3:6], row[6:9]
-    sigma = unit(i_s)  # S_m
-    sigma[:ne] += s_part[:ne]
-    iota = sigma.copy()  # I_m
-    iota[:ne] += i_part[:ne]
-    delta = np.zeros(n)  # D_m
-    delta[:ne] = d_part[:ne]
-    phi = (1.0 - alpha) * unit(i_f) + alpha * delta if has_filter else delta  # Df_m
-    # w_m = kp*e_m + ki*I_m + kd*Df_m; the lag (if any) filters w before the plant
-    by_gain = (unit(0), iota, phi)
-
-    a0 = np.zeros((n, n))
-    a0[0] = unit(0)  # e_{m+1} = e_m - g*wa_m
-    for j in range(1, ne):
-        a0[j] = unit(j - 1)  # shift the error history
-    a0[i_s] = sigma
-    if has_filter:
-        a0[i_f] = phi
-    if has_lag:
-        a0[i_w] = (1.0 - beta) * unit(i_w)
-        a0[0] -= g * (1.0 - beta) * unit(i_w)
-    parts = [a0]
-    for v in by_gain:
-        a = np.zeros((n, n))
-        a[0] = -g * beta * v
-        if has_lag:
-            a[i_w] = beta * v
-        parts.append(a)
-    return parts
+    sigma = unit("S") + sum(s_part[j] * errors[j] for j in range(3))  # S_m
+    iota = sigma + sum(i_part[j] * errors[j] for j in range(3))  # I_m
+    delta = sum(d_part[j] * errors[j] for j in range(3))  # D_m
+    phi = (1.0 - dyn.alpha) * unit("Df") + dyn.alpha * delta if dyn.has_filter else delta
+    by_gain = (e_now, iota, phi)
+    none = (zero, zero, zero)
+    # each new state as (gain-free row, (kp row, ki row, kd row))
+    new = {"e_m-1": (e_now, none), "e_m-2": (unit("e_m-1") if "e_m-1" in idx else zero, none),
+           "S": (sigma, none)}
+    if dyn.has_filter:
+        new["Df"] = (phi, none)
+    if dyn.has_lag:  # the lag filters w before the plant
+        applied = ((1.0 - dyn.beta) * unit("wa"), tuple(dyn.beta * v for v in by_gain))
+        new["wa"] = applied
+    else:
+        applied = (zero, by_gain)
+    if dyn.delay:
+        new["u_m-1"] = applied
+        for i in range(2, dyn.delay + 1):
+            new[f"u_m-{i}"] = (unit(f"u_m-{i - 1}"), none)
+        plant_in = (unit(f"u_m-{dyn.delay}"), none)
+    else:
+        plant_in = applied
+    for i in range(nz):
+        row0 = np.zeros(n)
+        row0[:nz] = ad[i]
+        new[f"z{i}"] = (row0 + bd[i] * plant_in[0], tuple(bd[i] * v for v in plant_in[1]))
+    parts = np.zeros((4, n, n))
+    for name, (r0, rg) in new.items():
+        if name not in idx:
+            continue
+        parts[0, idx[name]] = r0
+        for g in range(3):
+            parts[1 + g, idx[name]] = rg[g]
+    return parts, e_now
 
 
 def _monomials(period):
@@ -359,38 +392,29 @@ def _mono_values(expo, kp, ki, kd):
 
 
 def _build_model(s):
-    return _model_for(s.integral, s.derivative, s.h, s.dt_kin, s.r, s.derivative_filter,
-                      s.motor_tau)
+    return _model_for(describe(s).dynamics)
 
 
 @functools.lru_cache(maxsize=64)
-def _model_for(integral, derivative, h, dt_kin, r, derivative_filter, motor_tau):
-    """The loop model of one setting: a pure function of these fields, memoised
-    because objectives ask for the same setting at every evaluation."""
-    s = make_settings(integral=integral, derivative=derivative, h=h, dt_kin=dt_kin, r=r,
-                      derivative_filter=derivative_filter, motor_tau=motor_tau)
-    p = PERIOD[s.integral]
-    table = stencil_table(s.integral, s.derivative, STEADY_FROM + p - 1, s.h)
+def _model_for(dyn):
+    """The lifted loop model of one :class:`~tuner.loop.Dynamics`, memoised because
+    objectives ask for the same setting at every evaluation."""
+    p = dyn.period
+    table = stencil_table(dyn.integral, dyn.derivative, STEADY_FROM + p - 1, dyn.h)
     rows = table[STEADY_FROM:STEADY_FROM + p]
     # keep only the error history the steady stencils actually read
     used = np.abs(rows[:, 0:3]) + np.abs(rows[:, 3:6]) + np.abs(rows[:, 6:9])
     lags = np.flatnonzero(used.max(axis=0) > 0)
     depth = int(lags.max()) if lags.size else 0
-    has_filter = s.derivative_filter > 0
-    has_lag = s.motor_tau > 0
-    alpha = filter_coefficient(s.derivative_filter, s.h)
-    beta = lag_coefficient(s.motor_tau, s.dt_kin) if has_lag else 1.0
-    g = s.r * s.dt_kin
-    state = (("e_m", "e_m-1", "e_m-2")[:depth + 1] + ("S",) + (("Df",) if has_filter else ())
-             + (("wa",) if has_lag else ()))
+    state = _layout(dyn, depth)
     n = len(state)
-    i_s = depth + 1
+    i_s = state.index("S")
 
     # expand the product of affine step matrices: dict monomial -> matrix
     poly = {(0, 0, 0): np.eye(n)}
     steps = []
     for row in rows:
-        parts = _step_parts(row, depth, has_filter, has_lag, alpha, beta, g)
+        parts, e_row = _step_parts(row, dyn, state)
         steps.append(parts)
         new = {}
         for key, mat in poly.items():
@@ -401,17 +425,25 @@ def _model_for(integral, derivative, h, dt_kin, r, derivative_filter, motor_tau)
     expo = _monomials(p)
     mats = np.stack([poly.get(tuple(e), np.zeros((n, n))) for e in expo])
 
-    # scale the interpolation nodes so that each gain moves the loop by O(1)
+    # scale the interpolation nodes so that each gain moves the loop by O(1): the
+    # plant's gain where its phase first reaches -180 degrees (the robot's r*dt_kin/2
+    # at the Nyquist frequency, so kp ~ 1/(r*dt_kin)) times each term's stencil size
+    g = 2.0 * _crossover_gain(dyn)
     w_rows = np.abs(rows)
     scale = np.array([
         1.0 / g,
-        1.0 / (g * max(w_rows[:, 0:6].sum(axis=1).max(), s.h)),
-        1.0 / (g * max(w_rows[:, 6:9].sum(axis=1).max(), 1.0 / s.h)),
+        1.0 / (g * max(w_rows[:, 0:6].sum(axis=1).max(), dyn.h)),
+        1.0 / (g * max(w_rows[:, 6:9].sum(axis=1).max(), 1.0 / dyn.h)),
     ]) * 0.5
-    full = _fit_polynomial(expo, mats, scale, keep=None)
     keep = [i for i in range(n) if i != i_s]
-    reduced = _fit_polynomial(expo, mats, scale, keep=keep)
-    return _Model(p, state, i_s, expo, mats, np.array(steps), full, reduced)
+    full = reduced = None
+    if n <= _POLY_MAX_STATES:
+        try:
+            full = _fit_polynomial(expo, mats, scale, keep=None)
+            reduced = _fit_polynomial(expo, mats, scale, keep=keep)
+        except _FitError:
+            full = reduced = None  # eigenvalues decide for this loop
+    return _Model(p, state, i_s, expo, mats, np.array(steps), full, reduced, e_row)
 
 
 def _fit_polynomial(expo, mats, scale, keep):
@@ -445,9 +477,8 @@ def _fit_polynomial(expo, mats, scale, keep):
     coef_u[1:], *_ = np.linalg.lstsq(design[:, 1:], values - base, rcond=None)
     resid = np.abs(design @ coef_u - values).max()
     if not resid <= _FIT_TOL * max(1.0, np.abs(values).max()):
-        raise RuntimeError(
-            f"internal error: det(zI - M) is not of degree <= {p} in the gains (residual {resid:g})"
-        )
+        raise _FitError(f"det(zI - M) not reproduced by a polynomial of degree <= {p} in "
+                        f"the gains (residual {resid:g})")
     out = np.zeros((n + 1, expo.shape[0]))
     # back from normalised to actual gains: u^e = k^e / scale^e
     out[:, cols] = (coef_u / np.prod(scale ** expo[cols], axis=1)[:, None]).T
@@ -595,6 +626,8 @@ def _stable_kernel(kp, ki, kd, expo, full, reduced, out):
 def _stable(model, kp, ki, kd):
     shape = np.shape(kp)
     kp, ki, kd = (np.ascontiguousarray(np.ravel(a)) for a in (kp, ki, kd))
+    if model.full is None:
+        return (_radius(model, kp, ki, kd) < 1.0).reshape(shape)
     code = np.empty(kp.shape[0], dtype=np.int8)
     _stable_kernel(kp, ki, kd, model.expo, model.full, model.reduced, code)
     out = code == 1
@@ -658,6 +691,12 @@ def characteristic_polynomial(kp, ki, kd, *, settings=None, **overrides):
     s = _linear_settings(settings, overrides)
     kp, ki, kd = _gain_arrays(kp, ki, kd)
     model = _build_model(s)
+    if model.full is None:  # a large loop: from the matrices (see _POLY_MAX_STATES)
+        kp, ki, kd = np.broadcast_arrays(kp, ki, kd)
+        with np.errstate(over="ignore", invalid="ignore"):
+            m = _matrices(model, kp, ki, kd, False)
+        n = m.shape[-1]
+        return np.array([np.poly(x) for x in m.reshape(-1, n, n)]).reshape(*m.shape[:-2], n + 1)
     mono = _mono_values(model.expo, kp, ki, kd)
     return np.moveaxis(np.tensordot(model.full[::-1], mono, axes=(1, 0)), 0, -1)
 
@@ -734,8 +773,10 @@ def analyze(kp, ki, kd, *, settings=None, **overrides):
     rho = float(np.abs(lam).max())
     factored = bool(ki == 0)
     table = model.reduced if factored else model.full
-    mono = _mono_values(model.expo, kp, ki, kd)
-    poly = table @ mono
+    if table is None:  # a large loop: from the eigenvalues (see _POLY_MAX_STATES)
+        poly = np.poly(lam).real[::-1]
+    else:
+        poly = table @ _mono_values(model.expo, kp, ki, kd)
     return StabilityReport(
         kp=float(kp), ki=float(ki), kd=float(kd), spectral_radius=rho, stable=rho < 1.0,
         critical_eigenvalue=crit, eigenvalues=tuple(complex(v) for v in lam),
@@ -770,14 +811,16 @@ def _critical_mode(model, kp, ki, kd):
     if crit.imag < 0:
         crit, v = crit.conjugate(), v.conjugate()
     keep = [j for j in range(model.mats.shape[1]) if not (reduced and j == model.s_index)]
+    e_row = model.e_row[keep]  # e_m from the state before step m
     ratios = []
     for parts in model.steps:
         a = parts[0] + kp * parts[1] + ki * parts[2] + kd * parts[3]
         a = a[np.ix_(keep, keep)]
         v_next = a @ v
-        # a mode that lives (almost) only in S or the filters has no error ratio
-        visible = abs(v[0]) > 1e-9 * np.linalg.norm(v)
-        ratios.append(complex(v_next[0] / v[0]) if visible else complex(np.nan))
+        e_now, e_next = e_row @ v, e_row @ v_next
+        # a mode that lives (almost) only in S, the filter or the plant has no error ratio
+        visible = abs(e_now) > 1e-9 * np.linalg.norm(v) * max(1.0, np.linalg.norm(e_row))
+        ratios.append(complex(e_next / e_now) if visible else complex(np.nan))
         v = v_next
     return lam, crit, tuple(ratios)
 

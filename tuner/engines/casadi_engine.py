@@ -81,11 +81,10 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from models.actuator import lag_coefficient
 from tuner.engines._base import Tracker, finish
-from tuner.numerics import PERIOD, filter_coefficient, stencil_table
+from tuner.loop import describe, loop_inputs
+from tuner.numerics import PERIOD, stencil_table
 from tuner.objective import GAIN_NAMES
-from tuner.simulate import loop_inputs
 
 __all__ = ["CasadiEngine", "SurrogateModel", "SURROGATES"]
 
@@ -401,21 +400,26 @@ def _plants(objective):
 
 
 def _layout(s):
-    """State names of the symbolic loop for settings ``s``."""
-    names = ["x", "e1", "e2", "S"]
-    if s.derivative_filter > 0:
+    """State names of the symbolic loop for settings ``s``: the plant state, the
+    error history, the running sum, the filter, the lag and the delay line."""
+    dyn = describe(s).dynamics
+    names = [f"z{i}" for i in range(dyn.order)] + ["e1", "e2", "S"]
+    if dyn.has_filter:
         names.append("Df")
-    if s.motor_tau > 0:
+    if dyn.has_lag:
         names.append("wact")
-    return names
+    return names + [f"u{i + 1}" for i in range(dyn.delay)]
 
 
 def _step_function(s):
-    """SX one-step map ``(state, gains, inputs) -> (state', w)`` mirroring the simulator.
+    """SX one-step map ``(state, gains, inputs) -> (state', w)`` of the loop
+    :func:`tuner.loop.describe` gives for ``s`` (the simulator's).
 
     ``inputs`` is the stencil row (9), the reference seen by the controller,
     the derivative-on-measurement correction and the disturbance of the step.
     """
+    dyn = describe(s).dynamics
+    a, b, c_out = dyn.matrices()
     names = _layout(s)
     state = ca.SX.sym("state", len(names))
     gains = ca.SX.sym("gains", 3)
@@ -424,23 +428,29 @@ def _step_function(s):
     kp, ki, kd = gains[0], gains[1], gains[2]
     c = [inp[i] for i in range(9)]
     seen, dref, dist = inp[9], inp[10], inp[11]
-    x, e1, e2 = v["x"], v["e1"], v["e2"]
-    e = seen - x
+    z = [v[f"z{i}"] for i in range(dyn.order)]
+    e1, e2 = v["e1"], v["e2"]
+    e = seen - sum(c_out[i] * z[i] for i in range(dyn.order))
     s_new = v["S"] + c[0] * e + c[1] * e1 + c[2] * e2
     integ = s_new + c[3] * e + c[4] * e1 + c[5] * e2
     deriv = c[6] * e + c[7] * e1 + c[8] * e2 - dref
     new = {"e1": e, "e2": e1, "S": s_new}
     if "Df" in v:
-        alpha = filter_coefficient(s.derivative_filter, s.h)
-        deriv = v["Df"] + alpha * (deriv - v["Df"])
+        deriv = v["Df"] + dyn.alpha * (deriv - v["Df"])
         new["Df"] = deriv
     w = kp * e + ki * integ + kd * deriv
     applied = w
     if "wact" in v:
-        beta = lag_coefficient(s.motor_tau, s.dt_kin)
-        applied = v["wact"] + beta * (w - v["wact"])
+        applied = v["wact"] + dyn.beta * (w - v["wact"])
         new["wact"] = applied
-    new["x"] = x + (applied + dist) * s.r * s.dt_kin
+    u = applied + dist
+    if dyn.delay:  # the input of step m - delay drives the plant
+        new["u1"] = u
+        for i in range(2, dyn.delay + 1):
+            new[f"u{i}"] = v[f"u{i - 1}"]
+        u = v[f"u{dyn.delay}"]
+    for i in range(dyn.order):
+        new[f"z{i}"] = sum(a[i, k] * z[k] for k in range(dyn.order)) + b[i] * u
     out = ca.vertcat(*[new[name] for name in names])
     return ca.Function("step", [state, gains, inp], [out, w])
 
@@ -448,7 +458,7 @@ def _step_function(s):
 def _inputs(s):
     """Numeric per-step inputs ``(12, N)`` and the metric reference ``(N + 1,)``.
 
-    Taken from the simulator's own :func:`~tuner.simulate.loop_inputs`, so the
+    Taken from the loop's own :func:`~tuner.loop.loop_inputs`, so the
     surrogate sees the same reference, noise draw and disturbance.
     """
     n = s.steps
@@ -482,11 +492,16 @@ def _plant_surrogate(s, objective, gains, sharpness, surrogate, band_softness):
     step = _step_function(s)
     inputs, ref = _inputs(s)
     names = _layout(s)
+    loop = describe(s)
     state0 = np.zeros(len(names))
-    state0[0] = s.x0
+    state0[:loop.z0.shape[0]] = loop.z0
     states, w = step.mapaccum("loop", n)(state0, gains, inputs)
-    x = ca.horzcat(s.x0, states[0, :])  # x_0 .. x_N
-    delta = ref[-1] - s.x0
+    c_out = loop.dynamics.matrices()[2]
+    y = c_out[0] * states[0, :]
+    for i in range(1, c_out.shape[0]):
+        y = y + c_out[i] * states[i, :]
+    x = ca.horzcat(loop.x0, y)  # the output y_0 .. y_N (the robot's distance x)
+    delta = ref[-1] - loop.x0
     if delta == 0:
         raise ValueError("ref: the final reference must differ from x0 (metrics are relative to the step)")
     size, sgn = abs(delta), float(np.sign(delta))
@@ -534,7 +549,7 @@ def _plant_surrogate(s, objective, gains, sharpness, surrogate, band_softness):
 
 
 def _dynamics_key(s):
-    return (s.integral, s.derivative, s.h, s.r, s.dt_kin, s.derivative_filter, s.motor_tau)
+    return describe(s).dynamics
 
 
 def _monodromy(s, drop_integral):
