@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import control
-from tuner.engines._loop import _frequency_grid, _loop_model
+from tuner.frequency import frequency_grid, frequency_model
 from tuner.engines.cvxpy_engine import CvxpyEngine
 from tuner.objective import Objective
 from tuner.settings import make_settings
@@ -33,9 +33,9 @@ def test_frequency_response_matches_python_control():
     integral = control.tf([h / 2, h / 2], [1, -1], dt=h)
     derivative = control.tf([3, -4, 1], [2 * h, 0, 0], dt=h)
     loop = plant * (kp + ki * integral + kd * derivative)
-    omega = _frequency_grid(h, 50)
+    omega = frequency_grid(h, 50)
     expected = np.squeeze(control.frequency_response(loop, omega).complex)
-    got = _loop_response(_loop_model(s), (kp, ki, kd), omega)
+    got = _loop_response(frequency_model(s, approximate=True), (kp, ki, kd), omega)
     # python-control evaluates polynomials in z, which loses digits near z = 1 (checked
     # against 40-digit arithmetic, the factored form here is the accurate one)
     np.testing.assert_allclose(got, expected, rtol=1e-7)
@@ -52,9 +52,9 @@ def test_frequency_response_with_filter_and_lag_matches_python_control():
     integral = control.tf([h], [1, -1], dt=h)
     derivative = control.tf([alpha, -alpha], [h, -h * (1 - alpha)], dt=h)
     loop = plant * (3.0 + 2.0 * integral + 0.5 * derivative)
-    omega = _frequency_grid(h, 40)
+    omega = frequency_grid(h, 40)
     expected = np.squeeze(control.frequency_response(loop, omega).complex)
-    np.testing.assert_allclose(_loop_response(_loop_model(s), (3.0, 2.0, 0.5), omega), expected,
+    np.testing.assert_allclose(_loop_response(frequency_model(s, approximate=True), (3.0, 2.0, 0.5), omega), expected,
                                rtol=1e-7)
 
 
@@ -64,9 +64,9 @@ def test_sensitivity_matches_dft_of_simulated_rectangle_loop():
     kp, ki = 20.0, 40.0
     e = simulate(kp, ki, 0.0, settings=s).e
     impulse = np.diff(np.concatenate(([0.0], e)))  # step -> impulse response of S
-    omega = _frequency_grid(s.h, 30)
+    omega = frequency_grid(s.h, 30)
     dft = np.array([np.sum(impulse * np.exp(-1j * w * s.h * np.arange(impulse.size))) for w in omega])
-    sens = 1.0 / (1.0 + _loop_response(_loop_model(s), (kp, ki, 0.0), omega))
+    sens = 1.0 / (1.0 + _loop_response(frequency_model(s, approximate=True), (kp, ki, 0.0), omega))
     np.testing.assert_allclose(dft, sens, rtol=1e-8, atol=1e-10)
 
 
@@ -84,9 +84,9 @@ def test_sensitivity_matches_dft_of_lti_trapezoid_loop():
         w = kp * e[m] + ki * integ + kd * (3 * e[m] - 4 * e1 + e2) / (2 * h)
         x += g * w
     impulse = np.diff(np.concatenate(([0.0], e)))
-    omega = _frequency_grid(h, 25)
+    omega = frequency_grid(h, 25)
     dft = np.array([np.sum(impulse * np.exp(-1j * w * h * np.arange(n))) for w in omega])
-    sens = 1.0 / (1.0 + _loop_response(_loop_model(s), (kp, ki, kd), omega))
+    sens = 1.0 / (1.0 + _loop_response(frequency_model(s, approximate=True), (kp, ki, kd), omega))
     np.testing.assert_allclose(dft, sens, rtol=1e-7, atol=1e-9)
 
 

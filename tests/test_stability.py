@@ -449,13 +449,14 @@ def test_validation():
 def test_kernel_decides_ki_zero_itself():
     # the eigenvalue fallback near |z| = 1 must not be what handles Ki = 0: with the
     # (z - 1) factor left in, every Ki = 0 point would land in the fallback
-    from tuner.stability import _build_model, _stable_kernel
+    from tuner.stability import _BLOCK, _build_model, _stable_kernel
 
     kp, _, kd = _random_gains(20_000, seed=5)
     ki = np.zeros_like(kp)
     model = _build_model(make_settings())
     code = np.empty(kp.shape[0], dtype=np.int8)
-    _stable_kernel(kp, ki, kd, model.expo, model.full, model.reduced, code)
+    blocks = (kp.shape[0] + _BLOCK - 1) // _BLOCK
+    _stable_kernel(0, blocks, kp, ki, kd, model.expo, model.full, model.reduced, code)
     assert np.mean(code == 2) < 1e-3
     rho = _reference_radius(kp, ki, kd)
     clear = (np.abs(rho - 1.0) > 1e-9) & (code != 2)

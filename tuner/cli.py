@@ -190,6 +190,54 @@ def _cmd_map(args):
         print(f"maps in {out}/")
 
 
+def _cmd_margins(args):
+    from rich.console import Console
+    from rich.table import Table
+
+    from tuner.frequency import LTI_RULES, margins
+    from tuner.io import dumps
+    from tuner.settings import make_settings
+    from tuner.stability import gain_margin, spectral_radius
+
+    try:
+        s = make_settings(**_settings_from_args(args))
+        lin = make_settings(s, w_max=None, accel_max=None)
+        exact = gain_margin(args.kp, args.ki, args.kd, settings=lin)
+        rho = spectral_radius(args.kp, args.ki, args.kd, settings=lin)
+        freq = margins(args.kp, args.ki, args.kd, settings=lin).to_dict() \
+            if s.integral in LTI_RULES else None
+    except (TypeError, ValueError) as exc:
+        raise InputError(str(exc)) from None
+    doc = {"gains": {"kp": args.kp, "ki": args.ki, "kd": args.kd},
+           "spectral_radius": rho, "stable": rho < 1.0,
+           "exact_gain_margin": exact if exact == exact and exact != float("inf") else None,
+           "frequency": freq,
+           "note": None if freq is not None else
+           (f"the {s.integral!r} rule alternates with period 2: the loop has no transfer "
+            f"function, so only the exact gain margin is defined (time-invariant rules: "
+            f"{', '.join(LTI_RULES)})")}
+    if args.json:
+        print(dumps(doc))
+        return
+    table = Table(title=f"kp={args.kp:g}  ki={args.ki:g}  kd={args.kd:g}")
+    table.add_column("metric")
+    table.add_column("value", justify="right")
+    table.add_row("spectral radius", f"{rho:.8g} ({'stable' if rho < 1 else 'unstable'})")
+    table.add_row("exact gain margin (lifted)", "n/a (unstable)" if exact != exact else
+                  ("inf" if exact == float("inf") else f"{exact:.8g}"))
+    if freq is not None:
+        rows = (("gain margin", "gain_margin", ""), ("  phase crossover", "phase_crossover_frequency",
+                " rad/s"), ("phase margin", "phase_margin", " deg"),
+                ("  gain crossover", "crossover_frequency", " rad/s"), ("Ms", "ms", ""),
+                ("  at", "ms_frequency", " rad/s"), ("Mt", "mt", ""))
+        for label, key, unit in rows:
+            v = freq[key]
+            table.add_row(label, "none" if v is None else f"{v:.8g}{unit}")
+    Console().print(table)
+    if doc["note"]:
+        print(doc["note"])
+
+
 def _cmd_boundary(args):
     from tuner.io import dumps
     from tuner.stability import boundary
@@ -407,6 +455,14 @@ def _build_parser():
     p.add_argument("--json", action="store_true", help="print the boundary as one JSON object")
     _add_settings_options(p)
     p.set_defaults(func=_cmd_boundary)
+
+    p = sub.add_parser("margins", help="frequency-domain margins, Ms and Mt of one gain triple")
+    p.add_argument("--kp", type=_finite_float, required=True)
+    p.add_argument("--ki", type=_finite_float, required=True)
+    p.add_argument("--kd", type=_finite_float, required=True)
+    p.add_argument("--json", action="store_true", help="print the margins as one JSON object")
+    _add_settings_options(p)
+    p.set_defaults(func=_cmd_margins)
 
     p = sub.add_parser("export", help="export tuned gains as C, Python or ROS 2 parameters")
     p.add_argument("results", nargs="?", metavar="RESULTS.json",

@@ -18,7 +18,7 @@ import yaml
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from tuner.errors import ConfigError
-from tuner.metrics import CONVENTIONS, METRIC_NAMES
+from tuner.metrics import CONVENTIONS, METRIC_NAMES, WEIGHTED_FREQUENCY_METRICS
 from tuner.numerics import DERIVATIVE_RULES, INTEGRAL_RULES
 from tuner.settings import ANTI_WINDUP, DERIVATIVE_INPUTS, SCENARIOS, SimulationSettings
 
@@ -196,7 +196,33 @@ class UncertaintyModel(_Strict):
         return self
 
 
-_WeightMap = dict[Literal[METRIC_NAMES], NonNegative]
+_WeightMap = dict[Literal[METRIC_NAMES + WEIGHTED_FREQUENCY_METRICS], NonNegative]
+
+
+class BoundModel(_Strict):
+    """Bounds on one frequency-domain metric."""
+
+    min: Optional[Positive] = Field(None, description="Smallest allowed value.")
+    max: Optional[Positive] = Field(None, description="Largest allowed value.")
+
+    @model_validator(mode="after")
+    def _given(self):
+        if self.min is None and self.max is None:
+            raise ValueError("needs min or max")
+        if self.min is not None and self.max is not None and not self.min < self.max:
+            raise ValueError(f"min: must be < max (got {self.min}, {self.max})")
+        return self
+
+
+class ConstraintsModel(_Strict):
+    """Constraints on frequency-domain metrics of every scenario's linear loop
+    (docs/plants.md); phase_margin, ms and mt need a time-invariant integral rule."""
+
+    gain_margin: Optional[BoundModel] = Field(None, description=(
+        "Exact gain margin: the factor on all three gains at which the loop loses stability."))
+    phase_margin: Optional[BoundModel] = Field(None, description="Phase margin (degrees).")
+    ms: Optional[BoundModel] = Field(None, description="Peak sensitivity max|1/(1 + L)|.")
+    mt: Optional[BoundModel] = Field(None, description="Peak complementary sensitivity max|L/(1 + L)|.")
 
 
 class ObjectiveModel(_Strict):
@@ -209,6 +235,9 @@ class ObjectiveModel(_Strict):
     effort_weight: NonNegative = Field(0.0, description="Weight of the control effort h*sum|w|.")
     saturation_weight: NonNegative = Field(0.0, description="Weight of the saturated fraction of steps.")
     uncertainty: Optional[UncertaintyModel] = Field(None, description="Robust cost over sampled plants.")
+    constraints: ConstraintsModel = Field(default_factory=ConstraintsModel, description=(
+        "Bounds on frequency-domain metrics, e.g. {ms: {max: 1.4}, phase_margin: {min: 45}}; "
+        "violations are priced (or handled natively by optuna and casadi)."))
 
 
 class BoundsModel(_Strict):

@@ -33,16 +33,15 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from tuner.loop import describe
+from tuner.metrics import FREQUENCY_METRICS  # noqa: F401 - re-exported
 from tuner.numerics import PERIOD, STEADY_FROM, stencil_table
 from tuner.settings import make_settings
 
 __all__ = ["FREQUENCY_METRICS", "LTI_RULES", "FrequencyModel", "Margins", "frequency_grid",
-           "frequency_model", "margins"]
+           "frequency_metrics", "frequency_model", "margins"]
 
 #: Integral rules whose loop is time-invariant (a transfer function exists).
 LTI_RULES = tuple(rule for rule, period in PERIOD.items() if period == 1)
-#: The frequency-domain metrics, by name (what :class:`Margins` holds).
-FREQUENCY_METRICS = ("gain_margin", "phase_margin", "ms", "mt")
 _GRID = 2000  # grid points per decade-spanning sweep, before refinement
 _LOW = 1e-4  # the grid starts at _LOW * pi/h
 
@@ -112,6 +111,8 @@ class FrequencyModel:
     dynamics: object
     basis: tuple
     approximated: bool
+    grid: np.ndarray = None
+    grid_response: tuple = None
 
     @property
     def integral_rule(self):
@@ -154,11 +155,13 @@ class FrequencyModel:
         p, b = self.response(omega)
         return (np.atleast_2d(gains) @ b) * p[None, :]
 
-    def crossover_gain(self):
-        """``|P|`` where its phase has turned by 180 degrees from its low-frequency
-        value, else at the Nyquist frequency: the size of the loop gain per unit of
-        ``kp`` near where a P loop goes unstable (the robot: ``r*dt_kin/2``)."""
-        return _crossover_gain(self.dynamics)
+    def spectral_radius(self, gains):
+        """Exact spectral radius of this model's loop (its own integral rule) at
+        ``gains = (kp, ki, kd)``, by :mod:`tuner.stability`."""
+        from tuner.stability import _model_for, _radius
+
+        kp, ki, kd = (np.array([float(g)]) for g in gains)
+        return float(_radius(_model_for(self.dynamics), kp, ki, kd)[0])
 
 
 def frequency_grid(h, n):
@@ -210,20 +213,12 @@ def _model(dyn, approximated):
     alpha = dyn.alpha
     derivative = (alpha * d, np.array([1.0, -(1.0 - alpha)]) if dyn.has_filter else np.array([1.0]))
     basis = ((np.array([1.0]), np.array([1.0])), integral, derivative)
-    return FrequencyModel(h=h, dynamics=dyn, basis=basis, approximated=approximated)
-
-
-def _crossover_gain(dyn, points=2048):
-    a, b, c = dyn.matrices()
-    n = b.shape[0]
-    z = np.exp(1j * np.linspace(0.0, np.pi, points + 1)[1:])
-    sol = np.linalg.solve(z[:, None, None] * np.eye(n) - a,
-                          np.broadcast_to(b.astype(complex), (points, n))[..., None])
-    resp = sol[..., 0] @ c
-    phase = np.unwrap(np.angle(resp))
-    cross = np.flatnonzero(phase <= phase[0] - np.pi)
-    gain = abs(resp[cross[0]] if cross.size else resp[-1])
-    return float(gain) if np.isfinite(gain) and gain > 0 else 1.0
+    model = FrequencyModel(h=h, dynamics=dyn, basis=basis, approximated=approximated)
+    grid = _grid(model)
+    p, b = model.response(grid)
+    for arr in (grid, p, b):
+        arr.setflags(write=False)
+    return replace(model, grid=grid, grid_response=(p, b))
 
 
 def margins(kp, ki, kd, *, settings=None, **overrides):
@@ -264,6 +259,33 @@ def margins(kp, ki, kd, *, settings=None, **overrides):
     return Margins(**{k: v.reshape(shape) for k, v in out.items()})
 
 
+def frequency_metrics(kp, ki, kd, settings, names=FREQUENCY_METRICS):
+    """The frequency-domain metrics ``names`` of the linear part of ``settings``' loop
+    (saturation and rate limit left out) at gain arrays: ``{name: ndarray}``.
+
+    ``gain_margin`` is the exact one of :func:`tuner.stability.gain_margin` (every
+    linear loop); the others need a time-invariant rule (``ValueError`` otherwise,
+    naming the metric). For a time-invariant loop the two gain margins agree.
+    """
+    from tuner.stability import _gain_margin, _model_for
+
+    kp, ki, kd = (np.atleast_1d(np.asarray(v, dtype=float)) for v in (kp, ki, kd))
+    lin = make_settings(settings, w_max=None, accel_max=None)
+    out = {}
+    rest = [n for n in names if n != "gain_margin"]
+    if rest:
+        if PERIOD[lin.integral] != 1:
+            raise ValueError(f"{rest[0]}: defined for time-invariant loops; the "
+                             f"{lin.integral!r} rule alternates with period 2 (time-invariant "
+                             f"rules: {', '.join(LTI_RULES)}; gain_margin is defined for every rule)")
+        m = margins(kp, ki, kd, settings=lin)
+        out.update({n: np.asarray(getattr(m, n), dtype=float) for n in rest})
+    if "gain_margin" in names:
+        model = _model_for(describe(lin).dynamics)
+        out["gain_margin"] = _gain_margin(model, kp, ki, kd, 1e4)
+    return {n: out[n] for n in names}
+
+
 def _grid(model):
     """The evaluation grid: log-spaced, plus the plant's pole and zero frequencies."""
     h = model.h
@@ -277,8 +299,8 @@ def _grid(model):
 
 
 def _margins(model, gains, chunk=256):
-    omega = _grid(model)
-    p, b = model.response(omega)
+    omega = model.grid
+    p, b = model.grid_response
     keys = ("gain_margin", "phase_crossover_frequency", "phase_margin", "crossover_frequency",
             "ms", "mt", "ms_frequency")
     out = {k: np.empty(gains.shape[0]) for k in keys}
@@ -292,97 +314,154 @@ def _margins(model, gains, chunk=256):
 
 
 def _loop_at(model, g, omega):
-    """``L`` of gain rows ``g`` (n, 3) at one frequency each (n,)."""
-    p, b = model.response(omega)
-    return np.einsum("ni,in->n", g, b) * p
+    """``L`` of gain rows ``g`` (n, 3) at frequencies ``omega`` (n,) or (n, k)."""
+    omega = np.asarray(omega, dtype=float)
+    flat = omega.reshape(omega.shape[0], -1)
+    p, b = model.response(flat.ravel())
+    k = flat.shape[1]
+    gains = np.repeat(g, k, axis=0)
+    return (np.einsum("ni,in->n", gains, b) * p).reshape(omega.shape)
 
 
-def _bisect(model, g, lo, hi, f, iterations=60):
-    """Roots of ``f(L, omega)`` in the brackets ``[lo, hi]`` (one per row of ``g``);
-    bisection in log frequency."""
-    flo = f(_loop_at(model, g, lo))
-    for _ in range(iterations):
-        mid = np.sqrt(lo * hi)
-        fm = f(_loop_at(model, g, mid))
-        left = np.sign(fm) == np.sign(flo)
-        lo = np.where(left, mid, lo)
-        flo = np.where(left, fm, flo)
-        hi = np.where(left, hi, mid)
-        if np.all(hi / lo - 1.0 < 1e-13):
-            break
-    return np.sqrt(lo * hi)
+def _sensitivity(v):
+    return 1.0 / np.abs(1.0 + v)
 
 
-def _golden_max(model, g, lo, hi, f, iterations=80):
-    """Maximise ``f(L)`` over ``[lo, hi]`` per row (golden section in log frequency)."""
-    ratio = (np.sqrt(5.0) - 1.0) / 2.0
-    a, c = np.log(lo), np.log(hi)
-    x1 = c - ratio * (c - a)
-    x2 = a + ratio * (c - a)
-    f1 = f(_loop_at(model, g, np.exp(x1)))
-    f2 = f(_loop_at(model, g, np.exp(x2)))
-    for _ in range(iterations):
-        right = f1 < f2  # the maximum lies in [x1, c]
-        a = np.where(right, x1, a)
-        c = np.where(right, c, x2)
-        x1, x2 = (np.where(right, x2, c - ratio * (c - a)),
-                  np.where(right, a + ratio * (c - a), x1))
-        fresh = f(_loop_at(model, g, np.exp(np.where(right, x2, x1))))
-        f1, f2 = np.where(right, f2, fresh), np.where(right, fresh, f1)
-        if np.all(c - a < 1e-12):
-            break
-    return np.maximum(f1, f2), np.exp(np.where(f1 >= f2, x1, x2))
+def _complementary(v):
+    return np.abs(v) / np.abs(1.0 + v)
 
 
-def _peak(model, g, omega, values, f):
-    """Peak of ``f(L)`` over the grid, refined around the grid maximum per row."""
-    i = np.argmax(values, axis=1)
-    n = omega.shape[0]
-    lo = omega[np.maximum(i - 1, 0)]
-    hi = omega[np.minimum(i + 1, n - 1)]
-    grid_best = values[np.arange(values.shape[0]), i]
-    refined, where = _golden_max(model, g, lo, hi, f)
-    better = refined > grid_best
-    return np.where(better, refined, grid_best), np.where(better, where, omega[i])
+def _log_gain(v):
+    return np.log(np.abs(v))
+
+
+def _imaginary(v):
+    return v.imag
+
+
+# (function of L, kind): the quantities located on the grid and refined
+_TARGETS = {"ms": (_sensitivity, "max"), "mt": (_complementary, "max"),
+            "gain_crossover": (_log_gain, "root"), "phase_crossover": (_imaginary, "root")}
+
+
+def _refine(model, g, jobs, rounds=4, points=24):
+    """Refine every job at once: ``jobs[name] = (rows, lo, hi)`` brackets in frequency.
+
+    Each round evaluates ``points`` log-spaced frequencies inside every bracket in
+    one call and keeps the sub-bracket holding the peak (``max``) or the first
+    sign change (``root``); a last parabolic (``max``) or secant (``root``) step
+    finishes. The bracket shrinks by ``points - 1`` per round (from the grid's
+    0.5 % to about 1e-8 after 4 rounds), so the result is good to ~1e-14.
+    Returns ``{name: (rows, omega, value)}``.
+    """
+    names = [n for n in jobs if jobs[n][0].size]
+    if not names:
+        return {}
+    rows = np.concatenate([jobs[n][0] for n in names])
+    lo = np.log(np.concatenate([jobs[n][1] for n in names]))
+    hi = np.log(np.concatenate([jobs[n][2] for n in names]))
+    kinds = np.concatenate([np.full(jobs[n][0].size, i) for i, n in enumerate(names)])
+    funcs = [_TARGETS[n][0] for n in names]
+    is_max = np.array([_TARGETS[n][1] == "max" for n in names])[kinds]
+    frac = np.linspace(0.0, 1.0, points)
+    gg = g[rows]
+
+    def values(x):
+        v = _loop_at(model, gg, np.exp(x))
+        out = np.empty(x.shape)
+        for i, f in enumerate(funcs):
+            sel = kinds == i
+            if np.any(sel):
+                out[sel] = f(v[sel])
+        return out
+
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        for _ in range(rounds):
+            x = lo[:, None] + (hi - lo)[:, None] * frac[None, :]
+            v = values(x)
+            # peaks: the best point and its neighbours
+            j = np.argmax(np.where(np.isnan(v), -np.inf, v), axis=1)
+            jm = np.clip(j, 1, points - 2)
+            # roots: the first sign change (the bracket always holds one)
+            change = np.signbit(v[:, :-1]) != np.signbit(v[:, 1:])
+            jr = np.where(change.any(axis=1), change.argmax(axis=1), 0)
+            r = np.arange(x.shape[0])
+            new_lo = np.where(is_max, x[r, jm - 1], x[r, jr])
+            new_hi = np.where(is_max, x[r, jm + 1], x[r, jr + 1])
+            lo, hi = new_lo, new_hi
+        # last step: parabola through three points (max) or the secant (root)
+        mid = 0.5 * (lo + hi)
+        x3 = np.stack([lo, mid, hi], axis=1)
+        v3 = values(x3)
+        d = 0.5 * (hi - lo)
+        curv = v3[:, 0] - 2.0 * v3[:, 1] + v3[:, 2]
+        vertex = mid + d * 0.5 * (v3[:, 0] - v3[:, 2]) / curv
+        secant = (lo * v3[:, 2] - hi * v3[:, 0]) / (v3[:, 2] - v3[:, 0])
+        final = np.where(is_max, vertex, secant)
+        final = np.where(np.isfinite(final) & (final >= lo) & (final <= hi), final, mid)
+        vf = values(final[:, None])[:, 0]
+        # a peak is kept only where the step improved on the sampled points
+        better = vf >= np.nanmax(v3, axis=1)
+        final = np.where(is_max & ~better, x3[np.arange(x3.shape[0]),
+                                              np.nanargmax(v3, axis=1)], final)
+        vf = np.where(is_max & ~better, np.nanmax(v3, axis=1), vf)
+    out, start = {}, 0
+    for n in names:
+        size = jobs[n][0].size
+        out[n] = (rows[start:start + size], np.exp(final[start:start + size]),
+                  vf[start:start + size])
+        start += size
+    return out
 
 
 def _margins_chunk(model, g, omega, loop):
     n = g.shape[0]
     rows = np.arange(n)
+    count = omega.shape[0]
+    jobs = {}
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        sens = 1.0 / np.abs(1.0 + loop)
-        comp = np.abs(loop) * sens
-        ms, ms_w = _peak(model, g, omega, sens, lambda v: 1.0 / np.abs(1.0 + v))
-        mt, _ = _peak(model, g, omega, comp, lambda v: np.abs(v) / np.abs(1.0 + v))
+        peaks = {}
+        for name in ("ms", "mt"):
+            v = _TARGETS[name][0](loop)
+            i = np.argmax(np.where(np.isnan(v), -np.inf, v), axis=1)
+            peaks[name] = (v[rows, i], omega[i])
+            inner = (i > 0) & (i < count - 1)
+            jobs[name] = (rows[inner], omega[i[inner] - 1], omega[i[inner] + 1])
         # gain crossovers: log|L| changes sign between grid points
         mag = np.log(np.abs(loop))
-        pm = np.full(n, np.inf)
-        wc = np.full(n, np.nan)
         r, k = np.nonzero(np.signbit(mag[:, :-1]) != np.signbit(mag[:, 1:]))
-        if r.size:
-            w = _bisect(model, g[r], omega[k], omega[k + 1], lambda v: np.log(np.abs(v)))
-            phase = np.degrees(np.angle(_loop_at(model, g[r], w)))
-            margin = np.mod(phase, 360.0) - 180.0
-            # per triple, the crossing of smallest |margin|
-            order = np.lexsort((np.abs(margin), r))
-            first = np.unique(r[order], return_index=True)[1]
-            pick = order[first]
-            pm[r[pick]] = margin[pick]
-            wc[r[pick]] = w[pick]
-        # phase crossovers: Im L changes sign where Re L < 0 (and the Nyquist point)
-        gm = np.full(n, np.inf)
-        w180 = np.full(n, np.nan)
+        jobs["gain_crossover"] = (r, omega[k], omega[k + 1])
+        # phase crossovers: Im L changes sign where Re L < 0
         im = loop.imag
         r, k = np.nonzero((np.signbit(im[:, :-1]) != np.signbit(im[:, 1:]))
                           & (loop.real[:, :-1] + loop.real[:, 1:] < 0))
+        jobs["phase_crossover"] = (r, omega[k], omega[k + 1])
+        done = _refine(model, g, jobs)
+        result = {}
+        for name in ("ms", "mt"):
+            best, where = peaks[name][0].copy(), peaks[name][1].copy()
+            if name in done:
+                rr, w, val = done[name]
+                up = val > best[rr]
+                best[rr[up]], where[rr[up]] = val[up], w[up]
+            result[name], result[name + "_frequency"] = best, where
+        pm, wc = np.full(n, np.inf), np.full(n, np.nan)
+        if "gain_crossover" in done:
+            rr, w, _ = done["gain_crossover"]
+            margin = np.mod(np.degrees(np.angle(_loop_at(model, g[rr], w))), 360.0) - 180.0
+            # per triple, the crossing of smallest |margin| (python-control's choice)
+            order = np.lexsort((np.abs(margin), rr))
+            pick = order[np.unique(rr[order], return_index=True)[1]]
+            pm[rr[pick]], wc[rr[pick]] = margin[pick], w[pick]
         cand_r, cand_w, cand_gm = [], [], []
-        if r.size:
-            w = _bisect(model, g[r], omega[k], omega[k + 1], lambda v: v.imag)
-            at = _loop_at(model, g[r], w)
+        if "phase_crossover" in done:
+            rr, w, _ = done["phase_crossover"]
+            at = _loop_at(model, g[rr], w)
             ok = at.real < 0
-            cand_r.append(r[ok])
+            cand_r.append(rr[ok])
             cand_w.append(w[ok])
             cand_gm.append(1.0 / np.abs(at[ok]))
+        # L is real at the Nyquist frequency: a crossover there when negative
         nyq = loop[:, -1]
         ok = nyq.real < 0
         cand_r.append(rows[ok])
@@ -391,14 +470,14 @@ def _margins_chunk(model, g, omega, loop):
         cr, cw, cg = (np.concatenate(x) for x in (cand_r, cand_w, cand_gm))
         upper = cg > 1.0
         cr, cw, cg = cr[upper], cw[upper], cg[upper]
+        gm, w180 = np.full(n, np.inf), np.full(n, np.nan)
         if cr.size:
             order = np.lexsort((cg, cr))
-            first = np.unique(cr[order], return_index=True)[1]
-            pick = order[first]
-            gm[cr[pick]] = cg[pick]
-            w180[cr[pick]] = cw[pick]
+            pick = order[np.unique(cr[order], return_index=True)[1]]
+            gm[cr[pick]], w180[cr[pick]] = cg[pick], cw[pick]
     return {"gain_margin": gm, "phase_crossover_frequency": w180, "phase_margin": pm,
-            "crossover_frequency": wc, "ms": ms, "mt": mt, "ms_frequency": ms_w}
+            "crossover_frequency": wc, "ms": result["ms"], "mt": result["mt"],
+            "ms_frequency": result["ms_frequency"]}
 
 
 def _pmul(a, b):

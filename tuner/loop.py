@@ -93,6 +93,22 @@ class Dynamics:
         return np.array(self.a, dtype=float), np.array(self.b, dtype=float), \
             np.array(self.c, dtype=float)
 
+    def crossover_gain(self, points=2048):
+        """``|P|`` of the sampled plant (without lag and delay) where its phase has
+        turned by 180 degrees from its low-frequency value on ``(0, pi/h]``, else at
+        the Nyquist frequency: the loop gain per unit of ``kp`` near where a P loop
+        goes unstable. The robot's ``r*dt_kin/(z - 1)`` gives ``r*dt_kin/2``."""
+        a, b, c = self.matrices()
+        n = b.shape[0]
+        z = np.exp(1j * np.linspace(0.0, np.pi, points + 1)[1:])
+        sol = np.linalg.solve(z[:, None, None] * np.eye(n) - a,
+                              np.broadcast_to(b.astype(complex), (points, n))[..., None])
+        resp = sol[..., 0] @ c
+        phase = np.unwrap(np.angle(resp))
+        cross = np.flatnonzero(phase <= phase[0] - np.pi)
+        gain = abs(resp[cross[0]] if cross.size else resp[-1])
+        return float(gain) if np.isfinite(gain) and gain > 0 else 1.0
+
 
 @dataclass(frozen=True)
 class LoopInputs:
@@ -269,8 +285,9 @@ def _describe(s, _stamp):
         if s.plant.is_robot:
             z0[0] = float(s.x0)  # the robot with a delay starts at its distance x0
     x0 = float(np.dot(c, z0))
-    if inputs.ref[-1] - x0 == 0:
-        raise ValueError("ref: the final reference must differ from x0 (metrics are relative to the step)")
+    if inputs.ref[-1] - x0 == 0 and not np.any(inputs.dist):
+        raise ValueError("ref: the final reference must differ from x0 (metrics are relative to "
+                         "the step), or a disturbance must act (a disturbance-rejection run)")
     dyn = Dynamics(
         integral=s.integral, derivative=s.derivative, h=float(s.h), a=a, b=b, c=c,
         delay=delay, alpha=filter_coefficient(s.derivative_filter, s.h),

@@ -54,13 +54,22 @@ import numpy as np
 
 __all__ = [
     "CONVENTIONS",
+    "FREQUENCY_METRICS",
+    "WEIGHTED_FREQUENCY_METRICS",
     "METRIC_NAMES",
     "Metrics",
     "compute_metrics",
     "from_accumulators",
+    "step_scale",
 ]
 
 CONVENTIONS = ("reference", "final-value", "peak-error")
+
+#: Frequency-domain metrics of a loop's linear part (computed by tuner.frequency and
+#: tuner.stability, not from trajectories); objectives can constrain all of them.
+FREQUENCY_METRICS = ("gain_margin", "phase_margin", "ms", "mt")
+#: The frequency-domain metrics an objective can weight (smaller is better).
+WEIGHTED_FREQUENCY_METRICS = ("ms", "mt")
 
 METRIC_NAMES = (
     "overshoot",
@@ -88,6 +97,8 @@ class Metrics:
     ``settling_time`` and ``rise_time`` are ``None`` when never reached;
     ``settled`` says whether the response is inside the band at the end;
     ``diverged`` flags runs whose error left ``1e6`` steps or became non-finite.
+    The frequency-domain metrics (:data:`FREQUENCY_METRICS`) are ``None`` unless
+    asked for (``simulate(..., margins=True)``, or an objective that uses them).
     """
 
     overshoot: float
@@ -104,15 +115,33 @@ class Metrics:
     saturation: float
     settled: bool
     diverged: bool
+    gain_margin: float | None = None
+    phase_margin: float | None = None
+    ms: float | None = None
+    mt: float | None = None
 
     def to_dict(self):
-        """Plain dict for JSON: non-finite floats become ``None``."""
+        """Plain dict for JSON: non-finite floats become ``None``; the frequency-domain
+        metrics appear only when they were computed."""
         out = {}
         for key, value in asdict(self).items():
+            if key in FREQUENCY_METRICS and value is None:
+                continue
             if isinstance(value, float) and not np.isfinite(value):
                 value = None
             out[key] = value
         return out
+
+
+def step_scale(ref_final, x0):
+    """``|ref_N - x_0|``, the size the step-relative metrics are measured against.
+
+    A reference that does not move (a pure disturbance-rejection run) has no
+    step: the metrics then use a unit step, so overshoot is the largest lead in
+    percent of one output unit and the settling band is ``band`` output units.
+    """
+    size = abs(float(ref_final) - float(x0))
+    return size if size > 0 else 1.0
 
 
 def _check_convention(convention):
@@ -156,16 +185,18 @@ def compute_metrics(t, x, ref, w, band=0.02, convention="reference", saturation=
     e = ref - x
     err = np.abs(e)
     with np.errstate(invalid="ignore", over="ignore"):
-        diverged = bool(not np.isfinite(x[-1]) or np.nanmax(err) > DIVERGENCE_LIMIT * abs(ref[-1] - x0))
+        diverged = bool(not np.isfinite(x[-1])
+                        or np.nanmax(err) > DIVERGENCE_LIMIT * step_scale(ref[-1], x0))
 
         if convention == "reference":
             step = ref[-1] - x0
             target = ref
+            size = step_scale(ref[-1], x0)
         else:
             step = x[-1] - x0
             target = np.full_like(x, x[-1])
+            size = abs(step)
         sgn = 1.0 if step >= 0 else -1.0
-        size = abs(step)
         lead = sgn * (x - target)
         k_peak = int(np.argmax(lead)) if np.all(np.isfinite(lead)) else int(np.nanargmax(lead))
         overshoot = max(0.0, float(lead[k_peak])) / size * 100.0
@@ -238,7 +269,7 @@ def from_accumulators(acc, n, h, ref_final, x0, names=None):
         ``diverged``. Never-reached times are NaN (and ``settled`` False).
     """
     a = {name: acc[:, i] for i, name in enumerate(ACC)}
-    size = abs(ref_final - x0)
+    size = step_scale(ref_final, x0)
     formulas = {
         "overshoot": lambda: np.maximum(a["lead_max"], 0.0) / size * 100.0,
         "peak_time": lambda: a["k_peak"] * h,

@@ -23,19 +23,38 @@ Failure is priced, never NaN:
   radius exceeds 1 (0 where only the simulation is available), so that
   optimisers still see which way is back;
 * any remaining non-finite metric costs ``UNSTABLE_PENALTY``.
+
+Frequency-domain metrics (:mod:`tuner.frequency`: ``gain_margin``,
+``phase_margin``, ``ms``, ``mt``) can be constrained,
+``constraints={"ms": {"max": 1.4}, "phase_margin": {"min": 45}}``, and ``ms`` and
+``mt`` weighted. They are properties of each scenario's linear loop (saturation
+and rate limits left out); ``phase_margin``, ``ms`` and ``mt`` need a
+time-invariant loop (integral rule trapezoid or rectangle), the gain margin is
+the exact one of :func:`tuner.stability.gain_margin` for every linear loop. A
+violated constraint adds ``CONSTRAINT_PENALTY`` times its relative violation
+(``(ms - max)/max``, ``(min - pm)/min``, summed over constraints and scenarios;
+below ``CONSTRAINT_TOL`` it counts as satisfied) to the cost, so that every
+engine sees infeasible points as worse, the more the further out; an unstable
+point counts as violating (its margins mean nothing). Engines that handle
+constraints natively (optuna's samplers with a constraints function, CasADi)
+use the violations directly.
 """
 
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from tuner.metrics import METRIC_NAMES
+from tuner.frequency import LTI_RULES
+from tuner.metrics import FREQUENCY_METRICS, METRIC_NAMES, WEIGHTED_FREQUENCY_METRICS
+from tuner.numerics import PERIOD
 from tuner.settings import SimulationSettings, make_settings
 from tuner.simulate import simulate, simulate_many
 
 __all__ = [
+    "CONSTRAINT_PENALTY",
     "GAIN_NAMES",
     "UNSTABLE_PENALTY",
+    "Constraint",
     "Evaluation",
     "Objective",
     "Scenario",
@@ -44,9 +63,77 @@ __all__ = [
 
 GAIN_NAMES = ("kp", "ki", "kd")
 UNSTABLE_PENALTY = 1e4
+#: Cost added per unit of relative constraint violation.
+CONSTRAINT_PENALTY = 1e3
+#: Relative violation that still counts as satisfied: a peak found between the
+#: grid points of a solver's own frequency grid exceeds its bound by about this.
+CONSTRAINT_TOL = 1e-6
+
 DEFAULT_WEIGHTS = {"overshoot": 1.0, "settling_time": 1.0, "steady_state_error": 100.0}
 DEFAULT_BOUNDS = {"kp": (0.0, 30.0), "ki": (0.0, 40.0), "kd": (0.0, 6.0)}
 _UNCERTAIN = ("r", "dt_kin", "motor_tau")
+
+
+@dataclass(frozen=True)
+class Constraint:
+    """A bound on a frequency-domain metric (``min`` and/or ``max``).
+
+    Parameters
+    ----------
+    metric : {"gain_margin", "phase_margin", "ms", "mt"}
+    min, max : float or None
+    """
+
+    metric: str
+    min: float | None = None
+    max: float | None = None
+
+    def __post_init__(self):
+        if self.metric not in FREQUENCY_METRICS:
+            raise ValueError(f"constraints.{self.metric}: unknown; constraints take "
+                             f"{', '.join(FREQUENCY_METRICS)}")
+        if self.min is None and self.max is None:
+            raise ValueError(f"constraints.{self.metric}: needs min or max")
+        for key in ("min", "max"):
+            value = getattr(self, key)
+            if value is not None and not (isinstance(value, (int, float)) and np.isfinite(value)
+                                          and not isinstance(value, bool)):
+                raise ValueError(f"constraints.{self.metric}.{key}: must be a finite number "
+                                 f"(got {value!r})")
+            if value is not None and value <= 0:
+                raise ValueError(f"constraints.{self.metric}.{key}: must be > 0 (got {value!r})")
+        if self.min is not None and self.max is not None and not self.min < self.max:
+            raise ValueError(f"constraints.{self.metric}: min must be < max")
+
+    def violation(self, values):
+        """Relative violation ``>= 0`` (0 where satisfied to ``CONSTRAINT_TOL``;
+        ``inf`` where undefined)."""
+        values = np.asarray(values, dtype=float)
+        out = np.zeros(values.shape)
+        with np.errstate(invalid="ignore"):
+            if self.max is not None:
+                out = out + np.maximum(values - self.max, 0.0) / self.max
+            if self.min is not None:
+                out = out + np.maximum(self.min - values, 0.0) / self.min
+        out = np.where(out <= CONSTRAINT_TOL, 0.0, out)
+        return np.where(np.isnan(values), np.inf, out)
+
+
+def _constraints(spec):
+    """``Constraint`` objects from a mapping ``{metric: {"min": .., "max": ..}}`` or a list."""
+    if spec is None:
+        return ()
+    if isinstance(spec, dict):
+        out = []
+        for metric, bounds in spec.items():
+            if isinstance(bounds, Constraint):
+                out.append(bounds)
+                continue
+            if not isinstance(bounds, dict) or set(bounds) - {"min", "max"}:
+                raise ValueError(f"constraints.{metric}: must be a mapping with min and/or max")
+            out.append(Constraint(metric, bounds.get("min"), bounds.get("max")))
+        return tuple(out)
+    return tuple(spec)
 
 
 @dataclass(frozen=True)
@@ -96,6 +183,12 @@ class Uncertainty:
         if self.robust not in ("mean", "worst"):
             raise ValueError(f"uncertainty.robust: must be 'mean' or 'worst' (got {self.robust!r})")
 
+    def check(self, settings, where):
+        """Raise ``ValueError`` if a range does not apply to ``settings``."""
+        if "r" in self.ranges and settings.plant is not None:
+            raise ValueError(f"uncertainty.ranges.r: the wheel radius is a parameter of the robot "
+                             f"plant; scenario {where!r} has its own plant")
+
     def plants(self, settings):
         """The sampled settings for one scenario; the nominal plant first."""
         rng = np.random.default_rng(self.seed)
@@ -119,13 +212,22 @@ class Evaluation:
     stable : ndarray of bool
         Exactly stable (linear scenarios) and not diverged, in every scenario.
     metrics : dict of str to dict of str to ndarray
-        Metric arrays of the nominal plant per scenario.
+        Metric arrays of the nominal plant per scenario (frequency-domain ones
+        included when the objective uses them).
+    violation : ndarray, shape (n,)
+        Summed relative violation of the constraints (0 where feasible).
     """
 
     cost: np.ndarray
     scenario_costs: dict
     stable: np.ndarray
     metrics: dict
+    violation: np.ndarray = None
+
+    @property
+    def feasible(self):
+        """Every constraint holds (all True without constraints)."""
+        return np.ones(self.cost.shape, dtype=bool) if self.violation is None else self.violation == 0
 
 
 class Objective:
@@ -150,10 +252,14 @@ class Objective:
         Weights of the control effort and the saturated fraction of steps.
     uncertainty : Uncertainty, optional
         Robust cost over sampled plants.
+    constraints : dict or sequence of Constraint, optional
+        Bounds on frequency-domain metrics, e.g.
+        ``{"ms": {"max": 1.4}, "phase_margin": {"min": 45}}`` (see the module
+        docstring); each holds in every scenario (and every sampled plant).
     """
 
     def __init__(self, scenarios=None, *, weights=None, aggregate="sum", bounds=None, fixed=None,
-                 effort_weight=0.0, saturation_weight=0.0, uncertainty=None):
+                 effort_weight=0.0, saturation_weight=0.0, uncertainty=None, constraints=None):
         self.scenarios = tuple(scenarios) if scenarios is not None else (Scenario("step"),)
         if not self.scenarios:
             raise ValueError("scenarios: need at least one scenario")
@@ -162,8 +268,9 @@ class Objective:
             raise ValueError(f"scenarios: names must be unique (got {names})")
         self.weights = dict(DEFAULT_WEIGHTS if weights is None else weights)
         for key, value in self.weights.items():
-            if key not in METRIC_NAMES:
-                raise ValueError(f"weights.{key}: unknown metric; expected one of {', '.join(METRIC_NAMES)}")
+            if key not in METRIC_NAMES + WEIGHTED_FREQUENCY_METRICS:
+                raise ValueError(f"weights.{key}: unknown metric; expected one of "
+                                 f"{', '.join(METRIC_NAMES + WEIGHTED_FREQUENCY_METRICS)}")
             if not (np.isfinite(value) and value >= 0):
                 raise ValueError(f"weights.{key}: must be finite and >= 0 (got {value!r})")
         if aggregate not in ("sum", "worst"):
@@ -198,13 +305,29 @@ class Objective:
         if not any(sc.weight > 0 for sc in self.scenarios):
             raise ValueError("scenarios: at least one scenario weight must be > 0")
         self.uncertainty = uncertainty
+        if uncertainty is not None:
+            for sc in self.scenarios:
+                uncertainty.check(sc.settings, sc.name)
+        self.constraints = _constraints(constraints)
+        names = [c.metric for c in self.constraints]
+        if len(set(names)) != len(names):
+            raise ValueError(f"constraints: one entry per metric (got {names})")
+        needs_lti = [m for m in self._frequency_names() if m != "gain_margin"]
+        for sc in self.scenarios:
+            if needs_lti and PERIOD[sc.settings.integral] != 1:
+                where = "constraints" if needs_lti[0] in names else "weights"
+                raise ValueError(
+                    f"{where}.{needs_lti[0]}: scenario {sc.name!r} uses the {sc.settings.integral!r} "
+                    f"rule, which alternates with period 2 and has no frequency response; "
+                    f"{needs_lti[0]} is defined for the time-invariant rules "
+                    f"({', '.join(LTI_RULES)}); gain_margin is defined for every rule")
 
     def with_fixed(self, **gains):
         """The same objective with more gains held fixed (e.g. ``ki=0`` for PD)."""
         return Objective(self.scenarios, weights=self.weights, aggregate=self.aggregate,
                          bounds=self.bounds, fixed={**self.fixed, **gains},
                          effort_weight=self.effort_weight, saturation_weight=self.saturation_weight,
-                         uncertainty=self.uncertainty)
+                         uncertainty=self.uncertainty, constraints=self.constraints)
 
     # -- gains ---------------------------------------------------------------
     @property
@@ -261,14 +384,16 @@ class Objective:
         kp, ki, kd = self.full(z)
         n = kp.shape[0]
         stable = np.ones(n, dtype=bool)
+        violation = np.zeros(n)
         scenario_costs, metrics = {}, {}
         for sc in self.scenarios:
             plants = [sc.settings] if self.uncertainty is None else self.uncertainty.plants(sc.settings)
             per_plant = []
             for i, s in enumerate(plants):
-                cost, ok, m = self._plant_cost(kp, ki, kd, s)
+                cost, ok, m, viol = self._plant_cost(kp, ki, kd, s)
                 per_plant.append(cost)
                 stable &= ok
+                violation = np.maximum(violation, viol) if i else violation + viol
                 if i == 0:
                     metrics[sc.name] = m
             per_plant = np.array(per_plant)
@@ -277,11 +402,32 @@ class Objective:
         stacked = np.array([scenario_costs[sc.name] for sc in self.scenarios])
         w = np.array([sc.weight for sc in self.scenarios])[:, None]
         total = (w * stacked).max(axis=0) if self.aggregate == "worst" else (w * stacked).sum(axis=0)
-        return Evaluation(cost=total, scenario_costs=scenario_costs, stable=stable, metrics=metrics)
+        if self.constraints:
+            # infeasible points cost more, the further out (finite: never NaN)
+            priced = total + CONSTRAINT_PENALTY * np.minimum(violation, UNSTABLE_PENALTY)
+            total = np.where(violation > 0, priced, total)
+        return Evaluation(cost=total, scenario_costs=scenario_costs, stable=stable, metrics=metrics,
+                          violation=violation)
+
+    def _frequency_names(self):
+        """The frequency-domain metrics the cost or the constraints use."""
+        names = [c.metric for c in self.constraints]
+        names += [k for k in WEIGHTED_FREQUENCY_METRICS if self.weights.get(k, 0) != 0
+                  and k not in names]
+        return names
+
+    def frequency_metrics(self, kp, ki, kd, settings):
+        """The frequency-domain metrics the objective uses, at gain arrays, for one
+        setting's linear loop (:func:`tuner.frequency.frequency_metrics`)."""
+        from tuner.frequency import frequency_metrics
+
+        return frequency_metrics(kp, ki, kd, settings, names=tuple(self._frequency_names()))
 
     def _plant_cost(self, kp, ki, kd, s):
         batch = simulate_many(kp, ki, kd, settings=s, metrics=self._metric_names())
-        m = batch.metrics
+        m = dict(batch.metrics)
+        freq = self.frequency_metrics(kp, ki, kd, s) if self._frequency_names() else {}
+        m.update(freq)
         cost = np.zeros(kp.shape[0])
         for key, weight in self.weights.items():
             if weight == 0:
@@ -298,11 +444,19 @@ class Objective:
         bad = batch.diverged | ~stable
         cost = np.where(bad, UNSTABLE_PENALTY * (1.0 + excess), cost)
         cost = np.where(np.isfinite(cost), cost, UNSTABLE_PENALTY)
-        return cost, ~bad, m
+        violation = np.zeros(kp.shape[0])
+        for c in self.constraints:
+            violation = violation + c.violation(freq[c.metric])
+        # an unstable loop's margins mean nothing: it is priced as unstable and
+        # counts as infeasible (violation 1: as far out as a 100 % violation)
+        if self.constraints:
+            violation = np.where(bad, 1.0, violation)
+        return cost, ~bad, m, violation
 
     def _metric_names(self):
         """The metrics the cost uses: the kernel skips tracking the others."""
-        names = {key for key, weight in self.weights.items() if weight != 0}
+        names = {key for key, weight in self.weights.items()
+                 if weight != 0 and key not in WEIGHTED_FREQUENCY_METRICS}
         if self.effort_weight != 0:
             names.add("effort")
         if self.saturation_weight != 0:
@@ -312,10 +466,18 @@ class Objective:
     def metrics_of(self, gains):
         """Re-simulate one gain dict in every scenario (nominal plant).
 
-        Returns ``{scenario name: Metrics}`` from the scalar simulator.
+        Returns ``{scenario name: Metrics}`` from the scalar simulator, with the
+        frequency-domain metrics the objective uses filled in.
         """
-        return {sc.name: simulate(gains["kp"], gains["ki"], gains["kd"], settings=sc.settings).metrics
-                for sc in self.scenarios}
+        out = {}
+        for sc in self.scenarios:
+            m = simulate(gains["kp"], gains["ki"], gains["kd"], settings=sc.settings).metrics
+            if self._frequency_names():
+                freq = self.frequency_metrics(*(np.array([float(gains[g])]) for g in GAIN_NAMES),
+                                              sc.settings)
+                m = replace(m, **{k: float(v[0]) for k, v in freq.items()})
+            out[sc.name] = m
+        return out
 
     def describe(self):
         """Plain-dict description (for results files)."""
@@ -329,6 +491,8 @@ class Objective:
             "free": list(self.free),
             "effort_weight": self.effort_weight,
             "saturation_weight": self.saturation_weight,
+            "constraints": {c.metric: {k: v for k, v in (("min", c.min), ("max", c.max))
+                                       if v is not None} for c in self.constraints},
         }
 
 

@@ -48,6 +48,9 @@ class TuneResult:
     label : str
         The name of this result in reports, files and plots: the config entry's
         label (see :func:`tuner.config.engine_labels`); ``engine`` if not given.
+    feasible : bool
+        Every constraint of the objective holds at ``gains`` (True without
+        constraints); ``cost`` includes the price of any violation.
     """
 
     engine: str
@@ -65,6 +68,7 @@ class TuneResult:
     message: str = ""
     extra: dict = field(default_factory=dict)
     label: str = ""
+    feasible: bool = True
 
     def __post_init__(self):
         if not self.label:
@@ -79,6 +83,7 @@ class TuneResult:
             "cost": self.cost,
             "metrics": self.metrics,
             "stable": self.stable,
+            "feasible": self.feasible,
             "evaluations": self.evaluations,
             "wall_time_s": self.wall_time_s,
             "settings": self.settings,

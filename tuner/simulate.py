@@ -16,17 +16,18 @@ numba kernel, compiled the first time it is used and cached on disk
 (see :func:`_make_kernel`).
 """
 
-from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
-from numba import get_num_threads, njit
+from numba import njit
 from numba.core import types
 from numba.extending import intrinsic
 
 from models.actuator import lag_step, rate_limit, saturate
 from models.kinematics import straight_line_step
-from tuner.metrics import ACC, METRIC_NAMES, Metrics, compute_metrics, from_accumulators
+from tuner.metrics import (ACC, FREQUENCY_METRICS, METRIC_NAMES, Metrics, compute_metrics,
+                           from_accumulators, step_scale)
+from tuner._threads import run_blocks
 from tuner.loop import Loop, LoopInputs, describe, loop_inputs, reference
 from tuner.settings import SimulationSettings, make_settings
 
@@ -122,9 +123,10 @@ def _prepare(s):
     loop = describe(s)
     inp, dyn = loop.inputs, loop.dynamics
     step = loop.step_size
+    size = step_scale(inp.ref[-1], loop.x0)
     scalars = (
         loop.x0, float(s.r), float(s.dt_kin), dyn.alpha, loop.w_max, _AW_CODES[s.anti_windup],
-        loop.dw_max, dyn.beta, float(s.band) * abs(step), 1.0 if step > 0 else -1.0, abs(step),
+        loop.dw_max, dyn.beta, float(s.band) * size, 1.0 if step >= 0 else -1.0, size,
     )
     t = inp.table
     plain = bool(loop.robot and loop.linear and not dyn.has_filter and not dyn.has_lag
@@ -456,7 +458,7 @@ def _make_plain_kernel(sums, rise, wide):
     step functions are ordinary numba functions that LLVM inlines (numba-level
     inlining and a parallel ``prange`` made every kernel take 10-40 s to compile;
     now about 5 s); blocks of triples run on several threads through
-    :func:`_run_blocks` (the kernel releases the GIL). Closures are cached per
+    :func:`tuner._threads.run_blocks` (the kernel releases the GIL). Closures are cached per
     value of their constants.
     """
     linear = plain = True  # the forms this kernel is for: numba prunes the others
@@ -782,21 +784,6 @@ def _make_general_kernel(order):
 _GENERAL_KERNELS = {order: _make_general_kernel(order) for order in ("robot",) + _ORDERS}
 
 
-def _run_blocks(kernel, n_runs, args):
-    """Run ``kernel(b0, b1, *args)`` over the blocks of ``n_runs`` triples, the
-    blocks split among numba's threads (the kernels release the GIL)."""
-    n_blocks = (n_runs + _BLOCK - 1) // _BLOCK
-    workers = min(get_num_threads(), n_blocks)
-    if workers <= 1:
-        kernel(0, n_blocks, *args)
-        return
-    edges = np.linspace(0, n_blocks, workers + 1).round().astype(int)
-    with ThreadPoolExecutor(max_workers=workers) as pool:
-        jobs = [pool.submit(kernel, int(a), int(b), *args) for a, b in zip(edges[:-1], edges[1:])]
-        for job in jobs:
-            job.result()
-
-
 def _as_gain_arrays(kp, ki, kd):
     arrays = []
     for name, value in (("kp", kp), ("ki", ki), ("kd", kd)):
@@ -857,11 +844,11 @@ def _run(kp, ki, kd, s, store, sums=_ALL_SUMS, rise=True):
         d = loop.dynamics
         args = (gains, i.table, i.ref, i.seen, i.dref, i.dist, par, pm, z0, d.delay,
                 d.has_filter, d.has_lag, int(sums), bool(rise), bool(store), acc, xs, es, ws)
-    _run_blocks(kernel, n_runs, args)
+    run_blocks(kernel, n_runs, _BLOCK, args)
     return kp, ki, kd, p, acc.T, xs, es, ws
 
 
-def simulate(kp, ki, kd, *, settings=None, **overrides):
+def simulate(kp, ki, kd, *, settings=None, margins=False, **overrides):
     """Simulate the closed loop for one gain triple.
 
     Parameters
@@ -870,6 +857,11 @@ def simulate(kp, ki, kd, *, settings=None, **overrides):
         Proportional, integral and derivative gains.
     settings : SimulationSettings, optional
         Base settings; paper mode by default.
+    margins : bool
+        Also compute the frequency-domain metrics of the loop's linear part
+        (``gain_margin`` for every linear loop; ``phase_margin``, ``ms``, ``mt``
+        for time-invariant integral rules, see :mod:`tuner.frequency`) into
+        ``metrics``.
     **overrides
         Any field of :class:`~tuner.settings.SimulationSettings` by name.
         Unknown names raise ``TypeError``.
@@ -894,6 +886,12 @@ def simulate(kp, ki, kd, *, settings=None, **overrides):
     metrics = compute_metrics(t, xs[0], p.loop.inputs.ref, ws[0], band=s.band, convention=s.convention,
                               saturation=saturation)
     gains = {"kp": float(kp_a[0]), "ki": float(ki_a[0]), "kd": float(kd_a[0])}
+    if margins:
+        from tuner.frequency import LTI_RULES, frequency_metrics
+
+        names = FREQUENCY_METRICS if s.integral in LTI_RULES else ("gain_margin",)
+        freq = frequency_metrics(kp_a, ki_a, kd_a, s, names=names)
+        metrics = replace(metrics, **{k: float(v[0]) for k, v in freq.items()})
     return SimulationResult(t=t, x=xs[0], e=es[0], w=ws[0], ref=p.loop.inputs.ref, gains=gains,
                             settings=s, metrics=metrics)
 

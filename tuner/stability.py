@@ -34,11 +34,11 @@ from itertools import product
 from types import MappingProxyType
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 from scipy.optimize import brentq
 
 from tuner.modes import StepMode, mode_fields
-from tuner.frequency import _crossover_gain
+from tuner._threads import run_blocks
 from tuner.loop import describe
 from tuner.numerics import STEADY_FROM, stencil_table
 from tuner.settings import make_settings
@@ -50,6 +50,7 @@ __all__ = [
     "analyze",
     "boundary",
     "characteristic_polynomial",
+    "gain_margin",
     "is_linear",
     "is_stable",
     "monodromy",
@@ -428,7 +429,7 @@ def _model_for(dyn):
     # scale the interpolation nodes so that each gain moves the loop by O(1): the
     # plant's gain where its phase first reaches -180 degrees (the robot's r*dt_kin/2
     # at the Nyquist frequency, so kp ~ 1/(r*dt_kin)) times each term's stencil size
-    g = 2.0 * _crossover_gain(dyn)
+    g = 2.0 * dyn.crossover_gain()
     w_rows = np.abs(rows)
     scale = np.array([
         1.0 / g,
@@ -572,7 +573,7 @@ def _radius(model, kp, ki, kd):
 _UNSURE = 1e-7
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _point_stable(kp, ki, kd, expo, full, reduced, mono, buf):
     """1 stable, 0 unstable, 2 too close to the unit circle to decide here."""
     table = full if ki != 0.0 else reduced
@@ -608,13 +609,13 @@ def _point_stable(kp, ki, kd, expo, full, reduced, mono, buf):
     return 1
 
 
-@njit(cache=True, parallel=True)
-def _stable_kernel(kp, ki, kd, expo, full, reduced, out):
+@njit(cache=True, nogil=True)
+def _stable_kernel(b0, b1, kp, ki, kd, expo, full, reduced, out):
     n_pts = kp.shape[0]
     top = 0
     for q in range(expo.shape[0]):
         top = max(top, expo[q, 0], expo[q, 1], expo[q, 2])
-    for blk in prange((n_pts + _BLOCK - 1) // _BLOCK):
+    for blk in range(b0, b1):
         mono = np.empty((3, top + 1))
         buf = np.empty((2, full.shape[0]))
         lo = blk * _BLOCK
@@ -629,7 +630,8 @@ def _stable(model, kp, ki, kd):
     if model.full is None:
         return (_radius(model, kp, ki, kd) < 1.0).reshape(shape)
     code = np.empty(kp.shape[0], dtype=np.int8)
-    _stable_kernel(kp, ki, kd, model.expo, model.full, model.reduced, code)
+    run_blocks(_stable_kernel, kp.shape[0], _BLOCK,
+               (kp, ki, kd, model.expo, model.full, model.reduced, code), min_blocks=8)
     out = code == 1
     unsure = np.flatnonzero(code == 2)
     if unsure.size:
@@ -784,6 +786,85 @@ def analyze(kp, ki, kd, *, settings=None, **overrides):
         period=model.period, per_step_growth=rho ** (1.0 / model.period),
         step_ratios=ratios,
     )
+
+
+def gain_margin(kp, ki, kd, *, kappa_max=1e4, settings=None, **overrides):
+    """Exact gain margin: the smallest factor ``kappa > 1`` on all three gains at which
+    the loop is no longer asymptotically stable, vectorised.
+
+    Defined for every linear loop, the period-2 Simpson rules included (through the
+    lifted map). For a time-invariant loop it is the classical gain margin, the
+    factor that moves the Nyquist curve through -1 at a phase crossover
+    (:func:`tuner.frequency.margins` computes it from the frequency response; the
+    two agree). Saturation and rate limits are left out (the margin of the loop's
+    linear part).
+
+    Parameters
+    ----------
+    kp, ki, kd : float or array_like
+        Gains (broadcast together).
+    kappa_max : float
+        Largest factor searched; ``inf`` is returned when the loop is still stable
+        there.
+    settings, **overrides
+        As for :func:`monodromy` (``w_max`` and ``accel_max`` are ignored here).
+
+    Returns
+    -------
+    float or ndarray
+        ``kappa``, found by a log-spaced scan of ``is_stable`` and bisection to
+        1e-12 relative; NaN where the loop is unstable at ``kappa = 1``. An
+        unstable window narrower than the scan's spacing (0.5 %) can be missed.
+
+    Examples
+    --------
+    >>> round(float(gain_margin(30.0, 0.0, 0.0)), 6)  # the robot: P-only Ku = 2/(r*dt_kin)
+    66.666667
+    """
+    s = make_settings(settings, **overrides)
+    kp, ki, kd = _gain_arrays(kp, ki, kd)
+    shape = kp.shape
+    model = _model_for(describe(s).dynamics)
+    out = _gain_margin(model, *(np.ravel(a) for a in (kp, ki, kd)), float(kappa_max))
+    return float(out[0]) if shape == () else out.reshape(shape)
+
+
+def _gain_margin(model, kp, ki, kd, kappa_max, step=1.005):
+    n = kp.shape[0]
+    out = np.full(n, np.inf)
+    stable_now = _stable(model, kp, ki, kd)
+    out[~stable_now] = np.nan
+    kappas = np.exp(np.arange(1, int(np.ceil(np.log(kappa_max) / np.log(step))) + 1)
+                    * np.log(step))
+    live = np.flatnonzero(stable_now)
+    lo = np.ones(n)
+    hi = np.full(n, np.inf)
+    # scan in chunks of factors, stopping for each point at its first unstable one
+    for start in range(0, kappas.shape[0], 64):
+        if live.size == 0:
+            break
+        ks = kappas[start:start + 64]
+        grid = _stable(model, kp[live, None] * ks, ki[live, None] * ks, kd[live, None] * ks)
+        lost = ~grid
+        first = np.where(lost.any(axis=1), lost.argmax(axis=1), -1)
+        done = first >= 0
+        idx = live[done]
+        hi[idx] = ks[first[done]]
+        lo[idx] = np.where(first[done] > 0, ks[np.maximum(first[done] - 1, 0)],
+                           kappas[start - 1] if start > 0 else 1.0)
+        live = live[~done]
+    todo = np.flatnonzero(np.isfinite(hi))
+    for _ in range(60):
+        if todo.size == 0:
+            break
+        mid = np.sqrt(lo[todo] * hi[todo])
+        ok = _stable(model, kp[todo] * mid, ki[todo] * mid, kd[todo] * mid)
+        lo[todo] = np.where(ok, mid, lo[todo])
+        hi[todo] = np.where(ok, hi[todo], mid)
+        todo = todo[hi[todo] / lo[todo] - 1.0 > 1e-12]
+    found = np.isfinite(hi)
+    out[found] = hi[found]
+    return out
 
 
 def _critical(lam):

@@ -64,9 +64,12 @@ def build_objective(cfg, settings):
     scenarios = [Scenario(sc.name, settings[sc.name], sc.weight) for sc in cfg.scenarios]
     fixed = {g: v for g, v in cfg.fixed.model_dump().items() if v is not None}
     bounds = {g: tuple(v) for g, v in cfg.bounds.model_dump().items()}
+    constraints = {k: {b: v for b, v in c.items() if v is not None}
+                   for k, c in o.constraints.model_dump().items() if c is not None}
     return Objective(scenarios, weights=dict(o.weights), aggregate=o.aggregate, bounds=bounds,
                      fixed=fixed, effort_weight=o.effort_weight,
-                     saturation_weight=o.saturation_weight, uncertainty=uncertainty)
+                     saturation_weight=o.saturation_weight, uncertainty=uncertainty,
+                     constraints=constraints)
 
 
 def _engine_kwargs(entry, cfg, out_dir, resume, workers):
@@ -145,7 +148,8 @@ def prepare_study(path, out_dir=None, workers=1):
     except (TypeError, ValueError) as exc:
         msg = str(exc)
         # the Objective names its own arguments; in a config they sit under objective.
-        if msg.startswith(("weights", "aggregate", "effort_weight", "saturation_weight")):
+        if msg.startswith(("weights", "aggregate", "effort_weight", "saturation_weight",
+                           "constraints", "uncertainty")):
             msg = f"objective.{msg}"
         raise InputError(f"{path}: {msg}") from None
     engines = []

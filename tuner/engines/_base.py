@@ -81,7 +81,8 @@ def finish(tracker, engine, settings, seed, z=None, status="ok", message="", ext
     gains = objective.gains_dict(z)
     metrics = {name: m.to_dict() for name, m in objective.metrics_of(gains).items()}
     return TuneResult(engine=engine, gains=gains, cost=float(ev.cost[0]), metrics=metrics,
-                      stable=bool(ev.stable[0]), evaluations=tracker.evaluations,
+                      stable=bool(ev.stable[0]), feasible=bool(ev.feasible[0]),
+                      evaluations=tracker.evaluations,
                       wall_time_s=wall, settings=settings, seed=seed, trace=tuple(tracker.trace),
                       path=tuple(tracker.path), status=status, message=message, extra=extra or {})
 

@@ -84,6 +84,7 @@ import numpy as np
 from tuner.engines._base import Tracker, finish
 from tuner.loop import describe, loop_inputs
 from tuner.numerics import PERIOD, stencil_table
+from tuner.metrics import step_scale
 from tuner.objective import GAIN_NAMES
 
 __all__ = ["CasadiEngine", "SurrogateModel", "SURROGATES"]
@@ -122,7 +123,9 @@ class SurrogateModel:
         Number of epigraph variables.
     stability : casadi.Function
         ``z -> Schur-Cohn-Jury values``; all ``>= 0`` iff every distinct plant's
-        monodromy matrix has spectral radius ``<= 1 - margin``.
+        monodromy matrix has spectral radius ``<= 1 - margin``; followed by the
+        smooth forms of the objective's constraints (see
+        :func:`_constraint_values`), also ``>= 0`` where they hold.
     monodromy : tuple of casadi.Function
         ``gains (kp, ki, kd) -> M`` per distinct plant dynamics (integral state
         already dropped when ``ki`` is fixed at 0).
@@ -502,9 +505,7 @@ def _plant_surrogate(s, objective, gains, sharpness, surrogate, band_softness):
         y = y + c_out[i] * states[i, :]
     x = ca.horzcat(loop.x0, y)  # the output y_0 .. y_N (the robot's distance x)
     delta = ref[-1] - loop.x0
-    if delta == 0:
-        raise ValueError("ref: the final reference must differ from x0 (metrics are relative to the step)")
-    size, sgn = abs(delta), float(np.sign(delta))
+    size, sgn = step_scale(ref[-1], loop.x0), (1.0 if delta >= 0 else -1.0)
     eps = 1e-4 * size
     e = ca.DM(ref).T - x
     ae = _smooth_abs(e[:, :n], eps)
@@ -606,6 +607,45 @@ def _schur_cohn(coeff, radius):
     return out
 
 
+def _constraint_values(objective, s, gains, mono):
+    """Smooth forms ``>= 0`` of the objective's constraints for one plant's loop.
+
+    On the loop's frequency grid (:mod:`tuner.frequency`), with ``1 + L`` affine in
+    the gains: ``ms <= M`` is ``M^2 |1 + L|^2 - 1 >= 0`` and ``mt <= M`` is
+    ``M^2 |1 + L|^2 - |L|^2 >= 0`` at every grid frequency (exact on the grid);
+    ``phase_margin >= phi`` is the sufficient circle condition
+    ``|1 + L| >= 2 sin(phi/2)`` and ``gain_margin >= g`` the exact lifted condition
+    at the end point: the loop with gains ``g*(kp, ki, kd)`` is stable (Schur-Cohn
+    on its monodromy matrix). Lower bounds on ``ms``/``mt`` and upper bounds on the
+    margins have no smooth form here: they are priced in the verified cost only.
+    """
+    out = []
+    lti = [c for c in objective.constraints if c.metric != "gain_margin"]
+    if lti:
+        from tuner.frequency import frequency_model
+
+        model = frequency_model(s)
+        p, b = model.grid_response
+        a_re, a_im = 1.0 + 0.0 * p.real, 0.0 * p.imag
+        coef = (b * p[None, :]).T  # L = coef @ gains
+        re = a_re + ca.mtimes(ca.DM(coef.real), gains)
+        im = a_im + ca.mtimes(ca.DM(coef.imag), gains)
+        one_l = re * re + im * im  # |1 + L|^2
+        loop = (re - 1.0) * (re - 1.0) + im * im  # |L|^2
+        for c in lti:
+            if c.metric == "ms" and c.max is not None:
+                out.append(c.max * c.max * one_l - 1.0)
+            elif c.metric == "mt" and c.max is not None:
+                out.append((c.max * c.max * one_l - loop) / (1.0 + loop))
+            elif c.metric == "phase_margin" and c.min is not None:
+                radius = 2.0 * np.sin(np.radians(c.min) / 2.0)
+                out.append(one_l / (radius * radius) - 1.0)
+    for c in objective.constraints:
+        if c.metric == "gain_margin" and c.min is not None:
+            out.extend(_schur_cohn(_char_poly(mono(c.min * gains)), 1.0))
+    return [ca.vec(v) for v in out]
+
+
 def _build_model(objective, sharpness, surrogate, band_softness, margin):
     plants = _check_objective(objective)
     d = objective.dimension
@@ -658,6 +698,7 @@ def _build_model(objective, sharpness, surrogate, band_softness, margin):
             mono = _monodromy(s, drop)
             monos.append(mono)
             stab.extend(_schur_cohn(_char_poly(mono(gs)), 1.0 - margin))
+            stab.extend(_constraint_values(objective, s, gs, mono))
     stability = ca.Function("stability", [zs], [ca.vertcat(*stab)])
     return SurrogateModel(cost=cost, nlp_cost=nlp_cost, epigraph=epigraph, n_aux=len(aux),
                           stability=stability, monodromy=tuple(monos), aux_start=aux_start)

@@ -1,29 +1,29 @@
-"""Rule-based PID baselines for the integrating plant: SIMC and Ziegler–Nichols."""
+"""Rule-based PID baselines for any plant: SIMC (half rule) and Ziegler–Nichols (exact Ku)."""
+
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import brentq
 
 from tuner.engines._base import Tracker, check_number, finish
-from tuner.engines._loop import _loop_model
+from tuner.loop import describe
 
-__all__ = ["ClassicalEngine", "ultimate_gain"]
+__all__ = ["ClassicalEngine", "FirstOrderModel", "first_order_model", "ultimate_gain"]
 
 _RULES = ("simc", "zn-pid", "zn-pi", "best")
-_SCAN = 4096  # frequency points scanned for phase crossings before root refinement
+_SCAN = 600  # log-spaced P gains scanned for the stability boundary before refinement
 
 
 def ultimate_gain(settings):
-    """Ultimate gain and period of the P-only loop, from its characteristic polynomial.
+    """Ultimate gain and period of the P-only loop, exactly.
 
-    With ``C = kp`` the loop ``1 + kp*P(z) = 0`` reads ``den(q) + kp*num(q) = 0``
-    (``q = z^{-1}``, see :mod:`tuner.engines._loop`). A root is on the unit
-    circle at ``z = e^{j w h}`` exactly when ``kp = -den/num`` there is real and
-    positive; the ultimate gain ``Ku`` is the smallest such ``kp`` (small
-    ``kp > 0`` is stable: the integrator pole moves inside). Without motor lag
-    ``P = g/(z - 1)`` and the P loop is ``e_{m+1} = (1 - g*kp)*e_m``, so
-    ``Ku = 2/g`` with the critical eigenvalue ``-1`` and ``Tu = 2h`` (the
-    Nyquist frequency); with a lag the crossing is found by scanning the phase
-    and refining with Brent's method.
+    ``Ku`` is where the P-only loop (``ki = kd = 0``) loses stability, from the
+    exact spectral radius (:mod:`tuner.stability`): scanned over ``kp`` and
+    refined by Brent's method; for an open-loop unstable plant it is the upper
+    end of the stable range. ``Tu`` is ``2*pi`` over the frequency of the
+    critical mode at ``Ku`` (per controller step, see :mod:`tuner.modes`). For
+    the robot without lag the P loop is ``e_{m+1} = (1 - g*kp)*e_m``: ``Ku = 2/g``,
+    the critical eigenvalue -1 and ``Tu = 2h`` (the Nyquist frequency).
 
     Parameters
     ----------
@@ -32,61 +32,160 @@ def ultimate_gain(settings):
     Returns
     -------
     ku : float
-        Ultimate gain (rad/s per m).
+        Ultimate gain (plant input per unit of error).
     tu : float
-        Ultimate period ``2*pi/w`` (s) of the critical eigenvalue ``e^{j w h}``.
+        Ultimate period (s).
+
+    Raises
+    ------
+    ValueError
+        The P-only loop is never stable or never loses stability in the scan.
     """
-    model = _loop_model(settings)
-    num, den = model.plant
-    h = model.h
+    from tuner.modes import StepMode
+    from tuner.stability import analyze, spectral_radius
 
-    def ratio(w):
-        q = np.exp(-1j * w * h)
-        return -np.polyval(den[::-1], q) / np.polyval(num[::-1], q)
+    s = settings
+    guess = 1.0 / describe(s).dynamics.crossover_gain()  # the robot: exactly Ku = 2/g
+    kp = np.geomspace(guess * 1e-4, guess * 1e4, _SCAN)
+    zero = np.zeros_like(kp)
+    rho = spectral_radius(kp, zero, zero, settings=s) - 1.0
+    stable = np.flatnonzero(rho < 0)
+    if stable.size == 0:
+        raise ValueError("the P-only loop is not stable for any kp; no ultimate gain")
+    lost = np.flatnonzero((rho[:-1] < 0) & (rho[1:] >= 0))
+    if lost.size == 0:
+        raise ValueError("the P-only loop does not lose stability for kp up to "
+                         f"{kp[-1]:.3g}; no finite ultimate gain")
+    i = lost[0]
+    ku = brentq(lambda k: spectral_radius(k, 0.0, 0.0, settings=s) - 1.0, kp[i], kp[i + 1],
+                xtol=1e-14 * kp[i], rtol=4 * np.finfo(float).eps)
+    report = analyze(ku, 0.0, 0.0, settings=s)
+    mode = StepMode.from_period(report.critical_eigenvalue, report.step_ratios, h=s.h)
+    return float(ku), float(2.0 * np.pi / mode.frequency)
 
-    # w = pi/h (q = -1) is real by symmetry; interior crossings are sign changes of Im
-    candidates = []
-    at_nyquist = ratio(np.pi / h)
-    if at_nyquist.real > 0:
-        candidates.append((at_nyquist.real, np.pi / h))
-    grid = np.linspace(0.0, np.pi / h, _SCAN + 1)[1:-1]
-    im = ratio(grid).imag
-    for j in np.nonzero(np.sign(im[:-1]) * np.sign(im[1:]) < 0)[0]:
-        w = brentq(lambda v: ratio(v).imag, grid[j], grid[j + 1], xtol=1e-14)
-        value = ratio(w).real
-        if value > 0:
-            candidates.append((value, w))
-    if not candidates:
-        raise ValueError("the P-only loop has no finite ultimate gain for these settings")
-    ku, w = min(candidates)
-    return float(ku), float(2.0 * np.pi / w)
+
+@dataclass(frozen=True)
+class FirstOrderModel:
+    """A first- or second-order-plus-dead-time approximation of the plant (Skogestad's
+    half rule), in the controller's time (see :func:`first_order_model`).
+
+    Attributes
+    ----------
+    integrating : bool
+        ``k/s`` (k the velocity gain) instead of ``k/(tau1 s + 1)``.
+    k : float
+        Static gain, or the integrating process's velocity gain.
+    tau1, tau2 : float
+        Time constants of the FOPDT (``tau2 = 0``) or SOPDT approximation (s);
+        ``tau1`` is ``inf`` for an integrating process.
+    theta : float
+        Effective delay (s), the loop's one-step delay included.
+    """
+
+    integrating: bool
+    k: float
+    tau1: float
+    tau2: float
+    theta: float
+
+
+def first_order_model(settings, order=1):
+    """Skogestad's half-rule approximation of the loop's plant, or ``None``.
+
+    The plant is read in the controller's time: its sampled form advances one plant
+    step ``dt_kin`` per controller step ``h``, so its time constants and delay
+    scale by ``h/dt_kin`` (the paper's ``dt_kin = 2h`` makes the robot's velocity
+    gain ``r*dt_kin/h``). With the lags sorted ``tau_1 >= tau_2 >= ...`` the half
+    rule keeps ``tau_1`` (and ``tau_2`` for ``order=2``), adds half of the next lag
+    to the last one kept and the other half, the smaller lags, the numerator time
+    constants of right-half-plane zeros and the delay to ``theta``; the loop's own
+    one-step delay (``e_m`` sees ``y_{m-1}``) adds ``h``. A motor lag is one more
+    lag. Plants with complex, unstable or left-half-plane-zero dynamics (beyond
+    one integrator) have no such approximation here: ``None``.
+
+    Parameters
+    ----------
+    settings : SimulationSettings
+    order : {1, 2}
+        FOPDT (for PI) or SOPDT (for PID).
+    """
+    import control
+
+    s = settings
+    scale = s.h / s.dt_kin
+    if s.plant is None:  # the robot r/s
+        poles, zeros, k_raw, delay = np.array([0.0]), np.array([]), float(s.r), 0.0
+    elif not s.plant.continuous:
+        return None
+    else:
+        tf = control.tf(s.plant.to_control())
+        poles, zeros = tf.poles(), tf.zeros()
+        num, den = np.ravel(tf.num[0][0]), np.ravel(tf.den[0][0])
+        delay = s.plant.delay
+        k_raw = None
+        if np.any(np.abs(poles) < 1e-12):
+            # velocity gain of k/s * rest: lim s->0 s*G(s)
+            den_s = np.polydiv(den, [1.0, 0.0])[0]
+            k_raw = float(np.polyval(num, 0.0) / np.polyval(den_s, 0.0))
+    if np.any(np.abs(np.imag(poles)) > 1e-9 * np.maximum(1.0, np.abs(poles))) \
+            or np.any(np.abs(np.imag(zeros)) > 1e-9 * np.maximum(1.0, np.abs(zeros))):
+        return None
+    poles, zeros = np.real(poles), np.real(zeros)
+    integrators = int(np.sum(np.abs(poles) < 1e-12))
+    if integrators > 1 or np.any(poles > 1e-12) or np.any(zeros < -1e-12):
+        return None
+    lags = sorted((-1.0 / p for p in poles if abs(p) >= 1e-12), reverse=True)
+    if s.motor_tau > 0:
+        lags = sorted(lags + [s.motor_tau], reverse=True)
+    lags = [tau * scale for tau in lags]
+    theta = delay * scale + sum(1.0 / z for z in zeros if z > 1e-12) * scale + s.h
+    integrating = integrators == 1
+    if integrating:
+        k = k_raw / scale
+        kept = [np.inf] + lags
+    else:
+        k = float(control.dcgain(s.plant.to_control()))
+        kept = lags
+    keep = min(order, len(kept))
+    main = list(kept[:keep]) + [0.0] * (2 - keep)
+    rest = kept[keep:]
+    if rest:
+        main[keep - 1] = main[keep - 1] + rest[0] / 2.0
+        theta += rest[0] / 2.0 + sum(rest[1:])
+    return FirstOrderModel(integrating=integrating, k=float(k), tau1=float(main[0]),
+                           tau2=float(main[1]), theta=float(theta))
 
 
 class ClassicalEngine:
-    """Rule-based baselines: SIMC for integrating processes and Ziegler–Nichols.
+    """Rule-based baselines: SIMC (Skogestad's half rule) and Ziegler–Nichols (exact Ku).
 
     Rules (gains in the parallel form ``kp + ki/s + kd*s``; ``ki = kp/Ti``,
     ``kd = kp*Td``):
 
     ``"simc"``
-        Skogestad's SIMC rule for an integrating process
-        ``G = k' e^{-theta s}/s``: ``Kc = 1/(k'(tau_c + theta))``,
-        ``Ti = 4(tau_c + theta)``, ``tau_c = theta`` by default ("tight"
-        control). Here ``k' = g/h = r*dt_kin/h`` (m/s per rad/s): the discrete
-        plant ``g/(z - 1)`` is the zero-order-hold equivalent of ``k'/s``.
-        ``theta`` defaults to one controller step ``h``: the loop computes
-        ``e_m = ref - x_{m-1}``, so a command shows in the error one step later
-        (Skogestad adds ``h/2`` for the hold; the whole step is the more
-        cautious reading). With a motor lag ``tau`` the process is
-        ``k' e^{-theta s}/(s(tau s + 1))`` and SIMC adds ``Td = tau`` in series
-        form, converted here to parallel form. SIMC gives PI without a lag, so
-        a free ``kd`` is 0 then. ``tau_c="auto"`` takes the smallest
-        ``tau_c >= theta`` whose PI gains lie inside the objective's bounds.
+        Skogestad's SIMC rules on the half-rule model of the plant
+        (:func:`first_order_model`, in the controller's time): an integrating
+        process ``k' e^{-theta s}/s`` gets ``Kc = 1/(k'(tau_c + theta))``,
+        ``Ti = 4(tau_c + theta)``; a first-order one ``k e^{-theta s}/(tau1 s + 1)``
+        gets ``Kc = tau1/(k(tau_c + theta))``, ``Ti = min(tau1, 4(tau_c + theta))``;
+        for PID the second time constant becomes ``Td = tau2`` in series form,
+        converted here to parallel form. ``tau_c = theta`` by default ("tight"
+        control). For the robot ``k' = r*dt_kin/h`` (the discrete plant
+        ``g/(z - 1)`` is the zero-order-hold equivalent of ``k'/s``) and ``theta``
+        is one controller step ``h``: the loop computes ``e_m = ref - x_{m-1}``,
+        so a command shows in the error one step later (Skogestad adds ``h/2``
+        for the hold; the whole step is the more cautious reading); a motor lag
+        ``tau`` is a second time constant. Without a second lag SIMC gives PI,
+        so a free ``kd`` is 0 then. ``tau_c="auto"`` takes the smallest
+        ``tau_c >= theta`` whose gains lie inside the objective's bounds. Plants
+        without such a model (complex or unstable poles, left-half-plane zeros)
+        skip the rule (``extra["unavailable"]``).
     ``"zn-pid"``, ``"zn-pi"``
         Ziegler–Nichols ultimate-gain rules: PID ``Kp = 0.6 Ku``,
         ``Ti = Tu/2``, ``Td = Tu/8``; PI ``Kp = 0.45 Ku``, ``Ti = Tu/1.2``; with
-        ``Ku`` and ``Tu`` computed exactly by :func:`ultimate_gain` (P-only loop
-        ``e_{m+1} = (1 - g*kp)*e_m`` without lag: ``Ku = 2/g``, ``Tu = 2h``).
+        ``Ku`` and ``Tu`` computed exactly for the given loop by
+        :func:`ultimate_gain` (the robot's P-only loop ``e_{m+1} = (1 - g*kp)*e_m``
+        without lag: ``Ku = 2/g``, ``Tu = 2h``).
     ``"best"``
         Evaluates ``simc`` (with the given ``tau_c``), ``simc`` with
         ``tau_c="auto"``, ``zn-pid`` and ``zn-pi`` through the objective and
@@ -107,7 +206,7 @@ class ClassicalEngine:
     tau_c : float, "auto" or None
         SIMC closed-loop time constant (s); ``None`` = ``theta``.
     theta : float or None
-        Effective delay (s) for SIMC; ``None`` = ``h``.
+        Effective delay (s) for SIMC; ``None`` = the half rule's (the robot: ``h``).
     seed : int
         Accepted for the common engine interface; the rules are deterministic.
     start : dict, optional
@@ -164,23 +263,20 @@ class ClassicalEngine:
         fixed = objective.fixed
         tau_c = self.tau_c if tau_c is None else tau_c
         if rule == "simc":
-            k_prime = s.r * s.dt_kin / s.h
-            theta = s.h if self.theta is None else self.theta
+            order = 2 if "kd" not in fixed and "ki" not in fixed else 1
+            model = first_order_model(s, order)
+            if model is None:
+                raise _Unavailable("simc: the plant has no first-order-plus-delay or integrating "
+                                   "approximation (complex, unstable or zero dynamics)")
+            theta = model.theta if self.theta is None else self.theta
             if tau_c == "auto":
-                # Kc <= kp_hi and ki = 1/(4 k' (tau_c+theta)^2) <= ki_hi bound tau_c+theta below
-                kp_hi, ki_hi = objective.bounds["kp"][1], objective.bounds["ki"][1]
-                total = max(2.0 * theta, 1.0 / (k_prime * kp_hi), np.sqrt(1.0 / (4.0 * k_prime * ki_hi)))
-                tau_c = total - theta
+                tau_c = self._auto_tau_c(objective, model, theta)
             elif tau_c is None:
                 tau_c = theta
-            kc = 1.0 / (k_prime * (tau_c + theta))
-            ti = 4.0 * (tau_c + theta)
-            td = 0.0
-            if s.motor_tau > 0 and "kd" not in fixed:
-                # series PID (Kc, Ti, Td=tau) -> parallel form
-                td_series = s.motor_tau
-                kc, ti, td = kc * (1 + td_series / ti), ti + td_series, ti * td_series / (ti + td_series)
-            info = {"k_prime": k_prime, "theta": theta, "tau_c": tau_c}
+            kc, ti, td = _simc(model, theta, tau_c)
+            info = {"model": model.__dict__, "theta": theta, "tau_c": tau_c}
+            if model.integrating:
+                info["k_prime"] = model.k
         else:
             ku, tu = ultimate_gain(s)
             variant = "pid" if rule == "zn-pid" and "kd" not in fixed else "pi"
@@ -197,6 +293,30 @@ class ClassicalEngine:
             gains["kd"] = fixed.get("kd", 0.0)
         return {k: float(v) for k, v in gains.items()}, info
 
+    @staticmethod
+    def _auto_tau_c(objective, model, theta):
+        """The smallest ``tau_c >= theta`` whose gains lie inside the objective's bounds
+        (every gain of the rule falls as ``tau_c`` grows)."""
+        def inside(tc):
+            kc, ti, td = _simc(model, theta, tc)
+            gains = {"kp": kc, "ki": kc / ti if np.isfinite(ti) else 0.0, "kd": kc * td}
+            return all(abs(gains[g]) <= max(abs(lo), abs(hi))
+                       for g, (lo, hi) in objective.bounds.items() if g not in objective.fixed)
+
+        if inside(theta):
+            return theta
+        lo, hi = theta, theta
+        while not inside(hi):
+            hi *= 2.0
+            if hi > 1e12 * theta:
+                return hi
+        for _ in range(200):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (lo, mid) if inside(mid) else (mid, hi)
+            if hi - lo <= 1e-12 * hi:
+                break
+        return hi
+
     def tune(self, objective, progress=None):
         """Apply the rule(s); return a :class:`~tuner.result.TuneResult`.
 
@@ -211,14 +331,24 @@ class ClassicalEngine:
             plan = [("simc", None), ("simc", "auto"), ("zn-pid", None), ("zn-pi", None)]
         else:
             plan = [(self.rule, None)]
-        candidates = []
+        candidates, unavailable = [], []
         for rule, tau_c in plan:
-            gains, info = self.rule_gains(objective, rule, tau_c)
+            try:
+                gains, info = self.rule_gains(objective, rule, tau_c)
+            except _Unavailable as exc:
+                unavailable.append(str(exc))
+                continue
+            except ValueError as exc:  # no ultimate gain
+                unavailable.append(f"{rule}: {exc}")
+                continue
             z = objective.free_vector(gains)
             clipped = objective.clip(z)
             label = rule if tau_c is None else f"{rule}(tau_c={tau_c})"
             candidates.append({"rule": label, "raw_gains": gains, "info": info,
                                "clipped": bool(np.any(clipped != z)), "z": clipped})
+        if not candidates:
+            return finish(tracker, self.name, self.settings(), self.seed, status="failed",
+                          message="; ".join(unavailable), extra={"unavailable": unavailable})
         costs = tracker.evaluate(np.array([c["z"] for c in candidates]))
         for c, cost in zip(candidates, costs):
             c["cost"] = float(cost)
@@ -226,7 +356,25 @@ class ClassicalEngine:
         best = int(np.argmin(costs))
         extra = {"rule": candidates[best]["rule"], "clipped": candidates[best]["clipped"],
                  "raw_gains": candidates[best]["raw_gains"], "info": candidates[best]["info"],
-                 "candidates": candidates}
+                 "candidates": candidates, "unavailable": unavailable}
         return finish(tracker, self.name, self.settings(), self.seed,
                       z=objective.free_vector(candidates[best]["gains"]),
                       message=f"rule {candidates[best]['rule']}", extra=extra)
+
+
+class _Unavailable(ValueError):
+    """A rule that does not apply to this plant."""
+
+
+def _simc(model, theta, tau_c):
+    """SIMC gains ``(Kc, Ti, Td)`` in parallel form (Skogestad 2003, Table 1)."""
+    total = tau_c + theta
+    if model.integrating:
+        kc, ti = 1.0 / (model.k * total), 4.0 * total
+    else:
+        kc, ti = model.tau1 / (model.k * total), min(model.tau1, 4.0 * total)
+    td = model.tau2
+    if td > 0:
+        # series PID (Kc, Ti, Td) -> parallel form
+        kc, ti, td = kc * (1 + td / ti), ti + td, ti * td / (ti + td)
+    return kc, ti, td

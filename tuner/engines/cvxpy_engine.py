@@ -9,7 +9,7 @@ optionally ``Mks`` on the noise sensitivity ``|C*S|``) over a frequency grid.
 import numpy as np
 
 from tuner.engines._base import Tracker, check_number, finish
-from tuner.engines._loop import _frequency_grid, _loop_model
+from tuner.frequency import frequency_grid, frequency_model
 
 __all__ = ["CvxpyEngine"]
 
@@ -21,9 +21,9 @@ _FINE_GRID = 20000  # off-grid check of max |S|: dense enough to see peaks betwe
 class CvxpyEngine:
     """PID by convex-concave optimisation of the frequency response.
 
-    The loop is ``L = P*C`` with the integrating plant ``P(z) = g/(z - 1)``
-    (``g = r*dt_kin``; the ``z^{-1}`` is the loop's one-step delay,
-    ``e_m = ref - x_{m-1}``; a motor lag adds its first-order factor) and the
+    The loop is ``L = P*C`` with the sampled plant ``P(z)`` of
+    :mod:`tuner.frequency` (any plant: the robot's ``g/(z - 1)`` with
+    ``g = r*dt_kin``, a motor lag, an input delay) and the
     time-invariant controller ``C(z) = kp + ki*I(z) + kd*D(z)`` built from the
     steady-state stencils of :mod:`tuner.numerics`, e.g. the trapezoid integral
     ``I = h/2*(1 + z^{-1})/(1 - z^{-1})`` and the paper's 3-point derivative
@@ -53,8 +53,9 @@ class CvxpyEngine:
     grid constraint cannot see encirclements), the step is halved back towards
     the previous, stable iterate.
 
-    Start: ``start`` if given, else ``kp`` with ``g*kp = 0.02`` (a slow, stable
-    P loop with ``max|S| = 2/(2 - 0.02)``), ``ki``, ``kd`` at their lower bounds,
+    Start: ``start`` if given, else ``kp`` at 1 % of the gain at which P alone
+    reaches the unit circle near the plant's phase crossover (the robot: ``g*kp =
+    0.02``, a slow, stable P loop with ``max|S| = 2/(2 - 0.02)``), ``ki``, ``kd`` at their lower bounds,
     all clipped to the bounds, fixed gains at their values. If the start
     violates ``|S| <= Ms``, a first phase maximises the smallest
     ``Re(conj(u_k)*(1 + L))`` until it reaches ``1/Ms``. That phase does not
@@ -73,7 +74,8 @@ class CvxpyEngine:
     Parameters
     ----------
     ms : float
-        Sensitivity bound, > 1. Default 1.4 (Hast et al. use 1.4 and 2.0).
+        Sensitivity bound, > 1. Default 1.4 (Hast et al. use 1.4 and 2.0). An
+        ``ms`` constraint of the objective caps it and every sweep value.
     sweep : sequence of float
         Further Ms values designed and compared in the time domain; ``()`` for
         none.
@@ -160,7 +162,10 @@ class CvxpyEngine:
                           message="start gains give an unstable design model",
                           extra={"start": objective.gains_dict(z0)})
         start_cost = float(tracker.evaluate(z0)[0])
-        levels = sorted(set((self.ms,) + self.sweep))
+        # an Ms constraint of the objective caps every design level at its bound
+        cap = next((c.max for c in objective.constraints if c.metric == "ms" and c.max), None)
+        target_ms = self.ms if cap is None else min(self.ms, cap)
+        levels = sorted({v if cap is None else min(v, cap) for v in (self.ms,) + self.sweep})
         designs = []
         for ms in levels:
             row = design.solve(ms, z0)
@@ -175,7 +180,7 @@ class CvxpyEngine:
             "designs": [_public(d, objective) for d in designs],
         }
         if not good:
-            bad = next(d for d in designs if d["ms"] == self.ms)
+            bad = next(d for d in designs if d["ms"] == target_ms)
             # the start was simulated, so the report still carries a verified point
             return finish(tracker, self.name, self.settings(), self.seed, z=z0, status="failed",
                           message=f"cvxpy: {bad['status']}", extra=extra)
@@ -185,7 +190,7 @@ class CvxpyEngine:
         tied = [d for d in good if d["z"][design.target_index] >= best_target - self.tol * max(
             1.0, abs(best_target))]
         by_criterion = by_cost if by_cost in tied else tied[0]
-        nominal = next((d for d in designs if d["ms"] == self.ms), None)
+        nominal = next((d for d in designs if d["ms"] == target_ms), None)
         if self.select == "cost" or nominal is None or not nominal["ok"]:
             chosen = by_cost
         else:
@@ -228,10 +233,10 @@ class _Design:
         self.target_index = self.free.index(self.target)
         seen, self.models = set(), []
         for sc in objective.scenarios:
-            model = _loop_model(sc.settings)
-            key = (model.h, model.g, repr(model.plant), repr(model.basis))
-            if key not in seen:
-                seen.add(key)
+            # the loop's own frequency model; Simpson designs with the trapezoid rule
+            model = frequency_model(sc.settings, approximate=True)
+            if model.dynamics not in seen:
+                seen.add(model.dynamics)
                 self.models.append(model)
         fixed = np.array([objective.fixed.get(g, 0.0) for g in _GAINS])
         cols = [_GAINS.index(g) for g in self.free]
@@ -239,10 +244,10 @@ class _Design:
         self.a, self.amat, self.c, self.cmat = [], [], [], []
         self.fine = []
         for model in self.models:
-            omega = _frequency_grid(model.h, engine.n_freq)
+            omega = frequency_grid(model.h, engine.n_freq)
             self._append(model, omega, fixed, cols, self.a, self.amat, self.c, self.cmat)
             fine = ([], [], [], [])
-            self._append(model, _frequency_grid(model.h, _FINE_GRID), fixed, cols, *fine)
+            self._append(model, frequency_grid(model.h, _FINE_GRID), fixed, cols, *fine)
             self.fine.append(tuple(np.concatenate(f) for f in fine))
         self.a, self.amat = np.concatenate(self.a), np.concatenate(self.amat)
         self.c, self.cmat = np.concatenate(self.c), np.concatenate(self.cmat)
@@ -287,7 +292,9 @@ class _Design:
         if start is not None:
             z = np.array([start.get(g, self.objective.fixed.get(g, 0.0)) for g in self.free])
         else:
-            kp0 = 0.02 / max(m.g for m in self.models)
+            # a slow, stable P loop: 1% of the gain at which P alone goes unstable
+            # (the robot: g*kp = 0.02 with g = r*dt_kin)
+            kp0 = 0.01 / max(m.dynamics.crossover_gain() for m in self.models)
             z = np.array([kp0 if g == "kp" else self.objective.bounds[g][0] for g in self.free])
         return np.clip(z, self.lower, self.upper)
 

@@ -101,23 +101,38 @@ def _check_storage(spec):
                          f"expected one of {', '.join(_DIALECTS)}")
 
 
-def _sampler(name, seed, batch, multi):
+#: Samplers that take optuna's ``constraints_func`` (CMA-ES and random do not: they
+#: see the priced cost only).
+_CONSTRAINED_SAMPLERS = ("tpe", "nsga2", "gp")
+_CONSTRAINT_ATTR = "tuner_constraint_violation"
+
+
+def _constraint_values(trial):
+    """optuna's constraints function: the objective's relative violation (<= 0 feasible)."""
+    return (trial.user_attrs.get(_CONSTRAINT_ATTR, 0.0),)
+
+
+def _sampler(name, seed, batch, multi, constrained=False):
     import optuna
 
+    constraints = {"constraints_func": _constraint_values} if (
+        constrained and name in _CONSTRAINED_SAMPLERS) else {}
     if name == "tpe":
         # constant liar keeps a batch of asked trials from piling onto one point
-        return optuna.samplers.TPESampler(seed=seed, constant_liar=True, multivariate=True)
+        return optuna.samplers.TPESampler(seed=seed, constant_liar=True, multivariate=True,
+                                          **constraints)
     if name == "cmaes":
         return optuna.samplers.CmaEsSampler(seed=seed, popsize=max(batch, 4))
     if name == "random":
         return optuna.samplers.RandomSampler(seed=seed)
     if name == "nsga2":
-        return optuna.samplers.NSGAIISampler(seed=seed, population_size=max(batch, 8))
+        return optuna.samplers.NSGAIISampler(seed=seed, population_size=max(batch, 8),
+                                             **constraints)
     try:
         import torch  # noqa: F401
     except ImportError:
         raise ValueError("sampler 'gp' needs PyTorch: pip install 'tuner[gp]'") from None
-    return optuna.samplers.GPSampler(seed=seed)
+    return optuna.samplers.GPSampler(seed=seed, **constraints)
 
 
 class OptunaEngine:
@@ -149,6 +164,14 @@ class OptunaEngine:
         Sampler seed (worker ``i`` uses ``seed + i``).
     start : dict, optional
         Gains enqueued as the first trial (e.g. the paper's).
+
+    Notes
+    -----
+    Every trial is told the objective's cost, which prices constraint violations
+    (:mod:`tuner.objective`). With constraints, the TPE, NSGA-II and GP samplers
+    also get the violation through optuna's ``constraints_func`` (a trial's user
+    attribute), so they model feasibility natively; CMA-ES and random search see
+    the priced cost only.
     """
 
     name = "optuna"
@@ -177,14 +200,14 @@ class OptunaEngine:
                 "workers": self.workers, "multi_objective": self.multi_objective,
                 "start": self.start}
 
-    def _open_study(self, storage, seed):
+    def _open_study(self, storage, seed, constrained=False):
         import optuna
 
         kwargs = {"directions": ["minimize"] * len(_MULTI)} if self.multi_objective else {
             "direction": "minimize"}
         return optuna.create_study(storage=storage, study_name=self.study_name,
                                    sampler=_sampler(self.sampler, seed, self.batch,
-                                                    self.multi_objective),
+                                                    self.multi_objective, constrained),
                                    load_if_exists=True, **kwargs)
 
     def tune(self, objective, progress=None):
@@ -207,7 +230,7 @@ class OptunaEngine:
         if exists and not self.resume:
             raise ValueError(f"storage: study {self.study_name!r} already exists in "
                              f"{self.storage!r}; use --resume to continue it")
-        study = self._open_study(storage, self.seed)
+        study = self._open_study(storage, self.seed, bool(objective.constraints))
         if not exists and self.start is not None:
             study.enqueue_trial({g: float(self.start[g]) for g in objective.free})
         _fail_stale(study)
@@ -299,6 +322,8 @@ def _search(engine, study, storage, objective, tracker, target):
         ev = tracker.run(z)
         first = objective.scenarios[0].name
         for i, trial in enumerate(asked):
+            if objective.constraints:
+                trial.set_user_attr(_CONSTRAINT_ATTR, float(ev.violation[i]))
             if engine.multi_objective:
                 values = [_finite(ev.metrics[first][k][i], ev.cost[i]) for k in _MULTI]
                 if not ev.stable[i]:
@@ -362,7 +387,7 @@ def _worker(engine, objective, seed, target, stop):
     try:
         with _quiet_optuna():
             storage = _storage(engine.storage)
-            study = engine._open_study(storage, seed)
+            study = engine._open_study(storage, seed, bool(objective.constraints))
             _search(engine, study, storage, objective, Tracker(objective), target)
     except KeyboardInterrupt:
         # Ctrl-C reaches the whole process group; the main process reports it,
