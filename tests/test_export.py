@@ -417,7 +417,7 @@ def test_api_bad_input():
         c_source(PAPER, {"wmax": 3.0})
     with pytest.raises(ValueError, match="format: unknown format 'rust'"):
         export_text("rust", PAPER)
-    assert set(FORMATS) == {"c", "python", "ros2"}
+    assert set(FORMATS) == {"c", "python", "ros2", "control"}
 
 
 # ---------------------------------------------------------------------------

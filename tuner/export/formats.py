@@ -10,7 +10,7 @@ format is one more entry here.
 from dataclasses import dataclass
 from types import MappingProxyType
 
-from tuner.export import c_header, python_module, ros2_yaml
+from tuner.export import c_header, control_module, python_module, ros2_yaml
 from tuner.export.controller import controller
 
 __all__ = ["FORMATS", "ExportFormat", "export_text"]
@@ -45,6 +45,9 @@ FORMATS = MappingProxyType({f.name: f for f in (
                  "tuner_pid.py", python_module.render),
     ExportFormat("ros2", "ros2_control parameters for control_toolbox's PID (pid_controller)",
                  "tuner_pid.yaml", ros2_yaml.render),
+    ExportFormat("control", "python-control systems (trapezoid or rectangle, linear): "
+                 "controller(), plant(), closed_loop(), initial_state(u)", "tuner_pid_control.py",
+                 control_module.render),
 )})
 
 

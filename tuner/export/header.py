@@ -5,6 +5,7 @@ Each renderer wraps these lines in its own comment syntax, so the C header, the
 Python module and the ROS 2 parameters state the same facts in the same words.
 """
 
+import json
 import re
 import textwrap
 
@@ -63,8 +64,16 @@ def _limits(c):
 
 def _plant(c):
     s = c.settings
-    out = [f"x_m = x_(m-1) + w_m*r*dt_kin with r = {literal(s.r)} m, dt_kin = {literal(s.dt_kin)} s"
-           + (" (paper mode: dt_kin = 2h)" if s.dt_kin == 2 * s.h else "")]
+    paper = "paper mode: dt_kin = 2h" if s.dt_kin == 2 * s.h else ""
+    if s.plant is None:
+        out = [f"x_m = x_(m-1) + w_m*r*dt_kin with r = {literal(s.r)} m, "
+               f"dt_kin = {literal(s.dt_kin)} s" + (f" ({paper})" if paper else "")]
+    else:
+        p = s.plant
+        sampled = ("discrete, sample time" if not p.continuous
+                   else "sampled by zero-order hold at")
+        out = [f"plant {json.dumps(p.to_config())} ({sampled} dt_kin = {literal(s.dt_kin)} s; "
+               f"one plant step per controller step{'; ' + paper if paper else ''})"]
     if s.motor_tau > 0:
         out.append(f"first-order motor lag tau = {literal(s.motor_tau)} s between command and wheels")
     if s.disturbance != 0:
@@ -88,7 +97,7 @@ def _decisions(c):
     return out
 
 
-def header_lines(c, target, guarantee, notes=None):
+def header_lines(c, target, guarantee, notes=None, plant_in_file=False):
     """Header lines (no comment markers) for one export.
 
     Parameters
@@ -100,6 +109,8 @@ def header_lines(c, target, guarantee, notes=None):
         The format's own guarantee sentences.
     notes : list of str, optional
         Closing notes; default: what is inside the exported step and what is not.
+    plant_in_file : bool
+        The export holds the plant too (the python-control closed loop).
     """
     s = c.settings
     on = ("minus the measurement (no derivative kick; the reference part is subtracted "
@@ -123,7 +134,8 @@ def header_lines(c, target, guarantee, notes=None):
         *["            " + x for x in _limits(c)[1:]],
         "Stability   exact (tuner.stability), for the plant below:",
         *["            " + x for x in c.margin.describe()],
-        "Plant       (assumed by the margin and the tests; not in this file)",
+        "Plant       " + ("(in this file, and assumed by the margin)" if plant_in_file
+                          else "(assumed by the margin and the tests; not in this file)"),
         *["            " + x for x in _plant(c)],
         "",
         *guarantee,
