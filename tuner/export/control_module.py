@@ -56,7 +56,7 @@ _NOTES = [
 
 def _vector(v, width):
     """A flat tuple literal of exact floats, wrapped to ``width`` columns."""
-    items = [literal(x) for x in np.ravel(v)]
+    items = [literal(x + 0.0) for x in np.ravel(v)]  # + 0.0: -0.0 reads as 0.0
     text = "(" + ", ".join(items) + ("," if len(items) == 1 else "") + ")"
     return textwrap.wrap(text, width, subsequent_indent=" ", break_long_words=False,
                          break_on_hyphens=False)

@@ -22,7 +22,8 @@ loop's state before step ``m`` (sample ``k = m - 1``)::
     z0 .. z(n-1)     plant state z_k (the plant sampled at dt_kin, one step per h)
     e_m-1, e_m-2     the errors of the previous steps (as deep as the rules read)
     y_m-1, y_m-2     the previous measurements (derivative on measurement only)
-    S                the integral rule's running sum S_(m-1)
+    S                the integral rule's running sum S_(m-1) (left out at ki = 0, where it
+                     never feeds back: as in tuner.stability, no spurious pole at 1)
     Df               the filtered derivative (derivative_filter > 0)
     wa               the motor lag's output (motor_tau > 0)
     v_m-1 .. v_m-d   the input delay line (newest first)
@@ -217,7 +218,9 @@ def to_control(gains, settings=None):
     pole. With derivative on the error it maps ``e`` to ``w`` (input ``"e"``,
     output ``"w"``); with derivative on measurement it is the 1x2 system from
     ``(r, y)`` (reference, measurement) to ``w``:
-    ``[kp + ki*I, -(kp + ki*I + kd*D)]``.
+    ``[kp + ki*I, -(kp + ki*I + kd*D)]``. (python-control converts a MIMO transfer
+    function to a state space, as ``forced_response`` and ``interconnect`` do, only
+    with slycot installed; its channels ``c[0, 0]`` and ``c[0, 1]`` are SISO.)
 
     The transfer function is the controller once started. From zero initial
     conditions its response differs from tuner's controller in the start-up
@@ -291,6 +294,7 @@ class _Layout:
     on_measurement: bool
     e_depth: int
     y_depth: int
+    running_sum: bool  # ki != 0: with ki = 0 S never feeds back and is left out
 
     @property
     def period(self):
@@ -303,7 +307,8 @@ class _Layout:
     @property
     def controller_states(self):
         return (tuple(f"e_m-{j}" for j in range(1, self.e_depth + 1))
-                + tuple(f"y_m-{j}" for j in range(1, self.y_depth + 1)) + ("S",)
+                + tuple(f"y_m-{j}" for j in range(1, self.y_depth + 1))
+                + (("S",) if self.running_sum else ())
                 + (("Df",) if self.dyn.has_filter else ()))
 
     @property
@@ -326,7 +331,7 @@ def _depth(parts):
     return int(used.max()) if used.size else 0
 
 
-def _layout(s):
+def _layout(s, ki):
     loop_ = describe(s)
     dyn = loop_.dynamics
     last = STEADY_FROM + dyn.period - 1
@@ -340,7 +345,8 @@ def _layout(s):
     else:
         e_depth, y_depth = max(integral, derivative), 0
     return _Layout(dyn=dyn, z0=np.asarray(loop_.z0, dtype=float), rows=rows,
-                   on_measurement=on_measurement, e_depth=e_depth, y_depth=y_depth)
+                   on_measurement=on_measurement, e_depth=e_depth, y_depth=y_depth,
+                   running_sum=ki != 0)
 
 
 def _controller_block(lay, row, gains):
@@ -497,7 +503,7 @@ def loop(gains, settings=None, plant=None):
     True
     """
     kp, ki, kd = _gains(gains)
-    lay = _layout(_loop_settings(settings, plant))
+    lay = _layout(_loop_settings(settings, plant), ki)
     g = (kp, ki, kd)
     first = STEADY_FROM
     if lay.period == 1:
@@ -615,7 +621,7 @@ def loop_start(gains, settings=None, plant=None):
     [[1.0, 0.0], [-0.01, 0.0]]
     """
     kp, ki, kd = _gains(gains)
-    lay = _layout(_loop_settings(settings, plant))
+    lay = _layout(_loop_settings(settings, plant), ki)
     x_init, _, x2, ys, refs = _affine_steps(lay, (kp, ki, kd))
     if lay.period == 1:
         x0 = x_init.copy()
@@ -650,7 +656,7 @@ def sampled_plant(settings=None, plant=None):
     """
     import control
 
-    lay = _layout(_loop_settings(settings, plant))
+    lay = _layout(_loop_settings(settings, plant), 0.0)
     blocks, applied = _plant_blocks(lay)
     plant_, actuator = blocks[0], blocks[1:]
     # no disturbance: the actuator's output is the plant's input
