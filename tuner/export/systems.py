@@ -16,8 +16,8 @@ state space with sample time ``h``:
 - :func:`sampled_plant`: the actuator and plant from the command ``w`` to ``y``
   at the controller step (``controller * plant`` is the loop transfer function).
 
-The state, in the order of :func:`tuner.stability.monodromy`'s layout, is the
-loop's state before step ``m`` (sample ``k = m - 1``)::
+The state is the loop's state before step ``m`` (sample ``k = m - 1``), in the
+order of :func:`tuner.stability.monodromy`'s (with the measurements added)::
 
     z0 .. z(n-1)     plant state z_k (the plant sampled at dt_kin, one step per h)
     e_m-1, e_m-2     the errors of the previous steps (as deep as the rules read)
@@ -62,8 +62,8 @@ from tuner.loop import describe
 from tuner.numerics import PERIOD, STEADY_FROM, stencil_table
 from tuner.settings import make_settings
 
-__all__ = ["INPUTS", "LIFTED_INPUTS", "LIFTED_OUTPUTS", "OUTPUTS", "LoopStart", "loop",
-           "loop_start", "sampled_plant", "to_control"]
+__all__ = ["INPUTS", "LIFTED_INPUTS", "LIFTED_OUTPUTS", "LOOP_NAMES", "OUTPUTS", "LoopStart",
+           "loop", "loop_start", "sampled_plant", "to_control"]
 
 #: Inputs of :func:`loop`'s time-invariant system: reference ``r_k``, input disturbance ``d_k``.
 INPUTS = ("r", "d")
