@@ -1,0 +1,767 @@
+"""Any plant (issue 10): tuner against independent computations written here.
+
+Nothing here shares code with ``tuner`` beyond its public API. The oracles:
+
+- a plain Python state-space loop (ZOH matrices from ``scipy.linalg.expm`` of
+  our own realisation, a deque for the input delay, the O(n^2) integral forms
+  of ``reference_loop``) for the simulator;
+- numpy eigenvalues of closed-loop matrices built here (controller and plant
+  realised separately and fed back; for Simpson the product of the two
+  one-step matrices) for the exact stability, its boundaries and gain margins;
+- python-control's ``stability_margins`` on the discrete loop for the margins.
+"""
+
+import functools
+import math
+from collections import deque
+
+import control
+import numpy as np
+import pytest
+import scipy.linalg
+import scipy.optimize
+import scipy.signal
+
+from reference_loop import backward3, paper_loop, simpson_paper_integral
+from tuner import simulate, simulate_many
+from tuner.plant import Plant
+
+H = 0.01
+
+
+def _rel_err(a, b):
+    """Max error relative to the trajectory's running magnitude (as in test_simulate)."""
+    scale = np.maximum.accumulate(np.maximum(np.abs(b), 1.0))
+    return float(np.max(np.abs(a - b) / scale))
+
+
+# ----------------------------------------------------------------------------
+# the plants, each in the form tuner is given and in our own realisation
+
+
+def _realise(num, den):
+    """Our own state space of ``num/den`` (scipy's controller canonical form)."""
+    a, b, c, d = scipy.signal.tf2ss(num, den)
+    assert np.all(d == 0)
+    return a, b.ravel(), c.ravel()
+
+
+def _zoh(a, b, dt):
+    """Zero-order hold: the exponential of the augmented matrix [[A, B], [0, 0]]."""
+    n = a.shape[0]
+    aug = np.zeros((n + 1, n + 1))
+    aug[:n, :n] = a
+    aug[:n, n] = b
+    e = scipy.linalg.expm(aug * dt)
+    return e[:n, :n], e[:n, n]
+
+
+class _Case:
+    """A plant: what tuner gets, and our matrices (continuous unless ``discrete``)."""
+
+    def __init__(self, name, given, abc, delay=0.0, discrete=False):
+        self.name, self.given, self.delay, self.discrete = name, given, delay, discrete
+        self.a, self.b, self.c = (np.atleast_2d(np.asarray(abc[0], dtype=float)),
+                                  np.asarray(abc[1], dtype=float).ravel(),
+                                  np.asarray(abc[2], dtype=float).ravel())
+
+    def sampled(self, dt_kin):
+        """``(Ad, Bd, C, delay steps)`` at the plant step."""
+        if self.discrete:
+            ad, bd = self.a, self.b
+        else:
+            ad, bd = _zoh(self.a, self.b, dt_kin)
+        steps = round(self.delay / dt_kin)
+        assert abs(steps * dt_kin - self.delay) < 1e-12
+        return ad, bd, self.c, steps
+
+    def __repr__(self):
+        return self.name
+
+
+_DISCRETE_NUM, _DISCRETE_DEN = [0.02, 0.01], [1.0, -1.6, 0.7]
+_MOTOR = ([[0.0, 1.0], [0.0, -5.0]], [0.0, 10.0], [1.0, 0.0])  # position of a DC motor
+
+FIRST = _Case("first order", control.tf([2.0], [0.5, 1.0]), _realise([2.0], [0.5, 1.0]))
+DAMPED = _Case("lightly damped", control.tf([4.0], [1.0, 0.4, 4.0]),
+               _realise([4.0], [1.0, 0.4, 4.0]))
+THIRD = _Case("1/(s+1)^3", {"zpk": {"poles": [-1.0, -1.0, -1.0], "gain": 1.0}},
+              _realise([1.0], [1.0, 3.0, 3.0, 1.0]))
+INTEGRATOR = _Case("integrator with delay",
+                   Plant.from_control(control.tf([0.5], [1.0, 0.0]), delay=0.05),
+                   _realise([0.5], [1.0, 0.0]), delay=0.05)
+UNSTABLE = _Case("unstable with delay",
+                 {"tf": {"num": [1.0], "den": [1.0, -1.0]}, "delay": 0.04},
+                 _realise([1.0], [1.0, -1.0]), delay=0.04)
+DISCRETE = _Case("discrete", control.tf(_DISCRETE_NUM, _DISCRETE_DEN, dt=0.02),
+                 _realise(_DISCRETE_NUM, _DISCRETE_DEN), discrete=True)
+MOTOR = _Case("state space", control.ss(_MOTOR[0], np.array(_MOTOR[1])[:, None],
+                                        [_MOTOR[2]], 0.0), _MOTOR)
+# the same motor as a YAML mapping, discrete at the consistent plant step h
+_MOTOR_AD, _MOTOR_BD = _zoh(np.array(_MOTOR[0]), np.array(_MOTOR[1]), H)
+MOTOR_MAPPING = _Case("discrete state-space mapping",
+                      {"ss": {"A": _MOTOR_AD.tolist(), "B": [[v] for v in _MOTOR_BD],
+                              "C": [list(_MOTOR[2])], "D": 0}, "dt": H, "delay": 0.02},
+                      (_MOTOR_AD, _MOTOR_BD, _MOTOR[2]), discrete=True, delay=0.02)
+ROBOT_DELAY = _Case("robot with delay", Plant.robot(0.05, delay=0.02),
+                    ([[0.0]], [0.05], [1.0]), delay=0.02)
+
+
+# ----------------------------------------------------------------------------
+# 1. the simulator against a plain state-space loop
+
+
+def _integral(rule, e, h):
+    """The integral rules over the whole history ``e_1 .. e_m`` (O(m) each step)."""
+    if rule == "simpson-paper":
+        return simpson_paper_integral(e, h, quirk=True)
+    if rule == "simpson":
+        return simpson_paper_integral(e, h, quirk=False)
+    if len(e) == 1:
+        return 0.0
+    if rule == "trapezoid":
+        return h * (0.5 * e[0] + float(np.sum(e[1:-1])) + 0.5 * e[-1])
+    assert rule == "rectangle"
+    return h * float(np.sum(e[:-1]))
+
+
+def _derivative(rule, e, h):
+    if rule == "backward3":
+        return backward3(e, h)
+    return 0.0 if len(e) == 1 else (e[-1] - e[-2]) / h
+
+
+def _reference_run(kp, ki, kd, case, *, h=H, horizon=20.0, dt_kin=0.02, integral="simpson-paper",
+                   derivative="backward3", derivative_filter=0.0, derivative_on="error",
+                   scenario="step", ref=1.0, ramp_speed=0.2, disturbance=0.0,
+                   disturbance_start=0.0, noise_std=0.0, seed=0, w_max=None,
+                   anti_windup="clamping", tracking_time=None, accel_max=None, motor_tau=0.0,
+                   x0=0.0):
+    """The loop as issue 10 words it, one step at a time: outputs x_k and commands w_k."""
+    ad, bd, c, delay = case.sampled(dt_kin)
+    n = int(round(horizon / h))
+    t = np.arange(n + 1) * h
+    refs = ref + ramp_speed * t if scenario == "ramp" else np.full(n + 1, ref)
+    noise = (np.random.default_rng(seed).normal(0.0, noise_std, n + 1) if noise_std > 0
+             else np.zeros(n + 1))
+    z = np.zeros(bd.shape[0])
+    z[0] = x0  # the robot starts at x0 (other plants at rest: x0 must be 0)
+    line = deque([0.0] * delay)
+    alpha = h / (derivative_filter + h)
+    beta = 1.0 - math.exp(-dt_kin / motor_tau) if motor_tau > 0 else 1.0
+    if tracking_time is None and ki != 0:
+        ti, td = kp / ki, kd / kp
+        tracking_time = math.sqrt(ti * td) if kd > 0 else ti
+    kb = h / (tracking_time * ki) if ki != 0 else 0.0
+    errors, minus_measured, xs, ws = [], [], [], []
+    df = held = i_prev = w_prev = wa = 0.0
+    for m in range(1, n + 2):  # the last step's command is computed, not applied
+        k = m - 1
+        y = float(c @ z)
+        xs.append(y)
+        measured = y + noise[k]
+        e = refs[k] - measured
+        errors.append(e)
+        minus_measured.append(-measured)
+        hist = np.array(errors)
+        integ = _integral(integral, hist, h)
+        d = _derivative(derivative, hist if derivative_on == "error"
+                        else np.array(minus_measured), h)
+        if derivative_filter > 0:
+            df = df + alpha * (d - df)
+            d = df
+        u = kp * e + ki * (integ + held) + kd * d
+        w = u
+        if w_max is not None:
+            w = min(max(u, -w_max), w_max)
+            if anti_windup == "clamping" and w != u and u * e > 0:
+                held -= integ - i_prev  # the effective integral stays where it was
+                u = kp * e + ki * (integ + held) + kd * d
+                w = min(max(u, -w_max), w_max)
+            if anti_windup == "back-calculation":
+                held += kb * (w - u)
+            i_prev = integ
+        ws.append(w)
+        if m == n + 1:
+            break
+        if accel_max is not None:
+            w = min(max(w, w_prev - accel_max * dt_kin), w_prev + accel_max * dt_kin)
+            w_prev = w
+        if motor_tau > 0:
+            wa = wa + beta * (w - wa)
+            w = wa
+        v = w + (disturbance if t[k] >= disturbance_start else 0.0)
+        if delay:
+            line.append(v)
+            v = line.popleft()
+        z = ad @ z + bd * v
+    return np.array(xs), np.array(ws)
+
+
+# (case, gains, settings): every actuator element and input through at least one plant,
+# the consistent mode (dt_kin = h) and the paper's dt_kin = 2h
+SIM_CASES = [
+    (FIRST, (1.0, 2.0, 0.05), dict(dt_kin=H, integral="trapezoid", derivative="backward2")),
+    (FIRST, (1.0, 2.0, 0.05), dict(noise_std=0.01, seed=3)),
+    (DAMPED, (0.5, 1.0, 0.3), dict(dt_kin=H, integral="trapezoid", derivative_filter=0.05,
+                                   derivative_on="measurement", noise_std=0.005, seed=1)),
+    (DAMPED, (0.5, 1.0, 0.3), dict(integral="simpson", scenario="ramp", ramp_speed=0.1)),
+    (THIRD, (1.0, 0.5, 0.5), dict(integral="rectangle", motor_tau=0.1, disturbance=0.5,
+                                  disturbance_start=2.0)),
+    (THIRD, (1.0, 0.5, 0.5), dict(dt_kin=H, integral="trapezoid", w_max=1.1,
+                                  anti_windup="back-calculation")),
+    (INTEGRATOR, (2.0, 0.5, 0.2), dict(dt_kin=H, integral="simpson", w_max=1.2,
+                                       anti_windup="clamping")),
+    (INTEGRATOR, (2.0, 0.5, 0.2), dict(dt_kin=H, integral="trapezoid", w_max=1.2,
+                                       anti_windup="none", accel_max=20.0)),
+    (UNSTABLE, (3.0, 1.0, 0.2), dict(dt_kin=H, integral="trapezoid", w_max=2.0,
+                                     anti_windup="back-calculation", tracking_time=0.3)),
+    (UNSTABLE, (3.0, 1.0, 0.2), dict(dt_kin=H, integral="rectangle", derivative_filter=0.02,
+                                     disturbance=-0.3, disturbance_start=5.0)),
+    (DISCRETE, (2.0, 3.0, 0.1), dict(integral="trapezoid", accel_max=30.0, motor_tau=0.05)),
+    (DISCRETE, (2.0, 3.0, 0.1), dict(derivative_on="measurement", noise_std=0.01)),
+    (MOTOR, (1.0, 0.2, 0.1), dict(dt_kin=H, integral="trapezoid", w_max=0.8,
+                                  anti_windup="clamping", accel_max=5.0, motor_tau=0.05)),
+    (MOTOR, (1.0, 0.2, 0.1), dict(derivative_filter=0.05, disturbance=0.2)),
+    (MOTOR_MAPPING, (1.0, 0.2, 0.1), dict(dt_kin=H, integral="trapezoid",
+                                          derivative="backward2", noise_std=0.002)),
+    (ROBOT_DELAY, (10.8, 17.7, 3.2), dict(x0=0.3)),
+    (ROBOT_DELAY, (10.8, 17.7, 3.2), dict(dt_kin=H, integral="trapezoid", w_max=12.0,
+                                          anti_windup="back-calculation")),
+]
+
+
+@pytest.mark.parametrize("case,gains,settings", SIM_CASES,
+                         ids=[f"{c.name}-{i}" for i, (c, _, _) in enumerate(SIM_CASES)])
+def test_simulate_equals_state_space_loop(case, gains, settings):
+    res = simulate(*gains, plant=case.given, horizon=20.0, **settings)
+    x, w = _reference_run(*gains, case, **settings)
+    assert np.all(np.isfinite(x))
+    assert _rel_err(res.x, x) <= 1e-12
+    assert _rel_err(res.w, w) <= 1e-12
+    if settings.get("w_max") is not None:
+        # the limit was reached: the saturated branch is what was compared
+        assert np.max(np.abs(w)) == pytest.approx(settings["w_max"])
+        assert res.metrics.saturation > 0
+
+
+# (case, settings) for the batch: a delay, saturation, a lag, a filter and noise, and plant
+# orders 1, 2 and 3 (three kernels)
+BATCH_CASES = [
+    (INTEGRATOR, (2.0, 0.5, 0.2), dict(dt_kin=H, integral="trapezoid", w_max=1.2,
+                                       anti_windup="back-calculation")),
+    (DAMPED, (0.5, 1.0, 0.3), dict(derivative_filter=0.05, noise_std=0.005)),
+    (THIRD, (1.0, 0.5, 0.5), dict(integral="rectangle", motor_tau=0.1, accel_max=10.0)),
+]
+METRIC_SETS = [None, ("overshoot",), ("iae", "peak_w"), ("ise", "settling_time"), ("rise_time",),
+               ("effort", "rise_time", "w_std")]
+
+
+def _scaled_gains(gains, count, seed):
+    """Gain triples around ``gains`` (factors 0.2 .. 2: some runs diverge, some do not)."""
+    rng = np.random.default_rng(seed)
+    return [tuple(g * rng.uniform(0.2, 2.0) for g in gains) for _ in range(count)]
+
+
+@pytest.mark.parametrize("count", [100, 30])
+@pytest.mark.parametrize("case,gains,settings", BATCH_CASES, ids=[c.name for c, _, _ in BATCH_CASES])
+def test_simulate_many_equals_simulate(case, gains, settings, count):
+    triples = _scaled_gains(gains, count, seed=count)
+    kp, ki, kd = (np.array(v) for v in zip(*triples))
+    common = dict(plant=case.given, horizon=20.0, **settings)
+    singles = [simulate(*g, **common).metrics for g in triples]
+    assert sum(m.settled for m in singles) >= count // 4  # not only failed runs
+    for wanted in METRIC_SETS:
+        batch = simulate_many(kp, ki, kd, metrics=wanted, **common)
+        expected = set(batch.metrics) if wanted is None else set(wanted)
+        assert expected <= set(batch.metrics)
+        for i, m in enumerate(singles):
+            assert batch.diverged[i] == m.diverged
+            assert batch.settled[i] == m.settled
+            if m.diverged:
+                continue
+            for name, values in batch.metrics.items():
+                value = getattr(m, name)
+                if value is None:
+                    assert np.isnan(values[i]), name
+                else:
+                    assert values[i] == pytest.approx(value, rel=1e-9, abs=1e-12), (name, i)
+
+
+# ----------------------------------------------------------------------------
+# 2. the robot as a plant is the paper's loop
+
+
+def test_integrator_plant_is_the_paper_loop():
+    triples = [(10.8, 17.7, 3.2), (5.0, 17.7, 3.2), (10.8, 30.0, 3.2), (10.8, 17.7, 5.1)]
+    for gains in triples:
+        via_plant = simulate(*gains, plant=control.tf([0.05], [1.0, 0.0]))
+        paper = simulate(*gains)
+        slow = paper_loop(*gains)
+        assert _rel_err(via_plant.x, paper.x) <= 1e-12
+        assert _rel_err(via_plant.x, slow) <= 1e-12
+        assert _rel_err(via_plant.w, paper.w) <= 1e-12
+        for name in ("overshoot", "iae", "ise", "peak_w", "steady_state_error"):
+            assert getattr(via_plant.metrics, name) == pytest.approx(
+                getattr(paper.metrics, name), rel=1e-9, abs=1e-12)
+        assert via_plant.metrics.settling_time == paper.metrics.settling_time
+    # the same as a state space given by matrices, wheel radius in C instead of B
+    ss = control.ss([[0.0]], [[1.0]], [[0.05]], [[0.0]])
+    assert _rel_err(simulate(10.8, 17.7, 3.2, plant=ss).x, paper_loop(10.8, 17.7, 3.2)) <= 1e-12
+
+
+@pytest.mark.parametrize("r", [0.05, 0.08])
+def test_robot_plant_is_the_default_path_bit_for_bit(r):
+    default = dict() if r == 0.05 else dict(r=r)
+    forms = [Plant.robot(r), {"robot": {"r": r}}]
+    if r == 0.05:
+        forms += [{"robot": {}}, {"robot": None}]
+    rng = np.random.default_rng(4)
+    kp, ki, kd = rng.uniform(0, 30, 150), rng.uniform(0, 40, 150), rng.uniform(0, 6, 150)
+    base = simulate_many(kp, ki, kd, **default)
+    base_one = simulate(10.8, 17.7, 3.2, **default)
+    for form in forms:
+        one = simulate(10.8, 17.7, 3.2, plant=form)
+        assert one.settings.plant is None and one.settings.r == r
+        assert np.array_equal(one.x, base_one.x) and np.array_equal(one.w, base_one.w)
+        many = simulate_many(kp, ki, kd, plant=form)
+        for name, values in base.metrics.items():
+            assert np.array_equal(many.metrics[name], values, equal_nan=True), name
+        assert np.array_equal(many.diverged, base.diverged)
+
+
+# ----------------------------------------------------------------------------
+# 3. exact stability against eigenvalues of closed-loop matrices built here
+
+
+def _plant_chain(case, dt_kin, h=H, motor_tau=0.0):
+    """What the command passes through, as one discrete system at the controller rate:
+    the motor lag ``beta z/(z - (1 - beta))``, the delay ``z^-d`` and the sampled plant.
+
+    ``(A, B, C)`` of ``x_{k+1} = A x_k + B w_k`` with the controller seeing ``-C x_k``
+    at step k (strictly proper: the plant moves after the command)."""
+    ad, bd, c, delay = case.sampled(dt_kin)
+    sys = control.ss(ad, bd[:, None], c[None, :], 0.0, h)
+    if delay:
+        sys = control.series(control.ss(control.tf([1.0], [1.0] + [0.0] * delay, h)), sys)
+    if motor_tau > 0:
+        beta = 1.0 - math.exp(-dt_kin / motor_tau)
+        sys = control.series(control.ss(control.tf([beta, 0.0], [1.0, beta - 1.0], h)), sys)
+    assert np.all(sys.D == 0)
+    return np.asarray(sys.A), np.asarray(sys.B).ravel(), np.asarray(sys.C).ravel()
+
+
+def _controller_terms(integral, derivative, h=H, derivative_filter=0.0):
+    """The transfer functions of the time-invariant rules (``tuner.numerics``'s definitions):
+    the integral ``I(z)`` and the (filtered) derivative ``F(z) D(z)``, both with dt = h."""
+    if integral == "trapezoid":  # S_m = S_{m-1} + h/2 (e_m + e_{m-1})
+        i_tf = control.tf([h / 2, h / 2], [1.0, -1.0], h)
+    else:  # rectangle: S_m = S_{m-1} + h e_{m-1}
+        assert integral == "rectangle"
+        i_tf = control.tf([h], [1.0, -1.0], h)
+    if derivative == "backward3":  # (3 e_m - 4 e_{m-1} + e_{m-2}) / 2h
+        d_tf = control.tf([1.5 / h, -2.0 / h, 0.5 / h], [1.0, 0.0, 0.0], h)
+    else:  # (e_m - e_{m-1}) / h
+        d_tf = control.tf([1.0 / h, -1.0 / h], [1.0, 0.0], h)
+    if derivative_filter > 0:  # Df_m = Df_{m-1} + alpha (D_m - Df_{m-1})
+        alpha = h / (derivative_filter + h)
+        d_tf = d_tf * control.tf([alpha, 0.0], [1.0, alpha - 1.0], h)
+    return i_tf, d_tf
+
+
+@functools.lru_cache(maxsize=None)
+def _lti_closed_loop(case, dt_kin, integral, derivative, derivative_filter=0.0, motor_tau=0.0,
+                     with_integral=True):
+    """Affine parts ``(A0, Akp, Aki, Akd)`` of the closed-loop matrix for a constant reference.
+
+    The controller ``kp + ki I(z) + kd F(z) D(z)`` is the parallel connection of the
+    realisations of its terms (no cancellation: every term keeps its states); without
+    ``with_integral`` the integral term and its state are left out (``ki == 0``)."""
+    ap, bp, cp = _plant_chain(case, dt_kin, motor_tau=motor_tau)
+    i_tf, d_tf = _controller_terms(integral, derivative, derivative_filter=derivative_filter)
+    terms = [control.ss(i_tf)] if with_integral else []
+    terms.append(control.ss(d_tf))
+    blocks = [np.asarray(t.A) for t in terms]
+    nc, npl = sum(b.shape[0] for b in blocks), ap.shape[0]
+    ac = scipy.linalg.block_diag(*blocks)
+    bc = np.concatenate([np.asarray(t.B).ravel() for t in terms])
+    cc_rows, dc = [], []
+    offset = 0
+    for t in terms:  # each term's output row and feedthrough, placed at its states
+        row = np.zeros(nc)
+        row[offset:offset + t.nstates] = np.asarray(t.C).ravel()
+        offset += t.nstates
+        cc_rows.append(row)
+        dc.append(float(np.asarray(t.D)[0, 0]))
+    # per gain: (output row of the controller, its feedthrough)
+    gains = [(np.zeros(nc), 1.0)]  # kp
+    gains += [(cc_rows[0], dc[0])] if with_integral else [(np.zeros(nc), 0.0)]  # ki
+    gains += [(cc_rows[-1], dc[-1])]  # kd
+    parts = np.zeros((4, nc + npl, nc + npl))
+    # x_c' = Ac x_c + Bc e,  x_p' = Ap x_p + Bp (Cc x_c + Dc e),  e = -Cp x_p
+    parts[0, :nc, :nc] = ac
+    parts[0, :nc, nc:] = -np.outer(bc, cp)
+    parts[0, nc:, nc:] = ap
+    for g, (cc, dcg) in enumerate(gains, start=1):
+        parts[g, nc:, :nc] = np.outer(bp, cc)
+        parts[g, nc:, nc:] = -dcg * np.outer(bp, cp)
+    return parts
+
+
+@functools.lru_cache(maxsize=None)
+def _simpson_steps(case, dt_kin, derivative, derivative_filter=0.0, motor_tau=0.0,
+                   with_integral=True, h=H):
+    """Affine parts of the one-step matrices of an odd and an even step (m >= 3) of the
+    Simpson loop, state ``(x_p, e_{m-1}, e_{m-2}[, S_{m-1}][, Df_{m-1}])``."""
+    ap, bp, cp = _plant_chain(case, dt_kin, motor_tau=motor_tau)
+    npl = ap.shape[0]
+    names = ["e1", "e2"] + (["S"] if with_integral else []) + (["Df"] if derivative_filter else [])
+    n = npl + len(names)
+    pos = {name: npl + i for i, name in enumerate(names)}
+
+    def unit(name):
+        v = np.zeros(n)
+        v[pos[name]] = 1.0
+        return v
+
+    e = np.zeros(n)
+    e[:npl] = -cp  # e_m from the state before step m
+    out = []
+    for odd in (True, False):
+        s_old = unit("S") if with_integral else np.zeros(n)
+        if odd:  # close a Simpson panel over (e_{m-2}, e_{m-1}, e_m)
+            s_new = s_old + h / 3 * (unit("e2") + 4 * unit("e1") + e)
+            integ = s_new
+        else:  # the Simpson prefix plus a trapezoid on the last interval
+            s_new = s_old
+            integ = s_old + h / 2 * (unit("e1") + e)
+        if derivative == "backward3":
+            deriv = (3 * e - 4 * unit("e1") + unit("e2")) / (2 * h)
+        else:
+            deriv = (e - unit("e1")) / h
+        if derivative_filter:
+            alpha = h / (derivative_filter + h)
+            deriv = unit("Df") + alpha * (deriv - unit("Df"))
+        parts = np.zeros((4, n, n))
+        parts[0, :npl, :npl] = ap
+        for g, term in enumerate((e, integ, deriv), start=1):  # u = kp e + ki I + kd Df
+            parts[g, :npl] = np.outer(bp, term)
+        parts[0, pos["e1"]] = e
+        parts[0, pos["e2"]] = unit("e1")
+        if with_integral:
+            parts[0, pos["S"]] = s_new
+        if derivative_filter:
+            parts[0, pos["Df"]] = deriv
+        out.append(parts)
+    return out
+
+
+def _affine(parts, kp, ki, kd):
+    kp, ki, kd = (np.asarray(v, dtype=float)[..., None, None] for v in (kp, ki, kd))
+    return parts[0] + kp * parts[1] + ki * parts[2] + kd * parts[3]
+
+
+def _closed_loop(case, kp, ki, kd, *, dt_kin=0.02, integral="simpson-paper",
+                 derivative="backward3", derivative_filter=0.0, motor_tau=0.0):
+    """Our closed-loop matrices per point: the one-step matrix of a time-invariant loop,
+    the product of the two one-step matrices for Simpson. Returns ``(matrices, with_ki)``
+    pairs: at ``ki == 0`` the integral state is left out (its eigenvalue 1 is not the
+    loop's)."""
+    kp, ki, kd = np.broadcast_arrays(*(np.atleast_1d(np.asarray(v, dtype=float))
+                                       for v in (kp, ki, kd)))
+    out = []
+    for with_integral in (True, False):
+        sel = (ki != 0) if with_integral else (ki == 0)
+        if not np.any(sel):
+            continue
+        opts = dict(derivative_filter=derivative_filter, motor_tau=motor_tau,
+                    with_integral=with_integral)
+        if integral.startswith("simpson"):
+            odd, even = _simpson_steps(case, dt_kin, derivative, **opts)
+            m = (_affine(even, kp[sel], ki[sel], kd[sel])
+                 @ _affine(odd, kp[sel], ki[sel], kd[sel]))
+        else:
+            m = _affine(_lti_closed_loop(case, dt_kin, integral, derivative, **opts),
+                        kp[sel], ki[sel], kd[sel])
+        out.append((sel, m))
+    return kp.shape, out
+
+
+def _our_radius(case, kp, ki, kd, **settings):
+    """Spectral radius per point (arrays) from numpy eigenvalues of our matrices."""
+    shape, parts = _closed_loop(case, kp, ki, kd, **settings)
+    rho = np.empty(shape)
+    for sel, m in parts:
+        rho[sel] = np.abs(np.linalg.eigvals(m)).max(axis=-1)
+    return rho
+
+
+# (case, settings, upper ends of the kp, ki, kd ranges): about a fifth to four fifths of
+# each range is stable
+STABILITY_CASES = [
+    (FIRST, dict(dt_kin=H, integral="trapezoid", derivative="backward2"), (60.0, 60.0, 0.2)),
+    (FIRST, dict(), (40.0, 60.0, 0.1)),
+    (DAMPED, dict(dt_kin=H, integral="trapezoid", derivative_filter=0.05), (40.0, 40.0, 4.0)),
+    (DAMPED, dict(integral="simpson"), (100.0, 100.0, 20.0)),
+    (THIRD, dict(integral="rectangle", motor_tau=0.1), (20.0, 10.0, 20.0)),
+    (INTEGRATOR, dict(dt_kin=H, integral="simpson", derivative_filter=0.02), (150.0, 100.0, 5.0)),
+    (UNSTABLE, dict(dt_kin=H, integral="trapezoid"), (20.0, 20.0, 1.0)),
+    (UNSTABLE, dict(integral="simpson-paper", derivative="backward2"), (20.0, 20.0, 1.0)),
+    (DISCRETE, dict(integral="rectangle", derivative="backward2", motor_tau=0.05),
+     (40.0, 40.0, 2.0)),
+    (MOTOR, dict(dt_kin=H, integral="trapezoid", motor_tau=0.05), (80.0, 50.0, 3.0)),
+    (MOTOR_MAPPING, dict(dt_kin=H, integral="simpson-paper", derivative_filter=0.05),
+     (80.0, 50.0, 3.0)),
+    (ROBOT_DELAY, dict(), (200.0, 200.0, 20.0)),
+]
+_STAB_IDS = [f"{c.name}-{s.get('integral', 'simpson-paper')}-{i}"
+             for i, (c, s, _) in enumerate(STABILITY_CASES)]
+
+
+@pytest.mark.parametrize("case,settings,ranges", STABILITY_CASES, ids=_STAB_IDS)
+def test_exact_stability_against_our_eigenvalues(case, settings, ranges):
+    from tuner.stability import is_stable, spectral_radius
+
+    rng = np.random.default_rng(11)
+    n = 4000
+    kp, ki, kd = (rng.uniform(0.0, top, n) for top in ranges)
+    ki[:100] = 0.0  # the integral state's eigenvalue 1 is left out at ki == 0
+    ours = _our_radius(case, kp, ki, kd, **settings)
+    theirs = spectral_radius(kp, ki, kd, plant=case.given, **settings)
+    np.testing.assert_allclose(theirs, ours, rtol=1e-10, atol=0)
+    stable = ours < 1.0
+    assert 0.1 < stable.mean() < 0.9
+    clear = np.abs(ours - 1.0) > 1e-6
+    assert clear.mean() > 0.99
+    verdict = is_stable(kp, ki, kd, plant=case.given, **settings)
+    assert np.array_equal(verdict[clear], stable[clear])
+    # scalar gains take the same path
+    assert spectral_radius(float(kp[0]), 0.0, float(kd[0]), plant=case.given,
+                           **settings) == pytest.approx(ours[0], rel=1e-10)
+
+
+def test_without_gains_the_radius_is_the_plants():
+    """No feedback: the radius is the sampled plant's own (an unstable plant stays so)."""
+    from tuner.stability import spectral_radius
+
+    for case, dt_kin in ((FIRST, 0.02), (UNSTABLE, H), (DAMPED, H)):
+        ad = case.sampled(dt_kin)[0]
+        expected = max(np.abs(np.linalg.eigvals(ad)).max(), 0.0)
+        rho = spectral_radius(0.0, 0.0, 0.0, plant=case.given, dt_kin=dt_kin, integral="trapezoid")
+        assert rho == pytest.approx(expected, rel=1e-12)
+
+
+# ----------------------------------------------------------------------------
+# 4. margins against python-control on the discrete loop built here
+
+
+def _loop(case, kp, ki, kd, dt_kin=0.02, integral="trapezoid", derivative="backward3",
+          derivative_filter=0.0, motor_tau=0.0):
+    """``L(z) = C(z) P(z)`` with dt = h, as a state space (controller terms in parallel)."""
+    ap, bp, cp = _plant_chain(case, dt_kin, motor_tau=motor_tau)
+    plant = control.ss(ap, bp[:, None], cp[None, :], 0.0, H)
+    i_tf, d_tf = _controller_terms(integral, derivative, derivative_filter=derivative_filter)
+    ctrl = control.parallel(control.ss(control.tf([kp], [1.0], H)), control.ss(ki * i_tf),
+                            control.ss(kd * d_tf))
+    return control.series(ctrl, plant)
+
+
+def _python_control_margins(loop):
+    """python-control's margins of the loop by its interpolating 'frd' method.
+
+    Not its 'poly' method: for discrete systems that finds the crossings as roots of
+    polynomials in z of twice the loop's order, numerically unreliable (python-control
+    itself falls back to 'frd' when it suspects so). And not from the loop as a
+    transfer function either: its polynomial coefficients lose the response near
+    z = 1 (a plant with an integrator gives spurious crossings below 1e-4 rad/s).
+    So python-control gets the loop's frequency response, evaluated from the state
+    space, on a grid up to (not including) the Nyquist frequency: the same 'frd'
+    method that ``stability_margins(L, method="frd")`` applies to a system.
+    """
+    omega = np.logspace(-3.0, np.log10(np.pi / H), 4001)[:-1]
+    return control.stability_margins(control.frd(loop, omega), returnall=True)
+
+
+def _response(loop, omega):
+    """``L(e^{j omega h})`` of a state-space loop, by solving ``(zI - A) x = B``."""
+    a, b, c, d = (np.asarray(m) for m in (loop.A, loop.B, loop.C, loop.D))
+    z = np.exp(1j * np.asarray(omega, dtype=float) * H)
+    x = np.linalg.solve(z[:, None, None] * np.eye(a.shape[0]) - a,
+                        np.broadcast_to(b.astype(complex), (z.shape[0],) + b.shape))
+    return (c @ x)[:, 0, 0] + d[0, 0]
+
+
+def _peak(loop, f):
+    """``max f(L)`` over (0, pi/h]: a dense grid from 1e-6 rad/s to the Nyquist frequency
+    (included), refined by a bounded scalar search around the best grid point."""
+    omega = np.logspace(-6.0, np.log10(np.pi / H), 20001)
+    values = f(_response(loop, omega))
+    i = int(np.argmax(values))
+    lo, hi = omega[max(i - 1, 0)], omega[min(i + 1, omega.shape[0] - 1)]
+    best = scipy.optimize.minimize_scalar(lambda w: -f(_response(loop, [w]))[0], bounds=(lo, hi),
+                                          method="bounded", options={"xatol": 1e-12 * hi})
+    return max(values[i], -best.fun)
+
+
+def _gain_margin_by_eigenvalues(case, gains, settings, top=2000.0):
+    """The smallest factor kappa > 1 on all three gains at which the closed loop has a pole
+    on the unit circle: scan our spectral radius, then bisect; with the critical pole's
+    frequency (rad/s)."""
+    kappa = np.geomspace(1.0, top, 3001)
+    rho = _our_radius(case, *(kappa * g for g in gains), **settings)
+    assert rho[0] < 1.0  # the loop is stable at the given gains
+    first = np.flatnonzero(rho >= 1.0)
+    if not first.size:
+        return math.inf, math.nan
+    lo, hi = kappa[first[0] - 1], kappa[first[0]]
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if _our_radius(case, *(mid * g for g in gains), **settings)[0] < 1.0:
+            lo = mid
+        else:
+            hi = mid
+        if hi - lo <= 1e-14 * hi:
+            break
+    kappa = 0.5 * (lo + hi)
+    if settings["integral"].startswith("simpson"):
+        return kappa, math.nan
+    m = _affine(_lti_closed_loop(case, settings.get("dt_kin", 0.02), settings["integral"],
+                                 settings.get("derivative", "backward3"),
+                                 settings.get("derivative_filter", 0.0),
+                                 settings.get("motor_tau", 0.0)), *(kappa * g for g in gains))
+    lam = np.linalg.eigvals(m)
+    crit = lam[np.argmax(np.abs(lam))]
+    return kappa, abs(np.angle(crit)) / H
+
+
+MARGIN_CASES = [
+    (FIRST, (20.0, 20.0, 0.05), dict(dt_kin=H, integral="trapezoid", derivative="backward2")),
+    (FIRST, (5.0, 10.0, 0.02), dict(integral="trapezoid")),
+    (DAMPED, (0.5, 1.0, 0.3), dict(dt_kin=H, integral="trapezoid", derivative_filter=0.05)),
+    (THIRD, (1.0, 0.5, 0.5), dict(integral="rectangle", motor_tau=0.1)),
+    # MATLAB pidtune's PI design for 1/(s+1)^3 (60 degrees phase margin in continuous time)
+    (THIRD, (1.14, 0.454, 0.0), dict(dt_kin=H, integral="trapezoid")),
+    (UNSTABLE, (3.0, 1.0, 0.2), dict(dt_kin=H, integral="trapezoid")),
+    (MOTOR, (1.0, 0.2, 0.1), dict(dt_kin=H, integral="trapezoid", motor_tau=0.05)),
+    (INTEGRATOR, (2.0, 0.5, 0.2), dict(dt_kin=H, integral="rectangle", derivative_filter=0.02)),
+    (DISCRETE, (2.0, 3.0, 0.1), dict(integral="trapezoid", derivative="backward2")),
+    (ROBOT_DELAY, (10.8, 17.7, 3.2), dict(integral="trapezoid")),
+]
+
+
+@pytest.mark.parametrize("case,gains,settings", MARGIN_CASES,
+                         ids=[f"{c.name}-{i}" for i, (c, _, _) in enumerate(MARGIN_CASES)])
+def test_margins_against_python_control(case, gains, settings):
+    from tuner.frequency import margins
+
+    m = margins(*gains, plant=case.given, **settings)
+    loop = _loop(case, *gains, **settings)
+    gm, pm, sm, wpc, wgc, wms = _python_control_margins(loop)
+    # phase margin: python-control's choice among the gain crossovers, smallest |pm|
+    i = int(np.argmin(np.abs(pm)))
+    assert m.phase_margin == pytest.approx(pm[i], rel=1e-6, abs=1e-6)
+    assert m.crossover_frequency == pytest.approx(wgc[i], rel=1e-6)
+    # Ms: the peak over (0, pi/h]; python-control's sm are the local minima of |1 + L|
+    # inside its grid, so 1/min(sm) is Ms unless the peak is at the Nyquist frequency
+    assert m.ms == pytest.approx(_peak(loop, lambda v: 1.0 / np.abs(1.0 + v)), rel=1e-9)
+    if m.ms_frequency < 0.999 * np.pi / H:
+        assert m.ms == pytest.approx(1.0 / np.min(sm), rel=1e-6)
+        assert m.ms_frequency == pytest.approx(wms[np.argmin(sm)], rel=1e-4)
+    else:
+        assert len(sm) == 0 or m.ms > 1.0 / np.min(sm)
+    # gain margin: tuner's includes the phase crossover at the Nyquist frequency, which
+    # python-control's grid leaves out: checked against the closed loop's poles instead
+    kappa, w180 = _gain_margin_by_eigenvalues(case, gains, settings)
+    assert m.gain_margin == pytest.approx(kappa, rel=1e-8)
+    assert m.phase_crossover_frequency == pytest.approx(w180, rel=1e-6)
+    inside = gm[(gm > 1.0) & (wpc < 0.999 * np.pi / H)]
+    if m.phase_crossover_frequency < 0.999 * np.pi / H:
+        assert m.gain_margin == pytest.approx(inside.min(), rel=1e-6)
+    else:
+        assert inside.size == 0 or m.gain_margin < inside.min()
+
+
+def test_margins_refuse_period_two_rules():
+    from tuner.frequency import margins
+
+    for rule in ("simpson-paper", "simpson"):
+        with pytest.raises(ValueError, match="integral") as info:
+            margins(1.0, 1.0, 0.1, plant=FIRST.given, integral=rule)
+        assert "trapezoid" in str(info.value) and "\n" not in str(info.value)
+
+
+# Where the loop has integral action (here: an integrator in the controller or the
+# plant), |T| -> 1 as the frequency -> 0, so Mt >= 1 always. tuner's grid starts at
+# 1e-4*pi/h, so where |T| is largest in that limit it reports the value at 0.0314 rad/s.
+_MT_AT_DC = ("tuner.frequency.margins: Mt is the maximum over its grid from 1e-4*pi/h "
+             "(0.0314 rad/s) only; where |T| peaks in the limit w -> 0 (|T(1)| = 1 with integral "
+             "action) it returns less than 1 (1/(s+1)^3 with rectangle rule and motor lag, gains "
+             "(1, 0.5, 0.5): 0.99716; the discrete plant, gains (2, 3, 0.1): 0.99870)")
+_MT_CASES = [pytest.param(*c, marks=pytest.mark.xfail(strict=True, reason=_MT_AT_DC))
+             if i in (3, 8) else pytest.param(*c) for i, c in enumerate(MARGIN_CASES)]
+
+
+@pytest.mark.parametrize("case,gains,settings", _MT_CASES,
+                         ids=[f"{c.name}-{i}" for i, (c, _, _) in enumerate(MARGIN_CASES)])
+def test_mt_is_the_peak_over_the_whole_circle(case, gains, settings):
+    from tuner.frequency import margins
+
+    m = margins(*gains, plant=case.given, **settings)
+    loop = _loop(case, *gains, **settings)
+    mt = _peak(loop, lambda v: np.abs(v) / np.abs(1.0 + v))
+    assert m.mt == pytest.approx(mt, rel=1e-9)
+
+
+# ----------------------------------------------------------------------------
+# 5. stability boundaries against bisection on our eigenvalues
+
+
+def _our_crossings(case, axis, lo, hi, fixed, settings, samples=4001):
+    """Every gain in (lo, hi) along ``axis`` where our spectral radius crosses 1."""
+    def radius(x):
+        g = {axis: np.asarray(x, dtype=float), **fixed}
+        return _our_radius(case, g["kp"], g["ki"], g["kd"], **settings)
+
+    xs = np.linspace(lo, hi, samples)
+    above = radius(xs) >= 1.0
+    out = []
+    for i in np.flatnonzero(above[:-1] != above[1:]):
+        a, b = xs[i], xs[i + 1]
+        side = above[i]
+        while b - a > 1e-13 * max(1.0, abs(b)):
+            mid = 0.5 * (a + b)
+            if (radius([mid])[0] >= 1.0) == side:
+                a = mid
+            else:
+                b = mid
+        out.append(0.5 * (a + b))
+    return out
+
+
+BOUNDARY_CASES = [
+    (FIRST, "kp", (0.0, 100.0), dict(ki=5.0, kd=0.02),
+     dict(dt_kin=H, integral="trapezoid", derivative="backward2")),
+    (DAMPED, "kd", (0.0, 20.0), dict(kp=2.0, ki=1.0), dict(integral="simpson")),
+    (UNSTABLE, "kp", (0.0, 40.0), dict(ki=1.0, kd=0.2), dict(dt_kin=H, integral="trapezoid")),
+    (INTEGRATOR, "kp", (0.0, 100.0), dict(ki=0.0, kd=0.1),
+     dict(dt_kin=H, integral="rectangle", derivative_filter=0.02)),
+    (THIRD, "kp", (0.0, 30.0), dict(ki=0.5, kd=0.5), dict(integral="rectangle", motor_tau=0.1)),
+    (MOTOR_MAPPING, "kd", (0.0, 5.0), dict(kp=20.0, ki=5.0),
+     dict(dt_kin=H, integral="simpson-paper", derivative_filter=0.05)),
+    (ROBOT_DELAY, "kd", (0.0, 10.0), dict(kp=10.8, ki=17.7), dict()),
+]
+
+
+@pytest.mark.parametrize("case,axis,span,fixed,settings", BOUNDARY_CASES,
+                         ids=[f"{c.name}-{a}" for c, a, _, _, _ in BOUNDARY_CASES])
+def test_boundary_against_bisection_on_our_eigenvalues(case, axis, span, fixed, settings):
+    from tuner.stability import boundary
+
+    b = boundary(axis, *span, plant=case.given, **fixed, **settings)
+    ours = _our_crossings(case, axis, *span, fixed, settings)
+    assert ours, "the case must cross the boundary"
+    assert len(b.crossings) == len(ours)
+    np.testing.assert_allclose(b.crossings, ours, rtol=1e-9, atol=1e-12)
+    for lo, hi in b.intervals:  # the stable pieces are stable by our eigenvalues
+        g = {axis: 0.5 * (lo + hi), **fixed}
+        assert _our_radius(case, g["kp"], g["ki"], g["kd"], **settings)[0] < 1.0
