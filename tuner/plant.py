@@ -178,6 +178,12 @@ class Plant:
             raise PlantError("plant: has no states (a static gain); the loop needs dynamics")
         source = {"ss": {"A": ss.A.tolist(), "B": ss.B.ravel().tolist(),
                          "C": ss.C.ravel().tolist(), "D": float(ss.D[0, 0])}}
+        # the mapping must hold the whole plant, else to_config() drops them
+        if dt != 0:
+            source["dt"] = float(dt)
+        _check_number("delay", delay, nonnegative=True)
+        if delay:
+            source["delay"] = float(delay)
         return cls._build(ss.A, ss.B, ss.C, ss.D[0, 0], None if dt == 0 else float(dt), delay,
                           source)
 
