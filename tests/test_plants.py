@@ -12,19 +12,27 @@ Nothing here shares code with ``tuner`` beyond its public API. The oracles:
 """
 
 import functools
+import json
 import math
 from collections import deque
 
 import control
 import numpy as np
 import pytest
+import yaml
+from hypothesis import assume, event, given
+from hypothesis import settings as hypothesis_settings
+from hypothesis import strategies as st
 import scipy.linalg
 import scipy.optimize
 import scipy.signal
 
 from reference_loop import backward3, paper_loop, simpson_paper_integral
 from tuner import simulate, simulate_many
+from tuner.cli import main
+from tuner.frequency import margins
 from tuner.plant import Plant
+from tuner.stability import boundary, is_stable, spectral_radius
 
 H = 0.01
 
@@ -264,7 +272,8 @@ def _scaled_gains(gains, count, seed):
 
 
 @pytest.mark.parametrize("count", [100, 30])
-@pytest.mark.parametrize("case,gains,settings", BATCH_CASES, ids=[c.name for c, _, _ in BATCH_CASES])
+@pytest.mark.parametrize("case,gains,settings", BATCH_CASES,
+                         ids=[c.name for c, _, _ in BATCH_CASES])
 def test_simulate_many_equals_simulate(case, gains, settings, count):
     triples = _scaled_gains(gains, count, seed=count)
     kp, ki, kd = (np.array(v) for v in zip(*triples))
@@ -305,6 +314,15 @@ def test_integrator_plant_is_the_paper_loop():
             assert getattr(via_plant.metrics, name) == pytest.approx(
                 getattr(paper.metrics, name), rel=1e-9, abs=1e-12)
         assert via_plant.metrics.settling_time == paper.metrics.settling_time
+    rng = np.random.default_rng(2)
+    kp, ki, kd = rng.uniform(0, 30, 100), rng.uniform(0, 40, 100), rng.uniform(0, 6, 100)
+    many = simulate_many(kp, ki, kd, plant=control.tf([0.05], [1.0, 0.0]))
+    paper = simulate_many(kp, ki, kd)
+    assert np.array_equal(many.diverged, paper.diverged) and not paper.diverged.all()
+    for name, values in paper.metrics.items():
+        ok = ~paper.diverged
+        np.testing.assert_allclose(many.metrics[name][ok], values[ok], rtol=1e-9, atol=1e-12,
+                                   equal_nan=True, err_msg=name)
     # the same as a state space given by matrices, wheel radius in C instead of B
     ss = control.ss([[0.0]], [[1.0]], [[0.05]], [[0.0]])
     assert _rel_err(simulate(10.8, 17.7, 3.2, plant=ss).x, paper_loop(10.8, 17.7, 3.2)) <= 1e-12
@@ -322,7 +340,7 @@ def test_robot_plant_is_the_default_path_bit_for_bit(r):
     base_one = simulate(10.8, 17.7, 3.2, **default)
     for form in forms:
         one = simulate(10.8, 17.7, 3.2, plant=form)
-        assert one.settings.plant is None and one.settings.r == r
+        assert one.settings.plant is None and one.settings == base_one.settings
         assert np.array_equal(one.x, base_one.x) and np.array_equal(one.w, base_one.w)
         many = simulate_many(kp, ki, kd, plant=form)
         for name, values in base.metrics.items():
@@ -464,9 +482,11 @@ def _affine(parts, kp, ki, kd):
 def _closed_loop(case, kp, ki, kd, *, dt_kin=0.02, integral="simpson-paper",
                  derivative="backward3", derivative_filter=0.0, motor_tau=0.0):
     """Our closed-loop matrices per point: the one-step matrix of a time-invariant loop,
-    the product of the two one-step matrices for Simpson. Returns ``(matrices, with_ki)``
-    pairs: at ``ki == 0`` the integral state is left out (its eigenvalue 1 is not the
-    loop's)."""
+    the product of the two one-step matrices for Simpson.
+
+    Returns the points' shape and ``(selection, matrices)`` pairs: at ``ki == 0`` the
+    integral state is left out (its eigenvalue 1 is not the loop's), so those points
+    have matrices of their own size."""
     kp, ki, kd = np.broadcast_arrays(*(np.atleast_1d(np.asarray(v, dtype=float))
                                        for v in (kp, ki, kd)))
     out = []
@@ -520,8 +540,6 @@ _STAB_IDS = [f"{c.name}-{s.get('integral', 'simpson-paper')}-{i}"
 
 @pytest.mark.parametrize("case,settings,ranges", STABILITY_CASES, ids=_STAB_IDS)
 def test_exact_stability_against_our_eigenvalues(case, settings, ranges):
-    from tuner.stability import is_stable, spectral_radius
-
     rng = np.random.default_rng(11)
     n = 4000
     kp, ki, kd = (rng.uniform(0.0, top, n) for top in ranges)
@@ -536,17 +554,14 @@ def test_exact_stability_against_our_eigenvalues(case, settings, ranges):
     verdict = is_stable(kp, ki, kd, plant=case.given, **settings)
     assert np.array_equal(verdict[clear], stable[clear])
     # scalar gains take the same path
-    assert spectral_radius(float(kp[0]), 0.0, float(kd[0]), plant=case.given,
+    assert spectral_radius(float(kp[0]), float(ki[0]), float(kd[0]), plant=case.given,
                            **settings) == pytest.approx(ours[0], rel=1e-10)
 
 
 def test_without_gains_the_radius_is_the_plants():
     """No feedback: the radius is the sampled plant's own (an unstable plant stays so)."""
-    from tuner.stability import spectral_radius
-
     for case, dt_kin in ((FIRST, 0.02), (UNSTABLE, H), (DAMPED, H)):
-        ad = case.sampled(dt_kin)[0]
-        expected = max(np.abs(np.linalg.eigvals(ad)).max(), 0.0)
+        expected = np.abs(np.linalg.eigvals(case.sampled(dt_kin)[0])).max()
         rho = spectral_radius(0.0, 0.0, 0.0, plant=case.given, dt_kin=dt_kin, integral="trapezoid")
         assert rho == pytest.approx(expected, rel=1e-12)
 
@@ -571,7 +586,9 @@ def _python_control_margins(loop):
 
     Not its 'poly' method: for discrete systems that finds the crossings as roots of
     polynomials in z of twice the loop's order, numerically unreliable (python-control
-    itself falls back to 'frd' when it suspects so). And not from the loop as a
+    itself falls back to 'frd' when it suspects so; on the cases below it misses the
+    gain crossover of three loops and reports -14.6 degrees at 1.77 rad/s for
+    pidtune's design, whose crossover is at 0.52 rad/s). And not from the loop as a
     transfer function either: its polynomial coefficients lose the response near
     z = 1 (a plant with an integrator gives spurious crossings below 1e-4 rad/s).
     So python-control gets the loop's frequency response, evaluated from the state
@@ -605,46 +622,41 @@ def _peak(loop, f):
 
 def _gain_margin_by_eigenvalues(case, gains, settings, top=2000.0):
     """The smallest factor kappa > 1 on all three gains at which the closed loop has a pole
-    on the unit circle: scan our spectral radius, then bisect; with the critical pole's
+    on the unit circle (scan our spectral radius, then bisect), and that pole's
     frequency (rad/s)."""
+    def radius(k):
+        return _our_radius(case, *(np.asarray(k) * g for g in gains), **settings)
+
     kappa = np.geomspace(1.0, top, 3001)
-    rho = _our_radius(case, *(kappa * g for g in gains), **settings)
+    rho = radius(kappa)
     assert rho[0] < 1.0  # the loop is stable at the given gains
     first = np.flatnonzero(rho >= 1.0)
     if not first.size:
         return math.inf, math.nan
     lo, hi = kappa[first[0] - 1], kappa[first[0]]
-    for _ in range(200):
+    while hi - lo > 1e-14 * hi:
         mid = 0.5 * (lo + hi)
-        if _our_radius(case, *(mid * g for g in gains), **settings)[0] < 1.0:
-            lo = mid
-        else:
-            hi = mid
-        if hi - lo <= 1e-14 * hi:
-            break
+        lo, hi = (mid, hi) if radius(mid)[0] < 1.0 else (lo, mid)
     kappa = 0.5 * (lo + hi)
-    if settings["integral"].startswith("simpson"):
-        return kappa, math.nan
-    m = _affine(_lti_closed_loop(case, settings.get("dt_kin", 0.02), settings["integral"],
-                                 settings.get("derivative", "backward3"),
-                                 settings.get("derivative_filter", 0.0),
-                                 settings.get("motor_tau", 0.0)), *(kappa * g for g in gains))
-    lam = np.linalg.eigvals(m)
-    crit = lam[np.argmax(np.abs(lam))]
-    return kappa, abs(np.angle(crit)) / H
+    _, [(_, m)] = _closed_loop(case, *(kappa * g for g in gains), **settings)
+    lam = np.linalg.eigvals(m[0])
+    return kappa, abs(np.angle(lam[np.argmax(np.abs(lam))])) / H
 
 
+# |T| peaks in the limit w -> 0 for these two (see test_mt_is_the_peak_over_the_whole_circle)
+_THIRD_LAG = (THIRD, (1.0, 0.5, 0.5), dict(integral="rectangle", motor_tau=0.1))
+_DISCRETE_PID = (DISCRETE, (2.0, 3.0, 0.1), dict(integral="trapezoid", derivative="backward2"))
 MARGIN_CASES = [
     (FIRST, (20.0, 20.0, 0.05), dict(dt_kin=H, integral="trapezoid", derivative="backward2")),
     (FIRST, (5.0, 10.0, 0.02), dict(integral="trapezoid")),
     (DAMPED, (0.5, 1.0, 0.3), dict(dt_kin=H, integral="trapezoid", derivative_filter=0.05)),
-    (THIRD, (1.0, 0.5, 0.5), dict(integral="rectangle", motor_tau=0.1)),
+    _THIRD_LAG,
     # MATLAB pidtune's PI design for 1/(s+1)^3 (60 degrees phase margin in continuous time)
     (THIRD, (1.14, 0.454, 0.0), dict(dt_kin=H, integral="trapezoid")),
     (UNSTABLE, (3.0, 1.0, 0.2), dict(dt_kin=H, integral="trapezoid")),
     (MOTOR, (1.0, 0.2, 0.1), dict(dt_kin=H, integral="trapezoid", motor_tau=0.05)),
     (INTEGRATOR, (2.0, 0.5, 0.2), dict(dt_kin=H, integral="rectangle", derivative_filter=0.02)),
-    (DISCRETE, (2.0, 3.0, 0.1), dict(integral="trapezoid", derivative="backward2")),
+    _DISCRETE_PID,
     (ROBOT_DELAY, (10.8, 17.7, 3.2), dict(integral="trapezoid")),
 ]
 
@@ -652,8 +664,6 @@ MARGIN_CASES = [
 @pytest.mark.parametrize("case,gains,settings", MARGIN_CASES,
                          ids=[f"{c.name}-{i}" for i, (c, _, _) in enumerate(MARGIN_CASES)])
 def test_margins_against_python_control(case, gains, settings):
-    from tuner.frequency import margins
-
     m = margins(*gains, plant=case.given, **settings)
     loop = _loop(case, *gains, **settings)
     gm, pm, sm, wpc, wgc, wms = _python_control_margins(loop)
@@ -682,8 +692,6 @@ def test_margins_against_python_control(case, gains, settings):
 
 
 def test_margins_refuse_period_two_rules():
-    from tuner.frequency import margins
-
     for rule in ("simpson-paper", "simpson"):
         with pytest.raises(ValueError, match="integral") as info:
             margins(1.0, 1.0, 0.1, plant=FIRST.given, integral=rule)
@@ -698,18 +706,17 @@ _MT_AT_DC = ("tuner.frequency.margins: Mt is the maximum over its grid from 1e-4
              "action) it returns less than 1 (1/(s+1)^3 with rectangle rule and motor lag, gains "
              "(1, 0.5, 0.5): 0.99716; the discrete plant, gains (2, 3, 0.1): 0.99870)")
 _MT_CASES = [pytest.param(*c, marks=pytest.mark.xfail(strict=True, reason=_MT_AT_DC))
-             if i in (3, 8) else pytest.param(*c) for i, c in enumerate(MARGIN_CASES)]
+             if c in (_THIRD_LAG, _DISCRETE_PID) else pytest.param(*c) for c in MARGIN_CASES]
 
 
 @pytest.mark.parametrize("case,gains,settings", _MT_CASES,
                          ids=[f"{c.name}-{i}" for i, (c, _, _) in enumerate(MARGIN_CASES)])
 def test_mt_is_the_peak_over_the_whole_circle(case, gains, settings):
-    from tuner.frequency import margins
-
     m = margins(*gains, plant=case.given, **settings)
     loop = _loop(case, *gains, **settings)
     mt = _peak(loop, lambda v: np.abs(v) / np.abs(1.0 + v))
     assert m.mt == pytest.approx(mt, rel=1e-9)
+    assert m.mt >= 1.0 - 1e-9  # |T(1)| = 1: every loop here has integral action
 
 
 # ----------------------------------------------------------------------------
@@ -755,8 +762,6 @@ BOUNDARY_CASES = [
 @pytest.mark.parametrize("case,axis,span,fixed,settings", BOUNDARY_CASES,
                          ids=[f"{c.name}-{a}" for c, a, _, _, _ in BOUNDARY_CASES])
 def test_boundary_against_bisection_on_our_eigenvalues(case, axis, span, fixed, settings):
-    from tuner.stability import boundary
-
     b = boundary(axis, *span, plant=case.given, **fixed, **settings)
     ours = _our_crossings(case, axis, *span, fixed, settings)
     assert ours, "the case must cross the boundary"
@@ -765,3 +770,293 @@ def test_boundary_against_bisection_on_our_eigenvalues(case, axis, span, fixed, 
     for lo, hi in b.intervals:  # the stable pieces are stable by our eigenvalues
         g = {axis: 0.5 * (lo + hi), **fixed}
         assert _our_radius(case, g["kp"], g["ki"], g["kd"], **settings)[0] < 1.0
+
+
+# ----------------------------------------------------------------------------
+# 6. plant forms, round trips and bad input
+
+
+def _response_at(plant, s):
+    """The plant's transfer function at the complex points ``s`` (z for a discrete one)."""
+    return np.array([complex(plant.to_control()(v)) for v in s])
+
+
+_POINTS = np.array([0.3j, 1.0 + 2.0j, -0.2 + 5.0j, 40.0j])
+_Z_POINTS = np.exp(np.array([0.01j, 0.3j, 2.0j, 3.0j]))
+
+
+def test_tf_form():
+    p = Plant.from_config({"tf": {"num": [2.0, 1.0], "den": [1.0, 3.0, 2.0]}})
+    assert p.order == 2 and p.continuous and p.delay == 0 and not p.is_robot
+    expected = np.polyval([2.0, 1.0], _POINTS) / np.polyval([1.0, 3.0, 2.0], _POINTS)
+    np.testing.assert_allclose(_response_at(p, _POINTS), expected, rtol=1e-12)
+    # leading zeros of the numerator do not count towards its degree
+    q = Plant.from_config({"tf": {"num": [0, 0, 1], "den": [1, 1]}})
+    np.testing.assert_allclose(_response_at(q, _POINTS), 1.0 / (_POINTS + 1.0), rtol=1e-12)
+
+
+def test_zpk_form_with_complex_pairs():
+    p = Plant.from_config({"zpk": {"zeros": [-3.0], "poles": [-1.0, [-0.5, 2.0], [-0.5, -2.0]],
+                                   "gain": 4.0}})
+    assert p.order == 3
+    s = _POINTS
+    expected = 4.0 * (s + 3.0) / ((s + 1.0) * (s - (-0.5 + 2j)) * (s - (-0.5 - 2j)))
+    np.testing.assert_allclose(_response_at(p, s), expected, rtol=1e-12)
+    # no zeros: the key may be left out
+    q = Plant.from_config({"zpk": {"poles": [-2], "gain": 3}})
+    np.testing.assert_allclose(_response_at(q, s), 3.0 / (s + 2.0), rtol=1e-12)
+
+
+@pytest.mark.parametrize("b", [[0.0, 10.0], [[0.0], [10.0]], [[0.0, 10.0]]],
+                         ids=["flat", "column", "row"])
+@pytest.mark.parametrize("c", [[1.0, 0.0], [[1.0, 0.0]], [[1.0], [0.0]]],
+                         ids=["flat", "row", "column"])
+@pytest.mark.parametrize("d", [None, 0, [[0.0]]], ids=["no D", "D 0", "D [[0]]"])
+def test_ss_form_rows_and_columns(b, c, d):
+    body = {"A": [[0.0, 1.0], [0.0, -5.0]], "B": b, "C": c}
+    if d is not None:
+        body["D"] = d
+    p = Plant.from_config({"ss": body})
+    assert p.a == ((0.0, 1.0), (0.0, -5.0)) and p.b == (0.0, 10.0) and p.c == (1.0, 0.0)
+    assert p.d == 0.0 and p.continuous
+    s = _POINTS
+    np.testing.assert_allclose(_response_at(p, s), 10.0 / (s * (s + 5.0)), rtol=1e-12)
+    assert p == Plant.from_control(MOTOR.given)
+
+
+def test_robot_delay_and_dt_forms():
+    for mapping in ({"robot": {"r": 0.05}}, {"robot": {}}, {"robot": None}):
+        p = Plant.from_config(mapping)
+        assert p.is_robot and p.robot_r == 0.05 and p.delay == 0 and p == Plant.robot()
+        np.testing.assert_allclose(_response_at(p, _POINTS), 0.05 / _POINTS, rtol=1e-12)
+    p = Plant.from_config({"robot": {"r": 0.1}, "delay": 0.04})
+    assert p.robot_r == 0.1 and p.delay == 0.04 and p == Plant.robot(0.1, delay=0.04)
+    p = Plant.from_config({"tf": {"num": [1], "den": [1, 1]}, "delay": 0.1})
+    assert p.delay == 0.1 and p == Plant.from_control(control.tf([1], [1, 1]), delay=0.1)
+    p = Plant.from_config({"tf": {"num": _DISCRETE_NUM, "den": _DISCRETE_DEN}, "dt": 0.02})
+    assert p.dt == 0.02 and not p.continuous
+    z = _Z_POINTS
+    np.testing.assert_allclose(_response_at(p, z), np.polyval(_DISCRETE_NUM, z)
+                               / np.polyval(_DISCRETE_DEN, z), rtol=1e-12)
+    assert p == Plant.from_control(DISCRETE.given)
+
+
+_FORMS = [
+    {"tf": {"num": [2.0, 1.0], "den": [1.0, 3.0, 2.0]}},
+    {"tf": {"num": [1], "den": [1, 1]}, "delay": 0.1},
+    {"tf": {"num": _DISCRETE_NUM, "den": _DISCRETE_DEN}, "dt": 0.02, "delay": 0.04},
+    {"zpk": {"zeros": [-3.0], "poles": [-1.0, [-0.5, 2.0], [-0.5, -2.0]], "gain": 4.0}},
+    {"ss": {"A": [[0.0, 1.0], [0.0, -5.0]], "B": [[0.0], [10.0]], "C": [[1.0, 0.0]], "D": 0}},
+    {"robot": {"r": 0.08}, "delay": 0.02},
+    {"robot": {}},
+]
+
+
+@pytest.mark.parametrize("mapping", _FORMS)
+def test_to_config_round_trip(mapping):
+    p = Plant.from_config(mapping)
+    config = p.to_config()
+    again = Plant.from_config(yaml.safe_load(yaml.safe_dump(config)))
+    assert again == p
+    assert again.to_config() == config
+
+
+@pytest.mark.parametrize("sys", [MOTOR.given, DISCRETE.given,
+                                 control.tf([1.0], [1.0, 3.0, 3.0, 1.0])])
+def test_from_control_round_trip(sys):
+    for delay in (0.0, 0.04):
+        p = Plant.from_control(sys, delay=delay)
+        assert Plant.from_config(yaml.safe_load(yaml.safe_dump(p.to_config()))) == p
+        # a plant made from its matrices (no source mapping) round-trips as well
+        bare = Plant(a=p.a, b=p.b, c=p.c, dt=p.dt, delay=p.delay)
+        assert bare == p and Plant.from_config(bare.to_config()) == p
+
+
+NAN = float("nan")
+_TF = {"num": [1.0], "den": [1.0, 1.0]}
+# (mapping, the key its message must name)
+BAD_PLANTS = [
+    ({"tf": {"num": ["a"], "den": [1.0, 1.0]}}, "tf.num"),
+    ({"tf": {"num": [1.0], "den": [1.0, "x"]}}, "tf.den"),
+    ({"tf": {"num": [1.0], "den": []}}, "tf.den"),
+    ({"tf": {"num": [1.0]}}, "tf.den"),
+    ({"tf": {"num": [1.0, 0.0, 0.0], "den": [1.0, 1.0]}}, "tf"),  # improper
+    ({"tf": {"num": [1.0, 0.0], "den": [1.0, 1.0]}}, "tf"),  # proper, not strictly
+    ({"tf": {"num": [NAN], "den": [1.0, 1.0]}}, "tf.num"),
+    ({"tf": {"num": [1.0], "den": [1.0, float("inf")]}}, "tf.den"),
+    ({"tf": _TF, "delay": NAN}, "delay"),
+    ({"tf": _TF, "delay": -0.1}, "delay"),
+    ({"tf": _TF, "dt": NAN}, "dt"),
+    ({"tf": _TF, "dt": "0.02"}, "dt"),
+    ({"tf": _TF, "foo": 1}, "foo"),
+    ({"tf": {**_TF, "extra": 1}}, "tf.extra"),
+    ({"tf": _TF, "zpk": {"poles": [-1], "gain": 1}}, "plant"),
+    ({}, "plant"),
+    ({"zpk": {"poles": [[-1.0, 2.0]], "gain": 1.0}}, "zpk.poles"),  # no conjugate
+    ({"zpk": {"poles": [[-1.0, NAN], [-1.0, 2.0]], "gain": 1.0}}, "zpk.poles"),
+    ({"zpk": {"poles": [-1.0], "gain": 0.0}}, "zpk.gain"),
+    ({"zpk": {"zeros": [-1.0], "poles": [-2.0], "gain": 1.0}}, "zpk"),
+    ({"zpk": {"poles": [-1.0], "gain": 1.0, "k": 2}}, "zpk.k"),
+    ({"ss": {"A": [[-1.0]], "B": [1.0], "C": [1.0], "D": 0.5}}, "D"),
+    ({"ss": {"A": [[NAN]], "B": [1.0], "C": [1.0]}}, "ss.A"),
+    ({"ss": {"A": [[-1.0, 0.0]], "B": [1.0], "C": [1.0]}}, "ss.A"),
+    ({"ss": {"A": [[-1.0]], "B": [1.0, 2.0], "C": [1.0]}}, "ss.B"),
+    ({"ss": {"A": [[-1.0]], "B": [1.0], "C": ["c"]}}, "ss.C"),
+    ({"robot": {"r": -0.05}}, "robot.r"),
+    ({"robot": {"radius": 0.05}}, "robot.radius"),
+    ({"robot": {}, "dt": 0.02}, "dt"),
+]
+
+
+@pytest.mark.parametrize("mapping,key", BAD_PLANTS, ids=[k for _, k in BAD_PLANTS])
+def test_bad_plant_names_the_key(mapping, key):
+    with pytest.raises(ValueError) as info:
+        Plant.from_config(mapping)
+    msg = str(info.value)
+    assert msg.startswith((f"{key}:", f"{key}[")), msg
+    assert "\n" not in msg
+    # the same through a setting, prefixed with where it was given
+    with pytest.raises(ValueError) as info:
+        simulate(1.0, 1.0, 0.0, plant=mapping, dt_kin=H, integral="trapezoid")
+    where = "plant" if key == "plant" else f"plant.{key}"
+    assert str(info.value).startswith((f"{where}:", f"{where}[")), str(info.value)
+
+
+# (plant, settings, key): plants that parse but do not fit the loop they are put in
+BAD_IN_LOOP = [
+    ({"tf": _TF, "delay": 0.015}, dict(dt_kin=H), "delay"),  # not a whole number of steps
+    ({"tf": _TF, "delay": 0.03}, dict(dt_kin=0.02), "delay"),
+    ({"tf": {"num": _DISCRETE_NUM, "den": _DISCRETE_DEN}, "dt": 0.05}, dict(dt_kin=0.02), "dt"),
+    (control.tf(_DISCRETE_NUM, _DISCRETE_DEN, dt=0.02), dict(dt_kin=H), "dt"),
+    (control.tf([1.0, 0.0], [1.0, 1.0]), dict(), "D"),  # D != 0
+    (control.tf([1.0], [1.0]), dict(), "plant"),  # a static gain has no states
+    (control.tf([1.0], np.poly(-np.arange(1.0, 10.0))), dict(), "plant"),  # 9 states
+    (control.tf([[[1.0]], [[1.0]]], [[[1.0, 1.0]], [[1.0, 2.0]]]), dict(), "plant"),  # MIMO
+    ("1/(s+1)", dict(), "plant"),
+    ({"tf": _TF}, dict(x0=0.5), "x0"),  # other plants start at rest
+    ({"tf": _TF}, dict(r=0.1), "r"),  # the wheel radius is the robot's
+    ({"robot": {"r": 0.1}}, dict(r=0.2), "r"),
+]
+
+
+@pytest.mark.parametrize("plant,settings,key", BAD_IN_LOOP,
+                         ids=[f"{k}-{i}" for i, (_, _, k) in enumerate(BAD_IN_LOOP)])
+def test_plant_that_does_not_fit_the_loop(plant, settings, key):
+    for call in (lambda: simulate(1.0, 1.0, 0.0, plant=plant, **settings),
+                 lambda: is_stable(1.0, 1.0, 0.0, plant=plant, **settings)):
+        with pytest.raises(ValueError) as info:
+            call()
+        msg = str(info.value)
+        assert f"{key}:" in msg or f"{key}." in msg, msg
+        assert "\n" not in msg
+
+
+# the command line: a plant file, exit 0 on a good one, 2 with one line on a bad one
+
+_CLI_GOOD = {"tf": {"num": [2.0], "den": [0.5, 1.0]}, "delay": 0.02}
+_CLI_LOOP = ["--dt-kin", "0.01", "--integral", "trapezoid", "--horizon", "10"]
+# (mapping, the key the message must name): the bad plants of issue 10
+_CLI_BAD = [
+    ({"tf": {"num": ["a"], "den": [1.0, 1.0]}}, "tf.num"),  # non-numeric
+    ({"tf": {"num": [1.0], "den": []}}, "tf.den"),  # empty denominator
+    ({"tf": {"num": [1.0, 0.0, 0.0], "den": [1.0, 1.0]}}, "tf"),  # improper
+    ({"ss": {"A": [[-1.0]], "B": [1.0], "C": [1.0], "D": 0.5}}, "D"),  # D != 0
+    ({"tf": {"num": [NAN], "den": [1.0, 1.0]}}, "tf.num"),  # NaN
+    ({"tf": _TF, "delay": NAN}, "delay"),
+    ({"tf": _TF, "gain": 2}, "gain"),  # unknown key
+    ({"tf": _TF, "delay": 0.015}, "delay"),  # not a multiple of dt_kin = 0.01
+    ({"tf": {"num": _DISCRETE_NUM, "den": _DISCRETE_DEN}, "dt": 0.02}, "dt"),  # dt_kin = 0.01
+    (["not", "a", "mapping"], None),  # the message names the file
+]
+
+
+def _plant_file(tmp_path, mapping, name="plant.yaml"):
+    path = tmp_path / name
+    path.write_text(yaml.safe_dump(mapping))
+    return str(path)
+
+
+def _cli(capsys, *argv):
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_cli_simulate_and_boundary_with_a_plant(capsys, tmp_path):
+
+    path = _plant_file(tmp_path, _CLI_GOOD)
+    code, out, err = _cli(capsys, "simulate", "--plant", path, "--kp", "1", "--ki", "2",
+                          "--kd", "0.05", *_CLI_LOOP, "--json")
+    assert code == 0 and err == ""
+    res = simulate(1.0, 2.0, 0.05, plant=_CLI_GOOD, dt_kin=H, integral="trapezoid", horizon=10.0)
+    assert json.loads(out)["iae"] == pytest.approx(res.metrics.iae, rel=1e-12)
+    code, out, err = _cli(capsys, "boundary", "--axis", "kp", "--ki", "2", "--kd", "0.05",
+                          "--lo", "0", "--hi", "100", "--plant", path, *_CLI_LOOP, "--json")
+    assert code == 0 and err == ""
+    b = boundary("kp", 0.0, 100.0, ki=2.0, kd=0.05, plant=_CLI_GOOD, dt_kin=H,
+                 integral="trapezoid", horizon=10.0)
+    assert b.crossings and json.loads(out)["crossings"] == pytest.approx(list(b.crossings))
+
+
+@pytest.mark.parametrize("mapping,key", _CLI_BAD,
+                         ids=[f"{k}-{i}" for i, (_, k) in enumerate(_CLI_BAD)])
+def test_cli_bad_plant_exits_2_with_one_line(capsys, tmp_path, mapping, key):
+    path = _plant_file(tmp_path, mapping)
+    csv = tmp_path / "run.csv"
+    for argv in (["simulate", "--plant", path, *_CLI_LOOP, "--csv", str(csv)],
+                 ["boundary", "--axis", "kd", "--kp", "1", "--ki", "1", "--plant", path,
+                  *_CLI_LOOP]):
+        code, out, err = _cli(capsys, *argv)
+        assert code == 2, err
+        assert err.count("\n") == 1 and "Traceback" not in err
+        msg = err.replace(path, "FILE")
+        if key is None:
+            assert "FILE" in msg
+        else:
+            assert f" {key}:" in msg or f" {key}[" in msg, msg
+        assert not csv.exists()  # nothing written
+
+
+def test_cli_plant_file_that_cannot_be_read(capsys, tmp_path):
+    bad_yaml = tmp_path / "bad.yaml"
+    bad_yaml.write_text("tf: {num: [1], den: [1, 1]\n")
+    for path in (str(tmp_path / "missing.yaml"), str(tmp_path), str(bad_yaml)):
+        code, _, err = _cli(capsys, "simulate", "--plant", path)
+        assert code == 2 and err.count("\n") == 1 and "Traceback" not in err
+        assert path in err
+
+
+# ----------------------------------------------------------------------------
+# 7. the simulated loop does what the exact stability says
+
+
+_first = st.builds(lambda k, tau: ([k], [tau, 1.0]), st.floats(0.2, 5.0), st.floats(0.02, 2.0))
+_second = st.builds(lambda k, zeta, w: ([k * w * w], [1.0, 2.0 * zeta * w, w * w]),
+                    st.floats(0.2, 5.0), st.floats(0.05, 1.5), st.floats(0.5, 20.0))
+
+
+@hypothesis_settings(max_examples=30, deadline=None)
+@given(tf=st.one_of(_first, _second), kp=st.floats(0.0, 20.0), ki=st.floats(0.05, 10.0),
+       kd=st.floats(0.0, 0.5), dt_kin=st.sampled_from([H, 2 * H]),
+       integral=st.sampled_from(["simpson-paper", "simpson", "trapezoid", "rectangle"]),
+       derivative=st.sampled_from(["backward3", "backward2"]), as_mapping=st.booleans())
+def test_simulation_converges_as_the_exact_stability_says(tf, kp, ki, kd, dt_kin, integral,
+                                                          derivative, as_mapping):
+    num, den = tf
+    plant = {"tf": {"num": num, "den": den}} if as_mapping else control.tf(num, den)
+    loop = dict(plant=plant, dt_kin=dt_kin, integral=integral, derivative=derivative)
+    rho = spectral_radius(kp, ki, kd, **loop)
+    assume(abs(rho - 1.0) > 1e-3)
+    stable = is_stable(kp, ki, kd, **loop)
+    assert stable == (rho < 1.0)
+    event("stable" if stable else "unstable")
+    # long enough for the slowest mode to change by a factor e^30
+    period = 2 if integral.startswith("simpson") else 1
+    steps = min(60_000, max(2_000, math.ceil(30.0 * period / abs(math.log(rho)))))
+    e = np.abs(simulate(kp, ki, kd, horizon=steps * H, **loop).e)
+    head, tail = e[: steps // 10], e[-(steps // 10):]
+    if stable:
+        assert np.all(np.isfinite(e))
+        assert tail.max() <= 1e-6 * max(e.max(), 1.0)
+    else:
+        assert not np.all(np.isfinite(tail)) or tail.max() >= 1e3 * head.max()
