@@ -28,10 +28,9 @@ import scipy.optimize
 import scipy.signal
 
 from reference_loop import backward3, paper_loop, simpson_paper_integral
-from tuner import simulate, simulate_many
+from tuner import Plant, simulate, simulate_many
 from tuner.cli import main
 from tuner.frequency import margins
-from tuner.plant import Plant
 from tuner.stability import boundary, is_stable, spectral_radius
 
 H = 0.01
