@@ -86,8 +86,10 @@ def _inputs(s):
     return np.vstack([inp.ref, inp.dist])
 
 
-def _close(got, want, what):
-    scale = np.max(np.abs(want))
+def _close(got, want, what, floor=0.0):
+    """Deviation relative to max |want|, or to ``floor`` (the size of the terms the
+    value is made of) where ``want`` is much smaller than its own terms."""
+    scale = max(np.max(np.abs(want)), floor)
     err = np.max(np.abs(got - want))
     assert err <= TOL * scale, f"{what}: max deviation {err:.3g}, max |{what}| {scale:.3g}"
 
@@ -160,7 +162,10 @@ def test_loop_reproduces_simulate_for_any_linear_setting(kp, ki, kd, integral, d
     res = simulate(**gains, settings=s)
     _close(out[0], res.x, "x")
     if np.any(res.w != 0):
-        _close(out[1], res.w, "w")
+        # w is a sum of terms as large as (kp + ki*t + kd/h)*|e|: a tiny ki with
+        # kp = 0 leaves w ~ 1e-231 from terms of order 1 (a case hypothesis found)
+        terms = (kp + ki * s.horizon + kd / s.h) * np.max(np.abs(res.e))
+        _close(out[1], res.w, "w", floor=terms)
 
 
 # ---------------------------------------------------------------------------

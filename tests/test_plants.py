@@ -698,14 +698,10 @@ def test_margins_refuse_period_two_rules():
 
 
 # Where the loop has integral action (here: an integrator in the controller or the
-# plant), |T| -> 1 as the frequency -> 0, so Mt >= 1 always. tuner's grid starts at
-# 1e-4*pi/h, so where |T| is largest in that limit it reports the value at 0.0314 rad/s.
-_MT_AT_DC = ("tuner.frequency.margins: Mt is the maximum over its grid from 1e-4*pi/h "
-             "(0.0314 rad/s) only; where |T| peaks in the limit w -> 0 (|T(1)| = 1 with integral "
-             "action) it returns less than 1 (1/(s+1)^3 with rectangle rule and motor lag, gains "
-             "(1, 0.5, 0.5): 0.99716; the discrete plant, gains (2, 3, 0.1): 0.99870)")
-_MT_CASES = [pytest.param(*c, marks=pytest.mark.xfail(strict=True, reason=_MT_AT_DC))
-             if c in (_THIRD_LAG, _DISCRETE_PID) else pytest.param(*c) for c in MARGIN_CASES]
+# plant), |T| -> 1 as the frequency -> 0, so Mt >= 1 always: the grid reaches down
+# to 1e-9*pi/h for that limit (it once started at 1e-4*pi/h and reported 0.99716 for
+# 1/(s+1)^3 with rectangle rule and motor lag, gains (1, 0.5, 0.5)).
+_MT_CASES = [pytest.param(*c) for c in MARGIN_CASES]
 
 
 @pytest.mark.parametrize("case,gains,settings", _MT_CASES,

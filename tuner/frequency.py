@@ -287,9 +287,12 @@ def frequency_metrics(kp, ki, kd, settings, names=FREQUENCY_METRICS):
 
 
 def _grid(model):
-    """The evaluation grid: log-spaced, plus the plant's pole and zero frequencies."""
+    """The evaluation grid: log-spaced to the Nyquist frequency, a sparse tail down to
+    ``1e-9*pi/h`` (``Mt`` of a loop with integral action tends to 1 as ``w -> 0``),
+    and the neighbourhood of the plant's resonances."""
     h = model.h
-    base = frequency_grid(h, _GRID)
+    base = np.concatenate([np.logspace(np.log10(1e-9 * np.pi / h), np.log10(_LOW * np.pi / h),
+                                       60, endpoint=False), frequency_grid(h, _GRID)])
     a = model.dynamics.matrices()[0]
     extra = np.abs(np.angle(np.linalg.eigvals(a))) / h
     extra = extra[(extra > base[0]) & (extra < base[-1])]
