@@ -145,7 +145,11 @@ def test_simpson_lifted_loop_reproduces_simulate_every_second_step(name, gains, 
 
 
 @settings(max_examples=25, deadline=None)
-@given(kp=st.floats(0.0, 15.0), ki=st.floats(0.0, 20.0), kd=st.floats(0.0, 3.0),
+# gains are 0 or at least 1e-6: subnormal gains (5e-324) give subnormal commands
+# whose last bit is all there is
+@given(kp=st.one_of(st.just(0.0), st.floats(1e-6, 15.0)),
+       ki=st.one_of(st.just(0.0), st.floats(1e-6, 20.0)),
+       kd=st.one_of(st.just(0.0), st.floats(1e-6, 3.0)),
        integral=st.sampled_from(["trapezoid", "rectangle"]),
        derivative=st.sampled_from(["backward3", "backward2"]),
        on=st.sampled_from(["error", "measurement"]), tf=st.sampled_from([0.0, 0.02]),
@@ -162,8 +166,8 @@ def test_loop_reproduces_simulate_for_any_linear_setting(kp, ki, kd, integral, d
     res = simulate(**gains, settings=s)
     _close(out[0], res.x, "x")
     if np.any(res.w != 0):
-        # w is a sum of terms as large as (kp + ki*t + kd/h)*|e|: a tiny ki with
-        # kp = 0 leaves w ~ 1e-231 from terms of order 1 (a case hypothesis found)
+        # w is a sum of terms as large as (kp + ki*t + kd/h)*|e|: a small ki with
+        # kp = 0 leaves w far smaller than the terms it is computed from
         terms = (kp + ki * s.horizon + kd / s.h) * np.max(np.abs(res.e))
         _close(out[1], res.w, "w", floor=terms)
 
