@@ -406,9 +406,7 @@ def test_cli_export_control(tmp_path, capsys):
     assert "python-control systems" in capsys.readouterr().out
     assert _module(out.read_text())["closed_loop"]().nstates == 4
     bad = tmp_path / "bad.py"
-    for extra, needle in (([], "integral: the 'simpson-paper' rule alternates with period 2"),
-                          (["--integral", "simpson"], "integral: the 'simpson' rule alternates"),
-                          (["--integral", "trapezoid", "--w-max", "5"],
+    for extra, needle in ((["--integral", "trapezoid", "--w-max", "5"],
                            "w_max: saturation makes the controller nonlinear"),
                           (["--integral", "rectangle", "--accel-max", "50"],
                            "accel_max: the rate limit makes the loop nonlinear")):
@@ -416,6 +414,37 @@ def test_cli_export_control(tmp_path, capsys):
         err = capsys.readouterr().err
         assert code == 2 and needle in err and err.count("\n") == 1, err
         assert "Traceback" not in err and not bad.exists()
+
+
+@pytest.mark.parametrize("overrides", [{}, {"integral": "simpson", "dt_kin": 0.01}])
+def test_control_format_of_a_simpson_loop_is_the_lifted_loop(tmp_path, capsys, overrides):
+    # the paper's own settings: no transfer function, so the module holds the exact
+    # period-2 lifted loop (dt = 2h), which reproduces tuner simulate from sample 2 on
+    flags = [f"--{k.replace('_', '-')}" for k in overrides]
+    values = [str(v) for v in overrides.values()]
+    out = tmp_path / "tuner_pid_control.py"
+    argv = ["export", "--kp", "10.8", "--ki", "17.7", "--kd", "3.2", "--format", "control",
+            "--out", str(out)] + [x for pair in zip(flags, values) for x in pair]
+    assert main(argv) == 0
+    capsys.readouterr()
+    text = out.read_text()
+    assert "dt = 2h" in text and "no transfer function" in text
+    mod = _module(text)
+    sys = mod["closed_loop"]()
+    s = make_settings(**overrides)
+    assert sys.dt == pytest.approx(2 * s.h)
+    with pytest.raises(NotImplementedError, match="2-periodic"):
+        mod["controller"]()
+    u = _inputs(s)
+    lifted = mod["stack_inputs"](u)
+    resp = control.forced_response(sys, inputs=lifted, initial_state=mod["initial_state"](u))
+    y = np.asarray(resp.outputs)
+    res = simulate(**PAPER, settings=s)
+    pairs = lifted.shape[1]
+    x_sim = res.x[2:2 + 2 * pairs].reshape(pairs, 2).T
+    w_sim = res.w[2:2 + 2 * pairs].reshape(pairs, 2).T
+    _close(np.vstack([y[0], y[2]]), x_sim, "x")
+    _close(np.vstack([y[1], y[3]]), w_sim, "w")
 
 
 # ---------------------------------------------------------------------------

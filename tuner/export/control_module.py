@@ -9,11 +9,13 @@ the systems from them::
     closed_loop()     control.StateSpace        (r, d) -> (y, u)
     initial_state(u)  the state for control.forced_response that reproduces the start-up
 
-all with ``dt = h``. Time-invariant implementations only (integral rule
-trapezoid or rectangle, no ``w_max``, no ``accel_max``): anything else raises
-``ValueError`` naming the setting, so ``tuner export`` exits 2 and writes
-nothing. The Simpson rules' exact period-2 lifted loop is
-:func:`tuner.export.loop` in Python.
+all with ``dt = h``, for time-invariant implementations (integral rule
+trapezoid or rectangle). The Simpson rules alternate with period 2 and have no
+transfer function: for them the module holds the exact period-2 lifted loop
+instead (``closed_loop()`` with ``dt = 2h``, inputs and outputs stacked over two
+steps, from the state before step 3; ``controller()`` raises and says why), and
+the header says so. Saturation or a rate limit (``w_max``, ``accel_max``) raise
+``ValueError`` naming the setting, so ``tuner export`` exits 2 and writes nothing.
 """
 
 import textwrap
@@ -21,8 +23,9 @@ import textwrap
 import numpy as np
 
 from tuner.export.header import header_lines, literal, wrap
-from tuner.export.systems import (INPUTS, LOOP_NAMES, OUTPUTS, loop, loop_start, sampled_plant,
-                                  to_control)
+from tuner.export.systems import (INPUTS, LIFTED_INPUTS, LIFTED_OUTPUTS, LOOP_NAMES, OUTPUTS, loop,
+                                  loop_start, sampled_plant, to_control)
+from tuner.numerics import PERIOD
 
 __all__ = ["STARTUP_DIFFERENCE", "control_source", "render"]
 
@@ -98,11 +101,13 @@ def render(c):
     Raises
     ------
     ValueError
-        The implementation is not time-invariant and linear (names the setting).
+        The loop is not linear (saturation or a rate limit; names the setting).
     """
     gains = {"kp": c.kp, "ki": c.ki, "kd": c.kd}
     s = c.settings
-    tf = to_control(gains, s)  # raises first for a Simpson rule or a nonlinear setting
+    if PERIOD[s.integral] != 1:
+        return _render_lifted(c, gains, s)
+    tf = to_control(gains, s)  # raises first for a nonlinear setting
     sys = loop(gains, s)
     start = loop_start(gains, s)
     plant = sampled_plant(s)
@@ -178,6 +183,87 @@ def render(c):
         '    """The initial state of closed_loop() for the inputs u (shape (2, n), rows r, d):',
         "    the plant's initial state and the controller's fictitious past with which the",
         '    steady loop reproduces tuner\'s start-up steps exactly."""',
+        "    u = np.asarray(u, dtype=float)",
+        "    first = np.array([u[0, 0], u[1, 0], u[0, 1], u[1, 1]])",
+        "    return np.array(X0_OFFSET) + np.array(X0_GAIN) @ first",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+_LIFTED_NOTES = [
+    "Lifted      the {rule!r} rule alternates its stencil with period 2, so the controller has no "
+    "transfer function and the loop none: closed_loop() is the exact loop over two steps, "
+    "dt = 2h, the state before every odd step m >= 3; inputs r[0], d[0], r[1], d[1] and outputs "
+    "y[0], u[0], y[1], u[1] are the samples k and k + 1 of each pair; its eigenvalues are "
+    "tuner.stability.monodromy's.",
+    "Start       initial_state(u) is the state before step 3 (sample 2): samples 0 and 1 are the "
+    "start-up, inside it; forced_response on the stacked inputs from sample 2 on reproduces "
+    "tuner simulate's y (x) and u (w) at every sample k >= 2 to 1e-9 relative "
+    "(tests/test_export_control.py).",
+]
+
+
+def _render_lifted(c, gains, s):
+    """The module of a Simpson-rule loop: the exact lifted closed loop (dt = 2h)."""
+    sys = loop(gains, s)  # raises for a nonlinear setting
+    start = loop_start(gains, s)
+    notes = [line.format(rule=s.integral) for line in _LIFTED_NOTES] + _NOTES
+    head = wrap(header_lines(c, "python-control module (lifted, dt = 2h)", [], notes,
+                             plant_in_file=True), 100, "# ")
+    lines = ["# tuner_pid_control.py", "#"] + head + [
+        "",
+        '"""tuner\'s closed loop as a python-control system: the exact period-2 lifted loop',
+        '(dt = 2*H) of a Simpson-rule controller, which has no transfer function."""',
+        "",
+        "import control",
+        "import numpy as np",
+        "",
+        '__all__ = ["closed_loop", "controller", "initial_state", "stack_inputs"]',
+        "",
+        f"KP = {literal(c.kp)}  # proportional gain",
+        f"KI = {literal(c.ki)}  # integral gain",
+        f"KD = {literal(c.kd)}  # derivative gain",
+        f"H = {literal(s.h)}  # controller step (s); the lifted system's sample time is 2*H",
+        f"INTEGRAL = {s.integral!r}",
+        f"DERIVATIVE = {s.derivative!r}",
+        f"DERIVATIVE_ON_MEASUREMENT = {c.on_measurement!r}",
+        "",
+        *_constant("A", sys.A, "closed_loop(): x_(j+1) = A x_j + B (r[0], d[0], r[1], d[1])_j"),
+        *_constant("B", sys.B, f"inputs {', '.join(LIFTED_INPUTS)}"),
+        *_constant("C", sys.C, f"outputs {', '.join(LIFTED_OUTPUTS)}"),
+        *_constant("D", sys.D, "feedthrough of the pair's inputs"),
+        f"STATES = {tuple(sys.state_labels)!r}",
+        "",
+        *_constant("X0_OFFSET", start.offset,
+                   "initial_state(u) = X0_OFFSET + X0_GAIN @ (r_0, d_0, r_1, d_1): before step 3"),
+        *_constant("X0_GAIN", start.gain, "columns r_0, d_0, r_1, d_1"),
+        "",
+        "",
+        "def controller():",
+        f'    """No transfer function: the {s.integral!r} rule alternates with period 2."""',
+        f'    raise NotImplementedError("the {s.integral} rule is 2-periodic: it has no transfer "',
+        '                              "function; closed_loop() is the exact lifted loop")',
+        "",
+        "",
+        "def closed_loop():",
+        '    """The exact lifted loop over two controller steps, dt = 2*H (see the header)."""',
+        f"    return control.ss(A, B, C, D, 2 * H, inputs={list(LIFTED_INPUTS)!r},",
+        f"                      outputs={list(LIFTED_OUTPUTS)!r}, states=list(STATES),",
+        f'                      name="{LOOP_NAMES[2]}")',
+        "",
+        "",
+        "def stack_inputs(u):",
+        '    """Per-sample inputs u (rows r, d; columns k = 0, 1, ...) -> the lifted inputs from',
+        '    sample 2 on (rows r[0], d[0], r[1], d[1]; one column per pair of samples)."""',
+        "    u = np.asarray(u, dtype=float)[:, 2:]",
+        "    pairs = u.shape[1] // 2",
+        "    u = u[:, :2 * pairs].reshape(2, pairs, 2)",
+        "    return np.vstack([u[0, :, 0], u[1, :, 0], u[0, :, 1], u[1, :, 1]])",
+        "",
+        "",
+        "def initial_state(u):",
+        '    """The state before step 3 for the per-sample inputs u (rows r, d)."""',
         "    u = np.asarray(u, dtype=float)",
         "    first = np.array([u[0, 0], u[1, 0], u[0, 1], u[1, 1]])",
         "    return np.array(X0_OFFSET) + np.array(X0_GAIN) @ first",
