@@ -1,41 +1,101 @@
-"""Throughput of the batch closed loop in paper mode.
+"""Throughput of the batch closed loop: paper mode, each loop feature, other plants.
 
 Prints one JSON object. ``sims_per_s`` is simulations per second on ``n``
-random gain triples (Kp in [0, 30], Ki in [0, 40], Kd in [0, 6]) computing the
-metrics issue 2 asks of ``simulate_many`` (``REQUIRED``: overshoot, settling
-time, steady-state error, IAE and peak |w|, plus the diverged and settled
-flags, which always come). Beside it: the same with only the paper's three criteria
-(what the baseline objective asks for) and with every metric, the number of
-samples per run, the compile/first-call time (measured separately, per metric
-set; the first, for the required set, comes after one untimed full-size run),
-numba's thread count and the scalar ``simulate`` latency after warm-up.
+random gain triples (Kp in [0, 30], Ki in [0, 40], Kd in [0, 6]) in paper mode,
+computing the metrics issue 2 asks of ``simulate_many`` (``REQUIRED``:
+overshoot, settling time, steady-state error, IAE and peak |w|, plus the
+diverged and settled flags, which always come). Beside it:
 
-Run: ``python benchmarks/bench_simulate.py [--n 1000000] [--repeat 5]``
+* the same with only the paper's three criteria (``OBJECTIVE``, what the
+  baseline objective asks for) and with every metric;
+* ``features``: each loop feature (saturation with clamping and with
+  back-calculation, rate limit, motor lag, derivative filter, noise, a
+  disturbance, derivative on measurement, and combinations) and
+  ``plants``: other plants of 1 to 4 states (python-control transfer
+  functions, one with an input delay), each for the ``REQUIRED`` and ``OBJECTIVE``
+  sets, as simulations per second and as the ratio to paper mode measured in the
+  same process right before it (issue 13 asks >= 0.5 for the features, issue 10
+  >= 0.3 for plants of up to 4 states);
+* the first-call time of each (compile, or load from numba's cache), numba's
+  thread count and the scalar ``simulate`` latency after warm-up.
+
+The machine's speed varies between processes; ratios are measured back to back.
+
+Run: ``python benchmarks/bench_simulate.py [--n 1000000] [--repeat 5] [--quick]``
+(``--quick`` measures the features and plants on n/10 triples).
 """
 
 import argparse
 import json
 import time
 
+import control
 import numba
 import numpy as np
 
 from tuner import simulate, simulate_many
+from tuner.settings import make_settings
 
 REQUIRED = ("overshoot", "settling_time", "steady_state_error", "iae", "peak_w")
 OBJECTIVE = ("overshoot", "settling_time", "steady_state_error")
 
+FEATURES = {
+    "saturation (clamping)": {"w_max": 15.0},
+    "saturation (back-calculation)": {"w_max": 15.0, "anti_windup": "back-calculation"},
+    "rate limit": {"accel_max": 200.0},
+    "motor lag": {"motor_tau": 0.05},
+    "derivative filter": {"derivative_filter": 0.02},
+    "noise": {"noise_std": 0.01},
+    "disturbance": {"disturbance": 0.5, "disturbance_start": 5.0},
+    "derivative on measurement": {"derivative_on": "measurement"},
+    "saturation + lag": {"w_max": 15.0, "motor_tau": 0.05},
+    "saturation + lag + filter + noise": {"w_max": 20.0, "motor_tau": 0.03,
+                                          "derivative_filter": 0.02, "noise_std": 0.005},
+}
 
-def _best_time(kp, ki, kd, metrics, repeat):
-    t0 = time.perf_counter()
-    simulate_many(kp[:100], ki[:100], kd[:100], metrics=metrics)  # compile or load from cache
-    first_call = time.perf_counter() - t0
+
+def _plants():
+    """Plants of 1 to 4 states in the robot's units: r/s with 1 to 3 lags of 50 ms."""
+    lag = control.tf([1.0], [0.05, 1.0])
+    base = control.tf([0.05], [1.0, 0.0])
+    out = {"r/s as a transfer function (1 state)": {"plant": base}}
+    for n in (1, 2, 3):
+        out[f"r/s with {n} lag(s) ({n + 1} states)"] = {"plant": base * lag ** n}
+    out["r/s with 1 lag and a 40 ms delay (2 states + 2 delay steps)"] = {
+        "plant": {"tf": {"num": [0.05], "den": [0.05, 1.0, 0.0]}, "delay": 0.04}}
+    return out
+
+
+def _best(kp, ki, kd, settings, metrics, repeat):
     best = np.inf
     for _ in range(repeat):
         t0 = time.perf_counter()
-        batch = simulate_many(kp, ki, kd, metrics=metrics)
+        batch = simulate_many(kp, ki, kd, settings=settings, metrics=metrics)
         best = min(best, time.perf_counter() - t0)
-    return best, first_call, batch
+    return best, batch
+
+
+def _first(kp, ki, kd, settings, metrics):
+    t0 = time.perf_counter()
+    simulate_many(kp[:100], ki[:100], kd[:100], settings=settings, metrics=metrics)
+    return time.perf_counter() - t0
+
+
+def _against_paper(kp, ki, kd, cases, repeat):
+    """Throughput of each case and its ratio to paper mode, measured back to back."""
+    paper = make_settings()
+    out = {}
+    for name, overrides in cases.items():
+        s = make_settings(**overrides)
+        row = {}
+        for label, metrics in (("required", REQUIRED), ("objective", OBJECTIVE)):
+            first = _first(kp, ki, kd, s, metrics)
+            t_case, _ = _best(kp, ki, kd, s, metrics, repeat)
+            t_paper, _ = _best(kp, ki, kd, paper, metrics, repeat)
+            row[label] = {"sims_per_s": kp.shape[0] / t_case, "ratio_to_paper": t_paper / t_case,
+                          "first_call_seconds": first}
+        out[name] = row
+    return out
 
 
 def main():
@@ -43,22 +103,29 @@ def main():
     parser.add_argument("--n", type=int, default=1_000_000)
     parser.add_argument("--repeat", type=int, default=5)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--quick", action="store_true",
+                        help="features and plants on n/10 triples")
     args = parser.parse_args()
 
     rng = np.random.default_rng(args.seed)
     kp = rng.uniform(0, 30, args.n)
     ki = rng.uniform(0, 40, args.n)
     kd = rng.uniform(0, 6, args.n)
+    paper = make_settings()
 
-    # one untimed full-size run: the thread pool, first-touch memory and the CPU
-    # clock settle (the first full-size call measured up to 2x slower here)
-    t0 = time.perf_counter()
-    simulate_many(kp[:100], ki[:100], kd[:100], metrics=REQUIRED)  # compile or load from cache
-    first_call = time.perf_counter() - t0
+    # one untimed full-size run: the threads, first-touch memory and the CPU clock
+    # settle (the first full-size call measured up to 2x slower here)
+    first_call = _first(kp, ki, kd, paper, REQUIRED)
     simulate_many(kp, ki, kd, metrics=REQUIRED)
-    best, _, batch = _best_time(kp, ki, kd, REQUIRED, args.repeat)
-    best_lean, first_lean, _ = _best_time(kp, ki, kd, OBJECTIVE, args.repeat)
-    best_all, first_all, _ = _best_time(kp, ki, kd, None, args.repeat)
+    best, batch = _best(kp, ki, kd, paper, REQUIRED, args.repeat)
+    first_lean = _first(kp, ki, kd, paper, OBJECTIVE)
+    best_lean, _ = _best(kp, ki, kd, paper, OBJECTIVE, args.repeat)
+    first_all = _first(kp, ki, kd, paper, None)
+    best_all, _ = _best(kp, ki, kd, paper, None, args.repeat)
+
+    m = max(args.n // 10, 1000) if args.quick else args.n
+    features = _against_paper(kp[:m], ki[:m], kd[:m], FEATURES, args.repeat)
+    plants = _against_paper(kp[:m], ki[:m], kd[:m], _plants(), args.repeat)
 
     simulate(10.8, 17.7, 3.2)
     lat = []
@@ -76,10 +143,13 @@ def main():
         "n": args.n,
         "batch_seconds": best,
         "first_call_seconds": {"required": first_call, "objective": first_lean, "all": first_all},
+        "features": features,
+        "plants": plants,
+        "features_plants_n": m,
         "threads": numba.get_num_threads(),
         "scalar_simulate_ms_median": 1e3 * float(np.median(lat)),
         "diverged_fraction": float(np.mean(batch.diverged)),
-    }))
+    }, indent=1))
 
 
 if __name__ == "__main__":

@@ -20,14 +20,19 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numba import njit
-from numba.core import types
-from numba.extending import intrinsic
 
 from models.actuator import lag_step, rate_limit, saturate
 from models.kinematics import straight_line_step
 from tuner.metrics import (ACC, FREQUENCY_METRICS, METRIC_NAMES, Metrics, compute_metrics,
                            from_accumulators, step_scale)
+from tuner._rows import (_BLOCK, _G_ACC_ROWS, _GAK, _GAW, _GDF, _GE1, _GE2, _GEFF, _GEK, _GEMAX,
+                         _GIAE, _GIPREV, _GISE, _GITAE, _GK10, _GK90, _GKB, _GKD, _GKI, _GKOUT,
+                         _GKP, _GKPEAK, _GLEAD, _GNSAT, _GPEAKW, _GS, _GV, _GWACT, _GWK,
+                         _GWPREV, _GWSQ, _GWSUM, _GX, _GZ)
+from tuner import _plant_steps
+from tuner._codegen import ORDERS
 from tuner._threads import run_blocks
+from tuner._vectors import _prefer_wide_vectors
 from tuner.loop import Loop, LoopInputs, describe, loop_inputs, reference
 from tuner.settings import SimulationSettings, make_settings
 
@@ -35,7 +40,6 @@ __all__ = ["BatchResult", "LoopInputs", "SimulationResult", "check_settings", "l
            "reference", "simulate", "simulate_many"]
 
 _AW_CODES = {"none": 0, "clamping": 1, "back-calculation": 2}
-_BLOCK = 64  # gain triples per block: measured fastest (state stays in L1)
 _NACC = len(ACC)
 _RISE_CHUNK = 64  # steps between checks whether a block still needs rise tracking
 
@@ -414,25 +418,6 @@ def _finish_block(st, lo, nb, table, ref, seen, dref, par, acc, xs, es, ws, feat
             acc[q, lo + j] = st[_ACC_ROWS[q] + j]
 
 
-@intrinsic
-def _prefer_wide_vectors(typingctx):
-    """Ask LLVM to vectorise the calling function with 512-bit registers.
-
-    LLVM's tuning for AVX-512 CPUs prefers 256-bit vectors (the safe choice for
-    code that mixes a little vector work with much scalar work). The step loop is
-    nothing but independent lanes of arithmetic, where twice the lanes per
-    instruction pays. This sets the function attribute clang sets for
-    ``-mprefer-vector-width=512``; without AVX-512 LLVM uses the widest
-    registers the CPU has, as before. llvmlite accepts only enum attributes, so
-    the string attribute is added to its attribute set directly.
-    """
-    def codegen(context, builder, signature, args):
-        set.add(builder.function.attributes, '"prefer-vector-width"="512"')
-        return context.get_dummy_value()
-
-    return types.none(), codegen
-
-
 def _make_plain_kernel(sums, rise, wide):
     """Compile-on-first-use paper-mode kernel for one sums level and rise option.
 
@@ -533,13 +518,10 @@ _PLAIN_KERNELS = {
 # operation rounds as written, so the scalar path is reproducible operation by
 # operation (the exported controllers of tuner.export compute the same).
 
-(_GX, _GE1, _GE2, _GS, _GKP, _GKI, _GKD, _GKB, _GDF, _GAW, _GIPREV, _GWPREV, _GWACT, _GV,
- _GEK, _GWK, _GAK, _GLEAD, _GKPEAK, _GKOUT, _GK10, _GK90, _GIAE, _GISE, _GITAE, _GEFF,
- _GPEAKW, _GWSUM, _GWSQ, _GNSAT, _GEMAX, _GZ) = range(0, 32 * _BLOCK, _BLOCK)
-_G_ACC_ROWS = (_GLEAD, _GKPEAK, _GKOUT, _GK10, _GK90, _GIAE, _GISE, _GITAE, _GEFF, _GPEAKW,
-               _GWSUM, _GWSQ, _GNSAT, _GX, _GEMAX)
 #: Plant orders with a kernel of their own; a plant takes the smallest that fits.
-_ORDERS = (1, 2, 4, 8)
+_ORDERS = ORDERS
+_PLANT_STEPS = {n: (getattr(_plant_steps, f"step_{n}_odd"), getattr(_plant_steps, f"step_{n}_even"))
+                for n in ORDERS}
 
 
 @njit(cache=True, nogil=True)
@@ -563,9 +545,16 @@ def _g_start(gains, lo, nb, x0, z0, nz):
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_filter, has_lag, robot):
+def _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_filter, has_lag, robot, limits,
+            dynamics):
     """Step m of a block: observe sample ``k = m - 1``, the controller and the
-    actuator; the plant input goes to row ``_GV``."""
+    actuator; the plant input goes to row ``_GV`` (the robot moves at once).
+
+    ``robot``, ``limits`` (saturation and its anti-windup) and ``dynamics`` (rate
+    limit, motor lag, derivative filter) are constants of each kernel: the compiler
+    drops the parts a kernel does not have. Within a part, the feature flags are
+    selects, not branches: the loop stays one straight line and vectorises.
+    """
     _prefer_wide_vectors()
     x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, lo10, lo90 = par
     k = m - 1
@@ -595,43 +584,47 @@ def _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_filter, has_lag, r
         s_new = st[_GS + j] + c0 * e + c1 * e1 + c2 * e2
         integ = s_new + c3 * e + c4 * e1 + c5 * e2
         deriv = c6 * e + c7 * e1 + c8 * e2 - dref_m
-        # selects, not branches: the loop must stay one straight line to vectorise
-        filtered = st[_GDF + j] + alpha * (deriv - st[_GDF + j])
-        deriv = filtered if has_filter else deriv
-        st[_GDF + j] = deriv
+        if dynamics:
+            filtered = st[_GDF + j] + alpha * (deriv - st[_GDF + j])
+            deriv = filtered if has_filter else deriv
+            st[_GDF + j] = deriv
         kp = st[_GKP + j]
         ki = st[_GKI + j]
         kd = st[_GKD + j]
-        held = st[_GAW + j]  # anti-windup correction of the integral
-        u = kp * e + ki * (integ + held) + kd * deriv
-        w = min(max(u, -w_max), w_max)
-        sat = w != u
-        st[_GNSAT + j] += 1.0 if sat else 0.0
-        # clamping: where the command saturates and the error pushes further,
-        # hold the effective integral where it was
-        clamp = (aw == 1) & sat & (u * e > 0.0)
-        held = held - (integ - st[_GIPREV + j]) if clamp else held
-        u_held = kp * e + ki * (integ + held) + kd * deriv
-        u = u_held if clamp else u
-        w = min(max(u, -w_max), w_max)
-        back = held + st[_GKB + j] * (w - u)
-        held = back if aw == 2 else held
-        st[_GAW + j] = held
-        st[_GIPREV + j] = integ
+        if limits:
+            held = st[_GAW + j]  # anti-windup correction of the integral
+            u = kp * e + ki * (integ + held) + kd * deriv
+            w = min(max(u, -w_max), w_max)
+            sat = w != u
+            st[_GNSAT + j] += 1.0 if sat else 0.0
+            # clamping: where the command saturates and the error pushes further,
+            # hold the effective integral where it was (and the command with it)
+            clamp = (aw == 1) & sat & (u * e > 0.0)
+            step_i = integ - st[_GIPREV + j]
+            held = held - step_i if clamp else held
+            u = u - ki * step_i if clamp else u
+            w = min(max(u, -w_max), w_max)
+            back = held + st[_GKB + j] * (w - u)
+            held = back if aw == 2 else held
+            st[_GAW + j] = held
+            st[_GIPREV + j] = integ
+        else:
+            w = kp * e + ki * integ + kd * deriv
         st[_GS + j] = s_new
         st[_GE2 + j] = e1
         st[_GE1 + j] = e
         st[_GEK + j] = e
         st[_GWK + j] = w
         st[_GAK + j] = aet
-        # actuator: rate limit (dw_max = inf when off), then the motor lag
-        w_prev = st[_GWPREV + j]
-        w = min(max(w, w_prev - dw_max), w_prev + dw_max)
-        st[_GWPREV + j] = w
-        lagged = st[_GWACT + j] + beta * (w - st[_GWACT + j])
-        w = lagged if has_lag else w
-        st[_GWACT + j] = w
-        if robot:  # a constant: the robot's integrator in the paper's order
+        if dynamics:
+            # actuator: rate limit (dw_max = inf when off), then the motor lag
+            w_prev = st[_GWPREV + j]
+            w = min(max(w, w_prev - dw_max), w_prev + dw_max)
+            st[_GWPREV + j] = w
+            lagged = st[_GWACT + j] + beta * (w - st[_GWACT + j])
+            w = lagged if has_lag else w
+            st[_GWACT + j] = w
+        if robot:  # the robot's integrator in the paper's order
             st[_GX + j] = xj + (w + dist_k) * r * dt_kin
         else:
             st[_GV + j] = w + dist_k
@@ -680,34 +673,14 @@ def _g_robot(st, nb, r, dt_kin):
 
 
 @njit(cache=True, nogil=True)
-def _g_state_space(st, nb, pm, nz, z_in, z_out):
-    """``z' = A z + B v`` and ``y = C z'`` for the block (``pm`` = A by rows, B, C)."""
+def _g_delay(st, delay_line, m, nb, nd):
+    """The input delay: a ring of ``nd`` steps swaps the input of step m for that
+    of step m - nd."""
+    slot = (m % nd) * _BLOCK  # holds the input of step m - nd
     for j in range(nb):
         v = st[_GV + j]
-        y = 0.0
-        for i in range(nz):
-            acc = pm[nz * nz + i] * v
-            for q in range(nz):
-                acc += pm[i * nz + q] * st[z_in + q * _BLOCK + j]
-            st[z_out + i * _BLOCK + j] = acc
-            y += pm[nz * nz + nz + i] * acc
-        st[_GX + j] = y
-
-
-@njit(cache=True, nogil=True)
-def _g_plant(st, delay_line, m, nb, nd, pm, nz):
-    """The input delay (a ring of ``nd`` steps) and the plant's state-space step."""
-    if nd > 0:
-        slot = (m % nd) * _BLOCK  # holds the input of step m - nd
-        for j in range(nb):
-            v = st[_GV + j]
-            st[_GV + j] = delay_line[slot + j]
-            delay_line[slot + j] = v
-    # constant row offsets in each call, so the compiler proves the rows apart
-    if m % 2 == 1:
-        _g_state_space(st, nb, pm, nz, _GZ, _GZ + nz * _BLOCK)
-    else:
-        _g_state_space(st, nb, pm, nz, _GZ + nz * _BLOCK, _GZ)
+        st[_GV + j] = delay_line[slot + j]
+        delay_line[slot + j] = v
 
 
 @njit(cache=True, nogil=True)
@@ -725,16 +698,19 @@ def _g_store_command(st, lo, nb, k, es, ws):
         ws[lo + j, k] = st[_GWK + j]
 
 
-def _make_general_kernel(order):
-    """Compile-on-first-use general kernel for one plant kind: ``"robot"`` (the
-    exact integrator) or a state space of ``order`` states (see above)."""
+def _make_general_kernel(order, limits, dynamics):
+    """Compile-on-first-use general kernel for one plant kind, ``"robot"`` (the
+    exact integrator) or a state space of ``order`` states, with or without the
+    saturation part (``limits``) and the rate limit, lag and filter part
+    (``dynamics``); see :func:`_g_main`."""
     robot = order == "robot"
     nz = 1 if robot else order
+    step_odd, step_even = _PLANT_STEPS[nz]
 
     @njit(cache=True, nogil=True, error_model="numpy")
     def kernel(b0, b1, gains, table, ref, seen, dref, dist, par, pm, z0, nd, has_filter,
                has_lag, sums, rise, store, acc, xs, es, ws):
-        _ = (robot, nz)  # in the body, so the closures' cache entries differ
+        _ = (robot, nz, limits, dynamics)  # in the body: the closures' cache entries differ
         x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, lo10, lo90 = par
         n_runs = gains.shape[1]
         n = ref.shape[0] - 1
@@ -754,13 +730,19 @@ def _make_general_kernel(order):
                     _g_rise(st, nb, kf, x0, sgn, lo10, lo90)
                 if store:
                     _g_store_x(st, lo, nb, k, xs)
-                _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_filter, has_lag, robot)
+                _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_filter, has_lag, robot,
+                        limits, dynamics)
                 if store:
                     _g_store_command(st, lo, nb, k, es, ws)
                 if sums != _NO_SUMS:
                     _g_sums(st, nb, kf, sums)
                 if not robot:
-                    _g_plant(st, delay_line, m, nb, nd, pm, nz)
+                    if nd > 0:
+                        _g_delay(st, delay_line, m, nb, nd)
+                    if m % 2 == 1:
+                        step_odd(st, nb, pm)
+                    else:
+                        step_even(st, nb, pm)
             # the last sample: observed, and its command computed (stored runs)
             # but not applied, so it is not a saturated step
             if rise:
@@ -769,7 +751,8 @@ def _make_general_kernel(order):
                 _g_store_x(st, lo, nb, n, xs)
             n_sat = st[_GNSAT:_GNSAT + nb].copy()
             x_last = st[_GX:_GX + nb].copy()
-            _g_main(st, n + 1, nb, table, ref, seen, dref, dist, par, has_filter, has_lag, robot)
+            _g_main(st, n + 1, nb, table, ref, seen, dref, dist, par, has_filter, has_lag, robot,
+                    limits, dynamics)
             st[_GX:_GX + nb] = x_last
             st[_GNSAT:_GNSAT + nb] = n_sat
             if store:
@@ -781,7 +764,9 @@ def _make_general_kernel(order):
     return kernel
 
 
-_GENERAL_KERNELS = {order: _make_general_kernel(order) for order in ("robot",) + _ORDERS}
+_GENERAL_KERNELS = {(order, limits, dynamics): _make_general_kernel(order, limits, dynamics)
+                    for order in ("robot",) + _ORDERS
+                    for limits in (False, True) for dynamics in (False, True)}
 
 
 def _as_gain_arrays(kp, ki, kd):
@@ -840,8 +825,10 @@ def _run(kp, ki, kd, s, store, sums=_ALL_SUMS, rise=True):
         x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, size = p.scalars
         par = (x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, 0.1 * size,
                0.9 * size)
-        kernel = _GENERAL_KERNELS[order]
         d = loop.dynamics
+        limits = not np.isinf(loop.w_max)
+        dynamics = d.has_filter or d.has_lag or not np.isinf(loop.dw_max)
+        kernel = _GENERAL_KERNELS[order, limits, dynamics]
         args = (gains, i.table, i.ref, i.seen, i.dref, i.dist, par, pm, z0, d.delay,
                 d.has_filter, d.has_lag, int(sums), bool(rise), bool(store), acc, xs, es, ws)
     run_blocks(kernel, n_runs, _BLOCK, args)
