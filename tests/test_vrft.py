@@ -14,6 +14,8 @@ from tuner.cli import main
 from tuner.errors import InputError
 from tuner.io import write_csv
 from tuner.logs import log_from_arrays
+from tuner.plant import Plant
+from tuner.stability import gain_margin, is_stable
 from tuner.vrft import GAINS, read_reference_model, vrft
 
 H = 0.01
@@ -153,6 +155,41 @@ def test_matching_error_is_the_tuner_loop_against_the_model():
     assert res.matching_error == pytest.approx(expected, rel=1e-9)
     # the tuned loop differs from M only by the rules' start-up (derivative kick at t_0)
     assert 0 < res.matching_error < 0.05
+    # exact stability and margin of the tuned loop, as tuner.stability gives them
+    opts = dict(integral="trapezoid", derivative="backward2", plant=control.tf([0.05], [1, 0]),
+                dt_kin=H)
+    assert res.stable is True
+    assert res.gain_margin == gain_margin(*(res.gains[g] for g in GAINS), **opts)
+    # against an independent form: the trapezoid PID on ROBOT is LTI, so the gain margin is
+    # where the closed-loop poles of C(kappa) P cross the unit circle
+    kappa = res.gain_margin
+    c = pid_tf([kappa * res.gains[g] for g in GAINS], "trapezoid", "backward2", H, H)
+    poles = control.feedback(c * ROBOT, 1).poles()
+    assert np.max(np.abs(poles)) == pytest.approx(1.0, abs=1e-8)
+    # an unstable result is reported as such (JSON: no NaN)
+    bad = vrft(log, m, integral="trapezoid", derivative="backward2", plant=control.tf([5.0], [1, 0]))
+    assert bad.stable is False and bad.stable == is_stable(
+        *(bad.gains[g] for g in GAINS), **{**opts, "plant": control.tf([5.0], [1, 0])})
+    assert json.loads(json.dumps(bad.to_dict(), allow_nan=False))["gain_margin"] is None
+
+
+def test_known_plant_forms_agree():
+    # a python-control system, a Plant and a plant mapping give the same report; a
+    # discrete plant must be at the log's step
+    log = open_loop_log(ROBOT, prbs(600, seed=3))
+    m = reference_model(ROBOT, (10.8, 17.7, 3.2), "trapezoid", "backward2")
+    opts = dict(integral="trapezoid", derivative="backward2")
+    forms = [control.tf([0.05], [1, 0]), Plant.robot(0.05),
+             {"tf": {"num": [0.05], "den": [1, 0]}}, ROBOT]
+    reports = [vrft(log, m, plant=p, **opts) for p in forms]
+    for r in reports[1:]:
+        assert r.matching_error == pytest.approx(reports[0].matching_error, rel=1e-9)
+        assert (r.stable, r.gain_margin) == pytest.approx((reports[0].stable,
+                                                           reports[0].gain_margin), rel=1e-9)
+    with pytest.raises(InputError, match="plant: sample time 0.02 s differs"):
+        vrft(log, m, plant=control.c2d(control.tf([0.05], [1, 0]), 0.02), **opts)
+    with pytest.raises(InputError, match="plant.tf.den"):
+        vrft(log, m, plant={"tf": {"num": [1.0], "den": ["x"]}}, **opts)
 
 
 # -- (b) the flexible transmission benchmark -----------------------------------
@@ -304,30 +341,43 @@ def test_result_json_is_strict():
 def test_reference_model_files(tmp_path):
     disc = tmp_path / "m.yaml"
     disc.write_text("tf: {num: [0.5], den: [1, -0.5]}\ndt: 0.01\n")
-    m = read_reference_model(disc)
-    assert m.isdtime() and m.dt == 0.01
-    assert np.allclose(m.num[0][0], [0.5]) and np.allclose(m.den[0][0], [1, -0.5])
+    m = read_reference_model(disc)          # a tuner.Plant (Plant.from_config)
+    assert m.dt == 0.01 and m == Plant.from_config({"tf": {"num": [0.5], "den": [1, -0.5]},
+                                                    "dt": 0.01})
+    log = _good_log()
+    a = vrft(log, m, integral="trapezoid", derivative="backward2")
+    b = vrft(log, control.tf([0.5], [1, -0.5], H), integral="trapezoid", derivative="backward2")
+    assert a.gains == pytest.approx(b.gains, rel=1e-12)
     cont = tmp_path / "c.yaml"
     cont.write_text("tf: {num: [20], den: [1, 20]}\n")
     mc = read_reference_model(cont)
-    assert mc.isctime()
-    log = _good_log()
+    assert mc.continuous
     a = vrft(log, mc, integral="trapezoid", derivative="backward2")
-    b = vrft(log, control.c2d(mc, H, "zoh"), integral="trapezoid", derivative="backward2")
-    assert a.gains == b.gains
+    b = vrft(log, control.c2d(control.tf([20], [1, 20]), H, "zoh"), integral="trapezoid",
+             derivative="backward2")
+    assert a.gains == pytest.approx(b.gains, rel=1e-9)
+    # an input delay in the mapping is z^-d on the sampled model
+    delayed = tmp_path / "d.yaml"
+    delayed.write_text("tf: {num: [20], den: [1, 20]}\ndelay: 0.02\n")
+    a = vrft(log, read_reference_model(delayed), integral="trapezoid", derivative="backward2")
+    zd = control.tf([1], [1, 0, 0], H)
+    b = vrft(log, control.c2d(control.tf([20], [1, 20]), H, "zoh") * zd, integral="trapezoid",
+             derivative="backward2")
+    assert a.gains == pytest.approx(b.gains, rel=1e-9)
 
 
 @pytest.mark.parametrize("text,needle", [
     ("tff: {num: [1], den: [1, 1]}\n", "tff: unknown key"),
     ("tf: {num: [1], den: [1, 1], gain: 2}\n", "tf.gain: unknown key"),
     ("tf: {num: [.nan], den: [1, 1]}\n", "tf.num[0]: must be finite"),
-    ("tf: {num: [], den: [1, 1]}\n", "tf.num: needs at least 1 item"),
+    ("tf: {num: [], den: [1, 1]}\n", "tf.num: must be a non-empty list"),
     ("tf: {num: ['a'], den: [1, 1]}\n", "tf.num[0]: must be a number"),
     ("tf: {num: [1], den: [1, 1]}\ndt: -1\n", "dt: must be > 0"),
-    ("tf: {num: [1, 0, 0], den: [1, 1]}\n", "tf: improper"),
-    ("tf: {num: [1], den: [0, 0]}\n", "tf.den: the denominator is zero"),
+    ("tf: {num: [1, 0, 0], den: [1, 1]}\n", "tf: not strictly proper"),
+    ("tf: {num: [1], den: [0, 0]}\n", "tf.den: the leading coefficient must be non-zero"),
+    ("tf: {num: [1], den: [1, 1]}\ndelay: -1\n", "delay: must be >= 0"),
     ("tf: {num: [1], den: [1, 1]}\ntf: {num: [1], den: [1, 1]}\n", "duplicate key"),
-    ("dt: 0.1\n", "tf: required key is missing"),
+    ("dt: 0.1\n", "needs exactly one of tf, zpk, ss, robot"),
 ])
 def test_bad_reference_model_files(tmp_path, text, needle):
     path = tmp_path / "m.yaml"
@@ -335,6 +385,7 @@ def test_bad_reference_model_files(tmp_path, text, needle):
     with pytest.raises(InputError) as err:
         read_reference_model(path)
     assert needle in str(err.value) and "\n" not in str(err.value)
+    assert str(err.value).startswith(f"{path}:") and "plant:" not in str(err.value)
 
 
 def run(capsys, *argv):
@@ -372,6 +423,15 @@ def test_cli_vrft_json_equals_the_library(capsys, tmp_path):
     assert code == 0 and "kp=10.8" in out and "instrumental variables" in out
     code, out, _ = run(capsys, *argv, "--h", "0.005", "--json")
     assert code == 0 and json.loads(out)["h"] == 0.005
+    (tmp_path / "robot.yaml").write_text("robot: {r: 0.05}\n")
+    code, out, err = run(capsys, *argv, "--plant", tmp_path / "robot.yaml", "--json")
+    data = json.loads(out)
+    lib = vrft(tmp_path / "log.csv", read_reference_model(tmp_path / "m.yaml"), structure="PI",
+               integral="trapezoid", derivative="backward2", plant=Plant.robot(0.05))
+    assert code == 0 and data == json.loads(json.dumps(lib.to_dict()))
+    assert data["stable"] is True and data["gain_margin"] > 1
+    code, out, _ = run(capsys, *argv, "--plant", tmp_path / "robot.yaml")
+    assert code == 0 and "stable (exact), gain margin" in out
 
 
 @pytest.mark.parametrize("edit,needle", [
@@ -383,12 +443,18 @@ def test_cli_vrft_json_equals_the_library(capsys, tmp_path):
     (lambda p: (p / "m.yaml").unlink(), "no such file"),
     (lambda p: (p / "inst.csv").write_text("t,u,y\n" + "".join(f"{k},1,1\n" for k in range(20))),
      "must match"),
+    (lambda p: (p / "plant.yaml").write_text("tf: {num: [1], den: [1, .nan]}\n"),
+     "tf.den[1]: must be finite"),
 ])
 def test_cli_vrft_bad_input_exit_2_one_line(capsys, tmp_path, edit, needle):
     _files(tmp_path)
     edit(tmp_path)
     before = sorted(tmp_path.iterdir())
+    if not (tmp_path / "plant.yaml").exists():
+        (tmp_path / "plant.yaml").write_text("robot: {r: 0.05}\n")
+    before = sorted(tmp_path.iterdir())
     code, out, err = run(capsys, "vrft", tmp_path / "log.csv", "--reference-model",
-                         tmp_path / "m.yaml", "--instrument", tmp_path / "inst.csv")
+                         tmp_path / "m.yaml", "--instrument", tmp_path / "inst.csv",
+                         "--plant", tmp_path / "plant.yaml")
     assert code == 2 and needle in err and err.count("\n") == 1 and "Traceback" not in err
     assert out == "" and sorted(tmp_path.iterdir()) == before

@@ -387,9 +387,10 @@ def _cmd_vrft(args):
     log = read_log(args.log)
     model = read_reference_model(args.reference_model)
     instrument = read_log(args.instrument) if args.instrument else None
+    plant = _read_plant(args.plant) if args.plant else None
     res = vrft(log, model, structure=args.structure, integral=args.integral,
                derivative=args.derivative, h=args.h, prefilter=args.prefilter,
-               instrument=instrument)
+               instrument=instrument, plant=plant)
     if args.json:
         print(dumps(res.to_dict()))
         return
@@ -397,6 +398,9 @@ def _cmd_vrft(args):
     print(f"kp={g['kp']:.8g}  ki={g['ki']:.8g}  kd={g['kd']:.8g}  ({res.structure}, "
           f"{res.integral}/{res.derivative}, h={res.h:g} s; VRFT cost {res.cost:.6g}"
           f"{', instrumental variables' if res.instrumental else ''})")
+    if plant is not None:
+        print(f"on {args.plant}: {'stable' if res.stable else 'UNSTABLE'} (exact), gain margin "
+              f"{res.gain_margin:.6g}, model-matching error {res.matching_error:.4g}")
 
 
 def _positive_int(text):
@@ -508,6 +512,8 @@ def _build_parser():
     p.add_argument("--prefilter", choices=PREFILTERS, default="model")
     p.add_argument("--instrument", metavar="LOG2", help="second experiment (same input) for "
                    "instrumental variables")
+    p.add_argument("--plant", metavar="PLANT.yaml", help="a known plant (docs/plants.md): "
+                   "report the tuned loop's exact stability, gain margin and model-matching error")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.set_defaults(func=_cmd_vrft)
 

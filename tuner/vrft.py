@@ -140,7 +140,15 @@ class VRFTResult:
         Rows of the regression.
     matching_error : float or None
         With a known plant: ``||y_loop - y_M|| / ||y_M||`` over unit-step responses
-        as long as the log, ``y_loop`` simulated with the tuned gains on the plant.
+        as long as the log, ``y_loop`` simulated by :func:`tuner.simulate` with the
+        tuned gains on the plant (sampled at the log's step, ``dt_kin = dt``).
+    stable : bool or None
+        With a known plant: the tuned loop is asymptotically stable by the exact
+        test of :mod:`tuner.stability` (the lifted map for the Simpson rules).
+    gain_margin : float or None
+        With a known plant: the exact gain margin
+        (:func:`tuner.stability.gain_margin`); ``None`` in JSON when the loop is
+        unstable (NaN) or stable for every factor searched (inf).
     """
 
     gains: dict
@@ -154,13 +162,19 @@ class VRFTResult:
     instrumental: bool
     samples: int
     matching_error: float | None = None
+    stable: bool | None = None
+    gain_margin: float | None = None
 
     def to_dict(self):
-        """Plain dict for JSON."""
+        """Plain dict for JSON (non-finite numbers as ``None``)."""
+        def finite(v):
+            return v if v is None or math.isfinite(v) else None
+
         return {"gains": dict(self.gains), "cost": self.cost, "structure": self.structure,
                 "integral": self.integral, "derivative": self.derivative, "h": self.h,
                 "dt": self.dt, "prefilter": self.prefilter, "instrumental": self.instrumental,
-                "samples": self.samples, "matching_error": self.matching_error}
+                "samples": self.samples, "matching_error": finite(self.matching_error),
+                "stable": self.stable, "gain_margin": finite(self.gain_margin)}
 
 
 @dataclass(frozen=True)
@@ -204,8 +218,35 @@ def _discretised(sys, dt, what):
     return tf
 
 
+def _plant_tf(plant, dt, what):
+    """A :class:`~tuner.plant.Plant` sampled at ``dt`` as a discrete transfer function,
+    its input delay included (``z^-d``)."""
+    import control
+
+    from tuner.plant import PlantError
+
+    if plant.dt is not None and not math.isclose(plant.dt, dt, rel_tol=STEP_RTOL):
+        raise InputError(f"{what}: sample time {plant.dt!r} s differs from the log's {dt!r} s")
+    try:
+        sampled = plant.discretize(dt)
+    except PlantError as exc:
+        raise InputError(f"{what}: {exc}") from None
+    tf = control.tf(control.ss(sampled.a, sampled.b[:, None], sampled.c[None, :], 0.0, dt))
+    if sampled.delay_steps:
+        tf = tf * control.tf([1.0], [1.0] + [0.0] * sampled.delay_steps, dt)
+    return tf
+
+
 def _reference(reference_model, dt):
-    tf = _discretised(reference_model, dt, "reference_model")
+    from tuner.plant import Plant
+
+    what = "reference_model"
+    if isinstance(reference_model, dict):
+        reference_model = _as_plant(reference_model, what)
+    if isinstance(reference_model, Plant):
+        tf = _plant_tf(reference_model, dt, what)
+    else:
+        tf = _discretised(reference_model, dt, what)
     num = np.atleast_1d(np.asarray(tf.num[0][0], dtype=float))
     den = np.atleast_1d(np.asarray(tf.den[0][0], dtype=float))
     den = np.trim_zeros(den, "f")
@@ -279,40 +320,52 @@ def _delay_of(b):
     return int(nonzero[0]) if nonzero.size else 0
 
 
-def _closed_loop_step(plant, gains, integral, derivative, h, n):
-    """Unit-step response of tuner's loop (timing of the module docstring) on a discrete plant.
-
-    The controller output at each sample is the rules applied to all errors so far,
-    from :mod:`tuner.numerics`' public functions (O(n^2), for checking only).
-    """
+def _as_plant(plant, what):
+    """``plant`` (python-control system, :class:`~tuner.plant.Plant` or mapping) as a Plant;
+    its errors as one-line :class:`InputError` naming ``what``."""
     import control
 
-    ss = control.ss(plant)
-    a, b, c, dd = (np.asarray(m, dtype=float) for m in (ss.A, ss.B, ss.C, ss.D))
-    if np.any(dd != 0):
-        raise InputError("plant: not strictly proper (D != 0): the PID and the plant would "
-                         "form an algebraic loop")
-    x = np.zeros(a.shape[0])
-    e = np.zeros(n)
-    y = np.zeros(n)
+    from tuner.plant import Plant, PlantError, as_plant
+
+    if not isinstance(plant, (Plant, dict, control.LTI)):
+        raise TypeError(f"{what}: expected a tuner.Plant, a plant mapping or a python-control "
+                        f"TransferFunction or StateSpace (got {type(plant).__name__})")
+    if isinstance(plant, control.LTI):
+        _siso_tf(plant, what)  # the SISO check, in this module's words
+    try:
+        return as_plant(plant, what)
+    except PlantError as exc:
+        msg = str(exc)
+        raise InputError(msg if msg.startswith(what) else f"{what}: {msg}") from None
+
+
+def _known_plant(plant, gains, model, integral, derivative, h, dt, n):
+    """``(matching_error, stable, gain_margin)`` of the tuned loop on a known plant.
+
+    The loop is tuner's own (:func:`tuner.simulate`, sampled at the log's step:
+    ``dt_kin = dt``, ``n`` samples); stability and margin are the exact ones of
+    :mod:`tuner.stability` for the same settings.
+    """
+    from tuner.settings import make_settings
+    from tuner.simulate import simulate
+    from tuner.stability import gain_margin, is_stable
+
+    p = _as_plant(plant, "plant")
+    if p.dt is not None and not math.isclose(p.dt, dt, rel_tol=STEP_RTOL):
+        raise InputError(f"plant: sample time {p.dt!r} s differs from the log's {dt!r} s")
+    try:
+        settings = make_settings(plant=p, dt_kin=dt, h=h, horizon=(n - 1) * h,
+                                 integral=integral, derivative=derivative, ref=1.0)
+    except ValueError as exc:
+        raise InputError(str(exc) if str(exc).startswith("plant") else f"plant: {exc}") from None
     kp, ki, kd = (gains[g] for g in GAINS)
-    with np.errstate(over="ignore", invalid="ignore"):
-        for k in range(n):
-            y[k] = (c @ x)[0]
-            e[k] = 1.0 - y[k]
-            u = (kp * e[k] + ki * integrate(integral, e[:k + 1], h)[-1]
-                 + kd * differentiate(derivative, e[:k + 1], h)[-1])
-            x = a @ x + b[:, 0] * u
-    return y
-
-
-def _matching_error(plant, gains, model, integral, derivative, h, dt, n):
-    p = _discretised(plant, dt, "plant")
-    y_loop = _closed_loop_step(p, gains, integral, derivative, h, n)
+    y_loop = simulate(kp, ki, kd, settings=settings).x
     y_model = _lfilter(model.b, model.a, np.ones(n))
     with np.errstate(over="ignore", invalid="ignore"):
         err = float(np.linalg.norm(y_loop - y_model) / np.linalg.norm(y_model))
-    return err if math.isfinite(err) else math.inf
+    stable = bool(is_stable(kp, ki, kd, settings=settings))
+    margin = float(gain_margin(kp, ki, kd, settings=settings))
+    return (err if math.isfinite(err) else math.inf), stable, margin
 
 
 def vrft(log, reference_model, *, structure="PID", integral=INTEGRAL_RULES[0],
@@ -324,9 +377,10 @@ def vrft(log, reference_model, *, structure="PID", integral=INTEGRAL_RULES[0],
     ----------
     log : ExperimentLog or path
         Open-loop log, or closed-loop log (``r`` column, not needed by VRFT).
-    reference_model : control.TransferFunction or control.StateSpace
+    reference_model : control.TransferFunction, control.StateSpace, Plant or mapping
         Wanted closed loop ``M`` from reference to output; discrete at the log's
-        sample time, or continuous (discretised by zero-order hold).
+        sample time, or continuous (discretised by zero-order hold); a
+        :class:`tuner.Plant` or plant mapping may carry an input delay.
     structure : {"PID", "PI", "PD", "P"}
         Gains to tune; the others are fixed at 0.
     integral, derivative : str
@@ -340,8 +394,9 @@ def vrft(log, reference_model, *, structure="PID", integral=INTEGRAL_RULES[0],
         Second experiment (same input, independent noise) for instrumental variables.
     ar_order : int
         Order of the input's AR model for ``prefilter="spectrum"``.
-    plant : control.TransferFunction or control.StateSpace, optional
-        The true plant, only to report ``matching_error`` (continuous: ZOH at the log's step).
+    plant : control.TransferFunction, control.StateSpace, Plant or mapping, optional
+        A known plant, only to report ``matching_error``, ``stable`` and
+        ``gain_margin`` of the tuned loop (continuous: ZOH at the log's step).
 
     Returns
     -------
@@ -401,60 +456,33 @@ def vrft(log, reference_model, *, structure="PID", integral=INTEGRAL_RULES[0],
     gains = dict.fromkeys(GAINS, 0.0)
     for i, value in zip(free, theta):
         gains[GAINS[i]] = float(value)
-    matching = None
+    known = (None, None, None)
     if plant is not None:
-        matching = _matching_error(plant, gains, model, integral, derivative, h, dt, n)
+        known = _known_plant(plant, gains, model, integral, derivative, h, dt, n)
     return VRFTResult(gains=gains, cost=float(np.mean(residual ** 2)), structure=structure,
                       integral=integral, derivative=derivative, h=h, dt=dt, prefilter=prefilter,
-                      instrumental=inst is not None, samples=rows, matching_error=matching)
+                      instrumental=inst is not None, samples=rows, matching_error=known[0],
+                      stable=known[1], gain_margin=known[2])
 
 
 # -- reference models from YAML --------------------------------------------------
 
-def _model_from_config(mapping, where):
-    """A python-control transfer function from ``{tf: {num, den}[, dt]}``.
-
-    Stands in for ``Plant.from_config`` (the plant issue) until that exists.
-    """
-    import control
-    from pydantic import Field, ValidationError
-
-    from tuner.config import Finite, Positive, _format_error, _Strict
-
-    class _TF(_Strict):
-        num: list[Finite] = Field(min_length=1)
-        den: list[Finite] = Field(min_length=1)
-
-    class _ReferenceModel(_Strict):
-        tf: _TF
-        dt: Positive | None = None
-
-    try:
-        cfg = _ReferenceModel.model_validate(mapping)
-    except ValidationError as exc:
-        errors = exc.errors()
-        # a misspelt key also makes the right one missing: name the misspelling
-        first = next((e for e in errors if e["type"] == "extra_forbidden"), errors[0])
-        raise InputError(f"{where}: {_format_error(first, _ReferenceModel)}") from None
-    num, den = (np.trim_zeros(np.array(c, dtype=float), "f") for c in (cfg.tf.num, cfg.tf.den))
-    if den.size == 0:
-        raise InputError(f"{where}: tf.den: the denominator is zero")
-    if num.size > den.size:
-        raise InputError(f"{where}: tf: improper (numerator degree above the denominator's)")
-    num = num if num.size else np.zeros(1)
-    return control.tf(num, den) if cfg.dt is None else control.tf(num, den, cfg.dt)
-
-
 def read_reference_model(path):
-    """Read a reference model from YAML: ``{tf: {num: [...], den: [...]}, dt: 0.05}``.
+    """Read a reference model from YAML: a plant mapping of :meth:`tuner.Plant.from_config`.
 
-    Without ``dt`` the transfer function is continuous (in ``s``); :func:`vrft`
-    discretises it by zero-order hold at the log's sample time.
+    E.g. ``{tf: {num: [...], den: [...]}, dt: 0.05}`` (discrete; ``dt`` must equal
+    the log's step) or ``{tf: {num: [20], den: [1, 20]}}`` (continuous, sampled by
+    zero-order hold at the log's step); ``zpk``, ``ss`` and ``delay`` as for plants.
 
     Returns
     -------
-    control.TransferFunction
+    tuner.Plant
     """
     from tuner.config import load_yaml
+    from tuner.plant import Plant, PlantError
 
-    return _model_from_config(load_yaml(path), str(path))
+    try:
+        return Plant.from_config(load_yaml(path))
+    except PlantError as exc:
+        msg = str(exc)
+        raise InputError(f"{path}: {msg.removeprefix('plant: ')}") from None
