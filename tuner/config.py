@@ -18,7 +18,7 @@ import yaml
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from tuner.errors import ConfigError
-from tuner.metrics import CONVENTIONS, METRIC_NAMES, WEIGHTED_FREQUENCY_METRICS
+from tuner.metrics import CONVENTIONS, METRIC_NAMES, TARGET_METRICS, WEIGHTED_FREQUENCY_METRICS
 from tuner.numerics import DERIVATIVE_RULES, INTEGRAL_RULES
 from tuner.settings import ANTI_WINDUP, DERIVATIVE_INPUTS, SCENARIOS, SimulationSettings
 
@@ -34,6 +34,7 @@ __all__ = [
     "ScenarioModel",
     "SimulationModel",
     "StudyConfig",
+    "TargetModel",
     "config_reference",
     "engine_labels",
     "load_config",
@@ -196,7 +197,30 @@ class UncertaintyModel(_Strict):
         return self
 
 
-_WeightMap = dict[Literal[METRIC_NAMES + WEIGHTED_FREQUENCY_METRICS], NonNegative]
+_WeightMap = dict[Literal[METRIC_NAMES + WEIGHTED_FREQUENCY_METRICS + TARGET_METRICS], NonNegative]
+
+
+class TargetModel(_Strict):
+    """The target response of the ``tracking`` metric (exactly one key; docs/data.md)."""
+
+    model: Optional[dict] = Field(None, description=(
+        "A reference model from reference to output: a plant mapping (tf, zpk or ss, optional "
+        "delay and dt), discretised by zero-order hold at the controller step h and driven by "
+        "each scenario's reference with the loop's timing."))
+    csv: Optional[str] = Field(None, description=(
+        "A sampled response: CSV with header t,x (e,w of `tuner simulate --csv` allowed and "
+        "unused) covering [0, horizon], linearly interpolated onto the sample times."))
+
+    @model_validator(mode="after")
+    def _one(self):
+        given = [k for k in ("model", "csv") if getattr(self, k) is not None]
+        if len(given) != 1:
+            raise ValueError(f"needs exactly one of model, csv (got {', '.join(given) or 'none'})")
+        return self
+
+    def mapping(self):
+        """``{model: ...}`` or ``{csv: ...}`` for :meth:`tuner.target.Target.from_config`."""
+        return {k: v for k, v in self.model_dump().items() if v is not None}
 
 
 class BoundModel(_Strict):
@@ -238,6 +262,9 @@ class ObjectiveModel(_Strict):
     constraints: ConstraintsModel = Field(default_factory=ConstraintsModel, description=(
         "Bounds on frequency-domain metrics, e.g. {ms: {max: 1.4}, phase_margin: {min: 45}}; "
         "violations are priced (or handled natively by optuna and casadi)."))
+    target: Optional[TargetModel] = Field(None, description=(
+        "Target response of the tracking metric h*sum (x - x_target)^2 (weights: {tracking: 1}): "
+        "{model: {tf: ...}} or {csv: response.csv}."))
 
 
 class BoundsModel(_Strict):
@@ -543,6 +570,13 @@ class MapConfig(_Strict):
         names = [m.name for m in self.maps]
         if len(set(names)) != len(names):
             raise ValueError(f"maps: names must be unique (got {names})")
+        # the cost contours are simulated metrics only
+        other = [k for k, w in self.objective.weights.items() if w and k not in METRIC_NAMES]
+        if other:
+            raise ValueError(f"objective.weights.{other[0]}: map cost contours take the "
+                             f"simulated metrics ({', '.join(METRIC_NAMES)})")
+        if self.objective.target is not None:
+            raise ValueError("objective.target: map cost contours have no tracking metric")
         return self
 
 

@@ -47,7 +47,7 @@ import numpy as np
 from tuner.errors import InputError
 
 __all__ = ["COLUMNS", "MIN_ROWS", "SAMPLING_TOLERANCE", "STEP_RTOL", "ExperimentLog", "as_log",
-           "log_from_arrays", "read_log"]
+           "log_from_arrays", "read_columns", "read_log"]
 
 #: Required columns, then the optional reference.
 COLUMNS = ("t", "u", "y", "r")
@@ -134,19 +134,19 @@ def _build(columns, name, path, lines=None):
     return ExperimentLog(columns["t"], columns["u"], columns["y"], columns.get("r"), dt, path)
 
 
-def _header(names, name):
+def _header(names, name, required=_REQUIRED, optional=COLUMNS[3:], what="a log"):
     clean = [c.strip() for c in names]
-    unknown = [c for c in clean if c not in COLUMNS]
+    has = f"{what} has columns {','.join(required)}" + (
+        f" and optionally {','.join(optional)}" if optional else "")
+    unknown = [c for c in clean if c not in required + optional]
     if unknown:
-        raise InputError(f"{name}: line 1: unknown column(s) {', '.join(map(repr, unknown))}; a log "
-                         f"has columns t,u,y and optionally r")
+        raise InputError(f"{name}: line 1: unknown column(s) {', '.join(map(repr, unknown))}; {has}")
     dupes = sorted({c for c in clean if clean.count(c) > 1})
     if dupes:
         raise InputError(f"{name}: line 1: column {dupes[0]!r} appears twice")
-    missing = [c for c in _REQUIRED if c not in clean]
+    missing = [c for c in required if c not in clean]
     if missing:
-        raise InputError(f"{name}: line 1: missing column(s) {', '.join(missing)}; a log has "
-                         f"columns t,u,y and optionally r")
+        raise InputError(f"{name}: line 1: missing column(s) {', '.join(missing)}; {has}")
     return clean
 
 
@@ -161,6 +161,61 @@ def _number(text, name, row, line, column):
     if not math.isfinite(value):
         raise InputError(f"{where}: not a finite number ({text.strip()!r})")
     return value
+
+
+def read_columns(path, required, optional=(), what="a table"):
+    """Read a CSV file of numbers with a header, checked as :func:`read_log` checks a log.
+
+    Parameters
+    ----------
+    path : str or Path
+    required, optional : tuple of str
+        Column names; any other column is an error.
+    what : str
+        How errors name such a file (``"a log"``: "a log has columns t,u,y ...").
+
+    Returns
+    -------
+    columns : dict of str to ndarray
+        One array per column present.
+    lines : list of int
+        The file line of each data row (for error messages).
+
+    Raises
+    ------
+    InputError
+        One line naming the file, line, data row and column of the first problem
+        (no file, empty, unknown or missing column, text or NaN, ragged rows).
+    """
+    path = Path(path)
+    name = str(path)
+    if not path.exists():
+        raise InputError(f"{name}: no such file")
+    if path.is_dir():
+        raise InputError(f"{name}: is a directory, not {what}")
+    try:
+        with path.open(newline="") as fh:
+            records = [(i, rec) for i, rec in enumerate(csv.reader(fh), start=1)
+                       if any(field.strip() for field in rec)]  # blank lines carry no sample
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise InputError(f"{name}: cannot read ({exc.__class__.__name__}: {exc})") from None
+    head = ",".join(required)
+    if not records:
+        raise InputError(f"{name}: empty file; {what} starts with a header line {head}")
+    head_line, header = records[0]
+    if head_line != 1:
+        raise InputError(f"{name}: line 1: empty; {what} starts with a header line {head}")
+    names = _header(header, name, tuple(required), tuple(optional), what)
+    values = {c: [] for c in names}
+    lines = []
+    for row, (line, rec) in enumerate(records[1:], start=1):
+        if len(rec) != len(names):
+            raise InputError(f"{name}: {_where(row, line)}: {len(rec)} field(s) where the header "
+                             f"names {len(names)}")
+        for column, text in zip(names, rec):
+            values[column].append(_number(text, name, row, line, column))
+        lines.append(line)
+    return {c: np.asarray(v, dtype=float) for c, v in values.items()}, lines
 
 
 def read_log(path):
@@ -180,35 +235,8 @@ def read_log(path):
     InputError
         One line naming the file, line, data row and column of the first problem.
     """
-    path = Path(path)
-    name = str(path)
-    if not path.exists():
-        raise InputError(f"{name}: no such file")
-    if path.is_dir():
-        raise InputError(f"{name}: is a directory, not a log")
-    try:
-        with path.open(newline="") as fh:
-            records = [(i, rec) for i, rec in enumerate(csv.reader(fh), start=1)
-                       if any(field.strip() for field in rec)]  # blank lines carry no sample
-    except (OSError, UnicodeDecodeError, csv.Error) as exc:
-        raise InputError(f"{name}: cannot read ({exc.__class__.__name__}: {exc})") from None
-    if not records:
-        raise InputError(f"{name}: empty file; a log starts with a header line t,u,y")
-    head_line, head = records[0]
-    if head_line != 1:
-        raise InputError(f"{name}: line 1: empty; a log starts with a header line t,u,y")
-    names = _header(head, name)
-    values = {c: [] for c in names}
-    lines = []
-    for row, (line, rec) in enumerate(records[1:], start=1):
-        if len(rec) != len(names):
-            raise InputError(f"{name}: {_where(row, line)}: {len(rec)} field(s) where the header "
-                             f"names {len(names)}")
-        for column, text in zip(names, rec):
-            values[column].append(_number(text, name, row, line, column))
-        lines.append(line)
-    columns = {c: np.asarray(v, dtype=float) for c, v in values.items()}
-    return _build(columns, name, path, lines)
+    columns, lines = read_columns(path, _REQUIRED, COLUMNS[3:], what="a log")
+    return _build(columns, str(path), Path(path), lines)
 
 
 def log_from_arrays(t, u, y, r=None, *, path=None):

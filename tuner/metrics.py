@@ -31,6 +31,10 @@ effort, peak_w, w_std
     applied commands.
 saturation
     Fraction of the ``N`` steps on which the wheel-speed limit was active.
+tracking
+    ``h*sum (x_k - x_target_k)^2`` over ``k = 0 .. N-1`` (as ISE): the distance
+    to a target response (:mod:`tuner.target`); only where an objective has a
+    target (:func:`tracking_error`).
 
 Conventions for overshoot, settling and rise (``convention=``):
 
@@ -57,10 +61,12 @@ __all__ = [
     "FREQUENCY_METRICS",
     "WEIGHTED_FREQUENCY_METRICS",
     "METRIC_NAMES",
+    "TARGET_METRICS",
     "Metrics",
     "compute_metrics",
     "from_accumulators",
     "step_scale",
+    "tracking_error",
 ]
 
 CONVENTIONS = ("reference", "final-value", "peak-error")
@@ -70,6 +76,10 @@ CONVENTIONS = ("reference", "final-value", "peak-error")
 FREQUENCY_METRICS = ("gain_margin", "phase_margin", "ms", "mt")
 #: The frequency-domain metrics an objective can weight (smaller is better).
 WEIGHTED_FREQUENCY_METRICS = ("ms", "mt")
+
+#: Metrics of the distance to a target response (:mod:`tuner.target`); an objective
+#: with a ``target`` weights them. Computed from trajectories (:func:`tracking_error`).
+TARGET_METRICS = ("tracking",)
 
 METRIC_NAMES = (
     "overshoot",
@@ -98,7 +108,8 @@ class Metrics:
     ``settled`` says whether the response is inside the band at the end;
     ``diverged`` flags runs whose error left ``1e6`` steps or became non-finite.
     The frequency-domain metrics (:data:`FREQUENCY_METRICS`) are ``None`` unless
-    asked for (``simulate(..., margins=True)``, or an objective that uses them).
+    asked for (``simulate(..., margins=True)``, or an objective that uses them);
+    ``tracking`` is ``None`` unless an objective with a target computed it.
     """
 
     overshoot: float
@@ -119,13 +130,14 @@ class Metrics:
     phase_margin: float | None = None
     ms: float | None = None
     mt: float | None = None
+    tracking: float | None = None
 
     def to_dict(self):
         """Plain dict for JSON: non-finite floats become ``None``; the frequency-domain
-        metrics appear only when they were computed."""
+        and target metrics appear only when they were computed."""
         out = {}
         for key, value in asdict(self).items():
-            if key in FREQUENCY_METRICS and value is None:
+            if key in FREQUENCY_METRICS + TARGET_METRICS and value is None:
                 continue
             if isinstance(value, float) and not np.isfinite(value):
                 value = None
@@ -239,6 +251,40 @@ def compute_metrics(t, x, ref, w, band=0.02, convention="reference", saturation=
             settled=settled,
             diverged=diverged,
         )
+
+
+def tracking_error(x, target, h):
+    """``h*sum_k (x_k - target_k)^2`` over ``k = 0 .. N-1``: the ``tracking`` metric.
+
+    Parameters
+    ----------
+    x : array_like, shape (N + 1,) or (runs, N + 1)
+        Trajectories (one per row).
+    target : array_like, shape (N + 1,)
+        The target response at the same samples.
+    h : float
+        Sample spacing (s).
+
+    Returns
+    -------
+    float or ndarray
+        One value per trajectory; ``inf`` where a run overflowed.
+
+    Examples
+    --------
+    >>> tracking_error([0.0, 1.0, 2.0], [0.0, 0.5, 0.0], 0.1)   # the last sample is not summed
+    0.025
+    """
+    x = np.asarray(x, dtype=float)
+    target = np.asarray(target, dtype=float)
+    if x.shape[-1] != target.shape[0] or target.ndim != 1:
+        raise ValueError(f"tracking: target of {target.shape} samples for trajectories of "
+                         f"{x.shape[-1]}")
+    with np.errstate(over="ignore", invalid="ignore"):
+        d = x[..., :-1] - target[:-1]
+        out = h * np.sum(d * d, axis=-1)
+    out = np.where(np.isnan(out), np.inf, out)
+    return float(out) if out.ndim == 0 else out
 
 
 def _std(mean, mean_sq):

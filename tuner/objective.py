@@ -24,6 +24,12 @@ Failure is priced, never NaN:
   optimisers still see which way is back;
 * any remaining non-finite metric costs ``UNSTABLE_PENALTY``.
 
+Model-reference tuning: with a ``target`` (:class:`tuner.target.Target`, a
+reference model or a sampled response) the ``tracking`` metric
+``h*sum_k (x_k - x_target_k)^2`` (:func:`tuner.metrics.tracking_error`) can be
+weighted, ``weights={"tracking": 1.0}``; each scenario's target is the model's
+response to that scenario's reference (or the samples), computed once.
+
 Frequency-domain metrics (:mod:`tuner.frequency`: ``gain_margin``,
 ``phase_margin``, ``ms``, ``mt``) can be constrained,
 ``constraints={"ms": {"max": 1.4}, "phase_margin": {"min": 45}}``, and ``ms`` and
@@ -45,7 +51,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from tuner.frequency import LTI_RULES
-from tuner.metrics import FREQUENCY_METRICS, METRIC_NAMES, WEIGHTED_FREQUENCY_METRICS
+from tuner.metrics import (FREQUENCY_METRICS, METRIC_NAMES, TARGET_METRICS,
+                           WEIGHTED_FREQUENCY_METRICS, tracking_error)
 from tuner.numerics import PERIOD
 from tuner.settings import SimulationSettings, make_settings
 from tuner.simulate import simulate, simulate_many
@@ -54,6 +61,7 @@ __all__ = [
     "CONSTRAINT_PENALTY",
     "GAIN_NAMES",
     "UNSTABLE_PENALTY",
+    "WEIGHTABLE",
     "Constraint",
     "Evaluation",
     "Objective",
@@ -71,6 +79,10 @@ CONSTRAINT_TOL = 1e-6
 
 DEFAULT_WEIGHTS = {"overshoot": 1.0, "settling_time": 1.0, "steady_state_error": 100.0}
 DEFAULT_BOUNDS = {"kp": (0.0, 30.0), "ki": (0.0, 40.0), "kd": (0.0, 6.0)}
+#: Every name an objective can weight.
+WEIGHTABLE = METRIC_NAMES + WEIGHTED_FREQUENCY_METRICS + TARGET_METRICS
+# gain triples simulated together when trajectories are stored (tracking): bounds memory
+_STORE_CHUNK = 256
 _UNCERTAIN = ("r", "dt_kin", "motor_tau")
 
 
@@ -256,10 +268,27 @@ class Objective:
         Bounds on frequency-domain metrics, e.g.
         ``{"ms": {"max": 1.4}, "phase_margin": {"min": 45}}`` (see the module
         docstring); each holds in every scenario (and every sampled plant).
+    target : Target or mapping, optional
+        The target response of the ``tracking`` metric: ``{"model": PLANT}`` or
+        ``{"csv": PATH}`` (:mod:`tuner.target`). Needs ``weights["tracking"] > 0``
+        and the other way round.
+
+    Examples
+    --------
+    Model-reference tuning: the paper loop's own response for (10.8, 17.7, 3.2) as
+    the target is matched exactly there:
+
+    >>> from tuner import simulate
+    >>> from tuner.target import Target
+    >>> res = simulate(10.8, 17.7, 3.2)
+    >>> obj = Objective(weights={"tracking": 1.0}, target=Target.from_samples(res.t, res.x))
+    >>> obj([10.8, 17.7, 3.2]), obj([10.0, 17.7, 3.2]) > 0
+    (0.0, True)
     """
 
     def __init__(self, scenarios=None, *, weights=None, aggregate="sum", bounds=None, fixed=None,
-                 effort_weight=0.0, saturation_weight=0.0, uncertainty=None, constraints=None):
+                 effort_weight=0.0, saturation_weight=0.0, uncertainty=None, constraints=None,
+                 target=None):
         self.scenarios = tuple(scenarios) if scenarios is not None else (Scenario("step"),)
         if not self.scenarios:
             raise ValueError("scenarios: need at least one scenario")
@@ -268,9 +297,9 @@ class Objective:
             raise ValueError(f"scenarios: names must be unique (got {names})")
         self.weights = dict(DEFAULT_WEIGHTS if weights is None else weights)
         for key, value in self.weights.items():
-            if key not in METRIC_NAMES + WEIGHTED_FREQUENCY_METRICS:
+            if key not in WEIGHTABLE:
                 raise ValueError(f"weights.{key}: unknown metric; expected one of "
-                                 f"{', '.join(METRIC_NAMES + WEIGHTED_FREQUENCY_METRICS)}")
+                                 f"{', '.join(WEIGHTABLE)}")
             if not (np.isfinite(value) and value >= 0):
                 raise ValueError(f"weights.{key}: must be finite and >= 0 (got {value!r})")
         if aggregate not in ("sum", "worst"):
@@ -308,6 +337,18 @@ class Objective:
         if uncertainty is not None:
             for sc in self.scenarios:
                 uncertainty.check(sc.settings, sc.name)
+        self.target = None if target is None else _target(target)
+        tracked = self.weights.get("tracking", 0) > 0
+        if tracked and self.target is None:
+            raise ValueError("weights.tracking: needs a target (target: {model: ...} or "
+                             "{csv: ...}) to track")
+        if self.target is not None and not tracked:
+            raise ValueError("target: given but weights.tracking is 0; weight the tracking "
+                             "metric (weights: {tracking: 1.0}) or drop the target")
+        self._targets = {}
+        if self.target is not None:
+            for sc in self.scenarios:  # checked (and computed) before any engine runs
+                self.target_response(sc.settings)
         self.constraints = _constraints(constraints)
         names = [c.metric for c in self.constraints]
         if len(set(names)) != len(names):
@@ -327,7 +368,19 @@ class Objective:
         return Objective(self.scenarios, weights=self.weights, aggregate=self.aggregate,
                          bounds=self.bounds, fixed={**self.fixed, **gains},
                          effort_weight=self.effort_weight, saturation_weight=self.saturation_weight,
-                         uncertainty=self.uncertainty, constraints=self.constraints)
+                         uncertainty=self.uncertainty, constraints=self.constraints,
+                         target=self.target)
+
+    def target_response(self, settings):
+        """The target at the samples of one scenario's ``settings`` (memoised), or
+        ``None`` without a target."""
+        if self.target is None:
+            return None
+        if settings not in self._targets:
+            x = self.target.response(settings)
+            x.setflags(write=False)
+            self._targets[settings] = x
+        return self._targets[settings]
 
     # -- gains ---------------------------------------------------------------
     @property
@@ -423,25 +476,61 @@ class Objective:
 
         return frequency_metrics(kp, ki, kd, settings, names=tuple(self._frequency_names()))
 
-    def _plant_cost(self, kp, ki, kd, s):
-        batch = simulate_many(kp, ki, kd, settings=s, metrics=self._metric_names())
-        m = dict(batch.metrics)
-        freq = self.frequency_metrics(kp, ki, kd, s) if self._frequency_names() else {}
-        m.update(freq)
-        cost = np.zeros(kp.shape[0])
+    def weighted_sum(self, m, settings):
+        """The weighted metrics of one scenario: ``sum weight*metric`` (+ effort and
+        saturation weights), a never-reached settling time counting as the horizon.
+
+        Parameters
+        ----------
+        m : dict of str to ndarray
+            Metric arrays (every weighted name present).
+        settings : SimulationSettings
+            The scenario's settings (for the horizon).
+
+        Returns
+        -------
+        ndarray
+            Not yet priced for instability (see :meth:`evaluate`).
+        """
+        cost = np.zeros(np.shape(next(iter(m.values()))))
         for key, weight in self.weights.items():
             if weight == 0:
                 continue
-            value = m[key]
+            value = np.asarray(m[key], dtype=float)
             if key == "settling_time":
-                value = np.where(np.isnan(value), s.horizon, value)
-            cost += weight * value
+                value = np.where(np.isnan(value), settings.horizon, value)
+            cost = cost + weight * value
         if self.effort_weight != 0:
-            cost += self.effort_weight * m["effort"]
+            cost = cost + self.effort_weight * np.asarray(m["effort"], dtype=float)
         if self.saturation_weight != 0:
-            cost += self.saturation_weight * m["saturation"]
+            cost = cost + self.saturation_weight * np.asarray(m["saturation"], dtype=float)
+        return cost
+
+    def _simulate(self, kp, ki, kd, s):
+        """Batch metrics; with a target, trajectories in chunks for ``tracking``."""
+        names = self._metric_names()
+        if self.weights.get("tracking", 0) == 0:
+            batch = simulate_many(kp, ki, kd, settings=s, metrics=names)
+            return dict(batch.metrics), batch.diverged
+        target = self.target_response(s)
+        parts, diverged, tracked = [], [], []
+        for lo in range(0, kp.shape[0], _STORE_CHUNK):
+            sl = slice(lo, lo + _STORE_CHUNK)
+            batch = simulate_many(kp[sl], ki[sl], kd[sl], settings=s, metrics=names, store=True)
+            parts.append(batch.metrics)
+            diverged.append(batch.diverged)
+            tracked.append(np.atleast_1d(tracking_error(batch.x, target, s.h)))
+        m = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+        m["tracking"] = np.concatenate(tracked)
+        return m, np.concatenate(diverged)
+
+    def _plant_cost(self, kp, ki, kd, s):
+        m, diverged = self._simulate(kp, ki, kd, s)
+        freq = self.frequency_metrics(kp, ki, kd, s) if self._frequency_names() else {}
+        m.update(freq)
+        cost = self.weighted_sum(m, s)
         stable, excess = _exact_stability(kp, ki, kd, s)
-        bad = batch.diverged | ~stable
+        bad = diverged | ~stable
         cost = np.where(bad, UNSTABLE_PENALTY * (1.0 + excess), cost)
         cost = np.where(np.isfinite(cost), cost, UNSTABLE_PENALTY)
         violation = np.zeros(kp.shape[0])
@@ -456,7 +545,7 @@ class Objective:
     def _metric_names(self):
         """The metrics the cost uses: the kernel skips tracking the others."""
         names = {key for key, weight in self.weights.items()
-                 if weight != 0 and key not in WEIGHTED_FREQUENCY_METRICS}
+                 if weight != 0 and key not in WEIGHTED_FREQUENCY_METRICS + TARGET_METRICS}
         if self.effort_weight != 0:
             names.add("effort")
         if self.saturation_weight != 0:
@@ -471,7 +560,11 @@ class Objective:
         """
         out = {}
         for sc in self.scenarios:
-            m = simulate(gains["kp"], gains["ki"], gains["kd"], settings=sc.settings).metrics
+            res = simulate(gains["kp"], gains["ki"], gains["kd"], settings=sc.settings)
+            m = res.metrics
+            if self.target is not None:
+                m = replace(m, tracking=tracking_error(res.x, self.target_response(sc.settings),
+                                                       sc.settings.h))
             if self._frequency_names():
                 freq = self.frequency_metrics(*(np.array([float(gains[g])]) for g in GAIN_NAMES),
                                               sc.settings)
@@ -493,7 +586,16 @@ class Objective:
             "saturation_weight": self.saturation_weight,
             "constraints": {c.metric: {k: v for k, v in (("min", c.min), ("max", c.max))
                                        if v is not None} for c in self.constraints},
+            "target": None if self.target is None else self.target.to_config(),
         }
+
+
+def _target(spec):
+    """A :class:`~tuner.target.Target` from a Target or a mapping (``ValueError`` naming
+    ``target.*``)."""
+    from tuner.target import Target
+
+    return Target.from_config(spec)
 
 
 def _exact_stability(kp, ki, kd, s):

@@ -69,7 +69,8 @@ def build_objective(cfg, settings):
     return Objective(scenarios, weights=dict(o.weights), aggregate=o.aggregate, bounds=bounds,
                      fixed=fixed, effort_weight=o.effort_weight,
                      saturation_weight=o.saturation_weight, uncertainty=uncertainty,
-                     constraints=constraints)
+                     constraints=constraints,
+                     target=None if o.target is None else o.target.mapping())
 
 
 def _engine_kwargs(entry, cfg, out_dir, resume, workers):
@@ -149,7 +150,7 @@ def prepare_study(path, out_dir=None, workers=1):
         msg = str(exc)
         # the Objective names its own arguments; in a config they sit under objective.
         if msg.startswith(("weights", "aggregate", "effort_weight", "saturation_weight",
-                           "constraints", "uncertainty")):
+                           "constraints", "uncertainty", "target")):
             msg = f"objective.{msg}"
         raise InputError(f"{path}: {msg}") from None
     engines = []

@@ -33,6 +33,8 @@ iae, ise, itae         ``h*sum |e_k|_s``, ``h*sum e_k^2``, ``h*sum t_k*|e_k|_s``
 effort                 ``h*sum |w_m|_s`` (weight ``weights["effort"] + effort_weight``)
 peak_w                 ``LSE_b(|w_m|_s)``
 w_std                  ``sqrt(var(w) + 1e-12)``
+tracking               ``h*sum (x_k - x_target_k)^2`` (``k = 0..N-1``): already smooth,
+                       exact (the objective's target response, :mod:`tuner.target`)
 saturation             0: saturation is not supported, so it is exactly 0
 rise_time, peak_time   not supported (``ValueError`` when weighted)
 =====================  ==========================================================
@@ -93,7 +95,7 @@ SURROGATES = ("itae", "band")
 
 #: Weighted metrics the surrogate can represent (saturation is exactly 0 here).
 _SUPPORTED_METRICS = ("overshoot", "settling_time", "steady_state_error", "iae", "ise", "itae",
-                      "effort", "peak_w", "w_std", "saturation")
+                      "effort", "peak_w", "w_std", "saturation", "tracking")
 
 #: IPOPT return statuses whose point is worth verifying.
 _USABLE_STATUS = ("Solve_Succeeded", "Solved_To_Acceptable_Level", "Maximum_Iterations_Exceeded",
@@ -542,6 +544,9 @@ def _plant_surrogate(s, objective, gains, sharpness, surrogate, band_softness):
     if weights.get("w_std", 0):
         mean = ca.sum2(w) / n
         terms["w_std"] = ca.sqrt(ca.sum2(w * w) / n - mean * mean + 1e-12)
+    if weights.get("tracking", 0):
+        gap = x[:, :n] - ca.DM(objective.target_response(s)[:n]).T
+        terms["tracking"] = h * ca.sum2(gap * gap)
     cost = 0.0
     for key, value in terms.items():
         weight = weights.get(key, 0.0) + (objective.effort_weight if key == "effort" else 0.0)
