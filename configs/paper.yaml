@@ -26,3 +26,17 @@ modes:
     settings: {integral: simpson, dt_kin: 0.01}
 kd_range: [0.0, 20.0]      # searched for the exact Kd boundary (consistent dt halves the loop gain)
 sin_check: {h: 0.01, end: 6.283185307179586, integral: simpson-paper, derivative: backward3, tol: 1.0e-3}
+# The gains from the behaviour they produce: fit the loop's own response for the final gains
+model_reference:
+  tol: 1.0e-4
+  engines:
+    - {name: nelder-mead, budget: 3000, restarts: 2, xatol: 1.0e-8, fatol: 1.0e-16, seed: 0}
+    - {name: casadi, starts: 1, max_iter: 300, tol: 1.0e-12, seed: 0}
+# ... and the harder question: for which weights of the smooth metrics are they optimal?
+inverse:
+  noise_std: 0.01          # m, sensor noise of the w_std scenario
+  seed: 0
+  rel_step: 1.0e-4         # central differences
+  check_step: 1.0e-3
+  probe: 0.01              # the descent check moves the gains by 1 %
+  residual_tol: 1.0e-3

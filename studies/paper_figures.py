@@ -11,19 +11,26 @@ below; none is written in advance.
 import sys
 import time
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated, Optional, Union
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from tuner import simulate, simulate_many
-from tuner.config import GainsModel, SimulationModel, simulation_settings, validate_config
+from tuner.config import (CasadiModel, GainsModel, NelderMeadModel, SimulationModel,
+                          simulation_settings, validate_config)
 from tuner.io import default_out_dir, output_folder, write_json, write_text
 from tuner.numerics import differentiate, integrate
-from tuner.stability import boundary, spectral_radius
+from tuner.stability import boundary, gain_margin, spectral_radius
 from tuner.study import StudyOutcome, provenance
 
-__all__ = ["PaperConfig", "conclusions", "count_oscillations", "evaluate_claims", "run"]
+__all__ = ["INVERSE_METRICS", "PaperConfig", "conclusions", "count_oscillations",
+           "evaluate_claims", "inverse_weights", "metric_gradients", "run"]
+
+#: The smooth metrics of the inverse problem, and the scenario each is measured in.
+INVERSE_METRICS = (("iae", "step"), ("ise", "step"), ("itae", "step"), ("effort", "step"),
+                   ("peak_w", "step"), ("w_std", "noise"))
+_GAINS = ("kp", "ki", "kd")
 
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 Fraction = Annotated[float, Field(gt=0, lt=1, allow_inf_nan=False)]
@@ -74,6 +81,28 @@ class SinCheckModel(_Strict):
     tol: Positive = Field(1e-3, description="Max error below which a rule 'proves accurate'.")
 
 
+class ModelReferenceModel(_Strict):
+    """Fit the paper loop's own response for the final gains: the gains from the behaviour."""
+
+    tol: Positive = Field(1e-4, description="Largest |gain error| that counts as recovered.")
+    engines: Annotated[list[Annotated[Union[NelderMeadModel, CasadiModel],
+                                      Field(discriminator="name")]], Field(min_length=1)] = Field(
+        description="Engines fitting the response (from their own seeded starts, not the answer).")
+
+
+class InverseModel(_Strict):
+    """For which weights of the smooth metrics are the final gains a local optimum?"""
+
+    noise_std: Positive = Field(0.01, description="Sensor noise (m) of the w_std scenario.")
+    seed: Annotated[int, Field(ge=0)] = Field(0, description="Seed of that noise.")
+    rel_step: Fraction = Field(1e-4, description="Relative step of the central differences.")
+    check_step: Fraction = Field(1e-3, description="A second step, to show the gradients converged.")
+    probe: Fraction = Field(0.01, description="Relative gain change of the descent check.")
+    residual_tol: Positive = Field(1e-3, description=(
+        "Weighted-gradient norm (relative metric change per relative gain change) below which "
+        "the gains count as stationary."))
+
+
 class PaperConfig(_Strict):
     """Config of the ``paper_figures`` study (``configs/paper.yaml``)."""
 
@@ -90,6 +119,10 @@ class PaperConfig(_Strict):
                         Field(min_length=2, max_length=2)] = Field(
         [0.0, 20.0], description="Kd range searched for the exact stability boundary.")
     sin_check: SinCheckModel = Field(default_factory=SinCheckModel, description="sin(t) check.")
+    model_reference: Optional[ModelReferenceModel] = Field(
+        None, description="Model-reference fit of the final response (skipped if null).")
+    inverse: Optional[InverseModel] = Field(
+        None, description="Inverse problem: weights for which the final gains are optimal.")
 
 
 _NEEDED = ("kp5", "ki30", "kd51", "final")
@@ -166,6 +199,162 @@ def _sin_check(c):
             "max_error_derivative": float(np.max(np.abs(err_d[start:]))),
             "max_error_derivative_startup": float(np.max(np.abs(err_d[:start]))),
             "tol": c.tol}, (t, integral, derivative)
+
+
+# -- model-reference fit and the inverse problem ------------------------------------
+
+def _model_reference(cfg, settings, gains):
+    """Fit the loop's own response for ``gains`` with each configured engine."""
+    from tuner.engines import make_engine
+    from tuner.objective import Objective, Scenario
+    from tuner.target import Target
+
+    res = simulate(gains["kp"], gains["ki"], gains["kd"], settings=settings)
+    objective = Objective([Scenario("step", settings)], weights={"tracking": 1.0},
+                          target=Target.from_samples(res.t, res.x))
+    rows = []
+    for e in cfg.engines:
+        kwargs = e.model_dump(exclude={"name", "label"})
+        kwargs["seed"] = kwargs["seed"] or 0
+        out = make_engine(e.name, **kwargs).tune(objective)
+        error = {g: out.gains[g] - gains[g] for g in _GAINS} if out.gains else None
+        worst = max(abs(v) for v in error.values()) if error else None
+        rows.append({"engine": e.name, "gains": out.gains, "error": error, "max_error": worst,
+                     "tracking": out.cost, "evaluations": out.evaluations,
+                     "wall_time_s": out.wall_time_s, "status": out.status,
+                     "recovered": bool(worst is not None and worst <= cfg.tol)})
+    return {"gains": gains, "tol": cfg.tol, "engines": rows}
+
+
+def metric_gradients(gains, step, noise, rel):
+    """Values and logarithmic gradients ``d ln f / d ln k`` of the inverse problem's metrics
+    and of the exact gain margin, by central differences in the simulator.
+
+    Parameters
+    ----------
+    gains : dict
+    step, noise : SimulationSettings
+        The step scenario and the noise scenario (for ``w_std``).
+    rel : float
+        Relative step: each gain is multiplied by ``1 +- rel``.
+
+    Returns
+    -------
+    dict
+        ``{"values": {name: f(gains)}, "gradients": {name: [3 floats]}}`` for every
+        name of :data:`INVERSE_METRICS` and ``"gain_margin"``.
+    """
+    g0 = np.array([gains[g] for g in _GAINS], dtype=float)
+    pts = [g0]
+    for j in range(3):
+        for sign in (1.0, -1.0):
+            g = g0.copy()
+            g[j] *= 1.0 + sign * rel
+            pts.append(g)
+    p = np.array(pts)
+    kp, ki, kd = p[:, 0], p[:, 1], p[:, 2]
+    scen = {"step": step, "noise": noise}
+    values = {}
+    for where, s in scen.items():
+        names = [m for m, w in INVERSE_METRICS if w == where]
+        batch = simulate_many(kp, ki, kd, settings=s, metrics=names)
+        values.update({m: batch.metrics[m] for m in names})
+    values["gain_margin"] = np.asarray(gain_margin(kp, ki, kd, settings=step), dtype=float)
+    grads = {m: [float((v[1 + 2 * j] - v[2 + 2 * j]) / (2.0 * rel) / v[0]) for j in range(3)]
+             for m, v in values.items()}
+    return {"values": {m: float(v[0]) for m, v in values.items()}, "gradients": grads}
+
+
+def inverse_weights(gradients, names, constraint=None):
+    """Non-negative weights summing to one that make the weighted gradient smallest.
+
+    Solves ``min ||sum_i w_i g_i - mu g_c||_2`` over ``w >= 0``, ``sum w = 1`` and
+    ``mu >= 0`` (cvxpy), ``g_i`` the metrics' logarithmic gradients and ``g_c`` that of
+    the constraint ``c >= c(gains)`` when it is taken as active (its KKT multiplier
+    ``mu``; none without a constraint). A zero residual means the gains are a
+    stationary point (KKT point) of the weighted cost.
+
+    Returns
+    -------
+    dict
+        ``{"weights", "mu", "residual", "residual_vector", "status"}``.
+    """
+    import cvxpy as cp
+
+    g = np.array([gradients[m] for m in names]).T  # 3 x metrics
+    w = cp.Variable(len(names), nonneg=True)
+    expr = g @ w
+    mu = None
+    if constraint is not None:
+        mu = cp.Variable(nonneg=True)
+        expr = expr - mu * np.asarray(gradients[constraint])
+    prob = cp.Problem(cp.Minimize(cp.norm(expr, 2)), [cp.sum(w) == 1])
+    prob.solve()
+    weights = np.clip(np.asarray(w.value, dtype=float), 0.0, None)
+    weights = weights / weights.sum()
+    m = 0.0 if mu is None else max(float(mu.value), 0.0)
+    vec = g @ weights - (m * np.asarray(gradients[constraint]) if constraint else 0.0)
+    return {"weights": dict(zip(names, weights.tolist())), "mu": None if mu is None else m,
+            "residual": float(np.linalg.norm(vec)), "residual_vector": vec.tolist(),
+            "status": prob.status}
+
+
+def _inverse(cfg, settings, gains):
+    """The inverse problem of the report (see :func:`inverse_weights`)."""
+    from tuner.frequency import frequency_metrics
+    from tuner.settings import make_settings
+
+    noise = make_settings(settings, noise_std=cfg.noise_std, seed=cfg.seed)
+    names = [m for m, _ in INVERSE_METRICS]
+    grad = metric_gradients(gains, settings, noise, cfg.rel_step)
+    check = metric_gradients(gains, settings, noise, cfg.check_step)
+    fd_error = max(abs(a - b) for m in grad["gradients"]
+                   for a, b in zip(grad["gradients"][m], check["gradients"][m]))
+    free = inverse_weights(grad["gradients"], names)
+    kkt = inverse_weights(grad["gradients"], names, constraint="gain_margin")
+    kkt_check = inverse_weights(check["gradients"], names, constraint="gain_margin")
+    # the descent check: along minus the residual (log-gains), the weighted cost falls
+    best = kkt if kkt["residual"] <= free["residual"] else free
+    r = np.asarray(best["residual_vector"])
+    d = -r / np.linalg.norm(r) if np.linalg.norm(r) > 0 else np.zeros(3)
+    g0 = np.array([gains[g] for g in _GAINS])
+    g1 = g0 * np.exp(cfg.probe * d)
+    probe = {}
+    for label, g in (("at", g0), ("moved", g1)):
+        one = {k: float(v) for k, v in zip(_GAINS, g)}
+        vals = metric_gradients(one, settings, noise, cfg.rel_step)["values"]
+        probe[label] = {"gains": one, "values": vals}
+    weighted = {label: sum(best["weights"][m] * probe[label]["values"][m] / grad["values"][m]
+                           for m in names) for label in probe}
+    # Ms and the other loop-shape numbers need a frequency response, which a Simpson loop lacks
+    try:
+        frequency_metrics(*(np.array([gains[g]]) for g in _GAINS), settings, names=("ms",))
+        ms_note = None
+    except ValueError as exc:
+        ms_note = str(exc)
+    return {"gains": gains, "metrics": names, "scenarios": dict(INVERSE_METRICS),
+            "noise_std": cfg.noise_std, "seed": cfg.seed, "rel_step": cfg.rel_step,
+            "check_step": cfg.check_step, "values": grad["values"],
+            "gradients": grad["gradients"], "fd_change": fd_error, "unconstrained": free,
+            "with_gain_margin": kkt, "with_gain_margin_check_step": kkt_check,
+            "residual_tol": cfg.residual_tol,
+            "stationary": bool(best["residual"] <= cfg.residual_tol),
+            "descent": {"direction": d.tolist(), "probe": cfg.probe, **probe,
+                        "weighted_at": weighted["at"], "weighted_moved": weighted["moved"],
+                        "predicted_change": -cfg.probe * float(np.linalg.norm(r))},
+            "ms_note": ms_note}
+
+
+def _same_sign_gains(inv):
+    """Gains along which every metric's gradient has one sign (so no weighting cancels it)."""
+    out = []
+    for j, g in enumerate(_GAINS):
+        comps = np.array([inv["gradients"][m][j] for m in inv["metrics"]])
+        if np.all(comps >= 0) and np.any(comps > 0):
+            out.append((g, "raises"))
+        elif np.all(comps <= 0) and np.any(comps < 0):
+            out.append((g, "lowers"))
+    return out
 
 
 # -- verdicts (computed, never pre-written) -------------------------------------
@@ -283,6 +472,18 @@ def conclusions(doc):
                        f"look settled), so the 30 s simulation view of the boundary lies "
                        f"above the exact one; the paper's 4.9 is {b - doc['claims_config']['kd_unstable_above']:.3f} "
                        f"on the safe side of it.")
+    mr = doc.get("model_reference")
+    if mr is not None:
+        g = mr["gains"]
+        parts = [f"{r['engine']} max |error| {r['max_error']:.1e}" if r["max_error"] is not None
+                 else f"{r['engine']} failed ({r['status']})" for r in mr["engines"]]
+        ok = all(r["recovered"] for r in mr["engines"])
+        out.append(f"Model-reference fit: tuning to the loop's own response for "
+                   f"({g['kp']:g}, {g['ki']:g}, {g['kd']:g}) {'recovers' if ok else 'does not recover'} "
+                   f"those gains to {mr['tol']:g} ({'; '.join(parts)}).")
+    inv = doc.get("inverse")
+    if inv is not None:
+        out.extend(_inverse_sentences(inv))
     fin = doc["figures"]["final"]["metrics"]
     for mode in doc["modes"]:
         d = mode["delta"]["final"]
@@ -294,6 +495,63 @@ def conclusions(doc):
         out.append(f"mode {mode['name']}: overshoot {d['overshoot']:+.3f} points, settling "
                    f"{_delta(d.get('settling_time'))}, {btxt}; the change to the paper's response "
                    f"is {verdict}.")
+    return out
+
+
+_LABELS = {"iae": "IAE", "ise": "ISE", "itae": "ITAE", "effort": "effort", "peak_w": "peak |w|",
+           "w_std": "w_std (noise)", "gain_margin": "gain margin"}
+
+
+def _weights_text(weights):
+    shown = [f"{_LABELS[m]} {w:.3f}" for m, w in weights.items() if w > 5e-4]
+    return ", ".join(shown) or "none"
+
+
+def _inverse_sentences(inv):
+    """The inverse problem's answer, in words, from its numbers."""
+    out = []
+    kkt, free = inv["with_gain_margin"], inv["unconstrained"]
+    gm = inv["values"]["gain_margin"]
+    metrics = ", ".join(_LABELS[m] for m in inv["metrics"])
+    if inv["stationary"]:
+        best = kkt if kkt["residual"] <= free["residual"] else free
+        out.append(f"Inverse problem: the paper's gains are a stationary (KKT) point of the "
+                   f"weighted cost for weights {_weights_text(best['weights'])}"
+                   + (f" with the gain-margin constraint gm >= {gm:.4g} active (multiplier "
+                      f"{best['mu']:.3g})" if best is kkt and kkt["mu"] > 0 else "")
+                   + f" (residual {best['residual']:.2e} <= {inv['residual_tol']:g}).")
+    else:
+        out.append(f"Inverse problem: no non-negative weighting of {metrics} makes the paper's "
+                   f"gains a local optimum, with or without the exact gain-margin constraint "
+                   f"gm >= {gm:.4g} (the paper loop's own margin): the smallest weighted "
+                   f"gradient is {kkt['residual']:.3g} with the constraint (multiplier "
+                   f"{kkt['mu']:.3g}) and {free['residual']:.3g} without, in relative metric "
+                   f"change per relative gain change, at weights {_weights_text(kkt['weights'])} "
+                   f"(tolerance {inv['residual_tol']:g}).")
+        why = []
+        for g, way in _same_sign_gains(inv):
+            j = _GAINS.index(g)
+            c = inv["gradients"]["gain_margin"][j]
+            lower = way == "raises"  # no metric falls as g grows: the cost wants g lower
+            gm_way = ("raises" if (c < 0) == lower else "lowers") if c != 0 else "keeps"
+            flat = [_LABELS[m] for m in inv["metrics"] if inv["gradients"][m][j] == 0]
+            keeps = f" ({', '.join(flat)} unchanged)" if flat else ""
+            why.append(f"{'lowering' if lower else 'raising'} {g} lowers every metric{keeps} "
+                       f"and {gm_way} the gain margin")
+        if why:
+            out.append("Why: " + "; ".join(why) + ", so neither another metric nor the "
+                       "constraint's multiplier can balance that direction.")
+        d = inv["descent"]
+        change = d["weighted_moved"] / d["weighted_at"] - 1.0
+        mv = d["moved"]["gains"]
+        out.append(f"Check: moving the gains by {100 * d['probe']:g} % along minus the residual, "
+                   f"to ({mv['kp']:.4g}, {mv['ki']:.4g}, {mv['kd']:.4g}), changes that weighted "
+                   f"cost by {100 * change:+.3f} % (first order predicts "
+                   f"{100 * d['predicted_change']:+.3f} %), gain margin "
+                   f"{d['moved']['values']['gain_margin']:.4g} (was {gm:.4g}).")
+    if inv["ms_note"]:
+        out.append("Ms is not defined for the paper's loop, so it cannot be the constraint: "
+                   + inv["ms_note"].split(": ", 1)[-1] + ".")
     return out
 
 
@@ -431,6 +689,12 @@ def run(path, out_dir=None, *, resume=False, workers=1, force=False, progress=No
             tick(name, 3 + i)
         plot_responses(mode_runs, ["paper mode"] + [m["name"] for m in mode_rows], out / "modes.png",
                        title="final gains in paper and corrected modes", force=True, mark=False)
+        gains = {g: getattr(fin, g) for g in _GAINS}
+        extra = {}
+        if cfg.model_reference is not None:
+            extra["model_reference"] = _model_reference(cfg.model_reference, base, gains)
+        if cfg.inverse is not None:
+            extra["inverse"] = _inverse(cfg.inverse, base, gains)
         doc = {
             "study": "paper_figures",
             **provenance(cfg, path),
@@ -441,6 +705,7 @@ def run(path, out_dir=None, *, resume=False, workers=1, force=False, progress=No
             "sin_check": sin,
             "claims_config": c.model_dump(),
             "modes": mode_rows,
+            **extra,
         }
         doc["claims"] = evaluate_claims(doc)
         doc["conclusions"] = conclusions(doc)
@@ -538,7 +803,63 @@ def _report(doc):
                  f"{_fmt(m['kd_boundary']['boundary'], '.5f')} |")
     L += ["", "Overlay: [modes.png](modes.png). Per-figure deltas for every mode are in results.json "
           "(`modes[].delta`).", ""]
+    if doc.get("model_reference") is not None:
+        L += _report_model_reference(doc["model_reference"])
+    if doc.get("inverse") is not None:
+        L += _report_inverse(doc["inverse"])
     return "\n".join(L)
+
+
+def _cell(text):
+    """Text for a Markdown table cell (a bare | would end the cell)."""
+    return text.replace("|", "\\|")
+
+
+def _report_model_reference(mr):
+    g = mr["gains"]
+    L = ["## Model-reference fit", "",
+         f"Target: the paper loop's response for ({g['kp']:g}, {g['ki']:g}, {g['kd']:g}) as "
+         "tuner simulates it; cost h·Σ(x − x_target)² (`weights: {tracking: 1}`), each engine "
+         "from its own seeded starts.", "",
+         "| engine | kp | ki | kd | max abs error | tracking | evaluations | recovered |",
+         "|---|---|---|---|---|---|---|---|"]
+    for r in mr["engines"]:
+        if not r["gains"]:
+            L.append(f"| {r['engine']} | — | — | — | — | — | {r['evaluations']} | no |")
+            continue
+        q = r["gains"]
+        L.append(f"| {r['engine']} | {q['kp']:.9g} | {q['ki']:.9g} | {q['kd']:.9g} | "
+                 f"{r['max_error']:.2e} | {r['tracking']:.2e} | {r['evaluations']} | "
+                 f"{'yes' if r['recovered'] else 'no'} |")
+    return L + [""]
+
+
+def _report_inverse(inv):
+    names = inv["metrics"]
+    L = ["## For which weights are the paper's gains optimal?", "",
+         f"Smooth metrics: {', '.join(_LABELS[m] for m in names)}; w_std under sensor noise "
+         f"σ = {inv['noise_std']:g} m (seed {inv['seed']}, the step scenario otherwise). "
+         "Gradients d ln f / d ln k by central differences in the simulator (relative step "
+         f"{inv['rel_step']:g}; with {inv['check_step']:g} they change by at most "
+         f"{inv['fd_change']:.1e}). Robustness constraint: the exact lifted gain margin "
+         "(`tuner.stability.gain_margin`), taken as active at the paper's own value, enters "
+         "through its KKT multiplier μ ≥ 0. Problem (cvxpy): minimise ‖Σ w_i ∇ln f_i − μ ∇ln gm‖ "
+         "over w ≥ 0, Σ w = 1.", "",
+         "| metric | value | ∂/∂ln kp | ∂/∂ln ki | ∂/∂ln kd |", "|---|---|---|---|---|"]
+    for m in names + ["gain_margin"]:
+        gr = inv["gradients"][m]
+        L.append(f"| {_cell(_LABELS[m])} | {inv['values'][m]:.6g} | {gr[0]:+.4f} | {gr[1]:+.4f} | "
+                 f"{gr[2]:+.4f} |")
+    L += ["", "| problem | residual | μ | weights |", "|---|---|---|---|"]
+    for label, key in (("without constraint", "unconstrained"),
+                       ("with the gain margin", "with_gain_margin"),
+                       (f"with the gain margin, step {inv['check_step']:g}",
+                        "with_gain_margin_check_step")):
+        r = inv[key]
+        mu = "—" if r["mu"] is None else f"{r['mu']:.3g}"
+        L.append(f"| {label} | {r['residual']:.4g} | {mu} | {_cell(_weights_text(r['weights']))} |")
+    L += [""] + [f"- {c}" for c in _inverse_sentences(inv)] + [""]
+    return L
 
 
 if __name__ == "__main__":

@@ -67,6 +67,64 @@ def test_paper_claims_follow_the_numbers(paper_run):
     assert any("does not hold" in c for c in mod.conclusions(doc))
 
 
+def test_paper_model_reference_fit_recovers_the_gains(paper_run):
+    mr = paper_run.results["model_reference"]
+    assert [r["engine"] for r in mr["engines"]] == ["nelder-mead", "casadi"]
+    for r in mr["engines"]:
+        assert r["recovered"] and r["max_error"] <= 1e-4, r
+        assert all(abs(r["gains"][g] - v) <= 1e-4 for g, v in mr["gains"].items())
+    assert "## Model-reference fit" in (paper_run.out_dir / "report.md").read_text()
+
+
+def test_paper_inverse_problem_against_an_independent_solution(paper_run):
+    import numpy as np
+    from scipy.optimize import nnls
+
+    from tuner import simulate
+    from tuner.settings import make_settings
+    from tuner.stability import gain_margin
+
+    inv = paper_run.results["inverse"]
+    names = inv["metrics"]
+    gains = inv["gains"]
+    # one gradient entry by a plain two-point difference of scalar simulations
+    rel = inv["rel_step"]
+    up, down = dict(gains), dict(gains)
+    up["kd"] *= 1 + rel
+    down["kd"] *= 1 - rel
+    f = [simulate(g["kp"], g["ki"], g["kd"]).metrics.itae for g in (up, down)]
+    itae = simulate(gains["kp"], gains["ki"], gains["kd"]).metrics.itae
+    assert inv["gradients"]["itae"][2] == pytest.approx((f[0] - f[1]) / (2 * rel) / itae,
+                                                        rel=1e-6)
+    noise = make_settings(noise_std=inv["noise_std"], seed=inv["seed"])
+    f = [simulate(g["kp"], g["ki"], g["kd"], settings=noise).metrics.w_std for g in (up, down)]
+    w0 = simulate(gains["kp"], gains["ki"], gains["kd"], settings=noise).metrics.w_std
+    assert inv["gradients"]["w_std"][2] == pytest.approx((f[0] - f[1]) / (2 * rel) / w0, rel=1e-6)
+    gm = [float(gain_margin(g["kp"], g["ki"], g["kd"])) for g in (up, down)]
+    assert inv["gradients"]["gain_margin"][2] == pytest.approx(
+        (gm[0] - gm[1]) / (2 * rel) / inv["values"]["gain_margin"], rel=1e-5)
+    # the same minimisation by NNLS: columns = metric gradients and minus the constraint's,
+    # the sum-to-one condition as a heavily weighted extra row
+    g = np.array([inv["gradients"][m] for m in names]).T
+    a = np.hstack([g, -np.array(inv["gradients"]["gain_margin"])[:, None]])
+    big = 1e4
+    a = np.vstack([a, big * np.r_[np.ones(len(names)), 0.0]])
+    b = np.r_[np.zeros(3), big]
+    sol, _ = nnls(a, b)
+    residual = np.linalg.norm(a[:3] @ sol)
+    assert inv["with_gain_margin"]["residual"] == pytest.approx(residual, rel=1e-3, abs=1e-6)
+    for m, w in zip(names, sol[:-1] / sol[:-1].sum()):
+        assert inv["with_gain_margin"]["weights"][m] == pytest.approx(w, abs=2e-3)
+    # the verdict follows the numbers, and the descent check shows it: the weighted cost falls
+    assert inv["stationary"] == (inv["with_gain_margin"]["residual"] <= inv["residual_tol"])
+    d = inv["descent"]
+    if not inv["stationary"]:
+        change = d["weighted_moved"] / d["weighted_at"] - 1
+        assert change < 0 and change == pytest.approx(d["predicted_change"], rel=0.05)
+    text = " ".join(paper_run.results["conclusions"])
+    assert "Inverse problem" in text and "Ms is not defined for the paper's loop" in text
+
+
 def test_paper_config_rejects_unknown_keys(tmp_path):
     path = _write(tmp_path, "bad.yaml", "study: paper_figures\nfigures: []\nbogus: 1\n")
     with pytest.raises(ConfigError) as exc:
