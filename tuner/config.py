@@ -21,6 +21,7 @@ from tuner.errors import ConfigError
 from tuner.metrics import CONVENTIONS, METRIC_NAMES, TARGET_METRICS, WEIGHTED_FREQUENCY_METRICS
 from tuner.numerics import DERIVATIVE_RULES, INTEGRAL_RULES
 from tuner.settings import ANTI_WINDUP, DERIVATIVE_INPUTS, SCENARIOS, SimulationSettings
+from tuner.vrft import PREFILTERS
 
 __all__ = [
     "BoundsModel",
@@ -376,8 +377,29 @@ class ClassicalModel(_Strict):
     label: _Label
 
 
-EngineModel = Annotated[Union[NelderMeadModel, OptunaModel, CasadiModel, CvxpyModel, ClassicalModel],
-                        Field(discriminator="name")]
+class VrftModel(_Strict):
+    """Virtual reference feedback tuning from a logged experiment (docs/data.md)."""
+
+    name: Literal["vrft"]
+    log: str = Field(description=(
+        "The experiment: CSV with columns t,u,y (and r), sampled at the controller step h."))
+    reference_model: dict = Field(description=(
+        "The wanted closed loop: a plant mapping, e.g. {tf: {num: [...], den: [...]}} "
+        "(continuous, or discrete with dt = h)."))
+    prefilter: Literal[PREFILTERS] = Field("model", description="VRFT prefilter L.")
+    instrument: Optional[str] = Field(None, description=(
+        "A second experiment (same input, independent noise) for instrumental variables."))
+    ar_order: PositiveInt = Field(10, description="AR order of the 'spectrum' prefilter.")
+    seed: Optional[Seed] = Field(None, description="Accepted for the common interface (deterministic).")
+    label: _Label
+
+
+#: The engine names of the config schema (the discriminator of EngineModel; the keys of
+#: tuner.engines.ENGINES, which imports every solver: tests keep the two equal).
+ENGINE_NAMES = ("nelder-mead", "optuna", "casadi", "cvxpy", "classical", "vrft")
+
+EngineModel = Annotated[Union[NelderMeadModel, OptunaModel, CasadiModel, CvxpyModel, ClassicalModel,
+                              VrftModel], Field(discriminator="name")]
 
 
 class OutputModel(_Strict):
@@ -668,7 +690,7 @@ def _format_error(err, model):
     loc = list(err["loc"])
     # discriminated unions put the engine name into the path: drop it
     if len(loc) >= 3 and loc[0] == "engines" and isinstance(loc[1], int) and isinstance(loc[2], str) \
-            and loc[2] in ("nelder-mead", "optuna", "casadi", "cvxpy", "classical"):
+            and loc[2] in ENGINE_NAMES:
         del loc[2]
     # Literal-keyed dicts report the key as a path element with '[key]'
     loc = [p for p in loc if p != "[key]"]

@@ -9,12 +9,13 @@ from tuner.engines.classical import ClassicalEngine
 from tuner.engines.cvxpy_engine import CvxpyEngine
 from tuner.engines.nelder_mead import NelderMead
 from tuner.engines.optuna_engine import OptunaEngine
+from tuner.engines.vrft_engine import VRFTEngine
 
 __all__ = ["ENGINES", "CasadiEngine", "ClassicalEngine", "CvxpyEngine", "NelderMead",
-           "OptunaEngine", "make_engine"]
+           "OptunaEngine", "VRFTEngine", "make_engine"]
 
 ENGINES = {"nelder-mead": NelderMead, "optuna": OptunaEngine, "casadi": CasadiEngine,
-           "cvxpy": CvxpyEngine, "classical": ClassicalEngine}
+           "cvxpy": CvxpyEngine, "classical": ClassicalEngine, "vrft": VRFTEngine}
 
 
 def make_engine(name, **settings):

@@ -1,0 +1,158 @@
+"""VRFT engine: the gains from one logged experiment and a reference model, no plant model.
+
+The engine runs :func:`tuner.vrft.vrft` on its log with the controller the
+objective simulates: the integral and derivative rules and the controller step
+``h`` of the objective's first scenario (the log must be sampled at ``h``), and
+the gains the objective leaves free (gains it fixes must be fixed at 0: that is
+how P, PI and PD are expressed). The answer is then checked on the loop the
+objective knows (its scenarios' plants, the paper's robot by default), as every
+engine's answer is:
+
+* ``cost`` and ``metrics``: the objective re-simulated at the VRFT gains;
+* ``extra["vrft_cost"]``: ``J_VR`` of the regression (:class:`~tuner.vrft.VRFTResult`);
+* ``extra["scenarios"][name]``: per scenario, the closed-loop model-matching
+  error ``||x - x_M|| / ||x_M - x0||`` by simulation (``x_M`` the reference
+  model's response to the scenario's reference with the loop's timing,
+  :mod:`tuner.target`), and, for linear scenarios, the exact stability and gain
+  margin of :mod:`tuner.stability`.
+
+VRFT does not look at the objective's weights: it matches the reference model.
+Gains outside the objective's bounds are reported clipped to them (the result's
+``message`` says so; ``extra["vrft_gains"]`` holds the unclipped ones).
+"""
+
+import math
+
+import numpy as np
+
+from tuner.engines._base import Tracker, finish
+from tuner.errors import InputError
+
+__all__ = ["VRFTEngine"]
+
+_GAINS = ("kp", "ki", "kd")
+_STRUCTURE = {("kp",): "P", ("kp", "ki"): "PI", ("kp", "kd"): "PD", ("kp", "ki", "kd"): "PID"}
+
+
+class VRFTEngine:
+    """Virtual reference feedback tuning from a log, verified on the objective's loop.
+
+    Parameters
+    ----------
+    log : str, Path or ExperimentLog
+        The experiment (``t,u,y`` and optionally ``r``; :mod:`tuner.logs`),
+        sampled at the objective's controller step.
+    reference_model : mapping, Plant or python-control system
+        The wanted closed loop ``M`` (a plant mapping such as
+        ``{"tf": {"num": [...], "den": [...]}}``; continuous ones are sampled by
+        zero-order hold at the log's step).
+    prefilter : {"model", "spectrum", "none"}
+        The VRFT prefilter (:func:`tuner.vrft.vrft`).
+    instrument : str, Path or ExperimentLog, optional
+        A second experiment for instrumental variables (noisy data).
+    ar_order : int
+        AR order of the ``"spectrum"`` prefilter.
+    seed : int
+        Accepted for the common interface (VRFT is deterministic).
+    start : dict, optional
+        Accepted for the common interface (VRFT needs no start).
+    """
+
+    name = "vrft"
+
+    def __init__(self, *, log, reference_model, prefilter="model", instrument=None, ar_order=10,
+                 seed=0, start=None):
+        from tuner.logs import as_log
+        from tuner.target import Target
+        from tuner.vrft import PREFILTERS
+
+        if prefilter not in PREFILTERS:
+            raise ValueError(f"prefilter: unknown prefilter {prefilter!r}; expected one of "
+                             f"{', '.join(PREFILTERS)}")
+        if isinstance(ar_order, bool) or not isinstance(ar_order, int) or ar_order < 1:
+            raise ValueError(f"ar_order: must be an integer >= 1 (got {ar_order!r})")
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise ValueError(f"seed: must be an integer >= 0 (got {seed!r})")
+        self.log = _read(as_log, log, "log")
+        self.instrument = None if instrument is None else _read(as_log, instrument, "instrument")
+        try:
+            self.target = Target.from_model(reference_model)
+        except InputError as exc:
+            raise ValueError(str(exc).replace("target.model", "reference_model", 1)) from None
+        self.reference_model = self.target.model
+        self.prefilter, self.ar_order, self.seed, self.start = prefilter, ar_order, seed, start
+
+    def settings(self):
+        """The engine's settings as a dict."""
+        return {"log": self.log.name, "reference_model": self.reference_model.to_config(),
+                "prefilter": self.prefilter,
+                "instrument": None if self.instrument is None else self.instrument.name,
+                "ar_order": self.ar_order}
+
+    def tune(self, objective, progress=None):
+        """VRFT gains for ``objective``'s controller; a :class:`~tuner.result.TuneResult`.
+
+        Raises
+        ------
+        ValueError
+            The objective fixes a gain at a non-zero value, or the log's step is not
+            the first scenario's controller step ``h``.
+        """
+        from tuner.logs import STEP_RTOL
+        from tuner.vrft import vrft
+
+        bad = {g: v for g, v in objective.fixed.items() if v != 0}
+        if bad:
+            g, v = next(iter(bad.items()))
+            raise ValueError(f"vrft engine: fixed.{g} = {v:g}; VRFT tunes the free gains with "
+                             "the others fixed at 0")
+        s = objective.scenarios[0].settings
+        if not math.isclose(self.log.dt, s.h, rel_tol=STEP_RTOL):
+            raise ValueError(f"vrft engine: {self.log.name} is sampled at {self.log.dt:g} s; the "
+                             f"objective's controller runs at h = {s.h:g} s (log at h)")
+        tracker = Tracker(objective, progress)
+        res = vrft(self.log, self.reference_model, structure=_STRUCTURE[objective.free],
+                   integral=s.integral, derivative=s.derivative, h=s.h, prefilter=self.prefilter,
+                   instrument=self.instrument, ar_order=self.ar_order)
+        z = objective.free_vector(res.gains)
+        clipped = objective.clip(z)
+        tracker.run(clipped)
+        message = ""
+        if not np.array_equal(clipped, z):
+            out = [f"{g}={res.gains[g]:.6g}" for g, a, b in zip(objective.free, z, clipped)
+                   if a != b]
+            message = (f"VRFT gains outside the objective's bounds ({', '.join(out)}); reported "
+                       "clipped to the bounds")
+        gains = objective.gains_dict(clipped)
+        extra = {"vrft_cost": res.cost, "vrft_gains": res.gains, "structure": res.structure,
+                 "samples": res.samples, "instrumental": res.instrumental,
+                 "scenarios": {sc.name: self._check(gains, sc.settings)
+                               for sc in objective.scenarios}}
+        return finish(tracker, self.name, self.settings(), self.seed, z=clipped, message=message,
+                      extra=extra)
+
+    def _check(self, gains, settings):
+        """Model matching by simulation, exact stability and gain margin on one scenario."""
+        from tuner.simulate import simulate
+        from tuner.stability import gain_margin, is_linear, is_stable
+
+        kp, ki, kd = (gains[g] for g in _GAINS)
+        x = simulate(kp, ki, kd, settings=settings).x
+        x_m = self.target.response(settings)
+        with np.errstate(over="ignore", invalid="ignore"):
+            err = float(np.linalg.norm(x - x_m) / np.linalg.norm(x_m - x_m[0]))
+        out = {"matching_error": err if math.isfinite(err) else None,
+               "stable": None, "gain_margin": None}
+        if is_linear(settings):
+            margin = float(gain_margin(kp, ki, kd, settings=settings))
+            out.update(stable=bool(is_stable(kp, ki, kd, settings=settings)),
+                       gain_margin=margin if math.isfinite(margin) else None)
+        return out
+
+
+def _read(as_log, value, what):
+    """A log argument as an ExperimentLog; bad files are ``ValueError`` naming ``what``."""
+    try:
+        return as_log(value, what)
+    except InputError as exc:
+        raise ValueError(f"{what}: {exc}") from None
