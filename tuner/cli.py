@@ -403,6 +403,53 @@ def _cmd_vrft(args):
               f"{res.gain_margin:.6g}, model-matching error {res.matching_error:.4g}")
 
 
+def _cmd_ask(args):
+    from tuner.hardware import ask, status
+    from tuner.io import dumps
+
+    if not args.status:
+        if args.config is None:
+            raise InputError("ask: needs CONFIG (a hardware config; --status alone needs only "
+                             "--study)")
+        print(dumps(ask(args.config, args.study).to_dict()))
+        return
+    st = status(args.config, args.study)
+    if args.json:
+        print(dumps(st.to_dict()))
+        return
+    print(f"{args.study}: {st.done} trial(s) done, {st.pending} handed out and not told, "
+          f"{st.unsafe} rejected as unsafe")
+    if st.best is not None:
+        g = st.best["gains"]
+        print(f"best so far: trial {st.best['trial']}, kp={g['kp']:.6g} ki={g['ki']:.6g} "
+              f"kd={g['kd']:.6g}, cost {st.best['cost']:.6g}")
+    if st.safe_fraction is not None:
+        print(f"safe region: {100 * st.safe_fraction:.1f} % of the search box "
+              f"(+- {100 * st.safe_fraction_se:.1f} %, {st.samples} sampled points)")
+
+
+def _cmd_tell(args):
+    from tuner.hardware import tell
+    from tuner.io import dumps
+
+    res = tell(args.study, args.trial, args.log)
+    if args.json:
+        print(dumps(res.to_dict()))
+        return
+    print(f"trial {res.trial}: cost {res.cost:.6g} ({res.samples} of {res.log_samples} "
+          f"samples scored)")
+
+
+def _trial_number(text):
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0 (got {value})")
+    return value
+
+
 def _positive_int(text):
     try:
         value = int(text)
@@ -516,6 +563,22 @@ def _build_parser():
                    "report the tuned loop's exact stability, gain margin and model-matching error")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.set_defaults(func=_cmd_vrft)
+
+    p = sub.add_parser("ask", help="the next gains to try on the robot (hardware study)")
+    p.add_argument("config", nargs="?", help="hardware config (study: hardware)")
+    p.add_argument("--study", required=True, metavar="DIR", help="the study folder (created by "
+                   "the first ask; shared by every robot and person on the study)")
+    p.add_argument("--status", action="store_true", help="trials done, best so far and the "
+                   "size of the safe region, instead of asking")
+    p.add_argument("--json", action="store_true", help="--status as one JSON object")
+    p.set_defaults(func=_cmd_ask)
+
+    p = sub.add_parser("tell", help="score a trial's logged run and record it")
+    p.add_argument("log", help="the run's CSV log t,u,y,r")
+    p.add_argument("--study", required=True, metavar="DIR", help="the study folder")
+    p.add_argument("--trial", required=True, type=_trial_number, help="the trial number ask gave")
+    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    p.set_defaults(func=_cmd_tell)
 
     p = sub.add_parser("validate", help="check a config without running it")
     p.add_argument("config")

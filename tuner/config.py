@@ -28,6 +28,8 @@ __all__ = [
     "EngineModel",
     "FixedModel",
     "GainsModel",
+    "HardwareConfig",
+    "LOG_METRICS",
     "MapConfig",
     "ObjectiveModel",
     "PAPER_GAINS",
@@ -39,6 +41,7 @@ __all__ = [
     "config_reference",
     "engine_labels",
     "load_config",
+    "load_hardware_config",
     "load_map_config",
     "load_yaml",
     "reference_label",
@@ -532,6 +535,86 @@ def engine_labels(engines):
             label += f" #{twins.index(i) + 1}"
         out.append(label)
     return out
+
+
+# -- tuning on hardware (tuner ask / tuner tell) -----------------------------------
+
+#: The metrics a logged closed-loop run determines (the saturated fraction needs the
+#: controller's unsaturated demand, which a log of the applied command does not hold).
+LOG_METRICS = tuple(m for m in METRIC_NAMES if m != "saturation")
+
+
+class HardwareObjectiveModel(_Strict):
+    """The cost of one logged run, from the same metric code as simulation."""
+
+    weights: dict[Literal[LOG_METRICS + TARGET_METRICS], NonNegative] = Field(
+        default_factory=lambda: {"overshoot": 1.0, "settling_time": 1.0,
+                                 "steady_state_error": 100.0},
+        description="Metric -> weight; the metrics of the logged run (saturation excluded).")
+    effort_weight: NonNegative = Field(0.0, description="Weight of the control effort h*sum|w|.")
+    target: Optional[TargetModel] = Field(None, description="Target response of the tracking metric.")
+
+
+class SafetyModel(_Strict):
+    """Checks every suggestion on a known model before it is handed out."""
+
+    gain_margin_min: Annotated[float, Field(gt=1, allow_inf_nan=False)] = Field(2.0, description=(
+        "Smallest exact (lifted) gain margin a suggestion must have on the model: the loop "
+        "stays stable with all three gains multiplied by any factor up to this."))
+    model: Optional[str] = Field(None, description=(
+        "A YAML file with the model's plant mapping (e.g. model.yaml of `tuner identify --out`); "
+        "default: the plant of `simulation` (the paper's robot when none is given)."))
+    samples: PositiveInt = Field(4096, description="Points sampled for the safe-region size (--status).")
+    max_draws: PositiveInt = Field(1000, description="Suggestions drawn per ask before giving up.")
+
+
+class HardwareConfig(_Strict):
+    """Tuning on hardware: `tuner ask CONFIG --study DIR` and `tuner tell --study DIR`."""
+
+    study: Literal["hardware"] = Field(description="Must be 'hardware'.")
+    name: Optional[str] = Field(None, description="Study name (default: the file name).")
+    seed: Seed = Field(0, description="Seed of the sampler (mixed with the number of trials so far).")
+    simulation: SimulationModel = Field(default_factory=SimulationModel, description=(
+        "The experiment each trial runs (h, horizon, reference, band, rules of the controller "
+        "on the robot) and the loop of the known model."))
+    objective: HardwareObjectiveModel = Field(default_factory=HardwareObjectiveModel,
+                                              description="Cost of a logged run.")
+    bounds: BoundsModel = Field(default_factory=BoundsModel, description="Search box of the gains.")
+    fixed: FixedModel = Field(default_factory=FixedModel, description="Gains held fixed.")
+    start: Optional[GainsModel] = Field(None, description=(
+        "The gains the robot runs now: the first suggestion (if safe)."))
+    safety: Optional[SafetyModel] = Field(None, description=(
+        "Check suggestions on a known model; null hands out unchecked suggestions."))
+    sampler: Literal["tpe", "random"] = Field("tpe", description="optuna sampler.")
+    storage: Literal["journal", "sqlite"] = Field("sqlite", description=(
+        "optuna storage in the study folder: optuna.db (sqlite) or optuna.journal."))
+
+    @model_validator(mode="after")
+    def _start_inside(self):
+        for g in ("kp", "ki", "kd"):
+            lo, hi = getattr(self.bounds, g)
+            if self.start is not None and getattr(self.fixed, g) is None:
+                value = getattr(self.start, g)
+                if not lo <= value <= hi:
+                    raise ValueError(f"start.{g}: {value} is outside bounds.{g} [{lo}, {hi}]")
+            fixed = getattr(self.fixed, g)
+            if self.start is not None and fixed is not None and getattr(self.start, g) != fixed:
+                raise ValueError(f"start.{g}: {getattr(self.start, g)} differs from fixed.{g} "
+                                 f"= {fixed}")
+        return self
+
+
+def load_hardware_config(path):
+    """Read and validate a hardware config; returns ``(HardwareConfig, SimulationSettings)``."""
+    path = Path(path)
+    cfg = validate_config(HardwareConfig, path)
+    try:
+        settings = _runnable(SimulationSettings(**_set(cfg.simulation)))
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{path}: simulation.{exc}") from None
+    if cfg.name is None:
+        cfg = cfg.model_copy(update={"name": path.stem})
+    return cfg, settings
 
 
 # -- stability maps ------------------------------------------------------------

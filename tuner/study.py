@@ -174,6 +174,11 @@ def validate_any(path):
 
     data = load_yaml(path)
     kind = data.get("study", "tuning")
+    if kind == "hardware":
+        from tuner.config import load_hardware_config
+
+        cfg, _ = load_hardware_config(path)
+        return f"ok (hardware study {cfg.name!r}: tuner ask / tuner tell)"
     if kind != "tuning":
         module = load_study_script(path, kind)
         loader = getattr(module, "_load", None)  # each script's own schema
@@ -200,6 +205,9 @@ def run_config(path, out_dir=None, *, resume=False, workers=1, force=False, prog
     from tuner.config import load_yaml
 
     kind = load_yaml(path).get("study", "tuning")
+    if kind == "hardware":
+        raise InputError(f"{path}: a hardware study runs on the robot: `tuner ask {path} --study "
+                         "DIR` for gains, `tuner tell --study DIR --trial N LOG.csv` for results")
     if kind == "tuning":
         return run_study(path, out_dir, resume=resume, workers=workers, force=force,
                          progress=progress)

@@ -1,0 +1,530 @@
+"""Tuning on hardware: ask for gains, run them on the robot, tell the logged run.
+
+A *study folder* holds one optuna study (``optuna.db`` or ``optuna.journal``,
+:data:`tuner.study.OPTUNA_FILES`) and ``study.json``, the validated config it
+was created with (and its hash). Several robots or people can work on one
+folder at once: each ``tuner ask`` takes the folder's lock (``ask.lock``) while
+it draws, so two processes never get the same history or the same draw;
+``tuner tell`` writes through optuna's storage, which serialises writers.
+
+:func:`ask`
+    The next gains to try. With ``safety`` in the config, every suggestion is
+    first checked on the known model (the config's plant, or ``safety.model``):
+    its exact, lifted gain margin (:func:`tuner.stability.gain_margin`) must be
+    at least ``safety.gain_margin_min``. An unsafe suggestion is never handed
+    out: it is told to optuna as a failed trial (user attribute ``unsafe``, its
+    margin), so the study records it, and the sampler is asked again. The first
+    suggestion is the config's ``start`` (the gains the robot runs now).
+:func:`tell`
+    Reads the log of the run (:func:`tuner.logs.read_log`, a closed-loop log
+    with ``r``), computes its metrics with :func:`tuner.metrics.compute_metrics`
+    (the code that computes every simulated run's metrics) and the cost with
+    the objective's weights (:meth:`tuner.objective.Objective.weighted_sum`),
+    and completes the trial. Every check comes before anything is written: a bad
+    log changes nothing.
+:func:`status`
+    Trials done, handed out, rejected as unsafe, the best so far, and the size
+    of the safe region: the fraction of the search box whose gains pass the
+    safety check (by seeded uniform sampling, with its standard error).
+
+The log of a trial must be sampled at the controller step ``h``, start at the
+run's first sample (``t`` is taken relative to its first value), follow the
+configured reference (``r`` equal to the scenario's reference to
+``REFERENCE_TOL`` of the step) and hold at least the configured horizon: the
+first ``horizon/h + 1`` samples are scored (the result says how many the log had).
+"""
+
+import contextlib
+import hashlib
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from tuner.errors import InputError
+
+__all__ = ["REFERENCE_TOL", "StudyStatus", "Suggestion", "TellResult", "ask", "status", "tell"]
+
+#: Largest difference between a log's ``r`` and the configured reference, relative to the step.
+REFERENCE_TOL = 1e-6
+_GAINS = ("kp", "ki", "kd")
+_FROZEN = "study.json"
+_LOCK = "ask.lock"
+
+
+@dataclass(frozen=True)
+class Suggestion:
+    """Gains handed out for one trial.
+
+    Attributes
+    ----------
+    trial : int
+        optuna's trial number (give it to :func:`tell`).
+    gains : dict
+    gain_margin : float or None
+        Exact gain margin on the known model (``None`` without ``safety``; inf
+        when stable for every factor searched).
+    rejected : int
+        Unsafe suggestions rejected (told as failed) before this one.
+    """
+
+    trial: int
+    gains: dict
+    gain_margin: float | None
+    rejected: int
+
+    def to_dict(self):
+        """Plain dict for JSON."""
+        gm = self.gain_margin
+        return {"trial": self.trial, "gains": dict(self.gains),
+                "gain_margin": gm if gm is None or math.isfinite(gm) else None,
+                "rejected_unsafe": self.rejected}
+
+
+@dataclass(frozen=True)
+class TellResult:
+    """One trial told: its cost and the metrics of its logged run.
+
+    Attributes
+    ----------
+    trial : int
+    cost : float
+    metrics : dict
+        :meth:`tuner.metrics.Metrics.to_dict` of the run (``tracking`` with a target).
+    samples : int
+        Samples scored (``horizon/h + 1``).
+    log_samples : int
+        Samples in the log.
+    """
+
+    trial: int
+    cost: float
+    metrics: dict
+    samples: int
+    log_samples: int
+
+    def to_dict(self):
+        """Plain dict for JSON."""
+        return {"trial": self.trial, "cost": self.cost, "metrics": self.metrics,
+                "samples": self.samples, "log_samples": self.log_samples}
+
+
+@dataclass(frozen=True)
+class StudyStatus:
+    """The state of a study folder.
+
+    Attributes
+    ----------
+    done, pending, unsafe : int
+        Trials told, handed out and not told yet, rejected as unsafe.
+    best : dict or None
+        ``{"trial", "gains", "cost"}`` of the best told trial.
+    safe_fraction, safe_fraction_se : float or None
+        Fraction of the search box that passes the safety check, and its standard
+        error (``None`` without ``safety``).
+    samples : int
+        Points sampled for it.
+    """
+
+    done: int
+    pending: int
+    unsafe: int
+    best: dict | None
+    safe_fraction: float | None
+    safe_fraction_se: float | None
+    samples: int
+
+    def to_dict(self):
+        """Plain dict for JSON."""
+        return {"done": self.done, "pending": self.pending, "unsafe": self.unsafe,
+                "best": self.best, "safe_fraction": self.safe_fraction,
+                "safe_fraction_se": self.safe_fraction_se, "samples": self.samples}
+
+
+# -- the study folder -------------------------------------------------------------
+
+@dataclass(frozen=True)
+class _Study:
+    """A study folder's config, as frozen when the folder was created."""
+
+    folder: Path
+    cfg: object  # HardwareConfig
+    settings: object  # SimulationSettings of the run
+    objective: object  # Objective (one scenario, the run)
+    model: object  # SimulationSettings of the known model, or None
+
+    @property
+    def storage_url(self):
+        from tuner.study import OPTUNA_FILES
+
+        path = (self.folder / OPTUNA_FILES[self.cfg.storage]).resolve()
+        return f"sqlite:///{path}" if self.cfg.storage == "sqlite" else f"journal:{path}"
+
+
+def _build(cfg, settings, folder):
+    """The objective and the known model's settings of a validated config."""
+    from tuner.objective import Objective, Scenario
+    from tuner.settings import make_settings
+
+    o = cfg.objective
+    fixed = {g: v for g, v in cfg.fixed.model_dump().items() if v is not None}
+    bounds = {g: tuple(v) for g, v in cfg.bounds.model_dump().items()}
+    try:
+        objective = Objective([Scenario("run", settings)], weights=dict(o.weights), bounds=bounds,
+                              fixed=fixed, effort_weight=o.effort_weight,
+                              target=None if o.target is None else o.target.mapping())
+    except ValueError as exc:
+        raise InputError(f"objective.{exc}") from None
+    model = None
+    if cfg.safety is not None:
+        model = settings
+        if cfg.safety.model is not None:
+            from tuner.config import load_yaml
+            from tuner.plant import Plant, PlantError
+
+            try:
+                plant = Plant.from_config(load_yaml(cfg.safety.model))
+                model = make_settings(settings, plant=plant, r=0.05)
+            except (PlantError, ValueError) as exc:
+                raise InputError(f"safety.model: {cfg.safety.model}: {exc}") from None
+    return _Study(folder=folder, cfg=cfg, settings=settings, objective=objective, model=model)
+
+
+def _digest(doc):
+    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
+
+
+def _frozen_doc(cfg, path):
+    """What ``study.json`` records: the config with its file paths made absolute."""
+    doc = cfg.model_dump()
+    base = Path.cwd()
+    if doc["safety"] and doc["safety"]["model"]:
+        doc["safety"]["model"] = str((base / doc["safety"]["model"]).resolve())
+    target = doc["objective"]["target"]
+    if target and target.get("csv"):
+        target["csv"] = str((base / target["csv"]).resolve())
+    sim = doc["simulation"]
+    if sim.get("reference_csv"):
+        sim["reference_csv"] = str((base / sim["reference_csv"]).resolve())
+    return {"config": doc, "config_file": str(path), "sha256": _digest(doc)}
+
+
+def _load_folder(folder):
+    """The frozen study of ``folder`` (:class:`InputError` if it holds none)."""
+    from tuner.config import HardwareConfig, simulation_settings
+
+    folder = Path(folder)
+    path = folder / _FROZEN
+    if not path.is_file():
+        raise InputError(f"--study {folder}: no study here (no {_FROZEN}; `tuner ask CONFIG "
+                         f"--study {folder}` creates one)")
+    try:
+        doc = json.loads(path.read_text())
+        cfg = HardwareConfig.model_validate(doc["config"])
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise InputError(f"{path}: not a tuner study file ({type(exc).__name__})") from None
+    settings = simulation_settings(cfg.simulation)
+    return _build(cfg, settings, folder), doc
+
+
+def _open(config_path, folder, create):
+    """The study of ``folder``, created from ``config_path`` if ``create`` and new;
+    a given config must be the one the folder was created with."""
+    from tuner.config import load_hardware_config
+    from tuner.io import write_json
+
+    folder = Path(folder)
+    if config_path is None:
+        return _load_folder(folder)[0]
+    cfg, settings = load_hardware_config(config_path)
+    fresh = _frozen_doc(cfg, config_path)
+    if (folder / _FROZEN).is_file():
+        study, doc = _load_folder(folder)
+        if doc["sha256"] != fresh["sha256"]:
+            raise InputError(f"{config_path}: differs from the config the study in {folder} was "
+                             f"created with ({doc['config_file']}); use a new --study folder")
+        return study
+    study = _build(cfg, settings, folder)  # every check before the folder is written
+    if not create:
+        raise InputError(f"--study {folder}: no study here")
+    if folder.exists() and not folder.is_dir():
+        raise InputError(f"--study {folder}: is a file, not a folder")
+    if folder.is_dir() and any(p.name != _LOCK for p in folder.iterdir()):
+        raise InputError(f"--study {folder}: not empty and holds no study; use a new folder")
+    folder.mkdir(parents=True, exist_ok=True)
+    write_json(folder / _FROZEN, fresh)
+    return study
+
+
+@contextlib.contextmanager
+def _locked(folder):
+    """The folder's ask lock (an advisory ``flock``): one drawing process at a time."""
+    import fcntl
+
+    folder = Path(folder)
+    if not folder.parent.is_dir():
+        raise InputError(f"--study {folder}: folder {str(folder.parent)!r} does not exist")
+    folder.mkdir(exist_ok=True)
+    with open(folder / _LOCK, "a") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def _storage(study):
+    from tuner.engines.optuna_engine import _storage as make
+
+    return make(study.storage_url)
+
+
+def _optuna_study(study, storage, seed=None):
+    import optuna
+
+    from tuner.engines.optuna_engine import _quiet_optuna
+
+    sampler = (optuna.samplers.TPESampler(seed=seed, constant_liar=True, multivariate=True)
+               if study.cfg.sampler == "tpe" else optuna.samplers.RandomSampler(seed=seed))
+    with _quiet_optuna():
+        return optuna.create_study(storage=storage, study_name=study.cfg.name, sampler=sampler,
+                                   direction="minimize", load_if_exists=True)
+
+
+def _distributions(objective):
+    import optuna
+
+    return {g: optuna.distributions.FloatDistribution(*objective.bounds[g]) for g in objective.free}
+
+
+def _margins(study, kp, ki, kd, kappa_max=1e4):
+    from tuner.stability import gain_margin
+
+    return np.atleast_1d(np.asarray(gain_margin(kp, ki, kd, kappa_max=kappa_max,
+                                                settings=study.model), dtype=float))
+
+
+def _safe(study, kp, ki, kd):
+    """Whether each gain triple passes the safety check (exact gain margin >= the minimum)."""
+    need = study.cfg.safety.gain_margin_min
+    # the scan only needs to reach the minimum: beyond it the answer is "safe"
+    gm = _margins(study, np.atleast_1d(kp), np.atleast_1d(ki), np.atleast_1d(kd), kappa_max=need)
+    return gm >= need
+
+
+# -- ask, tell, status --------------------------------------------------------------
+
+def ask(config_path, folder):
+    """The next gains to try, checked on the known model when the config has ``safety``.
+
+    Parameters
+    ----------
+    config_path : str or Path
+        A hardware config (``study: hardware``; :class:`tuner.config.HardwareConfig`).
+    folder : str or Path
+        The study folder (created on the first ask; later asks must give the same config).
+
+    Returns
+    -------
+    Suggestion
+
+    Raises
+    ------
+    InputError
+        A bad config, another config than the folder's, or no safe suggestion in
+        ``safety.max_draws`` draws (the message gives the safe fraction of the box).
+    """
+    import optuna
+
+    from tuner.engines.optuna_engine import _quiet_optuna
+
+    folder = Path(folder)
+    with _locked(folder):
+        study = _open(config_path, folder, create=True)
+        storage = _storage(study)
+        with _quiet_optuna():
+            first = _optuna_study(study, storage)
+            trials = first.get_trials(deepcopy=False)
+            if not trials and study.cfg.start is not None:
+                first.enqueue_trial({g: getattr(study.cfg.start, g) for g in study.objective.free})
+            # a fresh, reproducible stream per ask: the seed mixed with the history's length
+            seed = int(np.random.SeedSequence([study.cfg.seed, len(trials)]).generate_state(1)[0])
+            opt = _optuna_study(study, storage, seed=seed)
+            dist = _distributions(study.objective)
+            draws = study.cfg.safety.max_draws if study.cfg.safety is not None else 1
+            for rejected in range(draws):
+                trial = opt.ask(dist)
+                gains = study.objective.gains_dict(
+                    study.objective.free_vector({**study.objective.fixed, **trial.params}))
+                margin = None
+                if study.cfg.safety is not None:
+                    kp, ki, kd = (np.array([gains[g]]) for g in _GAINS)
+                    margin = float(_margins(study, kp, ki, kd)[0])
+                    if not bool(_safe(study, kp, ki, kd)[0]):
+                        trial.set_user_attr("unsafe", True)
+                        trial.set_user_attr("gain_margin", margin if math.isfinite(margin) else None)
+                        trial.set_user_attr("gains", gains)
+                        opt.tell(trial, state=optuna.trial.TrialState.FAIL)
+                        continue
+                trial.set_user_attr("gains", gains)
+                trial.set_user_attr("handed_out", time.time())
+                if margin is not None:
+                    trial.set_user_attr("gain_margin", margin if math.isfinite(margin) else None)
+                return Suggestion(trial=trial.number, gains=gains, gain_margin=margin,
+                                  rejected=rejected)
+    fraction = status(None, folder).safe_fraction
+    raise InputError(f"--study {folder}: no safe suggestion in {draws} draws (about "
+                     f"{100 * fraction:.2g} % of the search box has gain margin >= "
+                     f"{study.cfg.safety.gain_margin_min:g} on the model); narrow the bounds "
+                     "or lower safety.gain_margin_min")
+
+
+def _scored_log(study, log_path):
+    """The checked log of a trial, cut to the configured horizon: ``(t, y, r, u, n_log)``."""
+    from tuner.logs import STEP_RTOL, read_log
+    from tuner.metrics import step_scale
+
+    log = read_log(log_path)
+    s = study.settings
+    if log.r is None:
+        raise InputError(f"{log.name}: line 1: missing column r; a trial's log is a closed-loop "
+                         "run with its reference")
+    if not math.isclose(log.dt, s.h, rel_tol=STEP_RTOL):
+        raise InputError(f"{log.name}: column t: sampled at {log.dt!r} s; the study's controller "
+                         f"step h is {s.h!r} s")
+    n = s.steps + 1
+    if len(log) < n:
+        raise InputError(f"{log.name}: {len(log)} samples cover {log.t[-1] - log.t[0]:g} s; the "
+                         f"study's runs last {s.horizon:g} s ({n} samples)")
+    from tuner.loop import describe
+
+    loop = describe(s)
+    size = step_scale(loop.inputs.ref[-1], loop.x0)
+    off = np.flatnonzero(np.abs(log.r[:n] - loop.inputs.ref) > REFERENCE_TOL * size)
+    if off.size:
+        k = int(off[0])
+        raise InputError(f"{log.name}: data row {k + 1}, column r: {float(log.r[k])!r} where "
+                         f"the study's reference is {float(loop.inputs.ref[k])!r}")
+    return log.t[:n] - log.t[0], log.y[:n], log.r[:n], log.u[:n], len(log)
+
+
+def tell(folder, trial, log_path):
+    """Score the logged run of ``trial`` and complete it in the study.
+
+    Parameters
+    ----------
+    folder : str or Path
+        The study folder.
+    trial : int
+        The trial number :func:`ask` handed out.
+    log_path : str or Path
+        The run's log: CSV ``t,u,y,r`` (:mod:`tuner.logs`), sampled at ``h``.
+
+    Returns
+    -------
+    TellResult
+
+    Raises
+    ------
+    InputError
+        A bad log, or a trial that was not handed out or is already told; nothing
+        is written then.
+    """
+    import optuna
+
+    from tuner.engines.optuna_engine import _quiet_optuna
+    from tuner.metrics import compute_metrics, tracking_error
+    from tuner.objective import UNSTABLE_PENALTY
+
+    study, _ = _load_folder(folder)
+    if isinstance(trial, bool) or not isinstance(trial, int) or trial < 0:
+        raise InputError(f"--trial: must be a trial number >= 0 (got {trial!r})")
+    t, y, r, u, n_log = _scored_log(study, log_path)
+    s = study.settings
+    m = compute_metrics(t, y, r, u, band=s.band, convention=s.convention)
+    values = {k: np.array([v if v is not None else np.nan], dtype=float)
+              for k, v in m.to_dict().items() if not isinstance(v, bool)}
+    if study.objective.target is not None:
+        from dataclasses import replace
+
+        track = float(tracking_error(y, study.objective.target_response(s), s.h))
+        m = replace(m, tracking=track)
+        values["tracking"] = np.array([track])
+    cost = float(study.objective.weighted_sum(values, s)[0])
+    if m.diverged or not math.isfinite(cost):
+        cost = UNSTABLE_PENALTY
+    storage = _storage(study)
+    with _quiet_optuna():
+        opt = _optuna_study(study, storage)
+        found = [tr for tr in opt.get_trials(deepcopy=False) if tr.number == trial]
+        if not found:
+            raise InputError(f"--trial {trial}: no such trial in {folder}")
+        tr = found[0]
+        if tr.state != optuna.trial.TrialState.RUNNING or "handed_out" not in tr.user_attrs:
+            what = ("was rejected as unsafe, never handed out" if tr.user_attrs.get("unsafe")
+                    else f"is already {tr.state.name.lower()}")
+            raise InputError(f"--trial {trial}: {what}")
+        trial_id = storage.get_trial_id_from_study_id_trial_number(
+            storage.get_study_id_from_name(study.cfg.name), trial)
+        try:
+            storage.set_trial_user_attr(trial_id, "metrics", json.loads(_dumps(m.to_dict())))
+            storage.set_trial_user_attr(trial_id, "log", str(Path(log_path).resolve()))
+            opt.tell(trial, cost)
+        except optuna.exceptions.UpdateFinishedTrialError:
+            # another process told it between our check and now
+            raise InputError(f"--trial {trial}: is already complete") from None
+    return TellResult(trial=trial, cost=cost, metrics=m.to_dict(), samples=t.shape[0],
+                      log_samples=n_log)
+
+
+def _dumps(obj):
+    from tuner.io import dumps
+
+    return dumps(obj)
+
+
+def status(config_path, folder):
+    """Trials done, handed out and rejected, the best so far and the safe region's size.
+
+    Parameters
+    ----------
+    config_path : str, Path or None
+        If given, it must be the folder's config.
+    folder : str or Path
+
+    Returns
+    -------
+    StudyStatus
+    """
+    import optuna
+
+    from tuner.engines.optuna_engine import _quiet_optuna
+
+    study = _open(config_path, folder, create=False)
+    with _quiet_optuna():
+        opt = _optuna_study(study, _storage(study))
+        trials = opt.get_trials(deepcopy=False)
+    state = optuna.trial.TrialState
+    done = [tr for tr in trials if tr.state == state.COMPLETE]
+    pending = [tr for tr in trials if tr.state == state.RUNNING and "handed_out" in tr.user_attrs]
+    unsafe = [tr for tr in trials if tr.state == state.FAIL and tr.user_attrs.get("unsafe")]
+    best = None
+    if done:
+        b = min(done, key=lambda tr: tr.value)
+        best = {"trial": b.number, "gains": b.user_attrs.get("gains"), "cost": b.value}
+    fraction = se = None
+    n = 0
+    if study.cfg.safety is not None:
+        n = study.cfg.safety.samples
+        rng = np.random.default_rng(study.cfg.seed)
+        o = study.objective
+        z = rng.uniform(o.lower, o.upper, size=(n, o.dimension))
+        kp, ki, kd = o.full(z)
+        ok = _safe(study, kp, ki, kd)
+        fraction = float(np.mean(ok))
+        se = float(np.sqrt(fraction * (1.0 - fraction) / n))
+    return StudyStatus(done=len(done), pending=len(pending), unsafe=len(unsafe), best=best,
+                       safe_fraction=fraction, safe_fraction_se=se, samples=n)
