@@ -10,7 +10,8 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 
 
-@pytest.mark.parametrize("module", ["tuner.logs", "tuner.identify", "tuner.vrft"])
+@pytest.mark.parametrize("module", ["tuner.logs", "tuner.identify", "tuner.vrft", "tuner.target",
+                                    "tuner.objective", "tuner.metrics"])
 def test_docstring_examples_run(module):
     result = doctest.testmod(importlib.import_module(module), optionflags=doctest.ELLIPSIS)
     assert result.attempted > 0 and result.failed == 0

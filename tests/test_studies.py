@@ -209,3 +209,78 @@ def test_numerics_tiny(tmp_path):
     doc2 = copy.deepcopy(doc)
     doc2["control"]["agrees"] = False
     assert any("NOT within" in line for line in mod.conclusions(doc2))
+
+
+@pytest.fixture(scope="module")
+def robot_run(tmp_path_factory):
+    import os
+
+    out = tmp_path_factory.mktemp("robot") / "out"
+    cwd = os.getcwd()
+    os.chdir(ROOT)  # the config names its log relative to the repository's folder
+    try:
+        return run_config(ROOT / "configs" / "robot_from_data.yaml", out)
+    finally:
+        os.chdir(cwd)
+
+
+def test_robot_from_data_log_is_what_its_script_makes(robot_run):
+    import numpy as np
+
+    doc = robot_run.results
+    # the shipped CSV is exactly what the data section makes (full precision round trip)
+    assert doc["data"]["reproduced_max_difference"] == 0.0
+    idn = doc["identification"]
+    assert idn["model"] == "integrator"
+    # k per second of log time is r*dt_kin/h (2r in paper mode), within 3 standard errors
+    assert idn["k_true"] == pytest.approx(2 * doc["data"]["r"])
+    assert abs(idn["params"]["k"] - idn["k_true"]) <= 3 * idn["stderr"]["k"]
+    # only the consistent mode reproduces the log
+    assert idn["fits"]["consistent"]["fit_percent"] > 95 > idn["fits"]["loop"]["fit_percent"]
+    assert idn["consistent_equals_loop_max_difference"] < 1e-12
+    for name in ("designs", "fit"):
+        assert _png_ok(robot_run.out_dir / f"{name}.png")
+    assert np.isfinite(doc["optimum"]["cost"])
+
+
+def test_robot_from_data_routes_are_checked_on_the_true_loop(robot_run):
+    from tuner import simulate
+    from tuner.metrics import tracking_error
+    from tuner.target import Target
+    from tuner.settings import make_settings
+    from tuner.stability import is_stable
+
+    doc = robot_run.results
+    true_s = make_settings(r=doc["data"]["r"])
+    spec = {k: v for k, v in doc["config"]["objective"]["target"].items() if v is not None}
+    target = Target.from_config(spec).response(true_s)
+    for label, row in doc["routes"].items():
+        g = row["gains"]
+        x = simulate(g["kp"], g["ki"], g["kd"], settings=true_s).x
+        assert row["cost"] == pytest.approx(tracking_error(x, target, true_s.h), rel=1e-12), label
+        assert row["stable"] == is_stable(g["kp"], g["ki"], g["kd"], settings=true_s)
+        assert row["excess"] == pytest.approx(row["cost"] / doc["optimum"]["cost"] - 1)
+        assert row["excess"] >= -1e-9   # nothing beats the true-loop optimum
+    mod = _script("robot_from_data")
+    text = " ".join(mod.conclusions(doc))
+    a, b = doc["routes"]["identified model"], doc["routes"]["VRFT"]
+    winner = "identification and tuning on the model" if a["excess"] < b["excess"] else "VRFT"
+    assert f"Closer to the true-model optimum: {winner}" in text
+    flipped = copy.deepcopy(doc)
+    flipped["routes"]["identified model"]["excess"], flipped["routes"]["VRFT"]["excess"] = (
+        b["excess"], a["excess"])
+    other = "VRFT" if winner != "VRFT" else "identification and tuning on the model"
+    assert f"Closer to the true-model optimum: {other}" in " ".join(mod.conclusions(flipped))
+    assert "## Units" in (robot_run.out_dir / "report.md").read_text()
+
+
+def test_robot_from_data_config_is_strict(tmp_path):
+    text = (ROOT / "configs" / "robot_from_data.yaml").read_text()
+    for bad, needle in [(text + "bogus: 1\n", "bogus: unknown key"),
+                        (text.replace("  target: {model:", "  target: {csv: x.csv, modelx:"),
+                         "objective.target"),
+                        (text.replace("noise_std: 0.005", "noise_std: -1"), "data.noise_std")]:
+        path = _write(tmp_path, "rfd.yaml", bad)
+        with pytest.raises(ConfigError) as err:
+            _script("robot_from_data")._load(path)
+        assert needle in str(err.value) and "\n" not in str(err.value)
