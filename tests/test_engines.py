@@ -9,6 +9,25 @@ from tuner.objective import Objective, scenario
 from tuner.result import TuneResult
 
 PAPER = {"kp": 10.8, "ki": 17.7, "kd": 3.2}
+
+
+def _vrft_data():
+    """An open-loop log of the paper's robot in its loop's timing (x moves r*dt_kin*w per
+    sample) and the closed loop a trapezoid PID with the paper's gains makes of it."""
+    import control
+
+    from tuner.logs import log_from_arrays
+
+    h, g = 0.01, 0.05 * 0.02
+    w = np.repeat(np.random.default_rng(0).choice([-1.0, 1.0], 60), 25)
+    w[:5] = 0.0
+    x = np.concatenate([[0.0], np.cumsum(g * w[:-1])])
+    z = control.tf([1, 0], [1], h)
+    pid = PAPER["kp"] + PAPER["ki"] * h / 2 * (z + 1) / (z - 1) + PAPER["kd"] * (z - 1) / (h * z)
+    model = control.feedback(pid * control.tf([g], [1, -1], h), 1)
+    return {"log": log_from_arrays(h * np.arange(w.size), w, x), "reference_model": model}
+
+
 # small budgets: the contract, not the optimum, is under test here
 SMALL = {
     "nelder-mead": {"budget": 120, "restarts": 2},
@@ -16,6 +35,7 @@ SMALL = {
     "casadi": {"starts": 1, "max_iter": 30},
     "cvxpy": {"max_iter": 8},
     "classical": {},
+    "vrft": _vrft_data(),
 }
 
 
@@ -55,7 +75,7 @@ def test_contract(engine_name):
 
 
 def test_no_worse_than_start(engine_name):
-    if engine_name in ("cvxpy", "classical"):
+    if engine_name in ("cvxpy", "classical", "vrft"):
         pytest.skip("design rules do not start from the reference gains")
     objective = _objective()
     res = _tune(engine_name, objective)

@@ -923,6 +923,8 @@ def config_reference():
     walk(StudyConfig, "")
     lines += ["# Map configs (`tuner map`)", ""]
     walk(MapConfig, "")
+    lines += ["# Hardware configs (`tuner ask`, `tuner tell`)", ""]
+    walk(HardwareConfig, "")
     return "\n".join(lines) + "\n"
 
 
