@@ -258,7 +258,7 @@ def test_bad_trials_and_folders(robot_study, capsys, tmp_path):
         assert needle in err and err.count("\n") == 1, (argv, err)
     assert _snapshot(study) == before
     for name in ("s2", "s3", "s4"):
-        assert not (tmp_path / name / "study.json").exists()
+        assert not (tmp_path / name).exists()   # a bad config creates no folder
     assert main(["validate", str(config)]) == 0
     assert main(["run", str(config)]) == 2
 

@@ -230,33 +230,45 @@ def _load_folder(folder):
     return _build(cfg, settings, folder), doc
 
 
-def _open(config_path, folder, create):
-    """The study of ``folder``, created from ``config_path`` if ``create`` and new;
-    a given config must be the one the folder was created with."""
+def _prepare(config_path):
+    """A config read and checked completely, without touching any folder."""
     from tuner.config import load_hardware_config
+
+    cfg, settings = load_hardware_config(config_path)
+    return _build(cfg, settings, None), _frozen_doc(cfg, config_path)
+
+
+def _attach(prepared, folder, create):
+    """The study of ``folder`` for a prepared config: the folder's own (its config must be
+    the same), or a new one written there if ``create``."""
+    from dataclasses import replace
+
     from tuner.io import write_json
 
     folder = Path(folder)
-    if config_path is None:
-        return _load_folder(folder)[0]
-    cfg, settings = load_hardware_config(config_path)
-    fresh = _frozen_doc(cfg, config_path)
+    study, fresh = prepared
     if (folder / _FROZEN).is_file():
-        study, doc = _load_folder(folder)
+        existing, doc = _load_folder(folder)
         if doc["sha256"] != fresh["sha256"]:
-            raise InputError(f"{config_path}: differs from the config the study in {folder} was "
-                             f"created with ({doc['config_file']}); use a new --study folder")
-        return study
-    study = _build(cfg, settings, folder)  # every check before the folder is written
+            raise InputError(f"{fresh['config_file']}: differs from the config the study in "
+                             f"{folder} was created with ({doc['config_file']}); use a new "
+                             "--study folder")
+        return existing
     if not create:
         raise InputError(f"--study {folder}: no study here")
     if folder.exists() and not folder.is_dir():
         raise InputError(f"--study {folder}: is a file, not a folder")
     if folder.is_dir() and any(p.name != _LOCK for p in folder.iterdir()):
         raise InputError(f"--study {folder}: not empty and holds no study; use a new folder")
-    folder.mkdir(parents=True, exist_ok=True)
     write_json(folder / _FROZEN, fresh)
-    return study
+    return replace(study, folder=folder)
+
+
+def _open(config_path, folder, create):
+    """The study of ``folder`` (its frozen config, or ``config_path``'s, which must match)."""
+    if config_path is None:
+        return _load_folder(folder)[0]
+    return _attach(_prepare(config_path), folder, create)
 
 
 @contextlib.contextmanager
@@ -342,8 +354,11 @@ def ask(config_path, folder):
     from tuner.engines.optuna_engine import _quiet_optuna
 
     folder = Path(folder)
+    prepared = _prepare(config_path)  # a bad config writes nothing, not even the folder
+    if folder.exists() and not folder.is_dir():
+        raise InputError(f"--study {folder}: is a file, not a folder")
     with _locked(folder):
-        study = _open(config_path, folder, create=True)
+        study = _attach(prepared, folder, create=True)
         storage = _storage(study)
         with _quiet_optuna():
             first = _optuna_study(study, storage)
