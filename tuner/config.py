@@ -18,15 +18,18 @@ import yaml
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from tuner.errors import ConfigError
-from tuner.metrics import CONVENTIONS, METRIC_NAMES, WEIGHTED_FREQUENCY_METRICS
+from tuner.metrics import CONVENTIONS, METRIC_NAMES, TARGET_METRICS, WEIGHTED_FREQUENCY_METRICS
 from tuner.numerics import DERIVATIVE_RULES, INTEGRAL_RULES
 from tuner.settings import ANTI_WINDUP, DERIVATIVE_INPUTS, SCENARIOS, SimulationSettings
+from tuner.vrft import PREFILTERS
 
 __all__ = [
     "BoundsModel",
     "EngineModel",
     "FixedModel",
     "GainsModel",
+    "HardwareConfig",
+    "LOG_METRICS",
     "MapConfig",
     "ObjectiveModel",
     "PAPER_GAINS",
@@ -34,9 +37,11 @@ __all__ = [
     "ScenarioModel",
     "SimulationModel",
     "StudyConfig",
+    "TargetModel",
     "config_reference",
     "engine_labels",
     "load_config",
+    "load_hardware_config",
     "load_map_config",
     "load_yaml",
     "reference_label",
@@ -196,7 +201,30 @@ class UncertaintyModel(_Strict):
         return self
 
 
-_WeightMap = dict[Literal[METRIC_NAMES + WEIGHTED_FREQUENCY_METRICS], NonNegative]
+_WeightMap = dict[Literal[METRIC_NAMES + WEIGHTED_FREQUENCY_METRICS + TARGET_METRICS], NonNegative]
+
+
+class TargetModel(_Strict):
+    """The target response of the ``tracking`` metric (exactly one key; docs/data.md)."""
+
+    model: Optional[dict] = Field(None, description=(
+        "A reference model from reference to output: a plant mapping (tf, zpk or ss, optional "
+        "delay and dt), discretised by zero-order hold at the controller step h and driven by "
+        "each scenario's reference with the loop's timing."))
+    csv: Optional[str] = Field(None, description=(
+        "A sampled response: CSV with header t,x (e,w of `tuner simulate --csv` allowed and "
+        "unused) covering [0, horizon], linearly interpolated onto the sample times."))
+
+    @model_validator(mode="after")
+    def _one(self):
+        given = [k for k in ("model", "csv") if getattr(self, k) is not None]
+        if len(given) != 1:
+            raise ValueError(f"needs exactly one of model, csv (got {', '.join(given) or 'none'})")
+        return self
+
+    def mapping(self):
+        """``{model: ...}`` or ``{csv: ...}`` for :meth:`tuner.target.Target.from_config`."""
+        return {k: v for k, v in self.model_dump().items() if v is not None}
 
 
 class BoundModel(_Strict):
@@ -238,6 +266,9 @@ class ObjectiveModel(_Strict):
     constraints: ConstraintsModel = Field(default_factory=ConstraintsModel, description=(
         "Bounds on frequency-domain metrics, e.g. {ms: {max: 1.4}, phase_margin: {min: 45}}; "
         "violations are priced (or handled natively by optuna and casadi)."))
+    target: Optional[TargetModel] = Field(None, description=(
+        "Target response of the tracking metric h*sum (x - x_target)^2 (weights: {tracking: 1}): "
+        "{model: {tf: ...}} or {csv: response.csv}."))
 
 
 class BoundsModel(_Strict):
@@ -349,8 +380,29 @@ class ClassicalModel(_Strict):
     label: _Label
 
 
-EngineModel = Annotated[Union[NelderMeadModel, OptunaModel, CasadiModel, CvxpyModel, ClassicalModel],
-                        Field(discriminator="name")]
+class VrftModel(_Strict):
+    """Virtual reference feedback tuning from a logged experiment (docs/data.md)."""
+
+    name: Literal["vrft"]
+    log: str = Field(description=(
+        "The experiment: CSV with columns t,u,y (and r), sampled at the controller step h."))
+    reference_model: dict = Field(description=(
+        "The wanted closed loop: a plant mapping, e.g. {tf: {num: [...], den: [...]}} "
+        "(continuous, or discrete with dt = h)."))
+    prefilter: Literal[PREFILTERS] = Field("model", description="VRFT prefilter L.")
+    instrument: Optional[str] = Field(None, description=(
+        "A second experiment (same input, independent noise) for instrumental variables."))
+    ar_order: PositiveInt = Field(10, description="AR order of the 'spectrum' prefilter.")
+    seed: Optional[Seed] = Field(None, description="Accepted for the common interface (deterministic).")
+    label: _Label
+
+
+#: The engine names of the config schema (the discriminator of EngineModel; the keys of
+#: tuner.engines.ENGINES, which imports every solver: tests keep the two equal).
+ENGINE_NAMES = ("nelder-mead", "optuna", "casadi", "cvxpy", "classical", "vrft")
+
+EngineModel = Annotated[Union[NelderMeadModel, OptunaModel, CasadiModel, CvxpyModel, ClassicalModel,
+                              VrftModel], Field(discriminator="name")]
 
 
 class OutputModel(_Strict):
@@ -485,6 +537,86 @@ def engine_labels(engines):
     return out
 
 
+# -- tuning on hardware (tuner ask / tuner tell) -----------------------------------
+
+#: The metrics a logged closed-loop run determines (the saturated fraction needs the
+#: controller's unsaturated demand, which a log of the applied command does not hold).
+LOG_METRICS = tuple(m for m in METRIC_NAMES if m != "saturation")
+
+
+class HardwareObjectiveModel(_Strict):
+    """The cost of one logged run, from the same metric code as simulation."""
+
+    weights: dict[Literal[LOG_METRICS + TARGET_METRICS], NonNegative] = Field(
+        default_factory=lambda: {"overshoot": 1.0, "settling_time": 1.0,
+                                 "steady_state_error": 100.0},
+        description="Metric -> weight; the metrics of the logged run (saturation excluded).")
+    effort_weight: NonNegative = Field(0.0, description="Weight of the control effort h*sum|w|.")
+    target: Optional[TargetModel] = Field(None, description="Target response of the tracking metric.")
+
+
+class SafetyModel(_Strict):
+    """Checks every suggestion on a known model before it is handed out."""
+
+    gain_margin_min: Annotated[float, Field(gt=1, allow_inf_nan=False)] = Field(2.0, description=(
+        "Smallest exact (lifted) gain margin a suggestion must have on the model: the loop "
+        "stays stable with all three gains multiplied by any factor up to this."))
+    model: Optional[str] = Field(None, description=(
+        "A YAML file with the model's plant mapping (e.g. model.yaml of `tuner identify --out`); "
+        "default: the plant of `simulation` (the paper's robot when none is given)."))
+    samples: PositiveInt = Field(4096, description="Points sampled for the safe-region size (--status).")
+    max_draws: PositiveInt = Field(1000, description="Suggestions drawn per ask before giving up.")
+
+
+class HardwareConfig(_Strict):
+    """Tuning on hardware: `tuner ask CONFIG --study DIR` and `tuner tell --study DIR`."""
+
+    study: Literal["hardware"] = Field(description="Must be 'hardware'.")
+    name: Optional[str] = Field(None, description="Study name (default: the file name).")
+    seed: Seed = Field(0, description="Seed of the sampler (mixed with the number of trials so far).")
+    simulation: SimulationModel = Field(default_factory=SimulationModel, description=(
+        "The experiment each trial runs (h, horizon, reference, band, rules of the controller "
+        "on the robot) and the loop of the known model."))
+    objective: HardwareObjectiveModel = Field(default_factory=HardwareObjectiveModel,
+                                              description="Cost of a logged run.")
+    bounds: BoundsModel = Field(default_factory=BoundsModel, description="Search box of the gains.")
+    fixed: FixedModel = Field(default_factory=FixedModel, description="Gains held fixed.")
+    start: Optional[GainsModel] = Field(None, description=(
+        "The gains the robot runs now: the first suggestion (if safe)."))
+    safety: Optional[SafetyModel] = Field(None, description=(
+        "Check suggestions on a known model; null hands out unchecked suggestions."))
+    sampler: Literal["tpe", "random"] = Field("tpe", description="optuna sampler.")
+    storage: Literal["journal", "sqlite"] = Field("sqlite", description=(
+        "optuna storage in the study folder: optuna.db (sqlite) or optuna.journal."))
+
+    @model_validator(mode="after")
+    def _start_inside(self):
+        for g in ("kp", "ki", "kd"):
+            lo, hi = getattr(self.bounds, g)
+            if self.start is not None and getattr(self.fixed, g) is None:
+                value = getattr(self.start, g)
+                if not lo <= value <= hi:
+                    raise ValueError(f"start.{g}: {value} is outside bounds.{g} [{lo}, {hi}]")
+            fixed = getattr(self.fixed, g)
+            if self.start is not None and fixed is not None and getattr(self.start, g) != fixed:
+                raise ValueError(f"start.{g}: {getattr(self.start, g)} differs from fixed.{g} "
+                                 f"= {fixed}")
+        return self
+
+
+def load_hardware_config(path):
+    """Read and validate a hardware config; returns ``(HardwareConfig, SimulationSettings)``."""
+    path = Path(path)
+    cfg = validate_config(HardwareConfig, path)
+    try:
+        settings = _runnable(SimulationSettings(**_set(cfg.simulation)))
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{path}: simulation.{exc}") from None
+    if cfg.name is None:
+        cfg = cfg.model_copy(update={"name": path.stem})
+    return cfg, settings
+
+
 # -- stability maps ------------------------------------------------------------
 
 class AxisModel(_Strict):
@@ -543,6 +675,13 @@ class MapConfig(_Strict):
         names = [m.name for m in self.maps]
         if len(set(names)) != len(names):
             raise ValueError(f"maps: names must be unique (got {names})")
+        # the cost contours are simulated metrics only
+        other = [k for k, w in self.objective.weights.items() if w and k not in METRIC_NAMES]
+        if other:
+            raise ValueError(f"objective.weights.{other[0]}: map cost contours take the "
+                             f"simulated metrics ({', '.join(METRIC_NAMES)})")
+        if self.objective.target is not None:
+            raise ValueError("objective.target: map cost contours have no tracking metric")
         return self
 
 
@@ -634,7 +773,7 @@ def _format_error(err, model):
     loc = list(err["loc"])
     # discriminated unions put the engine name into the path: drop it
     if len(loc) >= 3 and loc[0] == "engines" and isinstance(loc[1], int) and isinstance(loc[2], str) \
-            and loc[2] in ("nelder-mead", "optuna", "casadi", "cvxpy", "classical"):
+            and loc[2] in ENGINE_NAMES:
         del loc[2]
     # Literal-keyed dicts report the key as a path element with '[key]'
     loc = [p for p in loc if p != "[key]"]
@@ -784,6 +923,8 @@ def config_reference():
     walk(StudyConfig, "")
     lines += ["# Map configs (`tuner map`)", ""]
     walk(MapConfig, "")
+    lines += ["# Hardware configs (`tuner ask`, `tuner tell`)", ""]
+    walk(HardwareConfig, "")
     return "\n".join(lines) + "\n"
 
 
