@@ -108,7 +108,7 @@ def main():
 
     import optuna
 
-    from tuner.config import OptunaModel
+    from tuner.config import ENGINE_ENTRIES
     from tuner.study import prepare_study
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
@@ -148,7 +148,7 @@ def main():
                 engine[k]["seconds"].append(seconds[k])
                 engine[k]["ratio"].append(seconds[k] / seconds["trivial"])
 
-    default = OptunaModel.model_fields["storage"].default
+    default = ENGINE_ENTRIES["optuna"].model_fields["storage"].default
     doc = {
         "config": args.config, "sampler": model.sampler, "trials": trials, "batch": model.batch,
         "repeat": args.repeat, "default_storage": default,

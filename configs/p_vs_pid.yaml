@@ -19,11 +19,11 @@ scenarios:
     objective: {weights: {overshoot: 1.0, settling_time: 1.0, steady_state_error: 100.0}}
     key_metric: settling_time
   - name: ramp                 # hand walking away at 0.2 m/s
-    settings: {scenario: ramp, ramp_speed: 0.2}
+    settings: {reference_shape: ramp, ramp_speed: 0.2}
     objective: {weights: {iae: 10.0, steady_state_error: 100.0}}
     key_metric: steady_state_error
   - name: sine                 # hand moving back and forth, 0.2 m at 0.1 Hz
-    settings: {scenario: sine, sine_amplitude: 0.2, sine_frequency: 0.1}
+    settings: {reference_shape: sine, sine_amplitude: 0.2, sine_frequency: 0.1}
     objective: {weights: {iae: 10.0}}
     key_metric: iae
   - name: disturbance          # wheel slip: -1 rad/s bias on the wheel speed from t = 15 s

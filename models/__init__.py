@@ -2,12 +2,12 @@
 
 A leaf package: plain numba-compatible functions of floats, never importing
 ``tuner``. Every function here is ``numba.njit``-compiled so that the closed-loop
-kernels in ``tuner.simulate`` can call (and inline) it, and it stays callable from
+kernels in ``tuner.simulator`` can call (and inline) it, and it stays callable from
 ordinary Python for tests and scripts.
 """
 
-from models.actuator import lag_coefficient, lag_step, rate_limit, saturate
-from models.kinematics import diff_drive_step, straight_line_step
+from .actuator import lag_coefficient, lag_step, rate_limit, saturate
+from .kinematics import diff_drive_step, straight_line_step
 
 __all__ = [
     "diff_drive_step",

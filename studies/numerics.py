@@ -21,11 +21,12 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from tuner import simulate, simulate_many
-from tuner.config import PAPER_GAINS, GainsModel, SimulationModel, simulation_settings, validate_config
+from tuner.config import GainsModel, SimulationModel, simulation_settings, validate_config
 from tuner.io import default_out_dir, output_folder, write_json, write_text
 from tuner.numerics import DERIVATIVE_RULES, INTEGRAL_RULES, derivative_stencil, differentiate
 from tuner.stability import boundary
 from tuner.study import StudyOutcome, provenance
+from tuner.defaults import PAPER_GAINS
 
 __all__ = ["NumericsConfig", "conclusions", "control_comparison", "noise_gain", "run"]
 

@@ -22,13 +22,14 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from tuner import simulate
-from tuner.config import (PAPER_GAINS, BoundsModel, EngineModel, GainsModel, ObjectiveModel,
+from tuner.config import (BoundsModel, EngineModel, GainsModel, ObjectiveModel,
                           SimulationModel, simulation_settings, validate_config)
 from tuner.engines import make_engine
 from tuner.io import default_out_dir, output_folder, write_json, write_text
 from tuner.metrics import METRIC_NAMES
 from tuner.objective import Evaluation, Objective, Scenario, Uncertainty
 from tuner.study import StudyOutcome, provenance
+from tuner.defaults import PAPER_GAINS
 
 __all__ = ["STRUCTURES", "PvsPidConfig", "conclusions", "run", "simplest_within"]
 

@@ -17,12 +17,13 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from tuner import simulate, simulate_many
-from tuner.config import (CasadiModel, GainsModel, NelderMeadModel, SimulationModel,
+from tuner.config import (ENGINE_ENTRIES, GainsModel, SimulationModel,
                           simulation_settings, validate_config)
 from tuner.io import default_out_dir, output_folder, write_json, write_text
 from tuner.numerics import differentiate, integrate
 from tuner.stability import boundary, gain_margin, spectral_radius
 from tuner.study import StudyOutcome, provenance
+from tuner.defaults import GAINS
 
 __all__ = ["INVERSE_METRICS", "PaperConfig", "conclusions", "count_oscillations",
            "evaluate_claims", "inverse_weights", "metric_gradients", "run"]
@@ -30,11 +31,13 @@ __all__ = ["INVERSE_METRICS", "PaperConfig", "conclusions", "count_oscillations"
 #: The smooth metrics of the inverse problem, and the scenario each is measured in.
 INVERSE_METRICS = (("iae", "step"), ("ise", "step"), ("itae", "step"), ("effort", "step"),
                    ("peak_w", "step"), ("w_std", "noise"))
-_GAINS = ("kp", "ki", "kd")
 
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 Fraction = Annotated[float, Field(gt=0, lt=1, allow_inf_nan=False)]
 
+
+#: The engines the model-reference fit may use (their config entries).
+_NELDER_MEAD, _CASADI = ENGINE_ENTRIES["nelder-mead"], ENGINE_ENTRIES["casadi"]
 
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
@@ -85,7 +88,7 @@ class ModelReferenceModel(_Strict):
     """Fit the paper loop's own response for the final gains: the gains from the behaviour."""
 
     tol: Positive = Field(1e-4, description="Largest |gain error| that counts as recovered.")
-    engines: Annotated[list[Annotated[Union[NelderMeadModel, CasadiModel],
+    engines: Annotated[list[Annotated[Union[_NELDER_MEAD, _CASADI],
                                       Field(discriminator="name")]], Field(min_length=1)] = Field(
         description="Engines fitting the response (from their own seeded starts, not the answer).")
 
@@ -217,7 +220,7 @@ def _model_reference(cfg, settings, gains):
         kwargs = e.model_dump(exclude={"name", "label"})
         kwargs["seed"] = kwargs["seed"] or 0
         out = make_engine(e.name, **kwargs).tune(objective)
-        error = {g: out.gains[g] - gains[g] for g in _GAINS} if out.gains else None
+        error = {g: out.gains[g] - gains[g] for g in GAINS} if out.gains else None
         worst = max(abs(v) for v in error.values()) if error else None
         rows.append({"engine": e.name, "gains": out.gains, "error": error, "max_error": worst,
                      "tracking": out.cost, "evaluations": out.evaluations,
@@ -244,7 +247,7 @@ def metric_gradients(gains, step, noise, rel):
         ``{"values": {name: f(gains)}, "gradients": {name: [3 floats]}}`` for every
         name of :data:`INVERSE_METRICS` and ``"gain_margin"``.
     """
-    g0 = np.array([gains[g] for g in _GAINS], dtype=float)
+    g0 = np.array([gains[g] for g in GAINS], dtype=float)
     pts = [g0]
     for j in range(3):
         for sign in (1.0, -1.0):
@@ -317,18 +320,18 @@ def _inverse(cfg, settings, gains):
     best = kkt if kkt["residual"] <= free["residual"] else free
     r = np.asarray(best["residual_vector"])
     d = -r / np.linalg.norm(r) if np.linalg.norm(r) > 0 else np.zeros(3)
-    g0 = np.array([gains[g] for g in _GAINS])
+    g0 = np.array([gains[g] for g in GAINS])
     g1 = g0 * np.exp(cfg.probe * d)
     probe = {}
     for label, g in (("at", g0), ("moved", g1)):
-        one = {k: float(v) for k, v in zip(_GAINS, g)}
+        one = {k: float(v) for k, v in zip(GAINS, g)}
         vals = metric_gradients(one, settings, noise, cfg.rel_step)["values"]
         probe[label] = {"gains": one, "values": vals}
     weighted = {label: sum(best["weights"][m] * probe[label]["values"][m] / grad["values"][m]
                            for m in names) for label in probe}
     # Ms and the other loop-shape numbers need a frequency response, which a Simpson loop lacks
     try:
-        frequency_metrics(*(np.array([gains[g]]) for g in _GAINS), settings, names=("ms",))
+        frequency_metrics(*(np.array([gains[g]]) for g in GAINS), settings, names=("ms",))
         ms_note = None
     except ValueError as exc:
         ms_note = str(exc)
@@ -348,7 +351,7 @@ def _inverse(cfg, settings, gains):
 def _same_sign_gains(inv):
     """Gains along which every metric's gradient has one sign (so no weighting cancels it)."""
     out = []
-    for j, g in enumerate(_GAINS):
+    for j, g in enumerate(GAINS):
         comps = np.array([inv["gradients"][m][j] for m in inv["metrics"]])
         if np.all(comps >= 0) and np.any(comps > 0):
             out.append((g, "raises"))
@@ -530,7 +533,7 @@ def _inverse_sentences(inv):
                    f"(tolerance {inv['residual_tol']:g}).")
         why = []
         for g, way in _same_sign_gains(inv):
-            j = _GAINS.index(g)
+            j = GAINS.index(g)
             c = inv["gradients"]["gain_margin"][j]
             lower = way == "raises"  # no metric falls as g grows: the cost wants g lower
             gm_way = ("raises" if (c < 0) == lower else "lowers") if c != 0 else "keeps"
@@ -689,7 +692,7 @@ def run(path, out_dir=None, *, resume=False, workers=1, force=False, progress=No
             tick(name, 3 + i)
         plot_responses(mode_runs, ["paper mode"] + [m["name"] for m in mode_rows], out / "modes.png",
                        title="final gains in paper and corrected modes", force=True, mark=False)
-        gains = {g: getattr(fin, g) for g in _GAINS}
+        gains = {g: getattr(fin, g) for g in GAINS}
         extra = {}
         if cfg.model_reference is not None:
             extra["model_reference"] = _model_reference(cfg.model_reference, base, gains)

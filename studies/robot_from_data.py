@@ -37,17 +37,20 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from tuner import simulate
-from tuner.config import (BoundsModel, CasadiModel, NelderMeadModel, ObjectiveModel, OptunaModel,
+from tuner.config import (ENGINE_ENTRIES, BoundsModel, ObjectiveModel,
                           SimulationModel, simulation_settings, validate_config)
 from tuner.io import default_out_dir, output_folder, write_csv, write_json, write_text
 from tuner.study import StudyOutcome, provenance
+from tuner.defaults import GAINS
 
 __all__ = ["RobotFromDataConfig", "conclusions", "make_log", "run"]
 
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
-_GAINS = ("kp", "ki", "kd")
 
+
+#: The engines the model routes may use (their config entries).
+_NELDER_MEAD, _OPTUNA, _CASADI = (ENGINE_ENTRIES[n] for n in ("nelder-mead", "optuna", "casadi"))
 
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
@@ -90,7 +93,7 @@ class RobotFromDataConfig(_Strict):
     objective: ObjectiveModel = Field(description="Weights and target (a model target).")
     bounds: BoundsModel = Field(default_factory=BoundsModel, description="Gain bounds.")
     identify: IdentifyModel = Field(default_factory=IdentifyModel, description="Identification.")
-    engine: Annotated[Union[NelderMeadModel, OptunaModel, CasadiModel],
+    engine: Annotated[Union[_NELDER_MEAD, _OPTUNA, _CASADI],
                       Field(discriminator="name")] = Field(description="Engine of the model routes.")
     vrft: VrftRouteModel = Field(default_factory=VrftRouteModel, description="VRFT route.")
 
@@ -147,9 +150,9 @@ def _check(gains, objective, settings):
 
     z = objective.free_vector(gains)
     cost = float(objective.evaluate(np.atleast_2d(z)).cost[0])
-    gm = float(gain_margin(*(gains[g] for g in _GAINS), settings=settings))
-    return {"gains": {g: float(gains[g]) for g in _GAINS}, "cost": cost,
-            "stable": bool(is_stable(*(gains[g] for g in _GAINS), settings=settings)),
+    gm = float(gain_margin(*(gains[g] for g in GAINS), settings=settings))
+    return {"gains": {g: float(gains[g]) for g in GAINS}, "cost": cost,
+            "stable": bool(is_stable(*(gains[g] for g in GAINS), settings=settings)),
             "gain_margin": gm if np.isfinite(gm) else None}
 
 
@@ -220,8 +223,8 @@ def run(path, out_dir=None, *, resume=False, workers=1, force=False, progress=No
         best = _check(optimum.gains, true_obj, true_s)
         for label, r in designs.items():
             row = _check(r.gains, true_obj, true_s)
-            g = np.array([row["gains"][k] for k in _GAINS])
-            go = np.array([best["gains"][k] for k in _GAINS])
+            g = np.array([row["gains"][k] for k in GAINS])
+            go = np.array([best["gains"][k] for k in GAINS])
             row.update(excess=row["cost"] / best["cost"] - 1.0,
                        gain_distance=float(np.linalg.norm(g - go) / np.linalg.norm(go)),
                        engine=r.engine, designed_cost=r.cost)

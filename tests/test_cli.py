@@ -54,7 +54,7 @@ def test_simulate_unstable_json_is_strict(capsys):
     (["simulate", "--horizon", "abc"], "--horizon"),
     (["simulate", "--integral", "euler"], "integral"),
     (["simulate", "--bogus", "1"], "--bogus"),
-    (["simulate", "--scenario", "csv"], "reference_csv"),
+    (["simulate", "--reference-shape", "csv"], "reference_csv"),
     (["simulate", "--csv", "/nonexistent/dir/x.csv"], "does not exist"),
     (["run", "/nonexistent.yaml"], "no such file"),
     (["run", "configs"], "is a directory"),
@@ -74,13 +74,13 @@ def test_validate_ok(capsys):
 
 
 def test_internal_error_exit_1(capsys, monkeypatch):
-    import sys
 
     def boom(*a, **k):
         raise RuntimeError("kaboom")
 
-    # the module tuner.simulate is shadowed by the function of that name on the package
-    monkeypatch.setattr(sys.modules["tuner.simulate"], "simulate", boom)
+    import tuner.simulator
+
+    monkeypatch.setattr(tuner.simulator, "simulate", boom)
     code, _, err = run(capsys, "simulate")
     assert code == 1 and "kaboom" in err and "Traceback" not in err
     code, _, err = run(capsys, "--debug", "simulate")

@@ -6,7 +6,7 @@ import pytest
 
 from tuner.objective import Objective, Scenario, scenario
 from tuner.settings import make_settings
-from tuner.simulate import simulate_many
+from tuner.simulator import simulate_many
 from tuner.engines.casadi_engine import CasadiEngine
 
 PAPER = {"kp": 10.8, "ki": 17.7, "kd": 3.2}
@@ -31,8 +31,8 @@ def _objective(weights=None, horizon=5.0, **settings):
 
 
 @pytest.mark.parametrize("overrides", VARIANTS + [
-    {"scenario": "ramp", "disturbance": 0.5, "disturbance_start": 1.0},
-    {"scenario": "sine", "derivative_on": "measurement"},
+    {"reference_shape": "ramp", "disturbance": 0.5, "disturbance_start": 1.0},
+    {"reference_shape": "sine", "derivative_on": "measurement"},
     {"noise_std": 0.002, "seed": 3},
 ])
 def test_unrolled_loop_matches_simulator(overrides):
@@ -143,7 +143,7 @@ def test_pi_structure_with_paper_start():
 
 
 def test_worst_case_aggregate_uses_epigraph():
-    obj = Objective([scenario("step", horizon=10.0), scenario("ramp", horizon=10.0, scenario="ramp")],
+    obj = Objective([scenario("step", horizon=10.0), scenario("ramp", horizon=10.0, reference_shape="ramp")],
                     aggregate="worst", fixed={"ki": 5.0})
     model = CasadiEngine().model(obj)
     assert model.n_aux == 1

@@ -6,7 +6,7 @@ import pytest
 from tuner.engines.classical import ClassicalEngine, ultimate_gain
 from tuner.objective import Objective
 from tuner.settings import make_settings
-from tuner.simulate import simulate, simulate_many
+from tuner.simulator import simulate, simulate_many
 
 WIDE = {"kp": (0.0, 1e4), "ki": (0.0, 1e6), "kd": (0.0, 100.0)}
 

@@ -8,7 +8,7 @@ from tuner.frequency import frequency_grid, frequency_model
 from tuner.engines.cvxpy_engine import CvxpyEngine
 from tuner.objective import Objective
 from tuner.settings import make_settings
-from tuner.simulate import simulate
+from tuner.simulator import simulate
 
 WIDE = {"kp": (0.0, 1e4), "ki": (0.0, 1e6), "kd": (0.0, 100.0)}
 

@@ -92,7 +92,7 @@ def test_bad_engine_settings(data, tmp_path):
         make_engine("vrft", log=str(tmp_path / "none.csv"), reference_model=m)
     with pytest.raises(ValueError, match="reference_model.tf.den"):
         make_engine("vrft", log=log, reference_model={"tf": {"num": [1.0], "den": [1.0, "a"]}})
-    with pytest.raises(ValueError, match="prefilter: unknown"):
+    with pytest.raises(ValueError, match="prefilter: must be one of"):
         make_engine("vrft", log=log, reference_model=m, prefilter="x")
     with pytest.raises(TypeError):
         make_engine("vrft", log=log, reference_model=m, budget=3)

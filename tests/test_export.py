@@ -20,7 +20,7 @@ import yaml
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from models.actuator import lag_coefficient
+from tuner.models.actuator import lag_coefficient
 from reference_loop import paper_loop
 from tuner import simulate
 from tuner.cli import main
@@ -28,7 +28,7 @@ from tuner.export import (FORMATS, c_source, controller, export_text, load_resul
                           python_source, ros2_parameters, stability_margin)
 from tuner.numerics import DERIVATIVE_RULES, INTEGRAL_RULES, stencil_table
 from tuner.settings import make_settings
-from tuner.simulate import loop_inputs
+from tuner.simulator import loop_inputs
 from tuner.stability import spectral_radius
 
 PAPER = {"kp": 10.8, "ki": 17.7, "kd": 3.2}
@@ -44,7 +44,7 @@ CASES = [
     ("saturated-back-calculation", PAPER, {"w_max": 5.0, "anti_windup": "back-calculation"}),
     ("filtered-measurement-trapezoid", PAPER,
      {"derivative_filter": 0.05, "derivative_on": "measurement", "integral": "trapezoid",
-      "scenario": "ramp"}),
+      "reference_shape": "ramp"}),
     ("saturated-clamping", PAPER, {"w_max": 5.0, "anti_windup": "clamping"}),
     ("saturated-no-anti-windup", PAPER, {"w_max": 5.0, "anti_windup": "none"}),
     ("back-calculation-tracking-time", {"kp": 8.0, "ki": 20.0, "kd": 0.0},
@@ -52,7 +52,7 @@ CASES = [
     ("back-calculation-p-only", {"kp": 12.0, "ki": 0.0, "kd": 1.0},
      {"w_max": 6.0, "anti_windup": "back-calculation"}),
     ("measurement-clamping-sine", {"kp": 9.0, "ki": 12.0, "kd": 2.0},
-     {"derivative_on": "measurement", "w_max": 6.0, "anti_windup": "clamping", "scenario": "sine",
+     {"derivative_on": "measurement", "w_max": 6.0, "anti_windup": "clamping", "reference_shape": "sine",
       "sine_amplitude": 0.8, "sine_frequency": 0.3, "derivative_filter": 0.02,
       "integral": "rectangle", "derivative": "backward2"}),
     ("slew-lag-disturbance-noise", {"kp": 6.0, "ki": 5.0, "kd": 1.5},
@@ -186,7 +186,7 @@ def test_python_export_reproduces_simulate_for_any_setting(kp, ki, kd, integral,
                                                            tf, w_max, aw, tt, accel, scenario):
     s = make_settings(horizon=2.0, integral=integral, derivative=derivative, derivative_on=on,
                       derivative_filter=tf, w_max=w_max, anti_windup=aw, tracking_time=tt,
-                      accel_max=accel, scenario=scenario)
+                      accel_max=accel, reference_shape=scenario)
     gains = {"kp": kp, "ki": ki, "kd": kd}
     res = simulate(**gains, settings=s)
     assume(np.all(np.isfinite(res.w)) and np.max(np.abs(res.w)) < 1e8)  # not overflowing

@@ -28,7 +28,7 @@ from tuner.frequency import frequency_model
 from tuner.numerics import STEADY_FROM, stencil_table
 from tuner.plant import Plant
 from tuner.settings import make_settings
-from tuner.simulate import loop_inputs
+from tuner.simulator import loop_inputs
 from tuner.stability import spectral_radius
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -50,13 +50,13 @@ LTI_CASES = [
      {"integral": "trapezoid", "horizon": 10.0}),
     ("first-order-delay-measurement-filter-ramp", {"kp": 1.5, "ki": 0.8, "kd": 0.2},
      {"integral": "rectangle", "plant": {"tf": {"num": [1.0], "den": [1.0, 1.0]}, "delay": 0.06},
-      "derivative_on": "measurement", "derivative_filter": 0.02, "scenario": "ramp"}),
+      "derivative_on": "measurement", "derivative_filter": 0.02, "reference_shape": "ramp"}),
     ("second-order-lag-filter-disturbance", {"kp": 2.0, "ki": 1.5, "kd": 0.3},
      {"integral": "trapezoid", "plant": {"tf": {"num": [2.0], "den": [1.0, 1.2, 1.0]}},
       "motor_tau": 0.05, "derivative_filter": 0.03, "dt_kin": 0.01, "disturbance": 0.2,
       "disturbance_start": 1.0}),
     ("third-order-zpk-measurement-sine-lag", {"kp": 1.5, "ki": 0.8, "kd": 0.2},
-     {"integral": "trapezoid", "derivative_on": "measurement", "scenario": "sine",
+     {"integral": "trapezoid", "derivative_on": "measurement", "reference_shape": "sine",
       "sine_amplitude": 0.5, "motor_tau": 0.03,
       "plant": {"zpk": {"zeros": [-3.0], "poles": [-1.0, [-0.5, 2.0], [-0.5, -2.0]],
                         "gain": 2.0}}}),
@@ -160,7 +160,7 @@ def test_loop_reproduces_simulate_for_any_linear_setting(kp, ki, kd, integral, d
     plant = {"robot": {"r": 0.05}, "delay": delay} if delay else None
     s = make_settings(integral=integral, derivative=derivative, derivative_on=on,
                       derivative_filter=tf, motor_tau=tau, plant=plant, disturbance=dist,
-                      disturbance_start=0.3, scenario=scenario, horizon=1.5, x0=0.1)
+                      disturbance_start=0.3, reference_shape=scenario, horizon=1.5, x0=0.1)
     gains = {"kp": kp, "ki": ki, "kd": kd}
     _, out = _response(gains, s)
     res = simulate(**gains, settings=s)
@@ -177,7 +177,7 @@ def test_loop_reproduces_simulate_for_any_linear_setting(kp, ki, kd, integral, d
 
 
 def _pid(rows, e, ref, gains, alpha, on_measurement):
-    """tuner's controller step (tuner.simulate._control) transcribed: ``rows(m)`` is the
+    """tuner's controller step (tuner.simulator._control) transcribed: ``rows(m)`` is the
     stencil row of step m; with derivative on measurement the reference's stencil is
     subtracted from the error's, as the simulator does."""
     kp, ki, kd = gains

@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from models import diff_drive_step, lag_coefficient, lag_step, rate_limit, saturate, straight_line_step
+from tuner.models import diff_drive_step, lag_coefficient, lag_step, rate_limit, saturate, straight_line_step
 
 
 @given(w=st.lists(st.floats(-50, 50), min_size=1, max_size=200),

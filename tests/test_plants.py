@@ -140,7 +140,7 @@ def _derivative(rule, e, h):
 
 def _reference_run(kp, ki, kd, case, *, h=H, horizon=20.0, dt_kin=0.02, integral="simpson-paper",
                    derivative="backward3", derivative_filter=0.0, derivative_on="error",
-                   scenario="step", ref=1.0, ramp_speed=0.2, disturbance=0.0,
+                   reference_shape="step", ref=1.0, ramp_speed=0.2, disturbance=0.0,
                    disturbance_start=0.0, noise_std=0.0, seed=0, w_max=None,
                    anti_windup="clamping", tracking_time=None, accel_max=None, motor_tau=0.0,
                    x0=0.0):
@@ -148,7 +148,7 @@ def _reference_run(kp, ki, kd, case, *, h=H, horizon=20.0, dt_kin=0.02, integral
     ad, bd, c, delay = case.sampled(dt_kin)
     n = int(round(horizon / h))
     t = np.arange(n + 1) * h
-    refs = ref + ramp_speed * t if scenario == "ramp" else np.full(n + 1, ref)
+    refs = ref + ramp_speed * t if reference_shape == "ramp" else np.full(n + 1, ref)
     noise = (np.random.default_rng(seed).normal(0.0, noise_std, n + 1) if noise_std > 0
              else np.zeros(n + 1))
     z = np.zeros(bd.shape[0])
@@ -212,7 +212,7 @@ SIM_CASES = [
     (FIRST, (1.0, 2.0, 0.05), dict(noise_std=0.01, seed=3)),
     (DAMPED, (0.5, 1.0, 0.3), dict(dt_kin=H, integral="trapezoid", derivative_filter=0.05,
                                    derivative_on="measurement", noise_std=0.005, seed=1)),
-    (DAMPED, (0.5, 1.0, 0.3), dict(integral="simpson", scenario="ramp", ramp_speed=0.1)),
+    (DAMPED, (0.5, 1.0, 0.3), dict(integral="simpson", reference_shape="ramp", ramp_speed=0.1)),
     (THIRD, (1.0, 0.5, 0.5), dict(integral="rectangle", motor_tau=0.1, disturbance=0.5,
                                   disturbance_start=2.0)),
     (THIRD, (1.0, 0.5, 0.5), dict(dt_kin=H, integral="trapezoid", w_max=1.1,

@@ -33,7 +33,7 @@ def test_csv_reference_without_rows_is_one_line_no_warning(tmp_path, content):
     path = tmp_path / "ref.csv"
     path.write_text(content)
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    proc = subprocess.run([sys.executable, "-m", "tuner.cli", "simulate", "--scenario", "csv",
+    proc = subprocess.run([sys.executable, "-m", "tuner.cli", "simulate", "--reference-shape", "csv",
                            "--reference-csv", str(path), "--json"],
                           capture_output=True, text=True, env=env, cwd=ROOT, timeout=120)
     assert proc.returncode == 2
@@ -65,7 +65,7 @@ def _config(tmp_path, text):
 @pytest.mark.parametrize("body,needle", [
     # validated, then the run crashed with exit 1 and left an INCOMPLETE folder
     ("simulation: {ref: 0}\n", "simulation.ref"),
-    ("simulation: {scenario: csv, reference_csv: REF}\n", "simulation.reference_csv"),
+    ("simulation: {reference_shape: csv, reference_csv: REF}\n", "simulation.reference_csv"),
     ("scenarios: [{name: a, settings: {x0: 1}}]\n", "scenarios[0].settings.ref"),
     ("objective: {uncertainty: {r: [-1.0, 0.06]}}\n", "objective.uncertainty.r"),
     ("objective: {uncertainty: {dt_kin: [0.0, 0.02]}}\n", "objective.uncertainty.dt_kin"),
@@ -244,4 +244,4 @@ def test_reference_csv_with_extra_columns(tmp_path):
     path = tmp_path / "r.csv"
     path.write_text("t,ref,extra\n0,1,5\n30,1,5\n")
     with pytest.raises(ValueError, match="exactly two columns"):
-        simulate(1, 1, 1, scenario="csv", reference_csv=str(path))
+        simulate(1, 1, 1, reference_shape="csv", reference_csv=str(path))

@@ -6,32 +6,32 @@ from tuner import simulate, simulate_many
 
 def test_ramp_p_only_lags_and_pi_tracks():
     # P on an integrating plant: e* = v*h/(g*kp) with g = r*dt_kin
-    p = simulate(10.0, 0.0, 0.0, scenario="ramp", ramp_speed=0.2)
+    p = simulate(10.0, 0.0, 0.0, reference_shape="ramp", ramp_speed=0.2)
     assert p.metrics.steady_state_error == pytest.approx(0.2 * 0.01 / (0.001 * 10.0), rel=1e-9)
-    pi = simulate(10.0, 5.0, 0.0, scenario="ramp", ramp_speed=0.2, horizon=60.0)
+    pi = simulate(10.0, 5.0, 0.0, reference_shape="ramp", ramp_speed=0.2, horizon=60.0)
     assert pi.metrics.steady_state_error < 1e-4
 
 
 def test_sine_and_csv_reference(tmp_path):
-    s = simulate(10.8, 17.7, 3.2, scenario="sine", sine_amplitude=0.3, sine_frequency=0.2)
+    s = simulate(10.8, 17.7, 3.2, reference_shape="sine", sine_amplitude=0.3, sine_frequency=0.2)
     assert s.ref[0] == 1.0 and np.max(s.ref) == pytest.approx(1.3, abs=1e-4)
-    ramp = simulate(10.8, 17.7, 3.2, scenario="ramp", ramp_speed=0.1)
+    ramp = simulate(10.8, 17.7, 3.2, reference_shape="ramp", ramp_speed=0.1)
     path = tmp_path / "ref.csv"
     np.savetxt(path, np.column_stack([ramp.t, ramp.ref]), delimiter=",", header="t,ref",
                comments="", fmt="%.17g")
-    csv = simulate(10.8, 17.7, 3.2, scenario="csv", reference_csv=str(path))
+    csv = simulate(10.8, 17.7, 3.2, reference_shape="csv", reference_csv=str(path))
     np.testing.assert_allclose(csv.x, ramp.x, rtol=1e-12, atol=1e-14)
 
 
 def test_csv_errors(tmp_path):
     with pytest.raises(ValueError, match="reference_csv"):
-        simulate(1, 1, 1, scenario="csv")
+        simulate(1, 1, 1, reference_shape="csv")
     with pytest.raises(ValueError, match="no such file"):
-        simulate(1, 1, 1, scenario="csv", reference_csv=str(tmp_path / "missing.csv"))
+        simulate(1, 1, 1, reference_shape="csv", reference_csv=str(tmp_path / "missing.csv"))
     bad = tmp_path / "bad.csv"
     bad.write_text("t,ref\n0,1\n0,2\n")
     with pytest.raises(ValueError, match="increase"):
-        simulate(1, 1, 1, scenario="csv", reference_csv=str(bad))
+        simulate(1, 1, 1, reference_shape="csv", reference_csv=str(bad))
 
 
 def test_disturbance_p_offset_and_pi_rejection():
@@ -78,8 +78,8 @@ def test_derivative_on_measurement():
     step_e = simulate(10.8, 17.7, 3.2)
     step_m = simulate(10.8, 17.7, 3.2, derivative_on="measurement")
     np.testing.assert_allclose(step_m.x, step_e.x, rtol=0, atol=1e-12)  # D(ref) = 0 for a step
-    ramp_e = simulate(10.8, 17.7, 3.2, scenario="ramp")
-    ramp_m = simulate(10.8, 17.7, 3.2, scenario="ramp", derivative_on="measurement")
+    ramp_e = simulate(10.8, 17.7, 3.2, reference_shape="ramp")
+    ramp_m = simulate(10.8, 17.7, 3.2, reference_shape="ramp", derivative_on="measurement")
     assert np.max(np.abs(ramp_m.x - ramp_e.x)) > 1e-3
 
 

@@ -1,4 +1,3 @@
-import sys
 
 import numpy as np
 import pytest
@@ -157,7 +156,8 @@ def test_split_stencil_form_is_the_general_form(integral):
 def test_every_kernel_has_its_own_cache_key():
     """numba keys a cached closure on its code and cell values: two kernels with
     equal cells would load each other's machine code (say, serial for parallel)."""
-    sim = sys.modules["tuner.simulate"]
+    import tuner.simulator as sim
+
     kernels = [*sim._PLAIN_KERNELS.values(), *sim._GENERAL_KERNELS.values()]
     cells = {tuple((type(c.cell_contents), c.cell_contents) for c in k.py_func.__closure__)
              for k in kernels}

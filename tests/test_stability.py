@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, example, given, settings as hsettings, strategies as hst
 
-from models.actuator import lag_coefficient
+from tuner.models.actuator import lag_coefficient
 from tuner.numerics import PERIOD, STEADY_FROM, filter_coefficient, stencil_table
 from tuner.settings import make_settings
-from tuner.simulate import simulate, simulate_many
+from tuner.simulator import simulate, simulate_many
 from tuner.stability import (
     Boundary,
     StabilityReport,

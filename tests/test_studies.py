@@ -139,7 +139,7 @@ structures: [P, PI, PID]
 scenarios:
   - name: step
   - name: ramp
-    settings: {scenario: ramp, ramp_speed: 0.2}
+    settings: {reference_shape: ramp, ramp_speed: 0.2}
     objective: {weights: {iae: 10.0, steady_state_error: 100.0}}
     key_metric: steady_state_error
 combined: {}

@@ -31,7 +31,7 @@ def test_tracking_error_is_the_left_rectangle_sum():
         tracking_error(x, xt[:-1], 0.01)
 
 
-@pytest.mark.parametrize("overrides", [{}, {"scenario": "ramp", "x0": 0.3, "horizon": 4.0},
+@pytest.mark.parametrize("overrides", [{}, {"reference_shape": "ramp", "x0": 0.3, "horizon": 4.0},
                                        {"h": 0.05, "horizon": 6.0}])
 def test_model_target_is_the_zoh_response_to_the_reference(overrides):
     s = make_settings(**overrides)

@@ -130,7 +130,7 @@ def test_timing_is_that_of_tuner_simulate(tmp_path):
     ref_csv = tmp_path / "ref.csv"
     write_csv(ref_csv, {"t": [0.0, 0.05, 0.06, 3.0], "ref": [0.0, 0.0, 1.0, 1.0]})
     gains = (10.8, 17.7, 3.2)
-    res = simulate(*gains, integral="trapezoid", derivative="backward2", scenario="csv",
+    res = simulate(*gains, integral="trapezoid", derivative="backward2", reference_shape="csv",
                    reference_csv=str(ref_csv), horizon=3.0)
     log = log_from_arrays(res.t, res.w, res.x, r=res.ref)
     plant = control.c2d(control.tf([0.05 * 0.02 / 0.01], [1, 0]), 0.01)  # x_{k+1} = x_k + r dt_kin w_k

@@ -2,10 +2,15 @@
 
 __version__ = "0.1.0"
 
+from tuner import _source
+
+_source.install()  # a source checkout: tuner.models and tuner.studies as installed
+
+
 from tuner.metrics import Metrics, compute_metrics
 from tuner.plant import Plant
 from tuner.settings import SimulationSettings
-from tuner.simulate import BatchResult, SimulationResult, simulate, simulate_many
+from tuner.simulator import BatchResult, SimulationResult, simulate, simulate_many
 
 __all__ = [
     "BatchResult",

@@ -8,6 +8,7 @@ import argparse
 import math
 import sys
 import traceback
+import warnings
 from dataclasses import fields
 
 from tuner.errors import InputError
@@ -36,7 +37,7 @@ def _finite_float(text):
 
 def _add_settings_options(parser):
     """One option per field of SimulationSettings (``--dt-kin`` for ``dt_kin``)."""
-    from tuner.settings import SimulationSettings
+    from tuner.settings import DEPRECATED_SETTINGS, SimulationSettings
 
     group = parser.add_argument_group("simulation settings (defaults: the paper's loop)")
     for f in fields(SimulationSettings):
@@ -57,13 +58,26 @@ def _add_settings_options(parser):
             kind = _finite_float
         group.add_argument(flag, dest=f.name, type=kind, default=None, metavar=f.name.upper(),
                            help=f"default {default!r}")
+    for old in DEPRECATED_SETTINGS:
+        group.add_argument("--" + old.replace("_", "-"), dest="_deprecated_" + old, default=None,
+                           help=argparse.SUPPRESS)
 
 
 def _settings_from_args(args):
-    from tuner.settings import SimulationSettings
+    from tuner.settings import DEPRECATED_SETTINGS, SimulationSettings
 
     out = {f.name: getattr(args, f.name) for f in fields(SimulationSettings)
            if getattr(args, f.name, None) is not None}
+    for old, new in DEPRECATED_SETTINGS.items():
+        value = getattr(args, "_deprecated_" + old, None)
+        if value is None:
+            continue
+        old_flag, new_flag = ("--" + n.replace("_", "-") for n in (old, new))
+        if new in out:
+            raise InputError(f"{old_flag}: deprecated name of {new_flag}, which is also given; "
+                             f"keep only {new_flag}")
+        warnings.warn(f"{old_flag} is deprecated; use {new_flag}", FutureWarning, stacklevel=2)
+        out[new] = value
     if "plant" in out:
         out["plant"] = _read_plant(out["plant"])
     return out
@@ -87,7 +101,7 @@ def _cmd_simulate(args):
 
     from tuner.io import check_output, dumps, figure_format, write_csv
     from tuner.plots import plot_response
-    from tuner.simulate import simulate
+    from tuner.simulator import simulate
 
     # every output checked before the run, so that a bad one leaves nothing written
     if args.plot:
@@ -523,7 +537,7 @@ def _build_parser():
                                                      "name#k where several share a name)")
     p.add_argument("--scenario-name", dest="scenario_name", metavar="NAME",
                    help="the results file's scenario whose settings to use (default: the first; "
-                        "--scenario is the simulation option step/ramp/...)")
+                        "--reference-shape is the simulation option step/ramp/...)")
     p.add_argument("--format", required=True, choices=_ExportFormats(), help="what to write")
     p.add_argument("--out", required=True, metavar="PATH", help="the file to write")
     p.add_argument("--force", action="store_true", help="overwrite an existing file")
@@ -586,13 +600,20 @@ def _build_parser():
     return parser
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    """Warnings as one line on stderr (a deprecated config key, say), no source line."""
+    print(f"tuner: warning: {message}", file=sys.stderr if file is None else file)
+
+
 def main(argv=None):
     """Run the ``tuner`` command; return its exit status."""
     argv = sys.argv[1:] if argv is None else argv
     debug = "--debug" in argv
     try:
-        args = _build_parser().parse_args(argv)
-        args.func(args)
+        with warnings.catch_warnings():
+            warnings.showwarning = _show_warning
+            args = _build_parser().parse_args(argv)
+            args.func(args)
         return _EXIT_OK
     except InputError as exc:
         print(f"tuner: error: {exc}", file=sys.stderr)

@@ -9,19 +9,24 @@ file, the full key path and the problem, e.g.
 """
 
 import re
+from types import MappingProxyType
 from dataclasses import MISSING, fields
 from pathlib import Path
-from types import MappingProxyType
 from typing import Annotated, Literal, Optional, Union
 
 import yaml
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import AfterValidator, BaseModel, Field, ValidationError, model_validator
 
+from tuner.defaults import DEFAULT_BOUNDS, DEFAULT_WEIGHTS, PAPER_GAINS, PAPER_UNSTABLE_GAINS
+from tuner._schema import (Finite, NonNegative, Positive, PositiveInt, Range, Seed, Strict,
+                           format_error)
 from tuner.errors import ConfigError
 from tuner.metrics import CONVENTIONS, METRIC_NAMES, TARGET_METRICS, WEIGHTED_FREQUENCY_METRICS
 from tuner.numerics import DERIVATIVE_RULES, INTEGRAL_RULES
-from tuner.settings import ANTI_WINDUP, DERIVATIVE_INPUTS, SCENARIOS, SimulationSettings
-from tuner.vrft import PREFILTERS
+from tuner.objective import (ROBUST_MODES, UNCERTAIN_PARAMETERS, Objective, Scenario,
+                             Uncertainty, check_uncertainty_range)
+from tuner.settings import (ANTI_WINDUP, DERIVATIVE_INPUTS, REFERENCE_SHAPES, SimulationSettings,
+                            rename_deprecated)
 
 __all__ = [
     "BoundsModel",
@@ -32,7 +37,6 @@ __all__ = [
     "LOG_METRICS",
     "MapConfig",
     "ObjectiveModel",
-    "PAPER_GAINS",
     "RESERVED_LABELS",
     "ScenarioModel",
     "SimulationModel",
@@ -49,20 +53,10 @@ __all__ = [
     "validate_config",
 ]
 
-Finite = Annotated[float, Field(allow_inf_nan=False)]
-Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
-NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
-PositiveInt = Annotated[int, Field(gt=0)]
-Seed = Annotated[int, Field(ge=0)]
-Range = Annotated[list[Finite], Field(min_length=2, max_length=2)]
-
-
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+_Strict = Strict
 
 
 #: The paper's hand-tuned gains, the default reference of every study and map.
-PAPER_GAINS = MappingProxyType({"kp": 10.8, "ki": 17.7, "kd": 3.2})
 
 #: Names the outputs already use for something else: the reference gains' row and
 #: line, the set-point line, the study's seed in ``seeds`` and the time and
@@ -110,7 +104,7 @@ _Label = Annotated[Optional[Annotated[str, AfterValidator(_check_label)]], Field
 
 _CHOICES = {
     "integral": INTEGRAL_RULES, "derivative": DERIVATIVE_RULES, "derivative_on": DERIVATIVE_INPUTS,
-    "scenario": SCENARIOS, "anti_windup": ANTI_WINDUP, "convention": CONVENTIONS,
+    "reference_shape": REFERENCE_SHAPES, "anti_windup": ANTI_WINDUP, "convention": CONVENTIONS,
 }
 
 
@@ -128,6 +122,15 @@ def _settings_docs():
             for n in name:
                 docs[n] = (docs[n] + " " + line.strip()).strip()
     return docs
+
+
+class _SimulationBase(_Strict):
+    """Simulation settings keys; deprecated names are renamed with a ``FutureWarning``."""
+
+    @model_validator(mode="before")
+    @classmethod
+    def _renamed(cls, data):
+        return rename_deprecated(data, where="simulation setting ") if isinstance(data, dict) else data
 
 
 def _simulation_model():
@@ -158,7 +161,7 @@ def _simulation_model():
             f"{text} Default: {default!r}.")))
     from pydantic import create_model
 
-    return create_model("SimulationModel", __base__=_Strict, **spec)
+    return create_model("SimulationModel", __base__=_SimulationBase, **spec)
 
 
 SimulationModel = _simulation_model()
@@ -183,22 +186,26 @@ class UncertaintyModel(_Strict):
 
     samples: PositiveInt = Field(8, description="Plants per scenario (the nominal one included).")
     seed: Seed = Field(0, description="Seed of the plant draws.")
-    robust: Literal["mean", "worst"] = Field("mean", description="Combine samples by mean or worst case.")
+    robust: Literal[ROBUST_MODES] = Field("mean", description="Combine samples by mean or worst case.")
     r: Optional[Range] = Field(None, description="Range [low, high] of the wheel radius (m).")
     dt_kin: Optional[Range] = Field(None, description="Range [low, high] of the kinematic step (s).")
     motor_tau: Optional[Range] = Field(None, description="Range [low, high] of the motor lag (s).")
 
     @model_validator(mode="after")
     def _ranges(self):
-        for key in ("r", "dt_kin", "motor_tau"):
-            value = getattr(self, key)
-            if value is not None and not value[0] <= value[1]:
-                raise ValueError(f"{key}: empty range [{value[0]}, {value[1]}]")
-            # every draw becomes a SimulationSettings value: r, dt_kin > 0, motor_tau >= 0
-            if value is not None and not (value[0] >= 0 if key == "motor_tau" else value[0] > 0):
-                bound = ">= 0" if key == "motor_tau" else "> 0"
-                raise ValueError(f"{key}: low end must be {bound} (got {value[0]})")
+        for key, (lo, hi) in self.ranges().items():
+            check_uncertainty_range(key, lo, hi)
         return self
+
+    def ranges(self):
+        """``{parameter: (low, high)}`` of the parameters given."""
+        return {k: tuple(getattr(self, k)) for k in UNCERTAIN_PARAMETERS
+                if getattr(self, k) is not None}
+
+    def to_uncertainty(self):
+        """The :class:`~tuner.objective.Uncertainty` this section describes."""
+        return Uncertainty(samples=self.samples, seed=self.seed, ranges=self.ranges(),
+                           robust=self.robust)
 
 
 _WeightMap = dict[Literal[METRIC_NAMES + WEIGHTED_FREQUENCY_METRICS + TARGET_METRICS], NonNegative]
@@ -252,12 +259,17 @@ class ConstraintsModel(_Strict):
     ms: Optional[BoundModel] = Field(None, description="Peak sensitivity max|1/(1 + L)|.")
     mt: Optional[BoundModel] = Field(None, description="Peak complementary sensitivity max|L/(1 + L)|.")
 
+    def bounds(self):
+        """The given constraints as :class:`~tuner.objective.Objective` takes them,
+        ``{metric: {"min": .., "max": ..}}`` (only the sides given)."""
+        return {k: {b: v for b, v in c.items() if v is not None}
+                for k, c in self.model_dump().items() if c is not None}
+
 
 class ObjectiveModel(_Strict):
     """How the cost is formed from the metrics."""
 
-    weights: _WeightMap = Field(default_factory=lambda: {"overshoot": 1.0, "settling_time": 1.0,
-                                                         "steady_state_error": 100.0},
+    weights: _WeightMap = Field(default_factory=lambda: dict(DEFAULT_WEIGHTS),
                                 description="Metric -> weight (per %, s, m, ...).")
     aggregate: Literal["sum", "worst"] = Field("sum", description="Weighted sum or worst case over scenarios.")
     effort_weight: NonNegative = Field(0.0, description="Weight of the control effort h*sum|w|.")
@@ -270,13 +282,37 @@ class ObjectiveModel(_Strict):
         "Target response of the tracking metric h*sum (x - x_target)^2 (weights: {tracking: 1}): "
         "{model: {tf: ...}} or {csv: response.csv}."))
 
+    def to_objective(self, scenarios, *, bounds=None, fixed=None):
+        """The :class:`~tuner.objective.Objective` this section describes.
+
+        The one translation of an objective section, used by ``tuner run`` and
+        every study.
+
+        Parameters
+        ----------
+        scenarios : list of Scenario
+            The scenarios, with their resolved settings.
+        bounds : BoundsModel, optional
+            Gain bounds (default: the default bounds).
+        fixed : dict, optional
+            Gains held fixed, by name.
+        """
+        bounds = (bounds or BoundsModel()).as_dict()
+        return Objective(list(scenarios), weights=dict(self.weights), aggregate=self.aggregate,
+                         bounds=bounds, fixed=dict(fixed or {}), effort_weight=self.effort_weight,
+                         saturation_weight=self.saturation_weight,
+                         uncertainty=(None if self.uncertainty is None
+                                      else self.uncertainty.to_uncertainty()),
+                         constraints=self.constraints.bounds(),
+                         target=None if self.target is None else self.target.mapping())
+
 
 class BoundsModel(_Strict):
     """Box bounds [low, high] of each gain."""
 
-    kp: Range = Field([0.0, 30.0], description="Bounds of Kp.")
-    ki: Range = Field([0.0, 40.0], description="Bounds of Ki.")
-    kd: Range = Field([0.0, 6.0], description="Bounds of Kd.")
+    kp: Range = Field(list(DEFAULT_BOUNDS["kp"]), description="Bounds of Kp.")
+    ki: Range = Field(list(DEFAULT_BOUNDS["ki"]), description="Bounds of Ki.")
+    kd: Range = Field(list(DEFAULT_BOUNDS["kd"]), description="Bounds of Kd.")
 
     @model_validator(mode="after")
     def _nonempty(self):
@@ -285,6 +321,10 @@ class BoundsModel(_Strict):
             if not lo < hi:
                 raise ValueError(f"{key}: empty range [{lo}, {hi}] (need low < high)")
         return self
+
+    def as_dict(self):
+        """``{gain: (low, high)}``."""
+        return {g: tuple(v) for g, v in self.model_dump().items()}
 
 
 class GainsModel(_Strict):
@@ -302,107 +342,74 @@ class FixedModel(_Strict):
     ki: Optional[Finite] = Field(None, description="Fixed Ki.")
     kd: Optional[Finite] = Field(None, description="Fixed Kd.")
 
-
-class NelderMeadModel(_Strict):
-    """scipy Nelder–Mead with bounds and seeded restarts."""
-
-    name: Literal["nelder-mead"]
-    budget: PositiveInt = Field(600, description="Maximum evaluations over all restarts.")
-    restarts: PositiveInt = Field(4, description="Starts: the reference gains, then random ones.")
-    xatol: Positive = Field(1e-4, description="Simplex size tolerance.")
-    fatol: Positive = Field(1e-6, description="Cost tolerance.")
-    seed: Optional[Seed] = Field(None, description="Seed (default: the study's seed).")
-    label: _Label
+    def as_dict(self):
+        """``{gain: value}`` of the gains held fixed."""
+        return {g: v for g, v in self.model_dump().items() if v is not None}
 
 
-class OptunaModel(_Strict):
-    """optuna search, evaluated in batches."""
+class _EngineEntry(_Strict):
+    """Base of the engine entries: the one translation of an entry into an engine."""
 
-    name: Literal["optuna"]
-    sampler: Literal["tpe", "gp", "cmaes", "random", "nsga2"] = Field(
-        "tpe", description="Sampler; 'gp' needs the gp extra (PyTorch); 'nsga2' is multi-objective.")
-    trials: PositiveInt = Field(300, description="Finished trials wanted.")
-    batch: PositiveInt = Field(16, description="Trials simulated together per round.")
-    storage: str = Field("journal", description=(
-        "'journal' (optuna.journal in the output folder, written once per batch by a single "
-        "process), 'sqlite' (optuna.db in the output folder), 'memory' (not resumable), or a "
-        "database URL such as postgresql+psycopg2://user:pw@host/db "
-        "(pip install 'tuner[postgres]'). All but 'memory' resume with --resume and are shared "
-        "by --workers N."))
-    multi_objective: bool = Field(False, description="Pareto front of (overshoot, settling time).")
-    seed: Optional[Seed] = Field(None, description="Seed (default: the study's seed).")
-    label: _Label
+    def to_engine(self, *, seed=0, start=None, **runtime):
+        """The engine this entry describes.
 
+        Parameters
+        ----------
+        seed : int
+            The study's seed, used when the entry sets none.
+        start : dict, optional
+            Start gains (the study's reference gains).
+        **runtime
+            Settings a run supplies (optuna's storage URL, study name, resume, workers).
+        """
+        from tuner.engines import make_engine
 
-class CasadiModel(_Strict):
-    """The loop unrolled in CasADi, smooth surrogates, Jury constraints, IPOPT."""
-
-    name: Literal["casadi"]
-    starts: PositiveInt = Field(3, description="IPOPT starts: the reference gains, then seeded draws.")
-    max_iter: PositiveInt = Field(200, description="IPOPT iterations per start.")
-    margin: Annotated[float, Field(ge=0, lt=1, allow_inf_nan=False)] = Field(
-        1e-3, description="Stability margin: eigenvalues kept inside radius 1 - margin.")
-    softmax_sharpness: Positive = Field(10.0, description="Sharpness of the soft maximum (overshoot).")
-    surrogate: Literal["itae", "band"] = Field("itae", description="Smooth settling-time surrogate.")
-    band_softness: Positive = Field(0.25, description="Softness of the smoothed band indicator.")
-    tol: Positive = Field(1e-6, description="IPOPT tolerance.")
-    seed: Optional[Seed] = Field(None, description="Seed (default: the study's seed).")
-    label: _Label
+        kwargs = self.model_dump(exclude={"name", "label"})
+        if kwargs["seed"] is None:
+            kwargs["seed"] = seed
+        if start is not None:
+            kwargs["start"] = dict(start)
+        kwargs.update(runtime)
+        return make_engine(self.name, **kwargs)
 
 
-class CvxpyModel(_Strict):
-    """Convex-concave PID design on the frequency response (Hast et al., ECC 2013)."""
+def _engine_entry(name, cls):
+    """The config entry of one engine, generated from its ``Settings`` (the one place
+    its options are declared): the settings a run supplies left out, the seed
+    defaulting to the study's, plus ``name`` and ``label``."""
+    from pydantic import create_model
 
-    name: Literal["cvxpy"]
-    ms: Annotated[float, Field(gt=1, allow_inf_nan=False)] = Field(1.4, description="Sensitivity bound Ms (> 1).")
-    sweep: list[Annotated[float, Field(gt=1, allow_inf_nan=False)]] = Field(
-        [1.2, 1.6, 2.0], description="Further Ms values designed and compared in the time domain.")
-    select: Literal["cost", "ms"] = Field("cost", description="Report the lowest-cost design or the one at ms.")
-    mks: Optional[Positive] = Field(None, description="Bound on |C*S| (none if null).")
-    n_freq: Annotated[int, Field(ge=8)] = Field(200, description="Frequency grid points.")
-    max_iter: PositiveInt = Field(30, description="Convex-concave iterations per Ms.")
-    tol: Positive = Field(1e-6, description="Relative gain change that ends the iteration.")
-    prox: NonNegative = Field(1e-3, description="Weight of the proximal term.")
-    solver: Literal["CLARABEL", "SCS", "ECOS", "OSQP", "HIGHS"] = Field("CLARABEL", description="cvxpy solver.")
-    seed: Optional[Seed] = Field(None, description="Accepted for the common interface (deterministic).")
-    label: _Label
-
-
-class ClassicalModel(_Strict):
-    """Rule-based baselines: SIMC for integrating processes, Ziegler–Nichols from the exact Ku."""
-
-    name: Literal["classical"]
-    rule: Literal["simc", "zn-pid", "zn-pi", "best"] = Field("best", description="Rule; 'best' tries all.")
-    tau_c: Optional[Union[Literal["auto"], NonNegative]] = Field(
-        None, description="SIMC closed-loop time constant (s); null = theta; 'auto' = smallest inside the bounds.")
-    theta: Optional[Positive] = Field(None, description="SIMC effective delay (s); null = h.")
-    seed: Optional[Seed] = Field(None, description="Accepted for the common interface (deterministic).")
-    label: _Label
+    fields = {}
+    for key, f in cls.Settings.model_fields.items():
+        if key in cls.runtime:
+            continue
+        # the field's type with its constraints (pydantic keeps them as metadata)
+        annotation = cls.config_types.get(key) or (
+            Annotated[(f.annotation, *f.metadata)] if f.metadata else f.annotation)
+        if f.is_required() and key not in cls.config_defaults:
+            fields[key] = (annotation, Field(description=f.description))
+        else:
+            fields[key] = (annotation, Field(cls.config_defaults.get(key, f.default),
+                                             description=f.description))
+    fields["seed"] = (Optional[Seed], Field(None, description=(
+        "Seed of the engine's random choices (default: the study's seed).")))
+    return create_model(f"{cls.__name__.replace('Engine', '')}Entry", __base__=_EngineEntry,
+                        __doc__=cls.Settings.__doc__, name=(Literal[name], ...),
+                        label=(_Label, None), **fields)
 
 
-class VrftModel(_Strict):
-    """Virtual reference feedback tuning from a logged experiment (docs/data.md)."""
+def _engine_entries():
+    from tuner.engines import ENGINES
 
-    name: Literal["vrft"]
-    log: str = Field(description=(
-        "The experiment: CSV with columns t,u,y (and r), sampled at the controller step h."))
-    reference_model: dict = Field(description=(
-        "The wanted closed loop: a plant mapping, e.g. {tf: {num: [...], den: [...]}} "
-        "(continuous, or discrete with dt = h)."))
-    prefilter: Literal[PREFILTERS] = Field("model", description="VRFT prefilter L.")
-    instrument: Optional[str] = Field(None, description=(
-        "A second experiment (same input, independent noise) for instrumental variables."))
-    ar_order: PositiveInt = Field(10, description="AR order of the 'spectrum' prefilter.")
-    seed: Optional[Seed] = Field(None, description="Accepted for the common interface (deterministic).")
-    label: _Label
+    return {name: _engine_entry(name, cls) for name, cls in ENGINES.items()}
 
 
-#: The engine names of the config schema (the discriminator of EngineModel; the keys of
-#: tuner.engines.ENGINES, which imports every solver: tests keep the two equal).
-ENGINE_NAMES = ("nelder-mead", "optuna", "casadi", "cvxpy", "classical", "vrft")
+#: Each engine's config entry, generated from the registry ``tuner.engines.ENGINES``.
+ENGINE_ENTRIES = MappingProxyType(_engine_entries())
+#: The engine names (the registry's keys).
+ENGINE_NAMES = tuple(ENGINE_ENTRIES)
 
-EngineModel = Annotated[Union[NelderMeadModel, OptunaModel, CasadiModel, CvxpyModel, ClassicalModel,
-                              VrftModel], Field(discriminator="name")]
+EngineModel = Annotated[Union[tuple(ENGINE_ENTRIES.values())], Field(discriminator="name")]
 
 
 class OutputModel(_Strict):
@@ -548,8 +555,7 @@ class HardwareObjectiveModel(_Strict):
     """The cost of one logged run, from the same metric code as simulation."""
 
     weights: dict[Literal[LOG_METRICS + TARGET_METRICS], NonNegative] = Field(
-        default_factory=lambda: {"overshoot": 1.0, "settling_time": 1.0,
-                                 "steady_state_error": 100.0},
+        default_factory=lambda: dict(DEFAULT_WEIGHTS),
         description="Metric -> weight; the metrics of the logged run (saturation excluded).")
     effort_weight: NonNegative = Field(0.0, description="Weight of the control effort h*sum|w|.")
     target: Optional[TargetModel] = Field(None, description="Target response of the tracking metric.")
@@ -666,7 +672,7 @@ class MapConfig(_Strict):
     reference: GainsModel = Field(default_factory=lambda: GainsModel(**PAPER_GAINS),
                                   description="Gains marked on every map (the paper's).")
     unstable: Optional[GainsModel] = Field(
-        default_factory=lambda: GainsModel(**{**PAPER_GAINS, "kd": 5.1}),
+        default_factory=lambda: GainsModel(**PAPER_UNSTABLE_GAINS),
         description="A second marked point (the paper's unstable Kd = 5.1).")
     maps: Annotated[list[MapModel], Field(min_length=1)] = Field(description="The maps to draw.")
 
@@ -738,68 +744,9 @@ def load_yaml(path):
     return data
 
 
-def _loc(parts):
-    out = ""
-    for part in parts:
-        if isinstance(part, int):
-            out += f"[{part}]"
-        else:
-            out += ("." if out else "") + str(part)
-    return out
-
-
-_MESSAGES = {
-    "greater_than": "must be > {gt}",
-    "greater_than_equal": "must be >= {ge}",
-    "less_than": "must be < {lt}",
-    "less_than_equal": "must be <= {le}",
-    "finite_number": "must be finite",
-    "extra_forbidden": "unknown key",
-    "missing": "required key is missing",
-    "float_type": "must be a number",
-    "int_type": "must be an integer",
-    "string_type": "must be a string",
-    "bool_type": "must be true or false",
-    "list_type": "must be a list",
-    "dict_type": "must be a mapping",
-    "model_type": "must be a mapping",
-    "too_short": "needs at least {min_length} item(s)",
-    "too_long": "takes at most {max_length} item(s)",
-}
-
-
 def _format_error(err, model):
-    kind = err["type"]
-    loc = list(err["loc"])
     # discriminated unions put the engine name into the path: drop it
-    if len(loc) >= 3 and loc[0] == "engines" and isinstance(loc[1], int) and isinstance(loc[2], str) \
-            and loc[2] in ENGINE_NAMES:
-        del loc[2]
-    # Literal-keyed dicts report the key as a path element with '[key]'
-    loc = [p for p in loc if p != "[key]"]
-    ctx = err.get("ctx", {})
-    if kind in _MESSAGES:
-        msg = _MESSAGES[kind].format(**ctx)
-    elif kind == "literal_error":
-        msg = f"must be one of {ctx.get('expected', '')}"
-    elif kind == "union_tag_invalid":
-        msg = f"unknown engine {ctx.get('tag')!r}; expected one of {ctx.get('expected_tags')}"
-    elif kind == "union_tag_not_found":
-        msg = "needs a 'name' naming the engine"
-    elif kind == "value_error":
-        msg = str(ctx.get("error", err["msg"]))
-        # our validators name the sub-key first: "kp: empty range" -> path.kp: empty range
-        head = re.match(r"(\w+(?:\[\d+\]|\.\w+)*): (.*)", msg)
-        if head:
-            loc.append(head.group(1))
-            msg = head.group(2)
-    else:
-        msg = err["msg"]
-    got = ""
-    if kind not in ("missing", "union_tag_not_found") and "input" in err and not isinstance(
-            err["input"], (dict, BaseModel)):
-        got = f" (got {err['input']!r})"
-    return f"{_loc(loc) or '<top>'}: {msg}{got}"
+    return format_error(err, drop=tuple(ENGINE_NAMES))
 
 
 def validate_config(model, path):
@@ -817,7 +764,7 @@ def validate_config(model, path):
 
 def _runnable(settings):
     """``settings``, after checking it can be simulated (reference CSV readable, step != 0)."""
-    from tuner.simulate import check_settings
+    from tuner.simulator import check_settings
 
     check_settings(settings)
     return settings

@@ -45,12 +45,12 @@ from pathlib import Path
 import numpy as np
 
 from tuner.errors import InputError
+from tuner.defaults import GAINS
 
 __all__ = ["REFERENCE_TOL", "StudyStatus", "Suggestion", "TellResult", "ask", "status", "tell"]
 
 #: Largest difference between a log's ``r`` and the configured reference, relative to the step.
 REFERENCE_TOL = 1e-6
-_GAINS = ("kp", "ki", "kd")
 _FROZEN = "study.json"
 _LOCK = "ask.lock"
 
@@ -376,7 +376,7 @@ def ask(config_path, folder):
                     study.objective.free_vector({**study.objective.fixed, **trial.params}))
                 margin = None
                 if study.cfg.safety is not None:
-                    kp, ki, kd = (np.array([gains[g]]) for g in _GAINS)
+                    kp, ki, kd = (np.array([gains[g]]) for g in GAINS)
                     margin = float(_margins(study, kp, ki, kd)[0])
                     if not bool(_safe(study, kp, ki, kd)[0]):
                         trial.set_user_attr("unsafe", True)

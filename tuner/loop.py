@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from models.actuator import lag_coefficient
+from tuner.models.actuator import lag_coefficient
 from tuner.numerics import PERIOD, filter_coefficient, stencil_table
 
 __all__ = ["MAX_PLANT_ORDER", "Dynamics", "Loop", "LoopInputs", "describe", "loop_inputs",
@@ -179,7 +179,7 @@ class Loop:
 
 
 def reference(settings):
-    """Reference ``ref_k`` at the samples ``k = 0 .. N`` of a scenario.
+    """Reference ``ref_k`` at the samples ``k = 0 .. N`` for the settings' reference shape.
 
     Parameters
     ----------
@@ -191,11 +191,11 @@ def reference(settings):
     """
     s = settings
     t = np.arange(s.steps + 1) * s.h
-    if s.scenario == "step":
+    if s.reference_shape == "step":
         return np.full(t.shape, float(s.ref))
-    if s.scenario == "ramp":
+    if s.reference_shape == "ramp":
         return s.ref + s.ramp_speed * t
-    if s.scenario == "sine":
+    if s.reference_shape == "sine":
         return s.ref + s.sine_amplitude * np.sin(2.0 * np.pi * s.sine_frequency * t)
     return _csv_reference(s.reference_csv, t)
 
@@ -257,7 +257,7 @@ def describe(settings):
         at ``dt_kin`` or has more than :data:`MAX_PLANT_ORDER` states.
     """
     stamp = None
-    if settings.scenario == "csv":
+    if settings.reference_shape == "csv":
         # the file is part of the setting: a changed file is a new loop
         st = Path(settings.reference_csv).stat()
         stamp = (st.st_mtime_ns, st.st_size)

@@ -19,7 +19,7 @@ import numpy as np
 from tuner.errors import InputError
 from tuner.io import default_out_dir, output_folder, write_csv, write_json
 from tuner.result import entry_label
-from tuner.simulate import simulate_many
+from tuner.simulator import simulate_many
 from tuner.stability import is_stable, spectral_radius
 
 __all__ = ["GainMap", "compute_map", "run_maps", "write_map"]

@@ -2,7 +2,7 @@
 
 Every metric is a function of one sampled trajectory: sample times ``t_k = k*h``
 (``k = 0 .. N``), positions ``x_k``, reference ``ref_k`` and applied wheel-speed
-commands ``w``. The batch kernel in :mod:`tuner.simulate` accumulates the same
+commands ``w``. The batch kernel in :mod:`tuner.simulator` accumulates the same
 quantities on the fly; :func:`from_accumulators` turns those into the same
 numbers, and the tests check both forms against each other.
 

@@ -50,16 +50,18 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from tuner.defaults import DEFAULT_BOUNDS, DEFAULT_WEIGHTS, GAINS
 from tuner.frequency import LTI_RULES
 from tuner.metrics import (FREQUENCY_METRICS, METRIC_NAMES, TARGET_METRICS,
                            WEIGHTED_FREQUENCY_METRICS, tracking_error)
 from tuner.numerics import PERIOD
 from tuner.settings import SimulationSettings, make_settings
-from tuner.simulate import simulate, simulate_many
+from tuner.simulator import simulate, simulate_many
 
 __all__ = [
     "CONSTRAINT_PENALTY",
-    "GAIN_NAMES",
+    "ROBUST_MODES",
+    "UNCERTAIN_PARAMETERS",
     "UNSTABLE_PENALTY",
     "WEIGHTABLE",
     "Constraint",
@@ -67,9 +69,9 @@ __all__ = [
     "Objective",
     "Scenario",
     "Uncertainty",
+    "check_uncertainty_range",
 ]
 
-GAIN_NAMES = ("kp", "ki", "kd")
 UNSTABLE_PENALTY = 1e4
 #: Cost added per unit of relative constraint violation.
 CONSTRAINT_PENALTY = 1e3
@@ -77,13 +79,24 @@ CONSTRAINT_PENALTY = 1e3
 #: grid points of a solver's own frequency grid exceeds its bound by about this.
 CONSTRAINT_TOL = 1e-6
 
-DEFAULT_WEIGHTS = {"overshoot": 1.0, "settling_time": 1.0, "steady_state_error": 100.0}
-DEFAULT_BOUNDS = {"kp": (0.0, 30.0), "ki": (0.0, 40.0), "kd": (0.0, 6.0)}
 #: Every name an objective can weight.
 WEIGHTABLE = METRIC_NAMES + WEIGHTED_FREQUENCY_METRICS + TARGET_METRICS
 # gain triples simulated together when trajectories are stored (tracking): bounds memory
 _STORE_CHUNK = 256
-_UNCERTAIN = ("r", "dt_kin", "motor_tau")
+#: Plant parameters an :class:`Uncertainty` may sample.
+UNCERTAIN_PARAMETERS = ("r", "dt_kin", "motor_tau")
+ROBUST_MODES = ("mean", "worst")
+
+
+def check_uncertainty_range(key, lo, hi):
+    """Raise ``ValueError`` (message starting ``key:``) unless ``[lo, hi]`` is a valid
+    range of the sampled parameter ``key``: finite, not empty, and every draw a valid
+    setting (``r``, ``dt_kin`` > 0; ``motor_tau`` >= 0)."""
+    if not (np.isfinite(lo) and np.isfinite(hi) and lo <= hi):
+        raise ValueError(f"{key}: need finite low <= high (got [{lo}, {hi}])")
+    if not (lo >= 0 if key == "motor_tau" else lo > 0):
+        bound = ">= 0" if key == "motor_tau" else "> 0"
+        raise ValueError(f"{key}: low end must be {bound} (got {lo})")
 
 
 @dataclass(frozen=True)
@@ -182,17 +195,16 @@ class Uncertainty:
     def __post_init__(self):
         if not isinstance(self.samples, int) or self.samples < 1:
             raise ValueError(f"uncertainty.samples: must be an integer >= 1 (got {self.samples!r})")
-        unknown = sorted(set(self.ranges) - set(_UNCERTAIN))
+        unknown = sorted(set(self.ranges) - set(UNCERTAIN_PARAMETERS))
         if unknown:
             raise ValueError(f"uncertainty.ranges: unknown parameter {unknown[0]!r}; "
-                             f"expected any of {', '.join(_UNCERTAIN)}")
+                             f"expected any of {', '.join(UNCERTAIN_PARAMETERS)}")
         for key, (lo, hi) in self.ranges.items():
-            if not (np.isfinite(lo) and np.isfinite(hi) and lo <= hi):
-                raise ValueError(f"uncertainty.ranges.{key}: need finite lo <= hi (got {lo}, {hi})")
-            if not (lo >= 0 if key == "motor_tau" else lo > 0):
-                bound = ">= 0" if key == "motor_tau" else "> 0"
-                raise ValueError(f"uncertainty.ranges.{key}: low end must be {bound} (got {lo})")
-        if self.robust not in ("mean", "worst"):
+            try:
+                check_uncertainty_range(key, lo, hi)
+            except ValueError as exc:
+                raise ValueError(f"uncertainty.ranges.{exc}") from None
+        if self.robust not in ROBUST_MODES:
             raise ValueError(f"uncertainty.robust: must be 'mean' or 'worst' (got {self.robust!r})")
 
     def check(self, settings, where):
@@ -307,19 +319,19 @@ class Objective:
         self.aggregate = aggregate
         self.bounds = dict(DEFAULT_BOUNDS)
         for key, (lo, hi) in (bounds or {}).items():
-            if key not in GAIN_NAMES:
+            if key not in GAINS:
                 raise ValueError(f"bounds.{key}: unknown gain; expected kp, ki or kd")
             if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
                 raise ValueError(f"bounds.{key}: need finite low < high (got {lo}, {hi})")
             self.bounds[key] = (float(lo), float(hi))
         self.fixed = {}
         for key, value in (fixed or {}).items():
-            if key not in GAIN_NAMES:
+            if key not in GAINS:
                 raise ValueError(f"fixed.{key}: unknown gain; expected kp, ki or kd")
             if not np.isfinite(value):
                 raise ValueError(f"fixed.{key}: must be finite (got {value!r})")
             self.fixed[key] = float(value)
-        self.free = tuple(g for g in GAIN_NAMES if g not in self.fixed)
+        self.free = tuple(g for g in GAINS if g not in self.fixed)
         if not self.free:
             raise ValueError("fixed: every gain is fixed; nothing to tune")
         for name, value in (("effort_weight", effort_weight), ("saturation_weight", saturation_weight)):
@@ -404,7 +416,7 @@ class Objective:
         if z.shape[1] != self.dimension:
             raise ValueError(f"expected {self.dimension} free gains {self.free}, got shape {z.shape}")
         cols = {}
-        for g in GAIN_NAMES:
+        for g in GAINS:
             cols[g] = (np.full(z.shape[0], self.fixed[g]) if g in self.fixed
                        else z[:, self.free.index(g)])
         return cols["kp"], cols["ki"], cols["kd"]
@@ -566,7 +578,7 @@ class Objective:
                 m = replace(m, tracking=tracking_error(res.x, self.target_response(sc.settings),
                                                        sc.settings.h))
             if self._frequency_names():
-                freq = self.frequency_metrics(*(np.array([float(gains[g])]) for g in GAIN_NAMES),
+                freq = self.frequency_metrics(*(np.array([float(gains[g])]) for g in GAINS),
                                               sc.settings)
                 m = replace(m, **{k: float(v[0]) for k, v in freq.items()})
             out[sc.name] = m
@@ -579,7 +591,7 @@ class Objective:
                           for sc in self.scenarios],
             "weights": self.weights,
             "aggregate": self.aggregate,
-            "bounds": {g: list(self.bounds[g]) for g in GAIN_NAMES},
+            "bounds": {g: list(self.bounds[g]) for g in GAINS},
             "fixed": self.fixed,
             "free": list(self.free),
             "effort_weight": self.effort_weight,

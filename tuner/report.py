@@ -4,7 +4,7 @@ import numpy as np
 
 from tuner.config import reference_label
 from tuner.io import write_text
-from tuner.result import entry_label
+from tuner.result import FAILED, INCOMPLETE, OK, entry_label
 
 __all__ = ["conclusions", "write_report"]
 
@@ -46,10 +46,13 @@ def conclusions(doc):
     out = []
     ref = doc["reference"]
     ref_name = _reference_name(doc)
-    ok = [e for e in doc["engines"] if e["status"] == "ok" and e["gains"]]
-    failed = [e for e in doc["engines"] if e["status"] != "ok"]
-    for e in failed:
-        out.append(f"Engine {entry_label(e)} failed: {e['message']}. The other results stand.")
+    ok = [e for e in doc["engines"] if e["status"] in (OK, INCOMPLETE) and e["gains"]]
+    for e in doc["engines"]:
+        if e["status"] == FAILED:
+            out.append(f"Engine {entry_label(e)} failed: {e['message']}. The other results stand.")
+        elif e["status"] == INCOMPLETE:
+            out.append(f"Engine {entry_label(e)} is incomplete: {e['message']}; its best point so "
+                       "far is reported.")
     if not ok:
         out.append("No engine produced a result.")
         return out
@@ -131,7 +134,7 @@ def write_report(path, doc, force=False):
               "| stable | evaluations | wall time (s) |",
               "|---|---|---|---|---|---|---|---|---|---|---|"]
     rows = [dict(doc["reference"], label=_reference_name(doc), evaluations=None, wall_time_s=None,
-                 status="ok")] + [dict(e, label=entry_label(e)) for e in doc["engines"]]
+                 status=OK)] + [dict(e, label=entry_label(e)) for e in doc["engines"]]
     for e in rows:
         if not e.get("gains"):
             lines.append(f"| {e['label']} | — | — | — | — | — | — | — | — | {_fmt(e['evaluations'])} "

@@ -1,8 +1,20 @@
-"""The one result type every engine returns."""
+"""The one result type every engine returns, and what its status can be."""
 
 from dataclasses import dataclass, field
 
-__all__ = ["TuneResult", "entry_label"]
+__all__ = ["FAILED", "INCOMPLETE", "OK", "STATUSES", "TuneResult", "entry_label"]
+
+#: The engine ran to its end; ``gains`` is its answer.
+OK = "ok"
+#: The engine stopped short of its budget (an optuna study with fewer finished
+#: trials than asked, e.g. a worker that died); ``gains`` is the best so far and
+#: ``--resume`` completes it.
+INCOMPLETE = "incomplete"
+#: The engine produced no answer of its own (an error, no usable solver point);
+#: ``gains`` may be empty, or a verified fallback the message names.
+FAILED = "failed"
+#: Every status, in that order.
+STATUSES = (OK, INCOMPLETE, FAILED)
 
 
 def entry_label(entry):
@@ -39,8 +51,9 @@ class TuneResult:
     path : tuple of (int, float, float, float)
         ``(evaluations so far, kp, ki, kd)`` each time the best point improved:
         the engine's search path, drawn on stability maps.
-    status : str
-        ``"ok"`` or ``"failed"``; a failed engine still reports what it has.
+    status : {"ok", "incomplete", "failed"}
+        One of :data:`STATUSES` (see :data:`OK`, :data:`INCOMPLETE`, :data:`FAILED`); a
+        failed or incomplete engine still reports what it has.
     message : str
         Solver status text (IPOPT return status, cvxpy problem status, ...).
     extra : dict
@@ -64,13 +77,15 @@ class TuneResult:
     seed: int | None
     trace: tuple = ()
     path: tuple = ()
-    status: str = "ok"
+    status: str = OK
     message: str = ""
     extra: dict = field(default_factory=dict)
     label: str = ""
     feasible: bool = True
 
     def __post_init__(self):
+        if self.status not in STATUSES:
+            raise ValueError(f"status: must be one of {', '.join(STATUSES)} (got {self.status!r})")
         if not self.label:
             object.__setattr__(self, "label", self.engine)
 

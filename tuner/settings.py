@@ -5,15 +5,21 @@ Defaults are the paper's loop ("paper mode", SPEC section 1). Unknown names rais
 """
 
 import math
+import os
+import warnings
 from dataclasses import dataclass, fields
 from pathlib import Path
 
 from tuner.metrics import CONVENTIONS
 from tuner.numerics import DERIVATIVE_RULES, INTEGRAL_RULES
 
-__all__ = ["ANTI_WINDUP", "DERIVATIVE_INPUTS", "SCENARIOS", "SimulationSettings", "make_settings"]
+__all__ = ["ANTI_WINDUP", "DEPRECATED_SETTINGS", "DERIVATIVE_INPUTS", "REFERENCE_SHAPES",
+           "SimulationSettings", "make_settings", "rename_deprecated"]
 
-SCENARIOS = ("step", "ramp", "sine", "csv")
+REFERENCE_SHAPES = ("step", "ramp", "sine", "csv")
+#: Old setting names still accepted (with a ``FutureWarning``) -> their new names.
+#: "scenario" now means only a named, weighted setting of an objective.
+DEPRECATED_SETTINGS = {"scenario": "reference_shape"}
 ANTI_WINDUP = ("none", "clamping", "back-calculation")
 DERIVATIVE_INPUTS = ("error", "measurement")
 #: Most controller steps one run may take: stored trajectories of a longer run
@@ -56,7 +62,7 @@ class SimulationSettings:
     derivative_on : {"error", "measurement"}
         Differentiate the error (paper) or minus the measured distance (no
         derivative kick on reference changes).
-    scenario : {"step", "ramp", "sine", "csv"}
+    reference_shape : {"step", "ramp", "sine", "csv"}
         What the hand does: hold at ``ref``; move away at ``ramp_speed``; move as
         ``ref + sine_amplitude*sin(2*pi*sine_frequency*t)``; follow the samples of
         ``reference_csv`` (columns ``t,ref``; linear interpolation, held at the end).
@@ -65,7 +71,7 @@ class SimulationSettings:
     ramp_speed, sine_amplitude, sine_frequency : float
         Parameters of the moving references (m/s, m, Hz).
     reference_csv : str or None
-        Path of the sampled reference for ``scenario="csv"``.
+        Path of the sampled reference for ``reference_shape="csv"``.
     disturbance : float
         Constant wheel-speed bias (rad/s) added to the applied command from
         ``disturbance_start`` on (wheel slip, miscalibration).
@@ -104,7 +110,7 @@ class SimulationSettings:
     derivative: str = "backward3"
     derivative_filter: float = 0.0
     derivative_on: str = "error"
-    scenario: str = "step"
+    reference_shape: str = "step"
     ref: float = 1.0
     ramp_speed: float = 0.2
     sine_amplitude: float = 0.2
@@ -148,14 +154,14 @@ class SimulationSettings:
         _choice("integral", self.integral, INTEGRAL_RULES)
         _choice("derivative", self.derivative, DERIVATIVE_RULES)
         _choice("derivative_on", self.derivative_on, DERIVATIVE_INPUTS)
-        _choice("scenario", self.scenario, SCENARIOS)
+        _choice("reference_shape", self.reference_shape, REFERENCE_SHAPES)
         _choice("anti_windup", self.anti_windup, ANTI_WINDUP)
         _choice("convention", self.convention, CONVENTIONS)
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed: must be an integer >= 0 (got {self.seed!r})")
-        if self.scenario == "csv":
+        if self.reference_shape == "csv":
             if self.reference_csv is None:
-                raise ValueError("reference_csv: required when scenario is 'csv'")
+                raise ValueError("reference_csv: required when reference_shape is 'csv'")
             path = Path(self.reference_csv)
             if not path.is_file():
                 raise ValueError(f"reference_csv: no such file {str(path)!r}")
@@ -203,6 +209,7 @@ def make_settings(settings=None, **overrides):
     **overrides
         Settings to change, by name.
     """
+    overrides = rename_deprecated(overrides)
     known = {f.name for f in fields(SimulationSettings)}
     unknown = sorted(set(overrides) - known)
     if unknown:
@@ -213,6 +220,51 @@ def make_settings(settings=None, **overrides):
     base = {f.name: getattr(settings, f.name) for f in fields(settings)} if settings is not None else {}
     base.update(overrides)
     return SimulationSettings(**base)
+
+
+def rename_deprecated(mapping, where=""):
+    """``mapping`` with deprecated setting names replaced by their new names.
+
+    Each old name found warns once with a ``FutureWarning``; giving both the old and
+    the new name is an error.
+
+    Parameters
+    ----------
+    mapping : dict
+        Settings by name.
+    where : str
+        Prefix of the names in messages (a config path such as ``"simulation."``).
+
+    Examples
+    --------
+    >>> import warnings
+    >>> with warnings.catch_warnings():
+    ...     warnings.simplefilter("ignore", FutureWarning)
+    ...     rename_deprecated({"scenario": "ramp", "h": 0.01})
+    {'reference_shape': 'ramp', 'h': 0.01}
+    """
+    old = [k for k in mapping if k in DEPRECATED_SETTINGS]
+    if not old:
+        return mapping
+    for name in old:
+        new = DEPRECATED_SETTINGS[name]
+        if new in mapping:
+            raise ValueError(f"{where}{name}: deprecated name of {new}, which is also given; "
+                             f"keep only {new}")
+        warnings.warn(f"{where}{name} is deprecated; use {new}", FutureWarning,
+                      stacklevel=_outside_stacklevel())
+    return {DEPRECATED_SETTINGS.get(k, k): v for k, v in mapping.items()}
+
+
+def _outside_stacklevel():
+    """``stacklevel`` of the first caller outside tuner and pydantic (where a warning belongs)."""
+    import sys
+
+    inside = (str(Path(__file__).resolve().parent), f"{os.sep}pydantic{os.sep}")
+    frame, level = sys._getframe(1), 1
+    while frame is not None and any(p in frame.f_code.co_filename for p in inside):
+        frame, level = frame.f_back, level + 1
+    return level
 
 
 def _require(name, value, positive=False, nonnegative=False):

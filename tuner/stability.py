@@ -1,7 +1,7 @@
 """Exact stability of the linear closed loop, built from the simulator's own stencils.
 
 For a constant reference (and without saturation or acceleration limits) the loop
-of :mod:`tuner.simulate` is linear in its state. Before controller step ``m`` the
+of :mod:`tuner.simulator` is linear in its state. Before controller step ``m`` the
 state is
 
     z = (e_m, e_{m-1}, e_{m-2}, S_{m-1}, Df_{m-1}, wa_{m-1})
@@ -31,7 +31,6 @@ import functools
 import math
 from dataclasses import dataclass, field
 from itertools import product
-from types import MappingProxyType
 
 import numpy as np
 from numba import njit
@@ -39,12 +38,12 @@ from scipy.optimize import brentq
 
 from tuner.modes import StepMode, mode_fields
 from tuner._threads import run_blocks
+from tuner.defaults import DEFAULT_BOUNDS, GAINS
 from tuner.loop import describe
 from tuner.numerics import STEADY_FROM, stencil_table
 from tuner.settings import make_settings
 
 __all__ = [
-    "GAINS",
     "Boundary",
     "StabilityReport",
     "analyze",
@@ -57,10 +56,7 @@ __all__ = [
     "spectral_radius",
 ]
 
-#: Gain names, in the order of the axes of every gain monomial.
-GAINS = ("kp", "ki", "kd")
 
-_DEFAULT_RANGE = MappingProxyType({"kp": (0.0, 30.0), "ki": (0.0, 40.0), "kd": (0.0, 6.0)})
 _BLOCK = 512  # points per parallel task of the batch kernel
 # the fitted polynomial must reproduce the node values to this relative accuracy,
 # otherwise the degree bound (total degree <= period) does not hold for the rule
@@ -950,7 +946,7 @@ def boundary(axis, lo=None, hi=None, *, samples=2001, settings=None, **fixed_and
         if not math.isfinite(v):
             raise ValueError(f"{g}: must be finite")
     fixed = {g: float(v) for g, v in fixed.items()}
-    d_lo, d_hi = _DEFAULT_RANGE[axis]
+    d_lo, d_hi = DEFAULT_BOUNDS[axis]
     lo = d_lo if lo is None else float(lo)
     hi = d_hi if hi is None else float(hi)
     if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):

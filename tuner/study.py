@@ -18,12 +18,11 @@ import numpy as np
 
 from tuner import __version__
 from tuner.config import load_config, reference_label
-from tuner.engines import make_engine
 from tuner.errors import InputError
 from tuner.io import default_out_dir, output_folder, write_csv, write_json
-from tuner.objective import Objective, Scenario, Uncertainty
-from tuner.result import TuneResult
-from tuner.simulate import simulate
+from tuner.objective import Scenario
+from tuner.result import FAILED, TuneResult
+from tuner.simulator import simulate
 
 __all__ = ["OPTUNA_FILES", "EngineEntry", "StudyOutcome", "build_objective", "load_study_script",
            "prepare_study", "run_config", "run_study", "validate_any", "versions"]
@@ -54,32 +53,15 @@ class StudyOutcome:
 
 def build_objective(cfg, settings):
     """The :class:`~tuner.objective.Objective` a validated config describes."""
-    o = cfg.objective
-    uncertainty = None
-    if o.uncertainty is not None:
-        u = o.uncertainty
-        ranges = {k: tuple(getattr(u, k)) for k in ("r", "dt_kin", "motor_tau")
-                  if getattr(u, k) is not None}
-        uncertainty = Uncertainty(samples=u.samples, seed=u.seed, ranges=ranges, robust=u.robust)
     scenarios = [Scenario(sc.name, settings[sc.name], sc.weight) for sc in cfg.scenarios]
-    fixed = {g: v for g, v in cfg.fixed.model_dump().items() if v is not None}
-    bounds = {g: tuple(v) for g, v in cfg.bounds.model_dump().items()}
-    constraints = {k: {b: v for b, v in c.items() if v is not None}
-                   for k, c in o.constraints.model_dump().items() if c is not None}
-    return Objective(scenarios, weights=dict(o.weights), aggregate=o.aggregate, bounds=bounds,
-                     fixed=fixed, effort_weight=o.effort_weight,
-                     saturation_weight=o.saturation_weight, uncertainty=uncertainty,
-                     constraints=constraints,
-                     target=None if o.target is None else o.target.mapping())
+    return cfg.objective.to_objective(scenarios, bounds=cfg.bounds, fixed=cfg.fixed.as_dict())
 
 
-def _engine_kwargs(entry, cfg, out_dir, resume, workers):
-    kwargs = entry.model.model_dump(exclude={"name", "label"})
-    if kwargs.get("seed", 0) is None:
-        kwargs["seed"] = cfg.seed
-    kwargs["start"] = cfg.reference.model_dump()
+def _engine(entry, cfg, out_dir, resume, workers):
+    """The engine of one entry, with what a run supplies (optuna: storage in the folder)."""
+    runtime = {}
     if entry.name == "optuna":
-        storage = kwargs["storage"]
+        storage = entry.model.storage
         files = {kind: out_dir / file for kind, file in OPTUNA_FILES.items()}
         old_default = files["sqlite"].exists() and not files["journal"].exists()
         if resume and storage == "journal" and old_default:
@@ -90,9 +72,9 @@ def _engine_kwargs(entry, cfg, out_dir, resume, workers):
             storage = f"sqlite:///{files['sqlite'].resolve()}"
         elif storage == "journal":
             storage = f"journal:{files['journal'].resolve()}"
-        kwargs.update(storage=storage, study_name=_study_name(entry, cfg), resume=resume,
-                      workers=workers)
-    return kwargs
+        runtime = dict(storage=storage, study_name=_study_name(entry, cfg), resume=resume,
+                       workers=workers)
+    return entry.model.to_engine(seed=cfg.seed, start=cfg.reference.model_dump(), **runtime)
 
 
 def _study_name(entry, cfg):
@@ -131,7 +113,7 @@ def versions():
 def _failed(entry, exc, seed, settings, wall_time_s):
     return TuneResult(engine=entry.name, label=entry.label, gains={}, cost=float("nan"),
                       metrics={}, stable=False, evaluations=0, wall_time_s=wall_time_s,
-                      settings=settings, seed=seed, status="failed",
+                      settings=settings, seed=seed, status=FAILED,
                       message=f"{type(exc).__name__}: {exc}")
 
 
@@ -156,9 +138,8 @@ def prepare_study(path, out_dir=None, workers=1):
     engines = []
     for i, (model, label) in enumerate(zip(cfg.engines, cfg.engine_labels())):
         entry = EngineEntry(name=model.name, label=label, model=model)
-        kwargs = _engine_kwargs(entry, cfg, Path(out_dir or "."), False, workers)
         try:
-            make_engine(entry.name, **kwargs)
+            _engine(entry, cfg, Path(out_dir or "."), False, workers)
         except (TypeError, ValueError) as exc:
             raise InputError(f"{path}: engines[{i}]: {exc}") from None
         engines.append(entry)
@@ -277,8 +258,7 @@ def _run_engines(path, cfg, objective, engines, out, resume, workers, progress):
 
     results = []
     for entry in engines:
-        kwargs = _engine_kwargs(entry, cfg, out, resume, workers)
-        engine = make_engine(entry.name, **kwargs)
+        engine = _engine(entry, cfg, out, resume, workers)
         callback = None if progress is None else (lambda e, c, _n=entry.label: progress(_n, e, c))
         t0 = time.perf_counter()
         try:

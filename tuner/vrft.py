@@ -101,10 +101,10 @@ import numpy as np
 from tuner.errors import InputError
 from tuner.logs import STEP_RTOL, as_log
 from tuner.numerics import DERIVATIVE_RULES, INTEGRAL_RULES, differentiate, integrate
+from tuner.defaults import GAINS
 
-__all__ = ["GAINS", "PREFILTERS", "STRUCTURES", "VRFTResult", "read_reference_model", "vrft"]
+__all__ = ["PREFILTERS", "STRUCTURES", "VRFTResult", "read_reference_model", "vrft"]
 
-GAINS = ("kp", "ki", "kd")
 #: The gains each structure tunes; the others are fixed at 0.
 STRUCTURES = {"P": ("kp",), "PI": ("kp", "ki"), "PD": ("kp", "kd"), "PID": GAINS}
 PREFILTERS = ("model", "spectrum", "none")
@@ -347,7 +347,7 @@ def _known_plant(plant, gains, model, integral, derivative, h, dt, n):
     :mod:`tuner.stability` for the same settings.
     """
     from tuner.settings import make_settings
-    from tuner.simulate import simulate
+    from tuner.simulator import simulate
     from tuner.stability import gain_margin, is_stable
 
     p = _as_plant(plant, "plant")

@@ -1,12 +1,77 @@
-"""What every engine shares: evaluation bookkeeping and the final, verified result."""
+"""What every engine shares: its settings contract, evaluation bookkeeping and the
+final, verified result.
+
+An engine is a class with a ``name``, a ``Settings`` model (a subclass of
+:class:`EngineSettings`, the one place its options, defaults, bounds and
+descriptions are declared) and one ``tune(objective)`` method. The config
+schema's engine entries, ``docs/config.md`` and the contract tests are generated
+from the registry ``tuner.engines.ENGINES`` and these models.
+"""
 
 import time
+from typing import Literal, Optional
 
 import numpy as np
+from pydantic import Field
 
-from tuner.result import TuneResult
+from tuner._schema import Finite, Seed, Strict, parse
+from tuner.result import FAILED, OK, TuneResult
 
-__all__ = ["Tracker", "check_number", "finish"]
+__all__ = ["Engine", "EngineSettings", "Tracker", "finish"]
+
+
+class EngineSettings(Strict):
+    """The settings every engine takes."""
+
+    seed: Seed = Field(0, description="Seed of the engine's random choices (engines without "
+                                      "any accept it for the common interface).")
+    start: Optional[dict[Literal["kp", "ki", "kd"], Finite]] = Field(
+        None, description="Gains to start from (a run passes the config's reference gains).")
+
+
+class Engine:
+    """Base of every engine: keyword-only settings validated by the class's ``Settings``.
+
+    Unknown settings raise ``TypeError``; bad values ``ValueError``; both name the
+    setting in one line. The validated settings are ``self.config`` and, for
+    reading, attributes of the engine.
+
+    Class attributes
+    ----------------
+    name : str
+        The engine's name in configs and results.
+    Settings : type
+        Its :class:`EngineSettings` subclass.
+    runtime : tuple of str
+        Settings a run supplies (the start gains, storage details); the config's
+        engine entries leave them out.
+    config_defaults : dict
+        Defaults that differ inside a run's config (optuna keeps its trials in
+        the run folder there, in memory from Python).
+    config_types : dict
+        Types of settings as a config spells them where Python takes more (a log
+        is a file path in a config, a path or a log object from Python).
+    """
+
+    name = ""
+    Settings = EngineSettings
+    runtime = ("start",)
+    config_defaults = {}
+    config_types = {}
+
+    def __init__(self, **settings):
+        self.config = parse(self.Settings, settings)
+        for key in type(self.config).model_fields:
+            setattr(self, key, getattr(self.config, key))
+        self._prepare()
+
+    def _prepare(self):
+        """Checks across settings or against the machine (installed solvers), and
+        what the engine derives from its settings (read logs); raises ``ValueError``."""
+
+    def settings(self):
+        """The engine's settings as a dict (what results files record)."""
+        return self.config.model_dump()
 
 
 class Tracker:
@@ -55,7 +120,7 @@ class Tracker:
         return float(self.evaluate(z)[0])
 
 
-def finish(tracker, engine, settings, seed, z=None, status="ok", message="", extra=None):
+def finish(tracker, engine, settings, seed, z=None, status=OK, message="", extra=None):
     """Build the engine's :class:`TuneResult`, re-simulating the chosen gains.
 
     Parameters
@@ -75,7 +140,7 @@ def finish(tracker, engine, settings, seed, z=None, status="ok", message="", ext
         return TuneResult(engine=engine, gains={}, cost=float("nan"), metrics={}, stable=False,
                           evaluations=tracker.evaluations, wall_time_s=wall, settings=settings,
                           seed=seed, trace=tuple(tracker.trace), path=tuple(tracker.path),
-                          status="failed",
+                          status=FAILED,
                           message=message or "no point evaluated", extra=extra or {})
     ev = objective.evaluate(np.atleast_2d(z))
     gains = objective.gains_dict(z)
@@ -85,22 +150,3 @@ def finish(tracker, engine, settings, seed, z=None, status="ok", message="", ext
                       evaluations=tracker.evaluations,
                       wall_time_s=wall, settings=settings, seed=seed, trace=tuple(tracker.trace),
                       path=tuple(tracker.path), status=status, message=message, extra=extra or {})
-
-
-def check_number(name, value, low, *, strict):
-    """``float(value)`` for a finite real number above ``low`` (or equal to it,
-    unless ``strict``).
-
-    Raises
-    ------
-    TypeError
-        ``value`` is not an int or float (bools included).
-    ValueError
-        ``value`` is not finite or lies below the bound; the message names ``name``.
-    """
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise TypeError(f"{name}: must be a number (got {type(value).__name__} {value!r})")
-    if not (np.isfinite(value) and (value > low if strict else value >= low)):
-        raise ValueError(f"{name}: must be a finite number {'>' if strict else '>='} {low} "
-                         f"(got {value!r})")
-    return float(value)

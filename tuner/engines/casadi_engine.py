@@ -79,17 +79,21 @@ reported, with the exact cost and metrics.
 """
 
 from dataclasses import dataclass
+from typing import Annotated, Literal
 
 import casadi as ca
 import numpy as np
+from pydantic import Field
 
-from tuner.engines._base import Tracker, finish
+from tuner._schema import Positive, PositiveInt
+from tuner.result import FAILED
+from tuner.engines._base import Engine, EngineSettings, Tracker, finish
+from tuner.defaults import GAINS
 from tuner.loop import describe, loop_inputs
 from tuner.numerics import PERIOD, stencil_table
 from tuner.metrics import step_scale
-from tuner.objective import GAIN_NAMES
 
-__all__ = ["CasadiEngine", "SurrogateModel", "SURROGATES"]
+__all__ = ["CasadiEngine", "CasadiSettings", "SurrogateModel", "SURROGATES"]
 
 SURROGATES = ("itae", "band")
 
@@ -144,71 +148,35 @@ class SurrogateModel:
     aux_start: ca.Function
 
 
-class CasadiEngine:
+class CasadiSettings(EngineSettings):
+    """The loop unrolled in CasADi, smooth surrogates, Jury constraints, IPOPT."""
+
+    starts: PositiveInt = Field(3, description=(
+        "IPOPT starts: the start (reference) gains when given, then seeded uniform draws in "
+        "the bounds (stable ones preferred)."))
+    max_iter: PositiveInt = Field(200, description="IPOPT iterations per start.")
+    margin: Annotated[float, Field(ge=0, lt=1, allow_inf_nan=False)] = Field(
+        1e-3, description="Stability margin: the monodromy matrix's eigenvalues kept inside "
+                          "radius 1 - margin.")
+    softmax_sharpness: Positive = Field(10.0, description=(
+        "Sharpness b of the soft maxima, per unit of each metric (per %, s, rad/s); larger is "
+        "closer to the maximum but less smooth."))
+    surrogate: Literal[SURROGATES] = Field("itae", description="Smooth settling-time surrogate.")
+    band_softness: Positive = Field(0.25, description=(
+        "Width of the smoothed band indicator relative to the band (surrogate band)."))
+    tol: Positive = Field(1e-6, description="IPOPT's convergence tolerance.")
+
+
+class CasadiEngine(Engine):
     """Gradient-based tuning of a smooth surrogate with IPOPT, verified exactly.
 
-    Parameters
-    ----------
-    starts : int
-        Number of IPOPT starts: ``start`` first (when given), then seeded
-        uniform draws inside the bounds (stable ones preferred).
-    max_iter : int
-        IPOPT iteration limit per start.
-    margin : float
-        Stability margin, ``0 <= margin < 1``: the constraints keep the
-        spectral radius of the monodromy matrix (one stencil period) at most
-        ``1 - margin``. This also bounds the slowest mode: in paper mode
-        (2-step period, ``h = 0.01``) ``1e-3`` means a time constant of at
-        most about 20 s, which is what keeps a free ``ki`` away from 0+.
-    softmax_sharpness : float
-        Sharpness ``b`` of the soft maxima, in the unit of each metric (per %,
-        per s, per rad/s). Larger is closer to the exact maximum but less smooth.
-    surrogate : {"itae", "band"}
-        Settling-time surrogate (see the module docstring).
-    band_softness : float
-        Width of the smoothed band indicator relative to the band
-        (``surrogate="band"`` only).
-    tol : float
-        IPOPT's convergence tolerance.
-    seed : int
-        Seed of the random starts.
-    start : dict, optional
-        Gains ``{"kp", "ki", "kd"}`` to start from first (e.g. the paper's).
+    Settings: :class:`CasadiSettings`. The stability ``margin`` also bounds the
+    slowest mode: in paper mode (2-step period, ``h = 0.01``) ``1e-3`` means a time
+    constant of at most about 20 s, which is what keeps a free ``ki`` away from 0+.
     """
 
     name = "casadi"
-
-    def __init__(self, *, starts=3, max_iter=200, margin=1e-3, softmax_sharpness=10.0,
-                 surrogate="itae", band_softness=0.25, tol=1e-6, seed=0, start=None):
-        _require_int("starts", starts, 1)
-        _require_int("max_iter", max_iter, 1)
-        _require_int("seed", seed, 0)
-        _require_real("margin", margin)
-        if not 0.0 <= margin < 1.0:
-            raise ValueError(f"margin: must satisfy 0 <= margin < 1 (got {margin!r})")
-        for name, value in (("softmax_sharpness", softmax_sharpness),
-                            ("band_softness", band_softness), ("tol", tol)):
-            _require_real(name, value)
-            if not value > 0:
-                raise ValueError(f"{name}: must be > 0 (got {value!r})")
-        if surrogate not in SURROGATES:
-            raise ValueError(f"surrogate: must be one of {', '.join(SURROGATES)} (got {surrogate!r})")
-        if start is not None:
-            if not isinstance(start, dict) or set(start) - set(GAIN_NAMES):
-                raise ValueError(f"start: must be a dict with keys among kp, ki, kd (got {start!r})")
-            for key, value in start.items():
-                _require_real(f"start.{key}", value)
-        self.starts, self.max_iter, self.margin = starts, max_iter, float(margin)
-        self.softmax_sharpness, self.surrogate = float(softmax_sharpness), surrogate
-        self.band_softness, self.tol, self.seed = float(band_softness), float(tol), seed
-        self.start = None if start is None else {k: float(v) for k, v in start.items()}
-
-    def settings(self):
-        """The engine's settings as a dict."""
-        return {"starts": self.starts, "max_iter": self.max_iter, "margin": self.margin,
-                "softmax_sharpness": self.softmax_sharpness, "surrogate": self.surrogate,
-                "band_softness": self.band_softness, "tol": self.tol, "seed": self.seed,
-                "start": self.start}
+    Settings = CasadiSettings
 
     def model(self, objective):
         """Build the symbolic surrogate and stability constraints of ``objective``.
@@ -244,7 +212,7 @@ class CasadiEngine:
         TuneResult
             Gains, exact cost and metrics of the best verified IPOPT answer;
             ``message`` holds the IPOPT statuses, ``extra`` the surrogate values
-            and every start's outcome. ``status="failed"`` when no start gave a
+            and every start's outcome. ``status=FAILED`` when no start gave a
             usable point.
 
         Notes
@@ -270,7 +238,7 @@ class CasadiEngine:
         extra = {"surrogate": best["surrogate"], "surrogate_kind": self.surrogate, "runs": runs,
                  "ipopt_iterations": int(sum(max(r["iterations"], 0) for r in runs))}
         if tracker.best_z is None:
-            return finish(tracker, self.name, self.settings(), self.seed, status="failed",
+            return finish(tracker, self.name, self.settings(), self.seed, status=FAILED,
                           message=f"IPOPT gave no usable point: {message}", extra=extra)
         return finish(tracker, self.name, self.settings(), self.seed, message=message, extra=extra)
 
@@ -322,7 +290,7 @@ class CasadiEngine:
         lo, hi = objective.lower, objective.upper
         out = []
         if self.start is not None:
-            gains = {g: objective.fixed.get(g, 0.0) for g in GAIN_NAMES}
+            gains = {g: objective.fixed.get(g, 0.0) for g in GAINS}
             gains.update(self.start)
             out.append(np.clip(objective.free_vector(gains), lo, hi))
         while len(out) < self.starts:
@@ -349,19 +317,6 @@ def _faces(objective):
 
 
 # -- model building ----------------------------------------------------------
-
-def _require_int(name, value, low):
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise TypeError(f"{name}: must be an integer (got {type(value).__name__} {value!r})")
-    if value < low:
-        raise ValueError(f"{name}: must be >= {low} (got {value!r})")
-
-
-def _require_real(name, value):
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise TypeError(f"{name}: must be a number (got {type(value).__name__} {value!r})")
-    if not np.isfinite(value):
-        raise ValueError(f"{name}: must be finite (got {value!r})")
 
 
 def _unsupported(s):
@@ -412,7 +367,7 @@ def _layout(s):
     if dyn.has_filter:
         names.append("Df")
     if dyn.has_lag:
-        names.append("wact")
+        names.append("wa")
     return names + [f"u{i + 1}" for i in range(dyn.delay)]
 
 
@@ -445,9 +400,9 @@ def _step_function(s):
         new["Df"] = deriv
     w = kp * e + ki * integ + kd * deriv
     applied = w
-    if "wact" in v:
-        applied = v["wact"] + dyn.beta * (w - v["wact"])
-        new["wact"] = applied
+    if "wa" in v:
+        applied = v["wa"] + dyn.beta * (w - v["wa"])
+        new["wa"] = applied
     u = applied + dist
     if dyn.delay:  # the input of step m - delay drives the plant
         new["u1"] = u
@@ -475,7 +430,7 @@ def _inputs(s):
 def _full_gains(objective, z):
     """Free gains ``z`` (casadi or numpy vector) -> 3-vector with the fixed ones."""
     parts = []
-    for g in GAIN_NAMES:
+    for g in GAINS:
         parts.append(objective.fixed[g] if g in objective.fixed else z[objective.free.index(g)])
     return ca.vertcat(*parts)
 

@@ -1,14 +1,19 @@
 """Rule-based PID baselines for any plant: SIMC (half rule) and Ziegler–Nichols (exact Ku)."""
 
 from dataclasses import dataclass
+from typing import Literal, Optional, Union
 
 import numpy as np
+from pydantic import Field
 from scipy.optimize import brentq
 
-from tuner.engines._base import Tracker, check_number, finish
+from tuner._schema import NonNegative, Positive
+from tuner.result import FAILED
+from tuner.engines._base import Engine, EngineSettings, Tracker, finish
 from tuner.loop import describe
 
-__all__ = ["ClassicalEngine", "FirstOrderModel", "first_order_model", "ultimate_gain"]
+__all__ = ["ClassicalEngine", "ClassicalSettings", "FirstOrderModel", "first_order_model",
+           "ultimate_gain"]
 
 _RULES = ("simc", "zn-pid", "zn-pi", "best")
 _SCAN = 600  # log-spaced P gains scanned for the stability boundary before refinement
@@ -156,7 +161,18 @@ def first_order_model(settings, order=1):
                            tau2=float(main[1]), theta=float(theta))
 
 
-class ClassicalEngine:
+class ClassicalSettings(EngineSettings):
+    """Rule-based baselines: SIMC (half-rule model) and Ziegler–Nichols from the exact Ku."""
+
+    rule: Literal[_RULES] = Field("best", description="Rule; 'best' tries all.")
+    tau_c: Optional[Union[Literal["auto"], NonNegative]] = Field(
+        None, description="SIMC closed-loop time constant (s); null = theta; 'auto' = the "
+                          "smallest inside the bounds.")
+    theta: Optional[Positive] = Field(None, description="SIMC effective delay (s); null = the "
+                                                        "half rule's (the robot: h).")
+
+
+class ClassicalEngine(Engine):
     """Rule-based baselines: SIMC (Skogestad's half rule) and Ziegler–Nichols (exact Ku).
 
     Rules (gains in the parallel form ``kp + ki/s + kd*s``; ``ki = kp/Ti``,
@@ -200,17 +216,9 @@ class ClassicalEngine:
     quarter-decay / fast disturbance rejection and give gains far beyond the
     paper's bounds on this plant (``Ku = 2000`` in paper mode).
 
-    Parameters
-    ----------
-    rule : {"simc", "zn-pid", "zn-pi", "best"}
-    tau_c : float, "auto" or None
-        SIMC closed-loop time constant (s); ``None`` = ``theta``.
-    theta : float or None
-        Effective delay (s) for SIMC; ``None`` = the half rule's (the robot: ``h``).
-    seed : int
-        Accepted for the common engine interface; the rules are deterministic.
-    start : dict, optional
-        Accepted for the common engine interface; rules do not start anywhere.
+    Settings: :class:`ClassicalSettings` (``rule``, ``tau_c``, ``theta``; ``seed`` and
+    ``start`` are accepted for the common interface: the rules are deterministic and
+    start nowhere).
 
     References
     ----------
@@ -222,25 +230,7 @@ class ClassicalEngine:
     """
 
     name = "classical"
-
-    def __init__(self, *, rule="best", tau_c=None, theta=None, seed=0, start=None):
-        if rule not in _RULES:
-            raise ValueError(f"rule: must be one of {', '.join(_RULES)} (got {rule!r})")
-        self.rule = rule
-        if tau_c is not None and tau_c != "auto":
-            check_number("tau_c", tau_c, 0, strict=False)
-        self.tau_c = tau_c if tau_c in (None, "auto") else float(tau_c)
-        if theta is not None:
-            check_number("theta", theta, 0, strict=True)
-        self.theta = None if theta is None else float(theta)
-        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-            raise ValueError(f"seed: must be an integer >= 0 (got {seed!r})")
-        self.seed = seed
-        self.start = start
-
-    def settings(self):
-        """The engine's settings as a dict."""
-        return {"rule": self.rule, "tau_c": self.tau_c, "theta": self.theta, "seed": self.seed}
+    Settings = ClassicalSettings
 
     def rule_gains(self, objective, rule, tau_c=None):
         """Unclipped gains of one rule (fixed gains applied) and what they came from.
@@ -347,7 +337,7 @@ class ClassicalEngine:
             candidates.append({"rule": label, "raw_gains": gains, "info": info,
                                "clipped": bool(np.any(clipped != z)), "z": clipped})
         if not candidates:
-            return finish(tracker, self.name, self.settings(), self.seed, status="failed",
+            return finish(tracker, self.name, self.settings(), self.seed, status=FAILED,
                           message="; ".join(unavailable), extra={"unavailable": unavailable})
         costs = tracker.evaluate(np.array([c["z"] for c in candidates]))
         for c, cost in zip(candidates, costs):

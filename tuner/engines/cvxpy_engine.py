@@ -6,19 +6,46 @@ subject to a bound ``Ms`` on the sensitivity ``|S| = 1/|1 + L|`` (and
 optionally ``Mks`` on the noise sensitivity ``|C*S|``) over a frequency grid.
 """
 
+from typing import Annotated, Literal, Optional
+
 import numpy as np
+from pydantic import Field
 
-from tuner.engines._base import Tracker, check_number, finish
+from tuner._schema import NonNegative, Positive, PositiveInt, sequence
+from tuner.result import FAILED
+from tuner.engines._base import Engine, EngineSettings, Tracker, finish
 from tuner.frequency import frequency_grid, frequency_model
+from tuner.defaults import GAINS
 
-__all__ = ["CvxpyEngine"]
+__all__ = ["CvxpyEngine", "CvxpySettings"]
 
-_GAINS = ("kp", "ki", "kd")
 _SELECT = ("cost", "ms")
 _FINE_GRID = 20000  # off-grid check of max |S|: dense enough to see peaks between grid points
 
 
-class CvxpyEngine:
+_MsValue = Annotated[float, Field(gt=1, allow_inf_nan=False)]
+
+
+class CvxpySettings(EngineSettings):
+    """Convex-concave PID design on the frequency response (Hast et al., ECC 2013)."""
+
+    ms: _MsValue = Field(1.4, description="Sensitivity bound Ms (> 1); an ms constraint of the "
+                                          "objective caps it and the sweep.")
+    sweep: sequence(_MsValue) = Field([1.2, 1.6, 2.0], description=(
+        "Further Ms values designed and compared in the time domain; [] for none."))
+    select: Literal[_SELECT] = Field("cost", description=(
+        "Report the lowest-cost design or the one at ms."))
+    mks: Optional[Positive] = Field(None, description="Bound on |C*S| (none if null).")
+    n_freq: Annotated[int, Field(ge=10)] = Field(200, description=(
+        "Frequency grid points per scenario, log-spaced from 1e-4*pi/h to pi/h."))
+    max_iter: PositiveInt = Field(30, description="Convex-concave iterations per Ms.")
+    tol: Positive = Field(1e-6, description="Relative gain change that ends the iteration.")
+    prox: NonNegative = Field(1e-3, description="Weight of the proximal term.")
+    solver: Literal["CLARABEL", "SCS", "ECOS", "OSQP", "HIGHS"] = Field(
+        "CLARABEL", description="cvxpy solver (OSQP and HIGHS cannot take the Mks cone).")
+
+
+class CvxpyEngine(Engine):
     """PID by convex-concave optimisation of the frequency response.
 
     The loop is ``L = P*C`` with the sampled plant ``P(z)`` of
@@ -60,7 +87,7 @@ class CvxpyEngine:
     violates ``|S| <= Ms``, a first phase maximises the smallest
     ``Re(conj(u_k)*(1 + L))`` until it reaches ``1/Ms``. That phase does not
     enforce ``Mks``: a start violating it makes the first design step
-    infeasible, reported as ``status="failed"`` with cvxpy's status.
+    infeasible, reported as ``status=FAILED`` with cvxpy's status.
 
     Choice of the answer: the design is computed for every Ms in
     ``{ms} ∪ sweep``; every design (and the start) is simulated through the
@@ -71,33 +98,10 @@ class CvxpyEngine:
     ``criterion_agrees``: whether the design criterion (larger ``k_target``)
     picks the same design as the time-domain cost and improves on the start.
 
-    Parameters
-    ----------
-    ms : float
-        Sensitivity bound, > 1. Default 1.4 (Hast et al. use 1.4 and 2.0). An
-        ``ms`` constraint of the objective caps it and every sweep value.
-    sweep : sequence of float
-        Further Ms values designed and compared in the time domain; ``()`` for
-        none.
-    select : {"cost", "ms"}
-        Which design to report (see above).
-    mks : float or None
-        Bound on ``|C*S|`` (rad/s per m); ``None`` = no bound.
-    n_freq : int
-        Grid points per scenario, log-spaced from ``1e-4*pi/h`` to ``pi/h``.
-    max_iter : int
-        Convex-concave iterations per Ms (and per feasibility phase).
-    tol : float
-        Relative change of the gains that ends the iteration.
-    prox : float
-        Weight of the proximal term, >= 0.
-    solver : str
-        cvxpy solver name (``"CLARABEL"``, ``"SCS"``, ...; ``"OSQP"`` and
-        ``"HIGHS"`` cannot take the ``Mks`` cone).
-    seed : int
-        Accepted for the common engine interface; the design is deterministic.
-    start : dict, optional
-        Start gains ``{"kp", "ki", "kd"}``; must give a stable design model.
+    Settings: :class:`CvxpySettings` (``ms``, ``sweep``, ``select``, ``mks``,
+    ``n_freq``, ``max_iter``, ``tol``, ``prox``, ``solver``; ``seed`` is accepted for
+    the common interface, the design is deterministic; ``start`` must give a
+    stable design model). Hast et al. use Ms = 1.4 and 2.0.
 
     References
     ----------
@@ -107,43 +111,14 @@ class CvxpyEngine:
     """
 
     name = "cvxpy"
+    Settings = CvxpySettings
 
-    def __init__(self, *, ms=1.4, sweep=(1.2, 1.6, 2.0), select="cost", mks=None, n_freq=200,
-                 max_iter=30, tol=1e-6, prox=1e-3, solver="CLARABEL", seed=0, start=None):
-        self.ms = check_number("ms", ms, 1, strict=True)
-        try:
-            self.sweep = tuple(check_number("sweep", v, 1, strict=True) for v in sweep)
-        except TypeError:
-            raise TypeError(f"sweep: must be a sequence of numbers (got {sweep!r})") from None
-        if select not in _SELECT:
-            raise ValueError(f"select: must be one of {', '.join(_SELECT)} (got {select!r})")
-        self.select = select
-        self.mks = None if mks is None else check_number("mks", mks, 0, strict=True)
-        self.n_freq = _integer("n_freq", n_freq, 10)
-        self.max_iter = _integer("max_iter", max_iter, 1)
-        self.tol = check_number("tol", tol, 0, strict=True)
-        if isinstance(prox, bool) or not isinstance(prox, (int, float)) or not (
-                np.isfinite(prox) and prox >= 0):
-            raise ValueError(f"prox: must be a finite number >= 0 (got {prox!r})")
-        self.prox = float(prox)
+    def _prepare(self):
         import cvxpy as cp
-        if not isinstance(solver, str) or solver.upper() not in cp.installed_solvers():
-            raise ValueError(f"solver: must be one of {', '.join(cp.installed_solvers())} "
-                             f"(got {solver!r})")
-        self.solver = solver.upper()
-        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-            raise ValueError(f"seed: must be an integer >= 0 (got {seed!r})")
-        self.seed = seed
-        if start is not None:
-            if not isinstance(start, dict) or set(start) - set(_GAINS):
-                raise ValueError(f"start: must be a dict with keys among kp, ki, kd (got {start!r})")
-        self.start = None if start is None else {k: float(v) for k, v in start.items()}
 
-    def settings(self):
-        """The engine's settings as a dict."""
-        return {"ms": self.ms, "sweep": list(self.sweep), "select": self.select, "mks": self.mks,
-                "n_freq": self.n_freq, "max_iter": self.max_iter, "tol": self.tol,
-                "prox": self.prox, "solver": self.solver, "seed": self.seed, "start": self.start}
+        if self.solver not in cp.installed_solvers():
+            raise ValueError(f"solver: {self.solver!r} is not installed; installed: "
+                             f"{', '.join(cp.installed_solvers())}")
 
     def tune(self, objective, progress=None):
         """Design by the convex-concave procedure; return a :class:`~tuner.result.TuneResult`.
@@ -158,14 +133,14 @@ class CvxpyEngine:
         design = _Design(objective, self)
         z0 = design.start_point(self.start)
         if design.radius(z0) >= 1.0:
-            return finish(tracker, self.name, self.settings(), self.seed, status="failed",
+            return finish(tracker, self.name, self.settings(), self.seed, status=FAILED,
                           message="start gains give an unstable design model",
                           extra={"start": objective.gains_dict(z0)})
         start_cost = float(tracker.evaluate(z0)[0])
         # an Ms constraint of the objective caps every design level at its bound
         cap = next((c.max for c in objective.constraints if c.metric == "ms" and c.max), None)
         target_ms = self.ms if cap is None else min(self.ms, cap)
-        levels = sorted({v if cap is None else min(v, cap) for v in (self.ms,) + self.sweep})
+        levels = sorted({v if cap is None else min(v, cap) for v in (self.ms,) + tuple(self.sweep)})
         designs = []
         for ms in levels:
             row = design.solve(ms, z0)
@@ -182,7 +157,7 @@ class CvxpyEngine:
         if not good:
             bad = next(d for d in designs if d["ms"] == target_ms)
             # the start was simulated, so the report still carries a verified point
-            return finish(tracker, self.name, self.settings(), self.seed, z=z0, status="failed",
+            return finish(tracker, self.name, self.settings(), self.seed, z=z0, status=FAILED,
                           message=f"cvxpy: {bad['status']}", extra=extra)
         by_cost = min(good, key=lambda d: d["cost"])
         best_target = max(d["z"][design.target_index] for d in good)
@@ -238,8 +213,8 @@ class _Design:
             if model.dynamics not in seen:
                 seen.add(model.dynamics)
                 self.models.append(model)
-        fixed = np.array([objective.fixed.get(g, 0.0) for g in _GAINS])
-        cols = [_GAINS.index(g) for g in self.free]
+        fixed = np.array([objective.fixed.get(g, 0.0) for g in GAINS])
+        cols = [GAINS.index(g) for g in self.free]
         # 1 + L = a + A@z and C = c + Cm@z on each model's grid, stacked
         self.a, self.amat, self.c, self.cmat = [], [], [], []
         self.fine = []
@@ -422,11 +397,3 @@ def _rank_correlation(a, b):
     if ra.std() == 0 or rb.std() == 0:
         return float("nan")
     return float(np.corrcoef(ra, rb)[0, 1])
-
-
-def _integer(name, value, least):
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise TypeError(f"{name}: must be an integer (got {type(value).__name__} {value!r})")
-    if value < least:
-        raise ValueError(f"{name}: must be >= {least} (got {value!r})")
-    return value

@@ -3,43 +3,33 @@
 import numpy as np
 from scipy.optimize import minimize
 
-from tuner.engines._base import Tracker, finish
+from pydantic import Field
 
-__all__ = ["NelderMead"]
+from tuner._schema import Positive, PositiveInt
+from tuner.engines._base import Engine, EngineSettings, Tracker, finish
+
+__all__ = ["NelderMead", "NelderMeadSettings"]
 
 
-class NelderMead:
+class NelderMeadSettings(EngineSettings):
+    """scipy Nelder–Mead with bounds and seeded restarts."""
+
+    budget: PositiveInt = Field(600, description="Maximum evaluations over all restarts.")
+    restarts: PositiveInt = Field(4, description="Starts: the start (reference) gains when "
+                                                 "given, then seeded uniform draws in the bounds.")
+    xatol: Positive = Field(1e-4, description="scipy's simplex size tolerance.")
+    fatol: Positive = Field(1e-6, description="scipy's cost tolerance.")
+
+
+class NelderMead(Engine):
     """scipy's Nelder–Mead with bounds, restarted from seeded starts.
 
-    Parameters
-    ----------
-    budget : int
-        Maximum objective evaluations over all restarts.
-    restarts : int
-        Number of starts: the objective's reference gains (when given) first,
-        then uniform draws inside the bounds.
-    xatol, fatol : float
-        scipy's convergence tolerances on the simplex.
-    seed : int
-        Seed of the random starts.
-    start : dict, optional
-        Gains to start from first (e.g. the paper's).
+    Settings: :class:`NelderMeadSettings` (``budget``, ``restarts``, ``xatol``,
+    ``fatol``, ``seed``, ``start``).
     """
 
     name = "nelder-mead"
-
-    def __init__(self, *, budget=600, restarts=4, xatol=1e-4, fatol=1e-6, seed=0, start=None):
-        if not isinstance(budget, int) or budget < 1:
-            raise ValueError(f"budget: must be an integer >= 1 (got {budget!r})")
-        if not isinstance(restarts, int) or restarts < 1:
-            raise ValueError(f"restarts: must be an integer >= 1 (got {restarts!r})")
-        self.budget, self.restarts = budget, restarts
-        self.xatol, self.fatol, self.seed, self.start = xatol, fatol, seed, start
-
-    def settings(self):
-        """The engine's settings as a dict."""
-        return {"budget": self.budget, "restarts": self.restarts, "xatol": self.xatol,
-                "fatol": self.fatol, "start": self.start}
+    Settings = NelderMeadSettings
 
     def tune(self, objective, progress=None):
         """Minimise ``objective``; return a :class:`~tuner.result.TuneResult`."""

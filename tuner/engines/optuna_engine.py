@@ -23,11 +23,16 @@ import os
 import signal
 import threading
 
+from typing import Literal
+
 import numpy as np
+from pydantic import Field
 
-from tuner.engines._base import Tracker, finish
+from tuner._schema import PositiveInt
+from tuner.engines._base import Engine, EngineSettings, Tracker, finish
+from tuner.result import INCOMPLETE, OK
 
-__all__ = ["OptunaEngine", "SAMPLERS"]
+__all__ = ["OptunaEngine", "OptunaSettings", "SAMPLERS"]
 
 SAMPLERS = ("tpe", "gp", "cmaes", "random", "nsga2")
 _MULTI = ("overshoot", "settling_time")
@@ -135,35 +140,35 @@ def _sampler(name, seed, batch, multi, constrained=False):
     return optuna.samplers.GPSampler(seed=seed, **constraints)
 
 
-class OptunaEngine:
+class OptunaSettings(EngineSettings):
+    """optuna search, evaluated in batches (ask and tell)."""
+
+    sampler: Literal[SAMPLERS] = Field("tpe", description=(
+        "Sampler; 'gp' needs the gp extra (PyTorch); 'nsga2' is multi-objective."))
+    trials: PositiveInt = Field(300, description="Finished trials wanted in the study.")
+    batch: PositiveInt = Field(16, description="Trials asked, simulated together and told per round.")
+    storage: str = Field("memory", description=(
+        "'memory' (not resumable), 'journal:PATH', a database URL ('sqlite:///path.db', "
+        "'postgresql+psycopg2://user:pw@host/db' with pip install 'tuner[postgres]'). In a "
+        "config also 'journal' (optuna.journal in the output folder, written once per batch by "
+        "a single process, the default there) or 'sqlite' (optuna.db there). All but 'memory' "
+        "resume with --resume and are shared by --workers N."))
+    study_name: str = Field("tuner", description="Name of the study inside the storage.")
+    resume: bool = Field(False, description=(
+        "Continue an existing study of that name; without it an existing study is an error "
+        "(finished trials are never silently mixed)."))
+    workers: PositiveInt = Field(1, description="Processes sharing the storage (not 'memory').")
+    multi_objective: bool = Field(False, description=(
+        "Minimise (overshoot, settling time) of the first scenario as a Pareto problem; the "
+        "reported gains are the front's point of lowest scalar cost."))
+
+
+class OptunaEngine(Engine):
     """optuna search (TPE, GP, CMA-ES, random; NSGA-II for multi-objective).
 
-    Parameters
-    ----------
-    sampler : {"tpe", "gp", "cmaes", "random", "nsga2"}
-        ``"gp"`` needs the optional ``gp`` extra (PyTorch).
-    trials : int
-        Total finished trials wanted in the study (a resumed study counts the
-        ones it already has).
-    batch : int
-        Trials asked, simulated together and told per round.
-    storage : str
-        ``"memory"``, a database URL (``"sqlite:///path.db"``,
-        ``"postgresql://..."``) or ``"journal:PATH"``.
-    study_name : str
-        Name of the study inside the storage.
-    resume : bool
-        Continue an existing study of that name; without it an existing study is
-        an error (finished trials are never silently mixed).
-    workers : int
-        Processes sharing the storage (not with ``"memory"``).
-    multi_objective : bool
-        Minimise (overshoot, settling time) of the first scenario as a Pareto
-        problem; the reported gains are the front's point of lowest scalar cost.
-    seed : int
-        Sampler seed (worker ``i`` uses ``seed + i``).
-    start : dict, optional
-        Gains enqueued as the first trial (e.g. the paper's).
+    Settings: :class:`OptunaSettings`. ``trials`` counts a resumed study's finished
+    trials; worker ``i`` samples with ``seed + i``; ``start`` is enqueued as the
+    first trial.
 
     Notes
     -----
@@ -175,30 +180,18 @@ class OptunaEngine:
     """
 
     name = "optuna"
+    Settings = OptunaSettings
+    # the run supplies these (its folder, its name, the command line)
+    runtime = ("start", "study_name", "resume", "workers")
+    # inside a run the trials go to the run folder, resumable
+    config_defaults = {"storage": "journal"}
 
-    def __init__(self, *, sampler="tpe", trials=300, batch=16, storage="memory",
-                 study_name="tuner", resume=False, workers=1, multi_objective=False, seed=0,
-                 start=None):
-        if sampler not in SAMPLERS:
-            raise ValueError(f"sampler: unknown {sampler!r}; expected one of {', '.join(SAMPLERS)}")
-        for key, value in (("trials", trials), ("batch", batch), ("workers", workers)):
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{key}: must be an integer >= 1 (got {value!r})")
-        if workers > 1 and storage == "memory":
+    def _prepare(self):
+        if self.workers > 1 and self.storage == "memory":
             raise ValueError("workers: several workers need a shared storage, not 'memory'")
-        if sampler == "nsga2" and not multi_objective:
+        if self.sampler == "nsga2" and not self.multi_objective:
             raise ValueError("sampler: 'nsga2' is for multi_objective: true")
-        self.sampler, self.trials, self.batch, self.storage = sampler, trials, batch, storage
-        _check_storage(storage)
-        self.study_name, self.resume, self.workers = study_name, resume, workers
-        self.multi_objective, self.seed, self.start = multi_objective, seed, start
-
-    def settings(self):
-        """The engine's settings as a dict."""
-        return {"sampler": self.sampler, "trials": self.trials, "batch": self.batch,
-                "storage": self.storage, "study_name": self.study_name, "resume": self.resume,
-                "workers": self.workers, "multi_objective": self.multi_objective,
-                "start": self.start}
+        _check_storage(self.storage)
 
     def _open_study(self, storage, seed, constrained=False):
         import optuna
@@ -277,9 +270,9 @@ class OptunaEngine:
         else:
             best = np.array([study.best_trial.params[g] for g in objective.free])
         # a helper that died leaves its trials unfinished: say so rather than "ok"
-        status = "ok" if len(finished) >= self.trials else "incomplete"
+        status = OK if len(finished) >= self.trials else INCOMPLETE
         message = f"{len(finished)} trials complete"
-        if status != "ok":
+        if status != OK:
             message += f" of {self.trials} requested; --resume adds the missing ones"
         # with several workers the study, not this process, saw every trial
         return finish(tracker, self.name, self.settings(), self.seed, z=best, status=status,

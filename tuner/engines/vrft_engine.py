@@ -23,71 +23,67 @@ Gains outside the objective's bounds are reported clipped to them (the result's
 
 import math
 
+from typing import Any, Literal, Optional
+
 import numpy as np
+from pydantic import Field
 
-from tuner.engines._base import Tracker, finish
+from tuner._schema import PositiveInt
+from tuner.engines._base import Engine, EngineSettings, Tracker, finish
 from tuner.errors import InputError
+from tuner.defaults import GAINS
+from tuner.vrft import PREFILTERS
 
-__all__ = ["VRFTEngine"]
+__all__ = ["VRFTEngine", "VRFTSettings"]
 
-_GAINS = ("kp", "ki", "kd")
 _STRUCTURE = {("kp",): "P", ("kp", "ki"): "PI", ("kp", "kd"): "PD", ("kp", "ki", "kd"): "PID"}
 
 
-class VRFTEngine:
+class VRFTSettings(EngineSettings):
+    """Virtual reference feedback tuning from a logged experiment (docs/data.md)."""
+
+    log: Any = Field(description=(
+        "The experiment: CSV with columns t,u,y (and r), sampled at the controller step h; "
+        "from Python also an ExperimentLog."))
+    reference_model: Any = Field(description=(
+        "The wanted closed loop: a plant mapping, e.g. {tf: {num: [...], den: [...]}} "
+        "(continuous, sampled by ZOH at the log's step, or discrete with dt = h); from Python "
+        "also a Plant or a python-control system."))
+    prefilter: Literal[PREFILTERS] = Field("model", description="VRFT prefilter L.")
+    instrument: Any = Field(None, description=(
+        "A second experiment (same input, independent noise) for instrumental variables."))
+    ar_order: PositiveInt = Field(10, description="AR order of the 'spectrum' prefilter.")
+
+
+class VRFTEngine(Engine):
     """Virtual reference feedback tuning from a log, verified on the objective's loop.
 
-    Parameters
-    ----------
-    log : str, Path or ExperimentLog
-        The experiment (``t,u,y`` and optionally ``r``; :mod:`tuner.logs`),
-        sampled at the objective's controller step.
-    reference_model : mapping, Plant or python-control system
-        The wanted closed loop ``M`` (a plant mapping such as
-        ``{"tf": {"num": [...], "den": [...]}}``; continuous ones are sampled by
-        zero-order hold at the log's step).
-    prefilter : {"model", "spectrum", "none"}
-        The VRFT prefilter (:func:`tuner.vrft.vrft`).
-    instrument : str, Path or ExperimentLog, optional
-        A second experiment for instrumental variables (noisy data).
-    ar_order : int
-        AR order of the ``"spectrum"`` prefilter.
-    seed : int
-        Accepted for the common interface (VRFT is deterministic).
-    start : dict, optional
-        Accepted for the common interface (VRFT needs no start).
+    Settings: :class:`VRFTSettings` (``seed`` and ``start`` are accepted for the
+    common interface: VRFT is deterministic and needs no start).
     """
 
     name = "vrft"
+    Settings = VRFTSettings
+    config_types = {"log": str, "reference_model": dict, "instrument": Optional[str]}
 
-    def __init__(self, *, log, reference_model, prefilter="model", instrument=None, ar_order=10,
-                 seed=0, start=None):
+    def _prepare(self):
         from tuner.logs import as_log
         from tuner.target import Target
-        from tuner.vrft import PREFILTERS
 
-        if prefilter not in PREFILTERS:
-            raise ValueError(f"prefilter: unknown prefilter {prefilter!r}; expected one of "
-                             f"{', '.join(PREFILTERS)}")
-        if isinstance(ar_order, bool) or not isinstance(ar_order, int) or ar_order < 1:
-            raise ValueError(f"ar_order: must be an integer >= 1 (got {ar_order!r})")
-        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-            raise ValueError(f"seed: must be an integer >= 0 (got {seed!r})")
-        self.log = _read(as_log, log, "log")
-        self.instrument = None if instrument is None else _read(as_log, instrument, "instrument")
+        self.log = _read(as_log, self.log, "log")
+        self.instrument = None if self.instrument is None else _read(as_log, self.instrument,
+                                                                     "instrument")
         try:
-            self.target = Target.from_model(reference_model)
+            self.target = Target.from_model(self.reference_model)
         except InputError as exc:
             raise ValueError(str(exc).replace("target.model", "reference_model", 1)) from None
         self.reference_model = self.target.model
-        self.prefilter, self.ar_order, self.seed, self.start = prefilter, ar_order, seed, start
 
     def settings(self):
-        """The engine's settings as a dict."""
-        return {"log": self.log.name, "reference_model": self.reference_model.to_config(),
-                "prefilter": self.prefilter,
-                "instrument": None if self.instrument is None else self.instrument.name,
-                "ar_order": self.ar_order}
+        """The engine's settings as a dict (the logs by name, the model as its mapping)."""
+        return {**super().settings(), "log": self.log.name,
+                "reference_model": self.reference_model.to_config(),
+                "instrument": None if self.instrument is None else self.instrument.name}
 
     def tune(self, objective, progress=None):
         """VRFT gains for ``objective``'s controller; a :class:`~tuner.result.TuneResult`.
@@ -126,17 +122,17 @@ class VRFTEngine:
         gains = objective.gains_dict(clipped)
         extra = {"vrft_cost": res.cost, "vrft_gains": res.gains, "structure": res.structure,
                  "samples": res.samples, "instrumental": res.instrumental,
-                 "scenarios": {sc.name: self._check(gains, sc.settings)
+                 "scenarios": {sc.name: self._verify(gains, sc.settings)
                                for sc in objective.scenarios}}
         return finish(tracker, self.name, self.settings(), self.seed, z=clipped, message=message,
                       extra=extra)
 
-    def _check(self, gains, settings):
+    def _verify(self, gains, settings):
         """Model matching by simulation, exact stability and gain margin on one scenario."""
-        from tuner.simulate import simulate
+        from tuner.simulator import simulate
         from tuner.stability import gain_margin, is_linear, is_stable
 
-        kp, ki, kd = (gains[g] for g in _GAINS)
+        kp, ki, kd = (gains[g] for g in GAINS)
         x = simulate(kp, ki, kd, settings=settings).x
         x_m = self.target.response(settings)
         with np.errstate(over="ignore", invalid="ignore"):

@@ -8,7 +8,7 @@ and the stability margin. The renderers (C, Python, ROS 2) only format it, so
 every format states the same numbers.
 
 One controller step, in the simulator's order of operations (``_control`` in
-:mod:`tuner.simulate`), with ``k`` the stencil row of step ``m`` and ``e1, e2``
+:mod:`tuner.simulator`), with ``k`` the stencil row of step ``m`` and ``e1, e2``
 the two previous errors::
 
     S'    = S + k0*e + k1*e1 + k2*e2                    running sum
@@ -34,8 +34,8 @@ from tuner.export.margin import StabilityMargin, stability_margin
 from tuner.export.results import Provenance
 from tuner.numerics import PERIOD, STEADY_FROM, filter_coefficient, stencil_table
 from tuner.settings import SimulationSettings, make_settings
-from tuner.simulate import _back_calculation_gains
-from tuner.stability import GAINS
+from tuner.simulator import _back_calculation_gains
+from tuner.defaults import GAINS
 
 __all__ = ["Controller", "controller"]
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from tuner.errors import InputError
 from tuner.settings import SimulationSettings, make_settings
-from tuner.stability import GAINS
+from tuner.defaults import GAINS
 
 __all__ = ["BEST", "ExportSource", "Provenance", "load_results"]
 

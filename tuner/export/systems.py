@@ -1,7 +1,7 @@
 """tuner's controller and closed loop as python-control systems, exactly as simulated.
 
 For a linear loop (no ``w_max``, no ``accel_max``) every step of
-:mod:`tuner.simulate` is linear in the loop's state, so the loop is a discrete
+:mod:`tuner.simulator` is linear in the loop's state, so the loop is a discrete
 state space with sample time ``h``:
 
 - :func:`to_control`: the controller's ``control.TransferFunction`` (time-invariant

@@ -21,13 +21,13 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numba import njit
 
-from models.actuator import lag_step, rate_limit, saturate
-from models.kinematics import straight_line_step
+from tuner.models.actuator import lag_step, rate_limit, saturate
+from tuner.models.kinematics import straight_line_step
 from tuner.metrics import (ACC, FREQUENCY_METRICS, METRIC_NAMES, Metrics, compute_metrics,
                            from_accumulators, step_scale)
 from tuner._rows import (_BLOCK, _G_ACC_ROWS, _GAK, _GAW, _GDF, _GE1, _GE2, _GEFF, _GEK, _GEMAX,
                          _GIAE, _GIPREV, _GISE, _GITAE, _GK10, _GK90, _GKB, _GKD, _GKI, _GKOUT,
-                         _GKP, _GKPEAK, _GLEAD, _GNSAT, _GPEAKW, _GS, _GV, _GWACT, _GWK,
+                         _GKP, _GKPEAK, _GLEAD, _GNSAT, _GPEAKW, _GS, _GV, _GWA, _GWK,
                          _GWPREV, _GWSQ, _GWSUM, _GX, _GZ)
 from tuner import _plant_steps
 from tuner._codegen import ORDERS
@@ -170,7 +170,7 @@ def _back_calculation_gains(kp, ki, kd, s):
 # array is indexed without its runtime strides, so every row is a fixed offset from
 # one pointer, even in a function that receives the array: the compiler proves the
 # rows never overlap (which lets it vectorise the inner loop).
-(_X, _EA, _EB, _S, _KP, _KI, _KD, _KB, _DF, _AW, _IPREV, _WPREV, _WACT,
+(_X, _EA, _EB, _S, _KP, _KI, _KD, _KB, _DF, _AW, _IPREV, _WPREV, _WA,
  _LEAD, _KPEAK, _KOUT, _K10, _K90, _IAE, _ISE, _ITAE, _EFF, _PEAKW, _WSUM, _WSQ, _NSAT,
  _EMAX, _NSTATE) = range(0, 28 * _BLOCK, _BLOCK)
 # where each accumulator of tuner.metrics.ACC lives in the state array
@@ -362,8 +362,8 @@ def _step(st, m, lo, nb, table, ref, seen, dref, dist, par, xs, es, ws,
             w = rate_limit(w, st[_WPREV + j], dw_max)
             st[_WPREV + j] = w
         if has_lag:
-            w = lag_step(st[_WACT + j], w, beta)
-            st[_WACT + j] = w
+            w = lag_step(st[_WA + j], w, beta)
+            st[_WA + j] = w
         if not plain:
             w = w + dist_k
         st[_X + j] = straight_line_step(xj, w, r, dt_kin)
@@ -621,9 +621,9 @@ def _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_filter, has_lag, r
             w_prev = st[_GWPREV + j]
             w = min(max(w, w_prev - dw_max), w_prev + dw_max)
             st[_GWPREV + j] = w
-            lagged = st[_GWACT + j] + beta * (w - st[_GWACT + j])
+            lagged = st[_GWA + j] + beta * (w - st[_GWA + j])
             w = lagged if has_lag else w
-            st[_GWACT + j] = w
+            st[_GWA + j] = w
         if robot:  # the robot's integrator in the paper's order
             st[_GX + j] = xj + (w + dist_k) * r * dt_kin
         else:

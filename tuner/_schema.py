@@ -1,0 +1,116 @@
+"""The strict schema parts every pydantic model of tuner shares, and one-line errors.
+
+Config sections (:mod:`tuner.config`) and engine settings (each engine's
+``Settings``, :mod:`tuner.engines`) are strict pydantic models built from these
+parts: unknown keys are errors, types are not coerced (``True`` is not a number,
+``"5"`` is not an integer), numbers must be finite. :func:`format_error` turns a
+pydantic error into one line naming the key path, e.g.
+``engines[1].budget: must be > 0 (got -5)``.
+"""
+
+import re
+from typing import Annotated
+
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError
+
+__all__ = ["Finite", "NonNegative", "Positive", "PositiveInt", "Range", "Seed", "Strict",
+           "format_error", "parse", "sequence"]
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+PositiveInt = Annotated[int, Field(gt=0)]
+Seed = Annotated[int, Field(ge=0)]
+Range = Annotated[list[Finite], Field(min_length=2, max_length=2)]
+
+
+def _tuple_to_list(value):
+    return list(value) if isinstance(value, tuple) else value
+
+
+def sequence(item):
+    """A list of ``item`` that also takes a tuple (from Python; YAML gives lists)."""
+    return Annotated[list[item], BeforeValidator(_tuple_to_list)]
+
+
+class Strict(BaseModel):
+    """Base of every schema: unknown keys forbidden, strict types, immutable."""
+
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+
+
+_MESSAGES = {
+    "greater_than": "must be > {gt}",
+    "greater_than_equal": "must be >= {ge}",
+    "less_than": "must be < {lt}",
+    "less_than_equal": "must be <= {le}",
+    "finite_number": "must be finite",
+    "extra_forbidden": "unknown key",
+    "missing": "required key is missing",
+    "float_type": "must be a number",
+    "int_type": "must be an integer",
+    "string_type": "must be a string",
+    "bool_type": "must be true or false",
+    "list_type": "must be a list",
+    "dict_type": "must be a mapping",
+    "model_type": "must be a mapping",
+    "too_short": "needs at least {min_length} item(s)",
+    "too_long": "takes at most {max_length} item(s)",
+}
+
+
+def _loc(parts):
+    out = ""
+    for part in parts:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        else:
+            out += ("." if out else "") + str(part)
+    return out
+
+
+def format_error(err, drop=()):
+    """One line for a pydantic error dict: ``key.path: problem (got value)``.
+
+    ``drop`` names path elements to leave out (a discriminated union puts the
+    tag, e.g. the engine name, into the path).
+    """
+    kind = err["type"]
+    loc = [p for p in err["loc"] if p != "[key]" and p not in drop]
+    ctx = err.get("ctx", {})
+    if kind in _MESSAGES:
+        msg = _MESSAGES[kind].format(**ctx)
+    elif kind == "literal_error":
+        msg = f"must be one of {ctx.get('expected', '')}"
+    elif kind == "union_tag_invalid":
+        msg = f"unknown engine {ctx.get('tag')!r}; expected one of {ctx.get('expected_tags')}"
+    elif kind == "union_tag_not_found":
+        msg = "needs a 'name' naming the engine"
+    elif kind == "value_error":
+        msg = str(ctx.get("error", err["msg"]))
+        # our validators name the sub-key first: "kp: empty range" -> path.kp: empty range
+        head = re.match(r"(\w+(?:\[\d+\]|\.\w+)*): (.*)", msg)
+        if head:
+            loc.append(head.group(1))
+            msg = head.group(2)
+    else:
+        msg = err["msg"]
+    got = ""
+    if kind not in ("missing", "union_tag_not_found") and "input" in err and not isinstance(
+            err["input"], (dict, BaseModel)):
+        got = f" (got {err['input']!r})"
+    return f"{_loc(loc) or '<top>'}: {msg}{got}"
+
+
+def parse(model, values):
+    """``model(**values)``, with a pydantic error turned into one-line ``TypeError``
+    (a wrong type or an unknown key) or ``ValueError`` (a bad value)."""
+    try:
+        return model(**values)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        message = format_error(err)
+        kind = err["type"]
+        if kind == "extra_forbidden" or kind.endswith("_type") or kind == "missing":
+            raise TypeError(message) from None
+        raise ValueError(message) from None

@@ -1,0 +1,35 @@
+"""One home for the toolkit's defaults: the gain names, the paper's gains, the bounds.
+
+Paper mode itself is the defaults of :class:`tuner.settings.SimulationSettings`
+(SPEC section 1). Everything else that would otherwise be written twice lives
+here, and every module that needs it imports it.
+
+Examples
+--------
+>>> from tuner.defaults import GAINS, PAPER_GAINS, DEFAULT_BOUNDS
+>>> GAINS
+('kp', 'ki', 'kd')
+>>> dict(PAPER_GAINS), DEFAULT_BOUNDS["kd"]
+({'kp': 10.8, 'ki': 17.7, 'kd': 3.2}, (0.0, 6.0))
+"""
+
+from types import MappingProxyType
+
+__all__ = ["DEFAULT_BOUNDS", "DEFAULT_WEIGHTS", "GAINS", "PAPER_GAINS", "PAPER_UNSTABLE_GAINS"]
+
+#: The gain names, in the order of every gain vector and gain axis.
+GAINS = ("kp", "ki", "kd")
+
+#: The paper's hand-tuned gains.
+PAPER_GAINS = MappingProxyType({"kp": 10.8, "ki": 17.7, "kd": 3.2})
+
+#: The paper's unstable example: the hand-tuned gains with Kd = 5.1.
+PAPER_UNSTABLE_GAINS = MappingProxyType({**PAPER_GAINS, "kd": 5.1})
+
+#: Default box bounds of the gains (objectives, configs, boundary searches).
+DEFAULT_BOUNDS = MappingProxyType({"kp": (0.0, 30.0), "ki": (0.0, 40.0), "kd": (0.0, 6.0)})
+
+#: Default metric weights: the paper's criteria (overshoot in %, settling in s,
+#: 100 per metre of steady-state error).
+DEFAULT_WEIGHTS = MappingProxyType({"overshoot": 1.0, "settling_time": 1.0,
+                                    "steady_state_error": 100.0})
