@@ -123,3 +123,15 @@ def test_optuna_gp_sampler_needs_the_gp_extra():
         return
     res = make_engine("optuna", sampler="gp", trials=12, batch=4, seed=0, start=PAPER).tune(_objective())
     assert res.status == "ok" and res.evaluations == 12
+
+
+def test_optuna_without_a_feasible_trial_reports_the_lowest_priced_cost():
+    # max|S| >= 1 for this loop (Bode's sensitivity integral), so no trial is feasible;
+    # optuna's best_trial then raises, and the engine must still report a point
+    objective = Objective([scenario("step", horizon=5.0, integral="trapezoid", dt_kin=0.01)],
+                          constraints={"ms": {"max": 1.0}})
+    res = make_engine("optuna", trials=16, batch=8, seed=0, start=PAPER).tune(objective)
+    assert res.status == "ok" and not res.feasible
+    assert res.extra["feasible_trials"] == 0
+    assert res.metrics["step"]["ms"] > 1.0
+    assert res.cost == pytest.approx(min(c for _, c in res.trace), rel=1e-12)

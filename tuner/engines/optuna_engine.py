@@ -275,7 +275,15 @@ class OptunaEngine:
             extra["pareto_metrics"] = list(_MULTI)
             best = z[int(np.argmin(costs))]
         else:
-            best = np.array([study.best_trial.params[g] for g in objective.free])
+            try:
+                best_trial = study.best_trial
+            except ValueError:
+                # under a constraints function optuna names only feasible trials best;
+                # with none, the lowest priced cost (the cost prices the violation)
+                best_trial = min((t for t in finished if t.value is not None),
+                                 key=lambda t: t.value)
+                extra["feasible_trials"] = 0
+            best = np.array([best_trial.params[g] for g in objective.free])
         # a helper that died leaves its trials unfinished: say so rather than "ok"
         status = "ok" if len(finished) >= self.trials else "incomplete"
         message = f"{len(finished)} trials complete"
