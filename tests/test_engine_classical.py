@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from tuner.engines.classical import ClassicalEngine, ultimate_gain
+from tuner.engines.classical import ClassicalEngine, first_order_model, ultimate_gain
 from tuner.objective import Objective
 from tuner.settings import make_settings
 from tuner.simulate import simulate, simulate_many
@@ -102,3 +102,44 @@ def test_settings_validation():
     with pytest.raises(ValueError, match="theta"):
         ClassicalEngine(theta=0.0)
     assert ClassicalEngine().settings()["rule"] == "best"
+
+
+# (plant mapping, delay, lags sorted, RHP-zero time constants, integrating): the half
+# rule's inputs written out by hand; repeated real poles given as transfer functions come
+# out of the root finder as slightly complex pairs and must still count as real lags
+_HALF_RULE = [
+    ({"tf": {"num": [1.0], "den": [1.0, 3.0, 3.0, 1.0]}}, 0.0, [1.0, 1.0, 1.0], [], False),
+    ({"tf": {"num": [1.0], "den": [1.0, 4.0, 6.0, 4.0, 1.0]}}, 0.0, [1.0] * 4, [], False),
+    ({"zpk": {"poles": [-1.0, -1.0, -1.0], "gain": 1.0}}, 0.0, [1.0, 1.0, 1.0], [], False),
+    ({"tf": {"num": [-0.5, 1.0], "den": [1.0, 3.0, 3.0, 1.0]}}, 0.0, [1.0, 1.0, 1.0], [0.5], False),
+    ({"tf": {"num": [1.0], "den": [1.0, 3.0, 3.0, 1.0, 0.0]}}, 0.0, [1.0, 1.0, 1.0], [], True),
+    ({"tf": {"num": [2.0], "den": [10.0, 1.0]}, "delay": 1.0}, 1.0, [10.0], [], False),
+]
+
+
+@pytest.mark.parametrize("plant, delay, lags, rhp, integrating", _HALF_RULE)
+@pytest.mark.parametrize("order", [1, 2])
+def test_half_rule_model_of_lag_plants(plant, delay, lags, rhp, integrating, order):
+    h = 0.1
+    s = make_settings(plant=plant, h=h, dt_kin=h, integral="trapezoid")
+    model = first_order_model(s, order)
+    assert model is not None and model.integrating is integrating
+    kept = ([np.inf] if integrating else []) + lags
+    keep = min(order, len(kept))
+    main = kept[:keep] + [0.0] * (2 - keep)
+    rest = kept[keep:]
+    theta = delay + sum(rhp) + h
+    if rest:
+        main[keep - 1] += rest[0] / 2
+        theta += rest[0] / 2 + sum(rest[1:])
+    assert model.theta == pytest.approx(theta, rel=1e-9)
+    assert model.tau1 == pytest.approx(main[0], rel=1e-9)
+    assert model.tau2 == pytest.approx(main[1], rel=1e-9, abs=1e-12)
+    gain = 2.0 if "delay" in plant else 1.0
+    assert model.k == pytest.approx(gain, rel=1e-9)
+
+
+def test_half_rule_refuses_a_lightly_damped_pair():
+    s = make_settings(plant={"tf": {"num": [9.0], "den": [1.0, 1.6, 9.6, 9.0]}}, h=0.05,
+                      dt_kin=0.05, integral="trapezoid")
+    assert first_order_model(s, 1) is None

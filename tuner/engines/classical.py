@@ -1,9 +1,11 @@
 """Rule-based PID baselines for any plant: SIMC (half rule) and Ziegler–Nichols (exact Ku)."""
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import brentq
+from scipy.signal import BadCoefficients
 
 from tuner.engines._base import Tracker, check_number, finish
 from tuner.loop import describe
@@ -11,6 +13,11 @@ from tuner.loop import describe
 __all__ = ["ClassicalEngine", "FirstOrderModel", "first_order_model", "ultimate_gain"]
 
 _RULES = ("simc", "zn-pid", "zn-pi", "best")
+#: Numerator coefficients below this fraction of the largest are round-off.
+_ROUNDOFF = 1e-10
+#: Poles (or zeros) closer than this, relative, are one repeated pole: the root finder
+#: splits an 8-fold root by about eps**(1/8) ~ 1e-2.
+_CLUSTER = 2e-2
 _SCAN = 600  # log-spaced P gains scanned for the stability boundary before refinement
 
 
@@ -101,7 +108,9 @@ def first_order_model(settings, order=1):
     constants of right-half-plane zeros and the delay to ``theta``; the loop's own
     one-step delay (``e_m`` sees ``y_{m-1}``) adds ``h``. A motor lag is one more
     lag. Plants with complex, unstable or left-half-plane-zero dynamics (beyond
-    one integrator) have no such approximation here: ``None``.
+    one integrator) have no such approximation here: ``None``. Poles within 2 %
+    of one another are one repeated pole (the root finder splits a repeated real
+    pole of a transfer function, sometimes into a complex pair).
 
     Parameters
     ----------
@@ -118,19 +127,23 @@ def first_order_model(settings, order=1):
     elif not s.plant.continuous:
         return None
     else:
-        tf = control.tf(s.plant.to_control())
-        poles, zeros = tf.poles(), tf.zeros()
+        with warnings.catch_warnings():
+            # the state space's round-off leaves tiny leading numerator terms; cleaned below
+            warnings.simplefilter("ignore", BadCoefficients)
+            tf = control.tf(s.plant.to_control())
         num, den = np.ravel(tf.num[0][0]), np.ravel(tf.den[0][0])
+        # those terms would be zeros far out (1e7 rad/s and beyond), some of them complex
+        num = np.trim_zeros(np.where(np.abs(num) <= _ROUNDOFF * np.max(np.abs(num)), 0.0, num), "f")
+        poles, zeros = np.roots(den), np.roots(num)
         delay = s.plant.delay
         k_raw = None
         if np.any(np.abs(poles) < 1e-12):
             # velocity gain of k/s * rest: lim s->0 s*G(s)
             den_s = np.polydiv(den, [1.0, 0.0])[0]
             k_raw = float(np.polyval(num, 0.0) / np.polyval(den_s, 0.0))
-    if np.any(np.abs(np.imag(poles)) > 1e-9 * np.maximum(1.0, np.abs(poles))) \
-            or np.any(np.abs(np.imag(zeros)) > 1e-9 * np.maximum(1.0, np.abs(zeros))):
+    poles, zeros = _real(poles), _real(zeros)
+    if poles is None or zeros is None:
         return None
-    poles, zeros = np.real(poles), np.real(zeros)
     integrators = int(np.sum(np.abs(poles) < 1e-12))
     if integrators > 1 or np.any(poles > 1e-12) or np.any(zeros < -1e-12):
         return None
@@ -154,6 +167,31 @@ def first_order_model(settings, order=1):
         theta += rest[0] / 2.0 + sum(rest[1:])
     return FirstOrderModel(integrating=integrating, k=float(k), tau1=float(main[0]),
                            tau2=float(main[1]), theta=float(theta))
+
+
+def _real(roots):
+    """The roots as real numbers, or ``None`` when some are complex.
+
+    The root finder splits a repeated root of multiplicity ``m`` by about
+    ``eps**(1/m)`` relative (``1/(s+1)^4``: ``-1 +- 1.4e-4`` and ``-1 +- 1.4e-4j``),
+    sometimes into complex pairs: roots within ``_CLUSTER`` (relative) of one another
+    are one repeated root, their mean (the mean of a cluster is well conditioned).
+    """
+    clusters = []
+    for r in np.asarray(roots, dtype=complex):
+        home = next((c for c in clusters if any(
+            abs(r - q) <= _CLUSTER * max(abs(r), abs(q)) for q in c)), None)
+        if home is None:
+            clusters.append([r])
+        else:
+            home.append(r)
+    out = []
+    for c in clusters:
+        mean = complex(np.mean(c))
+        if abs(mean.imag) > 1e-9 * max(1.0, abs(mean)):
+            return None
+        out += [mean.real] * len(c)
+    return np.array(out)
 
 
 class ClassicalEngine:
