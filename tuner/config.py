@@ -224,6 +224,12 @@ class ConstraintsModel(_Strict):
     ms: Optional[BoundModel] = Field(None, description="Peak sensitivity max|1/(1 + L)|.")
     mt: Optional[BoundModel] = Field(None, description="Peak complementary sensitivity max|L/(1 + L)|.")
 
+    def bounds(self):
+        """The given constraints as :class:`~tuner.objective.Objective` takes them,
+        ``{metric: {"min": .., "max": ..}}`` (only the sides given)."""
+        return {k: {b: v for b, v in c.items() if v is not None}
+                for k, c in self.model_dump().items() if c is not None}
+
 
 class ObjectiveModel(_Strict):
     """How the cost is formed from the metrics."""

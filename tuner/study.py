@@ -64,8 +64,7 @@ def build_objective(cfg, settings):
     scenarios = [Scenario(sc.name, settings[sc.name], sc.weight) for sc in cfg.scenarios]
     fixed = {g: v for g, v in cfg.fixed.model_dump().items() if v is not None}
     bounds = {g: tuple(v) for g, v in cfg.bounds.model_dump().items()}
-    constraints = {k: {b: v for b, v in c.items() if v is not None}
-                   for k, c in o.constraints.model_dump().items() if c is not None}
+    constraints = o.constraints.bounds()
     return Objective(scenarios, weights=dict(o.weights), aggregate=o.aggregate, bounds=bounds,
                      fixed=fixed, effort_weight=o.effort_weight,
                      saturation_weight=o.saturation_weight, uncertainty=uncertainty,
