@@ -1,9 +1,10 @@
-"""The three studies in studies/: tiny configs, invariants and computed conclusions."""
+"""The studies in studies/: tiny configs, invariants and computed conclusions."""
 
 import copy
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from tuner.errors import ConfigError
@@ -151,3 +152,215 @@ def test_numerics_tiny(tmp_path):
     doc2 = copy.deepcopy(doc)
     doc2["control"]["agrees"] = False
     assert any("NOT within" in line for line in mod.conclusions(doc2))
+
+
+PLANTS = """
+study: plants
+simulation: {integral: trapezoid, derivative: backward2, ref: 0.0, disturbance: 1.0}
+objective: {weights: {iae: 1.0}, constraints: {ms: {max: 1.4}}}
+structures: [PI, PID]
+engines:
+  - {name: nelder-mead, budget: 40, restarts: 1}
+  - {name: optuna, trials: 24, batch: 12}
+  - {name: casadi, starts: 1, max_iter: 15}
+  - {name: cvxpy, sweep: [], n_freq: 100, max_iter: 5}
+  - {name: classical}
+plants:
+  - name: lag3
+    title: 1/(s+1)^3
+    plant: {tf: {num: [1.0], den: [1.0, 3.0, 3.0, 1.0]}}
+    h: 0.1
+    horizon: 30.0
+    bounds: {kp: [0.0, 6.0], ki: [0.0, 5.0], kd: [0.0, 8.0]}
+    start: {kp: 0.2, ki: 0.05, kd: 0.1}
+    reference: {label: MATLAB pidtune, structure: PI, kp: 1.14, ki: 0.454, phase_margin: 60.0}
+  - name: dead
+    plant: {tf: {num: [1.0], den: [1.0, 1.0]}, delay: 0.5}
+    h: 0.1
+    horizon: 20.0
+    bounds: {kp: [0.0, 3.0], ki: [0.0, 3.0], kd: [0.0, 2.0]}
+    start: {kp: 0.1, ki: 0.1, kd: 0.02}
+"""
+
+
+def _plant_settings(doc, case):
+    from tuner.settings import make_settings
+
+    shared = doc["config"]["simulation"]
+    return make_settings(plant=case["plant_config"], h=case["h"], dt_kin=case["h"],
+                         horizon=case["horizon"], integral=shared["integral"],
+                         derivative=shared["derivative"], ref=shared["ref"],
+                         disturbance=shared["disturbance"])
+
+
+def _zoh_loop(num, den, delay, h, horizon, kp, ki, kd, load=1.0):
+    """Plant output y_0..y_N under a unit load at the plant input, written out plainly:
+    scipy's ZOH of the transfer function, the delay as a list, the trapezoid integral
+    and the backward difference (both 0 at the first step), e_m = 0 - y_{m-1}."""
+    from scipy.signal import cont2discrete, tf2ss
+
+    ad, bd, cd, _, _ = cont2discrete(tf2ss(num, den), h, method="zoh")
+    line = [0.0] * int(round(delay / h))
+    z = np.zeros(ad.shape[0])
+    y, integral, e_prev = [float(cd[0] @ z)], 0.0, None
+    for m in range(1, int(round(horizon / h)) + 1):
+        e = -y[-1]
+        if m > 1:
+            integral += h / 2 * (e + e_prev)
+        u = kp * e + ki * integral + kd * (0.0 if m == 1 else (e - e_prev) / h) + load
+        line.append(u)
+        z = ad @ z + bd[:, 0] * line.pop(0)
+        y.append(float(cd[0] @ z))
+        e_prev = e
+    return np.array(y)
+
+
+def _control_margins(num, den, delay, h, kp, ki, kd):
+    """Ms (1/stability margin) and phase margin from python-control's own discrete loop."""
+    import control
+
+    g = control.sample_system(control.tf(num, den), h, method="zoh")
+    g = g * control.tf([1.0], [1.0] + [0.0] * int(round(delay / h)), h)
+    c = kp + ki * control.tf([h / 2, h / 2], [1.0, -1.0], h) + kd * control.tf([1.0, -1.0],
+                                                                             [h, 0.0], h)
+    gm, pm, sm, *_ = control.stability_margins(c * g, method="frd")
+    return 1.0 / sm, pm
+
+
+@pytest.fixture(scope="module")
+def plants_run(tmp_path_factory):
+    root = tmp_path_factory.mktemp("plants")
+    path = _write(root, "plants.yaml", PLANTS)
+    return run_config(path, root / "out")
+
+
+def test_plants_rows_are_recomputed_exactly(plants_run):
+    from tuner import simulate
+    from tuner.frequency import margins
+    from tuner.objective import CONSTRAINT_TOL
+
+    doc = plants_run.results
+    assert [c["name"] for c in doc["cases"]] == ["lag3", "lag3-match-ms", "dead"]
+    engines = {"nelder-mead", "optuna", "casadi", "cvxpy", "classical"}
+    for case in doc["cases"]:
+        s = _plant_settings(doc, case)
+        for st in ("PI", "PID"):
+            rows = [r for r in case["rows"] if r["structure"] == st]
+            assert {r["label"] for r in rows if r["kind"] == "engine"} == engines
+            assert {r["label"] for r in rows if r["kind"] == "baseline"} == {"SIMC",
+                                                                              "Ziegler-Nichols"}
+        bound = case["constraints"]["ms"]["max"]
+        for r in case["rows"]:
+            if r["gains"] is None:
+                assert r["status"] != "ok" and r["message"]
+                continue
+            g = r["gains"]
+            if r["structure"] == "PI":
+                assert g["kd"] == 0.0
+            sim = simulate(g["kp"], g["ki"], g["kd"], settings=s).metrics
+            m = margins(g["kp"], g["ki"], g["kd"], settings=s)
+            assert r["iae"] == pytest.approx(sim.iae, rel=1e-12), (case["name"], r["label"])
+            assert r["ms"] == pytest.approx(m.ms, rel=1e-12), (case["name"], r["label"])
+            assert r["phase_margin"] == pytest.approx(m.phase_margin, rel=1e-12)
+            if r["stable"]:
+                assert r["feasible"] == (r["ms"] <= bound * (1 + CONSTRAINT_TOL)), r
+            else:
+                assert not r["feasible"]
+        for st, scan in case["scans"].items():  # only where nothing was feasible
+            assert not any(r["feasible"] for r in case["rows"]
+                           if r["structure"] == st and r["kind"] == "engine")
+
+
+@pytest.mark.parametrize("case_name, num, den, delay", [
+    ("lag3", [1.0], [1.0, 3.0, 3.0, 1.0], 0.0), ("dead", [1.0], [1.0, 1.0], 0.5)])
+def test_plants_rows_against_an_independent_loop(plants_run, case_name, num, den, delay):
+    pytest.importorskip("control")
+    doc = plants_run.results
+    case = next(c for c in doc["cases"] if c["name"] == case_name)
+    rows = [r for r in case["rows"] if r["gains"] is not None and r["stable"]]
+    assert rows
+    for r in rows:
+        g = r["gains"]
+        y = _zoh_loop(num, den, delay, case["h"], case["horizon"], g["kp"], g["ki"], g["kd"])
+        assert r["iae"] == pytest.approx(case["h"] * np.sum(np.abs(y[:-1])), rel=1e-9)
+        assert r["final_error"] == pytest.approx(abs(y[-1]), rel=1e-6, abs=1e-12)
+        ms, pm = _control_margins(num, den, delay, case["h"], g["kp"], g["ki"], g["kd"])
+        assert r["ms"] == pytest.approx(ms, rel=1e-7)
+        assert r["phase_margin"] == pytest.approx(pm, abs=1e-6)
+
+
+def test_plants_reference_comparison_is_consistent(plants_run):
+    from tuner.frequency import margins
+
+    doc = plants_run.results
+    base, matched = doc["cases"][0], doc["cases"][1]
+    ref_rows = [r for r in matched["rows"] if r["kind"] == "reference"]
+    assert len(ref_rows) == 1 and ref_rows[0]["structure"] == "PI"
+    ref = ref_rows[0]
+    m = margins(1.14, 0.454, 0.0, settings=_plant_settings(doc, matched))
+    assert matched["constraints"] == {"ms": {"max": m.ms}}
+    assert ref["ms"] == pytest.approx(m.ms, rel=1e-12) and ref["feasible"]
+    assert [r for r in base["rows"] if r["kind"] == "reference"][0]["iae"] == ref["iae"]
+    ok = [r for r in matched["rows"] if r["kind"] == "engine" and r["structure"] == "PI"
+          and r["feasible"] and r["stable"]]
+    line = next(c for c in doc["conclusions"] if c.startswith("lag3-match-ms: MATLAB pidtune"))
+    assert f"IAE {ref['iae']:.4g}, Ms {ref['ms']:.4g}, PM {ref['phase_margin']:.1f}°" in line
+    if ok:
+        best = min(ok, key=lambda r: r["iae"])
+        assert best["ms"] <= ref["ms"] * (1 + 1e-6)
+        d = ref["iae"] - best["iae"]
+        assert f"{best['label']} reaches IAE {best['iae']:.4g}" in line
+        assert f"{abs(d):.4g} ({100 * abs(d) / ref['iae']:.1f} %)" in line
+        assert (" lower by " in line) == (d > 0) and (" NOT lower by " in line) == (d <= 0)
+    # the conclusions follow the numbers: a reference that were better would be said to be
+    mod = _script("plants")
+    doc2 = copy.deepcopy(doc)
+    for r in doc2["cases"][1]["rows"]:
+        if r["kind"] == "reference":
+            r["iae"] = 1e-3
+    flipped = next(c for c in mod.conclusions(doc2) if c.startswith("lag3-match-ms: MATLAB"))
+    assert (" NOT lower by " in flipped) == bool(ok)
+
+
+def test_plants_outputs(plants_run):
+    out, doc = plants_run.out_dir, plants_run.results
+    report = (out / "report.md").read_text()
+    for case in doc["cases"]:
+        assert f"## {case['name']}:" in report
+        assert _png_ok(out / case["figure"])
+    for label in ("nelder-mead", "optuna", "casadi", "cvxpy", "classical", "SIMC",
+                  "Ziegler-Nichols", "MATLAB pidtune"):
+        assert label in report
+    assert _png_ok(out / "iae_vs_ms.png")
+    saved = json.loads((out / "results.json").read_text())
+    assert saved["study"] == "plants" and saved["config_sha256"] and saved["versions"]["tuner"]
+    assert saved["conclusions"] == doc["conclusions"]
+    lines = (out / "table.csv").read_text().splitlines()
+    assert len(lines) == 1 + sum(len(c["rows"]) for c in doc["cases"])
+    assert not (out / "INCOMPLETE").exists()
+
+
+@pytest.mark.parametrize("change, key", [
+    (("h: 0.1\n    horizon: 30.0", "h: 0.1\n    horizon: 30.0\n    bogus: 1"), "bogus"),
+    (("ref: 0.0,", "ref: 0.0, h: 0.05,"), "simulation.h"),
+    (("ref: 0.0,", "ref: 1.0,"), "simulation"),
+    (("delay: 0.5", "delay: 0.55"), "delay"),
+    (("structure: PI, kp: 1.14,", "structure: PI, kd: 0.5, kp: 1.14,"), "reference.kd"),
+    (("start: {kp: 0.1, ki: 0.1", "start: {kp: 9.0, ki: 0.1"), "start.kp"),
+    (("integral: trapezoid", "integral: simpson-paper"), "objective.constraints.ms"),
+    (("den: [1.0, 1.0]}", "den: [1.0, .nan]}"), "plants[1].plant.tf.den[1]"),
+    (("{name: optuna, trials: 24", "{name: optuna, storage: sqlite, trials: 24"), "storage"),
+])
+def test_plants_bad_config_exits_2_with_one_line(tmp_path, capsys, change, key):
+    from tuner.cli import main
+
+    text = PLANTS.replace(*change)
+    assert text != PLANTS
+    path = _write(tmp_path, "bad.yaml", text)
+    out = tmp_path / "out"
+    code = main(["run", str(path), "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert len(err.strip().splitlines()) == 1 and key in err and "Traceback" not in err
+    assert str(path) in err
+    assert not out.exists()
