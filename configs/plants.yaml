@@ -18,9 +18,14 @@ objective:
   weights: {iae: 1.0}
   constraints: {ms: {max: 1.4}}
 structures: [PI, PID]
+# Budgets trimmed so that the whole study (11 cases x 2 structures x 5 engines) runs in
+# well under 3 minutes on 2 shared cores: nelder-mead 240 evaluations from 2 starts (the
+# plant's start, then a seeded draw; defaults 600 / 4), optuna 160 TPE trials (default
+# 300), CasADi 1 IPOPT start of at most 60 iterations (defaults 3 / 200), cvxpy one
+# design at the Ms bound (no sweep) on 400 frequencies.
 engines:
-  - {name: nelder-mead, budget: 200, restarts: 2}
-  - {name: optuna, trials: 128, batch: 32}
+  - {name: nelder-mead, budget: 240, restarts: 2}
+  - {name: optuna, trials: 160, batch: 40}
   - {name: casadi, starts: 1, max_iter: 60}
   - {name: cvxpy, sweep: [], n_freq: 400}
   - {name: classical}

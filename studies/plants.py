@@ -655,7 +655,7 @@ def _report(doc):
             status = r["status"] if r["status"] == "ok" else f"{r['status']}: {r['message']}"
             L.append(f"| {r['structure']} | {r['label']}{kind} | {_fmt(g.get('kp'))} | "
                      f"{_fmt(g.get('ki'))} | {_fmt(g.get('kd'))} | {_cell(r, 'iae', '.4g')} | "
-                     f"{_cell(r, 'ms', '.5g')} | {_cell(r, 'phase_margin', '.1f')} | "
+                     f"{_cell(r, 'ms', '.7g')} | {_cell(r, 'phase_margin', '.1f')} | "
                      f"{_cell(r, 'gain_margin', '.3g')} | {_fmt(r['feasible'], '')} | "
                      f"{_fmt(r['settled'], '')} | {status.replace('|', '/')} | "
                      f"{r['wall_time_s']:.2f} |")
@@ -709,6 +709,7 @@ def _plot_scatter(doc, path):
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
     from tuner.plots import save_figure
 
@@ -730,7 +731,10 @@ def _plot_scatter(doc, path):
         if bound:
             ax.axvline(bound, color="k", ls="--", lw=0.8)
         ax.set_yscale("log")
-        ax.yaxis.set_minor_formatter(plt.NullFormatter())
+        # 1-2-5 labels: a case's IAE often spans less than a decade
+        ax.yaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
+        ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        ax.yaxis.set_minor_formatter(NullFormatter())
         ax.set_title(case["name"], fontsize=8)
         ax.set_xlabel("Ms", fontsize=8)
         ax.set_ylabel("IAE", fontsize=8)
