@@ -22,12 +22,13 @@ structures: [PI, PID]
 # well under 3 minutes on 2 shared cores: nelder-mead 240 evaluations from 2 starts (the
 # plant's start, then a seeded draw; defaults 600 / 4), optuna 160 TPE trials (default
 # 300), CasADi 1 IPOPT start of at most 60 iterations (defaults 3 / 200), cvxpy one
-# design at the Ms bound (no sweep) on 400 frequencies.
+# design (no sweep) on 400 frequencies. cvxpy's ms 2.0 lies above every case's Ms bound,
+# which caps it: it designs at each case's own bound (1.4, or pidtune's Ms).
 engines:
   - {name: nelder-mead, budget: 240, restarts: 2}
   - {name: optuna, trials: 160, batch: 40}
   - {name: casadi, starts: 1, max_iter: 60}
-  - {name: cvxpy, sweep: [], n_freq: 400}
+  - {name: cvxpy, ms: 2.0, sweep: [], n_freq: 400}
   - {name: classical}
 plants:
   - name: lag3
@@ -35,7 +36,7 @@ plants:
     plant: {tf: {num: [1.0], den: [1.0, 3.0, 3.0, 1.0]}}
     h: 0.1
     horizon: 50.0
-    bounds: {kp: [0.0, 6.0], ki: [0.0, 5.0], kd: [0.0, 8.0]}
+    bounds: {kp: [0.0, 8.0], ki: [0.0, 10.0], kd: [0.0, 10.0]}
     start: {kp: 0.2, ki: 0.05, kd: 0.1}
     reference:
       label: MATLAB pidtune
