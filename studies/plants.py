@@ -43,7 +43,7 @@ from tuner.engines import ClassicalEngine, make_engine
 from tuner.errors import ConfigError
 from tuner.frequency import frequency_model, margins
 from tuner.io import default_out_dir, output_folder, write_json, write_text
-from tuner.objective import CONSTRAINT_PENALTY, GAIN_NAMES, Objective, Scenario
+from tuner.objective import CONSTRAINT_PENALTY, CONSTRAINT_TOL, GAIN_NAMES, Objective, Scenario
 from tuner.study import StudyOutcome, provenance
 
 __all__ = ["BASELINES", "STRUCTURES", "PlantsConfig", "conclusions", "run"]
@@ -227,7 +227,8 @@ def _load(path):
             if ref is None:
                 continue
             if not _stable(ref.kp, ref.ki, ref.kd, settings):
-                raise ValueError("reference: its gains give an unstable loop here; nothing to match")
+                raise ValueError("reference: its gains give an unstable loop here; nothing "
+                                 "to match")
             m = margins(ref.kp, ref.ki, ref.kd, settings=settings)
             values = {k: getattr(m, k) for k in MATCHABLE}
             names = set()
@@ -449,7 +450,8 @@ def conclusions(doc):
             elif not r["stable"]:
                 bad.append(f"{r['label']} unstable (cost {r['cost']:.4g})")
             elif not r["feasible"]:
-                bad.append(f"{r['label']} infeasible at IAE {r['iae']:.4g} ({_violations(case, r)})")
+                bad.append(f"{r['label']} infeasible at IAE {r['iae']:.4g} "
+                           f"({_violations(case, r)})")
         if bad:
             out.append(f"{where}: " + "; ".join(bad) + ".")
         if not case["matched"]:
@@ -539,8 +541,9 @@ def _reference_lines(doc):
             rows = [r for r in case["rows"] if r["structure"] == ref["structure"]]
             best = _best(rows)
             documented = ref["extra"].get("documented_phase_margin")
-            head = (f"{case['name']}: {ref['label']} {ref['structure']} (kp {ref['gains']['kp']:g}, "
-                    f"ki {ref['gains']['ki']:g}) on this discrete loop: IAE {ref['iae']:.4g}, Ms "
+            head = (f"{case['name']}: {ref['label']} {ref['structure']} (kp "
+                    f"{ref['gains']['kp']:g}, ki {ref['gains']['ki']:g}) on this discrete loop: "
+                    f"IAE {ref['iae']:.4g}, Ms "
                     f"{ref['ms']:.4g}, PM {ref['phase_margin']:.1f}°"
                     + (f" (documented {documented:g}°)" if documented else ""))
             if best is None:
@@ -550,7 +553,8 @@ def _reference_lines(doc):
             verdict = "lower" if d > 0 else "NOT lower"
             out.append(head + f"; {best['label']} reaches IAE {best['iae']:.4g}, {verdict} by "
                        f"{abs(d):.4g} ({100 * abs(d) / ref['iae']:.1f} %), at Ms {best['ms']:.4g} "
-                       f"{'<=' if best['ms'] <= ref['ms'] * (1 + 1e-6) else '>'} {ref['ms']:.4g} "
+                       f"{'<=' if best['ms'] <= ref['ms'] * (1 + CONSTRAINT_TOL) else '>'} "
+                       f"{ref['ms']:.4g} "
                        f"and PM {best['phase_margin']:.1f}° against {ref['phase_margin']:.1f}°.")
     return out
 

@@ -291,6 +291,7 @@ def test_plants_rows_against_an_independent_loop(plants_run, case_name, num, den
 
 def test_plants_reference_comparison_is_consistent(plants_run):
     from tuner.frequency import margins
+    from tuner.objective import CONSTRAINT_TOL
 
     doc = plants_run.results
     base, matched = doc["cases"][0], doc["cases"][1]
@@ -307,7 +308,7 @@ def test_plants_reference_comparison_is_consistent(plants_run):
     assert f"IAE {ref['iae']:.4g}, Ms {ref['ms']:.4g}, PM {ref['phase_margin']:.1f}°" in line
     if ok:
         best = min(ok, key=lambda r: r["iae"])
-        assert best["ms"] <= ref["ms"] * (1 + 1e-6)
+        assert best["ms"] <= ref["ms"] * (1 + CONSTRAINT_TOL)
         d = ref["iae"] - best["iae"]
         assert f"{best['label']} reaches IAE {best['iae']:.4g}" in line
         assert f"{abs(d):.4g} ({100 * abs(d) / ref['iae']:.1f} %)" in line
