@@ -1,5 +1,5 @@
 # P-only versus PID: every structure tuned by the same engine and budget, per scenario.
-# `tuner run configs/p_vs_pid.yaml` (or `python studies/p_vs_pid.py configs/p_vs_pid.yaml`)
+# `tuner run configs/p_vs_pid.yaml` (or `python -m tuner.studies.p_vs_pid configs/p_vs_pid.yaml`)
 #
 # Weights, per unit: overshoot per %, settling_time per s, steady_state_error per m,
 # iae per m*s, w_std per rad/s. Tracking scenarios (ramp, sine) are judged by IAE

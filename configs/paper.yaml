@@ -1,6 +1,6 @@
 # The paper reproduced: its four response figures, its sin(t) check, every
 # quantitative claim beside tuner's number, and the corrected modes.
-# `tuner run configs/paper.yaml` (or `python studies/paper_figures.py configs/paper.yaml`)
+# `tuner run configs/paper.yaml` (or `python -m tuner.studies.paper_figures configs/paper.yaml`)
 study: paper_figures
 name: paper
 simulation: {}             # paper mode: h 0.01, dt_kin 0.02, horizon 30, simpson-paper, backward3

@@ -1,6 +1,6 @@
 # From a logged step of the robot to gains, two ways: identify a model and tune on it, or
 # VRFT from the same log; both checked on the true loop against its optimum.
-# `tuner run configs/robot_from_data.yaml` (or `python studies/robot_from_data.py ...`),
+# `tuner run configs/robot_from_data.yaml` (or `python -m tuner.studies.robot_from_data ...`),
 # from the repository's folder.
 study: robot_from_data
 name: robot_from_data

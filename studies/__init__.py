@@ -17,6 +17,7 @@ STUDIES = {
     "p_vs_pid": "tuner.studies.p_vs_pid",
     "numerics": "tuner.studies.numerics",
     "robot_from_data": "tuner.studies.robot_from_data",
+    "plants": "tuner.studies.plants",
 }
 
 

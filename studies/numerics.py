@@ -18,9 +18,10 @@ from pathlib import Path
 from typing import Annotated, Literal, Optional
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from tuner import simulate, simulate_many
+from tuner._schema import Positive, Strict
 from tuner.config import GainsModel, SimulationModel, simulation_settings, validate_config
 from tuner.io import default_out_dir, output_folder, write_json, write_text
 from tuner.numerics import DERIVATIVE_RULES, INTEGRAL_RULES, derivative_stencil, differentiate
@@ -28,37 +29,32 @@ from tuner.stability import boundary
 from tuner.study import StudyOutcome, provenance
 from tuner.defaults import PAPER_GAINS
 
-__all__ = ["NumericsConfig", "conclusions", "control_comparison", "noise_gain", "run"]
-
-Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+__all__ = ["NumericsConfig", "conclusions", "control_comparison", "load", "noise_gain", "run"]
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
 
-
-class NoiseModel(_Strict):
+class NoiseModel(Strict):
     """White-noise test of the derivative rules."""
 
     samples: Annotated[int, Field(ge=100)] = Field(100000, description="Noise samples.")
     seed: Annotated[int, Field(ge=0)] = Field(0, description="Seed.")
 
 
-class TimingModel(_Strict):
+class TimingModel(Strict):
     """How simulation cost is measured."""
 
     repeats: Annotated[int, Field(ge=1)] = Field(5, description="Repeats (the median is kept).")
     batch: Annotated[int, Field(ge=1)] = Field(256, description="Gain triples per simulate_many call.")
 
 
-class ControlModel(_Strict):
+class ControlModel(Strict):
     """The python-control comparison."""
 
     h: Positive = Field(0.01, description="Controller step of the comparison (s).")
     tol: Positive = Field(1e-9, description="Max |x difference| (m) that counts as agreement.")
 
 
-class NumericsConfig(_Strict):
+class NumericsConfig(Strict):
     """Config of the ``numerics`` study (``configs/numerics.yaml``)."""
 
     study: Literal["numerics"] = Field(description="Must be 'numerics'.")
@@ -83,7 +79,7 @@ class NumericsConfig(_Strict):
     control: ControlModel = Field(default_factory=ControlModel, description="python-control comparison.")
 
 
-def _load(path):
+def load(path):
     cfg = validate_config(NumericsConfig, path)
     base = simulation_settings(cfg.simulation)
     if cfg.name is None:
@@ -309,7 +305,7 @@ def run(path, out_dir=None, *, resume=False, workers=1, force=False, progress=No
     ``resume`` reruns into an interrupted folder; ``workers`` is accepted for the
     common interface; ``progress(label, done, nan, done=...)`` is called per grid point.
     """
-    cfg, base = _load(path)
+    cfg, base = load(path)
     out = Path(out_dir) if out_dir is not None else default_out_dir(cfg.name)
     t0 = time.perf_counter()
     g = cfg.gains.model_dump()

@@ -19,30 +19,26 @@ from pathlib import Path
 from typing import Annotated, Literal, Optional
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import Field, model_validator
 
 from tuner import simulate
+from tuner._schema import Strict
 from tuner.config import (BoundsModel, EngineModel, GainsModel, ObjectiveModel,
                           SimulationModel, simulation_settings, validate_config)
-from tuner.engines import make_engine
+from tuner.defaults import PAPER_GAINS
 from tuner.io import default_out_dir, output_folder, write_json, write_text
 from tuner.metrics import METRIC_NAMES
-from tuner.objective import Evaluation, Objective, Scenario, Uncertainty
+from tuner.objective import Evaluation, Objective, Scenario
 from tuner.study import StudyOutcome, provenance
-from tuner.defaults import PAPER_GAINS
 
-__all__ = ["STRUCTURES", "PvsPidConfig", "conclusions", "run", "simplest_within"]
+__all__ = ["PvsPidConfig", "STRUCTURES", "conclusions", "load", "run", "simplest_within"]
 
 #: Structure -> gains held at 0.
 STRUCTURES = {"P": ("ki", "kd"), "PI": ("kd",), "PD": ("ki",), "PID": ()}
 _NESTED = {"P": (), "PI": ("P",), "PD": ("P",), "PID": ("P", "PI", "PD")}
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
-
-
-class StudyScenarioModel(_Strict):
+class StudyScenarioModel(Strict):
     """One scenario with its own objective."""
 
     name: Annotated[str, Field(pattern=r"^[A-Za-z0-9_.-]+$")] = Field(
@@ -55,7 +51,7 @@ class StudyScenarioModel(_Strict):
                                               description="Metric shown beside the cost in the table.")
 
 
-class CombinedModel(_Strict):
+class CombinedModel(Strict):
     """The multi-scenario objective: sum of normalised scenario costs."""
 
     scenarios: Optional[list[str]] = Field(None, description="Scenarios included (default: all).")
@@ -63,7 +59,7 @@ class CombinedModel(_Strict):
         default_factory=dict, description="Scenario -> weight (default 1 each).")
 
 
-class PvsPidConfig(_Strict):
+class PvsPidConfig(Strict):
     """Config of the ``p_vs_pid`` study (``configs/p_vs_pid.yaml``)."""
 
     study: Literal["p_vs_pid"] = Field(description="Must be 'p_vs_pid'.")
@@ -101,7 +97,7 @@ class PvsPidConfig(_Strict):
         return self
 
 
-def _load(path):
+def load(path):
     cfg = validate_config(PvsPidConfig, path)
     settings = {}
     for i, sc in enumerate(cfg.scenarios):
@@ -113,16 +109,8 @@ def _load(path):
 
 
 def _objective(sc, settings, cfg, structure):
-    o = sc.objective
-    unc = None
-    if o.uncertainty is not None:
-        u = o.uncertainty
-        ranges = {k: tuple(getattr(u, k)) for k in ("r", "dt_kin", "motor_tau") if getattr(u, k)}
-        unc = Uncertainty(samples=u.samples, seed=u.seed, ranges=ranges, robust=u.robust)
-    return Objective([Scenario(sc.name, settings)], weights=dict(o.weights), aggregate=o.aggregate,
-                     bounds={g: tuple(v) for g, v in cfg.bounds.model_dump().items()},
-                     fixed={g: 0.0 for g in STRUCTURES[structure]}, effort_weight=o.effort_weight,
-                     saturation_weight=o.saturation_weight, uncertainty=unc)
+    return sc.objective.to_objective([Scenario(sc.name, settings)], bounds=cfg.bounds,
+                                     fixed={g: 0.0 for g in STRUCTURES[structure]})
 
 
 class _Combined(Objective):
@@ -151,15 +139,8 @@ class _Combined(Objective):
 
 
 def _engine(cfg, start):
-    kwargs = cfg.engine.model_dump(exclude={"label"})  # the label names it in the report only
-    name = kwargs.pop("name")
-    if kwargs.get("seed") is None:
-        kwargs["seed"] = cfg.seed
-    if name == "optuna":
-        kwargs["storage"] = "memory"  # one study per (structure, scenario); nothing to resume
-    if name in ("nelder-mead", "optuna", "casadi"):
-        kwargs["start"] = start
-    return make_engine(name, **kwargs)
+    # one short tuning per (structure, scenario): nothing to resume
+    return cfg.engine.to_engine(seed=cfg.seed, start=start, scratch=True)
 
 
 def _tune(cfg, objective, structure, done, label, progress):
@@ -375,7 +356,7 @@ def run(path, out_dir=None, *, resume=False, workers=1, force=False, progress=No
     common interface. ``progress(label, evaluations, best_cost, done=False)`` is
     called while the engine runs, when given.
     """
-    cfg, settings = _load(path)
+    cfg, settings = load(path)
     out = Path(out_dir) if out_dir is not None else default_out_dir(cfg.name)
     t0 = time.perf_counter()
     bounds = {g: tuple(v) for g, v in cfg.bounds.model_dump().items()}

@@ -14,9 +14,10 @@ from pathlib import Path
 from typing import Annotated, Optional, Union
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from tuner import simulate, simulate_many
+from tuner._schema import Positive, Strict
 from tuner.config import (ENGINE_ENTRIES, GainsModel, SimulationModel,
                           simulation_settings, validate_config)
 from tuner.io import default_out_dir, output_folder, write_json, write_text
@@ -25,23 +26,18 @@ from tuner.stability import boundary, gain_margin, spectral_radius
 from tuner.study import StudyOutcome, provenance
 from tuner.defaults import GAINS
 
-__all__ = ["INVERSE_METRICS", "PaperConfig", "conclusions", "count_oscillations",
-           "evaluate_claims", "inverse_weights", "metric_gradients", "run"]
+__all__ = ["INVERSE_METRICS", "PaperConfig", "conclusions", "count_oscillations", "evaluate_claims",
+           "inverse_weights", "load", "metric_gradients", "run"]
 
 #: The smooth metrics of the inverse problem, and the scenario each is measured in.
 INVERSE_METRICS = (("iae", "step"), ("ise", "step"), ("itae", "step"), ("effort", "step"),
                    ("peak_w", "step"), ("w_std", "noise"))
 
-Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 Fraction = Annotated[float, Field(gt=0, lt=1, allow_inf_nan=False)]
 
 
 #: The engines the model-reference fit may use (their config entries).
 _NELDER_MEAD, _CASADI = ENGINE_ENTRIES["nelder-mead"], ENGINE_ENTRIES["casadi"]
-
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
-
 
 class FigureModel(GainsModel):
     """One of the paper's response figures: its gains and caption."""
@@ -51,7 +47,7 @@ class FigureModel(GainsModel):
     caption: str = Field("", description="The paper's caption.")
 
 
-class ModeModel(_Strict):
+class ModeModel(Strict):
     """A corrected loop: simulation settings on top of paper mode."""
 
     name: Annotated[str, Field(pattern=r"^[A-Za-z0-9_.-]+$")] = Field(description="Mode name.")
@@ -59,7 +55,7 @@ class ModeModel(_Strict):
                                       description="Settings that differ from paper mode.")
 
 
-class ClaimsModel(_Strict):
+class ClaimsModel(Strict):
     """The paper's quantitative statements and the tolerances used to judge them."""
 
     overshoot: Positive = Field(40.0, description="Claimed overshoot of the final response (%).")
@@ -74,7 +70,7 @@ class ClaimsModel(_Strict):
         141, description="Points of the Kd scan.")
 
 
-class SinCheckModel(_Strict):
+class SinCheckModel(Strict):
     """The paper's check of the rules on sin(t) over [0, end]."""
 
     h: Positive = Field(0.01, description="Sample spacing (s).")
@@ -84,7 +80,7 @@ class SinCheckModel(_Strict):
     tol: Positive = Field(1e-3, description="Max error below which a rule 'proves accurate'.")
 
 
-class ModelReferenceModel(_Strict):
+class ModelReferenceModel(Strict):
     """Fit the paper loop's own response for the final gains: the gains from the behaviour."""
 
     tol: Positive = Field(1e-4, description="Largest |gain error| that counts as recovered.")
@@ -93,7 +89,7 @@ class ModelReferenceModel(_Strict):
         description="Engines fitting the response (from their own seeded starts, not the answer).")
 
 
-class InverseModel(_Strict):
+class InverseModel(Strict):
     """For which weights of the smooth metrics are the final gains a local optimum?"""
 
     noise_std: Positive = Field(0.01, description="Sensor noise (m) of the w_std scenario.")
@@ -106,7 +102,7 @@ class InverseModel(_Strict):
         "the gains count as stationary."))
 
 
-class PaperConfig(_Strict):
+class PaperConfig(Strict):
     """Config of the ``paper_figures`` study (``configs/paper.yaml``)."""
 
     study: Annotated[str, Field(pattern="^paper_figures$")] = Field(description="Must be 'paper_figures'.")
@@ -131,7 +127,7 @@ class PaperConfig(_Strict):
 _NEEDED = ("kp5", "ki30", "kd51", "final")
 
 
-def _load(path):
+def load(path):
     cfg = validate_config(PaperConfig, path)
     from tuner.errors import ConfigError
 
@@ -208,7 +204,6 @@ def _sin_check(c):
 
 def _model_reference(cfg, settings, gains):
     """Fit the loop's own response for ``gains`` with each configured engine."""
-    from tuner.engines import make_engine
     from tuner.objective import Objective, Scenario
     from tuner.target import Target
 
@@ -217,9 +212,7 @@ def _model_reference(cfg, settings, gains):
                           target=Target.from_samples(res.t, res.x))
     rows = []
     for e in cfg.engines:
-        kwargs = e.model_dump(exclude={"name", "label"})
-        kwargs["seed"] = kwargs["seed"] or 0
-        out = make_engine(e.name, **kwargs).tune(objective)
+        out = e.to_engine(seed=0).tune(objective)
         error = {g: out.gains[g] - gains[g] for g in GAINS} if out.gains else None
         worst = max(abs(v) for v in error.values()) if error else None
         rows.append({"engine": e.name, "gains": out.gains, "error": error, "max_error": worst,
@@ -404,12 +397,13 @@ def evaluate_claims(doc):
     later = s5 is None or (s10 is not None and s5 > s10)
     more_osc = (kp5["oscillations"] > fin["oscillations"]
                 or kp5["metrics"]["overshoot"] > fin["metrics"]["overshoot"])
-    row("Kp = 5 oscillates more and settles later than Kp = 10.8",
+    row(f"Kp = 5 oscillates more and settles later than Kp = {g['kp']:g}",
         "more oscillation, later settling",
         f"overshoot {kp5['metrics']['overshoot']:.1f} vs {fin['metrics']['overshoot']:.1f} %, "
         f"crossings {kp5['oscillations']} vs {fin['oscillations']}, settling "
         f"{_s(s5)} vs {_s(s10)}", bool(later and more_osc))
-    row("Ki = 30 overshoots and oscillates more than Ki = 17.7", "more overshoot and oscillation",
+    row(f"Ki = 30 overshoots and oscillates more than Ki = {g['ki']:g}",
+        "more overshoot and oscillation",
         f"overshoot {ki30['metrics']['overshoot']:.2f} vs {fin['metrics']['overshoot']:.2f} %, "
         f"crossings {ki30['oscillations']} vs {fin['oscillations']}",
         bool(ki30["metrics"]["overshoot"] > fin["metrics"]["overshoot"]
@@ -430,7 +424,8 @@ def evaluate_claims(doc):
     else:
         holds = "approximately" if (b - claimed) <= c["boundary_rel_tol"] * b else False
     sim = doc["simulation_view"]
-    row("Kd above 4.9 makes the loop unstable (Kp = 10.8, Ki = 17.7)", f"Kd > {claimed:g}",
+    row(f"Kd above 4.9 makes the loop unstable (Kp = {g['kp']:g}, Ki = {g['ki']:g})",
+        f"Kd > {claimed:g}",
         (f"exact boundary Kd = {b:.5f}" if b is not None else "no boundary found")
         + f"; 30 s simulations first fail to settle at Kd = {_s(sim['first_unsettled_kd'], '.3f')}",
         holds)
@@ -648,7 +643,7 @@ def run(path, out_dir=None, *, resume=False, workers=1, force=False, progress=No
     ``workers`` is accepted for the common interface. ``progress(label, done,
     best)`` is called per stage when given.
     """
-    cfg, base, modes = _load(path)
+    cfg, base, modes = load(path)
     out = Path(out_dir) if out_dir is not None else default_out_dir(cfg.name)
     t0 = time.perf_counter()
     stages = 3 + len(modes)

@@ -34,29 +34,24 @@ from pathlib import Path
 from typing import Annotated, Literal, Optional, Union
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from tuner import simulate
+from tuner._schema import NonNegative, Positive, Strict
 from tuner.config import (ENGINE_ENTRIES, BoundsModel, ObjectiveModel,
                           SimulationModel, simulation_settings, validate_config)
 from tuner.io import default_out_dir, output_folder, write_csv, write_json, write_text
 from tuner.study import StudyOutcome, provenance
 from tuner.defaults import GAINS
 
-__all__ = ["RobotFromDataConfig", "conclusions", "make_log", "run"]
+__all__ = ["RobotFromDataConfig", "conclusions", "load", "make_log", "run"]
 
-Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
-NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 
 
 #: The engines the model routes may use (their config entries).
 _NELDER_MEAD, _OPTUNA, _CASADI = (ENGINE_ENTRIES[n] for n in ("nelder-mead", "optuna", "casadi"))
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
-
-
-class DataModel(_Strict):
+class DataModel(Strict):
     """How the shipped log was made (configs/data/make_robot_step.py)."""
 
     log: str = Field(description="The log (CSV t,u,y), relative to the working folder.")
@@ -68,20 +63,20 @@ class DataModel(_Strict):
     seed: Annotated[int, Field(ge=0)] = Field(description="Seed of the noise.")
 
 
-class IdentifyModel(_Strict):
+class IdentifyModel(Strict):
     """Identification of the log."""
 
     model: Literal["integrator", "integrator-delay", "fopdt", "sopdt", "auto"] = Field(
         "auto", description="Model structure (auto: least BIC).")
 
 
-class VrftRouteModel(_Strict):
+class VrftRouteModel(Strict):
     """VRFT settings (the reference model is the objective's target model)."""
 
     prefilter: Literal["model", "spectrum", "none"] = Field("model", description="VRFT prefilter.")
 
 
-class RobotFromDataConfig(_Strict):
+class RobotFromDataConfig(Strict):
     """Config of the ``robot_from_data`` study (``configs/robot_from_data.yaml``)."""
 
     study: Annotated[str, Field(pattern="^robot_from_data$")] = Field(description="Must be 'robot_from_data'.")
@@ -98,7 +93,7 @@ class RobotFromDataConfig(_Strict):
     vrft: VrftRouteModel = Field(default_factory=VrftRouteModel, description="VRFT route.")
 
 
-def _load(path):
+def load(path):
     from tuner.errors import ConfigError
 
     cfg = validate_config(RobotFromDataConfig, path)
@@ -137,11 +132,7 @@ def _fit_percent(y, yhat):
 
 
 def _design(engine_cfg, objective, seed=0):
-    from tuner.engines import make_engine
-
-    kwargs = engine_cfg.model_dump(exclude={"name", "label"})
-    kwargs["seed"] = seed if kwargs.get("seed") is None else kwargs["seed"]
-    return make_engine(engine_cfg.name, **kwargs).tune(objective)
+    return engine_cfg.to_engine(seed=seed).tune(objective)
 
 
 def _check(gains, objective, settings):
@@ -160,10 +151,10 @@ def run(path, out_dir=None, *, resume=False, workers=1, force=False, progress=No
     """Run the study in config ``path``; see the module docstring."""
     from tuner.identify import identify
     from tuner.logs import read_log
-    from tuner.objective import Objective, Scenario
+    from tuner.objective import Scenario
     from tuner.settings import make_settings
 
-    cfg, base = _load(path)
+    cfg, base = load(path)
     out = Path(out_dir) if out_dir is not None else default_out_dir(cfg.name)
     t0 = time.perf_counter()
     log = read_log(cfg.data.log)
@@ -183,12 +174,9 @@ def run(path, out_dir=None, *, resume=False, workers=1, force=False, progress=No
         model_s = make_settings(base, plant=plant, dt_kin=h)    # consistent: log time
         paper_s = make_settings(base, plant=plant)              # the same plant, dt_kin of the loop
         o = cfg.objective
-        target = o.target.mapping()
-        bounds = {g: tuple(v) for g, v in cfg.bounds.model_dump().items()}
 
         def objective(s):
-            return Objective([Scenario("step", s)], weights=dict(o.weights), bounds=bounds,
-                             effort_weight=o.effort_weight, target=target)
+            return o.to_objective([Scenario("step", s)], bounds=cfg.bounds)
 
         true_obj = objective(true_s)
         # the log in both modes of the identified plant (its input applied as the loop's

@@ -1,7 +1,6 @@
 """Bad input, key by key: exit status 2, one line naming the key, nothing on disk."""
 
 import copy
-import math
 
 import pytest
 import yaml
@@ -149,4 +148,3 @@ def test_generated_configs_never_traceback(tmp_path, capsys, data):
 def test_config_docs_are_generated_from_the_schema():
     with open("docs/config.md") as fh:
         assert fh.read() == config_reference(), "regenerate: python -m tuner.config > docs/config.md"
-    assert math.isfinite(1.0)

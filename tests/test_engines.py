@@ -100,6 +100,38 @@ def test_unknown_setting_raises(engine_name):
         make_engine(engine_name, no_such_setting=1)
 
 
+def test_settings_are_declared_once_and_the_config_entry_follows(engine_name):
+    from tuner.config import ENGINE_ENTRIES
+
+    cls = ENGINES[engine_name]
+    assert cls.name == engine_name
+    fields = cls.Settings.model_fields
+    assert {"seed", "start"} <= set(fields)
+    for key, f in fields.items():
+        assert f.description, f"{engine_name}.{key}: no description"
+    entry = ENGINE_ENTRIES[engine_name].model_fields
+    assert set(entry) == (set(fields) - set(cls.runtime)) | {"name", "label"}
+    for key in set(entry) - {"name", "label", "seed"}:
+        # the config's default is the engine's own, unless the engine says otherwise
+        want = cls.config_defaults.get(key, fields[key].default)
+        assert entry[key].default == want, key
+
+
+@pytest.mark.parametrize("bad", [{"seed": -1}, {"seed": True}, {"seed": 1.5}, {"seed": "0"}])
+def test_a_bad_seed_is_refused_naming_it(engine_name, bad):
+    with pytest.raises((TypeError, ValueError), match="^seed: "):
+        make_engine(engine_name, **SMALL.get(engine_name, {}), **bad)
+
+
+def test_settings_of_the_wrong_type_are_refused_not_coerced():
+    for name, bad in [("nelder-mead", {"budget": True}), ("nelder-mead", {"budget": 2.5}),
+                      ("optuna", {"trials": "10"}), ("cvxpy", {"n_freq": 9}),
+                      ("casadi", {"max_iter": 0})]:
+        key = next(iter(bad))
+        with pytest.raises((TypeError, ValueError), match=f"^{key}: "):
+            make_engine(name, **bad)
+
+
 def test_unknown_engine():
     with pytest.raises(ValueError, match="unknown engine"):
         make_engine("simulated-annealing")
@@ -143,3 +175,15 @@ def test_optuna_gp_sampler_needs_the_gp_extra():
         return
     res = make_engine("optuna", sampler="gp", trials=12, batch=4, seed=0, start=PAPER).tune(_objective())
     assert res.status == "ok" and res.evaluations == 12
+
+
+def test_optuna_without_a_feasible_trial_reports_the_lowest_priced_cost():
+    # max|S| >= 1 for this loop (Bode's sensitivity integral), so no trial is feasible;
+    # optuna's best_trial then raises, and the engine must still report a point
+    objective = Objective([scenario("step", horizon=5.0, integral="trapezoid", dt_kin=0.01)],
+                          constraints={"ms": {"max": 1.0}})
+    res = make_engine("optuna", trials=16, batch=8, seed=0, start=PAPER).tune(objective)
+    assert res.status == "ok" and not res.feasible
+    assert res.extra["feasible_trials"] == 0
+    assert res.metrics["step"]["ms"] > 1.0
+    assert res.cost == pytest.approx(min(c for _, c in res.trace), rel=1e-12)

@@ -411,7 +411,7 @@ def test_api_bad_input():
         python_source({"kp": 1.0, "ki": 0.0})
     with pytest.raises(ValueError, match="kp: must be finite"):
         c_source({"kp": math.nan, "ki": 0.0, "kd": 0.0})
-    with pytest.raises(TypeError, match="ki: must be a real number"):
+    with pytest.raises(TypeError, match="ki: must be a number"):
         c_source({"kp": 1.0, "ki": "2", "kd": 0.0})
     with pytest.raises(TypeError, match="unknown setting 'wmax'"):
         c_source(PAPER, {"wmax": 3.0})

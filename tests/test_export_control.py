@@ -324,9 +324,9 @@ def test_loop_plant_argument_replaces_the_settings_plant():
 def test_bad_input():
     with pytest.raises(ValueError, match="^integral: the 'simpson-paper' rule alternates"):
         to_control(PAPER)
-    with pytest.raises(ValueError, match="^w_max: saturation makes the controller nonlinear"):
+    with pytest.raises(ValueError, match="^w_max: wheel-speed saturation makes the loop nonlinear"):
         to_control(PAPER, {"integral": "trapezoid", "w_max": 5.0})
-    with pytest.raises(ValueError, match="^accel_max: the rate limit"):
+    with pytest.raises(ValueError, match="^accel_max: the acceleration limit"):
         loop(PAPER, {"integral": "trapezoid", "accel_max": 100.0})
     with pytest.raises(ValueError, match="^w_max:"):
         loop_start(PAPER, {"w_max": 5.0})
@@ -407,9 +407,9 @@ def test_cli_export_control(tmp_path, capsys):
     assert _module(out.read_text())["closed_loop"]().nstates == 4
     bad = tmp_path / "bad.py"
     for extra, needle in ((["--integral", "trapezoid", "--w-max", "5"],
-                           "w_max: saturation makes the controller nonlinear"),
+                           "w_max: wheel-speed saturation makes the loop nonlinear"),
                           (["--integral", "rectangle", "--accel-max", "50"],
-                           "accel_max: the rate limit makes the loop nonlinear")):
+                           "accel_max: the acceleration limit makes the loop nonlinear")):
         code = main(base + extra + ["--out", str(bad)])
         err = capsys.readouterr().err
         assert code == 2 and needle in err and err.count("\n") == 1, err

@@ -301,8 +301,8 @@ def _good_log():
     (dict(integral="euler"), "integral: unknown integral 'euler'"),
     (dict(derivative="central"), "derivative: unknown derivative 'central'"),
     (dict(prefilter="wiener"), "prefilter: unknown prefilter 'wiener'"),
-    (dict(h=-0.01), "h: must be a finite number > 0"),
-    (dict(h=float("nan")), "h: must be a finite number > 0"),
+    (dict(h=-0.01), "h: must be > 0"),
+    (dict(h=float("nan")), "h: must be finite"),
     (dict(ar_order=0), "ar_order: must be an integer >= 1"),
     (dict(instrument=open_loop_log(ROBOT, prbs(200, seed=0))), "must match"),
 ])

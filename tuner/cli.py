@@ -11,6 +11,7 @@ import traceback
 import warnings
 from dataclasses import fields
 
+from tuner.defaults import GAINS, PAPER_GAINS
 from tuner.errors import InputError
 
 __all__ = ["main", "script_main"]
@@ -454,35 +455,32 @@ def _cmd_tell(args):
           f"samples scored)")
 
 
-def _trial_number(text):
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0 (got {value})")
-    return value
+def _integer(minimum):
+    """An argparse type: a whole number >= ``minimum``."""
+    def parse(text):
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"must be >= {minimum} (got {value})")
+        return value
+    return parse
 
 
-def _positive_int(text):
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1 (got {value})")
-    return value
+_trial_number = _integer(0)
+_positive_int = _integer(1)
 
 
 def _build_parser():
-    parser = _Parser(prog="tuner", description="Automatic PID tuning for the follower robot.")
+    parser = _Parser(prog="tuner", description="Automatic PID tuning by optimisation, for the paper's robot or any plant.")
     parser.add_argument("--debug", action="store_true", help="show tracebacks of internal errors")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     p = sub.add_parser("simulate", help="simulate one gain triple")
-    p.add_argument("--kp", type=_finite_float, default=10.8)
-    p.add_argument("--ki", type=_finite_float, default=17.7)
-    p.add_argument("--kd", type=_finite_float, default=3.2)
+    for gain in GAINS:
+        p.add_argument(f"--{gain}", type=_finite_float, default=PAPER_GAINS[gain],
+                       help=f"default {PAPER_GAINS[gain]} (the paper's)")
     p.add_argument("--csv", metavar="PATH", help="write t,x,e,w at full precision")
     p.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     p.add_argument("--plot", metavar="PATH",
@@ -632,7 +630,7 @@ def main(argv=None):
 
 
 def script_main(run, description, argv=None):
-    """Command line of a study script: ``python studies/NAME.py CONFIG [--out DIR] [--force]``.
+    """Command line of a study module: ``python -m tuner.studies.NAME CONFIG [--out DIR] [--force]``.
 
     Parameters
     ----------

@@ -23,7 +23,7 @@ from tuner._schema import (Finite, NonNegative, Positive, PositiveInt, Range, Se
 from tuner.errors import ConfigError
 from tuner.metrics import CONVENTIONS, METRIC_NAMES, TARGET_METRICS, WEIGHTED_FREQUENCY_METRICS
 from tuner.numerics import DERIVATIVE_RULES, INTEGRAL_RULES
-from tuner.objective import (ROBUST_MODES, UNCERTAIN_PARAMETERS, Objective, Scenario,
+from tuner.objective import (ROBUST_MODES, UNCERTAIN_PARAMETERS, Objective,
                              Uncertainty, check_uncertainty_range)
 from tuner.settings import (ANTI_WINDUP, DERIVATIVE_INPUTS, REFERENCE_SHAPES, SimulationSettings,
                             rename_deprecated)
@@ -53,7 +53,6 @@ __all__ = [
     "validate_config",
 ]
 
-_Strict = Strict
 
 
 #: The paper's hand-tuned gains, the default reference of every study and map.
@@ -124,7 +123,7 @@ def _settings_docs():
     return docs
 
 
-class _SimulationBase(_Strict):
+class _SimulationBase(Strict):
     """Simulation settings keys; deprecated names are renamed with a ``FutureWarning``."""
 
     @model_validator(mode="before")
@@ -172,7 +171,7 @@ def _set(model):
     return {k: v for k, v in model.model_dump().items() if v is not None}
 
 
-class ScenarioModel(_Strict):
+class ScenarioModel(Strict):
     """One named scenario: simulation settings on top of the study's ``simulation``."""
 
     name: str = Field(description="Scenario name, as it appears in results.json.")
@@ -181,7 +180,7 @@ class ScenarioModel(_Strict):
                                       description="Simulation settings for this scenario only.")
 
 
-class UncertaintyModel(_Strict):
+class UncertaintyModel(Strict):
     """Sampled plant parameters for a robust cost."""
 
     samples: PositiveInt = Field(8, description="Plants per scenario (the nominal one included).")
@@ -211,7 +210,7 @@ class UncertaintyModel(_Strict):
 _WeightMap = dict[Literal[METRIC_NAMES + WEIGHTED_FREQUENCY_METRICS + TARGET_METRICS], NonNegative]
 
 
-class TargetModel(_Strict):
+class TargetModel(Strict):
     """The target response of the ``tracking`` metric (exactly one key; docs/data.md)."""
 
     model: Optional[dict] = Field(None, description=(
@@ -234,7 +233,7 @@ class TargetModel(_Strict):
         return {k: v for k, v in self.model_dump().items() if v is not None}
 
 
-class BoundModel(_Strict):
+class BoundModel(Strict):
     """Bounds on one frequency-domain metric."""
 
     min: Optional[Positive] = Field(None, description="Smallest allowed value.")
@@ -249,7 +248,7 @@ class BoundModel(_Strict):
         return self
 
 
-class ConstraintsModel(_Strict):
+class ConstraintsModel(Strict):
     """Constraints on frequency-domain metrics of every scenario's linear loop
     (docs/plants.md); phase_margin, ms and mt need a time-invariant integral rule."""
 
@@ -266,7 +265,7 @@ class ConstraintsModel(_Strict):
                 for k, c in self.model_dump().items() if c is not None}
 
 
-class ObjectiveModel(_Strict):
+class ObjectiveModel(Strict):
     """How the cost is formed from the metrics."""
 
     weights: _WeightMap = Field(default_factory=lambda: dict(DEFAULT_WEIGHTS),
@@ -282,7 +281,7 @@ class ObjectiveModel(_Strict):
         "Target response of the tracking metric h*sum (x - x_target)^2 (weights: {tracking: 1}): "
         "{model: {tf: ...}} or {csv: response.csv}."))
 
-    def to_objective(self, scenarios, *, bounds=None, fixed=None):
+    def to_objective(self, scenarios, *, bounds=None, fixed=None, constraints=None):
         """The :class:`~tuner.objective.Objective` this section describes.
 
         The one translation of an objective section, used by ``tuner run`` and
@@ -296,18 +295,22 @@ class ObjectiveModel(_Strict):
             Gain bounds (default: the default bounds).
         fixed : dict, optional
             Gains held fixed, by name.
+        constraints : dict, optional
+            Constraints in the Objective's form, instead of this section's.
         """
         bounds = (bounds or BoundsModel()).as_dict()
+        if constraints is None:
+            constraints = self.constraints.bounds()
         return Objective(list(scenarios), weights=dict(self.weights), aggregate=self.aggregate,
                          bounds=bounds, fixed=dict(fixed or {}), effort_weight=self.effort_weight,
                          saturation_weight=self.saturation_weight,
                          uncertainty=(None if self.uncertainty is None
                                       else self.uncertainty.to_uncertainty()),
-                         constraints=self.constraints.bounds(),
+                         constraints=constraints,
                          target=None if self.target is None else self.target.mapping())
 
 
-class BoundsModel(_Strict):
+class BoundsModel(Strict):
     """Box bounds [low, high] of each gain."""
 
     kp: Range = Field(list(DEFAULT_BOUNDS["kp"]), description="Bounds of Kp.")
@@ -327,7 +330,7 @@ class BoundsModel(_Strict):
         return {g: tuple(v) for g, v in self.model_dump().items()}
 
 
-class GainsModel(_Strict):
+class GainsModel(Strict):
     """A gain triple."""
 
     kp: Finite = Field(description="Proportional gain.")
@@ -335,7 +338,7 @@ class GainsModel(_Strict):
     kd: Finite = Field(description="Derivative gain.")
 
 
-class FixedModel(_Strict):
+class FixedModel(Strict):
     """Gains held fixed (how P, PI and PD are expressed)."""
 
     kp: Optional[Finite] = Field(None, description="Fixed Kp.")
@@ -347,10 +350,10 @@ class FixedModel(_Strict):
         return {g: v for g, v in self.model_dump().items() if v is not None}
 
 
-class _EngineEntry(_Strict):
+class _EngineEntry(Strict):
     """Base of the engine entries: the one translation of an entry into an engine."""
 
-    def to_engine(self, *, seed=0, start=None, **runtime):
+    def to_engine(self, *, seed=0, start=None, scratch=False, **runtime):
         """The engine this entry describes.
 
         Parameters
@@ -359,16 +362,21 @@ class _EngineEntry(_Strict):
             The study's seed, used when the entry sets none.
         start : dict, optional
             Start gains (the study's reference gains).
+        scratch : bool
+            A short run nobody resumes (one of many in a study): the engine's
+            ``scratch_settings`` apply (optuna keeps its trials in memory).
         **runtime
             Settings a run supplies (optuna's storage URL, study name, resume, workers).
         """
-        from tuner.engines import make_engine
+        from tuner.engines import ENGINES, make_engine
 
         kwargs = self.model_dump(exclude={"name", "label"})
         if kwargs["seed"] is None:
             kwargs["seed"] = seed
         if start is not None:
             kwargs["start"] = dict(start)
+        if scratch:
+            kwargs.update(ENGINES[self.name].scratch_settings)
         kwargs.update(runtime)
         return make_engine(self.name, **kwargs)
 
@@ -412,7 +420,7 @@ ENGINE_NAMES = tuple(ENGINE_ENTRIES)
 EngineModel = Annotated[Union[tuple(ENGINE_ENTRIES.values())], Field(discriminator="name")]
 
 
-class OutputModel(_Strict):
+class OutputModel(Strict):
     """Where results go."""
 
     dir: Optional[str] = Field(None, description="Output folder; default runs/<name>-<timestamp>/.")
@@ -420,12 +428,13 @@ class OutputModel(_Strict):
     plots: bool = Field(True, description="Write PNG figures.")
 
 
-class StudyConfig(_Strict):
+class StudyConfig(Strict):
     """A study: scenarios, objective, bounds, reference gains and engines."""
 
     study: Literal["tuning"] = Field("tuning", description=(
-        "Kind of study. 'tuning' (this schema) runs engines; any other name runs the script "
-        "studies/<name>.py beside the configs folder, which validates its own keys."))
+        "Kind of study. 'tuning' (this schema) runs engines; 'hardware' is an ask/tell study; "
+        "any other name is a study of tuner.studies (paper_figures, p_vs_pid, numerics, "
+        "robot_from_data, plants), which validates its own keys."))
     name: Optional[str] = Field(None, description="Study name (default: the file name).")
     seed: Seed = Field(0, description="Seed shared by engines that do not set their own.")
     simulation: SimulationModel = Field(default_factory=SimulationModel,
@@ -551,7 +560,7 @@ def engine_labels(engines):
 LOG_METRICS = tuple(m for m in METRIC_NAMES if m != "saturation")
 
 
-class HardwareObjectiveModel(_Strict):
+class HardwareObjectiveModel(Strict):
     """The cost of one logged run, from the same metric code as simulation."""
 
     weights: dict[Literal[LOG_METRICS + TARGET_METRICS], NonNegative] = Field(
@@ -561,7 +570,7 @@ class HardwareObjectiveModel(_Strict):
     target: Optional[TargetModel] = Field(None, description="Target response of the tracking metric.")
 
 
-class SafetyModel(_Strict):
+class SafetyModel(Strict):
     """Checks every suggestion on a known model before it is handed out."""
 
     gain_margin_min: Annotated[float, Field(gt=1, allow_inf_nan=False)] = Field(2.0, description=(
@@ -574,7 +583,7 @@ class SafetyModel(_Strict):
     max_draws: PositiveInt = Field(1000, description="Suggestions drawn per ask before giving up.")
 
 
-class HardwareConfig(_Strict):
+class HardwareConfig(Strict):
     """Tuning on hardware: `tuner ask CONFIG --study DIR` and `tuner tell --study DIR`."""
 
     study: Literal["hardware"] = Field(description="Must be 'hardware'.")
@@ -612,8 +621,14 @@ class HardwareConfig(_Strict):
 
 def load_hardware_config(path):
     """Read and validate a hardware config; returns ``(HardwareConfig, SimulationSettings)``."""
+    return _load_with_settings(HardwareConfig, path)
+
+
+def _load_with_settings(model, path):
+    """A config of ``model`` with one ``simulation`` section: ``(config, settings)``, the
+    config named after its file unless it names itself."""
     path = Path(path)
-    cfg = validate_config(HardwareConfig, path)
+    cfg = validate_config(model, path)
     try:
         settings = _runnable(SimulationSettings(**_set(cfg.simulation)))
     except (TypeError, ValueError) as exc:
@@ -625,7 +640,7 @@ def load_hardware_config(path):
 
 # -- stability maps ------------------------------------------------------------
 
-class AxisModel(_Strict):
+class AxisModel(Strict):
     """One axis of a map."""
 
     axis: Literal["kp", "ki", "kd"] = Field(description="The gain along this axis.")
@@ -639,7 +654,7 @@ class AxisModel(_Strict):
         return self
 
 
-class MapModel(_Strict):
+class MapModel(Strict):
     """A 2-D map over two gains with the third fixed."""
 
     # at least one character that is not a dot: "." and ".." would put the files outside <out>
@@ -661,7 +676,7 @@ class MapModel(_Strict):
         return self
 
 
-class MapConfig(_Strict):
+class MapConfig(Strict):
     """A stability-map study: ``tuner map CONFIG``."""
 
     name: Optional[str] = Field(None, description="Study name (default: the file name).")
@@ -721,15 +736,10 @@ _UniqueKeyLoader.add_implicit_resolver(
 
 def load_yaml(path):
     """Read a YAML mapping; every failure is a one-line :class:`ConfigError`."""
+    from tuner.io import read_input
+
     path = Path(path)
-    if not path.exists():
-        raise ConfigError(f"{path}: no such file")
-    if path.is_dir():
-        raise ConfigError(f"{path}: is a directory, not a config file")
-    try:
-        text = path.read_text()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot read ({exc.__class__.__name__}: {exc})") from None
+    text = read_input(path, "a config file", ConfigError)
     try:
         data = yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 - a SafeLoader subclass
     except yaml.YAMLError as exc:
@@ -786,15 +796,7 @@ def simulation_settings(*layers, where="simulation"):
 
 def load_map_config(path):
     """Read and validate a map config; returns ``(MapConfig, SimulationSettings)``."""
-    path = Path(path)
-    cfg = validate_config(MapConfig, path)
-    try:
-        settings = _runnable(SimulationSettings(**_set(cfg.simulation)))
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(f"{path}: simulation.{exc}") from None
-    if cfg.name is None:
-        cfg = cfg.model_copy(update={"name": path.stem})
-    return cfg, settings
+    return _load_with_settings(MapConfig, path)
 
 
 def load_config(path):

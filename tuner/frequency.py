@@ -32,6 +32,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from tuner._checks import real_array
+from tuner.defaults import GAINS
 from tuner.loop import describe
 from tuner.metrics import FREQUENCY_METRICS  # noqa: F401 - re-exported
 from tuner.numerics import PERIOD, STEADY_FROM, stencil_table
@@ -246,10 +248,7 @@ def margins(kp, ki, kd, *, settings=None, **overrides):
     True
     """
     model = frequency_model(settings, **overrides)
-    arrays = [np.asarray(v, dtype=float) for v in (kp, ki, kd)]
-    for name, arr in zip(("kp", "ki", "kd"), arrays):
-        if not np.all(np.isfinite(arr)):
-            raise ValueError(f"{name}: must be finite")
+    arrays = [real_array(name, v) for name, v in zip(GAINS, (kp, ki, kd))]
     kp, ki, kd = np.broadcast_arrays(*arrays)
     shape = kp.shape
     gains = np.stack([kp.ravel(), ki.ravel(), kd.ravel()], axis=1)
@@ -266,6 +265,14 @@ def frequency_metrics(kp, ki, kd, settings, names=FREQUENCY_METRICS):
     ``gain_margin`` is the exact one of :func:`tuner.stability.gain_margin` (every
     linear loop); the others need a time-invariant rule (``ValueError`` otherwise,
     naming the metric). For a time-invariant loop the two gain margins agree.
+
+    Examples
+    --------
+    >>> from tuner.settings import make_settings
+    >>> s = make_settings(integral="trapezoid", dt_kin=0.01)
+    >>> m = frequency_metrics(10.8, 17.7, 3.2, s)
+    >>> {k: round(float(v[0]), 3) for k, v in m.items()}
+    {'gain_margin': 3.099, 'phase_margin': 34.404, 'ms': 1.691, 'mt': 1.978}
     """
     from tuner.stability import _gain_margin, _model_for
 

@@ -86,6 +86,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from tuner._checks import check_number
 from tuner.errors import InputError
 from tuner.logs import STEP_RTOL, as_log
 
@@ -294,15 +295,14 @@ def model_response(model, params, u, dt):
     if missing:
         raise InputError(f"params: {model} needs {', '.join(missing)}")
     for name in names + (OFFSET,):
-        if name in params and not math.isfinite(params[name]):
-            raise InputError(f"params.{name}: must be finite (got {params[name]!r})")
+        if name in params:
+            check_number(f"params.{name}", params[name], error=InputError)
     if params.get("delay", 0.0) < 0:
         raise InputError(f"params.delay: must be >= 0 (got {params['delay']!r})")
     for name in ("tau", "tau1", "tau2"):
         if name in names and params[name] <= 0:
             raise InputError(f"params.{name}: must be > 0 (got {params[name]!r})")
-    if not (math.isfinite(dt) and dt > 0):
-        raise InputError(f"dt: must be a finite number > 0 (got {dt!r})")
+    check_number("dt", dt, positive=True, error=InputError)
     u = np.asarray(u, dtype=float)
     return params.get(OFFSET, 0.0) + _response(model, params, u, dt)
 

@@ -20,7 +20,7 @@ from tuner.errors import InputError
 
 __all__ = ["FIGURE_FORMATS", "INCOMPLETE", "atomic_path", "check_output", "default_out_dir",
            "dumps", "figure_format", "json_default", "new_output_dir", "output_folder",
-           "write_csv", "write_json", "write_text"]
+           "read_input", "write_csv", "write_json", "write_text"]
 
 #: Marker file present in an output folder from its creation until the run finished.
 INCOMPLETE = "INCOMPLETE"
@@ -72,6 +72,41 @@ def figure_format(path, option=None):
         raise InputError(f"{_label(path, option)}: unknown figure format {shown} "
                          f"(expected {known})")
     return fmt
+
+
+def read_input(path, what, error=InputError):
+    """The text of an input file, every failure one line naming the file.
+
+    Parameters
+    ----------
+    path : str or Path
+    what : str
+        What the file should be, for the message on a folder ("a config file").
+    error : type
+        The :class:`~tuner.errors.InputError` subclass to raise.
+
+    Returns
+    -------
+    str
+        The text, its line ends as they are in the file (for csv).
+
+    Examples
+    --------
+    >>> read_input("no/such.yaml", "a config file")
+    Traceback (most recent call last):
+    ...
+    tuner.errors.InputError: no/such.yaml: no such file
+    """
+    path = Path(path)
+    if not path.exists():
+        raise error(f"{path}: no such file")
+    if path.is_dir():
+        raise error(f"{path}: is a directory, not {what}")
+    try:
+        with path.open(newline="") as fh:
+            return fh.read()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise error(f"{path}: cannot read ({type(exc).__name__}: {exc})") from None
 
 
 def _check_target(path, force, option):

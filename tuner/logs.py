@@ -38,6 +38,7 @@ Examples
 """
 
 import csv
+import io
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -45,6 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from tuner.errors import InputError
+from tuner.io import read_input
 
 __all__ = ["COLUMNS", "MIN_ROWS", "SAMPLING_TOLERANCE", "STEP_RTOL", "ExperimentLog", "as_log",
            "log_from_arrays", "read_columns", "read_log"]
@@ -189,15 +191,12 @@ def read_columns(path, required, optional=(), what="a table"):
     """
     path = Path(path)
     name = str(path)
-    if not path.exists():
-        raise InputError(f"{name}: no such file")
-    if path.is_dir():
-        raise InputError(f"{name}: is a directory, not {what}")
+    text = read_input(path, what)
     try:
-        with path.open(newline="") as fh:
-            records = [(i, rec) for i, rec in enumerate(csv.reader(fh), start=1)
-                       if any(field.strip() for field in rec)]  # blank lines carry no sample
-    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        records = [(i, rec) for i, rec in enumerate(csv.reader(io.StringIO(text, newline="")),
+                                                    start=1)
+                   if any(field.strip() for field in rec)]  # blank lines carry no sample
+    except csv.Error as exc:
         raise InputError(f"{name}: cannot read ({exc.__class__.__name__}: {exc})") from None
     head = ",".join(required)
     if not records:

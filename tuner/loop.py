@@ -29,14 +29,16 @@ from pathlib import Path
 
 import numpy as np
 
+from tuner._codegen import ORDERS
 from tuner.models.actuator import lag_coefficient
 from tuner.numerics import PERIOD, filter_coefficient, stencil_table
 
 __all__ = ["MAX_PLANT_ORDER", "Dynamics", "Loop", "LoopInputs", "describe", "loop_inputs",
            "reference"]
 
-#: Most plant states the simulator's kernels take (delays excluded).
-MAX_PLANT_ORDER = 8
+#: Most plant states the simulator's kernels take (delays excluded): the largest
+#: order with a generated step.
+MAX_PLANT_ORDER = ORDERS[-1]
 
 
 @dataclass(frozen=True)

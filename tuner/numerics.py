@@ -206,6 +206,15 @@ def integrate(rule, e, h):
     ndarray, shape (n,)
         ``I_1 .. I_n``: entry ``m - 1`` approximates the integral of ``e`` over
         ``[0, (m - 1)*h]``.
+
+    Examples
+    --------
+    Simpson's rule is exact on cubics: the integral of ``t**3`` over ``[0, 1]``.
+
+    >>> import numpy as np
+    >>> t = np.arange(11) * 0.1
+    >>> float(integrate("simpson", t**3, 0.1)[-1])
+    0.25
     """
     e = np.ascontiguousarray(e, dtype=float)
     return _run_stencils(stencil_table(rule, "backward2", e.shape[0], h), e)[0]
@@ -214,7 +223,17 @@ def integrate(rule, e, h):
 def differentiate(rule, e, h):
     """Apply a derivative rule to a whole error sequence.
 
-    Returns ``D_1 .. D_n``: entry ``m - 1`` approximates ``de/dt`` at ``(m - 1)*h``.
+    Returns ``D_1 .. D_n``: entry ``m - 1`` approximates ``de/dt`` at ``(m - 1)*h``
+    (the arguments as for :func:`integrate`, ``rule`` one of :data:`DERIVATIVE_RULES`).
+
+    Examples
+    --------
+    The 3-point backward rule is exact on quadratics: ``d(t**2)/dt = 2`` at ``t = 1``.
+
+    >>> import numpy as np
+    >>> t = np.arange(11) * 0.1
+    >>> round(float(differentiate("backward3", t**2, 0.1)[-1]), 12)
+    2.0
     """
     e = np.ascontiguousarray(e, dtype=float)
     return _run_stencils(stencil_table("trapezoid", rule, e.shape[0], h), e)[1]

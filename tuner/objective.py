@@ -50,6 +50,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from tuner._checks import check_number
 from tuner.defaults import DEFAULT_BOUNDS, DEFAULT_WEIGHTS, GAINS
 from tuner.frequency import LTI_RULES
 from tuner.metrics import (FREQUENCY_METRICS, METRIC_NAMES, TARGET_METRICS,
@@ -121,12 +122,9 @@ class Constraint:
             raise ValueError(f"constraints.{self.metric}: needs min or max")
         for key in ("min", "max"):
             value = getattr(self, key)
-            if value is not None and not (isinstance(value, (int, float)) and np.isfinite(value)
-                                          and not isinstance(value, bool)):
-                raise ValueError(f"constraints.{self.metric}.{key}: must be a finite number "
-                                 f"(got {value!r})")
-            if value is not None and value <= 0:
-                raise ValueError(f"constraints.{self.metric}.{key}: must be > 0 (got {value!r})")
+            if value is not None:
+                check_number(f"constraints.{self.metric}.{key}", value, positive=True,
+                             error=ValueError)
         if self.min is not None and self.max is not None and not self.min < self.max:
             raise ValueError(f"constraints.{self.metric}: min must be < max")
 
@@ -312,8 +310,7 @@ class Objective:
             if key not in WEIGHTABLE:
                 raise ValueError(f"weights.{key}: unknown metric; expected one of "
                                  f"{', '.join(WEIGHTABLE)}")
-            if not (np.isfinite(value) and value >= 0):
-                raise ValueError(f"weights.{key}: must be finite and >= 0 (got {value!r})")
+            check_number(f"weights.{key}", value, nonnegative=True, error=ValueError)
         if aggregate not in ("sum", "worst"):
             raise ValueError(f"aggregate: must be 'sum' or 'worst' (got {aggregate!r})")
         self.aggregate = aggregate
@@ -328,15 +325,13 @@ class Objective:
         for key, value in (fixed or {}).items():
             if key not in GAINS:
                 raise ValueError(f"fixed.{key}: unknown gain; expected kp, ki or kd")
-            if not np.isfinite(value):
-                raise ValueError(f"fixed.{key}: must be finite (got {value!r})")
+            check_number(f"fixed.{key}", value, error=ValueError)
             self.fixed[key] = float(value)
         self.free = tuple(g for g in GAINS if g not in self.fixed)
         if not self.free:
             raise ValueError("fixed: every gain is fixed; nothing to tune")
         for name, value in (("effort_weight", effort_weight), ("saturation_weight", saturation_weight)):
-            if not (np.isfinite(value) and value >= 0):
-                raise ValueError(f"{name}: must be finite and >= 0 (got {value!r})")
+            check_number(name, value, nonnegative=True, error=ValueError)
         self.effort_weight = float(effort_weight)
         self.saturation_weight = float(saturation_weight)
         if not (any(w > 0 for w in self.weights.values()) or self.effort_weight > 0

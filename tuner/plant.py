@@ -22,10 +22,11 @@ feedthrough the PID and the plant would form an algebraic loop.
 """
 
 import json
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from tuner._checks import check_number
 
 __all__ = ["DiscretePlant", "Plant", "PlantError", "as_plant"]
 
@@ -451,14 +452,7 @@ def _keys(body, where, required, optional=()):
 
 
 def _check_number(where, value, positive=False, nonnegative=False):
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise PlantError(f"{where}: must be a number (got {type(value).__name__} {value!r})")
-    if not math.isfinite(value):
-        raise PlantError(f"{where}: must be finite (got {value!r})")
-    if positive and not value > 0:
-        raise PlantError(f"{where}: must be > 0 (got {value!r})")
-    if nonnegative and not value >= 0:
-        raise PlantError(f"{where}: must be >= 0 (got {value!r})")
+    check_number(where, value, positive=positive, nonnegative=nonnegative, error=PlantError)
 
 
 def _check_time(where, value, allow_none=False, allow_zero=False):

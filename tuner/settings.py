@@ -4,12 +4,12 @@ Defaults are the paper's loop ("paper mode", SPEC section 1). Unknown names rais
 ``TypeError``; bad values raise ``ValueError`` naming the setting.
 """
 
-import math
 import os
 import warnings
 from dataclasses import dataclass, fields
 from pathlib import Path
 
+from tuner._checks import check_number
 from tuner.metrics import CONVENTIONS
 from tuner.numerics import DERIVATIVE_RULES, INTEGRAL_RULES
 
@@ -131,16 +131,16 @@ class SimulationSettings:
     def __post_init__(self):
         self._normalise_plant()
         for name in ("h", "horizon", "dt_kin", "r"):
-            _require(name, getattr(self, name), positive=True)
+            check_number(name, getattr(self, name), positive=True)
         for name in ("x0", "ref", "ramp_speed", "sine_amplitude", "disturbance"):
-            _require(name, getattr(self, name))
+            check_number(name, getattr(self, name))
         for name in ("sine_frequency", "disturbance_start", "noise_std", "derivative_filter",
                      "motor_tau"):
-            _require(name, getattr(self, name), nonnegative=True)
+            check_number(name, getattr(self, name), nonnegative=True)
         for name in ("w_max", "tracking_time", "accel_max"):
             if getattr(self, name) is not None:
-                _require(name, getattr(self, name), positive=True)
-        _require("band", self.band, positive=True)
+                check_number(name, getattr(self, name), positive=True)
+        check_number("band", self.band, positive=True)
         if self.band >= 1:
             raise ValueError(f"band: must be < 1 (a fraction of the step; got {self.band!r})")
         steps = self.horizon / self.h
@@ -157,8 +157,7 @@ class SimulationSettings:
         _choice("reference_shape", self.reference_shape, REFERENCE_SHAPES)
         _choice("anti_windup", self.anti_windup, ANTI_WINDUP)
         _choice("convention", self.convention, CONVENTIONS)
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ValueError(f"seed: must be an integer >= 0 (got {self.seed!r})")
+        check_number("seed", self.seed, integer=True, nonnegative=True)
         if self.reference_shape == "csv":
             if self.reference_csv is None:
                 raise ValueError("reference_csv: required when reference_shape is 'csv'")
@@ -208,6 +207,16 @@ def make_settings(settings=None, **overrides):
         Base settings (default: paper mode).
     **overrides
         Settings to change, by name.
+
+    Examples
+    --------
+    >>> s = make_settings(integral="trapezoid", dt_kin=0.01)
+    >>> s.integral, s.dt_kin, s.h
+    ('trapezoid', 0.01, 0.01)
+    >>> make_settings(dt_kinn=0.01)
+    Traceback (most recent call last):
+    ...
+    TypeError: unknown setting 'dt_kinn'; known settings: ...
     """
     overrides = rename_deprecated(overrides)
     known = {f.name for f in fields(SimulationSettings)}
@@ -265,17 +274,6 @@ def _outside_stacklevel():
     while frame is not None and any(p in frame.f_code.co_filename for p in inside):
         frame, level = frame.f_back, level + 1
     return level
-
-
-def _require(name, value, positive=False, nonnegative=False):
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise TypeError(f"{name}: must be a number (got {type(value).__name__} {value!r})")
-    if not math.isfinite(value):
-        raise ValueError(f"{name}: must be finite (got {value!r})")
-    if positive and not value > 0:
-        raise ValueError(f"{name}: must be > 0 (got {value!r})")
-    if nonnegative and not value >= 0:
-        raise ValueError(f"{name}: must be >= 0 (got {value!r})")
 
 
 def _choice(name, value, options):

@@ -1,4 +1,4 @@
-"""The closed loop: scalar and batch simulation of the discrete PID on the robot.
+"""The closed loop: scalar and batch simulation of the discrete PID on any plant (the robot by default).
 
 Paper mode (the defaults of :class:`~tuner.settings.SimulationSettings`) is SPEC
 section 1 exactly: at step ``m = 1 .. N`` the controller sees ``e_m = ref - x_{m-1}``,
@@ -31,6 +31,7 @@ from tuner._rows import (_BLOCK, _G_ACC_ROWS, _GAK, _GAW, _GDF, _GE1, _GE2, _GEF
                          _GWPREV, _GWSQ, _GWSUM, _GX, _GZ)
 from tuner import _plant_steps
 from tuner._codegen import ORDERS
+from tuner._checks import real_array
 from tuner._threads import run_blocks
 from tuner._vectors import _prefer_wide_vectors
 from tuner.loop import Loop, LoopInputs, describe, loop_inputs, reference
@@ -772,14 +773,9 @@ _GENERAL_KERNELS = {(order, limits, dynamics): _make_general_kernel(order, limit
 def _as_gain_arrays(kp, ki, kd):
     arrays = []
     for name, value in (("kp", kp), ("ki", ki), ("kd", kd)):
-        raw = np.asarray(value)
-        if raw.dtype == bool or raw.dtype.kind not in "iuf":
-            raise TypeError(f"{name}: gains must be real numbers (got {raw.dtype} {value!r})")
-        arr = np.atleast_1d(np.asarray(raw, dtype=np.float64))  # no copy if already float64
+        arr = np.atleast_1d(real_array(name, value))
         if arr.ndim != 1:
             raise ValueError(f"{name}: must be a scalar or a 1-D array (got shape {arr.shape})")
-        if not np.all(np.isfinite(arr)):
-            raise ValueError(f"{name}: must be finite")
         arrays.append(arr)
     sizes = {a.shape[0] for a in arrays}
     if len(sizes) > 1:
@@ -940,6 +936,17 @@ def simulate_many(kp, ki, kd, *, settings=None, store=False, metrics=None, **ove
     -------
     BatchResult
         ``metrics`` holds the computed names only.
+
+    Examples
+    --------
+    The paper's gains, and the same with the largest stable Kd nearly doubled:
+
+    >>> from tuner import simulate_many
+    >>> batch = simulate_many([10.8, 10.8], [17.7, 17.7], [3.2, 9.0], metrics=["iae"])
+    >>> sorted(batch.metrics)
+    ['iae', 'overshoot', 'peak_time', 'saturation', 'settling_time', 'steady_state_error']
+    >>> round(float(batch.metrics["overshoot"][0]), 2)
+    40.15
 
     Notes
     -----

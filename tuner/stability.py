@@ -36,6 +36,7 @@ import numpy as np
 from numba import njit
 from scipy.optimize import brentq
 
+from tuner._checks import check_number, real_array
 from tuner.modes import StepMode, mode_fields
 from tuner._threads import run_blocks
 from tuner.defaults import DEFAULT_BOUNDS, GAINS
@@ -53,6 +54,7 @@ __all__ = [
     "is_linear",
     "is_stable",
     "monodromy",
+    "require_linear",
     "spectral_radius",
 ]
 
@@ -299,15 +301,20 @@ def is_linear(settings):
     return settings.w_max is None and settings.accel_max is None
 
 
+def require_linear(settings, need):
+    """``settings`` when :func:`is_linear`; else ``ValueError`` naming the setting and
+    ``need``, what requires a linear loop ("exact linear stability")."""
+    if settings.w_max is not None:
+        raise ValueError(f"w_max: wheel-speed saturation makes the loop nonlinear; {need} "
+                         f"needs w_max unset (None)")
+    if settings.accel_max is not None:
+        raise ValueError(f"accel_max: the acceleration limit makes the loop nonlinear; {need} "
+                         f"needs accel_max unset (None)")
+    return settings
+
+
 def _linear_settings(settings, overrides):
-    s = make_settings(settings, **overrides)
-    if s.w_max is not None:
-        raise ValueError("w_max: wheel-speed saturation makes the loop nonlinear; "
-                         "exact linear stability needs w_max=None")
-    if s.accel_max is not None:
-        raise ValueError("accel_max: the acceleration limit makes the loop nonlinear; "
-                         "exact linear stability needs accel_max=None")
-    return s
+    return require_linear(make_settings(settings, **overrides), "exact linear stability")
 
 
 def _layout(dyn, depth):
@@ -508,14 +515,7 @@ def _charpoly(m):
 def _gain_arrays(kp, ki, kd):
     arrays = []
     for name, value in (("kp", kp), ("ki", ki), ("kd", kd)):
-        arr = np.asarray(value)
-        if arr.dtype == bool or arr.dtype.kind not in "iuf":
-            raise TypeError(f"{name}: must be a real number or an array of real numbers "
-                            f"(got {type(value).__name__})")
-        arr = arr.astype(float, copy=False)
-        if not np.all(np.isfinite(arr)):
-            raise ValueError(f"{name}: must be finite")
-        arrays.append(arr)
+        arrays.append(real_array(name, value))
     try:
         return np.broadcast_arrays(*arrays)
     except ValueError:
@@ -674,10 +674,8 @@ def characteristic_polynomial(kp, ki, kd, *, settings=None, **overrides):
 
     Parameters
     ----------
-    kp, ki, kd : float or array_like
-        Gains (broadcast together).
-    settings, **overrides
-        As for :func:`monodromy`.
+    kp, ki, kd, settings, **overrides
+        As for :func:`monodromy` (gains broadcast together).
 
     Returns
     -------
@@ -707,15 +705,18 @@ def spectral_radius(kp, ki, kd, *, settings=None, **overrides):
 
     Parameters
     ----------
-    kp, ki, kd : float or array_like
-        Gains (broadcast together).
-    settings, **overrides
-        As for :func:`monodromy`.
+    kp, ki, kd, settings, **overrides
+        As for :func:`monodromy` (gains broadcast together).
 
     Returns
     -------
     float or ndarray
         ``max |lambda|`` per gain triple; a float for scalar gains.
+
+    Examples
+    --------
+    >>> round(spectral_radius(10.8, 17.7, 3.2), 6)    # the paper's loop, period 2
+    0.991877
     """
     s = _linear_settings(settings, overrides)
     kp, ki, kd = _gain_arrays(kp, ki, kd)
@@ -732,14 +733,21 @@ def is_stable(kp, ki, kd, *, settings=None, **overrides):
 
     Parameters
     ----------
-    kp, ki, kd : float or array_like
-        Gains (broadcast together).
-    settings, **overrides
-        As for :func:`monodromy`.
+    kp, ki, kd, settings, **overrides
+        As for :func:`monodromy` (gains broadcast together).
 
     Returns
     -------
     bool or ndarray of bool
+
+    Examples
+    --------
+    The paper's gains, and Kd past its exact boundary 4.97307:
+
+    >>> is_stable([10.8, 10.8], [17.7, 17.7], [3.2, 5.0])
+    array([ True, False])
+    >>> is_stable(1.0, 0.5, 0.0, plant={"tf": {"num": [1], "den": [1, 3, 3, 1]}}, dt_kin=0.01)
+    True
     """
     s = _linear_settings(settings, overrides)
     kp, ki, kd = _gain_arrays(kp, ki, kd)
@@ -760,6 +768,12 @@ def analyze(kp, ki, kd, *, settings=None, **overrides):
     Returns
     -------
     StabilityReport
+
+    Examples
+    --------
+    >>> report = analyze(10.8, 17.7, 3.2)
+    >>> report.stable, report.period, round(report.per_step_growth, 6)
+    (True, 2, 0.99593)
     """
     s = _linear_settings(settings, overrides)
     for name, value in (("kp", kp), ("ki", ki), ("kd", kd)):
@@ -941,10 +955,7 @@ def boundary(axis, lo=None, hi=None, *, samples=2001, settings=None, **fixed_and
         raise TypeError(f"boundary along {axis} needs the fixed gains {' and '.join(missing)}")
     fixed = {g: fixed_and_settings.pop(g) for g in others}
     for g, v in fixed.items():
-        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
-            raise TypeError(f"{g}: must be a real number (got {type(v).__name__})")
-        if not math.isfinite(v):
-            raise ValueError(f"{g}: must be finite")
+        check_number(g, v)
     fixed = {g: float(v) for g, v in fixed.items()}
     d_lo, d_hi = DEFAULT_BOUNDS[axis]
     lo = d_lo if lo is None else float(lo)

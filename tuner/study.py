@@ -161,11 +161,8 @@ def validate_any(path):
         cfg, _ = load_hardware_config(path)
         return f"ok (hardware study {cfg.name!r}: tuner ask / tuner tell)"
     if kind != "tuning":
-        module = load_study_script(path, kind)
-        loader = getattr(module, "_load", None)  # each script's own schema
-        if loader is not None:
-            loader(path)
-        return f"ok (study {kind!r}, run by studies/{kind}.py)"
+        load_study_script(path, kind).load(path)  # each study's own schema
+        return f"ok (study {kind!r}, run by tuner.studies.{kind})"
     if "maps" in data and "engines" not in data:
         cfg, _ = load_map_config(path)
         return f"ok (map config; maps: {', '.join(m.name for m in cfg.maps)})"
@@ -176,12 +173,11 @@ def validate_any(path):
 
 
 def run_config(path, out_dir=None, *, resume=False, workers=1, force=False, progress=None):
-    """Run any study config: tuning studies here, other kinds by their script.
+    """Run any study config: tuning studies here, other kinds by their study module.
 
     A config whose ``study`` key names something other than ``"tuning"`` is run
-    by ``studies/<study>.py`` beside the config's folder (the repository's
-    ``studies/``), whose ``run(path, out_dir, *, resume, workers, force,
-    progress)`` returns a :class:`StudyOutcome`.
+    by the module :data:`tuner.studies.STUDIES` names for it, whose ``run(path,
+    out_dir, *, resume, workers, force, progress)`` returns a :class:`StudyOutcome`.
     """
     from tuner.config import load_yaml
 
@@ -197,22 +193,13 @@ def run_config(path, out_dir=None, *, resume=False, workers=1, force=False, prog
 
 
 def load_study_script(path, kind):
-    """Import ``studies/<kind>.py`` for the config at ``path``."""
-    import importlib.util
+    """The :mod:`tuner.studies` module that runs a config whose ``study:`` is ``kind``."""
+    from tuner.studies import get_study
 
-    if not isinstance(kind, str) or not kind.replace("_", "").isalnum():
-        raise InputError(f"{path}: study: must be a study name such as 'p_vs_pid' (got {kind!r})")
-    candidates = [Path(path).resolve().parent.parent / "studies" / f"{kind}.py",
-                  Path.cwd() / "studies" / f"{kind}.py"]
-    script = next((c for c in candidates if c.is_file()), None)
-    if script is None:
-        raise InputError(f"{path}: study: no script studies/{kind}.py for study {kind!r}")
-    spec = importlib.util.spec_from_file_location(f"_tuner_study_{kind}", script)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    if not callable(getattr(module, "run", None)):
-        raise InputError(f"{path}: study: studies/{kind}.py has no run() function")
-    return module
+    try:
+        return get_study(kind)
+    except KeyError as exc:
+        raise InputError(f"{path}: study: {exc.args[0]}") from None
 
 
 def run_study(path, out_dir=None, *, resume=False, workers=1, force=False, progress=None):
@@ -266,7 +253,7 @@ def _run_engines(path, cfg, objective, engines, out, resume, workers, progress):
         except KeyboardInterrupt:
             raise
         except Exception as exc:  # noqa: BLE001 - one engine failing must not sink the others
-            res = _failed(entry, exc, kwargs.get("seed"), engine.settings(),
+            res = _failed(entry, exc, engine.seed, engine.settings(),
                           time.perf_counter() - t0)
         results.append(res)
         if progress is not None:

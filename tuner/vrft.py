@@ -98,6 +98,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tuner._checks import check_number
 from tuner.errors import InputError
 from tuner.logs import STEP_RTOL, as_log
 from tuner.numerics import DERIVATIVE_RULES, INTEGRAL_RULES, differentiate, integrate
@@ -412,8 +413,7 @@ def vrft(log, reference_model, *, structure="PID", integral=INTEGRAL_RULES[0],
     dt = log.dt
     if h is None:
         h = dt
-    if isinstance(h, bool) or not isinstance(h, (int, float)) or not (math.isfinite(h) and h > 0):
-        raise InputError(f"h: must be a finite number > 0 (got {h!r})")
+    check_number("h", h, positive=True, error=InputError)
     h = float(h)
     model = _reference(reference_model, dt)
     n = len(log)

@@ -19,7 +19,28 @@ ENGINES = {"nelder-mead": NelderMead, "optuna": OptunaEngine, "casadi": CasadiEn
 
 
 def make_engine(name, **settings):
-    """Engine by name with its settings; unknown names or settings raise."""
+    """Engine by name with its settings; unknown names or settings raise.
+
+    Parameters
+    ----------
+    name : str
+        A key of :data:`ENGINES`.
+    **settings
+        The engine's settings (its ``Settings`` model; ``docs/config.md``).
+
+    Examples
+    --------
+    >>> from tuner.objective import Objective, Scenario
+    >>> from tuner.settings import make_settings
+    >>> objective = Objective([Scenario("step", make_settings(horizon=10.0))])
+    >>> result = make_engine("nelder-mead", budget=60, seed=0).tune(objective)
+    >>> result.status, result.evaluations, result.stable
+    ('ok', 60, True)
+    >>> make_engine("nelder-mead", budgett=60)
+    Traceback (most recent call last):
+    ...
+    TypeError: budgett: unknown key (got 60)
+    """
     try:
         cls = ENGINES[name]
     except KeyError:

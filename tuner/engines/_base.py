@@ -51,6 +51,9 @@ class Engine:
     config_types : dict
         Types of settings as a config spells them where Python takes more (a log
         is a file path in a config, a path or a log object from Python).
+    scratch_settings : dict
+        Settings of a short run nobody resumes, one of many in a study (optuna:
+        trials in memory); see ``to_engine(scratch=True)`` of the config entries.
     """
 
     name = ""
@@ -58,6 +61,7 @@ class Engine:
     runtime = ("start",)
     config_defaults = {}
     config_types = {}
+    scratch_settings = {}
 
     def __init__(self, **settings):
         self.config = parse(self.Settings, settings)

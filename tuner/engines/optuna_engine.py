@@ -106,38 +106,28 @@ def _check_storage(spec):
                          f"expected one of {', '.join(_DIALECTS)}")
 
 
-#: Samplers that take optuna's ``constraints_func`` (CMA-ES and random do not: they
-#: see the priced cost only).
-_CONSTRAINED_SAMPLERS = ("tpe", "nsga2", "gp")
-_CONSTRAINT_ATTR = "tuner_constraint_violation"
+#: The name of a trial's constraint value (``Trial.set_constraint``): the objective's
+#: relative violation, <= 0 when feasible.
+_CONSTRAINT = "violation"
 
 
-def _constraint_values(trial):
-    """optuna's constraints function: the objective's relative violation (<= 0 feasible)."""
-    return (trial.user_attrs.get(_CONSTRAINT_ATTR, 0.0),)
-
-
-def _sampler(name, seed, batch, multi, constrained=False):
+def _sampler(name, seed, batch, multi):
     import optuna
 
-    constraints = {"constraints_func": _constraint_values} if (
-        constrained and name in _CONSTRAINED_SAMPLERS) else {}
     if name == "tpe":
         # constant liar keeps a batch of asked trials from piling onto one point
-        return optuna.samplers.TPESampler(seed=seed, constant_liar=True, multivariate=True,
-                                          **constraints)
+        return optuna.samplers.TPESampler(seed=seed, constant_liar=True, multivariate=True)
     if name == "cmaes":
         return optuna.samplers.CmaEsSampler(seed=seed, popsize=max(batch, 4))
     if name == "random":
         return optuna.samplers.RandomSampler(seed=seed)
     if name == "nsga2":
-        return optuna.samplers.NSGAIISampler(seed=seed, population_size=max(batch, 8),
-                                             **constraints)
+        return optuna.samplers.NSGAIISampler(seed=seed, population_size=max(batch, 8))
     try:
         import torch  # noqa: F401
     except ImportError:
         raise ValueError("sampler 'gp' needs PyTorch: pip install 'tuner[gp]'") from None
-    return optuna.samplers.GPSampler(seed=seed, **constraints)
+    return optuna.samplers.GPSampler(seed=seed)
 
 
 class OptunaSettings(EngineSettings):
@@ -173,10 +163,10 @@ class OptunaEngine(Engine):
     Notes
     -----
     Every trial is told the objective's cost, which prices constraint violations
-    (:mod:`tuner.objective`). With constraints, the TPE, NSGA-II and GP samplers
-    also get the violation through optuna's ``constraints_func`` (a trial's user
-    attribute), so they model feasibility natively; CMA-ES and random search see
-    the priced cost only.
+    (:mod:`tuner.objective`). With constraints every trial also carries the
+    violation as its constraint (``Trial.set_constraint``): the TPE, NSGA-II and
+    GP samplers model feasibility from it natively, CMA-ES and random search see
+    the priced cost only, and the best trial is the best feasible one.
     """
 
     name = "optuna"
@@ -185,6 +175,7 @@ class OptunaEngine(Engine):
     runtime = ("start", "study_name", "resume", "workers")
     # inside a run the trials go to the run folder, resumable
     config_defaults = {"storage": "journal"}
+    scratch_settings = {"storage": "memory"}
 
     def _prepare(self):
         if self.workers > 1 and self.storage == "memory":
@@ -193,14 +184,14 @@ class OptunaEngine(Engine):
             raise ValueError("sampler: 'nsga2' is for multi_objective: true")
         _check_storage(self.storage)
 
-    def _open_study(self, storage, seed, constrained=False):
+    def _open_study(self, storage, seed):
         import optuna
 
         kwargs = {"directions": ["minimize"] * len(_MULTI)} if self.multi_objective else {
             "direction": "minimize"}
         return optuna.create_study(storage=storage, study_name=self.study_name,
                                    sampler=_sampler(self.sampler, seed, self.batch,
-                                                    self.multi_objective, constrained),
+                                                    self.multi_objective),
                                    load_if_exists=True, **kwargs)
 
     def tune(self, objective, progress=None):
@@ -223,7 +214,7 @@ class OptunaEngine(Engine):
         if exists and not self.resume:
             raise ValueError(f"storage: study {self.study_name!r} already exists in "
                              f"{self.storage!r}; use --resume to continue it")
-        study = self._open_study(storage, self.seed, bool(objective.constraints))
+        study = self._open_study(storage, self.seed)
         if not exists and self.start is not None:
             study.enqueue_trial({g: float(self.start[g]) for g in objective.free})
         _fail_stale(study)
@@ -268,7 +259,15 @@ class OptunaEngine(Engine):
             extra["pareto_metrics"] = list(_MULTI)
             best = z[int(np.argmin(costs))]
         else:
-            best = np.array([study.best_trial.params[g] for g in objective.free])
+            try:
+                best_trial = study.best_trial
+            except ValueError:
+                # with constraints optuna names only feasible trials best;
+                # with none, the lowest priced cost (the cost prices the violation)
+                best_trial = min((t for t in finished if t.value is not None),
+                                 key=lambda t: t.value)
+                extra["feasible_trials"] = 0
+            best = np.array([best_trial.params[g] for g in objective.free])
         # a helper that died leaves its trials unfinished: say so rather than "ok"
         status = OK if len(finished) >= self.trials else INCOMPLETE
         message = f"{len(finished)} trials complete"
@@ -316,7 +315,7 @@ def _search(engine, study, storage, objective, tracker, target):
         first = objective.scenarios[0].name
         for i, trial in enumerate(asked):
             if objective.constraints:
-                trial.set_user_attr(_CONSTRAINT_ATTR, float(ev.violation[i]))
+                trial.set_constraint(_CONSTRAINT, float(ev.violation[i]))
             if engine.multi_objective:
                 values = [_finite(ev.metrics[first][k][i], ev.cost[i]) for k in _MULTI]
                 if not ev.stable[i]:
@@ -380,7 +379,7 @@ def _worker(engine, objective, seed, target, stop):
     try:
         with _quiet_optuna():
             storage = _storage(engine.storage)
-            study = engine._open_study(storage, seed, bool(objective.constraints))
+            study = engine._open_study(storage, seed)
             _search(engine, study, storage, objective, Tracker(objective), target)
     except KeyboardInterrupt:
         # Ctrl-C reaches the whole process group; the main process reports it,

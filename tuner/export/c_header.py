@@ -15,8 +15,10 @@ an Arduino sketch (compiled as C++) can include it. Numbers are written as the
 shortest decimal that reads back as the same double (``repr``).
 """
 
-from tuner.export.controller import controller
-from tuner.export.header import header_lines, literal, wrap
+import re
+
+from tuner.export.controller import controller, render_statements
+from tuner.export.header import documented, header_lines, literal, wrap
 
 __all__ = ["c_source"]
 
@@ -31,6 +33,21 @@ _GUARANTEE = [
     "that rounds decimal literals correctly (GCC, Clang and MSVC do) and no -ffast-math; fused "
     "multiply-adds change only the last bits.",
 ]
+
+
+#: How C spells the statements of :meth:`Controller.step_statements`.
+_C = {"row": "const double *k = tuner_pid_stencil[c->m - 1];",
+      "const": "const double {0} = {1};", "var": "double {0} = {1};", "declare": "double {0};",
+      "set": "{0} = {1};", "add": "{0} += {1};", "sub": "{0} -= {1};",
+      "if": "if ({0}) {{", "end": "}", "comment": "/* {0} */",
+      "advance": "c->m = c->m == TUNER_PID_STENCIL_ROWS ? TUNER_PID_FIRST_PERIODIC : c->m + 1;",
+      "return": "return {0};"}
+
+
+def _c_expression(x):
+    x = re.sub(r"(?<![\w.])\.([A-Za-z_]\w*)", r"c->\1", x)
+    x = re.sub(r"\$(\w+)", r"TUNER_PID_\1", x)
+    return x.replace("clip(", "tuner_pid_clip_(").replace(" and ", " && ")
 
 
 def _num(x):
@@ -108,18 +125,11 @@ def _struct(c):
 
 
 def _init(c):
-    fields = ["e1", "e2", "s"]
-    fields += ["r1", "r2"] if c.on_measurement else []
-    fields += ["df"] if c.has_filter else []
-    fields += ["aw"] if c.anti_windup != "none" else []
-    fields += ["i_prev"] if c.anti_windup == "clamping" else []
-    fields += ["w_out"] if c.dw_max is not None else []
-    fields += ["w"]
     return (["/* The state before the first sample. */",
              "static inline void tuner_pid_init(tuner_pid *c)",
              "{",
              "    c->m = 1;"]
-            + [f"    c->{f} = 0.0;" for f in fields]
+            + [f"    c->{f} = 0.0;" for f in c.state_fields()]
             + ["}"])
 
 
@@ -138,47 +148,7 @@ def _step(c):
                "static inline double tuner_pid_step(tuner_pid *c, double error)",
                "{",
                "    const double e = error;"]
-    out += ["    const double *k = tuner_pid_stencil[c->m - 1];",
-            "    const double s = c->s + k[0] * e + k[1] * c->e1 + k[2] * c->e2;",
-            "    const double integ = s + k[3] * e + k[4] * c->e1 + k[5] * c->e2;",
-            "    double deriv = k[6] * e + k[7] * c->e1 + k[8] * c->e2;",
-            "    double u, w;" if c.has_saturation else "    double w;"]
-    if c.on_measurement:
-        out.append("    deriv = deriv - (k[6] * reference + k[7] * c->r1 + k[8] * c->r2);")
-    if c.has_filter:
-        out += ["    deriv = c->df + TUNER_PID_ALPHA * (deriv - c->df);",
-                "    c->df = deriv;"]
-    if c.has_saturation:
-        integral = "(integ + c->aw)" if c.anti_windup != "none" else "integ"
-        out += [f"    u = TUNER_PID_KP * e + TUNER_PID_KI * {integral} + TUNER_PID_KD * deriv;",
-                "    w = tuner_pid_clip_(u, -TUNER_PID_W_MAX, TUNER_PID_W_MAX);"]
-        if c.anti_windup == "clamping":
-            out += ["    if (w != u && u * e > 0.0) {",
-                    "        /* clamping: hold the effective integral where it was */",
-                    "        c->aw -= integ - c->i_prev;",
-                    "        u = TUNER_PID_KP * e + TUNER_PID_KI * (integ + c->aw) "
-                    "+ TUNER_PID_KD * deriv;",
-                    "        w = tuner_pid_clip_(u, -TUNER_PID_W_MAX, TUNER_PID_W_MAX);",
-                    "    }"]
-        elif c.anti_windup == "back-calculation":
-            out.append("    c->aw += TUNER_PID_KB * (w - u);")
-        if c.anti_windup == "clamping":
-            out.append("    c->i_prev = integ;")
-    else:
-        out.append("    w = TUNER_PID_KP * e + TUNER_PID_KI * integ + TUNER_PID_KD * deriv;")
-    out += ["    c->s = s;",
-            "    c->e2 = c->e1;",
-            "    c->e1 = e;"]
-    if c.on_measurement:
-        out += ["    c->r2 = c->r1;",
-                "    c->r1 = reference;"]
-    out += ["    c->m = c->m == TUNER_PID_STENCIL_ROWS ? TUNER_PID_FIRST_PERIODIC : c->m + 1;",
-            "    c->w = w;"]
-    if c.dw_max is not None:
-        out += ["    w = tuner_pid_clip_(w, c->w_out - TUNER_PID_DW_MAX, c->w_out + TUNER_PID_DW_MAX);",
-                "    c->w_out = w;"]
-    out += ["    return w;", "}"]
-    return out
+    return out + render_statements(c.step_statements(), _C, _c_expression, "    ") + ["}"]
 
 
 def render(c):
@@ -205,21 +175,11 @@ def render(c):
     return "\n".join(lines)
 
 
+@documented
 def c_source(gains, settings=None, *, provenance=None):
     """The controller as a self-contained C99 header.
 
-    Parameters
-    ----------
-    gains : mapping
-        ``{"kp", "ki", "kd"}``.
-    settings : SimulationSettings or mapping, optional
-        The simulated loop (paper mode by default).
-    provenance : Provenance, optional
-        Where the gains came from (printed in the comment header).
-
-    Returns
-    -------
-    str
+    {shared}
         The header's text.
 
     Examples

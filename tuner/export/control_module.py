@@ -22,7 +22,7 @@ import textwrap
 
 import numpy as np
 
-from tuner.export.header import header_lines, literal, wrap
+from tuner.export.header import header_lines, literal, python_constants, wrap
 from tuner.export.systems import (INPUTS, LIFTED_INPUTS, LIFTED_OUTPUTS, LOOP_NAMES, OUTPUTS, loop,
                                   loop_start, sampled_plant, to_control)
 from tuner.numerics import PERIOD
@@ -120,24 +120,11 @@ def render(c):
         num, den = tf.num_list[0][0], tf.den_list[0][0]
         tf_io = 'inputs=["e"]'
         tf_what = "from the error e = r - y to the command w"
-    head = wrap(header_lines(c, "python-control module", _guarantee(c), _NOTES,
-                             plant_in_file=True), 100, "# ")
-    lines = ["# tuner_pid_control.py", "#"] + head + [
-        "",
-        '"""tuner\'s controller and closed loop as python-control systems (dt = H seconds)."""',
-        "",
-        "import control",
-        "import numpy as np",
-        "",
-        '__all__ = ["closed_loop", "controller", "initial_state", "plant"]',
-        "",
-        f"KP = {literal(c.kp)}  # proportional gain",
-        f"KI = {literal(c.ki)}  # integral gain",
-        f"KD = {literal(c.kd)}  # derivative gain",
-        f"H = {literal(s.h)}  # controller step (s): the sample time of every system here",
-        f"INTEGRAL = {s.integral!r}",
-        f"DERIVATIVE = {s.derivative!r}",
-        f"DERIVATIVE_ON_MEASUREMENT = {c.on_measurement!r}",
+    lines = _module_head(
+        c, header_lines(c, "python-control module", _guarantee(c), _NOTES, plant_in_file=True),
+        ['"""tuner\'s controller and closed loop as python-control systems (dt = H seconds)."""'],
+        ("closed_loop", "controller", "initial_state", "plant"),
+        ": the sample time of every system here") + [
         "",
         *_constant("NUM", num, f"controller(): {tf_what}; descending powers of z"),
         *_constant("DEN", den, "the denominator(s)"),
@@ -204,30 +191,27 @@ _LIFTED_NOTES = [
 ]
 
 
+def _module_head(c, head, docstring, names, h_comment):
+    """The module's comment header, docstring, imports, ``__all__`` and first constants."""
+    return (["# tuner_pid_control.py", "#"] + wrap(head, 100, "# ") + [""] + docstring
+            + ["", "import control", "import numpy as np", "",
+               "__all__ = [" + ", ".join(f'"{n}"' for n in names) + "]", ""]
+            + python_constants(c, h_comment)
+            + [f"DERIVATIVE_ON_MEASUREMENT = {c.on_measurement!r}"])
+
+
 def _render_lifted(c, gains, s):
     """The module of a Simpson-rule loop: the exact lifted closed loop (dt = 2h)."""
     sys = loop(gains, s)  # raises for a nonlinear setting
     start = loop_start(gains, s)
     notes = [line.format(rule=s.integral) for line in _LIFTED_NOTES] + _NOTES
-    head = wrap(header_lines(c, "python-control module (lifted, dt = 2h)", [], notes,
-                             plant_in_file=True), 100, "# ")
-    lines = ["# tuner_pid_control.py", "#"] + head + [
-        "",
-        '"""tuner\'s closed loop as a python-control system: the exact period-2 lifted loop',
-        '(dt = 2*H) of a Simpson-rule controller, which has no transfer function."""',
-        "",
-        "import control",
-        "import numpy as np",
-        "",
-        '__all__ = ["closed_loop", "controller", "initial_state", "stack_inputs"]',
-        "",
-        f"KP = {literal(c.kp)}  # proportional gain",
-        f"KI = {literal(c.ki)}  # integral gain",
-        f"KD = {literal(c.kd)}  # derivative gain",
-        f"H = {literal(s.h)}  # controller step (s); the lifted system's sample time is 2*H",
-        f"INTEGRAL = {s.integral!r}",
-        f"DERIVATIVE = {s.derivative!r}",
-        f"DERIVATIVE_ON_MEASUREMENT = {c.on_measurement!r}",
+    lines = _module_head(
+        c, header_lines(c, "python-control module (lifted, dt = 2h)", [], notes,
+                        plant_in_file=True),
+        ['"""tuner\'s closed loop as a python-control system: the exact period-2 lifted loop',
+         '(dt = 2*H) of a Simpson-rule controller, which has no transfer function."""'],
+        ("closed_loop", "controller", "initial_state", "stack_inputs"),
+        "; the lifted system's sample time is 2*H") + [
         "",
         *_constant("A", sys.A, "closed_loop(): x_(j+1) = A x_j + B (r[0], d[0], r[1], d[1])_j"),
         *_constant("B", sys.B, f"inputs {', '.join(LIFTED_INPUTS)}"),

@@ -24,12 +24,12 @@ Rows repeat with the rule's period from ``tuner.numerics.STEADY_FROM`` on, so th
 state holds a row index that wraps instead of a step counter that would overflow.
 """
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
 
+from tuner._checks import check_number
 from tuner.export.margin import StabilityMargin, stability_margin
 from tuner.export.results import Provenance
 from tuner.numerics import PERIOD, STEADY_FROM, filter_coefficient, stencil_table
@@ -37,7 +37,7 @@ from tuner.settings import SimulationSettings, make_settings
 from tuner.simulator import _back_calculation_gains
 from tuner.defaults import GAINS
 
-__all__ = ["Controller", "controller"]
+__all__ = ["Controller", "controller", "render_statements"]
 
 
 @dataclass(frozen=True)
@@ -118,6 +118,68 @@ class Controller:
         """The stencil row (1-based) of the step after a step with row ``m``."""
         return self.first_periodic if m == len(self.rows) else m + 1
 
+    def state_fields(self):
+        """The controller's state besides the row counter ``m``, in declaration order
+        (every field starts at 0)."""
+        fields = ["e1", "e2", "s"]
+        fields += ["r1", "r2"] if self.on_measurement else []
+        fields += ["df"] if self.has_filter else []
+        fields += ["aw"] if self.anti_windup != "none" else []
+        fields += ["i_prev"] if self.anti_windup == "clamping" else []
+        fields += ["w_out"] if self.dw_max is not None else []
+        return fields + ["w"]
+
+    def step_statements(self):
+        """The body of one controller step, in the simulator's order of operations.
+
+        One description for every export that renders code (C, Python): a list of
+        ``(kind, *args)`` statements in a neutral notation that each renders in its
+        own language. In expressions ``.x`` is the state field ``x``, ``$NAME`` the
+        constant ``NAME``, ``clip(v, lo, hi)`` is ``min(max(v, lo), hi)`` and ``and``
+        the logical and. The locals ``e`` (the error) and, with derivative on
+        measurement, ``reference`` exist before the first statement.
+
+        Kinds: ``("row",)`` the stencil row ``k`` of step ``m``; ``("const", name,
+        expr)`` and ``("var", name, expr)`` a new local (read-only or not);
+        ``("declare", names)`` locals assigned later; ``("set", target, expr)``,
+        ``("add", target, expr)``, ``("sub", target, expr)``; ``("if", cond, body)``;
+        ``("comment", text)``; ``("advance",)`` the row counter to the next step's
+        row; ``("return", expr)``.
+        """
+        out = [("row",),
+               ("const", "s", ".s + k[0] * e + k[1] * .e1 + k[2] * .e2"),
+               ("const", "integ", "s + k[3] * e + k[4] * .e1 + k[5] * .e2"),
+               ("var", "deriv", "k[6] * e + k[7] * .e1 + k[8] * .e2"),
+               ("declare", ("u", "w") if self.has_saturation else ("w",))]
+        if self.on_measurement:
+            out.append(("set", "deriv", "deriv - (k[6] * reference + k[7] * .r1 + k[8] * .r2)"))
+        if self.has_filter:
+            out += [("set", "deriv", ".df + $ALPHA * (deriv - .df)"), ("set", ".df", "deriv")]
+        if self.has_saturation:
+            integral = "(integ + .aw)" if self.anti_windup != "none" else "integ"
+            command = "clip(u, -$W_MAX, $W_MAX)"
+            out += [("set", "u", f"$KP * e + $KI * {integral} + $KD * deriv"),
+                    ("set", "w", command)]
+            if self.anti_windup == "clamping":
+                out += [("if", "w != u and u * e > 0.0", [
+                            ("comment", "clamping: hold the effective integral where it was"),
+                            ("sub", ".aw", "integ - .i_prev"),
+                            ("set", "u", "$KP * e + $KI * (integ + .aw) + $KD * deriv"),
+                            ("set", "w", command)]),
+                        ("set", ".i_prev", "integ")]
+            elif self.anti_windup == "back-calculation":
+                out.append(("add", ".aw", "$KB * (w - u)"))
+        else:
+            out.append(("set", "w", "$KP * e + $KI * integ + $KD * deriv"))
+        out += [("set", ".s", "s"), ("set", ".e2", ".e1"), ("set", ".e1", "e")]
+        if self.on_measurement:
+            out += [("set", ".r2", ".r1"), ("set", ".r1", "reference")]
+        out += [("advance",), ("set", ".w", "w")]
+        if self.dw_max is not None:
+            out += [("set", "w", "clip(w, .w_out - $DW_MAX, .w_out + $DW_MAX)"),
+                    ("set", ".w_out", "w")]
+        return out + [("return", "w")]
+
 
 def _gains(gains):
     if not isinstance(gains, Mapping):
@@ -131,12 +193,7 @@ def _gains(gains):
         raise ValueError(f"gains: missing {', '.join(missing)}")
     out = []
     for g in GAINS:
-        v = gains[g]
-        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
-            raise TypeError(f"{g}: must be a real number (got {type(v).__name__} {v!r})")
-        if not math.isfinite(v):
-            raise ValueError(f"{g}: must be finite (got {v!r})")
-        out.append(float(v))
+        out.append(float(check_number(g, gains[g])))
     return out
 
 
@@ -188,3 +245,41 @@ def controller(gains, settings=None, provenance=None):
     return Controller(kp=kp, ki=ki, kd=kd, settings=s, rows=rows, first_periodic=last + 1 - period,
                       alpha=filter_coefficient(s.derivative_filter, s.h), kb=kb, dw_max=dw_max,
                       margin=stability_margin(kp, ki, kd, s), provenance=provenance)
+
+
+def render_statements(statements, templates, expression, indent, step="    "):
+    """Lines of code for :meth:`Controller.step_statements` in one language.
+
+    Parameters
+    ----------
+    statements : list of tuple
+        The neutral statements.
+    templates : dict
+        Kind -> ``str.format`` template of one line (``{0}``, ``{1}`` the rendered
+        arguments; ``declare`` gets the names joined by ``", "``), or ``None`` for
+        a kind the language leaves out; ``"end"`` closes an ``if`` block (``None``:
+        the indentation closes it).
+    expression : callable
+        Renders a neutral expression (fields, constants, clip, ``and``).
+    indent : str
+        Indentation of the body; ``step`` is added per nested block.
+
+    Examples
+    --------
+    >>> render_statements([("set", ".w", "clip(w, -$W_MAX, $W_MAX)")], {"set": "{0} = {1}"},
+    ...                   lambda x: x.replace(".", "self.").replace("$", ""), "    ")
+    ['    self.w = clip(w, -W_MAX, W_MAX)']
+    """
+    out = []
+    for kind, *args in statements:
+        template = templates[kind]
+        if kind == "if":
+            out.append(indent + template.format(expression(args[0])))
+            out += render_statements(args[1], templates, expression, indent + step, step)
+            if templates["end"] is not None:
+                out.append(indent + templates["end"])
+        elif template is not None:
+            shown = [", ".join(args[0])] if kind == "declare" else [
+                a if kind == "comment" else expression(a) for a in args]
+            out.append(indent + template.format(*shown))
+    return out

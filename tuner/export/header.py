@@ -30,6 +30,40 @@ _DERIVATIVE = {
 }
 
 
+#: The parameters and return type every export function shares, in numpydoc
+#: (see :func:`documented`).
+_SHARED_DOC = """Parameters
+    ----------
+    gains : mapping
+        ``{"kp", "ki", "kd"}``.
+    settings : SimulationSettings or mapping, optional
+        The simulated loop (paper mode by default).
+    provenance : Provenance, optional
+        Where the gains came from (printed in the comment header).
+
+    Returns
+    -------
+    str"""
+
+
+def documented(func):
+    """Put the exports' shared parameters and return type where ``func``'s
+    docstring says ``{shared}`` (the line after it describes the returned text)."""
+    func.__doc__ = func.__doc__.replace("{shared}", _SHARED_DOC)
+    return func
+
+
+def python_constants(c, h_comment):
+    """The first constants of a Python export: gains, step and rules."""
+    s = c.settings
+    return [f"KP = {literal(c.kp)}  # proportional gain",
+            f"KI = {literal(c.ki)}  # integral gain",
+            f"KD = {literal(c.kd)}  # derivative gain",
+            f"H = {literal(s.h)}  # controller step (s){h_comment}",
+            f"INTEGRAL = {s.integral!r}",
+            f"DERIVATIVE = {s.derivative!r}"]
+
+
 def literal(x):
     """The shortest decimal that reads back as exactly the double ``x`` (``repr``)."""
     return repr(float(x))

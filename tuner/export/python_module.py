@@ -12,8 +12,10 @@ the same order as the C header and tuner's simulator. No imports, no f-strings,
 no dataclasses, no annotations: it runs on CPython and on MicroPython.
 """
 
-from tuner.export.controller import controller
-from tuner.export.header import header_lines, literal, wrap
+import re
+
+from tuner.export.controller import controller, render_statements
+from tuner.export.header import documented, header_lines, literal, python_constants, wrap
 
 __all__ = ["python_source"]
 
@@ -30,14 +32,9 @@ _GUARANTEE = [
 
 def _constants(c):
     s = c.settings
-    out = [f"KP = {literal(c.kp)}  # proportional gain",
-           f"KI = {literal(c.ki)}  # integral gain",
-           f"KD = {literal(c.kd)}  # derivative gain",
-           f"H = {literal(s.h)}  # controller step (s): call the step every H seconds",
-           f"INTEGRAL = {s.integral!r}",
-           f"DERIVATIVE = {s.derivative!r}",
-           f"DERIVATIVE_ON_MEASUREMENT = {c.on_measurement!r}  # True: use step_rm",
-           f"DERIVATIVE_FILTER = {literal(s.derivative_filter)}  # filter time constant Tf (s)"]
+    out = python_constants(c, ": call the step every H seconds") + [
+        f"DERIVATIVE_ON_MEASUREMENT = {c.on_measurement!r}  # True: use step_rm",
+        f"DERIVATIVE_FILTER = {literal(s.derivative_filter)}  # filter time constant Tf (s)"]
     if c.has_filter:
         out.append(f"ALPHA = {literal(c.alpha)}  # filter coefficient h/(Tf + h)")
     out.append(f"ANTI_WINDUP = {c.anti_windup!r}")
@@ -60,14 +57,18 @@ def _constants(c):
     return out
 
 
-def _state_fields(c):
-    fields = ["e1", "e2", "s"]
-    fields += ["r1", "r2"] if c.on_measurement else []
-    fields += ["df"] if c.has_filter else []
-    fields += ["aw"] if c.anti_windup != "none" else []
-    fields += ["i_prev"] if c.anti_windup == "clamping" else []
-    fields += ["w_out"] if c.dw_max is not None else []
-    return fields + ["w"]
+#: How Python spells the statements of :meth:`Controller.step_statements`.
+_PYTHON = {"row": "k = STENCIL[self.m - 1]", "const": "{0} = {1}", "var": "{0} = {1}",
+           "declare": None, "set": "{0} = {1}", "add": "{0} += {1}", "sub": "{0} -= {1}",
+           "if": "if {0}:", "end": None, "comment": "# {0}",
+           "advance": "self.m = FIRST_PERIODIC if self.m == STENCIL_ROWS else self.m + 1",
+           "return": "return {0}"}
+
+
+def _python_expression(x):
+    x = re.sub(r"(?<![\w.])\.([A-Za-z_]\w*)", r"self.\1", x)
+    x = re.sub(r"\$(\w+)", r"\1", x)
+    return re.sub(r"clip\(([^,()]+), ([^,()]+), ([^,()]+)\)", r"min(max(\1, \2), \3)", x)
 
 
 def _step(c):
@@ -82,43 +83,7 @@ def _step(c):
         out = ["    def step(self, error):",
                '        """One step: the error e_m = reference - measurement -> the command."""',
                "        e = float(error)"]
-    out += ["        k = STENCIL[self.m - 1]",
-            "        s = self.s + k[0] * e + k[1] * self.e1 + k[2] * self.e2",
-            "        integ = s + k[3] * e + k[4] * self.e1 + k[5] * self.e2",
-            "        deriv = k[6] * e + k[7] * self.e1 + k[8] * self.e2"]
-    if c.on_measurement:
-        out.append("        deriv = deriv - (k[6] * reference + k[7] * self.r1 + k[8] * self.r2)")
-    if c.has_filter:
-        out += ["        deriv = self.df + ALPHA * (deriv - self.df)",
-                "        self.df = deriv"]
-    if c.has_saturation:
-        integral = "(integ + self.aw)" if c.anti_windup != "none" else "integ"
-        out += [f"        u = KP * e + KI * {integral} + KD * deriv",
-                "        w = min(max(u, -W_MAX), W_MAX)"]
-        if c.anti_windup == "clamping":
-            out += ["        if w != u and u * e > 0.0:",
-                    "            # clamping: hold the effective integral where it was",
-                    "            self.aw -= integ - self.i_prev",
-                    "            u = KP * e + KI * (integ + self.aw) + KD * deriv",
-                    "            w = min(max(u, -W_MAX), W_MAX)",
-                    "        self.i_prev = integ"]
-        elif c.anti_windup == "back-calculation":
-            out.append("        self.aw += KB * (w - u)")
-    else:
-        out.append("        w = KP * e + KI * integ + KD * deriv")
-    out += ["        self.s = s",
-            "        self.e2 = self.e1",
-            "        self.e1 = e"]
-    if c.on_measurement:
-        out += ["        self.r2 = self.r1",
-                "        self.r1 = reference"]
-    out += ["        self.m = FIRST_PERIODIC if self.m == STENCIL_ROWS else self.m + 1",
-            "        self.w = w"]
-    if c.dw_max is not None:
-        out += ["        w = min(max(w, self.w_out - DW_MAX), self.w_out + DW_MAX)",
-                "        self.w_out = w"]
-    out.append("        return w")
-    return out
+    return out + render_statements(c.step_statements(), _PYTHON, _python_expression, " " * 8)
 
 
 def render(c):
@@ -138,26 +103,16 @@ def render(c):
               "    def reset(self):",
               '        """The state before the first sample."""',
               "        self.m = 1  # stencil row of the next step"]
-    lines += [f"        self.{f} = 0.0" for f in _state_fields(c)]
+    lines += [f"        self.{f} = 0.0" for f in c.state_fields()]
     lines += [""] + _step(c) + [""]
     return "\n".join(lines)
 
 
+@documented
 def python_source(gains, settings=None, *, provenance=None):
     """The controller as a dependency-free Python module.
 
-    Parameters
-    ----------
-    gains : mapping
-        ``{"kp", "ki", "kd"}``.
-    settings : SimulationSettings or mapping, optional
-        The simulated loop (paper mode by default).
-    provenance : Provenance, optional
-        Where the gains came from (printed in the comment header).
-
-    Returns
-    -------
-    str
+    {shared}
         The module's source.
 
     Examples

@@ -11,9 +11,9 @@ which the exports print in their headers.
 import json
 import math
 from dataclasses import dataclass
-from pathlib import Path
 
 from tuner.errors import InputError
+from tuner.io import read_input
 from tuner.settings import SimulationSettings, make_settings
 from tuner.defaults import GAINS
 
@@ -83,15 +83,7 @@ class ExportSource:
 
 
 def _read(path):
-    p = Path(path)
-    if not p.exists():
-        raise InputError(f"{path}: no such file")
-    if p.is_dir():
-        raise InputError(f"{path}: is a directory, not a results file")
-    try:
-        text = p.read_text()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: cannot read ({getattr(exc, 'strerror', None) or exc})") from None
+    text = read_input(path, "a results file")
     try:
         doc = json.loads(text)
     except ValueError as exc:

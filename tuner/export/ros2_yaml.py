@@ -15,7 +15,7 @@ import math
 import sys
 
 from tuner.export.controller import controller
-from tuner.export.header import header_lines, literal, wrap
+from tuner.export.header import documented, header_lines, literal, wrap
 
 __all__ = ["ANTIWINDUP_STRATEGIES", "ros2_parameters"]
 
@@ -118,21 +118,11 @@ def render(c):
     return "\n".join(lines)
 
 
+@documented
 def ros2_parameters(gains, settings=None, *, provenance=None):
     """The gains as a ros2_control parameter YAML for control_toolbox's PID.
 
-    Parameters
-    ----------
-    gains : mapping
-        ``{"kp", "ki", "kd"}``.
-    settings : SimulationSettings or mapping, optional
-        The simulated loop (paper mode by default).
-    provenance : Provenance, optional
-        Where the gains came from (printed in the comment header).
-
-    Returns
-    -------
-    str
+    {shared}
         The YAML text (comments name what the generic PID does differently).
 
     Examples

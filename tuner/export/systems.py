@@ -61,6 +61,7 @@ from tuner.frequency import LTI_RULES, frequency_model
 from tuner.loop import describe
 from tuner.numerics import PERIOD, STEADY_FROM, stencil_table
 from tuner.settings import make_settings
+from tuner.stability import require_linear
 
 __all__ = ["INPUTS", "LIFTED_INPUTS", "LIFTED_OUTPUTS", "LOOP_NAMES", "OUTPUTS", "LoopStart",
            "loop", "loop_start", "sampled_plant", "to_control"]
@@ -153,13 +154,7 @@ class LoopStart:
 
 
 def _linear(s):
-    if s.w_max is not None:
-        raise ValueError("w_max: saturation makes the controller nonlinear; python-control "
-                         "systems need w_max unset (None)")
-    if s.accel_max is not None:
-        raise ValueError("accel_max: the rate limit makes the loop nonlinear; python-control "
-                         "systems need accel_max unset (None)")
-    return s
+    return require_linear(s, "a python-control system")
 
 
 def _time_invariant(s):
