@@ -41,7 +41,7 @@ from tuner._schema import Strict
 from tuner.config import (BoundsModel, EngineModel, GainsModel, ObjectiveModel, SimulationModel,
                           engine_labels, simulation_settings, validate_config)
 from tuner.engines import ClassicalEngine
-from tuner.errors import ConfigError
+from tuner.errors import ConfigError, interrupted
 from tuner.frequency import frequency_model, margins
 from tuner.io import default_out_dir, output_folder, write_json, write_text
 from tuner.defaults import GAINS
@@ -348,6 +348,8 @@ def _tune(cfg, case, structure, model, label, progress):
     except KeyboardInterrupt:
         raise
     except Exception as exc:  # noqa: BLE001 - an engine failing on one plant is a result
+        if interrupted(exc):
+            raise KeyboardInterrupt from exc
         wall = time.perf_counter() - t0
         if progress is not None:
             progress(name, 0, float("nan"), done=True)

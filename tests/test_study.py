@@ -97,3 +97,26 @@ def test_conclusions_follow_the_numbers():
     doc["engines"][0]["cost"] = 60.0
     assert "Worse than the reference gains: nelder-mead" in " ".join(conclusions(doc))
     assert np.isfinite(doc["reference"]["cost"])
+
+
+def test_an_interrupt_turned_into_another_error_still_stops_the_run(tmp_path, monkeypatch,
+                                                                     capsys):
+    # optuna's journal lock, interrupted while it waits, raises RuntimeError from its
+    # cleanup: that is a Ctrl-C, not one failed engine among several (exit 130)
+    from tuner.engines.nelder_mead import NelderMead
+
+    def tune(self, objective, progress=None):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt:
+            raise RuntimeError("Error: did not possess lock") from None
+
+    monkeypatch.setattr(NelderMead, "tune", tune)
+    doc = yaml.safe_load(_config(tmp_path).read_text())
+    doc["engines"] = [e for e in doc["engines"] if e["name"] in ("nelder-mead", "classical")]
+    cfg = tmp_path / "two.yaml"
+    cfg.write_text(yaml.safe_dump(doc))
+    out = tmp_path / "out"
+    assert main(["run", str(cfg), "--out", str(out), "--quiet"]) == 130
+    assert capsys.readouterr().err.strip() == "tuner: interrupted"
+    assert (out / "INCOMPLETE").exists() and not (out / "results.json").exists()

@@ -12,7 +12,7 @@ import warnings
 from dataclasses import fields
 
 from tuner.defaults import GAINS, PAPER_GAINS
-from tuner.errors import InputError
+from tuner.errors import InputError, interrupted
 
 __all__ = ["main", "script_main"]
 
@@ -622,6 +622,9 @@ def main(argv=None):
     except BrokenPipeError:
         return _EXIT_OK
     except Exception as exc:  # noqa: BLE001 - the last line of defence
+        if interrupted(exc):
+            print("tuner: interrupted", file=sys.stderr)
+            return _EXIT_INTERRUPT
         if debug:
             traceback.print_exc()
         print(f"tuner: internal error: {type(exc).__name__}: {exc} (rerun with --debug for details)",

@@ -18,7 +18,7 @@ import numpy as np
 
 from tuner import __version__
 from tuner.config import load_config, reference_label
-from tuner.errors import InputError
+from tuner.errors import InputError, interrupted
 from tuner.io import default_out_dir, output_folder, write_csv, write_json
 from tuner.objective import Scenario
 from tuner.result import FAILED, TuneResult
@@ -253,6 +253,8 @@ def _run_engines(path, cfg, objective, engines, out, resume, workers, progress):
         except KeyboardInterrupt:
             raise
         except Exception as exc:  # noqa: BLE001 - one engine failing must not sink the others
+            if interrupted(exc):
+                raise KeyboardInterrupt from exc
             res = _failed(entry, exc, engine.seed, engine.settings(),
                           time.perf_counter() - t0)
         results.append(res)
