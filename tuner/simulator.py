@@ -521,8 +521,37 @@ _PLAIN_KERNELS = {
 
 #: Plant orders with a kernel of their own; a plant takes the smallest that fits.
 _ORDERS = ORDERS
-_PLANT_STEPS = {n: (getattr(_plant_steps, f"step_{n}_odd"), getattr(_plant_steps, f"step_{n}_even"))
-                for n in ORDERS}
+if _ORDERS != (1, 2, 4, 8):
+    raise ImportError("tuner._codegen.ORDERS changed: give _plant_step a branch per order")
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _plant_step(st, nb, pm, nz, odd):
+    """The plant's step for ``nz`` states (a compile-time constant of the kernel, so
+    the compiler keeps one branch). The step functions are called by their global
+    names, not captured by the kernel's closure: numba keys a closure's disk cache
+    on its captured values, and a captured dispatcher pickles with a per-process
+    id, which made every process compile the general kernels again."""
+    if nz == 1:
+        if odd:
+            _plant_steps.step_1_odd(st, nb, pm)
+        else:
+            _plant_steps.step_1_even(st, nb, pm)
+    elif nz == 2:
+        if odd:
+            _plant_steps.step_2_odd(st, nb, pm)
+        else:
+            _plant_steps.step_2_even(st, nb, pm)
+    elif nz == 4:
+        if odd:
+            _plant_steps.step_4_odd(st, nb, pm)
+        else:
+            _plant_steps.step_4_even(st, nb, pm)
+    else:
+        if odd:
+            _plant_steps.step_8_odd(st, nb, pm)
+        else:
+            _plant_steps.step_8_even(st, nb, pm)
 
 
 @njit(cache=True, nogil=True)
@@ -706,7 +735,6 @@ def _make_general_kernel(order, limits, dynamics):
     (``dynamics``); see :func:`_g_main`."""
     robot = order == "robot"
     nz = 1 if robot else order
-    step_odd, step_even = _PLANT_STEPS[nz]
 
     @njit(cache=True, nogil=True, error_model="numpy")
     def kernel(b0, b1, gains, table, ref, seen, dref, dist, par, pm, z0, nd, has_filter,
@@ -740,10 +768,7 @@ def _make_general_kernel(order, limits, dynamics):
                 if not robot:
                     if nd > 0:
                         _g_delay(st, delay_line, m, nb, nd)
-                    if m % 2 == 1:
-                        step_odd(st, nb, pm)
-                    else:
-                        step_even(st, nb, pm)
+                    _plant_step(st, nb, pm, nz, m % 2 == 1)
             # the last sample: observed, and its command computed (stored runs)
             # but not applied, so it is not a saturated step
             if rise:
