@@ -1,7 +1,9 @@
 """Wheel actuator effects: speed saturation, acceleration limit, first-order lag.
 
 All are off by default in the simulator; each is a pure function of floats so the
-closed-loop kernels can call it once per step.
+closed-loop kernels can call it once per step. Installed as ``tuner.models.actuator``
+(numba keys its disk cache on this file's content: a cache written when the package
+was the top-level ``models`` would not load).
 """
 
 import math

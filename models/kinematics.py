@@ -9,7 +9,7 @@ The paper's kinematic matrix (its eq. for [x', y', theta']) is
 with wheel radius ``r`` and the paper's track-width parameter ``b`` as it enters
 the matrix (so ``2b`` is the distance between the wheels). Both wheels at the
 same speed ``w`` keep the heading, and the forward motion reduces to the paper's
-1-D update ``x_m = x_{m-1} + r*w*dt``.
+1-D update ``x_m = x_{m-1} + r*w*dt``. Installed as ``tuner.models.kinematics``.
 """
 
 import math

@@ -371,9 +371,18 @@ def _step(st, m, lo, nb, table, ref, seen, dref, dist, par, xs, es, ws,
 
 
 @njit(cache=True)
+def _aligned_zeros(n):
+    """``np.zeros(n)`` starting on a 64-byte boundary: numba's arrays start 32 bytes
+    past one, so every 64-byte vector load of a block row straddled two cache lines."""
+    buf = np.zeros(n + 8)
+    off = ((64 - buf.ctypes.data % 64) % 64) // 8
+    return buf[off:off + n]
+
+
+@njit(cache=True)
 def _start_block(gains, lo, nb, x0):
     """The state array of the triples ``lo .. lo + nb`` at the start of a run."""
-    st = np.zeros(_NSTATE)
+    st = _aligned_zeros(_NSTATE)
     for j in range(nb):
         st[_X + j] = x0
         st[_KP + j] = gains[0, lo + j]
@@ -558,7 +567,7 @@ def _plant_step(st, nb, pm, nz, odd):
 def _g_start(gains, lo, nb, x0, z0, nz):
     """Block state of the triples ``lo .. lo + nb``; the plant rows hold two
     copies of the state (read one, write the other, by step parity)."""
-    st = np.zeros(_GZ + 2 * nz * _BLOCK)
+    st = _aligned_zeros(_GZ + 2 * nz * _BLOCK)
     for j in range(nb):
         st[_GX + j] = x0
         st[_GKP + j] = gains[0, lo + j]
@@ -747,7 +756,7 @@ def _make_general_kernel(order, limits, dynamics):
             lo = blk * _BLOCK
             nb = min(n_runs, lo + _BLOCK) - lo
             st = _g_start(gains, lo, nb, x0, z0, nz)
-            delay_line = np.zeros(max(nd, 1) * _BLOCK)
+            delay_line = _aligned_zeros(max(nd, 1) * _BLOCK)
             rising = rise
             for m in range(1, n + 1):
                 k = m - 1
