@@ -39,3 +39,14 @@ def test_generated_step_is_the_state_space_update(order):
     getattr(_plant_steps, f"step_{order}_even")(st, nb, pm)
     back = st[_GZ:_GZ + order * _BLOCK].reshape(order, _BLOCK)[:, :nb]
     np.testing.assert_allclose(back, a @ z_new + np.outer(b, v[:nb]), rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["simulator.py", "_plant_steps.py"])
+def test_kernel_sources_carry_the_block_layout_stamp(name):
+    # numba caches a kernel by its own file's source: a row layout change must
+    # change that source too, or a stale kernel with the old offsets is loaded
+    from tuner._rows import layout_stamp
+
+    text = (ROOT / "tuner" / name).read_text()
+    assert f"# block rows layout stamp {layout_stamp()} " in text, (
+        f"the block rows changed: update the layout stamp comment in tuner/{name}")

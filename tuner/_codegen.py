@@ -9,7 +9,9 @@ same loops written with ``range(nz)`` and tuple indexing compiled to scalar code
 that indexed the tuple through memory, 10-100x slower).
 """
 
+import importlib.util
 import sys
+from pathlib import Path
 
 __all__ = ["ORDERS", "source"]
 
@@ -43,6 +45,14 @@ def _step(nz, name, z_in, z_out):
     return lines
 
 
+def _layout_stamp():
+    # by path: run as a script, the package cannot be imported before this file exists
+    spec = importlib.util.spec_from_file_location("_rows", Path(__file__).with_name("_rows.py"))
+    rows = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(rows)
+    return rows.layout_stamp()
+
+
 def source():
     """The text of ``tuner/_plant_steps.py``."""
     lines = [
@@ -59,6 +69,8 @@ def source():
         "",
         "from tuner._vectors import _prefer_wide_vectors",
         "from tuner._rows import _BLOCK, _GV, _GX, _GZ",
+        "",
+        f"# block rows layout stamp {_layout_stamp()} (see tuner._rows.layout_stamp)",
         "",
         "__all__ = [" + ", ".join(f'"step_{n}_{p}"' for n in ORDERS for p in ("even", "odd")) + "]",
     ]

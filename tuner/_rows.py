@@ -10,12 +10,30 @@ first of the plant's state rows (two sets, alternating by step parity).
 _BLOCK = 64  # gain triples per block: measured fastest (state stays in L1)
 
 (_GX, _GE1, _GE2, _GS, _GKP, _GKI, _GKD, _GKB, _GDF, _GAW, _GIPREV, _GWPREV, _GWA, _GV,
- _GEK, _GWK, _GAK, _GLEAD, _GKPEAK, _GKOUT, _GK10, _GK90, _GIAE, _GISE, _GITAE, _GEFF,
- _GPEAKW, _GWSUM, _GWSQ, _GNSAT, _GEMAX, _GZ) = range(0, 32 * _BLOCK, _BLOCK)
+ _GWK, _GAK, _GLEAD, _GKPEAK, _GKOUT, _GK10, _GK90, _GIAE, _GISE, _GITAE, _GEFF,
+ _GPEAKW, _GWSUM, _GWSQ, _GNSAT, _GEMAX, _GZ) = range(0, 31 * _BLOCK, _BLOCK)
 _G_ACC_ROWS = (_GLEAD, _GKPEAK, _GKOUT, _GK10, _GK90, _GIAE, _GISE, _GITAE, _GEFF, _GPEAKW,
                _GWSUM, _GWSQ, _GNSAT, _GX, _GEMAX)
 
-__all__ = ["_BLOCK", "_GX", "_GE1", "_GE2", "_GS", "_GKP", "_GKI", "_GKD", "_GKB", "_GDF", "_GAW",
-           "_GIPREV", "_GWPREV", "_GWA", "_GV", "_GEK", "_GWK", "_GAK", "_GLEAD", "_GKPEAK",
+
+def layout_stamp():
+    """A short fingerprint of the layout above.
+
+    numba's disk cache keys a compiled function on its own source file, not on the
+    globals it reads, so a kernel cached before a row moved would be loaded with
+    the old offsets. The files that compile against these rows
+    (``tuner/simulator.py`` and the generated ``tuner/_plant_steps.py``) carry this
+    stamp in a comment; a test checks it, so a layout change changes their source
+    and with it their cache keys.
+    """
+    import hashlib
+
+    rows = {name: value for name, value in globals().items()
+            if name == "_BLOCK" or name.startswith("_G")}
+    return hashlib.sha256(repr(sorted(rows.items())).encode()).hexdigest()[:16]
+
+
+__all__ = ["layout_stamp", "_BLOCK", "_GX", "_GE1", "_GE2", "_GS", "_GKP", "_GKI", "_GKD", "_GKB", "_GDF", "_GAW",
+           "_GIPREV", "_GWPREV", "_GWA", "_GV", "_GWK", "_GAK", "_GLEAD", "_GKPEAK",
            "_GKOUT", "_GK10", "_GK90", "_GIAE", "_GISE", "_GITAE", "_GEFF", "_GPEAKW", "_GWSUM",
            "_GWSQ", "_GNSAT", "_GEMAX", "_GZ", "_G_ACC_ROWS"]

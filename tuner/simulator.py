@@ -25,10 +25,11 @@ from tuner.models.actuator import lag_step, rate_limit, saturate
 from tuner.models.kinematics import straight_line_step
 from tuner.metrics import (ACC, FREQUENCY_METRICS, METRIC_NAMES, Metrics, compute_metrics,
                            from_accumulators, step_scale)
-from tuner._rows import (_BLOCK, _G_ACC_ROWS, _GAK, _GAW, _GDF, _GE1, _GE2, _GEFF, _GEK, _GEMAX,
+from tuner._rows import (_BLOCK, _G_ACC_ROWS, _GAK, _GAW, _GDF, _GE1, _GE2, _GEFF, _GEMAX,
                          _GIAE, _GIPREV, _GISE, _GITAE, _GK10, _GK90, _GKB, _GKD, _GKI, _GKOUT,
                          _GKP, _GKPEAK, _GLEAD, _GNSAT, _GPEAKW, _GS, _GV, _GWA, _GWK,
                          _GWPREV, _GWSQ, _GWSUM, _GX, _GZ)
+# block rows layout stamp 7747050cd68f3e65 (see tuner._rows.layout_stamp)
 from tuner import _plant_steps
 from tuner._codegen import ORDERS
 from tuner._checks import real_array
@@ -652,9 +653,12 @@ def _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_filter, has_lag, r
         st[_GS + j] = s_new
         st[_GE2 + j] = e1
         st[_GE1 + j] = e
-        st[_GEK + j] = e
         st[_GWK + j] = w
         st[_GAK + j] = aet
+        # the basic sums in the same pass (one pass less over the block);
+        # unused when no sums are asked for, and the same sums either way
+        st[_GIAE + j] += aet
+        st[_GPEAKW + j] = max(st[_GPEAKW + j], abs(w))
         if dynamics:
             # actuator: rate limit (dw_max = inf when off), then the motor lag
             w_prev = st[_GWPREV + j]
@@ -671,10 +675,8 @@ def _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_filter, has_lag, r
 
 @njit(cache=True, nogil=True)
 def _g_sums(st, nb, kf, level):
-    """The error and command sums of sample ``kf`` (level ``_BASIC_SUMS`` or ``_ALL_SUMS``)."""
-    for j in range(nb):
-        st[_GIAE + j] += st[_GAK + j]
-        st[_GPEAKW + j] = max(st[_GPEAKW + j], abs(st[_GWK + j]))
+    """The sums of sample ``kf`` beyond the basic ones (which :func:`_g_main`
+    keeps), at level ``_ALL_SUMS``."""
     if level == _ALL_SUMS:
         for j in range(nb):
             aet = st[_GAK + j]
@@ -733,7 +735,7 @@ def _g_store_x(st, lo, nb, k, xs):
 def _g_store_command(st, lo, nb, k, es, ws):
     """Store the error and the command of sample k (after the controller step)."""
     for j in range(nb):
-        es[lo + j, k] = st[_GEK + j]
+        es[lo + j, k] = st[_GE1 + j]  # e of sample k, after the step
         ws[lo + j, k] = st[_GWK + j]
 
 
@@ -772,7 +774,7 @@ def _make_general_kernel(order, limits, dynamics):
                         limits, dynamics)
                 if store:
                     _g_store_command(st, lo, nb, k, es, ws)
-                if sums != _NO_SUMS:
+                if sums == _ALL_SUMS:
                     _g_sums(st, nb, kf, sums)
                 if not robot:
                     if nd > 0:
@@ -786,10 +788,14 @@ def _make_general_kernel(order, limits, dynamics):
                 _g_store_x(st, lo, nb, n, xs)
             n_sat = st[_GNSAT:_GNSAT + nb].copy()
             x_last = st[_GX:_GX + nb].copy()
+            iae = st[_GIAE:_GIAE + nb].copy()
+            peak_w = st[_GPEAKW:_GPEAKW + nb].copy()
             _g_main(st, n + 1, nb, table, ref, seen, dref, dist, par, has_filter, has_lag, robot,
                     limits, dynamics)
             st[_GX:_GX + nb] = x_last
             st[_GNSAT:_GNSAT + nb] = n_sat
+            st[_GIAE:_GIAE + nb] = iae
+            st[_GPEAKW:_GPEAKW + nb] = peak_w
             if store:
                 _g_store_command(st, lo, nb, n, es, ws)
             for q in range(_NACC):
