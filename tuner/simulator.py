@@ -529,6 +529,18 @@ _PLAIN_KERNELS = {
 # operation rounds as written, so the scalar path is reproducible operation by
 # operation (the exported controllers of tuner.export compute the same).
 
+#: The saturation part of a general kernel: none, saturation with clamping (or no
+#: anti-windup, a runtime flag of the same kernel), saturation with back-calculation.
+#: Each kernel has only its own part (the two anti-windups as runtime selects cost
+#: ~5-15 % of the saturated kernels' throughput).
+_NO_LIMIT, _CLAMPING, _BACK_CALCULATION = _LIMITS = (0, 1, 2)
+
+#: The dynamic elements of a general kernel, as bits: the derivative filter, the
+#: actuator (rate limit and motor lag; each off is an infinite limit or a select).
+#: Either one computed while off cost ~6 % of a saturated kernel's throughput.
+_FILTER, _ACTUATOR = 1, 2
+_DYNAMICS = (0, _FILTER, _ACTUATOR, _FILTER | _ACTUATOR)
+
 #: Plant orders with a kernel of their own; a plant takes the smallest that fits.
 _ORDERS = ORDERS
 if _ORDERS != (1, 2, 4, 8):
@@ -585,14 +597,16 @@ def _g_start(gains, lo, nb, x0, z0, nz):
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_filter, has_lag, robot, limits,
+def _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_lag, robot, limits,
             dynamics):
     """Step m of a block: observe sample ``k = m - 1``, the controller and the
     actuator; the plant input goes to row ``_GV`` (the robot moves at once).
 
-    ``robot``, ``limits`` (saturation and its anti-windup) and ``dynamics`` (rate
-    limit, motor lag, derivative filter) are constants of each kernel: the compiler
-    drops the parts a kernel does not have. Within a part, the feature flags are
+    ``robot``, ``limits`` (``_NO_LIMIT``, ``_CLAMPING``: saturation with clamping or
+    no anti-windup, ``_BACK_CALCULATION``: saturation with back-calculation) and
+    ``dynamics`` (bits ``_FILTER``: the derivative filter, ``_ACTUATOR``: rate limit
+    and motor lag) are constants of each kernel: the compiler drops the parts a
+    kernel does not have. Within a part, the feature flags are
     selects, not branches: the loop stays one straight line and vectorises.
     """
     _prefer_wide_vectors()
@@ -624,30 +638,31 @@ def _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_filter, has_lag, r
         s_new = st[_GS + j] + c0 * e + c1 * e1 + c2 * e2
         integ = s_new + c3 * e + c4 * e1 + c5 * e2
         deriv = c6 * e + c7 * e1 + c8 * e2 - dref_m
-        if dynamics:
-            filtered = st[_GDF + j] + alpha * (deriv - st[_GDF + j])
-            deriv = filtered if has_filter else deriv
+        if dynamics & _FILTER:
+            deriv = st[_GDF + j] + alpha * (deriv - st[_GDF + j])
             st[_GDF + j] = deriv
         kp = st[_GKP + j]
         ki = st[_GKI + j]
         kd = st[_GKD + j]
-        if limits:
+        if limits != _NO_LIMIT:
             held = st[_GAW + j]  # anti-windup correction of the integral
             u = kp * e + ki * (integ + held) + kd * deriv
             w = min(max(u, -w_max), w_max)
             sat = w != u
             st[_GNSAT + j] += 1.0 if sat else 0.0
-            # clamping: where the command saturates and the error pushes further,
-            # hold the effective integral where it was (and the command with it)
-            clamp = (aw == 1) & sat & (u * e > 0.0)
-            step_i = integ - st[_GIPREV + j]
-            held = held - step_i if clamp else held
-            u = u - ki * step_i if clamp else u
-            w = min(max(u, -w_max), w_max)
-            back = held + st[_GKB + j] * (w - u)
-            held = back if aw == 2 else held
+            if limits == _BACK_CALCULATION:
+                held = held + st[_GKB + j] * (w - u)
+            else:
+                # clamping: where the command saturates and the error pushes further,
+                # hold the effective integral where it was (and the command with it);
+                # aw = 0 (no anti-windup) never clamps
+                clamp = (aw == 1) & sat & (u * e > 0.0)
+                step_i = integ - st[_GIPREV + j]
+                held = held - step_i if clamp else held
+                u = u - ki * step_i if clamp else u
+                w = min(max(u, -w_max), w_max)
+                st[_GIPREV + j] = integ
             st[_GAW + j] = held
-            st[_GIPREV + j] = integ
         else:
             w = kp * e + ki * integ + kd * deriv
         st[_GS + j] = s_new
@@ -659,7 +674,7 @@ def _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_filter, has_lag, r
         # unused when no sums are asked for, and the same sums either way
         st[_GIAE + j] += aet
         st[_GPEAKW + j] = max(st[_GPEAKW + j], abs(w))
-        if dynamics:
+        if dynamics & _ACTUATOR:
             # actuator: rate limit (dw_max = inf when off), then the motor lag
             w_prev = st[_GWPREV + j]
             w = min(max(w, w_prev - dw_max), w_prev + dw_max)
@@ -742,14 +757,14 @@ def _g_store_command(st, lo, nb, k, es, ws):
 def _make_general_kernel(order, limits, dynamics):
     """Compile-on-first-use general kernel for one plant kind, ``"robot"`` (the
     exact integrator) or a state space of ``order`` states, with or without the
-    saturation part (``limits``) and the rate limit, lag and filter part
-    (``dynamics``); see :func:`_g_main`."""
+    saturation part (``limits``: none, clamping or back-calculation) and the
+    filter and actuator parts (``dynamics``); see :func:`_g_main`."""
     robot = order == "robot"
     nz = 1 if robot else order
 
     @njit(cache=True, nogil=True, error_model="numpy")
-    def kernel(b0, b1, gains, table, ref, seen, dref, dist, par, pm, z0, nd, has_filter,
-               has_lag, sums, rise, store, acc, xs, es, ws):
+    def kernel(b0, b1, gains, table, ref, seen, dref, dist, par, pm, z0, nd, has_lag, sums,
+               rise, store, acc, xs, es, ws):
         _ = (robot, nz, limits, dynamics)  # in the body: the closures' cache entries differ
         x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, lo10, lo90 = par
         n_runs = gains.shape[1]
@@ -770,7 +785,7 @@ def _make_general_kernel(order, limits, dynamics):
                     _g_rise(st, nb, kf, x0, sgn, lo10, lo90)
                 if store:
                     _g_store_x(st, lo, nb, k, xs)
-                _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_filter, has_lag, robot,
+                _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_lag, robot,
                         limits, dynamics)
                 if store:
                     _g_store_command(st, lo, nb, k, es, ws)
@@ -790,7 +805,7 @@ def _make_general_kernel(order, limits, dynamics):
             x_last = st[_GX:_GX + nb].copy()
             iae = st[_GIAE:_GIAE + nb].copy()
             peak_w = st[_GPEAKW:_GPEAKW + nb].copy()
-            _g_main(st, n + 1, nb, table, ref, seen, dref, dist, par, has_filter, has_lag, robot,
+            _g_main(st, n + 1, nb, table, ref, seen, dref, dist, par, has_lag, robot,
                     limits, dynamics)
             st[_GX:_GX + nb] = x_last
             st[_GNSAT:_GNSAT + nb] = n_sat
@@ -807,7 +822,7 @@ def _make_general_kernel(order, limits, dynamics):
 
 _GENERAL_KERNELS = {(order, limits, dynamics): _make_general_kernel(order, limits, dynamics)
                     for order in ("robot",) + _ORDERS
-                    for limits in (False, True) for dynamics in (False, True)}
+                    for limits in _LIMITS for dynamics in _DYNAMICS}
 
 
 def _as_gain_arrays(kp, ki, kd):
@@ -862,11 +877,13 @@ def _run(kp, ki, kd, s, store, sums=_ALL_SUMS, rise=True):
         par = (x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, 0.1 * size,
                0.9 * size)
         d = loop.dynamics
-        limits = not np.isinf(loop.w_max)
-        dynamics = d.has_filter or d.has_lag or not np.isinf(loop.dw_max)
+        limits = (_NO_LIMIT if np.isinf(loop.w_max)
+                  else _BACK_CALCULATION if s.anti_windup == "back-calculation" else _CLAMPING)
+        dynamics = ((_FILTER if d.has_filter else 0)
+                    | (_ACTUATOR if d.has_lag or not np.isinf(loop.dw_max) else 0))
         kernel = _GENERAL_KERNELS[order, limits, dynamics]
-        args = (gains, i.table, i.ref, i.seen, i.dref, i.dist, par, pm, z0, d.delay,
-                d.has_filter, d.has_lag, int(sums), bool(rise), bool(store), acc, xs, es, ws)
+        args = (gains, i.table, i.ref, i.seen, i.dref, i.dist, par, pm, z0, d.delay, d.has_lag,
+                int(sums), bool(rise), bool(store), acc, xs, es, ws)
     run_blocks(kernel, n_runs, _BLOCK, args)
     return kp, ki, kd, p, acc.T, xs, es, ws
 

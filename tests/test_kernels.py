@@ -1,0 +1,88 @@
+"""Every compiled form of the general simulation kernel against the slow loop.
+
+The general kernel is compiled per (plant order, saturation part, dynamic parts):
+each form keeps only its own code, so each is its own piece of machine code and
+needs its own check. The oracle is ``test_plants._reference_run``, the loop as
+issue 10 words it, one step at a time, sharing no code with ``tuner``.
+
+The default run checks a set of forms that covers every order, every saturation
+part and every dynamic part (most of which the rest of the suite compiles
+anyway); ``TUNER_TEST_ALL_KERNELS=1`` checks the whole matrix, which compiles
+every form (a few minutes on a cold cache).
+"""
+
+import os
+
+import numpy as np
+import pytest
+
+import tuner.simulator as sim
+from test_plants import DAMPED, FIRST, H, THIRD, _Case, _realise, _reference_run, _rel_err
+from tuner import Plant, simulate
+
+ROBOT = _Case("robot", Plant.robot(0.05), ([[0.0]], [0.05], [1.0]))
+FIFTH = _Case("1/(s+1)^5", {"zpk": {"poles": [-1.0] * 5, "gain": 1.0}},
+              _realise([1.0], np.poly([-1.0] * 5)))
+# (case, gains, settings) per kernel order: the robot in the paper's setting, the
+# others in the consistent mode (5 states take the 8-state kernel)
+PLANTS = {
+    "robot": (ROBOT, (10.8, 17.7, 3.2), {}),
+    1: (FIRST, (1.0, 2.0, 0.05), dict(dt_kin=H, integral="trapezoid")),
+    2: (DAMPED, (0.5, 1.0, 0.3), dict(dt_kin=H, integral="simpson")),
+    4: (THIRD, (1.0, 0.5, 0.5), dict(dt_kin=H, integral="trapezoid", derivative="backward2")),
+    8: (FIFTH, (0.5, 0.2, 0.3), dict(dt_kin=H, integral="rectangle")),
+}
+LIMITS = {sim._NO_LIMIT: {}, sim._CLAMPING: dict(anti_windup="clamping"),
+          sim._BACK_CALCULATION: dict(anti_windup="back-calculation")}
+DYNAMICS = {0: {}, sim._FILTER: dict(derivative_filter=0.03),
+            sim._ACTUATOR: dict(motor_tau=0.05, accel_max=20.0),
+            sim._FILTER | sim._ACTUATOR: dict(derivative_filter=0.03, motor_tau=0.05,
+                                              accel_max=20.0)}
+# every order, saturation part and dynamic part at least once, all of the robot's
+DEFAULT = ({("robot", limits, dynamics) for limits in LIMITS for dynamics in DYNAMICS}
+           | {(1, sim._CLAMPING, sim._FILTER), (2, sim._BACK_CALCULATION, sim._ACTUATOR),
+              (4, sim._NO_LIMIT, sim._FILTER | sim._ACTUATOR),
+              (8, sim._CLAMPING, sim._FILTER | sim._ACTUATOR)})
+ALL = os.environ.get("TUNER_TEST_ALL_KERNELS") == "1"
+HORIZON = 5.0
+
+
+def test_the_matrix_is_every_kernel():
+    assert set(sim._GENERAL_KERNELS) == {(order, limits, dynamics) for order in PLANTS
+                                         for limits in LIMITS for dynamics in DYNAMICS}
+    assert DEFAULT <= set(sim._GENERAL_KERNELS)
+
+
+class _Seen(dict):
+    """The kernel table, remembering which kernels were taken."""
+
+    def __init__(self, table):
+        super().__init__(table)
+        self.taken = []
+
+    def __getitem__(self, key):
+        self.taken.append(key)
+        return super().__getitem__(key)
+
+
+@pytest.mark.parametrize("key", sorted(sim._GENERAL_KERNELS, key=repr), ids=repr)
+def test_kernel_equals_the_slow_loop(key, monkeypatch):
+    if key not in DEFAULT and not ALL:
+        pytest.skip("the full kernel matrix: set TUNER_TEST_ALL_KERNELS=1")
+    order, limits, dynamics = key
+    case, gains, settings = PLANTS[order]
+    settings = {**settings, **DYNAMICS[dynamics]}
+    if limits != sim._NO_LIMIT:
+        # a limit the unlimited command crosses, so the saturated branch is what is compared
+        _, free = _reference_run(*gains, case, horizon=HORIZON, **settings)
+        settings.update(LIMITS[limits], w_max=0.6 * float(np.max(np.abs(free))))
+    seen = _Seen(sim._GENERAL_KERNELS)
+    monkeypatch.setattr(sim, "_GENERAL_KERNELS", seen)
+    res = simulate(*gains, plant=case.given, horizon=HORIZON, **settings)
+    assert seen.taken == [key]
+    x, w = _reference_run(*gains, case, horizon=HORIZON, **settings)
+    assert np.all(np.isfinite(x))
+    assert _rel_err(res.x, x) <= 1e-12
+    assert _rel_err(res.w, w) <= 1e-12
+    if limits != sim._NO_LIMIT:
+        assert res.metrics.saturation > 0
