@@ -167,14 +167,14 @@ def _back_calculation_gains(kp, ki, kd, s):
     return kb
 
 
-# Rows of the per-block state, as offsets into one flat array of _BLOCK values per
+# Rows of the paper-mode kernels' per-block state, as offsets into one flat array of _BLOCK values per
 # row. Module-level ints are compile-time constants to numba and a 1-D contiguous
 # array is indexed without its runtime strides, so every row is a fixed offset from
 # one pointer, even in a function that receives the array: the compiler proves the
 # rows never overlap (which lets it vectorise the inner loop).
-(_X, _EA, _EB, _S, _KP, _KI, _KD, _KB, _DF, _AW, _IPREV, _WPREV, _WA,
- _LEAD, _KPEAK, _KOUT, _K10, _K90, _IAE, _ISE, _ITAE, _EFF, _PEAKW, _WSUM, _WSQ, _NSAT,
- _EMAX, _NSTATE) = range(0, 28 * _BLOCK, _BLOCK)
+# (_NSAT stays zero: paper mode has no saturation, but the row is an accumulator.)
+(_X, _EA, _EB, _S, _KP, _KI, _KD, _LEAD, _KPEAK, _KOUT, _K10, _K90, _IAE, _ISE, _ITAE, _EFF,
+ _PEAKW, _WSUM, _WSQ, _NSAT, _EMAX, _NSTATE) = range(0, 22 * _BLOCK, _BLOCK)
 # where each accumulator of tuner.metrics.ACC lives in the state array
 _ACC_ROWS = (_LEAD, _KPEAK, _KOUT, _K10, _K90, _IAE, _ISE, _ITAE, _EFF, _PEAKW, _WSUM, _WSQ,
              _NSAT, _X, _EMAX)
@@ -193,14 +193,6 @@ def _row(table, m):
     """Stencil row m as a tuple: scalars the compiler keeps in registers."""
     return (table[m, 0], table[m, 1], table[m, 2], table[m, 3], table[m, 4], table[m, 5],
             table[m, 6], table[m, 7], table[m, 8])
-
-
-@njit(cache=True)
-def _ring(m):
-    """``(row of e_{m-1}, row of e_{m-2})`` at step m; e_m overwrites e_{m-2}."""
-    if m % 2 == 0:
-        return (_EA, _EB)
-    return (_EB, _EA)
 
 
 @njit(cache=True)
@@ -230,14 +222,13 @@ def _observe(st, j, xj, et, kf, sgn, x0, band_abs, lo10, lo90, rise):
 
 
 @njit(cache=True)
-def _control(st, j, e, c, dref_m, alpha, w_max, aw, features, rows, kind):
-    """Controller step for triple j with stencil row c; return the command w.
+def _control(st, j, e, c, rows, kind):
+    """Paper-mode controller step for triple j with stencil row c; return the command.
 
     ``rows = (r1, r2)``: the rows holding e_{m-1} and e_{m-2}; e_m replaces
     e_{m-2} (a ring of two rows: one store per step, not a shift). ``kind`` says
     which half of the integral stencil is non-zero (``_BOTH`` for any).
     """
-    has_filter, has_sat, _, _, plain = features
     r1, r2 = rows
     e1 = st[r1 + j]
     e2 = st[r2 + j]
@@ -250,29 +241,7 @@ def _control(st, j, e, c, dref_m, alpha, w_max, aw, features, rows, kind):
         if kind == _BOTH:
             integ = s_new + c[3] * e + c[4] * e1 + c[5] * e2
     deriv = c[6] * e + c[7] * e1 + c[8] * e2
-    if not plain:
-        deriv = deriv - dref_m
-    if has_filter:
-        deriv = st[_DF + j] + alpha * (deriv - st[_DF + j])
-        st[_DF + j] = deriv
-    if has_sat:
-        integ_eff = integ + st[_AW + j]
-    else:
-        integ_eff = integ
-    u = st[_KP + j] * e + st[_KI + j] * integ_eff + st[_KD + j] * deriv
-    w = u
-    if has_sat:
-        w = saturate(u, w_max)
-        if w != u:
-            st[_NSAT + j] += 1.0
-            if aw == 1 and u * e > 0.0:
-                # clamping: hold the effective integral where it was
-                st[_AW + j] -= integ - st[_IPREV + j]
-                u = st[_KP + j] * e + st[_KI + j] * (integ + st[_AW + j]) + st[_KD + j] * deriv
-                w = saturate(u, w_max)
-        if aw == 2:
-            st[_AW + j] += st[_KB + j] * (w - u)
-        st[_IPREV + j] = integ
+    w = st[_KP + j] * e + st[_KI + j] * integ + st[_KD + j] * deriv
     if kind != _CARRY:
         st[_S + j] = s_new
     st[r2 + j] = e
@@ -280,9 +249,8 @@ def _control(st, j, e, c, dref_m, alpha, w_max, aw, features, rows, kind):
 
 
 @njit(cache=True)
-def _steps(st, m0, m1, lo, nb, table, ref, seen, dref, dist, par, xs, es, ws,
-           features, store, rise, sums):
-    """Steps ``m0 .. m1-1`` of the triples ``lo .. lo + nb`` (see :func:`_run_block`).
+def _steps(st, m0, m1, nb, table, ref, par, rise, sums):
+    """Steps ``m0 .. m1-1`` of one block of triples (see :func:`_step`).
 
     ``par`` packs the scalar parameters: CPython passes calls of more than 30
     arguments as ``*args``, which numba cannot inline.
@@ -291,61 +259,45 @@ def _steps(st, m0, m1, lo, nb, table, ref, seen, dref, dist, par, xs, es, ws,
     # compiler still proves no rows overlap: one call per phase.
     for m in range(m0, m1):
         if m % 2 == 0:
-            _step(st, m, lo, nb, table, ref, seen, dref, dist, par, xs, es, ws,
-                  features, store, (rise, sums, _BOTH), (_EA, _EB))
+            _step(st, m, nb, table, ref, par, (rise, sums, _BOTH), (_EA, _EB))
         else:
-            _step(st, m, lo, nb, table, ref, seen, dref, dist, par, xs, es, ws,
-                  features, store, (rise, sums, _BOTH), (_EB, _EA))
+            _step(st, m, nb, table, ref, par, (rise, sums, _BOTH), (_EB, _EA))
 
 
 @njit(cache=True)
-def _split_steps(st, m0, m1, lo, nb, table, ref, seen, dref, dist, par, xs, es, ws,
-                 features, store, rise, sums):
+def _split_steps(st, m0, m1, nb, table, ref, par, rise, sums):
     """:func:`_steps` for stencils whose every row has a zero half (``_UPDATE`` or
     ``_CARRY``, checked by the caller): the cheaper form of each step."""
     for m in range(m0, m1):
         carry = table[m, 0] == 0.0 and table[m, 1] == 0.0 and table[m, 2] == 0.0
         if m % 2 == 0:
             if carry:
-                _step(st, m, lo, nb, table, ref, seen, dref, dist, par, xs, es, ws,
-                      features, store, (rise, sums, _CARRY), (_EA, _EB))
+                _step(st, m, nb, table, ref, par, (rise, sums, _CARRY), (_EA, _EB))
             else:
-                _step(st, m, lo, nb, table, ref, seen, dref, dist, par, xs, es, ws,
-                      features, store, (rise, sums, _UPDATE), (_EA, _EB))
+                _step(st, m, nb, table, ref, par, (rise, sums, _UPDATE), (_EA, _EB))
         elif carry:
-            _step(st, m, lo, nb, table, ref, seen, dref, dist, par, xs, es, ws,
-                  features, store, (rise, sums, _CARRY), (_EB, _EA))
+            _step(st, m, nb, table, ref, par, (rise, sums, _CARRY), (_EB, _EA))
         else:
-            _step(st, m, lo, nb, table, ref, seen, dref, dist, par, xs, es, ws,
-                  features, store, (rise, sums, _UPDATE), (_EB, _EA))
+            _step(st, m, nb, table, ref, par, (rise, sums, _UPDATE), (_EB, _EA))
 
 
 @njit(cache=True)
-def _step(st, m, lo, nb, table, ref, seen, dref, dist, par, xs, es, ws,
-          features, store, mode, rows):
-    """Step m of the triples ``lo .. lo + nb``.
-
-    ``features = (has_filter, has_sat, has_rate, has_lag, plain)``; ``plain``
-    says the controller sees the true error and there is no disturbance or
-    derivative-on-measurement term. ``mode = (rise, sums, kind)``; ``rows`` and
-    ``kind`` as in :func:`_control`.
+def _step(st, m, nb, table, ref, par, mode, rows):
+    """Paper-mode step m of one block of triples: the robot, the controller seeing
+    the true error, no actuator element, disturbance or derivative-on-measurement
+    term. ``mode = (rise, sums, kind)``; ``rows`` and ``kind`` as in :func:`_control`.
     """
-    x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, lo10, lo90 = par
-    _, _, has_rate, has_lag, plain = features
+    x0, r, dt_kin, band_abs, sgn, lo10, lo90 = par
     rise, sums, kind = mode
     k = m - 1
     kf = float(k)
     c = _row(table, m)
     ref_k = ref[k]
-    seen_k = seen[k]
-    dref_m = dref[m]
-    dist_k = dist[k]
     for j in range(nb):
         xj = st[_X + j]
-        et = ref_k - xj
-        aet = _observe(st, j, xj, et, kf, sgn, x0, band_abs, lo10, lo90, rise)
-        e = et if plain else seen_k - xj
-        w = _control(st, j, e, c, dref_m, alpha, w_max, aw, features, rows, kind)
+        e = ref_k - xj
+        aet = _observe(st, j, xj, e, kf, sgn, x0, band_abs, lo10, lo90, rise)
+        w = _control(st, j, e, c, rows, kind)
         aw_abs = abs(w)
         if sums != _NO_SUMS:
             st[_IAE + j] += aet
@@ -356,18 +308,6 @@ def _step(st, m, lo, nb, table, ref, seen, dref, dist, par, xs, es, ws,
             st[_EFF + j] += aw_abs
             st[_WSUM + j] += w
             st[_WSQ + j] += w * w
-        if store:
-            xs[lo + j, k] = xj
-            es[lo + j, k] = e
-            ws[lo + j, k] = w
-        if has_rate:
-            w = rate_limit(w, st[_WPREV + j], dw_max)
-            st[_WPREV + j] = w
-        if has_lag:
-            w = lag_step(st[_WA + j], w, beta)
-            st[_WA + j] = w
-        if not plain:
-            w = w + dist_k
         st[_X + j] = straight_line_step(xj, w, r, dt_kin)
 
 
@@ -389,7 +329,6 @@ def _start_block(gains, lo, nb, x0):
         st[_KP + j] = gains[0, lo + j]
         st[_KI + j] = gains[1, lo + j]
         st[_KD + j] = gains[2, lo + j]
-        st[_KB + j] = gains[3, lo + j]
         st[_LEAD + j] = -np.inf
         st[_KOUT + j] = -1.0
         st[_K10 + j] = np.inf
@@ -408,23 +347,14 @@ def _still_rising(st, nb):
 
 
 @njit(cache=True)
-def _finish_block(st, lo, nb, table, ref, seen, dref, par, acc, xs, es, ws, features, store):
-    """The last sample: its metrics, the command it would get (stored runs only),
-    and the accumulators out to ``acc``."""
-    x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, lo10, lo90 = par
+def _finish_block(st, lo, nb, ref, par, acc):
+    """The last sample's metrics, and the accumulators out to ``acc``."""
+    x0, r, dt_kin, band_abs, sgn, lo10, lo90 = par
     n = ref.shape[0] - 1
     kf = float(n)
     for j in range(nb):
         xj = st[_X + j]
         _observe(st, j, xj, ref[n] - xj, kf, sgn, x0, band_abs, lo10, lo90, True)
-        if store:
-            e = seen[n] - xj
-            xs[lo + j, n] = xj
-            es[lo + j, n] = e
-            n_sat = st[_NSAT + j]  # this command is not applied: not a saturated step
-            ws[lo + j, n] = _control(st, j, e, _row(table, n + 1), dref[n + 1], alpha, w_max, aw,
-                                     features, _ring(n + 1), _BOTH)
-            st[_NSAT + j] = n_sat
         for q in range(_NACC):
             acc[q, lo + j] = st[_ACC_ROWS[q] + j]
 
@@ -457,11 +387,8 @@ def _make_plain_kernel(sums, rise, wide):
     :func:`tuner._threads.run_blocks` (the kernel releases the GIL). Closures are cached per
     value of their constants.
     """
-    linear = plain = True  # the forms this kernel is for: numba prunes the others
-
     @njit(cache=True, nogil=True, fastmath={"contract"}, error_model="numpy")
-    def kernel(b0, b1, gains, table, ref, seen, dref, dist, x0, r, dt_kin, alpha, w_max, aw,
-               dw_max, beta, band_abs, sgn, size, acc, xs, es, ws):
+    def kernel(b0, b1, gains, table, ref, x0, r, dt_kin, band_abs, sgn, size, acc):
         # numba keys a closure's cache entry on its code and cell values: the
         # options must appear in the body to tell the kernels apart
         _ = (sums, rise, wide)
@@ -469,10 +396,7 @@ def _make_plain_kernel(sums, rise, wide):
             _prefer_wide_vectors()
         n_runs = gains.shape[1]
         n = ref.shape[0] - 1
-        par = (x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, 0.1 * size,
-               0.9 * size)
-        features = (False, False, False, False, plain)
-        keep = False
+        par = (x0, r, dt_kin, band_abs, sgn, 0.1 * size, 0.9 * size)
         for blk in range(b0, b1):
             lo = blk * _BLOCK
             nb = min(n_runs, lo + _BLOCK) - lo
@@ -486,18 +410,15 @@ def _make_plain_kernel(sums, rise, wide):
             # first-reach index never changes.
             for m0 in range(1, n + 1, _RISE_CHUNK):
                 m1 = min(n + 1, m0 + _RISE_CHUNK)
+                # nested, so that numba drops the rise branch from kernels without it
                 if rise:
                     if _still_rising(st, nb):
-                        _steps(st, m0, m1, lo, nb, table, ref, seen, dref, dist, par, xs, es,
-                               ws, features, keep, True, sums)
-                    elif linear:
-                        _split_steps(st, m0, m1, lo, nb, table, ref, seen, dref, dist, par, xs,
-                                     es, ws, features, keep, False, sums)
-                elif linear:
-                    _split_steps(st, m0, m1, lo, nb, table, ref, seen, dref, dist, par, xs, es,
-                                 ws, features, keep, False, sums)
-            _finish_block(st, lo, nb, table, ref, seen, dref, par, acc, xs, es, ws, features,
-                          keep)
+                        _steps(st, m0, m1, nb, table, ref, par, True, sums)
+                    else:
+                        _split_steps(st, m0, m1, nb, table, ref, par, False, sums)
+                else:
+                    _split_steps(st, m0, m1, nb, table, ref, par, False, sums)
+            _finish_block(st, lo, nb, ref, par, acc)
 
     return kernel
 
@@ -516,18 +437,20 @@ _PLAIN_KERNELS = {
 # ----------------------------------------------------------------------------
 # the general kernel: every plant, actuator element and input
 #
-# One main step loop holds the controller and the actuator for every setting:
-# saturation with either anti-windup, rate limit, motor lag, filter, noise,
-# disturbance and derivative on measurement are all applied every step, without
-# branches the vectoriser cannot turn into selects (off means a limit of inf, a
-# gain of 0 or a select on a flag), so one compiled loop serves every
-# combination at SIMD speed. The plant follows in its own pass over the block:
-# the robot's integrator, or a state space of a constant order (1, 2, 4 or 8
-# states, smaller plants padded with zeros) whose coefficients stay in
-# registers. The sums, the rise tracking and the stored trajectories are passes
-# of their own, run only when asked for. No floating-point contraction: every
-# operation rounds as written, so the scalar path is reproducible operation by
-# operation (the exported controllers of tuner.export compute the same).
+# One main step loop holds the controller and the actuator: saturation (with
+# clamping, none or back-calculation anti-windup), the derivative filter, the rate
+# limit and motor lag are parts compiled in only by the kernels that have them
+# (_LIMITS, _DYNAMICS); within a part, noise, disturbance, derivative on
+# measurement, an infinite rate limit or no lag are values or selects, not
+# branches, so the loop stays one straight line that vectorises. The actuator and
+# the robot's step are tuner.models' functions, inlined. The robot moves in the
+# same loop; a state-space plant of a constant order (1, 2, 4 or 8 states,
+# smaller plants padded with zeros, coefficients in registers) follows in its own
+# pass over the block. The sums beyond IAE and peak |w|, the rise tracking and
+# the stored trajectories are passes of their own, run only when asked for. No
+# floating-point contraction: every operation rounds as written, so the scalar
+# path is reproducible operation by operation (the exported controllers of
+# tuner.export compute the same).
 
 #: The saturation part of a general kernel: none, saturation with clamping (or no
 #: anti-windup, a runtime flag of the same kernel), saturation with back-calculation.
@@ -647,7 +570,7 @@ def _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_lag, robot, limits
         if limits != _NO_LIMIT:
             held = st[_GAW + j]  # anti-windup correction of the integral
             u = kp * e + ki * (integ + held) + kd * deriv
-            w = min(max(u, -w_max), w_max)
+            w = saturate(u, w_max)
             sat = w != u
             st[_GNSAT + j] += 1.0 if sat else 0.0
             if limits == _BACK_CALCULATION:
@@ -660,7 +583,7 @@ def _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_lag, robot, limits
                 step_i = integ - st[_GIPREV + j]
                 held = held - step_i if clamp else held
                 u = u - ki * step_i if clamp else u
-                w = min(max(u, -w_max), w_max)
+                w = saturate(u, w_max)
                 st[_GIPREV + j] = integ
             st[_GAW + j] = held
         else:
@@ -677,13 +600,13 @@ def _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_lag, robot, limits
         if dynamics & _ACTUATOR:
             # actuator: rate limit (dw_max = inf when off), then the motor lag
             w_prev = st[_GWPREV + j]
-            w = min(max(w, w_prev - dw_max), w_prev + dw_max)
+            w = rate_limit(w, w_prev, dw_max)
             st[_GWPREV + j] = w
-            lagged = st[_GWA + j] + beta * (w - st[_GWA + j])
+            lagged = lag_step(st[_GWA + j], w, beta)
             w = lagged if has_lag else w
             st[_GWA + j] = w
         if robot:  # the robot's integrator in the paper's order
-            st[_GX + j] = xj + (w + dist_k) * r * dt_kin
+            st[_GX + j] = straight_line_step(xj, w + dist_k, r, dt_kin)
         else:
             st[_GV + j] = w + dist_k
 
@@ -719,13 +642,6 @@ def _g_rising(st, nb):
         if st[_GK90 + j] == np.inf:
             return True
     return False
-
-
-@njit(cache=True, nogil=True)
-def _g_robot(st, nb, r, dt_kin):
-    """The robot: ``x + w*r*dt_kin`` in the paper's order of operations."""
-    for j in range(nb):
-        st[_GX + j] = st[_GX + j] + st[_GV + j] * r * dt_kin
 
 
 @njit(cache=True, nogil=True)
@@ -870,7 +786,8 @@ def _run(kp, ki, kd, s, store, sums=_ALL_SUMS, rise=True):
     i = loop.inputs
     if p.plain and not store:
         kernel = _PLAIN_KERNELS[int(sums), bool(rise)]
-        args = (gains, i.table, i.ref, i.seen, i.dref, i.dist, *p.scalars, acc, xs, es, ws)
+        x0, r, dt_kin, _, _, _, _, _, band_abs, sgn, size = p.scalars
+        args = (gains, i.table, i.ref, x0, r, dt_kin, band_abs, sgn, size, acc)
     else:
         order, pm, z0 = _plant_args(loop)
         x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, size = p.scalars
