@@ -520,7 +520,7 @@ def _g_start(gains, lo, nb, x0, z0, nz):
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_lag, robot, limits,
+def _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_lag, sums, robot, limits,
             dynamics):
     """Step m of a block: observe sample ``k = m - 1``, the controller and the
     actuator; the plant input goes to row ``_GV`` (the robot moves at once).
@@ -593,10 +593,11 @@ def _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_lag, robot, limits
         st[_GE1 + j] = e
         st[_GWK + j] = w
         st[_GAK + j] = aet
-        # the basic sums in the same pass (one pass less over the block);
-        # unused when no sums are asked for, and the same sums either way
-        st[_GIAE + j] += aet
-        st[_GPEAKW + j] = max(st[_GPEAKW + j], abs(w))
+        # the basic sums in the same pass (one pass less over the block); a
+        # condition the loop does not change, which LLVM takes out of the loop
+        if sums != _NO_SUMS:
+            st[_GIAE + j] += aet
+            st[_GPEAKW + j] = max(st[_GPEAKW + j], abs(w))
         if dynamics & _ACTUATOR:
             # actuator: rate limit (dw_max = inf when off), then the motor lag
             w_prev = st[_GWPREV + j]
@@ -701,7 +702,7 @@ def _make_general_kernel(order, limits, dynamics):
                     _g_rise(st, nb, kf, x0, sgn, lo10, lo90)
                 if store:
                     _g_store_x(st, lo, nb, k, xs)
-                _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_lag, robot,
+                _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_lag, sums, robot,
                         limits, dynamics)
                 if store:
                     _g_store_command(st, lo, nb, k, es, ws)
@@ -721,7 +722,7 @@ def _make_general_kernel(order, limits, dynamics):
             x_last = st[_GX:_GX + nb].copy()
             iae = st[_GIAE:_GIAE + nb].copy()
             peak_w = st[_GPEAKW:_GPEAKW + nb].copy()
-            _g_main(st, n + 1, nb, table, ref, seen, dref, dist, par, has_lag, robot,
+            _g_main(st, n + 1, nb, table, ref, seen, dref, dist, par, has_lag, sums, robot,
                     limits, dynamics)
             st[_GX:_GX + nb] = x_last
             st[_GNSAT:_GNSAT + nb] = n_sat
