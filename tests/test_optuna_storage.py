@@ -265,7 +265,24 @@ def test_interrupt_in_a_batch_keeps_what_was_told(tmp_path, kind):
     assert all((t.params, t.value) == finished[t.number] for t in trials if t.number in finished)
 
 
-def test_ctrl_c_while_a_batch_is_written_takes_effect_after_the_write(tmp_path, monkeypatch):
+@pytest.fixture
+def ctrl_c():
+    """Ctrl-C raises KeyboardInterrupt here, however the suite was started: a shell
+    starts background jobs (``nohup ... &``) with SIGINT ignored, and Python then
+    leaves it ignored."""
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, before)
+
+
+def _default_sigint():
+    """In a child before it starts Python: SIGINT at its default, so that Python
+    installs its KeyboardInterrupt handler (see :func:`ctrl_c`)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def test_ctrl_c_while_a_batch_is_written_takes_effect_after_the_write(tmp_path, monkeypatch,
+                                                                      ctrl_c):
     spec = _spec(tmp_path, "journal")
     append = JournalFileBackend.append_logs
     calls = []
@@ -413,7 +430,7 @@ def _cli(*args, held=False):
     head = ["-c", _HELD] if held else ["-m", "tuner.cli", "run"]
     return subprocess.Popen([sys.executable, *head, *map(str, args), "--quiet"],
                             env=env, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
+                            text=True, preexec_fn=_default_sigint)
 
 
 def _interrupt_after_progress(proc, path, timeout, trials=16):
