@@ -31,7 +31,7 @@ from reference_loop import backward3, paper_loop, simpson_paper_integral
 from tuner import Plant, simulate, simulate_many
 from tuner.cli import main
 from tuner.frequency import margins
-from tuner.stability import boundary, is_stable, spectral_radius
+from tuner.stability import boundary, gain_margin, is_stable, spectral_radius
 
 H = 0.01
 
@@ -993,6 +993,31 @@ def test_cli_simulate_and_boundary_with_a_plant(capsys, tmp_path):
     assert b.crossings and json.loads(out)["crossings"] == pytest.approx(list(b.crossings))
 
 
+def test_cli_margins_with_a_plant(capsys, tmp_path):
+    path = _plant_file(tmp_path, _CLI_GOOD)
+    gains = ["--kp", "1", "--ki", "2", "--kd", "0.05"]
+    code, out, err = _cli(capsys, "margins", *gains, "--plant", path, *_CLI_LOOP, "--json")
+    assert code == 0 and err == ""
+    doc = json.loads(out)
+    common = dict(plant=_CLI_GOOD, dt_kin=H, integral="trapezoid", horizon=10.0)
+    m = margins(1.0, 2.0, 0.05, **common)
+    for key in ("gain_margin", "phase_margin", "crossover_frequency", "ms", "mt"):
+        assert doc["frequency"][key] == pytest.approx(getattr(m, key), rel=1e-12), key
+    assert doc["exact_gain_margin"] == pytest.approx(gain_margin(1.0, 2.0, 0.05, **common),
+                                                     rel=1e-12)
+    assert doc["stable"] is True and doc["spectral_radius"] < 1.0
+    # the text form names the same numbers
+    code, out, err = _cli(capsys, "margins", *gains, "--plant", path, *_CLI_LOOP)
+    assert code == 0 and "Ms" in out and f"{m.ms:.8g}"[:6] in out
+    # a period-2 rule: only the exact gain margin, and the note says why
+    code, out, err = _cli(capsys, "margins", *gains, "--plant", path, "--dt-kin", "0.01",
+                          "--integral", "simpson", "--json")
+    doc = json.loads(out)
+    assert code == 0 and doc["frequency"] is None and "period 2" in doc["note"]
+    assert doc["exact_gain_margin"] == pytest.approx(
+        gain_margin(1.0, 2.0, 0.05, plant=_CLI_GOOD, dt_kin=H, integral="simpson"), rel=1e-12)
+
+
 @pytest.mark.parametrize("mapping,key", _CLI_BAD,
                          ids=[f"{k}-{i}" for i, (_, k) in enumerate(_CLI_BAD)])
 def test_cli_bad_plant_exits_2_with_one_line(capsys, tmp_path, mapping, key):
@@ -1000,6 +1025,8 @@ def test_cli_bad_plant_exits_2_with_one_line(capsys, tmp_path, mapping, key):
     csv = tmp_path / "run.csv"
     for argv in (["simulate", "--plant", path, *_CLI_LOOP, "--csv", str(csv)],
                  ["boundary", "--axis", "kd", "--kp", "1", "--ki", "1", "--plant", path,
+                  *_CLI_LOOP],
+                 ["margins", "--kp", "1", "--ki", "1", "--kd", "0", "--plant", path,
                   *_CLI_LOOP]):
         code, out, err = _cli(capsys, *argv)
         assert code == 2, err
