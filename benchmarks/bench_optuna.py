@@ -77,11 +77,7 @@ def _spec(kind, folder, url):
 
 def _engine_seconds(objective, model, spec, seed, start, study_name):
     """Seconds and finished trials of the config's optuna engine on storage ``spec``."""
-    from tuner.engines import make_engine
-
-    kwargs = {k: v for k, v in model.model_dump().items() if k not in ("name", "storage", "seed")}
-    engine = make_engine("optuna", storage=spec, seed=seed, start=start, study_name=study_name,
-                         **kwargs)
+    engine = model.to_engine(seed=seed, start=start, storage=spec, study_name=study_name)
     t0 = time.perf_counter()
     res = engine.tune(objective)
     return time.perf_counter() - t0, res.extra["trials_complete"]
@@ -113,7 +109,7 @@ def main():
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     cfg, objective, engines = prepare_study(args.config)
-    models = [m for name, m in engines if name == "optuna" and not m.multi_objective]
+    models = [e.model for e in engines if e.name == "optuna" and not e.model.multi_objective]
     if not models:
         parser.error(f"{args.config} has no single-objective optuna engine")
     model = models[0]
