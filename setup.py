@@ -21,7 +21,12 @@ class BuildWithKernels(build_py):
         if getattr(self, "editable_mode", False) or os.environ.get("TUNER_NO_WARMUP"):
             return
         env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
-        env["PYTHONPATH"] = os.path.abspath(self.build_lib)
+        # prepend: pip's isolated build environment reaches its numpy and numba
+        # through PYTHONPATH too (replacing it, a first install into a new venv
+        # failed with "No module named 'numpy'" and shipped no caches)
+        env["PYTHONPATH"] = os.pathsep.join(
+            [os.path.abspath(self.build_lib)] + [p for p in env.get("PYTHONPATH", "").split(
+                os.pathsep) if p])
         self.announce("compiling the first run's numba kernels into the package", level=2)
         proc = subprocess.run([sys.executable, "-m", "tuner._warmup"], env=env,
                               cwd=self.build_lib, capture_output=True, text=True)
