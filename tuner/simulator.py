@@ -336,14 +336,14 @@ def _start_block(gains, lo, nb, x0):
     return st
 
 
-@njit(cache=True)
-def _still_rising(st, nb):
-    """Whether some triple of the block has not reached 90 % of the step yet."""
-    rising = False
+@njit(cache=True, nogil=True)
+def _still_rising(st, nb, k90):
+    """Whether some triple of the block has not reached 90 % of the step yet
+    (``k90``: the row of the first-reach index, in either kernel's layout)."""
     for j in range(nb):
-        if st[_K90 + j] == np.inf:
-            rising = True
-    return rising
+        if st[k90 + j] == np.inf:
+            return True
+    return False
 
 
 @njit(cache=True)
@@ -412,7 +412,7 @@ def _make_plain_kernel(sums, rise, wide):
                 m1 = min(n + 1, m0 + _RISE_CHUNK)
                 # nested, so that numba drops the rise branch from kernels without it
                 if rise:
-                    if _still_rising(st, nb):
+                    if _still_rising(st, nb, _K90):
                         _steps(st, m0, m1, nb, table, ref, par, True, sums)
                     else:
                         _split_steps(st, m0, m1, nb, table, ref, par, False, sums)
@@ -536,9 +536,7 @@ def _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_lag, sums, robot, 
     x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, lo10, lo90 = par
     k = m - 1
     kf = float(k)
-    c0, c1, c2, c3, c4, c5, c6, c7, c8 = (table[m, 0], table[m, 1], table[m, 2], table[m, 3],
-                                          table[m, 4], table[m, 5], table[m, 6], table[m, 7],
-                                          table[m, 8])
+    c0, c1, c2, c3, c4, c5, c6, c7, c8 = _row(table, m)
     ref_k = ref[k]
     seen_k = seen[k]
     dref_m = dref[m]
@@ -637,15 +635,6 @@ def _g_rise(st, nb, kf, x0, sgn, lo10, lo90):
 
 
 @njit(cache=True, nogil=True)
-def _g_rising(st, nb):
-    """Whether some triple of the block has not reached 90 % of the step yet."""
-    for j in range(nb):
-        if st[_GK90 + j] == np.inf:
-            return True
-    return False
-
-
-@njit(cache=True, nogil=True)
 def _g_delay(st, delay_line, m, nb, nd):
     """The input delay: a ring of ``nd`` steps swaps the input of step m for that
     of step m - nd."""
@@ -697,7 +686,7 @@ def _make_general_kernel(order, limits, dynamics):
                 kf = float(k)
                 # rise tracking only while some triple has not reached 90 %
                 if rising and k % _RISE_CHUNK == 0:
-                    rising = _g_rising(st, nb)
+                    rising = _still_rising(st, nb, _GK90)
                 if rising:
                     _g_rise(st, nb, kf, x0, sgn, lo10, lo90)
                 if store:
