@@ -4,8 +4,8 @@ Prints one JSON object: points per second of ``is_stable`` on ``n`` random gain
 triples (Kp in [0, 30], Ki in [0, 40], Kd in [0, 6]; paper mode unless
 ``--consistent``), the compile/first-call time measured separately, the stable
 fraction, and the scalar ``spectral_radius`` latency; then the same rate for
-plants of 2 to 4 states (``plants``: r/s with 1 to 3 lags of 50 ms, the plants of
-``bench_simulate.py``; issue 10 asks at least 1 M points/s for 4 states).
+the plants of ``bench_simulate.py`` (``plants``: r/s alone and with 1 to 3 lags of 50 ms,
+and one with a delay; issue 10 asks at least 1 M points/s for 4 states).
 
 Run: ``python benchmarks/bench_stability.py [--n 1000000] [--repeat 5]``
 """
@@ -14,10 +14,20 @@ import argparse
 import json
 import time
 
-import control
 import numpy as np
 
+from bench_simulate import _plants
 from tuner.stability import is_stable, spectral_radius
+
+
+def _best(repeat, fn, *args, **kwargs):
+    """The fastest of ``repeat`` calls, in seconds, and the last call's result."""
+    best = np.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fn(*args, **kwargs)
+        best = min(best, time.perf_counter() - t0)
+    return best, out
 
 
 def main():
@@ -38,24 +48,15 @@ def main():
     is_stable(kp[:10], ki[:10], kd[:10], **settings)  # compile or load from cache
     first_call = time.perf_counter() - t0
 
-    best = np.inf
-    for _ in range(args.repeat):
-        t0 = time.perf_counter()
-        stable = is_stable(kp, ki, kd, **settings)
-        best = min(best, time.perf_counter() - t0)
+    best, stable = _best(args.repeat, is_stable, kp, ki, kd, **settings)
 
     plants = {}
-    lag = control.tf([1.0], [0.05, 1.0])
-    for n_lags in (1, 2, 3):
-        with_plant = {**settings, "plant": control.tf([0.05], [1.0, 0.0]) * lag ** n_lags}
+    for name, plant in _plants().items():  # the plants bench_simulate.py times
+        with_plant = {**settings, **plant}
         is_stable(kp[:10], ki[:10], kd[:10], **with_plant)
-        t_plant = np.inf
-        for _ in range(args.repeat):
-            t0 = time.perf_counter()
-            stable_p = is_stable(kp, ki, kd, **with_plant)
-            t_plant = min(t_plant, time.perf_counter() - t0)
-        plants[f"r/s with {n_lags} lag(s) ({n_lags + 1} states)"] = {
-            "points_per_s": args.n / t_plant, "stable_fraction": float(np.mean(stable_p))}
+        seconds, stable_p = _best(args.repeat, is_stable, kp, ki, kd, **with_plant)
+        plants[name] = {"points_per_s": args.n / seconds,
+                        "stable_fraction": float(np.mean(stable_p))}
 
     lat = []
     for _ in range(50):
