@@ -213,14 +213,18 @@ BAD_LOGS = [
 def test_bad_logs_exit_2_one_line_nothing_written(robot_study, capsys, name, edit, needle):
     root, config, study = robot_study
     code, out = _json(["ask", config, "--study", study])
+    assert code == 0, (out, capsys.readouterr().err)
     trial = json.loads(out)["trial"]
     path = _log(root / f"bad-{name}.csv", **edit)
     before = _snapshot(study)
     capsys.readouterr()
-    assert main(["tell", str(path), "--study", str(study), "--trial", str(trial)]) == 2
+    code = main(["tell", str(path), "--study", str(study), "--trial", str(trial)])
     err = capsys.readouterr().err
-    assert needle in err and err.count("\n") == 1 and "Traceback" not in err, err
-    assert _snapshot(study) == before
+    assert code == 2 and needle in err and err.count("\n") == 1 and "Traceback" not in err, \
+        (code, err)
+    after = _snapshot(study)
+    assert after == before, sorted(k for k in after.keys() | before.keys()
+                                   if after.get(k) != before.get(k))
 
 
 def test_bad_trials_and_folders(robot_study, capsys, tmp_path):

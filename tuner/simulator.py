@@ -34,7 +34,7 @@ from tuner import _plant_steps
 from tuner._codegen import ORDERS
 from tuner._checks import real_array
 from tuner._threads import run_blocks
-from tuner._vectors import _prefer_wide_vectors
+from tuner._vectors import _inline_into_callers, _prefer_wide_vectors
 from tuner.loop import Loop, LoopInputs, describe, loop_inputs, reference
 from tuner.settings import SimulationSettings, make_settings
 
@@ -287,6 +287,14 @@ def _step(st, m, nb, table, ref, par, mode, rows):
     the true error, no actuator element, disturbance or derivative-on-measurement
     term. ``mode = (rise, sums, kind)``; ``rows`` and ``kind`` as in :func:`_control`.
     """
+    # Both hints here, in the function that holds the loop: numba optimises (and
+    # vectorises) each function on its own before LLVM inlines it into its caller,
+    # so a width hint on the kernel came too late; and without the inlining every
+    # step was a call with its mode and rows as runtime arguments. Against neither
+    # (1M paper-mode triples, 2 threads): objective set 0.85M -> 1.1M sims/s,
+    # required 0.66M -> 0.97M, every metric 0.50M -> 0.63-0.69M.
+    _prefer_wide_vectors()
+    _inline_into_callers()
     x0, r, dt_kin, band_abs, sgn, lo10, lo90 = par
     rise, sums, kind = mode
     k = m - 1
@@ -359,7 +367,7 @@ def _finish_block(st, lo, nb, ref, par, acc):
             acc[q, lo + j] = st[_ACC_ROWS[q] + j]
 
 
-def _make_plain_kernel(sums, rise, wide):
+def _make_plain_kernel(sums, rise):
     """Compile-on-first-use paper-mode kernel for one sums level and rise option.
 
     The paper-mode fast path: the robot plant, no filter, saturation, rate limit
@@ -373,15 +381,13 @@ def _make_plain_kernel(sums, rise, wide):
         ``_NO_SUMS``, ``_BASIC_SUMS`` (IAE and peak |w|) or ``_ALL_SUMS``.
     rise : bool
         Track the first reach of 10 %/90 % of the step (the rise time).
-    wide : bool
-        Vectorise with 512-bit registers where the CPU has them (see
-        :func:`_prefer_wide_vectors`).
 
     Notes
     -----
     The options are constants of a closure, not arguments: numba drops the
     branches they rule out, so each kernel compiles only its own forms. The
-    step functions are ordinary numba functions that LLVM inlines (numba-level
+    step functions are ordinary numba functions that LLVM inlines once each is
+    vectorised (:func:`~tuner._vectors._inline_into_callers`; numba-level
     inlining and a parallel ``prange`` made every kernel take 10-40 s to compile;
     now about 5 s); blocks of triples run on several threads through
     :func:`tuner._threads.run_blocks` (the kernel releases the GIL). Closures are cached per
@@ -391,9 +397,7 @@ def _make_plain_kernel(sums, rise, wide):
     def kernel(b0, b1, gains, table, ref, x0, r, dt_kin, band_abs, sgn, size, acc):
         # numba keys a closure's cache entry on its code and cell values: the
         # options must appear in the body to tell the kernels apart
-        _ = (sums, rise, wide)
-        if wide:
-            _prefer_wide_vectors()
+        _ = (sums, rise)
         n_runs = gains.shape[1]
         n = ref.shape[0] - 1
         par = (x0, r, dt_kin, band_abs, sgn, 0.1 * size, 0.9 * size)
@@ -423,12 +427,9 @@ def _make_plain_kernel(sums, rise, wide):
     return kernel
 
 
-# The paper-mode kernels by (sums, rise). Wide vectors only where measured faster
-# (1M paper-mode triples, best of 3, 2-core AVX-512 machine): without sums
-# 0.85M -> 1.12M sims/s, with IAE and peak |w| 0.71M -> 0.98M; with every sum and
-# the rise the wider loop was slower (0.50M -> 0.44M).
+# The paper-mode kernels by (sums, rise).
 _PLAIN_KERNELS = {
-    (sums, rise): _make_plain_kernel(sums, rise, wide=sums != _ALL_SUMS)
+    (sums, rise): _make_plain_kernel(sums, rise)
     for sums in (_NO_SUMS, _BASIC_SUMS, _ALL_SUMS)
     for rise in (False, True)
 }
