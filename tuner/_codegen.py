@@ -29,6 +29,7 @@ def _step(nz, name, z_in, z_out):
         f"def {name}(st, nb, pm):",
         f'    """Order {nz}: read the state from rows {z_in}, write it to rows {z_out}."""',
         "    _prefer_wide_vectors()",
+        "    _inline_into_callers()",
     ]
     # unpack the coefficients a few per line
     for start in range(0, len(coef), 8):
@@ -67,7 +68,7 @@ def source():
         "",
         "from numba import njit",
         "",
-        "from tuner._vectors import _prefer_wide_vectors",
+        "from tuner._vectors import _inline_into_callers, _prefer_wide_vectors",
         "from tuner._rows import _BLOCK, _GV, _GX, _GZ",
         "",
         f"# block rows layout stamp {_layout_stamp()} (see tuner._rows.layout_stamp)",

@@ -9,7 +9,7 @@ holds ``A`` by rows, ``B`` and ``C``. Each computes ``z' = A z + B v`` and
 
 from numba import njit
 
-from tuner._vectors import _prefer_wide_vectors
+from tuner._vectors import _inline_into_callers, _prefer_wide_vectors
 from tuner._rows import _BLOCK, _GV, _GX, _GZ
 
 # block rows layout stamp 7747050cd68f3e65 (see tuner._rows.layout_stamp)
@@ -21,6 +21,7 @@ __all__ = ["step_1_even", "step_1_odd", "step_2_even", "step_2_odd", "step_4_eve
 def step_1_odd(st, nb, pm):
     """Order 1: read the state from rows _GZ, write it to rows _GZ + 1 * _BLOCK."""
     _prefer_wide_vectors()
+    _inline_into_callers()
     a0_0, b0, c0 = pm[0:3]
     for j in range(nb):
         v = st[_GV + j]
@@ -34,6 +35,7 @@ def step_1_odd(st, nb, pm):
 def step_1_even(st, nb, pm):
     """Order 1: read the state from rows _GZ + 1 * _BLOCK, write it to rows _GZ."""
     _prefer_wide_vectors()
+    _inline_into_callers()
     a0_0, b0, c0 = pm[0:3]
     for j in range(nb):
         v = st[_GV + j]
@@ -47,6 +49,7 @@ def step_1_even(st, nb, pm):
 def step_2_odd(st, nb, pm):
     """Order 2: read the state from rows _GZ, write it to rows _GZ + 2 * _BLOCK."""
     _prefer_wide_vectors()
+    _inline_into_callers()
     a0_0, a0_1, a1_0, a1_1, b0, b1, c0, c1 = pm[0:8]
     for j in range(nb):
         v = st[_GV + j]
@@ -63,6 +66,7 @@ def step_2_odd(st, nb, pm):
 def step_2_even(st, nb, pm):
     """Order 2: read the state from rows _GZ + 2 * _BLOCK, write it to rows _GZ."""
     _prefer_wide_vectors()
+    _inline_into_callers()
     a0_0, a0_1, a1_0, a1_1, b0, b1, c0, c1 = pm[0:8]
     for j in range(nb):
         v = st[_GV + j]
@@ -79,6 +83,7 @@ def step_2_even(st, nb, pm):
 def step_4_odd(st, nb, pm):
     """Order 4: read the state from rows _GZ, write it to rows _GZ + 4 * _BLOCK."""
     _prefer_wide_vectors()
+    _inline_into_callers()
     a0_0, a0_1, a0_2, a0_3, a1_0, a1_1, a1_2, a1_3 = pm[0:8]
     a2_0, a2_1, a2_2, a2_3, a3_0, a3_1, a3_2, a3_3 = pm[8:16]
     b0, b1, b2, b3, c0, c1, c2, c3 = pm[16:24]
@@ -103,6 +108,7 @@ def step_4_odd(st, nb, pm):
 def step_4_even(st, nb, pm):
     """Order 4: read the state from rows _GZ + 4 * _BLOCK, write it to rows _GZ."""
     _prefer_wide_vectors()
+    _inline_into_callers()
     a0_0, a0_1, a0_2, a0_3, a1_0, a1_1, a1_2, a1_3 = pm[0:8]
     a2_0, a2_1, a2_2, a2_3, a3_0, a3_1, a3_2, a3_3 = pm[8:16]
     b0, b1, b2, b3, c0, c1, c2, c3 = pm[16:24]
@@ -127,6 +133,7 @@ def step_4_even(st, nb, pm):
 def step_8_odd(st, nb, pm):
     """Order 8: read the state from rows _GZ, write it to rows _GZ + 8 * _BLOCK."""
     _prefer_wide_vectors()
+    _inline_into_callers()
     a0_0, a0_1, a0_2, a0_3, a0_4, a0_5, a0_6, a0_7 = pm[0:8]
     a1_0, a1_1, a1_2, a1_3, a1_4, a1_5, a1_6, a1_7 = pm[8:16]
     a2_0, a2_1, a2_2, a2_3, a2_4, a2_5, a2_6, a2_7 = pm[16:24]
@@ -170,6 +177,7 @@ def step_8_odd(st, nb, pm):
 def step_8_even(st, nb, pm):
     """Order 8: read the state from rows _GZ + 8 * _BLOCK, write it to rows _GZ."""
     _prefer_wide_vectors()
+    _inline_into_callers()
     a0_0, a0_1, a0_2, a0_3, a0_4, a0_5, a0_6, a0_7 = pm[0:8]
     a1_0, a1_1, a1_2, a1_3, a1_4, a1_5, a1_6, a1_7 = pm[8:16]
     a2_0, a2_1, a2_2, a2_3, a2_4, a2_5, a2_6, a2_7 = pm[16:24]

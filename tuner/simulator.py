@@ -615,6 +615,8 @@ def _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_lag, sums, robot, 
 def _g_sums(st, nb, kf, level):
     """The sums of sample ``kf`` beyond the basic ones (which :func:`_g_main`
     keeps), at level ``_ALL_SUMS``."""
+    _prefer_wide_vectors()
+    _inline_into_callers()
     if level == _ALL_SUMS:
         for j in range(nb):
             aet = st[_GAK + j]
@@ -629,6 +631,8 @@ def _g_sums(st, nb, kf, level):
 @njit(cache=True, nogil=True)
 def _g_rise(st, nb, kf, x0, sgn, lo10, lo90):
     """First reach of 10 % and 90 % of the step at sample ``kf``."""
+    _prefer_wide_vectors()
+    _inline_into_callers()
     for j in range(nb):
         prog = sgn * (st[_GX + j] - x0)
         st[_GK10 + j] = min(st[_GK10 + j], kf if prog >= lo10 else np.inf)
@@ -639,6 +643,8 @@ def _g_rise(st, nb, kf, x0, sgn, lo10, lo90):
 def _g_delay(st, delay_line, m, nb, nd):
     """The input delay: a ring of ``nd`` steps swaps the input of step m for that
     of step m - nd."""
+    _prefer_wide_vectors()
+    _inline_into_callers()
     slot = (m % nd) * _BLOCK  # holds the input of step m - nd
     for j in range(nb):
         v = st[_GV + j]
