@@ -18,7 +18,7 @@ import pytest
 
 import tuner.simulator as sim
 from test_plants import DAMPED, FIRST, H, THIRD, _Case, _realise, _reference_run, _rel_err
-from tuner import Plant, simulate
+from tuner import Plant, simulate, simulate_many
 
 ROBOT = _Case("robot", Plant.robot(0.05), ([[0.0]], [0.05], [1.0]))
 FIFTH = _Case("1/(s+1)^5", {"zpk": {"poles": [-1.0] * 5, "gain": 1.0}},
@@ -44,6 +44,7 @@ DEFAULT = ({("robot", limits, dynamics) for limits in LIMITS for dynamics in DYN
               (4, sim._NO_LIMIT, sim._FILTER | sim._ACTUATOR),
               (8, sim._CLAMPING, sim._FILTER | sim._ACTUATOR)})
 ALL = os.environ.get("TUNER_TEST_ALL_KERNELS") == "1"
+LEAN = ("overshoot", "settling_time", "steady_state_error", "saturation")
 HORIZON = 5.0
 
 
@@ -86,3 +87,13 @@ def test_kernel_equals_the_slow_loop(key, monkeypatch):
     assert _rel_err(res.w, w) <= 1e-12
     if limits != sim._NO_LIMIT:
         assert res.metrics.saturation > 0
+    # a batch without sums or trajectories runs the kernel's lean copy of the step: the
+    # same numbers as the full copy, which a batch with every metric runs
+    batch = {m: simulate_many(*([g] for g in gains), plant=case.given, horizon=HORIZON,
+                              metrics=m, **settings) for m in (LEAN, None)}
+    for name in LEAN:
+        assert np.array_equal(batch[LEAN].metrics[name], batch[None].metrics[name],
+                              equal_nan=True), name
+        single = getattr(res.metrics, name)  # None: never settled, NaN in a batch
+        assert batch[LEAN].metrics[name][0] == pytest.approx(
+            np.nan if single is None else single, rel=1e-12, nan_ok=True), name

@@ -521,7 +521,7 @@ def _g_start(gains, lo, nb, x0, z0, nz):
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_lag, sums, robot, limits,
+def _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_lag, sums, keep, robot, limits,
             dynamics):
     """Step m of a block: observe sample ``k = m - 1``, the controller and the
     actuator; the plant input goes to row ``_GV`` (the robot moves at once).
@@ -532,6 +532,12 @@ def _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_lag, sums, robot, 
     and motor lag) are constants of each kernel: the compiler drops the parts a
     kernel does not have. Within a part, the feature flags are
     selects, not branches: the loop stays one straight line and vectorises.
+    ``keep`` keeps the command and |e| of the step for the passes that read them
+    (every sum, stored runs); the kernel calls a second copy of this step with
+    ``sums`` and ``keep`` constant for runs that need neither (LLVM predicates a
+    runtime condition inside the loop instead of taking it out: 8 of the
+    saturated loop's 81 instructions, +10-17 % on the objective set, for ~1 s
+    more compile per kernel).
     """
     _prefer_wide_vectors()
     x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, lo10, lo90 = par
@@ -590,8 +596,9 @@ def _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_lag, sums, robot, 
         st[_GS + j] = s_new
         st[_GE2 + j] = e1
         st[_GE1 + j] = e
-        st[_GWK + j] = w
-        st[_GAK + j] = aet
+        if keep:
+            st[_GWK + j] = w
+            st[_GAK + j] = aet
         # the basic sums in the same pass (one pass less over the block); a
         # condition the loop does not change, which LLVM takes out of the loop
         if sums != _NO_SUMS:
@@ -682,6 +689,7 @@ def _make_general_kernel(order, limits, dynamics):
         x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, lo10, lo90 = par
         n_runs = gains.shape[1]
         n = ref.shape[0] - 1
+        lean = sums == _NO_SUMS and not store
         for blk in range(b0, b1):
             lo = blk * _BLOCK
             nb = min(n_runs, lo + _BLOCK) - lo
@@ -698,8 +706,12 @@ def _make_general_kernel(order, limits, dynamics):
                     _g_rise(st, nb, kf, x0, sgn, lo10, lo90)
                 if store:
                     _g_store_x(st, lo, nb, k, xs)
-                _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_lag, sums, robot,
-                        limits, dynamics)
+                if lean:
+                    _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_lag, _NO_SUMS,
+                            False, robot, limits, dynamics)
+                else:
+                    _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_lag, sums, True,
+                            robot, limits, dynamics)
                 if store:
                     _g_store_command(st, lo, nb, k, es, ws)
                 if sums == _ALL_SUMS:
@@ -718,7 +730,7 @@ def _make_general_kernel(order, limits, dynamics):
             x_last = st[_GX:_GX + nb].copy()
             iae = st[_GIAE:_GIAE + nb].copy()
             peak_w = st[_GPEAKW:_GPEAKW + nb].copy()
-            _g_main(st, n + 1, nb, table, ref, seen, dref, dist, par, has_lag, sums, robot,
+            _g_main(st, n + 1, nb, table, ref, seen, dref, dist, par, has_lag, sums, True, robot,
                     limits, dynamics)
             st[_GX:_GX + nb] = x_last
             st[_GNSAT:_GNSAT + nb] = n_sat
