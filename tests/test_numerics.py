@@ -108,6 +108,31 @@ def test_stencil_table_rows_match_stencils():
                 assert tuple(table[m]) == want
 
 
+@pytest.mark.parametrize("rule", INTEGRAL_RULES)
+def test_every_integral_row_has_a_zero_half(rule):
+    """Each step either extends the running sum (i0..i2 zero) or adds a partial panel to
+    it (s0..s2 zero): the simulation kernels compute only the other half."""
+    table = stencil_table(rule, "backward3", 60, 0.02)[1:]
+    assert np.all(np.all(table[:, 0:3] == 0, axis=1) | np.all(table[:, 3:6] == 0, axis=1))
+
+
+def test_a_row_with_both_halves_is_refused(monkeypatch):
+    import tuner.loop
+    from tuner import simulate
+
+    def both(*args):
+        table = stencil_table(*args)
+        table[5, 3] = 1e-3
+        return table
+
+    monkeypatch.setattr(tuner.loop, "stencil_table", both)
+    try:
+        with pytest.raises(RuntimeError, match="both halves"):
+            simulate(1.0, 1.0, 0.1, integral="trapezoid", horizon=1.25)
+    finally:
+        tuner.loop._describe.cache_clear()  # the loop described with the patched table
+
+
 @pytest.mark.parametrize("bad", [0, -1, 1.5])
 def test_bad_step_index(bad):
     with pytest.raises(ValueError):

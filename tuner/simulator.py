@@ -115,9 +115,10 @@ class _Prepared:
 
     ``plain`` says the paper-mode fast kernel applies: the robot without delay,
     no filter, saturation, rate limit or lag, the controller sees the true
-    error (no noise), no disturbance or derivative-on-measurement term, and
-    every stencil row has a zero half (see ``_UPDATE``/``_CARRY``). It is read off
-    the loop itself, so the fast kernel is used only where it is exact.
+    error (no noise), no disturbance or derivative-on-measurement term. It is
+    read off the loop itself, so the fast kernel is used only where it is exact.
+    (Every stencil row has a zero half, see ``_UPDATE``/``_CARRY``; both kernels
+    rely on it and ``_prepare`` checks it.)
     """
 
     loop: Loop
@@ -135,10 +136,13 @@ def _prepare(s):
         loop.dw_max, dyn.beta, float(s.band) * size, 1.0 if step >= 0 else -1.0, size,
     )
     t = inp.table
+    if not np.all(np.all(t[:, 0:3] == 0, axis=1) | np.all(t[:, 3:6] == 0, axis=1)):
+        # both kernels compute one half of each row (see _CARRY)
+        raise RuntimeError(f"integral rule {s.integral!r}: a stencil row with both halves "
+                           "non-zero, which the simulation kernels do not compute")
     plain = bool(loop.robot and loop.linear and not dyn.has_filter and not dyn.has_lag
                  and np.array_equal(inp.seen, inp.ref) and not np.any(inp.dist)
-                 and not np.any(inp.dref)
-                 and np.all(np.all(t[:, 0:3] == 0, axis=1) | np.all(t[:, 3:6] == 0, axis=1)))
+                 and not np.any(inp.dref))
     return _Prepared(loop, scalars, plain)
 
 
@@ -544,6 +548,10 @@ def _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_lag, sums, keep, r
     k = m - 1
     kf = float(k)
     c0, c1, c2, c3, c4, c5, c6, c7, c8 = _row(table, m)
+    # every row of a rule's stencil has a zero half (see _CARRY; _prepare checks):
+    # the three products of the other half, which round as the full row does
+    carry = c0 == 0.0 and c1 == 0.0 and c2 == 0.0
+    ca, cb, cc = (c3, c4, c5) if carry else (c0, c1, c2)
     ref_k = ref[k]
     seen_k = seen[k]
     dref_m = dref[m]
@@ -563,8 +571,9 @@ def _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_lag, sums, keep, r
         e = seen_k - xj
         e1 = st[_GE1 + j]
         e2 = st[_GE2 + j]
-        s_new = st[_GS + j] + c0 * e + c1 * e1 + c2 * e2
-        integ = s_new + c3 * e + c4 * e1 + c5 * e2
+        s_old = st[_GS + j]
+        integ = s_old + ca * e + cb * e1 + cc * e2
+        s_new = s_old if carry else integ
         deriv = c6 * e + c7 * e1 + c8 * e2 - dref_m
         if dynamics & _FILTER:
             deriv = st[_GDF + j] + alpha * (deriv - st[_GDF + j])
