@@ -892,7 +892,7 @@ BAD_PLANTS = [
     ({"zpk": {"poles": [-1.0], "gain": 0.0}}, "zpk.gain"),
     ({"zpk": {"zeros": [-1.0], "poles": [-2.0], "gain": 1.0}}, "zpk"),
     ({"zpk": {"poles": [-1.0], "gain": 1.0, "k": 2}}, "zpk.k"),
-    ({"ss": {"A": [[-1.0]], "B": [1.0], "C": [1.0], "D": 0.5}}, "D"),
+    ({"ss": {"A": [[-1.0]], "B": [1.0], "C": [1.0], "D": 0.5}}, "ss.D"),
     ({"ss": {"A": [[NAN]], "B": [1.0], "C": [1.0]}}, "ss.A"),
     ({"ss": {"A": [[-1.0, 0.0]], "B": [1.0], "C": [1.0]}}, "ss.A"),
     ({"ss": {"A": [[-1.0]], "B": [1.0, 2.0], "C": [1.0]}}, "ss.B"),
@@ -955,7 +955,7 @@ _CLI_BAD = [
     ({"tf": {"num": ["a"], "den": [1.0, 1.0]}}, "tf.num"),  # non-numeric
     ({"tf": {"num": [1.0], "den": []}}, "tf.den"),  # empty denominator
     ({"tf": {"num": [1.0, 0.0, 0.0], "den": [1.0, 1.0]}}, "tf"),  # improper
-    ({"ss": {"A": [[-1.0]], "B": [1.0], "C": [1.0], "D": 0.5}}, "D"),  # D != 0
+    ({"ss": {"A": [[-1.0]], "B": [1.0], "C": [1.0], "D": 0.5}}, "ss.D"),  # D != 0
     ({"tf": {"num": [NAN], "den": [1.0, 1.0]}}, "tf.num"),  # NaN
     ({"tf": _TF, "delay": NAN}, "delay"),
     ({"tf": _TF, "gain": 2}, "gain"),  # unknown key
@@ -1035,7 +1035,8 @@ def test_cli_bad_plant_exits_2_with_one_line(capsys, tmp_path, mapping, key):
         if key is None:
             assert "FILE" in msg
         else:
-            assert f" {key}:" in msg or f" {key}[" in msg, msg
+            # the file and the key, also for what only the loop's plant step refutes
+            assert f"--plant FILE: {key}:" in msg or f"--plant FILE: {key}[" in msg, msg
         assert not csv.exists()  # nothing written
 
 

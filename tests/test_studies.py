@@ -474,7 +474,7 @@ def test_plants_outputs(plants_run):
     (("h: 0.1\n    horizon: 30.0", "h: 0.1\n    horizon: 30.0\n    bogus: 1"), "bogus"),
     (("ref: 0.0,", "ref: 0.0, h: 0.05,"), "simulation.h"),
     (("ref: 0.0,", "ref: 1.0,"), "simulation"),
-    (("delay: 0.5", "delay: 0.55"), "delay"),
+    (("delay: 0.5", "delay: 0.55"), "plants[1].plant.delay: 0.55 s is not a whole number"),
     (("structure: PI, kp: 1.14,", "structure: PI, kd: 0.5, kp: 1.14,"), "reference.kd"),
     (("start: {kp: 0.1, ki: 0.1", "start: {kp: 9.0, ki: 0.1"), "start.kp"),
     (("integral: trapezoid", "integral: simpson-paper"), "objective.constraints.ms"),

@@ -80,20 +80,31 @@ def _settings_from_args(args):
         warnings.warn(f"{old_flag} is deprecated; use {new_flag}", FutureWarning, stacklevel=2)
         out[new] = value
     if "plant" in out:
-        out["plant"] = _read_plant(out["plant"])
+        out["plant"] = _read_plant(out["plant"], out)
     return out
 
 
-def _read_plant(path):
-    """The plant mapping of a ``--plant`` file, as a :class:`~tuner.plant.Plant`."""
+def _read_plant(path, given=None):
+    """The plant mapping of a ``--plant`` file, as a :class:`~tuner.plant.Plant`; with the
+    simulation settings ``given``, checked against their plant step too (its delay and
+    sample time)."""
     from tuner.config import load_yaml
     from tuner.plant import Plant, PlantError
+    from tuner.settings import make_settings
 
     data = load_yaml(path)
     try:
-        return Plant.from_config(data)
+        plant = Plant.from_config(data)
+        if given is None:
+            return plant
+        try:
+            dt_kin = make_settings(**{**given, "plant": None}).dt_kin
+        except (TypeError, ValueError):
+            return plant  # another setting is bad: its own error comes when it is used
+        plant.discretize(dt_kin)
     except PlantError as exc:
         raise InputError(f"--plant {path}: {exc}") from None
+    return plant
 
 
 def _cmd_simulate(args):

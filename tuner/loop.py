@@ -32,6 +32,7 @@ import numpy as np
 from tuner._codegen import ORDERS
 from tuner.models.actuator import lag_coefficient
 from tuner.numerics import PERIOD, filter_coefficient, stencil_table
+from tuner.plant import PlantError
 
 __all__ = ["MAX_PLANT_ORDER", "Dynamics", "Loop", "LoopInputs", "describe", "loop_inputs",
            "reference"]
@@ -275,7 +276,10 @@ def _describe(s, _stamp):
         a, b, c = ((1.0,),), (float(s.r) * float(s.dt_kin),), (1.0,)
         z0 = np.array([float(s.x0)])
     else:
-        sampled = s.plant.discretize(s.dt_kin)
+        try:
+            sampled = s.plant.discretize(s.dt_kin)
+        except PlantError as exc:  # the plant's delay or dt against this loop's dt_kin
+            raise PlantError(f"plant.{exc}") from None
         if sampled.order > MAX_PLANT_ORDER:
             raise ValueError(f"plant: {sampled.order} states; the simulator takes plants of at "
                              f"most {MAX_PLANT_ORDER} states (reduce the model, e.g. "

@@ -288,6 +288,9 @@ class Plant:
                 raise PlantError("ss.D: must be one number (a SISO plant)")
             d = float(d[0])
         _check_number("ss.D", d)
+        if d != 0:
+            raise PlantError(f"ss.D: the plant is not strictly proper (D = {d:g}); the PID and "
+                             "the plant would form an algebraic loop")
         return cls._build(a, b, c, float(d), dt, delay, source)
 
     @classmethod
