@@ -211,15 +211,10 @@ def test_numerics_tiny(tmp_path):
 
 @pytest.fixture(scope="module")
 def robot_run(tmp_path_factory):
-    import os
-
     out = tmp_path_factory.mktemp("robot") / "out"
-    cwd = os.getcwd()
-    os.chdir(ROOT)  # the config names its log relative to the repository's folder
-    try:
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(ROOT)  # the config names its log relative to the repository's folder
         return run_config(ROOT / "configs" / "robot_from_data.yaml", out)
-    finally:
-        os.chdir(cwd)
 
 
 def test_robot_from_data_log_is_what_its_script_makes(robot_run):
