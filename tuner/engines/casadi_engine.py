@@ -106,6 +106,11 @@ _USABLE_STATUS = ("Solve_Succeeded", "Solved_To_Acceptable_Level", "Maximum_Iter
                   "Maximum_CpuTime_Exceeded", "Maximum_WallTime_Exceeded",
                   "Search_Direction_Becomes_Too_Small", "Feasible_Point_Found")
 
+#: Re-solves of one start with tightened constraint bounds, when the exact frequency
+#: metrics of IPOPT's answer miss a bound that holds on the frequency grid (a peak of
+#: |S| between grid points: measured 1e-6 to 1.4e-4 relative on the plants study).
+_TIGHTEN_ROUNDS = 3
+
 # draws per random start before accepting an unstable one: starting IPOPT from an
 # unstable point lets the 3000-step unrolled loop overflow on the first evaluation
 _START_DRAWS = 200
@@ -132,6 +137,9 @@ class SurrogateModel:
         monodromy matrix has spectral radius ``<= 1 - margin``; followed by the
         smooth forms of the objective's constraints (see
         :func:`_constraint_values`), also ``>= 0`` where they hold.
+    tightened : casadi.Function
+        ``(z, tighten) -> `` the same with every constraint's bound tightened by
+        the relative amount ``tighten`` (``stability`` is ``tighten = 0``).
     monodromy : tuple of casadi.Function
         ``gains (kp, ki, kd) -> M`` per distinct plant dynamics (integral state
         already dropped when ``ki`` is fixed at 0).
@@ -144,6 +152,7 @@ class SurrogateModel:
     epigraph: ca.Function
     n_aux: int
     stability: ca.Function
+    tightened: ca.Function
     monodromy: tuple
     aux_start: ca.Function
 
@@ -251,8 +260,9 @@ class CasadiEngine(Engine):
         u = ca.MX.sym("u", d)
         t = ca.MX.sym("t", model.n_aux)
         z = lo + span * u
-        g = ca.vertcat(model.stability(z), model.epigraph(z, t))
-        nlp = {"x": ca.vertcat(u, t), "f": model.nlp_cost(z, t), "g": g}
+        tighten = ca.MX.sym("tighten")
+        g = ca.vertcat(model.tightened(z, tighten), model.epigraph(z, t))
+        nlp = {"x": ca.vertcat(u, t), "p": tighten, "f": model.nlp_cost(z, t), "g": g}
         opts = {"print_time": False, "error_on_fail": False, "show_eval_warnings": False,
                 "ipopt": {"print_level": 0, "sb": "yes", "max_iter": self.max_iter,
                           "tol": self.tol, "constr_viol_tol": 1e-9,
@@ -262,27 +272,38 @@ class CasadiEngine(Engine):
         lbx = np.concatenate([np.zeros(d), np.full(model.n_aux, -np.inf)])
         ubx = np.concatenate([np.ones(d), np.full(model.n_aux, np.inf)])
         for z0 in starts:
-            t0 = np.asarray(model.aux_start(z0)).ravel()
-            sol = solver(x0=np.concatenate([(z0 - lo) / span, t0]), lbx=lbx, ubx=ubx,
-                         lbg=np.zeros(n_g), ubg=np.full(n_g, np.inf))
-            stats = solver.stats()
-            status = str(stats.get("return_status", "unknown"))
-            z_opt = np.clip(lo + span * np.asarray(sol["x"]).ravel()[:d], lo, hi)
-            stab = np.asarray(model.stability(z_opt)).ravel()
-            surrogate = float(model.cost(z_opt))
-            run = {"face": "ki=0" if "ki" in face.fixed and face.fixed["ki"] == 0.0 else "all",
-                   "start": face.gains_dict(z0), "status": status,
-                   "iterations": int(stats.get("iter_count", -1)),
-                   "surrogate": surrogate if np.isfinite(surrogate) else None,
-                   "gains": face.gains_dict(z_opt), "cost": None}
-            usable = (status in _USABLE_STATUS and np.all(np.isfinite(z_opt))
-                      and np.isfinite(surrogate) and (stab.size == 0 or stab.min() >= -1e-8))
-            if usable:
-                cost = float(tracker.evaluate(lift(z_opt))[0])
-                run["cost"] = cost
-                if cost < best["cost"]:
-                    best["cost"], best["surrogate"] = cost, surrogate
-            runs.append(run)
+            x0 = np.concatenate([(z0 - lo) / span, np.asarray(model.aux_start(z0)).ravel()])
+            tau = 0.0
+            for _ in range(_TIGHTEN_ROUNDS + 1):
+                sol = solver(x0=x0, p=tau, lbx=lbx, ubx=ubx, lbg=np.zeros(n_g),
+                             ubg=np.full(n_g, np.inf))
+                stats = solver.stats()
+                status = str(stats.get("return_status", "unknown"))
+                z_opt = np.clip(lo + span * np.asarray(sol["x"]).ravel()[:d], lo, hi)
+                stab = np.asarray(model.stability(z_opt)).ravel()
+                surrogate = float(model.cost(z_opt))
+                run = {"face": "ki=0" if "ki" in face.fixed and face.fixed["ki"] == 0.0 else "all",
+                       "start": face.gains_dict(z0), "status": status,
+                       "iterations": int(stats.get("iter_count", -1)), "tighten": tau,
+                       "surrogate": surrogate if np.isfinite(surrogate) else None,
+                       "gains": face.gains_dict(z_opt), "cost": None}
+                runs.append(run)
+                usable = (status in _USABLE_STATUS and np.all(np.isfinite(z_opt))
+                          and np.isfinite(surrogate) and (stab.size == 0 or stab.min() >= -1e-8))
+                if not usable:
+                    break
+                ev = tracker.run(lift(z_opt))
+                run["cost"] = float(ev.cost[0])
+                if run["cost"] < best["cost"]:
+                    best["cost"], best["surrogate"] = run["cost"], surrogate
+                miss = 0.0 if ev.violation is None else float(ev.violation[0])
+                if not 0.0 < miss < np.inf:
+                    break
+                # the constraints hold on the frequency grid, the exact test found a
+                # peak between its points: tighten the bounds by twice that miss and
+                # go on from this point
+                tau += 2.0 * miss
+                x0 = np.asarray(sol["x"]).ravel()
 
     def _starts(self, objective, model):
         """Free-gain start vectors: ``start`` first, then seeded stable draws."""
@@ -567,8 +588,9 @@ def _schur_cohn(coeff, radius):
     return out
 
 
-def _constraint_values(objective, s, gains, mono):
-    """Smooth forms ``>= 0`` of the objective's constraints for one plant's loop.
+def _constraint_values(objective, s, gains, mono, tighten=0.0):
+    """Smooth forms ``>= 0`` of the objective's constraints for one plant's loop, each
+    bound tightened by the relative amount ``tighten`` (a number or a symbol).
 
     On the loop's frequency grid (:mod:`tuner.frequency`), with ``1 + L`` affine in
     the gains: ``ms <= M`` is ``M^2 |1 + L|^2 - 1 >= 0`` and ``mt <= M`` is
@@ -594,15 +616,17 @@ def _constraint_values(objective, s, gains, mono):
         loop = (re - 1.0) * (re - 1.0) + im * im  # |L|^2
         for c in lti:
             if c.metric == "ms" and c.max is not None:
-                out.append(c.max * c.max * one_l - 1.0)
+                top = c.max / (1.0 + tighten)
+                out.append(top * top * one_l - 1.0)
             elif c.metric == "mt" and c.max is not None:
-                out.append((c.max * c.max * one_l - loop) / (1.0 + loop))
+                top = c.max / (1.0 + tighten)
+                out.append((top * top * one_l - loop) / (1.0 + loop))
             elif c.metric == "phase_margin" and c.min is not None:
-                radius = 2.0 * np.sin(np.radians(c.min) / 2.0)
+                radius = 2.0 * np.sin(np.radians(c.min) / 2.0) * (1.0 + tighten)
                 out.append(one_l / (radius * radius) - 1.0)
     for c in objective.constraints:
         if c.metric == "gain_margin" and c.min is not None:
-            out.extend(_schur_cohn(_char_poly(mono(c.min * gains)), 1.0))
+            out.extend(_schur_cohn(_char_poly(mono(c.min * (1.0 + tighten) * gains)), 1.0))
     return [ca.vec(v) for v in out]
 
 
@@ -648,6 +672,7 @@ def _build_model(objective, sharpness, surrogate, band_softness, margin):
     drop = objective.fixed.get("ki", None) == 0.0
     seen, monos, stab = set(), [], []
     zs = ca.SX.sym("z", d)
+    tau = ca.SX.sym("tighten")
     gs = _full_gains(objective, zs)
     for _, _, settings_list in plants:
         for s in settings_list:
@@ -658,7 +683,9 @@ def _build_model(objective, sharpness, surrogate, band_softness, margin):
             mono = _monodromy(s, drop)
             monos.append(mono)
             stab.extend(_schur_cohn(_char_poly(mono(gs)), 1.0 - margin))
-            stab.extend(_constraint_values(objective, s, gs, mono))
-    stability = ca.Function("stability", [zs], [ca.vertcat(*stab)])
+            stab.extend(_constraint_values(objective, s, gs, mono, tau))
+    tightened = ca.Function("tightened", [zs, tau], [ca.vertcat(*stab)])
+    stability = ca.Function("stability", [zs], [tightened(zs, 0.0)])
     return SurrogateModel(cost=cost, nlp_cost=nlp_cost, epigraph=epigraph, n_aux=len(aux),
-                          stability=stability, monodromy=tuple(monos), aux_start=aux_start)
+                          stability=stability, tightened=tightened, monodromy=tuple(monos),
+                          aux_start=aux_start)
