@@ -277,3 +277,33 @@ def test_unsafe_start_is_rejected_not_handed_out(tmp_path):
     assert code == 0 and s["rejected_unsafe"] >= 1 and s["gains"] != {"kp": 10.8, "ki": 17.7,
                                                                       "kd": 3.2}
     assert s["gain_margin"] >= 2.0 and _safe_by_eigenvalues(s["gains"])
+
+
+def test_a_sampler_stuck_in_an_unsafe_corner_still_gives_a_safe_suggestion(tmp_path,
+                                                                          monkeypatch):
+    """Failed (unsafe) trials teach the sampler nothing: one that keeps proposing the box's
+    top corner (unsafe) is replaced by uniform draws after 20 rejections in one ask."""
+    import optuna
+
+    import tuner.hardware as hw
+
+    class TopCorner(optuna.samplers.RandomSampler):
+        def sample_independent(self, study, trial, name, distribution):
+            return distribution.high
+
+        def sample_relative(self, study, trial, search_space):
+            return {}
+
+    made = hw._optuna_study
+
+    def stuck(study, storage, seed=None):
+        out = made(study, storage, seed)
+        out.sampler = TopCorner()
+        return out
+
+    monkeypatch.setattr(hw, "_optuna_study", stuck)
+    config = tmp_path / "robot.yaml"
+    config.write_text(CONFIG.replace("start: {kp: 6.0, ki: 4.0, kd: 0.5}\n", ""))
+    s = hw.ask(config, tmp_path / "study")
+    assert s.rejected >= hw._SAMPLER_DRAWS  # every proposal of the sampler, then uniform
+    assert s.gain_margin >= 2.0 and _safe_by_eigenvalues(s.gains)

@@ -53,6 +53,9 @@ __all__ = ["REFERENCE_TOL", "StudyStatus", "Suggestion", "TellResult", "ask", "s
 REFERENCE_TOL = 1e-6
 _FROZEN = "study.json"
 _LOCK = "ask.lock"
+#: Unsafe suggestions of the sampler in one ask before the rest are drawn uniformly
+#: from the box (seen: TPE proposing 1000 unsafe gains in a row with 41 % of the box safe).
+_SAMPLER_DRAWS = 20
 
 
 @dataclass(frozen=True)
@@ -370,7 +373,13 @@ def ask(config_path, folder):
             opt = _optuna_study(study, storage, seed=seed)
             dist = _distributions(study.objective)
             draws = study.cfg.safety.max_draws if study.cfg.safety is not None else 1
+            rng = np.random.default_rng(seed)
             for rejected in range(draws):
+                if rejected >= _SAMPLER_DRAWS:
+                    # the sampler learns nothing from failed trials and may keep proposing
+                    # the same unsafe corner: draw the rest uniformly from the box
+                    opt.enqueue_trial({g: float(rng.uniform(d.low, d.high))
+                                       for g, d in dist.items()})
                 trial = opt.ask(dist)
                 gains = study.objective.gains_dict(
                     study.objective.free_vector({**study.objective.fixed, **trial.params}))
