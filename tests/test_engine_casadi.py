@@ -180,21 +180,3 @@ def test_all_starts_failing_gives_failed_result():
     assert "IPOPT gave no usable point" in res.message
     assert all(run["cost"] is None for run in res.extra["runs"])
 
-
-def test_ms_bound_holds_exactly_not_only_on_the_grid():
-    """The Ms bound is imposed on the frequency grid; where the exact peak between grid
-    points misses it, the engine solves again with the bound tightened. 1/(s+1)^3 with a
-    PI under Ms <= 1.4 (the plants study's lag3): the first answer is 6.6e-6 above."""
-    import control
-
-    s = make_settings(plant=control.tf([1.0], [1.0, 3.0, 3.0, 1.0]), h=0.1, dt_kin=0.1,
-                      horizon=50.0, integral="trapezoid", derivative="backward2", ref=0.0,
-                      disturbance=1.0)
-    obj = Objective([Scenario("load", s)], weights={"iae": 1.0},
-                    bounds={"kp": (0.0, 8.0), "ki": (0.0, 10.0), "kd": (0.0, 10.0)},
-                    fixed={"kd": 0.0}, constraints={"ms": {"max": 1.4}})
-    res = CasadiEngine(starts=1, max_iter=60, seed=0, start={"kp": 0.2, "ki": 0.05}).tune(obj)
-    runs = res.extra["runs"]
-    assert runs[0]["tighten"] == 0.0 and any(r["tighten"] > 0 for r in runs)
-    ev = obj.evaluate(np.atleast_2d(obj.free_vector(res.gains)))
-    assert ev.violation[0] == 0.0 and res.metrics["load"]["ms"] <= 1.4 * (1 + 1e-6)

@@ -187,3 +187,24 @@ def test_optuna_without_a_feasible_trial_reports_the_lowest_priced_cost():
     assert res.extra["feasible_trials"] == 0
     assert res.metrics["step"]["ms"] > 1.0
     assert res.cost == pytest.approx(min(c for _, c in res.trace), rel=1e-12)
+
+
+@pytest.mark.parametrize("name,settings", [
+    ("casadi", dict(starts=1, max_iter=60, start={"kp": 0.2, "ki": 0.05})),
+    ("cvxpy", dict(ms=2.0, sweep=[], n_freq=400)),
+])
+def test_ms_bound_holds_exactly_not_only_on_the_frequency_grid(name, settings):
+    """The engines that impose an Ms bound natively do so on a frequency grid; the exact
+    peak between its points must hold it too. 1/(s+1)^3, PI, Ms <= 1.4 (the plants
+    study's lag3): the first answer of each was 5e-6 (casadi) and 1.6e-4 (cvxpy) above,
+    so each designs again with the bound tightened."""
+    import control
+
+    s = dict(plant=control.tf([1.0], [1.0, 3.0, 3.0, 1.0]), h=0.1, dt_kin=0.1, horizon=50.0,
+             integral="trapezoid", derivative="backward2", ref=0.0, disturbance=1.0)
+    objective = Objective([scenario("load", **s)], weights={"iae": 1.0},
+                          bounds={"kp": (0.0, 8.0), "ki": (0.0, 10.0), "kd": (0.0, 10.0)},
+                          fixed={"kd": 0.0}, constraints={"ms": {"max": 1.4}})
+    res = make_engine(name, seed=0, **settings).tune(objective)
+    assert res.status == "ok" and res.feasible
+    assert res.metrics["load"]["ms"] <= 1.4 * (1 + 1e-6)

@@ -20,6 +20,9 @@ from tuner.defaults import GAINS
 __all__ = ["CvxpyEngine", "CvxpySettings"]
 
 _SELECT = ("cost", "ms")
+#: Redesigns at a lower level when the exact Ms of the design at the objective's bound
+#: is above it (see CvxpyEngine._within_cap).
+_TIGHTEN_ROUNDS = 3
 _FINE_GRID = 20000  # off-grid check of max |S|: dense enough to see peaks between grid points
 
 
@@ -145,6 +148,8 @@ class CvxpyEngine(Engine):
         for ms in levels:
             row = design.solve(ms, z0)
             row["cost"] = float(tracker.evaluate(row["z"])[0]) if row["ok"] else None
+            if ms == cap and row["ok"]:
+                row = self._within_cap(design, tracker, row, cap)
             designs.append(row)
         good = [d for d in designs if d["ok"]]
         extra = {
@@ -192,6 +197,30 @@ class CvxpyEngine(Engine):
                                       f"; not converged in {self.max_iter} iterations")
         return finish(tracker, self.name, self.settings(), self.seed, z=chosen["z"],
                       message=message, extra=extra)
+
+
+    @staticmethod
+    def _within_cap(design, tracker, row, cap):
+        """The design at the objective's Ms bound, redesigned at a lower level while the
+        exact Ms (refined between frequencies) is above the bound: the design grid sees
+        only its own frequencies. Each round lowers the level by twice the miss, from the
+        last design, at most ``_TIGHTEN_ROUNDS`` times."""
+        level, best = cap, row
+        best["designed_ms"] = cap
+        for _ in range(_TIGHTEN_ROUNDS):
+            ev = tracker.run(np.atleast_2d(best["z"]))
+            miss = max((float(m["ms"][0]) - cap) / cap for m in ev.metrics.values()
+                       if "ms" in m)
+            if not 1e-6 < miss < np.inf:  # the objective's own tolerance
+                break
+            level = level / (1.0 + 2.0 * miss)
+            new = design.solve(level, best["z"])
+            if not new["ok"]:
+                break
+            new["ms"], new["designed_ms"] = cap, level
+            new["cost"] = float(tracker.evaluate(new["z"])[0])
+            best = new
+        return best
 
 
 class _Design:
