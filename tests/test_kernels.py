@@ -21,6 +21,9 @@ from test_plants import DAMPED, FIRST, H, THIRD, _Case, _realise, _reference_run
 from tuner import Plant, simulate, simulate_many
 
 ROBOT = _Case("robot", Plant.robot(0.05), ([[0.0]], [0.05], [1.0]))
+_DEN4 = np.polymul([1.0, 2.0, 1.0], [1.0, 1.0, 4.0])
+FOURTH = _Case("4/((s+1)^2 (s^2+s+4))", {"tf": {"num": [4.0], "den": _DEN4.tolist()}},
+               _realise([4.0], _DEN4))
 FIFTH = _Case("1/(s+1)^5", {"zpk": {"poles": [-1.0] * 5, "gain": 1.0}},
               _realise([1.0], np.poly([-1.0] * 5)))
 # (case, gains, settings) per kernel order: the robot in the paper's setting, the
@@ -29,7 +32,8 @@ PLANTS = {
     "robot": (ROBOT, (10.8, 17.7, 3.2), {}),
     1: (FIRST, (1.0, 2.0, 0.05), dict(dt_kin=H, integral="trapezoid")),
     2: (DAMPED, (0.5, 1.0, 0.3), dict(dt_kin=H, integral="simpson")),
-    4: (THIRD, (1.0, 0.5, 0.5), dict(dt_kin=H, integral="trapezoid", derivative="backward2")),
+    3: (THIRD, (1.0, 0.5, 0.5), dict(dt_kin=H, integral="trapezoid", derivative="backward2")),
+    4: (FOURTH, (0.3, 0.2, 0.1), dict(dt_kin=H, integral="simpson-paper")),
     8: (FIFTH, (0.5, 0.2, 0.3), dict(dt_kin=H, integral="rectangle")),
 }
 LIMITS = {sim._NO_LIMIT: {}, sim._CLAMPING: dict(anti_windup="clamping"),
@@ -41,7 +45,7 @@ DYNAMICS = {0: {}, sim._FILTER: dict(derivative_filter=0.03),
 # every order, saturation part and dynamic part at least once, all of the robot's
 DEFAULT = ({("robot", limits, dynamics) for limits in LIMITS for dynamics in DYNAMICS}
            | {(1, sim._CLAMPING, sim._FILTER), (2, sim._BACK_CALCULATION, sim._ACTUATOR),
-              (4, sim._NO_LIMIT, sim._FILTER | sim._ACTUATOR),
+              (3, sim._NO_LIMIT, sim._FILTER | sim._ACTUATOR), (4, sim._CLAMPING, 0),
               (8, sim._CLAMPING, sim._FILTER | sim._ACTUATOR)})
 ALL = os.environ.get("TUNER_TEST_ALL_KERNELS") == "1"
 LEAN = ("overshoot", "settling_time", "steady_state_error", "saturation")

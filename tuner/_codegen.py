@@ -15,8 +15,10 @@ from pathlib import Path
 
 __all__ = ["ORDERS", "source"]
 
-#: Plant orders with a step of their own (a plant takes the smallest that fits).
-ORDERS = (1, 2, 4, 8)
+#: Plant orders with a step of their own (a plant takes the smallest that fits). Three
+#: states have their own: padded to four, the plant pass did 16 products for 9
+#: (3-state plants at 0.31-0.33x paper mode).
+ORDERS = (1, 2, 3, 4, 8)
 
 
 def _step(nz, name, z_in, z_out):

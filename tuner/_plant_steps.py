@@ -14,7 +14,7 @@ from tuner._rows import _BLOCK, _GV, _GX, _GZ
 
 # block rows layout stamp 7747050cd68f3e65 (see tuner._rows.layout_stamp)
 
-__all__ = ["step_1_even", "step_1_odd", "step_2_even", "step_2_odd", "step_4_even", "step_4_odd", "step_8_even", "step_8_odd"]
+__all__ = ["step_1_even", "step_1_odd", "step_2_even", "step_2_odd", "step_3_even", "step_3_odd", "step_4_even", "step_4_odd", "step_8_even", "step_8_odd"]
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -77,6 +77,48 @@ def step_2_even(st, nb, pm):
         st[_GZ + 0 * _BLOCK + j] = n0
         st[_GZ + 1 * _BLOCK + j] = n1
         st[_GX + j] = c0 * n0 + c1 * n1
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def step_3_odd(st, nb, pm):
+    """Order 3: read the state from rows _GZ, write it to rows _GZ + 3 * _BLOCK."""
+    _prefer_wide_vectors()
+    _inline_into_callers()
+    a0_0, a0_1, a0_2, a1_0, a1_1, a1_2, a2_0, a2_1 = pm[0:8]
+    a2_2, b0, b1, b2, c0, c1, c2 = pm[8:15]
+    for j in range(nb):
+        v = st[_GV + j]
+        z0 = st[_GZ + 0 * _BLOCK + j]
+        z1 = st[_GZ + 1 * _BLOCK + j]
+        z2 = st[_GZ + 2 * _BLOCK + j]
+        n0 = a0_0 * z0 + a0_1 * z1 + a0_2 * z2 + b0 * v
+        n1 = a1_0 * z0 + a1_1 * z1 + a1_2 * z2 + b1 * v
+        n2 = a2_0 * z0 + a2_1 * z1 + a2_2 * z2 + b2 * v
+        st[_GZ + 3 * _BLOCK + 0 * _BLOCK + j] = n0
+        st[_GZ + 3 * _BLOCK + 1 * _BLOCK + j] = n1
+        st[_GZ + 3 * _BLOCK + 2 * _BLOCK + j] = n2
+        st[_GX + j] = c0 * n0 + c1 * n1 + c2 * n2
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def step_3_even(st, nb, pm):
+    """Order 3: read the state from rows _GZ + 3 * _BLOCK, write it to rows _GZ."""
+    _prefer_wide_vectors()
+    _inline_into_callers()
+    a0_0, a0_1, a0_2, a1_0, a1_1, a1_2, a2_0, a2_1 = pm[0:8]
+    a2_2, b0, b1, b2, c0, c1, c2 = pm[8:15]
+    for j in range(nb):
+        v = st[_GV + j]
+        z0 = st[_GZ + 3 * _BLOCK + 0 * _BLOCK + j]
+        z1 = st[_GZ + 3 * _BLOCK + 1 * _BLOCK + j]
+        z2 = st[_GZ + 3 * _BLOCK + 2 * _BLOCK + j]
+        n0 = a0_0 * z0 + a0_1 * z1 + a0_2 * z2 + b0 * v
+        n1 = a1_0 * z0 + a1_1 * z1 + a1_2 * z2 + b1 * v
+        n2 = a2_0 * z0 + a2_1 * z1 + a2_2 * z2 + b2 * v
+        st[_GZ + 0 * _BLOCK + j] = n0
+        st[_GZ + 1 * _BLOCK + j] = n1
+        st[_GZ + 2 * _BLOCK + j] = n2
+        st[_GX + j] = c0 * n0 + c1 * n1 + c2 * n2
 
 
 @njit(cache=True, nogil=True, error_model="numpy")

@@ -449,7 +449,7 @@ _PLAIN_KERNELS = {
 # measurement, an infinite rate limit or no lag are values or selects, not
 # branches, so the loop stays one straight line that vectorises. The actuator and
 # the robot's step are tuner.models' functions, inlined. The robot moves in the
-# same loop; a state-space plant of a constant order (1, 2, 4 or 8 states,
+# same loop; a state-space plant of a constant order (1, 2, 3, 4 or 8 states,
 # smaller plants padded with zeros, coefficients in registers) follows in its own
 # pass over the block. The sums beyond IAE and peak |w|, the rise tracking and
 # the stored trajectories are passes of their own, run only when asked for. No
@@ -471,7 +471,7 @@ _DYNAMICS = (0, _FILTER, _ACTUATOR, _FILTER | _ACTUATOR)
 
 #: Plant orders with a kernel of their own; a plant takes the smallest that fits.
 _ORDERS = ORDERS
-if _ORDERS != (1, 2, 4, 8):
+if _ORDERS != (1, 2, 3, 4, 8):
     raise ImportError("tuner._codegen.ORDERS changed: give _plant_step a branch per order")
 
 
@@ -492,6 +492,11 @@ def _plant_step(st, nb, pm, nz, odd):
             _plant_steps.step_2_odd(st, nb, pm)
         else:
             _plant_steps.step_2_even(st, nb, pm)
+    elif nz == 3:
+        if odd:
+            _plant_steps.step_3_odd(st, nb, pm)
+        else:
+            _plant_steps.step_3_even(st, nb, pm)
     elif nz == 4:
         if odd:
             _plant_steps.step_4_odd(st, nb, pm)
