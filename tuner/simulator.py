@@ -184,9 +184,9 @@ _ACC_ROWS = (_LEAD, _KPEAK, _KOUT, _K10, _K90, _IAE, _ISE, _ITAE, _EFF, _PEAKW, 
              _NSAT, _X, _EMAX)
 # How a step applies its integral stencil (see _control): every rule of
 # tuner.numerics either extends the running sum (c3..c5 zero) or adds a partial
-# panel to it (c0..c2 zero) at each step, so the other half of the stencil is
-# skipped instead of multiplied by zeros.
-_BOTH, _UPDATE, _CARRY = 0, 1, 2
+# panel to it (c0..c2 zero) at each step (_prepare checks it), so the other half
+# of the stencil is skipped instead of multiplied by zeros.
+_UPDATE, _CARRY = 1, 2
 # Which error and command sums a run tracks: none, IAE and peak |w|, or all
 # (IAE, ISE, ITAE, effort, peak and moments of w)
 _NO_SUMS, _BASIC_SUMS, _ALL_SUMS = 0, 1, 2
@@ -231,7 +231,7 @@ def _control(st, j, e, c, rows, kind):
 
     ``rows = (r1, r2)``: the rows holding e_{m-1} and e_{m-2}; e_m replaces
     e_{m-2} (a ring of two rows: one store per step, not a shift). ``kind`` says
-    which half of the integral stencil is non-zero (``_BOTH`` for any).
+    which half of the integral stencil is non-zero.
     """
     r1, r2 = rows
     e1 = st[r1 + j]
@@ -242,8 +242,6 @@ def _control(st, j, e, c, rows, kind):
     else:
         s_new = st[_S + j] + c[0] * e + c[1] * e1 + c[2] * e2
         integ = s_new
-        if kind == _BOTH:
-            integ = s_new + c[3] * e + c[4] * e1 + c[5] * e2
     deriv = c[6] * e + c[7] * e1 + c[8] * e2
     w = st[_KP + j] * e + st[_KI + j] * integ + st[_KD + j] * deriv
     if kind != _CARRY:
@@ -254,24 +252,14 @@ def _control(st, j, e, c, rows, kind):
 
 @njit(cache=True)
 def _steps(st, m0, m1, nb, table, ref, par, rise, sums):
-    """Steps ``m0 .. m1-1`` of one block of triples (see :func:`_step`).
+    """Steps ``m0 .. m1-1`` of one block of triples (see :func:`_step`), each in the
+    ``_UPDATE`` or ``_CARRY`` form its stencil row takes.
 
     ``par`` packs the scalar parameters: CPython passes calls of more than 30
     arguments as ``*args``, which numba cannot inline.
     """
     # The ring's rows must be constants inside the loop over triples, so the
     # compiler still proves no rows overlap: one call per phase.
-    for m in range(m0, m1):
-        if m % 2 == 0:
-            _step(st, m, nb, table, ref, par, (rise, sums, _BOTH), (_EA, _EB))
-        else:
-            _step(st, m, nb, table, ref, par, (rise, sums, _BOTH), (_EB, _EA))
-
-
-@njit(cache=True)
-def _split_steps(st, m0, m1, nb, table, ref, par, rise, sums):
-    """:func:`_steps` for stencils whose every row has a zero half (``_UPDATE`` or
-    ``_CARRY``, checked by the caller): the cheaper form of each step."""
     for m in range(m0, m1):
         carry = table[m, 0] == 0.0 and table[m, 1] == 0.0 and table[m, 2] == 0.0
         if m % 2 == 0:
@@ -423,9 +411,9 @@ def _make_plain_kernel(sums, rise):
                     if _still_rising(st, nb, _K90):
                         _steps(st, m0, m1, nb, table, ref, par, True, sums)
                     else:
-                        _split_steps(st, m0, m1, nb, table, ref, par, False, sums)
+                        _steps(st, m0, m1, nb, table, ref, par, False, sums)
                 else:
-                    _split_steps(st, m0, m1, nb, table, ref, par, False, sums)
+                    _steps(st, m0, m1, nb, table, ref, par, False, sums)
             _finish_block(st, lo, nb, ref, par, acc)
 
     return kernel
@@ -613,8 +601,9 @@ def _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_lag, sums, keep, r
         if keep:
             st[_GWK + j] = w
             st[_GAK + j] = aet
-        # the basic sums in the same pass (one pass less over the block); a
-        # condition the loop does not change, which LLVM takes out of the loop
+        # the basic sums in the same pass (one pass less over the block); LLVM
+        # predicates this condition rather than taking it out of the loop, hence
+        # the kernel's lean copy with sums constant
         if sums != _NO_SUMS:
             st[_GIAE + j] += aet
             st[_GPEAKW + j] = max(st[_GPEAKW + j], abs(w))
