@@ -230,6 +230,10 @@ def _inputs(s):
     n = s.steps
     ref = reference(s)
     table = stencil_table(s.integral, s.derivative, n + 1, s.h)
+    if not np.all(np.all(table[:, 0:3] == 0, axis=1) | np.all(table[:, 3:6] == 0, axis=1)):
+        # the simulation kernels compute one half of each row (tuner.simulator._CARRY)
+        raise RuntimeError(f"integral rule {s.integral!r}: a stencil row with both halves "
+                           "non-zero, which the simulation kernels do not compute")
     noise = np.zeros(n + 1)
     if s.noise_std > 0:
         noise = np.random.default_rng(s.seed).normal(0.0, s.noise_std, n + 1)

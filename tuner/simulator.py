@@ -118,7 +118,7 @@ class _Prepared:
     error (no noise), no disturbance or derivative-on-measurement term. It is
     read off the loop itself, so the fast kernel is used only where it is exact.
     (Every stencil row has a zero half, see ``_UPDATE``/``_CARRY``; both kernels
-    rely on it and ``_prepare`` checks it.)
+    rely on it and :func:`tuner.loop.describe` checks it.)
     """
 
     loop: Loop
@@ -135,11 +135,6 @@ def _prepare(s):
         loop.x0, float(s.r), float(s.dt_kin), dyn.alpha, loop.w_max, _AW_CODES[s.anti_windup],
         loop.dw_max, dyn.beta, float(s.band) * size, 1.0 if step >= 0 else -1.0, size,
     )
-    t = inp.table
-    if not np.all(np.all(t[:, 0:3] == 0, axis=1) | np.all(t[:, 3:6] == 0, axis=1)):
-        # both kernels compute one half of each row (see _CARRY)
-        raise RuntimeError(f"integral rule {s.integral!r}: a stencil row with both halves "
-                           "non-zero, which the simulation kernels do not compute")
     plain = bool(loop.robot and loop.linear and not dyn.has_filter and not dyn.has_lag
                  and np.array_equal(inp.seen, inp.ref) and not np.any(inp.dist)
                  and not np.any(inp.dref))
@@ -184,7 +179,7 @@ _ACC_ROWS = (_LEAD, _KPEAK, _KOUT, _K10, _K90, _IAE, _ISE, _ITAE, _EFF, _PEAKW, 
              _NSAT, _X, _EMAX)
 # How a step applies its integral stencil (see _control): every rule of
 # tuner.numerics either extends the running sum (c3..c5 zero) or adds a partial
-# panel to it (c0..c2 zero) at each step (_prepare checks it), so the other half
+# panel to it (c0..c2 zero) at each step (tuner.loop checks it), so the other half
 # of the stencil is skipped instead of multiplied by zeros.
 _UPDATE, _CARRY = 1, 2
 # Which error and command sums a run tracks: none, IAE and peak |w|, or all
@@ -541,7 +536,7 @@ def _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_lag, sums, keep, r
     k = m - 1
     kf = float(k)
     c0, c1, c2, c3, c4, c5, c6, c7, c8 = _row(table, m)
-    # every row of a rule's stencil has a zero half (see _CARRY; _prepare checks):
+    # every row of a rule's stencil has a zero half (see _CARRY; tuner.loop checks):
     # the three products of the other half, which round as the full row does
     carry = c0 == 0.0 and c1 == 0.0 and c2 == 0.0
     ca, cb, cc = (c3, c4, c5) if carry else (c0, c1, c2)
