@@ -16,6 +16,7 @@ from tuner.result import FAILED
 from tuner.engines._base import Engine, EngineSettings, Tracker, finish
 from tuner.frequency import frequency_grid, frequency_model
 from tuner.defaults import GAINS
+from tuner.objective import CONSTRAINT_TOL
 
 __all__ = ["CvxpyEngine", "CvxpySettings"]
 
@@ -147,9 +148,12 @@ class CvxpyEngine(Engine):
         designs = []
         for ms in levels:
             row = design.solve(ms, z0)
-            row["cost"] = float(tracker.evaluate(row["z"])[0]) if row["ok"] else None
-            if ms == cap and row["ok"]:
-                row = self._within_cap(design, tracker, row, cap)
+            row["cost"] = None
+            if row["ok"]:
+                ev = tracker.run(np.atleast_2d(row["z"]))
+                row["cost"] = float(ev.cost[0])
+                if ms == cap:
+                    row = self._within_cap(design, tracker, row, ev, cap)
             designs.append(row)
         good = [d for d in designs if d["ok"]]
         extra = {
@@ -200,25 +204,26 @@ class CvxpyEngine(Engine):
 
 
     @staticmethod
-    def _within_cap(design, tracker, row, cap):
-        """The design at the objective's Ms bound, redesigned at a lower level while the
-        exact Ms (refined between frequencies) is above the bound: the design grid sees
-        only its own frequencies. Each round lowers the level by twice the miss, from the
-        last design, at most ``_TIGHTEN_ROUNDS`` times."""
+    def _within_cap(design, tracker, row, ev, cap):
+        """The design at the objective's Ms bound (``ev``: its evaluation), redesigned at
+        a lower level while the exact Ms (refined between frequencies) is above the
+        bound: the design grid sees only its own frequencies. Each round lowers the
+        level by twice the miss, from the last design, at most ``_TIGHTEN_ROUNDS``
+        times."""
         level, best = cap, row
         best["designed_ms"] = cap
         for _ in range(_TIGHTEN_ROUNDS):
-            ev = tracker.run(np.atleast_2d(best["z"]))
             miss = max((float(m["ms"][0]) - cap) / cap for m in ev.metrics.values()
                        if "ms" in m)
-            if not 1e-6 < miss < np.inf:  # the objective's own tolerance
+            if not CONSTRAINT_TOL < miss < np.inf:
                 break
             level = level / (1.0 + 2.0 * miss)
             new = design.solve(level, best["z"])
             if not new["ok"]:
                 break
             new["ms"], new["designed_ms"] = cap, level
-            new["cost"] = float(tracker.evaluate(new["z"])[0])
+            ev = tracker.run(np.atleast_2d(new["z"]))
+            new["cost"] = float(ev.cost[0])
             best = new
         return best
 
