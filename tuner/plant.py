@@ -123,9 +123,7 @@ class Plant:
         for name, value in (("A", a), ("B", b), ("C", c), ("D", np.asarray(self.d, dtype=float))):
             if not np.all(np.isfinite(value)):
                 raise PlantError(f"ss.{name}: must be finite")
-        if self.d != 0:
-            raise PlantError(f"D: the plant is not strictly proper (D = {self.d:g}); the PID and "
-                             "the plant would form an algebraic loop")
+        _check_strictly_proper("D", self.d)
         _check_time("dt", self.dt, allow_none=True)
         _check_time("delay", self.delay, allow_zero=True)
         # canonical, hashable storage
@@ -288,9 +286,7 @@ class Plant:
                 raise PlantError("ss.D: must be one number (a SISO plant)")
             d = float(d[0])
         _check_number("ss.D", d)
-        if d != 0:
-            raise PlantError(f"ss.D: the plant is not strictly proper (D = {d:g}); the PID and "
-                             "the plant would form an algebraic loop")
+        _check_strictly_proper("ss.D", d)
         return cls._build(a, b, c, float(d), dt, delay, source)
 
     @classmethod
@@ -452,6 +448,13 @@ def _keys(body, where, required, optional=()):
     for key in required:
         if key not in body:
             raise PlantError(f"{where}.{key}: required key is missing")
+
+
+def _check_strictly_proper(where, d):
+    """Refuse a feedthrough ``d != 0``, named ``where``."""
+    if d != 0:
+        raise PlantError(f"{where}: the plant is not strictly proper (D = {d:g}); the PID and "
+                         "the plant would form an algebraic loop")
 
 
 def _check_number(where, value, positive=False, nonnegative=False):
