@@ -271,6 +271,7 @@ class CasadiEngine(Engine):
         n_g = g.size1()
         lbx = np.concatenate([np.zeros(d), np.full(model.n_aux, -np.inf)])
         ubx = np.concatenate([np.ones(d), np.full(model.n_aux, np.inf)])
+        face_name = "ki=0" if "ki" in face.fixed and face.fixed["ki"] == 0.0 else "all"
         for z0 in starts:
             x0 = np.concatenate([(z0 - lo) / span, np.asarray(model.aux_start(z0)).ravel()])
             tau = 0.0
@@ -282,8 +283,7 @@ class CasadiEngine(Engine):
                 z_opt = np.clip(lo + span * np.asarray(sol["x"]).ravel()[:d], lo, hi)
                 stab = np.asarray(model.stability(z_opt)).ravel()
                 surrogate = float(model.cost(z_opt))
-                run = {"face": "ki=0" if "ki" in face.fixed and face.fixed["ki"] == 0.0 else "all",
-                       "start": face.gains_dict(z0), "status": status,
+                run = {"face": face_name, "start": face.gains_dict(z0), "status": status,
                        "iterations": int(stats.get("iter_count", -1)), "tighten": tau,
                        "surrogate": surrogate if np.isfinite(surrogate) else None,
                        "gains": face.gains_dict(z_opt), "cost": None}
@@ -588,7 +588,7 @@ def _schur_cohn(coeff, radius):
     return out
 
 
-def _constraint_values(objective, s, gains, mono, tighten=0.0):
+def _constraint_values(objective, s, gains, mono, tighten):
     """Smooth forms ``>= 0`` of the objective's constraints for one plant's loop, each
     bound tightened by the relative amount ``tighten`` (a number or a symbol).
 
