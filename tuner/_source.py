@@ -41,4 +41,6 @@ def install():
     if not all((root / folder / "__init__.py").is_file() for folder in FOLDERS.values()):
         return
     if not any(isinstance(f, _CheckoutFinder) for f in sys.meta_path):
-        sys.meta_path.append(_CheckoutFinder(root))
+        # first: a second checkout installed editable (another worktree) maps the same
+        # names to its own folders; this checkout's tuner imports this checkout's
+        sys.meta_path.insert(0, _CheckoutFinder(root))
