@@ -350,7 +350,7 @@ def test_margin_text_in_every_header():
     for text in (c_source(PAPER), python_source(PAPER), ros2_parameters(PAPER)):
         flat = " ".join(text.split())
         rho = spectral_radius(**PAPER)
-        assert f"spectral radius {rho!r}" in flat
+        assert f"spectral radius {rho:.12g}" in flat
         assert "gain margin 1.5" in flat
     for text in (c_source(PAPER, {"w_max": 5.0}), python_source(PAPER, {"accel_max": 50.0})):
         assert "nonlinear loop: no exact margin" in " ".join(text.split())

@@ -104,7 +104,9 @@ def test_exact_gains_with_the_simpson_rules(rule, quirk, h):
                   + kd * backward3(e[:k + 1], h) for k in range(n)])
     res = vrft(log_from_arrays(H * np.arange(n), u, y), m, integral=rule,
                derivative="backward3", h=h)
-    assert close(res.gains, gains), res.gains
+    # the synthetic data meet the model to about 5e-7 rms (VRFT cost ~3e-13), which moves
+    # the least-squares gains by ~1e-6 relative: how much depends on the CPU's BLAS
+    assert close(res.gains, gains, tol=1e-5), res.gains
     assert res.h == h and res.dt == H
 
 

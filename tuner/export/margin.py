@@ -70,7 +70,8 @@ class StabilityMargin:
                     "tuner.stability does not apply)"]
         rho = self.spectral_radius
         growth = rho ** (1.0 / self.period)
-        lines = [f"spectral radius {rho!r} of the {self.period}-step monodromy matrix "
+        # 12 digits: the eigenvalue solver's last digits differ between CPUs (BLAS kernels)
+        lines = [f"spectral radius {rho:.12g} of the {self.period}-step monodromy matrix "
                  f"(tuner.stability.spectral_radius; per step {growth:.12g})"]
         if rho >= 1.0:
             lines.append("UNSTABLE: the spectral radius is >= 1, so there is no gain margin")
@@ -78,7 +79,7 @@ class StabilityMargin:
             lines.append(f"gain margin > {self.kappa_max:g}: stable for every common gain "
                          f"factor kappa in [1, {self.kappa_max:g}] (scanned)")
         else:
-            lines.append(f"gain margin {self.gain_margin!r}: the loop loses stability when "
+            lines.append(f"gain margin {self.gain_margin:.12g}: the loop loses stability when "
                          "kp, ki and kd are all multiplied by this factor")
         return lines
 
