@@ -72,7 +72,8 @@ def test_best_picks_lowest_cost_and_is_resimulated():
     g = result.gains
     sim = simulate(g["kp"], g["ki"], g["kd"], settings=objective.scenarios[0].settings)
     assert result.metrics["step"] == sim.metrics.to_dict()
-    assert result.status == "ok" and result.stable
+    # a rule is rarely the optimum of the objective, and the verdict says so
+    assert result.status in ("ok", "suboptimal") and result.stable
 
 
 def test_fixed_gains_select_variants():

@@ -92,7 +92,7 @@ def test_sensitivity_matches_dft_of_lti_trapezoid_loop():
 
 def test_design_satisfies_constraints_on_grid(wide):
     _, result = wide
-    assert result.status == "ok"
+    assert result.status in ("ok", "suboptimal")  # its own criterion, not the cost
     designs = result.extra["designs"]
     assert [d["ms"] for d in designs] == [1.2, 1.4, 2.0]
     for d in designs:
@@ -107,7 +107,7 @@ def test_design_satisfies_constraints_on_grid(wide):
 def test_mks_bound_holds_on_grid():
     objective = Objective(bounds=WIDE)
     result = CvxpyEngine(ms=1.4, sweep=(), mks=200.0).tune(objective)
-    assert result.status == "ok"
+    assert result.status in ("ok", "suboptimal")
     assert result.extra["max_abs_cs"] <= 200.0 * (1 + 1e-6)
     assert result.extra["max_abs_s"] <= 1.4 * (1 + 1e-6)
 

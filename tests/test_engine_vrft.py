@@ -70,7 +70,9 @@ def test_engine_gives_the_vrft_gains_and_checks_them_on_the_loop(data):
     kp, ki, kd = (res.gains[g] for g in ("kp", "ki", "kd"))
     assert check["stable"] is bool(is_stable(kp, ki, kd, settings=s)) is True
     assert check["gain_margin"] == pytest.approx(float(gain_margin(kp, ki, kd, settings=s)))
-    assert res.status == "ok" and res.message == "" and res.stable
+    # VRFT matches the model, not the cost: the verdict compares it with the cost's optimum
+    assert res.status in ("ok", "suboptimal") and res.stable
+    assert res.message == "" or res.message.startswith("not a local optimum")
 
 
 def test_structure_from_the_objective_and_bounds(data):

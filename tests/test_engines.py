@@ -5,6 +5,7 @@ import pytest
 
 from tuner import simulate
 from tuner.engines import ENGINES, make_engine
+from tuner.engines._base import CHECK_TOL
 from tuner.objective import Objective, scenario
 from tuner.result import TuneResult
 
@@ -36,6 +37,7 @@ SMALL = {
     "cvxpy": {"max_iter": 8},
     "classical": {},
     "vrft": _vrft_data(),
+    "auto": {"samples": 64, "polish": 1, "polish_budget": 20, "final_budget": 20},
 }
 
 
@@ -53,11 +55,24 @@ def _tune(name, objective, seed=0):
     return make_engine(name, seed=seed, start=PAPER, **SMALL.get(name, {})).tune(objective)
 
 
+def _verdict_is_honest(res, objective):
+    """``ok`` only where the local check from the answer found nothing better by more
+    than its tolerance; ``suboptimal`` with that better point, re-evaluated here."""
+    assert res.status in ("ok", "suboptimal"), res.message
+    check = res.extra["check"]
+    better = objective(objective.free_vector(check["gains"]))
+    assert better == pytest.approx(check["cost"], rel=1e-12)
+    if res.status == "suboptimal":
+        assert better < res.cost * (1 - CHECK_TOL) and "not a local optimum" in res.message
+    else:
+        assert better >= res.cost * (1 - CHECK_TOL)
+
+
 def test_contract(engine_name):
     objective = _objective()
     res = _tune(engine_name, objective)
     assert isinstance(res, TuneResult) and res.engine == engine_name
-    assert res.status == "ok", res.message
+    _verdict_is_honest(res, objective)
     g = res.gains
     for k in ("kp", "ki", "kd"):
         lo, hi = objective.bounds[k]
@@ -92,7 +107,7 @@ def test_fixed_gains_are_respected(engine_name):
     objective = _objective(fixed={"kd": 0.0})
     res = _tune(engine_name, objective)
     assert res.gains["kd"] == 0.0
-    assert res.status == "ok", res.message
+    _verdict_is_honest(res, objective)
 
 
 def test_unknown_setting_raises(engine_name):
@@ -183,7 +198,7 @@ def test_optuna_without_a_feasible_trial_reports_the_lowest_priced_cost():
     objective = Objective([scenario("step", horizon=5.0, integral="trapezoid", dt_kin=0.01)],
                           constraints={"ms": {"max": 1.0}})
     res = make_engine("optuna", trials=16, batch=8, seed=0, start=PAPER).tune(objective)
-    assert res.status == "ok" and not res.feasible
+    assert res.status == "infeasible" and not res.feasible
     assert res.extra["feasible_trials"] == 0
     assert res.metrics["step"]["ms"] > 1.0
     assert res.cost == pytest.approx(min(c for _, c in res.trace), rel=1e-12)
@@ -208,3 +223,50 @@ def test_ms_bound_holds_exactly_not_only_on_the_frequency_grid(name, settings):
     res = make_engine(name, seed=0, **settings).tune(objective)
     assert res.status == "ok" and res.feasible
     assert res.metrics["load"]["ms"] <= 1.4 * (1 + 1e-6)
+
+
+# -- the verdict of finish(): an answer is "ok" only when it has earned it -------------
+
+class _Fixed:
+    """An engine that answers ``z`` whatever the objective (to test the verdict)."""
+
+    def __init__(self, z):
+        self.z = np.asarray(z, dtype=float)
+
+    def tune(self, objective):
+        from tuner.engines._base import Tracker, finish
+
+        tracker = Tracker(objective)
+        tracker.run(self.z[None, :])
+        return finish(tracker, "fixed", {}, 0, z=self.z)
+
+
+def test_an_unstable_answer_is_never_ok():
+    # issue 21's case: bounds (0, 50)^2 x (0, 10), no start; any unstable answer
+    objective = _objective(bounds={"kp": (0, 50), "ki": (0, 50), "kd": (0, 10)})
+    res = _Fixed([10.8, 17.7, 6.0]).tune(objective)
+    assert not res.stable and res.status == "unstable"
+    assert "spectral radius" in res.message and res.cost >= 1e4
+    res = make_engine("nelder-mead", budget=200, seed=0).tune(objective)
+    assert res.status != "ok" or res.stable
+
+
+def test_an_infeasible_answer_is_never_ok():
+    load = scenario("load", plant={"tf": {"num": [1.0], "den": [1.0, 2.0, 1.0]}}, h=0.1,
+                    dt_kin=0.1, horizon=30.0, ref=0.0, disturbance=1.0, integral="trapezoid")
+    objective = Objective([load], weights={"iae": 1.0}, fixed={"kd": 0.0},
+                          bounds={"kp": (0, 10), "ki": (0, 10)}, constraints={"ms": {"max": 1.4}})
+    res = _Fixed([5.0, 5.0]).tune(objective)
+    assert res.stable and not res.feasible and res.status == "infeasible"
+    assert "ms" in res.message and "against max 1.4" in res.message
+
+
+def test_a_point_on_a_bound_face_is_called_so():
+    # the paper's loop with ki = 0 free at its lower bound: the check leaves the face
+    load = scenario("load", plant={"tf": {"num": [1.0], "den": [1.0, 2.0, 1.0]}}, h=0.1,
+                    dt_kin=0.1, horizon=30.0, ref=0.0, disturbance=1.0, integral="trapezoid")
+    objective = Objective([load], weights={"iae": 1.0}, fixed={"kd": 0.0},
+                          bounds={"kp": (0, 5), "ki": (0, 5)}, constraints={"ms": {"max": 1.4}})
+    res = _Fixed([0.5, 0.0]).tune(objective)
+    assert res.status == "suboptimal" and "on the ki = 0 face" in res.message
+    assert res.extra["check"]["gains"]["ki"] > 0

@@ -31,6 +31,7 @@ optuna = pytest.importorskip("optuna")
 
 from optuna.storages.journal import JournalFileBackend, JournalStorage  # noqa: E402
 
+from tuner.result import FINISHED  # noqa: E402
 from tuner.engines import _journal, make_engine  # noqa: E402
 from tuner.engines import optuna_engine as engine_module  # noqa: E402
 from tuner.objective import Objective, scenario  # noqa: E402
@@ -150,7 +151,7 @@ def test_resume_keeps_finished_trials(tmp_path, objective, kind):
         study.ask().suggest_float("kp", 0.0, 30.0)
 
     res = _engine(spec, 40, resume=True).tune(objective)
-    assert res.status == "ok" and res.extra["trials_complete"] == 40
+    assert res.status in FINISHED and res.extra["trials_complete"] == 40
     done = _complete(spec)
     assert len(done) == 40
     after = {t.number: (t.params, t.value) for t in done}
@@ -258,7 +259,7 @@ def test_interrupt_in_a_batch_keeps_what_was_told(tmp_path, kind):
     finished = {t.number: (t.params, t.value) for t in trials if t.state == COMPLETE}
 
     res = _engine(spec, 40, resume=True).tune(_objective())
-    assert res.status == "ok"
+    assert res.status in FINISHED
     trials = _trials(spec)
     assert [t.state for t in trials[:24]] == [COMPLETE] * 16 + [FAIL] * BATCH
     assert sum(t.state == COMPLETE for t in trials) == 40
@@ -363,7 +364,7 @@ def test_two_workers_share_the_trials(tmp_path, kind):
     spec = _spec(tmp_path, kind)
     objective = SharedObjective(tmp_path / OPTUNA_FILES[kind], batch=4)
     res = _engine(spec, 64, batch=4, workers=2).tune(objective)
-    assert res.status == "ok" and res.extra["trials_complete"] == 64
+    assert res.status in FINISHED and res.extra["trials_complete"] == 64
     trials = _trials(spec)
     done = [t for t in trials if t.state == COMPLETE]
     assert sorted(t.number for t in done) == list(range(64))  # exactly the cap, no gaps
@@ -381,7 +382,7 @@ def test_one_process_and_two_workers_resume_each_other(tmp_path):
     res = _engine(spec, 40, batch=4, workers=2, resume=True).tune(shared)
     assert res.extra["trials_complete"] == 40 and 0 < res.evaluations < 24
     res = _engine(spec, 56, resume=True).tune(_objective())
-    assert res.status == "ok" and res.extra["trials_complete"] == 56
+    assert res.status in FINISHED and res.extra["trials_complete"] == 56
     done = _complete(spec)
     assert len({t.number for t in done}) == 56
     assert all({t.number: t.params for t in done}[n] == p for n, p in first.items())
@@ -481,7 +482,7 @@ def test_sigint_leaves_incomplete_folder_and_resume_completes(tmp_path, kind):
     assert not (out / "INCOMPLETE").exists()
     results = json.loads((out / "results.json").read_text())
     (engine,) = results["engines"]
-    assert engine["status"] == "ok" and engine["extra"]["trials_complete"] == trials
+    assert engine["status"] in FINISHED and engine["extra"]["trials_complete"] == trials
     done = _complete(spec, "long")
     assert len(done) == trials
     assert all({t.number: t.params for t in done}[n] == p for n, p in finished.items())

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from tuner.result import FINISHED
 from tuner import simulate
 from tuner.cli import main
 from tuner.modes import StepMode
@@ -189,7 +190,11 @@ def test_every_engine_entry_is_named_by_its_label(study):
     assert [e["label"] for e in doc["engines"]] == LABELS
     assert [e["engine"] for e in doc["engines"]] == [e["name"] for e in ENGINES]
     for e in doc["engines"]:
-        assert e["status"] == "ok", (e["label"], e["message"])
+        # every engine ran to its end; one that is not "ok" is named in the conclusions
+        assert e["status"] in FINISHED, (e["label"], e["message"])
+        if e["status"] != "ok":
+            assert any(c.startswith(f"Engine {e['label']} is {e['status']}: ")
+                       for c in doc["conclusions"])
     assert doc["seeds"] == {"study": 0, **{label: 0 for label in LABELS}}
     # report.md: one row per entry, by label, after the paper gains' row
     assert [row[0] for row in _table_rows(report)] == ["paper gains"] + LABELS

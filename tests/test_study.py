@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import yaml
 
+from tuner.result import FINISHED
 from tuner import simulate
 from tuner.cli import main
 
@@ -48,7 +49,8 @@ def test_output_files(two_runs):
     assert header[:3] == ["step.t", "step.ref", "step.reference"]
     assert {"step.nelder-mead", "step.optuna", "step.casadi", "step.cvxpy", "step.classical"} <= set(header)
     report = (out / "report.md").read_text()
-    assert "| engine | Kp | Ki | Kd | cost |" in report and "## Conclusions" in report
+    assert "| engine | status | Kp | Ki | Kd | cost |" in report and "## Conclusions" in report
+    assert "| stable | feasible |" in report
 
 
 def test_results_structure_and_resimulated_metrics(two_runs):
@@ -60,7 +62,7 @@ def test_results_structure_and_resimulated_metrics(two_runs):
     assert [e["engine"] for e in doc["engines"]] == ["nelder-mead", "optuna", "casadi", "cvxpy",
                                                      "classical"]
     for e in doc["engines"]:
-        assert e["status"] == "ok", e["message"]
+        assert e["status"] in FINISHED, e["message"]
         assert set(e) >= {"engine", "gains", "cost", "metrics", "stable", "evaluations",
                           "wall_time_s", "settings"}
         g = e["gains"]

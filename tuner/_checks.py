@@ -4,12 +4,28 @@ Every message names the value and says what is wrong, in the words the config
 schemas use: ``"h: must be > 0 (got -1)"``.
 """
 
+import difflib
 import math
 import numbers
 
 import numpy as np
 
-__all__ = ["check_number", "real_array"]
+__all__ = ["check_number", "did_you_mean", "real_array"]
+
+
+def did_you_mean(name, options):
+    """``" (did you mean 'ms'?)"`` for the closest of ``options`` to a misspelt
+    ``name``, or ``""`` when none is close.
+
+    Examples
+    --------
+    >>> did_you_mean("overshot", ["overshoot", "ms"])
+    " (did you mean 'overshoot'?)"
+    >>> did_you_mean("xyz", ["overshoot", "ms"])
+    ''
+    """
+    close = difflib.get_close_matches(str(name), [str(o) for o in options], n=1, cutoff=0.75)
+    return f" (did you mean {close[0]!r}?)" if close else ""
 
 
 def check_number(name, value, *, positive=False, nonnegative=False, integer=False, error=None):

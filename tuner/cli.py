@@ -194,6 +194,95 @@ def _cmd_run(args):
             console.print(f"- {line}", highlight=False)
 
 
+def _bound(text):
+    """``kp=0:5`` -> ``("kp", (0.0, 5.0))`` (an argparse type)."""
+    name, sep, rng = text.partition("=")
+    lo, sep2, hi = rng.partition(":")
+    if not sep or not sep2 or name not in GAINS:
+        raise argparse.ArgumentTypeError(f"expected GAIN=LOW:HIGH with GAIN one of kp, ki, kd "
+                                         f"(got {text!r})")
+    low, high = _finite_float(lo), _finite_float(hi)
+    if not low < high:
+        raise argparse.ArgumentTypeError(f"empty range {low:g}:{high:g} (need LOW < HIGH)")
+    return name, (low, high)
+
+
+def _cmd_tune(args):
+    from rich.console import Console
+    from rich.table import Table
+
+    from tuner.design import tune
+    from tuner.io import check_output, dumps, output_folder, write_json
+
+    plant = _read_plant(args.plant)
+    bounds = dict(args.bound or [])
+    if len(bounds) != len(args.bound or []):
+        raise InputError("--bound: each gain at most once")
+    if args.out is not None:
+        check_output(args.out, force=args.force, option="--out")
+    ms = None if args.no_ms else args.ms
+    bar, report = _progress_reporter(args)
+    progress = None if report is None else (lambda e, c: report("tune", e, c))
+    kwargs = dict(h=args.h, ms=ms, pm=args.pm, gm=args.gm, objective=args.objective,
+                  overshoot=args.overshoot, engine=args.engine, integral=args.integral,
+                  derivative=args.derivative, bounds=bounds or None, horizon=args.horizon,
+                  seed=args.seed, progress=progress)
+    try:
+        if bar is None:
+            design = tune(plant, args.structure, **kwargs)
+        else:
+            with bar:
+                design = tune(plant, args.structure, **kwargs)
+    except InputError:
+        raise
+    except (TypeError, ValueError) as exc:
+        raise InputError(str(exc)) from None
+    doc = design.to_dict()
+    if args.out is not None:
+        from tuner.plots import plot_design
+
+        with output_folder(args.out, force=args.force) as folder:
+            write_json(folder / "design.json", doc, force=True)
+            plot_design(design, folder / "design.png", force=True)
+    if args.json:
+        print(dumps(doc))
+        return
+    g = design.gains
+    table = Table(title=f"{design.structure} for {args.plant}: kp={g['kp']:.6g}  "
+                        f"ki={g['ki']:.6g}  kd={g['kd']:.6g}")
+    table.add_column("")
+    table.add_column("value", justify="right")
+    bound = {k: " (<= {max:g})".format(**v) if "max" in v else " (>= {min:g})".format(**v)
+             for k, v in design.constraints.items()}
+    rows = (("IAE (" + design.criterion + ")", f"{design.iae:.6g}"),
+            ("Ms", f"{design.ms:.5g}{bound.get('ms', '')}"), ("Mt", f"{design.mt:.5g}"),
+            ("gain margin", f"{design.gain_margin:.5g}{bound.get('gain_margin', '')}"),
+            ("phase margin", f"{design.phase_margin:.4g} deg{bound.get('phase_margin', '')}"),
+            ("crossover", f"{design.crossover_frequency:.5g} rad/s"),
+            ("settling (2 %)", "never" if design.settling_time is None
+             else f"{design.settling_time:.4g} s"),
+            ("stable / feasible", f"{'yes' if design.stable else 'NO'} / "
+                                  f"{'yes' if design.feasible else 'NO'}"),
+            ("engine", f"{design.engine}: {design.status}"),
+            ("Ku, Tu", f"{design.derived['ku']:.5g}, {design.derived['tu']:.5g} s"),
+            ("bounds", ", ".join(f"{k} {a:g}..{b:.4g}" for k, (a, b) in design.bounds.items())),
+            ("h, horizon", f"{design.h:g} s, {design.horizon:g} s"
+                           + ("" if design.settled else " (not settled)")),
+            ("time", f"{design.wall_time_s:.2f} s"))
+    for name, value in rows:
+        table.add_row(name, value)
+    for name in ("amigo", "simc"):
+        d = design.derived.get(name)
+        if isinstance(d, dict):
+            table.add_row(name.upper(), ", ".join(f"{k} {v:.4g}" for k, v in d.items()))
+    console = Console()
+    console.print(table)
+    if design.status != "ok":
+        console.print(f"note: {design.message}", highlight=False)
+    if args.out is not None:
+        console.print(f"results in {args.out}/", highlight=False)
+
+
 def _cmd_validate(args):
     from tuner.study import validate_any
 
@@ -602,6 +691,37 @@ def _build_parser():
     p.add_argument("--trial", required=True, type=_trial_number, help="the trial number ask gave")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.set_defaults(func=_cmd_tell)
+
+    from tuner.design import CRITERIA, DEFAULT_MS, STRUCTURES as TUNE_STRUCTURES
+
+    p = sub.add_parser("tune", help="tune a PID for a plant in one call (no bounds needed)")
+    p.add_argument("plant", metavar="PLANT.yaml", help="a plant mapping file (docs/plants.md)")
+    p.add_argument("--structure", choices=tuple(TUNE_STRUCTURES), default="PID")
+    p.add_argument("--h", type=_finite_float, help="controller step (s); required for a "
+                   "continuous plant (the plant is sampled at it: dt_kin = h)")
+    p.add_argument("--ms", type=_finite_float, default=DEFAULT_MS,
+                   help=f"peak sensitivity bound (default {DEFAULT_MS}, AMIGO's)")
+    p.add_argument("--no-ms", action="store_true", help="no bound on Ms")
+    p.add_argument("--pm", type=_finite_float, metavar="DEG", help="least phase margin (degrees)")
+    p.add_argument("--gm", type=_finite_float, metavar="FACTOR", help="least gain margin")
+    p.add_argument("--objective", choices=CRITERIA, default="load",
+                   help="IAE of a unit step load at the plant input (default) or of a unit "
+                        "set-point step")
+    p.add_argument("--overshoot", type=_finite_float, metavar="PCT",
+                   help="largest overshoot of the set-point step (%%)")
+    p.add_argument("--engine", default="auto", help="auto (default) or another engine's name")
+    p.add_argument("--integral", choices=INTEGRAL_RULES, default="trapezoid")
+    p.add_argument("--derivative", choices=DERIVATIVE_RULES, default="backward2")
+    p.add_argument("--bound", type=_bound, action="append", metavar="GAIN=LOW:HIGH",
+                   help="override a derived bound, e.g. --bound kp=0:5 (repeatable)")
+    p.add_argument("--horizon", type=_finite_float, help="simulated time (s); default derived")
+    p.add_argument("--seed", type=_integer(0), default=0)
+    p.add_argument("--json", action="store_true", help="print the design as one JSON object")
+    p.add_argument("--out", metavar="DIR", help="write design.json and design.png there")
+    p.add_argument("--force", action="store_true", help="write into an existing output folder")
+    p.add_argument("--quiet", action="store_true", help="no progress display")
+    p.add_argument("--progress", action="store_true", help="show progress even without a terminal")
+    p.set_defaults(func=_cmd_tune)
 
     p = sub.add_parser("validate", help="check a config without running it")
     p.add_argument("config")

@@ -258,13 +258,24 @@ def margins(kp, ki, kd, *, settings=None, **overrides):
     return Margins(**{k: v.reshape(shape) for k, v in out.items()})
 
 
-def frequency_metrics(kp, ki, kd, settings, names=FREQUENCY_METRICS):
+#: The fields of :class:`Margins` each frequency-domain metric needs computed.
+_NEEDS = {"ms": ("ms", "ms_frequency"), "mt": ("mt",),
+          "phase_margin": ("phase_margin", "crossover_frequency"),
+          "gain_margin": ("gain_margin", "phase_crossover_frequency")}
+
+
+def frequency_metrics(kp, ki, kd, settings, names=FREQUENCY_METRICS, screen=False):
     """The frequency-domain metrics ``names`` of the linear part of ``settings``' loop
     (saturation and rate limit left out) at gain arrays: ``{name: ndarray}``.
 
     ``gain_margin`` is the exact one of :func:`tuner.stability.gain_margin` (every
     linear loop); the others need a time-invariant rule (``ValueError`` otherwise,
     naming the metric). For a time-invariant loop the two gain margins agree.
+
+    With ``screen=True``, ``ms`` and ``mt`` are the peaks of a parabola through the
+    grid's three points around the peak, not refined between grid points: good to
+    about 1e-7 relative, several times faster for large batches (a global search's
+    first look; every answer is then evaluated exactly).
 
     Examples
     --------
@@ -277,7 +288,8 @@ def frequency_metrics(kp, ki, kd, settings, names=FREQUENCY_METRICS):
     from tuner.stability import _gain_margin, _model_for
 
     kp, ki, kd = (np.atleast_1d(np.asarray(v, dtype=float)) for v in (kp, ki, kd))
-    lin = make_settings(settings, w_max=None, accel_max=None)
+    lin = (settings if settings.w_max is None and settings.accel_max is None
+           else make_settings(settings, w_max=None, accel_max=None))
     out = {}
     rest = [n for n in names if n != "gain_margin"]
     if rest:
@@ -285,12 +297,65 @@ def frequency_metrics(kp, ki, kd, settings, names=FREQUENCY_METRICS):
             raise ValueError(f"{rest[0]}: defined for time-invariant loops; the "
                              f"{lin.integral!r} rule alternates with period 2 (time-invariant "
                              f"rules: {', '.join(LTI_RULES)}; gain_margin is defined for every rule)")
-        m = margins(kp, ki, kd, settings=lin)
-        out.update({n: np.asarray(getattr(m, n), dtype=float) for n in rest})
+        kp, ki, kd = np.broadcast_arrays(kp, ki, kd)
+        model = _model(describe(lin).dynamics, False)
+        gains = np.stack([kp, ki, kd], axis=1)
+        peaks = [n for n in rest if n in _PEAKS] if screen else []
+        if peaks:
+            out.update(_screen_peaks(model, gains, peaks))
+        # only what is asked: the crossings and peaks not needed are not refined
+        fields = {f for n in rest if n not in peaks for f in _NEEDS[n]}
+        if fields:
+            got = _margins(model, gains, fields)
+            out.update({n: got[n] for n in rest if n not in peaks})
     if "gain_margin" in names:
         model = _model_for(describe(lin).dynamics)
         out["gain_margin"] = _gain_margin(model, kp, ki, kd, 1e4)
     return {n: out[n] for n in names}
+
+
+#: The peaks :func:`frequency_metrics` can screen from the grid alone.
+_PEAKS = ("ms", "mt")
+
+
+def _screen_peaks(model, gains, names, chunk=512):
+    """``ms`` and ``mt`` from the grid: ``L`` in real arithmetic, the peak of a parabola
+    (in log frequency) through the largest grid value and its neighbours."""
+    p, b = model.grid_response
+    pb = b * p[None, :]
+    re, im = np.ascontiguousarray(pb.real), np.ascontiguousarray(pb.imag)
+    x = np.log(model.grid)
+    out = {n: np.empty(gains.shape[0]) for n in names}
+    for lo in range(0, gains.shape[0], chunk):
+        g = gains[lo:lo + chunk]
+        lr, li = g @ re, g @ im
+        den = (1.0 + lr) ** 2 + li * li
+        with np.errstate(divide="ignore", invalid="ignore"):
+            for n in names:
+                v = 1.0 / den if n == "ms" else (lr * lr + li * li) / den
+                out[n][lo:lo + chunk] = np.sqrt(_parabola_peak(v, x))
+    return out
+
+
+def _parabola_peak(v, x):
+    """Per row of ``v`` (values on the abscissae ``x``), the vertex of the parabola
+    through its largest value and the two beside it (the largest value itself at an
+    end of the grid, or where the parabola does not rise above it)."""
+    rows = np.arange(v.shape[0])
+    filled = np.where(np.isnan(v), -np.inf, v)
+    i = np.argmax(filled, axis=1)
+    best = filled[rows, i]
+    j = np.clip(i, 1, v.shape[1] - 2)
+    y0, y1, y2 = filled[rows, j - 1], filled[rows, j], filled[rows, j + 1]
+    x0, x1, x2 = x[j - 1], x[j], x[j + 1]
+    # Lagrange form of the parabola's vertex value on an uneven grid
+    d0, d2 = x0 - x1, x2 - x1
+    a = ((y0 - y1) / d0 - (y2 - y1) / d2) / (d0 - d2)
+    bb = (y0 - y1) / d0 - a * d0
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        vertex = y1 - bb * bb / (4.0 * a)
+    inner = (i == j) & (a < 0) & np.isfinite(vertex)
+    return np.where(inner, np.maximum(vertex, best), best)
 
 
 def _grid(model):
@@ -308,16 +373,20 @@ def _grid(model):
     return np.unique(np.concatenate([base, near]))
 
 
-def _margins(model, gains, chunk=256):
+_FIELDS = ("gain_margin", "phase_crossover_frequency", "phase_margin", "crossover_frequency",
+           "ms", "mt", "ms_frequency")
+
+
+def _margins(model, gains, fields=_FIELDS, chunk=256):
+    """The :class:`Margins` fields ``fields`` of gain rows ``gains`` (n, 3), as arrays."""
     omega = model.grid
     p, b = model.grid_response
-    keys = ("gain_margin", "phase_crossover_frequency", "phase_margin", "crossover_frequency",
-            "ms", "mt", "ms_frequency")
+    keys = [k for k in _FIELDS if k in fields]
     out = {k: np.empty(gains.shape[0]) for k in keys}
     for lo in range(0, gains.shape[0], chunk):
         g = gains[lo:lo + chunk]
         loop = (g @ b) * p[None, :]
-        part = _margins_chunk(model, g, omega, loop)
+        part = _margins_chunk(model, g, omega, loop, set(keys))
         for k in keys:
             out[k][lo:lo + chunk] = part[k]
     return out
@@ -424,70 +493,85 @@ def _refine(model, g, jobs, rounds=4, points=24):
     return out
 
 
-def _margins_chunk(model, g, omega, loop):
+def _margins_chunk(model, g, omega, loop, keys=frozenset(_FIELDS)):
     n = g.shape[0]
     rows = np.arange(n)
     count = omega.shape[0]
     jobs = {}
+    result = {}
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         peaks = {}
         for name in ("ms", "mt"):
+            if name not in keys:
+                continue
             v = _TARGETS[name][0](loop)
             i = np.argmax(np.where(np.isnan(v), -np.inf, v), axis=1)
             peaks[name] = (v[rows, i], omega[i])
             inner = (i > 0) & (i < count - 1)
             jobs[name] = (rows[inner], omega[i[inner] - 1], omega[i[inner] + 1])
-        # gain crossovers: log|L| changes sign between grid points
-        mag = np.log(np.abs(loop))
-        r, k = np.nonzero(np.signbit(mag[:, :-1]) != np.signbit(mag[:, 1:]))
-        jobs["gain_crossover"] = (r, omega[k], omega[k + 1])
-        # phase crossovers: Im L changes sign where Re L < 0
-        im = loop.imag
-        r, k = np.nonzero((np.signbit(im[:, :-1]) != np.signbit(im[:, 1:]))
-                          & (loop.real[:, :-1] + loop.real[:, 1:] < 0))
-        jobs["phase_crossover"] = (r, omega[k], omega[k + 1])
+        if "phase_margin" in keys:
+            # gain crossovers: log|L| changes sign between grid points
+            mag = np.log(np.abs(loop))
+            r, k = np.nonzero(np.signbit(mag[:, :-1]) != np.signbit(mag[:, 1:]))
+            jobs["gain_crossover"] = (r, omega[k], omega[k + 1])
+        if "gain_margin" in keys:
+            # phase crossovers: Im L changes sign where Re L < 0
+            im = loop.imag
+            r, k = np.nonzero((np.signbit(im[:, :-1]) != np.signbit(im[:, 1:]))
+                              & (loop.real[:, :-1] + loop.real[:, 1:] < 0))
+            jobs["phase_crossover"] = (r, omega[k], omega[k + 1])
         done = _refine(model, g, jobs)
-        result = {}
-        for name in ("ms", "mt"):
+        for name in peaks:
             best, where = peaks[name][0].copy(), peaks[name][1].copy()
             if name in done:
                 rr, w, val = done[name]
                 up = val > best[rr]
                 best[rr[up]], where[rr[up]] = val[up], w[up]
             result[name], result[name + "_frequency"] = best, where
-        pm, wc = np.full(n, np.inf), np.full(n, np.nan)
-        if "gain_crossover" in done:
-            rr, w, _ = done["gain_crossover"]
-            margin = np.mod(np.degrees(np.angle(_loop_at(model, g[rr], w))), 360.0) - 180.0
-            # per triple, the crossing of smallest |margin| (python-control's choice)
-            order = np.lexsort((np.abs(margin), rr))
-            pick = order[np.unique(rr[order], return_index=True)[1]]
-            pm[rr[pick]], wc[rr[pick]] = margin[pick], w[pick]
-        cand_r, cand_w, cand_gm = [], [], []
-        if "phase_crossover" in done:
-            rr, w, _ = done["phase_crossover"]
-            at = _loop_at(model, g[rr], w)
-            ok = at.real < 0
-            cand_r.append(rr[ok])
-            cand_w.append(w[ok])
-            cand_gm.append(1.0 / np.abs(at[ok]))
-        # L is real at the Nyquist frequency: a crossover there when negative
-        nyq = loop[:, -1]
-        ok = nyq.real < 0
-        cand_r.append(rows[ok])
-        cand_w.append(np.full(int(ok.sum()), omega[-1]))
-        cand_gm.append(1.0 / np.abs(nyq[ok]))
-        cr, cw, cg = (np.concatenate(x) for x in (cand_r, cand_w, cand_gm))
-        upper = cg > 1.0
-        cr, cw, cg = cr[upper], cw[upper], cg[upper]
-        gm, w180 = np.full(n, np.inf), np.full(n, np.nan)
-        if cr.size:
-            order = np.lexsort((cg, cr))
-            pick = order[np.unique(cr[order], return_index=True)[1]]
-            gm[cr[pick]], w180[cr[pick]] = cg[pick], cw[pick]
-    return {"gain_margin": gm, "phase_crossover_frequency": w180, "phase_margin": pm,
-            "crossover_frequency": wc, "ms": result["ms"], "mt": result["mt"],
-            "ms_frequency": result["ms_frequency"]}
+        if "phase_margin" in keys:
+            pm, wc = np.full(n, np.inf), np.full(n, np.nan)
+            if "gain_crossover" in done:
+                rr, w, _ = done["gain_crossover"]
+                margin = np.mod(np.degrees(np.angle(_loop_at(model, g[rr], w))), 360.0) - 180.0
+                # per triple, the crossing of smallest |margin| (python-control's choice)
+                order = np.lexsort((np.abs(margin), rr))
+                pick = order[np.unique(rr[order], return_index=True)[1]]
+                pm[rr[pick]], wc[rr[pick]] = margin[pick], w[pick]
+            result["phase_margin"], result["crossover_frequency"] = pm, wc
+        if "gain_margin" in keys:
+            result["gain_margin"], result["phase_crossover_frequency"] = _gain_margins(
+                model, g, omega, loop, done.get("phase_crossover"))
+    return {k: result[k] for k in keys}
+
+
+def _gain_margins(model, g, omega, loop, crossings):
+    """Gain margin and its frequency per gain row, from the refined phase crossovers
+    ``crossings`` (``(rows, omega, value)`` or ``None``) and the Nyquist frequency."""
+    n = g.shape[0]
+    rows = np.arange(n)
+    cand_r, cand_w, cand_gm = [], [], []
+    if crossings is not None:
+        rr, w, _ = crossings
+        at = _loop_at(model, g[rr], w)
+        ok = at.real < 0
+        cand_r.append(rr[ok])
+        cand_w.append(w[ok])
+        cand_gm.append(1.0 / np.abs(at[ok]))
+    # L is real at the Nyquist frequency: a crossover there when negative
+    nyq = loop[:, -1]
+    ok = nyq.real < 0
+    cand_r.append(rows[ok])
+    cand_w.append(np.full(int(ok.sum()), omega[-1]))
+    cand_gm.append(1.0 / np.abs(nyq[ok]))
+    cr, cw, cg = (np.concatenate(x) for x in (cand_r, cand_w, cand_gm))
+    upper = cg > 1.0
+    cr, cw, cg = cr[upper], cw[upper], cg[upper]
+    gm, w180 = np.full(n, np.inf), np.full(n, np.nan)
+    if cr.size:
+        order = np.lexsort((cg, cr))
+        pick = order[np.unique(cr[order], return_index=True)[1]]
+        gm[cr[pick]], w180[cr[pick]] = cg[pick], cw[pick]
+    return gm, w180
 
 
 def _pmul(a, b):

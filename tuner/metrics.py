@@ -57,8 +57,10 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 __all__ = [
+    "CONSTRAINABLE",
     "CONVENTIONS",
     "FREQUENCY_METRICS",
+    "TIME_CONSTRAINTS",
     "WEIGHTED_FREQUENCY_METRICS",
     "METRIC_NAMES",
     "TARGET_METRICS",
@@ -76,6 +78,11 @@ CONVENTIONS = ("reference", "final-value", "peak-error")
 FREQUENCY_METRICS = ("gain_margin", "phase_margin", "ms", "mt")
 #: The frequency-domain metrics an objective can weight (smaller is better).
 WEIGHTED_FREQUENCY_METRICS = ("ms", "mt")
+#: Metrics of the simulated response an objective can bound (a never-reached settling or
+#: rise time counts as the horizon, the least it could be).
+TIME_CONSTRAINTS = ("overshoot", "settling_time", "rise_time", "peak_w")
+#: Every metric an objective can constrain.
+CONSTRAINABLE = FREQUENCY_METRICS + TIME_CONSTRAINTS
 
 #: Metrics of the distance to a target response (:mod:`tuner.target`); an objective
 #: with a ``target`` weights them. Computed from trajectories (:func:`tracking_error`).

@@ -50,11 +50,11 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from tuner._checks import check_number
+from tuner._checks import check_number, did_you_mean
 from tuner.defaults import DEFAULT_BOUNDS, DEFAULT_WEIGHTS, GAINS
 from tuner.frequency import LTI_RULES
-from tuner.metrics import (FREQUENCY_METRICS, METRIC_NAMES, TARGET_METRICS,
-                           WEIGHTED_FREQUENCY_METRICS, tracking_error)
+from tuner.metrics import (CONSTRAINABLE, FREQUENCY_METRICS, METRIC_NAMES, TARGET_METRICS,
+                           TIME_CONSTRAINTS, WEIGHTED_FREQUENCY_METRICS, tracking_error)
 from tuner.numerics import PERIOD
 from tuner.settings import SimulationSettings, make_settings
 from tuner.simulator import simulate, simulate_many
@@ -102,11 +102,15 @@ def check_uncertainty_range(key, lo, hi):
 
 @dataclass(frozen=True)
 class Constraint:
-    """A bound on a frequency-domain metric (``min`` and/or ``max``).
+    """A bound on a metric (``min`` and/or ``max``).
 
     Parameters
     ----------
-    metric : {"gain_margin", "phase_margin", "ms", "mt"}
+    metric : str
+        One of :data:`tuner.metrics.CONSTRAINABLE`: a frequency-domain metric of the
+        linear loop (``gain_margin``, ``phase_margin``, ``ms``, ``mt``) or a metric of
+        the simulated response (``overshoot``, ``settling_time``, ``rise_time``,
+        ``peak_w``).
     min, max : float or None
     """
 
@@ -115,9 +119,10 @@ class Constraint:
     max: float | None = None
 
     def __post_init__(self):
-        if self.metric not in FREQUENCY_METRICS:
-            raise ValueError(f"constraints.{self.metric}: unknown; constraints take "
-                             f"{', '.join(FREQUENCY_METRICS)}")
+        if self.metric not in CONSTRAINABLE:
+            raise ValueError(f"constraints.{self.metric}: unknown metric"
+                             f"{did_you_mean(self.metric, CONSTRAINABLE)}; constraints take "
+                             f"{', '.join(CONSTRAINABLE)}")
         if self.min is None and self.max is None:
             raise ValueError(f"constraints.{self.metric}: needs min or max")
         for key in ("min", "max"):
@@ -127,6 +132,23 @@ class Constraint:
                              error=ValueError)
         if self.min is not None and self.max is not None and not self.min < self.max:
             raise ValueError(f"constraints.{self.metric}: min must be < max")
+
+    @property
+    def frequency_domain(self):
+        """Whether the metric is a property of the linear loop (not of a simulation)."""
+        return self.metric in FREQUENCY_METRICS
+
+    def slack(self, values):
+        """Signed relative slack: the smaller of ``(max - v)/max`` and ``(v - min)/min``
+        (negative where violated, ``-inf`` where undefined)."""
+        values = np.asarray(values, dtype=float)
+        out = np.full(values.shape, np.inf)
+        with np.errstate(invalid="ignore"):
+            if self.max is not None:
+                out = np.minimum(out, (self.max - values) / self.max)
+            if self.min is not None:
+                out = np.minimum(out, (values - self.min) / self.min)
+        return np.where(np.isnan(values), -np.inf, out)
 
     def violation(self, values):
         """Relative violation ``>= 0`` (0 where satisfied to ``CONSTRAINT_TOL``;
@@ -238,6 +260,14 @@ class Evaluation:
         included when the objective uses them).
     violation : ndarray, shape (n,)
         Summed relative violation of the constraints (0 where feasible).
+    base_cost : ndarray, shape (n,)
+        The cost before the price of the constraint violations (unstable points
+        still priced as unstable): what a solver that imposes the constraints itself
+        minimises.
+    slack : ndarray, shape (n, len(objective.constraints))
+        Signed relative slack of each constraint (:meth:`Constraint.slack`), the
+        smallest over scenarios and sampled plants; negative where violated, ``-1``
+        at unstable points.
     """
 
     cost: np.ndarray
@@ -245,6 +275,8 @@ class Evaluation:
     stable: np.ndarray
     metrics: dict
     violation: np.ndarray = None
+    base_cost: np.ndarray = None
+    slack: np.ndarray = None
 
     @property
     def feasible(self):
@@ -434,8 +466,17 @@ class Objective:
         """Cost of one free-gain vector (a float)."""
         return float(self.evaluate(np.atleast_2d(z)).cost[0])
 
-    def evaluate(self, z):
+    def evaluate(self, z, screen=False):
         """Cost of a batch of free-gain vectors ``z`` with shape ``(n, d)``.
+
+        Parameters
+        ----------
+        z : array_like, shape (n, d)
+        screen : bool
+            A first look at many points: ``ms`` and ``mt`` from the frequency grid
+            without refinement (:func:`tuner.frequency.frequency_metrics`, good to about
+            1e-7 where they are below 2), several times faster. An engine that screens
+            evaluates its answer again without it.
 
         Returns
         -------
@@ -445,43 +486,50 @@ class Objective:
         n = kp.shape[0]
         stable = np.ones(n, dtype=bool)
         violation = np.zeros(n)
+        slack = np.full((n, len(self.constraints)), np.inf)
         scenario_costs, metrics = {}, {}
         for sc in self.scenarios:
             plants = [sc.settings] if self.uncertainty is None else self.uncertainty.plants(sc.settings)
             per_plant = []
-            for i, s in enumerate(plants):
-                cost, ok, m, viol = self._plant_cost(kp, ki, kd, s)
+            scenario_violation = np.zeros(n)
+            for s in plants:
+                cost, ok, m, viol, room = self._plant_cost(kp, ki, kd, s, screen)
                 per_plant.append(cost)
                 stable &= ok
-                violation = np.maximum(violation, viol) if i else violation + viol
-                if i == 0:
+                # the worst sampled plant of a scenario; scenarios add up
+                scenario_violation = np.maximum(scenario_violation, viol)
+                slack = np.minimum(slack, room)
+                if sc.name not in metrics:
                     metrics[sc.name] = m
+            violation = violation + scenario_violation
             per_plant = np.array(per_plant)
             robust = "mean" if self.uncertainty is None else self.uncertainty.robust
             scenario_costs[sc.name] = per_plant.max(axis=0) if robust == "worst" else per_plant.mean(axis=0)
         stacked = np.array([scenario_costs[sc.name] for sc in self.scenarios])
         w = np.array([sc.weight for sc in self.scenarios])[:, None]
-        total = (w * stacked).max(axis=0) if self.aggregate == "worst" else (w * stacked).sum(axis=0)
+        base = (w * stacked).max(axis=0) if self.aggregate == "worst" else (w * stacked).sum(axis=0)
+        total = base
         if self.constraints:
             # infeasible points cost more, the further out (finite: never NaN)
             priced = total + CONSTRAINT_PENALTY * np.minimum(violation, UNSTABLE_PENALTY)
             total = np.where(violation > 0, priced, total)
         return Evaluation(cost=total, scenario_costs=scenario_costs, stable=stable, metrics=metrics,
-                          violation=violation)
+                          violation=violation, base_cost=base, slack=slack)
 
     def _frequency_names(self):
         """The frequency-domain metrics the cost or the constraints use."""
-        names = [c.metric for c in self.constraints]
+        names = [c.metric for c in self.constraints if c.frequency_domain]
         names += [k for k in WEIGHTED_FREQUENCY_METRICS if self.weights.get(k, 0) != 0
                   and k not in names]
         return names
 
-    def frequency_metrics(self, kp, ki, kd, settings):
+    def frequency_metrics(self, kp, ki, kd, settings, screen=False):
         """The frequency-domain metrics the objective uses, at gain arrays, for one
         setting's linear loop (:func:`tuner.frequency.frequency_metrics`)."""
         from tuner.frequency import frequency_metrics
 
-        return frequency_metrics(kp, ki, kd, settings, names=tuple(self._frequency_names()))
+        return frequency_metrics(kp, ki, kd, settings, names=tuple(self._frequency_names()),
+                                 screen=screen)
 
     def weighted_sum(self, m, settings):
         """The weighted metrics of one scenario: ``sum weight*metric`` (+ effort and
@@ -531,9 +579,9 @@ class Objective:
         m["tracking"] = np.concatenate(tracked)
         return m, np.concatenate(diverged)
 
-    def _plant_cost(self, kp, ki, kd, s):
+    def _plant_cost(self, kp, ki, kd, s, screen=False):
         m, diverged = self._simulate(kp, ki, kd, s)
-        freq = self.frequency_metrics(kp, ki, kd, s) if self._frequency_names() else {}
+        freq = self.frequency_metrics(kp, ki, kd, s, screen) if self._frequency_names() else {}
         m.update(freq)
         cost = self.weighted_sum(m, s)
         stable, excess = _exact_stability(kp, ki, kd, s)
@@ -541,18 +589,26 @@ class Objective:
         cost = np.where(bad, UNSTABLE_PENALTY * (1.0 + excess), cost)
         cost = np.where(np.isfinite(cost), cost, UNSTABLE_PENALTY)
         violation = np.zeros(kp.shape[0])
-        for c in self.constraints:
-            violation = violation + c.violation(freq[c.metric])
+        slack = np.empty((kp.shape[0], len(self.constraints)))
+        for j, c in enumerate(self.constraints):
+            values = np.asarray(m[c.metric], dtype=float)
+            if c.metric in ("settling_time", "rise_time"):
+                # never reached: the least it could be is the horizon
+                values = np.where(np.isnan(values), s.horizon, values)
+            violation = violation + c.violation(values)
+            slack[:, j] = c.slack(values)
         # an unstable loop's margins mean nothing: it is priced as unstable and
         # counts as infeasible (violation 1: as far out as a 100 % violation)
         if self.constraints:
             violation = np.where(bad, 1.0, violation)
-        return cost, ~bad, m, violation
+            slack = np.where(bad[:, None], -1.0, slack)
+        return cost, ~bad, m, violation, slack
 
     def _metric_names(self):
         """The metrics the cost uses: the kernel skips tracking the others."""
         names = {key for key, weight in self.weights.items()
                  if weight != 0 and key not in WEIGHTED_FREQUENCY_METRICS + TARGET_METRICS}
+        names |= {c.metric for c in self.constraints if not c.frequency_domain}
         if self.effort_weight != 0:
             names.add("effort")
         if self.saturation_weight != 0:

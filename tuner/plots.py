@@ -8,8 +8,8 @@ import numpy as np  # noqa: E402
 
 from tuner.io import atomic_path, figure_format  # noqa: E402
 
-__all__ = ["SET_POINT", "plot_convergence", "plot_identification", "plot_pareto", "plot_response",
-           "plot_responses", "save_figure"]
+__all__ = ["SET_POINT", "plot_convergence", "plot_design", "plot_identification", "plot_pareto",
+           "plot_response", "plot_responses", "save_figure"]
 
 #: Legend text of the set-point line r(t) (what the hand asks for).
 SET_POINT = "set-point"
@@ -171,4 +171,55 @@ def plot_identification(result, log, path, validation=None, force=False):
                  fontsize=10)
     fig.tight_layout()
     save_figure(fig, path, force=force)
+    return fig
+
+
+def plot_design(design, path, force=False, option=None):
+    """The tuned loop of a :class:`~tuner.design.Design`: its criterion's response and
+    command, and the Nyquist curve of ``L`` with the ``Ms`` circle; write the figure."""
+    from tuner.frequency import frequency_model
+    from tuner.simulator import simulate
+
+    res = simulate(*(design.gains[g] for g in ("kp", "ki", "kd")), settings=design.settings)
+    model = frequency_model(design.settings)
+    gains = np.array([[design.gains[g] for g in ("kp", "ki", "kd")]])
+    loop = model.loop(gains, model.grid)[0]
+    fig, axes = plt.subplots(1, 3, figsize=(13, 4.2), dpi=110)
+    ax = axes[0]
+    ax.plot(res.t, res.x, lw=1.4, label="y(t)")
+    ax.plot(res.t, res.ref, "k--", lw=1, label=SET_POINT)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("y")
+    ax.set_title(f"{design.criterion}: IAE {design.iae:.4g}")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax = axes[1]
+    ax.step(res.t, res.w, where="post", lw=1.2, color="C2")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("u (controller output)")
+    ax.set_title("command")
+    ax.grid(alpha=0.3)
+    ax = axes[2]
+    ax.plot(loop.real, loop.imag, lw=1.2, label="L(e^{jwh})")
+    ax.plot(loop.real, -loop.imag, lw=0.8, ls=":", color="C0")
+    ax.plot([-1], [0], "r+", ms=10)
+    theta = np.linspace(0, 2 * np.pi, 400)
+    for bound in (design.constraints.get("ms", {}).get("max"), design.ms):
+        if bound:
+            r = 1.0 / bound
+            ax.plot(-1 + r * np.cos(theta), r * np.sin(theta), lw=1,
+                    label=f"Ms = {bound:.3g}", ls="--" if bound == design.ms else "-")
+    ax.set_xlim(-2.5, 1.0)
+    ax.set_ylim(-2.0, 1.5)
+    ax.set_aspect("equal")
+    ax.set_xlabel("Re L")
+    ax.set_ylabel("Im L")
+    ax.set_title(f"Nyquist: Ms {design.ms:.4g}, PM {design.phase_margin:.1f} deg")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="lower left")
+    g = design.gains
+    fig.suptitle(f"{design.structure}: kp={g['kp']:.5g}, ki={g['ki']:.5g}, kd={g['kd']:.5g}",
+                 fontsize=10)
+    fig.tight_layout()
+    save_figure(fig, path, force=force, option=option)
     return fig

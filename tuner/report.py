@@ -4,7 +4,7 @@ import numpy as np
 
 from tuner.config import reference_label
 from tuner.io import write_text
-from tuner.result import FAILED, INCOMPLETE, OK, entry_label
+from tuner.result import FAILED, FINISHED, INCOMPLETE, OK, entry_label
 
 __all__ = ["conclusions", "write_report"]
 
@@ -46,13 +46,15 @@ def conclusions(doc):
     out = []
     ref = doc["reference"]
     ref_name = _reference_name(doc)
-    ok = [e for e in doc["engines"] if e["status"] in (OK, INCOMPLETE) and e["gains"]]
+    ok = [e for e in doc["engines"] if e["status"] in FINISHED + (INCOMPLETE,) and e["gains"]]
     for e in doc["engines"]:
         if e["status"] == FAILED:
             out.append(f"Engine {entry_label(e)} failed: {e['message']}. The other results stand.")
         elif e["status"] == INCOMPLETE:
             out.append(f"Engine {entry_label(e)} is incomplete: {e['message']}; its best point so "
                        "far is reported.")
+        elif e["status"] != OK:
+            out.append(f"Engine {entry_label(e)} is {e['status']}: {e['message']}.")
     if not ok:
         out.append("No engine produced a result.")
         return out
@@ -116,6 +118,9 @@ def _own_criterion(e, best):
     return f"{label} designs by its own criterion ({rule}), not by this cost: {'; '.join(parts)}."
 
 
+_FREQUENCY_COLUMNS = {"ms": "Ms", "mt": "Mt", "phase_margin": "PM (deg)",
+                      "gain_margin": "GM"}
+
 _DESIGN_RULES = {"cvxpy": "largest integral gain under a sensitivity bound",
                  "classical": "tuning rules for integrating processes"}
 
@@ -127,25 +132,33 @@ def write_report(path, doc, force=False):
              f"{doc['versions']['tuner']}.", ""]
     scen = list(doc["reference"]["metrics"])
     first = scen[0]
-    lines += ["## Results", "",
-              f"Metrics of scenario `{first}`" + (f" (of {len(scen)})" if len(scen) > 1 else "") + ".",
-              "",
-              "| engine | Kp | Ki | Kd | cost | overshoot (%) | settling (s) | steady-state error (m) "
-              "| stable | evaluations | wall time (s) |",
-              "|---|---|---|---|---|---|---|---|---|---|---|"]
     rows = [dict(doc["reference"], label=_reference_name(doc), evaluations=None, wall_time_s=None,
-                 status=OK)] + [dict(e, label=entry_label(e)) for e in doc["engines"]]
+                 status="—")] + [dict(e, label=entry_label(e)) for e in doc["engines"]]
+    # the frequency-domain metrics of the objective (its constraints and weights)
+    freq = [k for k in _FREQUENCY_COLUMNS
+            if any(k in e.get("metrics", {}).get(first, {}) for e in rows if e.get("gains"))]
+    header = ["engine", "status", "Kp", "Ki", "Kd", "cost", "overshoot (%)", "settling (s)",
+              "steady-state error"] + [_FREQUENCY_COLUMNS[k] for k in freq] + [
+              "stable", "feasible", "evaluations", "wall time (s)"]
+    lines += ["## Results", "",
+              f"Metrics of scenario `{first}`" + (f" (of {len(scen)})" if len(scen) > 1 else "")
+              + ". A status other than ok says why in the conclusions; `feasible` is every "
+              "constraint of the objective met.", "",
+              "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for e in rows:
         if not e.get("gains"):
-            lines.append(f"| {e['label']} | — | — | — | — | — | — | — | — | {_fmt(e['evaluations'])} "
-                         f"| {_fmt(e['wall_time_s'], 3)} |")
+            cells = [e["label"], e["status"]] + ["—"] * (len(header) - 4) + [
+                _fmt(e["evaluations"]), _fmt(e["wall_time_s"], 3)]
+            lines.append("| " + " | ".join(cells) + " |")
             continue
         m = e["metrics"][first]
         g = e["gains"]
-        lines.append(
-            f"| {e['label']} | {_fmt(g['kp'])} | {_fmt(g['ki'])} | {_fmt(g['kd'])} | {_fmt(e['cost'])} "
-            f"| {_fmt(m['overshoot'])} | {_fmt(m['settling_time'])} | {_fmt(m['steady_state_error'], 3)} "
-            f"| {_fmt(e['stable'])} | {_fmt(e['evaluations'])} | {_fmt(e['wall_time_s'], 3)} |")
+        cells = [e["label"], e["status"], _fmt(g["kp"]), _fmt(g["ki"]), _fmt(g["kd"]),
+                 _fmt(e["cost"]), _fmt(m["overshoot"]), _fmt(m["settling_time"]),
+                 _fmt(m["steady_state_error"], 3)] + [_fmt(m.get(k)) for k in freq] + [
+                 _fmt(e["stable"]), _fmt(e.get("feasible", True)), _fmt(e["evaluations"]),
+                 _fmt(e["wall_time_s"], 3)]
+        lines.append("| " + " | ".join(cells) + " |")
     lines += ["", "## Conclusions", ""] + [f"- {c}" for c in doc["conclusions"]] + [""]
     pareto = ", `pareto.png`" if any("pareto" in e.get("extra", {}) for e in doc["engines"]) else ""
     lines += ["## Files", "", "`results.json` (everything above, machine-readable), "

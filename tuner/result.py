@@ -2,10 +2,20 @@
 
 from dataclasses import dataclass, field
 
-__all__ = ["FAILED", "INCOMPLETE", "OK", "STATUSES", "TuneResult", "entry_label"]
+__all__ = ["FAILED", "FINISHED", "INCOMPLETE", "INFEASIBLE", "OK", "STATUSES", "SUBOPTIMAL",
+           "UNSTABLE", "TuneResult", "entry_label"]
 
-#: The engine ran to its end; ``gains`` is its answer.
+#: The engine ran to its end; ``gains`` is its answer, stable, feasible, and a local
+#: search from it finds nothing better by more than the check's tolerance.
 OK = "ok"
+#: The engine ran to its end, but a local search from its answer finds a feasible
+#: point better by more than the tolerance; the message says by how much and where
+#: (``extra["check"]`` holds that point).
+SUBOPTIMAL = "suboptimal"
+#: The engine's best answer violates a constraint of the objective (the message names it).
+INFEASIBLE = "infeasible"
+#: The engine's best answer is unstable (exactly, or its simulation diverged).
+UNSTABLE = "unstable"
 #: The engine stopped short of its budget (an optuna study with fewer finished
 #: trials than asked, e.g. a worker that died); ``gains`` is the best so far and
 #: ``--resume`` completes it.
@@ -13,8 +23,10 @@ INCOMPLETE = "incomplete"
 #: The engine produced no answer of its own (an error, no usable solver point);
 #: ``gains`` may be empty, or a verified fallback the message names.
 FAILED = "failed"
-#: Every status, in that order.
-STATUSES = (OK, INCOMPLETE, FAILED)
+#: Every status, from the best answer to none.
+STATUSES = (OK, SUBOPTIMAL, INFEASIBLE, UNSTABLE, INCOMPLETE, FAILED)
+#: The statuses of an engine that ran to its end (whatever its answer is worth).
+FINISHED = (OK, SUBOPTIMAL, INFEASIBLE, UNSTABLE)
 
 
 def entry_label(entry):
@@ -51,9 +63,10 @@ class TuneResult:
     path : tuple of (int, float, float, float)
         ``(evaluations so far, kp, ki, kd)`` each time the best point improved:
         the engine's search path, drawn on stability maps.
-    status : {"ok", "incomplete", "failed"}
-        One of :data:`STATUSES` (see :data:`OK`, :data:`INCOMPLETE`, :data:`FAILED`); a
-        failed or incomplete engine still reports what it has.
+    status : str
+        One of :data:`STATUSES` (see :data:`OK`, :data:`SUBOPTIMAL`, :data:`INFEASIBLE`,
+        :data:`UNSTABLE`, :data:`INCOMPLETE`, :data:`FAILED`); an engine that is not
+        ``ok`` still reports what it has, and its message says why.
     message : str
         Solver status text (IPOPT return status, cvxpy problem status, ...).
     extra : dict

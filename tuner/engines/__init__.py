@@ -4,6 +4,7 @@ Every engine returns a :class:`~tuner.result.TuneResult` whose cost and
 metrics come from re-simulating its answer.
 """
 
+from tuner.engines.auto import AutoEngine
 from tuner.engines.casadi_engine import CasadiEngine
 from tuner.engines.classical import ClassicalEngine
 from tuner.engines.cvxpy_engine import CvxpyEngine
@@ -11,10 +12,10 @@ from tuner.engines.nelder_mead import NelderMead
 from tuner.engines.optuna_engine import OptunaEngine
 from tuner.engines.vrft_engine import VRFTEngine
 
-__all__ = ["ENGINES", "CasadiEngine", "ClassicalEngine", "CvxpyEngine", "NelderMead",
+__all__ = ["ENGINES", "AutoEngine", "CasadiEngine", "ClassicalEngine", "CvxpyEngine", "NelderMead",
            "OptunaEngine", "VRFTEngine", "make_engine"]
 
-ENGINES = {"nelder-mead": NelderMead, "optuna": OptunaEngine, "casadi": CasadiEngine,
+ENGINES = {"auto": AutoEngine, "nelder-mead": NelderMead, "optuna": OptunaEngine, "casadi": CasadiEngine,
            "cvxpy": CvxpyEngine, "classical": ClassicalEngine, "vrft": VRFTEngine}
 
 

@@ -15,9 +15,15 @@ import numpy as np
 from pydantic import Field
 
 from tuner._schema import Finite, Seed, Strict, parse
-from tuner.result import FAILED, OK, TuneResult
+from tuner.result import FAILED, INFEASIBLE, OK, SUBOPTIMAL, UNSTABLE, TuneResult
 
-__all__ = ["Engine", "EngineSettings", "Tracker", "finish"]
+__all__ = ["CHECK_BUDGET", "CHECK_TOL", "Engine", "EngineSettings", "Tracker", "finish"]
+
+#: An engine's answer is ``ok`` only if a local search from it finds no feasible point
+#: cheaper by more than this fraction of its cost (:func:`finish`).
+CHECK_TOL = 0.01
+#: Evaluations of that local search per free gain.
+CHECK_BUDGET = 40
 
 
 class EngineSettings(Strict):
@@ -95,14 +101,17 @@ class Tracker:
         self.started = time.perf_counter()
         self._progress = progress
 
-    def run(self, z):
+    def run(self, z, screen=False):
         """Evaluate free-gain vectors ``z`` (shape ``(n, d)``), clipped to the bounds.
 
         Returns the objective's :class:`~tuner.objective.Evaluation` and records
-        the evaluations, the best point and the trace.
+        the evaluations, the best point and the trace. ``screen`` is the objective's
+        (a first look at many points).
         """
         z = self.objective.clip(np.atleast_2d(np.asarray(z, dtype=float)))
-        ev = self.objective.evaluate(z)
+        # only a screening engine passes the flag (objectives that wrap another need not
+        # know it)
+        ev = self.objective.evaluate(z, screen=True) if screen else self.objective.evaluate(z)
         self.evaluations += z.shape[0]
         i = int(np.argmin(ev.cost))
         if ev.cost[i] < self.best_cost:
@@ -125,7 +134,15 @@ class Tracker:
 
 
 def finish(tracker, engine, settings, seed, z=None, status=OK, message="", extra=None):
-    """Build the engine's :class:`TuneResult`, re-simulating the chosen gains.
+    """Build the engine's :class:`TuneResult`, re-simulating and checking the chosen gains.
+
+    An engine that ran to its end (``status`` ``ok``) keeps that status only if its
+    answer is stable, meets every constraint and is a local optimum: a local
+    constrained search from it (:func:`tuner.engines._polish.polish`,
+    ``CHECK_BUDGET`` evaluations per free gain, not counted as the engine's) finds
+    no feasible point cheaper by more than ``CHECK_TOL``. Otherwise the status is
+    ``unstable``, ``infeasible`` or ``suboptimal``, the message says why, and
+    ``extra["check"]`` holds what the search found.
 
     Parameters
     ----------
@@ -136,6 +153,9 @@ def finish(tracker, engine, settings, seed, z=None, status=OK, message="", extra
     seed : int or None
     z : array_like, optional
         Point to report; default the tracker's best.
+    status, message : str
+        The engine's own status and message (its solver's words).
+    extra : dict, optional
     """
     objective = tracker.objective
     z = tracker.best_z if z is None else objective.clip(np.asarray(z, dtype=float))
@@ -149,8 +169,73 @@ def finish(tracker, engine, settings, seed, z=None, status=OK, message="", extra
     ev = objective.evaluate(np.atleast_2d(z))
     gains = objective.gains_dict(z)
     metrics = {name: m.to_dict() for name, m in objective.metrics_of(gains).items()}
+    extra = dict(extra or {})
+    if status == OK:
+        status, why = _verdict(objective, z, ev, extra)
+        if why:
+            message = f"{message}; {why}" if message else why
     return TuneResult(engine=engine, gains=gains, cost=float(ev.cost[0]), metrics=metrics,
                       stable=bool(ev.stable[0]), feasible=bool(ev.feasible[0]),
                       evaluations=tracker.evaluations,
                       wall_time_s=wall, settings=settings, seed=seed, trace=tuple(tracker.trace),
-                      path=tuple(tracker.path), status=status, message=message, extra=extra or {})
+                      path=tuple(tracker.path), status=status, message=message, extra=extra)
+
+
+def _verdict(objective, z, ev, extra):
+    """``(status, reason)`` of an answer the engine considers done (see :func:`finish`)."""
+    from tuner.engines._polish import polish
+
+    if not ev.stable[0]:
+        return UNSTABLE, "its answer is " + _instability(objective, z)
+    if not ev.feasible[0]:
+        return INFEASIBLE, "its answer violates " + _violations(objective, ev)
+    cost = float(ev.cost[0])
+    out = polish(objective, z, budget=CHECK_BUDGET * objective.dimension)
+    gain = (cost - out.cost) / abs(cost) if cost else 0.0
+    extra["check"] = {"evaluations": out.evaluations, "gains": objective.gains_dict(out.z),
+                      "cost": out.cost, "improvement": gain}
+    if not (out.feasible and gain > CHECK_TOL):
+        return OK, ""
+    faces = _faces(objective, z, out.z)
+    where = f" on the {' and '.join(faces)} face" if faces else ""
+    return SUBOPTIMAL, (f"not a local optimum{where}: a local search from its answer reaches "
+                        f"cost {out.cost:.6g} ({-100 * gain:.3g} %) at "
+                        + ", ".join(f"{g} {v:.6g}" for g, v in extra["check"]["gains"].items()))
+
+
+def _faces(objective, z, better):
+    """The bound faces ``z`` lies on and ``better`` leaves (``"ki = 0"``)."""
+    out = []
+    for i, g in enumerate(objective.free):
+        lo, hi = objective.bounds[g]
+        tol = 1e-9 * (hi - lo)
+        for side in (lo, hi):
+            if abs(z[i] - side) <= tol and abs(better[i] - side) > tol:
+                out.append(f"{g} = {side:g}")
+    return out
+
+
+def _violations(objective, ev):
+    """The violated constraints of a one-point evaluation, with values, in words."""
+    parts = []
+    for name, m in ev.metrics.items():
+        for c in objective.constraints:
+            value = float(np.asarray(m.get(c.metric, np.nan)).ravel()[0])
+            if c.violation([value])[0] > 0:
+                side = (f"max {c.max:g}" if c.max is not None and not value <= c.max
+                        else f"min {c.min:g}")
+                parts.append(f"{c.metric} {value:.6g} against {side} (scenario {name!r})")
+    return "; ".join(parts) or "a constraint under a sampled plant"
+
+
+def _instability(objective, z):
+    """Why a point is unstable, in words: the spectral radius where the loop is linear."""
+    from tuner.stability import is_linear, spectral_radius
+
+    kp, ki, kd = objective.full(np.atleast_2d(z))
+    for sc in objective.scenarios:
+        if is_linear(sc.settings):
+            rho = float(np.asarray(spectral_radius(kp, ki, kd, settings=sc.settings)).ravel()[0])
+            if rho >= 1.0:
+                return f"unstable (spectral radius {rho:.6g} in scenario {sc.name!r})"
+    return "unstable (its simulation diverged)"

@@ -14,10 +14,10 @@ from tuner.result import FAILED
 from tuner.engines._base import Engine, EngineSettings, Tracker, finish
 from tuner.loop import describe
 
-__all__ = ["ClassicalEngine", "ClassicalSettings", "FirstOrderModel", "first_order_model",
-           "ultimate_gain"]
+__all__ = ["ClassicalEngine", "ClassicalSettings", "FirstOrderModel", "amigo",
+           "first_order_model", "ultimate_gain"]
 
-_RULES = ("simc", "zn-pid", "zn-pi", "best")
+_RULES = ("simc", "amigo", "zn-pid", "zn-pi", "best")
 #: Numerator coefficients below this fraction of the largest are round-off.
 _ROUNDOFF = 1e-10
 #: Poles (or zeros) closer than this, relative, are one repeated pole: the root finder
@@ -208,6 +208,49 @@ def _real(roots):
     return np.array(out)
 
 
+def amigo(model, derivative=True):
+    """AMIGO gains ``(Kc, Ti, Td)`` (ideal form; ``Td = 0`` for PI) of a first-order-plus-
+    dead-time or integrating model.
+
+    Åström and Hägglund's AMIGO rules ("Advanced PID Control", ISA 2006, section 7.6),
+    designed for a robustness of ``Ms`` about 1.4: for ``K e^{-Ls}/(Ts + 1)``
+
+    * PI: ``Kc = 0.15/K + (0.35 - LT/(L + T)^2) T/(K L)``,
+      ``Ti = 0.35 L + 13 L T^2/(T^2 + 12 L T + 7 L^2)``;
+    * PID: ``Kc = (0.2 + 0.45 T/L)/K``, ``Ti = (0.4 L + 0.8 T) L/(L + 0.1 T)``,
+      ``Td = 0.5 L T/(0.3 L + T)``;
+
+    and for ``Kv e^{-Ls}/s``: PI ``Kc = 0.35/(Kv L)``, ``Ti = 13.4 L``; PID
+    ``Kc = 0.45/(Kv L)``, ``Ti = 8 L``, ``Td = 0.5 L``.
+
+    Parameters
+    ----------
+    model : FirstOrderModel
+        ``tau2`` is ignored (AMIGO uses the first-order model for PID too).
+    derivative : bool
+        PID (True) or PI.
+
+    Examples
+    --------
+    >>> m = FirstOrderModel(integrating=False, k=1.0, tau1=1.0, tau2=0.0, theta=1.0)
+    >>> [round(v, 4) for v in amigo(m, derivative=False)]
+    [0.25, 1.0, 0.0]
+    """
+    lag, tau = model.theta, model.tau1
+    if model.integrating:
+        kv = model.k
+        if derivative:
+            return 0.45 / (kv * lag), 8.0 * lag, 0.5 * lag
+        return 0.35 / (kv * lag), 13.4 * lag, 0.0
+    k = model.k
+    if derivative:
+        return ((0.2 + 0.45 * tau / lag) / k, (0.4 * lag + 0.8 * tau) * lag / (lag + 0.1 * tau),
+                0.5 * lag * tau / (0.3 * lag + tau))
+    kc = 0.15 / k + (0.35 - lag * tau / (lag + tau) ** 2) * tau / (k * lag)
+    ti = 0.35 * lag + 13.0 * lag * tau ** 2 / (tau ** 2 + 12.0 * lag * tau + 7.0 * lag ** 2)
+    return kc, ti, 0.0
+
+
 class ClassicalSettings(EngineSettings):
     """Rule-based baselines: SIMC (half-rule model) and Ziegler–Nichols from the exact Ku."""
 
@@ -243,6 +286,10 @@ class ClassicalEngine(Engine):
         ``tau_c >= theta`` whose gains lie inside the objective's bounds. Plants
         without such a model (complex or unstable poles, left-half-plane zeros)
         skip the rule (``extra["unavailable"]``).
+    ``"amigo"``
+        Åström and Hägglund's AMIGO rules (:func:`amigo`, for ``Ms`` about 1.4) on the
+        first-order half-rule model (PI when ``kd`` is fixed, PID otherwise); skipped
+        like SIMC for plants without that model.
     ``"zn-pid"``, ``"zn-pi"``
         Ziegler–Nichols ultimate-gain rules: PID ``Kp = 0.6 Ku``,
         ``Ti = Tu/2``, ``Td = Tu/8``; PI ``Kp = 0.45 Ku``, ``Ti = Tu/1.2``; with
@@ -251,7 +298,7 @@ class ClassicalEngine(Engine):
         without lag: ``Ku = 2/g``, ``Tu = 2h``).
     ``"best"``
         Evaluates ``simc`` (with the given ``tau_c``), ``simc`` with
-        ``tau_c="auto"``, ``zn-pid`` and ``zn-pi`` through the objective and
+        ``tau_c="auto"``, ``amigo``, ``zn-pid`` and ``zn-pi`` through the objective and
         reports the lowest cost; ``extra["candidates"]`` lists all.
 
     Fixed gains of the objective keep their values: a fixed ``kd`` turns a PID
@@ -285,7 +332,7 @@ class ClassicalEngine(Engine):
         Parameters
         ----------
         objective : Objective
-        rule : {"simc", "zn-pid", "zn-pi"}
+        rule : {"simc", "amigo", "zn-pid", "zn-pi"}
         tau_c : float, "auto" or None
             SIMC time constant; ``None`` = the engine's setting.
 
@@ -314,6 +361,13 @@ class ClassicalEngine(Engine):
             info = {"model": model.__dict__, "theta": theta, "tau_c": tau_c}
             if model.integrating:
                 info["k_prime"] = model.k
+        elif rule == "amigo":
+            model = first_order_model(s, 1)
+            if model is None:
+                raise _Unavailable("amigo: the plant has no first-order-plus-delay or integrating "
+                                   "approximation (complex, unstable or zero dynamics)")
+            kc, ti, td = amigo(model, derivative="kd" not in fixed)
+            info = {"model": model.__dict__}
         else:
             ku, tu = ultimate_gain(s)
             variant = "pid" if rule == "zn-pid" and "kd" not in fixed else "pi"
@@ -326,7 +380,7 @@ class ClassicalEngine(Engine):
         kp = fixed.get("kp", kc)
         gains = {"kp": kp, "ki": fixed.get("ki", kp / ti if np.isfinite(ti) else 0.0),
                  "kd": fixed.get("kd", kp * td)}
-        if rule == "simc" and "ki" in fixed:
+        if rule in ("simc", "amigo") and "ki" in fixed:
             gains["kd"] = fixed.get("kd", 0.0)
         return {k: float(v) for k, v in gains.items()}, info
 
@@ -365,7 +419,8 @@ class ClassicalEngine(Engine):
         """
         tracker = Tracker(objective, progress)
         if self.rule == "best":
-            plan = [("simc", None), ("simc", "auto"), ("zn-pid", None), ("zn-pi", None)]
+            plan = [("simc", None), ("simc", "auto"), ("amigo", None), ("zn-pid", None),
+                    ("zn-pi", None)]
         else:
             plan = [(self.rule, None)]
         candidates, unavailable = [], []

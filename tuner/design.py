@@ -1,0 +1,555 @@
+"""Tune a plant in one call: :func:`tune` derives everything a study config states by hand.
+
+``tune(plant, "PI", h=0.1)`` is tuner's ``pidtune``. From the plant alone it derives:
+
+* **the scales** of the gains: the exact ultimate gain ``Ku`` and period ``Tu`` of the
+  sampled P loop (:func:`tuner.engines.classical.ultimate_gain`; where the P loop is
+  never stable, ``1/|P|`` and the period at the plant's phase crossover instead);
+* **the classical designs**: AMIGO (Åström and Hägglund, for ``Ms`` about 1.4) and
+  SIMC (Skogestad) on the plant's half-rule model, where it has one;
+* **the bounds** of the free gains: ``kp <= Ku``, ``ki <= 2 Ku/Tu``, ``kd <= 0.3 Ku Tu``,
+  raised to twice a classical design's gain where that is larger; an answer on an upper
+  bound raises it fourfold and tunes again (at most :data:`EXPANSIONS` times);
+* **the horizon**: ``40 Tu`` (at least 200 steps); where the answer's IAE still grows
+  by more than :data:`TAIL_TOL` when the horizon doubles, it doubles and tunes again.
+
+The criterion is the IAE ``h*sum |e_k|`` of one scenario: ``"load"`` (the loop at
+rest, a unit step load at the plant input from ``t = 0``) or ``"setpoint"`` (a unit
+set-point step), under the stated robustness bounds (``ms``, default 1.4, AMIGO's;
+``pm``, ``gm``; ``overshoot`` for the set-point step). The loop is the plant in
+consistent mode (``dt_kin = h``) with a time-invariant integral rule (trapezoid by
+default), so that ``Ms``, ``Mt`` and the phase margin are defined.
+
+The engine is ``auto`` by default (:mod:`tuner.engines.auto`); any engine of
+:data:`tuner.engines.ENGINES` that needs no log can be named.
+"""
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from tuner._checks import check_number
+from tuner.defaults import GAINS
+from tuner.errors import InputError
+from tuner.plant import PlantError, as_plant
+
+__all__ = ["CRITERIA", "DEFAULT_MS", "Design", "DesignError", "EXPANSIONS", "STRUCTURES",
+           "TAIL_TOL", "derive_bounds", "design_problem", "tune"]
+
+#: Structure -> the gains it holds at 0.
+STRUCTURES = {"P": ("ki", "kd"), "PI": ("kd",), "PD": ("ki",), "PID": ()}
+#: What the IAE is measured on.
+CRITERIA = ("load", "setpoint")
+#: The default robustness bound (AMIGO's design point).
+DEFAULT_MS = 1.4
+#: Upper bounds raised at most this many times when an answer lies on one.
+EXPANSIONS = 4
+#: An answer's IAE may grow by at most this fraction when the horizon doubles.
+TAIL_TOL = 1e-4
+#: Horizon in ultimate periods, the fewest steps, and the most it is extended to.
+_HORIZON_PERIODS = 40.0
+_MIN_STEPS = 200
+_MAX_STEPS = 1_000_000
+#: Scale factors of the derived bounds: kp <= Ku, ki <= 2 Ku/Tu, kd <= 0.3 Ku Tu.
+_BOUND_FACTORS = {"kp": 1.0, "ki": 2.0, "kd": 0.3}
+#: A gain within this fraction of its range of an upper bound sits on it.
+_ON_BOUND = 1e-3
+#: Engines that need more than a plant (a log).
+_NOT_FOR_PLANTS = ("vrft",)
+
+
+class DesignError(InputError):
+    """A design problem without an answer (no stabilising controller of the structure,
+    an error that never vanishes); the command line exits with status 2."""
+
+
+@dataclass(frozen=True)
+class Design:
+    """A tuned controller for one plant, with everything it was derived from.
+
+    Attributes
+    ----------
+    gains : dict
+        ``{"kp", "ki", "kd"}``.
+    iae : float
+        The criterion: ``h*sum |e_k|`` of the scenario over the horizon.
+    ms, mt, gain_margin, phase_margin, crossover_frequency : float
+        Robustness of the tuned loop (:mod:`tuner.frequency`; the gain margin is the
+        exact one of :func:`tuner.stability.gain_margin`); ``inf`` where no crossing.
+    settling_time : float or None
+        2 % settling time of the scenario's response (of a unit step; ``None`` if never).
+    stable, feasible : bool
+    engine : str
+    status, message : str
+        The engine's :class:`~tuner.result.TuneResult` status and message.
+    bounds : dict
+        The bounds the answer was found in, ``{gain: [low, high]}`` (free gains).
+    derived : dict
+        What the plant gave: ``ku``, ``tu`` (s), ``scale_source``, the classical designs
+        ``amigo`` and ``simc`` (gains or ``None`` with the reason), ``expansions``.
+    structure, criterion : str
+    constraints : dict
+        ``{metric: {"min"|"max": value}}``.
+    h, horizon : float
+        Controller step and simulated time (s).
+    settled : bool
+        Doubling the horizon changes the IAE by less than :data:`TAIL_TOL`.
+    wall_time_s : float
+    settings : SimulationSettings
+        The criterion's scenario (plant, rules, ``h``, horizon).
+    result : TuneResult
+        The engine's full result (on the last objective).
+    """
+
+    gains: dict
+    iae: float
+    ms: float
+    mt: float
+    gain_margin: float
+    phase_margin: float
+    crossover_frequency: float
+    settling_time: float | None
+    stable: bool
+    feasible: bool
+    engine: str
+    status: str
+    message: str
+    bounds: dict
+    derived: dict
+    structure: str
+    criterion: str
+    constraints: dict
+    h: float
+    horizon: float
+    settled: bool
+    wall_time_s: float
+    settings: object = field(repr=False)
+    result: object = field(repr=False)
+
+    def to_dict(self):
+        """Plain dict (what ``tuner tune --json`` prints)."""
+        out = {k: getattr(self, k) for k in (
+            "gains", "iae", "ms", "mt", "gain_margin", "phase_margin", "crossover_frequency",
+            "settling_time", "stable", "feasible", "engine", "status", "message", "bounds",
+            "wall_time_s", "structure", "criterion", "constraints", "h", "horizon", "settled",
+            "derived")}
+        out["evaluations"] = self.result.evaluations
+        out["plant"] = self.settings.plant.to_config()
+        out["rules"] = {"integral": self.settings.integral, "derivative": self.settings.derivative}
+        return out
+
+
+@dataclass(frozen=True)
+class _Problem:
+    settings: object
+    objective: object
+    derived: dict
+    bounds: dict
+
+
+def design_problem(plant, structure="PID", *, h=None, ms=DEFAULT_MS, pm=None, gm=None,
+                   criterion="load", overshoot=None, integral="trapezoid",
+                   derivative="backward2", bounds=None, horizon=None):
+    """The settings, objective and derived quantities :func:`tune` starts from.
+
+    Parameters are those of :func:`tune`. Returns an object with ``settings``,
+    ``objective``, ``derived`` (scales and classical designs) and ``bounds``.
+    """
+    from tuner.settings import make_settings
+
+    if structure not in STRUCTURES:
+        raise InputError(f"structure: unknown {structure!r}; expected one of "
+                         f"{', '.join(STRUCTURES)}")
+    if criterion not in CRITERIA:
+        raise InputError(f"objective: unknown {criterion!r}; expected one of {', '.join(CRITERIA)}")
+    p = as_plant(plant)
+    if p is None:
+        raise InputError("plant: needed (a python-control system, a tuner.Plant or a mapping)")
+    h = _step(p, h)
+    constraints = _constraints(ms, pm, gm, overshoot, criterion)
+    scenario = ({"ref": 0.0, "disturbance": 1.0} if criterion == "load" else {"ref": 1.0})
+    base = dict(plant=p, h=h, dt_kin=h, integral=integral, derivative=derivative, **scenario)
+    try:
+        probe = make_settings(horizon=_MIN_STEPS * h, **base)
+        from tuner.loop import describe
+
+        describe(probe)
+    except PlantError as exc:
+        msg = str(exc)
+        if "whole number of plant steps" in msg:
+            raise InputError(f"--h: {h:g} s does not divide the plant's delay {p.delay:g} s "
+                             f"({msg})") from None
+        raise InputError(msg) from None
+    except (TypeError, ValueError) as exc:
+        raise InputError(str(exc)) from None
+    derived = _derive(probe, structure)
+    if horizon is None:
+        steps = max(_MIN_STEPS, math.ceil(_HORIZON_PERIODS * derived["tu"] / h))
+        horizon = steps * h
+    else:
+        check_number("horizon", horizon, positive=True, error=InputError)
+    try:
+        settings = make_settings(horizon=horizon, **base)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"horizon: {exc}") from None
+    _check_error_vanishes(settings, structure, criterion)
+    given = dict(bounds or {})
+    for g in given:
+        if g not in GAINS:
+            raise InputError(f"bounds.{g}: unknown gain; expected kp, ki or kd")
+    box = derive_bounds(derived, structure)
+    box.update({g: tuple(float(v) for v in b) for g, b in given.items()})
+    derived["given_bounds"] = sorted(given)
+    return _Problem(settings=settings, objective=_objective(settings, structure, box, constraints),
+                    derived=derived, bounds=box)
+
+
+def derive_bounds(derived, structure):
+    """Box bounds of the free gains from the plant's scales and classical designs.
+
+    ``kp <= Ku``, ``ki <= 2 Ku/Tu``, ``kd <= 0.3 Ku Tu`` (module docstring), each raised
+    to twice the largest classical design's gain; lower bounds 0.
+
+    Parameters
+    ----------
+    derived : dict
+        ``ku``, ``tu`` and the designs ``amigo``, ``simc`` (gain dicts or ``None``).
+    structure : str
+
+    Returns
+    -------
+    dict
+        ``{gain: (0, high)}`` for the free gains.
+    """
+    ku, tu = derived["ku"], derived["tu"]
+    scale = {"kp": ku, "ki": ku / tu, "kd": ku * tu}
+    out = {}
+    for g in GAINS:
+        if g in STRUCTURES[structure]:
+            continue
+        hi = _BOUND_FACTORS[g] * scale[g]
+        for name in ("amigo", "simc"):
+            gains = derived.get(name)
+            if isinstance(gains, dict):
+                hi = max(hi, 2.0 * gains[g])
+        out[g] = (0.0, float(hi))
+    return out
+
+
+def tune(plant, structure="PID", *, h=None, ms=DEFAULT_MS, pm=None, gm=None, objective="load",
+         overshoot=None, engine="auto", integral="trapezoid", derivative="backward2",
+         bounds=None, start=None, horizon=None, seed=0, engine_settings=None, progress=None):
+    """Tune a PID for ``plant``: no bounds, start or horizon needed (module docstring).
+
+    Parameters
+    ----------
+    plant : control.TransferFunction, control.StateSpace, Plant or mapping
+        Any plant tuner accepts (:mod:`tuner.plant`), delay included.
+    structure : {"P", "PI", "PD", "PID"}
+    h : float, optional
+        Controller step (s), also the plant step (``dt_kin = h``); required for a
+        continuous plant, a discrete plant's own ``dt`` by default. It must divide the
+        plant's delay.
+    ms : float or None
+        Bound on the peak sensitivity ``max|1/(1 + L)|`` (> 1); ``None`` for none.
+    pm : float, optional
+        Least phase margin (degrees).
+    gm : float, optional
+        Least (exact) gain margin (> 1).
+    objective : {"load", "setpoint"}
+        The criterion's scenario: a unit step load at the plant input, or a unit
+        set-point step.
+    overshoot : float, optional
+        Largest overshoot (%) of the set-point step (``objective="setpoint"``).
+    engine : str
+        ``"auto"`` (default) or another engine of :data:`tuner.engines.ENGINES`.
+    integral, derivative : str
+        The controller's rules (:mod:`tuner.numerics`); the integral rule must be
+        time-invariant (``trapezoid``, ``rectangle``) for ``ms`` and ``pm``.
+    bounds : dict, optional
+        ``{gain: (low, high)}`` overriding derived bounds (those are never raised).
+    start : dict, optional
+        Start gains of the engine (default: the AMIGO design, else SIMC, when inside
+        the bounds).
+    horizon : float, optional
+        Simulated time (s); default derived (then never extended).
+    seed : int
+    engine_settings : dict, optional
+        More settings of the engine (its ``Settings``), e.g. ``{"samples": 2048}``.
+    progress : callable, optional
+        ``progress(evaluations, best_cost)`` as the engine runs.
+
+    Returns
+    -------
+    Design
+
+    Raises
+    ------
+    InputError
+        Bad input (the message names the argument); :class:`DesignError` when no
+        controller of the structure stabilises the plant in the bounds, or the
+        error of the criterion never vanishes (P or PD for a load, say).
+
+    Examples
+    --------
+    >>> import control
+    >>> d = tune(control.tf([1.0], [1.0, 3.0, 3.0, 1.0]), "PI", h=0.1)
+    >>> d.status, d.feasible, d.ms <= 1.4 + 1e-9
+    ('ok', True, True)
+    """
+    from tuner.engines import ENGINES, make_engine
+
+    t0 = time.perf_counter()
+    if engine not in ENGINES or engine in _NOT_FOR_PLANTS:
+        usable = [e for e in ENGINES if e not in _NOT_FOR_PLANTS]
+        raise InputError(f"engine: {engine!r} cannot tune a plant; expected one of "
+                         f"{', '.join(usable)}")
+    problem = design_problem(plant, structure, h=h, ms=ms, pm=pm, gm=gm, criterion=objective,
+                             overshoot=overshoot, integral=integral, derivative=derivative,
+                             bounds=bounds, horizon=horizon)
+    settings, box, derived = problem.settings, dict(problem.bounds), problem.derived
+    given = set(derived["given_bounds"])
+    first = start if start is not None else _design_start(derived, box)
+    extra = dict(engine_settings or {})
+    expansions, res, obj = 0, None, problem.objective
+    grow = horizon is None
+    while True:
+        obj = _objective(settings, structure, box, problem.objective.constraints)
+        begin = first if res is None else res.gains
+        try:
+            eng = make_engine(engine, seed=seed, **({"start": _inside(begin, box)} | extra))
+        except (TypeError, ValueError) as exc:
+            raise InputError(f"engine_settings: {exc}") from None
+        res = eng.tune(obj, progress=progress)
+        if not res.gains:
+            break
+        hit = [g for g in obj.free if g not in given and
+               res.gains[g] >= box[g][1] - _ON_BOUND * (box[g][1] - box[g][0])]
+        if hit and expansions < EXPANSIONS:
+            for g in hit:
+                box[g] = (box[g][0], 4.0 * box[g][1])
+            expansions += 1
+            continue
+        if (grow and res.stable and res.feasible and settings.steps < _MAX_STEPS
+                and _tail(res.gains, settings) > TAIL_TOL):
+            settings = replace(settings, horizon=2.0 * settings.horizon)
+            continue
+        break
+    derived["expansions"] = expansions
+    if not res.gains or not res.stable:
+        raise DesignError(_unstabilisable(obj, settings, structure, box))
+    if not res.feasible:
+        raise DesignError(_unreachable(obj, settings, structure, seed))
+    return _design(res, obj, settings, box, derived, structure, objective,
+                   _tail(res.gains, settings) <= TAIL_TOL, time.perf_counter() - t0)
+
+
+# -- helpers --------------------------------------------------------------------------
+
+def _step(plant, h):
+    if h is None:
+        if plant.continuous:
+            raise InputError("--h: required for a continuous plant (the controller step, s)")
+        return float(plant.dt)
+    check_number("--h", h, positive=True, error=InputError)
+    if not plant.continuous and abs(plant.dt - h) > 1e-9 * h:
+        raise InputError(f"--h: {h:g} s differs from the discrete plant's dt {plant.dt:g} s")
+    return float(h)
+
+
+def _constraints(ms, pm, gm, overshoot, criterion):
+    out = {}
+    if ms is not None:
+        check_number("--ms", ms, positive=True, error=InputError)
+        if not ms > 1.0:
+            raise InputError(f"--ms: must be > 1 (got {ms:g}); every loop has max|S| >= 1")
+        out["ms"] = {"max": float(ms)}
+    if pm is not None:
+        check_number("--pm", pm, positive=True, error=InputError)
+        if not pm < 90.0:
+            raise InputError(f"--pm: must be < 90 degrees (got {pm:g})")
+        out["phase_margin"] = {"min": float(pm)}
+    if gm is not None:
+        check_number("--gm", gm, positive=True, error=InputError)
+        if not gm > 1.0:
+            raise InputError(f"--gm: must be > 1 (got {gm:g}); a gain margin is a factor")
+        out["gain_margin"] = {"min": float(gm)}
+    if overshoot is not None:
+        if criterion != "setpoint":
+            raise InputError("--overshoot: bounds the set-point step; use --objective setpoint")
+        check_number("--overshoot", overshoot, positive=True, error=InputError)
+        out["overshoot"] = {"max": float(overshoot)}
+    return out
+
+
+def _objective(settings, structure, box, constraints):
+    from tuner.objective import Objective, Scenario
+
+    name = "load" if settings.disturbance else "setpoint"
+    try:
+        return Objective([Scenario(name, settings)], weights={"iae": 1.0},
+                         fixed={g: 0.0 for g in STRUCTURES[structure]}, bounds=box,
+                         constraints=constraints)
+    except (TypeError, ValueError) as exc:
+        raise InputError(str(exc)) from None
+
+
+def _derive(settings, structure):
+    """Scales and classical designs of the plant (see the module docstring)."""
+    from tuner.engines.classical import ClassicalEngine, ultimate_gain
+
+    out = {}
+    try:
+        ku, tu = ultimate_gain(settings)
+        out.update(ku=ku, tu=tu, scale_source="ultimate gain and period of the sampled P loop")
+    except ValueError as exc:
+        ku, tu = _crossover_scales(settings)
+        out.update(ku=ku, tu=tu, scale_source=f"the plant's phase crossover ({exc})")
+    fixed = {g: 0.0 for g in STRUCTURES[structure]}
+    from tuner.objective import Objective, Scenario
+
+    probe = Objective([Scenario("probe", settings)], weights={"iae": 1.0}, fixed=fixed,
+                      bounds={g: (0.0, 1.0) for g in GAINS})
+    rules = ClassicalEngine()
+    for name in ("amigo", "simc"):
+        try:
+            gains, _ = rules.rule_gains(probe, name)
+            out[name] = gains if all(math.isfinite(v) and v >= 0 for v in gains.values()) else None
+        except ValueError as exc:
+            out[name] = None
+            out[f"{name}_unavailable"] = str(exc)
+    return out
+
+
+def _crossover_scales(settings):
+    """``1/|P|`` and the period where the sampled plant's phase has turned by 180
+    degrees (at the Nyquist frequency if it never does)."""
+    from tuner.frequency import frequency_grid, frequency_model
+
+    model = frequency_model(settings)
+    omega = frequency_grid(settings.h, 4000)
+    p = model.plant(omega)
+    phase = np.unwrap(np.angle(p))
+    cross = np.flatnonzero(phase <= phase[0] - np.pi)
+    i = cross[0] if cross.size else omega.size - 1
+    return float(1.0 / abs(p[i])), float(2.0 * np.pi / omega[i])
+
+
+def _check_error_vanishes(settings, structure, criterion):
+    """Refuse a structure whose error the criterion's step leaves for ever (the IAE
+    would grow with the horizon)."""
+    if "ki" not in STRUCTURES[structure]:
+        return
+    from tuner.loop import describe
+
+    a, b, c = describe(settings).dynamics.matrices()
+    n = b.shape[0]
+    integrating = abs(np.linalg.det(np.eye(n) - a)) < 1e-12 * max(1.0, np.abs(a).max()) ** n
+    if criterion == "load":
+        raise DesignError(f"structure: a {structure} controller (no integral action) leaves a "
+                          "steady error after a load step, so its IAE grows with the horizon; "
+                          "use PI or PID")
+    if not integrating:
+        raise DesignError(f"structure: a {structure} controller leaves a steady error after a "
+                          "set-point step on a plant without an integrator, so its IAE grows "
+                          "with the horizon; use PI or PID")
+
+
+def _design_start(derived, box):
+    for name in ("amigo", "simc"):
+        gains = derived.get(name)
+        if isinstance(gains, dict) and all(lo <= gains[g] <= hi for g, (lo, hi) in box.items()):
+            return gains
+    return None
+
+
+def _inside(gains, box):
+    if gains is None:
+        return None
+    return {g: float(np.clip(v, *box[g])) if g in box else 0.0 for g, v in gains.items()}
+
+
+def _tail(gains, settings):
+    """Relative growth of the IAE when the horizon doubles."""
+    from tuner.simulator import simulate
+
+    kp, ki, kd = (gains[g] for g in GAINS)
+    now = simulate(kp, ki, kd, settings=settings).metrics.iae
+    longer = simulate(kp, ki, kd, settings=replace(settings, horizon=2.0 * settings.horizon))
+    later = longer.metrics.iae
+    if not (math.isfinite(now) and math.isfinite(later)) or later == 0:
+        return math.inf if later != 0 else 0.0
+    return (later - now) / later
+
+
+def _unstabilisable(objective, settings, structure, box):
+    """The message of a structure that stabilises nothing in the bounds, with the
+    smallest spectral radius a search finds."""
+    from scipy.optimize import minimize
+    from scipy.stats import qmc
+
+    from tuner.stability import spectral_radius
+
+    lo, hi = objective.lower, objective.upper
+    z = lo + qmc.Sobol(objective.dimension, seed=0).random(4096) * (hi - lo)
+
+    def rho(zz):
+        kp, ki, kd = objective.full(zz)
+        return np.asarray(spectral_radius(kp, ki, kd, settings=settings), dtype=float).ravel()
+
+    values = rho(z)
+    i = int(np.argmin(values))
+    res = minimize(lambda v: float(rho(np.clip(v, lo, hi)[None, :])[0]), z[i],
+                   method="Nelder-Mead", options={"maxfev": 400})
+    best = min(float(values[i]), float(res.fun))
+    where = ", ".join(f"{g} {a:g}..{b:g}" for g, (a, b) in box.items())
+    return (f"plant: no {structure} controller with {where} stabilises it (exact test); the "
+            f"smallest spectral radius found is {best:.6g} (>= 1 is unstable)")
+
+
+def _unreachable(objective, settings, structure, seed):
+    """The message of constraints no gains of the structure meet in the bounds, with
+    the best that is reachable (each constrained margin optimised alone)."""
+    from tuner.engines import make_engine
+    from tuner.objective import Objective, Scenario
+
+    best = []
+    for c in objective.constraints:
+        if c.metric not in ("ms", "mt") or c.max is None:
+            continue  # the peaks can be minimised directly; others are reported as violated
+        alone = Objective([Scenario("margin", settings)], weights={c.metric: 1.0},
+                          fixed=objective.fixed, bounds=objective.bounds)
+        res = make_engine("auto", seed=seed, polish=2).tune(alone)
+        value = res.metrics["margin"].get(c.metric)
+        if res.stable and value is not None:
+            where = ", ".join(f"{g} {res.gains[g]:.4g}" for g in objective.free)
+            best.append(f"the smallest {c.metric} of a stable {structure} loop is {value:.4g} "
+                        f"(at {where})")
+    bounds = ", ".join(f"{c.metric} {'<=' if c.max is not None else '>='} "
+                       f"{c.max if c.max is not None else c.min:g}" for c in objective.constraints)
+    return (f"constraints: no {structure} controller meets {bounds} for this plant"
+            + (f"; {'; '.join(best)}" if best else "") + "; relax them or change the structure")
+
+
+def _design(res, obj, settings, box, derived, structure, criterion, settled, wall):
+    from tuner.frequency import margins
+    from tuner.stability import gain_margin
+
+    g = res.gains
+    scenario = obj.scenarios[0].name
+    m = res.metrics[scenario]
+    freq = margins(g["kp"], g["ki"], g["kd"], settings=settings)
+    gm = float(gain_margin(g["kp"], g["ki"], g["kd"], settings=settings))
+    return Design(gains=dict(g), iae=float(m["iae"]), ms=float(freq.ms), mt=float(freq.mt),
+                  gain_margin=gm, phase_margin=float(freq.phase_margin),
+                  crossover_frequency=float(freq.crossover_frequency),
+                  settling_time=m["settling_time"], stable=res.stable, feasible=res.feasible,
+                  engine=res.engine, status=res.status, message=res.message,
+                  bounds={k: [float(a), float(b)] for k, (a, b) in box.items()},
+                  derived=derived, structure=structure, criterion=criterion,
+                  constraints={c.metric: {k: v for k, v in (("min", c.min), ("max", c.max))
+                                          if v is not None} for c in obj.constraints},
+                  h=settings.h, horizon=settings.horizon, settled=bool(settled),
+                  wall_time_s=wall, settings=settings, result=res)
