@@ -296,3 +296,13 @@ def test_cli_unknown_model_and_missing_file(capsys, tmp_path):
     assert code == 2 and "no such file" in err and err.count("\n") == 1
     code, _, err = run(capsys, "identify", tmp_path / "none.csv", "--model", "arx")
     assert code == 2 and "--model" in err and err.count("\n") == 1
+
+
+def test_y_fit_is_the_model_response_on_a_noisy_log():
+    # y_fit is the fitted model's output, not the data reflected about it
+    t = DT * np.arange(N)
+    u = step()
+    y = model_response("fopdt", {**TRUTH["fopdt"], "y0": 0.5}, u, DT)
+    noisy = y + np.random.default_rng(5).normal(0.0, 0.05, y.size)
+    res = identify(log_from_arrays(t, u, noisy), "fopdt")
+    np.testing.assert_allclose(res.y_fit, model_response("fopdt", res.params, u, DT), atol=1e-12)

@@ -527,7 +527,7 @@ def identify(log, model=AUTO, *, validate=None, offset=True):
     for name in names:
         params, stderr, rss, at_bound, prob = _fit(name, log, offset)
         p = len(prob.names)
-        yhat = log.y - prob.residual(np.array([params[k] for k in prob.names]))
+        yhat = log.y + prob.residual(np.array([params[k] for k in prob.names]))  # r = yhat - y
         fits[name] = (params, stderr, rss, at_bound, _bic(rss, len(log), p, log.y), yhat)
     chosen = min(names, key=lambda k: fits[k][4])
     params, stderr, rss, at_bound, bic, yhat = fits[chosen]
