@@ -13,6 +13,7 @@ from tuner._schema import NonNegative, Positive
 from tuner.result import FAILED
 from tuner.engines._base import Engine, EngineSettings, Tracker, finish
 from tuner.loop import describe
+from tuner.rules import ziegler_nichols
 
 __all__ = ["ClassicalEngine", "ClassicalSettings", "FirstOrderModel", "first_order_model",
            "ultimate_gain"]
@@ -319,9 +320,8 @@ class ClassicalEngine(Engine):
             variant = "pid" if rule == "zn-pid" and "kd" not in fixed else "pi"
             if "ki" in fixed:
                 variant = "p"
-            kc, ti, td = {"pid": (0.6 * ku, tu / 2.0, tu / 8.0),
-                          "pi": (0.45 * ku, tu / 1.2, 0.0),
-                          "p": (0.5 * ku, np.inf, 0.0)}[variant]
+            zn = ziegler_nichols(ku, tu, variant.upper())
+            kc, ti, td = zn.kc, zn.ti, zn.td
             info = {"ku": ku, "tu": tu, "variant": variant}
         kp = fixed.get("kp", kc)
         gains = {"kp": kp, "ki": fixed.get("ki", kp / ti if np.isfinite(ti) else 0.0),
