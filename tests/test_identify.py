@@ -306,3 +306,18 @@ def test_y_fit_is_the_model_response_on_a_noisy_log():
     noisy = y + np.random.default_rng(5).normal(0.0, 0.05, y.size)
     res = identify(log_from_arrays(t, u, noisy), "fopdt")
     np.testing.assert_allclose(res.y_fit, model_response("fopdt", res.params, u, DT), atol=1e-12)
+
+
+def test_start_is_polished_with_the_grid_and_checked():
+    t = DT * np.arange(N)
+    u = prbs(3)
+    truth = {**TRUTH["sopdt"], "y0": 0.2}
+    log = log_from_arrays(t, u, model_response("sopdt", truth, u, DT))
+    res = identify(log, "sopdt", start={"tau1": 1.8, "tau2": 0.8, "delay": 0.4})
+    assert res.params == pytest.approx(truth, rel=1e-7, abs=1e-9)
+    for start, needle in (({"tau": 1.0}, "sopdt starts from exactly tau1, tau2, delay"),
+                          ({"tau1": 1.0, "tau2": 1.0, "delay": -1.0}, "start.delay: must be >= 0")):
+        with pytest.raises(InputError, match=needle):
+            identify(log, "sopdt", start=start)
+    with pytest.raises(InputError, match="start: needs one model, not auto"):
+        identify(log, start={"tau": 1.0, "delay": 0.1})

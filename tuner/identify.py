@@ -91,7 +91,7 @@ from tuner.errors import InputError
 from tuner.logs import STEP_RTOL, as_log
 
 __all__ = ["AUTO", "MODELS", "OFFSET", "Identification", "fit_percent", "identify",
-           "model_response", "write_identification"]
+           "model_response", "model_yaml", "write_identification"]
 
 #: Parameters of each model, in the order of the fitted vector (``y0`` last).
 _PARAMS = {
@@ -355,9 +355,31 @@ def _problem(model, log, offset):
                     offset, names, np.array(lo), np.array(hi))
 
 
+def _nonlinear(model):
+    """The parameters the fit searches (``k`` and ``y0`` are solved linearly for them)."""
+    return tuple(n for n in _PARAMS[model] if n != "k")
+
+
+def _check_start(model, start):
+    """``start`` as floats of the model's lags and delay (see :func:`identify`)."""
+    if model == AUTO:
+        raise InputError("start: needs one model, not auto (a start holds one model's parameters)")
+    if not isinstance(start, dict):
+        raise TypeError(f"start: must be a mapping of {', '.join(_nonlinear(model))} "
+                        f"(got {type(start).__name__})")
+    names = _nonlinear(model)
+    unknown = sorted(set(start) - set(names))
+    if unknown or len(start) != len(names):
+        raise InputError(f"start: {model} starts from exactly {', '.join(names) or 'nothing'} "
+                         f"(got {', '.join(sorted(start)) or 'nothing'})")
+    for name in names:
+        check_number(f"start.{name}", start[name], nonnegative=True, error=InputError)
+    return {n: float(start[n]) for n in names}
+
+
 def _linear_part(prob, nonlinear):
     """``k`` (and ``y0``) by linear least squares for given lags and delay; the full vector."""
-    p = dict(zip([n for n in prob.names if n not in ("k", OFFSET)], nonlinear))
+    p = dict(zip(_nonlinear(prob.model), nonlinear))
     p["k"] = 1.0
     g = _response(prob.model, p, prob.u, prob.dt)
     if prob.offset:
@@ -421,13 +443,16 @@ def _bic(rss, n, p, y):
     return float(n * math.log(max(rss / n, floor)) + p * math.log(n))
 
 
-def _fit(model, log, offset):
+def _fit(model, log, offset, start=None):
     from scipy.optimize import least_squares
 
     prob = _problem(model, log, offset)
     duration = float(log.t[-1] - log.t[0])
+    starts = _starts(prob, duration)
+    if start is not None:
+        starts.insert(0, _linear_part(prob, [start[n] for n in _nonlinear(model)]))
     best = None
-    for x0 in _starts(prob, duration):
+    for x0 in starts:
         x0 = np.clip(x0, prob.lower, prob.upper)
         sol = least_squares(prob.residual, x0, bounds=(prob.lower, prob.upper), method="trf",
                             x_scale="jac", xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=2000)
@@ -491,7 +516,7 @@ def _validation_fit(model, params, val, offset):
     return fit_percent(y, yhat), yhat
 
 
-def identify(log, model=AUTO, *, validate=None, offset=True):
+def identify(log, model=AUTO, *, validate=None, offset=True, start=None):
     """Fit a continuous model to an open-loop log.
 
     Parameters
@@ -504,6 +529,11 @@ def identify(log, model=AUTO, *, validate=None, offset=True):
         A second log for ``validation_fit_percent``; it must have the same sample time.
     offset : bool
         Estimate the output at rest ``y0`` (default) or take ``y[0]``.
+    start : dict, optional
+        A first guess of the model's lags and delay (``{"tau": 1.5, "delay": 0.3}``
+        for ``fopdt``; not with ``auto``), polished with the grid's best points:
+        a periodic input (a relay's) makes delays a period apart fit almost as
+        well, so a guess from elsewhere keeps the search near the right one.
 
     Returns
     -------
@@ -514,6 +544,8 @@ def identify(log, model=AUTO, *, validate=None, offset=True):
                          f"{', '.join(MODELS + (AUTO,))}")
     if not isinstance(offset, bool):
         raise TypeError(f"offset: must be True or False (got {offset!r})")
+    if start is not None:
+        start = _check_start(model, start)
     log = as_log(log, "log")
     val = None if validate is None else as_log(validate, "validate")
     if val is not None and not math.isclose(val.dt, log.dt, rel_tol=STEP_RTOL):
@@ -525,7 +557,7 @@ def identify(log, model=AUTO, *, validate=None, offset=True):
     names = MODELS if model == AUTO else (model,)
     fits = {}
     for name in names:
-        params, stderr, rss, at_bound, prob = _fit(name, log, offset)
+        params, stderr, rss, at_bound, prob = _fit(name, log, offset, start)
         p = len(prob.names)
         yhat = log.y + prob.residual(np.array([params[k] for k in prob.names]))  # r = yhat - y
         fits[name] = (params, stderr, rss, at_bound, _bic(rss, len(log), p, log.y), yhat)
@@ -547,7 +579,9 @@ def identify(log, model=AUTO, *, validate=None, offset=True):
         bic=bic, candidates=candidates, at_bound=at_bound, y_fit=yhat, y_validation=y_val)
 
 
-def _model_yaml(result, source):
+def model_yaml(result, source):
+    """The text of `model.yaml`: the plant mapping of ``result``, headed by comments
+    naming the ``source`` log, the fit and the exact delay."""
     import yaml
 
     head = f"# {result.model} identified from {source} (fit {result.fit_percent:.2f} %)"
@@ -572,7 +606,7 @@ def write_identification(result, out, log, *, validation=None, force=False):
     from tuner.plots import plot_identification
 
     with output_folder(out, force=force) as folder:
-        write_text(folder / "model.yaml", _model_yaml(result, log.name), force=force)
+        write_text(folder / "model.yaml", model_yaml(result, log.name), force=force)
         write_json(folder / "identify.json", {**result.to_dict(), "log": log.name,
                                               "validation_log": None if validation is None
                                               else validation.name}, force=force)
