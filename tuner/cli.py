@@ -64,7 +64,9 @@ def _add_settings_options(parser):
                            help=argparse.SUPPRESS)
 
 
-def _settings_from_args(args):
+def _settings_from_args(args, implied=None):
+    """The simulation settings given as options; ``implied`` holds settings the command
+    sets itself (a relay run's ``h`` and ``dt_kin``), used to check the ``--plant`` file."""
     from tuner.settings import DEPRECATED_SETTINGS, SimulationSettings
 
     out = {f.name: getattr(args, f.name) for f in fields(SimulationSettings)
@@ -80,7 +82,7 @@ def _settings_from_args(args):
         warnings.warn(f"{old_flag} is deprecated; use {new_flag}", FutureWarning, stacklevel=2)
         out[new] = value
     if "plant" in out:
-        out["plant"] = _read_plant(out["plant"], out)
+        out["plant"] = _read_plant(out["plant"], {**(implied or {}), **out})
     return out
 
 
@@ -107,21 +109,33 @@ def _read_plant(path, given=None):
     return plant
 
 
-def _cmd_simulate(args):
-    from rich.console import Console
-    from rich.table import Table
+def _check_outputs(args):
+    """Every output of ``tuner simulate`` checked before the run, so that a bad one
+    leaves nothing written."""
+    from tuner.io import check_output, figure_format
 
-    from tuner.io import check_output, dumps, figure_format, write_csv
-    from tuner.plots import plot_response
-    from tuner.simulator import simulate
-
-    # every output checked before the run, so that a bad one leaves nothing written
     if args.plot:
         figure_format(args.plot, option="--plot")
     outputs = {flag: check_output(value, force=args.force, option=flag)
                for flag, value in (("--csv", args.csv), ("--plot", args.plot)) if value is not None}
     if len(outputs) == 2 and outputs["--csv"].resolve() == outputs["--plot"].resolve():
         raise InputError(f"--plot {args.plot}: the same file as --csv")
+
+
+def _cmd_simulate(args):
+    from rich.console import Console
+    from rich.table import Table
+
+    from tuner.io import dumps, write_csv
+    from tuner.plots import plot_response
+    from tuner.simulator import simulate
+
+    if args.relay is not None:
+        return _simulate_relay(args)
+    _check_outputs(args)
+    for gain in GAINS:
+        if getattr(args, gain) is None:
+            setattr(args, gain, PAPER_GAINS[gain])
     try:
         res = simulate(args.kp, args.ki, args.kd, **_settings_from_args(args))
     except (TypeError, ValueError) as exc:
@@ -150,6 +164,39 @@ def _cmd_simulate(args):
             text = f"{value:.6g} {units.get(key, '')}".strip()
         table.add_row(key, text)
     Console().print(table)
+
+
+def _simulate_relay(args):
+    """``tuner simulate --relay RELAY.yaml``: the relay experiment on the plant, as a log."""
+    from tuner.io import dumps, write_csv
+    from tuner.plots import plot_relay_run
+    from tuner.relay_experiment import load_relay, simulate_relay
+
+    given = [f"--{g}" for g in GAINS if getattr(args, g) is not None]
+    given += [flag for flag, name in (("--h", "h"), ("--horizon", "horizon"))
+              if getattr(args, name) is not None]
+    if given:
+        raise InputError(f"{given[0]}: not an option of a relay run (the relay experiment "
+                         f"{args.relay} gives the step h and max_duration)")
+    plan = load_relay(args.relay)
+    _check_outputs(args)
+    settings = _settings_from_args(args, {"h": plan.h, "horizon": plan.max_duration,
+                                          "dt_kin": plan.h})
+    try:
+        run = simulate_relay(plan, **settings)
+    except (TypeError, ValueError) as exc:
+        raise InputError(str(exc)) from None
+    if args.csv is not None:
+        write_csv(args.csv, run.columns(), force=args.force, option="--csv")
+    if args.plot is not None:
+        plot_relay_run(run, args.plot, force=args.force, option="--plot")
+    doc = {"samples": len(run.t), "duration": float(run.t[-1]), "stop": run.stop,
+           "y_min": float(run.y.min()), "y_max": float(run.y.max())}
+    if args.json:
+        print(dumps(doc))
+        return
+    print(f"relay run: {doc['samples']} samples over {doc['duration']:g} s, stopped: {run.stop}; "
+          f"y in [{doc['y_min']:.6g}, {doc['y_max']:.6g}]")
 
 
 def _progress_reporter(args):
@@ -320,6 +367,8 @@ def _cmd_export(args):
     if not args.out.strip():
         raise InputError("--out: empty path")
     settings = _settings_from_args(args)
+    if args.relay is not None:
+        return _export_relay(args, settings)
     gains = {g: getattr(args, g) for g in ("kp", "ki", "kd")}
     given = [g for g, v in gains.items() if v is not None]
     provenance = None
@@ -348,6 +397,27 @@ def _cmd_export(args):
     origin = (f"{provenance.engine} in {provenance.results_file}, scenario {provenance.scenario}"
               if provenance is not None else "the given gains")
     print(f"{args.out}: {FORMATS[args.format].description} ({origin})")
+
+
+def _export_relay(args, settings):
+    """``tuner export --relay RELAY.yaml``: the relay experiment's step."""
+    from tuner.export import RELAY_FORMATS, relay_text
+    from tuner.io import write_text
+    from tuner.relay_experiment import load_relay
+
+    given = [f"--{g}" for g in GAINS if getattr(args, g) is not None]
+    given += ["--" + name.replace("_", "-") for name in settings]
+    given += [flag for flag, value in (("RESULTS.json", args.results), ("--engine", args.engine),
+                                       ("--scenario-name", args.scenario_name)) if value is not None]
+    if given:
+        raise InputError(f"{given[0]}: not an option of a relay export (the relay experiment "
+                         f"{args.relay} is the whole description)")
+    if args.format not in RELAY_FORMATS:
+        raise InputError(f"--format {args.format}: the relay experiment exports as "
+                         f"{' or '.join(RELAY_FORMATS)}")
+    text = relay_text(args.format, load_relay(args.relay))
+    write_text(args.out, text, force=args.force)
+    print(f"{args.out}: {RELAY_FORMATS[args.format].description} ({args.relay})")
 
 
 class _ExportFormats:
@@ -403,6 +473,76 @@ def _cmd_identify(args):
                       f"{res.dt:g} s; fit as rounded {res.rounded_fit_percent:.2f} %)", highlight=False)
     if args.out:
         console.print(f"results in {args.out}/", highlight=False)
+
+
+def _cmd_relay(args):
+    from tuner.io import dumps
+    from tuner.logs import read_log
+    from tuner.relay import analyze_relay, write_relay
+    from tuner.relay_experiment import load_relay
+
+    if args.out is not None and not args.out.strip():
+        raise InputError("--out: empty path")
+    plan = load_relay(args.relay) if args.relay else None
+    log = read_log(args.log)
+    controller = {name: getattr(args, name) for name in ("integral", "derivative",
+                                                          "derivative_filter")
+                  if getattr(args, name) is not None}
+    res = analyze_relay(log, plan, steady_cycles=args.steady_cycles, controller=controller)
+    if args.out:
+        write_relay(res, args.out, log, force=args.force)
+    if args.json:
+        print(dumps(res.to_dict()))
+        return
+    _print_relay(res, args.out)
+
+
+def _print_relay(res, out):
+    from rich.console import Console
+    from rich.table import Table
+
+    from tuner.io import dumps
+    from tuner.relay import Estimate
+
+    console = Console(soft_wrap=True, highlight=False)
+    console.print(f"{res.log}: {len(res.steady)} steady cycle(s) of {len(res.cycles)}; relay "
+                  f"d = {res.amplitude_d:.6g}, bias {res.bias:.6g}, hysteresis {res.hysteresis:.6g}")
+    lines = [("Ku (hysteresis corrected)", res.ku), ("Tu (s)", res.tu),
+             ("amplitude a", res.amplitude)]
+    if res.limit_cycle_model is not None:
+        lines += [(f"limit cycle {k}", v) for k, v in res.limit_cycle_model.items()]
+    if res.model is not None:
+        lines += [(f"model {k}", Estimate(res.model.params[k], res.model.stderr[k]))
+                  for k in ("k", "tau", "delay")]
+    for label, est in lines:
+        console.print(f"  {label:<26} {est.value:12.6g} +- {est.stderr:.3g}")
+    if res.model is not None:
+        console.print(f"  (model fit {res.model.fit_percent:.1f} %; plant {dumps(res.plant)})")
+    if res.model_ultimate is not None:
+        ku, tu = res.model_ultimate
+        console.print(f"the model's exact ultimate point: Ku {ku:.6g}, Tu {tu:.6g} s (relay/model "
+                      f"{res.ku.value / ku:.3f}, {res.tu.value / tu:.3f}: the describing "
+                      "function's error on this plant)")
+    if res.model_note:
+        console.print(res.model_note)
+    table = Table(title="gains" + ("" if res.model is None else " checked on the model"),
+                  caption="* recommended: the start of hardware.yaml")
+    table.add_column("rule", no_wrap=True)
+    for column in ("kp", "ki", "kd", "stable", "GM", "PM", "Ms"):
+        table.add_column(column, justify="right", no_wrap=True)
+    for name, c in res.candidates.items():
+        g, chk = c.gains.gains, c.check
+        values = [None if chk is None else getattr(chk, k)
+                  for k in ("gain_margin", "phase_margin", "ms")]
+        table.add_row(name + (" *" if name == res.recommended else ""),
+                      *(f"{g[k]:.4g}" for k in ("kp", "ki", "kd")),
+                      "-" if chk is None else ("yes" if chk.stable else "NO"),
+                      *("-" if v is None else f"{v:.3g}" for v in values))
+    console.print(table)
+    for note in res.notes:
+        console.print(f"note: {note}")
+    if out:
+        console.print(f"results in {out}/")
 
 
 def _cmd_vrft(args):
@@ -488,10 +628,12 @@ def _build_parser():
     parser.add_argument("--debug", action="store_true", help="show tracebacks of internal errors")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
-    p = sub.add_parser("simulate", help="simulate one gain triple")
+    p = sub.add_parser("simulate", help="simulate one gain triple, or a relay experiment")
     for gain in GAINS:
-        p.add_argument(f"--{gain}", type=_finite_float, default=PAPER_GAINS[gain],
+        p.add_argument(f"--{gain}", type=_finite_float, default=None,
                        help=f"default {PAPER_GAINS[gain]} (the paper's)")
+    p.add_argument("--relay", metavar="RELAY.yaml", help="run this relay experiment instead of "
+                   "the PID (docs/relay.md); --csv writes its log t,u,y,r")
     p.add_argument("--csv", metavar="PATH", help="write t,x,e,w at full precision")
     p.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     p.add_argument("--plot", metavar="PATH",
@@ -548,6 +690,8 @@ def _build_parser():
                    help="the results file's scenario whose settings to use (default: the first; "
                         "--reference-shape is the simulation option step/ramp/...)")
     p.add_argument("--format", required=True, choices=_ExportFormats(), help="what to write")
+    p.add_argument("--relay", metavar="RELAY.yaml", help="export this relay experiment's step "
+                   "(--format c or python; docs/relay.md) instead of a PID")
     p.add_argument("--out", required=True, metavar="PATH", help="the file to write")
     p.add_argument("--force", action="store_true", help="overwrite an existing file")
     p.add_argument("--kp", type=_finite_float, help="gains instead of a results file")
@@ -559,6 +703,7 @@ def _build_parser():
 
     from tuner.identify import AUTO, MODELS
     from tuner.numerics import DERIVATIVE_RULES, INTEGRAL_RULES
+    from tuner.relay_experiment import MIN_STEADY_CYCLES
     from tuner.vrft import PREFILTERS, STRUCTURES
 
     p = sub.add_parser("identify", help="fit a continuous plant model to an open-loop log")
@@ -569,6 +714,24 @@ def _build_parser():
     p.add_argument("--validate", metavar="LOG2", help="second log for the validation fit")
     p.add_argument("--force", action="store_true", help="write into an existing output folder")
     p.set_defaults(func=_cmd_identify)
+
+    p = sub.add_parser("relay", help="ultimate point, model and gains from a relay experiment's "
+                                     "log")
+    p.add_argument("log", help="CSV log with columns t,u,y of the relay experiment, from rest")
+    p.add_argument("--relay", metavar="RELAY.yaml", help="the experiment's plan (levels, "
+                   "hysteresis, rest); without it: hysteresis 0, u the deviation from rest")
+    p.add_argument("--steady-cycles", type=_integer(2), default=MIN_STEADY_CYCLES,
+                   help=f"fewest steady cycles to estimate from (default {MIN_STEADY_CYCLES})")
+    p.add_argument("--integral", choices=INTEGRAL_RULES, help="integral rule of the gains' "
+                   "checks on the model (default trapezoid)")
+    p.add_argument("--derivative", choices=DERIVATIVE_RULES, help="derivative rule of the checks")
+    p.add_argument("--derivative-filter", type=_finite_float, metavar="TF",
+                   help="derivative filter time constant of the checks (s)")
+    p.add_argument("--out", metavar="DIR", help="write relay.json, model.yaml, hardware.yaml "
+                   "(for tuner ask) and relay.png")
+    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    p.add_argument("--force", action="store_true", help="write into an existing output folder")
+    p.set_defaults(func=_cmd_relay)
 
     p = sub.add_parser("vrft", help="tune the PID from one experiment by VRFT")
     p.add_argument("log", help="CSV log with columns t,u,y (and r for closed loop)")

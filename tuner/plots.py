@@ -1,4 +1,5 @@
-"""Figures: step responses with their metrics marked, identified models against data."""
+"""Figures: step responses with their metrics marked, identified models against data, relay
+experiments."""
 
 import matplotlib
 
@@ -8,8 +9,8 @@ import numpy as np  # noqa: E402
 
 from tuner.io import atomic_path, figure_format  # noqa: E402
 
-__all__ = ["SET_POINT", "plot_convergence", "plot_identification", "plot_pareto", "plot_response",
-           "plot_responses", "save_figure"]
+__all__ = ["SET_POINT", "plot_convergence", "plot_identification", "plot_pareto", "plot_relay",
+           "plot_relay_run", "plot_response", "plot_responses", "save_figure"]
 
 #: Legend text of the set-point line r(t) (what the hand asks for).
 SET_POINT = "set-point"
@@ -171,4 +172,83 @@ def plot_identification(result, log, path, validation=None, force=False):
                  fontsize=10)
     fig.tight_layout()
     save_figure(fig, path, force=force)
+    return fig
+
+
+def plot_relay(result, log, path, force=False):
+    """The relay experiment: the logged cycle, the detected periods and amplitudes, and
+    the fitted model's prediction over the log; returns the figure.
+
+    Parameters
+    ----------
+    result : tuner.relay.RelayAnalysis
+    log : tuner.logs.ExperimentLog
+        The relay log.
+    """
+    fig = plt.figure(figsize=(9, 7.2), dpi=110)
+    grid = fig.add_gridspec(3, 1, height_ratios=(3, 1, 1.6))
+    top = fig.add_subplot(grid[0])
+    mid = fig.add_subplot(grid[1], sharex=top)
+    low = fig.add_subplot(grid[2])
+    steady = result.steady
+    top.axvspan(log.t[steady[0].start], log.t[steady[-1].end], color="C2", alpha=0.08, lw=0,
+                label=f"{len(steady)} steady cycles")
+    top.plot(log.t, log.y, lw=0.8, color="0.45", label="measured y")
+    if result.y_model is not None:
+        top.plot(log.t, result.y_model, lw=1.3, color="C3", label="fitted model")
+    top.axhline(result.y_max, color="C0", ls="--", lw=1, label="cycle-averaged extremes")
+    top.axhline(result.y_min, color="C0", ls="--", lw=1)
+    for c in result.cycles:
+        top.plot(log.t[c.start], log.y[c.start], "^", color="C1", ms=4)
+        top.plot(log.t[c.switch], log.y[c.switch], "v", color="C1", ms=4)
+    top.set_ylabel("y")
+    top.set_title(f"Ku = {result.ku.value:.4g} +- {result.ku.stderr:.2g}, "
+                  f"Tu = {result.tu.value:.4g} +- {result.tu.stderr:.2g} s, "
+                  f"a = {result.amplitude.value:.4g}", fontsize=10)
+    top.grid(alpha=0.3)
+    top.legend(fontsize=8, loc="best")
+    mid.step(log.t, log.u, where="post", lw=1, color="C1")  # u held over [t_k, t_k+1)
+    mid.set_ylabel("u")
+    mid.set_xlabel("t (s)")
+    mid.grid(alpha=0.3)
+    number = np.arange(1, len(result.cycles) + 1)
+    ok = np.array([c.steady for c in result.cycles])
+    periods = np.array([c.period for c in result.cycles])
+    amps = np.array([c.amplitude for c in result.cycles])
+    low.plot(number, periods, "-", color="C0", lw=0.8)
+    low.plot(number[ok], periods[ok], "o", color="C0", ms=5, label="period (steady)")
+    low.plot(number[~ok], periods[~ok], "o", mfc="none", color="C0", ms=5, label="period")
+    low.set_xlabel("cycle")
+    low.set_ylabel("period (s)", color="C0")
+    right = low.twinx()
+    right.plot(number, amps, "-", color="C3", lw=0.8)
+    right.plot(number[ok], amps[ok], "s", color="C3", ms=5)
+    right.plot(number[~ok], amps[~ok], "s", mfc="none", color="C3", ms=5)
+    right.set_ylabel("amplitude", color="C3")
+    low.grid(alpha=0.3)
+    low.legend(fontsize=8, loc="best")
+    fig.tight_layout()
+    save_figure(fig, path, force=force)
+    return fig
+
+
+def plot_relay_run(run, path, force=False, option=None):
+    """A simulated relay experiment (:class:`tuner.relay_experiment.RelayRun`): the
+    output with the set-point and its hysteresis band, the relay output below."""
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(8, 5), dpi=110, sharex=True,
+                                      height_ratios=(3, 1))
+    plan = run.experiment
+    top.axhspan(plan.setpoint - plan.hysteresis, plan.setpoint + plan.hysteresis, color="C2",
+                alpha=0.15, lw=0, label="set-point +- hysteresis")
+    top.plot(run.t, run.y, lw=1, color="0.3", label="y")
+    top.set_ylabel("y")
+    top.set_title(f"relay experiment: stopped ({run.stop}) at {run.t[-1]:g} s", fontsize=10)
+    top.grid(alpha=0.3)
+    top.legend(fontsize=8, loc="best")
+    bottom.step(run.t, run.u, where="post", lw=1, color="C1")
+    bottom.set_ylabel("u")
+    bottom.set_xlabel("t (s)")
+    bottom.grid(alpha=0.3)
+    fig.tight_layout()
+    save_figure(fig, path, force=force, option=option)
     return fig

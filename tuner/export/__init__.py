@@ -11,6 +11,8 @@ implementation:
   MicroPython-friendly;
 - :func:`ros2_parameters`: ros2_control parameters for control_toolbox's generic
   PID, with the differences to tuner's controller named;
+- :func:`relay_c_source`, :func:`relay_python_source`: the relay experiment's step
+  (:mod:`tuner.export.relay_step`), for relay autotuning on the hardware;
 - :func:`control_source`: a Python module of python-control systems (the
   controller's transfer function, the closed loop and its exact initial state),
   for the time-invariant rules; in Python :func:`to_control` (the controller's
@@ -31,12 +33,14 @@ from tuner.export.controller import Controller, controller
 from tuner.export.formats import FORMATS, ExportFormat, export_text
 from tuner.export.margin import StabilityMargin, stability_margin
 from tuner.export.python_module import python_source
+from tuner.export.relay_step import RELAY_FORMATS, relay_c_source, relay_python_source, relay_text
 from tuner.export.results import ExportSource, Provenance, load_results
 from tuner.export.ros2_yaml import ros2_parameters
 from tuner.export.systems import LoopStart, loop, loop_start, sampled_plant, to_control
 
 __all__ = [
     "FORMATS",
+    "RELAY_FORMATS",
     "Controller",
     "ExportFormat",
     "ExportSource",
@@ -51,6 +55,9 @@ __all__ = [
     "loop",
     "loop_start",
     "python_source",
+    "relay_c_source",
+    "relay_python_source",
+    "relay_text",
     "ros2_parameters",
     "sampled_plant",
     "stability_margin",

@@ -20,7 +20,7 @@ import re
 from tuner.export.controller import controller, render_statements
 from tuner.export.header import documented, header_lines, literal, wrap
 
-__all__ = ["c_source"]
+__all__ = ["C_STATEMENTS", "c_define", "c_expression", "c_number", "c_source"]
 
 _GUARANTEE = [
     "Guarantee   Called once per sample inside the plant above (x += w*r*dt_kin), the step "
@@ -35,60 +35,66 @@ _GUARANTEE = [
 ]
 
 
+#: How C spells the neutral statements of :func:`~tuner.export.controller.render_statements`
+#: that every exported step uses (the PID adds its stencil row and row counter).
+C_STATEMENTS = {"const": "const double {0} = {1};", "var": "double {0} = {1};",
+                "declare": "double {0};", "set": "{0} = {1};", "add": "{0} += {1};",
+                "sub": "{0} -= {1};", "if": "if ({0}) {{", "end": "}", "comment": "/* {0} */",
+                "return": "return {0};"}
 #: How C spells the statements of :meth:`Controller.step_statements`.
-_C = {"row": "const double *k = tuner_pid_stencil[c->m - 1];",
-      "const": "const double {0} = {1};", "var": "double {0} = {1};", "declare": "double {0};",
-      "set": "{0} = {1};", "add": "{0} += {1};", "sub": "{0} -= {1};",
-      "if": "if ({0}) {{", "end": "}", "comment": "/* {0} */",
-      "advance": "c->m = c->m == TUNER_PID_STENCIL_ROWS ? TUNER_PID_FIRST_PERIODIC : c->m + 1;",
-      "return": "return {0};"}
+_C = {**C_STATEMENTS, "row": "const double *k = tuner_pid_stencil[c->m - 1];",
+      "advance": "c->m = c->m == TUNER_PID_STENCIL_ROWS ? TUNER_PID_FIRST_PERIODIC : c->m + 1;"}
 
 
-def _c_expression(x):
-    x = re.sub(r"(?<![\w.])\.([A-Za-z_]\w*)", r"c->\1", x)
-    x = re.sub(r"\$(\w+)", r"TUNER_PID_\1", x)
+def c_expression(x, prefix="TUNER_PID_", state="c"):
+    """A neutral expression in C: ``.x`` is the field ``state->x``, ``$NAME`` the macro
+    ``prefix + NAME``, ``clip`` the header's clip and ``and`` ``&&``."""
+    x = re.sub(r"(?<![\w.])\.([A-Za-z_]\w*)", rf"{state}->\1", x)
+    x = re.sub(r"\$(\w+)", rf"{prefix}\1", x)
     return x.replace("clip(", "tuner_pid_clip_(").replace(" and ", " && ")
 
 
-def _num(x):
+def c_number(x):
+    """The exact literal of ``x`` for a macro (a negative one in parentheses)."""
     text = literal(x)
     return f"({text})" if text.startswith("-") else text
 
 
-def _define(name, value, comment):
-    return f"#define TUNER_PID_{name:<25} {value}  /* {comment} */"
+def c_define(name, value, comment, prefix="TUNER_PID_"):
+    """``#define prefix+NAME value  /* comment */``, names aligned."""
+    return f"#define {prefix}{name:<25} {value}  /* {comment} */"
 
 
 def _defines(c):
     s = c.settings
     out = [
-        _define("KP", _num(c.kp), "proportional gain"),
-        _define("KI", _num(c.ki), "integral gain"),
-        _define("KD", _num(c.kd), "derivative gain"),
-        _define("H", _num(s.h), "controller step (s): call the step every H seconds"),
-        _define("INTEGRAL", f'"{s.integral}"', "integral rule"),
-        _define("DERIVATIVE", f'"{s.derivative}"', "derivative rule"),
-        _define("DERIVATIVE_ON_MEASUREMENT", int(c.on_measurement),
+        c_define("KP", c_number(c.kp), "proportional gain"),
+        c_define("KI", c_number(c.ki), "integral gain"),
+        c_define("KD", c_number(c.kd), "derivative gain"),
+        c_define("H", c_number(s.h), "controller step (s): call the step every H seconds"),
+        c_define("INTEGRAL", f'"{s.integral}"', "integral rule"),
+        c_define("DERIVATIVE", f'"{s.derivative}"', "derivative rule"),
+        c_define("DERIVATIVE_ON_MEASUREMENT", int(c.on_measurement),
                 "1: use tuner_pid_step_rm(c, reference, measurement)"),
-        _define("HAS_FILTER", int(c.has_filter), "first-order derivative filter"),
-        _define("DERIVATIVE_FILTER", _num(s.derivative_filter), "filter time constant Tf (s)"),
+        c_define("HAS_FILTER", int(c.has_filter), "first-order derivative filter"),
+        c_define("DERIVATIVE_FILTER", c_number(s.derivative_filter), "filter time constant Tf (s)"),
     ]
     if c.has_filter:
-        out.append(_define("ALPHA", _num(c.alpha), "filter coefficient h/(Tf + h)"))
+        out.append(c_define("ALPHA", c_number(c.alpha), "filter coefficient h/(Tf + h)"))
     out += [
-        _define("HAS_SATURATION", int(c.has_saturation), "wheel-speed limit inside the step"),
-        _define("ANTI_WINDUP", f'"{c.anti_windup}"', "anti-windup in effect"),
+        c_define("HAS_SATURATION", int(c.has_saturation), "wheel-speed limit inside the step"),
+        c_define("ANTI_WINDUP", f'"{c.anti_windup}"', "anti-windup in effect"),
     ]
     if c.has_saturation:
-        out.append(_define("W_MAX", _num(s.w_max), "wheel-speed limit (rad/s)"))
+        out.append(c_define("W_MAX", c_number(s.w_max), "wheel-speed limit (rad/s)"))
     if c.anti_windup == "back-calculation":
-        out.append(_define("KB", _num(c.kb), "back-calculation gain h/(Tt*ki)"))
-    out.append(_define("HAS_SLEW_LIMIT", int(c.dw_max is not None), "command slew limit"))
+        out.append(c_define("KB", c_number(c.kb), "back-calculation gain h/(Tt*ki)"))
+    out.append(c_define("HAS_SLEW_LIMIT", int(c.dw_max is not None), "command slew limit"))
     if c.dw_max is not None:
-        out.append(_define("DW_MAX", _num(c.dw_max), "largest command change per step (rad/s)"))
+        out.append(c_define("DW_MAX", c_number(c.dw_max), "largest command change per step (rad/s)"))
     out += [
-        _define("STENCIL_ROWS", len(c.rows), "rows of tuner_pid_stencil (steps m = 1 ..)"),
-        _define("FIRST_PERIODIC", c.first_periodic, "row the steps wrap back to"),
+        c_define("STENCIL_ROWS", len(c.rows), "rows of tuner_pid_stencil (steps m = 1 ..)"),
+        c_define("FIRST_PERIODIC", c.first_periodic, "row the steps wrap back to"),
     ]
     return out
 
@@ -148,7 +154,7 @@ def _step(c):
                "static inline double tuner_pid_step(tuner_pid *c, double error)",
                "{",
                "    const double e = error;"]
-    return out + render_statements(c.step_statements(), _C, _c_expression, "    ") + ["}"]
+    return out + render_statements(c.step_statements(), _C, c_expression, "    ") + ["}"]
 
 
 def render(c):

@@ -29,7 +29,9 @@ class ExportFormat:
     filename : str
         The usual output file name.
     render : callable
-        ``render(controller) -> str``.
+        ``render(description) -> str``: a :class:`~tuner.export.controller.Controller`
+        for the PID's formats, a :class:`~tuner.relay_experiment.RelayExperiment`
+        for the relay's (:mod:`tuner.export.relay_step`).
     """
 
     name: str

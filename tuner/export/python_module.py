@@ -17,7 +17,7 @@ import re
 from tuner.export.controller import controller, render_statements
 from tuner.export.header import documented, header_lines, literal, python_constants, wrap
 
-__all__ = ["python_source"]
+__all__ = ["PYTHON_STATEMENTS", "python_expression", "python_source"]
 
 _GUARANTEE = [
     "Guarantee   Called once per sample inside the plant above (x += w*r*dt_kin), the step "
@@ -57,15 +57,19 @@ def _constants(c):
     return out
 
 
+#: How Python spells the neutral statements of
+#: :func:`~tuner.export.controller.render_statements` that every exported step uses.
+PYTHON_STATEMENTS = {"const": "{0} = {1}", "var": "{0} = {1}", "declare": None,
+                     "set": "{0} = {1}", "add": "{0} += {1}", "sub": "{0} -= {1}",
+                     "if": "if {0}:", "end": None, "comment": "# {0}", "return": "return {0}"}
 #: How Python spells the statements of :meth:`Controller.step_statements`.
-_PYTHON = {"row": "k = STENCIL[self.m - 1]", "const": "{0} = {1}", "var": "{0} = {1}",
-           "declare": None, "set": "{0} = {1}", "add": "{0} += {1}", "sub": "{0} -= {1}",
-           "if": "if {0}:", "end": None, "comment": "# {0}",
-           "advance": "self.m = FIRST_PERIODIC if self.m == STENCIL_ROWS else self.m + 1",
-           "return": "return {0}"}
+_PYTHON = {**PYTHON_STATEMENTS, "row": "k = STENCIL[self.m - 1]",
+           "advance": "self.m = FIRST_PERIODIC if self.m == STENCIL_ROWS else self.m + 1"}
 
 
-def _python_expression(x):
+def python_expression(x):
+    """A neutral expression in Python: ``.x`` is ``self.x``, ``$NAME`` the module
+    constant ``NAME``, ``clip(v, lo, hi)`` ``min(max(v, lo), hi)``."""
     x = re.sub(r"(?<![\w.])\.([A-Za-z_]\w*)", r"self.\1", x)
     x = re.sub(r"\$(\w+)", r"\1", x)
     return re.sub(r"clip\(([^,()]+), ([^,()]+), ([^,()]+)\)", r"min(max(\1, \2), \3)", x)
@@ -83,7 +87,7 @@ def _step(c):
         out = ["    def step(self, error):",
                '        """One step: the error e_m = reference - measurement -> the command."""',
                "        e = float(error)"]
-    return out + render_statements(c.step_statements(), _PYTHON, _python_expression, " " * 8)
+    return out + render_statements(c.step_statements(), _PYTHON, python_expression, " " * 8)
 
 
 def render(c):
