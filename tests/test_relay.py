@@ -319,3 +319,16 @@ def test_bad_plans_and_options_exit_2(tmp_path, capsys):
         assert not (tmp_path / "o").exists()
     assert main(["simulate", "--relay", str(tmp_path / "a.yaml"), "--h", "0.01"]) == 2
     assert "--h: not an option of a relay run" in capsys.readouterr().err
+
+
+def test_docs_relay_md_examples_run(tmp_path, monkeypatch):
+    # every python block of docs/relay.md runs, in order, in a scratch folder
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parent.parent / "docs" / "relay.md").read_text()
+    blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
+    assert len(blocks) == 3
+    monkeypatch.chdir(tmp_path)
+    namespace = {}
+    for block in blocks:
+        exec(compile(block, "docs/relay.md", "exec"), namespace)  # noqa: S102

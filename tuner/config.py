@@ -829,6 +829,8 @@ def load_config(path):
 
 def config_reference():
     """Markdown reference of every config key, generated from the schema."""
+    from tuner.relay_experiment import RelayExperiment
+
     lines = ["# Configuration reference", "",
              "Generated from `tuner/config.py` by `python -m tuner.config` — do not edit by hand.",
              "Unknown keys are errors; numbers must be finite; types are not coerced.", ""]
@@ -874,6 +876,8 @@ def config_reference():
     walk(MapConfig, "")
     lines += ["# Hardware configs (`tuner ask`, `tuner tell`)", ""]
     walk(HardwareConfig, "")
+    lines += ["# Relay experiments (`--relay RELAY.yaml`; docs/relay.md)", ""]
+    walk(RelayExperiment, "")
     return "\n".join(lines) + "\n"
 
 

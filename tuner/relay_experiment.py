@@ -87,8 +87,9 @@ class RelayExperiment(Strict):
     bias: Finite = Field(0.0, description=(
         "Added to both levels: |bias| < amplitude. A bias (asymmetric relay) lets the "
         "analysis fit a first-order-plus-delay model."))
-    rest: Finite = Field(0.0, description="The output at rest: before the plant is excited it "
-                                          "sits at rest, and the safe stop returns to it.")
+    rest: Finite = Field(0.0, description=(
+        "The relay's output at rest (the input that holds the process at its operating point): "
+        "the experiment starts from it with the process settled, and the safe stop returns to it."))
     cycles: PositiveInt = Field(10, description=(
         f"Whole cycles (up-switch to up-switch) to run before stopping; at least "
         f"{MIN_STEADY_CYCLES}, the steady cycles the analysis needs, plus the transient."))
