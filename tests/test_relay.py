@@ -18,13 +18,13 @@ import yaml
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
-from tuner import simulate
 from tuner.cli import main
 from tuner.config import load_hardware_config
 from tuner.engines.classical import ultimate_gain
 from tuner.errors import InputError
 from tuner.io import write_csv
 from tuner.limit_cycle import fopdt_from_limit_cycle, fopdt_limit_cycle
+from tuner.logs import log_from_arrays
 from tuner.plant import Plant
 from tuner.relay import analyze_relay
 from tuner.relay_experiment import make_relay, simulate_relay
@@ -222,10 +222,10 @@ def test_gains_checked_on_the_model_and_handed_to_ask(tmp_path):
                                                                         settings=s), rel=1e-12)
     best = res.candidates[res.recommended]
     assert best.check.stable and best.check.gain_margin >= 2.0
-    # the recommended gains on the true plant: the step settles
-    true = simulate(**best.gains.gains, plant=FOPDT, h=plan.h, dt_kin=plan.h,
-                    integral="trapezoid", horizon=60.0)
-    assert true.metrics.settling_time is not None
+    # the recommended gains on the true plant: stable, with the margins found on the model
+    on_truth = assess(best.gains.gains, FOPDT, h=plan.h)
+    assert on_truth.stable
+    assert on_truth.gain_margin == pytest.approx(best.check.gain_margin, rel=1e-3)
     # the hand-off: a valid hardware config starting there, checked on the model
     path = tmp_path / "hardware.yaml"
     path.write_text(yaml.safe_dump(hardware_config(res)))
@@ -235,6 +235,21 @@ def test_gains_checked_on_the_model_and_handed_to_ask(tmp_path):
     with pytest.raises(InputError, match="rule: 'simc' is not a candidate"):
         hardware_config(res, rule="simc")
     assert assess(best.gains.gains, res.plant, h=plan.h) == best.check
+
+
+def test_without_a_plan_and_with_a_coarse_sensor():
+    # no plan: levels from u, hysteresis 0, rest 0: the plan's answer when those hold, but
+    # for the last cycle, which only the plan tells from a stop at the time limit
+    plan, run = _relay(FOPDT, hysteresis=0.0)
+    with_plan, without = analyze_relay(run.log(), plan), analyze_relay(run.log())
+    assert (without.high, without.low, without.hysteresis) == (plan.high, plan.low, 0.0)
+    assert without.cycles == with_plan.cycles[:-1]
+    assert without.ku.value == pytest.approx(with_plan.ku.value, rel=0.01)
+    assert without.model.params == pytest.approx(with_plan.model.params, rel=1e-9, abs=1e-12)
+    # a sensor quantised to 1/60 of the amplitude leaves equal samples at the peaks: not clipping
+    coarse = run.log().y.round(2)
+    res = analyze_relay(log_from_arrays(run.t, run.u, coarse), plan)
+    assert res.ku.value == pytest.approx(with_plan.ku.value, rel=0.02)
 
 
 # -- the command line and bad input ------------------------------------------------------

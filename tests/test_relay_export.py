@@ -20,6 +20,7 @@ from tuner.export import RELAY_FORMATS, relay_c_source, relay_python_source, rel
 from tuner.relay_experiment import STOP_REASONS, make_relay, simulate_relay
 
 CC = shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
+CXX = shutil.which("c++") or shutil.which("g++") or shutil.which("clang++")
 needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler (cc, gcc or clang) on PATH")
 STRICT = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"]
 
@@ -96,6 +97,12 @@ def test_c_export_replays_the_simulator_bit_for_bit(case, tmp_path):
                           capture_output=True, text=True, check=True)
     out = np.loadtxt(proc.stdout.splitlines(), ndmin=2)
     assert np.array_equal(out[:len(run.u), 0], run.u)
+    if CXX is not None:  # an Arduino sketch compiles it as C++
+        (tmp_path / "replay.cpp").write_text(REPLAY)
+        built = subprocess.run([CXX, "-std=c++11", "-Wall", "-Wextra", "-Werror", "-pedantic",
+                                "-o", str(tmp_path / "replay_cpp"), str(tmp_path / "replay.cpp")],
+                               capture_output=True, text=True)
+        assert built.returncode == 0, built.stderr
     assert np.all(out[len(run.u) - 1:, 0] == run.experiment.rest)
     assert STOP_REASONS[int(out[-1, 1])] == run.stop and not np.any(out[:len(run.u) - 1, 1])
 

@@ -139,6 +139,14 @@ def plot_pareto(results, path, force=False):
     return fig
 
 
+def _input_panel(ax, t, u):
+    """The plant input of a log, held over [t_k, t_k+1) as the logs' convention has it."""
+    ax.step(t, u, where="post", lw=1, color="C1")
+    ax.set_ylabel("u")
+    ax.set_xlabel("t (s)")
+    ax.grid(alpha=0.3)
+
+
 def plot_identification(result, log, path, validation=None, force=False):
     """Measured output against the identified model (and the input below), as a PNG.
 
@@ -164,10 +172,7 @@ def plot_identification(result, log, path, validation=None, force=False):
         top.set_ylabel("y")
         top.grid(alpha=0.3)
         top.legend(fontsize=8, loc="best")
-        bottom.step(data.t, data.u, where="post", lw=1, color="C1")  # u held over [t_k, t_k+1)
-        bottom.set_ylabel("u")
-        bottom.set_xlabel("t (s)")
-        bottom.grid(alpha=0.3)
+        _input_panel(bottom, data.t, data.u)
     fig.suptitle(f"{result.model}: " + ", ".join(f"{k} = {v:.4g}" for k, v in result.params.items()),
                  fontsize=10)
     fig.tight_layout()
@@ -207,10 +212,7 @@ def plot_relay(result, log, path, force=False):
                   f"a = {result.amplitude.value:.4g}", fontsize=10)
     top.grid(alpha=0.3)
     top.legend(fontsize=8, loc="best")
-    mid.step(log.t, log.u, where="post", lw=1, color="C1")  # u held over [t_k, t_k+1)
-    mid.set_ylabel("u")
-    mid.set_xlabel("t (s)")
-    mid.grid(alpha=0.3)
+    _input_panel(mid, log.t, log.u)
     number = np.arange(1, len(result.cycles) + 1)
     ok = np.array([c.steady for c in result.cycles])
     periods = np.array([c.period for c in result.cycles])
@@ -245,10 +247,7 @@ def plot_relay_run(run, path, force=False, option=None):
     top.set_title(f"relay experiment: stopped ({run.stop}) at {run.t[-1]:g} s", fontsize=10)
     top.grid(alpha=0.3)
     top.legend(fontsize=8, loc="best")
-    bottom.step(run.t, run.u, where="post", lw=1, color="C1")
-    bottom.set_ylabel("u")
-    bottom.set_xlabel("t (s)")
-    bottom.grid(alpha=0.3)
+    _input_panel(bottom, run.t, run.u)
     fig.tight_layout()
     save_figure(fig, path, force=force, option=option)
     return fig

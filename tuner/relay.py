@@ -5,16 +5,18 @@
 by :mod:`tuner.logs`) and returns a :class:`RelayAnalysis`:
 
 1. **The cycles.** The relay's two levels are read from ``u`` (with the plan,
-   checked against ``rest + bias +- d``); samples at ``rest`` may only precede
-   or follow the relay. A cycle runs from one up-switch to the next. A cycle is
-   *steady* when its period and amplitude agree with the median of the last half
-   of the cycles to ``STEADY_RTOL`` (or two samples for the period, or four
-   robust standard deviations of the cycle-to-cycle jitter in that last half or
-   of what the measurement noise does to one cycle, whichever is larger, so
-   that noise does not count as a transient); the
-   steady cycles are the longest run of them that ends with the last cycle. A
-   relay that stopped because its cycles were done ends its last cycle at the
-   stop (where it would have switched up). Fewer than ``steady_cycles`` of them is an error that says why.
+   checked against ``rest + bias +- d``); other values may only precede or
+   follow the relay (with the plan: ``rest``). A cycle runs from one up-switch
+   to the next; a relay stopped because its cycles were done ends its last
+   cycle at the stop, where it would have switched up. A cycle is *steady* when
+   its period and amplitude agree with the median of the last half of the
+   cycles to ``STEADY_RTOL``, or to two samples for the period, or to four
+   robust standard deviations of the jitter in that last half or of what the
+   measurement noise does to one cycle, whichever is larger (so that noise does
+   not count as a transient). The steady cycles are the longest run of them
+   that ends with the last cycle; fewer than ``steady_cycles`` is an error that
+   says why. A measurement flat at its extreme is clipped (``CLIP_RUN``,
+   ``CLIP_FRACTION``): an error too.
 2. **The ultimate point.** ``Tu`` is the mean steady period; the amplitude
    ``a = (y_max - y_min)/2`` comes from the *cycle-averaged* waveform: the
    output after each down-switch, averaged over the steady cycles sample by
@@ -29,7 +31,7 @@ by :mod:`tuner.logs`) and returns a :class:`RelayAnalysis`:
 3. **The model.** When the relay is asymmetric (a bias, or a set-point away from
    the rest output: the mean input over the steady cycles differs from ``rest``
    by at least ``MIN_ASYMMETRY*d``), a model ``K e^{-Ls}/(Ts + 1)`` follows from
-   the limit cycle in closed form (:func:`fopdt_from_limit_cycle`: ``K`` from
+   the limit cycle in closed form (:mod:`tuner.limit_cycle`: ``K`` from
    the cycle averages, ``T`` and ``L`` from the half periods and the outputs at
    the switches; jackknife standard errors), and is then refined by
    simulation-error least squares over the whole log with the exact
@@ -37,9 +39,9 @@ by :mod:`tuner.logs`) and returns a :class:`RelayAnalysis`:
    delay, standard errors from the Jacobian), started from the closed form. The
    log must start with the plant at rest at ``rest``. A symmetric relay around
    the rest output does not determine ``K`` (Berner, Hägglund and Åström 2016):
-   no model, and the result says so.
-   The model's own ultimate point (exact, in the sampled loop) is reported beside
-   the relay's, which shows the describing function's error on this plant.
+   no model, and the result says so. The model's own ultimate point (exact, in
+   the sampled loop) is reported beside the relay's: it shows the describing
+   function's error on this plant.
 4. **Gains.** Ziegler–Nichols and Tyreus–Luyben from ``(Ku, Tu)``, AMIGO from
    the model (:mod:`tuner.rules`), each checked on the fitted model in tuner's
    sampled loop at the log's step (:func:`tuner.relay_gains.assess`: the exact
@@ -77,13 +79,15 @@ from tuner.logs import STEP_RTOL, as_log, log_from_arrays
 from tuner.relay_experiment import MIN_STEADY_CYCLES, RelayExperiment
 from tuner.relay_gains import candidates, check_controller, model_ultimate_point, recommend
 
-__all__ = ["CLIP_RUN", "MIN_ASYMMETRY", "STEADY_RTOL", "Cycle", "Estimate", "RelayAnalysis",
-           "analyze_relay", "write_relay"]
+__all__ = ["CLIP_FRACTION", "CLIP_RUN", "MIN_ASYMMETRY", "STEADY_RTOL", "Cycle", "Estimate",
+           "RelayAnalysis", "analyze_relay", "write_relay"]
 
 #: Cycles agree (are steady) when period and amplitude match to this fraction.
 STEADY_RTOL = 0.02
-#: This many consecutive samples at the extreme of ``y`` mean a clipped measurement.
+#: This many consecutive samples at the extreme of ``y``, and at least ``CLIP_FRACTION``
+#: of a period, mean a clipped measurement.
 CLIP_RUN = 3
+CLIP_FRACTION = 0.05
 #: Least mean input deviation from rest over the steady cycles, as a fraction of ``d``,
 #: for a model fit (below it the static gain is not determined).
 MIN_ASYMMETRY = 0.05
@@ -264,49 +268,53 @@ def _plan(experiment):
 
 
 def _segment(log, plan):
-    """``(high, low, first, stop)``: the levels and the relay's samples ``first:stop``."""
+    """``(high, low, first, stop, at_high)``: the levels, the relay's samples
+    ``first:stop`` and which samples are at the high level.
+
+    With the plan, the levels are its own and samples outside the relay must be at
+    ``rest``; without, the levels are the extremes of ``u`` and samples between them
+    may precede or follow the relay (a rest value).
+    """
     u = np.asarray(log.u, dtype=float)
-    rest = 0.0 if plan is None else plan.rest
-    if plan is not None:
-        high, low = plan.high, plan.low
-    else:
-        away = u[u != rest]
-        if away.size == 0:
-            raise InputError(f"{log.name}: column u: the relay never switched on (u stays at "
-                             f"rest {rest!r})")
-        high, low = float(away.max()), float(away.min())
-    tol = _LEVEL_RTOL * max(abs(high - low), abs(high), abs(low), 1e-300)
+    high, low = (float(u.max()), float(u.min())) if plan is None else (plan.high, plan.low)
+    if high == low:
+        raise InputError(f"{log.name}: column u: the relay never switched (u stays at {high!r})")
+    tol = _LEVEL_RTOL * (high - low)
     at_high, at_low = np.abs(u - high) <= tol, np.abs(u - low) <= tol
     relay = at_high | at_low
     if not np.any(relay):
         raise InputError(f"{log.name}: column u: never at a relay level ({low!r} or {high!r}); "
                          "is this the log of this relay experiment?")
     first, stop = int(np.argmax(relay)), int(len(u) - np.argmax(relay[::-1]))
-    off = np.flatnonzero(~relay[first:stop])
-    outside = np.flatnonzero(~relay & (np.abs(u - rest) > tol))
-    if off.size or outside.size:
-        i = int(off[0]) + first if off.size else int(outside[0])
+    off = np.flatnonzero(~relay[first:stop]) + first
+    if plan is not None:  # outside the relay: only the rest value
+        off = np.concatenate((off, np.flatnonzero(~relay & (np.abs(u - plan.rest) > tol))))
+    if off.size:
+        i = int(off.min())
+        where = "while the relay runs" if first <= i < stop else f"nor the rest value {plan.rest!r}"
         raise InputError(f"{log.name}: row {i + 1}, column u: {u[i]!r} is not a relay level "
-                         f"({low!r} or {high!r})" + (" while the relay runs" if off.size else
-                                                      f" nor the rest value {rest!r}")
-                         + "; not a log of this relay")
-    if np.all(at_high[first:stop]) or np.all(at_low[first:stop]) or high == low:
+                         f"({low!r} or {high!r}) {where}; not a log of this relay")
+    if np.all(at_high[first:stop]) or np.all(at_low[first:stop]):
         level = high if at_high[first] else low
         raise InputError(f"{log.name}: column u: the relay never switched (u stays at {level!r}): "
                          "the output never crossed the set-point's hysteresis band; is the "
                          "set-point between what the two levels reach?")
-    return high, low, first, stop
+    return high, low, first, stop, at_high
 
 
-def _check_clipped(log, first, stop):
-    """Refuse a measurement that sits at its extreme of samples ``first:stop`` (the
-    cycles: not the dead time from rest) for CLIP_RUN samples in a row."""
+def _check_clipped(log, cycles):
+    """Refuse a measurement that sits at its extreme over the cycles (not the dead time
+    from rest) for CLIP_RUN samples in a row and CLIP_FRACTION of a period: a saturated
+    sensor, not the few equal samples a coarse quantisation leaves at a peak."""
+    first, stop = cycles[0].start, cycles[-1].end
+    period = np.median([c.end - c.start for c in cycles])
+    need = max(CLIP_RUN, math.ceil(CLIP_FRACTION * period))
     y = np.asarray(log.y[first:stop], dtype=float)
     for value, name in ((float(y.max()), "maximum"), (float(y.min()), "minimum")):
         at = np.concatenate(([False], y == value, [False])).astype(int)
         edges = np.flatnonzero(np.diff(at))
         runs = edges[1::2] - edges[::2]
-        if runs.size and runs.max() >= CLIP_RUN:
+        if runs.size and runs.max() >= need:
             i = int(edges[::2][np.argmax(runs)]) + first
             raise InputError(f"{log.name}: row {i + 1}, column y: clipped: {int(runs.max())} "
                              f"samples in a row at the {name} {value!r} (a saturated sensor or "
@@ -314,13 +322,13 @@ def _check_clipped(log, first, stop):
                              "amplitude")
 
 
-def _cycles(log, plan, high, first, stop):
-    """Every complete cycle (up-switch to up-switch), not yet marked steady."""
-    u = np.asarray(log.u[first:stop], dtype=float)
-    is_high = u == high
+def _cycles(log, plan, at_high, first, stop):
+    """Every complete cycle (up-switch to up-switch), not yet marked steady; ``at_high``
+    says which samples are at the high level."""
+    is_high = at_high[first:stop]
     change = np.flatnonzero(is_high[1:] != is_high[:-1]) + 1 + first
-    ups = [int(k) for k in change if log.u[k] == high]
-    downs = [int(k) for k in change if log.u[k] != high]
+    ups = [int(k) for k in change if at_high[k]]
+    downs = [int(k) for k in change if not at_high[k]]
     if (plan is not None and stop < len(log) and not is_high[-1]
             and plan.setpoint - log.y[stop] > plan.hysteresis):
         ups.append(stop)  # the relay stopped where it would have switched up: cycles done
@@ -471,6 +479,14 @@ def _model(log, steady, high, low, rest, d):
     return closed, ident, None
 
 
+def _model_ultimate(plant, h):
+    """The model's exact ultimate point, or None when its P-only loop has none."""
+    try:
+        return model_ultimate_point(plant, h)
+    except ValueError:  # never stable, or stable for every gain: no ultimate point
+        return None
+
+
 def analyze_relay(log, experiment=None, *, steady_cycles=MIN_STEADY_CYCLES, controller=None):
     """Ultimate point, model and gains from a relay log (see the module docstring).
 
@@ -510,11 +526,11 @@ def analyze_relay(log, experiment=None, *, steady_cycles=MIN_STEADY_CYCLES, cont
         raise InputError(f"{log.name}: sample time {log.dt!r} s differs from the relay's "
                          f"h = {plan.h!r} s")
     rest, eps = (0.0, 0.0) if plan is None else (plan.rest, plan.hysteresis)
-    high, low, first, stop = _segment(log, plan)
+    high, low, first, stop, at_high = _segment(log, plan)
     d = 0.5 * (high - low)
     y = np.asarray(log.y, dtype=float)
-    cycles = _cycles(log, plan, high, first, stop)
-    _check_clipped(log, cycles[0].start, cycles[-1].end)
+    cycles = _cycles(log, plan, at_high, first, stop)
+    _check_clipped(log, cycles)
     noise = _noise_std(y[cycles[0].start:cycles[-1].end])
     cycles, (p_ref, p_tol, a_ref, a_tol) = _mark_steady(cycles, y, log.dt, noise)
     steady = [c for c in cycles if c.steady]
@@ -537,6 +553,7 @@ def analyze_relay(log, experiment=None, *, steady_cycles=MIN_STEADY_CYCLES, cont
     tu = _mean([c.period for c in steady])
     closed, model, note = _model(log, steady, high, low, rest, d)
     plant = None if model is None else model.plant
+    ultimate = None if plant is None else _model_ultimate(plant, log.dt)
     found = candidates(ku.value, tu.value, model=None if plant is None or note else model.params,
                        plant=plant, h=log.dt, controller=controller)
     notes = tuple(x for x in (chatter,) if x)
@@ -546,7 +563,7 @@ def analyze_relay(log, experiment=None, *, steady_cycles=MIN_STEADY_CYCLES, cont
         tu=tu, amplitude=amp, ku=ku, y_max=y_max.value, y_min=y_min.value,
         high_time=_mean([c.high_time for c in steady]), low_time=_mean([c.low_time for c in steady]),
         limit_cycle_model=closed, model=model, model_note=note,
-        model_ultimate=None if plant is None else model_ultimate_point(plant, log.dt),
+        model_ultimate=ultimate,
         candidates=found, recommended=recommend(found), controller=controller, notes=notes,
         y_model=None if model is None else model.y_fit)
 

@@ -124,8 +124,10 @@ def relay_c_source(plan):
     plan = _check(plan)
     guarantee = ("Guarantee   For the same measurements the step returns tuner simulate --relay's "
                  "u bit for bit (constant levels, comparisons only): tests/test_relay_export.py "
-                 "compiles this header with cc -std=c99 -Wall -Wextra -Werror -pedantic and "
-                 "replays simulated runs.")
+                 "compiles this header with cc -std=c99 -Wall -Wextra -Werror -pedantic (and as "
+                 "C++11) and replays simulated runs. With a 32-bit double (AVR boards) the "
+                 "constants round to float: a decision differs only for a measurement within "
+                 "about 1e-7 relative of a threshold.")
     head = wrap(_header(plan, "C99 header", "call tuner_relay_step(&r, y)", guarantee), 100, " * ")
     expression = lambda x: c_expression(x, prefix=_PREFIX, state="r")  # noqa: E731
     lines = ["/* tuner_relay.h", " *", *head, " */",
