@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from tuner.rules import RULES, amigo, tyreus_luyben, ziegler_nichols
+from tuner.rules import RULES, RuleGains, amigo, tyreus_luyben, ziegler_nichols
 
 
 @pytest.mark.parametrize("ku,tu", [(4.0, 6.0), (0.37, 112.0)])
@@ -40,6 +40,12 @@ def test_amigo_in_normalised_time_delay(k, tau, delay):
                                            rel=1e-12)
     assert pid.td / delay == pytest.approx(0.5 * (1 - tn) / (0.3 * tn + (1 - tn)), rel=1e-12)
     assert pid.gains == {"kp": pid.kc, "ki": pid.kc / pid.ti, "kd": pid.kc * pid.td}
+
+
+def test_parallel_gains_round_trip():
+    for g in (amigo(2.0, 1.5, 0.5, "PID"), ziegler_nichols(3.0, 2.0, "PI")):
+        back = RuleGains.from_parallel("other", g.structure, g.gains)
+        assert back.gains == pytest.approx(g.gains, rel=1e-12) and back.ti == pytest.approx(g.ti)
 
 
 def test_rule_names_and_bad_input():

@@ -241,6 +241,9 @@ def _relay_settings(plan, settings, overrides):
 
     from tuner.settings import SimulationSettings, make_settings
 
+    if settings is not None and not isinstance(settings, SimulationSettings):
+        raise TypeError(f"settings: expected SimulationSettings or None (got "
+                        f"{type(settings).__name__})")
     base = SimulationSettings() if settings is None else settings
     given = {f.name for f in fields(SimulationSettings)
              if getattr(base, f.name) != getattr(SimulationSettings(), f.name)} | set(overrides)

@@ -83,6 +83,20 @@ class RuleGains:
     ti: float
     td: float
 
+    @classmethod
+    def from_parallel(cls, rule, structure, gains):
+        """The ideal form of parallel gains ``{"kp", "ki", "kd"}`` (``kp > 0``), for gains
+        that come from elsewhere (an optimiser) and are compared with the rules'.
+
+        Examples
+        --------
+        >>> RuleGains.from_parallel("tuned", "PID", {"kp": 2.0, "ki": 0.5, "kd": 0.25}).ti
+        4.0
+        """
+        kp, ki, kd = (float(check_number(g, gains[g])) for g in GAINS)
+        check_number("kp", kp, positive=True)
+        return cls(rule, structure, kp, kp / ki if ki else math.inf, kd / kp)
+
     @property
     def gains(self):
         """``{"kp", "ki", "kd"}`` of the parallel form."""
