@@ -224,11 +224,12 @@ def plot_relay(result, log, path, force=False):
     low.set_ylabel("period (s)", color="C0")
     right = low.twinx()
     right.plot(number, amps, "-", color="C3", lw=0.8)
-    right.plot(number[ok], amps[ok], "s", color="C3", ms=5)
-    right.plot(number[~ok], amps[~ok], "s", mfc="none", color="C3", ms=5)
+    right.plot(number[ok], amps[ok], "s", color="C3", ms=5, label="amplitude (steady)")
+    right.plot(number[~ok], amps[~ok], "s", mfc="none", color="C3", ms=5, label="amplitude")
     right.set_ylabel("amplitude", color="C3")
     low.grid(alpha=0.3)
-    low.legend(fontsize=8, loc="best")
+    handles = [h for ax in (low, right) for h in ax.get_legend_handles_labels()[0]]
+    low.legend(handles=handles, fontsize=8, loc="best")
     fig.tight_layout()
     save_figure(fig, path, force=force)
     return fig
