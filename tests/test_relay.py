@@ -85,8 +85,8 @@ def test_closed_form_limit_cycle_is_the_continuous_relay_loop():
     assert times[-1] - times[-2] == pytest.approx(lc.low_time, rel=1e-9)
     assert max(extremes[-2:]) == pytest.approx(lc.y_max, rel=1e-9)
     assert min(extremes[-2:]) == pytest.approx(lc.y_min, rel=1e-9)
-    assert fopdt_from_limit_cycle(lc.high_time, lc.low_time, high, low, y_up, y_down, k) == \
-        pytest.approx((tau, delay), rel=1e-9)
+    sol = fopdt_from_limit_cycle(lc.high_time, lc.low_time, high, low, y_up, y_down, k)
+    assert (sol.tau, sol.delay) == pytest.approx((tau, delay), rel=1e-9)
     # a symmetric cycle says nothing about tau: no answer rather than a wrong one
     sym = fopdt_limit_cycle(k, tau, delay, 1.0, -1.0, -0.05, 0.05)
     assert fopdt_from_limit_cycle(sym.high_time, sym.low_time, 1.0, -1.0, -0.05, 0.05, k) is None
@@ -131,8 +131,8 @@ def test_fopdt_from_a_clean_relay_log_within_two_percent():
     assert res.model.plant == {"tf": {"num": [pytest.approx(K)], "den": [pytest.approx(TAU), 1.0]},
                                "delay": DELAY}
     # the model's exact ultimate point is the plant's
-    assert res.model_ultimate == pytest.approx(ultimate_gain(make_settings(
-        plant=FOPDT, h=plan.h, dt_kin=plan.h, horizon=1.0)), rel=1e-6)
+    assert (res.model_ultimate.ku, res.model_ultimate.tu) == pytest.approx(ultimate_gain(
+        make_settings(plant=FOPDT, h=plan.h, dt_kin=plan.h, horizon=1.0)), rel=1e-6)
 
 
 @pytest.mark.parametrize("seed", [1, 2])

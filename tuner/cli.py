@@ -519,7 +519,7 @@ def _print_relay(res, out):
     if res.model is not None:
         console.print(f"  (model fit {res.model.fit_percent:.1f} %; plant {dumps(res.plant)})")
     if res.model_ultimate is not None:
-        ku, tu = res.model_ultimate
+        ku, tu = res.model_ultimate.ku, res.model_ultimate.tu
         console.print(f"the model's exact ultimate point: Ku {ku:.6g}, Tu {tu:.6g} s (relay/model "
                       f"{res.ku.value / ku:.3f}, {res.tu.value / tu:.3f}: the describing "
                       "function's error on this plant)")

@@ -23,7 +23,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["LimitCycle", "fopdt_from_limit_cycle", "fopdt_limit_cycle"]
+__all__ = ["LagAndDelay", "LimitCycle", "fopdt_from_limit_cycle", "fopdt_limit_cycle"]
+
+
+@dataclass(frozen=True)
+class LagAndDelay:
+    """The time constant and the delay of a first-order-plus-delay plant (s)."""
+
+    tau: float
+    delay: float
 
 
 @dataclass(frozen=True)
@@ -88,7 +96,8 @@ def fopdt_limit_cycle(k, tau, delay, high, low, y_up, y_down):
 
 
 def fopdt_from_limit_cycle(high_time, low_time, high, low, y_up, y_down, k):
-    """``(tau, delay)`` of the first-order-plus-delay plant with this relay limit cycle.
+    """The time constant and delay of the first-order-plus-delay plant with this relay
+    limit cycle.
 
     The inverse of :func:`fopdt_limit_cycle` given the static gain ``k`` (from the
     cycle averages). Eliminating the delay from its two half periods leaves one
@@ -103,14 +112,14 @@ def fopdt_from_limit_cycle(high_time, low_time, high, low, y_up, y_down, k):
 
     Returns
     -------
-    tuple of float, or None
-        ``(tau, delay)``; None when the equation has no positive root or the delay
-        comes out negative (the cycle is not a first-order-plus-delay plant's).
+    LagAndDelay or None
+        None when the equation has no positive root or the delay comes out
+        negative (the cycle is not a first-order-plus-delay plant's).
 
     Examples
     --------
-    >>> tau, delay = fopdt_from_limit_cycle(1.174687, 0.860682, 1.3, -0.7, 0.9, 1.1, 2.0)
-    >>> round(tau, 4), round(delay, 4)
+    >>> sol = fopdt_from_limit_cycle(1.174687, 0.860682, 1.3, -0.7, 0.9, 1.1, 2.0)
+    >>> round(sol.tau, 4), round(sol.delay, 4)
     (1.5, 0.5)
     """
     from scipy.optimize import brentq
@@ -135,4 +144,4 @@ def fopdt_from_limit_cycle(high_time, low_time, high, low, y_up, y_down, k):
     delay = tau * math.log(inv_q)
     if not delay > -1e-9 * tau:
         return None
-    return tau, max(delay, 0.0)
+    return LagAndDelay(tau, max(delay, 0.0))

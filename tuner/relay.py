@@ -176,9 +176,9 @@ class RelayAnalysis:
         The first-order-plus-delay model refined over the log (deviations from rest).
     model_note : str or None
         Why there is no model, or why it gets no AMIGO gains.
-    model_ultimate : tuple of float or None
-        ``(Ku, Tu)`` of the fitted model's P-only loop at ``dt``, exactly: how far
-        the describing function's ``(Ku, Tu)`` is from the model's.
+    model_ultimate : tuner.relay_gains.UltimatePoint or None
+        ``Ku, Tu`` of the fitted model's P-only loop at ``dt``, exactly: how far the
+        describing function's ``(Ku, Tu)`` is from the model's.
     candidates : dict of str to tuner.relay_gains.Candidate
         Rule name (``"amigo-pid"``, ...) -> gains and their check on the model.
     recommended : str
@@ -209,7 +209,7 @@ class RelayAnalysis:
     limit_cycle_model: dict | None
     model: object
     model_note: str | None
-    model_ultimate: tuple | None
+    model_ultimate: object
     candidates: dict
     recommended: str
     controller: dict
@@ -251,7 +251,7 @@ class RelayAnalysis:
             "steady_cycles": len(self.steady),
             "limit_cycle_model": lc, "model": model, "model_note": self.model_note,
             "model_ultimate": None if self.model_ultimate is None else dict(
-                zip(("ku", "tu"), self.model_ultimate)),
+                self.model_ultimate.__dict__),
             "candidates": {k: c.to_dict() for k, c in self.candidates.items()},
             "recommended": self.recommended, "controller": dict(self.controller),
             "notes": list(self.notes),
@@ -444,7 +444,7 @@ def _closed_form(log, steady, high, low, rest, y0):
                                      np.mean([c.low_time for c in cs]), high - rest, low - rest,
                                      float(np.mean([y[c.start] for c in cs])),
                                      float(np.mean([y[c.switch] for c in cs])), k)
-        return (k, math.nan, math.nan) if sol is None else (k, *sol)
+        return (k, math.nan, math.nan) if sol is None else (k, sol.tau, sol.delay)
 
     try:
         values = _jackknife(estimate, len(steady))

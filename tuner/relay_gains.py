@@ -17,8 +17,9 @@ from dataclasses import dataclass
 from tuner.defaults import GAINS
 from tuner.errors import InputError
 
-__all__ = ["CONTROLLER_SETTINGS", "Candidate", "LoopCheck", "assess", "candidates",
-           "hardware_config", "hardware_yaml", "model_ultimate_point", "recommend"]
+__all__ = ["CONTROLLER_SETTINGS", "Candidate", "LoopCheck", "UltimatePoint", "assess",
+           "candidates", "check_controller", "hardware_config", "hardware_yaml",
+           "model_ultimate_point", "recommend"]
 
 #: The controller settings the gains are checked with (the loop is the model's, at h).
 CONTROLLER_SETTINGS = ("integral", "derivative", "derivative_filter", "derivative_on")
@@ -57,6 +58,14 @@ class LoopCheck:
 
     def to_dict(self):
         return dict(self.__dict__)
+
+
+@dataclass(frozen=True)
+class UltimatePoint:
+    """Ultimate gain and period (s) of a loop's P-only controller."""
+
+    ku: float
+    tu: float
 
 
 @dataclass(frozen=True)
@@ -147,11 +156,11 @@ def assess(gains, plant, *, h, controller=None):
 
 
 def model_ultimate_point(plant, h):
-    """``(Ku, Tu)`` of the P-only loop on a plant model at step ``h``, exactly
-    (:func:`tuner.engines.classical.ultimate_gain`): the point the relay estimates."""
+    """The :class:`UltimatePoint` of the P-only loop on a plant model at step ``h``,
+    exactly (:func:`tuner.engines.classical.ultimate_gain`): what the relay estimates."""
     from tuner.engines.classical import ultimate_gain
 
-    return ultimate_gain(_model_settings(plant, h, None))
+    return UltimatePoint(*ultimate_gain(_model_settings(plant, h, None)))
 
 
 def candidates(ku, tu, *, model=None, plant=None, h=None, controller=None):
