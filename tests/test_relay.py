@@ -322,7 +322,8 @@ def test_bad_plans_and_options_exit_2(tmp_path, capsys):
     cases = [
         (["--relay", str(_write_plan(tmp_path / "a.yaml", h=0.02))], "differs from the relay's h"),
         (["--relay", str(_write_plan(tmp_path / "b.yaml", speed=1))], "speed: unknown key"),
-        (["--relay", str(_write_plan(tmp_path / "c.yaml", amplitude=2.0))], "never at a relay level"),
+        (["--relay", str(_write_plan(tmp_path / "c.yaml", amplitude=2.0))],
+         "never at a relay level"),
         (["--steady-cycles", "1"], "argument --steady-cycles: must be >= 2 (got 1)"),
         (["--derivative-filter", "-1"], "derivative_filter: must be >= 0"),
     ]

@@ -136,16 +136,18 @@ def test_formats_and_cli(tmp_path, capsys):
     assert main(["export", "--relay", str(plan), "--format", "c", "--out", str(out)]) == 0
     assert out.read_text() == relay_text("c", make_relay(h=0.01, setpoint=1.0, amplitude=2.0,
                                                          max_duration=30.0))
-    for extra, needle in ((["--format", "ros2"], "--format ros2: the relay experiment exports as c or python"),
-                          (["--format", "c", "--kp", "1"], "--kp: not an option of a relay export"),
-                          (["--format", "c", "--h", "0.02"], "--h: not an option of a relay export")):
+    for extra, needle in (
+            (["--format", "ros2"], "--format ros2: the relay experiment exports as c or python"),
+            (["--format", "c", "--kp", "1"], "--kp: not an option of a relay export"),
+            (["--format", "c", "--h", "0.02"], "--h: not an option of a relay export")):
         capsys.readouterr()
         target = tmp_path / "other.h"
         assert main(["export", "--relay", str(plan), "--out", str(target), *extra]) == 2
         err = capsys.readouterr().err
         assert needle in err and len(err.strip().splitlines()) == 1 and not target.exists()
     plan.write_text("h: 0.01\nsetpoint: 1.0\namplitude: 2.0\nmax_duration: 30.005\n")
-    assert main(["export", "--relay", str(plan), "--format", "c", "--out", str(tmp_path / "x.h")]) == 2
+    assert main(["export", "--relay", str(plan), "--format", "c",
+                 "--out", str(tmp_path / "x.h")]) == 2
     assert "max_duration: must be a whole number" in capsys.readouterr().err
     with pytest.raises(TypeError, match="expected a RelayExperiment"):
         relay_c_source({"h": 0.01})

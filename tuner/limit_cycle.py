@@ -105,7 +105,10 @@ def fopdt_from_limit_cycle(high_time, low_time, high, low, y_up, y_down, k):
 
         (k high - y_down)(e^{high_time x} - 1) = (y_up - k low)(e^{low_time x} - 1)
 
-    and then ``e^{delay/tau} = ((k high - y_down) e^{high_time/tau} + y_up - k low)/(k (high - low))``.
+    and then::
+
+        e^{delay/tau} = ((k high - y_down) e^{high_time/tau} + y_up - k low)/(k (high - low))
+
     A cycle of such a plant with ``high_time != low_time`` has a positive root
     (the first one is taken); a symmetric cycle determines nothing (every ``tau``
     fits, or none).

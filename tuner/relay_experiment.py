@@ -45,7 +45,6 @@ Examples
 ('done', [-0.7, 0.0, 1.3])
 """
 
-import math
 from collections import deque
 from dataclasses import dataclass
 from typing import Optional
@@ -74,7 +73,7 @@ _WHOLE = 1e-9
 
 
 class RelayExperiment(Strict):
-    """A relay experiment: `tuner export --relay`, `tuner simulate --relay`, `tuner relay --relay`."""
+    """A relay experiment: `tuner export --relay`, `tuner simulate --relay`, `tuner relay`."""
 
     h: Positive = Field(description="Step (s): the relay runs once every h seconds; the log's "
                                     "sample time.")
@@ -104,7 +103,7 @@ class RelayExperiment(Strict):
     def _consistent(self):
         if not abs(self.bias) < self.amplitude:
             raise ValueError(f"bias: |bias| must be < amplitude {self.amplitude!r} (got "
-                             f"{self.bias!r}): both levels must lie on either side of rest + bias")
+                             f"{self.bias!r}): the levels rest + bias +- d straddle rest")
         if self.cycles < MIN_STEADY_CYCLES:
             raise ValueError(f"cycles: must be >= {MIN_STEADY_CYCLES}, the steady cycles the "
                              f"analysis needs (got {self.cycles})")
@@ -149,7 +148,7 @@ def make_relay(**values):
     >>> make_relay(h=0.01, setpoint=1.0, amplitude=2.0, bias=3.0, max_duration=30.0)
     Traceback (most recent call last):
     ...
-    ValueError: bias: |bias| must be < amplitude 2.0 (got 3.0): both levels must lie on either side of rest + bias
+    ValueError: bias: |bias| must be < amplitude 2.0 (got 3.0): the levels rest + bias +- d straddle rest
     """
     return parse(RelayExperiment, values)
 

@@ -165,7 +165,8 @@ def relay_python_source(plan):
              *wrap(_header(plan, "Python module", "call Relay.step(y)", guarantee), 100, "# "),
              "", '"""The relay experiment: Relay().step(measurement) once every H seconds."""', "",
              '__all__ = ["Relay"]', "",
-             *[f"{name} = {value}  # {comment}" for name, value, comment in _constants(plan, literal)],
+             *[f"{name} = {value}  # {comment}"
+               for name, value, comment in _constants(plan, literal)],
              "", "",
              "class Relay:",
              '    """The relay with its state; call step(measurement) once every H seconds."""', "",
