@@ -13,6 +13,7 @@ from tuner._schema import NonNegative, Positive
 from tuner.result import FAILED
 from tuner.engines._base import Engine, EngineSettings, Tracker, finish
 from tuner.loop import describe
+from tuner.rules import amigo as amigo_rule, amigo_integrating, ziegler_nichols
 
 __all__ = ["ClassicalEngine", "ClassicalSettings", "FirstOrderModel", "amigo",
            "first_order_model", "ultimate_gain"]
@@ -209,19 +210,8 @@ def _real(roots):
 
 
 def amigo(model, derivative=True):
-    """AMIGO gains ``(Kc, Ti, Td)`` (ideal form; ``Td = 0`` for PI) of a first-order-plus-
-    dead-time or integrating model.
-
-    Åström and Hägglund's AMIGO rules ("Advanced PID Control", ISA 2006, section 7.6),
-    designed for a robustness of ``Ms`` about 1.4: for ``K e^{-Ls}/(Ts + 1)``
-
-    * PI: ``Kc = 0.15/K + (0.35 - LT/(L + T)^2) T/(K L)``,
-      ``Ti = 0.35 L + 13 L T^2/(T^2 + 12 L T + 7 L^2)``;
-    * PID: ``Kc = (0.2 + 0.45 T/L)/K``, ``Ti = (0.4 L + 0.8 T) L/(L + 0.1 T)``,
-      ``Td = 0.5 L T/(0.3 L + T)``;
-
-    and for ``Kv e^{-Ls}/s``: PI ``Kc = 0.35/(Kv L)``, ``Ti = 13.4 L``; PID
-    ``Kc = 0.45/(Kv L)``, ``Ti = 8 L``, ``Td = 0.5 L``.
+    """AMIGO gains ``(Kc, Ti, Td)`` (ideal form; ``Td = 0`` for PI) of the half-rule model
+    (:func:`tuner.rules.amigo`, :func:`tuner.rules.amigo_integrating`).
 
     Parameters
     ----------
@@ -236,19 +226,12 @@ def amigo(model, derivative=True):
     >>> [round(v, 4) for v in amigo(m, derivative=False)]
     [0.25, 1.0, 0.0]
     """
-    lag, tau = model.theta, model.tau1
+    structure = "PID" if derivative else "PI"
     if model.integrating:
-        kv = model.k
-        if derivative:
-            return 0.45 / (kv * lag), 8.0 * lag, 0.5 * lag
-        return 0.35 / (kv * lag), 13.4 * lag, 0.0
-    k = model.k
-    if derivative:
-        return ((0.2 + 0.45 * tau / lag) / k, (0.4 * lag + 0.8 * tau) * lag / (lag + 0.1 * tau),
-                0.5 * lag * tau / (0.3 * lag + tau))
-    kc = 0.15 / k + (0.35 - lag * tau / (lag + tau) ** 2) * tau / (k * lag)
-    ti = 0.35 * lag + 13.0 * lag * tau ** 2 / (tau ** 2 + 12.0 * lag * tau + 7.0 * lag ** 2)
-    return kc, ti, 0.0
+        rule = amigo_integrating(model.k, model.theta, structure)
+    else:
+        rule = amigo_rule(model.k, model.tau1, model.theta, structure)
+    return rule.kc, rule.ti, rule.td
 
 
 class ClassicalSettings(EngineSettings):
@@ -373,9 +356,8 @@ class ClassicalEngine(Engine):
             variant = "pid" if rule == "zn-pid" and "kd" not in fixed else "pi"
             if "ki" in fixed:
                 variant = "p"
-            kc, ti, td = {"pid": (0.6 * ku, tu / 2.0, tu / 8.0),
-                          "pi": (0.45 * ku, tu / 1.2, 0.0),
-                          "p": (0.5 * ku, np.inf, 0.0)}[variant]
+            zn = ziegler_nichols(ku, tu, variant.upper())
+            kc, ti, td = zn.kc, zn.ti, zn.td
             info = {"ku": ku, "tu": tu, "variant": variant}
         kp = fixed.get("kp", kc)
         gains = {"kp": kp, "ki": fixed.get("ki", kp / ti if np.isfinite(ti) else 0.0),
