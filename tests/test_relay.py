@@ -348,3 +348,18 @@ def test_docs_relay_md_examples_run(tmp_path, monkeypatch):
     namespace = {}
     for block in blocks:
         exec(compile(block, "docs/relay.md", "exec"), namespace)  # noqa: S102
+
+
+def test_tune_on_the_fitted_model_is_a_candidate_and_preferred():
+    from tuner.design import tune
+
+    plan, run = _relay(FOPDT)
+    res = analyze_relay(run.log(), plan, tune=True)
+    tuned = res.candidates["tune-pid"]
+    # the gains are tuner.tune's on the fitted model, checked exactly on it
+    # the loop the checks use: trapezoid, and the simulator's default 3-point derivative
+    again = tune(res.model.plant, "PID", h=res.dt, derivative="backward3").gains
+    assert tuned.gains.gains == pytest.approx(again, rel=1e-12)
+    assert tuned.check.stable and tuned.check.ms <= 1.4 + 1e-9
+    assert res.recommended == "tune-pid"
+    assert "tune-pid" not in analyze_relay(run.log(), plan).candidates

@@ -577,7 +577,8 @@ def _cmd_relay(args):
     controller = {name: getattr(args, name) for name in ("integral", "derivative",
                                                           "derivative_filter")
                   if getattr(args, name) is not None}
-    res = analyze_relay(log, plan, steady_cycles=args.steady_cycles, controller=controller)
+    res = analyze_relay(log, plan, steady_cycles=args.steady_cycles, controller=controller,
+                        tune=args.tune)
     if args.out:
         write_relay(res, args.out, log, force=args.force)
     if args.json:
@@ -816,6 +817,8 @@ def _build_parser():
     p.add_argument("--derivative", choices=DERIVATIVE_RULES, help="derivative rule of the checks")
     p.add_argument("--derivative-filter", type=_finite_float, metavar="TF",
                    help="derivative filter time constant of the checks (s)")
+    p.add_argument("--tune", action="store_true", help="also tune PI and PID on the fitted "
+                   "model (tuner tune: Ms <= 1.4, load IAE) and prefer them for the hand-off")
     p.add_argument("--out", metavar="DIR", help="write relay.json, model.yaml, hardware.yaml "
                    "(for tuner ask) and relay.png")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")

@@ -487,7 +487,8 @@ def _model_ultimate(plant, h):
         return None
 
 
-def analyze_relay(log, experiment=None, *, steady_cycles=MIN_STEADY_CYCLES, controller=None):
+def analyze_relay(log, experiment=None, *, steady_cycles=MIN_STEADY_CYCLES, controller=None,
+                  tune=False):
     """Ultimate point, model and gains from a relay log (see the module docstring).
 
     Parameters
@@ -504,6 +505,10 @@ def analyze_relay(log, experiment=None, *, steady_cycles=MIN_STEADY_CYCLES, cont
     controller : mapping, optional
         Controller settings of the gains' checks
         (:data:`tuner.relay_gains.CONTROLLER_SETTINGS`; default ``{"integral": "trapezoid"}``).
+    tune : bool
+        Also tune PI and PID on the fitted model with :func:`tuner.design.tune`
+        (``Ms <= 1.4``, the load IAE): candidates ``tune-pi`` and ``tune-pid``, preferred
+        to the rules when they pass the hand-off's check (a few seconds more).
 
     Returns
     -------
@@ -555,7 +560,7 @@ def analyze_relay(log, experiment=None, *, steady_cycles=MIN_STEADY_CYCLES, cont
     plant = None if model is None else model.plant
     ultimate = None if plant is None else _model_ultimate(plant, log.dt)
     found = candidates(ku.value, tu.value, model=None if plant is None or note else model.params,
-                       plant=plant, h=log.dt, controller=controller)
+                       plant=plant, h=log.dt, controller=controller, tune=tune)
     notes = tuple(x for x in (chatter,) if x)
     return RelayAnalysis(
         log=log.name, dt=log.dt, high=high, low=low, rest=rest, amplitude_d=d,

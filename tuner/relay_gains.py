@@ -26,8 +26,8 @@ CONTROLLER_SETTINGS = ("integral", "derivative", "derivative_filter", "derivativ
 #: The checks' default: a time-invariant integral rule, so that the margins exist.
 _CONTROLLER = {"integral": "trapezoid"}
 #: Rules in the order of preference for the hand-off (the most robust first).
-_PREFERENCE = ("amigo-pid", "amigo-pi", "tyreus-luyben-pid", "tyreus-luyben-pi",
-               "ziegler-nichols-pid", "ziegler-nichols-pi")
+_PREFERENCE = ("tune-pid", "tune-pi", "amigo-pid", "amigo-pi", "tyreus-luyben-pid",
+               "tyreus-luyben-pi", "ziegler-nichols-pid", "ziegler-nichols-pi")
 #: A trial of the hand-off lasts this many (T + L) of the model, or periods Tu without one.
 _TRIAL_SPANS = (10.0, 5.0)
 #: The hand-off's search box: from 0 to this multiple of the largest rule gain.
@@ -163,7 +163,7 @@ def model_ultimate_point(plant, h):
     return UltimatePoint(*ultimate_gain(_model_settings(plant, h, None)))
 
 
-def candidates(ku, tu, *, model=None, plant=None, h=None, controller=None):
+def candidates(ku, tu, *, model=None, plant=None, h=None, controller=None, tune=False):
     """Every rule's gains, each checked on the model.
 
     Parameters
@@ -176,22 +176,39 @@ def candidates(ku, tu, *, model=None, plant=None, h=None, controller=None):
         The plant mapping the gains are checked on (:func:`assess`), with ``h``.
     h : float, optional
     controller : mapping, optional
+    tune : bool
+        With ``plant``: also :func:`tuner.design.tune`'s PI and PID on it (``Ms <= 1.4``,
+        load IAE), as ``"tune-pi"`` and ``"tune-pid"``.
 
     Returns
     -------
     dict of str to Candidate
-        By rule name (``"ziegler-nichols-pi"``, ..., ``"amigo-pid"``).
+        By rule name (``"ziegler-nichols-pi"``, ..., ``"amigo-pid"``, ``"tune-pid"``).
     """
-    from tuner.rules import amigo, tyreus_luyben, ziegler_nichols
+    from tuner.rules import RuleGains, amigo, tyreus_luyben, ziegler_nichols
 
     rules = [(f(ku, tu, s), "relay") for f in (ziegler_nichols, tyreus_luyben)
              for s in ("PI", "PID")]
     if model is not None:
         rules += [(amigo(model["k"], model["tau"], model["delay"], s), "model")
                   for s in ("PI", "PID")]
+    if tune and plant is not None:
+        rules += [(RuleGains.from_parallel("tune", s, _tuned(plant, s, h, controller)), "model")
+                  for s in ("PI", "PID")]
     return {g.name: Candidate(g, source, None if plant is None else
                               assess(g.gains, plant, h=h, controller=controller))
             for g, source in rules}
+
+
+def _tuned(plant, structure, h, controller):
+    """:func:`tuner.design.tune`'s gains on the model, for the loop the checks use."""
+    from tuner.design import tune
+
+    s = _model_settings(plant, h, controller)
+    if s.derivative_filter > 0:
+        raise InputError("tune: tuner tune has no derivative filter; leave out "
+                         "--derivative-filter or --tune")
+    return tune(plant, structure, h=h, integral=s.integral, derivative=s.derivative).gains
 
 
 def _safe_margin():
