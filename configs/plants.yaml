@@ -18,17 +18,15 @@ objective:
   weights: {iae: 1.0}
   constraints: {ms: {max: 1.4}}
 structures: [PI, PID]
-# Budgets trimmed so that the whole study (11 cases x 2 structures x 5 engines) runs in
-# well under 3 minutes on 2 shared cores: nelder-mead 240 evaluations from 2 starts (the
-# plant's start, then a seeded draw; defaults 600 / 4), optuna 160 TPE trials (default
-# 300), CasADi 1 IPOPT start of at most 60 iterations (defaults 3 / 200), cvxpy one
-# design (no sweep) on 400 frequencies. cvxpy's ms 2.0 lies above every case's Ms bound,
-# which caps it: it designs at each case's own bound (1.4, or pidtune's Ms).
+# Every engine with its default settings; bounds and starts are derived from each plant
+# as `tuner tune` derives them (the exact ultimate gain and period of the sampled P loop,
+# the AMIGO and SIMC designs), so no case picks them by hand.
 engines:
-  - {name: nelder-mead, budget: 240, restarts: 2}
-  - {name: optuna, trials: 160, batch: 40}
-  - {name: casadi, starts: 1, max_iter: 60}
-  - {name: cvxpy, ms: 2.0, sweep: [], n_freq: 400}
+  - {name: auto}
+  - {name: nelder-mead}
+  - {name: optuna}
+  - {name: casadi}
+  - {name: cvxpy}
   - {name: classical}
 plants:
   - name: lag3
@@ -36,8 +34,6 @@ plants:
     plant: {tf: {num: [1.0], den: [1.0, 3.0, 3.0, 1.0]}}
     h: 0.1
     horizon: 50.0
-    bounds: {kp: [0.0, 8.0], ki: [0.0, 10.0], kd: [0.0, 10.0]}
-    start: {kp: 0.2, ki: 0.05, kd: 0.1}
     reference:
       label: MATLAB pidtune
       structure: PI
@@ -51,54 +47,38 @@ plants:
     plant: {tf: {num: [1.0], den: [1.0, 4.0, 6.0, 4.0, 1.0]}}
     h: 0.1
     horizon: 60.0
-    bounds: {kp: [0.0, 3.0], ki: [0.0, 1.5], kd: [0.0, 4.0]}
-    start: {kp: 0.2, ki: 0.05, kd: 0.1}
   - name: dead-T0.1
     title: e^(-s)/(1+0.1s)
     plant: {tf: {num: [1.0], den: [0.1, 1.0]}, delay: 1.0}
     h: 0.1
     horizon: 30.0
-    bounds: {kp: [0.0, 1.0], ki: [0.0, 1.2], kd: [0.0, 0.5]}
-    start: {kp: 0.1, ki: 0.1, kd: 0.02}
   - name: dead-T1
     title: e^(-s)/(1+s)
     plant: {tf: {num: [1.0], den: [1.0, 1.0]}, delay: 1.0}
     h: 0.1
     horizon: 40.0
-    bounds: {kp: [0.0, 2.0], ki: [0.0, 2.0], kd: [0.0, 1.0]}
-    start: {kp: 0.1, ki: 0.1, kd: 0.02}
   - name: dead-T10
     title: e^(-s)/(1+10s)
     plant: {tf: {num: [1.0], den: [10.0, 1.0]}, delay: 1.0}
     h: 0.1
     horizon: 60.0
-    bounds: {kp: [0.0, 12.0], ki: [0.0, 4.0], kd: [0.0, 10.0]}
-    start: {kp: 1.0, ki: 0.1, kd: 0.2}
   - name: int-lag3
     title: 1/(s(s+1)^3)
     plant: {tf: {num: [1.0], den: [1.0, 3.0, 3.0, 1.0, 0.0]}}
     h: 0.1
     horizon: 120.0
-    bounds: {kp: [0.0, 1.2], ki: [0.0, 0.2], kd: [0.0, 2.5]}
-    start: {kp: 0.1, ki: 0.002, kd: 0.1}
   - name: rhp-zero
     title: (1-0.5s)/(s+1)^3
     plant: {tf: {num: [-0.5, 1.0], den: [1.0, 3.0, 3.0, 1.0]}}
     h: 0.1
     horizon: 50.0
-    bounds: {kp: [0.0, 2.5], ki: [0.0, 1.2], kd: [0.0, 2.5]}
-    start: {kp: 0.1, ki: 0.05, kd: 0.05}
   - name: damped
     title: 9/((s+1)(s^2+0.6s+9))
     plant: {tf: {num: [9.0], den: [1.0, 1.6, 9.6, 9.0]}}
     h: 0.05
     horizon: 40.0
-    bounds: {kp: [0.0, 0.5], ki: [0.0, 2.0], kd: [0.0, 0.4]}
-    start: {kp: 0.05, ki: 0.1, kd: 0.01}
   - name: unstable
     title: e^(-0.2s)/(s-1)
     plant: {tf: {num: [1.0], den: [1.0, -1.0]}, delay: 0.2}
     h: 0.02
     horizon: 30.0
-    bounds: {kp: [0.0, 6.0], ki: [0.0, 1.5], kd: [0.0, 0.6]}
-    start: {kp: 1.5, ki: 0.05, kd: 0.05}

@@ -46,6 +46,7 @@ from tuner.frequency import frequency_model, margins
 from tuner.io import default_out_dir, output_folder, write_json, write_text
 from tuner.defaults import GAINS
 from tuner.objective import CONSTRAINT_PENALTY, CONSTRAINT_TOL, Scenario
+from tuner.result import OK, SUBOPTIMAL
 from tuner.study import StudyOutcome, provenance
 
 __all__ = ["BASELINES", "PlantsConfig", "STRUCTURES", "conclusions", "load", "run"]
@@ -101,7 +102,8 @@ class ReferenceModel(Strict):
 
 
 class PlantEntryModel(Strict):
-    """One benchmark plant with its sampling, horizon, bounds and start."""
+    """One benchmark plant with its sampling and horizon; bounds and start are derived
+    from the plant (:mod:`tuner.design`) unless given."""
 
     name: Annotated[str, Field(pattern=_NAME)] = Field(description="Plant name (file names).")
     title: Optional[str] = Field(None, description="How the report writes it, e.g. '1/(s+1)^3'.")
@@ -110,9 +112,12 @@ class PlantEntryModel(Strict):
                      allow_inf_nan=False)
     horizon: float = Field(description="Simulated time (s), long enough for the load response "
                            "to settle.", gt=0, allow_inf_nan=False)
-    bounds: BoundsModel = Field(description="Gain bounds, wide enough not to bind.")
-    start: GainsModel = Field(description=(
-        "Start gains of every engine (a detuned, stable loop; kd is dropped for PI)."))
+    bounds: Optional[BoundsModel] = Field(None, description=(
+        "Gain bounds; null = derived per structure from the plant, as tuner tune derives them "
+        "(the exact ultimate gain and period, the AMIGO and SIMC designs)."))
+    start: Optional[GainsModel] = Field(None, description=(
+        "Start gains of every engine; null = the AMIGO design of the structure (else SIMC, "
+        "else none). kd is dropped for PI."))
     reference: Optional[ReferenceModel] = Field(None, description="A documented design to compare.")
 
 
@@ -161,7 +166,7 @@ class PlantsConfig(Strict):
                 raise ValueError(f"engines[{i}].storage: the plants study keeps optuna's trials "
                                  "in memory (one short study per plant and structure)")
         for i, p in enumerate(self.plants):
-            for g in GAINS:
+            for g in GAINS if p.bounds is not None and p.start is not None else ():
                 lo, hi = getattr(p.bounds, g)
                 if not lo <= getattr(p.start, g) <= hi:
                     raise ValueError(f"plants[{i}].start.{g}: {getattr(p.start, g)} is outside "
@@ -182,10 +187,37 @@ class Case:
     constraints: dict
     objectives: dict  # structure -> Objective
     matched: tuple  # metrics bounded by the reference's own values (empty: the config's)
+    bounds: dict  # structure -> {gain: (low, high)}
+    starts: dict  # structure -> start gains (or None)
+    derived: dict  # structure -> what the bounds and start were derived from (empty if given)
 
 
-def _objectives(cfg, p, settings, constraints):
-    return {s: cfg.objective.to_objective([Scenario(SCENARIO, settings)], bounds=p.bounds,
+def _plant_box(cfg, p, settings):
+    """``(bounds, starts, derived)`` per structure: the config's, or derived from the plant."""
+    from tuner.design import derive, derive_bounds, design_start
+
+    bounds, starts, derived = {}, {}, {}
+    for s in cfg.structures:
+        if p.bounds is not None:
+            bounds[s] = {g: tuple(v) for g, v in p.bounds.as_dict().items()}
+        info = derive(settings, s) if p.bounds is None or p.start is None else {}
+        if p.bounds is None:
+            bounds[s] = {**{g: (0.0, 1.0) for g in GAINS}, **derive_bounds(info, s)}
+        if p.start is not None:
+            starts[s] = p.start.model_dump()
+        else:
+            starts[s] = design_start(info, {g: b for g, b in bounds[s].items()
+                                            if g not in STRUCTURES[s]})
+        if starts[s] is not None and "kd" in STRUCTURES[s]:
+            starts[s] = {**starts[s], "kd": 0.0}
+        derived[s] = {k: v for k, v in info.items() if k in ("ku", "tu", "amigo", "simc")}
+    return bounds, starts, derived
+
+
+def _objectives(cfg, bounds, settings, constraints):
+    return {s: cfg.objective.to_objective([Scenario(SCENARIO, settings)],
+                                          bounds=BoundsModel(**{g: list(v) for g, v in
+                                                                bounds[s].items()}),
                                           fixed={g: 0.0 for g in STRUCTURES[s]},
                                           constraints=constraints)
             for s in cfg.structures}
@@ -222,7 +254,9 @@ def load(path):
         except ConfigError as exc:
             raise ConfigError(f"{path}: {exc}") from None
         try:
-            cases.append(Case(p.name, p, settings, base, _objectives(cfg, p, settings, base), ()))
+            box, starts, derived = _plant_box(cfg, p, settings)
+            cases.append(Case(p.name, p, settings, base, _objectives(cfg, box, settings, base), (),
+                              box, starts, derived))
             ref = p.reference
             if ref is None:
                 continue
@@ -240,7 +274,8 @@ def load(path):
                 names.add(name)
                 matched = _matched(base, metrics, values)
                 cases.append(Case(name, p, settings, matched,
-                                  _objectives(cfg, p, settings, matched), metrics))
+                                  _objectives(cfg, box, settings, matched), metrics, box, starts,
+                                  derived))
         except (TypeError, ValueError) as exc:
             msg = str(exc)
             # the Objective names its own arguments: in this config they sit under objective.
@@ -336,9 +371,7 @@ def _at_bounds(gains, objective, inside):
 
 def _tune(cfg, case, structure, model, label, progress):
     objective = case.objectives[structure]
-    start = case.plant.start.model_dump()
-    if "kd" in STRUCTURES[structure]:
-        start["kd"] = 0.0
+    start = case.starts[structure]
     name = f"{case.name}/{structure}/{label}"
     callback = None if progress is None else (lambda e, c: progress(name, e, c))
     t0 = time.perf_counter()
@@ -363,6 +396,23 @@ def _tune(cfg, case, structure, model, label, progress):
     return _row(case, structure, "engine", label, model.name, res.gains, objective,
                 status=res.status, message=res.message, reported=reported,
                 evaluations=res.evaluations, wall_time_s=res.wall_time_s, extra=extra)
+
+
+def _judge(tuned):
+    """An engine's ``ok`` holds only within :data:`AGREE` of the best feasible IAE any
+    engine found on the case: a local optimum the engine's own check cannot see past is
+    ``suboptimal`` here, and its message says against whom."""
+    best = _best(tuned)
+    if best is None:
+        return
+    for r in tuned:
+        if r["status"] == OK and r["feasible"] and r["stable"] and \
+                r["iae"] > best["iae"] * (1 + AGREE):
+            r["status"] = SUBOPTIMAL
+            r["message"] = "; ".join(filter(None, [r["message"], (
+                f"IAE {100 * (r['iae'] / best['iae'] - 1):.3g} % above {best['label']}'s "
+                f"{best['iae']:.6g} on this case (a local optimum: a local search from it "
+                "finds nothing better)")]))
 
 
 def _baselines(case, structure):
@@ -562,7 +612,7 @@ def _bound_lines(doc):
             where = f"{c['name']} {r['structure']} {r['label']}"
             for hit in r["at_bounds"]:
                 g, side = hit.split("=")
-                lo, hi = c["bounds"][g]
+                lo, hi = c["bounds"][r["structure"]][g]
                 if side == "high" or lo != 0:
                     high.append(f"{where} ({g} = {hi if side == 'high' else lo:g})")
                     continue
@@ -770,6 +820,7 @@ def run(path, out_dir=None, *, resume=False, workers=1, force=False, progress=No
                     tuned.append(row)
                     if res is not None:
                         runs[s].append((row, res))
+                _judge(tuned)
                 rows += tuned
                 if _best(tuned) is None:
                     scans[s] = _scan(case, s)  # is the bound within reach at all?
@@ -782,7 +833,10 @@ def run(path, out_dir=None, *, resume=False, workers=1, force=False, progress=No
                 "name": case.name, "plant": p.name, "title": p.title or p.name,
                 "matched": list(case.matched), "constraints": case.constraints,
                 "h": p.h, "horizon": p.horizon, "plant_config": case.settings.plant.to_config(),
-                "bounds": p.bounds.model_dump(), "start": p.start.model_dump(),
+                "bounds": {st: {g: list(v) for g, v in b.items() if g not in STRUCTURES[st]}
+                           for st, b in case.bounds.items()},
+                "start": case.starts,
+                "derived": case.derived,
                 "figure": f"load_{case.name}.png", "rows": rows, "scans": scans})
             all_runs[case.name] = runs
         doc = {

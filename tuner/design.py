@@ -36,7 +36,7 @@ from tuner.errors import InputError
 from tuner.plant import PlantError, as_plant
 
 __all__ = ["CRITERIA", "DEFAULT_MS", "Design", "DesignError", "EXPANSIONS", "STRUCTURES",
-           "TAIL_TOL", "derive_bounds", "design_problem", "tune"]
+           "TAIL_TOL", "derive", "derive_bounds", "design_problem", "design_start", "tune"]
 
 #: Structure -> the gains it holds at 0.
 STRUCTURES = {"P": ("ki", "kd"), "PI": ("kd",), "PD": ("ki",), "PID": ()}
@@ -184,7 +184,7 @@ def design_problem(plant, structure="PID", *, h=None, ms=DEFAULT_MS, pm=None, gm
         raise InputError(msg) from None
     except (TypeError, ValueError) as exc:
         raise InputError(str(exc)) from None
-    derived = _derive(probe, structure)
+    derived = derive(probe, structure)
     if horizon is None:
         steps = max(_MIN_STEPS, math.ceil(_HORIZON_PERIODS * derived["tu"] / h))
         horizon = steps * h
@@ -311,7 +311,7 @@ def tune(plant, structure="PID", *, h=None, ms=DEFAULT_MS, pm=None, gm=None, obj
                              bounds=bounds, horizon=horizon)
     settings, box, derived = problem.settings, dict(problem.bounds), problem.derived
     given = set(derived["given_bounds"])
-    first = start if start is not None else _design_start(derived, box)
+    first = start if start is not None else design_start(derived, box)
     extra = dict(engine_settings or {})
     expansions, res, obj = 0, None, problem.objective
     grow = horizon is None
@@ -396,8 +396,10 @@ def _objective(settings, structure, box, constraints):
         raise InputError(str(exc)) from None
 
 
-def _derive(settings, structure):
-    """Scales and classical designs of the plant (see the module docstring)."""
+def derive(settings, structure):
+    """What the plant gives (module docstring): ``ku``, ``tu``, ``scale_source`` and the
+    classical designs ``amigo`` and ``simc`` of the structure (gain dicts, or ``None``
+    with ``<name>_unavailable`` saying why), for the loop of ``settings``."""
     from tuner.engines.classical import ClassicalEngine, ultimate_gain
 
     out = {}
@@ -457,7 +459,8 @@ def _check_error_vanishes(settings, structure, criterion):
                           "with the horizon; use PI or PID")
 
 
-def _design_start(derived, box):
+def design_start(derived, box):
+    """The first classical design (AMIGO, then SIMC) inside ``box``, or ``None``."""
     for name in ("amigo", "simc"):
         gains = derived.get(name)
         if isinstance(gains, dict) and all(lo <= gains[g] <= hi for g, (lo, hi) in box.items()):

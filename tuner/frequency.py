@@ -423,14 +423,16 @@ _TARGETS = {"ms": (_sensitivity, "max"), "mt": (_complementary, "max"),
             "gain_crossover": (_log_gain, "root"), "phase_crossover": (_imaginary, "root")}
 
 
-def _refine(model, g, jobs, rounds=4, points=24):
+def _refine(model, g, jobs, rounds=3, points=32):
     """Refine every job at once: ``jobs[name] = (rows, lo, hi)`` brackets in frequency.
 
     Each round evaluates ``points`` log-spaced frequencies inside every bracket in
-    one call and keeps the sub-bracket holding the peak (``max``) or the first
-    sign change (``root``); a last parabolic (``max``) or secant (``root``) step
-    finishes. The bracket shrinks by ``points - 1`` per round (from the grid's
-    0.5 % to about 1e-8 after 4 rounds), so the result is good to ~1e-14.
+    one call and keeps the sub-bracket holding the peak (``max``: the best point and
+    its two neighbours) or the first sign change (``root``); a last parabolic
+    (``max``, through the last round's three points) or secant (``root``) step
+    finishes. A peak's bracket shrinks by ``(points - 1)/2`` per round, a root's by
+    ``points - 1`` (from the grid's 0.5 % to about 3e-6 and 3e-7 after 3 rounds), so
+    peaks are good to ~1e-15 and crossing frequencies to ~1e-12.
     Returns ``{name: (rows, omega, value)}``.
     """
     names = [n for n in jobs if jobs[n][0].size]
@@ -454,6 +456,7 @@ def _refine(model, g, jobs, rounds=4, points=24):
                 out[sel] = f(v[sel])
         return out
 
+    r = np.arange(rows.shape[0])
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         for _ in range(rounds):
             x = lo[:, None] + (hi - lo)[:, None] * frac[None, :]
@@ -464,14 +467,16 @@ def _refine(model, g, jobs, rounds=4, points=24):
             # roots: the first sign change (the bracket always holds one)
             change = np.signbit(v[:, :-1]) != np.signbit(v[:, 1:])
             jr = np.where(change.any(axis=1), change.argmax(axis=1), 0)
-            r = np.arange(x.shape[0])
             new_lo = np.where(is_max, x[r, jm - 1], x[r, jr])
             new_hi = np.where(is_max, x[r, jm + 1], x[r, jr + 1])
             lo, hi = new_lo, new_hi
-        # last step: parabola through three points (max) or the secant (root)
-        mid = 0.5 * (lo + hi)
+        # last step: parabola through the last round's three points around a peak, or
+        # the secant through a root's bracket (both ends evaluated already)
+        mid = np.where(is_max, x[r, jm], 0.5 * (lo + hi))
         x3 = np.stack([lo, mid, hi], axis=1)
-        v3 = values(x3)
+        v3 = np.stack([np.where(is_max, v[r, jm - 1], v[r, jr]),
+                       np.where(is_max, v[r, jm], np.nan),
+                       np.where(is_max, v[r, jm + 1], v[r, jr + 1])], axis=1)
         d = 0.5 * (hi - lo)
         curv = v3[:, 0] - 2.0 * v3[:, 1] + v3[:, 2]
         vertex = mid + d * 0.5 * (v3[:, 0] - v3[:, 2]) / curv
@@ -499,6 +504,7 @@ def _margins_chunk(model, g, omega, loop, keys=frozenset(_FIELDS)):
     count = omega.shape[0]
     jobs = {}
     result = {}
+    poles = None
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         peaks = {}
         for name in ("ms", "mt"):
@@ -508,7 +514,12 @@ def _margins_chunk(model, g, omega, loop, keys=frozenset(_FIELDS)):
             i = np.argmax(np.where(np.isnan(v), -np.inf, v), axis=1)
             peaks[name] = (v[rows, i], omega[i])
             inner = (i > 0) & (i < count - 1)
-            jobs[name] = (rows[inner], omega[i[inner] - 1], omega[i[inner] + 1])
+            # the grid's peak, and every lightly damped closed-loop pole's frequency: a
+            # resonance narrower than the grid's spacing need not show on it
+            if poles is None:
+                poles = _pole_brackets(model, g, omega)
+            jobs[name] = tuple(np.concatenate([a, b]) for a, b in zip(
+                (rows[inner], omega[i[inner] - 1], omega[i[inner] + 1]), poles))
         if "phase_margin" in keys:
             # gain crossovers: log|L| changes sign between grid points
             mag = np.log(np.abs(loop))
@@ -525,6 +536,10 @@ def _margins_chunk(model, g, omega, loop, keys=frozenset(_FIELDS)):
             best, where = peaks[name][0].copy(), peaks[name][1].copy()
             if name in done:
                 rr, w, val = done[name]
+                # a row may have several brackets: the highest refined peak wins
+                order = np.lexsort((-np.where(np.isnan(val), -np.inf, val), rr))
+                first = order[np.unique(rr[order], return_index=True)[1]]
+                rr, w, val = rr[first], w[first], val[first]
                 up = val > best[rr]
                 best[rr[up]], where[rr[up]] = val[up], w[up]
             result[name], result[name + "_frequency"] = best, where
@@ -542,6 +557,29 @@ def _margins_chunk(model, g, omega, loop, keys=frozenset(_FIELDS)):
             result["gain_margin"], result["phase_crossover_frequency"] = _gain_margins(
                 model, g, omega, loop, done.get("phase_crossover"))
     return {k: result[k] for k in keys}
+
+
+def _pole_brackets(model, g, omega, width=3.0):
+    """``(rows, lo, hi)``: frequency brackets around every closed-loop pole of each gain
+    row that is stable, complex and lies within the grid's range, ``width`` times the
+    resonance's half-width ``(1 - |p|)/h`` on each side (at least 1 % of the frequency).
+
+    The poles are the eigenvalues of the loop's one-step map (:mod:`tuner.stability`):
+    near ``e^{j w h}`` at such a pole, ``|1 + L|`` has a minimum as narrow as the pole
+    is close to the unit circle.
+    """
+    from tuner.stability import _eigenvalues, _model_for
+
+    lam = _eigenvalues(_model_for(model.dynamics), g[:, 0], g[:, 1], g[:, 2])
+    h = model.h
+    with np.errstate(invalid="ignore"):
+        mod = np.abs(lam)
+        w0 = np.abs(np.angle(lam)) / h
+        keep = np.isfinite(lam) & (mod < 1.0) & (mod > 0.2) & (w0 > omega[0]) & (w0 < omega[-1])
+    r, k = np.nonzero(keep)
+    w0 = w0[r, k]
+    half = np.maximum(width * (1.0 - mod[r, k]) / h, 0.01 * w0)
+    return r, np.maximum(w0 - half, omega[0]), np.minimum(w0 + half, omega[-1])
 
 
 def _gain_margins(model, g, omega, loop, crossings):

@@ -206,15 +206,18 @@ def plot_design(design, path, force=False, option=None):
     ax.set_title("command")
     ax.grid(alpha=0.3)
     ax = axes[2]
-    ax.plot(loop.real, loop.imag, lw=1.2, label="L(e^{jwh})")
+    ax.plot(loop.real, loop.imag, lw=1.2, label="L(e^{jwh}), 0 < w < pi/h")
     ax.plot(loop.real, -loop.imag, lw=0.8, ls=":", color="C0")
     ax.plot([-1], [0], "r+", ms=10)
     theta = np.linspace(0, 2 * np.pi, 400)
-    for bound in (design.constraints.get("ms", {}).get("max"), design.ms):
-        if bound:
-            r = 1.0 / bound
-            ax.plot(-1 + r * np.cos(theta), r * np.sin(theta), lw=1,
-                    label=f"Ms = {bound:.3g}", ls="--" if bound == design.ms else "-")
+    bound = design.constraints.get("ms", {}).get("max")
+    circles = [(design.ms, f"Ms = {design.ms:.4g} (achieved)", "--")]
+    if bound and not np.isclose(bound, design.ms, rtol=1e-3):
+        circles.append((bound, f"Ms bound {bound:g}", "-"))
+    elif bound:
+        circles = [(bound, f"Ms = {design.ms:.4g} (bound {bound:g})", "-")]
+    for value, label, style in circles:
+        ax.plot(-1 + np.cos(theta) / value, np.sin(theta) / value, lw=1, ls=style, label=label)
     ax.set_xlim(-2.5, 1.0)
     ax.set_ylim(-2.0, 1.5)
     ax.set_aspect("equal")
@@ -223,9 +226,17 @@ def plot_design(design, path, force=False, option=None):
     ax.set_title(f"Nyquist: Ms {design.ms:.4g}, PM {design.phase_margin:.1f} deg")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="lower left")
+    # the responses up to a few settling times, not the whole (generous) horizon
+    settle = design.settling_time
+    if settle:
+        for a in axes[:2]:
+            a.set_xlim(0.0, min(res.t[-1], max(4.0 * settle, 20.0 * design.h)))
     g = design.gains
     fig.suptitle(f"{design.structure}: kp={g['kp']:.5g}, ki={g['ki']:.5g}, kd={g['kd']:.5g}",
                  fontsize=10)
+    fig.tight_layout()
+    save_figure(fig, path, force=force, option=option)
+    return fig
 
 
 def plot_relay(result, log, path, force=False):

@@ -24,6 +24,8 @@ __all__ = ["CHECK_BUDGET", "CHECK_TOL", "Engine", "EngineSettings", "Tracker", "
 CHECK_TOL = 0.01
 #: Evaluations of that local search per free gain.
 CHECK_BUDGET = 40
+#: Its SLSQP stops when an iteration changes the cost by less than this fraction.
+_CHECK_FTOL = 1e-6
 
 
 class EngineSettings(Strict):
@@ -190,7 +192,10 @@ def _verdict(objective, z, ev, extra):
     if not ev.feasible[0]:
         return INFEASIBLE, "its answer violates " + _violations(objective, ev)
     cost = float(ev.cost[0])
-    out = polish(objective, z, budget=CHECK_BUDGET * objective.dimension)
+    # only "is there something better by more than the tolerance?": a loose stop, and
+    # none at all once twice the tolerance is found
+    out = polish(objective, z, budget=CHECK_BUDGET * objective.dimension, ftol=_CHECK_FTOL,
+                 enough=cost - 2 * CHECK_TOL * abs(cost))
     gain = (cost - out.cost) / abs(cost) if cost else 0.0
     extra["check"] = {"evaluations": out.evaluations, "gains": objective.gains_dict(out.z),
                       "cost": out.cost, "improvement": gain}

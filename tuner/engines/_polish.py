@@ -36,6 +36,9 @@ _ITERATIONS = 100
 _FIRST_STEP = 0.05
 #: SLSQP stops when an iteration changes the cost by less than this fraction of it.
 _FTOL = 1e-9
+#: Fractions of the way from a point just over a bound to one within it that
+#: :func:`_restore` tries.
+_TOWARDS = np.geomspace(1e-5, 1.0, 16)
 
 
 @dataclass(frozen=True)
@@ -67,10 +70,11 @@ class Polished:
 class _Points:
     """Evaluations of the scaled box, in batches, remembered (the solvers ask twice)."""
 
-    def __init__(self, objective, evaluate, budget):
+    def __init__(self, objective, evaluate, budget, enough=None):
         self.lo, self.width = objective.lower, objective.upper - objective.lower
         self.evaluate = evaluate
         self.budget = budget
+        self.enough = -np.inf if enough is None else enough
         self.count = 0
         self.seen = {}  # u bytes -> (z, cost, base, feasible, slack)
         self.m = len(objective.constraints)
@@ -89,6 +93,8 @@ class _Points:
                 s = np.clip(np.where(np.isfinite(slack[i]), slack[i], -1.0), -10.0, 10.0)
                 self.seen[u.tobytes()] = (z[i], float(ev.cost[i]), float(base[i]),
                                           bool(ev.stable[i] and ev.feasible[i]), s)
+                if self.seen[u.tobytes()][2] < self.enough and _strict(self.seen[u.tobytes()]):
+                    self.budget = self.count  # found what was looked for: stop asking
         rows = [self.seen[u.tobytes()] for u in us]
         return (np.array([min(r[2], _COST_CAP) for r in rows]),
                 np.array([r[4] for r in rows]).reshape(len(rows), self.m))
@@ -122,7 +128,7 @@ class _Budget(Exception):
     """The search has used its evaluations."""
 
 
-def polish(objective, z0, *, budget, evaluate=None):
+def polish(objective, z0, *, budget, evaluate=None, ftol=_FTOL, enough=None):
     """Local search for the constrained minimum of ``objective`` from ``z0``.
 
     Parameters
@@ -135,12 +141,17 @@ def polish(objective, z0, *, budget, evaluate=None):
     evaluate : callable, optional
         ``evaluate(z) -> Evaluation`` for a batch ``z`` of shape ``(n, d)``; default
         ``objective.evaluate`` (an engine passes its tracker's, to count them).
+    ftol : float
+        SLSQP stops when an iteration changes the cost by less than this fraction.
+    enough : float, optional
+        Stop as soon as a point meets every bound at a cost below this (a check that
+        only needs to know whether something better exists).
 
     Returns
     -------
     Polished
     """
-    points = _Points(objective, evaluate or objective.evaluate, budget)
+    points = _Points(objective, evaluate or objective.evaluate, budget, enough)
     d = objective.dimension
     u0 = np.clip((np.asarray(z0, dtype=float) - points.lo) / points.width, 0.0, 1.0)
 
@@ -171,7 +182,7 @@ def polish(objective, z0, *, budget, evaluate=None):
             scale = _FIRST_STEP / slope if np.isfinite(slope) and slope > 0 else 1.0
             # converged when a step changes the cost by less than _FTOL of it: the IAE's
             # kinks (an error sample crossing zero) make smaller changes noise
-            ftol = _FTOL * scale * max(abs(value(u0, None)), 1e-12)
+            ftol = ftol * scale * max(abs(value(u0, None)), 1e-12)
             res = minimize(lambda u: scale * value(u, None), u0,
                            jac=lambda u: scale * gradient(u, None), method="SLSQP", bounds=box,
                            constraints=constraints, options={"maxiter": _ITERATIONS, "ftol": ftol})
@@ -201,16 +212,24 @@ def _restore(points, tries=3, factors=(1.001, 1.01, 1.1, 1.5, 2.0, 4.0)):
     ceiling = min((r[2] for r in strict), default=np.inf)
     near = sorted((r for r in records if r[2] < ceiling and not _strict(r)
                    and np.min(r[4]) > -1e-3 and r[1] < _COST_CAP), key=lambda r: r[2])
+    anchor = min(strict, key=lambda r: r[2]) if strict else None
     for record in near[:tries]:
         u = np.clip((record[0] - points.lo) / points.width, 0.0, 1.0)
         j = int(np.argmin(record[4]))
         _, jac = points.gradient(u)
         g = jac[j]
         norm = float(g @ g)
-        if not np.isfinite(norm) or norm == 0.0:
+        if np.isfinite(norm) and norm > 0.0:
+            step = -record[4][j] / norm * g
+            points.batch(np.clip(u[None, :] + np.array(factors)[:, None] * step[None, :],
+                                 0.0, 1.0))
+        if anchor is None or any(_strict(r) and r[2] <= record[2] * (1 + 1e-6)
+                                 for r in points.seen.values()):
             continue
-        step = -record[4][j] / norm * g
-        points.batch(np.clip(u[None, :] + np.array(factors)[:, None] * step[None, :], 0.0, 1.0))
+        # two peaks of |S| at one height make the slack a kink the step cannot see: walk
+        # from the point towards the cheapest point that meets every bound, a little at a time
+        a = (anchor[0] - points.lo) / points.width
+        points.batch(u[None, :] + _TOWARDS[:, None] * (a - u)[None, :])
 
 
 def _strict(record):

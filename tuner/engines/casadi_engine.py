@@ -106,6 +106,13 @@ _USABLE_STATUS = ("Solve_Succeeded", "Solved_To_Acceptable_Level", "Maximum_Iter
                   "Maximum_CpuTime_Exceeded", "Maximum_WallTime_Exceeded",
                   "Search_Direction_Becomes_Too_Small", "Feasible_Point_Found")
 
+#: Weight of ``(|L|^2 - 1)^2`` in the phase-margin constraint (see _constraint_values).
+_PM_AWAY = 100.0
+
+#: Every this many points of the frequency grid carry the frequency-domain constraints
+#: in IPOPT (thousands of inequalities otherwise, most far from binding).
+_GRID_STRIDE = 8
+
 #: Re-solves of one start with tightened constraint bounds, when the exact frequency
 #: metrics of IPOPT's answer miss a bound that holds on the frequency grid (a peak of
 #: |S| between grid points: measured 1e-6 to 1.4e-4 relative on the plants study).
@@ -161,8 +168,9 @@ class CasadiSettings(EngineSettings):
     """The loop unrolled in CasADi, smooth surrogates, Jury constraints, IPOPT."""
 
     starts: PositiveInt = Field(3, description=(
-        "IPOPT starts: the start (reference) gains when given, then seeded uniform draws in "
-        "the bounds (stable ones preferred)."))
+        "IPOPT starts: the start (reference) gains when given, the classical designs "
+        "(AMIGO, SIMC) where the plant has them, then seeded uniform draws in the bounds "
+        "(stable ones preferred)."))
     max_iter: PositiveInt = Field(200, description="IPOPT iterations per start.")
     margin: Annotated[float, Field(ge=0, lt=1, allow_inf_nan=False)] = Field(
         1e-3, description="Stability margin: the monodromy matrix's eigenvalues kept inside "
@@ -174,6 +182,11 @@ class CasadiSettings(EngineSettings):
     band_softness: Positive = Field(0.25, description=(
         "Width of the smoothed band indicator relative to the band (surrogate band)."))
     tol: Positive = Field(1e-6, description="IPOPT's convergence tolerance.")
+    refine: bool = Field(True, description=(
+        "Polish IPOPT's best verified answer on the exact objective (the local search of "
+        "the auto engine): it removes the surrogate's bias and leaves a bound face where "
+        "the exact cost improves off it."))
+    refine_budget: PositiveInt = Field(200, description="Evaluations of that polish.")
 
 
 class CasadiEngine(Engine):
@@ -249,7 +262,20 @@ class CasadiEngine(Engine):
         if tracker.best_z is None:
             return finish(tracker, self.name, self.settings(), self.seed, status=FAILED,
                           message=f"IPOPT gave no usable point: {message}", extra=extra)
-        return finish(tracker, self.name, self.settings(), self.seed, message=message, extra=extra)
+        z = tracker.best_z
+        if self.refine:
+            from tuner.engines._polish import polish
+
+            before = tracker.best_cost
+            out = polish(objective, tracker.best_z, budget=self.refine_budget,
+                         evaluate=tracker.run)
+            extra["refine"] = {"cost_before": before, "cost": out.cost, "gains":
+                               objective.gains_dict(out.z), "evaluations": out.evaluations}
+            if out.feasible or not np.isfinite(before):
+                z = out.z
+            message += f"; refined on the exact objective: cost {before:.6g} -> {out.cost:.6g}"
+        return finish(tracker, self.name, self.settings(), self.seed, z=z, message=message,
+                      extra=extra)
 
     def _solve_face(self, face, model, starts, lift, tracker, runs, best):
         """IPOPT from each start on one face; verify usable answers through ``tracker``."""
@@ -306,7 +332,10 @@ class CasadiEngine(Engine):
                 x0 = np.asarray(sol["x"]).ravel()
 
     def _starts(self, objective, model):
-        """Free-gain start vectors: ``start`` first, then seeded stable draws."""
+        """Free-gain start vectors: ``start`` first, the classical designs, then seeded
+        stable draws."""
+        from tuner.engines.classical import ClassicalEngine
+
         rng = np.random.default_rng(self.seed)
         lo, hi = objective.lower, objective.upper
         out = []
@@ -314,6 +343,17 @@ class CasadiEngine(Engine):
             gains = {g: objective.fixed.get(g, 0.0) for g in GAINS}
             gains.update(self.start)
             out.append(np.clip(objective.free_vector(gains), lo, hi))
+        rules = ClassicalEngine()
+        for rule in ("amigo", "simc"):
+            if len(out) >= self.starts:
+                break
+            try:
+                gains, _ = rules.rule_gains(objective, rule)
+            except ValueError:
+                continue  # no model for the rule (it says why in its own engine)
+            z0 = np.clip(objective.free_vector(gains), lo, hi)
+            if np.all(np.isfinite(z0)) and not any(np.allclose(z0, o) for o in out):
+                out.append(z0)
         while len(out) < self.starts:
             for _ in range(_START_DRAWS):
                 z0 = rng.uniform(lo, hi)
@@ -595,8 +635,10 @@ def _constraint_values(objective, s, gains, mono, tighten):
     On the loop's frequency grid (:mod:`tuner.frequency`), with ``1 + L`` affine in
     the gains: ``ms <= M`` is ``M^2 |1 + L|^2 - 1 >= 0`` and ``mt <= M`` is
     ``M^2 |1 + L|^2 - |L|^2 >= 0`` at every grid frequency (exact on the grid);
-    ``phase_margin >= phi`` is the sufficient circle condition
-    ``|1 + L| >= 2 sin(phi/2)`` and ``gain_margin >= g`` the exact lifted condition
+    ``phase_margin >= phi`` is ``|1 + L|^2 + c (|L|^2 - 1)^2 >= 4 sin^2(phi/2)`` with
+    ``c = _PM_AWAY``: exact at a gain crossover (``|L| = 1``), where it is the phase
+    margin's own circle, and loose away from one (the plain circle condition would
+    bound ``Ms`` near ``1/(2 sin(phi/2))`` everywhere); ``gain_margin >= g`` the exact lifted condition
     at the end point: the loop with gains ``g*(kp, ki, kd)`` is stable (Schur-Cohn
     on its monodromy matrix). Lower bounds on ``ms``/``mt`` and upper bounds on the
     margins have no smooth form here: they are priced in the verified cost only.
@@ -608,6 +650,8 @@ def _constraint_values(objective, s, gains, mono, tighten):
 
         model = frequency_model(s)
         p, b = model.grid_response
+        keep = _design_grid(model.grid)
+        p, b = p[keep], b[:, keep]
         a_re, a_im = 1.0 + 0.0 * p.real, 0.0 * p.imag
         coef = (b * p[None, :]).T  # L = coef @ gains
         re = a_re + ca.mtimes(ca.DM(coef.real), gains)
@@ -622,12 +666,27 @@ def _constraint_values(objective, s, gains, mono, tighten):
                 top = c.max / (1.0 + tighten)
                 out.append((top * top * one_l - loop) / (1.0 + loop))
             elif c.metric == "phase_margin" and c.min is not None:
+                # at a gain crossover (|L| = 1) |1 + L| = 2 sin(PM/2) exactly; away from one
+                # the (|L|^2 - 1)^2 term lets the curve pass inside that circle
                 radius = 2.0 * np.sin(np.radians(c.min) / 2.0) * (1.0 + tighten)
-                out.append(one_l / (radius * radius) - 1.0)
+                away = _PM_AWAY * (loop - 1.0) * (loop - 1.0)
+                out.append((one_l + away) / (radius * radius) - 1.0)
     for c in objective.constraints:
         if c.metric == "gain_margin" and c.min is not None:
             out.extend(_schur_cohn(_char_poly(mono(c.min * (1.0 + tighten) * gains)), 1.0))
     return [ca.vec(v) for v in out]
+
+
+def _design_grid(grid, every=_GRID_STRIDE):
+    """Indices of the frequency grid the constraints are imposed on: every ``every``-th
+    point of the log-spaced part, and every point where the grid is denser (the plant's
+    resonances). A peak between these points is found by the exact check of the answer,
+    and the bounds are then tightened by the miss (``_TIGHTEN_ROUNDS``)."""
+    ratio = grid[1:] / grid[:-1]
+    dense = np.flatnonzero(ratio < 0.5 * np.median(ratio))
+    keep = set(range(0, grid.shape[0], every)) | {grid.shape[0] - 1}
+    keep |= set(dense) | set(dense + 1)
+    return np.array(sorted(keep))
 
 
 def _build_model(objective, sharpness, surrogate, band_softness, margin):

@@ -23,7 +23,7 @@ import os
 import signal
 import threading
 
-from typing import Literal
+from typing import Literal, Optional
 
 import numpy as np
 from pydantic import Field
@@ -35,6 +35,8 @@ from tuner.result import INCOMPLETE, OK
 __all__ = ["OptunaEngine", "OptunaSettings", "SAMPLERS"]
 
 SAMPLERS = ("tpe", "gp", "cmaes", "random", "nsga2")
+#: Default trials per free gain.
+_TRIALS_PER_GAIN = 150
 _MULTI = ("overshoot", "settling_time")
 
 
@@ -135,7 +137,8 @@ class OptunaSettings(EngineSettings):
 
     sampler: Literal[SAMPLERS] = Field("tpe", description=(
         "Sampler; 'gp' needs the gp extra (PyTorch); 'nsga2' is multi-objective."))
-    trials: PositiveInt = Field(300, description="Finished trials wanted in the study.")
+    trials: Optional[PositiveInt] = Field(None, description=(
+        "Finished trials wanted in the study; null = 150 per free gain (PI 300, PID 450)."))
     batch: PositiveInt = Field(16, description="Trials asked, simulated together and told per round.")
     storage: str = Field("memory", description=(
         "'memory' (not resumable), 'journal:PATH', a database URL ('sqlite:///path.db', "
@@ -184,6 +187,10 @@ class OptunaEngine(Engine):
             raise ValueError("sampler: 'nsga2' is for multi_objective: true")
         _check_storage(self.storage)
 
+    def _trials(self, objective):
+        """The trials wanted: the setting, or 150 per free gain."""
+        return self.trials if self.trials is not None else _TRIALS_PER_GAIN * objective.dimension
+
     def _open_study(self, storage, seed):
         import optuna
 
@@ -220,7 +227,8 @@ class OptunaEngine(Engine):
         _fail_stale(study)
         done = _complete(study)
         waiting = len(study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.WAITING,)))
-        target = len(study.get_trials(deepcopy=False)) - waiting + max(self.trials - done, 0)
+        trials = self._trials(objective)
+        target = len(study.get_trials(deepcopy=False)) - waiting + max(trials - done, 0)
         tracker = Tracker(objective, progress)
         helpers = []
         stop = None
@@ -269,10 +277,11 @@ class OptunaEngine(Engine):
                 extra["feasible_trials"] = 0
             best = np.array([best_trial.params[g] for g in objective.free])
         # a helper that died leaves its trials unfinished: say so rather than "ok"
-        status = OK if len(finished) >= self.trials else INCOMPLETE
+        trials = self._trials(objective)
+        status = OK if len(finished) >= trials else INCOMPLETE
         message = f"{len(finished)} trials complete"
         if status != OK:
-            message += f" of {self.trials} requested; --resume adds the missing ones"
+            message += f" of {trials} requested; --resume adds the missing ones"
         # with several workers the study, not this process, saw every trial
         return finish(tracker, self.name, self.settings(), self.seed, z=best, status=status,
                       extra=extra, message=message)
