@@ -236,3 +236,28 @@ def test_cli_bad_input_exit_2_one_line_nothing_written(tmp_path, capsys, text, f
     err = capsys.readouterr().err
     assert code == 2 and message in err and len(err.strip().splitlines()) == 1, err
     assert not out.exists()
+
+
+def test_docs_tuning_md_one_call_example_runs(capsys):
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parent.parent / "docs" / "tuning.md").read_text()
+    block = re.findall(r"```python\n(.*?)```", text, flags=re.S)[0]
+    namespace = {}
+    exec(compile(block, "docs/tuning.md", "exec"), namespace)  # noqa: S102
+    d = namespace["d"]
+    assert d.status == "ok" and d.feasible and d.ms <= 1.4
+    assert capsys.readouterr().out.startswith("ok True 1.4")
+
+
+def test_readme_one_call_example_runs():
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parent.parent / "README.md").read_text()
+    block = next(b for b in re.findall(r"```python\n(.*?)```", text, flags=re.S)
+                 if "tuner.tune(" in b)
+    namespace = {}
+    exec(compile(block, "README.md", "exec"), namespace)  # noqa: S102
+    assert namespace["d"].feasible and namespace["d"].structure == "PID"

@@ -7,6 +7,7 @@ from tuner import _source
 _source.install()  # a source checkout: tuner.models and tuner.studies as installed
 
 
+from tuner.design import Design, tune
 from tuner.metrics import Metrics, compute_metrics
 from tuner.plant import Plant
 from tuner.settings import SimulationSettings
@@ -14,6 +15,7 @@ from tuner.simulator import BatchResult, SimulationResult, simulate, simulate_ma
 
 __all__ = [
     "BatchResult",
+    "Design",
     "Metrics",
     "Plant",
     "SimulationResult",
@@ -22,4 +24,5 @@ __all__ = [
     "compute_metrics",
     "simulate",
     "simulate_many",
+    "tune",
 ]

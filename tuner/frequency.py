@@ -17,8 +17,10 @@ at which the loop reaches instability through a phase crossover, from the
 frequency response), the phase margin and crossover frequency, and the peak
 sensitivities ``Ms = max |1/(1 + L)|`` and ``Mt = max |L/(1 + L)|``. Crossings
 are located on a dense grid (log-spaced to the Nyquist frequency, with the
-plant's resonances added) and refined by bisection to 1e-12 relative in
-frequency; peaks are refined by golden-section search. Values agree with
+plant's resonances added) and refined by bracketing to about 1e-12 relative in
+frequency; the three highest local maxima of ``|S|`` and ``|T|`` on the grid are
+refined the same way and the highest wins (at a constrained optimum two peaks
+often touch the bound). Values agree with
 python-control's ``stability_margins`` on the same discrete loop (tested).
 
 The Simpson rules alternate with period 2: their loop has no transfer function
@@ -314,6 +316,8 @@ def frequency_metrics(kp, ki, kd, settings, names=FREQUENCY_METRICS, screen=Fals
     return {n: out[n] for n in names}
 
 
+#: Local maxima of |S| (and of |T|) on the grid refined per gain row.
+_PEAKS_REFINED = 3
 #: The peaks :func:`frequency_metrics` can screen from the grid alone.
 _PEAKS = ("ms", "mt")
 
@@ -504,22 +508,20 @@ def _margins_chunk(model, g, omega, loop, keys=frozenset(_FIELDS)):
     count = omega.shape[0]
     jobs = {}
     result = {}
-    poles = None
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         peaks = {}
         for name in ("ms", "mt"):
             if name not in keys:
                 continue
             v = _TARGETS[name][0](loop)
-            i = np.argmax(np.where(np.isnan(v), -np.inf, v), axis=1)
+            filled = np.where(np.isnan(v), -np.inf, v)
+            i = np.argmax(filled, axis=1)
             peaks[name] = (v[rows, i], omega[i])
-            inner = (i > 0) & (i < count - 1)
-            # the grid's peak, and every lightly damped closed-loop pole's frequency: a
-            # resonance narrower than the grid's spacing need not show on it
-            if poles is None:
-                poles = _pole_brackets(model, g, omega)
-            jobs[name] = tuple(np.concatenate([a, b]) for a, b in zip(
-                (rows[inner], omega[i[inner] - 1], omega[i[inner] + 1]), poles))
+            # the grid's highest local maxima, not only its highest point: at a constrained
+            # optimum two peaks of |S| often touch the bound, and the grid samples the one
+            # that is truly higher a little lower
+            r, k = _local_maxima(filled, _PEAKS_REFINED)
+            jobs[name] = (r, omega[k - 1], omega[k + 1])
         if "phase_margin" in keys:
             # gain crossovers: log|L| changes sign between grid points
             mag = np.log(np.abs(loop))
@@ -559,27 +561,16 @@ def _margins_chunk(model, g, omega, loop, keys=frozenset(_FIELDS)):
     return {k: result[k] for k in keys}
 
 
-def _pole_brackets(model, g, omega, width=3.0):
-    """``(rows, lo, hi)``: frequency brackets around every closed-loop pole of each gain
-    row that is stable, complex and lies within the grid's range, ``width`` times the
-    resonance's half-width ``(1 - |p|)/h`` on each side (at least 1 % of the frequency).
-
-    The poles are the eigenvalues of the loop's one-step map (:mod:`tuner.stability`):
-    near ``e^{j w h}`` at such a pole, ``|1 + L|`` has a minimum as narrow as the pole
-    is close to the unit circle.
-    """
-    from tuner.stability import _eigenvalues, _model_for
-
-    lam = _eigenvalues(_model_for(model.dynamics), g[:, 0], g[:, 1], g[:, 2])
-    h = model.h
-    with np.errstate(invalid="ignore"):
-        mod = np.abs(lam)
-        w0 = np.abs(np.angle(lam)) / h
-        keep = np.isfinite(lam) & (mod < 1.0) & (mod > 0.2) & (w0 > omega[0]) & (w0 < omega[-1])
-    r, k = np.nonzero(keep)
-    w0 = w0[r, k]
-    half = np.maximum(width * (1.0 - mod[r, k]) / h, 0.01 * w0)
-    return r, np.maximum(w0 - half, omega[0]), np.minimum(w0 + half, omega[-1])
+def _local_maxima(v, most):
+    """``(rows, columns)`` of the ``most`` highest interior local maxima of each row of
+    ``v`` (fewer where a row has fewer)."""
+    inner = (v[:, 1:-1] >= v[:, :-2]) & (v[:, 1:-1] >= v[:, 2:]) & np.isfinite(v[:, 1:-1])
+    ranked = np.where(inner, v[:, 1:-1], -np.inf)
+    top = np.argsort(-ranked, axis=1)[:, :most]
+    rows = np.repeat(np.arange(v.shape[0]), top.shape[1])
+    cols = top.ravel()
+    keep = np.isfinite(ranked[rows, cols])
+    return rows[keep], cols[keep] + 1
 
 
 def _gain_margins(model, g, omega, loop, crossings):
