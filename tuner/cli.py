@@ -622,7 +622,10 @@ def main(argv=None):
         with warnings.catch_warnings():
             warnings.showwarning = _show_warning
             args = _build_parser().parse_args(argv)
-            args.func(args)
+            from tuner.interrupts import deferred_during_compiles
+
+            with deferred_during_compiles():  # numba drops a Ctrl-C that lands in a compile
+                args.func(args)
         return _EXIT_OK
     except InputError as exc:
         print(f"tuner: error: {exc}", file=sys.stderr)
@@ -656,18 +659,24 @@ def script_main(run, description, argv=None):
     Returns
     -------
     int
-        Exit status: 0, or 2 with one line on stderr for bad input.
+        Exit status: 0, 2 with one line on stderr for bad input, 130 interrupted.
     """
     parser = argparse.ArgumentParser(description=description.splitlines()[0])
     parser.add_argument("config")
     parser.add_argument("--out")
     parser.add_argument("--force", action="store_true")
     args = parser.parse_args(argv)
+    from tuner.interrupts import deferred_during_compiles
+
     try:
-        outcome = run(args.config, args.out, force=args.force)
+        with deferred_during_compiles():
+            outcome = run(args.config, args.out, force=args.force)
     except InputError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return _EXIT_INTERRUPT
     print(f"results in {outcome.out_dir}/")
     for line in outcome.results["conclusions"]:
         print(f"- {line}")

@@ -14,11 +14,9 @@ is done (a batch appended twice, or half, would not replay).
 Imported only by the optuna engine, which imports optuna lazily.
 """
 
-import contextlib
-import signal
-import threading
-
 from optuna.storages.journal import BaseJournalBackend, JournalFileBackend, JournalStorage
+
+from tuner.interrupts import deferred_sigint
 
 __all__ = ["BatchedJournalStorage"]
 
@@ -51,35 +49,9 @@ class _PendingJournal(BaseJournalBackend):
         # taken off first: whatever happens next, no operation is ever appended twice
         logs, self._pending = self._pending, []
         if logs:
-            with _sigint_deferred():
+            with deferred_sigint():
                 self._file.append_logs(logs)  # one lock, one write, one fsync
                 self._in_file += len(logs)
-
-
-@contextlib.contextmanager
-def _sigint_deferred():
-    """Hold a Ctrl-C that arrives during the block; act on it once the block is done.
-
-    A handler, not a blocked signal mask: the kernel may hand the signal to any
-    thread (numba's, for one), and Python acts on it in the main thread anyway.
-    """
-    if (threading.current_thread() is not threading.main_thread()
-            or signal.getsignal(signal.SIGINT) is None):
-        # handlers can only be changed from the main thread, and one set outside
-        # Python could not be put back
-        yield
-        return
-    caught = []
-    before = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(frame))
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, before)
-    if caught:
-        if callable(before):
-            before(signal.SIGINT, caught[0])
-        elif before == signal.SIG_DFL:
-            raise KeyboardInterrupt
 
 
 class BatchedJournalStorage(JournalStorage):

@@ -89,6 +89,7 @@ from tuner._schema import Positive, PositiveInt
 from tuner.result import FAILED
 from tuner.engines._base import Engine, EngineSettings, Tracker, finish
 from tuner.defaults import GAINS
+from tuner.interrupts import reraised_sigint
 from tuner.loop import describe, loop_inputs
 from tuner.numerics import PERIOD, stencil_table
 from tuner.metrics import step_scale
@@ -276,8 +277,9 @@ class CasadiEngine(Engine):
             x0 = np.concatenate([(z0 - lo) / span, np.asarray(model.aux_start(z0)).ravel()])
             tau = 0.0
             for _ in range(_TIGHTEN_ROUNDS + 1):
-                sol = solver(x0=x0, p=tau, lbx=lbx, ubx=ubx, lbg=np.zeros(n_g),
-                             ubg=np.full(n_g, np.inf))
+                with reraised_sigint():  # CasADi turns a Ctrl-C in IPOPT into a status
+                    sol = solver(x0=x0, p=tau, lbx=lbx, ubx=ubx, lbg=np.zeros(n_g),
+                                 ubg=np.full(n_g, np.inf))
                 stats = solver.stats()
                 status = str(stats.get("return_status", "unknown"))
                 z_opt = np.clip(lo + span * np.asarray(sol["x"]).ravel()[:d], lo, hi)
