@@ -2,7 +2,10 @@
 
 A *study folder* holds one optuna study (``optuna.db`` or ``optuna.journal``,
 :data:`tuner.study.OPTUNA_FILES`) and ``study.json``, the validated config it
-was created with (and its hash). Several robots or people can work on one
+was created with (and its hash). Opening a folder checks both before either is
+used: the stored config against its own hash (an edited config would hand out
+gains from other bounds), every key present, and the optuna file readable as
+its kind (:mod:`tuner._optuna_files`); a failure is bad input naming the file. Several robots or people can work on one
 folder at once: each ``tuner ask`` takes the folder's lock (``ask.lock``) while
 it draws, so two processes never get the same history or the same draw;
 ``tuner tell`` writes through optuna's storage, which serialises writers.
@@ -160,10 +163,15 @@ class _Study:
     model: object  # SimulationSettings of the known model, or None
 
     @property
-    def storage_url(self):
+    def storage_file(self):
+        """The folder's optuna file (:data:`tuner.study.OPTUNA_FILES`)."""
         from tuner.study import OPTUNA_FILES
 
-        path = (self.folder / OPTUNA_FILES[self.cfg.storage]).resolve()
+        return self.folder / OPTUNA_FILES[self.cfg.storage]
+
+    @property
+    def storage_url(self):
+        path = self.storage_file.resolve()
         return f"sqlite:///{path}" if self.cfg.storage == "sqlite" else f"journal:{path}"
 
 
@@ -200,6 +208,10 @@ def _digest(doc):
     return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
 
 
+#: The keys of study.json (:func:`_frozen_doc`).
+_FROZEN_KEYS = ("config", "config_file", "sha256")
+
+
 def _frozen_doc(cfg, path):
     """What ``study.json`` records: the config with its file paths made absolute."""
     doc = cfg.model_dump()
@@ -217,6 +229,7 @@ def _frozen_doc(cfg, path):
 
 def _load_folder(folder):
     """The frozen study of ``folder`` (:class:`InputError` if it holds none)."""
+    from tuner._optuna_files import check_optuna_file
     from tuner.config import HardwareConfig, simulation_settings
 
     folder = Path(folder)
@@ -226,11 +239,24 @@ def _load_folder(folder):
                          f"--study {folder}` creates one)")
     try:
         doc = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{path}: not a tuner study file ({type(exc).__name__})") from None
+    missing = [k for k in _FROZEN_KEYS if not isinstance(doc, dict) or k not in doc]
+    if missing:
+        raise InputError(f"{path}: not a tuner study file (no {missing[0]!r} key)")
+    if _digest(doc["config"]) != doc["sha256"]:
+        # the handed-out gains and the safety check come from this config: never trust an
+        # edited one (ask compares the config file with the hash, not with the config here)
+        raise InputError(f"{path}: its config does not match its sha256 (edited since the "
+                         "study was created); restore the file or start a new --study folder")
+    try:
         cfg = HardwareConfig.model_validate(doc["config"])
-    except (OSError, ValueError, KeyError, TypeError) as exc:
+    except (ValueError, TypeError) as exc:
         raise InputError(f"{path}: not a tuner study file ({type(exc).__name__})") from None
     settings = simulation_settings(cfg.simulation)
-    return _build(cfg, settings, folder), doc
+    study = _build(cfg, settings, folder)
+    check_optuna_file(study.storage_file)  # before anything reads or writes it
+    return study, doc
 
 
 def _prepare(config_path):

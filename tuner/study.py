@@ -230,9 +230,20 @@ def run_study(path, out_dir=None, *, resume=False, workers=1, force=False, progr
     if resume and out_dir is None:
         raise InputError("--resume needs --out DIR naming the interrupted run's folder")
     out = Path(out_dir) if out_dir is not None else default_out_dir(cfg.name)
+    if resume:
+        _check_stored(engines, out)
     with output_folder(out, force=force, resume=resume):
         doc = _run_engines(path, cfg, objective, engines, out, resume, workers, progress)
     return StudyOutcome(out_dir=out, results=doc)
+
+
+def _check_stored(engines, out):
+    """Refuse a resumed folder whose optuna files are damaged, before anything runs."""
+    from tuner._optuna_files import check_optuna_file
+
+    for entry in engines:
+        if entry.name == "optuna" and entry.model.storage in OPTUNA_FILES:
+            check_optuna_file(out / OPTUNA_FILES[entry.model.storage])
 
 
 def _run_engines(path, cfg, objective, engines, out, resume, workers, progress):
