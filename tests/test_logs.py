@@ -150,3 +150,44 @@ def test_as_log_takes_logs_and_paths(tmp_path):
         assert np.array_equal(as_log(given_path).y, log.y)
     with pytest.raises(TypeError, match="instrument: expected an ExperimentLog or a path"):
         as_log(np.zeros(3), "instrument")
+
+
+# -- wording (issue 26) --------------------------------------------------------------
+
+def test_a_utf8_byte_order_mark_is_not_part_of_the_first_column(tmp_path):
+    """Spreadsheets write one; it was refused as the column '\\ufefft'."""
+    path = tmp_path / "bom.csv"
+    rows = "".join(f"{0.1 * k:.6g},1,{0.1 * k:.6g}\n" for k in range(MIN_ROWS))
+    path.write_bytes(b"\xef\xbb\xbf" + f"t,u,y\n{rows}".encode())
+    log = read_log(path)
+    assert len(log) == MIN_ROWS and log.dt == 0.1
+
+
+def test_an_offset_time_axis_is_explained_as_float_resolution(tmp_path):
+    """t = 1e9 + k*0.01: refused as irregular sampling where the cause is that a double
+    holds 1e9 only to 1.2e-7 s."""
+    path = tmp_path / "epoch.csv"
+    t = 1e9 + 0.01 * np.arange(50)
+    write_csv(path, {"t": t, "u": np.ones(50), "y": np.zeros(50)})
+    with pytest.raises(InputError) as err:
+        read_log(path)
+    msg = str(err.value)
+    assert f"column t: times near 1e+09 s are stored to {np.spacing(t.max()):.3g} s" in msg
+    assert "t - t[0]" in msg and "irregular" not in msg
+    write_csv(path, {"t": 0.01 * np.arange(50), "u": np.ones(50), "y": np.zeros(50)}, force=True)
+    assert read_log(path).dt == 0.01  # the same samples, logged from the start
+
+
+@pytest.mark.parametrize("t", [
+    np.array([0.0, 0.1, 0.2, 0.2, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.1]),   # not increasing
+    np.array([0.0, 0.1, 0.2, 0.3, 0.45, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.1]),  # irregular
+])
+def test_time_errors_show_plain_numbers(tmp_path, t):
+    """'time does not increase (np.float64(0.5) after ...)': numpy's repr leaked."""
+    for make in (lambda: log_from_arrays(t, np.ones(t.size), np.zeros(t.size)),
+                 lambda: read_log(write_csv(tmp_path / "t.csv",
+                                            {"t": t, "u": np.ones(t.size), "y": np.zeros(t.size)},
+                                            force=True) or tmp_path / "t.csv")):
+        with pytest.raises(InputError) as err:
+            make()
+        assert "np." not in str(err.value) and "float64" not in str(err.value), str(err.value)

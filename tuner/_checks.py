@@ -9,7 +9,7 @@ import numbers
 
 import numpy as np
 
-__all__ = ["check_number", "real_array"]
+__all__ = ["check_number", "plain", "real_array"]
 
 
 def check_number(name, value, *, positive=False, nonnegative=False, integer=False, error=None):
@@ -46,15 +46,29 @@ def check_number(name, value, *, positive=False, nonnegative=False, integer=Fals
     kind = numbers.Integral if integer else numbers.Real
     if isinstance(value, bool) or not isinstance(value, kind):
         what = "an integer" if integer else "a number"
-        raise (error or TypeError)(f"{name}: must be {what} (got {type(value).__name__} {value!r})")
+        raise (error or TypeError)(f"{name}: must be {what} (got {type(value).__name__} "
+                                   f"{plain(value)!r})")
     bad = error or ValueError
     if not math.isfinite(value):
-        raise bad(f"{name}: must be finite (got {value!r})")
+        raise bad(f"{name}: must be finite (got {plain(value)!r})")
     if positive and not value > 0:
-        raise bad(f"{name}: must be > 0 (got {value!r})")
+        raise bad(f"{name}: must be > 0 (got {plain(value)!r})")
     if nonnegative and not value >= 0:
-        raise bad(f"{name}: must be >= 0 (got {value!r})")
+        raise bad(f"{name}: must be >= 0 (got {plain(value)!r})")
     return value
+
+
+def plain(value):
+    """``value`` with a numpy scalar as the Python number it holds, for messages: numpy 2
+    writes ``np.float64(0.5)`` where a user expects ``0.5``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> f"{plain(np.float64(0.5))!r} after {plain(np.int64(3))!r}, {plain('text')!r}"
+    "0.5 after 3, 'text'"
+    """
+    return value.item() if isinstance(value, np.generic) else value
 
 
 def real_array(name, value):
@@ -75,7 +89,7 @@ def real_array(name, value):
     raw = np.asarray(value)
     if raw.dtype == bool or raw.dtype.kind not in "iuf":
         raise TypeError(f"{name}: must be a real number or an array of real numbers "
-                        f"(got {type(value).__name__} {value!r})")
+                        f"(got {type(value).__name__} {plain(value)!r})")
     arr = raw.astype(np.float64, copy=False)
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name}: must be finite")

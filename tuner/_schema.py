@@ -13,6 +13,8 @@ from typing import Annotated
 
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError
 
+from tuner._checks import plain
+
 __all__ = ["Finite", "NonNegative", "Positive", "PositiveInt", "Range", "Seed", "Strict",
            "format_error", "parse", "sequence"]
 
@@ -98,7 +100,7 @@ def format_error(err, drop=()):
     got = ""
     if kind not in ("missing", "union_tag_not_found") and "input" in err and not isinstance(
             err["input"], (dict, BaseModel)):
-        got = f" (got {err['input']!r})"
+        got = f" (got {plain(err['input'])!r})"
     return f"{_loc(loc) or '<top>'}: {msg}{got}"
 
 

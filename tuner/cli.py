@@ -89,12 +89,14 @@ def _read_plant(path, given=None):
     simulation settings ``given``, checked against their plant step too (its delay and
     sample time)."""
     from tuner.config import load_yaml
+    from tuner.loop import check_order
     from tuner.plant import Plant, PlantError
     from tuner.settings import make_settings
 
     data = load_yaml(path)
     try:
         plant = Plant.from_config(data)
+        check_order(plant.order)
         if given is None:
             return plant
         try:

@@ -737,9 +737,10 @@ _UniqueKeyLoader.add_implicit_resolver(
 def load_yaml(path):
     """Read a YAML mapping; every failure is a one-line :class:`ConfigError`."""
     from tuner.io import read_input
+    from tuner.limits import MAX_YAML_BYTES
 
     path = Path(path)
-    text = read_input(path, "a config file", ConfigError)
+    text = read_input(path, "a YAML file", ConfigError, limit=MAX_YAML_BYTES)
     try:
         data = yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 - a SafeLoader subclass
     except yaml.YAMLError as exc:

@@ -47,6 +47,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tuner._checks import plain
 from tuner.errors import InputError
 from tuner.defaults import GAINS
 
@@ -491,7 +492,7 @@ def tell(folder, trial, log_path):
 
     study, _ = _load_folder(folder)
     if isinstance(trial, bool) or not isinstance(trial, int) or trial < 0:
-        raise InputError(f"--trial: must be a trial number >= 0 (got {trial!r})")
+        raise InputError(f"--trial: must be a trial number >= 0 (got {plain(trial)!r})")
     t, y, r, u, n_log = _scored_log(study, log_path)
     s = study.settings
     m = compute_metrics(t, y, r, u, band=s.band, convention=s.convention)

@@ -86,9 +86,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from tuner._checks import check_number
+from tuner._checks import check_number, plain
 from tuner.errors import InputError
-from tuner.logs import STEP_RTOL, as_log
+from tuner.logs import STEP_RTOL, as_log, check_excited
 
 __all__ = ["AUTO", "MODELS", "OFFSET", "Identification", "fit_percent", "identify",
            "model_response", "write_identification"]
@@ -298,10 +298,10 @@ def model_response(model, params, u, dt):
         if name in params:
             check_number(f"params.{name}", params[name], error=InputError)
     if params.get("delay", 0.0) < 0:
-        raise InputError(f"params.delay: must be >= 0 (got {params['delay']!r})")
+        raise InputError(f"params.delay: must be >= 0 (got {plain(params['delay'])!r})")
     for name in ("tau", "tau1", "tau2"):
         if name in names and params[name] <= 0:
-            raise InputError(f"params.{name}: must be > 0 (got {params[name]!r})")
+            raise InputError(f"params.{name}: must be > 0 (got {plain(params[name])!r})")
     check_number("dt", dt, positive=True, error=InputError)
     u = np.asarray(u, dtype=float)
     return params.get(OFFSET, 0.0) + _response(model, params, u, dt)
@@ -474,15 +474,6 @@ def _mapping(model, params, dt):
     return plant, samples
 
 
-def _check_excited(log):
-    if not np.any(log.u):
-        raise InputError(f"{log.name}: column u: the input is zero throughout; nothing to identify")
-    if np.ptp(log.y) == 0:
-        raise InputError(f"{log.name}: column y: the output never changes; nothing to identify")
-    if not np.isfinite(np.ptp(log.y)) or not np.isfinite(np.ptp(log.u)):
-        raise InputError(f"{log.name}: values too large to fit (overflow)")
-
-
 def _validation_fit(model, params, val, offset):
     g = _response(model, params, np.asarray(val.u, dtype=float), val.dt)
     y = np.asarray(val.y, dtype=float)
@@ -519,9 +510,9 @@ def identify(log, model=AUTO, *, validate=None, offset=True):
     if val is not None and not math.isclose(val.dt, log.dt, rel_tol=STEP_RTOL):
         raise InputError(f"{val.name}: sample time {val.dt!r} s differs from the identification "
                          f"log's {log.dt!r} s")
-    _check_excited(log)
+    check_excited(log, "identify")
     if val is not None:
-        _check_excited(val)
+        check_excited(val, "identify")
     names = MODELS if model == AUTO else (model,)
     fits = {}
     for name in names:

@@ -17,10 +17,11 @@ from pathlib import Path
 import numpy as np
 
 from tuner.errors import InputError
+from tuner.limits import MAX_TABLE_BYTES
 
-__all__ = ["FIGURE_FORMATS", "INCOMPLETE", "atomic_path", "check_output", "default_out_dir",
-           "dumps", "figure_format", "json_default", "new_output_dir", "output_folder",
-           "read_input", "write_csv", "write_json", "write_text"]
+__all__ = ["FIGURE_FORMATS", "INCOMPLETE", "atomic_path", "check_output", "check_size",
+           "default_out_dir", "dumps", "figure_format", "json_default", "new_output_dir",
+           "output_folder", "read_input", "write_csv", "write_json", "write_text"]
 
 #: Marker file present in an output folder from its creation until the run finished.
 INCOMPLETE = "INCOMPLETE"
@@ -74,7 +75,7 @@ def figure_format(path, option=None):
     return fmt
 
 
-def read_input(path, what, error=InputError):
+def read_input(path, what, error=InputError, limit=None):
     """The text of an input file, every failure one line naming the file.
 
     Parameters
@@ -84,11 +85,15 @@ def read_input(path, what, error=InputError):
         What the file should be, for the message on a folder ("a config file").
     error : type
         The :class:`~tuner.errors.InputError` subclass to raise.
+    limit : int, optional
+        Largest size in bytes, checked before reading; default
+        :data:`~tuner.limits.MAX_TABLE_BYTES`.
 
     Returns
     -------
     str
-        The text, its line ends as they are in the file (for csv).
+        The text, its line ends as they are in the file (for csv), without a
+        UTF-8 byte order mark (spreadsheet programs write one).
 
     Examples
     --------
@@ -102,11 +107,33 @@ def read_input(path, what, error=InputError):
         raise error(f"{path}: no such file")
     if path.is_dir():
         raise error(f"{path}: is a directory, not {what}")
+    check_size(path, MAX_TABLE_BYTES if limit is None else limit, what, error)
     try:
-        with path.open(newline="") as fh:
+        with path.open(newline="", encoding="utf-8-sig") as fh:
             return fh.read()
     except (OSError, UnicodeDecodeError) as exc:
         raise error(f"{path}: cannot read ({type(exc).__name__}: {exc})") from None
+
+
+def check_size(path, limit, what, error=InputError):
+    """Refuse an input file larger than ``limit`` bytes, before it is read.
+
+    Examples
+    --------
+    >>> import tempfile, os
+    >>> path = os.path.join(tempfile.mkdtemp(), "plant.yaml")
+    >>> _ = open(path, "w").write("#" * 2000)
+    >>> check_size(path, 1000, "a plant file")  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    tuner.errors.InputError: ...plant.yaml: 2,000 bytes; a plant file may hold at most 1,000 (tuner.limits)
+    """
+    try:
+        size = Path(path).stat().st_size
+    except OSError as exc:
+        raise error(f"{path}: cannot read ({type(exc).__name__}: {exc})") from None
+    if size > limit:
+        raise error(f"{path}: {size:,} bytes; {what} may hold at most {limit:,} (tuner.limits)")
 
 
 def _check_target(path, force, option):

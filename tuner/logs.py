@@ -12,7 +12,10 @@ A log is a CSV file with a header line naming its columns, in any order:
     Reference, present in closed-loop logs.
 
 Any other column is an error, as are NaN or infinite values, text where a number
-belongs, fewer than :data:`MIN_ROWS` rows, and non-increasing or irregular time.
+belongs, fewer than :data:`MIN_ROWS` rows, and non-increasing or irregular time;
+so are the sizes beyond :mod:`tuner.limits` (file bytes, rows, and values above
+``MAX_LOG_VALUE`` in magnitude, whose squares would overflow). A UTF-8 byte
+order mark before the header is dropped.
 Errors are one line and name the file, the *file line* (the header is line 1,
 the first data row line 2), the data row (1-based) and the column.
 
@@ -47,9 +50,10 @@ import numpy as np
 
 from tuner.errors import InputError
 from tuner.io import read_input
+from tuner.limits import MAX_LOG_VALUE, MAX_TABLE_ROWS
 
 __all__ = ["COLUMNS", "MIN_ROWS", "SAMPLING_TOLERANCE", "STEP_RTOL", "ExperimentLog", "as_log",
-           "log_from_arrays", "read_columns", "read_log"]
+           "check_excited", "log_from_arrays", "read_columns", "read_log"]
 
 #: Required columns, then the optional reference.
 COLUMNS = ("t", "u", "y", "r")
@@ -112,15 +116,23 @@ def _check_time(t, name, lines):
     if bad.size:
         i = int(bad[0]) + 1  # 0-based index of the offending sample
         raise InputError(f"{name}: {_where(i + 1, lines[i] if lines else None)}, column t: time "
-                         f"does not increase ({t[i]!r} after {t[i - 1]!r})")
+                         f"does not increase ({float(t[i])!r} after {float(t[i - 1])!r})")
     # the median step is the log's step even if one gap or jitter spoils the mean
     step = float(np.median(steps))
     off = np.flatnonzero(np.abs(steps - step) > SAMPLING_TOLERANCE * step)
     if off.size:
         i = int(off[0]) + 1
-        raise InputError(f"{name}: {_where(i + 1, lines[i] if lines else None)}, column t: "
-                         f"irregular sampling: step {steps[i - 1]!r} s where the log's step is "
-                         f"{step!r} s (uniform to {SAMPLING_TOLERANCE:g} of the step required)")
+        where = f"{name}: {_where(i + 1, lines[i] if lines else None)}, column t"
+        # a double holds ~16 digits: far from 0 the times themselves cannot be uniform
+        resolution = float(np.spacing(np.max(np.abs(t))))
+        if resolution > 0.5 * SAMPLING_TOLERANCE * step:
+            raise InputError(f"{where}: times near {float(np.max(np.abs(t))):.6g} s are stored "
+                             f"to {resolution:.3g} s (a double's resolution there), too coarse "
+                             f"for steps of {step:.6g} s to be uniform to {SAMPLING_TOLERANCE:g} "
+                             "of the step; log the time since the start (t - t[0])")
+        raise InputError(f"{where}: irregular sampling: step {float(steps[i - 1])!r} s where the "
+                         f"log's step is {step!r} s (uniform to {SAMPLING_TOLERANCE:g} of the "
+                         "step required)")
     # the mean step, rounded to 12 significant digits: a log written at 0.01 s reads as
     # exactly 0.01 (the rounding is far below the sampling tolerance)
     return float(f"{(float(t[-1]) - float(t[0])) / (t.shape[0] - 1):.12g}")
@@ -130,6 +142,7 @@ def _build(columns, name, path, lines=None):
     n = columns["t"].shape[0]
     if n < MIN_ROWS:
         raise InputError(f"{name}: {n} data row(s); a log needs at least {MIN_ROWS}")
+    _check_rows(name, n)
     dt = _check_time(columns["t"], name, lines)
     for array in columns.values():
         array.setflags(write=False)
@@ -152,6 +165,17 @@ def _header(names, name, required=_REQUIRED, optional=COLUMNS[3:], what="a log")
     return clean
 
 
+def _check_rows(name, n):
+    if n > MAX_TABLE_ROWS:
+        raise InputError(f"{name}: {n:,} data rows; a table may hold at most {MAX_TABLE_ROWS:,} "
+                         "(tuner.limits)")
+
+
+def _too_large(where, value):
+    return InputError(f"{where}: {value:g} is beyond the largest magnitude a log may hold "
+                      f"({MAX_LOG_VALUE:g}, tuner.limits); rescale the column")
+
+
 def _number(text, name, row, line, column):
     where = f"{name}: {_where(row, line)}, column {column}"
     if not text.strip():
@@ -162,6 +186,8 @@ def _number(text, name, row, line, column):
         raise InputError(f"{where}: not a number ({text.strip()!r})") from None
     if not math.isfinite(value):
         raise InputError(f"{where}: not a finite number ({text.strip()!r})")
+    if abs(value) > MAX_LOG_VALUE:
+        raise _too_large(where, value)
     return value
 
 
@@ -204,6 +230,7 @@ def read_columns(path, required, optional=(), what="a table"):
     head_line, header = records[0]
     if head_line != 1:
         raise InputError(f"{name}: line 1: empty; {what} starts with a header line {head}")
+    _check_rows(name, len(records) - 1)
     names = _header(header, name, tuple(required), tuple(optional), what)
     values = {c: [] for c in names}
     lines = []
@@ -271,8 +298,34 @@ def log_from_arrays(t, u, y, r=None, *, path=None):
         bad = np.flatnonzero(~np.isfinite(a))
         if bad.size:
             raise InputError(f"{name}: row {int(bad[0]) + 1}, column {column}: not a finite "
-                             f"number ({a[bad[0]]!r})")
+                             f"number ({float(a[bad[0]])!r})")
+        big = np.flatnonzero(np.abs(a) > MAX_LOG_VALUE)
+        if big.size:
+            raise _too_large(f"{name}: row {int(big[0]) + 1}, column {column}", float(a[big[0]]))
     return _build(arrays, name, None if path is None else Path(path))
+
+
+def check_excited(log, purpose):
+    """Refuse a log that cannot tell anything about the plant: its input is zero
+    throughout, or its output never changes. ``purpose`` names the work
+    (``"identify"``, ``"tune"``) in the message.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> log = log_from_arrays(0.1 * np.arange(12), np.zeros(12), np.ones(12))
+    >>> check_excited(log, "tune")
+    Traceback (most recent call last):
+    ...
+    tuner.errors.InputError: log: column u: the input is zero throughout; nothing to tune
+    """
+    if not np.any(log.u):
+        raise InputError(f"{log.name}: column u: the input is zero throughout; nothing to "
+                         f"{purpose}")
+    if np.ptp(log.y) == 0:
+        raise InputError(f"{log.name}: column y: the output never changes; nothing to {purpose}")
+    if not np.isfinite(np.ptp(log.y)) or not np.isfinite(np.ptp(log.u)):
+        raise InputError(f"{log.name}: values too large to {purpose} (overflow)")
 
 
 def as_log(log, what="log"):

@@ -29,17 +29,14 @@ from pathlib import Path
 
 import numpy as np
 
-from tuner._codegen import ORDERS
+from tuner.limits import MAX_PLANT_ORDER, MAX_TABLE_BYTES, MAX_TABLE_ROWS
 from tuner.models.actuator import lag_coefficient
 from tuner.numerics import PERIOD, filter_coefficient, stencil_table
 from tuner.plant import PlantError
 
-__all__ = ["MAX_PLANT_ORDER", "Dynamics", "Loop", "LoopInputs", "describe", "loop_inputs",
-           "reference"]
+__all__ = ["MAX_PLANT_ORDER", "Dynamics", "Loop", "LoopInputs", "check_order", "describe",
+           "loop_inputs", "reference"]
 
-#: Most plant states the simulator's kernels take (delays excluded): the largest
-#: order with a generated step.
-MAX_PLANT_ORDER = ORDERS[-1]
 
 
 @dataclass(frozen=True)
@@ -204,6 +201,13 @@ def reference(settings):
 
 
 def _csv_reference(path, t):
+    from tuner.errors import InputError
+    from tuner.io import check_size
+
+    try:
+        check_size(path, MAX_TABLE_BYTES, "a reference CSV")
+    except InputError as exc:
+        raise ValueError(f"reference_csv: {exc}") from None
     try:
         with warnings.catch_warnings():
             # an empty or header-only file: numpy warns, then we raise one clear error
@@ -213,12 +217,31 @@ def _csv_reference(path, t):
         raise ValueError(f"reference_csv: cannot read {path!r} as CSV with header t,ref ({exc})") from None
     if data.shape[1] != 2 or data.shape[0] < 1:
         raise ValueError(f"reference_csv: {path!r} needs exactly two columns t,ref and at least one row")
+    if data.shape[0] > MAX_TABLE_ROWS:
+        raise ValueError(f"reference_csv: {path!r} has {data.shape[0]:,} rows; a table may hold "
+                         f"at most {MAX_TABLE_ROWS:,} (tuner.limits)")
     ts, rs = data[:, 0], data[:, 1]
     if not (np.all(np.isfinite(ts)) and np.all(np.isfinite(rs))):
         raise ValueError(f"reference_csv: {path!r} holds non-finite values")
     if np.any(np.diff(ts) <= 0):
         raise ValueError(f"reference_csv: {path!r} times must increase strictly")
     return np.interp(t, ts, rs)
+
+
+def check_order(order):
+    """Refuse a plant of more than :data:`~tuner.limits.MAX_PLANT_ORDER` states
+    (:class:`~tuner.plant.PlantError`, a ``ValueError``).
+
+    Examples
+    --------
+    >>> check_order(40)
+    Traceback (most recent call last):
+    ...
+    tuner.plant.PlantError: plant: 40 states; the simulator takes plants of at most 8 states (reduce the model, e.g. control.balred)
+    """
+    if order > MAX_PLANT_ORDER:
+        raise PlantError(f"plant: {order} states; the simulator takes plants of at most "
+                         f"{MAX_PLANT_ORDER} states (reduce the model, e.g. control.balred)")
 
 
 def loop_inputs(settings):
@@ -284,10 +307,7 @@ def _describe(s, _stamp):
             sampled = s.plant.discretize(s.dt_kin)
         except PlantError as exc:  # the plant's delay or dt against this loop's dt_kin
             raise PlantError(f"plant.{exc}") from None
-        if sampled.order > MAX_PLANT_ORDER:
-            raise ValueError(f"plant: {sampled.order} states; the simulator takes plants of at "
-                             f"most {MAX_PLANT_ORDER} states (reduce the model, e.g. "
-                             "control.balred)")
+        check_order(sampled.order)
         robot, delay = False, sampled.delay_steps
         a = tuple(tuple(float(v) for v in row) for row in sampled.a)
         b, c = tuple(float(v) for v in sampled.b), tuple(float(v) for v in sampled.c)

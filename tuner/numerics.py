@@ -44,6 +44,8 @@ backward-Euler discretisation ``Df_m = Df_{m-1} + alpha*(D_m - Df_{m-1})`` with
 import numpy as np
 from numba import njit
 
+from tuner._checks import plain
+
 __all__ = [
     "DERIVATIVE_RULES",
     "INTEGRAL_RULES",
@@ -74,9 +76,9 @@ def _check_rule(rule, known, kind):
 
 def _check_step(m, h):
     if int(m) != m or m < 1:
-        raise ValueError(f"step index m must be an integer >= 1 (got {m!r})")
+        raise ValueError(f"step index m must be an integer >= 1 (got {plain(m)!r})")
     if not (np.isfinite(h) and h > 0):
-        raise ValueError(f"h must be a finite number > 0 (got {h!r})")
+        raise ValueError(f"h must be a finite number > 0 (got {plain(h)!r})")
 
 
 def integral_stencil(rule, m, h):
@@ -145,7 +147,7 @@ def stencil_table(integral, derivative, n, h):
     period are computed; the rest repeat them.
     """
     if int(n) != n or n < 0:
-        raise ValueError(f"number of steps must be an integer >= 0 (got {n!r})")
+        raise ValueError(f"number of steps must be an integer >= 0 (got {plain(n)!r})")
     table = np.zeros((n + 1, 9))
     period = PERIOD[integral] if integral in PERIOD else 1
     last_distinct = min(n, STEADY_FROM + period - 1)
@@ -166,7 +168,7 @@ def filter_coefficient(tf, h):
     ``tf == 0`` (no filter) gives exactly 1.
     """
     if not (np.isfinite(tf) and tf >= 0):
-        raise ValueError(f"derivative filter time constant must be finite and >= 0 (got {tf!r})")
+        raise ValueError(f"derivative filter time constant must be finite and >= 0 (got {plain(tf)!r})")
     return 1.0 if tf == 0 else h / (tf + h)
 
 

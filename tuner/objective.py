@@ -50,7 +50,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from tuner._checks import check_number
+from tuner._checks import check_number, plain
 from tuner.defaults import DEFAULT_BOUNDS, DEFAULT_WEIGHTS, GAINS
 from tuner.frequency import LTI_RULES
 from tuner.metrics import (FREQUENCY_METRICS, METRIC_NAMES, TARGET_METRICS,
@@ -192,7 +192,7 @@ class Uncertainty:
 
     def __post_init__(self):
         if not isinstance(self.samples, int) or self.samples < 1:
-            raise ValueError(f"uncertainty.samples: must be an integer >= 1 (got {self.samples!r})")
+            raise ValueError(f"uncertainty.samples: must be an integer >= 1 (got {plain(self.samples)!r})")
         unknown = sorted(set(self.ranges) - set(UNCERTAIN_PARAMETERS))
         if unknown:
             raise ValueError(f"uncertainty.ranges: unknown parameter {unknown[0]!r}; "

@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from tuner._checks import check_number
+from tuner.limits import MAX_DELAY_STEPS, MAX_MODEL_ORDER
 
 __all__ = ["DiscretePlant", "Plant", "PlantError", "as_plant"]
 
@@ -117,6 +118,7 @@ class Plant:
         n = b.shape[0]
         if n < 1:
             raise PlantError("ss: the plant needs at least one state")
+        _check_order("ss", n)
         if a.shape != (n, n) or c.shape != (n,):
             raise PlantError(f"ss: A must be {n}x{n} and C 1x{n} for a B of {n} rows "
                              f"(got A {a.shape}, C {c.shape})")
@@ -168,6 +170,8 @@ class Plant:
             raise PlantError("dt: a discrete plant needs a numeric sample time (got dt=True)")
         if dt is None:
             dt = 0
+        _check_order("plant", sys.nstates if isinstance(sys, control.StateSpace)
+                     else len(sys.den[0][0]) - 1)
         try:
             ss = control.ss(sys)
         except ValueError as exc:
@@ -235,6 +239,8 @@ class Plant:
 
         if form == "tf":
             _keys(body, "tf", required=("num", "den"))
+            _check_length(body["den"], "tf.den", extra=1)
+            _check_length(body["num"], "tf.num", extra=1)
             num = _vector(body["num"], "tf.num")
             den = _vector(body["den"], "tf.den")
             if den[0] == 0:
@@ -249,6 +255,8 @@ class Plant:
             sys = control.tf(num, den)
         else:
             _keys(body, "zpk", required=("poles", "gain"), optional=("zeros",))
+            _check_length(body["poles"], "zpk.poles")
+            _check_length(body.get("zeros", []), "zpk.zeros")
             zeros = _roots(body.get("zeros", []), "zpk.zeros")
             poles = _roots(body["poles"], "zpk.poles")
             if poles.shape[0] == 0:
@@ -269,6 +277,7 @@ class Plant:
     @classmethod
     def _from_ss_mapping(cls, body, dt, delay, source):
         _keys(body, "ss", required=("A", "B", "C"), optional=("D",))
+        _check_length(body["A"], "ss.A")
         a = _matrix(body["A"], "ss.A")
         n = a.shape[0]
         if a.shape != (n, n) or n == 0:
@@ -353,19 +362,29 @@ class Plant:
         a = np.array(self.a)
         b = np.array(self.b)
         c = np.array(self.c)
-        if self.dt is None:
-            from scipy.signal import cont2discrete
-
-            ad, bd, _, _, _ = cont2discrete((a, b[:, None], c[None, :], np.zeros((1, 1))),
-                                            dt_kin, method="zoh")
-            a, b = ad, bd.ravel()
-        elif abs(self.dt - dt_kin) > _STEP_TOL * dt_kin:
+        if self.dt is not None and abs(self.dt - dt_kin) > _STEP_TOL * dt_kin:
             raise PlantError(f"dt: the discrete plant's sample time {self.dt:g} s must equal the "
                              f"plant step dt_kin = {dt_kin:g} s")
         steps = self.delay / dt_kin
         if abs(steps - round(steps)) > _STEP_TOL * max(1.0, steps):
             raise PlantError(f"delay: {self.delay:g} s is not a whole number of plant steps "
                              f"dt_kin = {dt_kin:g} s")
+        if round(steps) > MAX_DELAY_STEPS:
+            raise PlantError(f"delay: {self.delay:g} s is {round(steps):,} plant steps of dt_kin "
+                             f"= {dt_kin:g} s; at most {MAX_DELAY_STEPS} (every delayed step is "
+                             "a state of the exact stability analysis)")
+        if self.dt is None:
+            from scipy.signal import cont2discrete
+
+            with np.errstate(all="ignore"):
+                ad, bd, _, _, _ = cont2discrete((a, b[:, None], c[None, :], np.zeros((1, 1))),
+                                                dt_kin, method="zoh")
+            if not (np.all(np.isfinite(ad)) and np.all(np.isfinite(bd))):
+                fastest = float(np.max(np.abs(np.linalg.eigvals(a))))
+                raise PlantError(f"plant: sampling it at dt_kin = {dt_kin:g} s overflows (a pole "
+                                 f"of modulus {fastest:.3g} rad/s); rescale the model or drop "
+                                 "the pole far beyond the plant step")
+            a, b = ad, bd.ravel()
         for arr in (a, b, c):
             arr.setflags(write=False)
         return DiscretePlant(a=a, b=b, c=c, dt=float(dt_kin), delay_steps=int(round(steps)))
@@ -448,6 +467,19 @@ def _keys(body, where, required, optional=()):
     for key in required:
         if key not in body:
             raise PlantError(f"{where}.{key}: required key is missing")
+
+
+def _check_order(where, order):
+    if order > MAX_MODEL_ORDER:
+        raise PlantError(f"{where}: order {order:,}; a plant or model has at most "
+                         f"{MAX_MODEL_ORDER} states (tuner.limits)")
+
+
+def _check_length(value, where, extra=0):
+    """Refuse a list longer than the largest model (``extra``: coefficients beyond the
+    order, 1 for a polynomial) before its elements are looked at."""
+    if isinstance(value, list) and len(value) > MAX_MODEL_ORDER + extra:
+        _check_order(where, len(value) - extra)
 
 
 def _check_strictly_proper(where, d):

@@ -9,7 +9,8 @@ import warnings
 from dataclasses import dataclass, fields
 from pathlib import Path
 
-from tuner._checks import check_number
+from tuner._checks import check_number, plain
+from tuner.limits import MAX_STEPS
 from tuner.metrics import CONVENTIONS
 from tuner.numerics import DERIVATIVE_RULES, INTEGRAL_RULES
 
@@ -22,9 +23,6 @@ REFERENCE_SHAPES = ("step", "ramp", "sine", "csv")
 DEPRECATED_SETTINGS = {"scenario": "reference_shape"}
 ANTI_WINDUP = ("none", "clamping", "back-calculation")
 DERIVATIVE_INPUTS = ("error", "measurement")
-#: Most controller steps one run may take: stored trajectories of a longer run
-#: would not fit in memory (3 arrays of 8 bytes per step).
-MAX_STEPS = 10_000_000
 _DEFAULT_R = 0.05
 
 
@@ -142,15 +140,15 @@ class SimulationSettings:
                 check_number(name, getattr(self, name), positive=True)
         check_number("band", self.band, positive=True)
         if self.band >= 1:
-            raise ValueError(f"band: must be < 1 (a fraction of the step; got {self.band!r})")
+            raise ValueError(f"band: must be < 1 (a fraction of the step; got {plain(self.band)!r})")
         steps = self.horizon / self.h
         if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
-            raise ValueError(f"horizon: must be a whole number of steps h={self.h} (got {self.horizon!r})")
+            raise ValueError(f"horizon: must be a whole number of steps h={self.h} (got {plain(self.horizon)!r})")
         if round(steps) < 2:
-            raise ValueError(f"horizon: must hold at least 2 steps of h (got {self.horizon!r})")
+            raise ValueError(f"horizon: must hold at least 2 steps of h (got {plain(self.horizon)!r})")
         if round(steps) > MAX_STEPS:
             raise ValueError(f"horizon: at most {MAX_STEPS:,} steps of h (got {round(steps):,}: "
-                             f"horizon {self.horizon!r}, h {self.h!r})")
+                             f"horizon {plain(self.horizon)!r}, h {plain(self.h)!r})")
         _choice("integral", self.integral, INTEGRAL_RULES)
         _choice("derivative", self.derivative, DERIVATIVE_RULES)
         _choice("derivative_on", self.derivative_on, DERIVATIVE_INPUTS)
@@ -172,7 +170,7 @@ class SimulationSettings:
         if plant is not None and plant.is_robot and plant.delay == 0:
             # the robot without delay is the default plant: one home for r
             if self.r not in (_DEFAULT_R, plant.robot_r):
-                raise ValueError(f"r: {self.r!r} conflicts with the robot plant's r = "
+                raise ValueError(f"r: {plain(self.r)!r} conflicts with the robot plant's r = "
                                  f"{plant.robot_r!r}; give the wheel radius once")
             object.__setattr__(self, "r", plant.robot_r)
             plant = None
@@ -180,10 +178,10 @@ class SimulationSettings:
         if plant is not None:
             if self.r != _DEFAULT_R:
                 raise ValueError(f"r: the wheel radius belongs to the default robot plant; with "
-                                 f"plant set it is unused (got r = {self.r!r})")
+                                 f"plant set it is unused (got r = {plain(self.r)!r})")
             if self.x0 != 0 and not plant.is_robot:
                 raise ValueError(f"x0: a plant other than the robot starts at rest with output 0 "
-                                 f"(got x0 = {self.x0!r})")
+                                 f"(got x0 = {plain(self.x0)!r})")
 
     @property
     def steps(self):
@@ -278,4 +276,4 @@ def _outside_stacklevel():
 
 def _choice(name, value, options):
     if value not in options:
-        raise ValueError(f"{name}: unknown value {value!r}; expected one of {', '.join(options)}")
+        raise ValueError(f"{name}: unknown value {plain(value)!r}; expected one of {', '.join(options)}")

@@ -36,10 +36,11 @@ import numpy as np
 from numba import njit
 from scipy.optimize import brentq
 
-from tuner._checks import check_number, real_array
+from tuner._checks import check_number, plain, real_array
 from tuner.modes import StepMode, mode_fields
 from tuner._threads import run_blocks
 from tuner.defaults import DEFAULT_BOUNDS, GAINS
+from tuner.limits import MAX_LIFTED_STATES
 from tuner.loop import describe
 from tuner.numerics import STEADY_FROM, stencil_table
 from tuner.settings import make_settings
@@ -66,6 +67,9 @@ _FIT_TOL = 1e-9
 # Above this many states the characteristic polynomial's coefficients lose too much
 # accuracy for Schur-Cohn to decide near the circle: eigenvalues decide instead.
 _POLY_MAX_STATES = 12
+# Monodromy matrices are built and decomposed in chunks of at most this many numbers
+# (32 MB): a batch of many gain points on a loop with a long delay fits in memory.
+_CHUNK_VALUES = 1 << 22
 
 
 class _FitError(ArithmeticError):
@@ -412,6 +416,10 @@ def _model_for(dyn):
     depth = int(lags.max()) if lags.size else 0
     state = _layout(dyn, depth)
     n = len(state)
+    if n > MAX_LIFTED_STATES:
+        raise ValueError(f"plant: the lifted loop has {n} states ({dyn.order} of the plant, "
+                         f"{dyn.delay} of the delay); the exact stability analysis takes at most "
+                         f"{MAX_LIFTED_STATES} (tuner.limits)")
     i_s = state.index("S")
 
     # expand the product of affine step matrices: dict monomial -> matrix
@@ -538,17 +546,20 @@ def _eigenvalues(model, kp, ki, kd):
     n = model.mats.shape[1]
     out = np.full((kp.shape[0], n), np.nan + 0j)
     zero = ki == 0
+    # points per chunk: the matrices of one chunk take at most _CHUNK_VALUES numbers
+    chunk = max(1, _CHUNK_VALUES // (n * n))
     for sel, reduced, cols in ((~zero, False, n), (zero, True, n - 1)):
-        if not np.any(sel):
-            continue
-        with np.errstate(over="ignore", invalid="ignore"):
-            m = _matrices(model, kp[sel], ki[sel], kd[sel], reduced)
-        # gains so large that the monodromy matrix overflows: unstable, radius inf
-        ok = np.all(np.isfinite(m), axis=(-2, -1))
-        lam = np.full((m.shape[0], cols), np.inf + 0j)
-        if np.any(ok):
-            lam[ok] = np.linalg.eigvals(m[ok])
-        out[sel, :cols] = lam
+        for part in np.array_split(np.flatnonzero(sel), -(-int(sel.sum()) // chunk) or 1):
+            if part.size == 0:
+                continue
+            with np.errstate(over="ignore", invalid="ignore"):
+                m = _matrices(model, kp[part], ki[part], kd[part], reduced)
+            # gains so large that the monodromy matrix overflows: unstable, radius inf
+            ok = np.all(np.isfinite(m), axis=(-2, -1))
+            lam = np.full((m.shape[0], cols), np.inf + 0j)
+            if np.any(ok):
+                lam[ok] = np.linalg.eigvals(m[ok])
+            out[part, :cols] = lam
     return out
 
 
@@ -963,7 +974,7 @@ def boundary(axis, lo=None, hi=None, *, samples=2001, settings=None, **fixed_and
     if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
         raise ValueError(f"lo, hi: need finite lo < hi (got {lo!r}, {hi!r})")
     if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 3:
-        raise ValueError(f"samples: must be an integer >= 3 (got {samples!r})")
+        raise ValueError(f"samples: must be an integer >= 3 (got {plain(samples)!r})")
     s = _linear_settings(settings, fixed_and_settings)
     model = _build_model(s)
 

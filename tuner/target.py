@@ -95,7 +95,7 @@ class Target:
         bad = np.flatnonzero(np.diff(t) <= 0)
         if bad.size:
             raise InputError(f"{where}: t must increase strictly (sample {int(bad[0]) + 2}: "
-                             f"{t[bad[0] + 1]!r} after {t[bad[0]]!r})")
+                             f"{float(t[bad[0] + 1])!r} after {float(t[bad[0]])!r})")
         return cls(kind="csv", t=tuple(t.tolist()), x=tuple(x.tolist()),
                    path=None if path is None else str(path))
 

@@ -98,7 +98,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tuner._checks import check_number
+from tuner._checks import check_number, plain
 from tuner.errors import InputError
 from tuner.logs import STEP_RTOL, as_log
 from tuner.numerics import DERIVATIVE_RULES, INTEGRAL_RULES, differentiate, integrate
@@ -215,7 +215,7 @@ def _discretised(sys, dt, what):
     if tf.isctime():
         return control.c2d(tf, dt, "zoh")
     if tf.dt is not True and not math.isclose(tf.dt, dt, rel_tol=STEP_RTOL):
-        raise InputError(f"{what}: sample time {tf.dt!r} s differs from the log's {dt!r} s")
+        raise InputError(f"{what}: sample time {plain(tf.dt)!r} s differs from the log's {dt!r} s")
     return tf
 
 
@@ -408,7 +408,7 @@ def vrft(log, reference_model, *, structure="PID", integral=INTEGRAL_RULES[0],
     _check_choice("derivative", derivative, DERIVATIVE_RULES)
     _check_choice("prefilter", prefilter, PREFILTERS)
     if isinstance(ar_order, bool) or not isinstance(ar_order, int) or ar_order < 1:
-        raise InputError(f"ar_order: must be an integer >= 1 (got {ar_order!r})")
+        raise InputError(f"ar_order: must be an integer >= 1 (got {plain(ar_order)!r})")
     log = as_log(log, "log")
     dt = log.dt
     if h is None:
