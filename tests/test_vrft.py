@@ -316,7 +316,7 @@ def test_bad_arguments_are_one_line_errors(kwargs, needle):
 def test_no_excitation_and_wrong_types():
     m = control.tf([0.5], [1.0, -0.5], H)
     flat = log_from_arrays(H * np.arange(50), np.zeros(50), np.zeros(50))
-    with pytest.raises(InputError, match="do not determine kp, ki, kd"):
+    with pytest.raises(InputError, match="input is zero throughout; nothing to tune"):
         vrft(flat, m)
     with pytest.raises(TypeError, match="python-control"):
         vrft(_good_log(), ([0.5], [1, -0.5]))
@@ -458,3 +458,83 @@ def test_cli_vrft_bad_input_exit_2_one_line(capsys, tmp_path, edit, needle):
                          "--plant", tmp_path / "plant.yaml")
     assert code == 2 and needle in err and err.count("\n") == 1 and "Traceback" not in err
     assert out == "" and sorted(tmp_path.iterdir()) == before
+
+
+# -- degenerate answers are not success (issue 26) -----------------------------------
+
+def test_a_log_without_excitation_is_refused_as_identify_refuses_it(capsys, tmp_path):
+    """u == 0 with a moving y: VRFT used to answer gains (0, 0, 0), cost 0, exit 0."""
+    _files(tmp_path)
+    t = H * np.arange(300)
+    y = 0.01 * np.random.default_rng(3).normal(size=t.size)
+    write_csv(tmp_path / "idle.csv", {"t": t, "u": np.zeros(t.size), "y": y})
+    code, out, err = run(capsys, "vrft", tmp_path / "idle.csv", "--reference-model",
+                         tmp_path / "m.yaml")
+    assert code == 2 and out == "" and err.count("\n") == 1
+    assert "column u: the input is zero throughout; nothing to tune" in err
+    code, _, err = run(capsys, "identify", tmp_path / "idle.csv", "--model", "fopdt")
+    assert code == 2 and "column u: the input is zero throughout; nothing to identify" in err
+
+
+def _exact_log(tmp_path, plant, gains, name):
+    """A log of ``plant`` and the reference model the PID ``gains`` achieve on it, from
+    which VRFT recovers ``gains`` (test (a)): the answer is known in advance."""
+    u = prbs(800, seed=6)
+    y = control.forced_response(plant, U=u).outputs
+    write_csv(tmp_path / f"{name}.csv", {"t": H * np.arange(len(u)), "u": u, "y": y})
+    m = control.tf(reference_model(plant, gains, "trapezoid", "backward2"))
+    num = ", ".join(repr(float(c)) for c in m.num[0][0])
+    den = ", ".join(repr(float(c)) for c in m.den[0][0])
+    (tmp_path / f"{name}.yaml").write_text(f"tf: {{num: [{num}], den: [{den}]}}\ndt: {H}\n")
+    rules = ["--integral", "trapezoid", "--derivative", "backward2"]
+    return [tmp_path / f"{name}.csv", "--reference-model", tmp_path / f"{name}.yaml", *rules]
+
+
+def test_negative_gains_are_refused_unless_the_known_plant_shows_them_right(capsys, tmp_path):
+    negative = -ROBOT  # a plant of negative gain: its PID has negative gains
+    argv = _exact_log(tmp_path, negative, (-10.8, -17.7, 0.0), "neg")
+    code, out, err = run(capsys, "vrft", *argv, "--structure", "PI")
+    assert code == 2 and out == "" and err.count("\n") == 1
+    assert "negative gains (kp -10.8, ki -17.7)" in err and "--force" in err
+    # the known plant shows the loop stable: these gains are the right answer
+    (tmp_path / "neg-plant.yaml").write_text("tf: {num: [-0.05], den: [1, 0]}\n")
+    code, out, err = run(capsys, "vrft", *argv, "--structure", "PI", "--plant",
+                         tmp_path / "neg-plant.yaml", "--json")
+    data = json.loads(out)
+    assert code == 0 and err == "" and data["status"] == "ok" and data["stable"] is True
+    assert close(data["gains"], (-10.8, -17.7, 0.0))
+    # --force shows a refused answer, with its status and a warning
+    code, out, err = run(capsys, "vrft", *argv, "--structure", "PI", "--force", "--json")
+    data = json.loads(out)
+    assert code == 0 and data["status"] == "degenerate" and "negative gains" in err
+    assert data["problems"] and "negative gains" in data["problems"][0]
+
+
+def test_gains_of_both_signs_and_an_unstable_known_loop_are_refused(capsys, tmp_path):
+    gains = (10.8, 0.0, -0.01)  # a PD whose small negative kd keeps the model's zero inside
+    assert is_stable(*gains, plant=ROBOT, dt_kin=H, h=H, integral="trapezoid",
+                     derivative="backward2")
+    argv = _exact_log(tmp_path, ROBOT, gains, "mixed")
+    code, out, err = run(capsys, "vrft", *argv, "--structure", "PD")
+    assert code == 2 and "gains of both signs (kp 10.8, kd -0.01)" in err
+    # PI gains that a 1000 times stronger plant cannot take
+    argv = _exact_log(tmp_path, ROBOT, (10.8, 17.7, 0.0), "pi")
+    (tmp_path / "strong.yaml").write_text("tf: {num: [50.0], den: [1, 0]}\n")
+    assert not is_stable(10.8, 17.7, 0.0, plant={"tf": {"num": [50.0], "den": [1, 0]}},
+                         dt_kin=H, h=H, integral="trapezoid", derivative="backward2")
+    code, out, err = run(capsys, "vrft", *argv, "--structure", "PI", "--plant",
+                         tmp_path / "strong.yaml")
+    assert code == 2 and "unstable on the known plant" in err
+
+
+@pytest.mark.parametrize("text,needle", [
+    ("tf: {num: [1, 0], den: [1, -0.5]}\ndt: 0.01\n", "strictly proper"),
+    ("tf: {num: [1], den: [1, -0.5]}\ndt: 0.02\n", "sample time 0.02 s differs"),
+    ("tf: {num: [1], den: [1, -1.5]}\ndt: 0.01\n", "is unstable"),
+])
+def test_reference_model_errors_name_the_file(capsys, tmp_path, text, needle):
+    _files(tmp_path)
+    (tmp_path / "m.yaml").write_text(text)
+    code, out, err = run(capsys, "vrft", tmp_path / "log.csv", "--reference-model",
+                         tmp_path / "m.yaml")
+    assert code == 2 and needle in err and err.startswith(f"tuner: error: {tmp_path / 'm.yaml'}: ")

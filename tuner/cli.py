@@ -410,15 +410,21 @@ def _cmd_identify(args):
 def _cmd_vrft(args):
     from tuner.io import dumps
     from tuner.logs import read_log
-    from tuner.vrft import read_reference_model, vrft
+    from tuner.result import OK
+    from tuner.vrft import vrft
 
     log = read_log(args.log)
-    model = read_reference_model(args.reference_model)
     instrument = read_log(args.instrument) if args.instrument else None
     plant = _read_plant(args.plant) if args.plant else None
-    res = vrft(log, model, structure=args.structure, integral=args.integral,
+    res = vrft(log, args.reference_model, structure=args.structure, integral=args.integral,
                derivative=args.derivative, h=args.h, prefilter=args.prefilter,
                instrument=instrument, plant=plant)
+    if res.status != OK:
+        problems = "; ".join(res.problems)
+        if not args.force:
+            raise InputError(f"{args.log}: VRFT gives no usable controller: {problems} "
+                             "(--force shows it anyway)")
+        print(f"tuner: warning: {res.status} answer: {problems}", file=sys.stderr)
     if args.json:
         print(dumps(res.to_dict()))
         return
@@ -587,6 +593,8 @@ def _build_parser():
     p.add_argument("--plant", metavar="PLANT.yaml", help="a known plant (docs/plants.md): "
                    "report the tuned loop's exact stability, gain margin and model-matching error")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    p.add_argument("--force", action="store_true", help="show a degenerate answer (zero gains, "
+                   "gains of both signs, negative gains, an unstable loop) instead of refusing it")
     p.set_defaults(func=_cmd_vrft)
 
     p = sub.add_parser("ask", help="the next gains to try on the robot (hardware study)")

@@ -94,21 +94,26 @@ noiseless open-loop log:
 """
 
 import math
+import os
 from dataclasses import dataclass
 
 import numpy as np
 
 from tuner._checks import check_number, plain
 from tuner.errors import InputError
-from tuner.logs import STEP_RTOL, as_log
+from tuner.logs import STEP_RTOL, as_log, check_excited
 from tuner.numerics import DERIVATIVE_RULES, INTEGRAL_RULES, differentiate, integrate
 from tuner.defaults import GAINS
+from tuner.result import OK
 
-__all__ = ["PREFILTERS", "STRUCTURES", "VRFTResult", "read_reference_model", "vrft"]
+__all__ = ["DEGENERATE", "PREFILTERS", "STRUCTURES", "VRFTResult", "read_reference_model",
+           "vrft"]
 
 #: The gains each structure tunes; the others are fixed at 0.
 STRUCTURES = {"P": ("kp",), "PI": ("kp", "ki"), "PD": ("kp", "kd"), "PID": GAINS}
 PREFILTERS = ("model", "spectrum", "none")
+#: :attr:`VRFTResult.status` of gains with a problem (its ``problems``); usable ones are ``OK``.
+DEGENERATE = "degenerate"
 
 _AR_ORDER = 10        # default order of the input's AR model (prefilter "spectrum")
 _UNIT_CIRCLE = 1.0 - 1e-9  # zeros and poles of M must lie strictly inside
@@ -150,6 +155,12 @@ class VRFTResult:
         With a known plant: the exact gain margin
         (:func:`tuner.stability.gain_margin`); ``None`` in JSON when the loop is
         unstable (NaN) or stable for every factor searched (inf).
+    status : {"ok", "degenerate"}
+        ``"degenerate"`` when the gains are no controller to use as they are.
+    problems : tuple of str
+        Why (:data:`DEGENERATE`): every tuned gain zero, gains of both signs,
+        negative gains without a known plant showing the loop stable, or an
+        unstable loop on the known plant.
     """
 
     gains: dict
@@ -165,6 +176,8 @@ class VRFTResult:
     matching_error: float | None = None
     stable: bool | None = None
     gain_margin: float | None = None
+    status: str = OK
+    problems: tuple = ()
 
     def to_dict(self):
         """Plain dict for JSON (non-finite numbers as ``None``)."""
@@ -175,7 +188,8 @@ class VRFTResult:
                 "integral": self.integral, "derivative": self.derivative, "h": self.h,
                 "dt": self.dt, "prefilter": self.prefilter, "instrumental": self.instrumental,
                 "samples": self.samples, "matching_error": finite(self.matching_error),
-                "stable": self.stable, "gain_margin": finite(self.gain_margin)}
+                "stable": self.stable, "gain_margin": finite(self.gain_margin),
+                "status": self.status, "problems": list(self.problems)}
 
 
 @dataclass(frozen=True)
@@ -238,10 +252,10 @@ def _plant_tf(plant, dt, what):
     return tf
 
 
-def _reference(reference_model, dt):
+def _reference(reference_model, dt, what):
+    """The discrete reference model at the log's step; errors name ``what`` (its file)."""
     from tuner.plant import Plant
 
-    what = "reference_model"
     if isinstance(reference_model, dict):
         reference_model = _as_plant(reference_model, what)
     if isinstance(reference_model, Plant):
@@ -252,15 +266,15 @@ def _reference(reference_model, dt):
     den = np.atleast_1d(np.asarray(tf.den[0][0], dtype=float))
     den = np.trim_zeros(den, "f")
     if den.size == 0:
-        raise InputError("reference_model: the denominator is zero")
+        raise InputError(f"{what}: the denominator is zero")
     num = np.trim_zeros(num, "f")
     if num.size == 0:
-        raise InputError("reference_model: the numerator is zero")
+        raise InputError(f"{what}: the numerator is zero")
     if num.size > den.size:
-        raise InputError("reference_model: improper (numerator degree above the denominator's)")
+        raise InputError(f"{what}: improper (numerator degree above the denominator's)")
     d = den.size - num.size
     if d == 0:
-        raise InputError("reference_model: must be strictly proper (at least one sample of "
+        raise InputError(f"{what}: must be strictly proper (at least one sample of "
                          "delay): in tuner's loop u_k first moves y_{k+1}")
     for kind, poly in (("poles", den), ("zeros", num)):
         roots = np.roots(poly)
@@ -268,7 +282,7 @@ def _reference(reference_model, dt):
             problem = ("is unstable" if kind == "poles" else
                        "has zeros on or outside the unit circle: its inverse (the virtual "
                        "reference) would grow without bound")
-            raise InputError(f"reference_model: {problem} (largest |{kind[:-1]}| "
+            raise InputError(f"{what}: {problem} (largest |{kind[:-1]}| "
                              f"{np.max(np.abs(roots)):.6g})")
     a = den / den[0]
     b = np.concatenate((np.zeros(d), num / den[0]))
@@ -378,10 +392,11 @@ def vrft(log, reference_model, *, structure="PID", integral=INTEGRAL_RULES[0],
     ----------
     log : ExperimentLog or path
         Open-loop log, or closed-loop log (``r`` column, not needed by VRFT).
-    reference_model : control.TransferFunction, control.StateSpace, Plant or mapping
+    reference_model : control.TransferFunction, control.StateSpace, Plant, mapping or path
         Wanted closed loop ``M`` from reference to output; discrete at the log's
         sample time, or continuous (discretised by zero-order hold); a
-        :class:`tuner.Plant` or plant mapping may carry an input delay.
+        :class:`tuner.Plant` or plant mapping may carry an input delay; a path is
+        a YAML file of :func:`read_reference_model` (its errors name the file).
     structure : {"PID", "PI", "PD", "P"}
         Gains to tune; the others are fixed at 0.
     integral, derivative : str
@@ -415,10 +430,15 @@ def vrft(log, reference_model, *, structure="PID", integral=INTEGRAL_RULES[0],
         h = dt
     check_number("h", h, positive=True, error=InputError)
     h = float(h)
-    model = _reference(reference_model, dt)
+    check_excited(log, "tune")
+    what = "reference_model"
+    if isinstance(reference_model, (str, os.PathLike)):
+        what = str(reference_model)  # every error names the file
+        reference_model = read_reference_model(reference_model)
+    model = _reference(reference_model, dt, what)
     n = len(log)
     if model.d >= n - 1:
-        raise InputError(f"reference_model: its delay of {model.d} samples leaves nothing of "
+        raise InputError(f"{what}: its delay of {model.d} samples leaves nothing of "
                          f"the {n}-sample log")
     inst = None
     if instrument is not None:
@@ -459,10 +479,36 @@ def vrft(log, reference_model, *, structure="PID", integral=INTEGRAL_RULES[0],
     known = (None, None, None)
     if plant is not None:
         known = _known_plant(plant, gains, model, integral, derivative, h, dt, n)
+    problems = _problems(gains, STRUCTURES[structure], known[1])
     return VRFTResult(gains=gains, cost=float(np.mean(residual ** 2)), structure=structure,
                       integral=integral, derivative=derivative, h=h, dt=dt, prefilter=prefilter,
                       instrumental=inst is not None, samples=rows, matching_error=known[0],
-                      stable=known[1], gain_margin=known[2])
+                      stable=known[1], gain_margin=known[2],
+                      status=DEGENERATE if problems else OK, problems=problems)
+
+
+def _problems(gains, tuned, stable):
+    """Why the tuned gains are no controller to use as they are (empty if none).
+
+    A PID acts against the error with every gain of one sign: that of the plant's gain,
+    positive for most plants. Gains of mixed signs, all zero, or all negative without a
+    known plant that shows the loop stable, and an unstable loop on the known plant,
+    are reported, not taken for success.
+    """
+    values = {g: gains[g] for g in tuned}
+    text = ", ".join(f"{g} {v:.4g}" for g, v in values.items())
+    out = []
+    signs = {math.copysign(1.0, v) for v in values.values() if v != 0}
+    if not signs:
+        out.append(f"every tuned gain is 0 ({text})")
+    elif len(signs) > 1:
+        out.append(f"gains of both signs ({text}): the controller pushes the error both ways")
+    elif signs == {-1.0} and not stable:
+        out.append(f"negative gains ({text}): right only for a plant whose gain is negative; "
+                   "give the known plant to check the loop")
+    if stable is False:
+        out.append("the tuned loop is unstable on the known plant")
+    return tuple(out)
 
 
 # -- reference models from YAML --------------------------------------------------
