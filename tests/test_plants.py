@@ -1018,6 +1018,77 @@ def test_cli_margins_with_a_plant(capsys, tmp_path):
         gain_margin(1.0, 2.0, 0.05, plant=_CLI_GOOD, dt_kin=H, integral="simpson"), rel=1e-12)
 
 
+def _delayed_loop_radius(kp, ki, h, delay_steps):
+    """Spectral radius per step of 1/(s + 1) with a delay under a trapezoid PI, built by
+    python-control from state spaces (a shift register for the delay), independently of
+    tuner.stability's lifted map."""
+    d = delay_steps
+    shift = control.ss(np.eye(d, k=-1), np.eye(d, 1), np.eye(1, d, d - 1), 0.0, h)
+    plant = control.series(shift, control.ss(control.c2d(control.tf([1], [1, 1]), h)))
+    z = control.tf([1, 0], [1], h)
+    pi = control.ss(kp + ki * h / 2 * (z + 1) / (z - 1))
+    loop = control.feedback(control.series(pi, plant), 1)
+    return float(np.max(np.abs(np.linalg.eigvals(loop.A))))
+
+
+def test_cli_margins_on_an_unstable_loop_prints_only_what_is_defined(capsys, tmp_path):
+    """1/(s + 1) with a 20 s delay: margins said 'unstable' and beside it a gain margin and
+    a phase margin that ignore the lowest phase crossover (|L| > 1 there); issue 21's
+    `--kp 200` printed a gain margin of 15000.6 and an Ms beside 'n/a (unstable)'."""
+    path = _plant_file(tmp_path, {"tf": {"num": [1.0], "den": [1.0, 1.0]}, "delay": 20.0})
+    loop = ["--plant", path, "--h", "0.1", "--dt-kin", "0.1", "--integral", "trapezoid"]
+    gains = ["--kp", "0.5", "--ki", "0.5", "--kd", "0"]
+    rho = _delayed_loop_radius(0.5, 0.5, 0.1, 200)
+    assert rho > 1.0
+    # what the frequency response alone says: a "gain margin" above 1 at a higher crossover
+    m = margins(0.5, 0.5, 0.0, plant=Plant.from_config(yaml.safe_load(open(path))), h=0.1,
+                dt_kin=0.1, integral="trapezoid")
+    assert m.gain_margin > 1.0 and math.isfinite(m.phase_margin)
+    code, out, err = _cli(capsys, "margins", *gains, *loop, "--json")
+    doc = json.loads(out)
+    assert code == 0 and err == "" and doc["stable"] is False
+    assert doc["spectral_radius"] == pytest.approx(rho, rel=1e-9)
+    assert doc["frequency"] is None and doc["exact_gain_margin"] is None
+    assert set(doc["undefined"]) == {"exact_gain_margin", "gain_margin", "phase_margin", "ms",
+                                     "mt", "crossover_frequency", "phase_crossover_frequency",
+                                     "ms_frequency"}
+    assert all("unstable" in why for why in doc["undefined"].values())
+    code, out, _ = _cli(capsys, "margins", *gains, *loop)
+    assert code == 0 and "unstable" in out
+    for label in ("gain margin ", "phase margin ", "Ms ", "Mt "):
+        assert not any(line.strip("│ ").startswith(label) for line in out.splitlines()), out
+    assert "undefined: exact gain margin, gain margin" in out and "Ms, frequency of Ms" in out
+    # issue 21: its DC motor 2/(s(0.5s + 1)) with a 20 ms delay at kp 200
+    motor = {"tf": {"num": [2.0], "den": [0.5, 1.0, 0.0]}, "delay": 0.02}
+    path = _plant_file(tmp_path, motor, "motor.yaml")
+    code, out, _ = _cli(capsys, "margins", "--kp", "200", "--ki", "0.029", "--kd", "3.69",
+                        "--plant", path, "--dt-kin", "0.01", "--integral", "trapezoid")
+    assert spectral_radius(200.0, 0.029, 3.69, plant=motor, dt_kin=0.01,
+                           integral="trapezoid") > 1.0
+    assert code == 0 and "unstable" in out
+    rows = [line.strip("│ ") for line in out.splitlines()]
+    assert not any(r.startswith(("exact gain margin", "gain margin", "Ms", "Mt")) for r in rows)
+
+
+def test_cli_margins_says_why_a_metric_is_undefined(capsys, tmp_path):
+    # a period-2 rule: only the exact gain margin
+    code, out, _ = _cli(capsys, "margins", "--kp", "10.8", "--ki", "17.7", "--kd", "3.2")
+    assert code == 0 and "exact gain margin" in out
+    assert "undefined: gain margin, phase crossover, phase margin, gain crossover, Ms" in out
+    assert "'simpson-paper' rule alternates with period 2" in out
+    # |L| < 1 everywhere: no gain crossover, so no phase margin; the rest is defined
+    path = _plant_file(tmp_path, {"tf": {"num": [1.0], "den": [1.0, 1.0]}})
+    code, out, _ = _cli(capsys, "margins", "--kp", "0.5", "--ki", "0", "--kd", "0", "--plant",
+                        path, "--dt-kin", "0.01", "--integral", "trapezoid", "--json")
+    doc = json.loads(out)
+    m = margins(0.5, 0.0, 0.0, plant={"tf": {"num": [1.0], "den": [1.0, 1.0]}}, dt_kin=0.01,
+                integral="trapezoid")
+    assert not math.isfinite(m.phase_margin) and math.isfinite(m.ms)
+    assert code == 0 and doc["undefined"]["phase_margin"] == "|L| never crosses 1"
+    assert "phase_margin" not in doc["frequency"]
+    assert doc["frequency"]["ms"] == pytest.approx(m.ms, rel=1e-12)
+
+
 @pytest.mark.parametrize("mapping,key", _CLI_BAD,
                          ids=[f"{k}-{i}" for i, (_, k) in enumerate(_CLI_BAD)])
 def test_cli_bad_plant_exits_2_with_one_line(capsys, tmp_path, mapping, key):

@@ -218,6 +218,58 @@ def _cmd_map(args):
         print(f"maps in {out}/")
 
 
+#: The rows of `tuner margins`: (label, key of Margins.to_dict, unit).
+_MARGIN_ROWS = (("gain margin", "gain_margin", ""),
+                ("  phase crossover", "phase_crossover_frequency", " rad/s"),
+                ("phase margin", "phase_margin", " deg"),
+                ("  gain crossover", "crossover_frequency", " rad/s"), ("Ms", "ms", ""),
+                ("  at", "ms_frequency", " rad/s"), ("Mt", "mt", ""))
+_MARGIN_NAMES = {"exact_gain_margin": "exact gain margin", "ms_frequency": "frequency of Ms",
+                 **{key: label.strip() for label, key, _ in _MARGIN_ROWS if key != "ms_frequency"}}
+
+
+_KAPPA_MAX = 1e4  # tuner.stability.gain_margin's default
+_BEYOND = f"stable for every factor up to {_KAPPA_MAX:g} on the gains"
+
+
+def _margins_doc(args, s, rho, exact, freq):
+    """The margins of one loop as `tuner margins` reports them: only what is defined, and
+    under ``undefined`` why each other metric is not."""
+    from tuner.frequency import LTI_RULES
+
+    keys = [key for _, key, _ in _MARGIN_ROWS]
+    undefined = {}
+    if not rho < 1.0:
+        why = (f"the closed loop is unstable, spectral radius {rho:.8g} >= 1: margins and peak "
+               "sensitivities measure how far a stable loop is from instability")
+        undefined = dict.fromkeys(["exact_gain_margin"] + keys, why)
+        exact, freq = None, None
+    elif freq is None:
+        undefined = dict.fromkeys(keys, (
+            f"the {s.integral!r} rule alternates with period 2: the loop has no transfer "
+            f"function, so only the exact gain margin is defined; time-invariant rules: "
+            f"{', '.join(LTI_RULES)}"))
+    else:
+        if freq["gain_margin"] is None or freq["phase_crossover_frequency"] is None:
+            undefined["gain_margin"] = undefined["phase_crossover_frequency"] = (
+                "no phase crossover of L (at -180 deg) with |L| < 1")
+        if freq["phase_margin"] is None or freq["crossover_frequency"] is None:
+            undefined["phase_margin"] = undefined["crossover_frequency"] = "|L| never crosses 1"
+        freq = {k: v for k, v in freq.items() if k not in undefined}
+    if exact == float("inf"):
+        exact = None
+        undefined["exact_gain_margin"] = _BEYOND
+    by_reason = {}  # the table shows a margin beyond the search as "> 1e4"
+    for key, why in undefined.items():
+        if why != _BEYOND:
+            by_reason.setdefault(why, []).append(key)
+    note = "\n".join(f"undefined: {', '.join(_MARGIN_NAMES[k] for k in names)} ({why})"
+                      for why, names in by_reason.items()) or None
+    return {"gains": {"kp": args.kp, "ki": args.ki, "kd": args.kd},
+            "spectral_radius": rho, "stable": bool(rho < 1.0), "exact_gain_margin": exact,
+            "frequency": freq, "undefined": undefined, "note": note}
+
+
 def _cmd_margins(args):
     from rich.console import Console
     from rich.table import Table
@@ -230,20 +282,15 @@ def _cmd_margins(args):
     try:
         s = make_settings(**_settings_from_args(args))
         lin = make_settings(s, w_max=None, accel_max=None)
-        exact = gain_margin(args.kp, args.ki, args.kd, settings=lin)
         rho = spectral_radius(args.kp, args.ki, args.kd, settings=lin)
-        freq = margins(args.kp, args.ki, args.kd, settings=lin).to_dict() \
-            if s.integral in LTI_RULES else None
+        exact = freq = None
+        if rho < 1.0:
+            exact = gain_margin(args.kp, args.ki, args.kd, kappa_max=_KAPPA_MAX, settings=lin)
+            freq = margins(args.kp, args.ki, args.kd, settings=lin).to_dict() \
+                if s.integral in LTI_RULES else None
     except (TypeError, ValueError) as exc:
         raise InputError(str(exc)) from None
-    doc = {"gains": {"kp": args.kp, "ki": args.ki, "kd": args.kd},
-           "spectral_radius": rho, "stable": rho < 1.0,
-           "exact_gain_margin": exact if exact == exact and exact != float("inf") else None,
-           "frequency": freq,
-           "note": None if freq is not None else
-           (f"the {s.integral!r} rule alternates with period 2: the loop has no transfer "
-            f"function, so only the exact gain margin is defined (time-invariant rules: "
-            f"{', '.join(LTI_RULES)})")}
+    doc = _margins_doc(args, s, rho, exact, freq)
     if args.json:
         print(dumps(doc))
         return
@@ -251,16 +298,13 @@ def _cmd_margins(args):
     table.add_column("metric")
     table.add_column("value", justify="right")
     table.add_row("spectral radius", f"{rho:.8g} ({'stable' if rho < 1 else 'unstable'})")
-    table.add_row("exact gain margin (lifted)", "n/a (unstable)" if exact != exact else
-                  ("inf" if exact == float("inf") else f"{exact:.8g}"))
-    if freq is not None:
-        rows = (("gain margin", "gain_margin", ""), ("  phase crossover", "phase_crossover_frequency",
-                " rad/s"), ("phase margin", "phase_margin", " deg"),
-                ("  gain crossover", "crossover_frequency", " rad/s"), ("Ms", "ms", ""),
-                ("  at", "ms_frequency", " rad/s"), ("Mt", "mt", ""))
-        for label, key, unit in rows:
-            v = freq[key]
-            table.add_row(label, "none" if v is None else f"{v:.8g}{unit}")
+    if doc["exact_gain_margin"] is not None:
+        table.add_row("exact gain margin (lifted)", f"{doc['exact_gain_margin']:.8g}")
+    elif doc["undefined"].get("exact_gain_margin") == _BEYOND:
+        table.add_row("exact gain margin (lifted)", f"> {_KAPPA_MAX:g} (largest factor searched)")
+    for label, key, unit in _MARGIN_ROWS:
+        if doc["frequency"] is not None and key in doc["frequency"]:
+            table.add_row(label, f"{doc['frequency'][key]:.8g}{unit}")
     Console().print(table)
     if doc["note"]:
         print(doc["note"])
