@@ -26,11 +26,13 @@ for the deterministic engines; for optuna, whose sampler restarts its random
 stream on resume, the trials told before the interrupt kept as they were in the
 reference and the requested number of trials complete.
 
-The references run in this process, and the draws are forked from it (warm
-imports, kernels loaded), so a draw costs its run, not an interpreter's start. The ``--compile-draws`` runs instead start a fresh
-interpreter with an empty ``NUMBA_CACHE_DIR`` and are interrupted while the
-main thread compiles a kernel (the first compile once the output folder
-exists); they are resumed forked, with warm kernels.
+The references run in this process and the draws are forked from it (warm
+imports, kernels loaded), so a draw costs its run, not an interpreter's start;
+the phases are timed on one more forked run, as the draws run them. The
+``--compile-draws`` runs instead start a fresh interpreter with an empty
+``NUMBA_CACHE_DIR`` and are interrupted while the main thread compiles a kernel
+(the first compile once the output folder exists); they are resumed forked,
+with warm kernels.
 
 Run: ``python benchmarks/bench_interrupts.py [--draws 20] [--compile-draws 20] [--seed 0]
 [--engines nelder-mead,optuna,casadi,cvxpy,classical]``

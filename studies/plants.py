@@ -24,9 +24,12 @@ and its message, never a crash of the study.
 Outputs: ``results.json`` (``cases[]``, each with its ``rows``), ``table.csv``
 (one line per row), ``load_<case>.png`` (the load responses of every row, PI and
 PID side by side), ``iae_vs_ms.png`` (IAE against Ms per case) and
-``report.md`` whose conclusions come from :func:`conclusions` on those numbers.
+``report.md`` whose conclusions come from :func:`conclusions` on those numbers;
+``cases/<case>.json`` keeps each case as it finishes, so that ``--resume`` runs
+only the cases an interrupted run did not finish (under the same config).
 """
 
+import json
 import sys
 import time
 from dataclasses import dataclass
@@ -41,14 +44,15 @@ from tuner._schema import Strict
 from tuner.config import (BoundsModel, EngineModel, GainsModel, ObjectiveModel, SimulationModel,
                           engine_labels, simulation_settings, validate_config)
 from tuner.engines import ClassicalEngine
-from tuner.errors import ConfigError, interrupted
+from tuner.errors import ConfigError, InputError, interrupted
 from tuner.frequency import frequency_model, margins
-from tuner.io import default_out_dir, output_folder, write_json, write_text
+from tuner.io import (default_out_dir, digest, output_folder, plain_json, write_json,
+                      write_text)
 from tuner.defaults import GAINS
 from tuner.objective import CONSTRAINT_PENALTY, CONSTRAINT_TOL, Scenario
 from tuner.study import StudyOutcome, provenance
 
-__all__ = ["BASELINES", "PlantsConfig", "STRUCTURES", "conclusions", "load", "run"]
+__all__ = ["BASELINES", "CASES", "PlantsConfig", "STRUCTURES", "conclusions", "load", "run"]
 
 #: Structure -> gains held at 0.
 STRUCTURES = {"PI": ("kd",), "PID": ()}
@@ -70,6 +74,10 @@ _NAME = r"^[A-Za-z0-9_.-]+$"
 #: Metrics a matched case can bound by the reference's value, and which side.
 MATCH_SIDE = {"ms": "max", "phase_margin": "min"}
 MATCHABLE = tuple(MATCH_SIDE)
+#: Folder of the output that keeps each finished case (``<case>.json``: its rows, scans and
+#: engine times, the hash of the validated config, and the file's own sha256), which
+#: ``--resume`` reuses when the config is the same.
+CASES = "cases"
 #: Grid points per free gain of the scan that looks for the smallest Ms when no engine
 #: found feasible gains (PI: 2 free gains, PID: 3).
 _SCAN_POINTS = {1: 201, 2: 61, 3: 17}
@@ -745,45 +753,113 @@ def _plot_scatter(doc, path):
     save_figure(fig, path, force=True)
 
 
+def _run_case(cfg, case, labels, progress):
+    """Tune, scan and compare one case: ``(case document, runs by structure, engine times)``."""
+    rows, runs, scans = [], {s: [] for s in cfg.structures}, {}
+    times = {lab: [0, 0.0] for lab in labels}
+    for s in cfg.structures:
+        tuned = []
+        for model, label in zip(cfg.engines, labels):
+            row, res = _tune(cfg, case, s, model, label, progress)
+            times[label][0] += 1
+            times[label][1] += row["wall_time_s"]
+            tuned.append(row)
+            if res is not None:
+                runs[s].append((row, res))
+        rows += tuned
+        if _best(tuned) is None:
+            scans[s] = _scan(case, s)  # is the bound within reach at all?
+        for row, res in _baselines(case, s) + _reference(case, s):
+            rows.append(row)
+            if res is not None:
+                runs[s].append((row, res))
+    p = case.plant
+    doc = {"name": case.name, "plant": p.name, "title": p.title or p.name,
+           "matched": list(case.matched), "constraints": case.constraints,
+           "h": p.h, "horizon": p.horizon, "plant_config": case.settings.plant.to_config(),
+           "bounds": p.bounds.model_dump(), "start": p.start.model_dump(),
+           "figure": f"load_{case.name}.png", "rows": rows, "scans": scans}
+    return doc, runs, times
+
+
+def _case_file(out, case):
+    return out / CASES / f"{case.name}.json"
+
+
+def _store_case(out, case, config_digest, doc, times):
+    """Keep a finished case for --resume (see :data:`CASES`); return its document as it
+    reads back, so that a fresh and a resumed run go on from the same numbers."""
+    # inf and NaN kept (a gain margin may be inf): the case reads back exactly
+    body = json.loads(plain_json({"config_sha256": config_digest, "case": doc,
+                                  "engine_time": times}))
+    (out / CASES).mkdir(exist_ok=True)
+    write_text(_case_file(out, case), plain_json({**body, "sha256": digest(body)}) + "\n",
+               force=True)
+    return body["case"]
+
+
+def _stored_case(out, case, config_digest):
+    """A finished case of the interrupted run, if it was run under the same config:
+    ``(case document, engine times)``, else None. A file that does not match its own
+    hash is refused."""
+    path = _case_file(out, case)
+    if not path.is_file():
+        return None
+    try:
+        stored = json.loads(path.read_text())
+        body = {k: stored[k] for k in ("config_sha256", "case", "engine_time")}
+        intact = digest(body) == stored["sha256"]
+    except (OSError, ValueError, KeyError, TypeError):
+        intact = False
+    if not intact:
+        raise InputError(f"{path}: does not match its own sha256 (edited or cut short); delete "
+                         "it to run that case again")
+    if body["config_sha256"] != config_digest:
+        return None  # the config changed since: the case runs again
+    return body["case"], body["engine_time"]
+
+
+def _case_runs(case, doc, structures):
+    """The simulated runs of a stored case's rows, for its figure."""
+    runs = {s: [] for s in structures}
+    for row in doc["rows"]:
+        if row["gains"]:
+            g = row["gains"]
+            runs[row["structure"]].append(
+                (row, simulate(g["kp"], g["ki"], g["kd"], settings=case.settings)))
+    return runs
+
+
 def run(path, out_dir=None, *, resume=False, workers=1, force=False, progress=None):
     """Run the study in config ``path``; see the module docstring.
 
-    ``resume`` reruns into an interrupted folder and ``workers`` is accepted for the
-    common interface (every tuning here is short). ``progress(label, evaluations,
-    best_cost, done=False)`` is called while engines run, when given.
+    Every finished case is kept in ``cases/<case>.json`` with the hash of the
+    validated config; ``resume`` continues an interrupted folder, reusing the cases
+    it finished under the same config and running the others. ``workers`` is
+    accepted for the common interface (every tuning here is short).
+    ``progress(label, evaluations, best_cost, done=False)`` is called while engines
+    run, when given.
     """
     cfg, cases = load(path)
     out = Path(out_dir) if out_dir is not None else default_out_dir(cfg.name)
     t0 = time.perf_counter()
     labels = engine_labels(cfg.engines)
+    config_digest = digest(cfg.model_dump())
     with output_folder(out, force=force, resume=resume):
         case_docs, all_runs = [], {}
         engine_time = {lab: {"tunings": 0, "wall_time_s": 0.0} for lab in labels}
         for case in cases:
-            rows, runs, scans = [], {s: [] for s in cfg.structures}, {}
-            for s in cfg.structures:
-                tuned = []
-                for model, label in zip(cfg.engines, labels):
-                    row, res = _tune(cfg, case, s, model, label, progress)
-                    engine_time[label]["tunings"] += 1
-                    engine_time[label]["wall_time_s"] += row["wall_time_s"]
-                    tuned.append(row)
-                    if res is not None:
-                        runs[s].append((row, res))
-                rows += tuned
-                if _best(tuned) is None:
-                    scans[s] = _scan(case, s)  # is the bound within reach at all?
-                for row, res in _baselines(case, s) + _reference(case, s):
-                    rows.append(row)
-                    if res is not None:
-                        runs[s].append((row, res))
-            p = case.plant
-            case_docs.append({
-                "name": case.name, "plant": p.name, "title": p.title or p.name,
-                "matched": list(case.matched), "constraints": case.constraints,
-                "h": p.h, "horizon": p.horizon, "plant_config": case.settings.plant.to_config(),
-                "bounds": p.bounds.model_dump(), "start": p.start.model_dump(),
-                "figure": f"load_{case.name}.png", "rows": rows, "scans": scans})
+            stored = _stored_case(out, case, config_digest) if resume else None
+            if stored is None:
+                doc, runs, times = _run_case(cfg, case, labels, progress)
+                doc = _store_case(out, case, config_digest, doc, times)
+            else:
+                doc, times = stored
+                runs = _case_runs(case, doc, cfg.structures)
+            for lab, (tunings, wall) in times.items():
+                engine_time[lab]["tunings"] += tunings
+                engine_time[lab]["wall_time_s"] += wall
+            case_docs.append(doc)
             all_runs[case.name] = runs
         doc = {
             "study": "plants",

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tuner.errors import ConfigError
+from tuner.errors import ConfigError, InputError
 from tuner.study import run_config
 from tuner.studies import STUDIES, get_study
 
@@ -463,6 +463,72 @@ def test_plants_outputs(plants_run):
     lines = (out / "table.csv").read_text().splitlines()
     assert len(lines) == 1 + sum(len(c["rows"]) for c in doc["cases"])
     assert not (out / "INCOMPLETE").exists()
+
+
+def _without_times(obj):
+    """A results document without its wall times (the one thing two runs differ in)."""
+    if isinstance(obj, dict):
+        return {k: _without_times(v) for k, v in obj.items()
+                if k not in ("wall_time_s", "engine_time")}
+    if isinstance(obj, list):
+        return [_without_times(v) for v in obj]
+    return obj
+
+
+def test_plants_resume_keeps_the_finished_cases(plants_run, tmp_path, monkeypatch):
+    """--resume was a full rerun (154 s, as long as a fresh run): now only the cases the
+    interrupted run did not finish run again, and the result is the uninterrupted one.
+    The folder of an uninterrupted run, without its last case, is what a Ctrl-C during
+    that case leaves (its other cases kept in cases/)."""
+    import shutil
+
+    mod = _script("plants")
+    out = tmp_path / "run"
+    shutil.copytree(plants_run.out_dir, out)
+    assert sorted(p.name for p in (out / mod.CASES).iterdir()) == [
+        "dead.json", "lag3-match-ms.json", "lag3.json"]
+    for name in ("results.json", "report.md", "table.csv", f"{mod.CASES}/dead.json"):
+        (out / name).unlink()
+    (out / "INCOMPLETE").write_text("")
+    path = _write(tmp_path, "plants.yaml", PLANTS)
+    tune, tuned = mod._tune, []
+
+    def interrupted(cfg, case, *args):
+        tuned.append(case.name)
+        raise KeyboardInterrupt  # Ctrl-C as soon as an engine starts
+
+    monkeypatch.setattr(mod, "_tune", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        run_config(path, out, resume=True)
+    assert tuned == ["dead"]  # the finished cases were not run again
+    assert (out / "INCOMPLETE").exists() and not (out / "results.json").exists()
+    assert not (out / mod.CASES / "dead.json").exists()
+
+    def counted(cfg, case, *args):
+        tuned.append(case.name)
+        return tune(cfg, case, *args)
+
+    tuned.clear()
+    monkeypatch.setattr(mod, "_tune", counted)
+    resumed = run_config(path, out, resume=True)
+    assert set(tuned) == {"dead"} and not (out / "INCOMPLETE").exists()
+    fresh = json.loads(json.dumps(plants_run.results, default=float))
+    again = json.loads(json.dumps(resumed.results, default=float))
+    assert _without_times(again["cases"]) == _without_times(fresh["cases"])
+    assert again["conclusions"] == fresh["conclusions"]
+    saved = [json.loads((d / "results.json").read_text()) for d in (out, plants_run.out_dir)]
+    assert _without_times(saved[0]["cases"]) == _without_times(saved[1]["cases"])
+
+    # a kept case is reused only under the config it was run with
+    _, cases = mod.load(path)
+    assert mod._stored_case(out, cases[0], "another config") is None
+    # and one that does not match its own hash is refused, naming it
+    (out / "INCOMPLETE").write_text("")
+    stored = out / mod.CASES / "lag3.json"
+    stored.write_text(stored.read_text().replace('"iae": ', '"iae": 1', 1))
+    with pytest.raises(InputError) as err:
+        run_config(path, out, resume=True)
+    assert str(stored) in str(err.value) and "sha256" in str(err.value)
 
 
 @pytest.mark.parametrize("change, key", [

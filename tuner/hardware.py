@@ -38,7 +38,6 @@ first ``horizon/h + 1`` samples are scored (the result says how many the log had
 """
 
 import contextlib
-import hashlib
 import json
 import math
 import time
@@ -50,6 +49,7 @@ import numpy as np
 from tuner._checks import plain
 from tuner.errors import InputError
 from tuner.defaults import GAINS
+from tuner.io import digest
 
 __all__ = ["REFERENCE_TOL", "StudyStatus", "Suggestion", "TellResult", "ask", "status", "tell"]
 
@@ -205,10 +205,6 @@ def _build(cfg, settings, folder):
     return _Study(folder=folder, cfg=cfg, settings=settings, objective=objective, model=model)
 
 
-def _digest(doc):
-    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
-
-
 #: The keys of study.json (:func:`_frozen_doc`).
 _FROZEN_KEYS = ("config", "config_file", "sha256")
 
@@ -225,7 +221,7 @@ def _frozen_doc(cfg, path):
     sim = doc["simulation"]
     if sim.get("reference_csv"):
         sim["reference_csv"] = str((base / sim["reference_csv"]).resolve())
-    return {"config": doc, "config_file": str(path), "sha256": _digest(doc)}
+    return {"config": doc, "config_file": str(path), "sha256": digest(doc)}
 
 
 def _load_folder(folder):
@@ -245,7 +241,7 @@ def _load_folder(folder):
     missing = [k for k in _FROZEN_KEYS if not isinstance(doc, dict) or k not in doc]
     if missing:
         raise InputError(f"{path}: not a tuner study file (no {missing[0]!r} key)")
-    if _digest(doc["config"]) != doc["sha256"]:
+    if digest(doc["config"]) != doc["sha256"]:
         # the handed-out gains and the safety check come from this config: never trust an
         # edited one (ask compares the config file with the hash, not with the config here)
         raise InputError(f"{path}: its config does not match its sha256 (edited since the "

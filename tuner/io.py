@@ -8,6 +8,7 @@ option and the path. Figures are written in the format their extension names.
 """
 
 import errno
+import hashlib
 import json
 import os
 import tempfile
@@ -20,8 +21,9 @@ from tuner.errors import InputError
 from tuner.limits import MAX_TABLE_BYTES
 
 __all__ = ["FIGURE_FORMATS", "INCOMPLETE", "atomic_path", "check_output", "check_size",
-           "default_out_dir", "dumps", "figure_format", "json_default", "new_output_dir",
-           "output_folder", "read_input", "write_csv", "write_json", "write_text"]
+           "default_out_dir", "digest", "dumps", "figure_format", "json_default",
+           "new_output_dir", "output_folder", "plain_json", "read_input", "write_csv",
+           "write_json", "write_text"]
 
 #: Marker file present in an output folder from its creation until the run finished.
 INCOMPLETE = "INCOMPLETE"
@@ -271,6 +273,37 @@ def _clean(obj):
     if isinstance(obj, (list, tuple)):
         return [_clean(v) for v in obj]
     return obj
+
+
+def plain_json(obj, sort_keys=False):
+    """``obj`` as JSON text with numpy scalars as the numbers they hold, and inf and NaN
+    as Python writes them (``Infinity``, ``NaN``; not strict JSON: for tuner's own
+    stored files, which read back exactly).
+
+    Examples
+    --------
+    >>> plain_json({"gm": float("inf"), "ms": np.float64(1.5)})
+    '{"gm": Infinity, "ms": 1.5}'
+    """
+    return json.dumps(obj, sort_keys=sort_keys, default=_item)
+
+
+def digest(obj):
+    """sha256 (hex) of ``obj``'s :func:`plain_json` with sorted keys: the hash a stored
+    file records of its own content, to check it against on reading.
+
+    Examples
+    --------
+    >>> digest({"b": [1, 2.5], "a": None}) == digest({"a": None, "b": [1, 2.5]})
+    True
+    """
+    return hashlib.sha256(plain_json(obj, sort_keys=True).encode()).hexdigest()
+
+
+def _item(obj):
+    if isinstance(obj, np.generic):
+        return obj.item()
+    raise TypeError(f"cannot encode {type(obj).__name__} as JSON")
 
 
 def dumps(obj, indent=None):
