@@ -17,8 +17,10 @@ classical      its ``tune`` (the rules and the exact ultimate gain)
 
 The phase is the ``k``-th occurrence (``k`` drawn from the reference run's
 occurrences) and the signal comes at a drawn fraction (0.2 to 0.8) of that
-occurrence's length in the reference run; ``inside`` records whether the
-occurrence was still running when the signal was sent. Each draw records the
+occurrence's length in the timed run; ``inside`` records whether the
+occurrence was still running when the signal was sent. A run that finished
+before its signal came proves nothing: it is made again with half the delay
+(``attempts``). Each draw records the
 exit status (130 expected), whether the folder kept ``INCOMPLETE`` and has no
 ``results.json``, whether stderr holds a traceback, then the resumed run's exit
 status and whether its result equals the reference's: the same gains and cost
@@ -77,6 +79,7 @@ ENGINES = {
     "classical": ("{name: classical, rule: best}", "tune"),
 }
 _TIMEOUT = 300.0
+_ATTEMPTS = 4  # runs of one draw at most, each with half the delay of the one before
 
 # events of the instrumented phases, written by the process that runs them
 _SINK = {"fd": None, "events": []}
@@ -226,9 +229,14 @@ def _same(engine, ref, got, kept, ref_trials):
 def _outcome(folder, code):
     err = (folder / "stderr.txt").read_text() if (folder / "stderr.txt").is_file() else ""
     out = folder / "out"
-    return {"exit": code, "incomplete": (out / "INCOMPLETE").is_file(),
-            "results_written": (out / "results.json").is_file(),
-            "traceback": "Traceback" in err, "exception_ignored": "Exception ignored" in err}
+    doc = {"exit": code, "incomplete": (out / "INCOMPLETE").is_file(),
+           "results_written": (out / "results.json").is_file(),
+           "traceback": "Traceback" in err, "exception_ignored": "Exception ignored" in err}
+    if code != 130 or doc["traceback"]:
+        doc["stderr"] = err[-1500:]
+        engine = _engine_doc(out)
+        doc["message"] = None if engine is None else engine["message"]
+    return doc
 
 
 def _resume(engine, cfg, folder, ref, ref_trials):
@@ -264,27 +272,34 @@ def _reference(engine, cfg, root):
 
 
 def _draw(engine, cfg, root, i, rng, phases, ref, ref_trials):
-    folder = root / f"{engine}-{i}"
-    folder.mkdir()
+    """One interrupted run and its resume. A run can be faster than the timed one: one
+    that finished before the signal came proves nothing, and the draw is made again
+    (``attempts``) with half the delay."""
     k = int(rng.integers(len(phases)))
     start, end = phases[k]
     fraction = float(rng.uniform(0.2, 0.8))
     phase = ENGINES[engine][1]
-    t0 = time.perf_counter()
-    pid, fd = _fork_run([cfg, "--out", folder / "out"], folder, events=True)
-    seen = _events(fd, until=lambda ev: sum(p == phase and kk == "start"
-                                            for p, kk, _ in ev) > k)
-    time.sleep(fraction * (end - start))
-    sent = time.monotonic()
-    os.kill(pid, signal.SIGINT)
-    seen += _events(fd)
-    os.close(fd)
-    code = _wait(pid)
-    mine = _intervals(seen, phase)
-    inside = len(mine) > k and (mine[k][1] is None or mine[k][1] > sent)
+    for attempt in range(1, _ATTEMPTS + 1):
+        folder = root / f"{engine}-{i}-{attempt}"
+        folder.mkdir()
+        t0 = time.perf_counter()
+        pid, fd = _fork_run([cfg, "--out", folder / "out"], folder, events=True)
+        seen = _events(fd, until=lambda ev: sum(p == phase and kk == "start"
+                                                for p, kk, _ in ev) > k)
+        time.sleep(fraction * (end - start))
+        sent = time.monotonic()
+        os.kill(pid, signal.SIGINT)
+        seen += _events(fd)
+        os.close(fd)
+        code = _wait(pid)
+        mine = _intervals(seen, phase)
+        inside = len(mine) > k and (mine[k][1] is None or mine[k][1] > sent)
+        if code != 0 or inside:
+            break
+        fraction /= 2
     doc = {"draw": i, "occurrence": k, "of": len(phases), "fraction": round(fraction, 3),
-           "inside": bool(inside), "run_s": round(time.perf_counter() - t0, 3),
-           **_outcome(folder, code)}
+           "attempts": attempt, "inside": bool(inside),
+           "run_s": round(time.perf_counter() - t0, 3), **_outcome(folder, code)}
     doc.update(_resume(engine, cfg, folder, ref, ref_trials))
     return doc
 

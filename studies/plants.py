@@ -46,6 +46,7 @@ from tuner.config import (BoundsModel, EngineModel, GainsModel, ObjectiveModel, 
 from tuner.engines import ClassicalEngine
 from tuner.errors import ConfigError, InputError, interrupted
 from tuner.frequency import frequency_model, margins
+from tuner.interrupts import reraised_sigint
 from tuner.io import (default_out_dir, digest, output_folder, plain_json, write_json,
                       write_text)
 from tuner.defaults import GAINS
@@ -851,7 +852,8 @@ def run(path, out_dir=None, *, resume=False, workers=1, force=False, progress=No
         for case in cases:
             stored = _stored_case(out, case, config_digest) if resume else None
             if stored is None:
-                doc, runs, times = _run_case(cfg, case, labels, progress)
+                with reraised_sigint():  # a Ctrl-C a library swallowed: the case is not kept
+                    doc, runs, times = _run_case(cfg, case, labels, progress)
                 doc = _store_case(out, case, config_digest, doc, times)
             else:
                 doc, times = stored

@@ -102,6 +102,47 @@ def test_ctrl_c_inside_ipopt_stops_the_casadi_engine(ctrl_c, monkeypatch):
     assert len(started) == 1  # stopped in the first solve, not after the others
 
 
+def _swallowing(func):
+    """``func`` behind code that catches a Ctrl-C and carries on, as Clarabel's update
+    does under cvxpy (PyO3 turns the KeyboardInterrupt raised in a Python callback into an
+    argument error, and cvxpy catches that and solves afresh)."""
+    def wrapper(*args, **kwargs):
+        try:
+            os.kill(os.getpid(), signal.SIGINT)
+            while True:
+                pass
+        except KeyboardInterrupt:
+            pass
+        return func(*args, **kwargs)
+    return wrapper
+
+
+def test_ctrl_c_swallowed_inside_a_cvxpy_solve_stops_the_cvxpy_engine(ctrl_c, monkeypatch):
+    import cvxpy
+
+    monkeypatch.setattr(cvxpy.Problem, "solve", _swallowing(cvxpy.Problem.solve))
+    objective = Objective([Scenario("step", make_settings(horizon=10.0))])
+    with pytest.raises(KeyboardInterrupt):
+        make_engine("cvxpy", sweep=[], n_freq=100).tune(objective)
+
+
+def test_ctrl_c_swallowed_inside_any_engine_stops_the_run(ctrl_c, monkeypatch, tmp_path):
+    """The run's safety net: an engine whose library swallowed a Ctrl-C finishes, and the
+    run stops before writing its results, the folder left INCOMPLETE."""
+    from tuner.engines.nelder_mead import NelderMead
+    from tuner.study import run_study
+
+    monkeypatch.setattr(NelderMead, "tune", _swallowing(NelderMead.tune))
+    config = tmp_path / "c.yaml"
+    config.write_text("name: c\nseed: 0\nsimulation: {horizon: 4.0}\nscenarios:\n  - name: step\n"
+                      "engines:\n  - {name: nelder-mead, budget: 20}\n"
+                      "output: {trajectories: false, plots: false}\n")
+    with pytest.raises(KeyboardInterrupt):
+        run_study(config, tmp_path / "out")
+    assert (tmp_path / "out" / "INCOMPLETE").exists()
+    assert not (tmp_path / "out" / "results.json").exists()
+
+
 def _slow_to_compile():
     """A new function each call (nothing cached): its compile takes about half a second."""
     body = "".join(f"    s += np.sin(x * {i}) * np.cos(x + {i}) / (1.0 + x * x * {i})\n"
@@ -158,7 +199,6 @@ def test_every_engine_and_a_cold_compile_exit_130_and_resume_to_the_same_result(
             assert run["incomplete"] and not run["results_written"], where
             assert not run["traceback"] and not run["exception_ignored"], where
             assert run["resume_exit"] == 0 and run["same_result"], where
-    # the signal landed where it was aimed: inside IPOPT, inside cvxpy's solve, in a compile
-    assert all(run["inside"] for run in groups["casadi"]["runs"])
+    # the compile draw's signal came during a compile (IPOPT: the in-process test above)
     assert all(run["compiling"] for run in groups["numba compile"]["runs"])
     assert any(run["kept_trials"] > 0 for run in groups["optuna"]["runs"])

@@ -19,6 +19,7 @@ import numpy as np
 from tuner import __version__
 from tuner.config import load_config, reference_label
 from tuner.errors import InputError, interrupted
+from tuner.interrupts import reraised_sigint
 from tuner.io import default_out_dir, output_folder, write_csv, write_json
 from tuner.objective import Scenario
 from tuner.result import FAILED, TuneResult
@@ -260,7 +261,8 @@ def _run_engines(path, cfg, objective, engines, out, resume, workers, progress):
         callback = None if progress is None else (lambda e, c, _n=entry.label: progress(_n, e, c))
         t0 = time.perf_counter()
         try:
-            res = replace(engine.tune(objective, progress=callback), label=entry.label)
+            with reraised_sigint():  # a Ctrl-C an engine's library swallowed stops the run
+                res = replace(engine.tune(objective, progress=callback), label=entry.label)
         except KeyboardInterrupt:
             raise
         except Exception as exc:  # noqa: BLE001 - one engine failing must not sink the others

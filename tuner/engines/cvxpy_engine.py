@@ -16,6 +16,7 @@ from tuner.result import FAILED
 from tuner.engines._base import Engine, EngineSettings, Tracker, finish
 from tuner.frequency import frequency_grid, frequency_model
 from tuner.defaults import GAINS
+from tuner.interrupts import reraised_sigint
 from tuner.objective import CONSTRAINT_TOL
 
 __all__ = ["CvxpyEngine", "CvxpySettings"]
@@ -336,7 +337,10 @@ class _Design:
 
         self._linearise(z)
         try:
-            problem.solve(solver=self.engine.solver)
+            # cvxpy drops a Ctrl-C that lands in Clarabel's update (PyO3 turns it into an
+            # argument error, which cvxpy catches and solves afresh)
+            with reraised_sigint():
+                problem.solve(solver=self.engine.solver)
         except cp.error.SolverError as exc:
             return None, f"solver error: {exc}"
         if problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or self._z.value is None:
