@@ -155,3 +155,22 @@ def test_a_reference_csv_beyond_the_limit_is_refused(tmp_path, monkeypatch):
     with pytest.raises(ValueError, match=r"reference_csv: .*ref.csv: \d+ bytes; a reference"):
         simulate(1.0, 0.0, 0.0, settings=make_settings(reference_shape="csv",
                                                        reference_csv=str(path)))
+
+
+def test_the_documented_limits_are_those_of_tuner_limits():
+    """docs/plants.md and docs/data.md state the limits; they must not drift from the code."""
+    from pathlib import Path
+
+    docs = Path(__file__).resolve().parent.parent / "docs"
+    plants, data = (" ".join((docs / name).read_text().split())  # lines joined
+                    for name in ("plants.md", "data.md"))
+    mib = f"{limits.MAX_YAML_BYTES >> 20} MiB of YAML"
+    assert mib in plants and f"YAML files (plants, reference models, configs) of at most " \
+        f"{limits.MAX_YAML_BYTES >> 20} MiB" in data
+    assert f"at most {limits.MAX_MODEL_ORDER} states" in plants
+    assert f"the simulator's loop at most {limits.MAX_PLANT_ORDER}" in plants
+    assert f"the delay at most {limits.MAX_DELAY_STEPS} plant steps" in plants
+    assert f"most {limits.MAX_LIFTED_STATES} states" in plants
+    assert f"at most {limits.MAX_TABLE_BYTES >> 20} MiB and {limits.MAX_TABLE_ROWS:,} data rows" \
+        in data
+    assert f"magnitude at most {limits.MAX_LOG_VALUE:.0e}".replace("e+", "e") in data
