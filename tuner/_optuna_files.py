@@ -24,6 +24,8 @@ __all__ = ["check_optuna_file"]
 
 #: How long a journal's unfinished last line may take to be completed by its writer (s).
 _WRITE_GRACE = 0.2
+#: How long to wait for a sqlite file that another process is writing (s).
+_BUSY_S = 30.0
 
 
 def check_optuna_file(path):
@@ -66,10 +68,15 @@ def _damaged(path, what, why):
 def _check_sqlite(path):
     con = None
     try:
-        con = sqlite3.connect(f"file:{path.resolve()}?mode=ro", uri=True)
+        # another process writing (tell) holds the lock for moments: wait as optuna would
+        con = sqlite3.connect(f"file:{path.resolve()}?mode=ro", uri=True, timeout=_BUSY_S)
         problems = [row[0] for row in con.execute("PRAGMA quick_check")]
         tables = {row[0] for row in con.execute(
             "SELECT name FROM sqlite_master WHERE type = 'table'")}
+    except sqlite3.OperationalError as exc:
+        if "locked" in str(exc):
+            return  # busy, not damaged: optuna waits for it in turn
+        raise _damaged(path, "sqlite storage", str(exc)) from None
     except sqlite3.Error as exc:
         raise _damaged(path, "sqlite storage", str(exc)) from None
     finally:
