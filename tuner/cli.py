@@ -91,12 +91,14 @@ def _read_plant(path, given=None):
     simulation settings ``given``, checked against their plant step too (its delay and
     sample time)."""
     from tuner.config import load_yaml
+    from tuner.loop import check_order
     from tuner.plant import Plant, PlantError
     from tuner.settings import make_settings
 
     data = load_yaml(path)
     try:
         plant = Plant.from_config(data)
+        check_order(plant.order)
         if given is None:
             return plant
         try:
@@ -352,6 +354,58 @@ def _cmd_map(args):
         print(f"maps in {out}/")
 
 
+#: The rows of `tuner margins`: (label, key of Margins.to_dict, unit).
+_MARGIN_ROWS = (("gain margin", "gain_margin", ""),
+                ("  phase crossover", "phase_crossover_frequency", " rad/s"),
+                ("phase margin", "phase_margin", " deg"),
+                ("  gain crossover", "crossover_frequency", " rad/s"), ("Ms", "ms", ""),
+                ("  at", "ms_frequency", " rad/s"), ("Mt", "mt", ""))
+_MARGIN_NAMES = {"exact_gain_margin": "exact gain margin", "ms_frequency": "frequency of Ms",
+                 **{key: label.strip() for label, key, _ in _MARGIN_ROWS if key != "ms_frequency"}}
+
+
+_KAPPA_MAX = 1e4  # tuner.stability.gain_margin's default
+_BEYOND = f"stable for every factor up to {_KAPPA_MAX:g} on the gains"
+
+
+def _margins_doc(args, s, rho, exact, freq):
+    """The margins of one loop as `tuner margins` reports them: only what is defined, and
+    under ``undefined`` why each other metric is not."""
+    from tuner.frequency import LTI_RULES
+
+    keys = [key for _, key, _ in _MARGIN_ROWS]
+    undefined = {}
+    if not rho < 1.0:
+        why = (f"the closed loop is unstable, spectral radius {rho:.8g} >= 1: margins and peak "
+               "sensitivities measure how far a stable loop is from instability")
+        undefined = dict.fromkeys(["exact_gain_margin"] + keys, why)
+        exact, freq = None, None
+    elif freq is None:
+        undefined = dict.fromkeys(keys, (
+            f"the {s.integral!r} rule alternates with period 2: the loop has no transfer "
+            f"function, so only the exact gain margin is defined; time-invariant rules: "
+            f"{', '.join(LTI_RULES)}"))
+    else:
+        if freq["gain_margin"] is None or freq["phase_crossover_frequency"] is None:
+            undefined["gain_margin"] = undefined["phase_crossover_frequency"] = (
+                "no phase crossover of L (at -180 deg) with |L| < 1")
+        if freq["phase_margin"] is None or freq["crossover_frequency"] is None:
+            undefined["phase_margin"] = undefined["crossover_frequency"] = "|L| never crosses 1"
+        freq = {k: v for k, v in freq.items() if k not in undefined}
+    if exact == float("inf"):
+        exact = None
+        undefined["exact_gain_margin"] = _BEYOND
+    by_reason = {}  # the table shows a margin beyond the search as "> 1e4"
+    for key, why in undefined.items():
+        if why != _BEYOND:
+            by_reason.setdefault(why, []).append(key)
+    note = "\n".join(f"undefined: {', '.join(_MARGIN_NAMES[k] for k in names)} ({why})"
+                      for why, names in by_reason.items()) or None
+    return {"gains": {"kp": args.kp, "ki": args.ki, "kd": args.kd},
+            "spectral_radius": rho, "stable": bool(rho < 1.0), "exact_gain_margin": exact,
+            "frequency": freq, "undefined": undefined, "note": note}
+
+
 def _cmd_margins(args):
     from rich.console import Console
     from rich.table import Table
@@ -364,20 +418,15 @@ def _cmd_margins(args):
     try:
         s = make_settings(**_settings_from_args(args))
         lin = make_settings(s, w_max=None, accel_max=None)
-        exact = gain_margin(args.kp, args.ki, args.kd, settings=lin)
         rho = spectral_radius(args.kp, args.ki, args.kd, settings=lin)
-        freq = margins(args.kp, args.ki, args.kd, settings=lin).to_dict() \
-            if s.integral in LTI_RULES else None
+        exact = freq = None
+        if rho < 1.0:
+            exact = gain_margin(args.kp, args.ki, args.kd, kappa_max=_KAPPA_MAX, settings=lin)
+            freq = margins(args.kp, args.ki, args.kd, settings=lin).to_dict() \
+                if s.integral in LTI_RULES else None
     except (TypeError, ValueError) as exc:
         raise InputError(str(exc)) from None
-    doc = {"gains": {"kp": args.kp, "ki": args.ki, "kd": args.kd},
-           "spectral_radius": rho, "stable": rho < 1.0,
-           "exact_gain_margin": exact if exact == exact and exact != float("inf") else None,
-           "frequency": freq,
-           "note": None if freq is not None else
-           (f"the {s.integral!r} rule alternates with period 2: the loop has no transfer "
-            f"function, so only the exact gain margin is defined (time-invariant rules: "
-            f"{', '.join(LTI_RULES)})")}
+    doc = _margins_doc(args, s, rho, exact, freq)
     if args.json:
         print(dumps(doc))
         return
@@ -385,16 +434,13 @@ def _cmd_margins(args):
     table.add_column("metric")
     table.add_column("value", justify="right")
     table.add_row("spectral radius", f"{rho:.8g} ({'stable' if rho < 1 else 'unstable'})")
-    table.add_row("exact gain margin (lifted)", "n/a (unstable)" if exact != exact else
-                  ("inf" if exact == float("inf") else f"{exact:.8g}"))
-    if freq is not None:
-        rows = (("gain margin", "gain_margin", ""), ("  phase crossover", "phase_crossover_frequency",
-                " rad/s"), ("phase margin", "phase_margin", " deg"),
-                ("  gain crossover", "crossover_frequency", " rad/s"), ("Ms", "ms", ""),
-                ("  at", "ms_frequency", " rad/s"), ("Mt", "mt", ""))
-        for label, key, unit in rows:
-            v = freq[key]
-            table.add_row(label, "none" if v is None else f"{v:.8g}{unit}")
+    if doc["exact_gain_margin"] is not None:
+        table.add_row("exact gain margin (lifted)", f"{doc['exact_gain_margin']:.8g}")
+    elif doc["undefined"].get("exact_gain_margin") == _BEYOND:
+        table.add_row("exact gain margin (lifted)", f"> {_KAPPA_MAX:g} (largest factor searched)")
+    for label, key, unit in _MARGIN_ROWS:
+        if doc["frequency"] is not None and key in doc["frequency"]:
+            table.add_row(label, f"{doc['frequency'][key]:.8g}{unit}")
     Console().print(table)
     if doc["note"]:
         print(doc["note"])
@@ -638,15 +684,21 @@ def _print_relay(res, out):
 def _cmd_vrft(args):
     from tuner.io import dumps
     from tuner.logs import read_log
-    from tuner.vrft import read_reference_model, vrft
+    from tuner.result import OK
+    from tuner.vrft import vrft
 
     log = read_log(args.log)
-    model = read_reference_model(args.reference_model)
     instrument = read_log(args.instrument) if args.instrument else None
     plant = _read_plant(args.plant) if args.plant else None
-    res = vrft(log, model, structure=args.structure, integral=args.integral,
+    res = vrft(log, args.reference_model, structure=args.structure, integral=args.integral,
                derivative=args.derivative, h=args.h, prefilter=args.prefilter,
                instrument=instrument, plant=plant)
+    if res.status != OK:
+        problems = "; ".join(res.problems)
+        if not args.force:
+            raise InputError(f"{args.log}: VRFT gives no usable controller: {problems} "
+                             "(--force shows it anyway)")
+        print(f"tuner: warning: {res.status} answer: {problems}", file=sys.stderr)
     if args.json:
         print(dumps(res.to_dict()))
         return
@@ -840,6 +892,8 @@ def _build_parser():
     p.add_argument("--plant", metavar="PLANT.yaml", help="a known plant (docs/plants.md): "
                    "report the tuned loop's exact stability, gain margin and model-matching error")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    p.add_argument("--force", action="store_true", help="show a degenerate answer (zero gains, "
+                   "gains of both signs, negative gains, an unstable loop) instead of refusing it")
     p.set_defaults(func=_cmd_vrft)
 
     p = sub.add_parser("ask", help="the next gains to try on the robot (hardware study)")
@@ -908,7 +962,10 @@ def main(argv=None):
         with warnings.catch_warnings():
             warnings.showwarning = _show_warning
             args = _build_parser().parse_args(argv)
-            args.func(args)
+            from tuner.interrupts import deferred_during_compiles
+
+            with deferred_during_compiles():  # numba drops a Ctrl-C that lands in a compile
+                args.func(args)
         return _EXIT_OK
     except InputError as exc:
         print(f"tuner: error: {exc}", file=sys.stderr)
@@ -942,18 +999,24 @@ def script_main(run, description, argv=None):
     Returns
     -------
     int
-        Exit status: 0, or 2 with one line on stderr for bad input.
+        Exit status: 0, 2 with one line on stderr for bad input, 130 interrupted.
     """
     parser = argparse.ArgumentParser(description=description.splitlines()[0])
     parser.add_argument("config")
     parser.add_argument("--out")
     parser.add_argument("--force", action="store_true")
     args = parser.parse_args(argv)
+    from tuner.interrupts import deferred_during_compiles
+
     try:
-        outcome = run(args.config, args.out, force=args.force)
+        with deferred_during_compiles():
+            outcome = run(args.config, args.out, force=args.force)
     except InputError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return _EXIT_INTERRUPT
     print(f"results in {outcome.out_dir}/")
     for line in outcome.results["conclusions"]:
         print(f"- {line}")

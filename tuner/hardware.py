@@ -2,7 +2,10 @@
 
 A *study folder* holds one optuna study (``optuna.db`` or ``optuna.journal``,
 :data:`tuner.study.OPTUNA_FILES`) and ``study.json``, the validated config it
-was created with (and its hash). Several robots or people can work on one
+was created with (and its hash). Opening a folder checks both before either is
+used: the stored config against its own hash (an edited config would hand out
+gains from other bounds), every key present, and the optuna file readable as
+its kind (:mod:`tuner._optuna_files`); a failure is bad input naming the file. Several robots or people can work on one
 folder at once: each ``tuner ask`` takes the folder's lock (``ask.lock``) while
 it draws, so two processes never get the same history or the same draw;
 ``tuner tell`` writes through optuna's storage, which serialises writers.
@@ -35,7 +38,6 @@ first ``horizon/h + 1`` samples are scored (the result says how many the log had
 """
 
 import contextlib
-import hashlib
 import json
 import math
 import time
@@ -44,8 +46,10 @@ from pathlib import Path
 
 import numpy as np
 
+from tuner._checks import plain
 from tuner.errors import InputError
 from tuner.defaults import GAINS
+from tuner.io import digest
 
 __all__ = ["REFERENCE_TOL", "StudyStatus", "Suggestion", "TellResult", "ask", "status", "tell"]
 
@@ -160,10 +164,15 @@ class _Study:
     model: object  # SimulationSettings of the known model, or None
 
     @property
-    def storage_url(self):
+    def storage_file(self):
+        """The folder's optuna file (:data:`tuner.study.OPTUNA_FILES`)."""
         from tuner.study import OPTUNA_FILES
 
-        path = (self.folder / OPTUNA_FILES[self.cfg.storage]).resolve()
+        return self.folder / OPTUNA_FILES[self.cfg.storage]
+
+    @property
+    def storage_url(self):
+        path = self.storage_file.resolve()
         return f"sqlite:///{path}" if self.cfg.storage == "sqlite" else f"journal:{path}"
 
 
@@ -196,8 +205,8 @@ def _build(cfg, settings, folder):
     return _Study(folder=folder, cfg=cfg, settings=settings, objective=objective, model=model)
 
 
-def _digest(doc):
-    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
+#: The keys of study.json (:func:`_frozen_doc`).
+_FROZEN_KEYS = ("config", "config_file", "sha256")
 
 
 def _frozen_doc(cfg, path):
@@ -212,11 +221,12 @@ def _frozen_doc(cfg, path):
     sim = doc["simulation"]
     if sim.get("reference_csv"):
         sim["reference_csv"] = str((base / sim["reference_csv"]).resolve())
-    return {"config": doc, "config_file": str(path), "sha256": _digest(doc)}
+    return {"config": doc, "config_file": str(path), "sha256": digest(doc)}
 
 
 def _load_folder(folder):
     """The frozen study of ``folder`` (:class:`InputError` if it holds none)."""
+    from tuner._optuna_files import check_optuna_file
     from tuner.config import HardwareConfig, simulation_settings
 
     folder = Path(folder)
@@ -226,11 +236,24 @@ def _load_folder(folder):
                          f"--study {folder}` creates one)")
     try:
         doc = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{path}: not a tuner study file ({type(exc).__name__})") from None
+    missing = [k for k in _FROZEN_KEYS if not isinstance(doc, dict) or k not in doc]
+    if missing:
+        raise InputError(f"{path}: not a tuner study file (no {missing[0]!r} key)")
+    if digest(doc["config"]) != doc["sha256"]:
+        # the handed-out gains and the safety check come from this config: never trust an
+        # edited one (ask compares the config file with the hash, not with the config here)
+        raise InputError(f"{path}: its config does not match its sha256 (edited since the "
+                         "study was created); restore the file or start a new --study folder")
+    try:
         cfg = HardwareConfig.model_validate(doc["config"])
-    except (OSError, ValueError, KeyError, TypeError) as exc:
+    except (ValueError, TypeError) as exc:
         raise InputError(f"{path}: not a tuner study file ({type(exc).__name__})") from None
     settings = simulation_settings(cfg.simulation)
-    return _build(cfg, settings, folder), doc
+    study = _build(cfg, settings, folder)
+    check_optuna_file(study.storage_file)  # before anything reads or writes it
+    return study, doc
 
 
 def _prepare(config_path):
@@ -465,7 +488,7 @@ def tell(folder, trial, log_path):
 
     study, _ = _load_folder(folder)
     if isinstance(trial, bool) or not isinstance(trial, int) or trial < 0:
-        raise InputError(f"--trial: must be a trial number >= 0 (got {trial!r})")
+        raise InputError(f"--trial: must be a trial number >= 0 (got {plain(trial)!r})")
     t, y, r, u, n_log = _scored_log(study, log_path)
     s = study.settings
     m = compute_metrics(t, y, r, u, band=s.band, convention=s.convention)

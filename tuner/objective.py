@@ -50,7 +50,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from tuner._checks import check_number, did_you_mean
+from tuner._checks import check_number, did_you_mean, plain
 from tuner.defaults import DEFAULT_BOUNDS, DEFAULT_WEIGHTS, GAINS
 from tuner.frequency import LTI_RULES
 from tuner.metrics import (CONSTRAINABLE, FREQUENCY_METRICS, METRIC_NAMES, TARGET_METRICS,
@@ -214,7 +214,7 @@ class Uncertainty:
 
     def __post_init__(self):
         if not isinstance(self.samples, int) or self.samples < 1:
-            raise ValueError(f"uncertainty.samples: must be an integer >= 1 (got {self.samples!r})")
+            raise ValueError(f"uncertainty.samples: must be an integer >= 1 (got {plain(self.samples)!r})")
         unknown = sorted(set(self.ranges) - set(UNCERTAIN_PARAMETERS))
         if unknown:
             raise ValueError(f"uncertainty.ranges: unknown parameter {unknown[0]!r}; "

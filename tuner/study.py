@@ -19,6 +19,7 @@ import numpy as np
 from tuner import __version__
 from tuner.config import load_config, reference_label
 from tuner.errors import InputError, interrupted
+from tuner.interrupts import reraised_sigint
 from tuner.io import default_out_dir, output_folder, write_csv, write_json
 from tuner.objective import Scenario
 from tuner.result import FAILED, TuneResult
@@ -230,9 +231,20 @@ def run_study(path, out_dir=None, *, resume=False, workers=1, force=False, progr
     if resume and out_dir is None:
         raise InputError("--resume needs --out DIR naming the interrupted run's folder")
     out = Path(out_dir) if out_dir is not None else default_out_dir(cfg.name)
+    if resume:
+        _check_stored(engines, out)
     with output_folder(out, force=force, resume=resume):
         doc = _run_engines(path, cfg, objective, engines, out, resume, workers, progress)
     return StudyOutcome(out_dir=out, results=doc)
+
+
+def _check_stored(engines, out):
+    """Refuse a resumed folder whose optuna files are damaged, before anything runs."""
+    from tuner._optuna_files import check_optuna_file
+
+    for entry in engines:
+        if entry.name == "optuna" and entry.model.storage in OPTUNA_FILES:
+            check_optuna_file(out / OPTUNA_FILES[entry.model.storage])
 
 
 def _run_engines(path, cfg, objective, engines, out, resume, workers, progress):
@@ -249,7 +261,8 @@ def _run_engines(path, cfg, objective, engines, out, resume, workers, progress):
         callback = None if progress is None else (lambda e, c, _n=entry.label: progress(_n, e, c))
         t0 = time.perf_counter()
         try:
-            res = replace(engine.tune(objective, progress=callback), label=entry.label)
+            with reraised_sigint():  # a Ctrl-C an engine's library swallowed stops the run
+                res = replace(engine.tune(objective, progress=callback), label=entry.label)
         except KeyboardInterrupt:
             raise
         except Exception as exc:  # noqa: BLE001 - one engine failing must not sink the others
