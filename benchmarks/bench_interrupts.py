@@ -218,12 +218,17 @@ def _trials(folder):
 
 def _same(engine, ref, got, kept, ref_trials):
     """Whether the resumed run's result is the uninterrupted one (see the module docstring)."""
-    if got is None or got["status"] != ref["status"]:
+    from tuner.result import FINISHED
+
+    if got is None:
         return False
     if engine == "optuna":
-        return (got["extra"]["trials_complete"] == ref["extra"]["trials_complete"]
+        # another sampler stream: another answer, whose verdict (ok or suboptimal) may differ
+        return (got["status"] in FINISHED and ref["status"] in FINISHED
+                and got["extra"]["trials_complete"] == ref["extra"]["trials_complete"]
                 and all(ref_trials.get(n) == p for n, p in kept.items()))
-    return got["gains"] == ref["gains"] and got["cost"] == ref["cost"]
+    return (got["status"] == ref["status"] and got["gains"] == ref["gains"]
+            and got["cost"] == ref["cost"])
 
 
 def _outcome(folder, code):

@@ -171,8 +171,10 @@ def run(path, out_dir=None, *, resume=False, workers=1, force=False, progress=No
         h = base.h
         true_s = make_settings(base, r=cfg.data.r)
         nominal_s = make_settings(base, r=cfg.nominal_r)
-        model_s = make_settings(base, plant=plant, dt_kin=h)    # consistent: log time
-        paper_s = make_settings(base, plant=plant)              # the same plant, dt_kin of the loop
+        # the robot loop's own controller (its rules and start, not a plant's defaults)
+        same = dict(integral=base.integral, start=base.start)
+        model_s = make_settings(base, plant=plant, dt_kin=h, **same)   # consistent: log time
+        paper_s = make_settings(base, plant=plant, dt_kin=base.dt_kin, **same)  # the loop's dt_kin
         o = cfg.objective
 
         def objective(s):

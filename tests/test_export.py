@@ -513,7 +513,7 @@ def test_cli_export_bad_input(results, tmp_path, capsys):
         ([str(other)], "not a tuner results file"),
         ([str(results), "--engine", "optuna"], "--engine optuna: no such engine"),
         ([str(results), "--scenario-name", "ramp"], "--scenario-name ramp: no such scenario"),
-        ([str(failed_all)], "no engine with status ok"),
+        ([str(failed_all)], "no engine with stable, feasible gains to export"),
         ([str(results), "--kp", "1"], "not both"),
         ([str(results), "--w-max", "3"], "--w-max: simulation options go with"),
         (["--kp", "1", "--ki", "2"], "missing --kd"),

@@ -72,6 +72,7 @@ SIMPSON_CASES = [
                                           "derivative_filter": 0.02}),
     ("simpson-paper-first-order-delay-lag-measurement", {"kp": 1.5, "ki": 0.8, "kd": 0.2},
      {"plant": {"tf": {"num": [1.0], "den": [1.0, 1.0]}, "delay": 0.06},
+      "integral": "simpson-paper", "dt_kin": 0.02, "start": "at-rest",
       "derivative_on": "measurement", "motor_tau": 0.05, "disturbance": 0.3,
       "disturbance_start": 2.0, "horizon": 20.0}),
 ]
@@ -318,7 +319,8 @@ def test_loop_plant_argument_replaces_the_settings_plant():
     b = loop(PAPER, make_settings(s, plant=plant))
     for k in "ABCD":
         np.testing.assert_array_equal(getattr(a, k), getattr(b, k))
-    assert a.state_labels == ["z0", "e_m-1", "e_m-2", "S", "v_m-1"]
+    # a plant's default plant step is h: the 20 ms delay is two steps
+    assert a.state_labels == ["z0", "e_m-1", "e_m-2", "S", "v_m-1", "v_m-2"]
 
 
 def test_bad_input():

@@ -307,3 +307,23 @@ def test_a_sampler_stuck_in_an_unsafe_corner_still_gives_a_safe_suggestion(tmp_p
     s = hw.ask(config, tmp_path / "study")
     assert s.rejected >= hw._SAMPLER_DRAWS  # every proposal of the sampler, then uniform
     assert s.gain_margin >= 2.0 and _safe_by_eigenvalues(s.gains)
+
+
+def test_a_log_of_other_gains_is_refused(robot_study, capsys):
+    root, config, study = robot_study
+    code, out = _json(["ask", config, "--study", study])
+    assert code == 0, (out, capsys.readouterr().err)
+    asked = json.loads(out)
+    g = asked["gains"]
+    # the trial's own run passes the check; one of other gains (6, 4, 0.5) does not
+    res = simulate(g["kp"], g["ki"], g["kd"], horizon=HORIZON)
+    own = root / "own.csv"
+    write_csv(own, {"t": res.t, "u": res.w, "y": res.x, "r": res.ref})
+    other = _log(root / "other-gains.csv")
+    before = _snapshot(study)
+    capsys.readouterr()
+    code = main(["tell", str(other), "--study", str(study), "--trial", str(asked["trial"])])
+    err = capsys.readouterr().err
+    assert code == 2 and f"is not what trial {asked['trial']}'s gains" in err, err
+    assert _snapshot(study) == before
+    assert main(["tell", str(own), "--study", str(study), "--trial", str(asked["trial"])]) == 0

@@ -120,8 +120,8 @@ def test_a_row_with_both_halves_is_refused(monkeypatch):
     import tuner.loop
     from tuner import simulate
 
-    def both(*args):
-        table = stencil_table(*args)
+    def both(*args, **kwargs):
+        table = stencil_table(*args, **kwargs)
         table[5, 3] = 1e-3
         return table
 

@@ -138,13 +138,26 @@ def _derivative(rule, e, h):
     return 0.0 if len(e) == 1 else (e[-1] - e[-2]) / h
 
 
-def _reference_run(kp, ki, kd, case, *, h=H, horizon=20.0, dt_kin=0.02, integral="simpson-paper",
+def _reference_run(kp, ki, kd, case, *, h=H, horizon=20.0, dt_kin=None, integral=None,
                    derivative="backward3", derivative_filter=0.0, derivative_on="error",
                    reference_shape="step", ref=1.0, ramp_speed=0.2, disturbance=0.0,
                    disturbance_start=0.0, noise_std=0.0, seed=0, w_max=None,
                    anti_windup="clamping", tracking_time=None, accel_max=None, motor_tau=0.0,
-                   x0=0.0):
-    """The loop as issue 10 words it, one step at a time: outputs x_k and commands w_k."""
+                   x0=0.0, start=None):
+    """The loop as issue 10 words it, one step at a time: outputs x_k and commands w_k.
+
+    Defaults as issue 21 words them: the paper's robot keeps the paper's dt_kin = 0.02,
+    Simpson with its quirk and the at-rest start; any other plant runs at dt_kin = h with
+    the trapezoid and a running start: the loop has been at rest before the first
+    sample, so the error history holds two zero errors (and -x0 measurements) already.
+    """
+    robot = isinstance(case.given, Plant) and case.given.is_robot
+    own = h
+    if case.discrete:  # a discrete plant's own sample time
+        own = case.given["dt"] if isinstance(case.given, dict) else case.given.dt
+    dt_kin = (0.02 if robot else own) if dt_kin is None else dt_kin
+    integral = ("simpson-paper" if robot else "trapezoid") if integral is None else integral
+    start = ("at-rest" if robot else "running") if start is None else start
     ad, bd, c, delay = case.sampled(dt_kin)
     n = int(round(horizon / h))
     t = np.arange(n + 1) * h
@@ -160,7 +173,8 @@ def _reference_run(kp, ki, kd, case, *, h=H, horizon=20.0, dt_kin=0.02, integral
         ti, td = kp / ki, kd / kp
         tracking_time = math.sqrt(ti * td) if kd > 0 else ti
     kb = h / (tracking_time * ki) if ki != 0 else 0.0
-    errors, minus_measured, xs, ws = [], [], [], []
+    past = 2 if start == "running" else 0
+    errors, minus_measured, xs, ws = [0.0] * past, [-x0] * past, [], []
     df = held = i_prev = w_prev = wa = 0.0
     for m in range(1, n + 2):  # the last step's command is computed, not applied
         k = m - 1
@@ -206,15 +220,20 @@ def _reference_run(kp, ki, kd, case, *, h=H, horizon=20.0, dt_kin=0.02, integral
 
 
 # (case, gains, settings): every actuator element and input through at least one plant,
-# the consistent mode (dt_kin = h) and the paper's dt_kin = 2h
+# the consistent mode (dt_kin = h, a plant's default) and the paper's dt_kin = 2h, the
+# running start (a plant's default) and the at-rest one
+PAPER_LIKE = dict(dt_kin=0.02, integral="simpson-paper", start="at-rest")
 SIM_CASES = [
     (FIRST, (1.0, 2.0, 0.05), dict(dt_kin=H, integral="trapezoid", derivative="backward2")),
-    (FIRST, (1.0, 2.0, 0.05), dict(noise_std=0.01, seed=3)),
+    (FIRST, (1.0, 2.0, 0.05), dict(noise_std=0.01, seed=3, **PAPER_LIKE)),
     (DAMPED, (0.5, 1.0, 0.3), dict(dt_kin=H, integral="trapezoid", derivative_filter=0.05,
                                    derivative_on="measurement", noise_std=0.005, seed=1)),
     (DAMPED, (0.5, 1.0, 0.3), dict(integral="simpson", reference_shape="ramp", ramp_speed=0.1)),
+    (DAMPED, (0.5, 1.0, 0.3), dict(integral="simpson", reference_shape="ramp", ramp_speed=0.1,
+                                   dt_kin=0.02, start="at-rest")),
     (THIRD, (1.0, 0.5, 0.5), dict(integral="rectangle", motor_tau=0.1, disturbance=0.5,
-                                  disturbance_start=2.0)),
+                                  disturbance_start=2.0, dt_kin=0.02, start="at-rest")),
+    (THIRD, (1.0, 0.5, 0.5), dict(derivative_on="measurement", derivative_filter=0.05)),
     (THIRD, (1.0, 0.5, 0.5), dict(dt_kin=H, integral="trapezoid", w_max=1.1,
                                   anti_windup="back-calculation")),
     (INTEGRATOR, (2.0, 0.5, 0.2), dict(dt_kin=H, integral="simpson", w_max=1.2,
@@ -225,11 +244,12 @@ SIM_CASES = [
                                      anti_windup="back-calculation", tracking_time=0.3)),
     (UNSTABLE, (3.0, 1.0, 0.2), dict(dt_kin=H, integral="rectangle", derivative_filter=0.02,
                                      disturbance=-0.3, disturbance_start=5.0)),
-    (DISCRETE, (2.0, 3.0, 0.1), dict(integral="trapezoid", accel_max=30.0, motor_tau=0.05)),
-    (DISCRETE, (2.0, 3.0, 0.1), dict(derivative_on="measurement", noise_std=0.01)),
+    (DISCRETE, (2.0, 3.0, 0.1), dict(integral="trapezoid", accel_max=30.0, motor_tau=0.05,
+                                     dt_kin=0.02)),
+    (DISCRETE, (2.0, 3.0, 0.1), dict(derivative_on="measurement", noise_std=0.01, **PAPER_LIKE)),
     (MOTOR, (1.0, 0.2, 0.1), dict(dt_kin=H, integral="trapezoid", w_max=0.8,
                                   anti_windup="clamping", accel_max=5.0, motor_tau=0.05)),
-    (MOTOR, (1.0, 0.2, 0.1), dict(derivative_filter=0.05, disturbance=0.2)),
+    (MOTOR, (1.0, 0.2, 0.1), dict(derivative_filter=0.05, disturbance=0.2, **PAPER_LIKE)),
     (MOTOR_MAPPING, (1.0, 0.2, 0.1), dict(dt_kin=H, integral="trapezoid",
                                           derivative="backward2", noise_std=0.002)),
     (ROBOT_DELAY, (10.8, 17.7, 3.2), dict(x0=0.3)),
@@ -303,7 +323,9 @@ def test_simulate_many_equals_simulate(case, gains, settings, count):
 def test_integrator_plant_is_the_paper_loop():
     triples = [(10.8, 17.7, 3.2), (5.0, 17.7, 3.2), (10.8, 30.0, 3.2), (10.8, 17.7, 5.1)]
     for gains in triples:
-        via_plant = simulate(*gains, plant=control.tf([0.05], [1.0, 0.0]))
+        # r/s given as a transfer function is a plant like any other: the paper's
+        # settings are then stated (the robot's own defaults go with the robot)
+        via_plant = simulate(*gains, plant=control.tf([0.05], [1.0, 0.0]), **PAPER_LIKE)
         paper = simulate(*gains)
         slow = paper_loop(*gains)
         assert _rel_err(via_plant.x, paper.x) <= 1e-12
@@ -315,7 +337,7 @@ def test_integrator_plant_is_the_paper_loop():
         assert via_plant.metrics.settling_time == paper.metrics.settling_time
     rng = np.random.default_rng(2)
     kp, ki, kd = rng.uniform(0, 30, 100), rng.uniform(0, 40, 100), rng.uniform(0, 6, 100)
-    many = simulate_many(kp, ki, kd, plant=control.tf([0.05], [1.0, 0.0]))
+    many = simulate_many(kp, ki, kd, plant=control.tf([0.05], [1.0, 0.0]), **PAPER_LIKE)
     paper = simulate_many(kp, ki, kd)
     assert np.array_equal(many.diverged, paper.diverged) and not paper.diverged.all()
     for name, values in paper.metrics.items():
@@ -324,7 +346,8 @@ def test_integrator_plant_is_the_paper_loop():
                                    equal_nan=True, err_msg=name)
     # the same as a state space given by matrices, wheel radius in C instead of B
     ss = control.ss([[0.0]], [[1.0]], [[0.05]], [[0.0]])
-    assert _rel_err(simulate(10.8, 17.7, 3.2, plant=ss).x, paper_loop(10.8, 17.7, 3.2)) <= 1e-12
+    assert _rel_err(simulate(10.8, 17.7, 3.2, plant=ss, **PAPER_LIKE).x,
+                    paper_loop(10.8, 17.7, 3.2)) <= 1e-12
 
 
 @pytest.mark.parametrize("r", [0.05, 0.08])
@@ -519,13 +542,14 @@ def _our_radius(case, kp, ki, kd, **settings):
 # each range is stable
 STABILITY_CASES = [
     (FIRST, dict(dt_kin=H, integral="trapezoid", derivative="backward2"), (60.0, 60.0, 0.2)),
-    (FIRST, dict(), (40.0, 60.0, 0.1)),
+    (FIRST, dict(dt_kin=0.02, integral="simpson-paper"), (40.0, 60.0, 0.1)),
     (DAMPED, dict(dt_kin=H, integral="trapezoid", derivative_filter=0.05), (40.0, 40.0, 4.0)),
-    (DAMPED, dict(integral="simpson"), (100.0, 100.0, 20.0)),
-    (THIRD, dict(integral="rectangle", motor_tau=0.1), (20.0, 10.0, 20.0)),
+    (DAMPED, dict(dt_kin=0.02, integral="simpson"), (100.0, 100.0, 20.0)),
+    (THIRD, dict(dt_kin=0.02, integral="rectangle", motor_tau=0.1), (20.0, 10.0, 20.0)),
     (INTEGRATOR, dict(dt_kin=H, integral="simpson", derivative_filter=0.02), (150.0, 100.0, 5.0)),
     (UNSTABLE, dict(dt_kin=H, integral="trapezoid"), (20.0, 20.0, 1.0)),
-    (UNSTABLE, dict(integral="simpson-paper", derivative="backward2"), (20.0, 20.0, 1.0)),
+    (UNSTABLE, dict(dt_kin=0.02, integral="simpson-paper", derivative="backward2"),
+     (20.0, 20.0, 1.0)),
     (DISCRETE, dict(integral="rectangle", derivative="backward2", motor_tau=0.05),
      (40.0, 40.0, 2.0)),
     (MOTOR, dict(dt_kin=H, integral="trapezoid", motor_tau=0.05), (80.0, 50.0, 3.0)),
@@ -643,11 +667,11 @@ def _gain_margin_by_eigenvalues(case, gains, settings, top=2000.0):
 
 
 # |T| peaks in the limit w -> 0 for these two (see test_mt_is_the_peak_over_the_whole_circle)
-_THIRD_LAG = (THIRD, (1.0, 0.5, 0.5), dict(integral="rectangle", motor_tau=0.1))
+_THIRD_LAG = (THIRD, (1.0, 0.5, 0.5), dict(dt_kin=0.02, integral="rectangle", motor_tau=0.1))
 _DISCRETE_PID = (DISCRETE, (2.0, 3.0, 0.1), dict(integral="trapezoid", derivative="backward2"))
 MARGIN_CASES = [
     (FIRST, (20.0, 20.0, 0.05), dict(dt_kin=H, integral="trapezoid", derivative="backward2")),
-    (FIRST, (5.0, 10.0, 0.02), dict(integral="trapezoid")),
+    (FIRST, (5.0, 10.0, 0.02), dict(dt_kin=0.02, integral="trapezoid")),
     (DAMPED, (0.5, 1.0, 0.3), dict(dt_kin=H, integral="trapezoid", derivative_filter=0.05)),
     _THIRD_LAG,
     # MATLAB pidtune's PI design for 1/(s+1)^3 (60 degrees phase margin in continuous time)
@@ -743,11 +767,12 @@ def _our_crossings(case, axis, lo, hi, fixed, settings, samples=4001):
 BOUNDARY_CASES = [
     (FIRST, "kp", (0.0, 100.0), dict(ki=5.0, kd=0.02),
      dict(dt_kin=H, integral="trapezoid", derivative="backward2")),
-    (DAMPED, "kd", (0.0, 20.0), dict(kp=2.0, ki=1.0), dict(integral="simpson")),
+    (DAMPED, "kd", (0.0, 20.0), dict(kp=2.0, ki=1.0), dict(dt_kin=0.02, integral="simpson")),
     (UNSTABLE, "kp", (0.0, 40.0), dict(ki=1.0, kd=0.2), dict(dt_kin=H, integral="trapezoid")),
     (INTEGRATOR, "kp", (0.0, 100.0), dict(ki=0.0, kd=0.1),
      dict(dt_kin=H, integral="rectangle", derivative_filter=0.02)),
-    (THIRD, "kp", (0.0, 30.0), dict(ki=0.5, kd=0.5), dict(integral="rectangle", motor_tau=0.1)),
+    (THIRD, "kp", (0.0, 30.0), dict(ki=0.5, kd=0.5),
+     dict(dt_kin=0.02, integral="rectangle", motor_tau=0.1)),
     (MOTOR_MAPPING, "kd", (0.0, 5.0), dict(kp=20.0, ki=5.0),
      dict(dt_kin=H, integral="simpson-paper", derivative_filter=0.05)),
     (ROBOT_DELAY, "kd", (0.0, 10.0), dict(kp=10.8, ki=17.7), dict()),

@@ -149,14 +149,19 @@ def test_matching_error_is_the_tuner_loop_against_the_model():
     log = open_loop_log(ROBOT, prbs(1500, seed=4))
     res = vrft(log, m, integral="trapezoid", derivative="backward2",
                plant=control.tf([0.05], [1, 0]))  # continuous: discretised at the log's step
+    # the loop is held against M from a running start, as M's transfer function starts
     loop = simulate(*(res.gains[g] for g in GAINS), integral="trapezoid", derivative="backward2",
-                    dt_kin=H, horizon=(len(log) - 1) * H)
+                    dt_kin=H, horizon=(len(log) - 1) * H, start="running")
     y_m = control.forced_response(m, U=np.ones(len(log))).outputs
     assert loop.x.shape == y_m.shape
     expected = np.linalg.norm(loop.x - y_m) / np.linalg.norm(y_m)
-    assert res.matching_error == pytest.approx(expected, rel=1e-9)
-    # the tuned loop differs from M only by the rules' start-up (derivative kick at t_0)
-    assert 0 < res.matching_error < 0.05
+    assert res.matching_error == pytest.approx(expected, rel=1e-6, abs=1e-12)
+    # the gains are exact and M is achievable: the running loop is M to rounding
+    assert res.matching_error < 1e-6
+    # at rest (the paper's start-up) the same gains miss M by the missing derivative kick
+    rest = simulate(*(res.gains[g] for g in GAINS), integral="trapezoid", derivative="backward2",
+                    dt_kin=H, horizon=(len(log) - 1) * H, start="at-rest")
+    assert 0.001 < np.linalg.norm(rest.x - y_m) / np.linalg.norm(y_m) < 0.05
     # exact stability and margin of the tuned loop, as tuner.stability gives them
     opts = dict(integral="trapezoid", derivative="backward2", plant=control.tf([0.05], [1, 0]),
                 dt_kin=H)

@@ -1,4 +1,10 @@
-"""tuner: automatic PID tuning by optimisation, for the paper's hand-following robot or any plant."""
+"""tuner: automatic PID tuning by optimisation, for the paper's hand-following robot or any plant.
+
+The public names below are imported on first use (PEP 562), so that ``import tuner``
+and the command line's ``--help`` do not pay for numba and scipy.
+"""
+
+import importlib
 
 __version__ = "0.1.0"
 
@@ -6,23 +12,31 @@ from tuner import _source
 
 _source.install()  # a source checkout: tuner.models and tuner.studies as installed
 
+#: Public name -> the module that holds it.
+_HOMES = {
+    "BatchResult": "tuner.simulator",
+    "Design": "tuner.design",
+    "Metrics": "tuner.metrics",
+    "Plant": "tuner.plant",
+    "SimulationResult": "tuner.simulator",
+    "SimulationSettings": "tuner.settings",
+    "compute_metrics": "tuner.metrics",
+    "simulate": "tuner.simulator",
+    "simulate_many": "tuner.simulator",
+    "tune": "tuner.design",
+}
 
-from tuner.design import Design, tune
-from tuner.metrics import Metrics, compute_metrics
-from tuner.plant import Plant
-from tuner.settings import SimulationSettings
-from tuner.simulator import BatchResult, SimulationResult, simulate, simulate_many
+__all__ = sorted(_HOMES) + ["__version__"]
 
-__all__ = [
-    "BatchResult",
-    "Design",
-    "Metrics",
-    "Plant",
-    "SimulationResult",
-    "SimulationSettings",
-    "__version__",
-    "compute_metrics",
-    "simulate",
-    "simulate_many",
-    "tune",
-]
+
+def __getattr__(name):
+    home = _HOMES.get(name)
+    if home is None:
+        raise AttributeError(f"module 'tuner' has no attribute {name!r}")
+    value = getattr(importlib.import_module(home), name)
+    globals()[name] = value  # once: later lookups are plain attribute reads
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_HOMES))

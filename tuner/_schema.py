@@ -71,16 +71,62 @@ def _loc(parts):
     return out
 
 
-def format_error(err, drop=()):
+def _model_at(model, loc):
+    """The pydantic model class the location ``loc`` (without its last part) lies in,
+    or ``None`` where the path goes through a type this cannot follow."""
+    import typing
+
+    current = model
+    for part in loc[:-1]:
+        if isinstance(part, int) or part == "[key]":
+            continue
+        if not (isinstance(current, type) and issubclass(current, BaseModel)):
+            return None
+        f = current.model_fields.get(part)
+        if f is None:  # a union's tag (an engine name) in the path
+            continue
+        kind = f.annotation
+        # unwrap Optional[X], list[X], Annotated[X, ...] down to a model
+        for _ in range(4):
+            args = [a for a in typing.get_args(kind) if a is not type(None)]
+            if isinstance(kind, type) and issubclass(kind, BaseModel):
+                break
+            models = [a for a in args if isinstance(a, type) and issubclass(a, BaseModel)]
+            if len(models) == 1:
+                kind = models[0]
+                break
+            kind = args[0] if len(args) == 1 or typing.get_origin(kind) is list else None
+            if kind is None:
+                return None
+        current = kind
+    return current if isinstance(current, type) and issubclass(current, BaseModel) else None
+
+
+def _unknown_key(model, loc):
+    """`` (did you mean 'x'?); expected one of a, b, c`` for an unknown key at ``loc``."""
+    from tuner._checks import did_you_mean
+
+    owner = _model_at(model, loc) if model is not None else None
+    if owner is None:
+        return ""
+    keys = list(owner.model_fields)
+    return f"{did_you_mean(loc[-1], keys)}; expected one of {', '.join(keys)}"
+
+
+def format_error(err, drop=(), model=None):
     """One line for a pydantic error dict: ``key.path: problem (got value)``.
 
     ``drop`` names path elements to leave out (a discriminated union puts the
-    tag, e.g. the engine name, into the path).
+    tag, e.g. the engine name, into the path). With ``model`` (the validated model
+    class), an unknown key lists the keys allowed where it stands, with a "did you
+    mean" for a near miss.
     """
     kind = err["type"]
     loc = [p for p in err["loc"] if p != "[key]" and p not in drop]
     ctx = err.get("ctx", {})
-    if kind in _MESSAGES:
+    if kind == "extra_forbidden":
+        msg = "unknown key" + _unknown_key(model, list(err["loc"]))
+    elif kind in _MESSAGES:
         msg = _MESSAGES[kind].format(**ctx)
     elif kind == "literal_error":
         msg = f"must be one of {ctx.get('expected', '')}"
@@ -111,7 +157,7 @@ def parse(model, values):
         return model(**values)
     except ValidationError as exc:
         err = exc.errors()[0]
-        message = format_error(err)
+        message = format_error(err, model=model)
         kind = err["type"]
         if kind == "extra_forbidden" or kind.endswith("_type") or kind == "missing":
             raise TypeError(message) from None

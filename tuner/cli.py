@@ -38,7 +38,7 @@ def _finite_float(text):
 
 def _add_settings_options(parser):
     """One option per field of SimulationSettings (``--dt-kin`` for ``dt_kin``)."""
-    from tuner.settings import DEPRECATED_SETTINGS, SimulationSettings
+    from tuner.settings import DEPRECATED_SETTINGS, PLANT_DEFAULTS, SimulationSettings
 
     group = parser.add_argument_group("simulation settings (defaults: the paper's loop)")
     for f in fields(SimulationSettings):
@@ -51,14 +51,19 @@ def _add_settings_options(parser):
                                help="a YAML file holding one plant mapping (docs/plants.md); "
                                     "default: the paper's robot")
             continue
-        if isinstance(default, int) and not isinstance(default, bool):
+        annotation = str(f.type)
+        if "int" in annotation and "float" not in annotation:
             kind = int
-        elif isinstance(default, str) or f.name == "reference_csv":
+        elif "str" in annotation:
             kind = str
         else:
             kind = _finite_float
+        text = f"default {default!r}"
+        if f.name in PLANT_DEFAULTS:
+            paper, other = PLANT_DEFAULTS[f.name]
+            text = f"default {paper!r} for the paper's robot, {other!r} for another plant"
         group.add_argument(flag, dest=f.name, type=kind, default=None, metavar=f.name.upper(),
-                           help=f"default {default!r}")
+                           help=text)
     for old in DEPRECATED_SETTINGS:
         group.add_argument("--" + old.replace("_", "-"), dest="_deprecated_" + old, default=None,
                            help=argparse.SUPPRESS)
@@ -90,7 +95,7 @@ def _read_plant(path, given=None):
     """The plant mapping of a ``--plant`` file, as a :class:`~tuner.plant.Plant`; with the
     simulation settings ``given``, checked against their plant step too (its delay and
     sample time)."""
-    from tuner.config import load_yaml
+    from tuner.yaml_io import load_yaml
     from tuner.loop import check_order
     from tuner.plant import Plant, PlantError
     from tuner.settings import make_settings
@@ -128,6 +133,8 @@ def _cmd_simulate(args):
     from rich.console import Console
     from rich.table import Table
 
+    from tuner.settings import START_NOTES
+
     from tuner.io import dumps, write_csv
     from tuner.plots import plot_response
     from tuner.simulator import simulate
@@ -150,13 +157,15 @@ def _cmd_simulate(args):
         plot_response(res, args.plot, force=args.force, option="--plot")
     metrics = res.metrics.to_dict()
     if args.json:
-        print(dumps({**metrics, "gains": res.gains}))
+        print(dumps({**metrics, "gains": res.gains, "start": res.settings.start}))
         return
-    table = Table(title=f"kp={args.kp:g}  ki={args.ki:g}  kd={args.kd:g}")
+    table = Table(title=f"kp={args.kp:g}  ki={args.ki:g}  kd={args.kd:g}",
+                  caption=START_NOTES[res.settings.start])
     table.add_column("metric")
     table.add_column("value", justify="right")
+    robot = res.settings.is_robot
     units = {"overshoot": "%", "peak_time": "s", "settling_time": "s", "rise_time": "s",
-             "steady_state_error": "m", "peak_w": "rad/s"}
+             "steady_state_error": "m" if robot else "", "peak_w": "rad/s" if robot else ""}
     for key, value in metrics.items():
         if value is None:
             text = "not reached"
@@ -272,7 +281,7 @@ def _cmd_tune(args):
     ms = None if args.no_ms else args.ms
     bar, report = _progress_reporter(args)
     progress = None if report is None else (lambda e, c: report("tune", e, c))
-    kwargs = dict(h=args.h, ms=ms, pm=args.pm, gm=args.gm, objective=args.objective,
+    kwargs = dict(h=args.h, ms=ms, pm=args.pm, gm=args.gm, mks=args.mks, objective=args.objective,
                   overshoot=args.overshoot, engine=args.engine, integral=args.integral,
                   derivative=args.derivative, bounds=bounds or None, horizon=args.horizon,
                   seed=args.seed, progress=progress)
@@ -514,7 +523,8 @@ def _cmd_export(args):
             flag = "--" + next(iter(settings)).replace("_", "-")
             raise InputError(f"{flag}: simulation options go with --kp/--ki/--kd; a results file "
                              "brings its scenarios' settings (choose one with --scenario-name)")
-        src = load_results(args.results, engine=args.engine, scenario=args.scenario_name)
+        src = load_results(args.results, engine=args.engine, scenario=args.scenario_name,
+                           force=args.force)
         gains, settings, provenance = src.gains, src.settings, src.provenance
     else:
         for dest, flag in (("engine", "--engine"), ("scenario_name", "--scenario-name")):
@@ -525,7 +535,11 @@ def _cmd_export(args):
             raise InputError("export needs a results file or all of --kp, --ki, --kd "
                              f"(missing --{', --'.join(missing)})")
     try:
+        if provenance is None and not args.force:
+            _refuse_unstable(gains, settings)
         text = export_text(args.format, gains, settings, provenance=provenance)
+    except InputError:
+        raise
     except (TypeError, ValueError) as exc:
         raise InputError(str(exc)) from None
     write_text(args.out, text, force=args.force)
@@ -553,6 +567,21 @@ def _export_relay(args, settings):
     text = relay_text(args.format, load_relay(args.relay))
     write_text(args.out, text, force=args.force)
     print(f"{args.out}: {RELAY_FORMATS[args.format].description} ({args.relay})")
+
+
+def _refuse_unstable(gains, settings):
+    """Gains given on the command line that the exact test finds unstable are not
+    exported without ``--force``."""
+    from tuner.settings import make_settings
+    from tuner.stability import is_linear, spectral_radius
+
+    s = make_settings(**settings)
+    if not is_linear(s):
+        return  # saturation or a rate limit: no exact test (the header says so)
+    rho = float(spectral_radius(gains["kp"], gains["ki"], gains["kd"], settings=s))
+    if rho >= 1.0:
+        raise InputError(f"refusing to export unstable gains (spectral radius {rho:.6g} >= 1 on "
+                         "the loop of these settings); --force exports them anyway")
 
 
 class _ExportFormats:
@@ -831,11 +860,13 @@ def _build_parser():
     p.add_argument("--scenario-name", dest="scenario_name", metavar="NAME",
                    help="the results file's scenario whose settings to use (default: the first; "
                         "--reference-shape is the simulation option step/ramp/...)")
-    p.add_argument("--format", required=True, choices=_ExportFormats(), help="what to write")
+    p.add_argument("--format", required=True, choices=_ExportFormats(), metavar="FORMAT",
+                   help="what to write: one of %(choices)s")
     p.add_argument("--relay", metavar="RELAY.yaml", help="export this relay experiment's step "
                    "(--format c or python; docs/relay.md) instead of a PID")
     p.add_argument("--out", required=True, metavar="PATH", help="the file to write")
-    p.add_argument("--force", action="store_true", help="overwrite an existing file")
+    p.add_argument("--force", action="store_true", help="overwrite an existing file, and export "
+                   "gains that are unstable or violate the study's constraints")
     p.add_argument("--kp", type=_finite_float, help="gains instead of a results file")
     p.add_argument("--ki", type=_finite_float)
     p.add_argument("--kd", type=_finite_float)
@@ -845,7 +876,7 @@ def _build_parser():
 
     from tuner.identify import AUTO, MODELS
     from tuner.numerics import DERIVATIVE_RULES, INTEGRAL_RULES
-    from tuner.relay_experiment import MIN_STEADY_CYCLES
+    from tuner.defaults import MIN_STEADY_CYCLES
     from tuner.vrft import PREFILTERS, STRUCTURES
 
     p = sub.add_parser("identify", help="fit a continuous plant model to an open-loop log")
@@ -924,6 +955,8 @@ def _build_parser():
     p.add_argument("--no-ms", action="store_true", help="no bound on Ms")
     p.add_argument("--pm", type=_finite_float, metavar="DEG", help="least phase margin (degrees)")
     p.add_argument("--gm", type=_finite_float, metavar="FACTOR", help="least gain margin")
+    p.add_argument("--mks", type=_finite_float, metavar="GAIN",
+                   help="largest noise gain max|C/(1 + L)| (measurement noise to command)")
     p.add_argument("--objective", choices=CRITERIA, default="load",
                    help="IAE of a unit step load at the plant input (default) or of a unit "
                         "set-point step")

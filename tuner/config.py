@@ -10,14 +10,15 @@ file, the full key path and the problem, e.g.
 
 import re
 from types import MappingProxyType
-from dataclasses import MISSING, fields
+from dataclasses import MISSING, dataclass, fields
 from pathlib import Path
 from typing import Annotated, Literal, Optional, Union
 
-import yaml
+import numpy as np
 from pydantic import AfterValidator, BaseModel, Field, ValidationError, model_validator
 
-from tuner.defaults import DEFAULT_BOUNDS, DEFAULT_WEIGHTS, PAPER_GAINS, PAPER_UNSTABLE_GAINS
+from tuner.yaml_io import load_yaml as _load_yaml
+from tuner.defaults import DEFAULT_BOUNDS, DEFAULT_WEIGHTS, GAINS, PAPER_GAINS, PAPER_UNSTABLE_GAINS
 from tuner._schema import (Finite, NonNegative, Positive, PositiveInt, Range, Seed, Strict,
                            format_error)
 from tuner.errors import ConfigError
@@ -25,7 +26,8 @@ from tuner.metrics import CONVENTIONS, METRIC_NAMES, TARGET_METRICS, WEIGHTED_FR
 from tuner.numerics import DERIVATIVE_RULES, INTEGRAL_RULES
 from tuner.objective import (ROBUST_MODES, UNCERTAIN_PARAMETERS, Objective,
                              Uncertainty, check_uncertainty_range)
-from tuner.settings import (ANTI_WINDUP, DERIVATIVE_INPUTS, REFERENCE_SHAPES, SimulationSettings,
+from tuner.settings import (ANTI_WINDUP, DERIVATIVE_INPUTS, PLANT_DEFAULTS, REFERENCE_SHAPES,
+                            STARTS, SimulationSettings,
                             rename_deprecated)
 
 __all__ = [
@@ -40,6 +42,7 @@ __all__ = [
     "RESERVED_LABELS",
     "ScenarioModel",
     "SimulationModel",
+    "StudyBox",
     "StudyConfig",
     "TargetModel",
     "config_reference",
@@ -49,6 +52,7 @@ __all__ = [
     "load_map_config",
     "load_yaml",
     "reference_label",
+    "study_box",
     "simulation_settings",
     "validate_config",
 ]
@@ -60,7 +64,8 @@ __all__ = [
 #: Names the outputs already use for something else: the reference gains' row and
 #: line, the set-point line, the study's seed in ``seeds`` and the time and
 #: set-point columns of trajectories.csv. No engine may be labelled so.
-RESERVED_LABELS = ("paper gains", "reference gains", "reference", "set-point", "study", "t", "ref")
+RESERVED_LABELS = ("paper gains", "reference gains", "AMIGO design", "SIMC design",
+                   "Ziegler-Nichols design", "reference", "set-point", "study", "t", "ref")
 
 
 def reference_label(gains):
@@ -104,6 +109,7 @@ _Label = Annotated[Optional[Annotated[str, AfterValidator(_check_label)]], Field
 _CHOICES = {
     "integral": INTEGRAL_RULES, "derivative": DERIVATIVE_RULES, "derivative_on": DERIVATIVE_INPUTS,
     "reference_shape": REFERENCE_SHAPES, "anti_windup": ANTI_WINDUP, "convention": CONVENTIONS,
+    "start": STARTS,
 }
 
 
@@ -144,7 +150,7 @@ def _simulation_model():
         elif f.name == "reference_csv":
             kind = Optional[str]
         elif f.name == "plant":
-            kind = Optional[dict]
+            kind = Optional[Union[dict, str]]
         elif default is None:
             kind = Optional[Finite]
         else:
@@ -154,10 +160,16 @@ def _simulation_model():
             text = ("The plant: a mapping with one of `tf: {num: [...], den: [...]}`, `zpk: "
                     "{zeros: [...], poles: [...], gain: k}`, `ss: {A: ..., B: ..., C: ..., D: 0}` "
                     "or `robot: {r: 0.05}`, and optional `delay: seconds` (a whole number of "
-                    "plant steps) and `dt: seconds` (a discrete plant, dt = dt_kin). Null is the "
-                    "paper's robot with wheel radius r. See docs/plants.md.")
+                    "plant steps) and `dt: seconds` (a discrete plant, dt = dt_kin); or the path "
+                    "of a YAML file holding such a mapping (the model.yaml of `tuner identify "
+                    "--out`). Null is the paper's robot with wheel radius r. See docs/plants.md.")
+        if f.name in PLANT_DEFAULTS:
+            paper, other = PLANT_DEFAULTS[f.name]
+            said = f"{paper!r} for the paper's robot, {other!r} for another plant"
+        else:
+            said = repr(default)
         spec[f.name] = (Optional[kind], Field(default=None, description=(
-            f"{text} Default: {default!r}.")))
+            f"{text} Default: {said}.")))
     from pydantic import create_model
 
     return create_model("SimulationModel", __base__=_SimulationBase, **spec)
@@ -250,13 +262,25 @@ class BoundModel(Strict):
 
 class ConstraintsModel(Strict):
     """Constraints on frequency-domain metrics of every scenario's linear loop
-    (docs/plants.md); phase_margin, ms and mt need a time-invariant integral rule."""
+    (docs/plants.md; phase_margin, ms, mt and mks need a time-invariant integral rule)
+    and on metrics of every scenario's simulated response."""
 
     gain_margin: Optional[BoundModel] = Field(None, description=(
         "Exact gain margin: the factor on all three gains at which the loop loses stability."))
     phase_margin: Optional[BoundModel] = Field(None, description="Phase margin (degrees).")
     ms: Optional[BoundModel] = Field(None, description="Peak sensitivity max|1/(1 + L)|.")
     mt: Optional[BoundModel] = Field(None, description="Peak complementary sensitivity max|L/(1 + L)|.")
+    mks: Optional[BoundModel] = Field(None, description=(
+        "Noise gain max|C/(1 + L)|: the peak gain from measurement noise to the command "
+        "(pidtune's Mks)."))
+    overshoot: Optional[BoundModel] = Field(None, description=(
+        "Overshoot (%) of every scenario's simulated response."))
+    settling_time: Optional[BoundModel] = Field(None, description=(
+        "Settling time (s); a response that never settles counts as the horizon."))
+    rise_time: Optional[BoundModel] = Field(None, description=(
+        "10-90 % rise time (s); never reaching 90 % counts as the horizon."))
+    peak_w: Optional[BoundModel] = Field(None, description=(
+        "Peak |command| (the plant input; the robot's wheel speed, rad/s)."))
 
     def bounds(self):
         """The given constraints as :class:`~tuner.objective.Objective` takes them,
@@ -442,11 +466,16 @@ class StudyConfig(Strict):
     scenarios: Annotated[list[ScenarioModel], Field(min_length=1)] = Field(
         default_factory=lambda: [ScenarioModel(name="step")], description="Scenarios of the objective.")
     objective: ObjectiveModel = Field(default_factory=ObjectiveModel, description="Cost definition.")
-    bounds: BoundsModel = Field(default_factory=BoundsModel, description="Gain bounds.")
+    bounds: Optional[BoundsModel] = Field(None, description=(
+        "Gain bounds. Default: for the paper's robot Kp 0..30, Ki 0..40, Kd 0..6; for another "
+        "plant derived from it as tuner tune derives them (the exact ultimate gain and period, "
+        "the AMIGO and SIMC designs)."))
     fixed: FixedModel = Field(default_factory=FixedModel, description="Gains held fixed.")
-    reference: GainsModel = Field(default_factory=lambda: GainsModel(**PAPER_GAINS), description=(
+    reference: Optional[GainsModel] = Field(None, description=(
         "Reference gains, evaluated and used as a start; named 'paper gains' in the outputs when "
-        "they are the paper's (the default), else 'reference gains'."))
+        "they are the paper's, else 'reference gains'. Default: the paper's gains for the "
+        "paper's robot; for another plant its AMIGO design (else SIMC, else Ziegler-Nichols), "
+        "named after the rule."))
     engines: Annotated[list[EngineModel], Field(min_length=1)] = Field(description="Engines to run, in order.")
     output: OutputModel = Field(default_factory=OutputModel, description="Output options.")
 
@@ -455,7 +484,8 @@ class StudyConfig(Strict):
         names = [s.name for s in self.scenarios]
         if len(set(names)) != len(names):
             raise ValueError(f"scenarios: names must be unique (got {names})")
-        for g in ("kp", "ki", "kd"):
+        for g in ("kp", "ki", "kd") if self.bounds is not None and self.reference is not None \
+                else ():
             lo, hi = getattr(self.bounds, g)
             value = getattr(self.reference, g)
             fixed = getattr(self.fixed, g)
@@ -475,6 +505,12 @@ class StudyConfig(Strict):
         """The label of each entry of ``engines`` (see :func:`engine_labels`)."""
         return engine_labels(self.engines)
 
+    def box(self, settings):
+        """The bounds and reference gains of the study (:class:`StudyBox`), the defaults
+        resolved for the plant of the first scenario (``settings``: the scenarios'
+        settings by name, :meth:`scenario_settings`)."""
+        return study_box(self, settings)
+
     def scenario_settings(self):
         """``{scenario name: SimulationSettings}`` (shared settings, then the scenario's)."""
         base = _set(self.simulation)
@@ -487,6 +523,78 @@ class StudyConfig(Strict):
                 where = "simulation" if not _set(sc.settings) else f"scenarios[{i}].settings"
                 raise ConfigError(f"{where}.{exc}") from None
         return out
+
+
+@dataclass(frozen=True)
+class StudyBox:
+    """A study's bounds and reference gains, given or derived (see :func:`study_box`).
+
+    Attributes
+    ----------
+    bounds : BoundsModel
+    reference : dict
+        ``{"kp", "ki", "kd"}``.
+    label : str
+        What the outputs call the reference gains.
+    defaults : dict
+        What was not given and came from a default: ``{key: where it came from}``.
+    """
+
+    bounds: object
+    reference: dict
+    label: str
+    defaults: dict
+
+
+def study_box(cfg, settings):
+    """Bounds and reference gains of a tuning study: the config's, or defaults.
+
+    For the paper's robot (every scenario's plant): the paper's bounds and gains. For
+    another plant: the bounds :func:`tuner.design.derive_bounds` gives (with the gains
+    the config holds fixed) and its AMIGO design as the reference (else SIMC, else
+    Ziegler-Nichols from the exact ultimate gain), named after the rule.
+    """
+    fixed = cfg.fixed.as_dict()
+    first = settings[cfg.scenarios[0].name]
+    robot = all(s.is_robot for s in settings.values())
+    defaults = {}
+    bounds = cfg.bounds
+    reference = None if cfg.reference is None else cfg.reference.model_dump()
+    label = None if reference is None else reference_label(reference)
+    if robot:
+        if bounds is None:
+            bounds = BoundsModel()
+        if reference is None:
+            reference, label = dict(PAPER_GAINS), "paper gains"
+        return StudyBox(bounds=bounds, reference=reference, label=label, defaults=defaults)
+    from tuner.design import STRUCTURES, derive, derive_bounds, design_start
+    from tuner.rules import ziegler_nichols
+
+    structure = next(k for k, held in STRUCTURES.items()
+                     if set(held) == {g for g, v in fixed.items() if v == 0.0})
+    info = derive(first, structure)
+    if bounds is None:
+        box = {**{g: (0.0, 1.0) for g in GAINS}, **derive_bounds(info, structure)}
+        bounds = BoundsModel(**{g: list(v) for g, v in box.items()})
+        defaults["bounds"] = (f"derived from the plant ({structure}: Ku {info['ku']:.4g}, "
+                              f"Tu {info['tu']:.4g} s)")
+    if reference is None:
+        free = {g: tuple(getattr(bounds, g)) for g in GAINS if g not in fixed}
+        start = design_start(info, free)
+        name = "amigo" if start is not None and start == info.get("amigo") else "simc"
+        if start is None:
+            zn = ziegler_nichols(info["ku"], info["tu"], "PID" if structure == "PID" else "PI")
+            start, name = zn.gains, "ziegler-nichols"
+        reference = {g: float(fixed.get(g, np.clip(v, *getattr(bounds, g))))
+                     for g, v in start.items()}
+        label = _DESIGN_LABELS[name]
+        defaults["reference"] = f"the plant's {label}"
+    return StudyBox(bounds=bounds, reference=reference, label=label, defaults=defaults)
+
+
+#: What the outputs call a derived reference design.
+_DESIGN_LABELS = {"amigo": "AMIGO design", "simc": "SIMC design",
+                  "ziegler-nichols": "Ziegler-Nichols design"}
 
 
 # the settings whose value alone names the method ("cmaes", not "sampler=cmaes")
@@ -708,56 +816,13 @@ class MapConfig(Strict):
 
 # -- loading -------------------------------------------------------------------
 
-class _UniqueKeyLoader(yaml.SafeLoader):
-    """SafeLoader that rejects duplicate keys instead of keeping the last one."""
-
-
-def _mapping(loader, node, deep=False):
-    seen = set()
-    for key_node, _ in node.value:
-        if key_node.tag == "tag:yaml.org,2002:merge":
-            continue  # '<<: *anchor' merge keys: construct_mapping merges them (own keys win)
-        key = loader.construct_object(key_node, deep=deep)
-        if key in seen:
-            mark = key_node.start_mark
-            raise yaml.constructor.ConstructorError(
-                None, None, f"duplicate key {key!r}", mark)
-        seen.add(key)
-    return loader.construct_mapping(node, deep=deep)
-
-
-_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _mapping)
-# YAML 1.1 (PyYAML) reads 1e-6 and 1E+3 as strings: accept exponents without a dot as floats
-_UniqueKeyLoader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
-    list("-+0123456789"))
-
-
-def load_yaml(path):
-    """Read a YAML mapping; every failure is a one-line :class:`ConfigError`."""
-    from tuner.io import read_input
-    from tuner.limits import MAX_YAML_BYTES
-
-    path = Path(path)
-    text = read_input(path, "a YAML file", ConfigError, limit=MAX_YAML_BYTES)
-    try:
-        data = yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 - a SafeLoader subclass
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f":{mark.line + 1}:{mark.column + 1}" if mark is not None else ""
-        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise ConfigError(f"{path}{where}: YAML syntax error: {problem}") from None
-    if data is None:
-        raise ConfigError(f"{path}: empty config file")
-    if not isinstance(data, dict):
-        raise ConfigError(f"{path}: the top level must be a mapping of keys (got {type(data).__name__})")
-    return data
+# the one YAML reader (tuner/yaml_io.py); configs read through it
+load_yaml = _load_yaml
 
 
 def _format_error(err, model):
     # discriminated unions put the engine name into the path: drop it
-    return format_error(err, drop=tuple(ENGINE_NAMES))
+    return format_error(err, drop=tuple(ENGINE_NAMES), model=model)
 
 
 def validate_config(model, path):

@@ -15,7 +15,8 @@ Examples
 
 from types import MappingProxyType
 
-__all__ = ["DEFAULT_BOUNDS", "DEFAULT_WEIGHTS", "GAINS", "PAPER_GAINS", "PAPER_UNSTABLE_GAINS"]
+__all__ = ["DEFAULT_BOUNDS", "DEFAULT_WEIGHTS", "GAINS", "MIN_STEADY_CYCLES", "PAPER_GAINS",
+           "PAPER_UNSTABLE_GAINS"]
 
 #: The gain names, in the order of every gain vector and gain axis.
 GAINS = ("kp", "ki", "kd")
@@ -33,3 +34,7 @@ DEFAULT_BOUNDS = MappingProxyType({"kp": (0.0, 30.0), "ki": (0.0, 40.0), "kd": (
 #: 100 per metre of steady-state error).
 DEFAULT_WEIGHTS = MappingProxyType({"overshoot": 1.0, "settling_time": 1.0,
                                     "steady_state_error": 100.0})
+
+#: Fewest steady limit cycles a relay analysis estimates from; a relay plan must run at
+#: least as many (:mod:`tuner.relay_experiment`, :mod:`tuner.relay`).
+MIN_STEADY_CYCLES = 3

@@ -75,9 +75,10 @@ class Design:
         ``{"kp", "ki", "kd"}``.
     iae : float
         The criterion: ``h*sum |e_k|`` of the scenario over the horizon.
-    ms, mt, gain_margin, phase_margin, crossover_frequency : float
-        Robustness of the tuned loop (:mod:`tuner.frequency`; the gain margin is the
-        exact one of :func:`tuner.stability.gain_margin`); ``inf`` where no crossing.
+    ms, mt, mks, gain_margin, phase_margin, crossover_frequency : float
+        Robustness of the tuned loop (:mod:`tuner.frequency`; ``mks`` the noise gain
+        ``max|C/(1 + L)|``; the gain margin is the exact one of
+        :func:`tuner.stability.gain_margin`); ``inf`` where no crossing.
     settling_time : float or None
         2 % settling time of the scenario's response (of a unit step; ``None`` if never).
     stable, feasible : bool
@@ -107,6 +108,7 @@ class Design:
     iae: float
     ms: float
     mt: float
+    mks: float
     gain_margin: float
     phase_margin: float
     crossover_frequency: float
@@ -131,7 +133,7 @@ class Design:
     def to_dict(self):
         """Plain dict (what ``tuner tune --json`` prints)."""
         out = {k: getattr(self, k) for k in (
-            "gains", "iae", "ms", "mt", "gain_margin", "phase_margin", "crossover_frequency",
+            "gains", "iae", "ms", "mt", "mks", "gain_margin", "phase_margin", "crossover_frequency",
             "settling_time", "stable", "feasible", "engine", "status", "message", "bounds",
             "wall_time_s", "structure", "criterion", "constraints", "h", "horizon", "settled",
             "derived")}
@@ -150,7 +152,7 @@ class _Problem:
 
 
 def design_problem(plant, structure="PID", *, h=None, ms=DEFAULT_MS, pm=None, gm=None,
-                   criterion="load", overshoot=None, integral="trapezoid",
+                   mks=None, criterion="load", overshoot=None, integral="trapezoid",
                    derivative="backward2", bounds=None, horizon=None):
     """The settings, objective and derived quantities :func:`tune` starts from.
 
@@ -168,7 +170,7 @@ def design_problem(plant, structure="PID", *, h=None, ms=DEFAULT_MS, pm=None, gm
     if p is None:
         raise InputError("plant: needed (a python-control system, a tuner.Plant or a mapping)")
     h = _step(p, h)
-    constraints = _constraints(ms, pm, gm, overshoot, criterion)
+    constraints = _constraints(ms, pm, gm, mks, overshoot, criterion)
     scenario = ({"ref": 0.0, "disturbance": 1.0} if criterion == "load" else {"ref": 1.0})
     base = dict(plant=p, h=h, dt_kin=h, integral=integral, derivative=derivative, **scenario)
     try:
@@ -238,9 +240,10 @@ def derive_bounds(derived, structure):
     return out
 
 
-def tune(plant, structure="PID", *, h=None, ms=DEFAULT_MS, pm=None, gm=None, objective="load",
-         overshoot=None, engine="auto", integral="trapezoid", derivative="backward2",
-         bounds=None, start=None, horizon=None, seed=0, engine_settings=None, progress=None):
+def tune(plant, structure="PID", *, h=None, ms=DEFAULT_MS, pm=None, gm=None, mks=None,
+         objective="load", overshoot=None, engine="auto", integral="trapezoid",
+         derivative="backward2", bounds=None, start=None, horizon=None, seed=0,
+         engine_settings=None, progress=None):
     """Tune a PID for ``plant``: no bounds, start or horizon needed (module docstring).
 
     Parameters
@@ -258,6 +261,9 @@ def tune(plant, structure="PID", *, h=None, ms=DEFAULT_MS, pm=None, gm=None, obj
         Least phase margin (degrees).
     gm : float, optional
         Least (exact) gain margin (> 1).
+    mks : float, optional
+        Largest noise gain ``max|C/(1 + L)|`` (the command's response to measurement
+        noise; pidtune's ``Mks``).
     objective : {"load", "setpoint"}
         The criterion's scenario: a unit step load at the plant input, or a unit
         set-point step.
@@ -306,7 +312,8 @@ def tune(plant, structure="PID", *, h=None, ms=DEFAULT_MS, pm=None, gm=None, obj
         usable = [e for e in ENGINES if e not in _NOT_FOR_PLANTS]
         raise InputError(f"engine: {engine!r} cannot tune a plant; expected one of "
                          f"{', '.join(usable)}")
-    problem = design_problem(plant, structure, h=h, ms=ms, pm=pm, gm=gm, criterion=objective,
+    problem = design_problem(plant, structure, h=h, ms=ms, pm=pm, gm=gm, mks=mks,
+                             criterion=objective,
                              overshoot=overshoot, integral=integral, derivative=derivative,
                              bounds=bounds, horizon=horizon)
     settings, box, derived = problem.settings, dict(problem.bounds), problem.derived
@@ -359,7 +366,7 @@ def _step(plant, h):
     return float(h)
 
 
-def _constraints(ms, pm, gm, overshoot, criterion):
+def _constraints(ms, pm, gm, mks, overshoot, criterion):
     out = {}
     if ms is not None:
         check_number("--ms", ms, positive=True, error=InputError)
@@ -376,6 +383,9 @@ def _constraints(ms, pm, gm, overshoot, criterion):
         if not gm > 1.0:
             raise InputError(f"--gm: must be > 1 (got {gm:g}); a gain margin is a factor")
         out["gain_margin"] = {"min": float(gm)}
+    if mks is not None:
+        check_number("--mks", mks, positive=True, error=InputError)
+        out["mks"] = {"max": float(mks)}
     if overshoot is not None:
         if criterion != "setpoint":
             raise InputError("--overshoot: bounds the set-point step; use --objective setpoint")
@@ -546,6 +556,7 @@ def _design(res, obj, settings, box, derived, structure, criterion, settled, wal
     freq = margins(g["kp"], g["ki"], g["kd"], settings=settings)
     gm = float(gain_margin(g["kp"], g["ki"], g["kd"], settings=settings))
     return Design(gains=dict(g), iae=float(m["iae"]), ms=float(freq.ms), mt=float(freq.mt),
+                  mks=float(freq.mks),
                   gain_margin=gm, phase_margin=float(freq.phase_margin),
                   crossover_frequency=float(freq.crossover_frequency),
                   settling_time=m["settling_time"], stable=res.stable, feasible=res.feasible,

@@ -71,6 +71,9 @@ class Margins:
         ``max |1/(1 + L)|`` and ``max |L/(1 + L)|`` over ``(0, pi/h]``.
     ms_frequency : float or ndarray
         Frequency of the ``Ms`` peak (rad/s).
+    mks : float or ndarray
+        ``max |C/(1 + L)|``, the peak gain from measurement noise to the command
+        (the noise gain, pidtune's ``Mks`` bound).
     """
 
     gain_margin: object
@@ -80,6 +83,7 @@ class Margins:
     ms: object
     mt: object
     ms_frequency: object
+    mks: object
 
     def to_dict(self):
         """Plain dict (lists for arrays; non-finite values as ``None``)."""
@@ -261,7 +265,7 @@ def margins(kp, ki, kd, *, settings=None, **overrides):
 
 
 #: The fields of :class:`Margins` each frequency-domain metric needs computed.
-_NEEDS = {"ms": ("ms", "ms_frequency"), "mt": ("mt",),
+_NEEDS = {"ms": ("ms", "ms_frequency"), "mt": ("mt",), "mks": ("mks",),
           "phase_margin": ("phase_margin", "crossover_frequency"),
           "gain_margin": ("gain_margin", "phase_crossover_frequency")}
 
@@ -285,7 +289,7 @@ def frequency_metrics(kp, ki, kd, settings, names=FREQUENCY_METRICS, screen=Fals
     >>> s = make_settings(integral="trapezoid", dt_kin=0.01)
     >>> m = frequency_metrics(10.8, 17.7, 3.2, s)
     >>> {k: round(float(v[0]), 3) for k, v in m.items()}
-    {'gain_margin': 3.099, 'phase_margin': 34.404, 'ms': 1.691, 'mt': 1.978}
+    {'gain_margin': 3.099, 'phase_margin': 34.404, 'ms': 1.691, 'mt': 1.978, 'mks': 1905.802}
     """
     from tuner.stability import _gain_margin, _model_for
 
@@ -319,16 +323,17 @@ def frequency_metrics(kp, ki, kd, settings, names=FREQUENCY_METRICS, screen=Fals
 #: Local maxima of |S| (and of |T|) on the grid refined per gain row.
 _PEAKS_REFINED = 3
 #: The peaks :func:`frequency_metrics` can screen from the grid alone.
-_PEAKS = ("ms", "mt")
+_PEAKS = ("ms", "mt", "mks")
 
 
 def _screen_peaks(model, gains, names, chunk=512):
-    """``ms`` and ``mt`` from the grid: ``L`` in real arithmetic, the peak of a parabola
+    """``ms``, ``mt`` and ``mks`` from the grid: ``L`` in real arithmetic, the peak of a parabola
     (in log frequency) through the largest grid value and its neighbours."""
     p, b = model.grid_response
     pb = b * p[None, :]
     re, im = np.ascontiguousarray(pb.real), np.ascontiguousarray(pb.imag)
     x = np.log(model.grid)
+    cre, cim = np.ascontiguousarray(b.real), np.ascontiguousarray(b.imag)
     out = {n: np.empty(gains.shape[0]) for n in names}
     for lo in range(0, gains.shape[0], chunk):
         g = gains[lo:lo + chunk]
@@ -336,7 +341,13 @@ def _screen_peaks(model, gains, names, chunk=512):
         den = (1.0 + lr) ** 2 + li * li
         with np.errstate(divide="ignore", invalid="ignore"):
             for n in names:
-                v = 1.0 / den if n == "ms" else (lr * lr + li * li) / den
+                if n == "ms":
+                    v = 1.0 / den
+                elif n == "mt":
+                    v = (lr * lr + li * li) / den
+                else:
+                    cr, ci = g @ cre, g @ cim
+                    v = (cr * cr + ci * ci) / den
                 out[n][lo:lo + chunk] = np.sqrt(_parabola_peak(v, x))
     return out
 
@@ -378,7 +389,7 @@ def _grid(model):
 
 
 _FIELDS = ("gain_margin", "phase_crossover_frequency", "phase_margin", "crossover_frequency",
-           "ms", "mt", "ms_frequency")
+           "ms", "mt", "ms_frequency", "mks")
 
 
 def _margins(model, gains, fields=_FIELDS, chunk=256):
@@ -389,41 +400,48 @@ def _margins(model, gains, fields=_FIELDS, chunk=256):
     out = {k: np.empty(gains.shape[0]) for k in keys}
     for lo in range(0, gains.shape[0], chunk):
         g = gains[lo:lo + chunk]
-        loop = (g @ b) * p[None, :]
-        part = _margins_chunk(model, g, omega, loop, set(keys))
+        control = g @ b
+        part = _margins_chunk(model, g, omega, control * p[None, :], set(keys), control)
         for k in keys:
             out[k][lo:lo + chunk] = part[k]
     return out
 
 
-def _loop_at(model, g, omega):
-    """``L`` of gain rows ``g`` (n, 3) at frequencies ``omega`` (n,) or (n, k)."""
+def _loop_at(model, g, omega, controller=False):
+    """``L`` of gain rows ``g`` (n, 3) at frequencies ``omega`` (n,) or (n, k); with
+    ``controller``, ``(C, L)``."""
     omega = np.asarray(omega, dtype=float)
     flat = omega.reshape(omega.shape[0], -1)
     p, b = model.response(flat.ravel())
     k = flat.shape[1]
     gains = np.repeat(g, k, axis=0)
-    return (np.einsum("ni,in->n", gains, b) * p).reshape(omega.shape)
+    c = np.einsum("ni,in->n", gains, b)
+    loop = (c * p).reshape(omega.shape)
+    return (c.reshape(omega.shape), loop) if controller else loop
 
 
-def _sensitivity(v):
+def _sensitivity(c, v):
     return 1.0 / np.abs(1.0 + v)
 
 
-def _complementary(v):
+def _complementary(c, v):
     return np.abs(v) / np.abs(1.0 + v)
 
 
-def _log_gain(v):
+def _noise(c, v):
+    return np.abs(c) / np.abs(1.0 + v)
+
+
+def _log_gain(c, v):
     return np.log(np.abs(v))
 
 
-def _imaginary(v):
+def _imaginary(c, v):
     return v.imag
 
 
-# (function of L, kind): the quantities located on the grid and refined
-_TARGETS = {"ms": (_sensitivity, "max"), "mt": (_complementary, "max"),
+# (function of C and L, kind): the quantities located on the grid and refined
+_TARGETS = {"ms": (_sensitivity, "max"), "mt": (_complementary, "max"), "mks": (_noise, "max"),
             "gain_crossover": (_log_gain, "root"), "phase_crossover": (_imaginary, "root")}
 
 
@@ -452,12 +470,12 @@ def _refine(model, g, jobs, rounds=3, points=32):
     gg = g[rows]
 
     def values(x):
-        v = _loop_at(model, gg, np.exp(x))
+        c, v = _loop_at(model, gg, np.exp(x), controller=True)
         out = np.empty(x.shape)
         for i, f in enumerate(funcs):
             sel = kinds == i
             if np.any(sel):
-                out[sel] = f(v[sel])
+                out[sel] = f(c[sel], v[sel])
         return out
 
     r = np.arange(rows.shape[0])
@@ -502,7 +520,7 @@ def _refine(model, g, jobs, rounds=3, points=32):
     return out
 
 
-def _margins_chunk(model, g, omega, loop, keys=frozenset(_FIELDS)):
+def _margins_chunk(model, g, omega, loop, keys=frozenset(_FIELDS), control=None):
     n = g.shape[0]
     rows = np.arange(n)
     count = omega.shape[0]
@@ -510,10 +528,10 @@ def _margins_chunk(model, g, omega, loop, keys=frozenset(_FIELDS)):
     result = {}
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         peaks = {}
-        for name in ("ms", "mt"):
+        for name in ("ms", "mt", "mks"):
             if name not in keys:
                 continue
-            v = _TARGETS[name][0](loop)
+            v = _TARGETS[name][0](control, loop)
             filled = np.where(np.isnan(v), -np.inf, v)
             i = np.argmax(filled, axis=1)
             peaks[name] = (v[rows, i], omega[i])

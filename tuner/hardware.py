@@ -194,7 +194,7 @@ def _build(cfg, settings, folder):
     if cfg.safety is not None:
         model = settings
         if cfg.safety.model is not None:
-            from tuner.config import load_yaml
+            from tuner.yaml_io import load_yaml
             from tuner.plant import Plant, PlantError
 
             try:
@@ -492,6 +492,7 @@ def tell(folder, trial, log_path):
     t, y, r, u, n_log = _scored_log(study, log_path)
     s = study.settings
     m = compute_metrics(t, y, r, u, band=s.band, convention=s.convention)
+    handed = None
     values = {k: np.array([v if v is not None else np.nan], dtype=float)
               for k, v in m.to_dict().items() if not isinstance(v, bool)}
     if study.objective.target is not None:
@@ -514,6 +515,9 @@ def tell(folder, trial, log_path):
             what = ("was rejected as unsafe, never handed out" if tr.user_attrs.get("unsafe")
                     else f"is already {tr.state.name.lower()}")
             raise InputError(f"--trial {trial}: {what}")
+        handed = {g: float(tr.params.get(g, study.objective.fixed.get(g, 0.0)))
+                  for g in ("kp", "ki", "kd")}
+        _check_command(log_path, trial, handed, t, y, r, u, s)
         trial_id = storage.get_trial_id_from_study_id_trial_number(
             storage.get_study_id_from_name(study.cfg.name), trial)
         try:
@@ -525,6 +529,48 @@ def tell(folder, trial, log_path):
             raise InputError(f"--trial {trial}: is already complete") from None
     return TellResult(trial=trial, cost=cost, metrics=m.to_dict(), samples=t.shape[0],
                       log_samples=n_log)
+
+
+#: How far (rms, relative to the command's rms) a log's u may be from what the trial's
+#: gains command from the logged errors: rounding, quantisation and timing of a real
+#: controller, but not another trial's gains.
+COMMAND_TOL = 0.02
+
+
+def _check_command(log_path, trial, gains, t, y, r, u, s):
+    """Refuse a log whose command ``u`` is not what ``gains`` command from its errors.
+
+    The trial's controller is replayed on the logged ``e = r - y`` with the study's rules,
+    start, derivative input and filter; samples from the first saturation on are left
+    out (the anti-windup takes over there).
+    """
+    from tuner.numerics import _run_stencils, filter_coefficient, stencil_table
+
+    e = r - y
+    table = stencil_table(s.integral, s.derivative, e.shape[0], s.h, start=s.start)
+    integ, deriv = _run_stencils(table, np.ascontiguousarray(e, dtype=float))
+    if s.derivative_on == "measurement":
+        deriv = _run_stencils(table, np.ascontiguousarray(-y, dtype=float))[1]
+    if s.derivative_filter > 0:
+        alpha, df = filter_coefficient(s.derivative_filter, s.h), 0.0
+        for k in range(deriv.shape[0]):
+            df = df + alpha * (deriv[k] - df)
+            deriv[k] = df
+    want = gains["kp"] * e + gains["ki"] * integ + gains["kd"] * deriv
+    keep = np.ones(want.shape, dtype=bool)
+    if s.w_max is not None:
+        over = np.flatnonzero(np.abs(want) >= s.w_max)
+        if over.size:
+            keep[over[0]:] = False
+    if keep.sum() < 2:
+        return
+    scale = max(float(np.sqrt(np.mean(want[keep] ** 2))), 1e-12)
+    miss = float(np.sqrt(np.mean((u[keep] - want[keep]) ** 2))) / scale
+    if miss > COMMAND_TOL:
+        g = ", ".join(f"{k} {v:.6g}" for k, v in gains.items())
+        raise InputError(f"{log_path}: column u is not what trial {trial}'s gains ({g}) command "
+                         f"from the logged errors: {100 * miss:.3g} % rms off (within "
+                         f"{100 * COMMAND_TOL:g} % expected); is this trial {trial}'s log?")
 
 
 def _dumps(obj):

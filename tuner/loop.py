@@ -252,7 +252,7 @@ def loop_inputs(settings):
 def _inputs(s):
     n = s.steps
     ref = reference(s)
-    table = stencil_table(s.integral, s.derivative, n + 1, s.h)
+    table = stencil_table(s.integral, s.derivative, n + 1, s.h, start=s.start)
     if not np.all(np.all(table[:, 0:3] == 0, axis=1) | np.all(table[:, 3:6] == 0, axis=1)):
         # the simulation kernels compute one half of each row (tuner.simulator._CARRY)
         raise RuntimeError(f"integral rule {s.integral!r}: a stencil row with both halves "
@@ -263,8 +263,10 @@ def _inputs(s):
     seen = ref - noise
     dref = np.zeros(n + 2)
     if s.derivative_on == "measurement":
-        # D of (-y) = D of e minus D of ref: the ref part is the same for all gains
-        ref_by_m = np.concatenate(([0.0, 0.0], ref))  # index m+1 -> ref_{m-1}
+        # D of (-y) = D of e minus D of ref: the ref part is the same for all gains; a
+        # running controller's past saw the loop at rest: ref = y = x0 there
+        past = float(s.x0) if s.start == "running" else 0.0
+        ref_by_m = np.concatenate(([past, past], ref))  # index m+1 -> ref_{m-1}
         m = np.arange(1, n + 2)
         dref[1:] = (table[1:, 6] * ref_by_m[m + 1] + table[1:, 7] * ref_by_m[m]
                     + table[1:, 8] * ref_by_m[m - 1])

@@ -75,7 +75,7 @@ CONVENTIONS = ("reference", "final-value", "peak-error")
 
 #: Frequency-domain metrics of a loop's linear part (computed by tuner.frequency and
 #: tuner.stability, not from trajectories); objectives can constrain all of them.
-FREQUENCY_METRICS = ("gain_margin", "phase_margin", "ms", "mt")
+FREQUENCY_METRICS = ("gain_margin", "phase_margin", "ms", "mt", "mks")
 #: The frequency-domain metrics an objective can weight (smaller is better).
 WEIGHTED_FREQUENCY_METRICS = ("ms", "mt")
 #: Metrics of the simulated response an objective can bound (a never-reached settling or
@@ -137,6 +137,7 @@ class Metrics:
     phase_margin: float | None = None
     ms: float | None = None
     mt: float | None = None
+    mks: float | None = None
     tracking: float | None = None
 
     def to_dict(self):

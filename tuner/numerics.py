@@ -42,7 +42,6 @@ backward-Euler discretisation ``Df_m = Df_{m-1} + alpha*(D_m - Df_{m-1})`` with
 """
 
 import numpy as np
-from numba import njit
 
 from tuner._checks import plain
 
@@ -50,6 +49,7 @@ __all__ = [
     "DERIVATIVE_RULES",
     "INTEGRAL_RULES",
     "PERIOD",
+    "RUNNING_SHIFT",
     "derivative_stencil",
     "differentiate",
     "filter_coefficient",
@@ -139,26 +139,42 @@ def derivative_stencil(rule, m, h):
     return (1.5 / h, -2.0 / h, 0.5 / h)
 
 
-def stencil_table(integral, derivative, n, h):
+#: Steps a running controller has taken before the first sample of a run: its stencil
+#: rows are the at-rest rows this many steps on (past the start-up, in Simpson's phase).
+RUNNING_SHIFT = 2
+
+
+def stencil_table(integral, derivative, n, h, start="at-rest"):
     """Stencils of steps ``m = 0 .. n`` as one ``(n + 1, 9)`` array.
 
     Row ``m`` holds ``(s0, s1, s2, i0, i1, i2, d0, d1, d2)``; row 0 is unused
     (zeros) so that rows are indexed by ``m``. Only the start-up rows and one
     period are computed; the rest repeat them.
+
+    ``start="running"``: the controller has run at rest before the first sample
+    (its past errors and running sum are zero), so every row is a steady row: row
+    ``m`` is the at-rest row ``m + RUNNING_SHIFT`` (a Simpson rule's first step
+    closes a panel). With zero past errors, the first steps then see the jump of a
+    set-point step, as a transfer function of the rules does.
     """
     if int(n) != n or n < 0:
         raise ValueError(f"number of steps must be an integer >= 0 (got {plain(n)!r})")
-    table = np.zeros((n + 1, 9))
+    if start not in ("at-rest", "running"):
+        raise ValueError(f"start: unknown value {start!r}; expected at-rest or running")
+    shift = RUNNING_SHIFT if start == "running" else 0
+    table = np.zeros((n + 1 + shift, 9))
     period = PERIOD[integral] if integral in PERIOD else 1
-    last_distinct = min(n, STEADY_FROM + period - 1)
+    last_distinct = min(n + shift, STEADY_FROM + period - 1)
     for m in range(1, last_distinct + 1):
         table[m, :6] = integral_stencil(integral, m, h)
         table[m, 6:] = derivative_stencil(derivative, m, h)
-    if n > last_distinct:
+    if n + shift > last_distinct:
         # rows repeat with the rule's period from STEADY_FROM on
         first = last_distinct + 1 - period
-        reps = np.arange(last_distinct + 1, n + 1)
+        reps = np.arange(last_distinct + 1, n + shift + 1)
         table[last_distinct + 1:] = table[first + (reps - first) % period]
+    if shift:
+        table = np.concatenate([np.zeros((1, 9)), table[1 + shift:]])
     return table
 
 
@@ -172,22 +188,18 @@ def filter_coefficient(tf, h):
     return 1.0 if tf == 0 else h / (tf + h)
 
 
-@njit(cache=True)
 def _run_stencils(table, e):
+    """The recurrence of the module docstring over a whole sequence, vectorised: the
+    running sum is a cumulative sum of the per-step terms, added in the recurrence's
+    own order (``numpy.cumsum`` accumulates left to right)."""
+    e = np.asarray(e, dtype=float)
     n = e.shape[0]
-    integral = np.zeros(n)
-    derivative = np.zeros(n)
-    s = 0.0
-    e1 = 0.0
-    e2 = 0.0
-    for k in range(n):
-        c = table[k + 1]
-        ek = e[k]
-        s = s + c[0] * ek + c[1] * e1 + c[2] * e2
-        integral[k] = s + c[3] * ek + c[4] * e1 + c[5] * e2
-        derivative[k] = c[6] * ek + c[7] * e1 + c[8] * e2
-        e2 = e1
-        e1 = ek
+    c = table[1:n + 1]
+    e1 = np.concatenate(([0.0], e[:-1]))
+    e2 = np.concatenate(([0.0, 0.0], e[:-2]))[:n]
+    s = np.cumsum(c[:, 0] * e + c[:, 1] * e1 + c[:, 2] * e2)
+    integral = s + c[:, 3] * e + c[:, 4] * e1 + c[:, 5] * e2
+    derivative = c[:, 6] * e + c[:, 7] * e1 + c[:, 8] * e2
     return integral, derivative
 
 

@@ -22,6 +22,7 @@ feedthrough the PID and the plant would form an algebraic loop.
 """
 
 import json
+import os
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -391,13 +392,16 @@ class Plant:
 
 
 def as_plant(value, where="plant"):
-    """``value`` as a :class:`Plant`: a Plant, a python-control system or a mapping.
+    """``value`` as a :class:`Plant`: a Plant, a python-control system, a mapping, or the
+    path of a YAML file holding one.
 
     ``None`` stays ``None`` (the default robot). Errors are :class:`PlantError`
     prefixed with ``where``.
     """
     if value is None or isinstance(value, Plant):
         return value
+    if isinstance(value, (str, os.PathLike)):
+        return _plant_file(value, where)
     try:
         if isinstance(value, dict):
             return Plant.from_config(value)
@@ -410,6 +414,21 @@ def as_plant(value, where="plant"):
         raise PlantError(msg if msg.startswith(where) else f"{where}.{msg}") from None
     raise PlantError(f"{where}: expected a tuner.Plant, a python-control TransferFunction or "
                      f"StateSpace, or a mapping (got {type(value).__name__})")
+
+
+def _plant_file(path, where):
+    """The plant mapping of a YAML file (``model.yaml`` of ``tuner identify --out``)."""
+    from tuner.errors import InputError
+    from tuner.yaml_io import load_yaml
+
+    try:
+        mapping = load_yaml(path)
+    except InputError as exc:
+        raise PlantError(f"{where}: {exc}") from None
+    try:
+        return Plant.from_config(mapping)
+    except PlantError as exc:
+        raise PlantError(f"{where} {path}: {exc}") from None
 
 
 # -- helpers ------------------------------------------------------------------

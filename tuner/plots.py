@@ -67,7 +67,8 @@ def plot_responses(results, labels, path, title=None, force=False, mark=True, op
     ref = results[0]
     ax.plot(ref.t, ref.ref, "k--", lw=1, label=SET_POINT)
     ax.set_xlabel("t (s)")
-    ax.set_ylabel("x (m)")
+    # the robot's distance, or a plant's output
+    ax.set_ylabel("x (m)" if ref.settings.is_robot else "y")
     if title:
         ax.set_title(title)
     ax.grid(alpha=0.3)

@@ -57,8 +57,7 @@ from tuner._schema import Finite, NonNegative, Positive, PositiveInt, Strict, pa
 __all__ = ["MIN_STEADY_CYCLES", "RELAY_SETTINGS", "STOP_REASONS", "RelayExperiment", "RelayRun",
            "load_relay", "make_relay", "simulate_relay"]
 
-#: Fewest steady limit cycles the analysis estimates from; a plan must run at least as many.
-MIN_STEADY_CYCLES = 3
+from tuner.defaults import MIN_STEADY_CYCLES  # noqa: E402 - re-exported: its home is defaults
 
 #: Why a relay stopped, by its code (the exports' stop codes are these indices).
 STOP_REASONS = ("running", "done", "time limit", "output limit")

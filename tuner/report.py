@@ -5,6 +5,7 @@ import numpy as np
 from tuner.config import reference_label
 from tuner.io import write_text
 from tuner.result import FAILED, FINISHED, INCOMPLETE, OK, entry_label
+from tuner.settings import START_NOTES
 
 __all__ = ["conclusions", "write_report"]
 
@@ -21,6 +22,13 @@ def _fmt(value, digits=4):
     if not np.isfinite(value):
         return "—"
     return f"{value:.{digits}g}"
+
+
+def _distance_unit(doc):
+    """`` m`` when every scenario's plant is the paper's robot (its output is a distance)."""
+    plants = [sc.get("settings", {}).get("plant")
+              for sc in doc.get("objective", {}).get("scenarios", [])]
+    return " m" if all(p is None or "robot" in p for p in plants) else ""
 
 
 def _reference_name(doc):
@@ -92,7 +100,7 @@ def conclusions(doc):
         out.append(f"Scenario {name}: overshoot {_fmt(m['overshoot'])} % ({ref_name} "
                    f"{_fmt(r.get('overshoot'))} %), settling {_fmt(m['settling_time'])} s "
                    f"({ref_name} {_fmt(r.get('settling_time'))} s), steady-state error "
-                   f"{_fmt(m['steady_state_error'])} m.")
+                   f"{_fmt(m['steady_state_error'])}{_distance_unit(doc)}.")
     for e in ok:
         sentence = _own_criterion(e, best)
         if sentence:
@@ -132,6 +140,15 @@ def write_report(path, doc, force=False):
              f"{doc['versions']['tuner']}.", ""]
     scen = list(doc["reference"]["metrics"])
     first = scen[0]
+    starts = {sc["name"]: sc.get("settings", {}).get("start")
+              for sc in doc.get("objective", {}).get("scenarios", [])}
+    if set(starts.values()) <= set(START_NOTES):
+        kinds = sorted(set(starts.values()))
+        where = ("every scenario" if len(kinds) == 1 else
+                 "; ".join(f"{k}: {', '.join(n for n, v in starts.items() if v == k)}"
+                           for k in kinds))
+        lines += ["Start-up (" + where + "): " + "; ".join(START_NOTES[k] for k in kinds) + ".",
+                  ""]
     rows = [dict(doc["reference"], label=_reference_name(doc), evaluations=None, wall_time_s=None,
                  status="—")] + [dict(e, label=entry_label(e)) for e in doc["engines"]]
     # the frequency-domain metrics of the objective (its constraints and weights)
@@ -162,5 +179,6 @@ def write_report(path, doc, force=False):
     lines += ["", "## Conclusions", ""] + [f"- {c}" for c in doc["conclusions"]] + [""]
     pareto = ", `pareto.png`" if any("pareto" in e.get("extra", {}) for e in doc["engines"]) else ""
     lines += ["## Files", "", "`results.json` (everything above, machine-readable), "
-              f"`trajectories.csv` (x(t) of every run), `step.png`, `convergence.png`{pareto}.", ""]
+              f"`trajectories.csv` (the output of every run), `step.png`, `convergence.png`"
+              f"{pareto}.", ""]
     write_text(path, "\n".join(lines), force=force)

@@ -9,13 +9,15 @@ import warnings
 from dataclasses import dataclass, fields
 from pathlib import Path
 
-from tuner._checks import check_number, plain
+from tuner._checks import check_number, did_you_mean, plain
 from tuner.limits import MAX_STEPS
 from tuner.metrics import CONVENTIONS
 from tuner.numerics import DERIVATIVE_RULES, INTEGRAL_RULES
 
-__all__ = ["ANTI_WINDUP", "DEPRECATED_SETTINGS", "DERIVATIVE_INPUTS", "REFERENCE_SHAPES",
-           "SimulationSettings", "make_settings", "rename_deprecated"]
+__all__ = ["ANTI_WINDUP", "DEPRECATED_SETTINGS", "DERIVATIVE_INPUTS", "PAPER_DEFAULTS",
+           "PLANT_DEFAULTS", "REFERENCE_SHAPES", "START_NOTES", "STARTS", "SimulationSettings",
+           "make_settings",
+           "rename_deprecated"]
 
 REFERENCE_SHAPES = ("step", "ramp", "sine", "csv")
 #: Old setting names still accepted (with a ``FutureWarning``) -> their new names.
@@ -23,7 +25,26 @@ REFERENCE_SHAPES = ("step", "ramp", "sine", "csv")
 DEPRECATED_SETTINGS = {"scenario": "reference_shape"}
 ANTI_WINDUP = ("none", "clamping", "back-calculation")
 DERIVATIVE_INPUTS = ("error", "measurement")
+#: How the controller starts: with a made-up past at the first sample (the paper's
+#: convention: no derivative kick) or already running with the loop at rest.
+STARTS = ("at-rest", "running")
+#: What each start means, in the words every output uses.
+START_NOTES = {
+    "at-rest": "start at-rest: the controller starts at the first sample with a made-up past "
+               "(its first derivative is 0: no derivative kick at a set-point step; the "
+               "paper's convention)",
+    "running": "start running: the loop was at rest with the controller running before t = 0 "
+               "(the first step sees the set-point jump: the derivative kick is included)",
+}
 _DEFAULT_R = 0.05
+#: The settings whose default depends on the plant: the paper's robot's value, and the
+#: value for any other plant (``"h"``: the controller step itself, or a discrete plant's
+#: own sample time).
+PLANT_DEFAULTS = {"dt_kin": (0.02, "h"), "integral": ("simpson-paper", "trapezoid"),
+                  "start": ("at-rest", "running")}
+#: Defaults that are the paper's robot's and apply to any plant (named by ``tuner
+#: validate`` when the plant is another).
+PAPER_DEFAULTS = ("h", "horizon")
 
 
 @dataclass(frozen=True)
@@ -36,9 +57,10 @@ class SimulationSettings:
         Controller step (s). Paper: 0.01.
     horizon : float
         Simulated time (s), a multiple of ``h``. Paper: 30.
-    dt_kin : float
-        Kinematic (plant) step (s). Paper: 0.02, twice ``h``; ``dt_kin = h`` is
-        the consistent mode.
+    dt_kin : float or None
+        Kinematic (plant) step (s). ``None`` (default): the paper's 0.02, twice
+        ``h``, for the paper's robot; ``h`` (the consistent mode: the plant in real
+        time) for any other continuous plant, a discrete plant's own ``dt``.
     r : float
         Wheel radius (m) of the default plant, the paper's robot. Paper: 0.05.
     plant : Plant, python-control system, mapping or None
@@ -51,8 +73,10 @@ class SimulationSettings:
         without delay is stored as ``None`` with its ``r``.
     x0 : float
         Initial distance (m) of the robot; other plants start at rest (state 0).
-    integral : str
-        Integral rule, one of ``tuner.numerics.INTEGRAL_RULES``.
+    integral : str or None
+        Integral rule, one of ``tuner.numerics.INTEGRAL_RULES``. ``None`` (default):
+        the paper's ``simpson-paper`` for the robot, the time-invariant ``trapezoid``
+        for any other plant (so that margins, Ms and Mt are defined).
     derivative : str
         Derivative rule, one of ``tuner.numerics.DERIVATIVE_RULES``.
     derivative_filter : float
@@ -92,6 +116,14 @@ class SimulationSettings:
         Wheel acceleration limit (rad/s^2), applied per kinematic step.
     motor_tau : float
         First-order motor lag time constant (s); 0 = off.
+    start : {"at-rest", "running"} or None
+        How the controller starts. ``"at-rest"``: at the first sample, with a made-up
+        past (every rule's start-up steps: no derivative at ``m = 1``, so a set-point
+        step gives no derivative kick); the paper's convention. ``"running"``: the
+        loop has been running at rest (zero error, every controller state zero) and
+        the set-point steps at ``t = 0``, so the derivative sees the jump, as in
+        python-control's ``feedback(C*P)`` step response. ``None`` (default):
+        ``"at-rest"`` for the paper's robot, ``"running"`` for any other plant.
     band : float
         Settling band as a fraction of the step. Default 0.02.
     convention : {"reference", "final-value", "peak-error"}
@@ -100,11 +132,11 @@ class SimulationSettings:
 
     h: float = 0.01
     horizon: float = 30.0
-    dt_kin: float = 0.02
+    dt_kin: float | None = None
     r: float = _DEFAULT_R
     plant: object = None
     x0: float = 0.0
-    integral: str = "simpson-paper"
+    integral: str | None = None
     derivative: str = "backward3"
     derivative_filter: float = 0.0
     derivative_on: str = "error"
@@ -123,11 +155,13 @@ class SimulationSettings:
     tracking_time: float | None = None
     accel_max: float | None = None
     motor_tau: float = 0.0
+    start: str | None = None
     band: float = 0.02
     convention: str = "reference"
 
     def __post_init__(self):
         self._normalise_plant()
+        self._plant_defaults()
         for name in ("h", "horizon", "dt_kin", "r"):
             check_number(name, getattr(self, name), positive=True)
         for name in ("x0", "ref", "ramp_speed", "sine_amplitude", "disturbance"):
@@ -162,6 +196,38 @@ class SimulationSettings:
             path = Path(self.reference_csv)
             if not path.is_file():
                 raise ValueError(f"reference_csv: no such file {str(path)!r}")
+
+    def _plant_defaults(self):
+        """Resolve the plant-dependent defaults (:data:`PLANT_DEFAULTS`); remember which
+        were defaulted, so that :func:`make_settings` resolves them again for a new plant."""
+        robot = self.is_robot
+        defaulted = []
+        for name, (paper, other) in PLANT_DEFAULTS.items():
+            if getattr(self, name) is None:
+                value = paper if robot else other
+                if value == "h":  # a discrete plant's own sample time, else the step h
+                    value = self.plant.dt if not self.plant.continuous else self.h
+                object.__setattr__(self, name, value)
+                defaulted.append(name)
+        _choice("start", self.start, STARTS)
+        object.__setattr__(self, "_defaulted", tuple(defaulted))
+
+    @property
+    def is_robot(self):
+        """Whether the plant is the paper's robot (the default plant, or ``Plant.robot``)."""
+        return self.plant is None or self.plant.is_robot
+
+    @property
+    def defaulted(self):
+        """The plant-dependent settings (:data:`PLANT_DEFAULTS`) that took their default."""
+        return self._defaulted
+
+    def paper_defaults(self, given=()):
+        """``{name: value}`` of the settings at a default of the paper's robot although the
+        plant is another: :data:`PAPER_DEFAULTS` not in ``given`` (empty for the robot)."""
+        if self.is_robot:
+            return {}
+        return {name: getattr(self, name) for name in PAPER_DEFAULTS if name not in given}
 
     def _normalise_plant(self):
         from tuner.plant import as_plant
@@ -214,17 +280,20 @@ def make_settings(settings=None, **overrides):
     >>> make_settings(dt_kinn=0.01)
     Traceback (most recent call last):
     ...
-    TypeError: unknown setting 'dt_kinn'; known settings: ...
+    TypeError: unknown setting 'dt_kinn' (did you mean 'dt_kin'?); known settings: ...
     """
     overrides = rename_deprecated(overrides)
     known = {f.name for f in fields(SimulationSettings)}
     unknown = sorted(set(overrides) - known)
     if unknown:
         raise TypeError(
-            f"unknown setting {unknown[0]!r}; known settings: {', '.join(sorted(known))}"
+            f"unknown setting {unknown[0]!r}{did_you_mean(unknown[0], known)}; known settings: "
+            f"{', '.join(sorted(known))}"
         )
-    # shallow: the plant stays a Plant (asdict would take it apart)
-    base = {f.name: getattr(settings, f.name) for f in fields(settings)} if settings is not None else {}
+    # shallow: the plant stays a Plant (asdict would take it apart); the plant-dependent
+    # defaults are resolved again (another plant may have other ones)
+    base = ({f.name: getattr(settings, f.name) for f in fields(settings)
+             if f.name not in settings.defaulted} if settings is not None else {})
     base.update(overrides)
     return SimulationSettings(**base)
 

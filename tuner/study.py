@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from tuner import __version__
-from tuner.config import load_config, reference_label
+from tuner.config import load_config
 from tuner.errors import InputError, interrupted
 from tuner.interrupts import reraised_sigint
 from tuner.io import default_out_dir, output_folder, write_csv, write_json
@@ -55,7 +55,14 @@ class StudyOutcome:
 def build_objective(cfg, settings):
     """The :class:`~tuner.objective.Objective` a validated config describes."""
     scenarios = [Scenario(sc.name, settings[sc.name], sc.weight) for sc in cfg.scenarios]
-    return cfg.objective.to_objective(scenarios, bounds=cfg.bounds, fixed=cfg.fixed.as_dict())
+    return cfg.objective.to_objective(scenarios, bounds=cfg.box(settings).bounds,
+                                      fixed=cfg.fixed.as_dict())
+
+
+def _reference(cfg):
+    """The study's reference gains and their label (the config's, or its plant's design)."""
+    box = cfg.box(cfg.scenario_settings())
+    return box.reference, box.label
 
 
 def _engine(entry, cfg, out_dir, resume, workers):
@@ -75,7 +82,7 @@ def _engine(entry, cfg, out_dir, resume, workers):
             storage = f"journal:{files['journal'].resolve()}"
         runtime = dict(storage=storage, study_name=_study_name(entry, cfg), resume=resume,
                        workers=workers)
-    return entry.model.to_engine(seed=cfg.seed, start=cfg.reference.model_dump(), **runtime)
+    return entry.model.to_engine(seed=cfg.seed, start=_reference(cfg)[0], **runtime)
 
 
 def _study_name(entry, cfg):
@@ -169,8 +176,33 @@ def validate_any(path):
         return f"ok (map config; maps: {', '.join(m.name for m in cfg.maps)})"
     cfg, objective, engines = prepare_study(path)
     names = ", ".join(sc.name for sc in objective.scenarios)
-    return (f"ok ({len(objective.scenarios)} scenario(s): {names}; "
+    text = (f"ok ({len(objective.scenarios)} scenario(s): {names}; "
             f"engines: {', '.join(e.label for e in engines)})")
+    robot = _robot_defaults(cfg, objective)
+    if robot:
+        text += "; defaults of the paper's robot applied to this plant: " + "; ".join(robot)
+    derived = cfg.box(cfg.scenario_settings()).defaults
+    if derived:
+        text += "; derived: " + "; ".join(f"{k} {v}" for k, v in derived.items())
+    return text
+
+
+def _robot_defaults(cfg, objective):
+    """The defaults a config takes from the paper's robot although its plant is another:
+    the paper's h and horizon, and the paper's criteria as weights."""
+    out = []
+    given = {k for k, v in cfg.simulation.model_dump().items() if v is not None}
+    for sc, model in zip(objective.scenarios, cfg.scenarios):
+        mine = given | {k for k, v in model.settings.model_dump().items() if v is not None}
+        for name, value in sc.settings.paper_defaults(mine).items():
+            text = f"{name} = {value:g} s (scenario {sc.name})"
+            if text not in out:
+                out.append(text)
+    if "weights" not in cfg.objective.model_fields_set and not all(
+            sc.settings.is_robot for sc in objective.scenarios):
+        out.append("objective.weights: the paper's criteria (overshoot 1/%, settling time 1/s, "
+                   "steady-state error 100 per unit of output)")
+    return out
 
 
 def run_config(path, out_dir=None, *, resume=False, workers=1, force=False, progress=None):
@@ -180,7 +212,7 @@ def run_config(path, out_dir=None, *, resume=False, workers=1, force=False, prog
     by the module :data:`tuner.studies.STUDIES` names for it, whose ``run(path,
     out_dir, *, resume, workers, force, progress)`` returns a :class:`StudyOutcome`.
     """
-    from tuner.config import load_yaml
+    from tuner.yaml_io import load_yaml
 
     kind = load_yaml(path).get("study", "tuning")
     if kind == "hardware":
@@ -248,10 +280,10 @@ def _check_stored(engines, out):
 
 
 def _run_engines(path, cfg, objective, engines, out, resume, workers, progress):
-    ref_gains = cfg.reference.model_dump()
+    ref_gains, ref_label = _reference(cfg)
     ref_z = objective.free_vector(ref_gains)
     ref_eval = objective.evaluate(np.atleast_2d(ref_z))
-    reference = {"label": reference_label(ref_gains), "gains": ref_gains,
+    reference = {"label": ref_label, "gains": ref_gains,
                  "cost": float(ref_eval.cost[0]), "stable": bool(ref_eval.stable[0]),
                  "metrics": {k: m.to_dict() for k, m in objective.metrics_of(ref_gains).items()}}
 

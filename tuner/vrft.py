@@ -358,7 +358,8 @@ def _known_plant(plant, gains, model, integral, derivative, h, dt, n):
     """``(matching_error, stable, gain_margin)`` of the tuned loop on a known plant.
 
     The loop is tuner's own (:func:`tuner.simulate`, sampled at the log's step:
-    ``dt_kin = dt``, ``n`` samples); stability and margin are the exact ones of
+    ``dt_kin = dt``, ``n`` samples, started running as the model's transfer function
+    is); stability and margin are the exact ones of
     :mod:`tuner.stability` for the same settings.
     """
     from tuner.settings import make_settings
@@ -369,8 +370,11 @@ def _known_plant(plant, gains, model, integral, derivative, h, dt, n):
     if p.dt is not None and not math.isclose(p.dt, dt, rel_tol=STEP_RTOL):
         raise InputError(f"plant: sample time {p.dt!r} s differs from the log's {dt!r} s")
     try:
+        # the reference model is a transfer function from rest: the loop it is held
+        # against starts running too (no made-up past), whatever the plant
         settings = make_settings(plant=p, dt_kin=dt, h=h, horizon=(n - 1) * h,
-                                 integral=integral, derivative=derivative, ref=1.0)
+                                 integral=integral, derivative=derivative, ref=1.0,
+                                 start="running")
     except ValueError as exc:
         raise InputError(str(exc) if str(exc).startswith("plant") else f"plant: {exc}") from None
     kp, ki, kd = (gains[g] for g in GAINS)
@@ -524,7 +528,7 @@ def read_reference_model(path):
     -------
     tuner.Plant
     """
-    from tuner.config import load_yaml
+    from tuner.yaml_io import load_yaml
     from tuner.plant import Plant, PlantError
 
     try:

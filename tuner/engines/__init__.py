@@ -40,7 +40,7 @@ def make_engine(name, **settings):
     >>> make_engine("nelder-mead", budgett=60)
     Traceback (most recent call last):
     ...
-    TypeError: budgett: unknown key (got 60)
+    TypeError: budgett: unknown key (did you mean 'budget'?); expected one of seed, start, ...
     """
     try:
         cls = ENGINES[name]

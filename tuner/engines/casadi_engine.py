@@ -636,7 +636,8 @@ def _constraint_values(objective, s, gains, mono, tighten):
 
     On the loop's frequency grid (:mod:`tuner.frequency`), with ``1 + L`` affine in
     the gains: ``ms <= M`` is ``M^2 |1 + L|^2 - 1 >= 0`` and ``mt <= M`` is
-    ``M^2 |1 + L|^2 - |L|^2 >= 0`` at every grid frequency (exact on the grid);
+    ``M^2 |1 + L|^2 - |L|^2 >= 0`` and ``mks <= M`` is ``M^2 |1 + L|^2 - |C|^2 >= 0`` at
+    every grid frequency (exact on the grid);
     ``phase_margin >= phi`` is ``|1 + L|^2 + c (|L|^2 - 1)^2 >= 4 sin^2(phi/2)`` with
     ``c = _PM_AWAY``: exact at a gain crossover (``|L| = 1``), where it is the phase
     margin's own circle, and loose away from one (the plain circle condition would
@@ -646,7 +647,7 @@ def _constraint_values(objective, s, gains, mono, tighten):
     margins have no smooth form here: they are priced in the verified cost only.
     """
     out = []
-    lti = [c for c in objective.constraints if c.metric != "gain_margin"]
+    lti = [c for c in objective.constraints if c.frequency_domain and c.metric != "gain_margin"]
     if lti:
         from tuner.frequency import frequency_model
 
@@ -660,6 +661,8 @@ def _constraint_values(objective, s, gains, mono, tighten):
         im = a_im + ca.mtimes(ca.DM(coef.imag), gains)
         one_l = re * re + im * im  # |1 + L|^2
         loop = (re - 1.0) * (re - 1.0) + im * im  # |L|^2
+        c_re, c_im = ca.mtimes(ca.DM(b.T.real), gains), ca.mtimes(ca.DM(b.T.imag), gains)
+        control = c_re * c_re + c_im * c_im  # |C|^2
         for c in lti:
             if c.metric == "ms" and c.max is not None:
                 top = c.max / (1.0 + tighten)
@@ -667,6 +670,9 @@ def _constraint_values(objective, s, gains, mono, tighten):
             elif c.metric == "mt" and c.max is not None:
                 top = c.max / (1.0 + tighten)
                 out.append((top * top * one_l - loop) / (1.0 + loop))
+            elif c.metric == "mks" and c.max is not None:
+                top = c.max / (1.0 + tighten)
+                out.append((top * top * one_l - control) / (top * top + control))
             elif c.metric == "phase_margin" and c.min is not None:
                 # at a gain crossover (|L| = 1) |1 + L| = 2 sin(PM/2) exactly; away from one
                 # the (|L|^2 - 1)^2 term lets the curve pass inside that circle

@@ -77,6 +77,19 @@ def _nested(value, width):
     return lines + [")"]
 
 
+def _names(name, labels, width=100):
+    """``NAME = ('a', 'b', ...)`` wrapped within ``width`` columns."""
+    import textwrap
+
+    body = ", ".join(repr(x) for x in labels) + ("," if len(labels) == 1 else "")
+    indent = " " * (len(name) + 4)
+    lines = textwrap.wrap(body, width - len(indent) - 1, break_on_hyphens=False,
+                          break_long_words=False)
+    out = [f"{name} = (" + lines[0]] + [indent + x for x in lines[1:]]
+    out[-1] += ")"
+    return out
+
+
 def _constant(name, value, comment):
     """``# comment`` and ``NAME = <tuple literal>`` of exact floats, within 100 columns."""
     lines = _nested(value, 100 - len(name) - 3)
@@ -132,13 +145,13 @@ def render(c):
         *_constant("PLANT_A", plant.A, "plant(): from the command w to y, x_(k+1) = A x_k + B w_k"),
         *_constant("PLANT_B", plant.B, "input w"),
         *_constant("PLANT_C", plant.C, "output y = C x_k"),
-        f"PLANT_STATES = {tuple(plant.state_labels)!r}",
+        *_names("PLANT_STATES", plant.state_labels),
         "",
         *_constant("A", sys.A, "closed_loop(): x_(k+1) = A x_k + B (r_k, d_k)"),
         *_constant("B", sys.B, f"inputs {', '.join(INPUTS)}"),
         *_constant("C", sys.C, f"outputs {', '.join(OUTPUTS)}: (y_k, u_k) = C x_k + D (r_k, d_k)"),
         *_constant("D", sys.D, "u_k has the controller's feedthrough from r_k"),
-        f"STATES = {tuple(sys.state_labels)!r}",
+        *_names("STATES", sys.state_labels),
         "",
         *_constant("X0_OFFSET", start.offset,
                    "initial_state(u) = X0_OFFSET + X0_GAIN @ (r_0, d_0, r_1, d_1)"),
@@ -217,7 +230,7 @@ def _render_lifted(c, gains, s):
         *_constant("B", sys.B, f"inputs {', '.join(LIFTED_INPUTS)}"),
         *_constant("C", sys.C, f"outputs {', '.join(LIFTED_OUTPUTS)}"),
         *_constant("D", sys.D, "feedthrough of the pair's inputs"),
-        f"STATES = {tuple(sys.state_labels)!r}",
+        *_names("STATES", sys.state_labels),
         "",
         *_constant("X0_OFFSET", start.offset,
                    "initial_state(u) = X0_OFFSET + X0_GAIN @ (r_0, d_0, r_1, d_1): before step 3"),

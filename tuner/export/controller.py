@@ -233,8 +233,9 @@ def controller(gains, settings=None, provenance=None):
     s = _settings(settings)
     period = PERIOD[s.integral]
     last = STEADY_FROM + period - 1
-    # stencil_table rows 1..last are the start-up rows and one period; later rows repeat them
-    table = stencil_table(s.integral, s.derivative, last, s.h)
+    # stencil_table rows 1..last are the start-up rows and one period (steady rows only for
+    # a running start); later rows repeat them
+    table = stencil_table(s.integral, s.derivative, last, s.h, start=s.start)
     rows = tuple(tuple(float(v) for v in table[m]) for m in range(1, last + 1))
     kb = 0.0
     if s.w_max is not None and s.anti_windup == "back-calculation":

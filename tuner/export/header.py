@@ -10,6 +10,7 @@ import re
 import textwrap
 
 from tuner import __version__
+from tuner.settings import START_NOTES
 
 __all__ = ["header_lines", "literal", "wrap"]
 
@@ -24,9 +25,16 @@ _INTEGRAL = {
     "rectangle": "left Riemann sum h*(e_1 + ... + e_{m-1}) (e_m enters one step later)",
 }
 _DERIVATIVE = {
-    "backward3": "3-point backward difference (e_{m-2} - 4e_{m-1} + 3e_m)/(2h); (e_2 - e_1)/h at "
-                 "m = 2; 0 at m = 1",
-    "backward2": "2-point backward difference (e_m - e_{m-1})/h; 0 at m = 1",
+    "backward3": "3-point backward difference (e_{m-2} - 4e_{m-1} + 3e_m)/(2h)",
+    "backward2": "2-point backward difference (e_m - e_{m-1})/h",
+}
+#: The derivative rules' start-up steps (a controller that starts at rest).
+_DERIVATIVE_START = {"backward3": "(e_2 - e_1)/h at m = 2; 0 at m = 1",
+                     "backward2": "0 at m = 1"}
+_START = {
+    "at-rest": START_NOTES["at-rest"] + "; the first step begins the rules' start-up steps",
+    "running": START_NOTES["running"] + "; the state starts at zero and every step uses the "
+               "rules' steady stencils",
 }
 
 
@@ -69,12 +77,21 @@ def literal(x):
     return repr(float(x))
 
 
+def _words(s):
+    """What the command and the output are called: the robot's wheel speed and distance,
+    or a plant's input and output."""
+    if s.is_robot:
+        return {"command": "wheel-speed", "per": " rad/s", "output": " m"}
+    return {"command": "command", "per": "", "output": ""}
+
+
 def _limits(c):
     s = c.settings
+    w = _words(s)
     if not c.has_saturation:
-        out = ["none: no wheel-speed limit (w_max not set), so no anti-windup"]
+        out = [f"none: no {w['command']} limit (w_max not set), so no anti-windup"]
     else:
-        out = [f"|w| <= w_max = {literal(s.w_max)} rad/s, saturation inside the step"]
+        out = [f"|w| <= w_max = {literal(s.w_max)}{w['per']}, saturation inside the step"]
         if c.anti_windup == "clamping":
             out.append("anti-windup clamping: while saturated with u*e > 0 the integral is held "
                        "at its previous value and the command recomputed")
@@ -92,7 +109,7 @@ def _limits(c):
         out.append("no slew limit (accel_max not set)")
     else:
         out.append(f"slew limit: the returned command changes by at most dw_max = accel_max*dt_kin "
-                   f"= {literal(c.dw_max)} rad/s per step")
+                   f"= {literal(c.dw_max)}{_words(s)['per']} per step")
     return out
 
 
@@ -108,18 +125,23 @@ def _plant(c):
                    else "sampled by zero-order hold at")
         out = [f"plant {json.dumps(p.to_config())} ({sampled} dt_kin = {literal(s.dt_kin)} s; "
                f"one plant step per controller step{'; ' + paper if paper else ''})"]
+    w = _words(s)
     if s.motor_tau > 0:
-        out.append(f"first-order motor lag tau = {literal(s.motor_tau)} s between command and wheels")
+        where = "command and wheels" if s.is_robot else "command and plant input"
+        out.append(f"first-order motor lag tau = {literal(s.motor_tau)} s between {where}")
     if s.disturbance != 0:
-        out.append(f"wheel-speed disturbance {literal(s.disturbance)} rad/s from "
+        what = "wheel-speed disturbance" if s.is_robot else "input (load) disturbance"
+        out.append(f"{what} {literal(s.disturbance)}{w['per']} from "
                    f"t = {literal(s.disturbance_start)} s")
     if s.noise_std > 0:
-        out.append(f"sensor noise std {literal(s.noise_std)} m (seed {s.seed})")
+        out.append(f"sensor noise std {literal(s.noise_std)}{w['output']} (seed {s.seed})")
     return out
 
 
 def _decisions(c):
-    out = ["Inside      the integral and derivative rules with their start-up steps, the derivative "
+    rules = ("with their start-up steps" if c.settings.start == "at-rest"
+             else "(a running start: steady stencils from the first step)")
+    out = [f"Inside      the integral and derivative rules {rules}, the derivative "
            "filter, saturation and anti-windup: the simulator's controller."]
     if c.dw_max is not None:
         out.append("            The slew limit too: the simulator limits the command before the "
@@ -162,8 +184,11 @@ def header_lines(c, target, guarantee, notes=None, plant_in_file=False):
         "",
         f"Gains       kp = {literal(c.kp)}, ki = {literal(c.ki)}, kd = {literal(c.kd)}",
         f"Step        h = {literal(s.h)} s: one step every h seconds, starting from the initial state",
+        f"Start       {_START[s.start]}",
         f"Integral    {s.integral}: {_INTEGRAL[s.integral]}",
-        f"Derivative  {s.derivative}: {_DERIVATIVE[s.derivative]}; of {on}; {filt}",
+        f"Derivative  {s.derivative}: {_DERIVATIVE[s.derivative]}"
+        + (f"; {_DERIVATIVE_START[s.derivative]}" if s.start == "at-rest" else "")
+        + f"; of {on}; {filt}",
         "Limits      " + _limits(c)[0],
         *["            " + x for x in _limits(c)[1:]],
         "Stability   exact (tuner.stability), for the plant below:",

@@ -17,10 +17,12 @@ from tuner.io import read_input
 from tuner.settings import SimulationSettings, make_settings
 from tuner.defaults import GAINS
 
-__all__ = ["BEST", "ExportSource", "Provenance", "load_results"]
+__all__ = ["BEST", "SOUND", "ExportSource", "Provenance", "load_results", "unsound"]
 
 #: How the default engine is chosen, as the headers say it.
 BEST = "lowest cost among engines with status ok"
+#: ... when no engine is ok.
+SOUND = "lowest cost among engines with stable, feasible gains (none has status ok)"
 
 
 @dataclass(frozen=True)
@@ -102,10 +104,32 @@ def _read(path):
     return doc
 
 
-def _usable(e):
+def _has_gains(e):
     cost = e.get("cost")
-    return (e.get("status") == "ok" and isinstance(e.get("gains"), dict) and bool(e["gains"])
+    return (isinstance(e.get("gains"), dict) and bool(e["gains"])
             and isinstance(cost, (int, float)) and math.isfinite(cost))
+
+
+def _usable(e):
+    return e.get("status") == "ok" and _has_gains(e)
+
+
+def _sound(e):
+    """Gains that are stable and meet every constraint (a suboptimal answer is one)."""
+    return (_has_gains(e) and e.get("status") in ("ok", "suboptimal")
+            and e.get("stable", True) is True and e.get("feasible", True) is True)
+
+
+def unsound(e):
+    """Why an entry's gains must not go to hardware without ``--force`` (or ``None``)."""
+    if e.get("status") == "incomplete":
+        return "the engine is incomplete (" + (e.get("message") or "its best point so far") + ")"
+    if e.get("stable") is False or e.get("status") == "unstable":
+        return "its gains are unstable (" + (e.get("message") or "the exact test") + ")"
+    if e.get("feasible") is False or e.get("status") == "infeasible":
+        return "its gains violate the objective's constraints (" + (
+            e.get("message") or "results.json: feasible false") + ")"
+    return None
 
 
 def _labels(engines):
@@ -127,18 +151,22 @@ def _pick_engine(path, engines, label):
     listing = ", ".join(f"{lab} ({e.get('status', '?')})" for lab, e in zip(labels, engines)) or "none"
     if label is None:
         usable = [(lab, e) for lab, e in zip(labels, engines) if _usable(e)]
-        if not usable:
-            raise InputError(f"{path}: no engine with status ok to export (engines: {listing})")
-        return min(usable, key=lambda pair: pair[1]["cost"]) + (BEST,)
+        if usable:
+            return min(usable, key=lambda pair: pair[1]["cost"]) + (BEST,)
+        sound = [(lab, e) for lab, e in zip(labels, engines) if _sound(e)]
+        if not sound:
+            raise InputError(f"{path}: no engine with stable, feasible gains to export (engines: "
+                             f"{listing}); choose one with --engine and --force")
+        return min(sound, key=lambda pair: pair[1]["cost"]) + (SOUND,)
     if label not in labels:
         shared = [lab for lab in labels if lab.split("#")[0] == label]
         hint = f"; several share this name: use {', '.join(shared)}" if shared else ""
         raise InputError(f"--engine {label}: no such engine in {path} (engines: {listing}){hint}")
     e = engines[labels.index(label)]
-    if e.get("status") != "ok":
+    if e.get("status") == "failed":
         raise InputError(f"--engine {label}: the engine failed ({e.get('message') or 'no message'}); "
                          "nothing to export")
-    if not _usable(e):
+    if not _has_gains(e):
         raise InputError(f"--engine {label}: no gains with a finite cost in {path}")
     return label, e, "--engine"
 
@@ -153,7 +181,7 @@ def _engine_gains(path, label, e):
     return {k: float(g[k]) for k in GAINS}
 
 
-def load_results(path, engine=None, scenario=None):
+def load_results(path, engine=None, scenario=None, force=False):
     """Gains of one engine and settings of one scenario from a results file.
 
     Parameters
@@ -165,6 +193,8 @@ def load_results(path, engine=None, scenario=None):
         Default: the lowest cost among engines with status ``ok``.
     scenario : str, optional
         Scenario name; default the first of ``objective.scenarios``.
+    force : bool
+        Export an engine's gains although they are unstable or violate a constraint.
 
     Returns
     -------
@@ -174,10 +204,15 @@ def load_results(path, engine=None, scenario=None):
     ------
     InputError
         Missing or unreadable file, not JSON, not a results file, no such engine or
-        scenario, a failed engine, settings this tuner cannot read.
+        scenario, a failed engine, unstable or infeasible gains (without ``force``),
+        settings this tuner cannot read.
     """
     doc = _read(path)
     label, e, selection = _pick_engine(path, doc["engines"], engine)
+    why = unsound(e)
+    if why and not force:
+        raise InputError(f"--engine {label}: refusing to export: {why}; --force exports them "
+                         "anyway")
     gains = _engine_gains(path, label, e)
     entries = doc["objective"]["scenarios"]
     names = tuple(s["name"] for s in entries)

@@ -330,7 +330,7 @@ def _layout(s, ki):
     loop_ = describe(s)
     dyn = loop_.dynamics
     last = STEADY_FROM + dyn.period - 1
-    rows = stencil_table(dyn.integral, dyn.derivative, last, dyn.h)
+    rows = stencil_table(dyn.integral, dyn.derivative, last, dyn.h, start=s.start)
     used = rows[1:]
     integral = max(_depth(used[:, 0:3]), _depth(used[:, 3:6]))
     derivative = _depth(used[:, 6:9])
