@@ -251,22 +251,22 @@ def test_an_unstable_answer_is_never_ok():
     assert res.status != "ok" or res.stable
 
 
-def test_an_infeasible_answer_is_never_ok():
+def _pi_load(top):
+    """PI for a load step on 1/(s+1)^2 under Ms <= 1.4, gains in [0, top]."""
     load = scenario("load", plant={"tf": {"num": [1.0], "den": [1.0, 2.0, 1.0]}}, h=0.1,
                     dt_kin=0.1, horizon=30.0, ref=0.0, disturbance=1.0, integral="trapezoid")
-    objective = Objective([load], weights={"iae": 1.0}, fixed={"kd": 0.0},
-                          bounds={"kp": (0, 10), "ki": (0, 10)}, constraints={"ms": {"max": 1.4}})
-    res = _Fixed([5.0, 5.0]).tune(objective)
+    return Objective([load], weights={"iae": 1.0}, fixed={"kd": 0.0},
+                     bounds={"kp": (0, top), "ki": (0, top)}, constraints={"ms": {"max": 1.4}})
+
+
+def test_an_infeasible_answer_is_never_ok():
+    res = _Fixed([5.0, 5.0]).tune(_pi_load(10))
     assert res.stable and not res.feasible and res.status == "infeasible"
     assert "ms" in res.message and "against max 1.4" in res.message
 
 
 def test_a_point_on_a_bound_face_is_called_so():
-    # the paper's loop with ki = 0 free at its lower bound: the check leaves the face
-    load = scenario("load", plant={"tf": {"num": [1.0], "den": [1.0, 2.0, 1.0]}}, h=0.1,
-                    dt_kin=0.1, horizon=30.0, ref=0.0, disturbance=1.0, integral="trapezoid")
-    objective = Objective([load], weights={"iae": 1.0}, fixed={"kd": 0.0},
-                          bounds={"kp": (0, 5), "ki": (0, 5)}, constraints={"ms": {"max": 1.4}})
-    res = _Fixed([0.5, 0.0]).tune(objective)
+    # a PI answer with ki = 0 on its lower bound: the check leaves the face
+    res = _Fixed([0.5, 0.0]).tune(_pi_load(5))
     assert res.status == "suboptimal" and "on the ki = 0 face" in res.message
     assert res.extra["check"]["gains"]["ki"] > 0

@@ -794,6 +794,15 @@ _trial_number = _integer(0)
 _positive_int = _integer(1)
 
 
+def _add_output_options(p, out_help, quiet="no progress and no summary"):
+    """``--out DIR``, ``--force``, ``--quiet`` and ``--progress`` of a command that writes a
+    folder and shows progress."""
+    p.add_argument("--out", metavar="DIR", help=out_help)
+    p.add_argument("--force", action="store_true", help="write into an existing output folder")
+    p.add_argument("--quiet", action="store_true", help=quiet)
+    p.add_argument("--progress", action="store_true", help="show progress even without a terminal")
+
+
 def _build_parser():
     parser = _Parser(prog="tuner", description="Automatic PID tuning by optimisation, for the paper's robot or any plant.")
     parser.add_argument("--debug", action="store_true", help="show tracebacks of internal errors")
@@ -825,11 +834,8 @@ def _build_parser():
 
     p = sub.add_parser("map", help="draw stability and cost maps of a map config")
     p.add_argument("config", help="YAML map config, e.g. configs/stability.yaml")
-    p.add_argument("--out", metavar="DIR", help="output folder (default runs/<name>-<timestamp>/)")
     p.add_argument("--overlay", metavar="RESULTS", help="results.json whose engines to draw")
-    p.add_argument("--force", action="store_true", help="write into an existing output folder")
-    p.add_argument("--quiet", action="store_true", help="no progress and no summary")
-    p.add_argument("--progress", action="store_true", help="show progress even without a terminal")
+    _add_output_options(p, "output folder (default runs/<name>-<timestamp>/)")
     p.set_defaults(func=_cmd_map)
 
     p = sub.add_parser("boundary", help="exact stability boundary along one gain axis")
@@ -970,10 +976,7 @@ def _build_parser():
     p.add_argument("--horizon", type=_finite_float, help="simulated time (s); default derived")
     p.add_argument("--seed", type=_integer(0), default=0)
     p.add_argument("--json", action="store_true", help="print the design as one JSON object")
-    p.add_argument("--out", metavar="DIR", help="write design.json and design.png there")
-    p.add_argument("--force", action="store_true", help="write into an existing output folder")
-    p.add_argument("--quiet", action="store_true", help="no progress display")
-    p.add_argument("--progress", action="store_true", help="show progress even without a terminal")
+    _add_output_options(p, "write design.json and design.png there", quiet="no progress display")
     p.set_defaults(func=_cmd_tune)
 
     p = sub.add_parser("validate", help="check a config without running it")

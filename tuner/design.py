@@ -366,31 +366,30 @@ def _step(plant, h):
     return float(h)
 
 
+#: ``flag: (metric, side, lowest allowed value or None, why)`` of tune's robustness bounds.
+_BOUNDS = {
+    "--ms": ("ms", "max", 1.0, "every loop has max|S| >= 1"),
+    "--pm": ("phase_margin", "min", None, ""),
+    "--gm": ("gain_margin", "min", 1.0, "a gain margin is a factor"),
+    "--mks": ("mks", "max", None, ""),
+    "--overshoot": ("overshoot", "max", None, ""),
+}
+
+
 def _constraints(ms, pm, gm, mks, overshoot, criterion):
+    if overshoot is not None and criterion != "setpoint":
+        raise InputError("--overshoot: bounds the set-point step; use --objective setpoint")
+    if pm is not None and isinstance(pm, (int, float)) and pm >= 90.0:
+        raise InputError(f"--pm: must be < 90 degrees (got {pm:g})")
     out = {}
-    if ms is not None:
-        check_number("--ms", ms, positive=True, error=InputError)
-        if not ms > 1.0:
-            raise InputError(f"--ms: must be > 1 (got {ms:g}); every loop has max|S| >= 1")
-        out["ms"] = {"max": float(ms)}
-    if pm is not None:
-        check_number("--pm", pm, positive=True, error=InputError)
-        if not pm < 90.0:
-            raise InputError(f"--pm: must be < 90 degrees (got {pm:g})")
-        out["phase_margin"] = {"min": float(pm)}
-    if gm is not None:
-        check_number("--gm", gm, positive=True, error=InputError)
-        if not gm > 1.0:
-            raise InputError(f"--gm: must be > 1 (got {gm:g}); a gain margin is a factor")
-        out["gain_margin"] = {"min": float(gm)}
-    if mks is not None:
-        check_number("--mks", mks, positive=True, error=InputError)
-        out["mks"] = {"max": float(mks)}
-    if overshoot is not None:
-        if criterion != "setpoint":
-            raise InputError("--overshoot: bounds the set-point step; use --objective setpoint")
-        check_number("--overshoot", overshoot, positive=True, error=InputError)
-        out["overshoot"] = {"max": float(overshoot)}
+    for flag, value in zip(_BOUNDS, (ms, pm, gm, mks, overshoot)):
+        if value is None:
+            continue
+        metric, side, floor, why = _BOUNDS[flag]
+        check_number(flag, value, positive=True, error=InputError)
+        if floor is not None and not value > floor:
+            raise InputError(f"{flag}: must be > {floor:g} (got {value:g}); {why}")
+        out[metric] = {side: float(value)}
     return out
 
 
