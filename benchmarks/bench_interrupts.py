@@ -379,13 +379,13 @@ def _summary(draws):
 
 def run(draws, compile_draws, seed, engines):
     """Every draw of every engine, and the compile draws; the JSON document."""
-    from tuner.engines.optuna_engine import _quiet_optuna
+    from tuner.engines.optuna_engine import quiet_optuna
 
     rng = np.random.default_rng(seed)
     _instrument()
     out = {"seed": seed, "engines": {}}
     t0 = time.perf_counter()
-    with tempfile.TemporaryDirectory() as tmp, _quiet_optuna():
+    with tempfile.TemporaryDirectory() as tmp, quiet_optuna():
         root = Path(tmp)
         refs = {}
         for engine in dict.fromkeys(engines + (["nelder-mead"] if compile_draws else [])):

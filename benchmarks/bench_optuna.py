@@ -9,7 +9,7 @@ Prints one JSON object. For the config's first single-objective optuna engine
   (the default: one process writes it once per batch), ``sqlite`` (a file in a
   temporary folder) and, with ``--url``, a database such as PostgreSQL;
 * ``trivial_tpe``: optuna's TPE with the same sampler settings
-  (``tuner.engines.optuna_engine._sampler``), parameters, bounds, batched
+  (``tuner.engines.optuna_engine.make_sampler``), parameters, bounds, batched
   ask/suggest/tell with the start enqueued and trial count, in memory, on a
   trivial function (sum of squares) -- optuna's own cost of those trials;
 * ``ratio``: the engine's time over the trivial time, each pair measured in the
@@ -45,13 +45,13 @@ def trivial_tpe(objective, trials, batch, seed, start):
     import numpy as np
     import optuna
 
-    from tuner.engines.optuna_engine import _sampler
+    from tuner.engines.optuna_engine import make_sampler
 
     names = list(objective.free)
     lower, upper = objective.lower, objective.upper
     t0 = time.perf_counter()
     study = optuna.create_study(storage=optuna.storages.InMemoryStorage(),
-                                sampler=_sampler("tpe", seed, batch, False), direction="minimize")
+                                sampler=make_sampler("tpe", seed, batch), direction="minimize")
     study.enqueue_trial({g: float(start[g]) for g in names})
     told = 0
     while told < trials:

@@ -22,7 +22,7 @@ from pydantic import Field
 
 from tuner import simulate, simulate_many
 from tuner._schema import Positive, Strict
-from tuner.config import GainsModel, SimulationModel, simulation_settings, validate_config
+from tuner.config import GainsSchema, SimulationSchema, simulation_settings, validate_config
 from tuner.io import default_out_dir, output_folder, write_json, write_text
 from tuner.numerics import DERIVATIVE_RULES, INTEGRAL_RULES, derivative_stencil, differentiate
 from tuner.stability import boundary
@@ -33,21 +33,21 @@ __all__ = ["NumericsConfig", "conclusions", "control_comparison", "load", "noise
 
 
 
-class NoiseModel(Strict):
+class NoiseSchema(Strict):
     """White-noise test of the derivative rules."""
 
     samples: Annotated[int, Field(ge=100)] = Field(100000, description="Noise samples.")
     seed: Annotated[int, Field(ge=0)] = Field(0, description="Seed.")
 
 
-class TimingModel(Strict):
+class TimingSchema(Strict):
     """How simulation cost is measured."""
 
     repeats: Annotated[int, Field(ge=1)] = Field(5, description="Repeats (the median is kept).")
     batch: Annotated[int, Field(ge=1)] = Field(256, description="Gain triples per simulate_many call.")
 
 
-class ControlModel(Strict):
+class ControlSchema(Strict):
     """The python-control comparison."""
 
     h: Positive = Field(0.01, description="Controller step of the comparison (s).")
@@ -59,9 +59,9 @@ class NumericsConfig(Strict):
 
     study: Literal["numerics"] = Field(description="Must be 'numerics'.")
     name: Optional[str] = Field(None, description="Study name (default: the file name).")
-    simulation: SimulationModel = Field(default_factory=SimulationModel,
+    simulation: SimulationSchema = Field(default_factory=SimulationSchema,
                                         description="Base settings (paper mode by default).")
-    gains: GainsModel = Field(default_factory=lambda: GainsModel(**PAPER_GAINS),
+    gains: GainsSchema = Field(default_factory=lambda: GainsSchema(**PAPER_GAINS),
                               description="Gains simulated (the paper's).")
     integral: Annotated[list[Literal[INTEGRAL_RULES]], Field(min_length=1)] = Field(
         list(INTEGRAL_RULES), description="Integral rules compared.")
@@ -74,9 +74,9 @@ class NumericsConfig(Strict):
     kd_range: Annotated[list[Annotated[float, Field(ge=0, allow_inf_nan=False)]],
                         Field(min_length=2, max_length=2)] = Field(
         [0.0, 20.0], description="Kd range searched for the exact boundary.")
-    noise: NoiseModel = Field(default_factory=NoiseModel, description="Derivative noise test.")
-    timing: TimingModel = Field(default_factory=TimingModel, description="Cost measurement.")
-    control: ControlModel = Field(default_factory=ControlModel, description="python-control comparison.")
+    noise: NoiseSchema = Field(default_factory=NoiseSchema, description="Derivative noise test.")
+    timing: TimingSchema = Field(default_factory=TimingSchema, description="Cost measurement.")
+    control: ControlSchema = Field(default_factory=ControlSchema, description="python-control comparison.")
 
 
 def load(path):

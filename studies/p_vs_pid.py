@@ -23,8 +23,8 @@ from pydantic import Field, model_validator
 
 from tuner import simulate
 from tuner._schema import Strict
-from tuner.config import (BoundsModel, EngineModel, GainsModel, ObjectiveModel,
-                          SimulationModel, simulation_settings, validate_config)
+from tuner.config import (BoundsSchema, EngineSchema, GainsSchema, ObjectiveSchema,
+                          SimulationSchema, simulation_settings, validate_config)
 from tuner.defaults import PAPER_GAINS
 from tuner.io import default_out_dir, output_folder, write_json, write_text
 from tuner.metrics import METRIC_NAMES
@@ -38,20 +38,20 @@ STRUCTURES = {"P": ("ki", "kd"), "PI": ("kd",), "PD": ("ki",), "PID": ()}
 _NESTED = {"P": (), "PI": ("P",), "PD": ("P",), "PID": ("P", "PI", "PD")}
 
 
-class StudyScenarioModel(Strict):
+class StudyScenarioSchema(Strict):
     """One scenario with its own objective."""
 
     name: Annotated[str, Field(pattern=r"^[A-Za-z0-9_.-]+$")] = Field(
         description="Scenario name, as it appears in results.json.")
-    settings: SimulationModel = Field(default_factory=SimulationModel,
+    settings: SimulationSchema = Field(default_factory=SimulationSchema,
                                       description="Settings on top of the study's simulation.")
-    objective: ObjectiveModel = Field(default_factory=ObjectiveModel,
+    objective: ObjectiveSchema = Field(default_factory=ObjectiveSchema,
                                       description="Weights (and uncertainty) of this scenario's cost.")
     key_metric: Literal[METRIC_NAMES] = Field("settling_time",
                                               description="Metric shown beside the cost in the table.")
 
 
-class CombinedModel(Strict):
+class CombinedSchema(Strict):
     """The multi-scenario objective: sum of normalised scenario costs."""
 
     scenarios: Optional[list[str]] = Field(None, description="Scenarios included (default: all).")
@@ -65,22 +65,22 @@ class PvsPidConfig(Strict):
     study: Literal["p_vs_pid"] = Field(description="Must be 'p_vs_pid'.")
     name: Optional[str] = Field(None, description="Study name (default: the file name).")
     seed: Annotated[int, Field(ge=0)] = Field(0, description="Seed of the engine's restarts.")
-    simulation: SimulationModel = Field(default_factory=SimulationModel,
+    simulation: SimulationSchema = Field(default_factory=SimulationSchema,
                                         description="Settings shared by every scenario.")
     structures: Annotated[list[Literal["P", "PI", "PD", "PID"]], Field(min_length=1)] = Field(
         ["P", "PI", "PD", "PID"], description="Structures compared (PID should be among them).")
-    bounds: BoundsModel = Field(default_factory=BoundsModel, description="Gain bounds.")
-    reference: GainsModel = Field(default_factory=lambda: GainsModel(**PAPER_GAINS),
+    bounds: BoundsSchema = Field(default_factory=BoundsSchema, description="Gain bounds.")
+    reference: GainsSchema = Field(default_factory=lambda: GainsSchema(**PAPER_GAINS),
                                   description="First start of the engine (fixed gains set to 0).")
-    engine: EngineModel = Field(description="The one engine used for every structure.")
+    engine: EngineSchema = Field(description="The one engine used for every structure.")
     warm_start: bool = Field(True, description=(
         "Start a structure from the best of the reference and its nested structures' tuned "
         "gains (PID from P, PI, PD), so a richer structure never ends worse than a nested one."))
     tolerance: Annotated[float, Field(ge=0, lt=1, allow_inf_nan=False)] = Field(
         0.02, description="A simpler structure 'suffices' within this relative cost of PID's.")
-    scenarios: Annotated[list[StudyScenarioModel], Field(min_length=1)] = Field(
+    scenarios: Annotated[list[StudyScenarioSchema], Field(min_length=1)] = Field(
         description="Scenarios, each tuned separately.")
-    combined: Optional[CombinedModel] = Field(default_factory=CombinedModel,
+    combined: Optional[CombinedSchema] = Field(default_factory=CombinedSchema,
                                               description="Multi-scenario objective (null: skip).")
 
     @model_validator(mode="after")

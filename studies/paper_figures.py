@@ -18,7 +18,7 @@ from pydantic import Field
 
 from tuner import simulate, simulate_many
 from tuner._schema import Positive, Strict
-from tuner.config import (ENGINE_ENTRIES, GainsModel, SimulationModel,
+from tuner.config import (ENGINE_ENTRIES, GainsSchema, SimulationSchema,
                           simulation_settings, validate_config)
 from tuner.io import default_out_dir, output_folder, write_json, write_text
 from tuner.numerics import differentiate, integrate
@@ -39,7 +39,7 @@ Fraction = Annotated[float, Field(gt=0, lt=1, allow_inf_nan=False)]
 #: The engines the model-reference fit may use (their config entries).
 _NELDER_MEAD, _CASADI = ENGINE_ENTRIES["nelder-mead"], ENGINE_ENTRIES["casadi"]
 
-class FigureModel(GainsModel):
+class FigureSchema(GainsSchema):
     """One of the paper's response figures: its gains and caption."""
 
     name: Annotated[str, Field(pattern=r"^[A-Za-z0-9_.-]+$")] = Field(
@@ -47,15 +47,15 @@ class FigureModel(GainsModel):
     caption: str = Field("", description="The paper's caption.")
 
 
-class ModeModel(Strict):
+class ModeSchema(Strict):
     """A corrected loop: simulation settings on top of paper mode."""
 
     name: Annotated[str, Field(pattern=r"^[A-Za-z0-9_.-]+$")] = Field(description="Mode name.")
-    settings: SimulationModel = Field(default_factory=SimulationModel,
+    settings: SimulationSchema = Field(default_factory=SimulationSchema,
                                       description="Settings that differ from paper mode.")
 
 
-class ClaimsModel(Strict):
+class ClaimsSchema(Strict):
     """The paper's quantitative statements and the tolerances used to judge them."""
 
     overshoot: Positive = Field(40.0, description="Claimed overshoot of the final response (%).")
@@ -70,7 +70,7 @@ class ClaimsModel(Strict):
         141, description="Points of the Kd scan.")
 
 
-class SinCheckModel(Strict):
+class SinCheckSchema(Strict):
     """The paper's check of the rules on sin(t) over [0, end]."""
 
     h: Positive = Field(0.01, description="Sample spacing (s).")
@@ -80,7 +80,7 @@ class SinCheckModel(Strict):
     tol: Positive = Field(1e-3, description="Max error below which a rule 'proves accurate'.")
 
 
-class ModelReferenceModel(Strict):
+class ModelReferenceSchema(Strict):
     """Fit the paper loop's own response for the final gains: the gains from the behaviour."""
 
     tol: Positive = Field(1e-4, description="Largest |gain error| that counts as recovered.")
@@ -89,7 +89,7 @@ class ModelReferenceModel(Strict):
         description="Engines fitting the response (from their own seeded starts, not the answer).")
 
 
-class InverseModel(Strict):
+class InverseSchema(Strict):
     """For which weights of the smooth metrics are the final gains a local optimum?"""
 
     noise_std: Positive = Field(0.01, description="Sensor noise (m) of the w_std scenario.")
@@ -107,20 +107,20 @@ class PaperConfig(Strict):
 
     study: Annotated[str, Field(pattern="^paper_figures$")] = Field(description="Must be 'paper_figures'.")
     name: Optional[str] = Field(None, description="Study name (default: the file name).")
-    simulation: SimulationModel = Field(default_factory=SimulationModel,
+    simulation: SimulationSchema = Field(default_factory=SimulationSchema,
                                         description="Paper-mode settings (defaults are the paper's).")
-    figures: Annotated[list[FigureModel], Field(min_length=1)] = Field(
+    figures: Annotated[list[FigureSchema], Field(min_length=1)] = Field(
         description="The paper's response figures. Names 'kp5', 'ki30', 'kd51' and 'final' are "
                     "the ones the claims refer to.")
-    claims: ClaimsModel = Field(default_factory=ClaimsModel, description="The paper's claims.")
-    modes: list[ModeModel] = Field(default_factory=list, description="Corrected loops to compare.")
+    claims: ClaimsSchema = Field(default_factory=ClaimsSchema, description="The paper's claims.")
+    modes: list[ModeSchema] = Field(default_factory=list, description="Corrected loops to compare.")
     kd_range: Annotated[list[Annotated[float, Field(ge=0, allow_inf_nan=False)]],
                         Field(min_length=2, max_length=2)] = Field(
         [0.0, 20.0], description="Kd range searched for the exact stability boundary.")
-    sin_check: SinCheckModel = Field(default_factory=SinCheckModel, description="sin(t) check.")
-    model_reference: Optional[ModelReferenceModel] = Field(
+    sin_check: SinCheckSchema = Field(default_factory=SinCheckSchema, description="sin(t) check.")
+    model_reference: Optional[ModelReferenceSchema] = Field(
         None, description="Model-reference fit of the final response (skipped if null).")
-    inverse: Optional[InverseModel] = Field(
+    inverse: Optional[InverseSchema] = Field(
         None, description="Inverse problem: weights for which the final gains are optimal.")
 
 

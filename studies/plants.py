@@ -41,12 +41,13 @@ from pydantic import Field, model_validator
 
 from tuner import simulate
 from tuner._schema import Strict
-from tuner.config import (BoundsModel, EngineModel, GainsModel, ObjectiveModel, SimulationModel,
-                          engine_labels, simulation_settings, validate_config)
+from tuner.config import (BoundsSchema, EngineSchema, GainsSchema, ObjectiveSchema, SimulationSchema,
+                          simulation_settings, validate_config)
 from tuner.engines import ClassicalEngine
 from tuner.errors import ConfigError, InputError, interrupted
 from tuner.frequency import frequency_model, margins
 from tuner.interrupts import reraised_sigint
+from tuner.labels import engine_labels
 from tuner.io import (default_out_dir, digest, output_folder, plain_json, write_json,
                       write_text)
 from tuner.defaults import GAINS
@@ -85,7 +86,7 @@ CASES = "cases"
 _SCAN_POINTS = {1: 201, 2: 61, 3: 17}
 
 
-class ReferenceModel(Strict):
+class ReferenceSchema(Strict):
     """A documented design of one plant, compared with the tuned gains."""
 
     label: Annotated[str, Field(min_length=1)] = Field(
@@ -110,7 +111,7 @@ class ReferenceModel(Strict):
         return self
 
 
-class PlantEntryModel(Strict):
+class PlantEntrySchema(Strict):
     """One benchmark plant with its sampling and horizon; bounds and start are derived
     from the plant (:mod:`tuner.design`) unless given."""
 
@@ -121,13 +122,13 @@ class PlantEntryModel(Strict):
                      allow_inf_nan=False)
     horizon: float = Field(description="Simulated time (s), long enough for the load response "
                            "to settle.", gt=0, allow_inf_nan=False)
-    bounds: Optional[BoundsModel] = Field(None, description=(
+    bounds: Optional[BoundsSchema] = Field(None, description=(
         "Gain bounds; null = derived per structure from the plant, as tuner tune derives them "
         "(the exact ultimate gain and period, the AMIGO and SIMC designs)."))
-    start: Optional[GainsModel] = Field(None, description=(
+    start: Optional[GainsSchema] = Field(None, description=(
         "Start gains of every engine; null = the AMIGO design of the structure (else SIMC, "
         "else none). kd is dropped for PI."))
-    reference: Optional[ReferenceModel] = Field(None, description="A documented design to compare.")
+    reference: Optional[ReferenceSchema] = Field(None, description="A documented design to compare.")
 
 
 class PlantsConfig(Strict):
@@ -136,15 +137,15 @@ class PlantsConfig(Strict):
     study: Literal["plants"] = Field(description="Must be 'plants'.")
     name: Optional[str] = Field(None, description="Study name (default: the file name).")
     seed: Annotated[int, Field(ge=0)] = Field(0, description="Seed of engines without their own.")
-    simulation: SimulationModel = Field(default_factory=SimulationModel, description=(
+    simulation: SimulationSchema = Field(default_factory=SimulationSchema, description=(
         "Settings shared by every plant: a load-disturbance run (ref 0, disturbance non-zero), "
         "a time-invariant integral rule; h, dt_kin, horizon and plant are each plant's."))
-    objective: ObjectiveModel = Field(description="Weights and constraints (e.g. iae, ms <= 1.4).")
+    objective: ObjectiveSchema = Field(description="Weights and constraints (e.g. iae, ms <= 1.4).")
     structures: Annotated[list[Literal["PI", "PID"]], Field(min_length=1)] = Field(
         ["PI", "PID"], description="Structures tuned.")
-    engines: Annotated[list[EngineModel], Field(min_length=1)] = Field(
+    engines: Annotated[list[EngineSchema], Field(min_length=1)] = Field(
         description="Engines, each run on every plant and structure (optuna in memory).")
-    plants: Annotated[list[PlantEntryModel], Field(min_length=1)] = Field(
+    plants: Annotated[list[PlantEntrySchema], Field(min_length=1)] = Field(
         description="The benchmark plants.")
 
     @model_validator(mode="after")
@@ -191,7 +192,7 @@ class Case:
     """One plant under one set of constraints: an objective per structure."""
 
     name: str
-    plant: PlantEntryModel
+    plant: PlantEntrySchema
     settings: object  # SimulationSettings
     constraints: dict
     objectives: dict  # structure -> Objective
@@ -225,7 +226,7 @@ def _plant_box(cfg, p, settings):
 
 def _objectives(cfg, bounds, settings, constraints):
     return {s: cfg.objective.to_objective([Scenario(SCENARIO, settings)],
-                                          bounds=BoundsModel(**{g: list(v) for g, v in
+                                          bounds=BoundsSchema(**{g: list(v) for g, v in
                                                                 bounds[s].items()}),
                                           fixed={g: 0.0 for g in STRUCTURES[s]},
                                           constraints=constraints)

@@ -38,8 +38,8 @@ from pydantic import Field
 
 from tuner import simulate
 from tuner._schema import NonNegative, Positive, Strict
-from tuner.config import (ENGINE_ENTRIES, BoundsModel, ObjectiveModel,
-                          SimulationModel, simulation_settings, validate_config)
+from tuner.config import (ENGINE_ENTRIES, BoundsSchema, ObjectiveSchema,
+                          SimulationSchema, simulation_settings, validate_config)
 from tuner.io import default_out_dir, output_folder, write_csv, write_json, write_text
 from tuner.study import StudyOutcome, provenance
 from tuner.defaults import GAINS
@@ -51,7 +51,7 @@ __all__ = ["RobotFromDataConfig", "conclusions", "load", "make_log", "run"]
 #: The engines the model routes may use (their config entries).
 _NELDER_MEAD, _OPTUNA, _CASADI = (ENGINE_ENTRIES[n] for n in ("nelder-mead", "optuna", "casadi"))
 
-class DataModel(Strict):
+class DataSchema(Strict):
     """How the shipped log was made (configs/data/make_robot_step.py)."""
 
     log: str = Field(description="The log (CSV t,u,y), relative to the working folder.")
@@ -63,14 +63,14 @@ class DataModel(Strict):
     seed: Annotated[int, Field(ge=0)] = Field(description="Seed of the noise.")
 
 
-class IdentifyModel(Strict):
+class IdentifySchema(Strict):
     """Identification of the log."""
 
     model: Literal["integrator", "integrator-delay", "fopdt", "sopdt", "auto"] = Field(
         "auto", description="Model structure (auto: least BIC).")
 
 
-class VrftRouteModel(Strict):
+class VrftRouteSchema(Strict):
     """VRFT settings (the reference model is the objective's target model)."""
 
     prefilter: Literal["model", "spectrum", "none"] = Field("model", description="VRFT prefilter.")
@@ -81,16 +81,16 @@ class RobotFromDataConfig(Strict):
 
     study: Annotated[str, Field(pattern="^robot_from_data$")] = Field(description="Must be 'robot_from_data'.")
     name: Optional[str] = Field(None, description="Study name (default: the file name).")
-    data: DataModel = Field(description="The log and how it was made.")
+    data: DataSchema = Field(description="The log and how it was made.")
     nominal_r: Positive = Field(0.05, description="The designer's nominal wheel radius (m).")
-    simulation: SimulationModel = Field(default_factory=SimulationModel, description=(
+    simulation: SimulationSchema = Field(default_factory=SimulationSchema, description=(
         "The loop the robot runs (paper mode by default); its wheel radius is data.r."))
-    objective: ObjectiveModel = Field(description="Weights and target (a model target).")
-    bounds: BoundsModel = Field(default_factory=BoundsModel, description="Gain bounds.")
-    identify: IdentifyModel = Field(default_factory=IdentifyModel, description="Identification.")
+    objective: ObjectiveSchema = Field(description="Weights and target (a model target).")
+    bounds: BoundsSchema = Field(default_factory=BoundsSchema, description="Gain bounds.")
+    identify: IdentifySchema = Field(default_factory=IdentifySchema, description="Identification.")
     engine: Annotated[Union[_NELDER_MEAD, _OPTUNA, _CASADI],
                       Field(discriminator="name")] = Field(description="Engine of the model routes.")
-    vrft: VrftRouteModel = Field(default_factory=VrftRouteModel, description="VRFT route.")
+    vrft: VrftRouteSchema = Field(default_factory=VrftRouteSchema, description="VRFT route.")
 
 
 def load(path):

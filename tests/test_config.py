@@ -8,7 +8,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from tuner.cli import main
-from tuner.config import config_reference
+from tuner.config_docs import config_reference
 
 BASE = yaml.safe_load(open("configs/baseline.yaml"))
 POSITIVE = {"budget", "restarts", "trials", "batch", "xatol", "fatol"}
@@ -147,4 +147,4 @@ def test_generated_configs_never_traceback(tmp_path, capsys, data):
 
 def test_config_docs_are_generated_from_the_schema():
     with open("docs/config.md") as fh:
-        assert fh.read() == config_reference(), "regenerate: python -m tuner.config > docs/config.md"
+        assert fh.read() == config_reference(), "regenerate: python -m tuner.config_docs > docs/config.md"

@@ -237,7 +237,7 @@ class _Fixed:
         from tuner.engines._base import Tracker, finish
 
         tracker = Tracker(objective)
-        tracker.run(self.z[None, :])
+        tracker.evaluate(self.z[None, :])
         return finish(tracker, "fixed", {}, 0, z=self.z)
 
 

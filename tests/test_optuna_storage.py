@@ -210,8 +210,8 @@ def test_batched_journal_is_the_per_operation_file(tmp_path, objective, monkeypa
         (tmp_path / folder).mkdir()
     _engine(batched, 40).tune(objective)
     with monkeypatch.context() as m:
-        plain = engine_module._storage
-        m.setattr(engine_module, "_storage", lambda spec, batched=False: plain(spec))
+        plain = engine_module.open_storage
+        m.setattr(engine_module, "open_storage", lambda spec, batched=False: plain(spec))
         _engine(single, 40).tune(objective)
     ops = _journal_ops(batched[len("journal:"):])
     assert ops == _journal_ops(single[len("journal:"):])

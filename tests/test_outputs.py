@@ -212,11 +212,12 @@ def test_every_engine_entry_is_named_by_its_label(study):
 
     with open(out / "trajectories.csv", newline="") as fh:
         header = next(csv.reader(fh))
-    assert header == ["step.t", "step.ref", "step.reference"] + [f"step.{label}" for label in LABELS]
+    assert header == (["step.t", "step.setpoint", "step.x.reference"]
+                      + [f"step.x.{label}" for label in LABELS])
     data = np.loadtxt(out / "trajectories.csv", delimiter=",", skiprows=1)
     g = multi["gains"]
     again = simulate(g["kp"], g["ki"], g["kd"], horizon=15.0).x
-    assert np.array_equal(data[:, header.index("step.optuna (tpe, multi-objective)")], again)
+    assert np.array_equal(data[:, header.index("step.x.optuna (tpe, multi-objective)")], again)
 
 
 def test_two_optuna_engines_keep_separate_studies_in_one_storage(study):

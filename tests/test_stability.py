@@ -449,7 +449,7 @@ def test_validation():
 def test_kernel_decides_ki_zero_itself():
     # the eigenvalue fallback near |z| = 1 must not be what handles Ki = 0: with the
     # (z - 1) factor left in, every Ki = 0 point would land in the fallback
-    from tuner.stability import _BLOCK, _build_model, _stable_kernel
+    from tuner.stability import _POINTS_PER_TASK as _BLOCK, _build_model, _stable_kernel
 
     kp, _, kd = _random_gains(20_000, seed=5)
     ki = np.zeros_like(kp)

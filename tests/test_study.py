@@ -46,8 +46,9 @@ def test_output_files(two_runs):
     for png in ("step.png", "convergence.png"):
         assert (out / png).read_bytes()[:8] == PNG
     header = (out / "trajectories.csv").read_text().splitlines()[0].split(",")
-    assert header[:3] == ["step.t", "step.ref", "step.reference"]
-    assert {"step.nelder-mead", "step.optuna", "step.casadi", "step.cvxpy", "step.classical"} <= set(header)
+    assert header[:3] == ["step.t", "step.setpoint", "step.x.reference"]
+    assert {"step.x.nelder-mead", "step.x.optuna", "step.x.casadi", "step.x.cvxpy",
+            "step.x.classical"} <= set(header)
     report = (out / "report.md").read_text()
     assert "| engine | status | Kp | Ki | Kd | cost |" in report and "## Conclusions" in report
     assert "| stable | feasible |" in report

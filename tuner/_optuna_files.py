@@ -20,7 +20,11 @@ from pathlib import Path
 
 from tuner.errors import InputError
 
-__all__ = ["check_optuna_file"]
+__all__ = ["OPTUNA_FILES", "check_optuna_file"]
+
+#: The optuna file of each file storage a study folder keeps (``storage: journal`` or
+#: ``sqlite``).
+OPTUNA_FILES = {"journal": "optuna.journal", "sqlite": "optuna.db"}
 
 #: How long a journal's unfinished last line may take to be completed by its writer (s).
 _WRITE_GRACE = 0.2

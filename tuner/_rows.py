@@ -9,6 +9,21 @@ first of the plant's state rows (two sets, alternating by step parity).
 
 _BLOCK = 64  # gain triples per block: measured fastest (state stays in L1)
 
+# What each row holds, per triple of the block:
+#   _GX      the plant output x_k             _GE1, _GE2  the errors e_{m-1}, e_{m-2}
+#   _GS      the integral's running sum       _GKP, _GKI, _GKD  the gains
+#   _GKB     the back-calculation gain        _GDF        the filtered derivative
+#   _GAW     the anti-windup correction       _GIPREV     the last integral (clamping)
+#   _GWPREV  the last rate-limited command    _GWA        the motor lag's output
+#   _GV      the plant input of this step     _GWK, _GAK  this step's command and |e|
+# and the metrics' accumulators (tuner.metrics.ACC, in the order of _G_ACC_ROWS):
+#   _GLEAD   the largest lead past the set-point  _GKPEAK  its sample
+#   _GKOUT   the last sample outside the band     _GK10, _GK90  first reach of 10 %, 90 %
+#   _GIAE, _GISE, _GITAE, _GEFF  the error and effort sums
+#   _GPEAKW, _GWSUM, _GWSQ  peak, sum and sum of squares of the command
+#   _GNSAT   saturated steps                      _GEMAX   the largest |e|
+# _GZ is the first of the plant's state rows.
+
 (_GX, _GE1, _GE2, _GS, _GKP, _GKI, _GKD, _GKB, _GDF, _GAW, _GIPREV, _GWPREV, _GWA, _GV,
  _GWK, _GAK, _GLEAD, _GKPEAK, _GKOUT, _GK10, _GK90, _GIAE, _GISE, _GITAE, _GEFF,
  _GPEAKW, _GWSUM, _GWSQ, _GNSAT, _GEMAX, _GZ) = range(0, 31 * _BLOCK, _BLOCK)
@@ -33,7 +48,4 @@ def layout_stamp():
     return hashlib.sha256(repr(sorted(rows.items())).encode()).hexdigest()[:16]
 
 
-__all__ = ["layout_stamp", "_BLOCK", "_GX", "_GE1", "_GE2", "_GS", "_GKP", "_GKI", "_GKD", "_GKB", "_GDF", "_GAW",
-           "_GIPREV", "_GWPREV", "_GWA", "_GV", "_GWK", "_GAK", "_GLEAD", "_GKPEAK",
-           "_GKOUT", "_GK10", "_GK90", "_GIAE", "_GISE", "_GITAE", "_GEFF", "_GPEAKW", "_GWSUM",
-           "_GWSQ", "_GNSAT", "_GEMAX", "_GZ", "_G_ACC_ROWS"]
+__all__ = ["layout_stamp"]  # the rows are the kernels' own: imported by name

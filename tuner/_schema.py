@@ -16,7 +16,7 @@ from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationEr
 from tuner._checks import plain
 
 __all__ = ["Finite", "NonNegative", "Positive", "PositiveInt", "Range", "Seed", "Strict",
-           "format_error", "parse", "sequence"]
+           "format_error", "parse", "sequence", "validate_file"]
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
@@ -162,3 +162,22 @@ def parse(model, values):
         if kind == "extra_forbidden" or kind.endswith("_type") or kind == "missing":
             raise TypeError(message) from None
         raise ValueError(message) from None
+
+
+def validate_file(model, path, drop=()):
+    """Read the YAML file ``path`` and validate it against the pydantic ``model``.
+
+    Every problem is one :class:`~tuner.errors.ConfigError` line naming the file
+    and the key (``drop`` as for :func:`format_error`).
+    """
+    from pathlib import Path
+
+    from tuner.errors import ConfigError
+    from tuner.yaml_io import load_yaml
+
+    path = Path(path)
+    data = load_yaml(path)
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(f"{path}: {format_error(exc.errors()[0], drop, model)}") from None

@@ -15,43 +15,41 @@ from pathlib import Path
 from typing import Annotated, Literal, Optional, Union
 
 import numpy as np
-from pydantic import AfterValidator, BaseModel, Field, ValidationError, model_validator
+from pydantic import AfterValidator, BaseModel, Field, model_validator
 
 from tuner.yaml_io import load_yaml as _load_yaml
-from tuner.defaults import DEFAULT_BOUNDS, DEFAULT_WEIGHTS, GAINS, PAPER_GAINS, PAPER_UNSTABLE_GAINS
+from tuner.defaults import (DEFAULT_BOUNDS, DEFAULT_WEIGHTS, GAINS, PAPER_GAINS, PAPER_UNSTABLE_GAINS,
+                            SAFE_GAIN_MARGIN)
 from tuner._schema import (Finite, NonNegative, Positive, PositiveInt, Range, Seed, Strict,
-                           format_error)
+                           validate_file)
 from tuner.errors import ConfigError
-from tuner.metrics import CONVENTIONS, METRIC_NAMES, TARGET_METRICS, WEIGHTED_FREQUENCY_METRICS
+from tuner.labels import DESIGN_LABELS, check_label, engine_labels, reference_label
+from tuner.metrics import CONVENTIONS, METRIC_NAMES, TARGET_METRICS
 from tuner.numerics import DERIVATIVE_RULES, INTEGRAL_RULES
-from tuner.objective import (ROBUST_MODES, UNCERTAIN_PARAMETERS, Objective,
-                             Uncertainty, check_uncertainty_range)
+from tuner.objective import (ROBUST_MODES, UNCERTAIN_PARAMETERS, WEIGHTABLE, Objective,
+                             Uncertainty, check_bound, check_uncertainty_range)
 from tuner.settings import (ANTI_WINDUP, DERIVATIVE_INPUTS, PLANT_DEFAULTS, REFERENCE_SHAPES,
                             STARTS, SimulationSettings,
                             rename_deprecated)
 
 __all__ = [
-    "BoundsModel",
-    "EngineModel",
-    "FixedModel",
-    "GainsModel",
+    "BoundsSchema",
+    "EngineSchema",
+    "FixedSchema",
+    "GainsSchema",
     "HardwareConfig",
     "LOG_METRICS",
     "MapConfig",
-    "ObjectiveModel",
-    "RESERVED_LABELS",
-    "ScenarioModel",
-    "SimulationModel",
+    "ObjectiveSchema",
+    "ScenarioSchema",
+    "SimulationSchema",
     "StudyBox",
     "StudyConfig",
-    "TargetModel",
-    "config_reference",
-    "engine_labels",
+    "TargetSchema",
     "load_config",
     "load_hardware_config",
     "load_map_config",
     "load_yaml",
-    "reference_label",
     "study_box",
     "simulation_settings",
     "validate_config",
@@ -61,41 +59,7 @@ __all__ = [
 
 #: The paper's hand-tuned gains, the default reference of every study and map.
 
-#: Names the outputs already use for something else: the reference gains' row and
-#: line, the set-point line, the study's seed in ``seeds`` and the time and
-#: set-point columns of trajectories.csv. No engine may be labelled so.
-RESERVED_LABELS = ("paper gains", "reference gains", "AMIGO design", "SIMC design",
-                   "Ziegler-Nichols design", "reference", "set-point", "study", "t", "ref")
-
-
-def reference_label(gains):
-    """What the outputs call a study's reference gains.
-
-    ``"paper gains"`` when they are the paper's (10.8, 17.7, 3.2), else
-    ``"reference gains"`` (the config's ``reference`` key).
-
-    Examples
-    --------
-    >>> reference_label({"kp": 10.8, "ki": 17.7, "kd": 3.2})
-    'paper gains'
-    >>> reference_label({"kp": 5.0, "ki": 17.7, "kd": 3.2})
-    'reference gains'
-    """
-    same = all(gains.get(g) == v for g, v in PAPER_GAINS.items())
-    return "paper gains" if same else "reference gains"
-
-
-def _check_label(text):
-    if not text or text != text.strip() or any(not c.isprintable() for c in text):
-        raise ValueError("must be a non-empty name without leading or trailing spaces, line "
-                         "breaks or control characters")
-    if text in RESERVED_LABELS:
-        raise ValueError("names something else in the outputs (reserved: "
-                         f"{', '.join(RESERVED_LABELS)})")
-    return text
-
-
-_Label = Annotated[Optional[Annotated[str, AfterValidator(_check_label)]], Field(
+_Label = Annotated[Optional[Annotated[str, AfterValidator(check_label)]], Field(
     default=None, description=(
         "Name of this entry's results in report.md, results.json (label), the plots, "
         "trajectories.csv and (optuna, when a study has several) the study name in the storage; "
@@ -138,7 +102,7 @@ class _SimulationBase(Strict):
         return rename_deprecated(data, where="simulation setting ") if isinstance(data, dict) else data
 
 
-def _simulation_model():
+def _simulation_schema():
     docs = _settings_docs()
     spec = {}
     for f in fields(SimulationSettings):
@@ -151,6 +115,8 @@ def _simulation_model():
             kind = Optional[str]
         elif f.name == "plant":
             kind = Optional[Union[dict, str]]
+        elif isinstance(default, bool):
+            kind = bool
         elif default is None:
             kind = Optional[Finite]
         else:
@@ -172,10 +138,10 @@ def _simulation_model():
             f"{text} Default: {said}.")))
     from pydantic import create_model
 
-    return create_model("SimulationModel", __base__=_SimulationBase, **spec)
+    return create_model("SimulationSchema", __base__=_SimulationBase, **spec)
 
 
-SimulationModel = _simulation_model()
+SimulationSchema = _simulation_schema()
 
 
 def _set(model):
@@ -183,16 +149,16 @@ def _set(model):
     return {k: v for k, v in model.model_dump().items() if v is not None}
 
 
-class ScenarioModel(Strict):
+class ScenarioSchema(Strict):
     """One named scenario: simulation settings on top of the study's ``simulation``."""
 
     name: str = Field(description="Scenario name, as it appears in results.json.")
     weight: NonNegative = Field(1.0, description="Weight of this scenario in the aggregate cost.")
-    settings: SimulationModel = Field(default_factory=SimulationModel,
+    settings: SimulationSchema = Field(default_factory=SimulationSchema,
                                       description="Simulation settings for this scenario only.")
 
 
-class UncertaintyModel(Strict):
+class UncertaintySchema(Strict):
     """Sampled plant parameters for a robust cost."""
 
     samples: PositiveInt = Field(8, description="Plants per scenario (the nominal one included).")
@@ -219,10 +185,10 @@ class UncertaintyModel(Strict):
                            robust=self.robust)
 
 
-_WeightMap = dict[Literal[METRIC_NAMES + WEIGHTED_FREQUENCY_METRICS + TARGET_METRICS], NonNegative]
+_WeightMap = dict[Literal[WEIGHTABLE], NonNegative]
 
 
-class TargetModel(Strict):
+class TargetSchema(Strict):
     """The target response of the ``tracking`` metric (exactly one key; docs/data.md)."""
 
     model: Optional[dict] = Field(None, description=(
@@ -245,42 +211,41 @@ class TargetModel(Strict):
         return {k: v for k, v in self.model_dump().items() if v is not None}
 
 
-class BoundModel(Strict):
+class BoundSchema(Strict):
     """Bounds on one frequency-domain metric."""
 
     min: Optional[Positive] = Field(None, description="Smallest allowed value.")
     max: Optional[Positive] = Field(None, description="Largest allowed value.")
 
-    @model_validator(mode="after")
-    def _given(self):
-        if self.min is None and self.max is None:
-            raise ValueError("needs min or max")
-        if self.min is not None and self.max is not None and not self.min < self.max:
-            raise ValueError(f"min: must be < max (got {self.min}, {self.max})")
-        return self
 
-
-class ConstraintsModel(Strict):
+class ConstraintsSchema(Strict):
     """Constraints on frequency-domain metrics of every scenario's linear loop
     (docs/plants.md; phase_margin, ms, mt and mks need a time-invariant integral rule)
     and on metrics of every scenario's simulated response."""
 
-    gain_margin: Optional[BoundModel] = Field(None, description=(
+    gain_margin: Optional[BoundSchema] = Field(None, description=(
         "Exact gain margin: the factor on all three gains at which the loop loses stability."))
-    phase_margin: Optional[BoundModel] = Field(None, description="Phase margin (degrees).")
-    ms: Optional[BoundModel] = Field(None, description="Peak sensitivity max|1/(1 + L)|.")
-    mt: Optional[BoundModel] = Field(None, description="Peak complementary sensitivity max|L/(1 + L)|.")
-    mks: Optional[BoundModel] = Field(None, description=(
+    phase_margin: Optional[BoundSchema] = Field(None, description="Phase margin (degrees).")
+    ms: Optional[BoundSchema] = Field(None, description="Peak sensitivity max|1/(1 + L)|.")
+    mt: Optional[BoundSchema] = Field(None, description="Peak complementary sensitivity max|L/(1 + L)|.")
+    mks: Optional[BoundSchema] = Field(None, description=(
         "Noise gain max|C/(1 + L)|: the peak gain from measurement noise to the command "
         "(pidtune's Mks)."))
-    overshoot: Optional[BoundModel] = Field(None, description=(
+    overshoot: Optional[BoundSchema] = Field(None, description=(
         "Overshoot (%) of every scenario's simulated response."))
-    settling_time: Optional[BoundModel] = Field(None, description=(
+    settling_time: Optional[BoundSchema] = Field(None, description=(
         "Settling time (s); a response that never settles counts as the horizon."))
-    rise_time: Optional[BoundModel] = Field(None, description=(
+    rise_time: Optional[BoundSchema] = Field(None, description=(
         "10-90 % rise time (s); never reaching 90 % counts as the horizon."))
-    peak_w: Optional[BoundModel] = Field(None, description=(
+    peak_w: Optional[BoundSchema] = Field(None, description=(
         "Peak |command| (the plant input; the robot's wheel speed, rad/s)."))
+
+    @model_validator(mode="after")
+    def _sides(self):
+        for key, bound in self:
+            if bound is not None:
+                check_bound(key, bound.min, bound.max)
+        return self
 
     def bounds(self):
         """The given constraints as :class:`~tuner.objective.Objective` takes them,
@@ -289,7 +254,7 @@ class ConstraintsModel(Strict):
                 for k, c in self.model_dump().items() if c is not None}
 
 
-class ObjectiveModel(Strict):
+class ObjectiveSchema(Strict):
     """How the cost is formed from the metrics."""
 
     weights: _WeightMap = Field(default_factory=lambda: dict(DEFAULT_WEIGHTS),
@@ -297,11 +262,11 @@ class ObjectiveModel(Strict):
     aggregate: Literal["sum", "worst"] = Field("sum", description="Weighted sum or worst case over scenarios.")
     effort_weight: NonNegative = Field(0.0, description="Weight of the control effort h*sum|w|.")
     saturation_weight: NonNegative = Field(0.0, description="Weight of the saturated fraction of steps.")
-    uncertainty: Optional[UncertaintyModel] = Field(None, description="Robust cost over sampled plants.")
-    constraints: ConstraintsModel = Field(default_factory=ConstraintsModel, description=(
+    uncertainty: Optional[UncertaintySchema] = Field(None, description="Robust cost over sampled plants.")
+    constraints: ConstraintsSchema = Field(default_factory=ConstraintsSchema, description=(
         "Bounds on frequency-domain metrics, e.g. {ms: {max: 1.4}, phase_margin: {min: 45}}; "
         "violations are priced (or handled natively by optuna and casadi)."))
-    target: Optional[TargetModel] = Field(None, description=(
+    target: Optional[TargetSchema] = Field(None, description=(
         "Target response of the tracking metric h*sum (x - x_target)^2 (weights: {tracking: 1}): "
         "{model: {tf: ...}} or {csv: response.csv}."))
 
@@ -315,26 +280,32 @@ class ObjectiveModel(Strict):
         ----------
         scenarios : list of Scenario
             The scenarios, with their resolved settings.
-        bounds : BoundsModel, optional
+        bounds : BoundsSchema, optional
             Gain bounds (default: the default bounds).
         fixed : dict, optional
             Gains held fixed, by name.
         constraints : dict, optional
             Constraints in the Objective's form, instead of this section's.
         """
-        bounds = (bounds or BoundsModel()).as_dict()
         if constraints is None:
             constraints = self.constraints.bounds()
-        return Objective(list(scenarios), weights=dict(self.weights), aggregate=self.aggregate,
-                         bounds=bounds, fixed=dict(fixed or {}), effort_weight=self.effort_weight,
-                         saturation_weight=self.saturation_weight,
-                         uncertainty=(None if self.uncertainty is None
-                                      else self.uncertainty.to_uncertainty()),
-                         constraints=constraints,
-                         target=None if self.target is None else self.target.mapping())
+        return _to_objective(self, scenarios, bounds, fixed, aggregate=self.aggregate,
+                             saturation_weight=self.saturation_weight,
+                             uncertainty=(None if self.uncertainty is None
+                                          else self.uncertainty.to_uncertainty()),
+                             constraints=constraints)
 
 
-class BoundsModel(Strict):
+def _to_objective(section, scenarios, bounds, fixed, **more):
+    """The :class:`~tuner.objective.Objective` of an objective section (a study's or a
+    hardware config's): the keys they share, and ``more`` of the study's."""
+    return Objective(list(scenarios), weights=dict(section.weights),
+                     bounds=(bounds or BoundsSchema()).as_dict(), fixed=dict(fixed or {}),
+                     effort_weight=section.effort_weight,
+                     target=None if section.target is None else section.target.mapping(), **more)
+
+
+class BoundsSchema(Strict):
     """Box bounds [low, high] of each gain."""
 
     kp: Range = Field(list(DEFAULT_BOUNDS["kp"]), description="Bounds of Kp.")
@@ -354,7 +325,7 @@ class BoundsModel(Strict):
         return {g: tuple(v) for g, v in self.model_dump().items()}
 
 
-class GainsModel(Strict):
+class GainsSchema(Strict):
     """A gain triple."""
 
     kp: Finite = Field(description="Proportional gain.")
@@ -362,7 +333,7 @@ class GainsModel(Strict):
     kd: Finite = Field(description="Derivative gain.")
 
 
-class FixedModel(Strict):
+class FixedSchema(Strict):
     """Gains held fixed (how P, PI and PD are expressed)."""
 
     kp: Optional[Finite] = Field(None, description="Fixed Kp.")
@@ -441,10 +412,10 @@ ENGINE_ENTRIES = MappingProxyType(_engine_entries())
 #: The engine names (the registry's keys).
 ENGINE_NAMES = tuple(ENGINE_ENTRIES)
 
-EngineModel = Annotated[Union[tuple(ENGINE_ENTRIES.values())], Field(discriminator="name")]
+EngineSchema = Annotated[Union[tuple(ENGINE_ENTRIES.values())], Field(discriminator="name")]
 
 
-class OutputModel(Strict):
+class OutputSchema(Strict):
     """Where results go."""
 
     dir: Optional[str] = Field(None, description="Output folder; default runs/<name>-<timestamp>/.")
@@ -461,23 +432,23 @@ class StudyConfig(Strict):
         "robot_from_data, plants), which validates its own keys."))
     name: Optional[str] = Field(None, description="Study name (default: the file name).")
     seed: Seed = Field(0, description="Seed shared by engines that do not set their own.")
-    simulation: SimulationModel = Field(default_factory=SimulationModel,
+    simulation: SimulationSchema = Field(default_factory=SimulationSchema,
                                         description="Simulation settings shared by all scenarios.")
-    scenarios: Annotated[list[ScenarioModel], Field(min_length=1)] = Field(
-        default_factory=lambda: [ScenarioModel(name="step")], description="Scenarios of the objective.")
-    objective: ObjectiveModel = Field(default_factory=ObjectiveModel, description="Cost definition.")
-    bounds: Optional[BoundsModel] = Field(None, description=(
+    scenarios: Annotated[list[ScenarioSchema], Field(min_length=1)] = Field(
+        default_factory=lambda: [ScenarioSchema(name="step")], description="Scenarios of the objective.")
+    objective: ObjectiveSchema = Field(default_factory=ObjectiveSchema, description="Cost definition.")
+    bounds: Optional[BoundsSchema] = Field(None, description=(
         "Gain bounds. Default: for the paper's robot Kp 0..30, Ki 0..40, Kd 0..6; for another "
         "plant derived from it as tuner tune derives them (the exact ultimate gain and period, "
         "the AMIGO and SIMC designs)."))
-    fixed: FixedModel = Field(default_factory=FixedModel, description="Gains held fixed.")
-    reference: Optional[GainsModel] = Field(None, description=(
+    fixed: FixedSchema = Field(default_factory=FixedSchema, description="Gains held fixed.")
+    reference: Optional[GainsSchema] = Field(None, description=(
         "Reference gains, evaluated and used as a start; named 'paper gains' in the outputs when "
         "they are the paper's, else 'reference gains'. Default: the paper's gains for the "
         "paper's robot; for another plant its AMIGO design (else SIMC, else Ziegler-Nichols), "
         "named after the rule."))
-    engines: Annotated[list[EngineModel], Field(min_length=1)] = Field(description="Engines to run, in order.")
-    output: OutputModel = Field(default_factory=OutputModel, description="Output options.")
+    engines: Annotated[list[EngineSchema], Field(min_length=1)] = Field(description="Engines to run, in order.")
+    output: OutputSchema = Field(default_factory=OutputSchema, description="Output options.")
 
     @model_validator(mode="after")
     def _consistent(self):
@@ -531,7 +502,7 @@ class StudyBox:
 
     Attributes
     ----------
-    bounds : BoundsModel
+    bounds : BoundsSchema
     reference : dict
         ``{"kp", "ki", "kd"}``.
     label : str
@@ -563,7 +534,7 @@ def study_box(cfg, settings):
     label = None if reference is None else reference_label(reference)
     if robot:
         if bounds is None:
-            bounds = BoundsModel()
+            bounds = BoundsSchema()
         if reference is None:
             reference, label = dict(PAPER_GAINS), "paper gains"
         return StudyBox(bounds=bounds, reference=reference, label=label, defaults=defaults)
@@ -575,7 +546,7 @@ def study_box(cfg, settings):
     info = derive(first, structure)
     if bounds is None:
         box = {**{g: (0.0, 1.0) for g in GAINS}, **derive_bounds(info, structure)}
-        bounds = BoundsModel(**{g: list(v) for g, v in box.items()})
+        bounds = BoundsSchema(**{g: list(v) for g, v in box.items()})
         defaults["bounds"] = (f"derived from the plant ({structure}: Ku {info['ku']:.4g}, "
                               f"Tu {info['tu']:.4g} s)")
     if reference is None:
@@ -587,78 +558,9 @@ def study_box(cfg, settings):
             start, name = zn.gains, "ziegler-nichols"
         reference = {g: float(fixed.get(g, np.clip(v, *getattr(bounds, g))))
                      for g, v in start.items()}
-        label = _DESIGN_LABELS[name]
+        label = DESIGN_LABELS[name]
         defaults["reference"] = f"the plant's {label}"
     return StudyBox(bounds=bounds, reference=reference, label=label, defaults=defaults)
-
-
-#: What the outputs call a derived reference design.
-_DESIGN_LABELS = {"amigo": "AMIGO design", "simc": "SIMC design",
-                  "ziegler-nichols": "Ziegler-Nichols design"}
-
-
-# the settings whose value alone names the method ("cmaes", not "sampler=cmaes")
-_BARE_SETTINGS = ("sampler", "rule")
-
-
-def _qualifier(key, value):
-    if value is None or value is False:
-        return None
-    if value is True:
-        return key.replace("_", "-")
-    if key in _BARE_SETTINGS:
-        return str(value)
-    if isinstance(value, float):
-        value = f"{value:g}"
-    elif isinstance(value, list):
-        value = "[" + ", ".join(f"{v:g}" if isinstance(v, float) else str(v) for v in value) + "]"
-    return f"{key}={value}"
-
-
-def engine_labels(engines):
-    """The label of each engine entry: its own ``label``, or a default.
-
-    The default is the engine name when the study has one entry of that
-    engine. Entries of the same engine are told apart by the settings in which
-    they differ, in schema order: a choice of method by its value (``sampler``,
-    ``rule``), a switch that is on by its name (``multi-objective``), any other
-    setting as ``key=value``; entries that do not differ at all are numbered
-    (``optuna #2``). Uniqueness is checked by :class:`StudyConfig`.
-
-    Parameters
-    ----------
-    engines : sequence of engine config models
-
-    Returns
-    -------
-    list of str
-
-    Examples
-    --------
-    >>> labels = StudyConfig.model_validate({"engines": [
-    ...     {"name": "optuna", "sampler": "cmaes"}, {"name": "nelder-mead"},
-    ...     {"name": "optuna", "multi_objective": True}]}).engine_labels()
-    >>> labels
-    ['optuna (cmaes)', 'nelder-mead', 'optuna (tpe, multi-objective)']
-    """
-    dumps = [e.model_dump(exclude={"label"}) for e in engines]
-    out = []
-    for i, (engine, d) in enumerate(zip(engines, dumps)):
-        if engine.label is not None:
-            out.append(engine.label)
-            continue
-        same = [x for x in dumps if x["name"] == d["name"]]
-        if len(same) == 1:
-            out.append(d["name"])
-            continue
-        keys = [k for k in d if k != "name" and any(x[k] != d[k] for x in same)]
-        words = [w for w in (_qualifier(k, d[k]) for k in keys) if w]
-        label = f"{d['name']} ({', '.join(words)})" if words else d["name"]
-        twins = [j for j, x in enumerate(dumps) if x == d and engines[j].label is None]
-        if len(twins) > 1:
-            label += f" #{twins.index(i) + 1}"
-        out.append(label)
-    return out
 
 
 # -- tuning on hardware (tuner ask / tuner tell) -----------------------------------
@@ -668,20 +570,26 @@ def engine_labels(engines):
 LOG_METRICS = tuple(m for m in METRIC_NAMES if m != "saturation")
 
 
-class HardwareObjectiveModel(Strict):
+class HardwareObjectiveSchema(Strict):
     """The cost of one logged run, from the same metric code as simulation."""
 
     weights: dict[Literal[LOG_METRICS + TARGET_METRICS], NonNegative] = Field(
         default_factory=lambda: dict(DEFAULT_WEIGHTS),
         description="Metric -> weight; the metrics of the logged run (saturation excluded).")
     effort_weight: NonNegative = Field(0.0, description="Weight of the control effort h*sum|w|.")
-    target: Optional[TargetModel] = Field(None, description="Target response of the tracking metric.")
+    target: Optional[TargetSchema] = Field(None, description="Target response of the tracking metric.")
+
+    def to_objective(self, scenarios, *, bounds=None, fixed=None):
+        """The :class:`~tuner.objective.Objective` of the logged runs (the arguments as
+        for :meth:`ObjectiveSchema.to_objective`)."""
+        return _to_objective(self, scenarios, bounds, fixed)
 
 
-class SafetyModel(Strict):
+class SafetySchema(Strict):
     """Checks every suggestion on a known model before it is handed out."""
 
-    gain_margin_min: Annotated[float, Field(gt=1, allow_inf_nan=False)] = Field(2.0, description=(
+    gain_margin_min: Annotated[float, Field(gt=1, allow_inf_nan=False)] = Field(
+        SAFE_GAIN_MARGIN, description=(
         "Smallest exact (lifted) gain margin a suggestion must have on the model: the loop "
         "stays stable with all three gains multiplied by any factor up to this."))
     model: Optional[str] = Field(None, description=(
@@ -697,16 +605,16 @@ class HardwareConfig(Strict):
     study: Literal["hardware"] = Field(description="Must be 'hardware'.")
     name: Optional[str] = Field(None, description="Study name (default: the file name).")
     seed: Seed = Field(0, description="Seed of the sampler (mixed with the number of trials so far).")
-    simulation: SimulationModel = Field(default_factory=SimulationModel, description=(
+    simulation: SimulationSchema = Field(default_factory=SimulationSchema, description=(
         "The experiment each trial runs (h, horizon, reference, band, rules of the controller "
         "on the robot) and the loop of the known model."))
-    objective: HardwareObjectiveModel = Field(default_factory=HardwareObjectiveModel,
+    objective: HardwareObjectiveSchema = Field(default_factory=HardwareObjectiveSchema,
                                               description="Cost of a logged run.")
-    bounds: BoundsModel = Field(default_factory=BoundsModel, description="Search box of the gains.")
-    fixed: FixedModel = Field(default_factory=FixedModel, description="Gains held fixed.")
-    start: Optional[GainsModel] = Field(None, description=(
+    bounds: BoundsSchema = Field(default_factory=BoundsSchema, description="Search box of the gains.")
+    fixed: FixedSchema = Field(default_factory=FixedSchema, description="Gains held fixed.")
+    start: Optional[GainsSchema] = Field(None, description=(
         "The gains the robot runs now: the first suggestion (if safe)."))
-    safety: Optional[SafetyModel] = Field(None, description=(
+    safety: Optional[SafetySchema] = Field(None, description=(
         "Check suggestions on a known model; null hands out unchecked suggestions."))
     sampler: Literal["tpe", "random"] = Field("tpe", description="optuna sampler.")
     storage: Literal["journal", "sqlite"] = Field("sqlite", description=(
@@ -748,7 +656,7 @@ def _load_with_settings(model, path):
 
 # -- stability maps ------------------------------------------------------------
 
-class AxisModel(Strict):
+class AxisSchema(Strict):
     """One axis of a map."""
 
     axis: Literal["kp", "ki", "kd"] = Field(description="The gain along this axis.")
@@ -762,15 +670,15 @@ class AxisModel(Strict):
         return self
 
 
-class MapModel(Strict):
+class MapSchema(Strict):
     """A 2-D map over two gains with the third fixed."""
 
     # at least one character that is not a dot: "." and ".." would put the files outside <out>
     name: Annotated[str, Field(pattern=r"^[A-Za-z0-9_.-]*[A-Za-z0-9_-][A-Za-z0-9_.-]*$")] = Field(
         description="Map name; its files go to <out>/<name>/.")
-    x: AxisModel = Field(description="Horizontal axis.")
-    y: AxisModel = Field(description="Vertical axis.")
-    fixed: FixedModel = Field(description="The third gain's value (exactly one).")
+    x: AxisSchema = Field(description="Horizontal axis.")
+    y: AxisSchema = Field(description="Vertical axis.")
+    fixed: FixedSchema = Field(description="The third gain's value (exactly one).")
     metrics: bool = Field(True, description="Simulate every cell for overshoot, settling and steady-state error.")
 
     @model_validator(mode="after")
@@ -788,16 +696,16 @@ class MapConfig(Strict):
     """A stability-map study: ``tuner map CONFIG``."""
 
     name: Optional[str] = Field(None, description="Study name (default: the file name).")
-    simulation: SimulationModel = Field(default_factory=SimulationModel,
+    simulation: SimulationSchema = Field(default_factory=SimulationSchema,
                                         description="Simulation settings (paper mode by default).")
-    objective: ObjectiveModel = Field(default_factory=ObjectiveModel,
+    objective: ObjectiveSchema = Field(default_factory=ObjectiveSchema,
                                       description="Weights of the simulated cost contours.")
-    reference: GainsModel = Field(default_factory=lambda: GainsModel(**PAPER_GAINS),
+    reference: GainsSchema = Field(default_factory=lambda: GainsSchema(**PAPER_GAINS),
                                   description="Gains marked on every map (the paper's).")
-    unstable: Optional[GainsModel] = Field(
-        default_factory=lambda: GainsModel(**PAPER_UNSTABLE_GAINS),
+    unstable: Optional[GainsSchema] = Field(
+        default_factory=lambda: GainsSchema(**PAPER_UNSTABLE_GAINS),
         description="A second marked point (the paper's unstable Kd = 5.1).")
-    maps: Annotated[list[MapModel], Field(min_length=1)] = Field(description="The maps to draw.")
+    maps: Annotated[list[MapSchema], Field(min_length=1)] = Field(description="The maps to draw.")
 
     @model_validator(mode="after")
     def _unique(self):
@@ -820,22 +728,13 @@ class MapConfig(Strict):
 load_yaml = _load_yaml
 
 
-def _format_error(err, model):
-    # discriminated unions put the engine name into the path: drop it
-    return format_error(err, drop=tuple(ENGINE_NAMES), model=model)
-
-
 def validate_config(model, path):
     """Read ``path`` and validate it against a pydantic ``model`` (one-line errors).
 
     For study scripts with their own schema built from this module's parts.
     """
-    path = Path(path)
-    data = load_yaml(path)
-    try:
-        return model.model_validate(data)
-    except ValidationError as exc:
-        raise ConfigError(f"{path}: {_format_error(exc.errors()[0], model)}") from None
+    # discriminated unions put the engine name into the path: drop it
+    return validate_file(model, path, drop=tuple(ENGINE_NAMES))
 
 
 def _runnable(settings):
@@ -847,7 +746,7 @@ def _runnable(settings):
 
 
 def simulation_settings(*layers, where="simulation"):
-    """SimulationSettings from SimulationModel layers (later layers win).
+    """SimulationSettings from SimulationSchema layers (later layers win).
 
     Errors are :class:`ConfigError` prefixed with ``where`` (the key path).
     """
@@ -893,104 +792,3 @@ def load_config(path):
     return cfg, settings
 
 
-def config_reference():
-    """Markdown reference of every config key, generated from the schema."""
-    from tuner.relay_experiment import RelayExperiment
-
-    lines = ["# Configuration reference", "",
-             "Generated from `tuner/config.py` by `python -m tuner.config` — do not edit by hand.",
-             "Unknown keys are errors; numbers must be finite; types are not coerced.", ""]
-    seen = set()
-
-    def walk(model, prefix):
-        if model.__name__ in seen and prefix:
-            return
-        lines.append(f"## `{prefix or '<top level>'}` ({model.__name__})")
-        lines.append("")
-        if model.__doc__:
-            lines.append(model.__doc__.strip().splitlines()[0])
-            lines.append("")
-        lines.append("| key | type | default | description |")
-        lines.append("|---|---|---|---|")
-        nested = []
-        for name, f in model.model_fields.items():
-            kind = _type_name(f.annotation)
-            default = "required" if f.is_required() else (
-                "{}" if f.default_factory is not None else repr(f.default))
-            if f.default_factory is not None:
-                try:
-                    value = f.default_factory()
-                    if isinstance(value, list):
-                        value = [v.model_dump(exclude_none=True) if isinstance(v, BaseModel) else v
-                                 for v in value]
-                    elif isinstance(value, BaseModel):
-                        value = value.model_dump(exclude_none=True)
-                    default = repr(value)
-                except TypeError:
-                    default = "{}"
-            desc = (f.description or "").replace("|", "\\|")
-            lines.append(f"| `{name}` | {kind} | `{default}` | {desc} |")
-            for sub in _models_in(f.annotation):
-                nested.append((sub, f"{prefix + '.' if prefix else ''}{name}"))
-        lines.append("")
-        seen.add(model.__name__)
-        for sub, where in nested:
-            walk(sub, where)
-
-    walk(StudyConfig, "")
-    lines += ["# Map configs (`tuner map`)", ""]
-    walk(MapConfig, "")
-    lines += ["# Hardware configs (`tuner ask`, `tuner tell`)", ""]
-    walk(HardwareConfig, "")
-    lines += ["# Relay experiments (`--relay RELAY.yaml`; docs/relay.md)", ""]
-    walk(RelayExperiment, "")
-    return "\n".join(lines) + "\n"
-
-
-def _type_name(annotation):
-    return f"`{_spell(annotation)}`".replace("|", "\\|")
-
-
-def _spell(a):
-    """Readable spelling of a type annotation."""
-    import typing
-
-    origin = typing.get_origin(a)
-    args = typing.get_args(a)
-    if origin is typing.Annotated:
-        return _spell(args[0])
-    if origin is Literal:
-        return " | ".join(repr(v) for v in args)
-    if origin is Union:
-        parts = [_spell(x) for x in args if x is not type(None)]
-        text = " | ".join(parts)
-        return f"{text} | null" if type(None) in args else text
-    if origin in (list, dict):
-        return f"{origin.__name__}[{', '.join(_spell(x) for x in args)}]"
-    return getattr(a, "__name__", repr(a))
-
-
-def _models_in(annotation):
-    found = []
-
-    def visit(a):
-        if isinstance(a, type) and issubclass(a, BaseModel):
-            found.append(a)
-            return
-        for arg in getattr(a, "__args__", ()) or ():
-            visit(arg)
-        meta = getattr(a, "__metadata__", None)
-        if meta:
-            visit(a.__origin__)
-
-    visit(annotation)
-    return found
-
-
-if __name__ == "__main__":  # python -m tuner.config > docs/config.md
-    import sys
-
-    # import the module proper, so class names are not spelt __main__.X
-    from tuner.config import config_reference as _reference
-
-    sys.stdout.write(_reference())

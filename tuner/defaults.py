@@ -16,10 +16,29 @@ Examples
 from types import MappingProxyType
 
 __all__ = ["DEFAULT_BOUNDS", "DEFAULT_WEIGHTS", "GAINS", "MIN_STEADY_CYCLES", "PAPER_GAINS",
-           "PAPER_UNSTABLE_GAINS"]
+           "PAPER_UNSTABLE_GAINS", "PARAMETERS", "PARAMETER_BOUNDS", "SAFE_GAIN_MARGIN",
+           "STRUCTURE_PARAMETERS", "WHEEL_RADIUS"]
 
 #: The gain names, in the order of every gain vector and gain axis.
 GAINS = ("kp", "ki", "kd")
+
+#: The controller's parameters beyond the three gains (2-DOF PID, feedforward, a tuned
+#: derivative filter), by the name gains dicts, bounds and results give them -> the
+#: setting that holds a fixed value: set-point weights b (proportional) and c
+#: (derivative), reference feedforward kff, measured-disturbance feedforward kdff, the
+#: derivative filter's time constant tf.
+STRUCTURE_PARAMETERS = MappingProxyType({
+    "b": "setpoint_weight", "c": "derivative_weight", "kff": "feedforward",
+    "kdff": "disturbance_feedforward", "tf": "derivative_filter"})
+
+#: Every controller parameter, in the order of every parameter vector.
+PARAMETERS = GAINS + tuple(STRUCTURE_PARAMETERS)
+
+#: Default bounds of the structure parameters that have a natural range (the set-point
+#: weights; the disturbance feedforward around its ideal -1 at the plant input). kff
+#: and tf scale with the plant: their bounds are derived from it (``tuner.design``)
+#: or given.
+PARAMETER_BOUNDS = MappingProxyType({"b": (0.0, 1.0), "c": (0.0, 1.0), "kdff": (-2.0, 1.0)})
 
 #: The paper's hand-tuned gains.
 PAPER_GAINS = MappingProxyType({"kp": 10.8, "ki": 17.7, "kd": 3.2})
@@ -38,3 +57,10 @@ DEFAULT_WEIGHTS = MappingProxyType({"overshoot": 1.0, "settling_time": 1.0,
 #: Fewest steady limit cycles a relay analysis estimates from; a relay plan must run at
 #: least as many (:mod:`tuner.relay_experiment`, :mod:`tuner.relay`).
 MIN_STEADY_CYCLES = 3
+
+#: Wheel radius (m) of the paper's robot (its plant ``r/s``).
+WHEEL_RADIUS = 0.05
+
+#: Smallest exact gain margin a suggestion handed to hardware must have on the model
+#: (the default of ``safety.gain_margin_min`` of ``tuner ask``; the relay's hand-off).
+SAFE_GAIN_MARGIN = 2.0

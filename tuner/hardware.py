@@ -1,7 +1,7 @@
 """Tuning on hardware: ask for gains, run them on the robot, tell the logged run.
 
 A *study folder* holds one optuna study (``optuna.db`` or ``optuna.journal``,
-:data:`tuner.study.OPTUNA_FILES`) and ``study.json``, the validated config it
+:data:`tuner._optuna_files.OPTUNA_FILES`) and ``study.json``, the validated config it
 was created with (and its hash). Opening a folder checks both before either is
 used: the stored config against its own hash (an edited config would hand out
 gains from other bounds), every key present, and the optuna file readable as
@@ -48,7 +48,7 @@ import numpy as np
 
 from tuner._checks import plain
 from tuner.errors import InputError
-from tuner.defaults import GAINS
+from tuner.defaults import GAINS, WHEEL_RADIUS
 from tuner.io import digest
 
 __all__ = ["REFERENCE_TOL", "StudyStatus", "Suggestion", "TellResult", "ask", "status", "tell"]
@@ -165,8 +165,8 @@ class _Study:
 
     @property
     def storage_file(self):
-        """The folder's optuna file (:data:`tuner.study.OPTUNA_FILES`)."""
-        from tuner.study import OPTUNA_FILES
+        """The folder's optuna file (:data:`tuner._optuna_files.OPTUNA_FILES`)."""
+        from tuner._optuna_files import OPTUNA_FILES
 
         return self.folder / OPTUNA_FILES[self.cfg.storage]
 
@@ -178,16 +178,12 @@ class _Study:
 
 def _build(cfg, settings, folder):
     """The objective and the known model's settings of a validated config."""
-    from tuner.objective import Objective, Scenario
+    from tuner.objective import Scenario
     from tuner.settings import make_settings
 
-    o = cfg.objective
-    fixed = {g: v for g, v in cfg.fixed.model_dump().items() if v is not None}
-    bounds = {g: tuple(v) for g, v in cfg.bounds.model_dump().items()}
     try:
-        objective = Objective([Scenario("run", settings)], weights=dict(o.weights), bounds=bounds,
-                              fixed=fixed, effort_weight=o.effort_weight,
-                              target=None if o.target is None else o.target.mapping())
+        objective = cfg.objective.to_objective([Scenario("run", settings)], bounds=cfg.bounds,
+                                               fixed=cfg.fixed.as_dict())
     except ValueError as exc:
         raise InputError(f"objective.{exc}") from None
     model = None
@@ -199,7 +195,7 @@ def _build(cfg, settings, folder):
 
             try:
                 plant = Plant.from_config(load_yaml(cfg.safety.model))
-                model = make_settings(settings, plant=plant, r=0.05)
+                model = make_settings(settings, plant=plant, r=WHEEL_RADIUS)
             except (PlantError, ValueError) as exc:
                 raise InputError(f"safety.model: {cfg.safety.model}: {exc}") from None
     return _Study(folder=folder, cfg=cfg, settings=settings, objective=objective, model=model)
@@ -315,19 +311,18 @@ def _locked(folder):
 
 
 def _storage(study):
-    from tuner.engines.optuna_engine import _storage as make
+    from tuner.engines.optuna_engine import open_storage
 
-    return make(study.storage_url)
+    return open_storage(study.storage_url)
 
 
 def _optuna_study(study, storage, seed=None):
     import optuna
 
-    from tuner.engines.optuna_engine import _quiet_optuna
+    from tuner.engines.optuna_engine import make_sampler, quiet_optuna
 
-    sampler = (optuna.samplers.TPESampler(seed=seed, constant_liar=True, multivariate=True)
-               if study.cfg.sampler == "tpe" else optuna.samplers.RandomSampler(seed=seed))
-    with _quiet_optuna():
+    sampler = make_sampler(study.cfg.sampler, seed)
+    with quiet_optuna():
         return optuna.create_study(storage=storage, study_name=study.cfg.name, sampler=sampler,
                                    direction="minimize", load_if_exists=True)
 
@@ -377,7 +372,7 @@ def ask(config_path, folder):
     """
     import optuna
 
-    from tuner.engines.optuna_engine import _quiet_optuna
+    from tuner.engines.optuna_engine import quiet_optuna
 
     folder = Path(folder)
     prepared = _prepare(config_path)  # a bad config writes nothing, not even the folder
@@ -386,7 +381,7 @@ def ask(config_path, folder):
     with _locked(folder):
         study = _attach(prepared, folder, create=True)
         storage = _storage(study)
-        with _quiet_optuna():
+        with quiet_optuna():
             first = _optuna_study(study, storage)
             trials = first.get_trials(deepcopy=False)
             if not trials and study.cfg.start is not None:
@@ -482,7 +477,7 @@ def tell(folder, trial, log_path):
     """
     import optuna
 
-    from tuner.engines.optuna_engine import _quiet_optuna
+    from tuner.engines.optuna_engine import quiet_optuna
     from tuner.metrics import compute_metrics, tracking_error
     from tuner.objective import UNSTABLE_PENALTY
 
@@ -505,7 +500,7 @@ def tell(folder, trial, log_path):
     if m.diverged or not math.isfinite(cost):
         cost = UNSTABLE_PENALTY
     storage = _storage(study)
-    with _quiet_optuna():
+    with quiet_optuna():
         opt = _optuna_study(study, storage)
         found = [tr for tr in opt.get_trials(deepcopy=False) if tr.number == trial]
         if not found:
@@ -544,13 +539,13 @@ def _check_command(log_path, trial, gains, t, y, r, u, s):
     start, derivative input and filter; samples from the first saturation on are left
     out (the anti-windup takes over there).
     """
-    from tuner.numerics import _run_stencils, filter_coefficient, stencil_table
+    from tuner.numerics import run_stencils, filter_coefficient, stencil_table
 
     e = r - y
     table = stencil_table(s.integral, s.derivative, e.shape[0], s.h, start=s.start)
-    integ, deriv = _run_stencils(table, np.ascontiguousarray(e, dtype=float))
+    integ, deriv = run_stencils(table, np.ascontiguousarray(e, dtype=float))
     if s.derivative_on == "measurement":
-        deriv = _run_stencils(table, np.ascontiguousarray(-y, dtype=float))[1]
+        deriv = run_stencils(table, np.ascontiguousarray(-y, dtype=float))[1]
     if s.derivative_filter > 0:
         alpha, df = filter_coefficient(s.derivative_filter, s.h), 0.0
         for k in range(deriv.shape[0]):
@@ -594,10 +589,10 @@ def status(config_path, folder):
     """
     import optuna
 
-    from tuner.engines.optuna_engine import _quiet_optuna
+    from tuner.engines.optuna_engine import quiet_optuna
 
     study = _open(config_path, folder, create=False)
-    with _quiet_optuna():
+    with quiet_optuna():
         opt = _optuna_study(study, _storage(study))
         trials = opt.get_trials(deepcopy=False)
     state = optuna.trial.TrialState

@@ -277,7 +277,8 @@ def run_maps(path, out_dir=None, *, overlay=None, force=False, progress=None):
     progress : callable, optional
         ``progress(map name, done, total)``.
     """
-    from tuner.config import load_map_config, reference_label
+    from tuner.config import load_map_config
+    from tuner.labels import reference_label
 
     cfg, settings = load_map_config(path)
     doc = None

@@ -55,6 +55,7 @@ __all__ = [
     "filter_coefficient",
     "integral_stencil",
     "integrate",
+    "run_stencils",
     "stencil_table",
 ]
 
@@ -188,10 +189,25 @@ def filter_coefficient(tf, h):
     return 1.0 if tf == 0 else h / (tf + h)
 
 
-def _run_stencils(table, e):
-    """The recurrence of the module docstring over a whole sequence, vectorised: the
-    running sum is a cumulative sum of the per-step terms, added in the recurrence's
-    own order (``numpy.cumsum`` accumulates left to right)."""
+def run_stencils(table, e):
+    """The integral and the derivative of a whole sequence by a stencil table.
+
+    The recurrence of the module docstring, vectorised: the running sum is a
+    cumulative sum of the per-step terms, added in the recurrence's own order
+    (``numpy.cumsum`` accumulates left to right).
+
+    Parameters
+    ----------
+    table : ndarray, shape (>= n + 1, 9)
+        A table of :func:`stencil_table` (its row ``m`` applies at step ``m``).
+    e : array_like, shape (n,)
+        The sequence ``e_1 .. e_n``.
+
+    Returns
+    -------
+    integral, derivative : ndarray, shape (n,)
+        The controller's integral and derivative at every step.
+    """
     e = np.asarray(e, dtype=float)
     n = e.shape[0]
     c = table[1:n + 1]
@@ -231,7 +247,7 @@ def integrate(rule, e, h):
     0.25
     """
     e = np.ascontiguousarray(e, dtype=float)
-    return _run_stencils(stencil_table(rule, "backward2", e.shape[0], h), e)[0]
+    return run_stencils(stencil_table(rule, "backward2", e.shape[0], h), e)[0]
 
 
 def differentiate(rule, e, h):
@@ -250,4 +266,4 @@ def differentiate(rule, e, h):
     2.0
     """
     e = np.ascontiguousarray(e, dtype=float)
-    return _run_stencils(stencil_table("trapezoid", rule, e.shape[0], h), e)[1]
+    return run_stencils(stencil_table("trapezoid", rule, e.shape[0], h), e)[1]

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from tuner._checks import check_number
+from tuner.defaults import WHEEL_RADIUS
 from tuner.limits import MAX_DELAY_STEPS, MAX_MODEL_ORDER
 
 __all__ = ["DiscretePlant", "Plant", "PlantError", "as_plant"]
@@ -139,7 +140,7 @@ class Plant:
 
     # -- construction ---------------------------------------------------------
     @classmethod
-    def robot(cls, r=0.05, delay=0.0):
+    def robot(cls, r=WHEEL_RADIUS, delay=0.0):
         """The paper's robot: distance ``x' = r*w`` (``r/s`` from wheel speed ``w``)."""
         _check_number("robot.r", r, positive=True)
         source = {"robot": {"r": float(r)}}
@@ -234,7 +235,7 @@ class Plant:
             _keys(body, "robot", required=(), optional=("r",))
             if dt is not None:
                 raise PlantError("dt: the robot is a continuous plant; leave dt out")
-            plant = cls.robot(body.get("r", 0.05), delay)
+            plant = cls.robot(body.get("r", WHEEL_RADIUS), delay)
             return cls(plant.a, plant.b, plant.c, plant.d, None, plant.delay, plant.robot_r, source)
         import control
 

@@ -93,13 +93,16 @@ def plot_convergence(results, path, force=False):
     """Best cost so far against evaluations, one line per engine entry (log scale).
 
     Each line is named by the result's label and its final cost; returns the figure.
+    A marker stands at each batch the engine evaluated (a batch of n points is one
+    marker at the count after it), so an engine of one evaluation (classical) is a
+    point, and an engine that evaluates few large batches shows few markers.
     """
-    fig, ax = plt.subplots(figsize=(7, 4.2), dpi=110)
+    fig, ax = plt.subplots(figsize=(7, 4.6), dpi=110)
     for res in results:
         if not res.trace:
             continue
         ev, cost = np.array(res.trace, dtype=float).T
-        ax.step(ev, cost, where="post", label=f"{res.label} ({res.cost:.3g})")
+        ax.step(ev, cost, where="post", marker="o", ms=3.5, label=f"{res.label} ({res.cost:.3g})")
     ax.set_xscale("symlog", linthresh=10)
     costs = [c for res in results for _, c in res.trace]
     if costs and min(costs) > 0:
@@ -109,7 +112,9 @@ def plot_convergence(results, path, force=False):
     ax.grid(alpha=0.3, which="both")
     if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=8)
-    fig.tight_layout()
+    fig.text(0.01, 0.01, "one marker per batch of evaluations; casadi and cvxpy solve their own "
+             "models between batches (not objective evaluations)", fontsize=7, color="0.35")
+    fig.tight_layout(rect=(0, 0.04, 1, 1))
     save_figure(fig, path, force=force)
     return fig
 

@@ -155,9 +155,9 @@ def make_relay(**values):
 def load_relay(path):
     """Read a relay experiment from a YAML file; every problem is a one-line
     :class:`~tuner.errors.ConfigError` naming the file and the key."""
-    from tuner.config import validate_config
+    from tuner._schema import validate_file
 
-    return validate_config(RelayExperiment, path)
+    return validate_file(RelayExperiment, path)
 
 
 class _Relay:

@@ -14,7 +14,7 @@ recommended gains on the hardware.
 import math
 from dataclasses import dataclass
 
-from tuner.defaults import GAINS
+from tuner.defaults import GAINS, SAFE_GAIN_MARGIN
 from tuner.errors import InputError
 
 __all__ = ["CONTROLLER_SETTINGS", "Candidate", "LoopCheck", "UltimatePoint", "assess",
@@ -211,11 +211,6 @@ def _tuned(plant, structure, h, controller):
     return tune(plant, structure, h=h, integral=s.integral, derivative=s.derivative).gains
 
 
-def _safe_margin():
-    """The hand-off's safety margin: the hardware config's default ``gain_margin_min``."""
-    from tuner.config import SafetyModel
-
-    return SafetyModel.model_fields["gain_margin_min"].default
 
 
 def recommend(found):
@@ -224,7 +219,7 @@ def recommend(found):
     hand-off's safety check on the model (stable, gain margin at least the hardware
     config's default ``safety.gain_margin_min``), or is unchecked without a model;
     else the first stable one; else the first."""
-    need = _safe_margin()
+    need = SAFE_GAIN_MARGIN
 
     def passes(c, margin):
         return c.check is None or (c.check.stable and (

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from tuner.config import reference_label
+from tuner.labels import reference_label
 from tuner.io import write_text
 from tuner.result import FAILED, FINISHED, INCOMPLETE, OK, entry_label
 from tuner.settings import START_NOTES
@@ -40,7 +40,7 @@ def conclusions(doc):
     """Sentences drawn from a study's numbers (never written in advance).
 
     Results are named by their labels, the reference gains by
-    :func:`~tuner.config.reference_label` ("paper gains" or "reference gains").
+    :func:`~tuner.labels.reference_label` ("paper gains" or "reference gains").
 
     Parameters
     ----------

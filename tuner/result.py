@@ -73,7 +73,7 @@ class TuneResult:
         Engine-specific outputs (Pareto front, surrogate cost, design criterion).
     label : str
         The name of this result in reports, files and plots: the config entry's
-        label (see :func:`tuner.config.engine_labels`); ``engine`` if not given.
+        label (see :func:`tuner.labels.engine_labels`); ``engine`` if not given.
     feasible : bool
         Every constraint of the objective holds at ``gains`` (True without
         constraints); ``cost`` includes the price of any violation.

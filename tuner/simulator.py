@@ -38,8 +38,8 @@ from tuner._vectors import _inline_into_callers, _prefer_wide_vectors
 from tuner.loop import Loop, LoopInputs, describe, loop_inputs, reference
 from tuner.settings import SimulationSettings, make_settings
 
-__all__ = ["BatchResult", "LoopInputs", "SimulationResult", "check_settings", "loop_inputs",
-           "reference", "simulate", "simulate_many"]
+__all__ = ["BatchResult", "LoopInputs", "SimulationResult", "back_calculation_gains",
+           "check_settings", "loop_inputs", "reference", "simulate", "simulate_many"]
 
 _AW_CODES = {"none": 0, "clamping": 1, "back-calculation": 2}
 _NACC = len(ACC)
@@ -152,8 +152,9 @@ def check_settings(settings):
     _prepare(settings)
 
 
-def _back_calculation_gains(kp, ki, kd, s):
-    """Per-triple back-calculation gain ``h/(Tt*ki)`` (0 where ki == 0)."""
+def back_calculation_gains(kp, ki, kd, s):
+    """Per-triple back-calculation gain ``h/(Tt*ki)`` (0 where ki == 0) of settings ``s``:
+    ``Tt`` is ``s.tracking_time``, or ``sqrt(Ti*Td)`` (``Ti`` without a derivative)."""
     with np.errstate(divide="ignore", invalid="ignore"):
         if s.tracking_time is not None:
             tt = np.full(kp.shape, float(s.tracking_time))
@@ -789,7 +790,7 @@ def _run(kp, ki, kd, s, store, sums=_ALL_SUMS, rise=True):
     gains = np.empty((4, n_runs))
     gains[0], gains[1], gains[2] = kp, ki, kd
     # the back-calculation gain is read only by that anti-windup
-    gains[3] = _back_calculation_gains(kp, ki, kd, s) if s.anti_windup == "back-calculation" else 0.0
+    gains[3] = back_calculation_gains(kp, ki, kd, s) if s.anti_windup == "back-calculation" else 0.0
     i = loop.inputs
     if p.plain and not store:
         kernel = _PLAIN_KERNELS[int(sums), bool(rise)]

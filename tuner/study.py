@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from tuner import __version__
+from tuner._optuna_files import OPTUNA_FILES
 from tuner.config import load_config
 from tuner.errors import InputError, interrupted
 from tuner.interrupts import reraised_sigint
@@ -27,9 +28,6 @@ from tuner.simulator import simulate
 
 __all__ = ["OPTUNA_FILES", "EngineEntry", "StudyOutcome", "build_objective", "load_study_script",
            "prepare_study", "run_config", "run_study", "validate_any", "versions"]
-
-#: The optuna storages that live in a run's output folder, by config name, and their files.
-OPTUNA_FILES = {"journal": "optuna.journal", "sqlite": "optuna.db"}
 
 _PACKAGES = ("numpy", "scipy", "numba", "optuna", "casadi", "cvxpy", "matplotlib", "pydantic",
              "PyYAML", "rich")
@@ -340,7 +338,7 @@ class _Run:
 
 def _runs(objective, reference, results):
     """The reference gains' and every engine's runs, in every scenario."""
-    # the reference gains' column keeps its name ("reference", the config key) for CSV readers
+    # the reference gains' column is named by the config key ("reference")
     sources = [("reference", reference["label"], reference["gains"])] + [
         (r.label, r.label, r.gains) for r in results if r.gains]
     return [_Run(column, label, sc.name, simulate(g["kp"], g["ki"], g["kd"], settings=sc.settings))
@@ -360,8 +358,9 @@ def _write_trajectories(path, runs, force):
         sc, res = run.scenario, run.result
         if f"{sc}.t" not in columns:
             columns[f"{sc}.t"] = pad(res.t)
-            columns[f"{sc}.ref"] = pad(res.ref)
-        columns[f"{sc}.{run.column}"] = pad(res.x)
+            columns[f"{sc}.setpoint"] = pad(res.ref)
+        # x under its own prefix: "step.x.reference" cannot be read as a set-point
+        columns[f"{sc}.x.{run.column}"] = pad(res.x)
     write_csv(path, columns, force=force)
 
 

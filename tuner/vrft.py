@@ -193,7 +193,7 @@ class VRFTResult:
 
 
 @dataclass(frozen=True)
-class _Model:
+class _Discrete:
     """Discrete ``M = b/a`` in powers of ``z^{-1}`` (equal lengths, ``a[0] = 1``), delay ``d``."""
 
     b: np.ndarray
@@ -286,7 +286,7 @@ def _reference(reference_model, dt, what):
                              f"{np.max(np.abs(roots)):.6g})")
     a = den / den[0]
     b = np.concatenate((np.zeros(d), num / den[0]))
-    return _Model(b, a, d)
+    return _Discrete(b, a, d)
 
 
 def _check_choice(name, value, known):

@@ -8,6 +8,7 @@ schema's engine entries, ``docs/config.md`` and the contract tests are generated
 from the registry ``tuner.engines.ENGINES`` and these models.
 """
 
+import abc
 import time
 from typing import Literal, Optional
 
@@ -37,7 +38,7 @@ class EngineSettings(Strict):
         None, description="Gains to start from (a run passes the config's reference gains).")
 
 
-class Engine:
+class Engine(abc.ABC):
     """Base of every engine: keyword-only settings validated by the class's ``Settings``.
 
     Unknown settings raise ``TypeError``; bad values ``ValueError``; both name the
@@ -85,6 +86,25 @@ class Engine:
         """The engine's settings as a dict (what results files record)."""
         return self.config.model_dump()
 
+    @abc.abstractmethod
+    def tune(self, objective, progress=None):
+        """Minimise ``objective`` (a :class:`~tuner.objective.Objective`) over its
+        free gains.
+
+        Parameters
+        ----------
+        objective : Objective
+            What to minimise, with its bounds and constraints.
+        progress : callable or None
+            Called as ``progress(evaluations, best_cost)`` after each batch.
+
+        Returns
+        -------
+        TuneResult
+            From :func:`finish`: the gains re-simulated and verified, and the
+            status saying whether they are the optimum.
+        """
+
 
 class Tracker:
     """Counts evaluations and keeps the best point and the cost trace of one run.
@@ -103,7 +123,7 @@ class Tracker:
         self.started = time.perf_counter()
         self._progress = progress
 
-    def run(self, z, screen=False):
+    def evaluate(self, z, screen=False):
         """Evaluate free-gain vectors ``z`` (shape ``(n, d)``), clipped to the bounds.
 
         Returns the objective's :class:`~tuner.objective.Evaluation` and records
@@ -126,13 +146,13 @@ class Tracker:
             self._progress(self.evaluations, self.best_cost)
         return ev
 
-    def evaluate(self, z):
-        """Costs of the free-gain vectors ``z``; see :meth:`run`."""
-        return self.run(z).cost
+    def costs(self, z):
+        """Costs of the free-gain vectors ``z``; see :meth:`evaluate`."""
+        return self.evaluate(z).cost
 
     def scalar(self, z):
         """Cost of one vector, for scalar optimisers."""
-        return float(self.evaluate(z)[0])
+        return float(self.costs(z)[0])
 
 
 def finish(tracker, engine, settings, seed, z=None, status=OK, message="", extra=None):

@@ -82,7 +82,7 @@ class AutoEngine(Engine):
         points, evals = [], []
 
         def run(z, screen=False):
-            ev = tracker.run(z, screen=screen)
+            ev = tracker.evaluate(z, screen=screen)
             points.append(objective.clip(np.atleast_2d(z)))
             evals.append(ev)
             return ev

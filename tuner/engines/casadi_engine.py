@@ -269,7 +269,7 @@ class CasadiEngine(Engine):
 
             before = tracker.best_cost
             out = polish(objective, tracker.best_z, budget=self.refine_budget,
-                         evaluate=tracker.run)
+                         evaluate=tracker.evaluate)
             extra["refine"] = {"cost_before": before, "cost": out.cost, "gains":
                                objective.gains_dict(out.z), "evaluations": out.evaluations}
             if out.feasible or not np.isfinite(before):
@@ -320,7 +320,7 @@ class CasadiEngine(Engine):
                           and np.isfinite(surrogate) and (stab.size == 0 or stab.min() >= -1e-8))
                 if not usable:
                     break
-                ev = tracker.run(lift(z_opt))
+                ev = tracker.evaluate(lift(z_opt))
                 run["cost"] = float(ev.cost[0])
                 if run["cost"] < best["cost"]:
                     best["cost"], best["surrogate"] = run["cost"], surrogate

@@ -423,7 +423,7 @@ class ClassicalEngine(Engine):
         if not candidates:
             return finish(tracker, self.name, self.settings(), self.seed, status=FAILED,
                           message="; ".join(unavailable), extra={"unavailable": unavailable})
-        costs = tracker.evaluate(np.array([c["z"] for c in candidates]))
+        costs = tracker.costs(np.array([c["z"] for c in candidates]))
         for c, cost in zip(candidates, costs):
             c["cost"] = float(cost)
             c["gains"] = objective.gains_dict(c.pop("z"))

@@ -141,7 +141,7 @@ class CvxpyEngine(Engine):
             return finish(tracker, self.name, self.settings(), self.seed, status=FAILED,
                           message="start gains give an unstable design model",
                           extra={"start": objective.gains_dict(z0)})
-        start_cost = float(tracker.evaluate(z0)[0])
+        start_cost = float(tracker.costs(z0)[0])
         # an Ms constraint of the objective caps every design level at its bound
         cap = next((c.max for c in objective.constraints if c.metric == "ms" and c.max), None)
         target_ms = self.ms if cap is None else min(self.ms, cap)
@@ -151,7 +151,7 @@ class CvxpyEngine(Engine):
             row = design.solve(ms, z0)
             row["cost"] = None
             if row["ok"]:
-                ev = tracker.run(np.atleast_2d(row["z"]))
+                ev = tracker.evaluate(np.atleast_2d(row["z"]))
                 row["cost"] = float(ev.cost[0])
                 if ms == cap:
                     row = self._within_cap(design, tracker, row, ev, cap)
@@ -223,7 +223,7 @@ class CvxpyEngine(Engine):
             if not new["ok"]:
                 break
             new["ms"], new["designed_ms"] = cap, level
-            ev = tracker.run(np.atleast_2d(new["z"]))
+            ev = tracker.evaluate(np.atleast_2d(new["z"]))
             new["cost"] = float(ev.cost[0])
             best = new
         return best

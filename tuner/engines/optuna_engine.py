@@ -32,7 +32,8 @@ from tuner._schema import PositiveInt
 from tuner.engines._base import Engine, EngineSettings, Tracker, finish
 from tuner.result import INCOMPLETE, OK
 
-__all__ = ["OptunaEngine", "OptunaSettings", "SAMPLERS"]
+__all__ = ["OptunaEngine", "OptunaSettings", "SAMPLERS", "make_sampler", "open_storage",
+           "quiet_optuna"]
 
 SAMPLERS = ("tpe", "gp", "cmaes", "random", "nsga2")
 #: Default trials per free gain.
@@ -41,7 +42,7 @@ _MULTI = ("overshoot", "settling_time")
 
 
 @contextlib.contextmanager
-def _quiet_optuna():
+def quiet_optuna():
     """Silence optuna's per-trial INFO logging while we run, then restore it."""
     import optuna
 
@@ -53,7 +54,7 @@ def _quiet_optuna():
         optuna.logging.set_verbosity(before)
 
 
-def _storage(spec, batched=False):
+def open_storage(spec, batched=False):
     """optuna storage object for ``"memory"``, ``"journal:PATH"`` or a database URL.
 
     ``batched`` (one writing process only) keeps a journal's writes in memory
@@ -113,7 +114,9 @@ def _check_storage(spec):
 _CONSTRAINT = "violation"
 
 
-def _sampler(name, seed, batch, multi):
+def make_sampler(name, seed, batch=1, multi=False):
+    """The optuna sampler ``name`` (one of :data:`SAMPLERS`) with ``seed``; ``batch``:
+    the trials asked at once (population sizes), ``multi``: several objectives."""
     import optuna
 
     if name == "tpe":
@@ -197,15 +200,15 @@ class OptunaEngine(Engine):
         kwargs = {"directions": ["minimize"] * len(_MULTI)} if self.multi_objective else {
             "direction": "minimize"}
         return optuna.create_study(storage=storage, study_name=self.study_name,
-                                   sampler=_sampler(self.sampler, seed, self.batch,
+                                   sampler=make_sampler(self.sampler, seed, self.batch,
                                                     self.multi_objective),
                                    load_if_exists=True, **kwargs)
 
     def tune(self, objective, progress=None):
         """Search; return a :class:`~tuner.result.TuneResult`."""
-        with _quiet_optuna():
+        with quiet_optuna():
             # one process writes its journal per batch; workers must see each other's trials
-            storage = _storage(self.storage, batched=self.workers == 1)
+            storage = open_storage(self.storage, batched=self.workers == 1)
             try:
                 return self._tune(storage, objective, progress)
             finally:
@@ -320,7 +323,7 @@ def _search(engine, study, storage, objective, tracker, target):
             return
         z = np.array([[t.suggest_float(g, float(objective.lower[i]), float(objective.upper[i]))
                        for i, g in enumerate(objective.free)] for t in asked])
-        ev = tracker.run(z)
+        ev = tracker.evaluate(z)
         first = objective.scenarios[0].name
         for i, trial in enumerate(asked):
             if objective.constraints:
@@ -386,8 +389,8 @@ def _worker(engine, objective, seed, target, stop):
     if stop.is_set():
         return
     try:
-        with _quiet_optuna():
-            storage = _storage(engine.storage)
+        with quiet_optuna():
+            storage = open_storage(engine.storage)
             study = engine._open_study(storage, seed)
             _search(engine, study, storage, objective, Tracker(objective), target)
     except KeyboardInterrupt:

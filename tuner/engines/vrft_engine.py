@@ -112,7 +112,7 @@ class VRFTEngine(Engine):
                    instrument=self.instrument, ar_order=self.ar_order)
         z = objective.free_vector(res.gains)
         clipped = objective.clip(z)
-        tracker.run(clipped)
+        tracker.evaluate(clipped)
         message = ""
         if not np.array_equal(clipped, z):
             out = [f"{g}={res.gains[g]:.6g}" for g, a, b in zip(objective.free, z, clipped)

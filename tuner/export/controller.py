@@ -34,10 +34,10 @@ from tuner.export.margin import StabilityMargin, stability_margin
 from tuner.export.results import Provenance
 from tuner.numerics import PERIOD, STEADY_FROM, filter_coefficient, stencil_table
 from tuner.settings import SimulationSettings, make_settings
-from tuner.simulator import _back_calculation_gains
+from tuner.simulator import back_calculation_gains
 from tuner.defaults import GAINS
 
-__all__ = ["Controller", "controller", "render_statements"]
+__all__ = ["Controller", "controller", "export_settings", "gain_values", "render_statements"]
 
 
 @dataclass(frozen=True)
@@ -181,7 +181,9 @@ class Controller:
         return out + [("return", "w")]
 
 
-def _gains(gains):
+def gain_values(gains):
+    """``[kp, ki, kd]`` of a gains mapping, checked: exactly the keys of
+    :data:`tuner.defaults.GAINS`, finite numbers."""
     if not isinstance(gains, Mapping):
         raise TypeError(f"gains: must be a mapping with keys {', '.join(GAINS)} "
                         f"(got {type(gains).__name__})")
@@ -197,7 +199,9 @@ def _gains(gains):
     return out
 
 
-def _settings(settings):
+def export_settings(settings):
+    """The :class:`~tuner.settings.SimulationSettings` an export is made for: settings,
+    a mapping of them, or ``None`` (paper mode)."""
     if settings is None or isinstance(settings, SimulationSettings):
         return make_settings(settings)
     if isinstance(settings, Mapping):
@@ -229,8 +233,8 @@ def controller(gains, settings=None, provenance=None):
     >>> len(c.rows), c.first_periodic, c.next_row(4)   # m = 1, 2, then Simpson's odd/even pair
     (4, 3, 3)
     """
-    kp, ki, kd = _gains(gains)
-    s = _settings(settings)
+    kp, ki, kd = gain_values(gains)
+    s = export_settings(settings)
     period = PERIOD[s.integral]
     last = STEADY_FROM + period - 1
     # stencil_table rows 1..last are the start-up rows and one period (steady rows only for
@@ -240,7 +244,7 @@ def controller(gains, settings=None, provenance=None):
     kb = 0.0
     if s.w_max is not None and s.anti_windup == "back-calculation":
         # the simulator's own rule for Tt (tracking_time, or Astrom's sqrt(Ti*Td))
-        kb = float(_back_calculation_gains(np.array([kp]), np.array([ki]), np.array([kd]), s)[0])
+        kb = float(back_calculation_gains(np.array([kp]), np.array([ki]), np.array([kd]), s)[0])
     # as the simulator applies it: the change per controller step is accel_max*dt_kin
     dw_max = None if s.accel_max is None else float(s.accel_max) * s.dt_kin
     return Controller(kp=kp, ki=ki, kd=kd, settings=s, rows=rows, first_periodic=last + 1 - period,

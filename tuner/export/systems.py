@@ -56,7 +56,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tuner.export.controller import _gains, _settings
+from tuner.export.controller import export_settings, gain_values
 from tuner.frequency import LTI_RULES, frequency_model
 from tuner.loop import describe
 from tuner.numerics import PERIOD, STEADY_FROM, stencil_table
@@ -167,7 +167,7 @@ def _time_invariant(s):
 
 
 def _loop_settings(settings, plant):
-    s = _settings(settings)
+    s = export_settings(settings)
     if plant is not None:
         s = make_settings(s, plant=plant)
     return _linear(s)
@@ -260,8 +260,8 @@ def to_control(gains, settings=None):
     """
     import control
 
-    kp, ki, kd = _gains(gains)
-    s = _time_invariant(_linear(_settings(settings)))
+    kp, ki, kd = gain_values(gains)
+    s = _time_invariant(_linear(export_settings(settings)))
     one, integral, derivative = frequency_model(s).basis
     pi_terms = [(g, nd) for g, nd in ((kp, one), (ki, integral)) if g != 0]
     d_terms = [(kd, derivative)] if kd != 0 else []
@@ -497,7 +497,7 @@ def loop(gains, settings=None, plant=None):
     >>> bool(np.allclose(resp.outputs[0], res.x, rtol=0, atol=1e-12))
     True
     """
-    kp, ki, kd = _gains(gains)
+    kp, ki, kd = gain_values(gains)
     lay = _layout(_loop_settings(settings, plant), ki)
     g = (kp, ki, kd)
     first = STEADY_FROM
@@ -615,7 +615,7 @@ def loop_start(gains, settings=None, plant=None):
     >>> start.gain[1:, :2].tolist()   # e_0 = e_1 = r_0 (no derivative kick), S_0 = -h*e_0
     [[1.0, 0.0], [-0.01, 0.0]]
     """
-    kp, ki, kd = _gains(gains)
+    kp, ki, kd = gain_values(gains)
     lay = _layout(_loop_settings(settings, plant), ki)
     x_init, _, x2, ys, refs = _affine_steps(lay, (kp, ki, kd))
     if lay.period == 1:

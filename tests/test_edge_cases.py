@@ -1,4 +1,4 @@
-"""Regression tests from the review: bad input, numerical edge cases, output safety."""
+"""Edge cases: bad input, numerical extremes, output safety."""
 
 import json
 import os
