@@ -34,7 +34,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from tuner._checks import real_array
+from tuner._checks import plain, real_array
 from tuner.defaults import GAINS
 from tuner.loop import describe
 from tuner.metrics import FREQUENCY_METRICS  # noqa: F401 - re-exported
@@ -166,10 +166,10 @@ class FrequencyModel:
     def spectral_radius(self, gains):
         """Exact spectral radius of this model's loop (its own integral rule) at
         ``gains = (kp, ki, kd)``, by :mod:`tuner.stability`."""
-        from tuner.stability import _model_for, _radius
+        from tuner.stability import loop_spectral_radius
 
         kp, ki, kd = (np.array([float(g)]) for g in gains)
-        return float(_radius(_model_for(self.dynamics), kp, ki, kd)[0])
+        return float(loop_spectral_radius(self.dynamics, kp, ki, kd)[0])
 
 
 def frequency_grid(h, n):
@@ -229,13 +229,16 @@ def _model(dyn, approximated):
     return replace(model, grid=grid, grid_response=(p, b))
 
 
-def margins(kp, ki, kd, *, settings=None, **overrides):
+def margins(kp, ki, kd, *, tf=None, settings=None, **overrides):
     """Gain and phase margins, crossover frequencies, ``Ms`` and ``Mt`` of the loop.
 
     Parameters
     ----------
     kp, ki, kd : float or array_like
         Gains (broadcast together).
+    tf : float or array_like, optional
+        The derivative filter's time constant (s) per gain triple, instead of the
+        settings' ``derivative_filter`` (broadcast with the gains; 0: no filter).
     settings : SimulationSettings, optional
     **overrides
         Settings by name (``plant=``, ``integral=``, ...). The integral rule must
@@ -255,9 +258,11 @@ def margins(kp, ki, kd, *, settings=None, **overrides):
     """
     model = frequency_model(settings, **overrides)
     arrays = [real_array(name, v) for name, v in zip(GAINS, (kp, ki, kd))]
-    kp, ki, kd = np.broadcast_arrays(*arrays)
-    shape = kp.shape
-    gains = np.stack([kp.ravel(), ki.ravel(), kd.ravel()], axis=1)
+    if tf is not None:
+        arrays.append(real_array("tf", tf))
+    arrays = np.broadcast_arrays(*arrays)
+    shape = arrays[0].shape
+    model, gains = _rows(model, [a.ravel() for a in arrays])
     out = _margins(model, gains)
     if shape == ():
         return Margins(**{k: float(v[0]) for k, v in out.items()})
@@ -270,7 +275,7 @@ _NEEDS = {"ms": ("ms", "ms_frequency"), "mt": ("mt",), "mks": ("mks",),
           "gain_margin": ("gain_margin", "phase_crossover_frequency")}
 
 
-def frequency_metrics(kp, ki, kd, settings, names=FREQUENCY_METRICS, screen=False):
+def frequency_metrics(kp, ki, kd, settings, names=FREQUENCY_METRICS, screen=False, tf=None):
     """The frequency-domain metrics ``names`` of the linear part of ``settings``' loop
     (saturation and rate limit left out) at gain arrays: ``{name: ndarray}``.
 
@@ -281,7 +286,8 @@ def frequency_metrics(kp, ki, kd, settings, names=FREQUENCY_METRICS, screen=Fals
     With ``screen=True``, ``ms`` and ``mt`` are the peaks of a parabola through the
     grid's three points around the peak, not refined between grid points: good to
     about 1e-7 relative, several times faster for large batches (a global search's
-    first look; every answer is then evaluated exactly).
+    first look; every answer is then evaluated exactly). ``tf``: the derivative
+    filter's time constant per gain triple, as for :func:`margins`.
 
     Examples
     --------
@@ -291,7 +297,7 @@ def frequency_metrics(kp, ki, kd, settings, names=FREQUENCY_METRICS, screen=Fals
     >>> {k: round(float(v[0]), 3) for k, v in m.items()}
     {'gain_margin': 3.099, 'phase_margin': 34.404, 'ms': 1.691, 'mt': 1.978, 'mks': 1905.802}
     """
-    from tuner.stability import _gain_margin, _model_for
+    from tuner.stability import loop_gain_margin
 
     kp, ki, kd = (np.atleast_1d(np.asarray(v, dtype=float)) for v in (kp, ki, kd))
     lin = (settings if settings.w_max is None and settings.accel_max is None
@@ -303,9 +309,9 @@ def frequency_metrics(kp, ki, kd, settings, names=FREQUENCY_METRICS, screen=Fals
             raise ValueError(f"{rest[0]}: defined for time-invariant loops; the "
                              f"{lin.integral!r} rule alternates with period 2 (time-invariant "
                              f"rules: {', '.join(LTI_RULES)}; gain_margin is defined for every rule)")
-        kp, ki, kd = np.broadcast_arrays(kp, ki, kd)
-        model = _model(describe(lin).dynamics, False)
-        gains = np.stack([kp, ki, kd], axis=1)
+        cols = np.broadcast_arrays(kp, ki, kd, *(() if tf is None else (tf,)))
+        kp, ki, kd = cols[:3]
+        model, gains = _rows(_model(describe(lin).dynamics, False), cols)
         peaks = [n for n in rest if n in _PEAKS] if screen else []
         if peaks:
             out.update(_screen_peaks(model, gains, peaks))
@@ -315,15 +321,48 @@ def frequency_metrics(kp, ki, kd, settings, names=FREQUENCY_METRICS, screen=Fals
             got = _margins(model, gains, fields)
             out.update({n: got[n] for n in rest if n not in peaks})
     if "gain_margin" in names:
-        model = _model_for(describe(lin).dynamics)
-        out["gain_margin"] = _gain_margin(model, kp, ki, kd, 1e4)
+        if tf is not None:
+            kp, ki, kd, tf = np.broadcast_arrays(kp, ki, kd, tf)
+        out["gain_margin"] = loop_gain_margin(describe(lin).dynamics, kp, ki, kd, tf=tf)
     return {n: out[n] for n in names}
+
+
+def _rows(model, cols):
+    """The model and the gain rows of ``cols`` (kp, ki, kd[, tf]), 1-D: rows ``(kp, ki,
+    kd)``, or with filter time constants ``(kp, ki, kd, alpha)`` on the model without
+    its own filter (see :func:`_controller`)."""
+    if len(cols) == 3:
+        return model, np.stack(cols, axis=1)
+    tf = cols[3]
+    if not np.all(tf >= 0):
+        raise ValueError(f"tf: the derivative filter time constant must be >= 0 "
+                         f"(got {plain(tf[~(tf >= 0)][0])})")
+    alpha = np.where(tf == 0, 1.0, model.h / (tf + model.h))
+    bare = _model(_unfiltered(model.dynamics), model.approximated)
+    return bare, np.stack(list(cols[:3]) + [alpha], axis=1)
 
 
 #: Local maxima of |S| (and of |T|) on the grid refined per gain row.
 _PEAKS_REFINED = 3
 #: The peaks :func:`frequency_metrics` can screen from the grid alone.
 _PEAKS = ("ms", "mt", "mks")
+
+
+def _controller(model, g, b, omega):
+    """``C`` of gain rows ``g`` at basis values ``b`` (3, m) of frequencies ``omega``
+    (m,): ``g @ b`` for rows ``(kp, ki, kd)``; rows ``(kp, ki, kd, alpha)`` carry their
+    own derivative filter ``alpha/(1 - (1 - alpha) q)``, ``q = exp(-j omega h)``, on a
+    model built without one (:func:`_unfiltered`)."""
+    if g.shape[1] == 3:
+        return g @ b
+    alpha = g[:, 3:4]
+    q = np.exp(-1j * omega * model.h)[None, :]
+    return g[:, :2] @ b[:2] + g[:, 2:3] * b[2][None, :] * (alpha / (1.0 - (1.0 - alpha) * q))
+
+
+def _unfiltered(dyn):
+    """``dyn`` without its derivative filter: the model of rows with their own."""
+    return replace(dyn, has_filter=False, alpha=1.0)
 
 
 def _screen_peaks(model, gains, names, chunk=512):
@@ -337,7 +376,13 @@ def _screen_peaks(model, gains, names, chunk=512):
     out = {n: np.empty(gains.shape[0]) for n in names}
     for lo in range(0, gains.shape[0], chunk):
         g = gains[lo:lo + chunk]
-        lr, li = g @ re, g @ im
+        if g.shape[1] == 3:  # in real arithmetic: two products
+            lr, li = g @ re, g @ im
+        else:
+            c = _controller(model, g, b, model.grid)
+            loop = c * p[None, :]
+            lr, li = loop.real, loop.imag
+            cre_g, cim_g = c.real, c.imag
         den = (1.0 + lr) ** 2 + li * li
         with np.errstate(divide="ignore", invalid="ignore"):
             for n in names:
@@ -346,7 +391,7 @@ def _screen_peaks(model, gains, names, chunk=512):
                 elif n == "mt":
                     v = (lr * lr + li * li) / den
                 else:
-                    cr, ci = g @ cre, g @ cim
+                    cr, ci = (g @ cre, g @ cim) if g.shape[1] == 3 else (cre_g, cim_g)
                     v = (cr * cr + ci * ci) / den
                 out[n][lo:lo + chunk] = np.sqrt(_parabola_peak(v, x))
     return out
@@ -400,7 +445,7 @@ def _margins(model, gains, fields=_FIELDS, chunk=256):
     out = {k: np.empty(gains.shape[0]) for k in keys}
     for lo in range(0, gains.shape[0], chunk):
         g = gains[lo:lo + chunk]
-        control = g @ b
+        control = _controller(model, g, b, omega)
         part = _margins_chunk(model, g, omega, control * p[None, :], set(keys), control)
         for k in keys:
             out[k][lo:lo + chunk] = part[k]
@@ -415,7 +460,13 @@ def _loop_at(model, g, omega, controller=False):
     p, b = model.response(flat.ravel())
     k = flat.shape[1]
     gains = np.repeat(g, k, axis=0)
-    c = np.einsum("ni,in->n", gains, b)
+    if g.shape[1] == 3:
+        c = np.einsum("ni,in->n", gains, b)
+    else:  # the rows' own derivative filters (see _controller)
+        alpha = gains[:, 3]
+        q = np.exp(-1j * flat.ravel() * model.h)
+        c = (np.einsum("ni,in->n", gains[:, :2], b[:2])
+             + gains[:, 2] * b[2] * (alpha / (1.0 - (1.0 - alpha) * q)))
     loop = (c * p).reshape(omega.shape)
     return (c.reshape(omega.shape), loop) if controller else loop
 
@@ -523,7 +574,6 @@ def _refine(model, g, jobs, rounds=3, points=32):
 def _margins_chunk(model, g, omega, loop, keys=frozenset(_FIELDS), control=None):
     n = g.shape[0]
     rows = np.arange(n)
-    count = omega.shape[0]
     jobs = {}
     result = {}
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):

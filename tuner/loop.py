@@ -129,6 +129,13 @@ class LoopInputs:
         stencil applied to the reference (zero when differentiating the error).
     dist : ndarray, shape (N + 1,)
         Input disturbance by sample ``k``.
+    dr : ndarray, shape (N + 2,)
+        The derivative stencil applied to the reference by step ``m`` (``dref``
+        whatever ``derivative_on``): a derivative weight ``c`` subtracts
+        ``(1 - c)*dr`` from the error's derivative.
+    dm : ndarray, shape (N + 1,)
+        The disturbance as the controller measures it (``dist`` where
+        ``disturbance_measured``, else zero): the disturbance feedforward's input.
     """
 
     table: np.ndarray
@@ -136,6 +143,8 @@ class LoopInputs:
     seen: np.ndarray
     dref: np.ndarray
     dist: np.ndarray
+    dr: np.ndarray
+    dm: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -261,18 +270,19 @@ def _inputs(s):
     if s.noise_std > 0:
         noise = np.random.default_rng(s.seed).normal(0.0, s.noise_std, n + 1)
     seen = ref - noise
-    dref = np.zeros(n + 2)
-    if s.derivative_on == "measurement":
-        # D of (-y) = D of e minus D of ref: the ref part is the same for all gains; a
-        # running controller's past saw the loop at rest: ref = y = x0 there
-        past = float(s.x0) if s.start == "running" else 0.0
-        ref_by_m = np.concatenate(([past, past], ref))  # index m+1 -> ref_{m-1}
-        m = np.arange(1, n + 2)
-        dref[1:] = (table[1:, 6] * ref_by_m[m + 1] + table[1:, 7] * ref_by_m[m]
-                    + table[1:, 8] * ref_by_m[m - 1])
+    # D of (-y) = D of e minus D of ref: the ref part is the same for all gains; a
+    # running controller's past saw the loop at rest: ref = y = x0 there
+    past = float(s.x0) if s.start == "running" else 0.0
+    ref_by_m = np.concatenate(([past, past], ref))  # index m+1 -> ref_{m-1}
+    m = np.arange(1, n + 2)
+    dr = np.zeros(n + 2)
+    dr[1:] = (table[1:, 6] * ref_by_m[m + 1] + table[1:, 7] * ref_by_m[m]
+              + table[1:, 8] * ref_by_m[m - 1])
+    dref = dr.copy() if s.derivative_on == "measurement" else np.zeros(n + 2)
     t = np.arange(n + 1) * s.h
     dist = np.where(t >= s.disturbance_start, float(s.disturbance), 0.0)
-    arrays = (table, ref, seen, dref, dist)
+    dm = dist.copy() if s.disturbance_measured else np.zeros(n + 1)
+    arrays = (table, ref, seen, dref, dist, dr, dm)
     for arr in arrays:
         arr.setflags(write=False)  # shared by every caller of the memoised Loop
     return LoopInputs(*arrays)

@@ -51,10 +51,11 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from tuner._checks import check_number, did_you_mean, plain
-from tuner.defaults import DEFAULT_BOUNDS, DEFAULT_WEIGHTS, GAINS
+from tuner.defaults import (DEFAULT_BOUNDS, DEFAULT_WEIGHTS, GAINS, PARAMETER_BOUNDS, PARAMETERS,
+                            STRUCTURE_PARAMETERS)
 from tuner.frequency import LTI_RULES
 from tuner.metrics import (CONSTRAINABLE, FREQUENCY_METRICS, METRIC_NAMES, TARGET_METRICS,
-                           TIME_CONSTRAINTS, WEIGHTED_FREQUENCY_METRICS, tracking_error)
+                           WEIGHTED_FREQUENCY_METRICS, tracking_error)
 from tuner.numerics import PERIOD
 from tuner.settings import SimulationSettings, make_settings
 from tuner.simulator import simulate, simulate_many
@@ -70,6 +71,7 @@ __all__ = [
     "Objective",
     "Scenario",
     "Uncertainty",
+    "check_bound",
     "check_uncertainty_range",
 ]
 
@@ -100,6 +102,19 @@ def check_uncertainty_range(key, lo, hi):
         raise ValueError(f"{key}: low end must be {bound} (got {lo})")
 
 
+def check_bound(key, low, high):
+    """Check one constraint's sides: at least one given, each a positive number, and
+    ``low < high``; raises ``ValueError`` naming ``key`` (the config's and the
+    objective's one check)."""
+    if low is None and high is None:
+        raise ValueError(f"{key}: needs min or max")
+    for side, value in (("min", low), ("max", high)):
+        if value is not None:
+            check_number(f"{key}.{side}", value, positive=True, error=ValueError)
+    if low is not None and high is not None and not low < high:
+        raise ValueError(f"{key}.min: must be < max (got {plain(low)}, {plain(high)})")
+
+
 @dataclass(frozen=True)
 class Constraint:
     """A bound on a metric (``min`` and/or ``max``).
@@ -123,15 +138,7 @@ class Constraint:
             raise ValueError(f"constraints.{self.metric}: unknown metric"
                              f"{did_you_mean(self.metric, CONSTRAINABLE)}; constraints take "
                              f"{', '.join(CONSTRAINABLE)}")
-        if self.min is None and self.max is None:
-            raise ValueError(f"constraints.{self.metric}: needs min or max")
-        for key in ("min", "max"):
-            value = getattr(self, key)
-            if value is not None:
-                check_number(f"constraints.{self.metric}.{key}", value, positive=True,
-                             error=ValueError)
-        if self.min is not None and self.max is not None and not self.min < self.max:
-            raise ValueError(f"constraints.{self.metric}: min must be < max")
+        check_bound(f"constraints.{self.metric}", self.min, self.max)
 
     @property
     def frequency_domain(self):
@@ -298,10 +305,17 @@ class Objective:
     aggregate : {"sum", "worst"}
         Weighted sum or worst case over scenarios.
     bounds : dict, optional
-        Gain name -> ``(low, high)``; default Kp in [0, 30], Ki in [0, 40],
-        Kd in [0, 6].
+        Parameter name -> ``(low, high)``; default Kp in [0, 30], Ki in [0, 40],
+        Kd in [0, 6], and :data:`tuner.defaults.PARAMETER_BOUNDS` for the
+        structure parameters that have one (``kff`` and ``tf`` need bounds to be
+        tuned).
     fixed : dict, optional
-        Gain name -> value held fixed (e.g. ``{"ki": 0, "kd": 0}`` for P).
+        Parameter name -> value held fixed (e.g. ``{"ki": 0, "kd": 0}`` for P, or
+        ``{"b": 0.7}``: a structure parameter's value for every scenario).
+    tune : sequence of str, optional
+        Structure parameters (:data:`tuner.defaults.STRUCTURE_PARAMETERS`: ``b``,
+        ``c``, ``kff``, ``kdff``, ``tf``) tuned with the gains; the others keep the
+        value of ``fixed`` or of each scenario's settings.
     effort_weight, saturation_weight : float
         Weights of the control effort and the saturated fraction of steps.
     uncertainty : Uncertainty, optional
@@ -329,8 +343,8 @@ class Objective:
     """
 
     def __init__(self, scenarios=None, *, weights=None, aggregate="sum", bounds=None, fixed=None,
-                 effort_weight=0.0, saturation_weight=0.0, uncertainty=None, constraints=None,
-                 target=None):
+                 tune=(), effort_weight=0.0, saturation_weight=0.0, uncertainty=None,
+                 constraints=None, target=None):
         self.scenarios = tuple(scenarios) if scenarios is not None else (Scenario("step"),)
         if not self.scenarios:
             raise ValueError("scenarios: need at least one scenario")
@@ -346,22 +360,7 @@ class Objective:
         if aggregate not in ("sum", "worst"):
             raise ValueError(f"aggregate: must be 'sum' or 'worst' (got {aggregate!r})")
         self.aggregate = aggregate
-        self.bounds = dict(DEFAULT_BOUNDS)
-        for key, (lo, hi) in (bounds or {}).items():
-            if key not in GAINS:
-                raise ValueError(f"bounds.{key}: unknown gain; expected kp, ki or kd")
-            if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
-                raise ValueError(f"bounds.{key}: need finite low < high (got {lo}, {hi})")
-            self.bounds[key] = (float(lo), float(hi))
-        self.fixed = {}
-        for key, value in (fixed or {}).items():
-            if key not in GAINS:
-                raise ValueError(f"fixed.{key}: unknown gain; expected kp, ki or kd")
-            check_number(f"fixed.{key}", value, error=ValueError)
-            self.fixed[key] = float(value)
-        self.free = tuple(g for g in GAINS if g not in self.fixed)
-        if not self.free:
-            raise ValueError("fixed: every gain is fixed; nothing to tune")
+        self._parameters(bounds, fixed, tune)
         for name, value in (("effort_weight", effort_weight), ("saturation_weight", saturation_weight)):
             check_number(name, value, nonnegative=True, error=ValueError)
         self.effort_weight = float(effort_weight)
@@ -402,10 +401,62 @@ class Objective:
                     f"{needs_lti[0]} is defined for the time-invariant rules "
                     f"({', '.join(LTI_RULES)}); gain_margin is defined for every rule")
 
+    def _parameters(self, bounds, fixed, tune):
+        """The bounds, the fixed values and the free parameters, checked."""
+        tune = tuple(tune)
+        for key in tune:
+            if key not in STRUCTURE_PARAMETERS:
+                raise ValueError(f"tune: {key!r} is not a structure parameter"
+                                 f"{did_you_mean(key, STRUCTURE_PARAMETERS)}; tuned with the "
+                                 f"gains: {', '.join(STRUCTURE_PARAMETERS)}")
+        self.bounds = dict(DEFAULT_BOUNDS)
+        self.bounds.update({k: v for k, v in PARAMETER_BOUNDS.items() if k in tune})
+        for key, (lo, hi) in (bounds or {}).items():
+            if key not in PARAMETERS:
+                raise ValueError(f"bounds.{key}: unknown parameter{did_you_mean(key, PARAMETERS)}; "
+                                 f"expected one of {', '.join(PARAMETERS)}")
+            if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
+                raise ValueError(f"bounds.{key}: need finite low < high (got {lo}, {hi})")
+            if key == "tf" and lo < 0:
+                raise ValueError(f"bounds.tf: the filter time constant is >= 0 (got low {lo})")
+            self.bounds[key] = (float(lo), float(hi))
+        self.fixed = {}
+        for key, value in (fixed or {}).items():
+            if key not in PARAMETERS:
+                raise ValueError(f"fixed.{key}: unknown parameter{did_you_mean(key, PARAMETERS)}; "
+                                 f"expected one of {', '.join(PARAMETERS)}")
+            if key in tune:
+                raise ValueError(f"fixed.{key}: also in tune; a parameter is fixed or tuned")
+            check_number(f"fixed.{key}", value, error=ValueError,
+                         nonnegative=key == "tf")
+            self.fixed[key] = float(value)
+        for key in tune:
+            if key not in self.bounds:
+                raise ValueError(f"bounds.{key}: needed to tune {key} (it scales with the plant; "
+                                 "tuner.tune derives it)")
+        self.tuned = tune
+        self.free = tuple(g for g in GAINS if g not in self.fixed) + tuple(
+            p for p in STRUCTURE_PARAMETERS if p in tune)
+        if not self.free:
+            raise ValueError("fixed: every gain is fixed; nothing to tune")
+        #: the structure parameters in play (fixed here or tuned): they override the
+        #: scenarios' settings
+        self.structure = tuple(p for p in STRUCTURE_PARAMETERS if p in tune or p in self.fixed)
+        for sc in self.scenarios:
+            s = sc.settings
+            if "c" in self.structure and s.derivative_on == "measurement":
+                raise ValueError(f"c: scenario {sc.name!r} has derivative_on 'measurement' "
+                                 "(c = 0); set derivative_on: error to weight the derivative by c")
+        if "kdff" in self.structure and not any(sc.settings.disturbance_measured
+                                                 for sc in self.scenarios):
+            raise ValueError("kdff: no scenario measures its disturbance (disturbance_measured: "
+                             "true); the disturbance feedforward would see nothing")
+
     def with_fixed(self, **gains):
-        """The same objective with more gains held fixed (e.g. ``ki=0`` for PD)."""
+        """The same objective with more parameters held fixed (e.g. ``ki=0`` for PD)."""
         return Objective(self.scenarios, weights=self.weights, aggregate=self.aggregate,
                          bounds=self.bounds, fixed={**self.fixed, **gains},
+                         tune=tuple(p for p in self.tuned if p not in gains),
                          effort_weight=self.effort_weight, saturation_weight=self.saturation_weight,
                          uncertainty=self.uncertainty, constraints=self.constraints,
                          target=self.target)
@@ -438,24 +489,34 @@ class Objective:
         return np.array([self.bounds[g][1] for g in self.free])
 
     def full(self, z):
-        """Free-gain vectors ``z`` (shape ``(n, d)`` or ``(d,)``) -> (kp, ki, kd) arrays."""
-        z = np.atleast_2d(np.asarray(z, dtype=float))
-        if z.shape[1] != self.dimension:
-            raise ValueError(f"expected {self.dimension} free gains {self.free}, got shape {z.shape}")
-        cols = {}
-        for g in GAINS:
-            cols[g] = (np.full(z.shape[0], self.fixed[g]) if g in self.fixed
-                       else z[:, self.free.index(g)])
+        """Free-parameter vectors ``z`` (shape ``(n, d)`` or ``(d,)``) -> (kp, ki, kd) arrays."""
+        cols = self.columns(z)
         return cols["kp"], cols["ki"], cols["kd"]
 
+    def columns(self, z):
+        """Free-parameter vectors ``z`` -> ``{name: array}`` of the gains and of the
+        structure parameters in play (:attr:`structure`)."""
+        z = np.atleast_2d(np.asarray(z, dtype=float))
+        if z.shape[1] != self.dimension:
+            raise ValueError(f"expected {self.dimension} free parameters {self.free}, got shape "
+                             f"{z.shape}")
+        return {g: (np.full(z.shape[0], self.fixed[g]) if g in self.fixed
+                    else z[:, self.free.index(g)]) for g in GAINS + self.structure}
+
+    def extras(self, z):
+        """The structure parameters in play at ``z``, as the simulator takes them
+        (``{"b": array, ...}``; empty for a plain PID)."""
+        cols = self.columns(z)
+        return {p: cols[p] for p in self.structure}
+
     def free_vector(self, gains):
-        """Dict of gains -> vector of the free ones."""
+        """Dict of parameters -> vector of the free ones."""
         return np.array([float(gains[g]) for g in self.free])
 
     def gains_dict(self, z):
-        """Free-gain vector -> ``{"kp", "ki", "kd"}`` dict of floats."""
-        kp, ki, kd = self.full(z)
-        return {"kp": float(kp[0]), "ki": float(ki[0]), "kd": float(kd[0])}
+        """Free-parameter vector -> dict of floats: ``kp``, ``ki``, ``kd`` and the
+        structure parameters in play."""
+        return {k: float(v[0]) for k, v in self.columns(z).items()}
 
     def clip(self, z):
         """Project free-gain vectors onto the bounds."""
@@ -483,6 +544,7 @@ class Objective:
         Evaluation
         """
         kp, ki, kd = self.full(z)
+        extras = self.extras(z)
         n = kp.shape[0]
         stable = np.ones(n, dtype=bool)
         violation = np.zeros(n)
@@ -493,7 +555,7 @@ class Objective:
             per_plant = []
             scenario_violation = np.zeros(n)
             for s in plants:
-                cost, ok, m, viol, room = self._plant_cost(kp, ki, kd, s, screen)
+                cost, ok, m, viol, room = self._plant_cost(kp, ki, kd, s, screen, extras)
                 per_plant.append(cost)
                 stable &= ok
                 # the worst sampled plant of a scenario; scenarios add up
@@ -523,13 +585,14 @@ class Objective:
                   and k not in names]
         return names
 
-    def frequency_metrics(self, kp, ki, kd, settings, screen=False):
+    def frequency_metrics(self, kp, ki, kd, settings, screen=False, tf=None):
         """The frequency-domain metrics the objective uses, at gain arrays, for one
-        setting's linear loop (:func:`tuner.frequency.frequency_metrics`)."""
+        setting's linear loop (:func:`tuner.frequency.frequency_metrics`; ``tf``: a
+        derivative filter per triple)."""
         from tuner.frequency import frequency_metrics
 
         return frequency_metrics(kp, ki, kd, settings, names=tuple(self._frequency_names()),
-                                 screen=screen)
+                                 screen=screen, tf=tf)
 
     def weighted_sum(self, m, settings):
         """The weighted metrics of one scenario: ``sum weight*metric`` (+ effort and
@@ -561,17 +624,18 @@ class Objective:
             cost = cost + self.saturation_weight * np.asarray(m["saturation"], dtype=float)
         return cost
 
-    def _simulate(self, kp, ki, kd, s):
+    def _simulate(self, kp, ki, kd, s, extras):
         """Batch metrics; with a target, trajectories in chunks for ``tracking``."""
         names = self._metric_names()
         if self.weights.get("tracking", 0) == 0:
-            batch = simulate_many(kp, ki, kd, settings=s, metrics=names)
+            batch = simulate_many(kp, ki, kd, settings=s, metrics=names, **extras)
             return dict(batch.metrics), batch.diverged
         target = self.target_response(s)
         parts, diverged, tracked = [], [], []
         for lo in range(0, kp.shape[0], _STORE_CHUNK):
             sl = slice(lo, lo + _STORE_CHUNK)
-            batch = simulate_many(kp[sl], ki[sl], kd[sl], settings=s, metrics=names, store=True)
+            batch = simulate_many(kp[sl], ki[sl], kd[sl], settings=s, metrics=names, store=True,
+                                  **{k: v[sl] for k, v in extras.items()})
             parts.append(batch.metrics)
             diverged.append(batch.diverged)
             tracked.append(np.atleast_1d(tracking_error(batch.x, target, s.h)))
@@ -579,12 +643,15 @@ class Objective:
         m["tracking"] = np.concatenate(tracked)
         return m, np.concatenate(diverged)
 
-    def _plant_cost(self, kp, ki, kd, s, screen=False):
-        m, diverged = self._simulate(kp, ki, kd, s)
-        freq = self.frequency_metrics(kp, ki, kd, s, screen) if self._frequency_names() else {}
+    def _plant_cost(self, kp, ki, kd, s, screen=False, extras=None):
+        extras = extras or {}
+        tf = extras.get("tf")
+        m, diverged = self._simulate(kp, ki, kd, s, extras)
+        freq = (self.frequency_metrics(kp, ki, kd, s, screen, tf) if self._frequency_names()
+                else {})
         m.update(freq)
         cost = self.weighted_sum(m, s)
-        stable, excess = _exact_stability(kp, ki, kd, s)
+        stable, excess = _exact_stability(kp, ki, kd, s, tf)
         bad = diverged | ~stable
         cost = np.where(bad, UNSTABLE_PENALTY * (1.0 + excess), cost)
         cost = np.where(np.isfinite(cost), cost, UNSTABLE_PENALTY)
@@ -622,15 +689,17 @@ class Objective:
         frequency-domain metrics the objective uses filled in.
         """
         out = {}
+        extras = {p: float(gains[p]) for p in self.structure}
         for sc in self.scenarios:
-            res = simulate(gains["kp"], gains["ki"], gains["kd"], settings=sc.settings)
+            res = simulate(gains["kp"], gains["ki"], gains["kd"], settings=sc.settings, **extras)
             m = res.metrics
             if self.target is not None:
                 m = replace(m, tracking=tracking_error(res.x, self.target_response(sc.settings),
                                                        sc.settings.h))
             if self._frequency_names():
                 freq = self.frequency_metrics(*(np.array([float(gains[g])]) for g in GAINS),
-                                              sc.settings)
+                                              sc.settings, tf=(np.array([extras["tf"]])
+                                                               if "tf" in extras else None))
                 m = replace(m, **{k: float(v[0]) for k, v in freq.items()})
             out[sc.name] = m
         return out
@@ -642,9 +711,10 @@ class Objective:
                           for sc in self.scenarios],
             "weights": self.weights,
             "aggregate": self.aggregate,
-            "bounds": {g: list(self.bounds[g]) for g in GAINS},
+            "bounds": {g: list(self.bounds[g]) for g in GAINS + self.tuned},
             "fixed": self.fixed,
             "free": list(self.free),
+            "tune": list(self.tuned),
             "effort_weight": self.effort_weight,
             "saturation_weight": self.saturation_weight,
             "constraints": {c.metric: {k: v for k, v in (("min", c.min), ("max", c.max))
@@ -661,7 +731,7 @@ def _target(spec):
     return Target.from_config(spec)
 
 
-def _exact_stability(kp, ki, kd, s):
+def _exact_stability(kp, ki, kd, s, tf=None):
     """Exact stability where the loop is linear, and how far unstable points are out.
 
     Returns ``(stable, excess)``: ``excess`` is the spectral radius minus 1 at
@@ -674,12 +744,13 @@ def _exact_stability(kp, ki, kd, s):
     n = kp.shape[0]
     if not is_linear(s):
         return np.ones(n, dtype=bool), np.zeros(n)
-    stable = np.asarray(is_stable(kp, ki, kd, settings=s), dtype=bool).reshape(n)
+    stable = np.asarray(is_stable(kp, ki, kd, settings=s, tf=tf), dtype=bool).reshape(n)
     excess = np.zeros(n)
     if not stable.all():
         # the fast test decides; eigenvalues only for the points that fail it
         bad = ~stable
-        radius = np.asarray(spectral_radius(kp[bad], ki[bad], kd[bad], settings=s), dtype=float)
+        radius = np.asarray(spectral_radius(kp[bad], ki[bad], kd[bad], settings=s,
+                                            tf=None if tf is None else tf[bad]), dtype=float)
         excess[bad] = np.maximum(radius - 1.0, 0.0)
     return stable, excess
 

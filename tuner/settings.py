@@ -10,6 +10,7 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 
 from tuner._checks import check_number, did_you_mean, plain
+from tuner.defaults import WHEEL_RADIUS
 from tuner.limits import MAX_STEPS
 from tuner.metrics import CONVENTIONS
 from tuner.numerics import DERIVATIVE_RULES, INTEGRAL_RULES
@@ -36,7 +37,6 @@ START_NOTES = {
     "running": "start running: the loop was at rest with the controller running before t = 0 "
                "(the first step sees the set-point jump: the derivative kick is included)",
 }
-_DEFAULT_R = 0.05
 #: The settings whose default depends on the plant: the paper's robot's value, and the
 #: value for any other plant (``"h"``: the controller step itself, or a discrete plant's
 #: own sample time).
@@ -83,7 +83,23 @@ class SimulationSettings:
         First-order derivative filter time constant ``Tf`` (s); 0 = off.
     derivative_on : {"error", "measurement"}
         Differentiate the error (paper) or minus the measured distance (no
-        derivative kick on reference changes).
+        derivative kick on reference changes; the same as ``derivative_weight = 0``).
+    setpoint_weight : float
+        Set-point weight ``b`` of the proportional term, ``kp*(b*r - y)`` (2-DOF PID);
+        1 (default): the error.
+    derivative_weight : float
+        Set-point weight ``c`` of the derivative term, ``kd*D(c*r - y)``; 1 (default):
+        the error, 0: the derivative on the measurement.
+    feedforward : float
+        Static reference feedforward gain ``kff``: ``kff*r`` added to the command;
+        0 (default) = off.
+    disturbance_feedforward : float
+        Gain ``kdff`` of the measured load disturbance fed forward, ``kdff*d`` added
+        to the command (``-1`` cancels a disturbance at the plant input); needs
+        ``disturbance_measured``. 0 (default) = off.
+    disturbance_measured : bool
+        Whether the load disturbance ``disturbance`` is measured (the disturbance
+        feedforward sees it). Default: false.
     reference_shape : {"step", "ramp", "sine", "csv"}
         What the hand does: hold at ``ref``; move away at ``ramp_speed``; move as
         ``ref + sine_amplitude*sin(2*pi*sine_frequency*t)``; follow the samples of
@@ -133,13 +149,18 @@ class SimulationSettings:
     h: float = 0.01
     horizon: float = 30.0
     dt_kin: float | None = None
-    r: float = _DEFAULT_R
+    r: float = WHEEL_RADIUS
     plant: object = None
     x0: float = 0.0
     integral: str | None = None
     derivative: str = "backward3"
     derivative_filter: float = 0.0
     derivative_on: str = "error"
+    setpoint_weight: float = 1.0
+    derivative_weight: float = 1.0
+    feedforward: float = 0.0
+    disturbance_feedforward: float = 0.0
+    disturbance_measured: bool = False
     reference_shape: str = "step"
     ref: float = 1.0
     ramp_speed: float = 0.2
@@ -164,8 +185,11 @@ class SimulationSettings:
         self._plant_defaults()
         for name in ("h", "horizon", "dt_kin", "r"):
             check_number(name, getattr(self, name), positive=True)
-        for name in ("x0", "ref", "ramp_speed", "sine_amplitude", "disturbance"):
+        for name in ("x0", "ref", "ramp_speed", "sine_amplitude", "disturbance",
+                     "setpoint_weight", "derivative_weight", "feedforward",
+                     "disturbance_feedforward"):
             check_number(name, getattr(self, name))
+        self._check_structure()
         for name in ("sine_frequency", "disturbance_start", "noise_std", "derivative_filter",
                      "motor_tau"):
             check_number(name, getattr(self, name), nonnegative=True)
@@ -196,6 +220,36 @@ class SimulationSettings:
             path = Path(self.reference_csv)
             if not path.is_file():
                 raise ValueError(f"reference_csv: no such file {str(path)!r}")
+
+    def _check_structure(self):
+        if not isinstance(self.disturbance_measured, bool):
+            raise TypeError(f"disturbance_measured: must be true or false "
+                            f"(got {plain(self.disturbance_measured)!r})")
+        if self.derivative_on == "measurement" and self.derivative_weight not in (0.0, 1.0):
+            raise ValueError(f"derivative_weight: derivative_on 'measurement' is derivative_weight "
+                             f"0; give one of them (got {plain(self.derivative_weight)!r})")
+        if self.disturbance_feedforward != 0 and not self.disturbance_measured:
+            raise ValueError("disturbance_feedforward: needs disturbance_measured: true (the "
+                             "feedforward acts on the measured disturbance)")
+        if self.two_degrees:
+            # interim: the simulation kernels do not carry these terms yet
+            raise ValueError("setpoint_weight, derivative_weight, feedforward, "
+                             "disturbance_feedforward: not simulated yet (give the neutral "
+                             "values 1, 1, 0, 0)")
+
+    @property
+    def c_weight(self):
+        """The derivative's set-point weight ``c`` in effect: 0 with ``derivative_on =
+        "measurement"``, else ``derivative_weight``."""
+        return 0.0 if self.derivative_on == "measurement" else float(self.derivative_weight)
+
+    @property
+    def two_degrees(self):
+        """Whether the reference enters other than through the error: a set-point weight
+        other than 1 or a feedforward (the derivative on the measurement excepted, the
+        paper's other option)."""
+        return (self.setpoint_weight != 1 or self.derivative_weight != 1 or self.feedforward != 0
+                or self.disturbance_feedforward != 0)
 
     def _plant_defaults(self):
         """Resolve the plant-dependent defaults (:data:`PLANT_DEFAULTS`); remember which
@@ -235,14 +289,14 @@ class SimulationSettings:
         plant = as_plant(self.plant)
         if plant is not None and plant.is_robot and plant.delay == 0:
             # the robot without delay is the default plant: one home for r
-            if self.r not in (_DEFAULT_R, plant.robot_r):
+            if self.r not in (WHEEL_RADIUS, plant.robot_r):
                 raise ValueError(f"r: {plain(self.r)!r} conflicts with the robot plant's r = "
                                  f"{plant.robot_r!r}; give the wheel radius once")
             object.__setattr__(self, "r", plant.robot_r)
             plant = None
         object.__setattr__(self, "plant", plant)
         if plant is not None:
-            if self.r != _DEFAULT_R:
+            if self.r != WHEEL_RADIUS:
                 raise ValueError(f"r: the wheel radius belongs to the default robot plant; with "
                                  f"plant set it is unused (got r = {plain(self.r)!r})")
             if self.x0 != 0 and not plant.is_robot:

@@ -29,7 +29,7 @@ from the state, so the polynomial tested at ``ki == 0`` has degree one less.
 
 import functools
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from itertools import product
 
 import numpy as np
@@ -54,13 +54,15 @@ __all__ = [
     "gain_margin",
     "is_linear",
     "is_stable",
+    "loop_gain_margin",
+    "loop_spectral_radius",
     "monodromy",
     "require_linear",
     "spectral_radius",
 ]
 
 
-_BLOCK = 512  # points per parallel task of the batch kernel
+_POINTS_PER_TASK = 512  # points per parallel task of the batch kernel
 # the fitted polynomial must reproduce the node values to this relative accuracy,
 # otherwise the degree bound (total degree <= period) does not hold for the rule
 _FIT_TOL = 1e-9
@@ -282,7 +284,7 @@ def _pair(z):
 
 
 @dataclass(frozen=True)
-class _Model:
+class _Lifted:
     """Monodromy matrix and characteristic polynomial as polynomials in the gains."""
 
     period: int
@@ -403,10 +405,8 @@ def _build_model(s):
     return _model_for(describe(s).dynamics)
 
 
-@functools.lru_cache(maxsize=64)
-def _model_for(dyn):
-    """The lifted loop model of one :class:`~tuner.loop.Dynamics`, memoised because
-    objectives ask for the same setting at every evaluation."""
+def _steady(dyn):
+    """The steady stencil rows of one period and the state layout they need."""
     p = dyn.period
     table = stencil_table(dyn.integral, dyn.derivative, STEADY_FROM + p - 1, dyn.h)
     rows = table[STEADY_FROM:STEADY_FROM + p]
@@ -414,12 +414,24 @@ def _model_for(dyn):
     used = np.abs(rows[:, 0:3]) + np.abs(rows[:, 3:6]) + np.abs(rows[:, 6:9])
     lags = np.flatnonzero(used.max(axis=0) > 0)
     depth = int(lags.max()) if lags.size else 0
-    state = _layout(dyn, depth)
-    n = len(state)
+    return rows, _layout(dyn, depth)
+
+
+def _check_size(dyn, n):
     if n > MAX_LIFTED_STATES:
         raise ValueError(f"plant: the lifted loop has {n} states ({dyn.order} of the plant, "
                          f"{dyn.delay} of the delay); the exact stability analysis takes at most "
                          f"{MAX_LIFTED_STATES} (tuner.limits)")
+
+
+@functools.lru_cache(maxsize=64)
+def _model_for(dyn):
+    """The lifted loop model of one :class:`~tuner.loop.Dynamics`, memoised because
+    objectives ask for the same setting at every evaluation."""
+    p = dyn.period
+    rows, state = _steady(dyn)
+    n = len(state)
+    _check_size(dyn, n)
     i_s = state.index("S")
 
     # expand the product of affine step matrices: dict monomial -> matrix
@@ -455,7 +467,76 @@ def _model_for(dyn):
             reduced = _fit_polynomial(expo, mats, scale, keep=keep)
         except _FitError:
             full = reduced = None  # eigenvalues decide for this loop
-    return _Model(p, state, i_s, expo, mats, np.array(steps), full, reduced, e_row)
+    return _Lifted(p, state, i_s, expo, mats, np.array(steps), full, reduced, e_row)
+
+
+@dataclass(frozen=True)
+class _Filtered:
+    """The lifted loop with a derivative filter coefficient ``alpha`` per point (the
+    filter time constant as a tuned parameter): step ``s`` of the period is
+    ``A_s = sum_j c_j (base[s, j] + alpha slope[s, j])`` with ``c = (1, kp, ki, kd)``
+    (each step is affine in ``alpha``: the filter's own row and the derivative
+    term)."""
+
+    state: tuple
+    s_index: int
+    base: np.ndarray  # (p, 4, n, n)
+    slope: np.ndarray  # (p, 4, n, n)
+
+
+@functools.lru_cache(maxsize=64)
+def _filtered_for(dyn):
+    """The :class:`_Filtered` model of ``dyn``, with a filter whatever ``dyn``'s own."""
+    dyn = replace(dyn, has_filter=True)
+    rows, state = _steady(dyn)
+    _check_size(dyn, len(state))
+    at = {a: np.array([_step_parts(row, replace(dyn, alpha=a), state)[0] for row in rows])
+          for a in (0.0, 1.0)}
+    return _Filtered(state, state.index("S"), at[0.0], at[1.0] - at[0.0])
+
+
+def _filtered_matrices(model, kp, ki, kd, alpha, reduced):
+    """Monodromy matrices of :class:`_Filtered` ``model`` at 1-D point arrays."""
+    coef = np.stack([np.ones_like(kp), kp, ki, kd])
+    m = None
+    for base, slope in zip(model.base, model.slope):
+        a = (np.einsum("jt,jik->tik", coef, base)
+             + alpha[:, None, None] * np.einsum("jt,jik->tik", coef, slope))
+        m = a if m is None else a @ m
+    if reduced:
+        keep = [i for i in range(m.shape[-1]) if i != model.s_index]
+        m = m[..., keep, :][..., keep]
+    return m
+
+
+def _alphas(tf, h, shape):
+    """Per-point filter coefficients ``h/(tf + h)`` (1 at ``tf = 0``), checked."""
+    tf = np.broadcast_to(real_array("tf", tf), shape)
+    if not np.all(tf >= 0):
+        bad = tf[~(tf >= 0)].ravel()[0]
+        raise ValueError(f"tf: the derivative filter time constant must be >= 0 (got {plain(bad)})")
+    return np.where(tf == 0, 1.0, h / (tf + h))
+
+
+def _models(dyn, kp, tf):
+    """``(model, alpha)``: the lifted model of ``dyn`` and ``alpha = None``, or, with
+    filter time constants ``tf`` per point, the :class:`_Filtered` one and its
+    coefficients (the shape of ``kp``)."""
+    if tf is None:
+        return _model_for(dyn), None
+    return _filtered_for(dyn), _alphas(tf, dyn.h, np.shape(kp))
+
+
+def _points(kp, ki, kd, tf):
+    """The gains, checked and broadcast together with ``tf`` (when given)."""
+    kp, ki, kd = _gain_arrays(kp, ki, kd)
+    if tf is None:
+        return kp, ki, kd
+    try:
+        return np.broadcast_arrays(kp, ki, kd, real_array("tf", tf))[:3]
+    except ValueError:
+        raise ValueError(f"tf: shape {np.shape(tf)} does not broadcast with the gains' "
+                         f"{kp.shape}") from None
 
 
 def _fit_polynomial(expo, mats, scale, keep):
@@ -540,10 +621,12 @@ def _matrices(model, kp, ki, kd, reduced):
     return m
 
 
-def _eigenvalues(model, kp, ki, kd):
-    """Eigenvalues per point, ``(size, n)`` complex; NaN-padded where ki == 0."""
+def _eigenvalues(model, kp, ki, kd, alpha=None):
+    """Eigenvalues per point, ``(size, n)`` complex; NaN-padded where ki == 0 (``alpha``:
+    per-point filter coefficients of a :class:`_Filtered` model)."""
     kp, ki, kd = (np.ravel(a) for a in (kp, ki, kd))
-    n = model.mats.shape[1]
+    alpha = None if alpha is None else np.ravel(alpha)
+    n = len(model.state)
     out = np.full((kp.shape[0], n), np.nan + 0j)
     zero = ki == 0
     # points per chunk: the matrices of one chunk take at most _CHUNK_VALUES numbers
@@ -553,7 +636,9 @@ def _eigenvalues(model, kp, ki, kd):
             if part.size == 0:
                 continue
             with np.errstate(over="ignore", invalid="ignore"):
-                m = _matrices(model, kp[part], ki[part], kd[part], reduced)
+                m = (_matrices(model, kp[part], ki[part], kd[part], reduced) if alpha is None
+                     else _filtered_matrices(model, kp[part], ki[part], kd[part], alpha[part],
+                                             reduced))
             # gains so large that the monodromy matrix overflows: unstable, radius inf
             ok = np.all(np.isfinite(m), axis=(-2, -1))
             lam = np.full((m.shape[0], cols), np.inf + 0j)
@@ -563,9 +648,9 @@ def _eigenvalues(model, kp, ki, kd):
     return out
 
 
-def _radius(model, kp, ki, kd):
+def _radius(model, kp, ki, kd, alpha=None):
     shape = np.shape(kp)
-    lam = _eigenvalues(model, kp, ki, kd)
+    lam = _eigenvalues(model, kp, ki, kd, alpha)
     return np.nanmax(np.abs(lam), axis=1).reshape(shape)
 
 
@@ -625,19 +710,21 @@ def _stable_kernel(b0, b1, kp, ki, kd, expo, full, reduced, out):
     for blk in range(b0, b1):
         mono = np.empty((3, top + 1))
         buf = np.empty((2, full.shape[0]))
-        lo = blk * _BLOCK
-        hi = min(n_pts, lo + _BLOCK)
+        lo = blk * _POINTS_PER_TASK
+        hi = min(n_pts, lo + _POINTS_PER_TASK)
         for j in range(lo, hi):
             out[j] = _point_stable(kp[j], ki[j], kd[j], expo, full, reduced, mono, buf)
 
 
-def _stable(model, kp, ki, kd):
+def _stable(model, kp, ki, kd, alpha=None):
     shape = np.shape(kp)
+    if alpha is not None:  # a filter per point: by its eigenvalues
+        return _radius(model, kp, ki, kd, np.broadcast_to(alpha, shape)) < 1.0
     kp, ki, kd = (np.ascontiguousarray(np.ravel(a)) for a in (kp, ki, kd))
     if model.full is None:
         return (_radius(model, kp, ki, kd) < 1.0).reshape(shape)
     code = np.empty(kp.shape[0], dtype=np.int8)
-    run_blocks(_stable_kernel, kp.shape[0], _BLOCK,
+    run_blocks(_stable_kernel, kp.shape[0], _POINTS_PER_TASK,
                (kp, ki, kd, model.expo, model.full, model.reduced, code), min_blocks=8)
     out = code == 1
     unsure = np.flatnonzero(code == 2)
@@ -708,7 +795,7 @@ def characteristic_polynomial(kp, ki, kd, *, settings=None, **overrides):
     return np.moveaxis(np.tensordot(model.full[::-1], mono, axes=(1, 0)), 0, -1)
 
 
-def spectral_radius(kp, ki, kd, *, settings=None, **overrides):
+def spectral_radius(kp, ki, kd, *, tf=None, settings=None, **overrides):
     """Spectral radius of the monodromy matrix, by eigenvalues.
 
     At ``ki == 0`` the running sum's eigenvalue 1 is excluded (the state ``S`` is
@@ -718,6 +805,10 @@ def spectral_radius(kp, ki, kd, *, settings=None, **overrides):
     ----------
     kp, ki, kd, settings, **overrides
         As for :func:`monodromy` (gains broadcast together).
+    tf : float or array_like, optional
+        The derivative filter's time constant (s) per point, instead of the
+        settings' ``derivative_filter`` (a tuned filter; 0: no filter), broadcast
+        with the gains.
 
     Returns
     -------
@@ -730,22 +821,27 @@ def spectral_radius(kp, ki, kd, *, settings=None, **overrides):
     0.991877
     """
     s = _linear_settings(settings, overrides)
-    kp, ki, kd = _gain_arrays(kp, ki, kd)
-    rho = _radius(_build_model(s), kp, ki, kd)
+    kp, ki, kd = _points(kp, ki, kd, tf)
+    model, alpha = _models(describe(s).dynamics, kp, tf)
+    rho = _radius(model, kp, ki, kd, alpha)
     return float(rho) if rho.ndim == 0 else rho
 
 
-def is_stable(kp, ki, kd, *, settings=None, **overrides):
+def is_stable(kp, ki, kd, *, tf=None, settings=None, **overrides):
     """Asymptotic stability of the loop (spectral radius < 1), vectorised.
 
     Evaluates the characteristic polynomial in closed form and applies the
     Schur-Cohn test in a parallel numba kernel; scalars and arrays take the same
-    path, so ``is_stable(x)`` equals ``is_stable([x])[0]``.
+    path, so ``is_stable(x)`` equals ``is_stable([x])[0]``. With a filter time
+    constant per point (``tf``), the eigenvalues of each point's monodromy matrix
+    decide.
 
     Parameters
     ----------
     kp, ki, kd, settings, **overrides
         As for :func:`monodromy` (gains broadcast together).
+    tf : float or array_like, optional
+        As for :func:`spectral_radius`.
 
     Returns
     -------
@@ -761,8 +857,9 @@ def is_stable(kp, ki, kd, *, settings=None, **overrides):
     True
     """
     s = _linear_settings(settings, overrides)
-    kp, ki, kd = _gain_arrays(kp, ki, kd)
-    out = _stable(_build_model(s), kp, ki, kd)
+    kp, ki, kd = _points(kp, ki, kd, tf)
+    model, alpha = _models(describe(s).dynamics, kp, tf)
+    out = _stable(model, kp, ki, kd, alpha)
     return bool(out) if out.ndim == 0 else out
 
 
@@ -809,7 +906,7 @@ def analyze(kp, ki, kd, *, settings=None, **overrides):
     )
 
 
-def gain_margin(kp, ki, kd, *, kappa_max=1e4, settings=None, **overrides):
+def gain_margin(kp, ki, kd, *, kappa_max=1e4, tf=None, settings=None, **overrides):
     """Exact gain margin: the smallest factor ``kappa > 1`` on all three gains at which
     the loop is no longer asymptotically stable, vectorised.
 
@@ -827,6 +924,8 @@ def gain_margin(kp, ki, kd, *, kappa_max=1e4, settings=None, **overrides):
     kappa_max : float
         Largest factor searched; ``inf`` is returned when the loop is still stable
         there.
+    tf : float or array_like, optional
+        As for :func:`spectral_radius` (the filter is not scaled with the gains).
     settings, **overrides
         As for :func:`monodromy` (``w_max`` and ``accel_max`` are ignored here).
 
@@ -843,17 +942,47 @@ def gain_margin(kp, ki, kd, *, kappa_max=1e4, settings=None, **overrides):
     66.666667
     """
     s = make_settings(settings, **overrides)
-    kp, ki, kd = _gain_arrays(kp, ki, kd)
+    kp, ki, kd = _points(kp, ki, kd, tf)
     shape = kp.shape
-    model = _model_for(describe(s).dynamics)
-    out = _gain_margin(model, *(np.ravel(a) for a in (kp, ki, kd)), float(kappa_max))
+    tf = None if tf is None else np.ravel(np.broadcast_to(real_array("tf", tf), shape))
+    out = loop_gain_margin(describe(s).dynamics, *(np.ravel(a) for a in (kp, ki, kd)),
+                           kappa_max=kappa_max, tf=tf)
     return float(out[0]) if shape == () else out.reshape(shape)
 
 
-def _gain_margin(model, kp, ki, kd, kappa_max, step=1.005):
+def loop_spectral_radius(dynamics, kp, ki, kd, tf=None):
+    """:func:`spectral_radius` of a loop description, for gain arrays.
+
+    Parameters
+    ----------
+    dynamics : tuner.loop.Dynamics
+        The loop's linear part (``tuner.loop.describe(settings).dynamics``).
+    kp, ki, kd : ndarray
+        Gains, of one shape.
+    tf : ndarray, optional
+        Filter time constants per point (see :func:`spectral_radius`).
+
+    Returns
+    -------
+    ndarray
+        The spectral radius per gain triple.
+    """
+    model, alpha = _models(dynamics, kp, tf)
+    return _radius(model, kp, ki, kd, alpha)
+
+
+def loop_gain_margin(dynamics, kp, ki, kd, *, kappa_max=1e4, tf=None):
+    """:func:`gain_margin` of a loop description, for 1-D gain arrays (the
+    arguments as for :func:`loop_spectral_radius`)."""
+    model, alpha = _models(dynamics, kp, tf)
+    return _gain_margin(model, kp, ki, kd, float(kappa_max), alpha=alpha)
+
+
+def _gain_margin(model, kp, ki, kd, kappa_max, step=1.005, alpha=None):
     n = kp.shape[0]
     out = np.full(n, np.inf)
-    stable_now = _stable(model, kp, ki, kd)
+
+    stable_now = _stable(model, kp, ki, kd, alpha)
     out[~stable_now] = np.nan
     kappas = np.exp(np.arange(1, int(np.ceil(np.log(kappa_max) / np.log(step))) + 1)
                     * np.log(step))
@@ -865,7 +994,8 @@ def _gain_margin(model, kp, ki, kd, kappa_max, step=1.005):
         if live.size == 0:
             break
         ks = kappas[start:start + 64]
-        grid = _stable(model, kp[live, None] * ks, ki[live, None] * ks, kd[live, None] * ks)
+        grid = _stable(model, kp[live, None] * ks, ki[live, None] * ks, kd[live, None] * ks,
+                       None if alpha is None else alpha[live, None])
         lost = ~grid
         first = np.where(lost.any(axis=1), lost.argmax(axis=1), -1)
         done = first >= 0
@@ -879,7 +1009,8 @@ def _gain_margin(model, kp, ki, kd, kappa_max, step=1.005):
         if todo.size == 0:
             break
         mid = np.sqrt(lo[todo] * hi[todo])
-        ok = _stable(model, kp[todo] * mid, ki[todo] * mid, kd[todo] * mid)
+        ok = _stable(model, kp[todo] * mid, ki[todo] * mid, kd[todo] * mid,
+                     None if alpha is None else alpha[todo])
         lo[todo] = np.where(ok, mid, lo[todo])
         hi[todo] = np.where(ok, hi[todo], mid)
         todo = todo[hi[todo] / lo[todo] - 1.0 > 1e-12]
