@@ -22,6 +22,7 @@ def test_plant_steps_file_is_generated():
 def test_generated_step_is_the_state_space_update(order):
     from tuner import _plant_steps
     from tuner._rows import _BLOCK, _GV, _GX, _GZ
+    from tuner._vectors import NO_HINTS
 
     rng = np.random.default_rng(order)
     a, b, c = rng.normal(size=(order, order)), rng.normal(size=order), rng.normal(size=order)
@@ -30,13 +31,13 @@ def test_generated_step_is_the_state_space_update(order):
     z = st[_GZ:_GZ + order * _BLOCK].reshape(order, _BLOCK).copy()
     v = st[_GV:_GV + _BLOCK].copy()
     nb = 37
-    getattr(_plant_steps, f"step_{order}_odd")(st, nb, pm)
+    getattr(_plant_steps, f"step_{order}_odd")(st, nb, pm, NO_HINTS)
     z_new = a @ z[:, :nb] + np.outer(b, v[:nb])
     out = st[_GZ + order * _BLOCK:_GZ + 2 * order * _BLOCK].reshape(order, _BLOCK)[:, :nb]
     np.testing.assert_allclose(out, z_new, rtol=1e-13, atol=1e-13)
     np.testing.assert_allclose(st[_GX:_GX + nb], c @ z_new, rtol=1e-13, atol=1e-13)
     # and back: the even step reads the second set of rows
-    getattr(_plant_steps, f"step_{order}_even")(st, nb, pm)
+    getattr(_plant_steps, f"step_{order}_even")(st, nb, pm, NO_HINTS)
     back = st[_GZ:_GZ + order * _BLOCK].reshape(order, _BLOCK)[:, :nb]
     np.testing.assert_allclose(back, a @ z_new + np.outer(b, v[:nb]), rtol=1e-12, atol=1e-12)
 

@@ -53,24 +53,25 @@ HORIZON = 5.0
 
 
 def test_the_matrix_is_every_kernel():
-    assert set(sim._GENERAL_KERNELS) == {(order, limits, dynamics) for order in PLANTS
-                                         for limits in LIMITS for dynamics in DYNAMICS}
-    assert DEFAULT <= set(sim._GENERAL_KERNELS)
+    assert set(sim._GENERAL_FORMS) == {(order, limits, dynamics) for order in PLANTS
+                                       for limits in LIMITS for dynamics in DYNAMICS}
+    assert len(sim._GENERAL_FORMS) == len(set(sim._GENERAL_FORMS))
+    assert DEFAULT <= set(sim._GENERAL_FORMS)
 
 
-class _Seen(dict):
-    """The kernel table, remembering which kernels were taken."""
+class _Seen:
+    """The kernel factory, remembering which forms were taken."""
 
-    def __init__(self, table):
-        super().__init__(table)
+    def __init__(self, factory):
+        self.factory = factory
         self.taken = []
 
-    def __getitem__(self, key):
-        self.taken.append(key)
-        return super().__getitem__(key)
+    def __call__(self, order, limits, dynamics, hints):
+        self.taken.append((order, limits, dynamics))
+        return self.factory(order, limits, dynamics, hints)
 
 
-@pytest.mark.parametrize("key", sorted(sim._GENERAL_KERNELS, key=repr), ids=repr)
+@pytest.mark.parametrize("key", sorted(sim._GENERAL_FORMS, key=repr), ids=repr)
 def test_kernel_equals_the_slow_loop(key, monkeypatch):
     if key not in DEFAULT and not ALL:
         pytest.skip("the full kernel matrix: set TUNER_TEST_ALL_KERNELS=1")
@@ -81,8 +82,8 @@ def test_kernel_equals_the_slow_loop(key, monkeypatch):
         # a limit the unlimited command crosses, so the saturated branch is what is compared
         _, free = _reference_run(*gains, case, horizon=HORIZON, **settings)
         settings.update(LIMITS[limits], w_max=0.6 * float(np.max(np.abs(free))))
-    seen = _Seen(sim._GENERAL_KERNELS)
-    monkeypatch.setattr(sim, "_GENERAL_KERNELS", seen)
+    seen = _Seen(sim._general_kernel)
+    monkeypatch.setattr(sim, "_general_kernel", seen)
     res = simulate(*gains, plant=case.given, horizon=HORIZON, **settings)
     assert seen.taken == [key]
     x, w = _reference_run(*gains, case, horizon=HORIZON, **settings)

@@ -2,6 +2,7 @@
 benchmarks' ratios compare the same work (the kernels share no code with tuner's)."""
 
 import importlib.util
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +14,7 @@ from tuner.stability import _build_model, _stable_kernel, is_stable
 _PATH = Path(__file__).resolve().parents[1] / "benchmarks" / "_plain.py"
 _SPEC = importlib.util.spec_from_file_location("_plain", _PATH)
 plain = importlib.util.module_from_spec(_SPEC)
+sys.modules.setdefault(_SPEC.name, plain)  # numba's cache finds a kernel's module by name
 _SPEC.loader.exec_module(plain)
 
 REQUIRED = ("overshoot", "settling_time", "steady_state_error", "iae", "peak_w")

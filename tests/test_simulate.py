@@ -155,10 +155,16 @@ def test_split_stencil_form_is_the_general_form(integral):
 
 def test_every_kernel_has_its_own_cache_key():
     """numba keys a cached closure on its code and cell values: two kernels with
-    equal cells would load each other's machine code (say, serial for parallel)."""
+    equal cells would load each other's machine code (say, serial for parallel, or
+    one set of code-generation hints for another)."""
     import tuner.simulator as sim
+    from tuner._vectors import ALL_HINTS, NO_HINTS
 
-    kernels = [*sim._PLAIN_KERNELS.values(), *sim._GENERAL_KERNELS.values()]
+    hints = range(ALL_HINTS + 1)
+    kernels = [sim._make_plain_kernel(sums, rise, h) for sums in (sim._NO_SUMS, sim._BASIC_SUMS,
+               sim._ALL_SUMS) for rise in (False, True) for h in hints]
+    kernels += [sim._make_general_kernel(*form, h) for form in sim._GENERAL_FORMS
+                for h in (NO_HINTS, ALL_HINTS)]
     cells = {tuple((type(c.cell_contents), c.cell_contents) for c in k.py_func.__closure__)
              for k in kernels}
     assert len(cells) == len(kernels)

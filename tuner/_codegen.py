@@ -28,10 +28,11 @@ def _step(nz, name, z_in, z_out):
         "",
         "",
         "@njit(cache=True, nogil=True, error_model=\"numpy\")",
-        f"def {name}(st, nb, pm):",
+        f"def {name}(st, nb, pm, hints):",
         f'    """Order {nz}: read the state from rows {z_in}, write it to rows {z_out}."""',
-        "    _prefer_wide_vectors()",
-        "    _inline_into_callers()",
+        "    literally(hints)",
+        "    _prefer_wide_vectors(hints)",
+        "    _inline_into_callers(hints)",
     ]
     # unpack the coefficients a few per line
     for start in range(0, len(coef), 8):
@@ -65,10 +66,10 @@ def source():
         "(see :mod:`tuner._codegen`). ``step_<n>_odd`` reads the state from the first set",
         "of rows and writes the second, ``step_<n>_even`` the other way round; ``pm``",
         "holds ``A`` by rows, ``B`` and ``C``. Each computes ``z' = A z + B v`` and",
-        "``y = C z'`` for the triples of one block.",
+        "``y = C z'`` for the triples of one block; ``hints`` as in :mod:`tuner._vectors`.",
         '"""',
         "",
-        "from numba import njit",
+        "from numba import literally, njit",
         "",
         "from tuner._vectors import _inline_into_callers, _prefer_wide_vectors",
         "from tuner._rows import _BLOCK, _GV, _GX, _GZ",

@@ -4,10 +4,10 @@ Do not edit: ``python tuner/_codegen.py > tuner/_plant_steps.py`` writes this fi
 (see :mod:`tuner._codegen`). ``step_<n>_odd`` reads the state from the first set
 of rows and writes the second, ``step_<n>_even`` the other way round; ``pm``
 holds ``A`` by rows, ``B`` and ``C``. Each computes ``z' = A z + B v`` and
-``y = C z'`` for the triples of one block.
+``y = C z'`` for the triples of one block; ``hints`` as in :mod:`tuner._vectors`.
 """
 
-from numba import njit
+from numba import literally, njit
 
 from tuner._vectors import _inline_into_callers, _prefer_wide_vectors
 from tuner._rows import _BLOCK, _GV, _GX, _GZ
@@ -18,10 +18,11 @@ __all__ = ["step_1_even", "step_1_odd", "step_2_even", "step_2_odd", "step_3_eve
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def step_1_odd(st, nb, pm):
+def step_1_odd(st, nb, pm, hints):
     """Order 1: read the state from rows _GZ, write it to rows _GZ + 1 * _BLOCK."""
-    _prefer_wide_vectors()
-    _inline_into_callers()
+    literally(hints)
+    _prefer_wide_vectors(hints)
+    _inline_into_callers(hints)
     a0_0, b0, c0 = pm[0:3]
     for j in range(nb):
         v = st[_GV + j]
@@ -32,10 +33,11 @@ def step_1_odd(st, nb, pm):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def step_1_even(st, nb, pm):
+def step_1_even(st, nb, pm, hints):
     """Order 1: read the state from rows _GZ + 1 * _BLOCK, write it to rows _GZ."""
-    _prefer_wide_vectors()
-    _inline_into_callers()
+    literally(hints)
+    _prefer_wide_vectors(hints)
+    _inline_into_callers(hints)
     a0_0, b0, c0 = pm[0:3]
     for j in range(nb):
         v = st[_GV + j]
@@ -46,10 +48,11 @@ def step_1_even(st, nb, pm):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def step_2_odd(st, nb, pm):
+def step_2_odd(st, nb, pm, hints):
     """Order 2: read the state from rows _GZ, write it to rows _GZ + 2 * _BLOCK."""
-    _prefer_wide_vectors()
-    _inline_into_callers()
+    literally(hints)
+    _prefer_wide_vectors(hints)
+    _inline_into_callers(hints)
     a0_0, a0_1, a1_0, a1_1, b0, b1, c0, c1 = pm[0:8]
     for j in range(nb):
         v = st[_GV + j]
@@ -63,10 +66,11 @@ def step_2_odd(st, nb, pm):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def step_2_even(st, nb, pm):
+def step_2_even(st, nb, pm, hints):
     """Order 2: read the state from rows _GZ + 2 * _BLOCK, write it to rows _GZ."""
-    _prefer_wide_vectors()
-    _inline_into_callers()
+    literally(hints)
+    _prefer_wide_vectors(hints)
+    _inline_into_callers(hints)
     a0_0, a0_1, a1_0, a1_1, b0, b1, c0, c1 = pm[0:8]
     for j in range(nb):
         v = st[_GV + j]
@@ -80,10 +84,11 @@ def step_2_even(st, nb, pm):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def step_3_odd(st, nb, pm):
+def step_3_odd(st, nb, pm, hints):
     """Order 3: read the state from rows _GZ, write it to rows _GZ + 3 * _BLOCK."""
-    _prefer_wide_vectors()
-    _inline_into_callers()
+    literally(hints)
+    _prefer_wide_vectors(hints)
+    _inline_into_callers(hints)
     a0_0, a0_1, a0_2, a1_0, a1_1, a1_2, a2_0, a2_1 = pm[0:8]
     a2_2, b0, b1, b2, c0, c1, c2 = pm[8:15]
     for j in range(nb):
@@ -101,10 +106,11 @@ def step_3_odd(st, nb, pm):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def step_3_even(st, nb, pm):
+def step_3_even(st, nb, pm, hints):
     """Order 3: read the state from rows _GZ + 3 * _BLOCK, write it to rows _GZ."""
-    _prefer_wide_vectors()
-    _inline_into_callers()
+    literally(hints)
+    _prefer_wide_vectors(hints)
+    _inline_into_callers(hints)
     a0_0, a0_1, a0_2, a1_0, a1_1, a1_2, a2_0, a2_1 = pm[0:8]
     a2_2, b0, b1, b2, c0, c1, c2 = pm[8:15]
     for j in range(nb):
@@ -122,10 +128,11 @@ def step_3_even(st, nb, pm):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def step_4_odd(st, nb, pm):
+def step_4_odd(st, nb, pm, hints):
     """Order 4: read the state from rows _GZ, write it to rows _GZ + 4 * _BLOCK."""
-    _prefer_wide_vectors()
-    _inline_into_callers()
+    literally(hints)
+    _prefer_wide_vectors(hints)
+    _inline_into_callers(hints)
     a0_0, a0_1, a0_2, a0_3, a1_0, a1_1, a1_2, a1_3 = pm[0:8]
     a2_0, a2_1, a2_2, a2_3, a3_0, a3_1, a3_2, a3_3 = pm[8:16]
     b0, b1, b2, b3, c0, c1, c2, c3 = pm[16:24]
@@ -147,10 +154,11 @@ def step_4_odd(st, nb, pm):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def step_4_even(st, nb, pm):
+def step_4_even(st, nb, pm, hints):
     """Order 4: read the state from rows _GZ + 4 * _BLOCK, write it to rows _GZ."""
-    _prefer_wide_vectors()
-    _inline_into_callers()
+    literally(hints)
+    _prefer_wide_vectors(hints)
+    _inline_into_callers(hints)
     a0_0, a0_1, a0_2, a0_3, a1_0, a1_1, a1_2, a1_3 = pm[0:8]
     a2_0, a2_1, a2_2, a2_3, a3_0, a3_1, a3_2, a3_3 = pm[8:16]
     b0, b1, b2, b3, c0, c1, c2, c3 = pm[16:24]
@@ -172,10 +180,11 @@ def step_4_even(st, nb, pm):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def step_8_odd(st, nb, pm):
+def step_8_odd(st, nb, pm, hints):
     """Order 8: read the state from rows _GZ, write it to rows _GZ + 8 * _BLOCK."""
-    _prefer_wide_vectors()
-    _inline_into_callers()
+    literally(hints)
+    _prefer_wide_vectors(hints)
+    _inline_into_callers(hints)
     a0_0, a0_1, a0_2, a0_3, a0_4, a0_5, a0_6, a0_7 = pm[0:8]
     a1_0, a1_1, a1_2, a1_3, a1_4, a1_5, a1_6, a1_7 = pm[8:16]
     a2_0, a2_1, a2_2, a2_3, a2_4, a2_5, a2_6, a2_7 = pm[16:24]
@@ -216,10 +225,11 @@ def step_8_odd(st, nb, pm):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def step_8_even(st, nb, pm):
+def step_8_even(st, nb, pm, hints):
     """Order 8: read the state from rows _GZ + 8 * _BLOCK, write it to rows _GZ."""
-    _prefer_wide_vectors()
-    _inline_into_callers()
+    literally(hints)
+    _prefer_wide_vectors(hints)
+    _inline_into_callers(hints)
     a0_0, a0_1, a0_2, a0_3, a0_4, a0_5, a0_6, a0_7 = pm[0:8]
     a1_0, a1_1, a1_2, a1_3, a1_4, a1_5, a1_6, a1_7 = pm[8:16]
     a2_0, a2_1, a2_2, a2_3, a2_4, a2_5, a2_6, a2_7 = pm[16:24]

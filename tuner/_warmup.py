@@ -1,20 +1,38 @@
-"""Compile the kernels of a first paper-mode run into numba's disk cache.
+"""Choose the kernels' hints on this CPU, then compile a first paper-mode run's kernels.
 
-``pip install .`` runs :func:`warm` on the package it is about to install
-(``setup.py``), so the caches ship inside the installed package and the first
-``tuner run configs/baseline.yaml`` or ``tuner simulate`` loads its kernels
-instead of compiling them (about 12 s on the 2-core machine). numba keys a cache
-on the source file's content, the numba version and the CPU, so the caches are
-used where they match (the machine and numba that built the package) and are
-ignored, with a compile as usual, everywhere else. Kernels of other loops
-(other plants, saturation, filters, other metric sets) compile on first use.
+``pip install .`` runs this module on the package it is about to install
+(``setup.py``), so the choice and the caches ship inside the installed package and
+the first ``tuner run configs/baseline.yaml`` or ``tuner simulate`` loads its
+kernels instead of compiling them (about 12 s on the 2-core machine). numba keys
+a cache on the source file's content, the numba version and the CPU, and the
+choice is keyed on the CPU likewise (:mod:`tuner._hints`), so both are used where
+they match (the machine and numba that built the package) and are ignored, with a
+compile as usual and no hints, everywhere else. Kernels of other loops (other
+plants, saturation, filters, other metric sets) compile on first use.
 
-Run by hand: ``python -m tuner._warmup`` (compiles into the usual cache).
+The choice (:func:`record`): for each kernel family, starting from no hints, each
+hint of :mod:`tuner._vectors` is added in turn if the kernel with it runs at least
+:data:`MARGIN` faster, timed interleaved with the kernel without it on the same
+batch, best of a few runs. The 512-bit width hint is tried only on CPUs with
+AVX-512 (elsewhere it compiles to the same machine code). ``TUNER_KERNEL_HINTS``
+set: no timing, the variable decides.
+
+Run by hand: ``python -m tuner._warmup`` (records the choice beside the usual
+cache and compiles into it; in a checkout, re-run it after changing a kernel).
 """
+
+import os
+import subprocess
+import sys
 
 import numpy as np
 
-__all__ = ["warm"]
+__all__ = ["MARGIN", "choose", "record", "warm"]
+
+#: How much faster a kernel must run with a hint for the hint to be kept.
+MARGIN = 0.05
+_TRIPLES = 16384  # gain triples per timed batch (256 blocks)
+_REPEAT = 5
 
 
 def warm():
@@ -38,5 +56,88 @@ def warm():
     spectral_radius(*gains, settings=settings)
 
 
+def _timed(seconds, candidates, repeat):
+    """Best of ``repeat`` interleaved runs of each candidate (after one untimed run
+    each: the compile, or the load from the cache)."""
+    for hints in candidates:
+        seconds(hints)
+    best = {hints: np.inf for hints in candidates}
+    for _ in range(repeat):
+        for hints in candidates:
+            best[hints] = min(best[hints], seconds(hints))
+    return best
+
+
+def choose(seconds, bits, repeat=_REPEAT, margin=MARGIN):
+    """The hints that earn their place, one at a time.
+
+    Parameters
+    ----------
+    seconds : callable
+        ``seconds(hints)``: the duration of one timed run of a kernel compiled with
+        ``hints``.
+    bits : sequence of int
+        The hints to try, in order.
+    repeat, margin : int, float
+        Runs per candidate; how much faster a hint must make the kernel.
+
+    Returns
+    -------
+    hints : int
+        The bits kept.
+    timings : dict of str to float
+        The best seconds of each candidate, by its hint names (``"none"`` for none).
+    """
+    from tuner._vectors import NO_HINTS, hint_names
+
+    kept, timings = NO_HINTS, {}
+    for bit in bits:
+        best = _timed(seconds, (kept, kept | bit), repeat)
+        for hints, value in best.items():
+            timings[",".join(hint_names(hints)) or "none"] = value
+        if best[kept | bit] < (1.0 - margin) * best[kept]:
+            kept |= bit
+    return kept, timings
+
+
+def record():
+    """Choose each family's hints on this CPU and write them to
+    :func:`tuner._hints.record_path` (replacing this CPU's earlier entry).
+
+    Returns
+    -------
+    dict
+        The entry written.
+    """
+    from tuner import _hints, simulator
+    from tuner._vectors import INLINE_STEPS, MASKED_STORES, WIDE_VECTORS, hint_names
+    from tuner.io import write_json
+
+    rng = np.random.default_rng(0)
+    gains = (rng.uniform(0, 30, _TRIPLES), rng.uniform(0, 40, _TRIPLES),
+             rng.uniform(0, 6, _TRIPLES))
+    bits = [INLINE_STEPS] + ([WIDE_VECTORS] if _hints.wide_registers() else []) + [MASKED_STORES]
+    hints, seconds = {}, {}
+    for family in _hints.FAMILIES:
+        kept, seconds[family] = choose(
+            lambda h, family=family: simulator.hint_seconds(family, h, *gains), bits)
+        hints[family] = hint_names(kept)
+    path = _hints.record_path()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    entry = _hints.record_entry(_hints.read_record(path), _hints.cpu_identity(), hints, seconds)
+    write_json(path, entry, force=True)
+    return entry["entries"][-1]
+
+
+def main():
+    """Record the choice (unless ``TUNER_KERNEL_HINTS`` decides), then compile with it
+    in a new process (this one has compiled the candidates, not read the choice)."""
+    from tuner._hints import ENV
+
+    if ENV not in os.environ:
+        record()
+    subprocess.run([sys.executable, "-c", "from tuner._warmup import warm; warm()"], check=True)
+
+
 if __name__ == "__main__":
-    warm()
+    main()

@@ -16,10 +16,12 @@ numba kernel, compiled the first time it is used and cached on disk
 (see :func:`_make_kernel`).
 """
 
+import functools
+import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from numba import njit
+from numba import literally, njit
 
 from tuner.models.actuator import lag_step, rate_limit, saturate
 from tuner.models.kinematics import straight_line_step
@@ -30,11 +32,12 @@ from tuner._rows import (_BLOCK, _G_ACC_ROWS, _GAK, _GAW, _GDF, _GE1, _GE2, _GEF
                          _GKP, _GKPEAK, _GLEAD, _GNSAT, _GPEAKW, _GS, _GV, _GWA, _GWK,
                          _GWPREV, _GWSQ, _GWSUM, _GX, _GZ)
 # block rows layout stamp 7747050cd68f3e65 (see tuner._rows.layout_stamp)
-from tuner import _plant_steps
+from tuner import _hints, _plant_steps
 from tuner._codegen import ORDERS
 from tuner._checks import real_array
 from tuner._threads import run_blocks
-from tuner._vectors import _inline_into_callers, _prefer_wide_vectors
+from tuner._vectors import (_index_if, _inline_into_callers, _prefer_wide_vectors,
+                            _running_max, _running_min)
 from tuner.loop import Loop, LoopInputs, describe, loop_inputs, reference
 from tuner.settings import SimulationSettings, make_settings
 
@@ -195,28 +198,27 @@ def _row(table, m):
 
 
 @njit(cache=True)
-def _observe(st, j, xj, et, kf, sgn, x0, band_abs, lo10, lo90, rise):
+def _observe(st, j, xj, et, kf, sgn, x0, band_abs, lo10, lo90, rise, hints):
     """Update the per-sample metrics of sample k (time index ``kf``); return |e_k|.
 
     ``et`` is the true error ``ref_k - x_k``. ``rise=False`` skips the first-reach
     tracking of 10 %/90 % of the step, for triples that have reached both already
-    (the indices cannot change any more).
+    (the indices cannot change any more). ``hints``: see :mod:`tuner._vectors`
+    (the running extremes and indices are computed in the form they choose).
     """
+    literally(hints)
     aet = abs(et)
     # how far x is past the reference: sgn*(x - ref) exactly, one multiply
     lead = -sgn * et
-    # conditional stores (masked stores once vectorised), cheaper than select + store
-    if lead > st[_LEAD + j]:
-        st[_KPEAK + j] = kf
-    st[_LEAD + j] = max(st[_LEAD + j], lead)
+    st[_KPEAK + j] = _index_if(lead > st[_LEAD + j], kf, st[_KPEAK + j], hints)
+    st[_LEAD + j] = _running_max(st[_LEAD + j], lead, hints)
     # k only grows: last wins; a non-finite error (overflowed run) counts as outside
-    if not aet <= band_abs:
-        st[_KOUT + j] = kf
+    st[_KOUT + j] = _index_if(not aet <= band_abs, kf, st[_KOUT + j], hints)
     if rise:
         prog = sgn * (xj - x0)
-        st[_K10 + j] = min(st[_K10 + j], kf if prog >= lo10 else np.inf)
-        st[_K90 + j] = min(st[_K90 + j], kf if prog >= lo90 else np.inf)
-    st[_EMAX + j] = max(st[_EMAX + j], aet)
+        st[_K10 + j] = _running_min(st[_K10 + j], kf if prog >= lo10 else np.inf, hints)
+        st[_K90 + j] = _running_min(st[_K90 + j], kf if prog >= lo90 else np.inf, hints)
+    st[_EMAX + j] = _running_max(st[_EMAX + j], aet, hints)
     return aet
 
 
@@ -246,42 +248,43 @@ def _control(st, j, e, c, rows, kind):
 
 
 @njit(cache=True)
-def _steps(st, m0, m1, nb, table, ref, par, rise, sums):
+def _steps(st, m0, m1, nb, table, ref, par, rise, sums, hints):
     """Steps ``m0 .. m1-1`` of one block of triples (see :func:`_step`), each in the
     ``_UPDATE`` or ``_CARRY`` form its stencil row takes.
 
     ``par`` packs the scalar parameters: CPython passes calls of more than 30
     arguments as ``*args``, which numba cannot inline.
     """
+    literally(hints)
     # The ring's rows must be constants inside the loop over triples, so the
     # compiler still proves no rows overlap: one call per phase.
     for m in range(m0, m1):
         carry = table[m, 0] == 0.0 and table[m, 1] == 0.0 and table[m, 2] == 0.0
         if m % 2 == 0:
             if carry:
-                _step(st, m, nb, table, ref, par, (rise, sums, _CARRY), (_EA, _EB))
+                _step(st, m, nb, table, ref, par, (rise, sums, _CARRY), (_EA, _EB), hints)
             else:
-                _step(st, m, nb, table, ref, par, (rise, sums, _UPDATE), (_EA, _EB))
+                _step(st, m, nb, table, ref, par, (rise, sums, _UPDATE), (_EA, _EB), hints)
         elif carry:
-            _step(st, m, nb, table, ref, par, (rise, sums, _CARRY), (_EB, _EA))
+            _step(st, m, nb, table, ref, par, (rise, sums, _CARRY), (_EB, _EA), hints)
         else:
-            _step(st, m, nb, table, ref, par, (rise, sums, _UPDATE), (_EB, _EA))
+            _step(st, m, nb, table, ref, par, (rise, sums, _UPDATE), (_EB, _EA), hints)
 
 
 @njit(cache=True)
-def _step(st, m, nb, table, ref, par, mode, rows):
+def _step(st, m, nb, table, ref, par, mode, rows, hints):
     """Paper-mode step m of one block of triples: the robot, the controller seeing
     the true error, no actuator element, disturbance or derivative-on-measurement
-    term. ``mode = (rise, sums, kind)``; ``rows`` and ``kind`` as in :func:`_control`.
+    term. ``mode = (rise, sums, kind)``; ``rows`` and ``kind`` as in :func:`_control`;
+    ``hints``: see :mod:`tuner._vectors`.
     """
-    # Both hints here, in the function that holds the loop: numba optimises (and
+    # The hints here, in the function that holds the loop: numba optimises (and
     # vectorises) each function on its own before LLVM inlines it into its caller,
     # so a width hint on the kernel came too late; and without the inlining every
-    # step was a call with its mode and rows as runtime arguments. Against neither
-    # (1M paper-mode triples, 2 threads): objective set 0.85M -> 1.1M sims/s,
-    # required 0.66M -> 0.97M, every metric 0.50M -> 0.63-0.69M.
-    _prefer_wide_vectors()
-    _inline_into_callers()
+    # step is a call with its mode and rows as runtime arguments.
+    literally(hints)
+    _prefer_wide_vectors(hints)
+    _inline_into_callers(hints)
     x0, r, dt_kin, band_abs, sgn, lo10, lo90 = par
     rise, sums, kind = mode
     k = m - 1
@@ -291,12 +294,12 @@ def _step(st, m, nb, table, ref, par, mode, rows):
     for j in range(nb):
         xj = st[_X + j]
         e = ref_k - xj
-        aet = _observe(st, j, xj, e, kf, sgn, x0, band_abs, lo10, lo90, rise)
+        aet = _observe(st, j, xj, e, kf, sgn, x0, band_abs, lo10, lo90, rise, hints)
         w = _control(st, j, e, c, rows, kind)
         aw_abs = abs(w)
         if sums != _NO_SUMS:
             st[_IAE + j] += aet
-            st[_PEAKW + j] = max(st[_PEAKW + j], aw_abs)
+            st[_PEAKW + j] = _running_max(st[_PEAKW + j], aw_abs, hints)
         if sums == _ALL_SUMS:
             st[_ISE + j] += aet * aet
             st[_ITAE + j] += kf * aet
@@ -342,20 +345,22 @@ def _still_rising(st, nb, k90):
 
 
 @njit(cache=True)
-def _finish_block(st, lo, nb, ref, par, acc):
+def _finish_block(st, lo, nb, ref, par, acc, hints):
     """The last sample's metrics, and the accumulators out to ``acc``."""
+    literally(hints)
     x0, r, dt_kin, band_abs, sgn, lo10, lo90 = par
     n = ref.shape[0] - 1
     kf = float(n)
     for j in range(nb):
         xj = st[_X + j]
-        _observe(st, j, xj, ref[n] - xj, kf, sgn, x0, band_abs, lo10, lo90, True)
+        _observe(st, j, xj, ref[n] - xj, kf, sgn, x0, band_abs, lo10, lo90, True, hints)
         for q in range(_NACC):
             acc[q, lo + j] = st[_ACC_ROWS[q] + j]
 
 
-def _make_plain_kernel(sums, rise):
-    """Compile-on-first-use paper-mode kernel for one sums level and rise option.
+def _make_plain_kernel(sums, rise, hints):
+    """Compile-on-first-use paper-mode kernel for one sums level, rise option and
+    set of code-generation hints.
 
     The paper-mode fast path: the robot plant, no filter, saturation, rate limit
     or lag, no noise, disturbance or derivative-on-measurement term, split
@@ -368,6 +373,8 @@ def _make_plain_kernel(sums, rise):
         ``_NO_SUMS``, ``_BASIC_SUMS`` (IAE and peak |w|) or ``_ALL_SUMS``.
     rise : bool
         Track the first reach of 10 %/90 % of the step (the rise time).
+    hints : int
+        Bits of :mod:`tuner._vectors`; the same numbers with any.
 
     Notes
     -----
@@ -384,7 +391,7 @@ def _make_plain_kernel(sums, rise):
     def kernel(b0, b1, gains, table, ref, x0, r, dt_kin, band_abs, sgn, size, acc):
         # numba keys a closure's cache entry on its code and cell values: the
         # options must appear in the body to tell the kernels apart
-        _ = (sums, rise)
+        _ = (sums, rise, hints)
         n_runs = gains.shape[1]
         n = ref.shape[0] - 1
         par = (x0, r, dt_kin, band_abs, sgn, 0.1 * size, 0.9 * size)
@@ -404,22 +411,18 @@ def _make_plain_kernel(sums, rise):
                 # nested, so that numba drops the rise branch from kernels without it
                 if rise:
                     if _still_rising(st, nb, _K90):
-                        _steps(st, m0, m1, nb, table, ref, par, True, sums)
+                        _steps(st, m0, m1, nb, table, ref, par, True, sums, hints)
                     else:
-                        _steps(st, m0, m1, nb, table, ref, par, False, sums)
+                        _steps(st, m0, m1, nb, table, ref, par, False, sums, hints)
                 else:
-                    _steps(st, m0, m1, nb, table, ref, par, False, sums)
-            _finish_block(st, lo, nb, ref, par, acc)
+                    _steps(st, m0, m1, nb, table, ref, par, False, sums, hints)
+            _finish_block(st, lo, nb, ref, par, acc, hints)
 
     return kernel
 
 
-# The paper-mode kernels by (sums, rise).
-_PLAIN_KERNELS = {
-    (sums, rise): _make_plain_kernel(sums, rise)
-    for sums in (_NO_SUMS, _BASIC_SUMS, _ALL_SUMS)
-    for rise in (False, True)
-}
+# The paper-mode kernels by (sums, rise, hints), made on first use.
+_plain_kernel = functools.lru_cache(maxsize=None)(_make_plain_kernel)
 
 
 # ----------------------------------------------------------------------------
@@ -459,7 +462,7 @@ if _ORDERS != (1, 2, 3, 4, 8):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _plant_step(st, nb, pm, nz, odd):
+def _plant_step(st, nb, pm, nz, odd, hints):
     """The plant's step for ``nz`` states (a compile-time constant of the kernel, so
     the compiler keeps one branch). The step functions are called by their global
     names, not captured by the kernel's closure: numba keys a closure's disk cache
@@ -467,29 +470,29 @@ def _plant_step(st, nb, pm, nz, odd):
     id, which made every process compile the general kernels again."""
     if nz == 1:
         if odd:
-            _plant_steps.step_1_odd(st, nb, pm)
+            _plant_steps.step_1_odd(st, nb, pm, hints)
         else:
-            _plant_steps.step_1_even(st, nb, pm)
+            _plant_steps.step_1_even(st, nb, pm, hints)
     elif nz == 2:
         if odd:
-            _plant_steps.step_2_odd(st, nb, pm)
+            _plant_steps.step_2_odd(st, nb, pm, hints)
         else:
-            _plant_steps.step_2_even(st, nb, pm)
+            _plant_steps.step_2_even(st, nb, pm, hints)
     elif nz == 3:
         if odd:
-            _plant_steps.step_3_odd(st, nb, pm)
+            _plant_steps.step_3_odd(st, nb, pm, hints)
         else:
-            _plant_steps.step_3_even(st, nb, pm)
+            _plant_steps.step_3_even(st, nb, pm, hints)
     elif nz == 4:
         if odd:
-            _plant_steps.step_4_odd(st, nb, pm)
+            _plant_steps.step_4_odd(st, nb, pm, hints)
         else:
-            _plant_steps.step_4_even(st, nb, pm)
+            _plant_steps.step_4_even(st, nb, pm, hints)
     else:
         if odd:
-            _plant_steps.step_8_odd(st, nb, pm)
+            _plant_steps.step_8_odd(st, nb, pm, hints)
         else:
-            _plant_steps.step_8_even(st, nb, pm)
+            _plant_steps.step_8_even(st, nb, pm, hints)
 
 
 @njit(cache=True, nogil=True)
@@ -514,7 +517,7 @@ def _g_start(gains, lo, nb, x0, z0, nz):
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_lag, sums, keep, robot, limits,
-            dynamics):
+            dynamics, hints):
     """Step m of a block: observe sample ``k = m - 1``, the controller and the
     actuator; the plant input goes to row ``_GV`` (the robot moves at once).
 
@@ -529,9 +532,10 @@ def _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_lag, sums, keep, r
     ``sums`` and ``keep`` constant for runs that need neither (LLVM predicates a
     runtime condition inside the loop instead of taking it out: 8 of the
     saturated loop's 81 instructions, +10-17 % on the objective set, for ~1 s
-    more compile per kernel).
+    more compile per kernel). ``hints``: see :mod:`tuner._vectors` (inlined by numba,
+    so the width hint lands on the kernel).
     """
-    _prefer_wide_vectors()
+    _prefer_wide_vectors(hints)
     x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, lo10, lo90 = par
     k = m - 1
     kf = float(k)
@@ -549,13 +553,11 @@ def _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_lag, sums, keep, r
         et = ref_k - xj
         aet = abs(et)
         lead = -sgn * et
-        if lead > st[_GLEAD + j]:
-            st[_GKPEAK + j] = kf
-        st[_GLEAD + j] = max(st[_GLEAD + j], lead)
+        st[_GKPEAK + j] = _index_if(lead > st[_GLEAD + j], kf, st[_GKPEAK + j], hints)
+        st[_GLEAD + j] = _running_max(st[_GLEAD + j], lead, hints)
         # k only grows: last wins; a non-finite error (overflowed run) counts as outside
-        if not aet <= band_abs:
-            st[_GKOUT + j] = kf
-        st[_GEMAX + j] = max(st[_GEMAX + j], aet)
+        st[_GKOUT + j] = _index_if(not aet <= band_abs, kf, st[_GKOUT + j], hints)
+        st[_GEMAX + j] = _running_max(st[_GEMAX + j], aet, hints)
         e = seen_k - xj
         e1 = st[_GE1 + j]
         e2 = st[_GE2 + j]
@@ -583,7 +585,9 @@ def _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_lag, sums, keep, r
                 # aw = 0 (no anti-windup) never clamps
                 clamp = (aw == 1) & sat & (u * e > 0.0)
                 step_i = integ - st[_GIPREV + j]
-                held = held - step_i if clamp else held
+                # held - 0.0 is held exactly: a subtraction, not a select stored back
+                # (which LLVM makes a masked store)
+                held = held - (step_i if clamp else 0.0)
                 u = u - ki * step_i if clamp else u
                 w = saturate(u, w_max)
                 st[_GIPREV + j] = integ
@@ -601,7 +605,7 @@ def _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_lag, sums, keep, r
         # the kernel's lean copy with sums constant
         if sums != _NO_SUMS:
             st[_GIAE + j] += aet
-            st[_GPEAKW + j] = max(st[_GPEAKW + j], abs(w))
+            st[_GPEAKW + j] = _running_max(st[_GPEAKW + j], abs(w), hints)
         if dynamics & _ACTUATOR:
             # actuator: rate limit (dw_max = inf when off), then the motor lag
             w_prev = st[_GWPREV + j]
@@ -617,11 +621,12 @@ def _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_lag, sums, keep, r
 
 
 @njit(cache=True, nogil=True)
-def _g_sums(st, nb, kf, level):
+def _g_sums(st, nb, kf, level, hints):
     """The sums of sample ``kf`` beyond the basic ones (which :func:`_g_main`
     keeps), at level ``_ALL_SUMS``."""
-    _prefer_wide_vectors()
-    _inline_into_callers()
+    literally(hints)
+    _prefer_wide_vectors(hints)
+    _inline_into_callers(hints)
     if level == _ALL_SUMS:
         for j in range(nb):
             aet = st[_GAK + j]
@@ -634,22 +639,24 @@ def _g_sums(st, nb, kf, level):
 
 
 @njit(cache=True, nogil=True)
-def _g_rise(st, nb, kf, x0, sgn, lo10, lo90):
+def _g_rise(st, nb, kf, x0, sgn, lo10, lo90, hints):
     """First reach of 10 % and 90 % of the step at sample ``kf``."""
-    _prefer_wide_vectors()
-    _inline_into_callers()
+    literally(hints)
+    _prefer_wide_vectors(hints)
+    _inline_into_callers(hints)
     for j in range(nb):
         prog = sgn * (st[_GX + j] - x0)
-        st[_GK10 + j] = min(st[_GK10 + j], kf if prog >= lo10 else np.inf)
-        st[_GK90 + j] = min(st[_GK90 + j], kf if prog >= lo90 else np.inf)
+        st[_GK10 + j] = _running_min(st[_GK10 + j], kf if prog >= lo10 else np.inf, hints)
+        st[_GK90 + j] = _running_min(st[_GK90 + j], kf if prog >= lo90 else np.inf, hints)
 
 
 @njit(cache=True, nogil=True)
-def _g_delay(st, delay_line, m, nb, nd):
+def _g_delay(st, delay_line, m, nb, nd, hints):
     """The input delay: a ring of ``nd`` steps swaps the input of step m for that
     of step m - nd."""
-    _prefer_wide_vectors()
-    _inline_into_callers()
+    literally(hints)
+    _prefer_wide_vectors(hints)
+    _inline_into_callers(hints)
     slot = (m % nd) * _BLOCK  # holds the input of step m - nd
     for j in range(nb):
         v = st[_GV + j]
@@ -672,18 +679,19 @@ def _g_store_command(st, lo, nb, k, es, ws):
         ws[lo + j, k] = st[_GWK + j]
 
 
-def _make_general_kernel(order, limits, dynamics):
+def _make_general_kernel(order, limits, dynamics, hints):
     """Compile-on-first-use general kernel for one plant kind, ``"robot"`` (the
     exact integrator) or a state space of ``order`` states, with or without the
     saturation part (``limits``: none, clamping or back-calculation) and the
-    filter and actuator parts (``dynamics``); see :func:`_g_main`."""
+    filter and actuator parts (``dynamics``), compiled with the code-generation
+    ``hints`` of :mod:`tuner._vectors` (the same numbers with any); see :func:`_g_main`."""
     robot = order == "robot"
     nz = 1 if robot else order
 
     @njit(cache=True, nogil=True, error_model="numpy")
     def kernel(b0, b1, gains, table, ref, seen, dref, dist, par, pm, z0, nd, has_lag, sums,
                rise, store, acc, xs, es, ws):
-        _ = (robot, nz, limits, dynamics)  # in the body: the closures' cache entries differ
+        _ = (robot, nz, limits, dynamics, hints)  # in the body: the closures' cache entries differ
         x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, lo10, lo90 = par
         n_runs = gains.shape[1]
         n = ref.shape[0] - 1
@@ -701,27 +709,27 @@ def _make_general_kernel(order, limits, dynamics):
                 if rising and k % _RISE_CHUNK == 0:
                     rising = _still_rising(st, nb, _GK90)
                 if rising:
-                    _g_rise(st, nb, kf, x0, sgn, lo10, lo90)
+                    _g_rise(st, nb, kf, x0, sgn, lo10, lo90, hints)
                 if store:
                     _g_store_x(st, lo, nb, k, xs)
                 if lean:
                     _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_lag, _NO_SUMS,
-                            False, robot, limits, dynamics)
+                            False, robot, limits, dynamics, hints)
                 else:
                     _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_lag, sums, True,
-                            robot, limits, dynamics)
+                            robot, limits, dynamics, hints)
                 if store:
                     _g_store_command(st, lo, nb, k, es, ws)
                 if sums == _ALL_SUMS:
-                    _g_sums(st, nb, kf, sums)
+                    _g_sums(st, nb, kf, sums, hints)
                 if not robot:
                     if nd > 0:
-                        _g_delay(st, delay_line, m, nb, nd)
-                    _plant_step(st, nb, pm, nz, m % 2 == 1)
+                        _g_delay(st, delay_line, m, nb, nd, hints)
+                    _plant_step(st, nb, pm, nz, m % 2 == 1, hints)
             # the last sample: observed, and its command computed (stored runs)
             # but not applied, so it is not a saturated step
             if rise:
-                _g_rise(st, nb, float(n), x0, sgn, lo10, lo90)
+                _g_rise(st, nb, float(n), x0, sgn, lo10, lo90, hints)
             if store:
                 _g_store_x(st, lo, nb, n, xs)
             n_sat = st[_GNSAT:_GNSAT + nb].copy()
@@ -729,7 +737,7 @@ def _make_general_kernel(order, limits, dynamics):
             iae = st[_GIAE:_GIAE + nb].copy()
             peak_w = st[_GPEAKW:_GPEAKW + nb].copy()
             _g_main(st, n + 1, nb, table, ref, seen, dref, dist, par, has_lag, sums, True, robot,
-                    limits, dynamics)
+                    limits, dynamics, hints)
             st[_GX:_GX + nb] = x_last
             st[_GNSAT:_GNSAT + nb] = n_sat
             st[_GIAE:_GIAE + nb] = iae
@@ -743,9 +751,11 @@ def _make_general_kernel(order, limits, dynamics):
     return kernel
 
 
-_GENERAL_KERNELS = {(order, limits, dynamics): _make_general_kernel(order, limits, dynamics)
-                    for order in ("robot",) + _ORDERS
-                    for limits in _LIMITS for dynamics in _DYNAMICS}
+#: Every form of the general kernel, as (order, limits, dynamics).
+_GENERAL_FORMS = tuple((order, limits, dynamics) for order in ("robot",) + _ORDERS
+                       for limits in _LIMITS for dynamics in _DYNAMICS)
+# The general kernels by (order, limits, dynamics, hints), made on first use.
+_general_kernel = functools.lru_cache(maxsize=None)(_make_general_kernel)
 
 
 def _as_gain_arrays(kp, ki, kd):
@@ -776,7 +786,7 @@ def _plant_args(loop):
     return order, tuple(float(v) for v in np.concatenate([pa.ravel(), pb, pc])), z0
 
 
-def _run(kp, ki, kd, s, store, sums=_ALL_SUMS, rise=True):
+def _run(kp, ki, kd, s, store, sums=_ALL_SUMS, rise=True, hints=None):
     kp, ki, kd = _as_gain_arrays(kp, ki, kd)
     p = _prepare(s)
     loop = p.loop
@@ -792,7 +802,8 @@ def _run(kp, ki, kd, s, store, sums=_ALL_SUMS, rise=True):
     gains[3] = _back_calculation_gains(kp, ki, kd, s) if s.anti_windup == "back-calculation" else 0.0
     i = loop.inputs
     if p.plain and not store:
-        kernel = _PLAIN_KERNELS[int(sums), bool(rise)]
+        kernel = _plain_kernel(int(sums), bool(rise),
+                               _hints.chosen("paper") if hints is None else hints)
         x0, r, dt_kin, _, _, _, _, _, band_abs, sgn, size = p.scalars
         args = (gains, i.table, i.ref, x0, r, dt_kin, band_abs, sgn, size, acc)
     else:
@@ -805,11 +816,44 @@ def _run(kp, ki, kd, s, store, sums=_ALL_SUMS, rise=True):
                   else _BACK_CALCULATION if s.anti_windup == "back-calculation" else _CLAMPING)
         dynamics = ((_FILTER if d.has_filter else 0)
                     | (_ACTUATOR if d.has_lag or not np.isinf(loop.dw_max) else 0))
-        kernel = _GENERAL_KERNELS[order, limits, dynamics]
+        kernel = _general_kernel(order, limits, dynamics,
+                                 _hints.chosen("general") if hints is None else hints)
         args = (gains, i.table, i.ref, i.seen, i.dref, i.dist, par, pm, z0, d.delay, d.has_lag,
                 int(sums), bool(rise), bool(store), acc, xs, es, ws)
     run_blocks(kernel, n_runs, _BLOCK, args)
     return kp, ki, kd, p, acc.T, xs, es, ws
+
+
+#: What :func:`hint_seconds` times per kernel family: the setting's overrides and
+#: the sums level (a tuning run's objective metrics in paper mode; the required
+#: metrics with saturation, the commonest general form).
+_HINT_WORKLOADS = {"paper": ({}, _NO_SUMS), "general": ({"w_max": 15.0}, _BASIC_SUMS)}
+
+
+def hint_seconds(family, hints, kp, ki, kd):
+    """Seconds of one batch run of a kernel family compiled with given hints.
+
+    What :mod:`tuner._warmup` times to choose each family's hints on this CPU.
+
+    Parameters
+    ----------
+    family : {"paper", "general"}
+        The paper-mode kernel (the objective's metrics) or the general kernel
+        (the robot with saturation, the required metrics).
+    hints : int
+        Bits of :mod:`tuner._vectors`.
+    kp, ki, kd : ndarray
+        The gain triples.
+
+    Returns
+    -------
+    float
+    """
+    overrides, sums = _HINT_WORKLOADS[family]
+    s = make_settings(**overrides)
+    start = time.perf_counter()
+    _run(kp, ki, kd, s, False, sums=sums, rise=False, hints=hints)
+    return time.perf_counter() - start
 
 
 def simulate(kp, ki, kd, *, settings=None, margins=False, **overrides):
