@@ -54,6 +54,8 @@ from pathlib import Path
 
 import numpy as np
 
+from _machine import machine
+
 ROOT = Path(__file__).resolve().parent.parent
 
 _COMMON = """\
@@ -420,7 +422,8 @@ def main():
     unknown = [e for e in engines if e not in ENGINES]
     if unknown:
         parser.error(f"unknown engine {unknown[0]!r}; expected some of {', '.join(ENGINES)}")
-    print(json.dumps(run(args.draws, args.compile_draws, args.seed, engines), indent=1))
+    print(json.dumps({"machine": machine(),
+                      **run(args.draws, args.compile_draws, args.seed, engines)}, indent=1))
 
 
 if __name__ == "__main__":

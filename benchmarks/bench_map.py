@@ -11,6 +11,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from _machine import machine
 from tuner.maps import compute_map, write_map
 from tuner.settings import SimulationSettings
 
@@ -28,7 +29,8 @@ def main():
     with tempfile.TemporaryDirectory() as tmp:
         write_map(gm, Path(tmp) / "kp-kd", marks=[("paper gains", {"kp": 10.8, "ki": 17.7, "kd": 3.2})])
     t2 = time.perf_counter()
-    print(json.dumps({"points": args.points ** 2, "compute_seconds": t1 - t0,
+    print(json.dumps({"machine": machine(), "points": args.points ** 2,
+                      "compute_seconds": t1 - t0,
                       "total_seconds": t2 - t0, "cells_per_s": args.points ** 2 / (t1 - t0)}))
 
 

@@ -30,6 +30,8 @@ import time
 import uuid
 from pathlib import Path
 
+from _machine import machine
+
 ROOT = Path(__file__).resolve().parent.parent
 TARGET_RATIO = 2.0
 STORAGES = ("memory", "journal", "sqlite")
@@ -146,6 +148,7 @@ def main():
 
     default = ENGINE_ENTRIES["optuna"].model_fields["storage"].default
     doc = {
+        "machine": machine(),
         "config": args.config, "sampler": model.sampler, "trials": trials, "batch": model.batch,
         "repeat": args.repeat, "default_storage": default,
         "trivial_tpe_trials_per_s": _summary(trivial),

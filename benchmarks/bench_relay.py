@@ -15,6 +15,7 @@ import time
 
 import numpy as np
 
+from _machine import machine
 from tuner.engines.classical import ultimate_gain
 from tuner.relay import analyze_relay
 from tuner.relay_experiment import make_relay, simulate_relay
@@ -70,7 +71,7 @@ def main():
         ku, tu = _exact(plant, 0.01)
         ratios[f"L/T={ratio:g}"] = [res.ku.value / ku - 1, res.tu.value / tu - 1]
     out["fopdt_describing_function_error_ku_tu"] = ratios
-    print(json.dumps(out, indent=2))
+    print(json.dumps({"machine": machine(), **out}, indent=2))
 
 
 if __name__ == "__main__":

@@ -29,6 +29,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from _machine import machine
+
 ROOT = Path(__file__).resolve().parent.parent
 TARGET_WARM_S = 20.0
 
@@ -76,6 +78,7 @@ def main():
     for entry in engines.values():
         entry["warm_range_s"] = _range(entry["wall_time_s"][1:])
     print(json.dumps({
+        "machine": machine(),
         "config": args.config, "repeat": args.repeat, "cold_cache": args.cold,
         "numba_cache_dir": env.get("NUMBA_CACHE_DIR", "default (beside the sources)"),
         "first_s": runs[0], "warm_s": warm, "warm_range_s": _range(warm),

@@ -17,12 +17,20 @@ diverged and settled flags, which always come). Beside it:
   same process right before it (issue 13 asks >= 0.5 for the features, issue 10
   >= 0.3 for plants of up to 4 states);
 * the first-call time of each (compile, or load from numba's cache), numba's
-  thread count and the scalar ``simulate`` latency after warm-up.
+  thread count and the scalar ``simulate`` latency after warm-up;
+* ``against_plain``: paper mode against the plain reference kernel of
+  ``benchmarks/_plain.py`` (the same loop and numbers, written straightforwardly),
+  for both metric sets, on numba's threads and on one thread, as ``ratio_to_plain``
+  (tuner's throughput over the plain kernel's; ``same_numbers`` checks the outputs);
+* ``machine``: the CPU model and vector flags; ``hints``: the code-generation hints
+  the kernels were compiled with on this CPU (``tuner._hints``).
 
-The machine's speed varies between processes; ratios are measured back to back.
+The machine's speed varies between processes; ratios are measured back to back,
+interleaved, best of ``--repeat``.
 
-Run: ``python benchmarks/bench_simulate.py [--n 1000000] [--repeat 5] [--quick]``
-(``--quick`` measures the features and plants on n/10 triples).
+Run: ``python benchmarks/bench_simulate.py [--n 1000000] [--repeat 5] [--quick | --plain-only]``
+(``--quick`` measures the features and plants on n/10 triples; ``--plain-only`` only
+the comparison with the plain kernel).
 """
 
 import argparse
@@ -33,7 +41,11 @@ import control
 import numba
 import numpy as np
 
+from _machine import machine
+from _plain import interleaved, paper_metrics
 from tuner import simulate, simulate_many
+from tuner._hints import FAMILIES, chosen
+from tuner._vectors import hint_names
 from tuner.settings import make_settings
 
 REQUIRED = ("overshoot", "settling_time", "steady_state_error", "iae", "peak_w")
@@ -98,6 +110,37 @@ def _against_paper(kp, ki, kd, cases, repeat):
     return out
 
 
+def _against_plain(kp, ki, kd, repeat):
+    """Paper mode against the plain reference kernel, per thread count and metric set."""
+    n = kp.shape[0]
+    default = numba.get_num_threads()
+    out = {}
+    try:
+        for threads in dict.fromkeys((default, 1)):
+            numba.set_num_threads(threads)
+            row = {}
+            for label, metrics in (("required", REQUIRED), ("objective", OBJECTIVE)):
+                best, res = interleaved(
+                    {"tuner": lambda m=metrics: simulate_many(kp, ki, kd, metrics=m),
+                     "plain": lambda m=metrics: paper_metrics(kp, ki, kd, m)}, repeat)
+                same = all(res["tuner"].metrics[m].tobytes() == res["plain"][m].tobytes()
+                           for m in metrics)
+                row[label] = {"sims_per_s": n / best["tuner"],
+                              "plain_sims_per_s": n / best["plain"],
+                              "ratio_to_plain": best["plain"] / best["tuner"],
+                              "same_numbers": bool(same)}
+            out[f"{threads} thread{'s' if threads > 1 else ''}"] = row
+    finally:
+        numba.set_num_threads(default)
+    return out
+
+
+def _context():
+    """The machine and the hints, for every JSON this script prints."""
+    return {"machine": machine(),
+            "hints": {family: hint_names(chosen(family)) for family in FAMILIES}}
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n", type=int, default=1_000_000)
@@ -105,6 +148,8 @@ def main():
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--quick", action="store_true",
                         help="features and plants on n/10 triples")
+    parser.add_argument("--plain-only", action="store_true",
+                        help="only paper mode against the plain reference kernel")
     args = parser.parse_args()
 
     rng = np.random.default_rng(args.seed)
@@ -112,6 +157,10 @@ def main():
     ki = rng.uniform(0, 40, args.n)
     kd = rng.uniform(0, 6, args.n)
     paper = make_settings()
+    if args.plain_only:
+        print(json.dumps({**_context(), "n": args.n,
+                          "against_plain": _against_plain(kp, ki, kd, args.repeat)}, indent=1))
+        return
 
     # one untimed full-size run: the threads, first-touch memory and the CPU clock
     # settle (the first full-size call measured up to 2x slower here)
@@ -123,6 +172,7 @@ def main():
     first_all = _first(kp, ki, kd, paper, None)
     best_all, _ = _best(kp, ki, kd, paper, None, args.repeat)
 
+    against_plain = _against_plain(kp, ki, kd, args.repeat)
     m = max(args.n // 10, 1000) if args.quick else args.n
     features = _against_paper(kp[:m], ki[:m], kd[:m], FEATURES, args.repeat)
     plants = _against_paper(kp[:m], ki[:m], kd[:m], _plants(), args.repeat)
@@ -135,6 +185,7 @@ def main():
         lat.append(time.perf_counter() - t0)
 
     print(json.dumps({
+        **_context(),
         "sims_per_s": args.n / best,
         "metrics": list(REQUIRED),
         "sims_per_s_objective_metrics": args.n / best_lean,
@@ -143,6 +194,7 @@ def main():
         "n": args.n,
         "batch_seconds": best,
         "first_call_seconds": {"required": first_call, "objective": first_lean, "all": first_all},
+        "against_plain": against_plain,
         "features": features,
         "plants": plants,
         "features_plants_n": m,
