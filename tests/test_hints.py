@@ -30,8 +30,9 @@ def _write(record, entries):
     record.write_text(json.dumps({"entries": entries}))
 
 
-def test_no_record_means_no_hints(fresh_choice):
-    assert all(_hints.chosen(family) == NO_HINTS for family in _hints.FAMILIES)
+def test_no_record_means_the_default(fresh_choice):
+    assert _hints.DEFAULT == INLINE_STEPS
+    assert all(_hints.chosen(family) == _hints.DEFAULT for family in _hints.FAMILIES)
 
 
 def test_the_record_of_this_cpu_decides(fresh_choice):
@@ -48,20 +49,20 @@ def test_the_record_of_this_cpu_decides(fresh_choice):
 def test_another_cpu_or_llvm_record_is_not_used(fresh_choice):
     here = _hints.cpu_identity()
     _write(fresh_choice, [{"identity": {**here, "llvmlite": "0.0.1"},
-                           "hints": {"paper": ["inline"], "general": ["inline"]}}])
-    assert _hints.chosen("paper") == NO_HINTS
+                           "hints": {"paper": ["masked"], "general": ["masked"]}}])
+    assert _hints.chosen("paper") == _hints.DEFAULT
 
 
 @pytest.mark.parametrize("text", ["not json", '{"entries": 3}', '{"entries": [{"identity": 1}]}',
                                   "[]"])
 def test_an_unreadable_record_counts_as_none(fresh_choice, text):
     fresh_choice.write_text(text)
-    assert _hints.chosen("paper") == NO_HINTS
+    assert _hints.chosen("paper") == _hints.DEFAULT
 
 
 def test_a_damaged_entry_of_this_cpu_counts_as_none(fresh_choice):
     _write(fresh_choice, [{"identity": _hints.cpu_identity(), "hints": {"paper": ["turbo"]}}])
-    assert _hints.chosen("paper") == NO_HINTS
+    assert _hints.chosen("paper") == _hints.DEFAULT
 
 
 def test_the_environment_overrides_the_record(fresh_choice, monkeypatch):
@@ -96,10 +97,14 @@ def test_a_hint_is_kept_only_where_it_earns_its_place():
     slower = 1.0 - MARGIN / 2  # faster, but by less than the margin
     cost = {NO_HINTS: 1.0, INLINE_STEPS: 0.8, MASKED_STORES: 1.2,
             INLINE_STEPS | MASKED_STORES: 0.9, INLINE_STEPS | WIDE_VECTORS: 0.8 * slower}
-    kept, timings = choose(_timer(cost), [INLINE_STEPS, WIDE_VECTORS, MASKED_STORES], repeat=2)
+    bits = [INLINE_STEPS, WIDE_VECTORS, MASKED_STORES]
+    kept, timings = choose(_timer(cost), bits, NO_HINTS, repeat=2)
     assert kept == INLINE_STEPS
-    assert timings == {"none": 1.0, "inline": 0.8, "wide,inline": 0.8 * slower,
-                       "inline,masked": 0.9}
+    assert timings == [{"none": 1.0, "inline": 0.8}, {"inline": 0.8, "wide,inline": 0.8 * slower},
+                       {"inline": 0.8, "inline,masked": 0.9}]
+    # from a start that has a hint, the hint goes if the kernel is faster without it
+    cost = {INLINE_STEPS: 1.0, NO_HINTS: 0.9, MASKED_STORES: 0.7}
+    assert choose(_timer(cost), [INLINE_STEPS, MASKED_STORES], INLINE_STEPS)[0] == MASKED_STORES
 
 
 def _acc(hints, **overrides):
@@ -118,3 +123,24 @@ def test_no_hint_changes_a_number(overrides):
     assert (np.isnan(plain[:, ACC.index("x_final")]).any() or overrides) and (
         (plain[:, ACC.index("n_sat")] > 0).any() or not overrides)
     assert plain.tobytes() == hinted.tobytes()
+
+
+def test_the_warm_up_records_what_it_chose_and_the_process_reads_it(fresh_choice, monkeypatch):
+    """record() with stand-in timings: inlining pays in the paper-mode kernels and
+    costs in the general ones, where masked stores pay."""
+    import tuner.simulator
+    from tuner._warmup import record
+
+    def seconds(family, hints, kp, ki, kd):
+        if family == "paper":
+            return 0.5 if hints & INLINE_STEPS else 1.0
+        return (0.5 if hints & MASKED_STORES else 1.0) * (1.2 if hints & INLINE_STEPS else 1.0)
+
+    monkeypatch.setattr(tuner.simulator, "hint_seconds", seconds)
+    entry = record()
+    assert entry["identity"] == _hints.cpu_identity()
+    assert entry["hints"] == {"paper": ["inline"], "general": ["masked"]}
+    steps = entry["seconds"]["general"]
+    assert set(steps[0]) == {"inline", "none"} and set(steps[-1]) == {"none", "masked"}
+    assert _hints.read_record(fresh_choice) == [entry]
+    assert (_hints.chosen("paper"), _hints.chosen("general")) == (INLINE_STEPS, MASKED_STORES)

@@ -15,7 +15,10 @@ kernel asks), in this order:
    (target, CPU name and features, as numba keys its caches, and the llvmlite
    version), so a package or checkout moved to another machine does not use it.
    An unreadable record counts as none.
-3. No hints: on a CPU nobody measured, the plain form of each kernel.
+3. :data:`DEFAULT`: on a CPU nobody measured, only the inlining of the step
+   functions, which was faster or no slower on every CPU measured (and shortens
+   the compile); no 512-bit width and no masked stores, each of which cost a third
+   of the throughput on one of them.
 
 The families are the paper-mode kernels (``paper``) and the general kernels
 (``general``) of :mod:`tuner.simulator`; the stability kernel has no hints.
@@ -27,9 +30,9 @@ import json
 import os
 from pathlib import Path
 
-from tuner._vectors import NO_HINTS, hint_bits
+from tuner._vectors import INLINE_STEPS, NO_HINTS, hint_bits
 
-__all__ = ["ENV", "FAMILIES", "RECORD", "chosen", "cpu_identity", "read_record",
+__all__ = ["DEFAULT", "ENV", "FAMILIES", "RECORD", "chosen", "cpu_identity", "read_record",
            "record_entry", "record_path", "wide_registers"]
 
 #: The environment variable that overrides the recorded choice.
@@ -38,6 +41,8 @@ ENV = "TUNER_KERNEL_HINTS"
 FAMILIES = ("paper", "general")
 #: The record's file name (in the package's ``__pycache__``).
 RECORD = "kernel_hints.json"
+#: The hints of every family on a CPU without a recorded choice.
+DEFAULT = INLINE_STEPS
 
 
 def record_path():
@@ -123,7 +128,7 @@ def _choice():
                         for family in FAMILIES}
             except (AttributeError, TypeError, ValueError):
                 break  # a damaged entry: as if there were none
-    return {family: NO_HINTS for family in FAMILIES}
+    return {family: DEFAULT for family in FAMILIES}
 
 
 def chosen(family):

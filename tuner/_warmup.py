@@ -10,10 +10,12 @@ they match (the machine and numba that built the package) and are ignored, with 
 compile as usual and no hints, everywhere else. Kernels of other loops (other
 plants, saturation, filters, other metric sets) compile on first use.
 
-The choice (:func:`record`): for each kernel family, starting from no hints, each
-hint of :mod:`tuner._vectors` is added in turn if the kernel with it runs at least
-:data:`MARGIN` faster, timed interleaved with the kernel without it on the same
-batch, best of a few runs. The 512-bit width hint is tried only on CPUs with
+The choice (:func:`record`): for each kernel family, starting from the default
+(:data:`tuner._hints.DEFAULT`), each hint of :mod:`tuner._vectors` in turn is
+switched (added, or removed if the default has it) and the switch kept if the
+kernel runs at least :data:`MARGIN` faster for it, timed interleaved with the
+kernel without it on the same batch, best of a few runs, on one thread (its CPU
+time, which the load of the machine changes little). The 512-bit width hint is tried only on CPUs with
 AVX-512 (elsewhere it compiles to the same machine code). ``TUNER_KERNEL_HINTS``
 set: no timing, the variable decides.
 
@@ -68,8 +70,8 @@ def _timed(seconds, candidates, repeat):
     return best
 
 
-def choose(seconds, bits, repeat=_REPEAT, margin=MARGIN):
-    """The hints that earn their place, one at a time.
+def choose(seconds, bits, start, repeat=_REPEAT, margin=MARGIN):
+    """The hints that earn their place, one switch at a time.
 
     Parameters
     ----------
@@ -77,26 +79,29 @@ def choose(seconds, bits, repeat=_REPEAT, margin=MARGIN):
         ``seconds(hints)``: the duration of one timed run of a kernel compiled with
         ``hints``.
     bits : sequence of int
-        The hints to try, in order.
+        The hints to switch, in order.
+    start : int
+        The hints to start from.
     repeat, margin : int, float
-        Runs per candidate; how much faster a hint must make the kernel.
+        Runs per candidate; how much faster a switch must make the kernel.
 
     Returns
     -------
     hints : int
         The bits kept.
-    timings : dict of str to float
-        The best seconds of each candidate, by its hint names (``"none"`` for none).
+    timings : list of dict
+        Per bit tried, the best seconds of the two candidates by their hint names
+        (``"none"`` for none).
     """
-    from tuner._vectors import NO_HINTS, hint_names
+    from tuner._vectors import hint_names
 
-    kept, timings = NO_HINTS, {}
+    kept, timings = start, []
     for bit in bits:
-        best = _timed(seconds, (kept, kept | bit), repeat)
-        for hints, value in best.items():
-            timings[",".join(hint_names(hints)) or "none"] = value
-        if best[kept | bit] < (1.0 - margin) * best[kept]:
-            kept |= bit
+        other = kept ^ bit
+        best = _timed(seconds, (kept, other), repeat)
+        timings.append({",".join(hint_names(h)) or "none": value for h, value in best.items()})
+        if best[other] < (1.0 - margin) * best[kept]:
+            kept = other
     return kept, timings
 
 
@@ -109,6 +114,8 @@ def record():
     dict
         The entry written.
     """
+    from numba import get_num_threads, set_num_threads
+
     from tuner import _hints, simulator
     from tuner._vectors import INLINE_STEPS, MASKED_STORES, WIDE_VECTORS, hint_names
     from tuner.io import write_json
@@ -118,10 +125,16 @@ def record():
              rng.uniform(0, 6, _TRIPLES))
     bits = [INLINE_STEPS] + ([WIDE_VECTORS] if _hints.wide_registers() else []) + [MASKED_STORES]
     hints, seconds = {}, {}
-    for family in _hints.FAMILIES:
-        kept, seconds[family] = choose(
-            lambda h, family=family: simulator.hint_seconds(family, h, *gains), bits)
-        hints[family] = hint_names(kept)
+    threads = get_num_threads()
+    set_num_threads(1)
+    try:
+        for family in _hints.FAMILIES:
+            kept, seconds[family] = choose(
+                lambda h, family=family: simulator.hint_seconds(family, h, *gains), bits,
+                _hints.DEFAULT)
+            hints[family] = hint_names(kept)
+    finally:
+        set_num_threads(threads)
     path = _hints.record_path()
     path.parent.mkdir(parents=True, exist_ok=True)
     entry = _hints.record_entry(_hints.read_record(path), _hints.cpu_identity(), hints, seconds)

@@ -831,9 +831,12 @@ _HINT_WORKLOADS = {"paper": ({}, _NO_SUMS), "general": ({"w_max": 15.0}, _BASIC_
 
 
 def hint_seconds(family, hints, kp, ki, kd):
-    """Seconds of one batch run of a kernel family compiled with given hints.
+    """CPU seconds of the calling thread in one batch run of a kernel family compiled
+    with given hints.
 
-    What :mod:`tuner._warmup` times to choose each family's hints on this CPU.
+    What :mod:`tuner._warmup` times, on one thread, to choose each family's hints on
+    this CPU: the thread's CPU time measures the machine code, and little of what
+    other processes on the machine do.
 
     Parameters
     ----------
@@ -851,9 +854,9 @@ def hint_seconds(family, hints, kp, ki, kd):
     """
     overrides, sums = _HINT_WORKLOADS[family]
     s = make_settings(**overrides)
-    start = time.perf_counter()
+    start = time.thread_time()
     _run(kp, ki, kd, s, False, sums=sums, rise=False, hints=hints)
-    return time.perf_counter() - start
+    return time.thread_time() - start
 
 
 def simulate(kp, ki, kd, *, settings=None, margins=False, **overrides):
