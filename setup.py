@@ -1,7 +1,8 @@
-"""Build hook: compile the first run's numba kernels into the package being built.
+"""Build hook: choose the kernels' code-generation hints on this CPU and compile the
+first run's numba kernels into the package being built.
 
 Everything else about the package is in pyproject.toml. See tuner/_warmup.py for
-why and when the shipped caches are used; set TUNER_NO_WARMUP=1 to skip.
+why and when the shipped choice and caches are used; set TUNER_NO_WARMUP=1 to skip.
 """
 
 import os
@@ -13,7 +14,7 @@ from setuptools.command.build_py import build_py
 
 
 class BuildWithKernels(build_py):
-    """``build_py``, then :func:`tuner._warmup.warm` on the built copy (not for
+    """``build_py``, then :func:`tuner._warmup.main` on the built copy (not for
     editable installs, whose source folder keeps its own cache)."""
 
     def run(self):
@@ -27,7 +28,8 @@ class BuildWithKernels(build_py):
         env["PYTHONPATH"] = os.pathsep.join(
             [os.path.abspath(self.build_lib)] + [p for p in env.get("PYTHONPATH", "").split(
                 os.pathsep) if p])
-        self.announce("compiling the first run's numba kernels into the package", level=2)
+        self.announce("choosing the kernels' hints and compiling the first run's numba "
+                      "kernels into the package", level=2)
         proc = subprocess.run([sys.executable, "-m", "tuner._warmup"], env=env,
                               cwd=self.build_lib, capture_output=True, text=True)
         if proc.returncode != 0:

@@ -121,7 +121,6 @@ def _inline_into_callers(typingctx, hints):
     return types.none(hints), codegen
 
 
-
 def _float_pair(old, new):
     return isinstance(old, types.Float) and old == new
 
@@ -131,43 +130,40 @@ def _call_intrinsic(builder, name, args):
     return builder.call(cgutils.get_or_insert_function(builder.module, fnty, name), args)
 
 
-@intrinsic(prefer_literal=True)
-def _running_max(typingctx, old, new, hints):
-    """``max(old, new)``, the new value of a running maximum ``old`` (never NaN).
+def _running_extreme(name, above, doc):
+    """The typing of a running extreme: ``new`` replaces ``old`` where ``new above old``
+    (Python's ``max`` for ``">"``, ``min`` for ``"<"``), else ``llvm.<name>``."""
 
-    With :data:`MASKED_STORES`, Python's ``max``: a select, which LLVM makes a
-    masked store when it is stored back where ``old`` was loaded. Without,
-    ``llvm.maxnum``: the same number for an ``old`` that is not NaN (x86 computes
-    it as ``new > old ? new : old`` after a NaN check of ``old``), and no masked store.
-    """
-    if not _float_pair(old, new):
-        return None
-    masked = _literal_hints(hints) & MASKED_STORES
+    def typer(typingctx, old, new, hints):
+        if not _float_pair(old, new):
+            return None
+        masked = _literal_hints(hints) & MASKED_STORES
 
-    def codegen(context, builder, signature, args):
-        a, b, _ = args
-        if masked:
-            return builder.select(builder.fcmp_ordered(">", b, a), b, a)
-        return _call_intrinsic(builder, f"llvm.maxnum.f{old.bitwidth}", [a, b])
+        def codegen(context, builder, signature, args):
+            a, b, _ = args
+            if masked:
+                return builder.select(builder.fcmp_ordered(above, b, a), b, a)
+            return _call_intrinsic(builder, f"llvm.{name}.f{old.bitwidth}", [a, b])
 
-    return old(old, new, hints), codegen
+        return old(old, new, hints), codegen
+
+    typer.__name__ = f"_running_{name[:3]}"
+    typer.__doc__ = doc
+    return intrinsic(prefer_literal=True)(typer)
 
 
-@intrinsic(prefer_literal=True)
-def _running_min(typingctx, old, new, hints):
-    """``min(old, new)`` for a running minimum ``old`` (never NaN); the forms as in
-    :func:`_running_max` (``llvm.minnum`` without :data:`MASKED_STORES`)."""
-    if not _float_pair(old, new):
-        return None
-    masked = _literal_hints(hints) & MASKED_STORES
+_running_max = _running_extreme("maxnum", ">", """``max(old, new)``, the new value of a
+running maximum ``old`` (never NaN).
 
-    def codegen(context, builder, signature, args):
-        a, b, _ = args
-        if masked:
-            return builder.select(builder.fcmp_ordered("<", b, a), b, a)
-        return _call_intrinsic(builder, f"llvm.minnum.f{old.bitwidth}", [a, b])
-
-    return old(old, new, hints), codegen
+With :data:`MASKED_STORES`, Python's ``max``: a select, which LLVM makes a masked store
+when it is stored back where ``old`` was loaded. Without, ``llvm.maxnum``: the same
+number for an ``old`` that is not NaN (x86 computes it as ``new > old ? new : old``
+after a NaN check of ``old``, signed zeros included), and no masked store.
+""")
+_running_min = _running_extreme("minnum", "<", """``min(old, new)`` for a running minimum
+``old`` (never NaN); the forms as in :func:`_running_max` (``llvm.minnum`` without
+:data:`MASKED_STORES`).
+""")
 
 
 @intrinsic(prefer_literal=True)
