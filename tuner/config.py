@@ -48,6 +48,7 @@ __all__ = [
     "load_hardware_config",
     "load_map_config",
     "load_yaml",
+    "parse_yaml",
     "reference_label",
     "simulation_settings",
     "validate_config",
@@ -740,18 +741,33 @@ def load_yaml(path):
     from tuner.limits import MAX_YAML_BYTES
 
     path = Path(path)
-    text = read_input(path, "a YAML file", ConfigError, limit=MAX_YAML_BYTES)
+    return parse_yaml(read_input(path, "a YAML file", ConfigError, limit=MAX_YAML_BYTES), path)
+
+
+def parse_yaml(text, name):
+    """:func:`load_yaml` of a text (safe YAML, duplicate keys refused); ``name`` names it
+    in errors.
+
+    Examples
+    --------
+    >>> parse_yaml("tf: {num: [1], den: [1, 1]}", "pasted")
+    {'tf': {'num': [1], 'den': [1, 1]}}
+    >>> parse_yaml("a: 1\\na: 2", "pasted")
+    Traceback (most recent call last):
+    ...
+    tuner.errors.ConfigError: pasted:2:1: YAML syntax error: duplicate key 'a'
+    """
     try:
         data = yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 - a SafeLoader subclass
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f":{mark.line + 1}:{mark.column + 1}" if mark is not None else ""
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise ConfigError(f"{path}{where}: YAML syntax error: {problem}") from None
+        raise ConfigError(f"{name}{where}: YAML syntax error: {problem}") from None
     if data is None:
-        raise ConfigError(f"{path}: empty config file")
+        raise ConfigError(f"{name}: empty config file")
     if not isinstance(data, dict):
-        raise ConfigError(f"{path}: the top level must be a mapping of keys (got {type(data).__name__})")
+        raise ConfigError(f"{name}: the top level must be a mapping of keys (got {type(data).__name__})")
     return data
 
 

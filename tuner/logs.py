@@ -53,7 +53,8 @@ from tuner.io import read_input
 from tuner.limits import MAX_LOG_VALUE, MAX_TABLE_ROWS
 
 __all__ = ["COLUMNS", "MIN_ROWS", "SAMPLING_TOLERANCE", "STEP_RTOL", "ExperimentLog", "as_log",
-           "check_excited", "log_from_arrays", "read_columns", "read_log"]
+           "check_excited", "log_from_arrays", "parse_columns", "parse_log", "read_columns",
+           "read_log"]
 
 #: Required columns, then the optional reference.
 COLUMNS = ("t", "u", "y", "r")
@@ -216,8 +217,18 @@ def read_columns(path, required, optional=(), what="a table"):
         (no file, empty, unknown or missing column, text or NaN, ragged rows).
     """
     path = Path(path)
-    name = str(path)
-    text = read_input(path, what)
+    return parse_columns(read_input(path, what), str(path), required, optional, what)
+
+
+def parse_columns(text, name, required, optional=(), what="a table"):
+    """:func:`read_columns` of the text of a CSV file; ``name`` names it in errors.
+
+    Examples
+    --------
+    >>> columns, lines = parse_columns("t,y\\n0,1\\n0.5,2\\n", "pasted", ("t", "y"))
+    >>> columns["y"].tolist(), lines
+    ([1.0, 2.0], [2, 3])
+    """
     try:
         records = [(i, rec) for i, rec in enumerate(csv.reader(io.StringIO(text, newline="")),
                                                     start=1)
@@ -263,6 +274,21 @@ def read_log(path):
     """
     columns, lines = read_columns(path, _REQUIRED, COLUMNS[3:], what="a log")
     return _build(columns, str(path), Path(path), lines)
+
+
+def parse_log(text, name="log"):
+    """An :class:`ExperimentLog` from the text of a CSV log, checked as :func:`read_log`
+    checks a file; ``name`` names it in errors (an uploaded file's name, say).
+
+    Examples
+    --------
+    >>> rows = "\\n".join(f"{0.1 * k:g},1,{k}" for k in range(12))
+    >>> log = parse_log("t,u,y\\n" + rows, "upload.csv")
+    >>> len(log), log.dt, log.path is None
+    (12, 0.1, True)
+    """
+    columns, lines = parse_columns(text, name, _REQUIRED, COLUMNS[3:], what="a log")
+    return _build(columns, name, None, lines)
 
 
 def log_from_arrays(t, u, y, r=None, *, path=None):
