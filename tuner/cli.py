@@ -332,6 +332,18 @@ def _cmd_tune(args):
         console.print(f"results in {args.out}/", highlight=False)
 
 
+def _cmd_app(args):
+    from tuner.app import serve
+
+    def ready(url):
+        print(f"tuner app: {url} (Ctrl-C stops it)", flush=True)
+
+    try:
+        serve(args.config, args.plant, args.h, host=args.host, port=args.port, ready=ready)
+    except KeyboardInterrupt:
+        print("tuner app: stopped", flush=True)
+
+
 def _cmd_validate(args):
     from tuner.study import validate_any
 
@@ -942,6 +954,18 @@ def _build_parser():
     p.add_argument("--quiet", action="store_true", help="no progress display")
     p.add_argument("--progress", action="store_true", help="show progress even without a terminal")
     p.set_defaults(func=_cmd_tune)
+
+    p = sub.add_parser("app", help="a tuning app in the browser (a local web server)")
+    p.add_argument("config", nargs="?", metavar="CONFIG", help="a plants study config (default: "
+                   "the checkout's configs/plants.yaml) or a config saved by the app")
+    p.add_argument("--plant", metavar="PLANT.yaml", help="start with this plant (a tf/zpk/ss "
+                   "mapping or an identified model.yaml)")
+    p.add_argument("--h", type=_finite_float, help="controller step (s) for --plant (a "
+                   "discrete plant's own dt by default)")
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default "
+                   "127.0.0.1: this machine only)")
+    p.add_argument("--port", type=_integer(0), default=0, help="port (default: a free one)")
+    p.set_defaults(func=_cmd_app)
 
     p = sub.add_parser("validate", help="check a config without running it")
     p.add_argument("config")
