@@ -229,7 +229,8 @@ def decode_upload(content, filename, limit):
     except (binascii.Error, ValueError):
         raise InputError(f"{filename}: the upload is not readable (bad base64)") from None
     if len(raw) > limit:
-        raise InputError(f"{filename}: {len(raw):,} bytes; at most {limit:,} (tuner.limits)")
+        raise InputError(f"{filename}: {len(raw):,} bytes; at most {limit:,} bytes "
+                         "(tuner.limits)")
     try:
         return raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:

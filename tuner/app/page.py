@@ -467,8 +467,8 @@ class Page:
     def _say(self, text, error=False):
         color = _BAD if error else "#336633"
         kind = "error" if error else "info"
-        self.w["message"].text = (f'<div class="{kind}" style="color:{color};min-height:1.2em">'
-                                  f"{html.escape(text)}</div>")
+        self.w["message"].text = (f'<div class="msg {kind}" style="color:{color};'
+                                  f'min-height:1.2em">{html.escape(text)}</div>')
 
     # -- the problem ------------------------------------------------------------------
 
@@ -568,10 +568,16 @@ class Page:
         self._say("plant: the pasted mapping")
 
     def _on_model_file(self, attr, old, new):
+        # the upload's file name arrives in the same message, after its content: read
+        # both on the next tick
+        if new:
+            self.doc.add_next_tick_callback(self._guarded(self._read_model_file))
+
+    def _read_model_file(self):
         from tuner.limits import MAX_YAML_BYTES
 
         name = self.w["model_file"].filename or "model.yaml"
-        text = decode_upload(new, name, MAX_YAML_BYTES)
+        text = decode_upload(self.w["model_file"].value, name, MAX_YAML_BYTES)
         mapping = plant_mapping(text, name=name)
         with self._silent():
             self.w["benchmark"].value = ""
@@ -579,12 +585,16 @@ class Page:
         self._say(f"plant from {name}")
 
     def _on_log_file(self, attr, old, new):
+        if new:
+            self.doc.add_next_tick_callback(self._guarded(self._read_log_file))
+
+    def _read_log_file(self):
         name = self.w["log_file"].filename or "log.csv"
-        log = read_log_upload(new, name)
+        log = read_log_upload(self.w["log_file"].value, name)
+        model = self.w["log_model"].value
         self._submit("identify", {"t": np.asarray(log.t), "u": np.asarray(log.u),
-                                  "y": np.asarray(log.y), "name": name,
-                                  "model": self.w["log_model"].value},
-                     f"identifying {self.w['log_model'].value} from {name}")
+                                  "y": np.asarray(log.y), "name": name, "model": model},
+                     f"identifying {model} from {name}")
 
     # -- gains ------------------------------------------------------------------------
 
