@@ -13,8 +13,8 @@ arrow key moves it). Each move is timed in the page itself (``performance.now()`
 Both are measured once with the page idle and once while an engine (optuna) runs in the
 session's worker. The target (issue 24) is a redraw in <= 100 ms for plants of <= 4
 states. Prints one JSON object; the machine's load varies between runs and is in it.
-With ``--screenshot PATH`` the page (the first plant, after its moves) is saved as a PNG
-(``docs/app.png``).
+With ``--screenshot PATH`` the page (the first plant after its moves, the Bode plot shown)
+is saved as a PNG (``docs/app.png``).
 
 Run: ``python benchmarks/bench_app.py [--plants lag3,lag4,int-lag3,dead-T1] [--moves 30]
 [--screenshot docs/app.png]``
@@ -73,6 +73,19 @@ def _moves(page, count):
             "painted": _summary([t[1] for t in timings])}
 
 
+def _screenshot(page, path):
+    """The page with the Bode plot shown and the previous design beside the current one."""
+    page.locator(".tuner-bode input").check()
+    for _ in range(3):
+        before = browser.draws(page)
+        browser.press_slider(page, "slider_kd", "ArrowLeft")
+        browser.wait_drawn(page, before)
+    page.wait_for_timeout(500)
+    page.screenshot(path=path, full_page=True)
+    page.locator(".tuner-bode input").uncheck()
+    page.wait_for_timeout(300)
+
+
 def _plant_info(name):
     from tuner.app.sources import load_start
     from tuner.plant import Plant
@@ -113,6 +126,8 @@ def main(argv=None):
                 browser.wait_job(page, before, timeout=300)
                 row = {"name": name, **_plant_info(name)}
                 row["idle"] = _moves(page, args.moves)
+                if i == 0 and args.screenshot:
+                    _screenshot(page, args.screenshot)
                 browser.select(page, "engine", "optuna")
                 before = browser.status(page)[0]
                 page.locator(".tuner-run button").click()
@@ -123,8 +138,6 @@ def main(argv=None):
                 browser.wait_job(page, before, ("cancelled", "done", "note"), timeout=60)
                 browser.select(page, "engine", "auto")
                 out["plants"].append(row)
-                if i == 0 and args.screenshot:
-                    page.screenshot(path=args.screenshot, full_page=True)
             chromium.close()
     finally:
         browser.stop_server(proc)
