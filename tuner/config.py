@@ -17,7 +17,7 @@ from typing import Annotated, Literal, Optional, Union
 import numpy as np
 from pydantic import AfterValidator, BaseModel, Field, model_validator
 
-from tuner.yaml_io import load_yaml as _load_yaml
+from tuner.yaml_io import load_yaml as _load_yaml, parse_yaml as _parse_yaml
 from tuner.defaults import (DEFAULT_BOUNDS, DEFAULT_WEIGHTS, GAINS, PAPER_GAINS, PAPER_UNSTABLE_GAINS,
                             SAFE_GAIN_MARGIN)
 from tuner._schema import (Finite, NonNegative, Positive, PositiveInt, Range, Seed, Strict,
@@ -50,6 +50,7 @@ __all__ = [
     "load_hardware_config",
     "load_map_config",
     "load_yaml",
+    "parse_yaml",
     "study_box",
     "simulation_settings",
     "validate_config",
@@ -726,6 +727,7 @@ class MapConfig(Strict):
 
 # the one YAML reader (tuner/yaml_io.py); configs read through it
 load_yaml = _load_yaml
+parse_yaml = _parse_yaml
 
 
 def validate_config(model, path):

@@ -35,8 +35,8 @@ from tuner.defaults import GAINS
 from tuner.errors import InputError
 from tuner.plant import PlantError, as_plant
 
-__all__ = ["CRITERIA", "DEFAULT_MS", "Design", "DesignError", "EXPANSIONS", "STRUCTURES",
-           "TAIL_TOL", "derive", "derive_bounds", "design_problem", "design_start", "tune"]
+__all__ = ["CRITERIA", "DEFAULT_MS", "Design", "DesignError", "EXPANSIONS", "NOT_FOR_PLANTS",
+           "STRUCTURES", "TAIL_TOL", "derive", "derive_bounds", "design_problem", "design_start", "tune"]
 
 #: Structure -> the gains it holds at 0.
 STRUCTURES = {"P": ("ki", "kd"), "PI": ("kd",), "PD": ("ki",), "PID": ()}
@@ -57,7 +57,7 @@ _BOUND_FACTORS = {"kp": 1.0, "ki": 2.0, "kd": 0.3}
 #: A gain within this fraction of its range of an upper bound sits on it.
 _ON_BOUND = 1e-3
 #: Engines that need more than a plant (a log).
-_NOT_FOR_PLANTS = ("vrft",)
+NOT_FOR_PLANTS = ("vrft",)
 
 
 class DesignError(InputError):
@@ -308,8 +308,8 @@ def tune(plant, structure="PID", *, h=None, ms=DEFAULT_MS, pm=None, gm=None, mks
     from tuner.engines import ENGINES, make_engine
 
     t0 = time.perf_counter()
-    if engine not in ENGINES or engine in _NOT_FOR_PLANTS:
-        usable = [e for e in ENGINES if e not in _NOT_FOR_PLANTS]
+    if engine not in ENGINES or engine in NOT_FOR_PLANTS:
+        usable = [e for e in ENGINES if e not in NOT_FOR_PLANTS]
         raise InputError(f"engine: {engine!r} cannot tune a plant; expected one of "
                          f"{', '.join(usable)}")
     problem = design_problem(plant, structure, h=h, ms=ms, pm=pm, gm=gm, mks=mks,
