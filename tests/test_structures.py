@@ -88,3 +88,227 @@ def test_a_filter_per_point_in_a_batch():
     np.testing.assert_array_equal(is_stable(6.0, 3.0, 4.0, tf=tf, settings=s), batch < 1)
     with pytest.raises(ValueError, match="tf: .* >= 0"):
         spectral_radius(6.0, 3.0, 4.0, tf=-0.1, settings=s)
+
+
+# -- the 2-DOF controller, feedforward and a filter per triple in the simulator ------
+
+from tests.reference_loop import backward3, simpson_paper_integral  # noqa: E402
+from tuner.simulator import simulate, simulate_many  # noqa: E402
+
+
+def _two_dof_response(gains, b, c, kff, tf, n, h=H):
+    """The plant output of a running loop (zero initial state) for a unit step, from
+    python-control: ``u = C_r r - C_y y`` with ``C_r = b kp + I + c kd Df + kff``,
+    ``C_y = kp + I + kd Df``, the plant sampled with a zero-order hold."""
+    kp, ki, kd = gains
+    z = control.tf([1.0, 0.0], [1.0], h)
+    alpha = 1.0 if tf == 0 else h / (tf + h)
+    d = alpha * z / (z - (1.0 - alpha)) * (z - 1) / (h * z)
+    i = ki * h / 2 * (z + 1) / (z - 1)
+    plant = control.tf(control.c2d(control.ss(control.tf(LAG3["tf"]["num"], LAG3["tf"]["den"])),
+                                   h, "zoh"))
+    c_r = b * kp + i + c * kd * d + kff
+    c_y = kp + i + kd * d
+    # y = P u, u = C_r r - C_y y: the loop around P through C_y, then C_r (state space:
+    # the tf division puts the integrator's poles through a cancellation)
+    closed = control.feedback(control.ss(plant), control.ss(c_y)) * control.ss(c_r)
+    t = np.arange(n + 1) * h
+    return control.forced_response(closed, t, np.ones(n + 1)).outputs
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+@pytest.mark.parametrize("b,c,kff,tf", [(0.5, 0.0, 0.0, 0.0), (0.7, 0.3, 0.0, 0.1),
+                                        (1.0, 1.0, 0.4, 0.05), (0.0, 0.5, 0.2, 0.3)])
+def test_two_dof_step_is_python_controls_two_dof_loop(b, c, kff, tf):
+    gains = (2.0, 1.0, 1.5)
+    s = make_settings(_settings(), start="running", horizon=8.0)
+    res = simulate(*gains, settings=s, b=b, c=c, kff=kff, tf=tf)
+    want = _two_dof_response(gains, b, c, kff, tf, s.steps)
+    assert np.max(np.abs(res.x - want)) < 1e-9 * max(1.0, np.max(np.abs(want)))
+    assert res.gains == {"kp": 2.0, "ki": 1.0, "kd": 1.5, "b": b, "c": c, "kff": kff, "tf": tf}
+
+
+def _slow_paper_two_dof(kp, ki, kd, b, c, kff, kdff, tf, ref, dist, h=0.01, dt_kin=0.02,
+                        r=0.05):
+    """The paper's loop (SPEC section 1, at rest: whole-history Simpson and 3-point
+    derivative) with u = kp (b r - x) + ki I(r - x) + kd Df(c r - x) + kff r + kdff d and
+    the disturbance d added at the wheel command."""
+    alpha = 1.0 if tf == 0 else h / (tf + h)
+    x, e, v, df = [0.0], [], [], 0.0
+    for k in range(len(ref) - 1):
+        e.append(ref[k] - x[-1])
+        v.append(c * ref[k] - x[-1])
+        deriv = backward3(np.asarray(v), h)
+        df = deriv if alpha == 1.0 else df + alpha * (deriv - df)
+        w = (kp * (b * ref[k] - x[-1]) + ki * simpson_paper_integral(np.asarray(e), h)
+             + kd * df + kff * ref[k] + kdff * dist[k])
+        x.append(x[-1] + (w + dist[k]) * r * dt_kin)
+    return np.asarray(x)
+
+
+@pytest.mark.parametrize("b,c,kff,kdff,tf", [(0.6, 0.2, 0.0, 0.0, 0.0), (1.0, 0.0, 0.5, -1.0, 0.0),
+                                             (0.3, 0.8, 0.1, -0.5, 0.04)])
+def test_two_dof_paper_loop_is_the_slow_transcription(b, c, kff, kdff, tf):
+    s = make_settings(reference_shape="sine", sine_amplitude=0.3, sine_frequency=0.2,
+                      disturbance=-2.0, disturbance_start=4.0, disturbance_measured=True,
+                      horizon=8.0)
+    res = simulate(10.8, 17.7, 3.2, settings=s, b=b, c=c, kff=kff, kdff=kdff, tf=tf)
+    t = np.arange(s.steps + 1) * s.h
+    dist = np.where(t >= 4.0, -2.0, 0.0)
+    want = _slow_paper_two_dof(10.8, 17.7, 3.2, b, c, kff, kdff, tf, res.ref, dist)
+    assert np.max(np.abs(res.x - want)) < 1e-9
+
+
+_LOOPS = [dict(), dict(w_max=15.0), dict(w_max=15.0, anti_windup="back-calculation"),
+          dict(plant={**LAG3, "delay": 0.1}, h=H, dt_kin=H, horizon=10.0, start="running"),
+          dict(derivative_filter=0.05, motor_tau=0.05, noise_std=0.001)]
+
+
+@pytest.mark.parametrize("loop", _LOOPS)
+def test_neutral_structure_is_todays_loop_bit_for_bit(loop):
+    s = make_settings(**loop)
+    base = simulate(10.8, 17.7, 3.2, settings=s)
+    neutral = simulate(10.8, 17.7, 3.2, settings=s, b=1.0, c=1.0, kff=0.0)
+    assert np.array_equal(base.x, neutral.x) and np.array_equal(base.w, neutral.w)
+    assert base.metrics == neutral.metrics
+
+
+def test_c_zero_is_derivative_on_measurement_bit_for_bit():
+    s = make_settings(plant=LAG3, h=H, dt_kin=H, horizon=10.0, start="running",
+                      reference_shape="sine", sine_amplitude=0.5)
+    on_y = simulate(2.0, 1.0, 1.5, settings=s, derivative_on="measurement")
+    c0 = simulate(2.0, 1.0, 1.5, settings=s, c=0.0)
+    assert np.array_equal(on_y.x, c0.x) and np.array_equal(on_y.w, c0.w)
+    assert not np.array_equal(c0.x, simulate(2.0, 1.0, 1.5, settings=s).x)
+
+
+def test_structure_from_settings_is_the_keyword():
+    s = make_settings(plant=LAG3, h=H, dt_kin=H, horizon=10.0, start="running")
+    kw = simulate(2.0, 1.0, 1.5, settings=s, b=0.4, c=0.2, kff=0.3, tf=0.1)
+    fixed = simulate(2.0, 1.0, 1.5, settings=s, setpoint_weight=0.4, derivative_weight=0.2,
+                     feedforward=0.3, derivative_filter=0.1)
+    assert np.array_equal(kw.x, fixed.x)
+    assert fixed.gains == {"kp": 2.0, "ki": 1.0, "kd": 1.5, "b": 0.4, "c": 0.2, "kff": 0.3,
+                           "tf": 0.1}
+
+
+def test_structure_per_triple_in_a_batch_is_each_run():
+    s = make_settings(plant=LAG3, h=H, dt_kin=H, horizon=10.0, start="running", w_max=3.0)
+    rng = np.random.default_rng(3)
+    n = 70  # more than one block
+    kp, ki, kd = rng.uniform(0.5, 3, n), rng.uniform(0, 1.5, n), rng.uniform(0, 2, n)
+    b, c, kff, tf = rng.uniform(0, 1, n), rng.uniform(0, 1, n), rng.uniform(0, 0.5, n), \
+        np.where(rng.uniform(size=n) < 0.3, 0.0, rng.uniform(0, 0.3, n))
+    batch = simulate_many(kp, ki, kd, settings=s, b=b, c=c, kff=kff, tf=tf, store=True)
+    for j in (0, 17, 64, 69):
+        one = simulate(kp[j], ki[j], kd[j], settings=s, b=b[j], c=c[j], kff=kff[j], tf=tf[j])
+        assert np.array_equal(batch.x[j], one.x)
+        # the kernel's running sum against compute_metrics' numpy sum
+        assert math.isclose(batch.metrics["iae"][j], one.metrics.iae, rel_tol=1e-12)
+    assert set(batch.structure) == {"b", "c", "kff", "tf"} and batch.structure["b"][5] == b[5]
+
+
+@pytest.mark.parametrize("kwargs,match", [
+    (dict(c=0.5, derivative_on="measurement"), "derivative_on"),
+    (dict(kdff=-1.0), "disturbance_measured"),
+    (dict(tf=-0.1), "tf"),
+    (dict(b=[0.5, 0.6]), "b"),
+    (dict(kff=float("nan")), "kff"),
+])
+def test_structure_errors_name_the_parameter(kwargs, match):
+    with pytest.raises((ValueError, TypeError), match=match):
+        simulate(2.0, 1.0, 1.5, **kwargs)
+
+
+# -- 2-DOF designs, engines and the objective ------------------------------------------
+
+import dataclasses  # noqa: E402
+
+import tuner  # noqa: E402
+from tuner.design import design_problem  # noqa: E402
+from tuner.engines import make_engine  # noqa: E402
+from tuner.objective import Objective, Scenario  # noqa: E402
+
+PID2_PLANT = control.tf([1.0], [1.0, 0.5, 0.1])  # MATLAB's pid2 example
+PID2_MATLAB = {"kp": 1.26, "ki": 0.255, "kd": 1.38, "b": 0.665, "c": 0.0}
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_two_dof_design_beats_matlabs_pid2_on_every_count():
+    """MATLAB's documented pid2 design, evaluated in the same sampled loop (h = 0.05 s,
+    trapezoid, backward2, a running start): tuner's PID2 at its Ms and overshoot has a
+    lower set-point IAE and a load IAE no larger."""
+    h = 0.05
+    s = design_problem(PID2_PLANT, "PID", h=h).settings
+    fb = {k: PID2_MATLAB[k] for k in ("kp", "ki", "kd")}
+    ms_ref = margins(**fb, settings=s).ms
+    load_ref = simulate(**fb, settings=s).metrics.iae
+    step = dataclasses.replace(s, ref=1.0, disturbance=0.0)
+    sp_ref = simulate(**fb, settings=step, b=PID2_MATLAB["b"], c=PID2_MATLAB["c"]).metrics
+    d = tuner.tune(PID2_PLANT, "PID2", h=h, ms=ms_ref, overshoot=sp_ref.overshoot)
+    assert d.status == "ok" and d.feasible and d.stable
+    assert d.ms <= ms_ref * (1 + 1e-6)
+    assert d.iae <= load_ref
+    got = simulate(d.gains["kp"], d.gains["ki"], d.gains["kd"], settings=step, b=d.gains["b"],
+                   c=d.gains["c"]).metrics
+    assert math.isclose(got.iae, d.derived["setpoint"]["iae"], rel_tol=1e-9)
+    assert got.iae < sp_ref.iae
+    assert got.overshoot <= sp_ref.overshoot + 1e-6  # the constraint's tolerance, in %
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_set_point_weights_leave_the_feedback_as_the_one_dof_design():
+    plant = control.tf([1.0], [1.0, 3.0, 3.0, 1.0])
+    one = tuner.tune(plant, "PI", h=0.1)
+    two = tuner.tune(plant, "PI2", h=0.1, overshoot=2.0)
+    assert {g: two.gains[g] for g in ("kp", "ki", "kd")} == one.gains
+    assert two.ms == one.ms and two.iae == one.iae
+    sp = two.derived["setpoint"]
+    assert sp["iae"] <= sp["one_dof_iae"] and sp["overshoot"] <= 2.0 * (1 + 1e-6)
+    assert set(two.gains) == {"kp", "ki", "kd", "b"} and 0.0 <= two.gains["b"] <= 1.0
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_a_tuned_filter_design_reports_the_margins_of_its_filter():
+    d = tuner.tune(control.tf([1.0], [1.0, 3.0, 3.0, 1.0]), "PIDF", h=0.1)
+    assert 0.0 <= d.gains["tf"] <= d.bounds["tf"][1]
+    s = d.settings
+    m = margins(d.gains["kp"], d.gains["ki"], d.gains["kd"], settings=s, tf=d.gains["tf"])
+    assert d.ms == m.ms and d.ms <= 1.4 * (1 + 1e-6)
+
+
+def _step_objective(**kw):
+    s = make_settings(_settings(), start="running", horizon=15.0)
+    return Objective([Scenario("step", s)], weights={"iae": 1.0},
+                     bounds={"kp": (0.0, 5.0), "ki": (0.0, 2.0), "kd": (0.0, 4.0)}, **kw)
+
+
+def test_a_fixed_structure_parameter_is_every_scenarios_setting():
+    obj = _step_objective(fixed={"b": 0.4, "tf": 0.1})
+    s = obj.scenarios[0].settings
+    assert (s.setpoint_weight, s.derivative_filter) == (0.4, 0.1)
+    z = np.array([[2.0, 1.0, 1.5]])
+    want = simulate(2.0, 1.0, 1.5, settings=_step_objective().scenarios[0].settings, b=0.4,
+                    tf=0.1).metrics.iae
+    assert math.isclose(obj.evaluate(z).cost[0], want, rel_tol=1e-12)
+    assert obj.gains_dict(z) == {"kp": 2.0, "ki": 1.0, "kd": 1.5, "b": 0.4, "tf": 0.1}
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+@pytest.mark.parametrize("engine", ["casadi", "classical", "cvxpy"])
+def test_engines_of_the_gains_say_what_they_held(engine):
+    obj = _step_objective(tune=("b",), constraints={"ms": {"max": 1.6}})
+    res = make_engine(engine, seed=0).tune(obj)
+    assert res.gains["b"] == 1.0
+    assert res.status != "ok" and res.message.startswith(f"held b = 1: {engine} tunes")
+
+
+def test_black_box_engines_tune_the_weights():
+    """With an overshoot bound the weights buy IAE: the 2-DOF optimum beats the 1-DOF one."""
+    bound = {"overshoot": {"max": 1.0}, "ms": {"max": 1.6}}
+    two = make_engine("auto", seed=0).tune(_step_objective(tune=("b", "c"), constraints=bound))
+    one = make_engine("auto", seed=0).tune(_step_objective(constraints=bound))
+    assert two.feasible and one.feasible and two.status == "ok"
+    assert two.cost < one.cost * (1 - 1e-3)
+    assert 0 <= two.gains["b"] <= 1 and 0 <= two.gains["c"] <= 1
+    assert min(two.gains["b"], two.gains["c"]) < 0.99

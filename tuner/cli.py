@@ -306,8 +306,8 @@ def _cmd_tune(args):
         print(dumps(doc))
         return
     g = design.gains
-    table = Table(title=f"{design.structure} for {args.plant}: kp={g['kp']:.6g}  "
-                        f"ki={g['ki']:.6g}  kd={g['kd']:.6g}")
+    table = Table(title=f"{design.structure} for {args.plant}: "
+                        + "  ".join(f"{k}={v:.6g}" for k, v in g.items()))
     table.add_column("")
     table.add_column("value", justify="right")
     bound = {k: " (<= {max:g})".format(**v) if "max" in v else " (>= {min:g})".format(**v)
@@ -327,6 +327,11 @@ def _cmd_tune(args):
             ("h, horizon", f"{design.h:g} s, {design.horizon:g} s"
                            + ("" if design.settled else " (not settled)")),
             ("time", f"{design.wall_time_s:.2f} s"))
+    sp = design.derived.get("setpoint")
+    if sp is not None:  # a 2-DOF design's second stage: the set-point weights
+        rows += (("set-point step (weights)", f"IAE {sp['iae']:.5g}, overshoot "
+                  f"{sp['overshoot']:.3g} % (b = c = 1: IAE {sp['one_dof_iae']:.5g}, "
+                  f"{sp['one_dof_overshoot']:.3g} %); {sp['engine']}: {sp['status']}"),)
     for name, value in rows:
         table.add_row(name, value)
     for name in ("amigo", "simc"):

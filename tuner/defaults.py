@@ -16,7 +16,7 @@ Examples
 from types import MappingProxyType
 
 __all__ = ["DEFAULT_BOUNDS", "DEFAULT_WEIGHTS", "GAINS", "MIN_STEADY_CYCLES", "PAPER_GAINS",
-           "PAPER_UNSTABLE_GAINS", "PARAMETERS", "PARAMETER_BOUNDS", "SAFE_GAIN_MARGIN",
+           "NEUTRAL_STRUCTURE", "PAPER_UNSTABLE_GAINS", "PARAMETERS", "PARAMETER_BOUNDS", "SAFE_GAIN_MARGIN",
            "STRUCTURE_PARAMETERS", "WHEEL_RADIUS"]
 
 #: The gain names, in the order of every gain vector and gain axis.
@@ -30,6 +30,9 @@ GAINS = ("kp", "ki", "kd")
 STRUCTURE_PARAMETERS = MappingProxyType({
     "b": "setpoint_weight", "c": "derivative_weight", "kff": "feedforward",
     "kdff": "disturbance_feedforward", "tf": "derivative_filter"})
+
+#: The structure parameters' neutral values: the paper's one-degree-of-freedom PID.
+NEUTRAL_STRUCTURE = MappingProxyType({"b": 1.0, "c": 1.0, "kff": 0.0, "kdff": 0.0, "tf": 0.0})
 
 #: Every controller parameter, in the order of every parameter vector.
 PARAMETERS = GAINS + tuple(STRUCTURE_PARAMETERS)

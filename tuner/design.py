@@ -36,10 +36,19 @@ from tuner.errors import InputError
 from tuner.plant import PlantError, as_plant
 
 __all__ = ["CRITERIA", "DEFAULT_MS", "Design", "DesignError", "EXPANSIONS", "NOT_FOR_PLANTS",
-           "STRUCTURES", "TAIL_TOL", "derive", "derive_bounds", "design_problem", "design_start", "tune"]
+           "STRUCTURES", "STRUCTURE_TUNES", "TAIL_TOL", "derive", "derive_bounds", "design_problem", "design_start", "tune"]
 
-#: Structure -> the gains it holds at 0.
-STRUCTURES = {"P": ("ki", "kd"), "PI": ("kd",), "PD": ("ki",), "PID": ()}
+#: Structure -> the gains it holds at 0. The 2-DOF (``2``) and filtered (``F``) forms
+#: hold what their one-degree-of-freedom form holds (:data:`STRUCTURE_TUNES`).
+STRUCTURES = {"P": ("ki", "kd"), "PI": ("kd",), "PD": ("ki",), "PID": (),
+              "PI2": ("kd",), "PID2": (), "PIDF": (), "PIDF2": ()}
+#: Structure -> the structure parameters it tunes besides its gains: the derivative
+#: filter ``tf`` with the gains, the set-point weights ``b`` (and ``c``) after them, on
+#: the set-point step (the feedback is tuned for the criterion, the weights for the
+#: set-point response: they do not change the loop).
+STRUCTURE_TUNES = {"PI2": ("b",), "PID2": ("b", "c"), "PIDF": ("tf",), "PIDF2": ("tf", "b", "c")}
+#: The filter's derived upper bound, as a fraction of the ultimate period Tu.
+_TF_BOUND = 0.1
 #: What the IAE is measured on.
 CRITERIA = ("load", "setpoint")
 #: The default robustness bound (AMIGO's design point).
@@ -170,7 +179,10 @@ def design_problem(plant, structure="PID", *, h=None, ms=DEFAULT_MS, pm=None, gm
     if p is None:
         raise InputError("plant: needed (a python-control system, a tuner.Plant or a mapping)")
     h = _step(p, h)
-    constraints = _constraints(ms, pm, gm, mks, overshoot, criterion)
+    # a 2-DOF design bounds the overshoot in its second stage, the set-point weights'
+    two_dof = any(p in ("b", "c") for p in STRUCTURE_TUNES.get(structure, ()))
+    constraints = _constraints(ms, pm, gm, mks, None if two_dof and criterion == "load"
+                               else overshoot, criterion)
     scenario = ({"ref": 0.0, "disturbance": 1.0} if criterion == "load" else {"ref": 1.0})
     base = dict(plant=p, h=h, dt_kin=h, integral=integral, derivative=derivative, **scenario)
     try:
@@ -199,8 +211,11 @@ def design_problem(plant, structure="PID", *, h=None, ms=DEFAULT_MS, pm=None, gm
     _check_error_vanishes(settings, structure, criterion)
     given = dict(bounds or {})
     for g in given:
-        if g not in GAINS:
-            raise InputError(f"bounds.{g}: unknown gain; expected kp, ki or kd")
+        if g not in GAINS + ("tf",):
+            raise InputError(f"bounds.{g}: unknown gain; expected kp, ki, kd or tf")
+        if g == "tf" and "tf" not in STRUCTURE_TUNES.get(structure, ()):
+            raise InputError(f"bounds.tf: structure {structure} does not tune the filter "
+                             "(PIDF and PIDF2 do)")
     box = derive_bounds(derived, structure)
     box.update({g: tuple(float(v) for v in b) for g, b in given.items()})
     derived["given_bounds"] = sorted(given)
@@ -212,7 +227,8 @@ def derive_bounds(derived, structure):
     """Box bounds of the free gains from the plant's scales and classical designs.
 
     ``kp <= Ku``, ``ki <= 2 Ku/Tu``, ``kd <= 0.3 Ku Tu`` (module docstring), each raised
-    to twice the largest classical design's gain; lower bounds 0.
+    to twice the largest classical design's gain, and a tuned filter ``tf <= 0.1 Tu``;
+    lower bounds 0.
 
     Parameters
     ----------
@@ -237,6 +253,8 @@ def derive_bounds(derived, structure):
             if isinstance(gains, dict):
                 hi = max(hi, 2.0 * gains[g])
         out[g] = (0.0, float(hi))
+    if "tf" in STRUCTURE_TUNES.get(structure, ()):
+        out["tf"] = (0.0, float(_TF_BOUND * tu))
     return out
 
 
@@ -349,8 +367,41 @@ def tune(plant, structure="PID", *, h=None, ms=DEFAULT_MS, pm=None, gm=None, mks
         raise DesignError(_unstabilisable(obj, settings, structure, box))
     if not res.feasible:
         raise DesignError(_unreachable(obj, settings, structure, seed))
+    weights = [p for p in STRUCTURE_TUNES.get(structure, ()) if p in ("b", "c")]
+    if weights:
+        res = _tune_weights(res, settings, weights, overshoot, engine, seed, derived)
     return _design(res, obj, settings, box, derived, structure, objective,
                    _tail(res.gains, settings) <= TAIL_TOL, time.perf_counter() - t0)
+
+
+def _tune_weights(res, settings, weights, overshoot, engine, seed, derived):
+    """Second stage of a 2-DOF design: the set-point weights for the set-point step
+    (IAE, with the overshoot bound if given), the feedback of ``res`` held; returns
+    ``res`` with the weights in its gains and the stage recorded in ``derived``."""
+    from tuner.engines import ENGINES, make_engine
+    from tuner.objective import Constraint, Objective, Scenario
+
+    step = replace(settings, ref=1.0, disturbance=0.0)
+    fixed = {k: v for k, v in res.gains.items() if k not in weights}
+    constraints = [] if overshoot is None else [Constraint("overshoot", max=float(overshoot))]
+    obj = Objective([Scenario("setpoint", step)], weights={"iae": 1.0}, fixed=fixed,
+                    tune=tuple(weights), constraints=constraints)
+    # an engine that tunes the gains only would hold the weights: the auto engine then
+    name = engine if not getattr(ENGINES[engine].tune, "gains_only", False) else "auto"
+    out = make_engine(name, seed=seed).tune(obj)
+    from tuner.simulator import simulate
+
+    one_dof = simulate(fixed["kp"], fixed["ki"], fixed["kd"], settings=step,
+                       tf=fixed.get("tf")).metrics
+    derived["setpoint"] = {
+        "engine": name, "status": out.status, "message": out.message,
+        "iae": float(out.metrics["setpoint"]["iae"]),
+        "overshoot": float(out.metrics["setpoint"]["overshoot"]),
+        "one_dof_iae": float(one_dof.iae), "one_dof_overshoot": float(one_dof.overshoot)}
+    status = res.status if out.status == "ok" else out.status
+    return replace(res, gains={**res.gains, **{p: out.gains[p] for p in weights}}, status=status,
+                   message=f"{res.message}; weights: {out.status}" if res.message else
+                   f"weights: {out.status}")
 
 
 # -- helpers --------------------------------------------------------------------------
@@ -400,6 +451,7 @@ def _objective(settings, structure, box, constraints):
     try:
         return Objective([Scenario(name, settings)], weights={"iae": 1.0},
                          fixed={g: 0.0 for g in STRUCTURES[structure]}, bounds=box,
+                         tune=("tf",) if "tf" in STRUCTURE_TUNES.get(structure, ()) else (),
                          constraints=constraints)
     except (TypeError, ValueError) as exc:
         raise InputError(str(exc)) from None
@@ -472,7 +524,8 @@ def design_start(derived, box):
     """The first classical design (AMIGO, then SIMC) inside ``box``, or ``None``."""
     for name in ("amigo", "simc"):
         gains = derived.get(name)
-        if isinstance(gains, dict) and all(lo <= gains[g] <= hi for g, (lo, hi) in box.items()):
+        if isinstance(gains, dict) and all(lo <= gains[g] <= hi for g, (lo, hi) in box.items()
+                                           if g in GAINS):
             return gains
     return None
 
@@ -480,7 +533,9 @@ def design_start(derived, box):
 def _inside(gains, box):
     if gains is None:
         return None
-    return {g: float(np.clip(v, *box[g])) if g in box else 0.0 for g, v in gains.items()}
+    # an engine starts from gains; a tuned filter starts where the engine puts it
+    return {g: float(np.clip(v, *box[g])) if g in box else 0.0 for g, v in gains.items()
+            if g in GAINS}
 
 
 def _tail(gains, settings):
@@ -488,8 +543,10 @@ def _tail(gains, settings):
     from tuner.simulator import simulate
 
     kp, ki, kd = (gains[g] for g in GAINS)
-    now = simulate(kp, ki, kd, settings=settings).metrics.iae
-    longer = simulate(kp, ki, kd, settings=replace(settings, horizon=2.0 * settings.horizon))
+    tf = gains.get("tf")
+    now = simulate(kp, ki, kd, settings=settings, tf=tf).metrics.iae
+    longer = simulate(kp, ki, kd, settings=replace(settings, horizon=2.0 * settings.horizon),
+                      tf=tf)
     later = longer.metrics.iae
     if not (math.isfinite(now) and math.isfinite(later)) or later == 0:
         return math.inf if later != 0 else 0.0
@@ -552,8 +609,9 @@ def _design(res, obj, settings, box, derived, structure, criterion, settled, wal
     g = res.gains
     scenario = obj.scenarios[0].name
     m = res.metrics[scenario]
-    freq = margins(g["kp"], g["ki"], g["kd"], settings=settings)
-    gm = float(gain_margin(g["kp"], g["ki"], g["kd"], settings=settings))
+    tf = g.get("tf")
+    freq = margins(g["kp"], g["ki"], g["kd"], settings=settings, tf=tf)
+    gm = float(gain_margin(g["kp"], g["ki"], g["kd"], settings=settings, tf=tf))
     return Design(gains=dict(g), iae=float(m["iae"]), ms=float(freq.ms), mt=float(freq.mt),
                   mks=float(freq.mks),
                   gain_margin=gm, phase_margin=float(freq.phase_margin),

@@ -51,7 +51,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from tuner._checks import check_number, did_you_mean, plain
-from tuner.defaults import (DEFAULT_BOUNDS, DEFAULT_WEIGHTS, GAINS, PARAMETER_BOUNDS, PARAMETERS,
+from tuner.defaults import (DEFAULT_BOUNDS, DEFAULT_WEIGHTS, GAINS, NEUTRAL_STRUCTURE,
+                            PARAMETER_BOUNDS, PARAMETERS,
                             STRUCTURE_PARAMETERS)
 from tuner.frequency import LTI_RULES
 from tuner.metrics import (CONSTRAINABLE, FREQUENCY_METRICS, METRIC_NAMES, TARGET_METRICS,
@@ -103,14 +104,16 @@ def check_uncertainty_range(key, lo, hi):
 
 
 def check_bound(key, low, high):
-    """Check one constraint's sides: at least one given, each a positive number, and
-    ``low < high``; raises ``ValueError`` naming ``key`` (the config's and the
-    objective's one check)."""
+    """Check one constraint's sides: at least one given, each a positive number (an
+    overshoot's max may be 0: no overshoot), and ``low < high``; raises ``ValueError``
+    naming ``key`` (the config's and the objective's one check)."""
     if low is None and high is None:
         raise ValueError(f"{key}: needs min or max")
     for side, value in (("min", low), ("max", high)):
         if value is not None:
-            check_number(f"{key}.{side}", value, positive=True, error=ValueError)
+            zero = side == "max" and key.endswith(".overshoot")
+            check_number(f"{key}.{side}", value, positive=not zero, nonnegative=zero,
+                         error=ValueError)
     if low is not None and high is not None and not low < high:
         raise ValueError(f"{key}.min: must be < max (got {plain(low)}, {plain(high)})")
 
@@ -152,7 +155,7 @@ class Constraint:
         out = np.full(values.shape, np.inf)
         with np.errstate(invalid="ignore"):
             if self.max is not None:
-                out = np.minimum(out, (self.max - values) / self.max)
+                out = np.minimum(out, (self.max - values) / _scale(self.max))
             if self.min is not None:
                 out = np.minimum(out, (values - self.min) / self.min)
         return np.where(np.isnan(values), -np.inf, out)
@@ -164,11 +167,17 @@ class Constraint:
         out = np.zeros(values.shape)
         with np.errstate(invalid="ignore"):
             if self.max is not None:
-                out = out + np.maximum(values - self.max, 0.0) / self.max
+                out = out + np.maximum(values - self.max, 0.0) / _scale(self.max)
             if self.min is not None:
                 out = out + np.maximum(self.min - values, 0.0) / self.min
         out = np.where(out <= CONSTRAINT_TOL, 0.0, out)
         return np.where(np.isnan(values), np.inf, out)
+
+
+def _scale(bound):
+    """What a constraint's slack is relative to: its bound, or one unit of the metric
+    for a bound of 0 (no overshoot)."""
+    return bound if bound > 0 else 1.0
 
 
 def _constraints(spec):
@@ -451,6 +460,18 @@ class Objective:
                                                  for sc in self.scenarios):
             raise ValueError("kdff: no scenario measures its disturbance (disturbance_measured: "
                              "true); the disturbance feedforward would see nothing")
+        # a fixed structure parameter is a setting of every scenario: one home for it, read
+        # by every back-end (the simulator, the exact stability test, the engines' models)
+        held = {STRUCTURE_PARAMETERS[p]: self.fixed[p] for p in STRUCTURE_PARAMETERS
+                if p in self.fixed}
+        if held:
+            def _held(sc):
+                # kdff acts on a measured disturbance only (zero elsewhere)
+                own = {k: v for k, v in held.items() if k != "disturbance_feedforward"
+                       or sc.settings.disturbance_measured}
+                return replace(sc, settings=make_settings(sc.settings, **own))
+
+            self.scenarios = tuple(_held(sc) for sc in self.scenarios)
 
     def with_fixed(self, **gains):
         """The same objective with more parameters held fixed (e.g. ``ki=0`` for PD)."""
@@ -504,14 +525,18 @@ class Objective:
                     else z[:, self.free.index(g)]) for g in GAINS + self.structure}
 
     def extras(self, z):
-        """The structure parameters in play at ``z``, as the simulator takes them
-        (``{"b": array, ...}``; empty for a plain PID)."""
+        """The tuned structure parameters at ``z``, as the simulator takes them
+        (``{"b": array, ...}``; empty for a plain PID). Fixed ones are already the
+        scenarios' settings."""
         cols = self.columns(z)
-        return {p: cols[p] for p in self.structure}
+        return {p: cols[p] for p in self.tuned}
 
     def free_vector(self, gains):
-        """Dict of parameters -> vector of the free ones."""
-        return np.array([float(gains[g]) for g in self.free])
+        """Dict of parameters -> vector of the free ones; a tuned structure parameter
+        the dict lacks (a start of three gains) is its neutral value, in its bounds."""
+        return np.array([float(gains[g]) if g in gains or g in GAINS
+                         else float(np.clip(NEUTRAL_STRUCTURE[g], *self.bounds[g]))
+                         for g in self.free])
 
     def gains_dict(self, z):
         """Free-parameter vector -> dict of floats: ``kp``, ``ki``, ``kd`` and the

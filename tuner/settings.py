@@ -231,11 +231,6 @@ class SimulationSettings:
         if self.disturbance_feedforward != 0 and not self.disturbance_measured:
             raise ValueError("disturbance_feedforward: needs disturbance_measured: true (the "
                              "feedforward acts on the measured disturbance)")
-        if self.two_degrees:
-            # interim: the simulation kernels do not carry these terms yet
-            raise ValueError("setpoint_weight, derivative_weight, feedforward, "
-                             "disturbance_feedforward: not simulated yet (give the neutral "
-                             "values 1, 1, 0, 0)")
 
     @property
     def c_weight(self):

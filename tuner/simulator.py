@@ -30,11 +30,13 @@ from tuner.metrics import (ACC, FREQUENCY_METRICS, METRIC_NAMES, Metrics, comput
 from tuner._rows import (_BLOCK, _G_ACC_ROWS, _GAK, _GAW, _GDF, _GE1, _GE2, _GEFF, _GEMAX,
                          _GIAE, _GIPREV, _GISE, _GITAE, _GK10, _GK90, _GKB, _GKD, _GKI, _GKOUT,
                          _GKP, _GKPEAK, _GLEAD, _GNSAT, _GPEAKW, _GS, _GV, _GWA, _GWK,
-                         _GWPREV, _GWSQ, _GWSUM, _GX, _GZ)
-# block rows layout stamp 7747050cd68f3e65 (see tuner._rows.layout_stamp)
+                         _GWPREV, _GWSQ, _GWSUM, _GX, _GZ, _GNB, _GCW, _GKFF, _GKDFF,
+                         _GALPHA)
+# block rows layout stamp 92fddef5ef0bdda9 (see tuner._rows.layout_stamp)
 from tuner import _hints, _plant_steps
 from tuner._codegen import ORDERS
 from tuner._checks import real_array
+from tuner.defaults import NEUTRAL_STRUCTURE as _NEUTRAL, STRUCTURE_PARAMETERS
 from tuner._threads import run_blocks
 from tuner._vectors import (_index_if, _inline_into_callers, _prefer_wide_vectors,
                             _running_max, _running_min)
@@ -67,7 +69,8 @@ class SimulationResult:
     ref : ndarray, shape (N + 1,)
         Reference at each sample.
     gains : dict
-        ``{"kp", "ki", "kd"}``.
+        ``{"kp", "ki", "kd"}``, and the structure parameters (``b``, ``c``, ``kff``,
+        ``kdff``, ``tf``) given to :func:`simulate` or set other than neutral.
     settings : SimulationSettings
     metrics : Metrics
     """
@@ -96,6 +99,8 @@ class BatchResult:
     settings : SimulationSettings
     x, w : ndarray, shape (n, N + 1), or None
         Trajectories, only when asked for (``store=True``).
+    structure : dict of str to ndarray
+        The structure parameters given to :func:`simulate_many`, one value per run.
     """
 
     kp: np.ndarray
@@ -107,6 +112,7 @@ class BatchResult:
     settings: SimulationSettings
     x: np.ndarray | None = None
     w: np.ndarray | None = None
+    structure: dict = field(default_factory=dict)
 
     def __len__(self):
         return self.kp.shape[0]
@@ -454,7 +460,11 @@ _NO_LIMIT, _CLAMPING, _BACK_CALCULATION = _LIMITS = (0, 1, 2)
 #: actuator (rate limit and motor lag; each off is an infinite limit or a select).
 #: Either one computed while off cost ~6 % of a saturated kernel's throughput.
 _FILTER, _ACTUATOR = 1, 2
-_DYNAMICS = (0, _FILTER, _ACTUATOR, _FILTER | _ACTUATOR)
+#: ... and the structure beyond three gains (2-DOF PID, feedforward, a filter per
+#: triple): per-triple rows of set-point weights, feedforward gains and filter
+#: coefficient. Kept out of the other kernels, which would carry five more rows.
+_STRUCTURE = 4
+_DYNAMICS = tuple(range(8))
 
 #: Plant orders with a kernel of their own; a plant takes the smallest that fits.
 _ORDERS = ORDERS
@@ -507,6 +517,11 @@ def _g_start(gains, lo, nb, x0, z0, nz):
         st[_GKI + j] = gains[1, lo + j]
         st[_GKD + j] = gains[2, lo + j]
         st[_GKB + j] = gains[3, lo + j]
+        st[_GNB + j] = gains[4, lo + j]
+        st[_GCW + j] = gains[5, lo + j]
+        st[_GKFF + j] = gains[6, lo + j]
+        st[_GKDFF + j] = gains[7, lo + j]
+        st[_GALPHA + j] = gains[8, lo + j]
         st[_GLEAD + j] = -np.inf
         st[_GKOUT + j] = -1.0
         st[_GK10 + j] = np.inf
@@ -517,15 +532,16 @@ def _g_start(gains, lo, nb, x0, z0, nz):
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_lag, sums, keep, robot, limits,
-            dynamics, hints):
+def _g_main(st, m, nb, table, ref, seen, dref, dist, dr, dm, par, has_lag, sums, keep, robot,
+            limits, dynamics, hints):
     """Step m of a block: observe sample ``k = m - 1``, the controller and the
     actuator; the plant input goes to row ``_GV`` (the robot moves at once).
 
     ``robot``, ``limits`` (``_NO_LIMIT``, ``_CLAMPING``: saturation with clamping or
     no anti-windup, ``_BACK_CALCULATION``: saturation with back-calculation) and
     ``dynamics`` (bits ``_FILTER``: the derivative filter, ``_ACTUATOR``: rate limit
-    and motor lag) are constants of each kernel: the compiler drops the parts a
+    and motor lag, ``_STRUCTURE``: the set-point weights, feedforward and filter
+    coefficient of each triple) are constants of each kernel: the compiler drops the parts a
     kernel does not have. Within a part, the feature flags are
     selects, not branches: the loop stays one straight line and vectorises.
     ``keep`` keeps the command and |e| of the step for the passes that read them
@@ -549,6 +565,8 @@ def _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_lag, sums, keep, r
     seen_k = seen[k]
     dref_m = dref[m]
     dist_k = dist[k]
+    dr_m = dr[m]
+    dm_k = dm[k]
     for j in range(nb):
         xj = st[_GX + j]
         et = ref_k - xj
@@ -566,15 +584,29 @@ def _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_lag, sums, keep, r
         integ = s_old + ca * e + cb * e1 + cc * e2
         s_new = s_old if carry else integ
         deriv = c6 * e + c7 * e1 + c8 * e2 - dref_m
+        # the proportional term's error, and what the command gets besides the terms
+        ep = e
+        ff = 0.0
+        if dynamics & _STRUCTURE:
+            # b*r - y = e - (1 - b)*r and D(c*r - y) = D(e) - (1 - c)*D(r); neutral
+            # rows (1 - b = 1 - c = 0, no feedforward) subtract and add exact zeros
+            ep = e - st[_GNB + j] * ref_k
+            deriv = deriv - st[_GCW + j] * dr_m
+            ff = st[_GKFF + j] * ref_k + st[_GKDFF + j] * dm_k
         if dynamics & _FILTER:
-            deriv = st[_GDF + j] + alpha * (deriv - st[_GDF + j])
+            a = alpha
+            if dynamics & _STRUCTURE:
+                a = st[_GALPHA + j]
+            filtered = st[_GDF + j] + a * (deriv - st[_GDF + j])
+            # alpha = 1 (Tf = 0) is no filter, exactly
+            deriv = deriv if a == 1.0 else filtered
             st[_GDF + j] = deriv
         kp = st[_GKP + j]
         ki = st[_GKI + j]
         kd = st[_GKD + j]
         if limits != _NO_LIMIT:
             held = st[_GAW + j]  # anti-windup correction of the integral
-            u = kp * e + ki * (integ + held) + kd * deriv
+            u = kp * ep + ki * (integ + held) + kd * deriv + ff
             w = saturate(u, w_max)
             sat = w != u
             st[_GNSAT + j] += 1.0 if sat else 0.0
@@ -594,7 +626,7 @@ def _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_lag, sums, keep, r
                 st[_GIPREV + j] = integ
             st[_GAW + j] = held
         else:
-            w = kp * e + ki * integ + kd * deriv
+            w = kp * ep + ki * integ + kd * deriv + ff
         st[_GS + j] = s_new
         st[_GE2 + j] = e1
         st[_GE1 + j] = e
@@ -690,8 +722,8 @@ def _make_general_kernel(order, limits, dynamics, hints):
     nz = 1 if robot else order
 
     @njit(cache=True, nogil=True, error_model="numpy")
-    def kernel(b0, b1, gains, table, ref, seen, dref, dist, par, pm, z0, nd, has_lag, sums,
-               rise, store, acc, xs, es, ws):
+    def kernel(b0, b1, gains, table, ref, seen, dref, dist, dr, dm, par, pm, z0, nd, has_lag,
+               sums, rise, store, acc, xs, es, ws):
         _ = (robot, nz, limits, dynamics, hints)  # in the body: the closures' cache entries differ
         x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, lo10, lo90 = par
         n_runs = gains.shape[1]
@@ -714,11 +746,11 @@ def _make_general_kernel(order, limits, dynamics, hints):
                 if store:
                     _g_store_x(st, lo, nb, k, xs)
                 if lean:
-                    _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_lag, _NO_SUMS,
-                            False, robot, limits, dynamics, hints)
+                    _g_main(st, m, nb, table, ref, seen, dref, dist, dr, dm, par, has_lag,
+                            _NO_SUMS, False, robot, limits, dynamics, hints)
                 else:
-                    _g_main(st, m, nb, table, ref, seen, dref, dist, par, has_lag, sums, True,
-                            robot, limits, dynamics, hints)
+                    _g_main(st, m, nb, table, ref, seen, dref, dist, dr, dm, par, has_lag,
+                            sums, True, robot, limits, dynamics, hints)
                 if store:
                     _g_store_command(st, lo, nb, k, es, ws)
                 if sums == _ALL_SUMS:
@@ -737,8 +769,8 @@ def _make_general_kernel(order, limits, dynamics, hints):
             x_last = st[_GX:_GX + nb].copy()
             iae = st[_GIAE:_GIAE + nb].copy()
             peak_w = st[_GPEAKW:_GPEAKW + nb].copy()
-            _g_main(st, n + 1, nb, table, ref, seen, dref, dist, par, has_lag, sums, True, robot,
-                    limits, dynamics, hints)
+            _g_main(st, n + 1, nb, table, ref, seen, dref, dist, dr, dm, par, has_lag, sums, True,
+                    robot, limits, dynamics, hints)
             st[_GX:_GX + nb] = x_last
             st[_GNSAT:_GNSAT + nb] = n_sat
             st[_GIAE:_GIAE + nb] = iae
@@ -772,6 +804,63 @@ def _as_gain_arrays(kp, ki, kd):
     return [np.ascontiguousarray(a) for a in arrays]
 
 
+def _structure_rows(s, n_runs, given):
+    """Rows ``1 - b``, ``1 - c``, ``kff``, ``kdff``, ``alpha`` of every triple, and
+    whether they matter: the settings' values where ``given`` has no array.
+
+    ``given`` maps structure parameter names (:data:`tuner.defaults.STRUCTURE_PARAMETERS`)
+    to scalars or arrays of length ``n_runs``; ``None`` values are left to the settings.
+    """
+    unknown = sorted(set(given) - set(STRUCTURE_PARAMETERS))
+    if unknown:
+        raise TypeError(f"{unknown[0]}: not a structure parameter; expected one of "
+                        f"{', '.join(STRUCTURE_PARAMETERS)}")
+    values = {name: getattr(s, setting) for name, setting in STRUCTURE_PARAMETERS.items()}
+    values["c"] = s.c_weight
+    for name, value in given.items():
+        if value is None:
+            continue
+        arr = np.atleast_1d(real_array(name, value))
+        if arr.ndim != 1 or arr.shape[0] not in (1, n_runs):
+            raise ValueError(f"{name}: must be a scalar or one value per gain triple "
+                             f"({n_runs}; got shape {arr.shape})")
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"{name}: must be finite")
+        values[name] = arr
+    if given.get("c") is not None and s.derivative_on == "measurement":
+        raise ValueError("c: derivative_on 'measurement' is c = 0; set derivative_on: error "
+                         "to weight the derivative by c")
+    if np.any(np.asarray(values["kdff"]) != 0) and not s.disturbance_measured:
+        raise ValueError("kdff: needs disturbance_measured: true (the feedforward acts on "
+                         "the measured disturbance)")
+    tf = np.asarray(values["tf"], dtype=float)
+    if np.any(tf < 0):
+        raise ValueError("tf: the derivative filter time constant must be >= 0")
+    rows = np.empty((5, n_runs))
+    rows[0] = 1.0 - np.asarray(values["b"], dtype=float)
+    # derivative on the measurement carries all of D(r) in dref already
+    rows[1] = 0.0 if s.derivative_on == "measurement" else 1.0 - np.asarray(values["c"],
+                                                                          dtype=float)
+    rows[2] = values["kff"]
+    rows[3] = values["kdff"]
+    rows[4] = np.where(tf == 0, 1.0, s.h / (tf + s.h))
+    used = bool(np.any(rows[:4] != 0) or given.get("tf") is not None)
+    return rows, used, bool(np.any(tf > 0))
+
+
+def _structure_in_play(s, structure):
+    """The structure parameters given, or set other than neutral, of one run."""
+    out = {}
+    for name, setting in STRUCTURE_PARAMETERS.items():
+        value = structure.get(name)
+        if value is None:
+            value = getattr(s, setting)  # derivative_on's c = 0 is not a 2-DOF term
+            if value == _NEUTRAL[name]:
+                continue
+        out[name] = float(value)
+    return out
+
+
 def _plant_args(loop):
     """Kernel order, packed coefficients (A by rows, B, C, padded) and initial state."""
     if loop.robot:
@@ -787,8 +876,9 @@ def _plant_args(loop):
     return order, tuple(float(v) for v in np.concatenate([pa.ravel(), pb, pc])), z0
 
 
-def _run(kp, ki, kd, s, store, sums=_ALL_SUMS, rise=True, hints=None):
+def _run(kp, ki, kd, s, store, sums=_ALL_SUMS, rise=True, hints=None, structure=None):
     kp, ki, kd = _as_gain_arrays(kp, ki, kd)
+    rows, two_dof, filtered = _structure_rows(s, kp.shape[0], structure or {})
     p = _prepare(s)
     loop = p.loop
     n_runs = kp.shape[0]
@@ -797,12 +887,13 @@ def _run(kp, ki, kd, s, store, sums=_ALL_SUMS, rise=True, hints=None):
     acc = np.empty((_NACC, n_runs))
     shape = (n_runs, n + 1) if store else (0, 0)
     xs, es, ws = np.empty(shape), np.empty(shape), np.empty(shape)
-    gains = np.empty((4, n_runs))
+    gains = np.empty((9, n_runs))
     gains[0], gains[1], gains[2] = kp, ki, kd
+    gains[4:] = rows
     # the back-calculation gain is read only by that anti-windup
     gains[3] = back_calculation_gains(kp, ki, kd, s) if s.anti_windup == "back-calculation" else 0.0
     i = loop.inputs
-    if p.plain and not store:
+    if p.plain and not store and not two_dof:
         kernel = _plain_kernel(int(sums), bool(rise),
                                _hints.chosen("paper") if hints is None else hints)
         x0, r, dt_kin, _, _, _, _, _, band_abs, sgn, size = p.scalars
@@ -815,12 +906,13 @@ def _run(kp, ki, kd, s, store, sums=_ALL_SUMS, rise=True, hints=None):
         d = loop.dynamics
         limits = (_NO_LIMIT if np.isinf(loop.w_max)
                   else _BACK_CALCULATION if s.anti_windup == "back-calculation" else _CLAMPING)
-        dynamics = ((_FILTER if d.has_filter else 0)
-                    | (_ACTUATOR if d.has_lag or not np.isinf(loop.dw_max) else 0))
+        dynamics = ((_FILTER if d.has_filter or filtered else 0)
+                    | (_ACTUATOR if d.has_lag or not np.isinf(loop.dw_max) else 0)
+                    | (_STRUCTURE if two_dof else 0))
         kernel = _general_kernel(order, limits, dynamics,
                                  _hints.chosen("general") if hints is None else hints)
-        args = (gains, i.table, i.ref, i.seen, i.dref, i.dist, par, pm, z0, d.delay, d.has_lag,
-                int(sums), bool(rise), bool(store), acc, xs, es, ws)
+        args = (gains, i.table, i.ref, i.seen, i.dref, i.dist, i.dr, i.dm, par, pm, z0, d.delay,
+                d.has_lag, int(sums), bool(rise), bool(store), acc, xs, es, ws)
     run_blocks(kernel, n_runs, _BLOCK, args)
     return kp, ki, kd, p, acc.T, xs, es, ws
 
@@ -860,13 +952,24 @@ def hint_seconds(family, hints, kp, ki, kd):
     return time.thread_time() - start
 
 
-def simulate(kp, ki, kd, *, settings=None, margins=False, **overrides):
+def simulate(kp, ki, kd, *, settings=None, margins=False, b=None, c=None, kff=None, kdff=None,
+             tf=None, **overrides):
     """Simulate the closed loop for one gain triple.
+
+    The controller is ``u = kp*(b*r - y) + ki*I(r - y) + kd*D(c*r - y) + kff*r + kdff*d``
+    with the settings' integral rule ``I`` and derivative rule ``D`` (filtered by ``tf``),
+    ``d`` the measured load disturbance. ``b = c = 1``, ``kff = kdff = 0`` is the
+    one-degree-of-freedom PID of the paper, computed by the same arithmetic.
 
     Parameters
     ----------
     kp, ki, kd : float
         Proportional, integral and derivative gains.
+    b, c, kff, kdff, tf : float, optional
+        Set-point weights, reference and measured-disturbance feedforward gains,
+        derivative filter time constant (s); ``None``: the settings'
+        ``setpoint_weight``, ``derivative_weight``, ``feedforward``,
+        ``disturbance_feedforward`` and ``derivative_filter``.
     settings : SimulationSettings, optional
         Base settings; paper mode by default.
     margins : bool
@@ -887,22 +990,31 @@ def simulate(kp, ki, kd, *, settings=None, margins=False, **overrides):
     >>> res = simulate(10.8, 17.7, 3.2)
     >>> round(res.metrics.overshoot, 2)
     40.15
+
+    With the set-point weights b = c = 0 the reference enters through the integral
+    only, and the step overshoots less:
+
+    >>> round(simulate(10.8, 17.7, 3.2, b=0, c=0).metrics.overshoot, 2)
+    30.72
     """
     s = make_settings(settings, **overrides)
-    for name, value in (("kp", kp), ("ki", ki), ("kd", kd)):
+    structure = {"b": b, "c": c, "kff": kff, "kdff": kdff, "tf": tf}
+    for name, value in (("kp", kp), ("ki", ki), ("kd", kd), *structure.items()):
         if np.ndim(value) != 0:
-            raise TypeError(f"{name}: simulate takes scalar gains; use simulate_many for arrays")
-    kp_a, ki_a, kd_a, p, acc, xs, es, ws = _run(kp, ki, kd, s, True)
+            raise TypeError(f"{name}: simulate takes scalars; use simulate_many for arrays")
+    kp_a, ki_a, kd_a, p, acc, xs, es, ws = _run(kp, ki, kd, s, True, structure=structure)
     t = np.arange(s.steps + 1) * s.h
     saturation = acc[0, ACC.index("n_sat")] / s.steps
     metrics = compute_metrics(t, xs[0], p.loop.inputs.ref, ws[0], band=s.band, convention=s.convention,
                               saturation=saturation)
     gains = {"kp": float(kp_a[0]), "ki": float(ki_a[0]), "kd": float(kd_a[0])}
+    gains.update(_structure_in_play(s, structure))
     if margins:
         from tuner.frequency import LTI_RULES, frequency_metrics
 
         names = FREQUENCY_METRICS if s.integral in LTI_RULES else ("gain_margin",)
-        freq = frequency_metrics(kp_a, ki_a, kd_a, s, names=names)
+        freq = frequency_metrics(kp_a, ki_a, kd_a, s, names=names,
+                                 tf=None if tf is None else np.array([float(tf)]))
         metrics = replace(metrics, **{k: float(v[0]) for k, v in freq.items()})
     return SimulationResult(t=t, x=xs[0], e=es[0], w=ws[0], ref=p.loop.inputs.ref, gains=gains,
                             settings=s, metrics=metrics)
@@ -939,13 +1051,17 @@ def _sums_level(names):
     return _NO_SUMS
 
 
-def simulate_many(kp, ki, kd, *, settings=None, store=False, metrics=None, **overrides):
+def simulate_many(kp, ki, kd, *, settings=None, store=False, metrics=None, b=None, c=None,
+                  kff=None, kdff=None, tf=None, **overrides):
     """Simulate many gain triples that share one setting.
 
     Parameters
     ----------
     kp, ki, kd : array_like, shape (n,)
         Gains; scalars broadcast only if all three are scalars.
+    b, c, kff, kdff, tf : float or array_like, shape (n,), optional
+        The structure parameters of each run (see :func:`simulate`); a scalar is
+        every run's. ``None``: the settings' values.
     settings : SimulationSettings, optional
         Base settings; paper mode by default.
     store : bool
@@ -988,9 +1104,10 @@ def simulate_many(kp, ki, kd, *, settings=None, store=False, metrics=None, **ove
     s = make_settings(settings, **overrides)
     names = _wanted_metrics(metrics)
     need_traj = store or s.convention != "reference"
+    structure = {"b": b, "c": c, "kff": kff, "kdff": kdff, "tf": tf}
     kp_a, ki_a, kd_a, p, acc, xs, es, ws = _run(
         kp, ki, kd, s, need_traj, sums=_sums_level(names),
-        rise=any(m in names for m in _RISE))
+        rise=any(m in names for m in _RISE), structure=structure)
     metrics = from_accumulators(acc, s.steps, s.h, p.loop.inputs.ref[-1], p.loop.x0, names)
     if s.convention != "reference":
         t = np.arange(s.steps + 1) * s.h
@@ -1004,6 +1121,8 @@ def simulate_many(kp, ki, kd, *, settings=None, store=False, metrics=None, **ove
             metrics["settled"][i] = mi.settled
     settled = metrics.pop("settled")
     diverged = metrics.pop("diverged")
+    given = {name: np.broadcast_to(np.asarray(value, dtype=float), kp_a.shape).copy()
+             for name, value in structure.items() if value is not None}
     return BatchResult(kp=kp_a, ki=ki_a, kd=kd_a, metrics=metrics, settled=settled,
                        diverged=diverged, settings=s,
-                       x=xs if store else None, w=ws if store else None)
+                       x=xs if store else None, w=ws if store else None, structure=given)

@@ -9,6 +9,8 @@ from the registry ``tuner.engines.ENGINES`` and these models.
 """
 
 import abc
+import dataclasses
+import functools
 import time
 from typing import Literal, Optional
 
@@ -16,9 +18,11 @@ import numpy as np
 from pydantic import Field
 
 from tuner._schema import Finite, Seed, Strict, parse
+from tuner.defaults import GAINS, NEUTRAL_STRUCTURE
 from tuner.result import FAILED, INFEASIBLE, OK, SUBOPTIMAL, UNSTABLE, TuneResult
 
-__all__ = ["CHECK_BUDGET", "CHECK_TOL", "Engine", "EngineSettings", "Tracker", "finish"]
+__all__ = ["CHECK_BUDGET", "CHECK_TOL", "Engine", "EngineSettings", "Tracker", "finish",
+           "gains_only"]
 
 #: An engine's answer is ``ok`` only if a local search from it finds no feasible point
 #: cheaper by more than this fraction of its cost (:func:`finish`).
@@ -104,6 +108,30 @@ class Engine(abc.ABC):
             From :func:`finish`: the gains re-simulated and verified, and the
             status saying whether they are the optimum.
         """
+
+
+def gains_only(tune):
+    """Decorate the ``tune`` of an engine that tunes the three gains only.
+
+    The structure parameters an objective tunes (``b``, ``c``, ``kff``, ``kdff``,
+    ``tf``) are held at their neutral value (the one-degree-of-freedom PID), moved
+    into their bounds, while the engine tunes the gains; the result says which it
+    held, and is at best ``suboptimal``: it is not the optimum of the problem asked.
+    """
+    @functools.wraps(tune)
+    def wrapper(self, objective, progress=None):
+        held = {p: min(max(NEUTRAL_STRUCTURE[p], objective.bounds[p][0]), objective.bounds[p][1])
+                for p in objective.tuned}
+        if not held:
+            return tune(self, objective, progress)
+        result = tune(self, objective.with_fixed(**held), progress)
+        note = (f"held {', '.join(f'{p} = {v:g}' for p, v in held.items())}: {self.name} tunes "
+                f"{', '.join(GAINS)} only")
+        return dataclasses.replace(result, status=SUBOPTIMAL if result.status == OK else result.status,
+                                   message=f"{note}; {result.message}" if result.message else note)
+
+    wrapper.gains_only = True  # what tuner.design asks of an engine
+    return wrapper
 
 
 class Tracker:

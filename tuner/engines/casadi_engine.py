@@ -87,7 +87,7 @@ from pydantic import Field
 
 from tuner._schema import Positive, PositiveInt
 from tuner.result import FAILED
-from tuner.engines._base import Engine, EngineSettings, Tracker, finish
+from tuner.engines._base import Engine, EngineSettings, Tracker, finish, gains_only
 from tuner.defaults import GAINS
 from tuner.interrupts import reraised_sigint
 from tuner.loop import describe, loop_inputs
@@ -221,6 +221,7 @@ class CasadiEngine(Engine):
         return _build_model(objective, self.softmax_sharpness, self.surrogate,
                             self.band_softness, self.margin)
 
+    @gains_only
     def tune(self, objective, progress=None):
         """Minimise the surrogate of ``objective`` with IPOPT from several starts.
 
@@ -439,29 +440,36 @@ def _step_function(s):
     :func:`tuner.loop.describe` gives for ``s`` (the simulator's).
 
     ``inputs`` is the stencil row (9), the reference seen by the controller,
-    the derivative-on-measurement correction and the disturbance of the step.
+    the derivative-on-measurement correction and the disturbance of the step, then
+    the reference, its derivative stencil and the measured disturbance (the fixed
+    set-point weights and feedforward of ``s`` act on them).
     """
     dyn = describe(s).dynamics
     a, b, c_out = dyn.matrices()
     names = _layout(s)
     state = ca.SX.sym("state", len(names))
     gains = ca.SX.sym("gains", 3)
-    inp = ca.SX.sym("inputs", 12)
+    inp = ca.SX.sym("inputs", 15)
     v = {name: state[i] for i, name in enumerate(names)}
     kp, ki, kd = gains[0], gains[1], gains[2]
     c = [inp[i] for i in range(9)]
     seen, dref, dist = inp[9], inp[10], inp[11]
+    ref, dr, dm = inp[12], inp[13], inp[14]
     z = [v[f"z{i}"] for i in range(dyn.order)]
     e1, e2 = v["e1"], v["e2"]
     e = seen - sum(c_out[i] * z[i] for i in range(dyn.order))
     s_new = v["S"] + c[0] * e + c[1] * e1 + c[2] * e2
     integ = s_new + c[3] * e + c[4] * e1 + c[5] * e2
     deriv = c[6] * e + c[7] * e1 + c[8] * e2 - dref
+    # the settings' 2-DOF weights and feedforward (the simulator's arithmetic)
+    ep = e - (1.0 - s.setpoint_weight) * ref
+    if s.derivative_on == "error":
+        deriv = deriv - (1.0 - s.derivative_weight) * dr
     new = {"e1": e, "e2": e1, "S": s_new}
     if "Df" in v:
         deriv = v["Df"] + dyn.alpha * (deriv - v["Df"])
         new["Df"] = deriv
-    w = kp * e + ki * integ + kd * deriv
+    w = kp * ep + ki * integ + kd * deriv + s.feedforward * ref + s.disturbance_feedforward * dm
     applied = w
     if "wa" in v:
         applied = v["wa"] + dyn.beta * (w - v["wa"])
@@ -479,14 +487,15 @@ def _step_function(s):
 
 
 def _inputs(s):
-    """Numeric per-step inputs ``(12, N)`` and the metric reference ``(N + 1,)``.
+    """Numeric per-step inputs ``(15, N)`` and the metric reference ``(N + 1,)``.
 
     Taken from the loop's own :func:`~tuner.loop.loop_inputs`, so the
     surrogate sees the same reference, noise draw and disturbance.
     """
     n = s.steps
     li = loop_inputs(s)
-    inputs = np.vstack([li.table[1:n + 1].T, li.seen[:n], li.dref[1:n + 1], li.dist[:n]])
+    inputs = np.vstack([li.table[1:n + 1].T, li.seen[:n], li.dref[1:n + 1], li.dist[:n],
+                        li.ref[:n], li.dr[1:n + 1], li.dm[:n]])
     return inputs, li.ref
 
 
@@ -588,7 +597,7 @@ def _monodromy(s, drop_integral):
     mono = ca.SX.eye(len(names))
     for row in table[n - period + 1:]:
         # the map is affine in the state: its Jacobian is the one-step matrix
-        inp = ca.DM(np.concatenate([row, [0.0, 0.0, 0.0]]))
+        inp = ca.DM(np.concatenate([row, np.zeros(6)]))
         new, _ = step(state, gains, inp)
         mono = ca.mtimes(ca.jacobian(new, state), mono)
     mono = ca.substitute(mono, state, ca.DM.zeros(len(names)))

@@ -11,7 +11,7 @@ from scipy.signal import BadCoefficients
 
 from tuner._schema import NonNegative, Positive
 from tuner.result import FAILED
-from tuner.engines._base import Engine, EngineSettings, Tracker, finish
+from tuner.engines._base import Engine, EngineSettings, Tracker, finish, gains_only
 from tuner.loop import describe
 from tuner.rules import amigo as amigo_rule, amigo_integrating, ziegler_nichols
 
@@ -390,6 +390,7 @@ class ClassicalEngine(Engine):
                 break
         return hi
 
+    @gains_only
     def tune(self, objective, progress=None):
         """Apply the rule(s); return a :class:`~tuner.result.TuneResult`.
 

@@ -13,7 +13,7 @@ from pydantic import Field
 
 from tuner._schema import NonNegative, Positive, PositiveInt, sequence
 from tuner.result import FAILED
-from tuner.engines._base import Engine, EngineSettings, Tracker, finish
+from tuner.engines._base import Engine, EngineSettings, Tracker, finish, gains_only
 from tuner.frequency import frequency_grid, frequency_model
 from tuner.defaults import GAINS
 from tuner.interrupts import reraised_sigint
@@ -125,6 +125,7 @@ class CvxpyEngine(Engine):
             raise ValueError(f"solver: {self.solver!r} is not installed; installed: "
                              f"{', '.join(cp.installed_solvers())}")
 
+    @gains_only
     def tune(self, objective, progress=None):
         """Design by the convex-concave procedure; return a :class:`~tuner.result.TuneResult`.
 

@@ -29,7 +29,7 @@ import numpy as np
 from pydantic import Field
 
 from tuner._schema import PositiveInt
-from tuner.engines._base import Engine, EngineSettings, Tracker, finish
+from tuner.engines._base import Engine, EngineSettings, Tracker, finish, gains_only
 from tuner.errors import InputError
 from tuner.defaults import GAINS
 from tuner.vrft import PREFILTERS
@@ -85,6 +85,7 @@ class VRFTEngine(Engine):
                 "reference_model": self.reference_model.to_config(),
                 "instrument": None if self.instrument is None else self.instrument.name}
 
+    @gains_only
     def tune(self, objective, progress=None):
         """VRFT gains for ``objective``'s controller; a :class:`~tuner.result.TuneResult`.
 
