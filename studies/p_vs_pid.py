@@ -359,7 +359,7 @@ def run(path, out_dir=None, *, resume=False, workers=1, force=False, progress=No
     cfg, settings = load(path)
     out = Path(out_dir) if out_dir is not None else default_out_dir(cfg.name)
     t0 = time.perf_counter()
-    bounds = {g: tuple(v) for g, v in cfg.bounds.model_dump().items()}
+    bounds = cfg.bounds.as_dict()
     with output_folder(out, force=force, resume=resume):
         per = {s: {} for s in cfg.structures}
         objectives = {}

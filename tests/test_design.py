@@ -197,7 +197,7 @@ def test_bad_arguments(kwargs, match):
 
 
 def test_structures_are_the_documented_ones():
-    assert tuple(STRUCTURES) == ("P", "PI", "PD", "PID")
+    assert tuple(STRUCTURES) == ("P", "PI", "PD", "PID", "PI2", "PID2", "PIDF", "PIDF2")
     assert isinstance(_design({}, "dead", "PI"), Design)
 
 

@@ -53,8 +53,12 @@ HORIZON = 5.0
 
 
 def test_the_matrix_is_every_kernel():
-    assert set(sim._GENERAL_FORMS) == {(order, limits, dynamics) for order in PLANTS
-                                       for limits in LIMITS for dynamics in DYNAMICS}
+    # each form also with the structure rows (2-DOF, feedforward, a filter per triple):
+    # those are checked against python-control and a slow transcription in
+    # tests/test_structures.py
+    assert set(sim._GENERAL_FORMS) == {(order, limits, dynamics | extra) for order in PLANTS
+                                       for limits in LIMITS for dynamics in DYNAMICS
+                                       for extra in (0, sim._STRUCTURE)}
     assert len(sim._GENERAL_FORMS) == len(set(sim._GENERAL_FORMS))
     assert DEFAULT <= set(sim._GENERAL_FORMS)
 
@@ -73,6 +77,8 @@ class _Seen:
 
 @pytest.mark.parametrize("key", sorted(sim._GENERAL_FORMS, key=repr), ids=repr)
 def test_kernel_equals_the_slow_loop(key, monkeypatch):
+    if key[2] & sim._STRUCTURE:
+        pytest.skip("structure forms: tests/test_structures.py")
     if key not in DEFAULT and not ALL:
         pytest.skip("the full kernel matrix: set TUNER_TEST_ALL_KERNELS=1")
     order, limits, dynamics = key

@@ -312,3 +312,43 @@ def test_black_box_engines_tune_the_weights():
     assert two.cost < one.cost * (1 - 1e-3)
     assert 0 <= two.gains["b"] <= 1 and 0 <= two.gains["c"] <= 1
     assert min(two.gains["b"], two.gains["c"]) < 0.99
+
+
+def test_a_study_config_tunes_and_fixes_structure_parameters(tmp_path):
+    from tuner.config import StudyConfig
+    from tuner.study import build_objective
+
+    cfg = StudyConfig.model_validate({
+        "simulation": {"plant": LAG3, "h": H, "horizon": 10.0, "integral": "trapezoid",
+                       "derivative": "backward2"},
+        "tune": ["b", "c"], "fixed": {"tf": 0.05}, "bounds": {"kp": [0, 5], "ki": [0, 2],
+                                                             "kd": [0, 4], "b": [0.2, 1]},
+        "engines": [{"name": "nelder-mead"}]})
+    obj = build_objective(cfg, cfg.scenario_settings())
+    assert obj.free == ("kp", "ki", "kd", "b", "c")
+    assert obj.bounds["b"] == (0.2, 1.0) and obj.bounds["c"] == (0.0, 1.0)
+    assert obj.scenarios[0].settings.derivative_filter == 0.05
+
+
+@pytest.mark.parametrize("doc,match", [({"tune": ["bb"]}, "tune"),
+                                       ({"bounds": {"b": [1, 0]}}, "b"),
+                                       ({"fixed": {"tf": -1}}, "tf")])
+def test_bad_structure_config_names_the_key(doc, match):
+    from pydantic import ValidationError
+
+    from tuner.config import StudyConfig
+
+    with pytest.raises(ValidationError, match=match):
+        StudyConfig.model_validate({"engines": [{"name": "nelder-mead"}], **doc})
+
+
+def test_exports_carry_the_filter_and_refuse_the_weights():
+    from tuner.export.controller import controller
+
+    plant = {"plant": LAG3, "h": H, "dt_kin": H}
+    tuned = controller({"kp": 2.0, "ki": 1.0, "kd": 1.5, "tf": 0.1}, plant)
+    assert tuned.alpha == H / (0.1 + H)
+    with pytest.raises(ValueError, match="b is a structure parameter"):
+        controller({"kp": 2.0, "ki": 1.0, "kd": 1.5, "b": 0.5}, plant)
+    with pytest.raises(ValueError, match="do not carry"):
+        controller({"kp": 2.0, "ki": 1.0, "kd": 1.5}, {**plant, "feedforward": 0.3})

@@ -19,7 +19,7 @@ from pydantic import AfterValidator, BaseModel, Field, model_validator
 
 from tuner.yaml_io import load_yaml as _load_yaml, parse_yaml as _parse_yaml
 from tuner.defaults import (DEFAULT_BOUNDS, DEFAULT_WEIGHTS, GAINS, PAPER_GAINS, PAPER_UNSTABLE_GAINS,
-                            SAFE_GAIN_MARGIN)
+                            SAFE_GAIN_MARGIN, STRUCTURE_PARAMETERS)
 from tuner._schema import (Finite, NonNegative, Positive, PositiveInt, Range, Seed, Strict,
                            validate_file)
 from tuner.errors import ConfigError
@@ -36,6 +36,7 @@ __all__ = [
     "BoundsSchema",
     "EngineSchema",
     "FixedSchema",
+    "StudyFixedSchema",
     "GainsSchema",
     "HardwareConfig",
     "LOG_METRICS",
@@ -271,7 +272,7 @@ class ObjectiveSchema(Strict):
         "Target response of the tracking metric h*sum (x - x_target)^2 (weights: {tracking: 1}): "
         "{model: {tf: ...}} or {csv: response.csv}."))
 
-    def to_objective(self, scenarios, *, bounds=None, fixed=None, constraints=None):
+    def to_objective(self, scenarios, *, bounds=None, fixed=None, constraints=None, tune=()):
         """The :class:`~tuner.objective.Objective` this section describes.
 
         The one translation of an objective section, used by ``tuner run`` and
@@ -287,6 +288,8 @@ class ObjectiveSchema(Strict):
             Gains held fixed, by name.
         constraints : dict, optional
             Constraints in the Objective's form, instead of this section's.
+        tune : sequence of str
+            Structure parameters tuned with the gains.
         """
         if constraints is None:
             constraints = self.constraints.bounds()
@@ -294,7 +297,7 @@ class ObjectiveSchema(Strict):
                              saturation_weight=self.saturation_weight,
                              uncertainty=(None if self.uncertainty is None
                                           else self.uncertainty.to_uncertainty()),
-                             constraints=constraints)
+                             constraints=constraints, tune=tuple(tune))
 
 
 def _to_objective(section, scenarios, bounds, fixed, **more):
@@ -307,23 +310,32 @@ def _to_objective(section, scenarios, bounds, fixed, **more):
 
 
 class BoundsSchema(Strict):
-    """Box bounds [low, high] of each gain."""
+    """Box bounds [low, high] of each gain, and of the structure parameters a study tunes."""
 
     kp: Range = Field(list(DEFAULT_BOUNDS["kp"]), description="Bounds of Kp.")
     ki: Range = Field(list(DEFAULT_BOUNDS["ki"]), description="Bounds of Ki.")
     kd: Range = Field(list(DEFAULT_BOUNDS["kd"]), description="Bounds of Kd.")
+    b: Optional[Range] = Field(None, description="Bounds of the set-point weight b (default [0, 1]).")
+    c: Optional[Range] = Field(None, description="Bounds of the derivative's set-point weight c "
+                                                 "(default [0, 1]).")
+    kff: Optional[Range] = Field(None, description="Bounds of the reference feedforward kff "
+                                                   "(needed to tune it).")
+    kdff: Optional[Range] = Field(None, description="Bounds of the measured-disturbance "
+                                                    "feedforward kdff (default [-2, 1]).")
+    tf: Optional[Range] = Field(None, description="Bounds of the derivative filter Tf (s); "
+                                                  "default 0..0.1 Tu for a plant, needed for the robot.")
 
     @model_validator(mode="after")
     def _nonempty(self):
-        for key in ("kp", "ki", "kd"):
-            lo, hi = getattr(self, key)
+        for key, value in self.as_dict().items():
+            lo, hi = value
             if not lo < hi:
                 raise ValueError(f"{key}: empty range [{lo}, {hi}] (need low < high)")
         return self
 
     def as_dict(self):
-        """``{gain: (low, high)}``."""
-        return {g: tuple(v) for g, v in self.model_dump().items()}
+        """``{parameter: (low, high)}`` of the parameters given."""
+        return {g: tuple(v) for g, v in self.model_dump().items() if v is not None}
 
 
 class GainsSchema(Strict):
@@ -344,6 +356,16 @@ class FixedSchema(Strict):
     def as_dict(self):
         """``{gain: value}`` of the gains held fixed."""
         return {g: v for g, v in self.model_dump().items() if v is not None}
+
+
+class StudyFixedSchema(FixedSchema):
+    """Gains and structure parameters held fixed."""
+
+    b: Optional[Finite] = Field(None, description="Fixed set-point weight b of the proportional term.")
+    c: Optional[Finite] = Field(None, description="Fixed set-point weight c of the derivative term.")
+    kff: Optional[Finite] = Field(None, description="Fixed reference feedforward gain.")
+    kdff: Optional[Finite] = Field(None, description="Fixed measured-disturbance feedforward gain.")
+    tf: Optional[NonNegative] = Field(None, description="Fixed derivative filter time constant (s).")
 
 
 class _EngineEntry(Strict):
@@ -442,7 +464,13 @@ class StudyConfig(Strict):
         "Gain bounds. Default: for the paper's robot Kp 0..30, Ki 0..40, Kd 0..6; for another "
         "plant derived from it as tuner tune derives them (the exact ultimate gain and period, "
         "the AMIGO and SIMC designs)."))
-    fixed: FixedSchema = Field(default_factory=FixedSchema, description="Gains held fixed.")
+    fixed: StudyFixedSchema = Field(default_factory=StudyFixedSchema, description=(
+        "Gains held fixed, and structure parameters (b, c, kff, kdff, tf) held at a value."))
+    tune: list[Literal[tuple(STRUCTURE_PARAMETERS)]] = Field(default_factory=list, description=(
+        "Structure parameters tuned with the gains: b and c (2-DOF PID, u = kp (b r - y) + "
+        "ki I(r - y) + kd D(c r - y)), kff (reference feedforward kff r), kdff (feedforward of a "
+        "measured disturbance), tf (the derivative filter). Engines that tune the gains only "
+        "(casadi, classical, cvxpy, vrft) hold them at 1, 1, 0, 0, 0 and say so."))
     reference: Optional[GainsSchema] = Field(None, description=(
         "Reference gains, evaluated and used as a start; named 'paper gains' in the outputs when "
         "they are the paper's, else 'reference gains'. Default: the paper's gains for the "
@@ -539,14 +567,16 @@ def study_box(cfg, settings):
         if reference is None:
             reference, label = dict(PAPER_GAINS), "paper gains"
         return StudyBox(bounds=bounds, reference=reference, label=label, defaults=defaults)
-    from tuner.design import STRUCTURES, derive, derive_bounds, design_start
+    from tuner.design import STRUCTURES, TF_BOUND, derive, derive_bounds, design_start
     from tuner.rules import ziegler_nichols
 
     structure = next(k for k, held in STRUCTURES.items()
-                     if set(held) == {g for g, v in fixed.items() if v == 0.0})
+                     if set(held) == {g for g, v in fixed.items() if v == 0.0 and g in GAINS})
     info = derive(first, structure)
     if bounds is None:
         box = {**{g: (0.0, 1.0) for g in GAINS}, **derive_bounds(info, structure)}
+        if "tf" in cfg.tune:
+            box["tf"] = (0.0, TF_BOUND * info["tu"])
         bounds = BoundsSchema(**{g: list(v) for g, v in box.items()})
         defaults["bounds"] = (f"derived from the plant ({structure}: Ku {info['ku']:.4g}, "
                               f"Tu {info['tu']:.4g} s)")

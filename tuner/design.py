@@ -36,7 +36,7 @@ from tuner.errors import InputError
 from tuner.plant import PlantError, as_plant
 
 __all__ = ["CRITERIA", "DEFAULT_MS", "Design", "DesignError", "EXPANSIONS", "NOT_FOR_PLANTS",
-           "STRUCTURES", "STRUCTURE_TUNES", "TAIL_TOL", "derive", "derive_bounds", "design_problem", "design_start", "tune"]
+           "STRUCTURES", "STRUCTURE_TUNES", "TAIL_TOL", "TF_BOUND", "derive", "derive_bounds", "design_problem", "design_start", "tune"]
 
 #: Structure -> the gains it holds at 0. The 2-DOF (``2``) and filtered (``F``) forms
 #: hold what their one-degree-of-freedom form holds (:data:`STRUCTURE_TUNES`).
@@ -48,7 +48,7 @@ STRUCTURES = {"P": ("ki", "kd"), "PI": ("kd",), "PD": ("ki",), "PID": (),
 #: set-point response: they do not change the loop).
 STRUCTURE_TUNES = {"PI2": ("b",), "PID2": ("b", "c"), "PIDF": ("tf",), "PIDF2": ("tf", "b", "c")}
 #: The filter's derived upper bound, as a fraction of the ultimate period Tu.
-_TF_BOUND = 0.1
+TF_BOUND = 0.1
 #: What the IAE is measured on.
 CRITERIA = ("load", "setpoint")
 #: The default robustness bound (AMIGO's design point).
@@ -254,7 +254,7 @@ def derive_bounds(derived, structure):
                 hi = max(hi, 2.0 * gains[g])
         out[g] = (0.0, float(hi))
     if "tf" in STRUCTURE_TUNES.get(structure, ()):
-        out["tf"] = (0.0, float(_TF_BOUND * tu))
+        out["tf"] = (0.0, float(TF_BOUND * tu))
     return out
 
 

@@ -536,22 +536,28 @@ def _check_command(log_path, trial, gains, t, y, r, u, s):
     """Refuse a log whose command ``u`` is not what ``gains`` command from its errors.
 
     The trial's controller is replayed on the logged ``e = r - y`` with the study's rules,
-    start, derivative input and filter; samples from the first saturation on are left
-    out (the anti-windup takes over there).
+    start, derivative input, set-point weights, feedforward and filter; samples from the
+    first saturation on are left out (the anti-windup takes over there).
     """
     from tuner.numerics import run_stencils, filter_coefficient, stencil_table
 
+    if s.disturbance_feedforward != 0:
+        raise InputError(f"{log_path}: the study feeds a measured disturbance forward, which "
+                         "a log of t, y, r, u does not hold; set disturbance_feedforward: 0")
     e = r - y
     table = stencil_table(s.integral, s.derivative, e.shape[0], s.h, start=s.start)
     integ, deriv = run_stencils(table, np.ascontiguousarray(e, dtype=float))
-    if s.derivative_on == "measurement":
-        deriv = run_stencils(table, np.ascontiguousarray(-y, dtype=float))[1]
+    c = s.c_weight
+    if c != 1.0:  # D(c r - y); c = 0 is the derivative on the measurement
+        deriv = run_stencils(table, np.ascontiguousarray(c * r - y, dtype=float))[1]
     if s.derivative_filter > 0:
         alpha, df = filter_coefficient(s.derivative_filter, s.h), 0.0
         for k in range(deriv.shape[0]):
             df = df + alpha * (deriv[k] - df)
             deriv[k] = df
-    want = gains["kp"] * e + gains["ki"] * integ + gains["kd"] * deriv
+    ep = e if s.setpoint_weight == 1.0 else s.setpoint_weight * r - y
+    want = (gains["kp"] * ep + gains["ki"] * integ + gains["kd"] * deriv
+            + s.feedforward * r)
     keep = np.ones(want.shape, dtype=bool)
     if s.w_max is not None:
         over = np.flatnonzero(np.abs(want) >= s.w_max)

@@ -714,7 +714,9 @@ class Objective:
         frequency-domain metrics the objective uses filled in.
         """
         out = {}
-        extras = {p: float(gains[p]) for p in self.structure}
+        # fixed ones are the scenarios' settings; a tuned one not given (reference gains)
+        # keeps the settings' value
+        extras = {p: float(gains[p]) for p in self.tuned if p in gains}
         for sc in self.scenarios:
             res = simulate(gains["kp"], gains["ki"], gains["kd"], settings=sc.settings, **extras)
             m = res.metrics

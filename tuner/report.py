@@ -2,6 +2,7 @@
 
 import numpy as np
 
+from tuner.defaults import GAINS, STRUCTURE_PARAMETERS
 from tuner.labels import reference_label
 from tuner.io import write_text
 from tuner.result import FAILED, FINISHED, INCOMPLETE, OK, entry_label
@@ -69,8 +70,9 @@ def conclusions(doc):
     best = min(ok, key=lambda e: e["cost"])
     gain = (ref["cost"] - best["cost"]) / ref["cost"] * 100 if ref["cost"] > 0 else float("nan")
     g = best["gains"]
+    more = "".join(f", {k}={v:.4g}" for k, v in g.items() if k not in GAINS)
     out.append(f"Best: {entry_label(best)} with Kp={g['kp']:.4g}, Ki={g['ki']:.4g}, "
-               f"Kd={g['kd']:.4g}, cost {best['cost']:.4g} against {ref['cost']:.4g} for the "
+               f"Kd={g['kd']:.4g}{more}, cost {best['cost']:.4g} against {ref['cost']:.4g} for the "
                f"{ref_name} ({gain:.1f} % lower).")
     worse = [entry_label(e) for e in ok if e["cost"] > ref["cost"] * (1 + 1e-9)]
     if worse:
@@ -154,7 +156,10 @@ def write_report(path, doc, force=False):
     # the frequency-domain metrics of the objective (its constraints and weights)
     freq = [k for k in _FREQUENCY_COLUMNS
             if any(k in e.get("metrics", {}).get(first, {}) for e in rows if e.get("gains"))]
-    header = ["engine", "status", "Kp", "Ki", "Kd", "cost", "overshoot (%)", "settling (s)",
+    # the structure parameters in play (b, c, kff, kdff, tf), after the gains
+    extra = [p for p in STRUCTURE_PARAMETERS if any(p in e.get("gains", {}) for e in rows)]
+    header = ["engine", "status", "Kp", "Ki", "Kd"] + extra + [
+              "cost", "overshoot (%)", "settling (s)",
               "steady-state error"] + [_FREQUENCY_COLUMNS[k] for k in freq] + [
               "stable", "feasible", "evaluations", "wall time (s)"]
     lines += ["## Results", "",
@@ -170,7 +175,8 @@ def write_report(path, doc, force=False):
             continue
         m = e["metrics"][first]
         g = e["gains"]
-        cells = [e["label"], e["status"], _fmt(g["kp"]), _fmt(g["ki"]), _fmt(g["kd"]),
+        cells = [e["label"], e["status"], _fmt(g["kp"]), _fmt(g["ki"]), _fmt(g["kd"])] + [
+                 _fmt(g.get(p)) for p in extra] + [
                  _fmt(e["cost"]), _fmt(m["overshoot"]), _fmt(m["settling_time"]),
                  _fmt(m["steady_state_error"], 3)] + [_fmt(m.get(k)) for k in freq] + [
                  _fmt(e["stable"]), _fmt(e.get("feasible", True)), _fmt(e["evaluations"]),

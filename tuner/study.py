@@ -54,7 +54,7 @@ def build_objective(cfg, settings):
     """The :class:`~tuner.objective.Objective` a validated config describes."""
     scenarios = [Scenario(sc.name, settings[sc.name], sc.weight) for sc in cfg.scenarios]
     return cfg.objective.to_objective(scenarios, bounds=cfg.box(settings).bounds,
-                                      fixed=cfg.fixed.as_dict())
+                                      fixed=cfg.fixed.as_dict(), tune=cfg.tune)
 
 
 def _reference(cfg):

@@ -35,7 +35,7 @@ from tuner.export.results import Provenance
 from tuner.numerics import PERIOD, STEADY_FROM, filter_coefficient, stencil_table
 from tuner.settings import SimulationSettings, make_settings
 from tuner.simulator import back_calculation_gains
-from tuner.defaults import GAINS
+from tuner.defaults import GAINS, STRUCTURE_PARAMETERS
 
 __all__ = ["Controller", "controller", "export_settings", "gain_values", "render_statements"]
 
@@ -189,6 +189,11 @@ def gain_values(gains):
                         f"(got {type(gains).__name__})")
     unknown = sorted(set(gains) - set(GAINS))
     if unknown:
+        if unknown[0] in STRUCTURE_PARAMETERS:
+            raise ValueError(f"gains: {unknown[0]} is a structure parameter; the exports carry "
+                             "the one-degree-of-freedom PID and its filter (a tf in the gains or "
+                             "derivative_filter in the settings), not the 2-DOF weights or the "
+                             "feedforward yet")
         raise ValueError(f"gains: unknown key {unknown[0]!r}; expected {', '.join(GAINS)}")
     missing = [g for g in GAINS if g not in gains]
     if missing:
@@ -233,8 +238,16 @@ def controller(gains, settings=None, provenance=None):
     >>> len(c.rows), c.first_periodic, c.next_row(4)   # m = 1, 2, then Simpson's odd/even pair
     (4, 3, 3)
     """
-    kp, ki, kd = gain_values(gains)
     s = export_settings(settings)
+    if isinstance(gains, Mapping) and "tf" in gains:
+        # a tuned filter is the setting the exports already carry
+        gains = dict(gains)
+        s = make_settings(s, derivative_filter=check_number("tf", gains.pop("tf"), nonnegative=True))
+    if s.two_degrees:
+        raise ValueError("settings: set-point weights or feedforward other than neutral "
+                         "(setpoint_weight 1, derivative_weight 1, feedforward 0, "
+                         "disturbance_feedforward 0); the exports do not carry them yet")
+    kp, ki, kd = gain_values(gains)
     period = PERIOD[s.integral]
     last = STEADY_FROM + period - 1
     # stencil_table rows 1..last are the start-up rows and one period (steady rows only for
