@@ -342,13 +342,106 @@ def test_bad_structure_config_names_the_key(doc, match):
         StudyConfig.model_validate({"engines": [{"name": "nelder-mead"}], **doc})
 
 
-def test_exports_carry_the_filter_and_refuse_the_weights():
+def test_exports_take_structure_parameters_from_the_gains():
     from tuner.export.controller import controller
 
     plant = {"plant": LAG3, "h": H, "dt_kin": H}
-    tuned = controller({"kp": 2.0, "ki": 1.0, "kd": 1.5, "tf": 0.1}, plant)
-    assert tuned.alpha == H / (0.1 + H)
-    with pytest.raises(ValueError, match="b is a structure parameter"):
-        controller({"kp": 2.0, "ki": 1.0, "kd": 1.5, "b": 0.5}, plant)
-    with pytest.raises(ValueError, match="do not carry"):
-        controller({"kp": 2.0, "ki": 1.0, "kd": 1.5}, {**plant, "feedforward": 0.3})
+    tuned = controller({"kp": 2.0, "ki": 1.0, "kd": 1.5, "tf": 0.1, "b": 0.5}, plant)
+    assert tuned.alpha == H / (0.1 + H) and tuned.settings.setpoint_weight == 0.5
+    assert tuned.step_arguments() == ("reference", "measurement")
+    with pytest.raises(ValueError, match="disturbance_measured"):
+        controller({"kp": 2.0, "ki": 1.0, "kd": 1.5, "kdff": -1.0}, plant)
+    with pytest.raises(ValueError, match="python-control export"):
+        export_text("control", {"kp": 2.0, "ki": 1.0, "kd": 1.5, "b": 0.5},
+                    {**plant, "integral": "trapezoid"})
+    ros = export_text("ros2", {"kp": 2.0, "ki": 1.0, "kd": 1.5, "kff": 0.3}, plant)
+    assert "2-DOF and feedforward" in ros
+
+
+# -- exports of the 2-DOF controller ------------------------------------------------------
+
+import shutil  # noqa: E402
+import subprocess  # noqa: E402
+
+from tuner.export import export_text  # noqa: E402
+from tuner.loop import loop_inputs  # noqa: E402
+
+_CC = shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
+_HARNESS = r"""
+#include <stdio.h>
+#include "tuner_pid.h"
+int main(void)
+{
+    long n, k;
+    double x, r, dt, ref, dist, w;
+    tuner_pid c;
+    if (scanf("%ld %lf %lf %lf", &n, &x, &r, &dt) != 4) return 1;
+    tuner_pid_init(&c);
+    for (k = 0; k <= n; k++) {
+        if (scanf("%lf %lf", &ref, &dist) != 2) return 1;
+#if TUNER_PID_TAKES_DISTURBANCE
+        w = tuner_pid_step_rm(&c, ref, x, dist);
+#else
+        w = tuner_pid_step_rm(&c, ref, x);
+#endif
+        printf("%.17g %.17g\n", x, c.w);
+        x = x + (w + dist) * r * dt;
+    }
+    return 0;
+}
+"""
+_EXPORT_CASES = [
+    ({"b": 0.6, "c": 0.3, "kff": 0.5, "kdff": -0.7, "tf": 0.03}, dict(w_max=20.0)),
+    ({"b": 0.0, "c": 0.0}, dict(w_max=15.0, anti_windup="back-calculation")),
+    ({"b": 0.4, "kff": 0.2}, dict(derivative_on="measurement", integral="trapezoid")),
+    ({"c": 0.5, "kdff": -1.0}, dict(start="running", derivative="backward2")),
+]
+
+
+def _export_settings(extra):
+    return make_settings(reference_shape="sine", sine_amplitude=0.3, sine_frequency=0.2,
+                         disturbance=-2.0, disturbance_start=4.0, disturbance_measured=True,
+                         horizon=8.0, **extra)
+
+
+@pytest.mark.parametrize("structure,extra", _EXPORT_CASES)
+def test_python_export_of_the_two_dof_controller_is_the_simulator(structure, extra):
+    s = _export_settings(extra)
+    gains = {"kp": 10.8, "ki": 17.7, "kd": 3.2, **structure}
+    ns = {}
+    exec(export_text("python", gains, s), ns)
+    pid = ns["PID"]()
+    assert ns["TAKES_REFERENCE"] and ns["TAKES_DISTURBANCE"] == ("kdff" in structure)
+    inp = loop_inputs(s)
+    want = simulate(10.8, 17.7, 3.2, settings=s, **structure)
+    x, xs, ws = s.x0, [], []
+    for k in range(s.steps + 1):
+        args = (inp.ref[k], x) + ((inp.dist[k],) if "kdff" in structure else ())
+        w = pid.step_rm(*args)
+        xs.append(x)
+        ws.append(pid.w)
+        x = x + (w + inp.dist[k]) * s.r * s.dt_kin
+    assert np.array_equal(np.array(xs), want.x) and np.array_equal(np.array(ws), want.w)
+
+
+@pytest.mark.skipif(_CC is None, reason="no C compiler (cc, gcc or clang) on PATH")
+@pytest.mark.parametrize("structure,extra", _EXPORT_CASES)
+def test_c_export_of_the_two_dof_controller_is_the_simulator(structure, extra, tmp_path):
+    s = _export_settings(extra)
+    gains = {"kp": 10.8, "ki": 17.7, "kd": 3.2, **structure}
+    (tmp_path / "tuner_pid.h").write_text(export_text("c", gains, s))
+    (tmp_path / "harness.c").write_text(_HARNESS)
+    exe = tmp_path / "harness"
+    proc = subprocess.run([_CC, "-std=c99", "-Wall", "-Werror", "-ffp-contract=off", "-O2",
+                           "-o", str(exe), str(tmp_path / "harness.c")], capture_output=True,
+                          text=True)
+    assert proc.returncode == 0, proc.stderr
+    inp = loop_inputs(s)
+    lines = [f"{s.steps} {s.x0!r} {s.r!r} {s.dt_kin!r}"]
+    lines += [f"{float(a)!r} {float(d)!r}" for a, d in zip(inp.ref, inp.dist)]
+    out = subprocess.run([str(exe)], input="\n".join(lines) + "\n", capture_output=True,
+                         text=True, check=True)
+    got = np.loadtxt(out.stdout.splitlines(), ndmin=2)
+    want = simulate(10.8, 17.7, 3.2, settings=s, **structure)
+    assert np.max(np.abs(got[:, 0] - want.x)) <= 1e-12 * np.max(np.abs(want.x))
+    assert np.max(np.abs(got[:, 1] - want.w)) <= 1e-12 * np.max(np.abs(want.w))

@@ -256,8 +256,8 @@ def _bound(text):
     """``kp=0:5`` -> ``("kp", (0.0, 5.0))`` (an argparse type)."""
     name, sep, rng = text.partition("=")
     lo, sep2, hi = rng.partition(":")
-    if not sep or not sep2 or name not in GAINS:
-        raise argparse.ArgumentTypeError(f"expected GAIN=LOW:HIGH with GAIN one of kp, ki, kd "
+    if not sep or not sep2 or name not in GAINS + ("tf",):
+        raise argparse.ArgumentTypeError(f"expected GAIN=LOW:HIGH with GAIN one of kp, ki, kd, tf "
                                          f"(got {text!r})")
     low, high = _finite_float(lo), _finite_float(hi)
     if not low < high:

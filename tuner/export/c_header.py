@@ -74,8 +74,13 @@ def _defines(c):
         c_define("H", c_number(s.h), "controller step (s): call the step every H seconds"),
         c_define("INTEGRAL", f'"{s.integral}"', "integral rule"),
         c_define("DERIVATIVE", f'"{s.derivative}"', "derivative rule"),
-        c_define("DERIVATIVE_ON_MEASUREMENT", int(c.on_measurement),
-                "1: use tuner_pid_step_rm(c, reference, measurement)"),
+        c_define("DERIVATIVE_ON_MEASUREMENT", int(c.on_measurement), "derivative of -y"),
+        c_define("TAKES_REFERENCE", int(c.takes_reference),
+                f"1: use tuner_pid_step_rm(c, {', '.join(c.step_arguments())})"
+                if c.takes_reference else "0: use tuner_pid_step(c, error)"),
+        c_define("TAKES_DISTURBANCE", int(c.takes_disturbance),
+                "1: tuner_pid_step_rm also takes the measured disturbance"),
+        *[c_define(name, c_number(value), note) for name, value, note in c.structure_constants()],
         c_define("HAS_FILTER", int(c.has_filter), "first-order derivative filter"),
         c_define("DERIVATIVE_FILTER", c_number(s.derivative_filter), "filter time constant Tf (s)"),
     ]
@@ -115,7 +120,7 @@ def _struct(c):
            "    int m;          /* stencil row of the next step, 1 .. TUNER_PID_STENCIL_ROWS */",
            "    double e1, e2;  /* the errors of the two previous steps, e_(m-1) and e_(m-2) */",
            "    double s;       /* running sum S of the integral rule (Simpson prefix sum) */"]
-    if c.on_measurement:
+    if "r1" in c.state_fields():
         out.append("    double r1, r2;  /* the references of the two previous steps */")
     if c.has_filter:
         out.append("    double df;      /* filtered derivative */")
@@ -140,12 +145,12 @@ def _init(c):
 
 
 def _step(c):
-    if c.on_measurement:
-        out = ["/* One controller step: the reference and the measured distance -> the command.",
-               " * The derivative acts on minus the measurement (the reference's stencil is",
-               " * subtracted from the error's, as tuner's simulator does). */",
-               "static inline double tuner_pid_step_rm(tuner_pid *c, double reference, "
-               "double measurement)",
+    if c.takes_reference:
+        args = ", ".join(f"double {a}" for a in c.step_arguments())
+        out = ["/* One controller step: the reference and the measured distance (and the measured",
+               " * disturbance, where it is fed forward) -> the command, with the set-point weights,",
+               " * feedforward and derivative input of the header. */",
+               f"static inline double tuner_pid_step_rm(tuner_pid *c, {args})",
                "{",
                "    const double e = reference - measurement;"]
     else:

@@ -96,6 +96,24 @@ class Controller:
         return self.settings.derivative_on == "measurement"
 
     @property
+    def weights_derivative(self):
+        """The derivative's set-point weight ``c`` other than 1 (with the error's derivative)."""
+        return not self.on_measurement and self.settings.derivative_weight != 1
+
+    @property
+    def takes_reference(self):
+        """The step takes the reference and the measurement (derivative on the
+        measurement, set-point weights or reference feedforward), not the error."""
+        s = self.settings
+        return (self.on_measurement or self.weights_derivative or s.setpoint_weight != 1
+                or s.feedforward != 0 or self.takes_disturbance)
+
+    @property
+    def takes_disturbance(self):
+        """The step also takes the measured disturbance (its feedforward)."""
+        return self.settings.disturbance_feedforward != 0
+
+    @property
     def anti_windup(self):
         """The anti-windup in effect: ``"none"`` without ``w_max``."""
         return self.settings.anti_windup if self.has_saturation else "none"
@@ -106,6 +124,31 @@ class Controller:
         if self.anti_windup != "back-calculation" or self.kb == 0.0:
             return None
         return self.h / (self.kb * self.ki)
+
+    def step_arguments(self):
+        """The exported step's inputs besides the state: ``("error",)``, or
+        ``("reference", "measurement")`` and ``"disturbance"`` where it is fed forward."""
+        if not self.takes_reference:
+            return ("error",)
+        return ("reference", "measurement") + (("disturbance",) if self.takes_disturbance else ())
+
+    def structure_constants(self):
+        """``(NAME, value, comment)`` of the 2-DOF weights and feedforward gains the step
+        uses (none for the one-degree-of-freedom PID)."""
+        s = self.settings
+        out = []
+        if s.setpoint_weight != 1:
+            out.append(("NB", 1.0 - s.setpoint_weight,
+                        f"1 - b, b = {s.setpoint_weight!r}: kp*(b*r - y) = kp*(e - NB*r)"))
+        if self.weights_derivative:
+            out.append(("CW", 1.0 - s.derivative_weight,
+                        f"1 - c, c = {s.derivative_weight!r}: D(c*r - y) = D(e) - CW*D(r)"))
+        if s.feedforward != 0:
+            out.append(("KFF", float(s.feedforward), "reference feedforward: + KFF*r"))
+        if self.takes_disturbance:
+            out.append(("KDFF", float(s.disturbance_feedforward),
+                        "measured-disturbance feedforward: + KDFF*d"))
+        return out
 
     def row_steps(self, m):
         """Which steps row ``m`` serves, as text: ``"m = 3, 5, 7, ..."``."""
@@ -122,7 +165,7 @@ class Controller:
         """The controller's state besides the row counter ``m``, in declaration order
         (every field starts at 0)."""
         fields = ["e1", "e2", "s"]
-        fields += ["r1", "r2"] if self.on_measurement else []
+        fields += ["r1", "r2"] if self.on_measurement or self.weights_derivative else []
         fields += ["df"] if self.has_filter else []
         fields += ["aw"] if self.anti_windup != "none" else []
         fields += ["i_prev"] if self.anti_windup == "clamping" else []
@@ -136,8 +179,9 @@ class Controller:
         ``(kind, *args)`` statements in a neutral notation that each renders in its
         own language. In expressions ``.x`` is the state field ``x``, ``$NAME`` the
         constant ``NAME``, ``clip(v, lo, hi)`` is ``min(max(v, lo), hi)`` and ``and``
-        the logical and. The locals ``e`` (the error) and, with derivative on
-        measurement, ``reference`` exist before the first statement.
+        the logical and. The locals ``e`` (the error) and, where the step takes them
+        (:attr:`takes_reference`, :attr:`takes_disturbance`), ``reference`` and
+        ``disturbance`` exist before the first statement.
 
         Kinds: ``("row",)`` the stencil row ``k`` of step ``m``; ``("const", name,
         expr)`` and ``("var", name, expr)`` a new local (read-only or not);
@@ -151,28 +195,43 @@ class Controller:
                ("const", "integ", "s + k[3] * e + k[4] * .e1 + k[5] * .e2"),
                ("var", "deriv", "k[6] * e + k[7] * .e1 + k[8] * .e2"),
                ("declare", ("u", "w") if self.has_saturation else ("w",))]
+        s = self.settings
         if self.on_measurement:
             out.append(("set", "deriv", "deriv - (k[6] * reference + k[7] * .r1 + k[8] * .r2)"))
+        elif self.weights_derivative:
+            # D(c r - y) = D(e) - (1 - c) D(r), as the simulator computes it
+            out.append(("set", "deriv",
+                        "deriv - $CW * (k[6] * reference + k[7] * .r1 + k[8] * .r2)"))
+        error = "e"
+        if s.setpoint_weight != 1:
+            out.append(("const", "ep", "e - $NB * reference"))  # b r - y = e - (1 - b) r
+            error = "ep"
+        forward = [t for t, on in (("$KFF * reference", s.feedforward != 0),
+                                   ("$KDFF * disturbance", self.takes_disturbance)) if on]
+        ff = ""
+        if forward:
+            out.append(("const", "ff", " + ".join(forward)))
+            ff = " + ff"
         if self.has_filter:
             out += [("set", "deriv", ".df + $ALPHA * (deriv - .df)"), ("set", ".df", "deriv")]
         if self.has_saturation:
             integral = "(integ + .aw)" if self.anti_windup != "none" else "integ"
             command = "clip(u, -$W_MAX, $W_MAX)"
-            out += [("set", "u", f"$KP * e + $KI * {integral} + $KD * deriv"),
+            out += [("set", "u", f"$KP * {error} + $KI * {integral} + $KD * deriv{ff}"),
                     ("set", "w", command)]
             if self.anti_windup == "clamping":
                 out += [("if", "w != u and u * e > 0.0", [
                             ("comment", "clamping: hold the effective integral where it was"),
                             ("sub", ".aw", "integ - .i_prev"),
-                            ("set", "u", "$KP * e + $KI * (integ + .aw) + $KD * deriv"),
+                            ("set", "u", f"$KP * {error} + $KI * (integ + .aw) + $KD * deriv{ff}"),
                             ("set", "w", command)]),
                         ("set", ".i_prev", "integ")]
             elif self.anti_windup == "back-calculation":
                 out.append(("add", ".aw", "$KB * (w - u)"))
         else:
-            out.append(("set", "w", "$KP * e + $KI * integ + $KD * deriv"))
+            out.append(("set", "w", f"$KP * {error} + $KI * integ + $KD * deriv{ff}"))
         out += [("set", ".s", "s"), ("set", ".e2", ".e1"), ("set", ".e1", "e")]
-        if self.on_measurement:
+        if self.on_measurement or self.weights_derivative:
             out += [("set", ".r2", ".r1"), ("set", ".r1", "reference")]
         out += [("advance",), ("set", ".w", "w")]
         if self.dw_max is not None:
@@ -190,10 +249,9 @@ def gain_values(gains):
     unknown = sorted(set(gains) - set(GAINS))
     if unknown:
         if unknown[0] in STRUCTURE_PARAMETERS:
-            raise ValueError(f"gains: {unknown[0]} is a structure parameter; the exports carry "
-                             "the one-degree-of-freedom PID and its filter (a tf in the gains or "
-                             "derivative_filter in the settings), not the 2-DOF weights or the "
-                             "feedforward yet")
+            raise ValueError(f"gains: {unknown[0]} is a structure parameter; this export takes "
+                             f"{', '.join(GAINS)} (the C and Python exports carry "
+                             f"{', '.join(STRUCTURE_PARAMETERS)})")
         raise ValueError(f"gains: unknown key {unknown[0]!r}; expected {', '.join(GAINS)}")
     missing = [g for g in GAINS if g not in gains]
     if missing:
@@ -239,14 +297,15 @@ def controller(gains, settings=None, provenance=None):
     (4, 3, 3)
     """
     s = export_settings(settings)
-    if isinstance(gains, Mapping) and "tf" in gains:
-        # a tuned filter is the setting the exports already carry
+    if isinstance(gains, Mapping) and set(gains) & set(STRUCTURE_PARAMETERS):
+        # tuned structure parameters are the settings the exports carry
         gains = dict(gains)
-        s = make_settings(s, derivative_filter=check_number("tf", gains.pop("tf"), nonnegative=True))
-    if s.two_degrees:
-        raise ValueError("settings: set-point weights or feedforward other than neutral "
-                         "(setpoint_weight 1, derivative_weight 1, feedforward 0, "
-                         "disturbance_feedforward 0); the exports do not carry them yet")
+        held = {STRUCTURE_PARAMETERS[p]: check_number(p, gains.pop(p), nonnegative=p == "tf")
+                for p in STRUCTURE_PARAMETERS if p in gains}
+        try:
+            s = make_settings(s, **held)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"gains: {exc}") from None
     kp, ki, kd = gain_values(gains)
     period = PERIOD[s.integral]
     last = STEADY_FROM + period - 1

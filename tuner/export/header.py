@@ -183,6 +183,11 @@ def header_lines(c, target, guarantee, notes=None, plant_in_file=False):
     lines += [
         "",
         f"Gains       kp = {literal(c.kp)}, ki = {literal(c.ki)}, kd = {literal(c.kd)}",
+        *([f"Structure   u = kp*(b*r - y) + ki*I(r - y) + kd*D(c*r - y) + kff*r + kdff*d: "
+           f"b = {literal(s.setpoint_weight)}, c = {literal(s.c_weight)}, "
+           f"kff = {literal(s.feedforward)}, kdff = {literal(s.disturbance_feedforward)}"
+           + (" (d the measured disturbance, an input of the step)" if c.takes_disturbance
+              else "")] if c.structure_constants() else []),
         f"Step        h = {literal(s.h)} s: one step every h seconds, starting from the initial state",
         f"Start       {_START[s.start]}",
         f"Integral    {s.integral}: {_INTEGRAL[s.integral]}",

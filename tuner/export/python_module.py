@@ -33,7 +33,11 @@ _GUARANTEE = [
 def _constants(c):
     s = c.settings
     out = python_constants(c, ": call the step every H seconds") + [
-        f"DERIVATIVE_ON_MEASUREMENT = {c.on_measurement!r}  # True: use step_rm",
+        f"DERIVATIVE_ON_MEASUREMENT = {c.on_measurement!r}",
+        f"TAKES_REFERENCE = {c.takes_reference!r}  # True: use step_rm({', '.join(c.step_arguments())})"
+        if c.takes_reference else "TAKES_REFERENCE = False  # use step(error)",
+        f"TAKES_DISTURBANCE = {c.takes_disturbance!r}  # step_rm also takes the measured disturbance",
+        *[f"{name} = {literal(value)}  # {note}" for name, value, note in c.structure_constants()],
         f"DERIVATIVE_FILTER = {literal(s.derivative_filter)}  # filter time constant Tf (s)"]
     if c.has_filter:
         out.append(f"ALPHA = {literal(c.alpha)}  # filter coefficient h/(Tf + h)")
@@ -76,11 +80,12 @@ def python_expression(x):
 
 
 def _step(c):
-    if c.on_measurement:
-        out = ["    def step_rm(self, reference, measurement):",
-               '        """One step: reference and measured distance -> command. The derivative',
-               "        acts on minus the measurement (the reference's stencil is subtracted from",
-               '        the error\'s, as tuner\'s simulator does)."""',
+    if c.takes_reference:
+        args = ", ".join(c.step_arguments())
+        out = [f"    def step_rm(self, {args}):",
+               '        """One step: reference and measured distance (and the measured',
+               "        disturbance, where it is fed forward) -> command, with the set-point",
+               '        weights, feedforward and derivative input of the header."""',
                "        reference = float(reference)",
                "        e = reference - measurement"]
     else:
@@ -92,7 +97,7 @@ def _step(c):
 
 def render(c):
     """The Python module text of a :class:`~tuner.export.controller.Controller`."""
-    step = "step_rm(reference, measurement)" if c.on_measurement else "step(error)"
+    step = f"step_rm({', '.join(c.step_arguments())})" if c.takes_reference else "step(error)"
     lines = ["# tuner_pid.py", "#"] + wrap(header_lines(c, "Python module", _GUARANTEE), 100, "# ")
     lines += ["", f'"""tuner\'s PID controller: PID().{step} once every H seconds."""', "",
               '__all__ = ["PID"]', ""]

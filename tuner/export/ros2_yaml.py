@@ -62,6 +62,14 @@ def _differences(c):
     elif c.anti_windup == "back-calculation":
         out.append("  - anti-windup: the same back-calculation (i_term += dt/Tt*(w - u)), applied "
                    "to control_toolbox's integral, not tuner's rule")
+    if c.structure_constants():
+        st = c.settings
+        out.append(f"  - 2-DOF and feedforward: tuner's u = kp*(b*r - y) + kd*D(c*r - y) + kff*r "
+                   f"+ kdff*d with b = {literal(st.setpoint_weight)}, c = {literal(st.c_weight)}, "
+                   f"kff = {literal(st.feedforward)}, kdff = {literal(st.disturbance_feedforward)}; "
+                   "control_toolbox's compute_command(error, dt) acts on the error only: add "
+                   "kp*(b - 1)*r, the derivative weight and the feedforward terms yourself, or "
+                   "export C or Python, which carry them")
     if c.dw_max is not None:
         out.append(f"  - slew limit: tuner limits the command change to {literal(c.dw_max)} "
                    "rad/s per step; control_toolbox's PID has none (use a rate limiter)")

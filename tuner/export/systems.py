@@ -154,6 +154,11 @@ class LoopStart:
 
 
 def _linear(s):
+    if s.two_degrees:
+        raise ValueError("setpoint_weight, derivative_weight, feedforward, disturbance_feedforward: "
+                         "the python-control export carries the one-degree-of-freedom PID (its "
+                         "filter included); the C and Python exports carry the 2-DOF weights and "
+                         "feedforward")
     return require_linear(s, "a python-control system")
 
 
