@@ -193,7 +193,7 @@ def test_structure_from_settings_is_the_keyword():
 
 
 def test_structure_per_triple_in_a_batch_is_each_run():
-    s = make_settings(plant=LAG3, h=H, dt_kin=H, horizon=10.0, start="running", w_max=3.0)
+    s = make_settings(plant=LAG3, h=H, dt_kin=H, horizon=10.0, start="running")
     rng = np.random.default_rng(3)
     n = 70  # more than one block
     kp, ki, kd = rng.uniform(0.5, 3, n), rng.uniform(0, 1.5, n), rng.uniform(0, 2, n)
@@ -279,8 +279,8 @@ def test_a_tuned_filter_design_reports_the_margins_of_its_filter():
 
 def _step_objective(**kw):
     s = make_settings(_settings(), start="running", horizon=15.0)
-    return Objective([Scenario("step", s)], weights={"iae": 1.0},
-                     bounds={"kp": (0.0, 5.0), "ki": (0.0, 2.0), "kd": (0.0, 4.0)}, **kw)
+    kw.setdefault("bounds", {"kp": (0.0, 5.0), "ki": (0.0, 2.0), "kd": (0.0, 4.0)})
+    return Objective([Scenario("step", s)], weights={"iae": 1.0}, **kw)
 
 
 def test_a_fixed_structure_parameter_is_every_scenarios_setting():
@@ -295,12 +295,26 @@ def test_a_fixed_structure_parameter_is_every_scenarios_setting():
 
 
 @pytest.mark.filterwarnings("ignore::UserWarning")
-@pytest.mark.parametrize("engine", ["casadi", "classical", "cvxpy"])
-def test_engines_of_the_gains_say_what_they_held(engine):
-    obj = _step_objective(tune=("b",), constraints={"ms": {"max": 1.6}})
+@pytest.mark.parametrize("engine,held", [("casadi", "tf"), ("classical", "b"), ("cvxpy", "b")])
+def test_engines_say_what_they_held(engine, held):
+    obj = _step_objective(tune=(held,), bounds={"kp": (0.0, 5.0), "ki": (0.0, 2.0),
+                                                "kd": (0.0, 4.0), "tf": (0.0, 0.3)},
+                          constraints={"ms": {"max": 1.6}})
     res = make_engine(engine, seed=0).tune(obj)
-    assert res.gains["b"] == 1.0
-    assert res.status != "ok" and res.message.startswith(f"held b = 1: {engine} tunes")
+    value = {"tf": 0.0, "b": 1.0}[held]
+    assert res.gains[held] == value
+    assert res.status != "ok" and res.message.startswith(f"held {held} = {value:g}: {engine} tunes")
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_casadi_tunes_the_weights_symbolically():
+    """casadi's surrogate carries b and c: its answer is within the engines' 1 % of the
+    black-box optimum, and better than holding them at 1."""
+    bound = {"ms": {"max": 1.6}}
+    two = make_engine("casadi", seed=0).tune(_step_objective(tune=("b", "c"), constraints=bound))
+    ref = make_engine("auto", seed=0).tune(_step_objective(tune=("b", "c"), constraints=bound))
+    assert two.feasible and "held" not in two.message
+    assert two.cost <= ref.cost * 1.01
 
 
 def test_black_box_engines_tune_the_weights():

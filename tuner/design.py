@@ -387,7 +387,8 @@ def _tune_weights(res, settings, weights, overshoot, engine, seed, derived):
     obj = Objective([Scenario("setpoint", step)], weights={"iae": 1.0}, fixed=fixed,
                     tune=tuple(weights), constraints=constraints)
     # an engine that tunes the gains only would hold the weights: the auto engine then
-    name = engine if not getattr(ENGINES[engine].tune, "gains_only", False) else "auto"
+    tunes = getattr(ENGINES[engine].tune, "tunes", weights)
+    name = engine if all(p in tunes for p in weights) else "auto"
     out = make_engine(name, seed=seed).tune(obj)
     from tuner.simulator import simulate
 

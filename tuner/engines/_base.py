@@ -22,7 +22,7 @@ from tuner.defaults import GAINS, NEUTRAL_STRUCTURE
 from tuner.result import FAILED, INFEASIBLE, OK, SUBOPTIMAL, UNSTABLE, TuneResult
 
 __all__ = ["CHECK_BUDGET", "CHECK_TOL", "Engine", "EngineSettings", "Tracker", "finish",
-           "gains_only"]
+           "gains_only", "tunes_only"]
 
 #: An engine's answer is ``ok`` only if a local search from it finds no feasible point
 #: cheaper by more than this fraction of its cost (:func:`finish`).
@@ -110,28 +110,39 @@ class Engine(abc.ABC):
         """
 
 
-def gains_only(tune):
-    """Decorate the ``tune`` of an engine that tunes the three gains only.
+def tunes_only(*names):
+    """Decorate the ``tune`` of an engine that tunes the parameters ``names`` only.
 
-    The structure parameters an objective tunes (``b``, ``c``, ``kff``, ``kdff``,
-    ``tf``) are held at their neutral value (the one-degree-of-freedom PID), moved
-    into their bounds, while the engine tunes the gains; the result says which it
-    held, and is at best ``suboptimal``: it is not the optimum of the problem asked.
+    The other structure parameters an objective tunes (of ``b``, ``c``, ``kff``,
+    ``kdff``, ``tf``) are held at their neutral value (the one-degree-of-freedom
+    PID), moved into their bounds, while the engine tunes the rest; the result says
+    which it held, and is at best ``suboptimal``: it is not the optimum of the
+    problem asked. The wrapper's ``tunes`` attribute names what the engine tunes.
     """
-    @functools.wraps(tune)
-    def wrapper(self, objective, progress=None):
-        held = {p: min(max(NEUTRAL_STRUCTURE[p], objective.bounds[p][0]), objective.bounds[p][1])
-                for p in objective.tuned}
-        if not held:
-            return tune(self, objective, progress)
-        result = tune(self, objective.with_fixed(**held), progress)
-        note = (f"held {', '.join(f'{p} = {v:g}' for p, v in held.items())}: {self.name} tunes "
-                f"{', '.join(GAINS)} only")
-        return dataclasses.replace(result, status=SUBOPTIMAL if result.status == OK else result.status,
-                                   message=f"{note}; {result.message}" if result.message else note)
+    def decorate(tune):
+        @functools.wraps(tune)
+        def wrapper(self, objective, progress=None):
+            held = {p: min(max(NEUTRAL_STRUCTURE[p], objective.bounds[p][0]),
+                           objective.bounds[p][1])
+                    for p in objective.tuned if p not in names}
+            if not held:
+                return tune(self, objective, progress)
+            result = tune(self, objective.with_fixed(**held), progress)
+            note = (f"held {', '.join(f'{p} = {v:g}' for p, v in held.items())}: {self.name} "
+                    f"tunes {', '.join(names)} only")
+            status = SUBOPTIMAL if result.status == OK else result.status
+            return dataclasses.replace(result, status=status,
+                                       message=f"{note}; {result.message}" if result.message
+                                       else note)
 
-    wrapper.gains_only = True  # what tuner.design asks of an engine
-    return wrapper
+        wrapper.tunes = names
+        return wrapper
+
+    return decorate
+
+
+#: The decorator of the engines that tune the three gains only.
+gains_only = tunes_only(*GAINS)
 
 
 class Tracker:

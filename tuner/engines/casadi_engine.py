@@ -87,7 +87,7 @@ from pydantic import Field
 
 from tuner._schema import Positive, PositiveInt
 from tuner.result import FAILED
-from tuner.engines._base import Engine, EngineSettings, Tracker, finish, gains_only
+from tuner.engines._base import Engine, EngineSettings, Tracker, finish, tunes_only
 from tuner.defaults import GAINS
 from tuner.interrupts import reraised_sigint
 from tuner.loop import describe, loop_inputs
@@ -221,7 +221,8 @@ class CasadiEngine(Engine):
         return _build_model(objective, self.softmax_sharpness, self.surrogate,
                             self.band_softness, self.margin)
 
-    @gains_only
+    # the filter changes the loop's states (held); weights and feedforward act on inputs
+    @tunes_only("kp", "ki", "kd", "b", "c", "kff", "kdff")
     def tune(self, objective, progress=None):
         """Minimise the surrogate of ``objective`` with IPOPT from several starts.
 
@@ -448,7 +449,8 @@ def _step_function(s):
     a, b, c_out = dyn.matrices()
     names = _layout(s)
     state = ca.SX.sym("state", len(names))
-    gains = ca.SX.sym("gains", 3)
+    # kp, ki, kd, then 1 - b, 1 - c, kff, kdff (:func:`_structure_gains`)
+    gains = ca.SX.sym("gains", 7)
     inp = ca.SX.sym("inputs", 15)
     v = {name: state[i] for i, name in enumerate(names)}
     kp, ki, kd = gains[0], gains[1], gains[2]
@@ -461,15 +463,14 @@ def _step_function(s):
     s_new = v["S"] + c[0] * e + c[1] * e1 + c[2] * e2
     integ = s_new + c[3] * e + c[4] * e1 + c[5] * e2
     deriv = c[6] * e + c[7] * e1 + c[8] * e2 - dref
-    # the settings' 2-DOF weights and feedforward (the simulator's arithmetic)
-    ep = e - (1.0 - s.setpoint_weight) * ref
-    if s.derivative_on == "error":
-        deriv = deriv - (1.0 - s.derivative_weight) * dr
+    # the 2-DOF weights and feedforward (the simulator's arithmetic)
+    ep = e - gains[3] * ref
+    deriv = deriv - gains[4] * dr
     new = {"e1": e, "e2": e1, "S": s_new}
     if "Df" in v:
         deriv = v["Df"] + dyn.alpha * (deriv - v["Df"])
         new["Df"] = deriv
-    w = kp * ep + ki * integ + kd * deriv + s.feedforward * ref + s.disturbance_feedforward * dm
+    w = kp * ep + ki * integ + kd * deriv + gains[5] * ref + gains[6] * dm
     applied = w
     if "wa" in v:
         applied = v["wa"] + dyn.beta * (w - v["wa"])
@@ -505,6 +506,17 @@ def _full_gains(objective, z):
     for g in GAINS:
         parts.append(objective.fixed[g] if g in objective.fixed else z[objective.free.index(g)])
     return ca.vertcat(*parts)
+
+
+def _structure_gains(objective, z, s):
+    """``(1 - b, 1 - c, kff, kdff)`` of scenario settings ``s``: tuned ones from ``z``,
+    the others the settings' (where fixed values live)."""
+    def value(p, setting):
+        return z[objective.free.index(p)] if p in objective.free else getattr(s, setting)
+
+    cw = 0.0 if s.derivative_on == "measurement" else 1.0 - value("c", "derivative_weight")
+    kdff = value("kdff", "disturbance_feedforward") if s.disturbance_measured else 0.0
+    return ca.vertcat(1.0 - value("b", "setpoint_weight"), cw, value("kff", "feedforward"), kdff)
 
 
 def _smooth_abs(a, eps):
@@ -591,6 +603,8 @@ def _monodromy(s, drop_integral):
     names = _layout(s)
     state = ca.SX.sym("state", len(names))
     gains = ca.SX.sym("gains", 3)
+    # the weights and feedforward act on the inputs, zero here: no part of the loop
+    full = ca.vertcat(gains, ca.DM.zeros(4))
     period = PERIOD.get(s.integral, 1)
     n = max(s.steps, 2 * period + 3)
     table = stencil_table(s.integral, s.derivative, n, s.h)
@@ -598,7 +612,7 @@ def _monodromy(s, drop_integral):
     for row in table[n - period + 1:]:
         # the map is affine in the state: its Jacobian is the one-step matrix
         inp = ca.DM(np.concatenate([row, np.zeros(6)]))
-        new, _ = step(state, gains, inp)
+        new, _ = step(state, full, inp)
         mono = ca.mtimes(ca.jacobian(new, state), mono)
     mono = ca.substitute(mono, state, ca.DM.zeros(len(names)))
     if drop_integral:
@@ -715,7 +729,8 @@ def _build_model(objective, sharpness, surrogate, band_softness, margin):
     # aux_tight: where each epigraph variable is tight (the worst case it bounds)
     aux, aux_tight, epi, scen_exact, scen_smooth = [], [], [], [], []
     for name, weight, settings_list in plants:
-        costs = [_plant_surrogate(s, objective, gains, sharpness, surrogate, band_softness)
+        costs = [_plant_surrogate(s, objective, ca.vertcat(gains, _structure_gains(objective, z, s)),
+                                  sharpness, surrogate, band_softness)
                  for s in settings_list]
         if robust == "worst" and len(costs) > 1:
             t_s = ca.MX.sym(f"t_{name}")

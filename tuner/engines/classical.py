@@ -374,7 +374,7 @@ class ClassicalEngine(Engine):
             kc, ti, td = _simc(model, theta, tc)
             gains = {"kp": kc, "ki": kc / ti if np.isfinite(ti) else 0.0, "kd": kc * td}
             return all(abs(gains[g]) <= max(abs(lo), abs(hi))
-                       for g, (lo, hi) in objective.bounds.items() if g not in objective.fixed)
+                       for g, (lo, hi) in objective.bounds.items() if g in gains and g not in objective.fixed)
 
         if inside(theta):
             return theta
