@@ -459,3 +459,47 @@ def test_c_export_of_the_two_dof_controller_is_the_simulator(structure, extra, t
     want = simulate(10.8, 17.7, 3.2, settings=s, **structure)
     assert np.max(np.abs(got[:, 0] - want.x)) <= 1e-12 * np.max(np.abs(want.x))
     assert np.max(np.abs(got[:, 1] - want.w)) <= 1e-12 * np.max(np.abs(want.w))
+
+
+# -- ask/tell with structure parameters ---------------------------------------------------
+
+def test_ask_tell_suggests_and_checks_tuned_weights_and_filter(tmp_path):
+    """Suggestions carry b and tf; the safety check includes the filter (eigenvalues of the
+    filtered loop along the gain ray); a log of the suggested controller is accepted and
+    one of the 1-DOF controller with the same gains refused."""
+    import contextlib
+    import io
+    import json
+
+    from tuner.cli import main
+    from tuner.io import write_csv
+
+    config = tmp_path / "robot.yaml"
+    config.write_text(
+        "study: hardware\nname: robot2\nseed: 1\nsimulation: {horizon: 6.0, start: running}\n"
+        "objective: {weights: {iae: 1.0}}\n"
+        "bounds: {kp: [0.0, 30.0], ki: [0.0, 40.0], kd: [0.0, 6.0], b: [0.0, 1.0], "
+        "tf: [0.0, 0.05]}\n"
+        "tune: [b, tf]\nsafety: {gain_margin_min: 2.0, samples: 256}\n")
+    study = tmp_path / "study"
+    for i in range(3):
+        out = io.StringIO()
+        with contextlib.redirect_stdout(out):
+            assert main(["ask", str(config), "--study", str(study)]) == 0
+        s = json.loads(out.getvalue())
+        g = s["gains"]
+        assert set(g) == {"kp", "ki", "kd", "b", "tf"}
+        kappa = np.linspace(1.0, 2.0, 201)
+        rho = spectral_radius(kappa * g["kp"], kappa * g["ki"], kappa * g["kd"],
+                              tf=np.full(kappa.shape, g["tf"]), horizon=6.0, start="running")
+        assert np.all(rho < 1.0)
+        res = simulate(g["kp"], g["ki"], g["kd"], b=g["b"], tf=g["tf"], horizon=6.0,
+                       start="running")
+        log = tmp_path / f"log{i}.csv"
+        if i == 2:  # the gains without the suggested structure: not this trial's log
+            res = simulate(g["kp"], g["ki"], g["kd"], horizon=6.0, start="running")
+        write_csv(log, {"t": res.t, "u": res.w, "y": res.x, "r": res.ref})
+        with contextlib.redirect_stdout(io.StringIO()), \
+                contextlib.redirect_stderr(io.StringIO()):
+            code = main(["tell", str(log), "--study", str(study), "--trial", str(s["trial"])])
+        assert code == (2 if i == 2 else 0)

@@ -610,10 +610,10 @@ class HardwareObjectiveSchema(Strict):
     effort_weight: NonNegative = Field(0.0, description="Weight of the control effort h*sum|w|.")
     target: Optional[TargetSchema] = Field(None, description="Target response of the tracking metric.")
 
-    def to_objective(self, scenarios, *, bounds=None, fixed=None):
+    def to_objective(self, scenarios, *, bounds=None, fixed=None, tune=()):
         """The :class:`~tuner.objective.Objective` of the logged runs (the arguments as
         for :meth:`ObjectiveSchema.to_objective`)."""
-        return _to_objective(self, scenarios, bounds, fixed)
+        return _to_objective(self, scenarios, bounds, fixed, tune=tuple(tune))
 
 
 class SafetySchema(Strict):
@@ -642,7 +642,12 @@ class HardwareConfig(Strict):
     objective: HardwareObjectiveSchema = Field(default_factory=HardwareObjectiveSchema,
                                               description="Cost of a logged run.")
     bounds: BoundsSchema = Field(default_factory=BoundsSchema, description="Search box of the gains.")
-    fixed: FixedSchema = Field(default_factory=FixedSchema, description="Gains held fixed.")
+    fixed: StudyFixedSchema = Field(default_factory=StudyFixedSchema, description=(
+        "Gains held fixed, and structure parameters held at a value."))
+    tune: list[Literal[("b", "c", "kff", "tf")]] = Field(default_factory=list, description=(
+        "Structure parameters suggested with the gains (each trial's controller must apply "
+        "them; the log's command is checked with them): b, c, kff, tf. kdff needs the "
+        "disturbance, which a log does not hold."))
     start: Optional[GainsSchema] = Field(None, description=(
         "The gains the robot runs now: the first suggestion (if safe)."))
     safety: Optional[SafetySchema] = Field(None, description=(

@@ -183,7 +183,7 @@ def _build(cfg, settings, folder):
 
     try:
         objective = cfg.objective.to_objective([Scenario("run", settings)], bounds=cfg.bounds,
-                                               fixed=cfg.fixed.as_dict())
+                                               fixed=cfg.fixed.as_dict(), tune=cfg.tune)
     except ValueError as exc:
         raise InputError(f"objective.{exc}") from None
     model = None
@@ -333,18 +333,21 @@ def _distributions(objective):
     return {g: optuna.distributions.FloatDistribution(*objective.bounds[g]) for g in objective.free}
 
 
-def _margins(study, kp, ki, kd, kappa_max=1e4):
+def _margins(study, kp, ki, kd, kappa_max=1e4, tf=None):
     from tuner.stability import gain_margin
 
     return np.atleast_1d(np.asarray(gain_margin(kp, ki, kd, kappa_max=kappa_max,
-                                                settings=study.model), dtype=float))
+                                                settings=study.model, tf=tf), dtype=float))
 
 
-def _safe(study, kp, ki, kd):
-    """Whether each gain triple passes the safety check (exact gain margin >= the minimum)."""
+def _safe(study, kp, ki, kd, tf=None):
+    """Whether each gain triple passes the safety check (exact gain margin >= the minimum);
+    ``tf``: a tuned derivative filter per triple (the weights and feedforward act outside
+    the loop and change no margin)."""
     need = study.cfg.safety.gain_margin_min
     # the scan only needs to reach the minimum: beyond it the answer is "safe"
-    gm = _margins(study, np.atleast_1d(kp), np.atleast_1d(ki), np.atleast_1d(kd), kappa_max=need)
+    gm = _margins(study, np.atleast_1d(kp), np.atleast_1d(ki), np.atleast_1d(kd), kappa_max=need,
+                  tf=None if tf is None else np.atleast_1d(tf))
     return gm >= need
 
 
@@ -385,7 +388,10 @@ def ask(config_path, folder):
             first = _optuna_study(study, storage)
             trials = first.get_trials(deepcopy=False)
             if not trials and study.cfg.start is not None:
-                first.enqueue_trial({g: getattr(study.cfg.start, g) for g in study.objective.free})
+                # the start's gains; tuned structure parameters start neutral
+                o = study.objective
+                start = o.free_vector({g: getattr(study.cfg.start, g) for g in GAINS})
+                first.enqueue_trial({g: float(v) for g, v in zip(o.free, start)})
             # a fresh, reproducible stream per ask: the seed mixed with the history's length
             seed = int(np.random.SeedSequence([study.cfg.seed, len(trials)]).generate_state(1)[0])
             opt = _optuna_study(study, storage, seed=seed)
@@ -404,8 +410,9 @@ def ask(config_path, folder):
                 margin = None
                 if study.cfg.safety is not None:
                     kp, ki, kd = (np.array([gains[g]]) for g in GAINS)
-                    margin = float(_margins(study, kp, ki, kd)[0])
-                    if not bool(_safe(study, kp, ki, kd)[0]):
+                    tf = np.array([gains["tf"]]) if "tf" in study.objective.tuned else None
+                    margin = float(_margins(study, kp, ki, kd, tf=tf)[0])
+                    if not bool(_safe(study, kp, ki, kd, tf=tf)[0]):
                         trial.set_user_attr("unsafe", True)
                         trial.set_user_attr("gain_margin", margin if math.isfinite(margin) else None)
                         trial.set_user_attr("gains", gains)
@@ -510,8 +517,10 @@ def tell(folder, trial, log_path):
             what = ("was rejected as unsafe, never handed out" if tr.user_attrs.get("unsafe")
                     else f"is already {tr.state.name.lower()}")
             raise InputError(f"--trial {trial}: {what}")
+        # the handed-out controller: the gains and the tuned structure parameters (fixed
+        # ones are the study's settings)
         handed = {g: float(tr.params.get(g, study.objective.fixed.get(g, 0.0)))
-                  for g in ("kp", "ki", "kd")}
+                  for g in GAINS + tuple(study.objective.tuned)}
         _check_command(log_path, trial, handed, t, y, r, u, s)
         trial_id = storage.get_trial_id_from_study_id_trial_number(
             storage.get_study_id_from_name(study.cfg.name), trial)
@@ -541,23 +550,25 @@ def _check_command(log_path, trial, gains, t, y, r, u, s):
     """
     from tuner.numerics import run_stencils, filter_coefficient, stencil_table
 
-    if s.disturbance_feedforward != 0:
+    # the trial's structure parameters, else the study's settings
+    b = gains.get("b", s.setpoint_weight)
+    c = 0.0 if s.derivative_on == "measurement" else gains.get("c", s.derivative_weight)
+    kff, tf = gains.get("kff", s.feedforward), gains.get("tf", s.derivative_filter)
+    if gains.get("kdff", s.disturbance_feedforward) != 0:
         raise InputError(f"{log_path}: the study feeds a measured disturbance forward, which "
                          "a log of t, y, r, u does not hold; set disturbance_feedforward: 0")
     e = r - y
     table = stencil_table(s.integral, s.derivative, e.shape[0], s.h, start=s.start)
     integ, deriv = run_stencils(table, np.ascontiguousarray(e, dtype=float))
-    c = s.c_weight
     if c != 1.0:  # D(c r - y); c = 0 is the derivative on the measurement
         deriv = run_stencils(table, np.ascontiguousarray(c * r - y, dtype=float))[1]
-    if s.derivative_filter > 0:
-        alpha, df = filter_coefficient(s.derivative_filter, s.h), 0.0
+    if tf > 0:
+        alpha, df = filter_coefficient(tf, s.h), 0.0
         for k in range(deriv.shape[0]):
             df = df + alpha * (deriv[k] - df)
             deriv[k] = df
-    ep = e if s.setpoint_weight == 1.0 else s.setpoint_weight * r - y
-    want = (gains["kp"] * ep + gains["ki"] * integ + gains["kd"] * deriv
-            + s.feedforward * r)
+    ep = e if b == 1.0 else b * r - y
+    want = gains["kp"] * ep + gains["ki"] * integ + gains["kd"] * deriv + kff * r
     keep = np.ones(want.shape, dtype=bool)
     if s.w_max is not None:
         over = np.flatnonzero(np.abs(want) >= s.w_max)
@@ -617,7 +628,7 @@ def status(config_path, folder):
         o = study.objective
         z = rng.uniform(o.lower, o.upper, size=(n, o.dimension))
         kp, ki, kd = o.full(z)
-        ok = _safe(study, kp, ki, kd)
+        ok = _safe(study, kp, ki, kd, tf=o.columns(z)["tf"] if "tf" in o.tuned else None)
         fraction = float(np.mean(ok))
         se = float(np.sqrt(fraction * (1.0 - fraction) / n))
     return StudyStatus(done=len(done), pending=len(pending), unsafe=len(unsafe), best=best,
