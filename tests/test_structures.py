@@ -2,6 +2,7 @@
 against python-control on an independent transcription of the loop, and against the
 settings' own filter."""
 
+import json
 import math
 
 import control
@@ -503,3 +504,29 @@ def test_ask_tell_suggests_and_checks_tuned_weights_and_filter(tmp_path):
                 contextlib.redirect_stderr(io.StringIO()):
             code = main(["tell", str(log), "--study", str(study), "--trial", str(s["trial"])])
         assert code == (2 if i == 2 else 0)
+
+
+def test_a_two_dof_study_exports_its_best_controller(tmp_path):
+    from tuner.cli import main
+
+    config = tmp_path / "two.yaml"
+    config.write_text(
+        "simulation: {plant: {tf: {num: [1.0], den: [1.0, 3.0, 3.0, 1.0]}}, h: 0.05, "
+        "horizon: 15, integral: trapezoid, derivative: backward2}\n"
+        "objective: {weights: {iae: 1}, constraints: {overshoot: {max: 1}}}\n"
+        "bounds: {kp: [0, 5], ki: [0, 2], kd: [0, 4]}\n"
+        "tune: [b, c]\nengines: [{name: nelder-mead, budget: 60}]\n")
+    out = tmp_path / "run"
+    assert main(["run", str(config), "--out", str(out), "--quiet"]) == 0
+    doc = json.loads((out / "results.json").read_text())
+    gains = doc["engines"][0]["gains"]
+    assert set(gains) == {"kp", "ki", "kd", "b", "c"}
+    assert "| b | c |" in (out / "report.md").read_text()
+    header = tmp_path / "pid.h"
+    code = main(["export", str(out / "results.json"), "--format", "python", "--out",
+                 str(tmp_path / "pid.py"), "--force"])
+    assert code == 0
+    ns = {}
+    exec((tmp_path / "pid.py").read_text(), ns)
+    assert ns["TAKES_REFERENCE"] and math.isclose(ns.get("NB", 0.0), 1.0 - gains["b"])
+    assert not header.exists()

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from tuner.errors import InputError
 from tuner.io import read_input
 from tuner.settings import SimulationSettings, make_settings
-from tuner.defaults import GAINS
+from tuner.defaults import GAINS, PARAMETERS
 
 __all__ = ["BEST", "SOUND", "ExportSource", "Provenance", "load_results", "unsound"]
 
@@ -172,13 +172,14 @@ def _pick_engine(path, engines, label):
 
 
 def _engine_gains(path, label, e):
+    """The entry's gains and the structure parameters in play (b, c, kff, kdff, tf)."""
     g = e["gains"]
-    if set(g) != set(GAINS) or not all(
-            isinstance(g[k], (int, float)) and not isinstance(g[k], bool) and math.isfinite(g[k])
-            for k in GAINS):
+    if not set(GAINS) <= set(g) <= set(PARAMETERS) or not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+            for v in g.values()):
         raise InputError(f"{path}: not a tuner results file (engine {label}: gains must be "
-                         f"finite numbers {', '.join(GAINS)})")
-    return {k: float(g[k]) for k in GAINS}
+                         f"finite numbers {', '.join(GAINS)}, and of {', '.join(PARAMETERS[3:])})")
+    return {k: float(g[k]) for k in PARAMETERS if k in g}
 
 
 def load_results(path, engine=None, scenario=None, force=False):
