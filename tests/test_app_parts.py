@@ -134,3 +134,18 @@ def test_evaluate_draws_the_unstable_loop_without_margins():
     assert v.metrics["stable"] is False and v.margins is None
     assert v.metrics["ms"] is None and v.metrics["spectral_radius"] > 1
     assert np.isfinite(v.loop).all()
+
+
+@pytest.mark.parametrize("extra,needle", [("tune: [b, c]\n", "b, c"),
+                                          ("fixed: {tf: 0.05}\n", "tf"),
+                                          ("simulation_filter", "filter")])
+def test_a_config_with_structure_the_page_cannot_show_is_refused(tmp_path, extra, needle):
+    sim = ("simulation: {plant: {tf: {num: [1.0], den: [1.0, 1.0]}}, h: 0.1, dt_kin: 0.1, "
+           "integral: trapezoid, derivative: backward2"
+           + (", derivative_filter: 0.05" if extra == "simulation_filter" else "") + "}\n")
+    path = tmp_path / "c.yaml"
+    path.write_text(sim + "scenarios: [{name: step}]\nobjective: {weights: {iae: 1.0}}\n"
+                    + ("" if extra == "simulation_filter" else extra)
+                    + "engines: [{name: auto}]\n")
+    with pytest.raises(InputError, match=needle):
+        load_start(path)

@@ -12,14 +12,18 @@ import math
 from dataclasses import dataclass, field
 
 from tuner.defaults import GAINS
-from tuner.design import CRITERIA, STRUCTURES
+from tuner.design import CRITERIA, STRUCTURE_TUNES, STRUCTURES
 from tuner.errors import InputError
 from tuner.frequency import LTI_RULES
 from tuner.limits import MAX_TABLE_BYTES, MAX_YAML_BYTES
 from tuner.numerics import DERIVATIVE_RULES
 
-__all__ = ["DERIVATIVES", "INTEGRALS", "Problem", "decode_upload", "number", "parse_bounds",
-           "plant_mapping", "read_log_upload"]
+__all__ = ["DERIVATIVES", "INTEGRALS", "PAGE_STRUCTURES", "Problem", "decode_upload", "number",
+           "parse_bounds", "plant_mapping", "read_log_upload"]
+
+#: Structures the page offers: the one-degree-of-freedom ones (its sliders, plots and
+#: exports are of kp, ki, kd; the 2-DOF and filtered forms are tuner tune's).
+PAGE_STRUCTURES = tuple(k for k in STRUCTURES if k not in STRUCTURE_TUNES)
 
 #: Integral rules the page offers: the time-invariant ones (margins, Ms and Bode defined).
 INTEGRALS = LTI_RULES
@@ -71,7 +75,7 @@ class Problem:
     bounds: dict = field(default_factory=dict)
 
     def __post_init__(self):
-        for key, value, choices in (("structure", self.structure, tuple(STRUCTURES)),
+        for key, value, choices in (("structure", self.structure, PAGE_STRUCTURES),
                                     ("criterion", self.criterion, CRITERIA),
                                     ("integral", self.integral, INTEGRALS),
                                     ("derivative", self.derivative, DERIVATIVES)):

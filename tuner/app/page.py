@@ -20,8 +20,8 @@ import numpy as np
 
 from tuner.app.compute import (METRICS, SCENARIOS, evaluate, prepare, stability_map,
                                 violations)
-from tuner.app.forms import (DERIVATIVES, INTEGRALS, Problem, decode_upload, number,
-                             parse_bounds, plant_mapping, read_log_upload)
+from tuner.app.forms import (DERIVATIVES, INTEGRALS, PAGE_STRUCTURES, Problem, decode_upload,
+                             number, parse_bounds, plant_mapping, read_log_upload)
 from tuner.app.saving import PAGE_FORMATS, config_file, export_file
 from tuner.app.sources import plant_text
 from tuner.app.worker import Worker
@@ -207,7 +207,7 @@ class Page:
         w["log_model"] = Select(name="log_model", title="model", value=AUTO,
                                 options=list(MODELS + (AUTO,)), width=95)
         w["structure"] = Select(name="structure", title="structure", value=p.structure,
-                                options=list(STRUCTURES), width=95)
+                                options=list(PAGE_STRUCTURES), width=95)
         w["criterion"] = Select(name="criterion", title="tune for", value=p.criterion,
                                 options=list(CRITERIA), width=95)
         w["integral"] = Select(name="integral", title="integral", value=p.integral,

@@ -197,6 +197,11 @@ def _from_tuning(path):
         raise InputError(f"{path}: objective.weights: the app tunes the IAE (weights: "
                          "{iae: 1.0})")
     fixed = cfg.fixed.as_dict()
+    structure_set = sorted(set(cfg.tune) | (set(fixed) - set(GAINS)))
+    if structure_set or s.two_degrees or s.derivative_filter > 0:
+        what = ", ".join(structure_set) or "set-point weights, feedforward or a filter"
+        raise InputError(f"{path}: the page tunes the one-degree-of-freedom PID without a "
+                         f"filter; this config has {what} (tune it with tuner run)")
     held = tuple(g for g in GAINS if g in fixed)
     structure = next((k for k, v in STRUCTURES.items() if v == held), None)
     if structure is None or any(fixed[g] != 0.0 for g in held):
