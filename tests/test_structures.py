@@ -367,8 +367,8 @@ def test_exports_take_structure_parameters_from_the_gains():
     with pytest.raises(ValueError, match="disturbance_measured"):
         controller({"kp": 2.0, "ki": 1.0, "kd": 1.5, "kdff": -1.0}, plant)
     with pytest.raises(ValueError, match="python-control export"):
-        export_text("control", {"kp": 2.0, "ki": 1.0, "kd": 1.5, "b": 0.5},
-                    {**plant, "integral": "trapezoid"})
+        export_text("control", {"kp": 2.0, "ki": 1.0, "kd": 1.5, "kdff": -1.0},
+                    {**plant, "integral": "trapezoid", "disturbance_measured": True})
     ros = export_text("ros2", {"kp": 2.0, "ki": 1.0, "kd": 1.5, "kff": 0.3}, plant)
     assert "2-DOF and feedforward" in ros
 
@@ -379,6 +379,7 @@ import shutil  # noqa: E402
 import subprocess  # noqa: E402
 
 from tuner.export import export_text  # noqa: E402
+from tuner.numerics import PERIOD as PERIOD_OF  # noqa: E402
 from tuner.loop import loop_inputs  # noqa: E402
 
 _CC = shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
@@ -530,3 +531,44 @@ def test_a_two_dof_study_exports_its_best_controller(tmp_path):
     exec((tmp_path / "pid.py").read_text(), ns)
     assert ns["TAKES_REFERENCE"] and math.isclose(ns.get("NB", 0.0), 1.0 - gains["b"])
     assert not header.exists()
+
+
+_CONTROL_CASES = [
+    (dict(integral="trapezoid", horizon=5.0, reference_shape="sine", sine_amplitude=0.3),
+     dict(b=0.6, c=0.3, kff=0.2)),
+    (dict(plant=LAG3, h=H, dt_kin=H, integral="trapezoid", derivative="backward2",
+          start="running", horizon=10.0), dict(b=0.5, c=0.0, kff=0.1, tf=0.1)),
+    (dict(plant=LAG3, h=H, dt_kin=H, integral="rectangle", derivative="backward3", horizon=10.0,
+          disturbance=0.5, disturbance_start=3.0, reference_shape="ramp"), dict(b=0.8, c=0.5)),
+    (dict(integral="simpson", horizon=5.0, reference_shape="ramp"), dict(b=0.3, c=0.7)),
+]
+
+
+@pytest.mark.parametrize("over,structure", _CONTROL_CASES)
+def test_python_control_export_of_the_two_dof_loop_is_the_simulator(over, structure):
+    """loop() and loop_start() with the weights and feedforward: forced_response equals
+    tuner simulate from the start's sample (every sample for the time-invariant rules,
+    from sample 2 for Simpson's lifted loop); the module rebuilds the same systems."""
+    from tuner.export.systems import loop, loop_start, to_control
+
+    names = {"b": "setpoint_weight", "c": "derivative_weight", "kff": "feedforward",
+             "tf": "derivative_filter"}
+    s = make_settings(**over, **{names[k]: v for k, v in structure.items()})
+    gains = {"kp": 2.0, "ki": 1.0, "kd": 0.5}
+    sys, start = loop(gains, s), loop_start(gains, s)
+    inp = loop_inputs(s)
+    u = np.vstack([inp.ref, inp.dist])
+    resp = control.forced_response(sys, inputs=start.inputs(u), initial_state=start.state(u))
+    out = start.outputs(resp.outputs)
+    want = simulate(2.0, 1.0, 0.5, settings=s)
+    k0 = start.sample
+    n = out.shape[1]  # the lifted loop ends on a whole period
+    assert n >= s.steps - k0
+    for got, ref in ((out[0], want.x[k0:k0 + n]), (out[1], want.w[k0:k0 + n])):
+        assert np.max(np.abs(got - ref)) <= 1e-11 * np.max(np.abs(ref))
+    if PERIOD_OF[s.integral] == 1:
+        c = to_control(gains, s)
+        assert c.input_labels == ["r", "y"]
+        ns = {}
+        exec(export_text("control", gains, s), ns)
+        np.testing.assert_array_equal(ns["closed_loop"]().A, sys.A)

@@ -124,7 +124,7 @@ def render(c):
     sys = loop(gains, s)
     start = loop_start(gains, s)
     plant = sampled_plant(s)
-    if c.on_measurement:
+    if tf.ninputs == 2:
         # a 1x2 system: the numerators (and denominators) of the inputs r and y, in one row
         num, den = [list(tf.num_list[0])], [list(tf.den_list[0])]
         tf_io = 'inputs=["r", "y"]'

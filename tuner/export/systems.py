@@ -21,7 +21,8 @@ order of :func:`tuner.stability.monodromy`'s (with the measurements added)::
 
     z0 .. z(n-1)     plant state z_k (the plant sampled at dt_kin, one step per h)
     e_m-1, e_m-2     the errors of the previous steps (as deep as the rules read)
-    y_m-1, y_m-2     the previous measurements (derivative on measurement only)
+    y_m-1, y_m-2     the previous measurements (derivative on measurement, or c = 0)
+    g_m-1, g_m-2     the previous derivative inputs c*r - y (a weight 0 < c < 1)
     S                the integral rule's running sum S_(m-1) (left out at ki = 0, where it
                      never feeds back: as in tuner.stability, no spurious pole at 1)
     Df               the filtered derivative (derivative_filter > 0)
@@ -154,11 +155,10 @@ class LoopStart:
 
 
 def _linear(s):
-    if s.two_degrees:
-        raise ValueError("setpoint_weight, derivative_weight, feedforward, disturbance_feedforward: "
-                         "the python-control export carries the one-degree-of-freedom PID (its "
-                         "filter included); the C and Python exports carry the 2-DOF weights and "
-                         "feedforward")
+    if s.disturbance_feedforward != 0:
+        raise ValueError("disturbance_feedforward: the python-control export carries the set-point "
+                         "weights, the reference feedforward and the filter, not the feedforward "
+                         "of a measured disturbance; the C and Python exports carry it")
     return require_linear(s, "a python-control system")
 
 
@@ -216,9 +216,10 @@ def to_control(gains, settings=None):
     derivative filter included (:func:`tuner.frequency.frequency_model`'s
     basis); terms with a zero gain are left out, so ``ki = 0`` has no integrator
     pole. With derivative on the error it maps ``e`` to ``w`` (input ``"e"``,
-    output ``"w"``); with derivative on measurement it is the 1x2 system from
-    ``(r, y)`` (reference, measurement) to ``w``:
-    ``[kp + ki*I, -(kp + ki*I + kd*D)]``. (python-control converts a MIMO transfer
+    output ``"w"``); with derivative on measurement, set-point weights ``b``, ``c``
+    or a reference feedforward ``kff`` it is the 1x2 system from ``(r, y)``
+    (reference, measurement) to ``w``:
+    ``[b*kp + kff + ki*I + c*kd*D, -(kp + ki*I + kd*D)]`` (``c = 0`` on measurement). (python-control converts a MIMO transfer
     function to a state space, as ``forced_response`` and ``interconnect`` do, only
     with slycot installed; its channels ``c[0, 0]`` and ``c[0, 1]`` are SISO.)
 
@@ -271,10 +272,14 @@ def to_control(gains, settings=None):
     pi_terms = [(g, nd) for g, nd in ((kp, one), (ki, integral)) if g != 0]
     d_terms = [(kd, derivative)] if kd != 0 else []
     name = "tuner_pid"
-    if s.derivative_on == "error":
+    b, c, kff = s.setpoint_weight, s.c_weight, s.feedforward
+    if b == 1 and c == 1 and kff == 0:
         num, den = _rational_sum(pi_terms + d_terms)
         return control.tf(num, den, s.h, inputs="e", outputs="w", name=name)
-    num_r, den_r = _rational_sum(pi_terms)
+    # u = C_r r - C_y y: C_r = b kp + kff + ki I + c kd D, C_y = kp + ki I + kd D
+    r_terms = [(g, nd) for g, nd in ((b * kp + kff, one), (ki, integral), (c * kd, derivative))
+               if g != 0]
+    num_r, den_r = _rational_sum(r_terms) if r_terms else ([0.0], [1.0])
     num_y, den_y = _rational_sum([(-g, nd) for g, nd in pi_terms + d_terms])
     return control.tf([[num_r, num_y]], [[den_r, den_y]], s.h, inputs=["r", "y"],
                       outputs=["w"], name=name)
@@ -291,7 +296,10 @@ class _Layout:
     dyn: object  # tuner.loop.Dynamics
     z0: np.ndarray
     rows: np.ndarray  # (last + 1, 9): stencil rows by step m (row 0 unused)
-    on_measurement: bool
+    on_measurement: bool  # the derivative's input is not the error (c != 1)
+    c: float  # the derivative's set-point weight: g = c*r - y (0 on measurement)
+    nb: float  # 1 - b
+    kff: float
     e_depth: int
     y_depth: int
     running_sum: bool  # ki != 0: with ki = 0 S never feeds back and is left out
@@ -307,9 +315,14 @@ class _Layout:
     @property
     def controller_states(self):
         return (tuple(f"e_m-{j}" for j in range(1, self.e_depth + 1))
-                + tuple(f"y_m-{j}" for j in range(1, self.y_depth + 1))
+                + tuple(f"{self.g_name}_m-{j}" for j in range(1, self.y_depth + 1))
                 + (("S",) if self.running_sum else ())
                 + (("Df",) if self.dyn.has_filter else ()))
+
+    @property
+    def g_name(self):
+        """The derivative input's history: ``y`` (``g = -y``) or ``g`` (``c*r - y``)."""
+        return "y" if self.c == 0 else "g"
 
     @property
     def lag_states(self):
@@ -339,13 +352,15 @@ def _layout(s, ki):
     used = rows[1:]
     integral = max(_depth(used[:, 0:3]), _depth(used[:, 3:6]))
     derivative = _depth(used[:, 6:9])
-    on_measurement = s.derivative_on == "measurement"
+    c = s.c_weight
+    on_measurement = c != 1
     if on_measurement:
         e_depth, y_depth = integral, derivative
     else:
         e_depth, y_depth = max(integral, derivative), 0
     return _Layout(dyn=dyn, z0=np.asarray(loop_.z0, dtype=float), rows=rows,
-                   on_measurement=on_measurement, e_depth=e_depth, y_depth=y_depth,
+                   on_measurement=on_measurement, c=float(c), nb=1.0 - s.setpoint_weight,
+                   kff=float(s.feedforward), e_depth=e_depth, y_depth=y_depth,
                    running_sum=ki != 0)
 
 
@@ -367,16 +382,21 @@ def _controller_block(lay, row, gains):
     r_in, y_in = np.zeros(n + 2), np.zeros(n + 2)
     r_in[n], y_in[n + 1] = 1.0, 1.0
     e = [r_in - y_in, unit("e_m-1"), unit("e_m-2")]
-    g = [-y_in, -unit("y_m-1"), -unit("y_m-2")] if lay.on_measurement else e
+    if not lay.on_measurement:
+        g = e
+    elif lay.c == 0:
+        g = [-y_in, -unit("y_m-1"), -unit("y_m-2")]
+    else:
+        g = [lay.c * r_in - y_in, unit("g_m-1"), unit("g_m-2")]
     s_new = unit("S") + sum(row[j] * e[j] for j in range(3))
     integ = s_new + sum(row[3 + j] * e[j] for j in range(3))
     deriv = sum(row[6 + j] * g[j] for j in range(3))
     alpha = lay.dyn.alpha
     if lay.dyn.has_filter:
         deriv = (1.0 - alpha) * unit("Df") + alpha * deriv
-    w = kp * e[0] + ki * integ + kd * deriv
+    w = kp * (e[0] - lay.nb * r_in) + ki * integ + kd * deriv + lay.kff * r_in
     new = {"S": s_new, "Df": deriv, "e_m-1": e[0], "e_m-2": unit("e_m-1"), "y_m-1": y_in,
-           "y_m-2": unit("y_m-1")}
+           "y_m-2": unit("y_m-1"), "g_m-1": g[0], "g_m-2": unit("g_m-1")}
     ab = np.array([new[name] for name in names])
     return control.ss(ab[:, :n], ab[:, n:], w[None, :n], w[None, n:], lay.dyn.h,
                       inputs=["r", "y"], outputs=["w"], states=list(names), name="pid")
@@ -544,7 +564,7 @@ def _fictitious_past(lay, ys, refs):
     rows = lay.rows
     steady, first, second = rows[STEADY_FROM], rows[1], rows[2]
     e = [refs[i] - ys[i] for i in range(2)]  # e_1, e_2
-    g = e if not lay.on_measurement else [-ys[0], -ys[1]]
+    g = (e if not lay.on_measurement else [lay.c * refs[i] - ys[i] for i in range(2)])
     zero = np.zeros(5)
     # unknowns g_0, g_-1: coefficient rows of the conditions at m = 1 and m = 2
     d_st, d1, d2 = steady[6:9], first[6:9], second[6:9]
@@ -586,8 +606,9 @@ def _fictitious_past(lay, ys, refs):
     past = {"S": s0}
     for j in (1, 2):
         past[f"e_m-{j}"] = past_e[j - 1]
-        # stored as measurements: y = -g
-        past[f"y_m-{j}"] = -past_g[j - 1] if lay.on_measurement else zero
+        # stored as measurements, y = -g (c = 0), or as the inputs g themselves
+        past[f"y_m-{j}"] = -past_g[j - 1] if lay.on_measurement and lay.c == 0 else zero
+        past[f"g_m-{j}"] = past_g[j - 1] if lay.on_measurement else zero
     return past
 
 
