@@ -45,7 +45,7 @@ from _machine import machine
 from _plain import interleaved, paper_metrics
 from tuner import simulate, simulate_many
 from tuner._hints import FAMILIES, chosen
-from tuner._vectors import hint_names
+from tuner._llvm_hints import hint_names
 from tuner.settings import make_settings
 
 REQUIRED = ("overshoot", "settling_time", "steady_state_error", "iae", "peak_w")

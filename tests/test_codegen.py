@@ -22,7 +22,7 @@ def test_plant_steps_file_is_generated():
 def test_generated_step_is_the_state_space_update(order):
     from tuner import _plant_steps
     from tuner._rows import _BLOCK, _GV, _GX, _GZ
-    from tuner._vectors import NO_HINTS
+    from tuner._llvm_hints import NO_HINTS
 
     rng = np.random.default_rng(order)
     a, b, c = rng.normal(size=(order, order)), rng.normal(size=order), rng.normal(size=order)

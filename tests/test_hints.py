@@ -9,7 +9,7 @@ import pytest
 import tuner.simulator as sim
 from tuner import _hints
 from tuner.metrics import ACC
-from tuner._vectors import ALL_HINTS, INLINE_STEPS, MASKED_STORES, NO_HINTS, WIDE_VECTORS
+from tuner._llvm_hints import ALL_HINTS, INLINE_STEPS, MASKED_STORES, NO_HINTS, WIDE_VECTORS
 from tuner._warmup import MARGIN, choose
 from tuner.settings import make_settings
 

@@ -158,7 +158,7 @@ def test_every_kernel_has_its_own_cache_key():
     equal cells would load each other's machine code (say, serial for parallel, or
     one set of code-generation hints for another)."""
     import tuner.simulator as sim
-    from tuner._vectors import ALL_HINTS, NO_HINTS
+    from tuner._llvm_hints import ALL_HINTS, NO_HINTS
 
     hints = range(ALL_HINTS + 1)
     kernels = [sim._make_plain_kernel(sums, rise, h) for sums in (sim._NO_SUMS, sim._BASIC_SUMS,

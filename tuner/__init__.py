@@ -8,9 +8,9 @@ import importlib
 
 __version__ = "0.1.0"
 
-from tuner import _source
+from tuner import _checkout
 
-_source.install()  # a source checkout: tuner.models and tuner.studies as installed
+_checkout.install()  # a source checkout: tuner.models and tuner.studies as installed
 
 #: Public name -> the module that holds it.
 _HOMES = {

@@ -1,6 +1,6 @@
 """Which code-generation hints each family of batch kernels is compiled with on this CPU.
 
-A hint of :mod:`tuner._vectors` that paid on one CPU model cost a third of the
+A hint of :mod:`tuner._llvm_hints` that paid on one CPU model cost a third of the
 throughput on another, so the hints are chosen per CPU, by measurement, and none
 changes a number. This is configuration, read once per process (when the first
 kernel asks), in this order:
@@ -30,7 +30,7 @@ import json
 import os
 from pathlib import Path
 
-from tuner._vectors import INLINE_STEPS, NO_HINTS, hint_bits
+from tuner._llvm_hints import INLINE_STEPS, NO_HINTS, hint_bits
 
 __all__ = ["DEFAULT", "ENV", "FAMILIES", "RECORD", "chosen", "cpu_identity", "read_record",
            "record_entry", "record_path", "wide_registers"]

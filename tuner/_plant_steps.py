@@ -4,12 +4,12 @@ Do not edit: ``python tuner/_codegen.py > tuner/_plant_steps.py`` writes this fi
 (see :mod:`tuner._codegen`). ``step_<n>_odd`` reads the state from the first set
 of rows and writes the second, ``step_<n>_even`` the other way round; ``pm``
 holds ``A`` by rows, ``B`` and ``C``. Each computes ``z' = A z + B v`` and
-``y = C z'`` for the triples of one block; ``hints`` as in :mod:`tuner._vectors`.
+``y = C z'`` for the triples of one block; ``hints`` as in :mod:`tuner._llvm_hints`.
 """
 
 from numba import literally, njit
 
-from tuner._vectors import _inline_into_callers, _prefer_wide_vectors
+from tuner._llvm_hints import _inline_into_callers, _prefer_wide_vectors
 from tuner._rows import _BLOCK, _GV, _GX, _GZ
 
 # block rows layout stamp 92fddef5ef0bdda9 (see tuner._rows.layout_stamp)

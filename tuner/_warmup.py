@@ -11,7 +11,7 @@ compile as usual and no hints, everywhere else. Kernels of other loops (other
 plants, saturation, filters, other metric sets) compile on first use.
 
 The choice (:func:`record`): for each kernel family, starting from the default
-(:data:`tuner._hints.DEFAULT`), each hint of :mod:`tuner._vectors` in turn is
+(:data:`tuner._hints.DEFAULT`), each hint of :mod:`tuner._llvm_hints` in turn is
 switched (added, or removed if the default has it) and the switch kept if the
 kernel runs at least :data:`MARGIN` faster for it, timed interleaved with the
 kernel without it on the same batch, best of a few runs, on one thread (its CPU
@@ -93,7 +93,7 @@ def choose(seconds, bits, start, repeat=_REPEAT, margin=MARGIN):
         Per bit tried, the best seconds of the two candidates by their hint names
         (``"none"`` for none).
     """
-    from tuner._vectors import hint_names
+    from tuner._llvm_hints import hint_names
 
     kept, timings = start, []
     for bit in bits:
@@ -117,7 +117,7 @@ def record():
     from numba import get_num_threads, set_num_threads
 
     from tuner import _hints, simulator
-    from tuner._vectors import INLINE_STEPS, MASKED_STORES, WIDE_VECTORS, hint_names
+    from tuner._llvm_hints import INLINE_STEPS, MASKED_STORES, WIDE_VECTORS, hint_names
     from tuner.io import write_json
 
     rng = np.random.default_rng(0)

@@ -13,7 +13,9 @@ stencils, reference, noise, disturbance) is precomputed per step outside it.
 Each combination of constant options (serial or parallel, the plain linear loop
 or the general one, which sums and whether the rise time is tracked) is its own
 numba kernel, compiled the first time it is used and cached on disk
-(see :func:`_make_kernel`).
+(:func:`_make_plain_kernel`, :func:`_make_general_kernel`). Why the kernels are
+shaped as they are, with the measurements behind each choice: docs/architecture.md,
+"The simulation kernels".
 """
 
 import functools
@@ -38,7 +40,7 @@ from tuner._codegen import ORDERS
 from tuner._checks import real_array
 from tuner.defaults import NEUTRAL_STRUCTURE as _NEUTRAL, STRUCTURE_PARAMETERS
 from tuner._threads import run_blocks
-from tuner._vectors import (_index_if, _inline_into_callers, _prefer_wide_vectors,
+from tuner._llvm_hints import (_index_if, _inline_into_callers, _prefer_wide_vectors,
                             _running_max, _running_min)
 from tuner.loop import Loop, LoopInputs, describe, loop_inputs, reference
 from tuner.settings import SimulationSettings, make_settings
@@ -210,7 +212,7 @@ def _observe(st, j, xj, et, kf, sgn, x0, band_abs, lo10, lo90, rise, hints):
 
     ``et`` is the true error ``ref_k - x_k``. ``rise=False`` skips the first-reach
     tracking of 10 %/90 % of the step, for triples that have reached both already
-    (the indices cannot change any more). ``hints``: see :mod:`tuner._vectors`
+    (the indices cannot change any more). ``hints``: see :mod:`tuner._llvm_hints`
     (the running extremes and indices are computed in the form they choose).
     """
     literally(hints)
@@ -283,7 +285,7 @@ def _step(st, m, nb, table, ref, par, mode, rows, hints):
     """Paper-mode step m of one block of triples: the robot, the controller seeing
     the true error, no actuator element, disturbance or derivative-on-measurement
     term. ``mode = (rise, sums, kind)``; ``rows`` and ``kind`` as in :func:`_control`;
-    ``hints``: see :mod:`tuner._vectors`.
+    ``hints``: see :mod:`tuner._llvm_hints`.
     """
     # The hints here, in the function that holds the loop: numba optimises (and
     # vectorises) each function on its own before LLVM inlines it into its caller,
@@ -381,16 +383,16 @@ def _make_plain_kernel(sums, rise, hints):
     rise : bool
         Track the first reach of 10 %/90 % of the step (the rise time).
     hints : int
-        Bits of :mod:`tuner._vectors`; the same numbers with any.
+        Bits of :mod:`tuner._llvm_hints`; the same numbers with any.
 
     Notes
     -----
     The options are constants of a closure, not arguments: numba drops the
     branches they rule out, so each kernel compiles only its own forms. The
     step functions are ordinary numba functions that LLVM inlines once each is
-    vectorised (:func:`~tuner._vectors._inline_into_callers`; numba-level
-    inlining and a parallel ``prange`` made every kernel take 10-40 s to compile;
-    now about 5 s); blocks of triples run on several threads through
+    vectorised (:func:`~tuner._llvm_hints._inline_into_callers`, not numba-level
+    inlining, which multiplies the compile time); blocks of triples run on several
+    threads through
     :func:`tuner._threads.run_blocks` (the kernel releases the GIL). Closures are cached per
     value of their constants.
     """
@@ -452,13 +454,12 @@ _plain_kernel = functools.lru_cache(maxsize=None)(_make_plain_kernel)
 
 #: The saturation part of a general kernel: none, saturation with clamping (or no
 #: anti-windup, a runtime flag of the same kernel), saturation with back-calculation.
-#: Each kernel has only its own part (the two anti-windups as runtime selects cost
-#: ~5-15 % of the saturated kernels' throughput).
+#: Each kernel has only its own part (runtime selects between them cost throughput).
 _NO_LIMIT, _CLAMPING, _BACK_CALCULATION = _LIMITS = (0, 1, 2)
 
 #: The dynamic elements of a general kernel, as bits: the derivative filter, the
 #: actuator (rate limit and motor lag; each off is an infinite limit or a select).
-#: Either one computed while off cost ~6 % of a saturated kernel's throughput.
+#: Kernels without one do not compute it.
 _FILTER, _ACTUATOR = 1, 2
 #: ... and the structure beyond three gains (2-DOF PID, feedforward, a filter per
 #: triple): per-triple rows of set-point weights, feedforward gains and filter
@@ -547,9 +548,7 @@ def _g_main(st, m, nb, table, ref, seen, dref, dist, dr, dm, par, has_lag, sums,
     ``keep`` keeps the command and |e| of the step for the passes that read them
     (every sum, stored runs); the kernel calls a second copy of this step with
     ``sums`` and ``keep`` constant for runs that need neither (LLVM predicates a
-    runtime condition inside the loop instead of taking it out: 8 of the
-    saturated loop's 81 instructions, +10-17 % on the objective set, for ~1 s
-    more compile per kernel). ``hints``: see :mod:`tuner._vectors` (inlined by numba,
+    runtime condition inside the loop instead of hoisting it). ``hints``: see :mod:`tuner._llvm_hints` (inlined by numba,
     so the width hint lands on the kernel).
     """
     _prefer_wide_vectors(hints)
@@ -717,7 +716,7 @@ def _make_general_kernel(order, limits, dynamics, hints):
     exact integrator) or a state space of ``order`` states, with or without the
     saturation part (``limits``: none, clamping or back-calculation) and the
     filter and actuator parts (``dynamics``), compiled with the code-generation
-    ``hints`` of :mod:`tuner._vectors` (the same numbers with any); see :func:`_g_main`."""
+    ``hints`` of :mod:`tuner._llvm_hints` (the same numbers with any); see :func:`_g_main`."""
     robot = order == "robot"
     nz = 1 if robot else order
 
@@ -937,7 +936,7 @@ def hint_seconds(family, hints, kp, ki, kd):
         The paper-mode kernel (the objective's metrics) or the general kernel
         (the robot with saturation, the required metrics).
     hints : int
-        Bits of :mod:`tuner._vectors`.
+        Bits of :mod:`tuner._llvm_hints`.
     kp, ki, kd : ndarray
         The gain triples.
 

@@ -1,4 +1,4 @@
-"""The code-generation hints of tuner._vectors: each bit lands on the function that
+"""The code-generation hints of tuner._llvm_hints: each bit lands on the function that
 asks for it and nowhere else, and no form changes a number."""
 
 import itertools
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from numba import njit
 
-from tuner._vectors import (ALL_HINTS, HINT_NAMES, INLINE_STEPS, MASKED_STORES, NO_HINTS,
+from tuner._llvm_hints import (ALL_HINTS, HINT_NAMES, INLINE_STEPS, MASKED_STORES, NO_HINTS,
                             WIDE_VECTORS, _index_if, _inline_into_callers, _prefer_wide_vectors,
                             _running_max, _running_min, hint_bits, hint_names)
 
