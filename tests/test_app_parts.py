@@ -15,8 +15,8 @@ LAG3 = {"tf": {"num": [1.0], "den": [1.0, 3.0, 3.0, 1.0]}}
 
 
 @pytest.mark.parametrize("text, needle", [
-    ("abc", "h: not a number ('abc')"), ("nan", "h: must be finite"), ("-1", "h: must be > 0"),
-    ("", "h: needed"), ("1e999", "h: must be finite")])
+    ("abc", "h: not a number ('abc')"), ("nan", "h: not a finite number"), ("-1", "h: must be > 0"),
+    ("", "h: needed"), ("1e999", "h: not a finite number")])
 def test_a_number_field_refuses_text_in_one_line(text, needle):
     with pytest.raises(InputError) as err:
         number("h", text, positive=True)

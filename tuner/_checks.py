@@ -10,7 +10,7 @@ import numbers
 
 import numpy as np
 
-__all__ = ["check_number", "did_you_mean", "plain", "real_array"]
+__all__ = ["check_number", "did_you_mean", "parse_float", "plain", "real_array"]
 
 
 def did_you_mean(name, options):
@@ -71,6 +71,29 @@ def check_number(name, value, *, positive=False, nonnegative=False, integer=Fals
         raise bad(f"{name}: must be > 0 (got {plain(value)!r})")
     if nonnegative and not value >= 0:
         raise bad(f"{name}: must be >= 0 (got {plain(value)!r})")
+    return value
+
+
+def parse_float(text, where, error=ValueError):
+    """A finite float from text, or ``error`` naming ``where``: "not a number" or "not
+    a finite number", with the text (the log reader's and the app's fields' one wording).
+
+    Examples
+    --------
+    >>> parse_float(" 2.5 ", "h")
+    2.5
+    >>> parse_float("nan", "h")
+    Traceback (most recent call last):
+    ...
+    ValueError: h: not a finite number ('nan')
+    """
+    shown = text.strip()[:40]
+    try:
+        value = float(text)
+    except ValueError:
+        raise error(f"{where}: not a number ({shown!r})") from None
+    if not math.isfinite(value):
+        raise error(f"{where}: not a finite number ({shown!r})")
     return value
 
 

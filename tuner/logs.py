@@ -42,12 +42,12 @@ Examples
 
 import csv
 import io
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from tuner._checks import parse_float
 from tuner.errors import InputError
 from tuner.io import read_input
 from tuner.limits import MAX_LOG_VALUE, MAX_TABLE_ROWS
@@ -181,12 +181,7 @@ def _number(text, name, row, line, column):
     where = f"{name}: {_where(row, line)}, column {column}"
     if not text.strip():
         raise InputError(f"{where}: empty field")
-    try:
-        value = float(text)
-    except ValueError:
-        raise InputError(f"{where}: not a number ({text.strip()!r})") from None
-    if not math.isfinite(value):
-        raise InputError(f"{where}: not a finite number ({text.strip()!r})")
+    value = parse_float(text, where, InputError)
     if abs(value) > MAX_LOG_VALUE:
         raise _too_large(where, value)
     return value

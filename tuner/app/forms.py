@@ -8,9 +8,9 @@ duplicate keys refused (:func:`tuner.yaml_io.parse_yaml`) and checked by
 
 import base64
 import binascii
-import math
 from dataclasses import dataclass, field
 
+from tuner._checks import parse_float
 from tuner.defaults import GAINS
 from tuner.design import CRITERIA, STRUCTURE_TUNES, STRUCTURES
 from tuner.errors import InputError
@@ -127,12 +127,7 @@ def number(name, text, *, optional=False, positive=False):
         if optional:
             return None
         raise InputError(f"{name}: needed (a number)")
-    try:
-        value = float(text)
-    except ValueError:
-        raise InputError(f"{name}: not a number ({text[:40]!r})") from None
-    if not math.isfinite(value):
-        raise InputError(f"{name}: must be finite (got {text[:40]!r})")
+    value = parse_float(text, name, InputError)
     if positive and not value > 0:
         raise InputError(f"{name}: must be > 0 (got {value:g})")
     return value
