@@ -26,7 +26,9 @@ The engine is ``auto`` by default (:mod:`tuner.engines.auto`); any engine of
 
 import math
 import time
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 
@@ -154,15 +156,19 @@ class Design:
 
 @dataclass(frozen=True)
 class _Problem:
-    settings: object
-    objective: object
+    settings: Any
+    objective: Any
     derived: dict
     bounds: dict
 
 
-def design_problem(plant, structure="PID", *, h=None, ms=DEFAULT_MS, pm=None, gm=None,
-                   mks=None, criterion="load", overshoot=None, integral="trapezoid",
-                   derivative="backward2", bounds=None, horizon=None):
+def design_problem(plant: Any, structure: str = "PID", *, h: float | None = None,
+                   ms: float | None = DEFAULT_MS, pm: float | None = None,
+                   gm: float | None = None, mks: float | None = None, criterion: str = "load",
+                   overshoot: float | None = None, integral: str = "trapezoid",
+                   derivative: str = "backward2",
+                   bounds: Mapping[str, tuple[float, float]] | None = None,
+                   horizon: float | None = None) -> "_Problem":
     """The settings, objective and derived quantities :func:`tune` starts from.
 
     Parameters are those of :func:`tune`. Returns an object with ``settings``,
@@ -217,13 +223,13 @@ def design_problem(plant, structure="PID", *, h=None, ms=DEFAULT_MS, pm=None, gm
             raise InputError(f"bounds.tf: structure {structure} does not tune the filter "
                              "(PIDF and PIDF2 do)")
     box = derive_bounds(derived, structure)
-    box.update({g: tuple(float(v) for v in b) for g, b in given.items()})
+    box.update({g: (float(b[0]), float(b[1])) for g, b in given.items()})
     derived["given_bounds"] = sorted(given)
     return _Problem(settings=settings, objective=_objective(settings, structure, box, constraints),
                     derived=derived, bounds=box)
 
 
-def derive_bounds(derived, structure):
+def derive_bounds(derived: Mapping[str, Any], structure: str) -> dict[str, tuple[float, float]]:
     """Box bounds of the free gains from the plant's scales and classical designs.
 
     ``kp <= Ku``, ``ki <= 2 Ku/Tu``, ``kd <= 0.3 Ku Tu`` (module docstring), each raised
@@ -258,10 +264,14 @@ def derive_bounds(derived, structure):
     return out
 
 
-def tune(plant, structure="PID", *, h=None, ms=DEFAULT_MS, pm=None, gm=None, mks=None,
-         objective="load", overshoot=None, engine="auto", integral="trapezoid",
-         derivative="backward2", bounds=None, start=None, horizon=None, seed=0,
-         engine_settings=None, progress=None):
+def tune(plant: Any, structure: str = "PID", *, h: float | None = None,
+         ms: float | None = DEFAULT_MS, pm: float | None = None, gm: float | None = None,
+         mks: float | None = None, objective: str = "load", overshoot: float | None = None,
+         engine: str = "auto", integral: str = "trapezoid", derivative: str = "backward2",
+         bounds: Mapping[str, tuple[float, float]] | None = None,
+         start: Mapping[str, float] | None = None, horizon: float | None = None, seed: int = 0,
+         engine_settings: Mapping[str, Any] | None = None,
+         progress: Callable[[int, float], None] | None = None) -> Design:
     """Tune a PID for ``plant``: no bounds, start or horizon needed (module docstring).
 
     Parameters
@@ -458,13 +468,13 @@ def _objective(settings, structure, box, constraints):
         raise InputError(str(exc)) from None
 
 
-def derive(settings, structure):
+def derive(settings: Any, structure: str) -> dict[str, Any]:
     """What the plant gives (module docstring): ``ku``, ``tu``, ``scale_source`` and the
     classical designs ``amigo`` and ``simc`` of the structure (gain dicts, or ``None``
     with ``<name>_unavailable`` saying why), for the loop of ``settings``."""
     from tuner.engines.classical import ClassicalEngine, ultimate_gain
 
-    out = {}
+    out: dict[str, Any] = {}
     try:
         ku, tu = ultimate_gain(settings)
         out.update(ku=ku, tu=tu, scale_source="ultimate gain and period of the sampled P loop")
@@ -521,7 +531,8 @@ def _check_error_vanishes(settings, structure, criterion):
                           "with the horizon; use PI or PID")
 
 
-def design_start(derived, box):
+def design_start(derived: Mapping[str, Any],
+                 box: Mapping[str, tuple[float, float]]) -> dict[str, float] | None:
     """The first classical design (AMIGO, then SIMC) inside ``box``, or ``None``."""
     for name in ("amigo", "simc"):
         gains = derived.get(name)

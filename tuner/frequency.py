@@ -30,16 +30,19 @@ lifted map).
 """
 
 import functools
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
+from typing import Any, cast
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from tuner._checks import plain, real_array
 from tuner.defaults import GAINS
 from tuner.loop import describe
 from tuner.metrics import FREQUENCY_METRICS  # noqa: F401 - re-exported
 from tuner.numerics import PERIOD, STEADY_FROM, stencil_table
-from tuner.settings import make_settings
+from tuner.settings import SimulationSettings, make_settings
 
 __all__ = ["FREQUENCY_METRICS", "LTI_RULES", "FrequencyModel", "Margins", "frequency_grid",
            "frequency_metrics", "frequency_model", "margins"]
@@ -119,8 +122,8 @@ class FrequencyModel:
     dynamics: object
     basis: tuple
     approximated: bool
-    grid: np.ndarray = None
-    grid_response: tuple = None
+    grid: np.ndarray | None = None
+    grid_response: tuple | None = None
 
     @property
     def integral_rule(self):
@@ -172,13 +175,14 @@ class FrequencyModel:
         return float(loop_spectral_radius(self.dynamics, kp, ki, kd)[0])
 
 
-def frequency_grid(h, n):
+def frequency_grid(h: float, n: int) -> np.ndarray:
     """``n`` log-spaced frequencies (rad/s) from ``1e-4*pi/h`` to the Nyquist ``pi/h``."""
     nyquist = np.pi / h
     return np.logspace(np.log10(_LOW * nyquist), np.log10(nyquist), n)
 
 
-def frequency_model(settings=None, *, approximate=False, **overrides):
+def frequency_model(settings: SimulationSettings | None = None, *, approximate: bool = False,
+                    **overrides: Any) -> FrequencyModel:
     """The :class:`FrequencyModel` of a linear, time-invariant loop.
 
     Parameters
@@ -229,7 +233,8 @@ def _model(dyn, approximated):
     return replace(model, grid=grid, grid_response=(p, b))
 
 
-def margins(kp, ki, kd, *, tf=None, settings=None, **overrides):
+def margins(kp: ArrayLike, ki: ArrayLike, kd: ArrayLike, *, tf: ArrayLike | None = None,
+            settings: SimulationSettings | None = None, **overrides: Any) -> Margins:
     """Gain and phase margins, crossover frequencies, ``Ms`` and ``Mt`` of the loop.
 
     Parameters
@@ -257,10 +262,10 @@ def margins(kp, ki, kd, *, tf=None, settings=None, **overrides):
     True
     """
     model = frequency_model(settings, **overrides)
-    arrays = [real_array(name, v) for name, v in zip(GAINS, (kp, ki, kd))]
+    given = [real_array(name, v) for name, v in zip(GAINS, (kp, ki, kd))]
     if tf is not None:
-        arrays.append(real_array("tf", tf))
-    arrays = np.broadcast_arrays(*arrays)
+        given.append(real_array("tf", tf))
+    arrays = np.broadcast_arrays(*given)
     shape = arrays[0].shape
     model, gains = _rows(model, [a.ravel() for a in arrays])
     out = _margins(model, gains)
@@ -275,7 +280,9 @@ _NEEDS = {"ms": ("ms", "ms_frequency"), "mt": ("mt",), "mks": ("mks",),
           "gain_margin": ("gain_margin", "phase_crossover_frequency")}
 
 
-def frequency_metrics(kp, ki, kd, settings, names=FREQUENCY_METRICS, screen=False, tf=None):
+def frequency_metrics(kp: np.ndarray, ki: np.ndarray, kd: np.ndarray, settings: SimulationSettings,
+                      names: Sequence[str] = FREQUENCY_METRICS, screen: bool = False,
+                      tf: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """The frequency-domain metrics ``names`` of the linear part of ``settings``' loop
     (saturation and rate limit left out) at gain arrays: ``{name: ndarray}``.
 
@@ -305,7 +312,7 @@ def frequency_metrics(kp, ki, kd, settings, names=FREQUENCY_METRICS, screen=Fals
     out = {}
     rest = [n for n in names if n != "gain_margin"]
     if rest:
-        if PERIOD[lin.integral] != 1:
+        if PERIOD[cast(str, lin.integral)] != 1:  # resolved by SimulationSettings
             raise ValueError(f"{rest[0]}: defined for time-invariant loops; the "
                              f"{lin.integral!r} rule alternates with period 2 (time-invariant "
                              f"rules: {', '.join(LTI_RULES)}; gain_margin is defined for every rule)")

@@ -6,7 +6,9 @@ Defaults are the paper's loop ("paper mode", SPEC section 1). Unknown names rais
 
 import os
 import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass, fields
+from typing import Any
 from pathlib import Path
 
 from tuner._checks import check_number, did_you_mean, plain
@@ -311,7 +313,8 @@ class SimulationSettings:
         return out
 
 
-def make_settings(settings=None, **overrides):
+def make_settings(settings: "SimulationSettings | None" = None,
+                  **overrides: Any) -> "SimulationSettings":
     """Build :class:`SimulationSettings`, rejecting unknown names with ``TypeError``.
 
     Parameters
@@ -331,7 +334,7 @@ def make_settings(settings=None, **overrides):
     ...
     TypeError: unknown setting 'dt_kinn' (did you mean 'dt_kin'?); known settings: ...
     """
-    overrides = rename_deprecated(overrides)
+    overrides = dict(rename_deprecated(overrides))
     known = {f.name for f in fields(SimulationSettings)}
     unknown = sorted(set(overrides) - known)
     if unknown:
@@ -347,7 +350,7 @@ def make_settings(settings=None, **overrides):
     return SimulationSettings(**base)
 
 
-def rename_deprecated(mapping, where=""):
+def rename_deprecated(mapping: Mapping[str, Any], where: str = "") -> Mapping[str, Any]:
     """``mapping`` with deprecated setting names replaced by their new names.
 
     Each old name found warns once with a ``FutureWarning``; giving both the old and

@@ -20,10 +20,13 @@ shaped as they are, with the measurements behind each choice: docs/architecture.
 
 import functools
 import time
+from collections.abc import Iterable
+from typing import Any
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numba import literally, njit
+from numpy.typing import ArrayLike
 
 from tuner.models.actuator import lag_step, rate_limit, saturate
 from tuner.models.kinematics import straight_line_step
@@ -152,7 +155,7 @@ def _prepare(s):
     return _Prepared(loop, scalars, plain)
 
 
-def check_settings(settings):
+def check_settings(settings: SimulationSettings) -> None:
     """Raise ``ValueError`` naming the setting if ``settings`` cannot be simulated.
 
     :class:`~tuner.settings.SimulationSettings` checks each value; this also reads
@@ -163,7 +166,8 @@ def check_settings(settings):
     _prepare(settings)
 
 
-def back_calculation_gains(kp, ki, kd, s):
+def back_calculation_gains(kp: np.ndarray, ki: np.ndarray, kd: np.ndarray,
+                           s: SimulationSettings) -> np.ndarray:
     """Per-triple back-calculation gain ``h/(Tt*ki)`` (0 where ki == 0) of settings ``s``:
     ``Tt`` is ``s.tracking_time``, or ``sqrt(Ti*Td)`` (``Ti`` without a derivative)."""
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -922,7 +926,8 @@ def _run(kp, ki, kd, s, store, sums=_ALL_SUMS, rise=True, hints=None, structure=
 _HINT_WORKLOADS = {"paper": ({}, _NO_SUMS), "general": ({"w_max": 15.0}, _BASIC_SUMS)}
 
 
-def hint_seconds(family, hints, kp, ki, kd):
+def hint_seconds(family: str, hints: int, kp: np.ndarray, ki: np.ndarray,
+                 kd: np.ndarray) -> float:
     """CPU seconds of the calling thread in one batch run of a kernel family compiled
     with given hints.
 
@@ -945,14 +950,16 @@ def hint_seconds(family, hints, kp, ki, kd):
     float
     """
     overrides, sums = _HINT_WORKLOADS[family]
-    s = make_settings(**overrides)
+    s = make_settings(None, **overrides)
     start = time.thread_time()
     _run(kp, ki, kd, s, False, sums=sums, rise=False, hints=hints)
     return time.thread_time() - start
 
 
-def simulate(kp, ki, kd, *, settings=None, margins=False, b=None, c=None, kff=None, kdff=None,
-             tf=None, **overrides):
+def simulate(kp: float, ki: float, kd: float, *, settings: SimulationSettings | None = None,
+             margins: bool = False, b: float | None = None, c: float | None = None,
+             kff: float | None = None, kdff: float | None = None, tf: float | None = None,
+             **overrides: Any) -> SimulationResult:
     """Simulate the closed loop for one gain triple.
 
     The controller is ``u = kp*(b*r - y) + ki*I(r - y) + kd*D(c*r - y) + kff*r + kdff*d``
@@ -999,7 +1006,7 @@ def simulate(kp, ki, kd, *, settings=None, margins=False, b=None, c=None, kff=No
     s = make_settings(settings, **overrides)
     structure = {"b": b, "c": c, "kff": kff, "kdff": kdff, "tf": tf}
     for name, value in (("kp", kp), ("ki", ki), ("kd", kd), *structure.items()):
-        if np.ndim(value) != 0:
+        if value is not None and np.ndim(value) != 0:
             raise TypeError(f"{name}: simulate takes scalars; use simulate_many for arrays")
     kp_a, ki_a, kd_a, p, acc, xs, es, ws = _run(kp, ki, kd, s, True, structure=structure)
     t = np.arange(s.steps + 1) * s.h
@@ -1050,8 +1057,12 @@ def _sums_level(names):
     return _NO_SUMS
 
 
-def simulate_many(kp, ki, kd, *, settings=None, store=False, metrics=None, b=None, c=None,
-                  kff=None, kdff=None, tf=None, **overrides):
+def simulate_many(kp: ArrayLike, ki: ArrayLike, kd: ArrayLike, *,
+                  settings: SimulationSettings | None = None, store: bool = False,
+                  metrics: str | Iterable[str] | None = None, b: ArrayLike | None = None,
+                  c: ArrayLike | None = None, kff: ArrayLike | None = None,
+                  kdff: ArrayLike | None = None, tf: ArrayLike | None = None,
+                  **overrides: Any) -> BatchResult:
     """Simulate many gain triples that share one setting.
 
     Parameters
@@ -1107,21 +1118,21 @@ def simulate_many(kp, ki, kd, *, settings=None, store=False, metrics=None, b=Non
     kp_a, ki_a, kd_a, p, acc, xs, es, ws = _run(
         kp, ki, kd, s, need_traj, sums=_sums_level(names),
         rise=any(m in names for m in _RISE), structure=structure)
-    metrics = from_accumulators(acc, s.steps, s.h, p.loop.inputs.ref[-1], p.loop.x0, names)
+    values = from_accumulators(acc, s.steps, s.h, p.loop.inputs.ref[-1], p.loop.x0, names)
     if s.convention != "reference":
         t = np.arange(s.steps + 1) * s.h
         for i in range(kp_a.shape[0]):
             mi = compute_metrics(t, xs[i], p.loop.inputs.ref, ws[i], band=s.band, convention=s.convention)
             for name in ("overshoot", "peak_time", "settling_time", "rise_time"):
-                if name not in metrics:
+                if name not in values:
                     continue
                 value = getattr(mi, name)
-                metrics[name][i] = np.nan if value is None else value
-            metrics["settled"][i] = mi.settled
-    settled = metrics.pop("settled")
-    diverged = metrics.pop("diverged")
+                values[name][i] = np.nan if value is None else value
+            values["settled"][i] = mi.settled
+    settled = values.pop("settled")
+    diverged = values.pop("diverged")
     given = {name: np.broadcast_to(np.asarray(value, dtype=float), kp_a.shape).copy()
              for name, value in structure.items() if value is not None}
-    return BatchResult(kp=kp_a, ki=ki_a, kd=kd_a, metrics=metrics, settled=settled,
+    return BatchResult(kp=kp_a, ki=ki_a, kd=kd_a, metrics=values, settled=settled,
                        diverged=diverged, settings=s,
                        x=xs if store else None, w=ws if store else None, structure=given)

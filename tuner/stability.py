@@ -31,9 +31,11 @@ import functools
 import math
 from dataclasses import dataclass, field, replace
 from itertools import product
+from typing import Any
 
 import numpy as np
 from numba import njit
+from numpy.typing import ArrayLike
 from scipy.optimize import brentq
 
 from tuner._checks import check_number, plain, real_array
@@ -41,9 +43,9 @@ from tuner.modes import StepMode, mode_fields
 from tuner._threads import run_blocks
 from tuner.defaults import DEFAULT_BOUNDS, GAINS
 from tuner.limits import MAX_LIFTED_STATES
-from tuner.loop import describe
+from tuner.loop import Dynamics, describe
 from tuner.numerics import STEADY_FROM, stencil_table
-from tuner.settings import make_settings
+from tuner.settings import SimulationSettings, make_settings
 
 __all__ = [
     "Boundary",
@@ -298,7 +300,7 @@ class _Lifted:
     e_row: np.ndarray  # e_m = e_row @ state (the error the controller sees)
 
 
-def is_linear(settings):
+def is_linear(settings: SimulationSettings) -> bool:
     """Whether the exact (linear) analysis applies to these settings.
 
     Saturation (``w_max``) and the acceleration limit (``accel_max``) make the
@@ -307,7 +309,7 @@ def is_linear(settings):
     return settings.w_max is None and settings.accel_max is None
 
 
-def require_linear(settings, need):
+def require_linear(settings: SimulationSettings, need: str) -> SimulationSettings:
     """``settings`` when :func:`is_linear`; else ``ValueError`` naming the setting and
     ``need``, what requires a linear loop ("exact linear stability")."""
     if settings.w_max is not None:
@@ -737,7 +739,8 @@ def _stable(model, kp, ki, kd, alpha=None):
 # public functions
 
 
-def monodromy(kp, ki, kd, *, settings=None, **overrides):
+def monodromy(kp: float, ki: float, kd: float, *, settings: SimulationSettings | None = None,
+              **overrides: Any) -> np.ndarray:
     """Monodromy matrix of the loop's error dynamics over one stencil period.
 
     Parameters
@@ -767,7 +770,8 @@ def monodromy(kp, ki, kd, *, settings=None, **overrides):
     return _matrices(_build_model(s), kp, ki, kd, False)
 
 
-def characteristic_polynomial(kp, ki, kd, *, settings=None, **overrides):
+def characteristic_polynomial(kp: ArrayLike, ki: ArrayLike, kd: ArrayLike, *, settings: SimulationSettings | None = None,
+                              **overrides: Any) -> np.ndarray:
     """Coefficients of ``det(zI - M)`` from the closed form in the gains.
 
     Parameters
@@ -795,7 +799,8 @@ def characteristic_polynomial(kp, ki, kd, *, settings=None, **overrides):
     return np.moveaxis(np.tensordot(model.full[::-1], mono, axes=(1, 0)), 0, -1)
 
 
-def spectral_radius(kp, ki, kd, *, tf=None, settings=None, **overrides):
+def spectral_radius(kp: ArrayLike, ki: ArrayLike, kd: ArrayLike, *, tf: ArrayLike | None = None,
+                    settings: SimulationSettings | None = None, **overrides: Any) -> float | np.ndarray:
     """Spectral radius of the monodromy matrix, by eigenvalues.
 
     At ``ki == 0`` the running sum's eigenvalue 1 is excluded (the state ``S`` is
@@ -827,7 +832,8 @@ def spectral_radius(kp, ki, kd, *, tf=None, settings=None, **overrides):
     return float(rho) if rho.ndim == 0 else rho
 
 
-def is_stable(kp, ki, kd, *, tf=None, settings=None, **overrides):
+def is_stable(kp: ArrayLike, ki: ArrayLike, kd: ArrayLike, *, tf: ArrayLike | None = None,
+              settings: SimulationSettings | None = None, **overrides: Any) -> bool | np.ndarray:
     """Asymptotic stability of the loop (spectral radius < 1), vectorised.
 
     Evaluates the characteristic polynomial in closed form and applies the
@@ -863,7 +869,8 @@ def is_stable(kp, ki, kd, *, tf=None, settings=None, **overrides):
     return bool(out) if out.ndim == 0 else out
 
 
-def analyze(kp, ki, kd, *, settings=None, **overrides):
+def analyze(kp: float, ki: float, kd: float, *, settings: SimulationSettings | None = None,
+            **overrides: Any) -> StabilityReport:
     """Detailed stability analysis of one gain triple (eigenvalue path).
 
     Parameters
@@ -906,7 +913,9 @@ def analyze(kp, ki, kd, *, settings=None, **overrides):
     )
 
 
-def gain_margin(kp, ki, kd, *, kappa_max=1e4, tf=None, settings=None, **overrides):
+def gain_margin(kp: ArrayLike, ki: ArrayLike, kd: ArrayLike, *, kappa_max: float = 1e4,
+                tf: ArrayLike | None = None, settings: SimulationSettings | None = None,
+                **overrides: Any) -> float | np.ndarray:
     """Exact gain margin: the smallest factor ``kappa > 1`` on all three gains at which
     the loop is no longer asymptotically stable, vectorised.
 
@@ -943,14 +952,15 @@ def gain_margin(kp, ki, kd, *, kappa_max=1e4, tf=None, settings=None, **override
     """
     s = make_settings(settings, **overrides)
     kp, ki, kd = _points(kp, ki, kd, tf)
-    shape = kp.shape
+    shape = np.shape(kp)
     tf = None if tf is None else np.ravel(np.broadcast_to(real_array("tf", tf), shape))
     out = loop_gain_margin(describe(s).dynamics, *(np.ravel(a) for a in (kp, ki, kd)),
                            kappa_max=kappa_max, tf=tf)
     return float(out[0]) if shape == () else out.reshape(shape)
 
 
-def loop_spectral_radius(dynamics, kp, ki, kd, tf=None):
+def loop_spectral_radius(dynamics: Dynamics, kp: np.ndarray, ki: np.ndarray, kd: np.ndarray,
+                         tf: np.ndarray | None = None) -> np.ndarray:
     """:func:`spectral_radius` of a loop description, for gain arrays.
 
     Parameters
@@ -971,7 +981,8 @@ def loop_spectral_radius(dynamics, kp, ki, kd, tf=None):
     return _radius(model, kp, ki, kd, alpha)
 
 
-def loop_gain_margin(dynamics, kp, ki, kd, *, kappa_max=1e4, tf=None):
+def loop_gain_margin(dynamics: Dynamics, kp: np.ndarray, ki: np.ndarray, kd: np.ndarray, *,
+                     kappa_max: float = 1e4, tf: np.ndarray | None = None) -> np.ndarray:
     """:func:`gain_margin` of a loop description, for 1-D gain arrays (the
     arguments as for :func:`loop_spectral_radius`)."""
     model, alpha = _models(dynamics, kp, tf)
@@ -1058,7 +1069,9 @@ def _critical_mode(model, kp, ki, kd):
     return lam, crit, tuple(ratios)
 
 
-def boundary(axis, lo=None, hi=None, *, samples=2001, settings=None, **fixed_and_settings):
+def boundary(axis: str, lo: float | None = None, hi: float | None = None, *,
+             samples: int = 2001, settings: SimulationSettings | None = None,
+             **fixed_and_settings: Any) -> Boundary:
     """Every stability crossing along one gain axis, the other two gains fixed.
 
     Parameters
@@ -1132,15 +1145,15 @@ def boundary(axis, lo=None, hi=None, *, samples=2001, settings=None, **fixed_and
                 continue
             crossings.append(brentq(excess, xs[i], xs[i + 1], xtol=1e-13,
                                     rtol=4 * np.finfo(float).eps))
-    crossings = tuple(crossings)
-    intervals = _stable_intervals(lo, hi, crossings, lambda x: excess(x) < 0.0)
+    found = tuple(crossings)
+    intervals = _stable_intervals(lo, hi, found, lambda x: excess(x) < 0.0)
     eig, ratios = None, ()
-    if crossings:
-        kp, ki, kd = (float(v[0]) for v in gains_at(np.array([crossings[0]])))
+    if found:
+        kp, ki, kd = (float(v[0]) for v in gains_at(np.array([found[0]])))
         _, eig, ratios = _critical_mode(model, kp, ki, kd)
     paper = make_settings().to_dict()
     changed = {k: v for k, v in s.to_dict().items() if v != paper[k]}
-    return Boundary(axis=axis, lo=lo, hi=hi, crossings=crossings, intervals=intervals,
+    return Boundary(axis=axis, lo=lo, hi=hi, crossings=found, intervals=intervals,
                     eigenvalue=eig, fixed=fixed, step_ratios=ratios, settings=changed)
 
 

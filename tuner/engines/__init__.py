@@ -4,6 +4,9 @@ Every engine returns a :class:`~tuner.result.TuneResult` whose cost and
 metrics come from re-simulating its answer.
 """
 
+from typing import Any
+
+from tuner.engines._base import Engine
 from tuner.engines.auto import AutoEngine
 from tuner.engines.casadi_engine import CasadiEngine
 from tuner.engines.classical import ClassicalEngine
@@ -15,11 +18,12 @@ from tuner.engines.vrft_engine import VRFTEngine
 __all__ = ["ENGINES", "AutoEngine", "CasadiEngine", "ClassicalEngine", "CvxpyEngine", "NelderMead",
            "OptunaEngine", "VRFTEngine", "make_engine"]
 
-ENGINES = {"auto": AutoEngine, "nelder-mead": NelderMead, "optuna": OptunaEngine, "casadi": CasadiEngine,
-           "cvxpy": CvxpyEngine, "classical": ClassicalEngine, "vrft": VRFTEngine}
+ENGINES: dict[str, type[Engine]] = {
+    "auto": AutoEngine, "nelder-mead": NelderMead, "optuna": OptunaEngine, "casadi": CasadiEngine,
+    "cvxpy": CvxpyEngine, "classical": ClassicalEngine, "vrft": VRFTEngine}
 
 
-def make_engine(name, **settings):
+def make_engine(name: str, **settings: Any) -> Engine:
     """Engine by name with its settings; unknown names or settings raise.
 
     Parameters

@@ -1,0 +1,41 @@
+"""The public API's type hints: every public function of the typed modules is annotated,
+and mypy finds no error in them."""
+
+import importlib
+import inspect
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+#: The modules whose public functions are typed and checked (the simulation, the exact
+#: stability test, the frequency metrics, tuning in one call, the settings, the engines).
+TYPED = ("tuner.simulator", "tuner.stability", "tuner.frequency", "tuner.design",
+         "tuner.settings", "tuner.engines")
+
+
+@pytest.mark.parametrize("module", TYPED)
+def test_every_public_function_is_annotated(module):
+    mod = importlib.import_module(module)
+    for name in mod.__all__:
+        fn = getattr(mod, name)
+        if not inspect.isfunction(fn) or fn.__module__ != module:
+            continue  # a class, or a name re-exported from its home
+        sig = inspect.signature(fn)
+        missing = [p for p, v in sig.parameters.items() if v.annotation is inspect.Parameter.empty]
+        assert not missing, f"{module}.{name}: parameters without a type: {missing}"
+        assert sig.return_annotation is not inspect.Signature.empty, f"{module}.{name}: no return type"
+
+
+def test_mypy_finds_no_error_in_the_typed_modules(tmp_path):
+    if shutil.which("mypy") is None and importlib.util.find_spec("mypy") is None:
+        pytest.fail("mypy is a test dependency (pip install '.[test]')")
+    files = [str(ROOT / (m.replace(".", "/") + ("/__init__.py" if m == "tuner.engines" else ".py")))
+             for m in TYPED]
+    proc = subprocess.run([sys.executable, "-m", "mypy", "--ignore-missing-imports",
+                           "--follow-imports=silent", "--cache-dir", str(tmp_path / "cache"),
+                           *files], capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-1000:]
