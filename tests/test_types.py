@@ -12,9 +12,10 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 #: The modules whose public functions are typed and checked (the simulation, the exact
-#: stability test, the frequency metrics, tuning in one call, the settings, the engines).
+#: stability test, the frequency metrics, tuning in one call, the settings, the engines,
+#: the integral and derivative rules, the metrics, the classical tuning rules).
 TYPED = ("tuner.simulator", "tuner.stability", "tuner.frequency", "tuner.design",
-         "tuner.settings", "tuner.engines")
+         "tuner.settings", "tuner.engines", "tuner.numerics", "tuner.metrics", "tuner.rules")
 
 
 @pytest.mark.parametrize("module", TYPED)

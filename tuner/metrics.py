@@ -52,9 +52,11 @@ first two agree; when the largest error is the initial one (overshoot below
 100 %) the last two agree on settling as well.
 """
 
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 __all__ = [
     "CONSTRAINABLE",
@@ -153,7 +155,7 @@ class Metrics:
         return out
 
 
-def step_scale(ref_final, x0):
+def step_scale(ref_final: float, x0: float) -> float:
     """``|ref_N - x_0|``, the size the step-relative metrics are measured against.
 
     A reference that does not move (a pure disturbance-rejection run) has no
@@ -171,7 +173,8 @@ def _check_convention(convention):
         )
 
 
-def compute_metrics(t, x, ref, w, band=0.02, convention="reference", saturation=0.0):
+def compute_metrics(t: ArrayLike, x: ArrayLike, ref: ArrayLike, w: ArrayLike, band: float = 0.02,
+                    convention: str = "reference", saturation: float = 0.0) -> "Metrics":
     """Metrics of one sampled trajectory.
 
     Parameters
@@ -261,7 +264,7 @@ def compute_metrics(t, x, ref, w, band=0.02, convention="reference", saturation=
         )
 
 
-def tracking_error(x, target, h):
+def tracking_error(x: ArrayLike, target: ArrayLike, h: float) -> float | np.ndarray:
     """``h*sum_k (x_k - target_k)^2`` over ``k = 0 .. N-1``: the ``tracking`` metric.
 
     Parameters
@@ -299,7 +302,8 @@ def _std(mean, mean_sq):
     return np.sqrt(np.maximum(mean_sq - mean * mean, 0.0))
 
 
-def from_accumulators(acc, n, h, ref_final, x0, names=None):
+def from_accumulators(acc: np.ndarray, n: int, h: float, ref_final: float, x0: float,
+                      names: Sequence[str] | None = None) -> dict[str, np.ndarray]:
     """Metric arrays from the batch kernel's per-run accumulators.
 
     Parameters

@@ -42,6 +42,7 @@ backward-Euler discretisation ``Df_m = Df_{m-1} + alpha*(D_m - Df_{m-1})`` with
 """
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from tuner._checks import plain
 
@@ -82,7 +83,7 @@ def _check_step(m, h):
         raise ValueError(f"h must be a finite number > 0 (got {plain(h)!r})")
 
 
-def integral_stencil(rule, m, h):
+def integral_stencil(rule: str, m: int, h: float) -> tuple[float, ...]:
     """Coefficients of the integral rule at step ``m``.
 
     Parameters
@@ -119,7 +120,7 @@ def integral_stencil(rule, m, h):
     return (0.0, h, 0.0) + zero  # rectangle (left Riemann sum)
 
 
-def derivative_stencil(rule, m, h):
+def derivative_stencil(rule: str, m: int, h: float) -> tuple[float, float, float]:
     """Coefficients ``(d0, d1, d2)`` of the derivative rule at step ``m``.
 
     Parameters
@@ -145,7 +146,8 @@ def derivative_stencil(rule, m, h):
 RUNNING_SHIFT = 2
 
 
-def stencil_table(integral, derivative, n, h, start="at-rest"):
+def stencil_table(integral: str, derivative: str, n: int, h: float,
+                  start: str = "at-rest") -> np.ndarray:
     """Stencils of steps ``m = 0 .. n`` as one ``(n + 1, 9)`` array.
 
     Row ``m`` holds ``(s0, s1, s2, i0, i1, i2, d0, d1, d2)``; row 0 is unused
@@ -179,7 +181,7 @@ def stencil_table(integral, derivative, n, h, start="at-rest"):
     return table
 
 
-def filter_coefficient(tf, h):
+def filter_coefficient(tf: float, h: float) -> float:
     """Smoothing coefficient ``alpha = h/(Tf + h)`` of the derivative filter.
 
     ``tf == 0`` (no filter) gives exactly 1.
@@ -189,7 +191,7 @@ def filter_coefficient(tf, h):
     return 1.0 if tf == 0 else h / (tf + h)
 
 
-def run_stencils(table, e):
+def run_stencils(table: np.ndarray, e: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """The integral and the derivative of a whole sequence by a stencil table.
 
     The recurrence of the module docstring, vectorised: the running sum is a
@@ -219,7 +221,7 @@ def run_stencils(table, e):
     return integral, derivative
 
 
-def integrate(rule, e, h):
+def integrate(rule: str, e: ArrayLike, h: float) -> np.ndarray:
     """Apply an integral rule to a whole error sequence by the O(1) recurrence.
 
     Parameters
@@ -250,7 +252,7 @@ def integrate(rule, e, h):
     return run_stencils(stencil_table(rule, "backward2", e.shape[0], h), e)[0]
 
 
-def differentiate(rule, e, h):
+def differentiate(rule: str, e: ArrayLike, h: float) -> np.ndarray:
     """Apply a derivative rule to a whole error sequence.
 
     Returns ``D_1 .. D_n``: entry ``m - 1`` approximates ``de/dt`` at ``(m - 1)*h``

@@ -55,7 +55,7 @@ __all__ = ["RULES", "RuleGains", "amigo", "amigo_integrating", "tyreus_luyben",
            "ziegler_nichols"]
 
 #: ``(Kc/Ku, Ti/Tu, Td/Tu)`` of the ultimate-point rules (``Ti`` None: no integral action).
-_ULTIMATE = {
+_ULTIMATE: dict[str, dict[str, tuple[float, float | None, float]]] = {
     "ziegler-nichols": {"P": (0.5, None, 0.0), "PI": (0.45, 1.0 / 1.2, 0.0),
                         "PID": (0.6, 0.5, 0.125)},
     "tyreus-luyben": {"PI": (1.0 / 3.2, 2.2, 0.0), "PID": (1.0 / 2.2, 2.2, 1.0 / 6.3)},
@@ -141,7 +141,7 @@ def _ultimate(rule, ku, tu, structure):
     return RuleGains(rule, structure, kc * ku, math.inf if ti is None else ti * tu, td * tu)
 
 
-def ziegler_nichols(ku, tu, structure="PID"):
+def ziegler_nichols(ku: float, tu: float, structure: str = "PID") -> "RuleGains":
     """Ziegler–Nichols' ultimate-point rule (see the module docstring).
 
     Parameters
@@ -159,7 +159,7 @@ def ziegler_nichols(ku, tu, structure="PID"):
     return _ultimate("ziegler-nichols", ku, tu, structure)
 
 
-def tyreus_luyben(ku, tu, structure="PID"):
+def tyreus_luyben(ku: float, tu: float, structure: str = "PID") -> "RuleGains":
     """Tyreus–Luyben's ultimate-point rule (see the module docstring).
 
     Parameters
@@ -175,7 +175,7 @@ def tyreus_luyben(ku, tu, structure="PID"):
     return _ultimate("tyreus-luyben", ku, tu, structure)
 
 
-def amigo(k, tau, delay, structure="PID"):
+def amigo(k: float, tau: float, delay: float, structure: str = "PID") -> "RuleGains":
     """AMIGO's rule for a first-order-plus-delay model ``k e^{-delay s}/(tau s + 1)``.
 
     Parameters
@@ -204,7 +204,7 @@ def amigo(k, tau, delay, structure="PID"):
     return RuleGains("amigo", structure, kc, ti, td)
 
 
-def amigo_integrating(kv, delay, structure="PID"):
+def amigo_integrating(kv: float, delay: float, structure: str = "PID") -> "RuleGains":
     """AMIGO's rule for an integrating process with delay ``kv e^{-delay s}/s``: PI
     ``Kc = 0.35/(kv L)``, ``Ti = 13.4 L``; PID ``Kc = 0.45/(kv L)``, ``Ti = 8 L``,
     ``Td = 0.5 L`` (Åström and Hägglund, "Advanced PID Control", section 7.6).

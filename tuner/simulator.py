@@ -1021,7 +1021,8 @@ def simulate(kp: float, ki: float, kd: float, *, settings: SimulationSettings | 
         names = FREQUENCY_METRICS if s.integral in LTI_RULES else ("gain_margin",)
         freq = frequency_metrics(kp_a, ki_a, kd_a, s, names=names,
                                  tf=None if tf is None else np.array([float(tf)]))
-        metrics = replace(metrics, **{k: float(v[0]) for k, v in freq.items()})
+        values: dict[str, Any] = {k: float(v[0]) for k, v in freq.items()}
+        metrics = replace(metrics, **values)
     return SimulationResult(t=t, x=xs[0], e=es[0], w=ws[0], ref=p.loop.inputs.ref, gains=gains,
                             settings=s, metrics=metrics)
 
