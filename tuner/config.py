@@ -567,16 +567,14 @@ def study_box(cfg, settings):
         if reference is None:
             reference, label = dict(PAPER_GAINS), "paper gains"
         return StudyBox(bounds=bounds, reference=reference, label=label, defaults=defaults)
-    from tuner.design import STRUCTURES, TF_BOUND, derive, derive_bounds, design_start
+    from tuner.design import STRUCTURES, derive, derive_bounds, design_start
     from tuner.rules import ziegler_nichols
 
     structure = next(k for k, held in STRUCTURES.items()
                      if set(held) == {g for g, v in fixed.items() if v == 0.0 and g in GAINS})
     info = derive(first, structure)
     if bounds is None:
-        box = {**{g: (0.0, 1.0) for g in GAINS}, **derive_bounds(info, structure)}
-        if "tf" in cfg.tune:
-            box["tf"] = (0.0, TF_BOUND * info["tu"])
+        box = {**{g: (0.0, 1.0) for g in GAINS}, **derive_bounds(info, structure, cfg.tune)}
         bounds = BoundsSchema(**{g: list(v) for g, v in box.items()})
         defaults["bounds"] = (f"derived from the plant ({structure}: Ku {info['ku']:.4g}, "
                               f"Tu {info['tu']:.4g} s)")

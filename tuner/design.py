@@ -26,7 +26,7 @@ The engine is ``auto`` by default (:mod:`tuner.engines.auto`); any engine of
 
 import math
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -38,7 +38,8 @@ from tuner.errors import InputError
 from tuner.plant import PlantError, as_plant
 
 __all__ = ["CRITERIA", "DEFAULT_MS", "Design", "DesignError", "EXPANSIONS", "NOT_FOR_PLANTS",
-           "STRUCTURES", "STRUCTURE_TUNES", "TAIL_TOL", "TF_BOUND", "derive", "derive_bounds", "design_problem", "design_start", "tune"]
+           "STRUCTURES", "STRUCTURE_TUNES", "TAIL_TOL", "derive", "derive_bounds",
+           "design_problem", "design_start", "tune"]
 
 #: Structure -> the gains it holds at 0. The 2-DOF (``2``) and filtered (``F``) forms
 #: hold what their one-degree-of-freedom form holds (:data:`STRUCTURE_TUNES`).
@@ -50,7 +51,7 @@ STRUCTURES = {"P": ("ki", "kd"), "PI": ("kd",), "PD": ("ki",), "PID": (),
 #: set-point response: they do not change the loop).
 STRUCTURE_TUNES = {"PI2": ("b",), "PID2": ("b", "c"), "PIDF": ("tf",), "PIDF2": ("tf", "b", "c")}
 #: The filter's derived upper bound, as a fraction of the ultimate period Tu.
-TF_BOUND = 0.1
+_TF_BOUND = 0.1
 #: What the IAE is measured on.
 CRITERIA = ("load", "setpoint")
 #: The default robustness bound (AMIGO's design point).
@@ -229,7 +230,8 @@ def design_problem(plant: Any, structure: str = "PID", *, h: float | None = None
                     derived=derived, bounds=box)
 
 
-def derive_bounds(derived: Mapping[str, Any], structure: str) -> dict[str, tuple[float, float]]:
+def derive_bounds(derived: Mapping[str, Any], structure: str,
+                  tune: Sequence[str] | None = None) -> dict[str, tuple[float, float]]:
     """Box bounds of the free gains from the plant's scales and classical designs.
 
     ``kp <= Ku``, ``ki <= 2 Ku/Tu``, ``kd <= 0.3 Ku Tu`` (module docstring), each raised
@@ -241,6 +243,9 @@ def derive_bounds(derived: Mapping[str, Any], structure: str) -> dict[str, tuple
     derived : dict
         ``ku``, ``tu`` and the designs ``amigo``, ``simc`` (gain dicts or ``None``).
     structure : str
+    tune : sequence of str, optional
+        The structure parameters tuned besides the gains (default: the structure's,
+        :data:`STRUCTURE_TUNES`); ``tf`` among them gets its bound.
 
     Returns
     -------
@@ -259,8 +264,8 @@ def derive_bounds(derived: Mapping[str, Any], structure: str) -> dict[str, tuple
             if isinstance(gains, dict):
                 hi = max(hi, 2.0 * gains[g])
         out[g] = (0.0, float(hi))
-    if "tf" in STRUCTURE_TUNES.get(structure, ()):
-        out["tf"] = (0.0, float(TF_BOUND * tu))
+    if "tf" in (STRUCTURE_TUNES.get(structure, ()) if tune is None else tune):
+        out["tf"] = (0.0, float(_TF_BOUND * tu))
     return out
 
 
@@ -390,6 +395,7 @@ def _tune_weights(res, settings, weights, overshoot, engine, seed, derived):
     ``res`` with the weights in its gains and the stage recorded in ``derived``."""
     from tuner.engines import ENGINES, make_engine
     from tuner.objective import Constraint, Objective, Scenario
+    from tuner.simulator import simulate
 
     step = replace(settings, ref=1.0, disturbance=0.0)
     fixed = {k: v for k, v in res.gains.items() if k not in weights}
@@ -400,8 +406,6 @@ def _tune_weights(res, settings, weights, overshoot, engine, seed, derived):
     tunes = getattr(ENGINES[engine].tune, "tunes", weights)
     name = engine if all(p in tunes for p in weights) else "auto"
     out = make_engine(name, seed=seed).tune(obj)
-    from tuner.simulator import simulate
-
     one_dof = simulate(fixed["kp"], fixed["ki"], fixed["kd"], settings=step,
                        tf=fixed.get("tf")).metrics
     derived["setpoint"] = {

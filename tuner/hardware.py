@@ -552,7 +552,7 @@ def _check_command(log_path, trial, gains, t, y, r, u, s):
 
     # the trial's structure parameters, else the study's settings
     b = gains.get("b", s.setpoint_weight)
-    c = 0.0 if s.derivative_on == "measurement" else gains.get("c", s.derivative_weight)
+    c = gains.get("c", s.c_weight)  # the objective refuses a tuned c on the measurement
     kff, tf = gains.get("kff", s.feedforward), gains.get("tf", s.derivative_filter)
     if gains.get("kdff", s.disturbance_feedforward) != 0:
         raise InputError(f"{log_path}: the study feeds a measured disturbance forward, which "

@@ -12,7 +12,7 @@ from typing import Any
 from pathlib import Path
 
 from tuner._checks import check_number, did_you_mean, plain
-from tuner.defaults import WHEEL_RADIUS
+from tuner.defaults import NEUTRAL_STRUCTURE, STRUCTURE_PARAMETERS, WHEEL_RADIUS
 from tuner.limits import MAX_STEPS
 from tuner.metrics import CONVENTIONS
 from tuner.numerics import DERIVATIVE_RULES, INTEGRAL_RULES
@@ -245,8 +245,8 @@ class SimulationSettings:
         """Whether the reference enters other than through the error: a set-point weight
         other than 1 or a feedforward (the derivative on the measurement excepted, the
         paper's other option)."""
-        return (self.setpoint_weight != 1 or self.derivative_weight != 1 or self.feedforward != 0
-                or self.disturbance_feedforward != 0)
+        return any(getattr(self, STRUCTURE_PARAMETERS[p]) != NEUTRAL_STRUCTURE[p]
+                   for p in ("b", "c", "kff", "kdff"))
 
     def _plant_defaults(self):
         """Resolve the plant-dependent defaults (:data:`PLANT_DEFAULTS`); remember which

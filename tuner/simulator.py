@@ -552,8 +552,8 @@ def _g_main(st, m, nb, table, ref, seen, dref, dist, dr, dm, par, has_lag, sums,
     ``keep`` keeps the command and |e| of the step for the passes that read them
     (every sum, stored runs); the kernel calls a second copy of this step with
     ``sums`` and ``keep`` constant for runs that need neither (LLVM predicates a
-    runtime condition inside the loop instead of hoisting it). ``hints``: see :mod:`tuner._llvm_hints` (inlined by numba,
-    so the width hint lands on the kernel).
+    runtime condition inside the loop instead of hoisting it). ``hints``: see
+    :mod:`tuner._llvm_hints` (inlined by numba, so the width hint lands on the kernel).
     """
     _prefer_wide_vectors(hints)
     x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, lo10, lo90 = par
@@ -819,7 +819,6 @@ def _structure_rows(s, n_runs, given):
         raise TypeError(f"{unknown[0]}: not a structure parameter; expected one of "
                         f"{', '.join(STRUCTURE_PARAMETERS)}")
     values = {name: getattr(s, setting) for name, setting in STRUCTURE_PARAMETERS.items()}
-    values["c"] = s.c_weight
     for name, value in given.items():
         if value is None:
             continue

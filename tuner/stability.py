@@ -770,7 +770,8 @@ def monodromy(kp: float, ki: float, kd: float, *, settings: SimulationSettings |
     return _matrices(_build_model(s), kp, ki, kd, False)
 
 
-def characteristic_polynomial(kp: ArrayLike, ki: ArrayLike, kd: ArrayLike, *, settings: SimulationSettings | None = None,
+def characteristic_polynomial(kp: ArrayLike, ki: ArrayLike, kd: ArrayLike, *,
+                              settings: SimulationSettings | None = None,
                               **overrides: Any) -> np.ndarray:
     """Coefficients of ``det(zI - M)`` from the closed form in the gains.
 

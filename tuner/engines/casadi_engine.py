@@ -514,9 +514,11 @@ def _structure_gains(objective, z, s):
     def value(p, setting):
         return z[objective.free.index(p)] if p in objective.free else getattr(s, setting)
 
+    # on the measurement the derivative input already has all of D(r); an unmeasured
+    # disturbance is a zero input, whatever kdff
     cw = 0.0 if s.derivative_on == "measurement" else 1.0 - value("c", "derivative_weight")
-    kdff = value("kdff", "disturbance_feedforward") if s.disturbance_measured else 0.0
-    return ca.vertcat(1.0 - value("b", "setpoint_weight"), cw, value("kff", "feedforward"), kdff)
+    return ca.vertcat(1.0 - value("b", "setpoint_weight"), cw, value("kff", "feedforward"),
+                      value("kdff", "disturbance_feedforward"))
 
 
 def _smooth_abs(a, eps):
@@ -729,7 +731,8 @@ def _build_model(objective, sharpness, surrogate, band_softness, margin):
     # aux_tight: where each epigraph variable is tight (the worst case it bounds)
     aux, aux_tight, epi, scen_exact, scen_smooth = [], [], [], [], []
     for name, weight, settings_list in plants:
-        costs = [_plant_surrogate(s, objective, ca.vertcat(gains, _structure_gains(objective, z, s)),
+        costs = [_plant_surrogate(s, objective,
+                                  ca.vertcat(gains, _structure_gains(objective, z, s)),
                                   sharpness, surrogate, band_softness)
                  for s in settings_list]
         if robust == "worst" and len(costs) > 1:

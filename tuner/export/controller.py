@@ -104,9 +104,7 @@ class Controller:
     def takes_reference(self):
         """The step takes the reference and the measurement (derivative on the
         measurement, set-point weights or reference feedforward), not the error."""
-        s = self.settings
-        return (self.on_measurement or self.weights_derivative or s.setpoint_weight != 1
-                or s.feedforward != 0 or self.takes_disturbance)
+        return self.on_measurement or self.settings.two_degrees
 
     @property
     def takes_disturbance(self):
@@ -195,19 +193,20 @@ class Controller:
                ("const", "integ", "s + k[3] * e + k[4] * .e1 + k[5] * .e2"),
                ("var", "deriv", "k[6] * e + k[7] * .e1 + k[8] * .e2"),
                ("declare", ("u", "w") if self.has_saturation else ("w",))]
-        s = self.settings
+        # the 2-DOF terms the step has are the constants it defines
+        constants = {name for name, _, _ in self.structure_constants()}
         if self.on_measurement:
             out.append(("set", "deriv", "deriv - (k[6] * reference + k[7] * .r1 + k[8] * .r2)"))
-        elif self.weights_derivative:
+        elif "CW" in constants:
             # D(c r - y) = D(e) - (1 - c) D(r), as the simulator computes it
             out.append(("set", "deriv",
                         "deriv - $CW * (k[6] * reference + k[7] * .r1 + k[8] * .r2)"))
         error = "e"
-        if s.setpoint_weight != 1:
+        if "NB" in constants:
             out.append(("const", "ep", "e - $NB * reference"))  # b r - y = e - (1 - b) r
             error = "ep"
-        forward = [t for t, on in (("$KFF * reference", s.feedforward != 0),
-                                   ("$KDFF * disturbance", self.takes_disturbance)) if on]
+        forward = [term for name, term in (("KFF", "$KFF * reference"),
+                                           ("KDFF", "$KDFF * disturbance")) if name in constants]
         ff = ""
         if forward:
             out.append(("const", "ff", " + ".join(forward)))
