@@ -53,12 +53,13 @@ HORIZON = 5.0
 
 
 def test_the_matrix_is_every_kernel():
-    # each form also with the structure rows (2-DOF, feedforward, a filter per triple):
-    # those are checked against python-control and a slow transcription in
-    # tests/test_structures.py
+    # each form also with the structure rows (2-DOF, feedforward, a filter per triple)
+    # and with a gain schedule: those are checked against python-control and slow
+    # transcriptions in tests/test_structures.py and tests/test_schedule.py
     assert set(sim._GENERAL_FORMS) == {(order, limits, dynamics | extra) for order in PLANTS
                                        for limits in LIMITS for dynamics in DYNAMICS
-                                       for extra in (0, sim._STRUCTURE)}
+                                       for extra in (0, sim._STRUCTURE, sim._SCHEDULE,
+                                                     sim._STRUCTURE | sim._SCHEDULE)}
     assert len(sim._GENERAL_FORMS) == len(set(sim._GENERAL_FORMS))
     assert DEFAULT <= set(sim._GENERAL_FORMS)
 
@@ -77,8 +78,8 @@ class _Seen:
 
 @pytest.mark.parametrize("key", sorted(sim._GENERAL_FORMS, key=repr), ids=repr)
 def test_kernel_equals_the_slow_loop(key, monkeypatch):
-    if key[2] & sim._STRUCTURE:
-        pytest.skip("structure forms: tests/test_structures.py")
+    if key[2] & (sim._STRUCTURE | sim._SCHEDULE):
+        pytest.skip("structure and schedule forms: tests/test_structures.py, test_schedule.py")
     if key not in DEFAULT and not ALL:
         pytest.skip("the full kernel matrix: set TUNER_TEST_ALL_KERNELS=1")
     order, limits, dynamics = key

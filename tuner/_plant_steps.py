@@ -12,7 +12,7 @@ from numba import literally, njit
 from tuner._llvm_hints import _inline_into_callers, _prefer_wide_vectors
 from tuner._rows import _BLOCK, _GV, _GX, _GZ
 
-# block rows layout stamp 92fddef5ef0bdda9 (see tuner._rows.layout_stamp)
+# block rows layout stamp e8625eff79dbb099 (see tuner._rows.layout_stamp)
 
 __all__ = ["step_1_even", "step_1_odd", "step_2_even", "step_2_odd", "step_3_even", "step_3_odd", "step_4_even", "step_4_odd", "step_8_even", "step_8_odd"]
 

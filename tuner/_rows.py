@@ -19,6 +19,7 @@ _BLOCK = 64  # gain triples per block: measured fastest (state stays in L1)
 #   _GNB, _GCW  1 - b and 1 - c, the set-point weights' complements (2-DOF PID)
 #   _GKFF, _GKDFF  the reference and measured-disturbance feedforward gains
 #   _GALPHA  the derivative filter's coefficient h/(Tf + h) (a tuned filter)
+#   _GQ1, _GQ2  the weighted errors ki*e of m-1, m-2 (a gain schedule's integral)
 # and the metrics' accumulators (tuner.metrics.ACC, in the order of _G_ACC_ROWS):
 #   _GLEAD   the largest lead past the set-point  _GKPEAK  its sample
 #   _GKOUT   the last sample outside the band     _GK10, _GK90  first reach of 10 %, 90 %
@@ -29,8 +30,8 @@ _BLOCK = 64  # gain triples per block: measured fastest (state stays in L1)
 
 (_GX, _GE1, _GE2, _GS, _GKP, _GKI, _GKD, _GKB, _GDF, _GAW, _GIPREV, _GWPREV, _GWA, _GV,
  _GWK, _GAK, _GLEAD, _GKPEAK, _GKOUT, _GK10, _GK90, _GIAE, _GISE, _GITAE, _GEFF,
- _GPEAKW, _GWSUM, _GWSQ, _GNSAT, _GEMAX, _GNB, _GCW, _GKFF, _GKDFF, _GALPHA,
- _GZ) = range(0, 36 * _BLOCK, _BLOCK)
+ _GPEAKW, _GWSUM, _GWSQ, _GNSAT, _GEMAX, _GNB, _GCW, _GKFF, _GKDFF, _GALPHA, _GQ1, _GQ2,
+ _GZ) = range(0, 38 * _BLOCK, _BLOCK)
 _G_ACC_ROWS = (_GLEAD, _GKPEAK, _GKOUT, _GK10, _GK90, _GIAE, _GISE, _GITAE, _GEFF, _GPEAKW,
                _GWSUM, _GWSQ, _GNSAT, _GX, _GEMAX)
 

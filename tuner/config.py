@@ -29,7 +29,7 @@ from tuner.numerics import DERIVATIVE_RULES, INTEGRAL_RULES
 from tuner.objective import (ROBUST_MODES, UNCERTAIN_PARAMETERS, WEIGHTABLE, Objective,
                              Uncertainty, check_bound, check_uncertainty_range)
 from tuner.settings import (ANTI_WINDUP, DERIVATIVE_INPUTS, PLANT_DEFAULTS, REFERENCE_SHAPES,
-                            STARTS, SimulationSettings,
+                            STARTS, SCHEDULE_CHOICES, SimulationSettings,
                             rename_deprecated)
 
 __all__ = [
@@ -75,7 +75,7 @@ _Label = Annotated[Optional[Annotated[str, AfterValidator(check_label)]], Field(
 _CHOICES = {
     "integral": INTEGRAL_RULES, "derivative": DERIVATIVE_RULES, "derivative_on": DERIVATIVE_INPUTS,
     "reference_shape": REFERENCE_SHAPES, "anti_windup": ANTI_WINDUP, "convention": CONVENTIONS,
-    "start": STARTS,
+    "start": STARTS, "schedule_on": SCHEDULE_CHOICES,
 }
 
 
@@ -113,6 +113,8 @@ def _simulation_schema():
             kind = Literal[_CHOICES[f.name]]
         elif f.name == "seed":
             kind = Seed
+        elif f.name == "schedule_breakpoints":
+            kind = list[Finite]
         elif f.name == "reference_csv":
             kind = Optional[str]
         elif f.name == "plant":

@@ -16,9 +16,10 @@ from tuner.defaults import NEUTRAL_STRUCTURE, STRUCTURE_PARAMETERS, WHEEL_RADIUS
 from tuner.limits import MAX_STEPS
 from tuner.metrics import CONVENTIONS
 from tuner.numerics import DERIVATIVE_RULES, INTEGRAL_RULES
+from tuner.schedule import RUNTIME_SIGNALS, check_breakpoints
 
 __all__ = ["ANTI_WINDUP", "DEPRECATED_SETTINGS", "DERIVATIVE_INPUTS", "PAPER_DEFAULTS",
-           "PLANT_DEFAULTS", "REFERENCE_SHAPES", "START_NOTES", "STARTS", "SimulationSettings",
+           "PLANT_DEFAULTS", "REFERENCE_SHAPES", "SCHEDULE_CHOICES", "START_NOTES", "STARTS", "SimulationSettings",
            "make_settings",
            "rename_deprecated"]
 
@@ -28,6 +29,8 @@ REFERENCE_SHAPES = ("step", "ramp", "sine", "csv")
 DEPRECATED_SETTINGS = {"scenario": "reference_shape"}
 ANTI_WINDUP = ("none", "clamping", "back-calculation")
 DERIVATIVE_INPUTS = ("error", "measurement")
+#: ``schedule_on``: fixed gains, or a signal read at every sample.
+SCHEDULE_CHOICES = ("none",) + RUNTIME_SIGNALS
 #: How the controller starts: with a made-up past at the first sample (the paper's
 #: convention: no derivative kick) or already running with the loop at rest.
 STARTS = ("at-rest", "running")
@@ -102,6 +105,15 @@ class SimulationSettings:
     disturbance_measured : bool
         Whether the load disturbance ``disturbance`` is measured (the disturbance
         feedforward sees it). Default: false.
+    schedule_on : {"none", "reference", "measurement"}
+        Gain scheduling on a signal the controller reads at every sample (see
+        :mod:`tuner.schedule`): the gains given to the simulator are then tables, one
+        value per breakpoint, interpolated linearly at each sample on the set-point or
+        on the measured output; the integral term integrates ``ki*e`` (bumpless).
+        ``"none"`` (default): fixed gains.
+    schedule_breakpoints : list of float
+        The schedule's breakpoints (at least two, strictly increasing); empty without a
+        schedule.
     reference_shape : {"step", "ramp", "sine", "csv"}
         What the hand does: hold at ``ref``; move away at ``ramp_speed``; move as
         ``ref + sine_amplitude*sin(2*pi*sine_frequency*t)``; follow the samples of
@@ -163,6 +175,8 @@ class SimulationSettings:
     feedforward: float = 0.0
     disturbance_feedforward: float = 0.0
     disturbance_measured: bool = False
+    schedule_on: str = "none"
+    schedule_breakpoints: tuple = ()
     reference_shape: str = "step"
     ref: float = 1.0
     ramp_speed: float = 0.2
@@ -192,6 +206,7 @@ class SimulationSettings:
                      "disturbance_feedforward"):
             check_number(name, getattr(self, name))
         self._check_structure()
+        self._check_schedule()
         for name in ("sine_frequency", "disturbance_start", "noise_std", "derivative_filter",
                      "motor_tau"):
             check_number(name, getattr(self, name), nonnegative=True)
@@ -233,6 +248,26 @@ class SimulationSettings:
         if self.disturbance_feedforward != 0 and not self.disturbance_measured:
             raise ValueError("disturbance_feedforward: needs disturbance_measured: true (the "
                              "feedforward acts on the measured disturbance)")
+
+    def _check_schedule(self):
+        _choice("schedule_on", self.schedule_on, SCHEDULE_CHOICES)
+        if self.schedule_on == "none":
+            if len(self.schedule_breakpoints):
+                raise ValueError("schedule_breakpoints: given without a schedule; set "
+                                 "schedule_on (reference or measurement)")
+            object.__setattr__(self, "schedule_breakpoints", ())
+            return
+        object.__setattr__(self, "schedule_breakpoints",
+                           check_breakpoints("schedule_breakpoints", self.schedule_breakpoints))
+        if self.anti_windup == "back-calculation" and self.w_max is not None \
+                and self.tracking_time is None:
+            raise ValueError("tracking_time: back-calculation with a gain schedule needs a fixed "
+                             "tracking_time (the default sqrt(Ti*Td) changes with the gains)")
+
+    @property
+    def scheduled(self):
+        """Whether the gains follow a signal at run time (:mod:`tuner.schedule`)."""
+        return self.schedule_on != "none"
 
     @property
     def c_weight(self):

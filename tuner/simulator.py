@@ -36,16 +36,17 @@ from tuner._rows import (_BLOCK, _G_ACC_ROWS, _GAK, _GAW, _GDF, _GE1, _GE2, _GEF
                          _GIAE, _GIPREV, _GISE, _GITAE, _GK10, _GK90, _GKB, _GKD, _GKI, _GKOUT,
                          _GKP, _GKPEAK, _GLEAD, _GNSAT, _GPEAKW, _GS, _GV, _GWA, _GWK,
                          _GWPREV, _GWSQ, _GWSUM, _GX, _GZ, _GNB, _GCW, _GKFF, _GKDFF,
-                         _GALPHA)
-# block rows layout stamp 92fddef5ef0bdda9 (see tuner._rows.layout_stamp)
+                         _GALPHA, _GQ1, _GQ2)
+# block rows layout stamp e8625eff79dbb099 (see tuner._rows.layout_stamp)
 from tuner import _hints, _plant_steps
 from tuner._codegen import ORDERS
 from tuner._checks import real_array
-from tuner.defaults import NEUTRAL_STRUCTURE as _NEUTRAL, STRUCTURE_PARAMETERS
+from tuner.defaults import GAINS, NEUTRAL_STRUCTURE as _NEUTRAL, STRUCTURE_PARAMETERS
 from tuner._threads import run_blocks
 from tuner._llvm_hints import (_index_if, _inline_into_callers, _prefer_wide_vectors,
                             _running_max, _running_min)
 from tuner.loop import Loop, LoopInputs, describe, loop_inputs, reference
+from tuner.schedule import parameter_name, segments
 from tuner.settings import SimulationSettings, make_settings
 
 __all__ = ["BatchResult", "LoopInputs", "SimulationResult", "back_calculation_gains",
@@ -469,7 +470,10 @@ _FILTER, _ACTUATOR = 1, 2
 #: triple): per-triple rows of set-point weights, feedforward gains and filter
 #: coefficient. Kept out of the other kernels, which would carry five more rows.
 _STRUCTURE = 4
-_DYNAMICS = tuple(range(8))
+#: ... and a gain schedule read at run time (tuner.schedule): the gains interpolated
+#: at every sample from per-triple tables, the integral taken of ki*e (bumpless).
+_SCHEDULE = 8
+_DYNAMICS = tuple(range(16))
 
 #: Plant orders with a kernel of their own; a plant takes the smallest that fits.
 _ORDERS = ORDERS
@@ -538,7 +542,7 @@ def _g_start(gains, lo, nb, x0, z0, nz):
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _g_main(st, m, nb, table, ref, seen, dref, dist, dr, dm, par, has_lag, sums, keep, robot,
-            limits, dynamics, hints):
+            limits, dynamics, hints, sched, seg_lo, seg_inv, on_ref):
     """Step m of a block: observe sample ``k = m - 1``, the controller and the
     actuator; the plant input goes to row ``_GV`` (the robot moves at once).
 
@@ -546,7 +550,10 @@ def _g_main(st, m, nb, table, ref, seen, dref, dist, dr, dm, par, has_lag, sums,
     no anti-windup, ``_BACK_CALCULATION``: saturation with back-calculation) and
     ``dynamics`` (bits ``_FILTER``: the derivative filter, ``_ACTUATOR``: rate limit
     and motor lag, ``_STRUCTURE``: the set-point weights, feedforward and filter
-    coefficient of each triple) are constants of each kernel: the compiler drops the parts a
+    coefficient of each triple, ``_SCHEDULE``: gains interpolated from the block's
+    tables ``sched``, rows ``3*q + gain`` the steps of segment ``q`` starting at
+    ``seg_lo[q]`` of inverse width ``seg_inv[q]``, on the set-point if ``on_ref`` else
+    on the measured output) are constants of each kernel: the compiler drops the parts a
     kernel does not have. Within a part, the feature flags are
     selects, not branches: the loop stays one straight line and vectorises.
     ``keep`` keeps the command and |e| of the step for the passes that read them
@@ -583,8 +590,27 @@ def _g_main(st, m, nb, table, ref, seen, dref, dist, dr, dm, par, has_lag, sums,
         e = seen_k - xj
         e1 = st[_GE1 + j]
         e2 = st[_GE2 + j]
+        kp = st[_GKP + j]
+        ki = st[_GKI + j]
+        kd = st[_GKD + j]
+        # what the integral rule integrates: e, or ki*e under a schedule
+        q0, q1, q2 = e, e1, e2
+        if dynamics & _SCHEDULE:
+            # the ramps of tuner.schedule.interpolate, in its order of operations
+            sig = ref_k if on_ref else ref_k - e
+            for q in range(seg_lo.shape[0]):
+                ramp = min(max((sig - seg_lo[q]) * seg_inv[q], 0.0), 1.0)
+                kp = kp + sched[3 * q, j] * ramp
+                ki = ki + sched[3 * q + 1, j] * ramp
+                kd = kd + sched[3 * q + 2, j] * ramp
+            q0 = ki * e
+            q1 = st[_GQ1 + j]
+            q2 = st[_GQ2 + j]
+            st[_GQ2 + j] = q1
+            st[_GQ1 + j] = q0
+            ki = 1.0  # the integral carries ki: a change of ki does not move the command
         s_old = st[_GS + j]
-        integ = s_old + ca * e + cb * e1 + cc * e2
+        integ = s_old + ca * q0 + cb * q1 + cc * q2
         s_new = s_old if carry else integ
         deriv = c6 * e + c7 * e1 + c8 * e2 - dref_m
         # the proportional term's error, and what the command gets besides the terms
@@ -604,9 +630,6 @@ def _g_main(st, m, nb, table, ref, seen, dref, dist, dr, dm, par, has_lag, sums,
             # alpha = 1 (Tf = 0) is no filter, exactly
             deriv = deriv if a == 1.0 else filtered
             st[_GDF + j] = deriv
-        kp = st[_GKP + j]
-        ki = st[_GKI + j]
-        kd = st[_GKD + j]
         if limits != _NO_LIMIT:
             held = st[_GAW + j]  # anti-windup correction of the integral
             u = kp * ep + ki * (integ + held) + kd * deriv + ff
@@ -726,7 +749,7 @@ def _make_general_kernel(order, limits, dynamics, hints):
 
     @njit(cache=True, nogil=True, error_model="numpy")
     def kernel(b0, b1, gains, table, ref, seen, dref, dist, dr, dm, par, pm, z0, nd, has_lag,
-               sums, rise, store, acc, xs, es, ws):
+               sums, rise, store, acc, xs, es, ws, sched, seg_lo, seg_inv, on_ref):
         _ = (robot, nz, limits, dynamics, hints)  # in the body: the closures' cache entries differ
         x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, lo10, lo90 = par
         n_runs = gains.shape[1]
@@ -736,6 +759,7 @@ def _make_general_kernel(order, limits, dynamics, hints):
             lo = blk * _BLOCK
             nb = min(n_runs, lo + _BLOCK) - lo
             st = _g_start(gains, lo, nb, x0, z0, nz)
+            tables = sched[:, lo:lo + nb]
             delay_line = _aligned_zeros(max(nd, 1) * _BLOCK)
             rising = rise
             for m in range(1, n + 1):
@@ -750,10 +774,12 @@ def _make_general_kernel(order, limits, dynamics, hints):
                     _g_store_x(st, lo, nb, k, xs)
                 if lean:
                     _g_main(st, m, nb, table, ref, seen, dref, dist, dr, dm, par, has_lag,
-                            _NO_SUMS, False, robot, limits, dynamics, hints)
+                            _NO_SUMS, False, robot, limits, dynamics, hints, tables, seg_lo,
+                            seg_inv, on_ref)
                 else:
                     _g_main(st, m, nb, table, ref, seen, dref, dist, dr, dm, par, has_lag,
-                            sums, True, robot, limits, dynamics, hints)
+                            sums, True, robot, limits, dynamics, hints, tables, seg_lo, seg_inv,
+                            on_ref)
                 if store:
                     _g_store_command(st, lo, nb, k, es, ws)
                 if sums == _ALL_SUMS:
@@ -773,7 +799,7 @@ def _make_general_kernel(order, limits, dynamics, hints):
             iae = st[_GIAE:_GIAE + nb].copy()
             peak_w = st[_GPEAKW:_GPEAKW + nb].copy()
             _g_main(st, n + 1, nb, table, ref, seen, dref, dist, dr, dm, par, has_lag, sums, True,
-                    robot, limits, dynamics, hints)
+                    robot, limits, dynamics, hints, tables, seg_lo, seg_inv, on_ref)
             st[_GX:_GX + nb] = x_last
             st[_GNSAT:_GNSAT + nb] = n_sat
             st[_GIAE:_GIAE + nb] = iae
@@ -878,8 +904,40 @@ def _plant_args(loop):
     return order, tuple(float(v) for v in np.concatenate([pa.ravel(), pb, pc])), z0
 
 
+def _as_gain_tables(kp, ki, kd, s):
+    """Gain tables of a scheduled setting, shape ``(runs, breakpoints)`` each."""
+    n_bp = len(s.schedule_breakpoints)
+    tables = []
+    for name, value in (("kp", kp), ("ki", ki), ("kd", kd)):
+        arr = np.atleast_2d(real_array(name, value))
+        if arr.ndim != 2 or arr.shape[1] != n_bp:
+            raise ValueError(f"{name}: a gain schedule takes one value per breakpoint ({n_bp}) "
+                             f"per run (got shape {np.shape(value)})")
+        tables.append(np.ascontiguousarray(arr))
+    if len({t.shape[0] for t in tables}) > 1:
+        raise ValueError(f"kp, ki, kd: must have the same number of runs (got "
+                         f"{[t.shape[0] for t in tables]})")
+    return tables
+
+
+def _schedule_args(tables, s, n_runs):
+    """The kernels' schedule arguments: per segment and gain the table's steps (rows
+    ``3*q + gain``), the segments' starts and inverse widths, and the signal."""
+    if not s.scheduled:
+        return np.zeros((0, n_runs)), np.zeros(0), np.zeros(0), False
+    seg_lo, seg_inv = segments(s.schedule_breakpoints)
+    steps = np.empty((3 * seg_lo.shape[0], n_runs))
+    for g, table in enumerate(tables):
+        steps[g::3] = (table[:, 1:] - table[:, :-1]).T
+    return steps, seg_lo, seg_inv, s.schedule_on == "reference"
+
+
 def _run(kp, ki, kd, s, store, sums=_ALL_SUMS, rise=True, hints=None, structure=None):
-    kp, ki, kd = _as_gain_arrays(kp, ki, kd)
+    if s.scheduled:
+        tables = _as_gain_tables(kp, ki, kd, s)
+        kp, ki, kd = (np.ascontiguousarray(t[:, 0]) for t in tables)
+    else:
+        kp, ki, kd = tables = _as_gain_arrays(kp, ki, kd)
     rows, two_dof, filtered = _structure_rows(s, kp.shape[0], structure or {})
     p = _prepare(s)
     loop = p.loop
@@ -894,8 +952,10 @@ def _run(kp, ki, kd, s, store, sums=_ALL_SUMS, rise=True, hints=None, structure=
     gains[4:] = rows
     # the back-calculation gain is read only by that anti-windup
     gains[3] = back_calculation_gains(kp, ki, kd, s) if s.anti_windup == "back-calculation" else 0.0
+    if s.scheduled and s.anti_windup == "back-calculation":
+        gains[3] = s.h / s.tracking_time  # the integral carries ki: h/(Tt*ki) with ki = 1
     i = loop.inputs
-    if p.plain and not store and not two_dof:
+    if p.plain and not store and not two_dof and not s.scheduled:
         kernel = _plain_kernel(int(sums), bool(rise),
                                _hints.chosen("paper") if hints is None else hints)
         x0, r, dt_kin, _, _, _, _, _, band_abs, sgn, size = p.scalars
@@ -910,12 +970,15 @@ def _run(kp, ki, kd, s, store, sums=_ALL_SUMS, rise=True, hints=None, structure=
                   else _BACK_CALCULATION if s.anti_windup == "back-calculation" else _CLAMPING)
         dynamics = ((_FILTER if d.has_filter or filtered else 0)
                     | (_ACTUATOR if d.has_lag or not np.isinf(loop.dw_max) else 0)
-                    | (_STRUCTURE if two_dof else 0))
+                    | (_STRUCTURE if two_dof else 0) | (_SCHEDULE if s.scheduled else 0))
         kernel = _general_kernel(order, limits, dynamics,
                                  _hints.chosen("general") if hints is None else hints)
         args = (gains, i.table, i.ref, i.seen, i.dref, i.dist, i.dr, i.dm, par, pm, z0, d.delay,
-                d.has_lag, int(sums), bool(rise), bool(store), acc, xs, es, ws)
+                d.has_lag, int(sums), bool(rise), bool(store), acc, xs, es, ws,
+                *_schedule_args(tables, s, n_runs))
     run_blocks(kernel, n_runs, _BLOCK, args)
+    if s.scheduled:
+        kp, ki, kd = tables
     return kp, ki, kd, p, acc.T, xs, es, ws
 
 
@@ -955,7 +1018,7 @@ def hint_seconds(family: str, hints: int, kp: np.ndarray, ki: np.ndarray,
     return time.thread_time() - start
 
 
-def simulate(kp: float, ki: float, kd: float, *, settings: SimulationSettings | None = None,
+def simulate(kp: float | ArrayLike, ki: float | ArrayLike, kd: float | ArrayLike, *, settings: SimulationSettings | None = None,
              margins: bool = False, b: float | None = None, c: float | None = None,
              kff: float | None = None, kdff: float | None = None, tf: float | None = None,
              **overrides: Any) -> SimulationResult:
@@ -968,8 +1031,9 @@ def simulate(kp: float, ki: float, kd: float, *, settings: SimulationSettings | 
 
     Parameters
     ----------
-    kp, ki, kd : float
-        Proportional, integral and derivative gains.
+    kp, ki, kd : float, or array_like of one value per breakpoint
+        Proportional, integral and derivative gains; under a gain schedule
+        (``schedule_on``, :mod:`tuner.schedule`) their tables over the breakpoints.
     b, c, kff, kdff, tf : float, optional
         Set-point weights, reference and measured-disturbance feedforward gains,
         derivative filter time constant (s); ``None``: the settings'
@@ -1005,15 +1069,27 @@ def simulate(kp: float, ki: float, kd: float, *, settings: SimulationSettings | 
     s = make_settings(settings, **overrides)
     structure = {"b": b, "c": c, "kff": kff, "kdff": kdff, "tf": tf}
     for name, value in (("kp", kp), ("ki", ki), ("kd", kd), *structure.items()):
-        if value is not None and np.ndim(value) != 0:
+        if value is not None and np.ndim(value) != (1 if s.scheduled and name in GAINS else 0):
+            if s.scheduled and name in GAINS:
+                raise TypeError(f"{name}: a gain schedule takes one value per breakpoint "
+                                f"({len(s.schedule_breakpoints)})")
             raise TypeError(f"{name}: simulate takes scalars; use simulate_many for arrays")
+    if s.scheduled:
+        kp, ki, kd = ([g] for g in (kp, ki, kd))
     kp_a, ki_a, kd_a, p, acc, xs, es, ws = _run(kp, ki, kd, s, True, structure=structure)
     t = np.arange(s.steps + 1) * s.h
     saturation = acc[0, ACC.index("n_sat")] / s.steps
     metrics = compute_metrics(t, xs[0], p.loop.inputs.ref, ws[0], band=s.band, convention=s.convention,
                               saturation=saturation)
-    gains = {"kp": float(kp_a[0]), "ki": float(ki_a[0]), "kd": float(kd_a[0])}
+    if s.scheduled:
+        gains = {parameter_name(g, i): float(v) for g, table in zip(GAINS, (kp_a, ki_a, kd_a))
+                 for i, v in enumerate(table[0])}
+    else:
+        gains = {"kp": float(kp_a[0]), "ki": float(ki_a[0]), "kd": float(kd_a[0])}
     gains.update(_structure_in_play(s, structure))
+    if margins and s.scheduled:
+        raise ValueError("margins: a gain-scheduled loop has margins per frozen operating point; "
+                         "compute them at each breakpoint's gains with schedule_on: none")
     if margins:
         from tuner.frequency import LTI_RULES, frequency_metrics
 
@@ -1067,7 +1143,7 @@ def simulate_many(kp: ArrayLike, ki: ArrayLike, kd: ArrayLike, *,
 
     Parameters
     ----------
-    kp, ki, kd : array_like, shape (n,)
+    kp, ki, kd : array_like, shape (n,), or (n, breakpoints) under a gain schedule
         Gains; scalars broadcast only if all three are scalars.
     b, c, kff, kdff, tf : float or array_like, shape (n,), optional
         The structure parameters of each run (see :func:`simulate`); a scalar is

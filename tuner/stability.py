@@ -49,10 +49,12 @@ from tuner.settings import SimulationSettings, make_settings
 
 __all__ = [
     "Boundary",
+    "FrozenStability",
     "StabilityReport",
     "analyze",
     "boundary",
     "characteristic_polynomial",
+    "frozen_stability",
     "gain_margin",
     "is_linear",
     "is_stable",
@@ -304,9 +306,11 @@ def is_linear(settings: SimulationSettings) -> bool:
     """Whether the exact (linear) analysis applies to these settings.
 
     Saturation (``w_max``) and the acceleration limit (``accel_max``) make the
-    loop nonlinear; everything else the simulator offers is linear.
+    loop nonlinear, and a gain schedule (``schedule_on``) time-varying (its frozen
+    operating points: :func:`frozen_stability`); everything else the simulator offers
+    is linear.
     """
-    return settings.w_max is None and settings.accel_max is None
+    return settings.w_max is None and settings.accel_max is None and not settings.scheduled
 
 
 def require_linear(settings: SimulationSettings, need: str) -> SimulationSettings:
@@ -318,6 +322,9 @@ def require_linear(settings: SimulationSettings, need: str) -> SimulationSetting
     if settings.accel_max is not None:
         raise ValueError(f"accel_max: the acceleration limit makes the loop nonlinear; {need} "
                          f"needs accel_max unset (None)")
+    if settings.scheduled:
+        raise ValueError(f"schedule_on: a gain schedule makes the loop time-varying; {need} "
+                         f"holds per frozen operating point (tuner.stability.frozen_stability)")
     return settings
 
 
@@ -1176,3 +1183,71 @@ def _stable_intervals(lo, hi, crossings, stable_at):
             else:
                 out.append((a, b))
     return tuple(out)
+
+
+@dataclass(frozen=True)
+class FrozenStability:
+    """Stability of a gain-scheduled loop per frozen operating point.
+
+    Attributes
+    ----------
+    breakpoints : tuple of float
+    spectral_radius : ndarray, shape (..., breakpoints)
+        Of the exact sampled loop with each breakpoint's gains held.
+    stable : ndarray of bool, same shape
+    label : str
+        ``"frozen"``: stability at every frozen point does not prove the varying loop
+        stable (it holds for slow enough variation of the signal).
+    """
+
+    breakpoints: tuple
+    spectral_radius: np.ndarray
+    stable: np.ndarray
+    label: str = "frozen"
+
+    @property
+    def all_stable(self) -> np.ndarray:
+        """Stable at every breakpoint (per table)."""
+        return np.all(self.stable, axis=-1)
+
+
+def frozen_stability(kp: ArrayLike, ki: ArrayLike, kd: ArrayLike, *,
+                     settings: SimulationSettings, tf: ArrayLike | None = None) -> FrozenStability:
+    """Stability of a scheduled loop per frozen operating point: each breakpoint's gains
+    held constant in the loop of ``settings`` (its schedule left out), by
+    :func:`spectral_radius`.
+
+    Parameters
+    ----------
+    kp, ki, kd : array_like, shape (breakpoints,) or (n, breakpoints)
+        Gain tables.
+    settings : SimulationSettings
+        A linear loop with ``schedule_on`` set (no saturation).
+    tf : array_like, optional
+        A tuned derivative filter per table, as :func:`spectral_radius` takes it.
+
+    Returns
+    -------
+    FrozenStability
+
+    Examples
+    --------
+    >>> from tuner.settings import make_settings
+    >>> s = make_settings(schedule_on="reference", schedule_breakpoints=(0.5, 1.5))
+    >>> frozen_stability([10.8, 10.8], [17.7, 17.7], [3.2, 6.0], settings=s).stable.tolist()
+    [True, False]
+    """
+    if not settings.scheduled:
+        raise ValueError("schedule_on: frozen stability is of a gain-scheduled loop; this loop "
+                         "has fixed gains (is_stable)")
+    fixed = make_settings(settings, schedule_on="none", schedule_breakpoints=())
+    tables = np.broadcast_arrays(*(np.asarray(g, dtype=float) for g in (kp, ki, kd)))
+    n = len(settings.schedule_breakpoints)
+    if tables[0].shape[-1:] != (n,):
+        raise ValueError(f"kp, ki, kd: need one value per breakpoint ({n}; got shape "
+                         f"{tables[0].shape})")
+    filt = None if tf is None else np.broadcast_to(np.asarray(tf, dtype=float)[..., None],
+                                                   tables[0].shape).ravel()
+    radius = np.asarray(spectral_radius(*(t.ravel() for t in tables), tf=filt, settings=fixed),
+                        dtype=float).reshape(tables[0].shape)
+    return FrozenStability(tuple(settings.schedule_breakpoints), radius, radius < 1.0)

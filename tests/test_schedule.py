@@ -1,0 +1,167 @@
+"""Gain scheduling (issue 23): the interpolation, the scheduled simulator against an
+independent transcription, bumpless switching, and stability per frozen point."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings as hsettings, strategies as st
+
+from tests.reference_loop import backward3, simpson_paper_integral
+from tuner import simulate, simulate_many
+from tuner.schedule import GainSchedule, interpolate
+from tuner.settings import make_settings
+from tuner.stability import frozen_stability, is_stable, spectral_radius
+
+LAG2 = {"tf": {"num": [1.0], "den": [1.0, 1.2, 1.0]}}
+LAG3 = {"tf": {"num": [1.0], "den": [1.0, 3.0, 3.0, 1.0]}}
+
+
+@hsettings(max_examples=60, deadline=None)
+@given(st.lists(st.floats(-5, 5), min_size=2, max_size=6, unique=True),
+       st.data())
+def test_interpolate_is_numpys_interp(points, data):
+    bp = np.sort(np.asarray(points))
+    if np.min(np.diff(bp)) < 1e-3:
+        return
+    values = data.draw(st.lists(st.floats(-10, 10), min_size=len(bp), max_size=len(bp)))
+    sigma = np.asarray(data.draw(st.lists(st.floats(-8, 8), min_size=1, max_size=10)))
+    np.testing.assert_allclose(interpolate(bp, values, sigma), np.interp(sigma, bp, values),
+                               rtol=1e-12, atol=1e-12)
+
+
+def _slow_scheduled_paper(table, breakpoints, on, ref, noise, h=0.01, dt_kin=0.02, r=0.05):
+    """The paper's loop (whole-history Simpson, 3-point derivative, at rest) with gains
+    np.interp'ed at every sample on the set-point or the measured distance, and the
+    integral taken of ki(sigma_k)*e_k."""
+    kp_t, ki_t, kd_t = (np.asarray(t, dtype=float) for t in table)
+    x, e, q = [0.0], [], []
+    for k in range(len(ref) - 1):
+        y = x[-1] + noise[k]
+        sigma = ref[k] if on == "reference" else y
+        kp, ki, kd = (np.interp(sigma, breakpoints, t) for t in (kp_t, ki_t, kd_t))
+        e.append(ref[k] - y)
+        q.append(ki * e[-1])
+        w = kp * e[-1] + simpson_paper_integral(np.asarray(q), h) + kd * backward3(np.asarray(e), h)
+        x.append(x[-1] + w * r * dt_kin)
+    return np.asarray(x)
+
+
+@pytest.mark.parametrize("on", ["reference", "measurement"])
+def test_scheduled_paper_loop_is_the_slow_transcription(on):
+    bp = (0.6, 1.0, 1.4)
+    table = ([6.0, 10.8, 14.0], [8.0, 17.7, 12.0], [1.0, 3.2, 2.0])
+    s = make_settings(reference_shape="sine", ref=1.0, sine_amplitude=0.5, sine_frequency=0.15,
+                      horizon=8.0, noise_std=0.002 if on == "measurement" else 0.0, seed=4,
+                      schedule_on=on, schedule_breakpoints=bp)
+    res = simulate(*table, settings=s)
+    noise = res.ref - (res.e + res.x)  # e = seen - x, seen = ref - noise
+    want = _slow_scheduled_paper(table, bp, on, res.ref, noise)
+    assert np.max(np.abs(res.x - want)) < 1e-9
+    # the gains did vary over the run: a fixed triple is another trajectory
+    assert np.max(np.abs(res.x - simulate(10.8, 17.7, 3.2, settings=make_settings(
+        s, schedule_on="none", schedule_breakpoints=())).x)) > 1e-3
+
+
+_LOOPS = [dict(), dict(w_max=8.0), dict(w_max=8.0, anti_windup="back-calculation",
+                                         tracking_time=0.3),
+          dict(plant=LAG2, h=0.05, dt_kin=0.05, horizon=15.0, derivative_filter=0.1,
+               noise_std=0.001, w_max=1.6, start="running"),
+          dict(plant={**LAG2, "delay": 0.1}, h=0.05, dt_kin=0.05, horizon=15.0, motor_tau=0.1,
+               b=0.5, c=0.2)]
+
+
+@pytest.mark.parametrize("loop", _LOOPS)
+@pytest.mark.parametrize("on", ["reference", "measurement"])
+def test_a_flat_schedule_is_the_fixed_gains(loop, on):
+    loop = dict(loop)
+    structure = {k: loop.pop(k) for k in ("b", "c") if k in loop}
+    s = make_settings(**loop)
+    gains = (10.8, 17.7, 3.2) if s.is_robot else (1.5, 0.8, 0.6)
+    fixed = simulate(*gains, settings=s, **structure)
+    flat = simulate(*([g, g] for g in gains), settings=make_settings(
+        s, schedule_on=on, schedule_breakpoints=(-1.0, 3.0)), **structure)
+    scale = np.max(np.abs(fixed.w))
+    # the same loop: the integral of ki*e is ki times the integral of e, up to rounding
+    assert np.max(np.abs(flat.w - fixed.w)) <= 1e-11 * scale
+    assert np.max(np.abs(flat.x - fixed.x)) <= 1e-11 * max(1.0, np.max(np.abs(fixed.x)))
+    if s.w_max is not None:
+        assert fixed.metrics.saturation > 0  # the saturated branch is what is compared
+
+
+def test_scheduled_batch_is_each_run():
+    s = make_settings(plant=LAG2, h=0.05, dt_kin=0.05, horizon=10.0, reference_shape="sine",
+                      sine_amplitude=0.8, schedule_on="measurement",
+                      schedule_breakpoints=(0.0, 0.5, 1.5))
+    rng = np.random.default_rng(2)
+    n = 70  # more than one block
+    kp, ki, kd = rng.uniform(0.5, 2, (n, 3)), rng.uniform(0.1, 1, (n, 3)), rng.uniform(0, 1, (n, 3))
+    batch = simulate_many(kp, ki, kd, settings=s, store=True, metrics=["iae"])
+    assert batch.kp.shape == (n, 3)
+    for j in (0, 31, 64, 69):
+        one = simulate(kp[j], ki[j], kd[j], settings=s)
+        assert np.array_equal(batch.x[j], one.x)
+        assert batch.metrics["iae"][j] == pytest.approx(one.metrics.iae, rel=1e-12)
+    assert one.gains["kp[2]"] == kp[69, 2]
+
+
+def test_switching_is_bumpless(tmp_path):
+    """A set-point step moves the schedule across a ki breakpoint while the integral holds
+    a disturbance's compensation. With set-point weights b = c = 0 the reference enters
+    through the integral only, so the command moves by a step of the integral at most,
+    where ki(sigma) times the integral of e would jump by the change of ki times it."""
+    csv = tmp_path / "ref.csv"
+    csv.write_text("t,ref\n0,1.0\n24.99,1.0\n25.0,1.1\n40,1.1\n")
+    s = make_settings(plant=LAG2, h=0.05, dt_kin=0.05, horizon=40.0, reference_shape="csv",
+                      reference_csv=str(csv), disturbance=-0.5, schedule_on="reference",
+                      schedule_breakpoints=(1.0, 1.05))
+    kp, ki_old, ki_new = 1.2, 0.8, 2.0
+    res = simulate([kp, kp], [ki_old, ki_new], [0.3, 0.3], settings=s, b=0.0, c=0.0)
+    k = int(round(25.0 / s.h))
+    assert res.ref[k - 1] == 1.0 and res.ref[k] == pytest.approx(1.1)
+    assert abs(res.x[k - 1] - 1.0) < 1e-3  # at rest before the step
+    integral_term = res.w[k - 1] + kp * res.x[k - 1]  # w = kp*(0*r - y) + I + kd*D(0*r - y)
+    naive_jump = (ki_new / ki_old - 1.0) * integral_term
+    assert abs(naive_jump) > 2.0
+    assert abs(res.w[k] - res.w[k - 1]) < 0.01 * abs(naive_jump)
+
+
+def test_frozen_stability_is_each_breakpoints_loop():
+    s = make_settings(plant=LAG3, h=0.05, dt_kin=0.05, schedule_on="reference",
+                      schedule_breakpoints=(0.0, 1.0, 2.0))
+    table = (np.array([1.0, 4.0, 30.0]), np.array([0.5, 1.0, 2.0]), np.array([0.2, 0.5, 0.0]))
+    frozen = frozen_stability(*table, settings=s)
+    fixed = make_settings(plant=LAG3, h=0.05, dt_kin=0.05)
+    want = spectral_radius(*table, settings=fixed)
+    np.testing.assert_array_equal(frozen.spectral_radius, want)
+    assert frozen.label == "frozen" and frozen.breakpoints == (0.0, 1.0, 2.0)
+    assert frozen.stable.tolist() == list(is_stable(*table, settings=fixed))
+    assert not frozen.all_stable  # kp = 30 is past the ultimate gain 8
+    batch = frozen_stability(np.stack([table[0]] * 2), np.stack([table[1]] * 2),
+                             np.stack([table[2]] * 2), settings=s)
+    assert batch.spectral_radius.shape == (2, 3)
+
+
+@pytest.mark.parametrize("call,match", [
+    (lambda: make_settings(schedule_on="speed"), "schedule_on: unknown value"),
+    (lambda: make_settings(schedule_on="reference"), "schedule_breakpoints: need at least two"),
+    (lambda: make_settings(schedule_on="reference", schedule_breakpoints=(1, 1)),
+     "schedule_breakpoints: must be strictly increasing"),
+    (lambda: make_settings(schedule_breakpoints=(0, 1)), "schedule_breakpoints: given without"),
+    (lambda: make_settings(schedule_on="reference", schedule_breakpoints=(0, float("nan"))),
+     r"schedule_breakpoints\[1\]"),
+    (lambda: make_settings(schedule_on="reference", schedule_breakpoints=(0, 1), w_max=5.0,
+                           anti_windup="back-calculation"), "tracking_time: back-calculation"),
+    (lambda: simulate(1, 1, 1, schedule_on="reference", schedule_breakpoints=(0, 1)),
+     "kp: a gain schedule takes one value per breakpoint"),
+    (lambda: simulate_many([[1, 2, 3]], [[1, 2]], [[1, 2]], schedule_on="reference",
+                           schedule_breakpoints=(0, 1)), "kp: a gain schedule takes"),
+    (lambda: simulate([1, 1], [1, 1], [1, 1], schedule_on="reference", margins=True,
+                      schedule_breakpoints=(0, 1)), "margins: a gain-scheduled loop"),
+    (lambda: is_stable([1, 1], [1, 1], [1, 1], schedule_on="reference",
+                       schedule_breakpoints=(0, 1)), "schedule_on: a gain schedule makes"),
+    (lambda: GainSchedule("speed", (0, 1)), "schedule.on: unknown signal"),
+    (lambda: GainSchedule("operating_point", (0,)), "schedule.breakpoints: need at least two"),
+    (lambda: GainSchedule("operating_point", (0, 1), smoothness=-1), "schedule.smoothness"),
+])
+def test_schedule_errors_name_the_key(call, match):
+    with pytest.raises((ValueError, TypeError), match=match):
+        call()
