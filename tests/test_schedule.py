@@ -26,6 +26,8 @@ def test_interpolate_is_numpys_interp(points, data):
     sigma = np.asarray(data.draw(st.lists(st.floats(-8, 8), min_size=1, max_size=10)))
     np.testing.assert_allclose(interpolate(bp, values, sigma), np.interp(sigma, bp, values),
                                rtol=1e-12, atol=1e-12)
+    # a breakpoint's own value, exactly
+    assert interpolate(bp, values, bp).tolist() == [float(v) for v in values]
 
 
 def _slow_scheduled_paper(table, breakpoints, on, ref, noise, h=0.01, dt_kin=0.02, r=0.05):
@@ -51,14 +53,14 @@ def test_scheduled_paper_loop_is_the_slow_transcription(on):
     table = ([6.0, 10.8, 14.0], [8.0, 17.7, 12.0], [1.0, 3.2, 2.0])
     s = make_settings(reference_shape="sine", ref=1.0, sine_amplitude=0.5, sine_frequency=0.15,
                       horizon=8.0, noise_std=0.002 if on == "measurement" else 0.0, seed=4,
-                      schedule_on=on, schedule_breakpoints=bp)
+                      schedule_signal=on, schedule_breakpoints=bp)
     res = simulate(*table, settings=s)
     noise = res.ref - (res.e + res.x)  # e = seen - x, seen = ref - noise
     want = _slow_scheduled_paper(table, bp, on, res.ref, noise)
     assert np.max(np.abs(res.x - want)) < 1e-9
     # the gains did vary over the run: a fixed triple is another trajectory
     assert np.max(np.abs(res.x - simulate(10.8, 17.7, 3.2, settings=make_settings(
-        s, schedule_on="none", schedule_breakpoints=())).x)) > 1e-3
+        s, schedule_signal="none", schedule_breakpoints=())).x)) > 1e-3
 
 
 _LOOPS = [dict(), dict(w_max=8.0), dict(w_max=8.0, anti_windup="back-calculation",
@@ -78,7 +80,7 @@ def test_a_flat_schedule_is_the_fixed_gains(loop, on):
     gains = (10.8, 17.7, 3.2) if s.is_robot else (1.5, 0.8, 0.6)
     fixed = simulate(*gains, settings=s, **structure)
     flat = simulate(*([g, g] for g in gains), settings=make_settings(
-        s, schedule_on=on, schedule_breakpoints=(-1.0, 3.0)), **structure)
+        s, schedule_signal=on, schedule_breakpoints=(-1.0, 3.0)), **structure)
     scale = np.max(np.abs(fixed.w))
     # the same loop: the integral of ki*e is ki times the integral of e, up to rounding
     assert np.max(np.abs(flat.w - fixed.w)) <= 1e-11 * scale
@@ -89,7 +91,7 @@ def test_a_flat_schedule_is_the_fixed_gains(loop, on):
 
 def test_scheduled_batch_is_each_run():
     s = make_settings(plant=LAG2, h=0.05, dt_kin=0.05, horizon=10.0, reference_shape="sine",
-                      sine_amplitude=0.8, schedule_on="measurement",
+                      sine_amplitude=0.8, schedule_signal="measurement",
                       schedule_breakpoints=(0.0, 0.5, 1.5))
     rng = np.random.default_rng(2)
     n = 70  # more than one block
@@ -111,7 +113,7 @@ def test_switching_is_bumpless(tmp_path):
     csv = tmp_path / "ref.csv"
     csv.write_text("t,ref\n0,1.0\n24.99,1.0\n25.0,1.1\n40,1.1\n")
     s = make_settings(plant=LAG2, h=0.05, dt_kin=0.05, horizon=40.0, reference_shape="csv",
-                      reference_csv=str(csv), disturbance=-0.5, schedule_on="reference",
+                      reference_csv=str(csv), disturbance=-0.5, schedule_signal="reference",
                       schedule_breakpoints=(1.0, 1.05))
     kp, ki_old, ki_new = 1.2, 0.8, 2.0
     res = simulate([kp, kp], [ki_old, ki_new], [0.3, 0.3], settings=s, b=0.0, c=0.0)
@@ -125,7 +127,7 @@ def test_switching_is_bumpless(tmp_path):
 
 
 def test_frozen_stability_is_each_breakpoints_loop():
-    s = make_settings(plant=LAG3, h=0.05, dt_kin=0.05, schedule_on="reference",
+    s = make_settings(plant=LAG3, h=0.05, dt_kin=0.05, schedule_signal="reference",
                       schedule_breakpoints=(0.0, 1.0, 2.0))
     table = (np.array([1.0, 4.0, 30.0]), np.array([0.5, 1.0, 2.0]), np.array([0.2, 0.5, 0.0]))
     frozen = frozen_stability(*table, settings=s)
@@ -141,27 +143,176 @@ def test_frozen_stability_is_each_breakpoints_loop():
 
 
 @pytest.mark.parametrize("call,match", [
-    (lambda: make_settings(schedule_on="speed"), "schedule_on: unknown value"),
-    (lambda: make_settings(schedule_on="reference"), "schedule_breakpoints: need at least two"),
-    (lambda: make_settings(schedule_on="reference", schedule_breakpoints=(1, 1)),
+    (lambda: make_settings(schedule_signal="speed"), "schedule_signal: unknown value"),
+    (lambda: make_settings(schedule_signal="reference"), "schedule_breakpoints: need at least two"),
+    (lambda: make_settings(schedule_signal="reference", schedule_breakpoints=(1, 1)),
      "schedule_breakpoints: must be strictly increasing"),
     (lambda: make_settings(schedule_breakpoints=(0, 1)), "schedule_breakpoints: given without"),
-    (lambda: make_settings(schedule_on="reference", schedule_breakpoints=(0, float("nan"))),
+    (lambda: make_settings(schedule_signal="reference", schedule_breakpoints=(0, float("nan"))),
      r"schedule_breakpoints\[1\]"),
-    (lambda: make_settings(schedule_on="reference", schedule_breakpoints=(0, 1), w_max=5.0,
+    (lambda: make_settings(schedule_signal="reference", schedule_breakpoints=(0, 1), w_max=5.0,
                            anti_windup="back-calculation"), "tracking_time: back-calculation"),
-    (lambda: simulate(1, 1, 1, schedule_on="reference", schedule_breakpoints=(0, 1)),
+    (lambda: simulate(1, 1, 1, schedule_signal="reference", schedule_breakpoints=(0, 1)),
      "kp: a gain schedule takes one value per breakpoint"),
-    (lambda: simulate_many([[1, 2, 3]], [[1, 2]], [[1, 2]], schedule_on="reference",
+    (lambda: simulate_many([[1, 2, 3]], [[1, 2]], [[1, 2]], schedule_signal="reference",
                            schedule_breakpoints=(0, 1)), "kp: a gain schedule takes"),
-    (lambda: simulate([1, 1], [1, 1], [1, 1], schedule_on="reference", margins=True,
+    (lambda: simulate([1, 1], [1, 1], [1, 1], schedule_signal="reference", margins=True,
                       schedule_breakpoints=(0, 1)), "margins: a gain-scheduled loop"),
-    (lambda: is_stable([1, 1], [1, 1], [1, 1], schedule_on="reference",
-                       schedule_breakpoints=(0, 1)), "schedule_on: a gain schedule makes"),
-    (lambda: GainSchedule("speed", (0, 1)), "schedule.on: unknown signal"),
+    (lambda: is_stable([1, 1], [1, 1], [1, 1], schedule_signal="reference",
+                       schedule_breakpoints=(0, 1)), "schedule_signal: a gain schedule makes"),
+    (lambda: GainSchedule("speed", (0, 1)), "schedule.signal: unknown signal"),
     (lambda: GainSchedule("operating_point", (0,)), "schedule.breakpoints: need at least two"),
     (lambda: GainSchedule("operating_point", (0, 1), smoothness=-1), "schedule.smoothness"),
 ])
 def test_schedule_errors_name_the_key(call, match):
     with pytest.raises((ValueError, TypeError), match=match):
         call()
+
+
+# -- the objective, the engines, configs ------------------------------------------------
+
+WHEELBASE = 3.0
+SPEEDS = (4.0, 8.0, 12.0)
+
+
+def _lateral(v, **more):
+    """The vehicle's lateral position from its steering angle at speed v, linearised about
+    the straight path (y'' = v^2/l phi), steering limited to 0.5 rad."""
+    return make_settings(plant={"tf": {"num": [v * v / WHEELBASE], "den": [1.0, 0.0, 0.0]}},
+                         h=0.05, horizon=8.0, w_max=0.5, derivative_on="measurement", **more)
+
+
+def _steering_objective(schedule=GainSchedule("operating_point", SPEEDS), **kw):
+    from tuner.objective import Objective, Scenario
+
+    scenarios = [Scenario(f"v{v:g}", _lateral(v), operating_point=v
+                          if schedule is not None and schedule.signal == "operating_point" else None)
+                 for v in SPEEDS]
+    return Objective(scenarios, weights={"iae": 1.0}, fixed={"ki": 0.0},
+                     bounds={"kp": (0.0, 2.0), "kd": (0.0, 2.0)}, schedule=schedule, **kw)
+
+
+def test_an_operating_point_schedule_runs_each_scenario_at_its_interpolated_gains():
+    from tuner.objective import Objective, Scenario
+
+    obj = _steering_objective()
+    assert obj.free == ("kp[0]", "kp[1]", "kp[2]", "kd[0]", "kd[1]", "kd[2]")
+    rng = np.random.default_rng(0)
+    z = rng.uniform(0.05, 1.5, (5, obj.dimension))
+    got = obj.evaluate(z)
+    for i, v in enumerate(SPEEDS):
+        # the scenario's own plain objective at np.interp'ed gains (here: the breakpoint's)
+        plain_obj = Objective([Scenario("one", _lateral(v))], weights={"iae": 1.0})
+        kp = np.array([np.interp(v, SPEEDS, row[:3]) for row in z])
+        kd = np.array([np.interp(v, SPEEDS, row[3:]) for row in z])
+        want = plain_obj.evaluate(np.column_stack([kp, np.zeros(5), kd])).cost
+        # (the sum of ramps lands on a breakpoint's value to rounding)
+        np.testing.assert_allclose(got.scenario_costs[f"v{v:g}"], want, rtol=1e-12)
+    # between breakpoints: the interpolated triple
+    mid = Objective([Scenario("v6", _lateral(6.0), operating_point=6.0)], weights={"iae": 1.0},
+                    fixed={"ki": 0.0}, bounds={"kp": (0.0, 2.0), "kd": (0.0, 2.0)},
+                    schedule=GainSchedule("operating_point", SPEEDS))
+    res = mid.simulate_scenario(mid.gains_dict(z[0]), mid.scenarios[0])
+    want = simulate(np.interp(6.0, SPEEDS, z[0, :3]), 0.0, np.interp(6.0, SPEEDS, z[0, 3:]),
+                    settings=_lateral(6.0))
+    np.testing.assert_allclose(res.x, want.x, rtol=0, atol=1e-12)
+
+
+def test_smoothness_prices_the_steps_between_breakpoints():
+    rough = _steering_objective(GainSchedule("operating_point", SPEEDS, smoothness=10.0))
+    smooth = _steering_objective()
+    z = np.array([[0.5, 1.0, 0.5, 0.2, 0.2, 0.6]])
+    # ((0.5/2)^2 + (0.5/2)^2) for kp, (0 + (0.4/2)^2) for kd
+    extra = 10.0 * (0.0625 + 0.0625 + 0.04)
+    assert rough.evaluate(z).cost[0] == pytest.approx(smooth.evaluate(z).cost[0] + extra, rel=1e-12)
+
+
+def test_a_signal_schedule_prices_an_unstable_frozen_point():
+    from tuner.objective import UNSTABLE_PENALTY, Objective, Scenario
+
+    s = make_settings(plant=LAG3, h=0.05, horizon=20.0)
+    obj = Objective([Scenario("step", s)], weights={"iae": 1.0}, fixed={"kd": 0.0},
+                    bounds={"kp": (0.0, 40.0), "ki": (0.0, 2.0)},
+                    schedule=GainSchedule("measurement", (0.0, 0.5, 2.0)))
+    assert obj.scenarios[0].settings.schedule_signal == "measurement"
+    # kp = 30 at the last breakpoint, which the output never reaches: the run may look
+    # fine, the frozen loop there is unstable
+    z = np.array([[1.0, 1.0, 30.0, 0.3, 0.3, 0.3], [1.0, 1.0, 1.0, 0.3, 0.3, 0.3]])
+    ev = obj.evaluate(z)
+    assert ev.stable.tolist() == [False, True]
+    assert ev.cost[0] >= UNSTABLE_PENALTY > ev.cost[1]
+
+
+def test_black_box_engines_tune_the_table_and_beat_fixed_gains():
+    from tuner.engines import make_engine
+
+    obj = _steering_objective()
+    fixed = make_engine("auto", seed=0).tune(obj.flat())
+    sched = make_engine("auto", seed=0).tune(obj)
+    assert sched.status == "ok" and fixed.status == "ok"
+    assert sched.cost < 0.95 * fixed.cost  # a speed schedule pays on this plant
+    assert set(sched.gains) >= set(obj.free)
+
+
+@pytest.mark.parametrize("engine", ["classical", "cvxpy"])
+def test_fixed_gain_engines_hold_the_schedule_flat_and_say_so(engine):
+    from tuner.engines import make_engine
+    from tuner.objective import Objective, Scenario
+
+    sched = GainSchedule("operating_point", (1.0, 2.0))
+    obj = Objective([Scenario(f"k{k:g}", make_settings(plant={"tf": {"num": [k], "den": [1.0, 3.0, 3.0, 1.0]}}, h=0.05, horizon=20.0), operating_point=k)
+                     for k in (1.0, 2.0)], weights={"iae": 1.0}, schedule=sched,
+                    bounds={"kp": (0.0, 5.0), "ki": (0.0, 2.0), "kd": (0.0, 3.0)})
+    res = make_engine(engine, seed=0).tune(obj)
+    assert "held the schedule flat" in res.message
+    assert res.status != "ok"
+    for g in ("kp", "ki", "kd"):
+        assert res.gains[f"{g}[0]"] == res.gains[f"{g}[1]"]
+
+
+def test_a_schedule_study_config_runs(tmp_path):
+    from tuner.study import run_config
+
+    scenarios = "\n".join(
+        f"  - {{name: v{v:g}, operating_point: {v}, settings: {{plant: {{tf: {{num: "
+        f"[{v * v / WHEELBASE!r}], den: [1, 0, 0]}}}}}}}}" for v in SPEEDS)
+    cfg = tmp_path / "sched.yaml"
+    cfg.write_text(f"""name: sched
+simulation: {{h: 0.05, horizon: 8.0, w_max: 0.5, derivative_on: measurement}}
+scenarios:
+{scenarios}
+schedule: {{signal: operating_point, breakpoints: [4, 8, 12], smoothness: 0.01}}
+objective: {{weights: {{iae: 1.0}}}}
+bounds: {{kp: [0, 2], ki: [0, 1], kd: [0, 2]}}
+fixed: {{ki: 0}}
+reference: {{kp: 0.2, ki: 0, kd: 0.1}}
+engines: [{{name: auto, samples: 512}}]
+output: {{dir: {tmp_path / 'out'}, plots: false}}
+""")
+    outcome = run_config(cfg)
+    assert outcome.out_dir == tmp_path / "out"  # the config's output.dir
+    doc = outcome.results
+    assert doc["objective"]["schedule"] == {"signal": "operating_point",
+                                            "breakpoints": [4.0, 8.0, 12.0], "smoothness": 0.01}
+    best = doc["engines"][0]["gains"]
+    assert {f"kd[{i}]" for i in range(3)} <= set(best)
+    report = (tmp_path / "out" / "report.md").read_text()
+    assert "(at the breakpoints)" in report
+
+
+@pytest.mark.parametrize("doc,match", [
+    ("schedule: {signal: speed, breakpoints: [0, 1]}", "schedule.signal"),
+    ("schedule: {signal: reference, breakpoints: [1, 0]}", "strictly increasing"),
+    ("schedule: {signal: reference, breakpoints: [0, 1], smooth: 1}", "schedule.smooth"),
+    ("schedule: {signal: operating_point, breakpoints: [0, 1]}", "operating_point: scenario"),
+    ("schedule: {on: reference, breakpoints: [0, 1]}", "schedule"),
+])
+def test_bad_schedule_config_names_the_key(tmp_path, doc, match):
+    from tuner.errors import ConfigError, InputError
+    from tuner.study import prepare_study
+
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text(f"{doc}\nengines: [{{name: auto}}]\n")
+    with pytest.raises((ConfigError, InputError), match=match):
+        prepare_study(cfg)
+    assert not (tmp_path / "runs").exists()

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Annotated, Literal, Optional, Union
 
 import numpy as np
-from pydantic import AfterValidator, BaseModel, Field, model_validator
+from pydantic import AfterValidator, BaseModel, Field, field_validator, model_validator
 
 from tuner.yaml_io import load_yaml as _load_yaml, parse_yaml as _parse_yaml
 from tuner.defaults import (DEFAULT_BOUNDS, DEFAULT_WEIGHTS, GAINS, PAPER_GAINS, PAPER_UNSTABLE_GAINS,
@@ -26,6 +26,7 @@ from tuner.errors import ConfigError
 from tuner.labels import DESIGN_LABELS, check_label, engine_labels, reference_label
 from tuner.metrics import CONVENTIONS, METRIC_NAMES, TARGET_METRICS
 from tuner.numerics import DERIVATIVE_RULES, INTEGRAL_RULES
+from tuner.schedule import SCHEDULE_SIGNALS, GainSchedule, check_breakpoints
 from tuner.objective import (ROBUST_MODES, UNCERTAIN_PARAMETERS, WEIGHTABLE, Objective,
                              Uncertainty, check_bound, check_uncertainty_range)
 from tuner.settings import (ANTI_WINDUP, DERIVATIVE_INPUTS, PLANT_DEFAULTS, REFERENCE_SHAPES,
@@ -75,7 +76,7 @@ _Label = Annotated[Optional[Annotated[str, AfterValidator(check_label)]], Field(
 _CHOICES = {
     "integral": INTEGRAL_RULES, "derivative": DERIVATIVE_RULES, "derivative_on": DERIVATIVE_INPUTS,
     "reference_shape": REFERENCE_SHAPES, "anti_windup": ANTI_WINDUP, "convention": CONVENTIONS,
-    "start": STARTS, "schedule_on": SCHEDULE_CHOICES,
+    "start": STARTS, "schedule_signal": SCHEDULE_CHOICES,
 }
 
 
@@ -160,6 +161,32 @@ class ScenarioSchema(Strict):
     weight: NonNegative = Field(1.0, description="Weight of this scenario in the aggregate cost.")
     settings: SimulationSchema = Field(default_factory=SimulationSchema,
                                       description="Simulation settings for this scenario only.")
+    operating_point: Optional[Finite] = Field(None, description=(
+        "The scheduling signal's value in this scenario (a plant parameter such as a speed), "
+        "for gains scheduled on the operating point (schedule: {signal: operating_point})."))
+
+
+class ScheduleSchema(Strict):
+    """Gains scheduled over breakpoints (tuner.schedule)."""
+
+    signal: Literal[SCHEDULE_SIGNALS] = Field(description=(
+        "The scheduling signal: reference (the set-point) or measurement (the measured output), "
+        "read at every sample; operating_point, a constant each scenario states."))
+    breakpoints: list[Finite] = Field(description=(
+        "At least two, strictly increasing; the gains are interpolated linearly between them "
+        "and held beyond the ends."))
+    smoothness: NonNegative = Field(0.0, description=(
+        "Weight of the summed squared steps of each gain between breakpoints (relative to its "
+        "bounds) added to the cost; 0: none."))
+
+    @field_validator("breakpoints")
+    @classmethod
+    def _increasing(cls, value):
+        return list(check_breakpoints("breakpoints", value))
+
+    def to_schedule(self):
+        """The :class:`~tuner.schedule.GainSchedule`."""
+        return GainSchedule(self.signal, tuple(self.breakpoints), self.smoothness)
 
 
 class UncertaintySchema(Strict):
@@ -274,7 +301,8 @@ class ObjectiveSchema(Strict):
         "Target response of the tracking metric h*sum (x - x_target)^2 (weights: {tracking: 1}): "
         "{model: {tf: ...}} or {csv: response.csv}."))
 
-    def to_objective(self, scenarios, *, bounds=None, fixed=None, constraints=None, tune=()):
+    def to_objective(self, scenarios, *, bounds=None, fixed=None, constraints=None, tune=(),
+                     schedule=None):
         """The :class:`~tuner.objective.Objective` this section describes.
 
         The one translation of an objective section, used by ``tuner run`` and
@@ -292,6 +320,8 @@ class ObjectiveSchema(Strict):
             Constraints in the Objective's form, instead of this section's.
         tune : sequence of str
             Structure parameters tuned with the gains.
+        schedule : GainSchedule, optional
+            The gains' schedule.
         """
         if constraints is None:
             constraints = self.constraints.bounds()
@@ -299,7 +329,7 @@ class ObjectiveSchema(Strict):
                              saturation_weight=self.saturation_weight,
                              uncertainty=(None if self.uncertainty is None
                                           else self.uncertainty.to_uncertainty()),
-                             constraints=constraints, tune=tuple(tune))
+                             constraints=constraints, tune=tuple(tune), schedule=schedule)
 
 
 def _to_objective(section, scenarios, bounds, fixed, **more):
@@ -473,6 +503,11 @@ class StudyConfig(Strict):
         "ki I(r - y) + kd D(c r - y)), kff (reference feedforward kff r), kdff (feedforward of a "
         "measured disturbance), tf (the derivative filter). Engines that tune the gains only "
         "(casadi, classical, cvxpy, vrft) hold them at 1, 1, 0, 0, 0 and say so."))
+    schedule: Optional[ScheduleSchema] = Field(None, description=(
+        "Gain scheduling: every gain at every breakpoint is tuned jointly over the scenarios "
+        "(results name them kp[0], kp[1], ...; bounds and fixed of a gain apply at every "
+        "breakpoint). Engines that tune fixed gains (casadi, classical, cvxpy, vrft) tune one "
+        "triple for every breakpoint and say so. See docs/tuning.md, Gain scheduling."))
     reference: Optional[GainsSchema] = Field(None, description=(
         "Reference gains, evaluated and used as a start; named 'paper gains' in the outputs when "
         "they are the paper's, else 'reference gains'. Default: the paper's gains for the "

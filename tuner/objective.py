@@ -58,6 +58,7 @@ from tuner.frequency import LTI_RULES
 from tuner.metrics import (CONSTRAINABLE, FREQUENCY_METRICS, METRIC_NAMES, TARGET_METRICS,
                            WEIGHTED_FREQUENCY_METRICS, tracking_error)
 from tuner.numerics import PERIOD
+from tuner.schedule import GainSchedule, interpolate, parameter_name
 from tuner.settings import SimulationSettings, make_settings
 from tuner.simulator import simulate, simulate_many
 
@@ -199,11 +200,16 @@ def _constraints(spec):
 
 @dataclass(frozen=True)
 class Scenario:
-    """A named closed-loop setting with its weight in the aggregate."""
+    """A named closed-loop setting with its weight in the aggregate.
+
+    ``operating_point``: the scheduling signal's value in this scenario, for gains
+    scheduled on the operating point (:class:`tuner.schedule.GainSchedule`).
+    """
 
     name: str
     settings: SimulationSettings = field(default_factory=SimulationSettings)
     weight: float = 1.0
+    operating_point: float | None = None
 
 
 @dataclass(frozen=True)
@@ -337,6 +343,16 @@ class Objective:
         The target response of the ``tracking`` metric: ``{"model": PLANT}`` or
         ``{"csv": PATH}`` (:mod:`tuner.target`). Needs ``weights["tracking"] > 0``
         and the other way round.
+    schedule : GainSchedule, optional
+        Gains scheduled over breakpoints (:mod:`tuner.schedule`): the free parameters
+        are every gain at every breakpoint (``kp[0]``, ...; ``bounds`` and ``fixed`` of
+        ``kp`` apply to each, ``fixed`` also takes one, ``"kp[1]"``), tuned jointly
+        over the scenarios; the schedule's ``smoothness`` weight is added to the cost.
+        On the operating point, each scenario states its ``operating_point`` and runs
+        the interpolated gains (exact stability and margins per scenario); on a signal,
+        the scenarios run the schedule, and stability and frequency metrics are those
+        of every frozen breakpoint (the worst of them; an unstable frozen point is
+        priced as unstable).
 
     Examples
     --------
@@ -353,10 +369,11 @@ class Objective:
 
     def __init__(self, scenarios=None, *, weights=None, aggregate="sum", bounds=None, fixed=None,
                  tune=(), effort_weight=0.0, saturation_weight=0.0, uncertainty=None,
-                 constraints=None, target=None):
+                 constraints=None, target=None, schedule=None):
         self.scenarios = tuple(scenarios) if scenarios is not None else (Scenario("step"),)
         if not self.scenarios:
             raise ValueError("scenarios: need at least one scenario")
+        self._schedule(schedule)
         names = [s.name for s in self.scenarios]
         if len(set(names)) != len(names):
             raise ValueError(f"scenarios: names must be unique (got {names})")
@@ -410,6 +427,36 @@ class Objective:
                     f"{needs_lti[0]} is defined for the time-invariant rules "
                     f"({', '.join(LTI_RULES)}); gain_margin is defined for every rule")
 
+    def _schedule(self, schedule):
+        """Check the schedule against the scenarios; a signal's schedule becomes every
+        scenario's setting."""
+        if schedule is not None and not isinstance(schedule, GainSchedule):
+            raise TypeError(f"schedule: must be a GainSchedule (got {type(schedule).__name__})")
+        self.schedule = schedule
+        on_point = schedule is not None and schedule.signal == "operating_point"
+        for sc in self.scenarios:
+            if sc.settings.scheduled:
+                raise ValueError(f"schedule_signal: scenario {sc.name!r} sets a schedule of its own; "
+                                 "give the objective's schedule instead")
+            if on_point:
+                if sc.operating_point is None:
+                    raise ValueError(f"operating_point: scenario {sc.name!r} needs one (the gains "
+                                     "are scheduled on the operating point)")
+                check_number("operating_point", sc.operating_point, error=ValueError)
+            elif sc.operating_point is not None:
+                raise ValueError(f"operating_point: scenario {sc.name!r} states one, but the gains "
+                                 "are not scheduled on the operating point (schedule.signal)")
+        if schedule is not None and schedule.runtime:
+            self.scenarios = tuple(replace(sc, settings=make_settings(
+                sc.settings, schedule_signal=schedule.signal,
+                schedule_breakpoints=schedule.breakpoints)) for sc in self.scenarios)
+
+    @property
+    def gain_names(self):
+        """The gain parameters: ``kp``, ``ki``, ``kd``, or every gain at every breakpoint
+        of the schedule."""
+        return GAINS if self.schedule is None else self.schedule.parameter_names
+
     def _parameters(self, bounds, fixed, tune):
         """The bounds, the fixed values and the free parameters, checked."""
         tune = tuple(tune)
@@ -430,21 +477,27 @@ class Objective:
                 raise ValueError(f"bounds.tf: the filter time constant is >= 0 (got low {lo})")
             self.bounds[key] = (float(lo), float(hi))
         self.fixed = {}
+        known = PARAMETERS + self.gain_names
         for key, value in (fixed or {}).items():
-            if key not in PARAMETERS:
-                raise ValueError(f"fixed.{key}: unknown parameter{did_you_mean(key, PARAMETERS)}; "
-                                 f"expected one of {', '.join(PARAMETERS)}")
+            if key not in known:
+                raise ValueError(f"fixed.{key}: unknown parameter{did_you_mean(key, known)}; "
+                                 f"expected one of {', '.join(known)}")
             if key in tune:
                 raise ValueError(f"fixed.{key}: also in tune; a parameter is fixed or tuned")
             check_number(f"fixed.{key}", value, error=ValueError,
                          nonnegative=key == "tf")
+            if self.schedule is not None and key in GAINS:
+                # a gain fixed by name is fixed at every breakpoint
+                self.fixed.update({parameter_name(key, i): float(value)
+                                   for i in range(self.schedule.size)})
+                continue
             self.fixed[key] = float(value)
         for key in tune:
             if key not in self.bounds:
                 raise ValueError(f"bounds.{key}: needed to tune {key} (it scales with the plant; "
                                  "tuner.tune derives it)")
         self.tuned = tune
-        self.free = tuple(g for g in GAINS if g not in self.fixed) + tuple(
+        self.free = tuple(g for g in self.gain_names if g not in self.fixed) + tuple(
             p for p in STRUCTURE_PARAMETERS if p in tune)
         if not self.free:
             raise ValueError("fixed: every gain is fixed; nothing to tune")
@@ -475,9 +528,41 @@ class Objective:
 
     def with_fixed(self, **gains):
         """The same objective with more parameters held fixed (e.g. ``ki=0`` for PD)."""
-        return Objective(self.scenarios, weights=self.weights, aggregate=self.aggregate,
+        return Objective(self._own_scenarios(), weights=self.weights, aggregate=self.aggregate,
                          bounds=self.bounds, fixed={**self.fixed, **gains},
                          tune=tuple(p for p in self.tuned if p not in gains),
+                         effort_weight=self.effort_weight, saturation_weight=self.saturation_weight,
+                         uncertainty=self.uncertainty, constraints=self.constraints,
+                         target=self.target, schedule=self.schedule)
+
+    def _own_scenarios(self):
+        """The scenarios as given: without the schedule settings this objective added."""
+        if self.schedule is None or not self.schedule.runtime:
+            return self.scenarios
+        return tuple(replace(sc, settings=make_settings(sc.settings, schedule_signal="none",
+                                                        schedule_breakpoints=()))
+                     for sc in self.scenarios)
+
+    def flat(self):
+        """The same problem with fixed gains, one triple for every breakpoint: what an
+        engine that tunes fixed gains only solves (``self`` without a schedule). A flat
+        table is that triple's loop (to rounding, see :mod:`tuner.schedule`)."""
+        if self.schedule is None:
+            return self
+        fixed = {}
+        for key, value in self.fixed.items():
+            base = key.split("[")[0]
+            if base in GAINS:
+                if any(self.fixed.get(parameter_name(base, i)) != value
+                       for i in range(self.schedule.size)):
+                    raise ValueError(f"fixed.{key}: a gain fixed at some breakpoints only has no "
+                                     "flat form; fix the gain by name or not at all")
+                fixed[base] = value
+            else:
+                fixed[key] = value
+        scenarios = tuple(replace(sc, operating_point=None) for sc in self._own_scenarios())
+        return Objective(scenarios, weights=self.weights, aggregate=self.aggregate,
+                         bounds=self.bounds, fixed=fixed, tune=self.tuned,
                          effort_weight=self.effort_weight, saturation_weight=self.saturation_weight,
                          uncertainty=self.uncertainty, constraints=self.constraints,
                          target=self.target)
@@ -499,20 +584,36 @@ class Objective:
         """Number of free gains."""
         return len(self.free)
 
+    def bound(self, name):
+        """``(low, high)`` of a parameter (a scheduled gain has its gain's bounds)."""
+        return self.bounds[name.split("[")[0]]
+
     @property
     def lower(self):
         """Lower bounds of the free gains, in the order of :attr:`free`."""
-        return np.array([self.bounds[g][0] for g in self.free])
+        return np.array([self.bound(g)[0] for g in self.free])
 
     @property
     def upper(self):
         """Upper bounds of the free gains, in the order of :attr:`free`."""
-        return np.array([self.bounds[g][1] for g in self.free])
+        return np.array([self.bound(g)[1] for g in self.free])
 
     def full(self, z):
-        """Free-parameter vectors ``z`` (shape ``(n, d)`` or ``(d,)``) -> (kp, ki, kd) arrays."""
+        """Free-parameter vectors ``z`` (shape ``(n, d)`` or ``(d,)``) -> (kp, ki, kd)
+        arrays, shape ``(n,)``, or tables ``(n, breakpoints)`` under a schedule."""
         cols = self.columns(z)
+        if self.schedule is not None:
+            return self.schedule.tables(cols)
         return cols["kp"], cols["ki"], cols["kd"]
+
+    def scenario_gains(self, kp, ki, kd, sc):
+        """The gains scenario ``sc`` runs, from :meth:`full`'s: a schedule on the
+        operating point interpolated at the scenario's (fixed gains of shape ``(n,)``);
+        else as given."""
+        if self.schedule is None or self.schedule.runtime:
+            return kp, ki, kd
+        bp, at = self.schedule.breakpoints, sc.operating_point
+        return tuple(np.ascontiguousarray(interpolate(bp, g, at)) for g in (kp, ki, kd))
 
     def columns(self, z):
         """Free-parameter vectors ``z`` -> ``{name: array}`` of the gains and of the
@@ -522,7 +623,7 @@ class Objective:
             raise ValueError(f"expected {self.dimension} free parameters {self.free}, got shape "
                              f"{z.shape}")
         return {g: (np.full(z.shape[0], self.fixed[g]) if g in self.fixed
-                    else z[:, self.free.index(g)]) for g in GAINS + self.structure}
+                    else z[:, self.free.index(g)]) for g in self.gain_names + self.structure}
 
     def extras(self, z):
         """The tuned structure parameters at ``z``, as the simulator takes them
@@ -533,10 +634,18 @@ class Objective:
 
     def free_vector(self, gains):
         """Dict of parameters -> vector of the free ones; a tuned structure parameter
-        the dict lacks (a start of three gains) is its neutral value, in its bounds."""
-        return np.array([float(gains[g]) if g in gains or g in GAINS
-                         else float(np.clip(NEUTRAL_STRUCTURE[g], *self.bounds[g]))
-                         for g in self.free])
+        the dict lacks (a start of three gains) is its neutral value, in its bounds, and
+        a scheduled gain the dict gives by its name only (``kp``) is that value at every
+        breakpoint (the flat table)."""
+        def value(g):
+            base = g.split("[")[0]
+            if g in gains or g in GAINS:
+                return float(gains[g])
+            if base in GAINS:
+                return float(gains[base])
+            return float(np.clip(NEUTRAL_STRUCTURE[g], *self.bounds[g]))
+
+        return np.array([value(g) for g in self.free])
 
     def gains_dict(self, z):
         """Free-parameter vector -> dict of floats: ``kp``, ``ki``, ``kd`` and the
@@ -568,9 +677,9 @@ class Objective:
         -------
         Evaluation
         """
-        kp, ki, kd = self.full(z)
+        tables = self.full(z)
         extras = self.extras(z)
-        n = kp.shape[0]
+        n = tables[0].shape[0]
         stable = np.ones(n, dtype=bool)
         violation = np.zeros(n)
         slack = np.full((n, len(self.constraints)), np.inf)
@@ -579,6 +688,7 @@ class Objective:
             plants = [sc.settings] if self.uncertainty is None else self.uncertainty.plants(sc.settings)
             per_plant = []
             scenario_violation = np.zeros(n)
+            kp, ki, kd = self.scenario_gains(*tables, sc)
             for s in plants:
                 cost, ok, m, viol, room = self._plant_cost(kp, ki, kd, s, screen, extras)
                 per_plant.append(cost)
@@ -595,6 +705,8 @@ class Objective:
         stacked = np.array([scenario_costs[sc.name] for sc in self.scenarios])
         w = np.array([sc.weight for sc in self.scenarios])[:, None]
         base = (w * stacked).max(axis=0) if self.aggregate == "worst" else (w * stacked).sum(axis=0)
+        if self.schedule is not None and self.schedule.smoothness > 0:
+            base = base + self.schedule.smoothness * self.schedule.roughness(tables, self.bounds)
         total = base
         if self.constraints:
             # infeasible points cost more, the further out (finite: never NaN)
@@ -616,8 +728,15 @@ class Objective:
         derivative filter per triple)."""
         from tuner.frequency import frequency_metrics
 
-        return frequency_metrics(kp, ki, kd, settings, names=tuple(self._frequency_names()),
-                                 screen=screen, tf=tf)
+        names = tuple(self._frequency_names())
+        if not settings.scheduled:
+            return frequency_metrics(kp, ki, kd, settings, names=names, screen=screen, tf=tf)
+        # per frozen breakpoint, the worst of them
+        flat, n, m = _frozen_points(kp, ki, kd, tf, settings)
+        values = frequency_metrics(*flat["gains"], flat["settings"], names=names, screen=screen,
+                                   tf=flat["tf"])
+        return {k: _WORST[k](np.asarray(v, dtype=float).reshape(n, m), axis=1)
+                for k, v in values.items()}
 
     def weighted_sum(self, m, settings):
         """The weighted metrics of one scenario: ``sum weight*metric`` (+ effort and
@@ -707,6 +826,23 @@ class Objective:
             names.add("saturation")
         return names
 
+    def _one_point(self, gains, sc):
+        """The gains scenario ``sc`` runs for one gains dict: a triple of floats, or the
+        three tables of a schedule on a signal."""
+        if self.schedule is None:
+            return tuple(float(gains[g]) for g in GAINS)
+        tables = self.full(self.free_vector(gains))
+        return tuple(g[0] for g in self.scenario_gains(*tables, sc))
+
+    def simulate_scenario(self, gains, sc):
+        """Simulate one gains dict (of :meth:`gains_dict`, or a reference's ``kp``, ``ki``,
+        ``kd``) in scenario ``sc``, nominal plant: its tuned structure parameters, its
+        schedule. Returns the :class:`~tuner.simulator.SimulationResult`."""
+        # fixed ones are the scenarios' settings; a tuned one not given (reference gains)
+        # keeps the settings' value
+        extras = {p: float(gains[p]) for p in self.tuned if p in gains}
+        return simulate(*self._one_point(gains, sc), settings=sc.settings, **extras)
+
     def metrics_of(self, gains):
         """Re-simulate one gain dict in every scenario (nominal plant).
 
@@ -714,17 +850,16 @@ class Objective:
         frequency-domain metrics the objective uses filled in.
         """
         out = {}
-        # fixed ones are the scenarios' settings; a tuned one not given (reference gains)
-        # keeps the settings' value
         extras = {p: float(gains[p]) for p in self.tuned if p in gains}
         for sc in self.scenarios:
-            res = simulate(gains["kp"], gains["ki"], gains["kd"], settings=sc.settings, **extras)
+            res = self.simulate_scenario(gains, sc)
+            kp, ki, kd = self._one_point(gains, sc)
             m = res.metrics
             if self.target is not None:
                 m = replace(m, tracking=tracking_error(res.x, self.target_response(sc.settings),
                                                        sc.settings.h))
             if self._frequency_names():
-                freq = self.frequency_metrics(*(np.array([float(gains[g])]) for g in GAINS),
+                freq = self.frequency_metrics(*(np.array([g], dtype=float) for g in (kp, ki, kd)),
                                               sc.settings, tf=(np.array([extras["tf"]])
                                                                if "tf" in extras else None))
                 m = replace(m, **{k: float(v[0]) for k, v in freq.items()})
@@ -734,7 +869,9 @@ class Objective:
     def describe(self):
         """Plain-dict description (for results files)."""
         return {
-            "scenarios": [{"name": sc.name, "weight": sc.weight, "settings": sc.settings.to_dict()}
+            "scenarios": [{"name": sc.name, "weight": sc.weight, "settings": sc.settings.to_dict(),
+                           **({} if sc.operating_point is None
+                              else {"operating_point": sc.operating_point})}
                           for sc in self.scenarios],
             "weights": self.weights,
             "aggregate": self.aggregate,
@@ -747,6 +884,7 @@ class Objective:
             "constraints": {c.metric: {k: v for k, v in (("min", c.min), ("max", c.max))
                                        if v is not None} for c in self.constraints},
             "target": None if self.target is None else self.target.to_config(),
+            "schedule": None if self.schedule is None else self.schedule.to_config(),
         }
 
 
@@ -758,16 +896,34 @@ def _target(spec):
     return Target.from_config(spec)
 
 
+#: The worse of a frequency metric's values (a schedule's frozen points).
+_WORST = {"gain_margin": np.min, "phase_margin": np.min, "ms": np.max, "mt": np.max}
+
+
+def _frozen_points(kp, ki, kd, tf, s):
+    """A scheduled setting's gain tables ``(n, m)`` as ``n*m`` fixed-gain points of its
+    frozen loop (the schedule left out)."""
+    n, m = kp.shape
+    return ({"gains": [np.ascontiguousarray(g.ravel()) for g in (kp, ki, kd)],
+             "tf": None if tf is None else np.repeat(np.asarray(tf, dtype=float), m),
+             "settings": make_settings(s, schedule_signal="none", schedule_breakpoints=())}, n, m)
+
+
 def _exact_stability(kp, ki, kd, s, tf=None):
     """Exact stability where the loop is linear, and how far unstable points are out.
 
     Returns ``(stable, excess)``: ``excess`` is the spectral radius minus 1 at
     unstable points (0 elsewhere). Nonlinear settings (saturation, acceleration
     limit) have no exact test: every point counts as stable there and only the
-    simulation's divergence flag prices failure.
+    simulation's divergence flag prices failure. A gain schedule on a signal is
+    stable here if every frozen breakpoint is (the worst excess).
     """
     from tuner.stability import is_linear, is_stable, spectral_radius
 
+    if s.scheduled:
+        flat, n, m = _frozen_points(kp, ki, kd, tf, s)
+        stable, excess = _exact_stability(*flat["gains"], flat["settings"], flat["tf"])
+        return stable.reshape(n, m).all(axis=1), excess.reshape(n, m).max(axis=1)
     n = kp.shape[0]
     if not is_linear(s):
         return np.ones(n, dtype=bool), np.zeros(n)

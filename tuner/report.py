@@ -25,6 +25,16 @@ def _fmt(value, digits=4):
     return f"{value:.{digits}g}"
 
 
+def _gain(g, name, digits=4):
+    """One gain of a gains dict as text: its value, or a schedule's values at the
+    breakpoints (``kp[0]``, ...) as ``a / b / c``."""
+    if name in g:
+        return _fmt(g[name], digits)
+    values = [g[k] for k in sorted((k for k in g if k.startswith(name + "[")),
+                                   key=lambda k: int(k[len(name) + 1:-1]))]
+    return " / ".join(_fmt(v, digits) for v in values) if values else "—"
+
+
 def _distance_unit(doc):
     """`` m`` when every scenario's plant is the paper's robot (its output is a distance)."""
     plants = [sc.get("settings", {}).get("plant")
@@ -70,9 +80,11 @@ def conclusions(doc):
     best = min(ok, key=lambda e: e["cost"])
     gain = (ref["cost"] - best["cost"]) / ref["cost"] * 100 if ref["cost"] > 0 else float("nan")
     g = best["gains"]
-    more = "".join(f", {k}={v:.4g}" for k, v in g.items() if k not in GAINS)
-    out.append(f"Best: {entry_label(best)} with Kp={g['kp']:.4g}, Ki={g['ki']:.4g}, "
-               f"Kd={g['kd']:.4g}{more}, cost {best['cost']:.4g} against {ref['cost']:.4g} for the "
+    more = "".join(f", {k}={v:.4g}" for k, v in g.items() if k in STRUCTURE_PARAMETERS)
+    table = " (at the breakpoints)" if "kp" not in g else ""
+    out.append(f"Best: {entry_label(best)} with Kp={_gain(g, 'kp')}, Ki={_gain(g, 'ki')}, "
+               f"Kd={_gain(g, 'kd')}{table}{more}, cost {best['cost']:.4g} against "
+               f"{ref['cost']:.4g} for the "
                f"{ref_name} ({gain:.1f} % lower).")
     worse = [entry_label(e) for e in ok if e["cost"] > ref["cost"] * (1 + 1e-9)]
     if worse:
@@ -84,16 +96,20 @@ def conclusions(doc):
                f"Unstable optima (penalised): {', '.join(unstable)}.")
     bounds = doc["objective"]["bounds"]
     fixed = doc["objective"]["fixed"]
-    at_upper = [k for k in ("kp", "ki", "kd") if k not in fixed
-                and g[k] >= bounds[k][1] - _NEAR_BOUND * (bounds[k][1] - bounds[k][0])]
-    small = [k for k in ("ki", "kd") if k not in fixed
-             and g[k] <= bounds[k][0] + 0.05 * (bounds[k][1] - bounds[k][0])]
+    # the gains, or every gain at every breakpoint of a schedule (kp[0], ...)
+    names = {k: k.split("[")[0] for k in g if k.split("[")[0] in GAINS and k not in fixed}
+    at_upper = [k for k, b in names.items()
+                if g[k] >= bounds[b][1] - _NEAR_BOUND * (bounds[b][1] - bounds[b][0])]
+    small = {b for b in ("ki", "kd") if any(v == b for v in names.values()) and all(
+             g[k] <= bounds[b][0] + 0.05 * (bounds[b][1] - bounds[b][0])
+             for k, v in names.items() if v == b)}
     if at_upper:
         out.append(f"The optimum sits at the upper bound of {', '.join(at_upper)}: within these "
                    "bounds the criteria keep rewarding higher gain, so the bound, not the criteria, "
                    "chose the answer.")
-    if set(small) == {"ki", "kd"}:
-        out.append(f"The optimum is nearly proportional (Ki={g['ki']:.3g}, Kd={g['kd']:.3g}, both "
+    if small == {"ki", "kd"}:
+        out.append(f"The optimum is nearly proportional (Ki={_gain(g, 'ki', 3)}, "
+                   f"Kd={_gain(g, 'kd', 3)}, both "
                    "within 5 % of their lower bounds): on this integrating plant a P controller "
                    "already removes the step error without overshoot, so integral and derivative "
                    "action do not pay under these criteria.")
@@ -175,7 +191,7 @@ def write_report(path, doc, force=False):
             continue
         m = e["metrics"][first]
         g = e["gains"]
-        cells = [e["label"], e["status"], _fmt(g["kp"]), _fmt(g["ki"]), _fmt(g["kd"])] + [
+        cells = [e["label"], e["status"], _gain(g, "kp"), _gain(g, "ki"), _gain(g, "kd")] + [
                  _fmt(g.get(p)) for p in extra] + [
                  _fmt(e["cost"]), _fmt(m["overshoot"]), _fmt(m["settling_time"]),
                  _fmt(m["steady_state_error"], 3)] + [_fmt(m.get(k)) for k in freq] + [

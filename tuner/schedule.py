@@ -70,18 +70,21 @@ def check_breakpoints(key: str, breakpoints: Any) -> tuple[float, ...]:
 
 
 def segments(breakpoints: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
-    """The segments' starts ``sigma_q`` and inverse widths ``1/(sigma_{q+1} - sigma_q)``:
-    the simulator's form of :func:`interpolate`."""
-    bp = np.asarray(breakpoints, dtype=float)
-    return np.ascontiguousarray(bp[:-1]), np.ascontiguousarray(1.0 / np.diff(bp))
+    """The breakpoints and the segments' widths ``sigma_{q+1} - sigma_q``: the
+    simulator's form of :func:`interpolate`."""
+    bp = np.ascontiguousarray(breakpoints, dtype=float)
+    return bp, np.ascontiguousarray(np.diff(bp))
 
 
 def interpolate(breakpoints: ArrayLike, values: ArrayLike, sigma: ArrayLike) -> np.ndarray:
     """Piecewise-linear interpolation held at the ends, in the simulator's arithmetic.
 
-    ``g(sigma) = g_0 + sum_q (g_{q+1} - g_q) * clip((sigma - sigma_q)/(sigma_{q+1} -
-    sigma_q), 0, 1)``: a sum of ramps, one per segment, with no search for the segment
-    (the simulator's kernels evaluate it for many runs at once).
+    ``g(sigma) = sum_i g_i * hat_i(sigma)``, the hat of breakpoint ``i`` rising over the
+    segment before it and falling over the one after, ``clip(min((sigma -
+    sigma_{i-1})/(sigma_i - sigma_{i-1}), (sigma_{i+1} - sigma)/(sigma_{i+1} - sigma_i)),
+    0, 1)`` (the end hats held at 1 beyond the ends): no search for the segment (the
+    simulator's kernels evaluate it for many runs at once), and a breakpoint's value
+    exactly at the breakpoint.
 
     Parameters
     ----------
@@ -101,13 +104,19 @@ def interpolate(breakpoints: ArrayLike, values: ArrayLike, sigma: ArrayLike) -> 
     [2.0, 2.5, 4.0]
     """
     values = np.asarray(values, dtype=float)
-    start, inv = segments(breakpoints)
+    bp, width = segments(breakpoints)
     sigma = np.asarray(sigma, dtype=float)
-    out = values[..., 0] + 0.0 * sigma
-    for q in range(start.shape[0]):
-        ramp = np.minimum(np.maximum((sigma - start[q]) * inv[q], 0.0), 1.0)
-        out = out + (values[..., q + 1] - values[..., q]) * ramp
+    out = 0.0 * values[..., 0] * sigma
+    for i in range(bp.shape[0]):
+        out = out + values[..., i] * _hat(sigma, bp, width, i)
     return out
+
+
+def _hat(sigma, bp, width, i):
+    """Breakpoint ``i``'s weight at ``sigma`` (see :func:`interpolate`)."""
+    rise = 1.0 if i == 0 else (sigma - bp[i - 1]) / width[i - 1]
+    fall = 1.0 if i == bp.shape[0] - 1 else (bp[i + 1] - sigma) / width[i]
+    return np.minimum(np.maximum(np.minimum(rise, fall), 0.0), 1.0)
 
 
 @dataclass(frozen=True)
@@ -116,7 +125,7 @@ class GainSchedule:
 
     Parameters
     ----------
-    on : {"reference", "measurement", "operating_point"}
+    signal : {"reference", "measurement", "operating_point"}
         The scheduling signal (see the module docstring).
     breakpoints : sequence of float
         At least two, strictly increasing.
@@ -126,13 +135,13 @@ class GainSchedule:
         A large weight drives the table towards one fixed triple.
     """
 
-    on: str
+    signal: str
     breakpoints: tuple
     smoothness: float = 0.0
 
     def __post_init__(self):
-        if self.on not in SCHEDULE_SIGNALS:
-            raise ValueError(f"schedule.on: unknown signal {plain(self.on)!r}; expected one of "
+        if self.signal not in SCHEDULE_SIGNALS:
+            raise ValueError(f"schedule.signal: unknown signal {plain(self.signal)!r}; expected one of "
                              f"{', '.join(SCHEDULE_SIGNALS)}")
         object.__setattr__(self, "breakpoints",
                            check_breakpoints("schedule.breakpoints", self.breakpoints))
@@ -142,7 +151,7 @@ class GainSchedule:
     @property
     def runtime(self) -> bool:
         """Whether the simulator reads the signal at every sample."""
-        return self.on in RUNTIME_SIGNALS
+        return self.signal in RUNTIME_SIGNALS
 
     @property
     def size(self) -> int:
@@ -172,5 +181,5 @@ class GainSchedule:
 
     def to_config(self) -> dict:
         """The ``schedule:`` mapping of a config."""
-        return {"on": self.on, "breakpoints": list(self.breakpoints),
+        return {"signal": self.signal, "breakpoints": list(self.breakpoints),
                 "smoothness": self.smoothness}

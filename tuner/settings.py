@@ -29,7 +29,7 @@ REFERENCE_SHAPES = ("step", "ramp", "sine", "csv")
 DEPRECATED_SETTINGS = {"scenario": "reference_shape"}
 ANTI_WINDUP = ("none", "clamping", "back-calculation")
 DERIVATIVE_INPUTS = ("error", "measurement")
-#: ``schedule_on``: fixed gains, or a signal read at every sample.
+#: ``schedule_signal``: fixed gains, or a signal read at every sample.
 SCHEDULE_CHOICES = ("none",) + RUNTIME_SIGNALS
 #: How the controller starts: with a made-up past at the first sample (the paper's
 #: convention: no derivative kick) or already running with the loop at rest.
@@ -105,7 +105,7 @@ class SimulationSettings:
     disturbance_measured : bool
         Whether the load disturbance ``disturbance`` is measured (the disturbance
         feedforward sees it). Default: false.
-    schedule_on : {"none", "reference", "measurement"}
+    schedule_signal : {"none", "reference", "measurement"}
         Gain scheduling on a signal the controller reads at every sample (see
         :mod:`tuner.schedule`): the gains given to the simulator are then tables, one
         value per breakpoint, interpolated linearly at each sample on the set-point or
@@ -175,7 +175,7 @@ class SimulationSettings:
     feedforward: float = 0.0
     disturbance_feedforward: float = 0.0
     disturbance_measured: bool = False
-    schedule_on: str = "none"
+    schedule_signal: str = "none"
     schedule_breakpoints: tuple = ()
     reference_shape: str = "step"
     ref: float = 1.0
@@ -250,11 +250,11 @@ class SimulationSettings:
                              "feedforward acts on the measured disturbance)")
 
     def _check_schedule(self):
-        _choice("schedule_on", self.schedule_on, SCHEDULE_CHOICES)
-        if self.schedule_on == "none":
+        _choice("schedule_signal", self.schedule_signal, SCHEDULE_CHOICES)
+        if self.schedule_signal == "none":
             if len(self.schedule_breakpoints):
                 raise ValueError("schedule_breakpoints: given without a schedule; set "
-                                 "schedule_on (reference or measurement)")
+                                 "schedule_signal (reference or measurement)")
             object.__setattr__(self, "schedule_breakpoints", ())
             return
         object.__setattr__(self, "schedule_breakpoints",
@@ -267,7 +267,7 @@ class SimulationSettings:
     @property
     def scheduled(self):
         """Whether the gains follow a signal at run time (:mod:`tuner.schedule`)."""
-        return self.schedule_on != "none"
+        return self.schedule_signal != "none"
 
     @property
     def c_weight(self):

@@ -542,7 +542,7 @@ def _g_start(gains, lo, nb, x0, z0, nz):
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _g_main(st, m, nb, table, ref, seen, dref, dist, dr, dm, par, has_lag, sums, keep, robot,
-            limits, dynamics, hints, sched, seg_lo, seg_inv, on_ref):
+            limits, dynamics, hints, sched, bp, width, on_ref):
     """Step m of a block: observe sample ``k = m - 1``, the controller and the
     actuator; the plant input goes to row ``_GV`` (the robot moves at once).
 
@@ -551,9 +551,9 @@ def _g_main(st, m, nb, table, ref, seen, dref, dist, dr, dm, par, has_lag, sums,
     ``dynamics`` (bits ``_FILTER``: the derivative filter, ``_ACTUATOR``: rate limit
     and motor lag, ``_STRUCTURE``: the set-point weights, feedforward and filter
     coefficient of each triple, ``_SCHEDULE``: gains interpolated from the block's
-    tables ``sched``, rows ``3*q + gain`` the steps of segment ``q`` starting at
-    ``seg_lo[q]`` of inverse width ``seg_inv[q]``, on the set-point if ``on_ref`` else
-    on the measured output) are constants of each kernel: the compiler drops the parts a
+    tables ``sched``, rows ``3*i + gain`` the gains at breakpoint ``bp[i]``, ``width``
+    the segments' widths, on the set-point if ``on_ref`` else on the measured output)
+    are constants of each kernel: the compiler drops the parts a
     kernel does not have. Within a part, the feature flags are
     selects, not branches: the loop stays one straight line and vectorises.
     ``keep`` keeps the command and |e| of the step for the passes that read them
@@ -596,13 +596,19 @@ def _g_main(st, m, nb, table, ref, seen, dref, dist, dr, dm, par, has_lag, sums,
         # what the integral rule integrates: e, or ki*e under a schedule
         q0, q1, q2 = e, e1, e2
         if dynamics & _SCHEDULE:
-            # the ramps of tuner.schedule.interpolate, in its order of operations
+            # the hats of tuner.schedule.interpolate, in its order of operations
             sig = ref_k if on_ref else ref_k - e
-            for q in range(seg_lo.shape[0]):
-                ramp = min(max((sig - seg_lo[q]) * seg_inv[q], 0.0), 1.0)
-                kp = kp + sched[3 * q, j] * ramp
-                ki = ki + sched[3 * q + 1, j] * ramp
-                kd = kd + sched[3 * q + 2, j] * ramp
+            kp = 0.0
+            ki = 0.0
+            kd = 0.0
+            last = bp.shape[0] - 1
+            for i in range(last + 1):
+                rise = 1.0 if i == 0 else (sig - bp[i - 1]) / width[i - 1]
+                fall = 1.0 if i == last else (bp[i + 1] - sig) / width[i]
+                hat = min(max(min(rise, fall), 0.0), 1.0)
+                kp = kp + sched[3 * i, j] * hat
+                ki = ki + sched[3 * i + 1, j] * hat
+                kd = kd + sched[3 * i + 2, j] * hat
             q0 = ki * e
             q1 = st[_GQ1 + j]
             q2 = st[_GQ2 + j]
@@ -749,7 +755,7 @@ def _make_general_kernel(order, limits, dynamics, hints):
 
     @njit(cache=True, nogil=True, error_model="numpy")
     def kernel(b0, b1, gains, table, ref, seen, dref, dist, dr, dm, par, pm, z0, nd, has_lag,
-               sums, rise, store, acc, xs, es, ws, sched, seg_lo, seg_inv, on_ref):
+               sums, rise, store, acc, xs, es, ws, sched, bp, width, on_ref):
         _ = (robot, nz, limits, dynamics, hints)  # in the body: the closures' cache entries differ
         x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, lo10, lo90 = par
         n_runs = gains.shape[1]
@@ -774,11 +780,11 @@ def _make_general_kernel(order, limits, dynamics, hints):
                     _g_store_x(st, lo, nb, k, xs)
                 if lean:
                     _g_main(st, m, nb, table, ref, seen, dref, dist, dr, dm, par, has_lag,
-                            _NO_SUMS, False, robot, limits, dynamics, hints, tables, seg_lo,
-                            seg_inv, on_ref)
+                            _NO_SUMS, False, robot, limits, dynamics, hints, tables, bp,
+                            width, on_ref)
                 else:
                     _g_main(st, m, nb, table, ref, seen, dref, dist, dr, dm, par, has_lag,
-                            sums, True, robot, limits, dynamics, hints, tables, seg_lo, seg_inv,
+                            sums, True, robot, limits, dynamics, hints, tables, bp, width,
                             on_ref)
                 if store:
                     _g_store_command(st, lo, nb, k, es, ws)
@@ -799,7 +805,7 @@ def _make_general_kernel(order, limits, dynamics, hints):
             iae = st[_GIAE:_GIAE + nb].copy()
             peak_w = st[_GPEAKW:_GPEAKW + nb].copy()
             _g_main(st, n + 1, nb, table, ref, seen, dref, dist, dr, dm, par, has_lag, sums, True,
-                    robot, limits, dynamics, hints, tables, seg_lo, seg_inv, on_ref)
+                    robot, limits, dynamics, hints, tables, bp, width, on_ref)
             st[_GX:_GX + nb] = x_last
             st[_GNSAT:_GNSAT + nb] = n_sat
             st[_GIAE:_GIAE + nb] = iae
@@ -921,15 +927,15 @@ def _as_gain_tables(kp, ki, kd, s):
 
 
 def _schedule_args(tables, s, n_runs):
-    """The kernels' schedule arguments: per segment and gain the table's steps (rows
-    ``3*q + gain``), the segments' starts and inverse widths, and the signal."""
+    """The kernels' schedule arguments: the tables (rows ``3*i + gain``: the gains at
+    breakpoint ``i``), the breakpoints and the segments' widths, and the signal."""
     if not s.scheduled:
         return np.zeros((0, n_runs)), np.zeros(0), np.zeros(0), False
-    seg_lo, seg_inv = segments(s.schedule_breakpoints)
-    steps = np.empty((3 * seg_lo.shape[0], n_runs))
+    bp, width = segments(s.schedule_breakpoints)
+    rows = np.empty((3 * bp.shape[0], n_runs))
     for g, table in enumerate(tables):
-        steps[g::3] = (table[:, 1:] - table[:, :-1]).T
-    return steps, seg_lo, seg_inv, s.schedule_on == "reference"
+        rows[g::3] = table.T
+    return rows, bp, width, s.schedule_signal == "reference"
 
 
 def _run(kp, ki, kd, s, store, sums=_ALL_SUMS, rise=True, hints=None, structure=None):
@@ -1033,7 +1039,7 @@ def simulate(kp: float | ArrayLike, ki: float | ArrayLike, kd: float | ArrayLike
     ----------
     kp, ki, kd : float, or array_like of one value per breakpoint
         Proportional, integral and derivative gains; under a gain schedule
-        (``schedule_on``, :mod:`tuner.schedule`) their tables over the breakpoints.
+        (``schedule_signal``, :mod:`tuner.schedule`) their tables over the breakpoints.
     b, c, kff, kdff, tf : float, optional
         Set-point weights, reference and measured-disturbance feedforward gains,
         derivative filter time constant (s); ``None``: the settings'
@@ -1089,7 +1095,7 @@ def simulate(kp: float | ArrayLike, ki: float | ArrayLike, kd: float | ArrayLike
     gains.update(_structure_in_play(s, structure))
     if margins and s.scheduled:
         raise ValueError("margins: a gain-scheduled loop has margins per frozen operating point; "
-                         "compute them at each breakpoint's gains with schedule_on: none")
+                         "compute them at each breakpoint's gains with schedule_signal: none")
     if margins:
         from tuner.frequency import LTI_RULES, frequency_metrics
 

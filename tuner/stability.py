@@ -306,7 +306,7 @@ def is_linear(settings: SimulationSettings) -> bool:
     """Whether the exact (linear) analysis applies to these settings.
 
     Saturation (``w_max``) and the acceleration limit (``accel_max``) make the
-    loop nonlinear, and a gain schedule (``schedule_on``) time-varying (its frozen
+    loop nonlinear, and a gain schedule (``schedule_signal``) time-varying (its frozen
     operating points: :func:`frozen_stability`); everything else the simulator offers
     is linear.
     """
@@ -323,7 +323,7 @@ def require_linear(settings: SimulationSettings, need: str) -> SimulationSetting
         raise ValueError(f"accel_max: the acceleration limit makes the loop nonlinear; {need} "
                          f"needs accel_max unset (None)")
     if settings.scheduled:
-        raise ValueError(f"schedule_on: a gain schedule makes the loop time-varying; {need} "
+        raise ValueError(f"schedule_signal: a gain schedule makes the loop time-varying; {need} "
                          f"holds per frozen operating point (tuner.stability.frozen_stability)")
     return settings
 
@@ -1222,7 +1222,7 @@ def frozen_stability(kp: ArrayLike, ki: ArrayLike, kd: ArrayLike, *,
     kp, ki, kd : array_like, shape (breakpoints,) or (n, breakpoints)
         Gain tables.
     settings : SimulationSettings
-        A linear loop with ``schedule_on`` set (no saturation).
+        A linear loop with ``schedule_signal`` set (no saturation).
     tf : array_like, optional
         A tuned derivative filter per table, as :func:`spectral_radius` takes it.
 
@@ -1233,14 +1233,14 @@ def frozen_stability(kp: ArrayLike, ki: ArrayLike, kd: ArrayLike, *,
     Examples
     --------
     >>> from tuner.settings import make_settings
-    >>> s = make_settings(schedule_on="reference", schedule_breakpoints=(0.5, 1.5))
+    >>> s = make_settings(schedule_signal="reference", schedule_breakpoints=(0.5, 1.5))
     >>> frozen_stability([10.8, 10.8], [17.7, 17.7], [3.2, 6.0], settings=s).stable.tolist()
     [True, False]
     """
     if not settings.scheduled:
-        raise ValueError("schedule_on: frozen stability is of a gain-scheduled loop; this loop "
+        raise ValueError("schedule_signal: frozen stability is of a gain-scheduled loop; this loop "
                          "has fixed gains (is_stable)")
-    fixed = make_settings(settings, schedule_on="none", schedule_breakpoints=())
+    fixed = make_settings(settings, schedule_signal="none", schedule_breakpoints=())
     tables = np.broadcast_arrays(*(np.asarray(g, dtype=float) for g in (kp, ki, kd)))
     n = len(settings.schedule_breakpoints)
     if tables[0].shape[-1:] != (n,):

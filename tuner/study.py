@@ -24,7 +24,6 @@ from tuner.interrupts import reraised_sigint
 from tuner.io import default_out_dir, output_folder, write_csv, write_json
 from tuner.objective import Scenario
 from tuner.result import FAILED, TuneResult
-from tuner.simulator import simulate
 
 __all__ = ["OPTUNA_FILES", "EngineEntry", "StudyOutcome", "build_objective", "load_study_script",
            "prepare_study", "run_config", "run_study", "validate_any", "versions"]
@@ -52,9 +51,12 @@ class StudyOutcome:
 
 def build_objective(cfg, settings):
     """The :class:`~tuner.objective.Objective` a validated config describes."""
-    scenarios = [Scenario(sc.name, settings[sc.name], sc.weight) for sc in cfg.scenarios]
+    scenarios = [Scenario(sc.name, settings[sc.name], sc.weight, sc.operating_point)
+                 for sc in cfg.scenarios]
     return cfg.objective.to_objective(scenarios, bounds=cfg.box(settings).bounds,
-                                      fixed=cfg.fixed.as_dict(), tune=cfg.tune)
+                                      fixed=cfg.fixed.as_dict(), tune=cfg.tune,
+                                      schedule=None if cfg.schedule is None
+                                      else cfg.schedule.to_schedule())
 
 
 def _reference(cfg):
@@ -258,9 +260,11 @@ def run_study(path, out_dir=None, *, resume=False, workers=1, force=False, progr
     StudyOutcome
     """
     cfg, objective, engines = prepare_study(path, out_dir, workers=workers)
-    if resume and out_dir is None:
+    if resume and out_dir is None and cfg.output.dir is None:
         raise InputError("--resume needs --out DIR naming the interrupted run's folder")
-    out = Path(out_dir) if out_dir is not None else default_out_dir(cfg.name)
+    # --out, else the config's output.dir, else a new runs/<name>-<timestamp>/
+    given = out_dir if out_dir is not None else cfg.output.dir
+    out = Path(given) if given is not None else default_out_dir(cfg.name)
     if resume:
         _check_stored(engines, out)
     with output_folder(out, force=force, resume=resume):
@@ -341,7 +345,7 @@ def _runs(objective, reference, results):
     # the reference gains' column is named by the config key ("reference")
     sources = [("reference", reference["label"], reference["gains"])] + [
         (r.label, r.label, r.gains) for r in results if r.gains]
-    return [_Run(column, label, sc.name, simulate(g["kp"], g["ki"], g["kd"], settings=sc.settings))
+    return [_Run(column, label, sc.name, objective.simulate_scenario(g, sc))
             for sc in objective.scenarios for column, label, g in sources]
 
 

@@ -117,11 +117,16 @@ def tunes_only(*names):
     ``kdff``, ``tf``) are held at their neutral value (the one-degree-of-freedom
     PID), moved into their bounds, while the engine tunes the rest; the result says
     which it held, and is at best ``suboptimal``: it is not the optimum of the
-    problem asked. The wrapper's ``tunes`` attribute names what the engine tunes.
+    problem asked. A gain schedule is held flat: the engine tunes one triple for every
+    breakpoint (:meth:`~tuner.objective.Objective.flat`), and the result is that flat
+    table in the scheduled problem, saying so. The wrapper's ``tunes`` attribute names
+    what the engine tunes.
     """
     def decorate(tune):
         @functools.wraps(tune)
         def wrapper(self, objective, progress=None):
+            if objective.schedule is not None:
+                return _flat_schedule(self, objective, wrapper(self, objective.flat(), progress))
             held = {p: min(max(NEUTRAL_STRUCTURE[p], objective.bounds[p][0]),
                            objective.bounds[p][1])
                     for p in objective.tuned if p not in names}
@@ -139,6 +144,25 @@ def tunes_only(*names):
         return wrapper
 
     return decorate
+
+
+def _flat_schedule(engine, objective, result):
+    """``result`` of the flat problem as the scheduled ``objective``'s answer: its triple at
+    every breakpoint, re-evaluated there; at best ``suboptimal``."""
+    note = (f"held the schedule flat: {engine.name} tunes one gain triple, used at every "
+            "breakpoint")
+    message = f"{note}; {result.message}" if result.message else note
+    if not result.gains:
+        return dataclasses.replace(result, message=message)
+    tracker = Tracker(objective)
+    z = objective.free_vector(result.gains)
+    tracker.evaluate(z[None, :])
+    tracker.evaluations = result.evaluations
+    tracker.trace = list(result.trace)
+    tracker.started -= result.wall_time_s
+    status = SUBOPTIMAL if result.status == OK else result.status
+    return finish(tracker, engine.name, result.settings, result.seed, z=z, status=status,
+                  message=message, extra=result.extra)
 
 
 #: The decorator of the engines that tune the three gains only.
@@ -178,8 +202,9 @@ class Tracker:
         if ev.cost[i] < self.best_cost:
             self.best_cost = float(ev.cost[i])
             self.best_z = z[i].copy()
-            kp, ki, kd = self.objective.full(self.best_z)
-            self.path.append((self.evaluations, float(kp[0]), float(ki[0]), float(kd[0])))
+            # a schedule's path is that of its first breakpoint's gains
+            kp, ki, kd = (np.ravel(g)[0] for g in self.objective.full(self.best_z))
+            self.path.append((self.evaluations, float(kp), float(ki), float(kd)))
         self.trace.append((self.evaluations, self.best_cost))
         if self._progress is not None:
             self._progress(self.evaluations, self.best_cost)
@@ -296,9 +321,19 @@ def _instability(objective, z):
     """Why a point is unstable, in words: the spectral radius where the loop is linear."""
     from tuner.stability import is_linear, spectral_radius
 
-    kp, ki, kd = objective.full(np.atleast_2d(z))
+    tables = objective.full(np.atleast_2d(z))
     for sc in objective.scenarios:
-        if is_linear(sc.settings):
+        kp, ki, kd = objective.scenario_gains(*tables, sc)
+        if sc.settings.scheduled:
+            from tuner.stability import frozen_stability
+
+            frozen = frozen_stability(kp[0], ki[0], kd[0], settings=sc.settings)
+            if not frozen.all_stable:
+                at = int(np.argmax(frozen.spectral_radius))
+                return (f"unstable at a frozen operating point (spectral radius "
+                        f"{frozen.spectral_radius[at]:.6g} at breakpoint {frozen.breakpoints[at]:g} "
+                        f"in scenario {sc.name!r})")
+        elif is_linear(sc.settings):
             rho = float(np.asarray(spectral_radius(kp, ki, kd, settings=sc.settings)).ravel()[0])
             if rho >= 1.0:
                 return f"unstable (spectral radius {rho:.6g} in scenario {sc.name!r})"

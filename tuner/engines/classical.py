@@ -155,7 +155,8 @@ def first_order_model(settings, order=1):
         if np.any(np.abs(poles) < 1e-12):
             # velocity gain of k/s * rest: lim s->0 s*G(s)
             den_s = np.polydiv(den, [1.0, 0.0])[0]
-            k_raw = float(np.polyval(num, 0.0) / np.polyval(den_s, 0.0))
+            with np.errstate(divide="ignore", invalid="ignore"):  # a double integrator
+                k_raw = float(np.polyval(num, 0.0) / np.polyval(den_s, 0.0))
     poles, zeros = _real(poles), _real(zeros)
     if poles is None or zeros is None:
         return None
