@@ -18,6 +18,7 @@ STUDIES = {
     "numerics": "tuner.studies.numerics",
     "robot_from_data": "tuner.studies.robot_from_data",
     "plants": "tuner.studies.plants",
+    "gain_schedule": "tuner.studies.gain_schedule",
 }
 
 
