@@ -298,6 +298,22 @@ output: {{dir: {tmp_path / 'out'}, plots: false}}
     assert {f"kd[{i}]" for i in range(3)} <= set(best)
     report = (tmp_path / "out" / "report.md").read_text()
     assert "(at the breakpoints)" in report
+    # tuner export carries the table; the step takes the operating point
+    from tuner.cli import main
+    from tuner.loop import loop_inputs
+
+    out = tmp_path / "pid.py"
+    assert main(["export", str(tmp_path / "out" / "results.json"), "--format", "python",
+                 "--out", str(out)]) in (0, None)
+    ns = {}
+    exec(out.read_text(), ns)
+    assert ns["SCHEDULE_SIGNAL"] == "operating_point" and ns["KD_2"] == best["kd[2]"]
+    s = _lateral(8.0)
+    want = simulate(best["kp[1]"], 0.0, best["kd[1]"], settings=s)
+    pid, inp = ns["PID"](), loop_inputs(s)
+    # the exported step on the simulated measurements gives the simulated commands
+    ws = [pid.step_rm(inp.ref[k], want.x[k], 8.0) for k in range(s.steps + 1)]
+    assert np.max(np.abs(np.array(ws) - want.w)) <= 1e-12 * np.max(np.abs(want.w))
 
 
 @pytest.mark.parametrize("doc,match", [
@@ -316,3 +332,123 @@ def test_bad_schedule_config_names_the_key(tmp_path, doc, match):
     with pytest.raises((ConfigError, InputError), match=match):
         prepare_study(cfg)
     assert not (tmp_path / "runs").exists()
+
+
+# -- exports ------------------------------------------------------------------------------
+
+import shutil  # noqa: E402
+import subprocess  # noqa: E402
+
+from tuner.export import export_text  # noqa: E402
+from tuner.loop import loop_inputs  # noqa: E402
+
+_CC = shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
+_TABLE = {"kp[0]": 6.0, "kp[1]": 10.8, "kp[2]": 14.0, "ki[0]": 8.0, "ki[1]": 17.7,
+          "ki[2]": 12.0, "kd[0]": 1.0, "kd[1]": 3.2, "kd[2]": 2.0}
+_EXPORTS = [("reference", {}), ("measurement", dict(w_max=9.0)),
+            ("reference", dict(w_max=9.0, anti_windup="back-calculation", tracking_time=0.2)),
+            ("measurement", dict(derivative_filter=0.03, integral="trapezoid", b=0.5))]
+
+
+def _export_case(signal, extra):
+    extra = dict(extra)
+    structure = {k: extra.pop(k) for k in ("b",) if k in extra}
+    s = make_settings(reference_shape="sine", ref=1.0, sine_amplitude=0.5, sine_frequency=0.15,
+                      horizon=8.0, schedule_signal=signal, schedule_breakpoints=(0.6, 1.0, 1.4),
+                      **extra)
+    return s, structure
+
+
+def _tables():
+    return tuple([_TABLE[f"{g}[{i}]"] for i in range(3)] for g in ("kp", "ki", "kd"))
+
+
+@pytest.mark.parametrize("signal,extra", _EXPORTS)
+def test_python_export_of_a_schedule_is_the_simulator(signal, extra):
+    s, structure = _export_case(signal, extra)
+    ns = {}
+    exec(export_text("python", {**_TABLE, **structure}, s), ns)
+    assert ns["TAKES_REFERENCE"] and ns["SCHEDULE_SIGNAL"] == signal and ns["BP_2"] == 1.4
+    pid = ns["PID"]()
+    want = simulate(*_tables(), settings=s, **structure)
+    inp = loop_inputs(s)
+    x, xs, ws = s.x0, [], []
+    for k in range(s.steps + 1):
+        w = pid.step_rm(inp.ref[k], x)
+        xs.append(x)
+        ws.append(pid.w)
+        x = x + w * s.r * s.dt_kin
+    # the header's guarantee, 1e-12 relative (exact but for the clamped steps' rounding)
+    assert np.max(np.abs(np.array(xs) - want.x)) <= 1e-12 * np.max(np.abs(want.x))
+    assert np.max(np.abs(np.array(ws) - want.w)) <= 1e-12 * np.max(np.abs(want.w))
+
+
+def test_python_export_on_the_operating_point_takes_it_as_an_argument():
+    sched = GainSchedule("operating_point", (0.6, 1.0, 1.4))
+    s = make_settings(horizon=8.0)
+    ns = {}
+    exec(export_text("python", _TABLE, s, schedule=sched), ns)
+    for point in (0.6, 0.8, 1.25, 2.0):
+        pid = ns["PID"]()
+        gains = [float(np.interp(point, sched.breakpoints, t)) for t in _tables()]
+        want = simulate(*gains, settings=s)
+        x, ws = s.x0, []
+        for k in range(s.steps + 1):
+            w = pid.step(1.0 - x, point)
+            ws.append(pid.w)
+            x = x + w * s.r * s.dt_kin
+        # the integral of ki*e against ki times the integral of e: equal to rounding
+        assert np.max(np.abs(np.array(ws) - want.w)) <= 1e-12 * np.max(np.abs(want.w))
+
+
+def test_exports_without_a_schedule_form_refuse_it():
+    s, _ = _export_case("reference", {})
+    for fmt, match in (("ros2", "control_toolbox"), ("control", "time-invariant")):
+        with pytest.raises(ValueError, match=match):
+            export_text(fmt, _TABLE, s)
+    with pytest.raises(ValueError, match=r"gains: missing kd\[2\]"):
+        export_text("python", {k: v for k, v in _TABLE.items() if k != "kd[2]"}, s)
+    with pytest.raises(ValueError, match="gains: unknown key 'kd' under a gain schedule"):
+        export_text("python", {"kp": 1.0, "ki": 1.0, "kd": 1.0}, s)
+
+
+_HARNESS = r"""
+#include <stdio.h>
+#include "tuner_pid.h"
+int main(void)
+{
+    long n, k;
+    double x, r, dt, ref, w;
+    tuner_pid c;
+    if (scanf("%ld %lf %lf %lf", &n, &x, &r, &dt) != 4) return 1;
+    tuner_pid_init(&c);
+    for (k = 0; k <= n; k++) {
+        if (scanf("%lf", &ref) != 1) return 1;
+        w = tuner_pid_step_rm(&c, ref, x);
+        printf("%.17g %.17g\n", x, c.w);
+        x = x + w * r * dt;
+    }
+    return 0;
+}
+"""
+
+
+@pytest.mark.skipif(_CC is None, reason="no C compiler (cc, gcc or clang) on PATH")
+@pytest.mark.parametrize("signal,extra", _EXPORTS[:3])
+def test_c_export_of_a_schedule_is_the_simulator(signal, extra, tmp_path):
+    s, structure = _export_case(signal, extra)
+    (tmp_path / "tuner_pid.h").write_text(export_text("c", {**_TABLE, **structure}, s))
+    (tmp_path / "harness.c").write_text(_HARNESS)
+    exe = tmp_path / "harness"
+    proc = subprocess.run([_CC, "-std=c99", "-Wall", "-Werror", "-ffp-contract=off", "-O2",
+                           "-o", str(exe), str(tmp_path / "harness.c")], capture_output=True,
+                          text=True)
+    assert proc.returncode == 0, proc.stderr
+    inp = loop_inputs(s)
+    lines = [f"{s.steps} {s.x0!r} {s.r!r} {s.dt_kin!r}"] + [f"{float(a)!r}" for a in inp.ref]
+    out = subprocess.run([str(exe)], input="\n".join(lines) + "\n", capture_output=True,
+                         text=True, check=True)
+    got = np.loadtxt(out.stdout.splitlines(), ndmin=2)
+    want = simulate(*_tables(), settings=s, **structure)
+    assert np.max(np.abs(got[:, 0] - want.x)) <= 1e-12 * np.max(np.abs(want.x))
+    assert np.max(np.abs(got[:, 1] - want.w)) <= 1e-12 * np.max(np.abs(want.w))

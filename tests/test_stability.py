@@ -461,3 +461,26 @@ def test_kernel_decides_ki_zero_itself():
     rho = _reference_radius(kp, ki, kd)
     clear = (np.abs(rho - 1.0) > 1e-9) & (code != 2)
     assert np.array_equal(code[clear] == 1, rho[clear] < 1.0)
+
+
+def test_a_saturated_loop_unstable_about_its_set_point_is_priced_unstable():
+    """Saturation keeps the simulation bounded (a limit cycle about the set-point), but the
+    equilibrium is that of the linear loop, where the limit is inactive: the objective
+    prices the point as unstable, as it does without the limit."""
+    from tuner import simulate
+    from tuner.objective import UNSTABLE_PENALTY, Objective, Scenario
+    from tuner.stability import small_signal
+
+    lag3 = {"tf": {"num": [1.0], "den": [1.0, 3.0, 3.0, 1.0]}}
+    s = make_settings(plant=lag3, h=0.05, horizon=60.0, w_max=1.5)
+    gains = (12.0, 1.0, 0.0)  # beyond the ultimate gain 8 of 1/(s + 1)^3
+    assert small_signal(s).w_max is None and small_signal(small_signal(s)) == small_signal(s)
+    assert spectral_radius(*gains, settings=small_signal(s)) > 1.0
+    res = simulate(*gains, settings=s)
+    assert not res.metrics.diverged and np.max(np.abs(res.x)) < 10  # bounded: it cycles
+    tail = res.x[-400:]
+    assert np.ptp(tail) > 0.1  # and never settles
+    obj = Objective([Scenario("step", s)], weights={"iae": 1.0})
+    ev = obj.evaluate(np.array([gains, (1.0, 0.3, 0.0)]))
+    assert ev.stable.tolist() == [False, True]
+    assert ev.cost[0] >= UNSTABLE_PENALTY > ev.cost[1]

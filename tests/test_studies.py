@@ -592,3 +592,39 @@ def test_a_study_runs_as_a_module(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "tuner.studies.p_vs_pid", "--help"],
                           capture_output=True, text=True, cwd=tmp_path)
     assert proc.returncode == 0 and "p_vs_pid" in proc.stdout
+
+
+def test_gain_schedule_study_runs_the_shipped_config(tmp_path):
+    """configs/gain_schedule.yaml as shipped (about 10 s): the schedule beats the fixed
+    gains at the tuning speeds and at the held-out speeds between the breakpoints, and
+    every number in the report is recomputed from the gains it states."""
+    from tuner import simulate
+    from tuner.schedule import interpolate
+
+    outcome = run_config(ROOT / "configs" / "gain_schedule.yaml", tmp_path / "out")
+    doc = outcome.results
+    designs = {d["name"]: d for d in doc["designs"]}
+    assert set(designs) == {"fixed", "scheduled", "python-control"}
+    for part in (False, True):
+        total = {n: sum(p["metrics"]["iae"] for p in d["per_speed"].values()
+                        if p["held_out"] == part) for n, d in designs.items()}
+        assert total["scheduled"] < 0.9 * total["fixed"]
+    bp = doc["breakpoints"]
+    sched = designs["scheduled"]
+    mod = get_study("gain_schedule")
+    cfg, settings = mod.load(ROOT / "configs" / "gain_schedule.yaml")
+    for p in sched["per_speed"].values():
+        # the interpolated table, independently of the study's own helper
+        kd = np.interp(p["speed"], bp, [sched["gains"][f"kd[{i}]"] for i in range(len(bp))])
+        assert p["gains"]["kd"] == pytest.approx(kd, rel=1e-12)
+        assert float(interpolate(bp, [sched["gains"][f"kd[{i}]"] for i in range(len(bp))],
+                                 p["speed"])) == p["gains"]["kd"]
+        res = simulate(p["gains"]["kp"], 0.0, p["gains"]["kd"], settings=settings[p["speed"]])
+        assert res.metrics.iae == pytest.approx(p["metrics"]["iae"], rel=1e-12)
+    # python-control's formula, kp = omega^2 l / v^2 with omega 2, l 3
+    pc = designs["python-control"]["per_speed"]["v8"]["gains"]
+    assert pc["kp"] == pytest.approx(4 * 3 / 64) and pc["kd"] == pytest.approx(2 * 0.5 * 2 * 3 / 64)
+    for name in ("gains", "responses"):
+        assert _png_ok(outcome.out_dir / f"{name}.png")
+    assert "held out" in (outcome.out_dir / "report.md").read_text()
+    assert (outcome.out_dir / "table.csv").read_text().count("\n") == 1 + 3 * 7

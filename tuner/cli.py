@@ -532,7 +532,7 @@ def _cmd_export(args):
         return _export_relay(args, settings)
     gains = {g: getattr(args, g) for g in ("kp", "ki", "kd")}
     given = [g for g, v in gains.items() if v is not None]
-    provenance = None
+    provenance = schedule = None
     if args.results is not None:
         if given:
             raise InputError(f"--{given[0]}: give a results file or --kp/--ki/--kd, not both")
@@ -543,6 +543,7 @@ def _cmd_export(args):
         src = load_results(args.results, engine=args.engine, scenario=args.scenario_name,
                            force=args.force)
         gains, settings, provenance = src.gains, src.settings, src.provenance
+        schedule = src.schedule
     else:
         for dest, flag in (("engine", "--engine"), ("scenario_name", "--scenario-name")):
             if getattr(args, dest) is not None:
@@ -554,7 +555,8 @@ def _cmd_export(args):
     try:
         if provenance is None and not args.force:
             _refuse_unstable(gains, settings)
-        text = export_text(args.format, gains, settings, provenance=provenance)
+        text = export_text(args.format, gains, settings, provenance=provenance,
+                           schedule=schedule)
     except InputError:
         raise
     except (TypeError, ValueError) as exc:

@@ -17,8 +17,9 @@ Failure is priced, never NaN:
 
 * a settling time that is never reached counts as the horizon (the least it
   could be);
-* a gain triple that is unstable by the exact test (linear scenarios, see
-  :mod:`tuner.stability`) or whose simulation diverged costs
+* a gain triple that is unstable by the exact test (see :mod:`tuner.stability`; about
+  the set-point where the loop saturates, :func:`tuner.stability.small_signal`) or whose
+  simulation diverged costs
   ``UNSTABLE_PENALTY * (1 + excess)``, ``excess`` being how far the spectral
   radius exceeds 1 (0 where only the simulation is available), so that
   optimisers still see which way is back;
@@ -913,12 +914,14 @@ def _exact_stability(kp, ki, kd, s, tf=None):
     """Exact stability where the loop is linear, and how far unstable points are out.
 
     Returns ``(stable, excess)``: ``excess`` is the spectral radius minus 1 at
-    unstable points (0 elsewhere). Nonlinear settings (saturation, acceleration
-    limit) have no exact test: every point counts as stable there and only the
-    simulation's divergence flag prices failure. A gain schedule on a signal is
-    stable here if every frozen breakpoint is (the worst excess).
+    unstable points (0 elsewhere). With saturation or an acceleration limit the test
+    is local, of the set-point's equilibrium (:func:`tuner.stability.small_signal`: the
+    limits inactive about it): a loop unstable there never settles (it limit-cycles
+    or diverges) even where its simulation stays bounded; it is no proof of stability
+    for large signals, which the simulation's divergence flag prices. A gain schedule
+    on a signal is stable here if every frozen breakpoint is (the worst excess).
     """
-    from tuner.stability import is_linear, is_stable, spectral_radius
+    from tuner.stability import is_linear, is_stable, small_signal, spectral_radius
 
     if s.scheduled:
         flat, n, m = _frozen_points(kp, ki, kd, tf, s)
@@ -926,7 +929,7 @@ def _exact_stability(kp, ki, kd, s, tf=None):
         return stable.reshape(n, m).all(axis=1), excess.reshape(n, m).max(axis=1)
     n = kp.shape[0]
     if not is_linear(s):
-        return np.ones(n, dtype=bool), np.zeros(n)
+        s = small_signal(s)
     stable = np.asarray(is_stable(kp, ki, kd, settings=s, tf=tf), dtype=bool).reshape(n)
     excess = np.zeros(n)
     if not stable.all():

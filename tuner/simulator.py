@@ -1080,9 +1080,10 @@ def simulate(kp: float | ArrayLike, ki: float | ArrayLike, kd: float | ArrayLike
                 raise TypeError(f"{name}: a gain schedule takes one value per breakpoint "
                                 f"({len(s.schedule_breakpoints)})")
             raise TypeError(f"{name}: simulate takes scalars; use simulate_many for arrays")
-    if s.scheduled:
-        kp, ki, kd = ([g] for g in (kp, ki, kd))
-    kp_a, ki_a, kd_a, p, acc, xs, es, ws = _run(kp, ki, kd, s, True, structure=structure)
+    # one run: a schedule's tables as one row each
+    one: tuple[Any, Any, Any] = ([kp], [ki], [kd]) if s.scheduled else (kp, ki, kd)
+    kp_a, ki_a, kd_a, p, acc, xs, es, ws = _run(one[0], one[1], one[2], s, True,
+                                                structure=structure)
     t = np.arange(s.steps + 1) * s.h
     saturation = acc[0, ACC.index("n_sat")] / s.steps
     metrics = compute_metrics(t, xs[0], p.loop.inputs.ref, ws[0], band=s.band, convention=s.convention,

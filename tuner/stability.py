@@ -58,6 +58,7 @@ __all__ = [
     "gain_margin",
     "is_linear",
     "is_stable",
+    "small_signal",
     "loop_gain_margin",
     "loop_spectral_radius",
     "monodromy",
@@ -326,6 +327,26 @@ def require_linear(settings: SimulationSettings, need: str) -> SimulationSetting
         raise ValueError(f"schedule_signal: a gain schedule makes the loop time-varying; {need} "
                          f"holds per frozen operating point (tuner.stability.frozen_stability)")
     return settings
+
+
+def small_signal(settings: SimulationSettings) -> SimulationSettings:
+    """The loop about its set-point's equilibrium: ``settings`` without saturation and
+    acceleration limit, which are inactive for small deviations from it (where the
+    steady-state command lies within the limits).
+
+    Its exact stability is the local stability of the saturated loop: unstable there,
+    the loop never settles, whatever its simulation shows; stable there, large
+    deviations may still wind up or cycle (the simulation tells).
+
+    Examples
+    --------
+    >>> from tuner.settings import make_settings
+    >>> small_signal(make_settings(w_max=10.0)).w_max is None
+    True
+    """
+    if settings.w_max is None and settings.accel_max is None:
+        return settings
+    return make_settings(settings, w_max=None, accel_max=None)
 
 
 def _linear_settings(settings, overrides):

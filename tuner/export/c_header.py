@@ -67,17 +67,24 @@ def c_define(name, value, comment, prefix="TUNER_PID_"):
 
 def _defines(c):
     s = c.settings
+    if c.schedule is not None:
+        gains = [c_define("SCHEDULE_SIGNAL", f'"{c.schedule.signal}"', "the gains follow it")]
+        gains += [c_define(name, c_number(value), note)
+                  for name, value, note in c.schedule_constants()]
+    else:
+        gains = [c_define("KP", c_number(c.kp), "proportional gain"),
+                 c_define("KI", c_number(c.ki), "integral gain"),
+                 c_define("KD", c_number(c.kd), "derivative gain")]
     out = [
-        c_define("KP", c_number(c.kp), "proportional gain"),
-        c_define("KI", c_number(c.ki), "integral gain"),
-        c_define("KD", c_number(c.kd), "derivative gain"),
+        *gains,
         c_define("H", c_number(s.h), "controller step (s): call the step every H seconds"),
         c_define("INTEGRAL", f'"{s.integral}"', "integral rule"),
         c_define("DERIVATIVE", f'"{s.derivative}"', "derivative rule"),
         c_define("DERIVATIVE_ON_MEASUREMENT", int(c.on_measurement), "derivative of -y"),
         c_define("TAKES_REFERENCE", int(c.takes_reference),
                 f"1: use tuner_pid_step_rm(c, {', '.join(c.step_arguments())})"
-                if c.takes_reference else "0: use tuner_pid_step(c, error)"),
+                if c.takes_reference else
+                f"0: use tuner_pid_step(c, {', '.join(c.step_arguments())})"),
         c_define("TAKES_DISTURBANCE", int(c.takes_disturbance),
                 "1: tuner_pid_step_rm also takes the measured disturbance"),
         *[c_define(name, c_number(value), note) for name, value, note in c.structure_constants()],
@@ -120,6 +127,8 @@ def _struct(c):
            "    int m;          /* stencil row of the next step, 1 .. TUNER_PID_STENCIL_ROWS */",
            "    double e1, e2;  /* the errors of the two previous steps, e_(m-1) and e_(m-2) */",
            "    double s;       /* running sum S of the integral rule (Simpson prefix sum) */"]
+    if c.schedule is not None:
+        out.append("    double q1, q2;  /* ki*e of the two previous steps (the scheduled integral) */")
     if "r1" in c.state_fields():
         out.append("    double r1, r2;  /* the references of the two previous steps */")
     if c.has_filter:
@@ -154,9 +163,10 @@ def _step(c):
                "{",
                "    const double e = reference - measurement;"]
     else:
+        args = ", ".join(f"double {a}" for a in c.step_arguments())
         out = ["/* One controller step: the error e_m = reference - measurement -> the command.",
                " * (With derivative on measurement tuner_pid_step_rm replaces it.) */",
-               "static inline double tuner_pid_step(tuner_pid *c, double error)",
+               f"static inline double tuner_pid_step(tuner_pid *c, {args})",
                "{",
                "    const double e = error;"]
     return out + render_statements(c.step_statements(), _C, c_expression, "    ") + ["}"]
@@ -175,7 +185,7 @@ def render(c):
              "",
              *_struct(c),
              ""]
-    if c.has_saturation or c.dw_max is not None:
+    if c.has_saturation or c.dw_max is not None or c.schedule is not None:
         lines += ["/* lo <= v <= hi by comparisons: no libm, the simulator's min(max(v, lo), hi) */",
                   "static inline double tuner_pid_clip_(double v, double lo, double hi)",
                   "{",
@@ -187,7 +197,7 @@ def render(c):
 
 
 @documented
-def c_source(gains, settings=None, *, provenance=None):
+def c_source(gains, settings=None, *, provenance=None, schedule=None):
     """The controller as a self-contained C99 header.
 
     {shared}
@@ -199,4 +209,4 @@ def c_source(gains, settings=None, *, provenance=None):
     >>> "double tuner_pid_step(tuner_pid *c, double error)" in text
     True
     """
-    return render(controller(gains, settings, provenance))
+    return render(controller(gains, settings, provenance, schedule))

@@ -116,6 +116,10 @@ def render(c):
     ValueError
         The loop is not linear (saturation or a rate limit; names the setting).
     """
+    if c.schedule is not None:
+        raise ValueError("gains: a python-control system is linear time-invariant, so a gain "
+                         "schedule has no form in it; export it as C or Python (which carry the "
+                         "table), or one frozen breakpoint's gains")
     gains = {"kp": c.kp, "ki": c.ki, "kd": c.kd}
     s = c.settings
     if PERIOD[s.integral] != 1:
@@ -269,7 +273,7 @@ def _render_lifted(c, gains, s):
     return "\n".join(lines)
 
 
-def control_source(gains, settings=None, *, provenance=None):
+def control_source(gains, settings=None, *, provenance=None, schedule=None):
     """The controller and closed loop as a python-control module (``--format control``).
 
     Parameters
@@ -301,4 +305,4 @@ def control_source(gains, settings=None, *, provenance=None):
     """
     from tuner.export.controller import controller
 
-    return render(controller(gains, settings, provenance))
+    return render(controller(gains, settings, provenance, schedule))

@@ -36,6 +36,7 @@ from tuner.numerics import PERIOD, STEADY_FROM, filter_coefficient, stencil_tabl
 from tuner.settings import SimulationSettings, make_settings
 from tuner.simulator import back_calculation_gains
 from tuner.defaults import GAINS, STRUCTURE_PARAMETERS
+from tuner.schedule import GainSchedule, parameter_name, segments
 
 __all__ = ["Controller", "controller", "export_settings", "gain_values", "render_statements"]
 
@@ -62,7 +63,11 @@ class Controller:
     dw_max : float or None
         Largest change of the applied command per controller step (``accel_max*dt_kin``).
     margin : StabilityMargin
+        Of the loop; under a gain schedule the smallest over the frozen breakpoints.
     provenance : Provenance or None
+    schedule : GainSchedule or None
+        The gains' schedule (:mod:`tuner.schedule`); ``kp``, ``ki``, ``kd`` are then
+        tuples, one value per breakpoint.
     """
 
     kp: float
@@ -76,6 +81,7 @@ class Controller:
     dw_max: float | None
     margin: StabilityMargin
     provenance: Provenance | None = None
+    schedule: GainSchedule | None = None
 
     @property
     def h(self):
@@ -103,8 +109,10 @@ class Controller:
     @property
     def takes_reference(self):
         """The step takes the reference and the measurement (derivative on the
-        measurement, set-point weights or reference feedforward), not the error."""
-        return self.on_measurement or self.settings.two_degrees
+        measurement, set-point weights, reference feedforward, a schedule on a signal),
+        not the error."""
+        return (self.on_measurement or self.settings.two_degrees
+                or (self.schedule is not None and self.schedule.runtime))
 
     @property
     def takes_disturbance(self):
@@ -121,14 +129,34 @@ class Controller:
         """Back-calculation time constant ``Tt`` in effect (s), or None."""
         if self.anti_windup != "back-calculation" or self.kb == 0.0:
             return None
+        if self.schedule is not None:  # kb = h/Tt: the integral carries ki
+            return self.settings.tracking_time
         return self.h / (self.kb * self.ki)
 
     def step_arguments(self):
         """The exported step's inputs besides the state: ``("error",)``, or
-        ``("reference", "measurement")`` and ``"disturbance"`` where it is fed forward."""
+        ``("reference", "measurement")`` and ``"disturbance"`` where it is fed forward;
+        and ``"operating_point"`` last for gains scheduled on it."""
+        point = (("operating_point",) if self.schedule is not None
+                 and self.schedule.signal == "operating_point" else ())
         if not self.takes_reference:
-            return ("error",)
-        return ("reference", "measurement") + (("disturbance",) if self.takes_disturbance else ())
+            return ("error",) + point
+        return (("reference", "measurement") + (("disturbance",) if self.takes_disturbance
+                                                else ()) + point)
+
+    def schedule_constants(self):
+        """``(NAME, value, comment)`` of the schedule: breakpoints ``BP_i``, segment widths
+        ``BW_i`` and the gains ``KP_i``, ``KI_i``, ``KD_i`` at each breakpoint."""
+        if self.schedule is None:
+            return []
+        bp, width = segments(self.schedule.breakpoints)
+        out = [(f"BP_{i}", float(v), f"breakpoint {i} of the {self.schedule.signal}")
+               for i, v in enumerate(bp)]
+        out += [(f"BW_{i}", float(v), f"BP_{i + 1} - BP_{i}") for i, v in enumerate(width)]
+        for name, table in (("KP", self.kp), ("KI", self.ki), ("KD", self.kd)):
+            out += [(f"{name}_{i}", float(v), f"{name.lower()} at BP_{i}")
+                    for i, v in enumerate(table)]
+        return out
 
     def structure_constants(self):
         """``(NAME, value, comment)`` of the 2-DOF weights and feedforward gains the step
@@ -162,7 +190,7 @@ class Controller:
     def state_fields(self):
         """The controller's state besides the row counter ``m``, in declaration order
         (every field starts at 0)."""
-        fields = ["e1", "e2", "s"]
+        fields = ["e1", "e2", "s"] + (["q1", "q2"] if self.schedule is not None else [])
         fields += ["r1", "r2"] if self.on_measurement or self.weights_derivative else []
         fields += ["df"] if self.has_filter else []
         fields += ["aw"] if self.anti_windup != "none" else []
@@ -188,11 +216,19 @@ class Controller:
         ``("comment", text)``; ``("advance",)`` the row counter to the next step's
         row; ``("return", expr)``.
         """
-        out = [("row",),
-               ("const", "s", ".s + k[0] * e + k[1] * .e1 + k[2] * .e2"),
-               ("const", "integ", "s + k[3] * e + k[4] * .e1 + k[5] * .e2"),
-               ("var", "deriv", "k[6] * e + k[7] * .e1 + k[8] * .e2"),
-               ("declare", ("u", "w") if self.has_saturation else ("w",))]
+        out = [("row",)]
+        gain = {"kp": "$KP", "ki": "$KI * ", "kd": "$KD"}
+        q = ("e", ".e1", ".e2")
+        if self.schedule is not None:
+            # the gains at the signal, and the integral of ki*e (tuner.schedule)
+            out += self._interpolation()
+            out.append(("const", "q", "ki * e"))
+            gain, q = {"kp": "kp", "ki": "", "kd": "kd"}, ("q", ".q1", ".q2")
+        out += [("const", "s", f".s + k[0] * {q[0]} + k[1] * {q[1]} + k[2] * {q[2]}"),
+                ("const", "integ", f"s + k[3] * {q[0]} + k[4] * {q[1]} + k[5] * {q[2]}"),
+                ("var", "deriv", "k[6] * e + k[7] * .e1 + k[8] * .e2"),
+                ("declare", ("u", "w") if self.has_saturation else ("w",))]
+        kp, ki, kd = gain["kp"], gain["ki"], gain["kd"]
         # the 2-DOF terms the step has are the constants it defines
         constants = {name for name, _, _ in self.structure_constants()}
         if self.on_measurement:
@@ -216,20 +252,23 @@ class Controller:
         if self.has_saturation:
             integral = "(integ + .aw)" if self.anti_windup != "none" else "integ"
             command = "clip(u, -$W_MAX, $W_MAX)"
-            out += [("set", "u", f"$KP * {error} + $KI * {integral} + $KD * deriv{ff}"),
+            out += [("set", "u", f"{kp} * {error} + {ki}{integral} + {kd} * deriv{ff}"),
                     ("set", "w", command)]
             if self.anti_windup == "clamping":
                 out += [("if", "w != u and u * e > 0.0", [
                             ("comment", "clamping: hold the effective integral where it was"),
                             ("sub", ".aw", "integ - .i_prev"),
-                            ("set", "u", f"$KP * {error} + $KI * (integ + .aw) + $KD * deriv{ff}"),
+                            ("set", "u",
+                             f"{kp} * {error} + {ki}(integ + .aw) + {kd} * deriv{ff}"),
                             ("set", "w", command)]),
                         ("set", ".i_prev", "integ")]
             elif self.anti_windup == "back-calculation":
                 out.append(("add", ".aw", "$KB * (w - u)"))
         else:
-            out.append(("set", "w", f"$KP * {error} + $KI * integ + $KD * deriv{ff}"))
+            out.append(("set", "w", f"{kp} * {error} + {ki}integ + {kd} * deriv{ff}"))
         out += [("set", ".s", "s"), ("set", ".e2", ".e1"), ("set", ".e1", "e")]
+        if self.schedule is not None:
+            out += [("set", ".q2", ".q1"), ("set", ".q1", "q")]
         if self.on_measurement or self.weights_derivative:
             out += [("set", ".r2", ".r1"), ("set", ".r1", "reference")]
         out += [("advance",), ("set", ".w", "w")]
@@ -237,6 +276,27 @@ class Controller:
             out += [("set", "w", "clip(w, .w_out - $DW_MAX, .w_out + $DW_MAX)"),
                     ("set", ".w_out", "w")]
         return out + [("return", "w")]
+
+
+    def _interpolation(self):
+        """Statements of the gains at the signal ``sigma``: the hats of
+        :func:`tuner.schedule.interpolate`, in the simulator's order of operations."""
+        signal = {"reference": "reference", "measurement": "reference - e",
+                  "operating_point": "operating_point"}[self.schedule.signal]
+        n = self.schedule.size
+        out = [("const", "sigma", signal), ("var", "kp", "0.0"), ("var", "ki", "0.0"),
+               ("var", "kd", "0.0")]
+        for i in range(n):
+            rise = None if i == 0 else f"(sigma - $BP_{i - 1}) / $BW_{i - 1}"
+            fall = None if i == n - 1 else f"($BP_{i + 1} - sigma) / $BW_{i}"
+            hat = f"hat{i}"
+            out.append(("var", hat, rise or fall))
+            if rise and fall:
+                out.append(("if", f"{fall} < {hat}", [("set", hat, fall)]))
+            out += [("set", hat, f"clip({hat}, 0.0, 1.0)"),
+                    ("add", "kp", f"$KP_{i} * {hat}"), ("add", "ki", f"$KI_{i} * {hat}"),
+                    ("add", "kd", f"$KD_{i} * {hat}")]
+        return out
 
 
 def gain_values(gains):
@@ -272,18 +332,51 @@ def export_settings(settings):
                     f"(got {type(settings).__name__})")
 
 
-def controller(gains, settings=None, provenance=None):
+def _schedule_of(s, schedule):
+    """The controller's schedule: a signal's from the settings, or the one given."""
+    if s.scheduled:
+        own = GainSchedule(s.schedule_signal, s.schedule_breakpoints)
+        if schedule is not None and (schedule.signal, schedule.breakpoints) != (
+                own.signal, own.breakpoints):
+            raise ValueError("schedule: differs from the settings' schedule_signal and "
+                             "schedule_breakpoints; give it once")
+        return own
+    if schedule is not None and schedule.runtime:
+        raise ValueError(f"schedule: on the {schedule.signal} the settings carry it "
+                         "(schedule_signal, schedule_breakpoints)")
+    return schedule
+
+
+def _table_values(gains, schedule):
+    """``(kp, ki, kd)`` tables of a gains mapping with every ``kp[i]``, ``ki[i]``, ``kd[i]``."""
+    names = schedule.parameter_names
+    unknown = sorted(set(gains) - set(names))
+    if unknown:
+        raise ValueError(f"gains: unknown key {unknown[0]!r} under a gain schedule; expected "
+                         f"{', '.join(names)}")
+    missing = [g for g in names if g not in gains]
+    if missing:
+        raise ValueError(f"gains: missing {', '.join(missing)}")
+    return tuple(tuple(float(check_number(parameter_name(g, i), gains[parameter_name(g, i)]))
+                       for i in range(schedule.size)) for g in GAINS)
+
+
+def controller(gains, settings=None, provenance=None, schedule=None):
     """The exportable description of tuner's controller for one gain triple.
 
     Parameters
     ----------
     gains : mapping
-        ``{"kp": ..., "ki": ..., "kd": ...}``.
+        ``{"kp": ..., "ki": ..., "kd": ...}``; under a gain schedule every gain at every
+        breakpoint, ``{"kp[0]": ..., ...}``.
     settings : SimulationSettings or mapping, optional
         The simulated loop; paper mode by default. A mapping is read by
         :func:`~tuner.settings.make_settings` (unknown names raise).
     provenance : Provenance, optional
         Where the gains came from (a results file).
+    schedule : GainSchedule, optional
+        Gains scheduled on the operating point (the step then takes it as its last
+        argument); a schedule on a signal is the settings' (``schedule_signal``).
 
     Returns
     -------
@@ -305,7 +398,11 @@ def controller(gains, settings=None, provenance=None):
             s = make_settings(s, **held)
         except (TypeError, ValueError) as exc:
             raise ValueError(f"gains: {exc}") from None
-    kp, ki, kd = gain_values(gains)
+    schedule = _schedule_of(s, schedule)
+    if schedule is None:
+        kp, ki, kd = gain_values(gains)
+    else:
+        kp, ki, kd = _table_values(gains, schedule)
     period = PERIOD[s.integral]
     last = STEADY_FROM + period - 1
     # stencil_table rows 1..last are the start-up rows and one period (steady rows only for
@@ -314,13 +411,22 @@ def controller(gains, settings=None, provenance=None):
     rows = tuple(tuple(float(v) for v in table[m]) for m in range(1, last + 1))
     kb = 0.0
     if s.w_max is not None and s.anti_windup == "back-calculation":
-        # the simulator's own rule for Tt (tracking_time, or Astrom's sqrt(Ti*Td))
-        kb = float(back_calculation_gains(np.array([kp]), np.array([ki]), np.array([kd]), s)[0])
+        # the simulator's own rule for Tt (tracking_time, or Astrom's sqrt(Ti*Td)); under a
+        # schedule the integral carries ki, so h/(Tt*ki) with ki = 1
+        kb = (s.h / s.tracking_time if schedule is not None else
+              float(back_calculation_gains(np.array([kp]), np.array([ki]), np.array([kd]), s)[0]))
     # as the simulator applies it: the change per controller step is accel_max*dt_kin
     dw_max = None if s.accel_max is None else float(s.accel_max) * s.dt_kin
+    if schedule is None:
+        margin = stability_margin(kp, ki, kd, s)
+    else:  # the smallest over the frozen breakpoints
+        frozen = make_settings(s, schedule_signal="none", schedule_breakpoints=())
+        margin = min((stability_margin(*g, frozen) for g in zip(kp, ki, kd)),
+                     key=lambda m: (m.stable is True, np.inf if m.gain_margin is None
+                                    else m.gain_margin))
     return Controller(kp=kp, ki=ki, kd=kd, settings=s, rows=rows, first_periodic=last + 1 - period,
                       alpha=filter_coefficient(s.derivative_filter, s.h), kb=kb, dw_max=dw_max,
-                      margin=stability_margin(kp, ki, kd, s), provenance=provenance)
+                      margin=margin, provenance=provenance, schedule=schedule)
 
 
 def render_statements(statements, templates, expression, indent, step="    "):

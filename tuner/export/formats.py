@@ -53,7 +53,7 @@ FORMATS = MappingProxyType({f.name: f for f in (
 )})
 
 
-def export_text(fmt, gains, settings=None, *, provenance=None):
+def export_text(fmt, gains, settings=None, *, provenance=None, schedule=None):
     """The text of one export format.
 
     Parameters
@@ -65,6 +65,8 @@ def export_text(fmt, gains, settings=None, *, provenance=None):
     settings : SimulationSettings or mapping, optional
         The simulated loop (paper mode by default).
     provenance : Provenance, optional
+    schedule : GainSchedule, optional
+        Gains scheduled on the operating point (:func:`~tuner.export.controller.controller`).
 
     Returns
     -------
@@ -77,4 +79,4 @@ def export_text(fmt, gains, settings=None, *, provenance=None):
     """
     if fmt not in FORMATS:
         raise ValueError(f"format: unknown format {fmt!r}; expected one of {', '.join(FORMATS)}")
-    return FORMATS[fmt].render(controller(gains, settings, provenance))
+    return FORMATS[fmt].render(controller(gains, settings, provenance, schedule))

@@ -48,6 +48,10 @@ _SHARED_DOC = """Parameters
         The simulated loop (paper mode by default).
     provenance : Provenance, optional
         Where the gains came from (printed in the comment header).
+    schedule : GainSchedule, optional
+        Gains scheduled on the operating point (``gains`` then holds ``kp[0]``, ...; the
+        step takes the operating point as its last argument). A schedule on a signal
+        is the settings' (``schedule_signal``); the C and Python exports carry both.
 
     Returns
     -------
@@ -64,9 +68,15 @@ def documented(func):
 def python_constants(c, h_comment):
     """The first constants of a Python export: gains, step and rules."""
     s = c.settings
-    return [f"KP = {literal(c.kp)}  # proportional gain",
-            f"KI = {literal(c.ki)}  # integral gain",
-            f"KD = {literal(c.kd)}  # derivative gain",
+    if c.schedule is not None:
+        gains = [f"SCHEDULE_SIGNAL = {c.schedule.signal!r}  # the gains follow it (tuner.schedule)"]
+        gains += [f"{name} = {literal(value)}  # {note}"
+                  for name, value, note in c.schedule_constants()]
+    else:
+        gains = [f"KP = {literal(c.kp)}  # proportional gain",
+                 f"KI = {literal(c.ki)}  # integral gain",
+                 f"KD = {literal(c.kd)}  # derivative gain"]
+    return gains + [
             f"H = {literal(s.h)}  # controller step (s){h_comment}",
             f"INTEGRAL = {s.integral!r}",
             f"DERIVATIVE = {s.derivative!r}"]
@@ -182,7 +192,7 @@ def header_lines(c, target, guarantee, notes=None, plant_in_file=False):
         lines += ["Source", "  gains and settings given directly (no results file, no config hash)"]
     lines += [
         "",
-        f"Gains       kp = {literal(c.kp)}, ki = {literal(c.ki)}, kd = {literal(c.kd)}",
+        *(_gain_lines(c)),
         *([f"Structure   u = kp*(b*r - y) + ki*I(r - y) + kd*D(c*r - y) + kff*r + kdff*d: "
            f"b = {literal(s.setpoint_weight)}, c = {literal(s.c_weight)}, "
            f"kff = {literal(s.feedforward)}, kdff = {literal(s.disturbance_feedforward)}"
@@ -207,6 +217,24 @@ def header_lines(c, target, guarantee, notes=None, plant_in_file=False):
         *(_decisions(c) if notes is None else notes),
     ]
     return lines
+
+
+def _gain_lines(c):
+    """The header's Gains line: the triple, or the schedule's table and its law."""
+    if c.schedule is None:
+        return [f"Gains       kp = {literal(c.kp)}, ki = {literal(c.ki)}, kd = {literal(c.kd)}"]
+    sch = c.schedule
+    where = ("the step's last argument" if sch.signal == "operating_point" else
+             "the set-point" if sch.signal == "reference" else "the measured output")
+    out = [f"Gains       scheduled on the {sch.signal} sigma ({where}): at breakpoints "
+           + ", ".join(literal(b) for b in sch.breakpoints) + " the gains are"]
+    out += [f"            {name} = " + ", ".join(literal(v) for v in table)
+            for name, table in (("kp", c.kp), ("ki", c.ki), ("kd", c.kd))]
+    out.append("            interpolated linearly between breakpoints, held beyond the ends "
+               "(tuner.schedule.interpolate); the integral term integrates ki(sigma)*e, so a "
+               "change of ki does not move the command (bumpless); the stability below is the "
+               "least stable frozen breakpoint's")
+    return out
 
 
 def wrap(lines, width, prefix):

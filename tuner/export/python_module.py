@@ -35,7 +35,8 @@ def _constants(c):
     out = python_constants(c, ": call the step every H seconds") + [
         f"DERIVATIVE_ON_MEASUREMENT = {c.on_measurement!r}",
         f"TAKES_REFERENCE = {c.takes_reference!r}  # True: use step_rm({', '.join(c.step_arguments())})"
-        if c.takes_reference else "TAKES_REFERENCE = False  # use step(error)",
+        if c.takes_reference else
+        f"TAKES_REFERENCE = False  # use step({', '.join(c.step_arguments())})",
         f"TAKES_DISTURBANCE = {c.takes_disturbance!r}  # step_rm also takes the measured disturbance",
         *[f"{name} = {literal(value)}  # {note}" for name, value, note in c.structure_constants()],
         f"DERIVATIVE_FILTER = {literal(s.derivative_filter)}  # filter time constant Tf (s)"]
@@ -89,7 +90,7 @@ def _step(c):
                "        reference = float(reference)",
                "        e = reference - measurement"]
     else:
-        out = ["    def step(self, error):",
+        out = [f"    def step(self, {', '.join(c.step_arguments())}):",
                '        """One step: the error e_m = reference - measurement -> the command."""',
                "        e = float(error)"]
     return out + render_statements(c.step_statements(), _PYTHON, python_expression, " " * 8)
@@ -97,7 +98,8 @@ def _step(c):
 
 def render(c):
     """The Python module text of a :class:`~tuner.export.controller.Controller`."""
-    step = f"step_rm({', '.join(c.step_arguments())})" if c.takes_reference else "step(error)"
+    step = (f"step_rm({', '.join(c.step_arguments())})" if c.takes_reference
+            else f"step({', '.join(c.step_arguments())})")
     lines = ["# tuner_pid.py", "#"] + wrap(header_lines(c, "Python module", _GUARANTEE), 100, "# ")
     lines += ["", f'"""tuner\'s PID controller: PID().{step} once every H seconds."""', "",
               '__all__ = ["PID"]', ""]
@@ -118,7 +120,7 @@ def render(c):
 
 
 @documented
-def python_source(gains, settings=None, *, provenance=None):
+def python_source(gains, settings=None, *, provenance=None, schedule=None):
     """The controller as a dependency-free Python module.
 
     {shared}
@@ -131,4 +133,4 @@ def python_source(gains, settings=None, *, provenance=None):
     >>> namespace["PID"]().step(1.0)   # m = 1: kp*e only
     10.8
     """
-    return render(controller(gains, settings, provenance))
+    return render(controller(gains, settings, provenance, schedule))

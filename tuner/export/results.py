@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 from tuner.errors import InputError
 from tuner.io import read_input
+from tuner.schedule import GainSchedule
 from tuner.settings import SimulationSettings, make_settings
 from tuner.defaults import GAINS, PARAMETERS
 
@@ -82,6 +83,7 @@ class ExportSource:
     gains: dict
     settings: SimulationSettings
     provenance: Provenance
+    schedule: GainSchedule | None = None
 
 
 def _read(path):
@@ -171,15 +173,28 @@ def _pick_engine(path, engines, label):
     return label, e, "--engine"
 
 
-def _engine_gains(path, label, e):
-    """The entry's gains and the structure parameters in play (b, c, kff, kdff, tf)."""
+def _schedule(path, doc):
+    """The objective's gain schedule, or None."""
+    spec = doc["objective"].get("schedule")
+    if spec is None:
+        return None
+    try:
+        return GainSchedule(spec["signal"], tuple(spec["breakpoints"]), spec.get("smoothness", 0.0))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"{path}: objective.schedule: not a gain schedule ({exc})") from None
+
+
+def _engine_gains(path, label, e, schedule=None):
+    """The entry's gains (a schedule's every gain at every breakpoint) and the structure
+    parameters in play (b, c, kff, kdff, tf)."""
     g = e["gains"]
-    if not set(GAINS) <= set(g) <= set(PARAMETERS) or not all(
+    names = GAINS if schedule is None else schedule.parameter_names
+    if not set(names) <= set(g) <= set(names + PARAMETERS[3:]) or not all(
             isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
             for v in g.values()):
         raise InputError(f"{path}: not a tuner results file (engine {label}: gains must be "
-                         f"finite numbers {', '.join(GAINS)}, and of {', '.join(PARAMETERS[3:])})")
-    return {k: float(g[k]) for k in PARAMETERS if k in g}
+                         f"finite numbers {', '.join(names)}, and of {', '.join(PARAMETERS[3:])})")
+    return {k: float(g[k]) for k in names + PARAMETERS[3:] if k in g}
 
 
 def load_results(path, engine=None, scenario=None, force=False):
@@ -214,7 +229,8 @@ def load_results(path, engine=None, scenario=None, force=False):
     if why and not force:
         raise InputError(f"--engine {label}: refusing to export: {why}; --force exports them "
                          "anyway")
-    gains = _engine_gains(path, label, e)
+    schedule = _schedule(path, doc)
+    gains = _engine_gains(path, label, e, schedule)
     entries = doc["objective"]["scenarios"]
     names = tuple(s["name"] for s in entries)
     if scenario is None:
@@ -233,4 +249,4 @@ def load_results(path, engine=None, scenario=None, force=False):
                       cost=float(e["cost"]), scenario=names[index], scenarios=names,
                       config_file=doc.get("config_file"), config_sha256=doc.get("config_sha256"),
                       tuned_with=versions.get("tuner"))
-    return ExportSource(gains=gains, settings=settings, provenance=prov)
+    return ExportSource(gains=gains, settings=settings, provenance=prov, schedule=schedule)

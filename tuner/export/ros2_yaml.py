@@ -86,6 +86,9 @@ def _num(x):
 
 def render(c):
     """The ROS 2 parameter YAML of a :class:`~tuner.export.controller.Controller`."""
+    if c.schedule is not None:
+        raise ValueError("gains: control_toolbox's PID has fixed gains, so a gain schedule has no "
+                         "ROS 2 parameter form; export it as C or Python (which carry the table)")
     s = c.settings
     rate = 1.0 / s.h
     head = header_lines(c, "ros2_control parameter file", _GUARANTEE, notes=_differences(c))
@@ -127,7 +130,7 @@ def render(c):
 
 
 @documented
-def ros2_parameters(gains, settings=None, *, provenance=None):
+def ros2_parameters(gains, settings=None, *, provenance=None, schedule=None):
     """The gains as a ros2_control parameter YAML for control_toolbox's PID.
 
     {shared}
@@ -140,4 +143,4 @@ def ros2_parameters(gains, settings=None, *, provenance=None):
     >>> doc["follower_pid"]["ros__parameters"]["gains"]["follower"]["u_clamp_max"]
     15.0
     """
-    return render(controller(gains, settings, provenance))
+    return render(controller(gains, settings, provenance, schedule))
