@@ -11,11 +11,17 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-#: The modules whose public functions are typed and checked (the simulation, the exact
-#: stability test, the frequency metrics, tuning in one call, the settings, the engines,
-#: the integral and derivative rules, the metrics, the classical tuning rules).
+#: The modules whose public functions are typed and checked (docs/architecture.md points
+#: here rather than repeating the list).
 TYPED = ("tuner.simulator", "tuner.stability", "tuner.frequency", "tuner.design",
-         "tuner.settings", "tuner.engines", "tuner.numerics", "tuner.metrics", "tuner.rules")
+         "tuner.settings", "tuner.engines", "tuner.numerics", "tuner.metrics", "tuner.rules",
+         "tuner.modes", "tuner.plant", "tuner.limit_cycle", "tuner.logs")
+
+
+def _file(module):
+    """The source file of a module of TYPED: its ``.py``, or a package's ``__init__.py``."""
+    path = ROOT / module.replace(".", "/")
+    return path / "__init__.py" if path.is_dir() else path.with_suffix(".py")
 
 
 @pytest.mark.parametrize("module", TYPED)
@@ -34,8 +40,7 @@ def test_every_public_function_is_annotated(module):
 def test_mypy_finds_no_error_in_the_typed_modules(tmp_path):
     if shutil.which("mypy") is None and importlib.util.find_spec("mypy") is None:
         pytest.fail("mypy is a test dependency (pip install '.[test]')")
-    files = [str(ROOT / (m.replace(".", "/") + ("/__init__.py" if m == "tuner.engines" else ".py")))
-             for m in TYPED]
+    files = [str(_file(m)) for m in TYPED]
     proc = subprocess.run([sys.executable, "-m", "mypy", "--ignore-missing-imports",
                            "--follow-imports=silent", "--cache-dir", str(tmp_path / "cache"),
                            *files], capture_output=True, text=True, cwd=ROOT)

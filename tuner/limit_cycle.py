@@ -51,7 +51,8 @@ def _check_levels(k, high, low, y_up, y_down):
                          f"{y_down!r}, k*high = {k * high!r})")
 
 
-def fopdt_limit_cycle(k, tau, delay, high, low, y_up, y_down):
+def fopdt_limit_cycle(k: float, tau: float, delay: float, high: float, low: float, y_up: float,
+                      y_down: float) -> LimitCycle:
     """The relay's limit cycle on ``k e^{-delay s}/(tau s + 1)``, in closed form.
 
     The relay switches to ``high`` when the output falls to ``y_up`` and to
@@ -95,7 +96,8 @@ def fopdt_limit_cycle(k, tau, delay, high, low, y_up, y_down):
                       y_max=y_max, y_min=y_min)
 
 
-def fopdt_from_limit_cycle(high_time, low_time, high, low, y_up, y_down, k):
+def fopdt_from_limit_cycle(high_time: float, low_time: float, high: float, low: float, y_up: float,
+                           y_down: float, k: float) -> LagAndDelay | None:
     """The time constant and delay of the first-order-plus-delay plant with this relay
     limit cycle.
 

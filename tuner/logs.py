@@ -42,10 +42,13 @@ Examples
 
 import csv
 import io
+import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from tuner._checks import parse_float
 from tuner.errors import InputError
@@ -187,7 +190,8 @@ def _number(text, name, row, line, column):
     return value
 
 
-def read_columns(path, required, optional=(), what="a table"):
+def read_columns(path: str | os.PathLike[str], required: Sequence[str], optional: Sequence[str] = (),
+                 what: str = "a table") -> tuple[dict[str, np.ndarray], list[int]]:
     """Read a CSV file of numbers with a header, checked as :func:`read_log` checks a log.
 
     Parameters
@@ -215,7 +219,8 @@ def read_columns(path, required, optional=(), what="a table"):
     return parse_columns(read_input(path, what), str(path), required, optional, what)
 
 
-def parse_columns(text, name, required, optional=(), what="a table"):
+def parse_columns(text: str, name: str, required: Sequence[str], optional: Sequence[str] = (),
+                  what: str = "a table") -> tuple[dict[str, np.ndarray], list[int]]:
     """:func:`read_columns` of the text of a CSV file; ``name`` names it in errors.
 
     Examples
@@ -238,7 +243,7 @@ def parse_columns(text, name, required, optional=(), what="a table"):
         raise InputError(f"{name}: line 1: empty; {what} starts with a header line {head}")
     _check_rows(name, len(records) - 1)
     names = _header(header, name, tuple(required), tuple(optional), what)
-    values = {c: [] for c in names}
+    values: dict[str, list[float]] = {c: [] for c in names}
     lines = []
     for row, (line, rec) in enumerate(records[1:], start=1):
         if len(rec) != len(names):
@@ -250,7 +255,7 @@ def parse_columns(text, name, required, optional=(), what="a table"):
     return {c: np.asarray(v, dtype=float) for c, v in values.items()}, lines
 
 
-def read_log(path):
+def read_log(path: str | os.PathLike[str]) -> ExperimentLog:
     """Read and check an experiment log.
 
     Parameters
@@ -271,7 +276,7 @@ def read_log(path):
     return _build(columns, str(path), Path(path), lines)
 
 
-def parse_log(text, name="log"):
+def parse_log(text: str, name: str = "log") -> ExperimentLog:
     """An :class:`ExperimentLog` from the text of a CSV log, checked as :func:`read_log`
     checks a file; ``name`` names it in errors (an uploaded file's name, say).
 
@@ -286,7 +291,8 @@ def parse_log(text, name="log"):
     return _build(columns, name, None, lines)
 
 
-def log_from_arrays(t, u, y, r=None, *, path=None):
+def log_from_arrays(t: ArrayLike, u: ArrayLike, y: ArrayLike, r: ArrayLike | None = None, *,
+                    path: str | os.PathLike[str] | None = None) -> ExperimentLog:
     """An :class:`ExperimentLog` from arrays, with the checks of :func:`read_log`.
 
     Rows in error messages are 1-based sample numbers.
@@ -326,7 +332,7 @@ def log_from_arrays(t, u, y, r=None, *, path=None):
     return _build(arrays, name, None if path is None else Path(path))
 
 
-def check_excited(log, purpose):
+def check_excited(log: ExperimentLog, purpose: str) -> None:
     """Refuse a log that cannot tell anything about the plant: its input is zero
     throughout, or its output never changes. ``purpose`` names the work
     (``"identify"``, ``"tune"``) in the message.
@@ -349,7 +355,7 @@ def check_excited(log, purpose):
         raise InputError(f"{log.name}: values too large to {purpose} (overflow)")
 
 
-def as_log(log, what="log"):
+def as_log(log: ExperimentLog | str | os.PathLike[str], what: str = "log") -> ExperimentLog:
     """``log`` itself if it is an :class:`ExperimentLog`, else :func:`read_log` of the path.
 
     ``what`` names the argument in the ``TypeError`` for anything else.

@@ -12,6 +12,7 @@ not oscillate at all. :class:`StepMode` is the per-step view.
 import cmath
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -121,7 +122,7 @@ class StepMode:
         }
 
 
-def mode_fields(mode):
+def mode_fields(mode: StepMode | None) -> dict[str, Any]:
     """The JSON keys ``per_step_factor`` and ``mode_frequency`` of a mode (or of ``None``).
 
     Examples

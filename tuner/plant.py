@@ -24,6 +24,7 @@ feedthrough the PID and the plant would form an algebraic loop.
 import json
 import os
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -392,7 +393,7 @@ class Plant:
         return DiscretePlant(a=a, b=b, c=c, dt=float(dt_kin), delay_steps=int(round(steps)))
 
 
-def as_plant(value, where="plant"):
+def as_plant(value: Any, where: str = "plant") -> Plant | None:
     """``value`` as a :class:`Plant`: a Plant, a python-control system, a mapping, or the
     path of a YAML file holding one.
 
