@@ -28,7 +28,7 @@ from tuner.logs import log_from_arrays
 from tuner.plant import Plant
 from tuner.relay import analyze_relay
 from tuner.relay_experiment import make_relay, simulate_relay
-from tuner.relay_gains import assess, hardware_config
+from tuner.relay_gains import assess, candidates, hardware_config
 from tuner.settings import make_settings
 from tuner.stability import spectral_radius
 
@@ -235,6 +235,9 @@ def test_gains_checked_on_the_model_and_handed_to_ask(tmp_path):
     with pytest.raises(InputError, match="rule: 'simc' is not a candidate"):
         hardware_config(res, rule="simc")
     assert assess(best.gains.gains, res.plant, h=plan.h) == best.check
+    # checking on a plant needs the step: said so, not a TypeError from deep in the settings
+    with pytest.raises(TypeError, match="h: the controller step is needed"):
+        candidates(1.0, 1.0, plant=res.plant)
 
 
 def test_without_a_plan_and_with_a_coarse_sensor():

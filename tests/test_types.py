@@ -15,7 +15,8 @@ ROOT = Path(__file__).resolve().parent.parent
 #: here rather than repeating the list).
 TYPED = ("tuner.simulator", "tuner.stability", "tuner.frequency", "tuner.design",
          "tuner.settings", "tuner.engines", "tuner.numerics", "tuner.metrics", "tuner.rules",
-         "tuner.modes", "tuner.plant", "tuner.limit_cycle", "tuner.logs")
+         "tuner.modes", "tuner.plant", "tuner.limit_cycle", "tuner.logs", "tuner.identify",
+         "tuner.vrft", "tuner.relay", "tuner.relay_experiment", "tuner.relay_gains")
 
 
 def _file(module):

@@ -79,14 +79,14 @@ class Margins:
         (the noise gain, pidtune's ``Mks`` bound).
     """
 
-    gain_margin: object
-    phase_crossover_frequency: object
-    phase_margin: object
-    crossover_frequency: object
-    ms: object
-    mt: object
-    ms_frequency: object
-    mks: object
+    gain_margin: float | np.ndarray
+    phase_crossover_frequency: float | np.ndarray
+    phase_margin: float | np.ndarray
+    crossover_frequency: float | np.ndarray
+    ms: float | np.ndarray
+    mt: float | np.ndarray
+    ms_frequency: float | np.ndarray
+    mks: float | np.ndarray
 
     def to_dict(self):
         """Plain dict (lists for arrays; non-finite values as ``None``)."""

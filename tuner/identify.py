@@ -79,16 +79,20 @@ Examples
 """
 
 import math
+import os
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 
 # scipy is imported inside the functions that use it: importing scipy.signal,
 # .optimize and .linalg takes ~1 s, and the command line needs only MODELS
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from tuner._checks import check_number, plain
 from tuner.errors import InputError
-from tuner.logs import STEP_RTOL, as_log, check_excited
+from tuner.logs import STEP_RTOL, ExperimentLog, as_log, check_excited
 
 __all__ = ["AUTO", "MODELS", "OFFSET", "Identification", "fit_percent", "identify",
            "model_response", "model_yaml", "write_identification"]
@@ -259,7 +263,7 @@ def _response(model, p, u, dt):
     return lfilter(b, a, v)
 
 
-def model_response(model, params, u, dt):
+def model_response(model: str, params: Mapping[str, float], u: ArrayLike, dt: float) -> np.ndarray:
     """Output of a model to the held input ``u`` sampled every ``dt``, exactly.
 
     Parameters
@@ -307,7 +311,7 @@ def model_response(model, params, u, dt):
     return params.get(OFFSET, 0.0) + _response(model, params, u, dt)
 
 
-def fit_percent(y, yhat):
+def fit_percent(y: ArrayLike, yhat: ArrayLike) -> float:
     """MATLAB ``compare``'s fit: ``100 (1 - ||y - yhat|| / ||y - mean y||)``."""
     y = np.asarray(y, dtype=float)
     return float(100.0 * (1.0 - np.linalg.norm(y - yhat) / np.linalg.norm(y - y.mean())))
@@ -507,7 +511,9 @@ def _validation_fit(model, params, val, offset):
     return fit_percent(y, yhat), yhat
 
 
-def identify(log, model=AUTO, *, validate=None, offset=True, start=None):
+def identify(log: ExperimentLog | str | os.PathLike[str], model: str = AUTO, *,
+             validate: ExperimentLog | str | os.PathLike[str] | None = None, offset: bool = True,
+             start: Mapping[str, float] | None = None) -> Identification:
     """Fit a continuous model to an open-loop log.
 
     Parameters
@@ -570,7 +576,7 @@ def identify(log, model=AUTO, *, validate=None, offset=True, start=None):
         bic=bic, candidates=candidates, at_bound=at_bound, y_fit=yhat, y_validation=y_val)
 
 
-def model_yaml(result, source):
+def model_yaml(result: Identification, source: str) -> str:
     """The text of `model.yaml`: the plant mapping of ``result``, headed by comments
     naming the ``source`` log, the fit and the exact delay."""
     import yaml
@@ -582,7 +588,8 @@ def model_yaml(result, source):
     return head + "\n" + yaml.safe_dump(result.plant, default_flow_style=None, sort_keys=False)
 
 
-def write_identification(result, out, log, *, validation=None, force=False):
+def write_identification(result: Identification, out: str | os.PathLike[str], log: ExperimentLog, *,
+                         validation: ExperimentLog | None = None, force: bool = False) -> Path:
     """Write ``model.yaml``, ``identify.json`` and ``fit.png`` into the folder ``out``.
 
     The folder is marked incomplete until all three are written; each file is

@@ -69,15 +69,21 @@ Examples
 """
 
 import math
+import os
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from tuner.errors import InputError
+from tuner.identify import Identification
 from tuner.limit_cycle import fopdt_from_limit_cycle
-from tuner.logs import STEP_RTOL, as_log, log_from_arrays
+from tuner.logs import STEP_RTOL, ExperimentLog, as_log, log_from_arrays
 from tuner.relay_experiment import MIN_STEADY_CYCLES, RelayExperiment
-from tuner.relay_gains import candidates, check_controller, model_ultimate_point, recommend
+from tuner.relay_gains import (UltimatePoint, candidates, check_controller, model_ultimate_point,
+                               recommend)
 
 __all__ = ["CLIP_FRACTION", "CLIP_RUN", "MIN_ASYMMETRY", "STEADY_RTOL", "Cycle", "Estimate",
            "RelayAnalysis", "analyze_relay", "write_relay"]
@@ -207,9 +213,9 @@ class RelayAnalysis:
     high_time: Estimate
     low_time: Estimate
     limit_cycle_model: dict | None
-    model: object
+    model: Identification | None
     model_note: str | None
-    model_ultimate: object
+    model_ultimate: UltimatePoint | None
     candidates: dict
     recommended: str
     controller: dict
@@ -487,8 +493,10 @@ def _model_ultimate(plant, h):
         return None
 
 
-def analyze_relay(log, experiment=None, *, steady_cycles=MIN_STEADY_CYCLES, controller=None,
-                  tune=False):
+def analyze_relay(log: ExperimentLog | str | os.PathLike[str],
+                  experiment: RelayExperiment | None = None, *,
+                  steady_cycles: int = MIN_STEADY_CYCLES,
+                  controller: Mapping[str, Any] | None = None, tune: bool = False) -> RelayAnalysis:
     """Ultimate point, model and gains from a relay log (see the module docstring).
 
     Parameters
@@ -574,7 +582,8 @@ def analyze_relay(log, experiment=None, *, steady_cycles=MIN_STEADY_CYCLES, cont
         y_model=None if model is None else model.y_fit)
 
 
-def write_relay(result, out, log, *, force=False):
+def write_relay(result: RelayAnalysis, out: str | os.PathLike[str], log: ExperimentLog, *,
+                force: bool = False) -> Path:
     """Write ``relay.json``, ``hardware.yaml``, ``relay.png`` and, with a model,
     ``model.yaml`` into the folder ``out`` (marked incomplete until all are written,
     each written atomically; an existing folder is refused without ``force``).

@@ -45,14 +45,16 @@ Examples
 ('done', [-0.7, 0.0, 1.3])
 """
 
+import os
 from collections import deque
 from dataclasses import dataclass
-from typing import Optional
+from typing import Any, Optional
 
 import numpy as np
 from pydantic import Field, model_validator
 
 from tuner._schema import Finite, NonNegative, Positive, PositiveInt, Strict, parse
+from tuner.settings import SimulationSettings
 
 __all__ = ["MIN_STEADY_CYCLES", "RELAY_SETTINGS", "STOP_REASONS", "RelayExperiment", "RelayRun",
            "load_relay", "make_relay", "simulate_relay"]
@@ -134,7 +136,7 @@ class RelayExperiment(Strict):
         return self.rest + self.bias - self.amplitude
 
 
-def make_relay(**values):
+def make_relay(**values: Any) -> RelayExperiment:
     """A :class:`RelayExperiment` from keyword arguments, with one-line errors.
 
     Unknown names and wrong types raise ``TypeError``, bad values ``ValueError``,
@@ -152,7 +154,7 @@ def make_relay(**values):
     return parse(RelayExperiment, values)
 
 
-def load_relay(path):
+def load_relay(path: str | os.PathLike[str]) -> RelayExperiment:
     """Read a relay experiment from a YAML file; every problem is a one-line
     :class:`~tuner.errors.ConfigError` naming the file and the key."""
     from tuner._schema import validate_file
@@ -256,7 +258,8 @@ def _relay_settings(plan, settings, overrides):
     return make_settings(base, **overrides, h=plan.h, horizon=plan.max_duration, dt_kin=dt_kin)
 
 
-def simulate_relay(experiment, *, settings=None, **overrides):
+def simulate_relay(experiment: RelayExperiment, *, settings: SimulationSettings | None = None,
+                   **overrides: Any) -> RelayRun:
     """Run a relay experiment on a plant, as the hardware would (see the module docstring).
 
     Parameters

@@ -12,7 +12,9 @@ recommended gains on the hardware.
 """
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 from tuner.defaults import GAINS, SAFE_GAIN_MARGIN
 from tuner.errors import InputError
@@ -82,7 +84,7 @@ class Candidate:
                 "check": None if self.check is None else self.check.to_dict()}
 
 
-def check_controller(controller):
+def check_controller(controller: Mapping[str, Any] | None) -> dict[str, Any]:
     """The controller settings of the checks, default ``{"integral": "trapezoid"}``
     (given settings replace those defaults). ``TypeError`` for a setting outside
     :data:`CONTROLLER_SETTINGS`, :class:`~tuner.errors.InputError` for a bad value."""
@@ -111,7 +113,8 @@ def _model_settings(plant, h, controller):
                          **check_controller(controller))
 
 
-def assess(gains, plant, *, h, controller=None):
+def assess(gains: Mapping[str, float], plant: Any, *, h: float,
+           controller: Mapping[str, Any] | None = None) -> LoopCheck:
     """Exact stability and margins of gains on a plant model, in tuner's sampled loop.
 
     The loop is tuner's controller at step ``h`` on the plant sampled by zero-order
@@ -155,7 +158,7 @@ def assess(gains, plant, *, h, controller=None):
     return LoopCheck(rho < 1.0, rho, *finite)
 
 
-def model_ultimate_point(plant, h):
+def model_ultimate_point(plant: Any, h: float) -> UltimatePoint:
     """The :class:`UltimatePoint` of the P-only loop on a plant model at step ``h``,
     exactly (:func:`tuner.engines.classical.ultimate_gain`): what the relay estimates."""
     from tuner.engines.classical import ultimate_gain
@@ -163,7 +166,9 @@ def model_ultimate_point(plant, h):
     return UltimatePoint(*ultimate_gain(_model_settings(plant, h, None)))
 
 
-def candidates(ku, tu, *, model=None, plant=None, h=None, controller=None, tune=False):
+def candidates(ku: float, tu: float, *, model: Mapping[str, float] | None = None, plant: Any = None,
+               h: float | None = None, controller: Mapping[str, Any] | None = None,
+               tune: bool = False) -> dict[str, Candidate]:
     """Every rule's gains, each checked on the model.
 
     Parameters
@@ -175,6 +180,7 @@ def candidates(ku, tu, *, model=None, plant=None, h=None, controller=None, tune=
     plant : mapping, optional
         The plant mapping the gains are checked on (:func:`assess`), with ``h``.
     h : float, optional
+        The controller step of the checks; needed with ``plant``.
     controller : mapping, optional
     tune : bool
         With ``plant``: also :func:`tuner.design.tune`'s PI and PID on it (``Ms <= 1.4``,
@@ -187,6 +193,8 @@ def candidates(ku, tu, *, model=None, plant=None, h=None, controller=None, tune=
     """
     from tuner.rules import RuleGains, amigo, tyreus_luyben, ziegler_nichols
 
+    if plant is not None and h is None:
+        raise TypeError("h: the controller step is needed to check the gains on plant")
     rules = [(f(ku, tu, s), "relay") for f in (ziegler_nichols, tyreus_luyben)
              for s in ("PI", "PID")]
     if model is not None:
@@ -195,7 +203,7 @@ def candidates(ku, tu, *, model=None, plant=None, h=None, controller=None, tune=
     if tune and plant is not None:
         rules += [(RuleGains.from_parallel("tune", s, _tuned(plant, s, h, controller)), "model")
                   for s in ("PI", "PID")]
-    return {g.name: Candidate(g, source, None if plant is None else
+    return {g.name: Candidate(g, source, None if plant is None or h is None else
                               assess(g.gains, plant, h=h, controller=controller))
             for g, source in rules}
 
@@ -213,7 +221,7 @@ def _tuned(plant, structure, h, controller):
 
 
 
-def recommend(found):
+def recommend(found: Mapping[str, Candidate]) -> str:
     """The candidate to start ``tuner ask`` from: in the order AMIGO PID, AMIGO PI,
     Tyreus–Luyben PID, PI, Ziegler–Nichols PID, PI, the first that passes the
     hand-off's safety check on the model (stable, gain margin at least the hardware
@@ -240,7 +248,7 @@ def _trial_horizon(result):
     return float(f"{result.dt * math.ceil(span / result.dt - 1e-9):.12g}")
 
 
-def hardware_config(result, *, name="relay", rule=None):
+def hardware_config(result: Any, *, name: str = "relay", rule: str | None = None) -> dict[str, Any]:
     """A hardware config for ``tuner ask`` that starts from a rule's gains.
 
     The search box runs from 0 to a multiple (``_BOX``) of the largest gain of any
@@ -279,7 +287,7 @@ def hardware_config(result, *, name="relay", rule=None):
     return cfg
 
 
-def hardware_yaml(result, source):
+def hardware_yaml(result: Any, source: str) -> str:
     """:func:`hardware_config` as YAML text, with comments on how to run it."""
     import yaml
 

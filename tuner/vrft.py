@@ -96,14 +96,16 @@ noiseless open-loop log:
 import math
 import os
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from tuner._checks import check_number, plain
 from tuner.errors import InputError
-from tuner.logs import STEP_RTOL, as_log, check_excited
+from tuner.logs import STEP_RTOL, ExperimentLog, as_log, check_excited
 from tuner.numerics import DERIVATIVE_RULES, INTEGRAL_RULES, differentiate, integrate
 from tuner.defaults import GAINS
+from tuner.plant import Plant
 from tuner.result import OK
 
 __all__ = ["DEGENERATE", "PREFILTERS", "STRUCTURES", "VRFTResult", "read_reference_model",
@@ -387,9 +389,11 @@ def _known_plant(plant, gains, model, integral, derivative, h, dt, n):
     return (err if math.isfinite(err) else math.inf), stable, margin
 
 
-def vrft(log, reference_model, *, structure="PID", integral=INTEGRAL_RULES[0],
-         derivative=DERIVATIVE_RULES[0], h=None, prefilter="model", instrument=None,
-         ar_order=_AR_ORDER, plant=None):
+def vrft(log: ExperimentLog | str | os.PathLike[str], reference_model: Any, *,
+         structure: str = "PID", integral: str = INTEGRAL_RULES[0],
+         derivative: str = DERIVATIVE_RULES[0], h: float | None = None, prefilter: str = "model",
+         instrument: ExperimentLog | str | os.PathLike[str] | None = None,
+         ar_order: int = _AR_ORDER, plant: Any = None) -> VRFTResult:
     """Tune the toolkit's PID from one experiment by VRFT.
 
     Parameters
@@ -517,7 +521,7 @@ def _problems(gains, tuned, stable):
 
 # -- reference models from YAML --------------------------------------------------
 
-def read_reference_model(path):
+def read_reference_model(path: str | os.PathLike[str]) -> Plant:
     """Read a reference model from YAML: a plant mapping of :meth:`tuner.Plant.from_config`.
 
     E.g. ``{tf: {num: [...], den: [...]}, dt: 0.05}`` (discrete; ``dt`` must equal
