@@ -16,7 +16,11 @@ ROOT = Path(__file__).resolve().parent.parent
 TYPED = ("tuner.simulator", "tuner.stability", "tuner.frequency", "tuner.design",
          "tuner.settings", "tuner.engines", "tuner.numerics", "tuner.metrics", "tuner.rules",
          "tuner.modes", "tuner.plant", "tuner.limit_cycle", "tuner.logs", "tuner.identify",
-         "tuner.vrft", "tuner.relay", "tuner.relay_experiment", "tuner.relay_gains")
+         "tuner.vrft", "tuner.relay", "tuner.relay_experiment", "tuner.relay_gains",
+         "tuner.export", "tuner.export.c_header", "tuner.export.control_module",
+         "tuner.export.controller", "tuner.export.formats", "tuner.export.header",
+         "tuner.export.margin", "tuner.export.python_module", "tuner.export.relay_step",
+         "tuner.export.results", "tuner.export.ros2_yaml", "tuner.export.systems")
 
 
 def _file(module):

@@ -16,8 +16,12 @@ shortest decimal that reads back as the same double (``repr``).
 """
 
 import re
+from collections.abc import Mapping
+from typing import Any
 
 from tuner.export.controller import controller, render_statements
+from tuner.export.results import Provenance
+from tuner.settings import SimulationSettings
 from tuner.export.header import documented, header_lines, literal, wrap
 
 __all__ = ["C_STATEMENTS", "c_define", "c_expression", "c_number", "c_source"]
@@ -46,7 +50,7 @@ _C = {**C_STATEMENTS, "row": "const double *k = tuner_pid_stencil[c->m - 1];",
       "advance": "c->m = c->m == TUNER_PID_STENCIL_ROWS ? TUNER_PID_FIRST_PERIODIC : c->m + 1;"}
 
 
-def c_expression(x, prefix="TUNER_PID_", state="c"):
+def c_expression(x: str, prefix: str = "TUNER_PID_", state: str = "c") -> str:
     """A neutral expression in C: ``.x`` is the field ``state->x``, ``$NAME`` the macro
     ``prefix + NAME``, ``clip`` the header's clip and ``and`` ``&&``."""
     x = re.sub(r"(?<![\w.])\.([A-Za-z_]\w*)", rf"{state}->\1", x)
@@ -54,13 +58,13 @@ def c_expression(x, prefix="TUNER_PID_", state="c"):
     return x.replace("clip(", "tuner_pid_clip_(").replace(" and ", " && ")
 
 
-def c_number(x):
+def c_number(x: float) -> str:
     """The exact literal of ``x`` for a macro (a negative one in parentheses)."""
     text = literal(x)
     return f"({text})" if text.startswith("-") else text
 
 
-def c_define(name, value, comment, prefix="TUNER_PID_"):
+def c_define(name: str, value: str, comment: str, prefix: str = "TUNER_PID_") -> str:
     """``#define prefix+NAME value  /* comment */``, names aligned."""
     return f"#define {prefix}{name:<25} {value}  /* {comment} */"
 
@@ -187,7 +191,9 @@ def render(c):
 
 
 @documented
-def c_source(gains, settings=None, *, provenance=None):
+def c_source(gains: Mapping[str, float],
+             settings: SimulationSettings | Mapping[str, Any] | None = None, *,
+             provenance: Provenance | None = None) -> str:
     """The controller as a self-contained C99 header.
 
     {shared}

@@ -19,13 +19,18 @@ the header says so. Saturation or a rate limit (``w_max``, ``accel_max``) raise
 """
 
 import textwrap
+from collections.abc import Mapping
+from typing import Any, cast
 
 import numpy as np
 
+from tuner.export.controller import Controller
+from tuner.export.results import Provenance
 from tuner.export.header import header_lines, literal, python_constants, wrap
 from tuner.export.systems import (INPUTS, LIFTED_INPUTS, LIFTED_OUTPUTS, LOOP_NAMES, OUTPUTS, loop,
                                   loop_start, sampled_plant, to_control)
 from tuner.numerics import PERIOD
+from tuner.settings import SimulationSettings
 
 __all__ = ["STARTUP_DIFFERENCE", "control_source", "render"]
 
@@ -108,7 +113,7 @@ def _guarantee(c):
                         filtered=filtered, measurement=measurement) for line in _GUARANTEE]
 
 
-def render(c):
+def render(c: Controller) -> str:
     """The module text of a :class:`~tuner.export.controller.Controller`.
 
     Raises
@@ -118,7 +123,7 @@ def render(c):
     """
     gains = {"kp": c.kp, "ki": c.ki, "kd": c.kd}
     s = c.settings
-    if PERIOD[s.integral] != 1:
+    if PERIOD[cast(str, s.integral)] != 1:  # resolved by SimulationSettings
         return _render_lifted(c, gains, s)
     tf = to_control(gains, s)  # raises first for a nonlinear setting
     sys = loop(gains, s)
@@ -269,7 +274,9 @@ def _render_lifted(c, gains, s):
     return "\n".join(lines)
 
 
-def control_source(gains, settings=None, *, provenance=None):
+def control_source(gains: Mapping[str, float],
+                   settings: SimulationSettings | Mapping[str, Any] | None = None, *,
+                   provenance: Provenance | None = None) -> str:
     """The controller and closed loop as a python-control module (``--format control``).
 
     Parameters

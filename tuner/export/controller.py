@@ -24,8 +24,9 @@ Rows repeat with the rule's period from ``tuner.numerics.STEADY_FROM`` on, so th
 state holds a row index that wraps instead of a step counter that would overflow.
 """
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any, cast
 
 import numpy as np
 
@@ -239,7 +240,7 @@ class Controller:
         return out + [("return", "w")]
 
 
-def gain_values(gains):
+def gain_values(gains: Mapping[str, float]) -> list[float]:
     """``[kp, ki, kd]`` of a gains mapping, checked: exactly the keys of
     :data:`tuner.defaults.GAINS`, finite numbers."""
     if not isinstance(gains, Mapping):
@@ -261,7 +262,7 @@ def gain_values(gains):
     return out
 
 
-def export_settings(settings):
+def export_settings(settings: SimulationSettings | Mapping[str, Any] | None) -> SimulationSettings:
     """The :class:`~tuner.settings.SimulationSettings` an export is made for: settings,
     a mapping of them, or ``None`` (paper mode)."""
     if settings is None or isinstance(settings, SimulationSettings):
@@ -272,7 +273,8 @@ def export_settings(settings):
                     f"(got {type(settings).__name__})")
 
 
-def controller(gains, settings=None, provenance=None):
+def controller(gains: Mapping[str, float], settings: SimulationSettings | Mapping[str, Any] | None = None,
+               provenance: Provenance | None = None) -> Controller:
     """The exportable description of tuner's controller for one gain triple.
 
     Parameters
@@ -306,24 +308,27 @@ def controller(gains, settings=None, provenance=None):
         except (TypeError, ValueError) as exc:
             raise ValueError(f"gains: {exc}") from None
     kp, ki, kd = gain_values(gains)
-    period = PERIOD[s.integral]
+    # integral, start and dt_kin are resolved by SimulationSettings (never None there)
+    integral, start = cast(str, s.integral), cast(str, s.start)
+    period = PERIOD[integral]
     last = STEADY_FROM + period - 1
     # stencil_table rows 1..last are the start-up rows and one period (steady rows only for
     # a running start); later rows repeat them
-    table = stencil_table(s.integral, s.derivative, last, s.h, start=s.start)
+    table = stencil_table(integral, s.derivative, last, s.h, start=start)
     rows = tuple(tuple(float(v) for v in table[m]) for m in range(1, last + 1))
     kb = 0.0
     if s.w_max is not None and s.anti_windup == "back-calculation":
         # the simulator's own rule for Tt (tracking_time, or Astrom's sqrt(Ti*Td))
         kb = float(back_calculation_gains(np.array([kp]), np.array([ki]), np.array([kd]), s)[0])
     # as the simulator applies it: the change per controller step is accel_max*dt_kin
-    dw_max = None if s.accel_max is None else float(s.accel_max) * s.dt_kin
+    dw_max = None if s.accel_max is None else float(s.accel_max) * cast(float, s.dt_kin)
     return Controller(kp=kp, ki=ki, kd=kd, settings=s, rows=rows, first_periodic=last + 1 - period,
                       alpha=filter_coefficient(s.derivative_filter, s.h), kb=kb, dw_max=dw_max,
                       margin=stability_margin(kp, ki, kd, s), provenance=provenance)
 
 
-def render_statements(statements, templates, expression, indent, step="    "):
+def render_statements(statements: Sequence[tuple[Any, ...]], templates: Mapping[str, str | None],
+                      expression: Callable[[str], str], indent: str, step: str = "    ") -> list[str]:
     """Lines of code for :meth:`Controller.step_statements` in one language.
 
     Parameters
@@ -350,7 +355,7 @@ def render_statements(statements, templates, expression, indent, step="    "):
     for kind, *args in statements:
         template = templates[kind]
         if kind == "if":
-            out.append(indent + template.format(expression(args[0])))
+            out.append(indent + cast(str, template).format(expression(args[0])))  # an if has one
             out += render_statements(args[1], templates, expression, indent + step, step)
             if templates["end"] is not None:
                 out.append(indent + templates["end"])

@@ -7,11 +7,15 @@ produces, the usual file name, and a renderer from a
 format is one more entry here.
 """
 
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
+from typing import Any
 
 from tuner.export import c_header, control_module, python_module, ros2_yaml
 from tuner.export.controller import controller
+from tuner.export.results import Provenance
+from tuner.settings import SimulationSettings
 
 __all__ = ["FORMATS", "ExportFormat", "export_text"]
 
@@ -37,7 +41,7 @@ class ExportFormat:
     name: str
     description: str
     filename: str
-    render: object
+    render: Callable[[Any], str]  # a Controller's or a RelayExperiment's renderer
 
 
 FORMATS = MappingProxyType({f.name: f for f in (
@@ -53,7 +57,9 @@ FORMATS = MappingProxyType({f.name: f for f in (
 )})
 
 
-def export_text(fmt, gains, settings=None, *, provenance=None):
+def export_text(fmt: str, gains: Mapping[str, float],
+                settings: SimulationSettings | Mapping[str, Any] | None = None, *,
+                provenance: Provenance | None = None) -> str:
     """The text of one export format.
 
     Parameters

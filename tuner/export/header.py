@@ -8,11 +8,16 @@ Python module and the ROS 2 parameters state the same facts in the same words.
 import json
 import re
 import textwrap
+from collections.abc import Callable, Sequence
+from typing import Any, TypeVar, cast
 
 from tuner import __version__
+from tuner.export.controller import Controller
 from tuner.settings import START_NOTES
 
 __all__ = ["header_lines", "literal", "wrap"]
+
+_Function = TypeVar("_Function", bound=Callable[..., Any])
 
 _INTEGRAL = {
     "simpson-paper": "the paper's composite Simpson over the whole error history, as an O(1) "
@@ -54,10 +59,10 @@ _SHARED_DOC = """Parameters
     str"""
 
 
-def documented(func):
+def documented(func: _Function) -> _Function:
     """Put the exports' shared parameters and return type where ``func``'s
     docstring says ``{shared}`` (the line after it describes the returned text)."""
-    func.__doc__ = func.__doc__.replace("{shared}", _SHARED_DOC)
+    func.__doc__ = cast(str, func.__doc__).replace("{shared}", _SHARED_DOC)  # every export has one
     return func
 
 
@@ -72,7 +77,7 @@ def python_constants(c, h_comment):
             f"DERIVATIVE = {s.derivative!r}"]
 
 
-def literal(x):
+def literal(x: float) -> str:
     """The shortest decimal that reads back as exactly the double ``x`` (``repr``)."""
     return repr(float(x))
 
@@ -153,7 +158,8 @@ def _decisions(c):
     return out
 
 
-def header_lines(c, target, guarantee, notes=None, plant_in_file=False):
+def header_lines(c: Controller, target: str, guarantee: Sequence[str],
+                 notes: Sequence[str] | None = None, plant_in_file: bool = False) -> list[str]:
     """Header lines (no comment markers) for one export.
 
     Parameters
@@ -189,8 +195,8 @@ def header_lines(c, target, guarantee, notes=None, plant_in_file=False):
            + (" (d the measured disturbance, an input of the step)" if c.takes_disturbance
               else "")] if c.structure_constants() else []),
         f"Step        h = {literal(s.h)} s: one step every h seconds, starting from the initial state",
-        f"Start       {_START[s.start]}",
-        f"Integral    {s.integral}: {_INTEGRAL[s.integral]}",
+        f"Start       {_START[cast(str, s.start)]}",  # start and integral: resolved by the settings
+        f"Integral    {s.integral}: {_INTEGRAL[cast(str, s.integral)]}",
         f"Derivative  {s.derivative}: {_DERIVATIVE[s.derivative]}"
         + (f"; {_DERIVATIVE_START[s.derivative]}" if s.start == "at-rest" else "")
         + f"; of {on}; {filt}",
@@ -209,7 +215,7 @@ def header_lines(c, target, guarantee, notes=None, plant_in_file=False):
     return lines
 
 
-def wrap(lines, width, prefix):
+def wrap(lines: Sequence[str], width: int, prefix: str) -> list[str]:
     """Wrap header lines to ``width`` columns behind a comment ``prefix``.
 
     Continuation lines align under the text after a label (``"Gains       "``) or

@@ -16,11 +16,13 @@ exact margin and the export says so.
 """
 
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 from scipy.optimize import brentq
 
 from tuner.numerics import PERIOD
+from tuner.settings import SimulationSettings
 from tuner.stability import is_linear, spectral_radius
 
 __all__ = ["KAPPA_MAX", "SCAN_SAMPLES", "StabilityMargin", "stability_margin"]
@@ -84,7 +86,8 @@ class StabilityMargin:
         return lines
 
 
-def stability_margin(kp, ki, kd, settings, *, kappa_max=KAPPA_MAX, samples=SCAN_SAMPLES):
+def stability_margin(kp: float, ki: float, kd: float, settings: SimulationSettings, *,
+                     kappa_max: float = KAPPA_MAX, samples: int = SCAN_SAMPLES) -> StabilityMargin:
     """Spectral radius and exact common gain margin of one gain triple.
 
     Parameters
@@ -109,10 +112,10 @@ def stability_margin(kp, ki, kd, settings, *, kappa_max=KAPPA_MAX, samples=SCAN_
     >>> m.stable, 1.0 < m.gain_margin < 2.0
     (True, True)
     """
-    period = PERIOD[settings.integral]
+    period = PERIOD[cast(str, settings.integral)]  # resolved by SimulationSettings
     if not is_linear(settings):
         return StabilityMargin(False, None, period, None, float(kappa_max))
-    rho = spectral_radius(kp, ki, kd, settings=settings)
+    rho = cast(float, spectral_radius(kp, ki, kd, settings=settings))  # scalar gains: a float
     if rho >= 1.0:
         return StabilityMargin(True, rho, period, None, float(kappa_max))
 

@@ -13,8 +13,12 @@ no dataclasses, no annotations: it runs on CPython and on MicroPython.
 """
 
 import re
+from collections.abc import Mapping
+from typing import Any
 
 from tuner.export.controller import controller, render_statements
+from tuner.export.results import Provenance
+from tuner.settings import SimulationSettings
 from tuner.export.header import documented, header_lines, literal, python_constants, wrap
 
 __all__ = ["PYTHON_STATEMENTS", "python_expression", "python_source"]
@@ -71,7 +75,7 @@ _PYTHON = {**PYTHON_STATEMENTS, "row": "k = STENCIL[self.m - 1]",
            "advance": "self.m = FIRST_PERIODIC if self.m == STENCIL_ROWS else self.m + 1"}
 
 
-def python_expression(x):
+def python_expression(x: str) -> str:
     """A neutral expression in Python: ``.x`` is ``self.x``, ``$NAME`` the module
     constant ``NAME``, ``clip(v, lo, hi)`` ``min(max(v, lo), hi)``."""
     x = re.sub(r"(?<![\w.])\.([A-Za-z_]\w*)", r"self.\1", x)
@@ -118,7 +122,9 @@ def render(c):
 
 
 @documented
-def python_source(gains, settings=None, *, provenance=None):
+def python_source(gains: Mapping[str, float],
+                  settings: SimulationSettings | Mapping[str, Any] | None = None, *,
+                  provenance: Provenance | None = None) -> str:
     """The controller as a dependency-free Python module.
 
     {shared}

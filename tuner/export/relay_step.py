@@ -17,6 +17,7 @@ compiled with ``cc -std=c99 -Wall -Wextra -Werror -pedantic``).
 
 import json
 from types import MappingProxyType
+from typing import Any
 
 from tuner import __version__
 from tuner.export.c_header import C_STATEMENTS, c_define, c_expression, c_number
@@ -41,7 +42,7 @@ def _stop(reason):
     return [("set", ".stop", f"${_code(reason)}"), ("return", "$REST")]
 
 
-def relay_statements(plan):
+def relay_statements(plan: RelayExperiment) -> list[tuple[Any, ...]]:
     """One relay step in neutral statements: the measurement in the local
     ``measurement``, the state in ``.state .stop .steps .cycles``, the plan's
     numbers as ``$NAME`` constants (the rule of :mod:`tuner.relay_experiment`)."""
@@ -111,7 +112,7 @@ def _c_state():
             "} tuner_relay;"]
 
 
-def relay_c_source(plan):
+def relay_c_source(plan: RelayExperiment) -> str:
     """The relay step as a self-contained C99 header (``tuner_relay.h``).
 
     Examples
@@ -146,7 +147,7 @@ def relay_c_source(plan):
     return "\n".join(lines)
 
 
-def relay_python_source(plan):
+def relay_python_source(plan: RelayExperiment) -> str:
     """The relay step as a dependency-free Python module (``tuner_relay.py``).
 
     Examples
@@ -198,7 +199,7 @@ RELAY_FORMATS = MappingProxyType({f.name: f for f in (
 )})
 
 
-def relay_text(fmt, plan):
+def relay_text(fmt: str, plan: RelayExperiment) -> str:
     """The text of one relay export format (``"c"`` or ``"python"``)."""
     if fmt not in RELAY_FORMATS:
         raise ValueError(f"format: the relay experiment exports as {' or '.join(RELAY_FORMATS)} "

@@ -10,7 +10,10 @@ which the exports print in their headers.
 
 import json
 import math
+import os
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 from tuner.errors import InputError
 from tuner.io import read_input
@@ -120,7 +123,7 @@ def _sound(e):
             and e.get("stable", True) is True and e.get("feasible", True) is True)
 
 
-def unsound(e):
+def unsound(e: Mapping[str, Any]) -> str | None:
     """Why an entry's gains must not go to hardware without ``--force`` (or ``None``)."""
     if e.get("status") == "incomplete":
         return "the engine is incomplete (" + (e.get("message") or "its best point so far") + ")"
@@ -182,7 +185,8 @@ def _engine_gains(path, label, e):
     return {k: float(g[k]) for k in PARAMETERS if k in g}
 
 
-def load_results(path, engine=None, scenario=None, force=False):
+def load_results(path: str | os.PathLike[str], engine: str | None = None,
+                 scenario: str | None = None, force: bool = False) -> ExportSource:
     """Gains of one engine and settings of one scenario from a results file.
 
     Parameters

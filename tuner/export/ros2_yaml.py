@@ -13,8 +13,12 @@ so nobody expects tuner's metrics or stability margin to carry over unchanged.
 
 import math
 import sys
+from collections.abc import Mapping
+from typing import Any
 
 from tuner.export.controller import controller
+from tuner.export.results import Provenance
+from tuner.settings import SimulationSettings
 from tuner.export.header import documented, header_lines, literal, wrap
 
 __all__ = ["ANTIWINDUP_STRATEGIES", "ros2_parameters"]
@@ -127,7 +131,9 @@ def render(c):
 
 
 @documented
-def ros2_parameters(gains, settings=None, *, provenance=None):
+def ros2_parameters(gains: Mapping[str, float],
+                    settings: SimulationSettings | Mapping[str, Any] | None = None, *,
+                    provenance: Provenance | None = None) -> str:
     """The gains as a ros2_control parameter YAML for control_toolbox's PID.
 
     {shared}

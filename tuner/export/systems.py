@@ -53,7 +53,9 @@ two included. For the Simpson rules the lifted system starts after the start-up:
 :func:`loop_start` gives the exact state before step 3 (sample 2).
 """
 
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -61,7 +63,7 @@ from tuner.export.controller import export_settings, gain_values
 from tuner.frequency import LTI_RULES, frequency_model
 from tuner.loop import describe
 from tuner.numerics import PERIOD, STEADY_FROM, stencil_table
-from tuner.settings import make_settings
+from tuner.settings import SimulationSettings, make_settings
 from tuner.stability import require_linear
 
 __all__ = ["INPUTS", "LIFTED_INPUTS", "LIFTED_OUTPUTS", "LOOP_NAMES", "OUTPUTS", "LoopStart",
@@ -208,7 +210,7 @@ def _rational_sum(terms):
     return num, den
 
 
-def to_control(gains, settings=None):
+def to_control(gains: Mapping[str, float], settings: SimulationSettings | Mapping[str, Any] | None = None) -> Any:
     """The controller's exact discrete transfer function (steady state), ``dt = h``.
 
     ``C(z) = kp + ki*I(z) + kd*D(z)`` with ``I`` and ``D`` read off the steady
@@ -462,7 +464,8 @@ def _lift(odd, even, lay):
                       name=LOOP_NAMES[2])
 
 
-def loop(gains, settings=None, plant=None):
+def loop(gains: Mapping[str, float], settings: SimulationSettings | Mapping[str, Any] | None = None,
+         plant: Any = None) -> Any:
     """The closed loop as a python-control ``StateSpace``, exactly as tuner simulates it.
 
     Time-invariant rules (trapezoid, rectangle): ``dt = h``, inputs ``INPUTS =
@@ -612,7 +615,8 @@ def _fictitious_past(lay, ys, refs):
     return past
 
 
-def loop_start(gains, settings=None, plant=None):
+def loop_start(gains: Mapping[str, float], settings: SimulationSettings | Mapping[str, Any] | None = None,
+               plant: Any = None) -> LoopStart:
     """The exact initial state of :func:`loop`'s system (see the module docstring).
 
     Time-invariant rules: the state at sample 0 from which the steady system
@@ -660,7 +664,7 @@ def loop_start(gains, settings=None, plant=None):
                      states=lay.states)
 
 
-def sampled_plant(settings=None, plant=None):
+def sampled_plant(settings: SimulationSettings | Mapping[str, Any] | None = None, plant: Any = None) -> Any:
     """The actuator and plant from the command ``w`` to ``y`` at the controller step.
 
     Motor lag, input delay and the plant sampled at ``dt_kin``, as one
