@@ -20,7 +20,8 @@ TYPED = ("tuner.simulator", "tuner.stability", "tuner.frequency", "tuner.design"
          "tuner.export", "tuner.export.c_header", "tuner.export.control_module",
          "tuner.export.controller", "tuner.export.formats", "tuner.export.header",
          "tuner.export.margin", "tuner.export.python_module", "tuner.export.relay_step",
-         "tuner.export.results", "tuner.export.ros2_yaml", "tuner.export.systems")
+         "tuner.export.results", "tuner.export.ros2_yaml", "tuner.export.systems",
+         "tuner.study", "tuner.maps", "tuner.hardware")
 
 
 def _file(module):

@@ -40,9 +40,11 @@ first ``horizon/h + 1`` samples are scored (the result says how many the log had
 import contextlib
 import json
 import math
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, cast
 
 import numpy as np
 
@@ -158,10 +160,10 @@ class _Study:
     """A study folder's config, as frozen when the folder was created."""
 
     folder: Path
-    cfg: object  # HardwareConfig
-    settings: object  # SimulationSettings of the run
-    objective: object  # Objective (one scenario, the run)
-    model: object  # SimulationSettings of the known model, or None
+    cfg: Any  # HardwareConfig
+    settings: Any  # SimulationSettings of the run
+    objective: Any  # Objective (one scenario, the run)
+    model: Any  # SimulationSettings of the known model, or None
 
     @property
     def storage_file(self):
@@ -353,7 +355,7 @@ def _safe(study, kp, ki, kd, tf=None):
 
 # -- ask, tell, status --------------------------------------------------------------
 
-def ask(config_path, folder):
+def ask(config_path: str | os.PathLike[str], folder: str | os.PathLike[str]) -> Suggestion:
     """The next gains to try, checked on the known model when the config has ``safety``.
 
     Parameters
@@ -424,7 +426,8 @@ def ask(config_path, folder):
                     trial.set_user_attr("gain_margin", margin if math.isfinite(margin) else None)
                 return Suggestion(trial=trial.number, gains=gains, gain_margin=margin,
                                   rejected=rejected)
-    fraction = status(None, folder).safe_fraction
+    # only safety rejects suggestions, so the safe fraction exists here
+    fraction = cast(float, status(None, folder).safe_fraction)
     raise InputError(f"--study {folder}: no safe suggestion in {draws} draws (about "
                      f"{100 * fraction:.2g} % of the search box has gain margin >= "
                      f"{study.cfg.safety.gain_margin_min:g} on the model); narrow the bounds "
@@ -460,7 +463,7 @@ def _scored_log(study, log_path):
     return log.t[:n] - log.t[0], log.y[:n], log.r[:n], log.u[:n], len(log)
 
 
-def tell(folder, trial, log_path):
+def tell(folder: str | os.PathLike[str], trial: int, log_path: str | os.PathLike[str]) -> TellResult:
     """Score the logged run of ``trial`` and complete it in the study.
 
     Parameters
@@ -591,7 +594,7 @@ def _dumps(obj):
     return dumps(obj)
 
 
-def status(config_path, folder):
+def status(config_path: str | os.PathLike[str] | None, folder: str | os.PathLike[str]) -> StudyStatus:
     """Trials done, handed out and rejected, the best so far and the safe region's size.
 
     Parameters

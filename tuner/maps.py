@@ -10,15 +10,19 @@ stable fraction).
 """
 
 import json
+import os
 import time
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, cast
 
 import numpy as np
 
 from tuner.errors import InputError
 from tuner.io import default_out_dir, output_folder, write_csv, write_json
 from tuner.result import entry_label
+from tuner.settings import SimulationSettings
 from tuner.simulator import simulate_many
 from tuner.stability import is_stable, spectral_radius
 
@@ -72,8 +76,10 @@ class GainMap:
         return g["kp"], g["ki"], g["kd"]
 
 
-def compute_map(name, x_axis, x_range, nx, y_axis, y_range, ny, fixed, settings, weights=None,
-                with_metrics=True):
+def compute_map(name: str, x_axis: str, x_range: tuple[float, float], nx: int, y_axis: str,
+                y_range: tuple[float, float], ny: int, fixed: Mapping[str, float],
+                settings: SimulationSettings, weights: Mapping[str, float] | None = None,
+                with_metrics: bool = True) -> GainMap:
     """Compute one map.
 
     Parameters
@@ -101,11 +107,14 @@ def compute_map(name, x_axis, x_range, nx, y_axis, y_range, ny, fixed, settings,
     t0 = time.perf_counter()
     x = np.linspace(*x_range, nx)
     y = np.linspace(*y_range, ny)
-    shell = GainMap(name, x_axis, y_axis, x, y, dict(fixed), None, None, {}, [], 0.0)
+    # a shell that only lends its grid to gains(): no radius or stability yet
+    shell = GainMap(name, x_axis, y_axis, x, y, dict(fixed), None, None,  # type: ignore[arg-type]
+                    {}, [], 0.0)
     kp, ki, kd = (a.ravel() for a in shell.gains())
     try:
-        radius = spectral_radius(kp, ki, kd, settings=settings).reshape(ny, nx)
-        stable = is_stable(kp, ki, kd, settings=settings).reshape(ny, nx)
+        # array gains: arrays back
+        radius = cast(np.ndarray, spectral_radius(kp, ki, kd, settings=settings)).reshape(ny, nx)
+        stable = cast(np.ndarray, is_stable(kp, ki, kd, settings=settings)).reshape(ny, nx)
     except ValueError as exc:
         raise InputError(f"map {name}: {exc}") from None
     metrics = {}
@@ -180,7 +189,8 @@ def _marks(marks, gm):
     return out
 
 
-def write_map(gm, folder, marks=(), overlay=None):
+def write_map(gm: GainMap, folder: Path, marks: Sequence[tuple[str, Mapping[str, float]]] = (),
+              overlay: Mapping[str, Any] | None = None) -> None:
     """Write map.csv, map.png and map.json of one map into ``folder``.
 
     Parameters
@@ -263,7 +273,10 @@ def write_map(gm, folder, marks=(), overlay=None):
     write_json(folder / "map.json", doc, force=True)
 
 
-def run_maps(path, out_dir=None, *, overlay=None, force=False, progress=None):
+def run_maps(path: str | os.PathLike[str], out_dir: str | os.PathLike[str] | None = None, *,
+             overlay: str | os.PathLike[str] | None = None, force: bool = False,
+             progress: Callable[[str, int, int], None] | None = None,
+             ) -> tuple[Path, list[dict[str, Any]]]:
     """Run a map config (``configs/stability.yaml``); returns the output folder.
 
     Parameters

@@ -7,23 +7,27 @@ folder that looks finished. Every file is written atomically.
 """
 
 import hashlib
+import os
 import platform
 import sys
 import time
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 from importlib import metadata
 from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 
 from tuner import __version__
 from tuner._optuna_files import OPTUNA_FILES
-from tuner.config import load_config
+from tuner.config import StudyConfig, load_config
 from tuner.errors import InputError, interrupted
 from tuner.interrupts import reraised_sigint
 from tuner.io import default_out_dir, output_folder, write_csv, write_json
-from tuner.objective import Scenario
+from tuner.objective import Objective, Scenario
 from tuner.result import FAILED, TuneResult
+from tuner.settings import SimulationSettings
 from tuner.simulator import simulate
 
 __all__ = ["OPTUNA_FILES", "EngineEntry", "StudyOutcome", "build_objective", "load_study_script",
@@ -50,7 +54,7 @@ class StudyOutcome:
     results: dict
 
 
-def build_objective(cfg, settings):
+def build_objective(cfg: StudyConfig, settings: Mapping[str, SimulationSettings]) -> Objective:
     """The :class:`~tuner.objective.Objective` a validated config describes."""
     scenarios = [Scenario(sc.name, settings[sc.name], sc.weight) for sc in cfg.scenarios]
     return cfg.objective.to_objective(scenarios, bounds=cfg.box(settings).bounds,
@@ -105,9 +109,10 @@ def provenance(cfg, path):
     }
 
 
-def versions():
+def versions() -> dict[str, str | None]:
     """tuner, Python and package versions, for results files."""
-    out = {"tuner": __version__, "python": sys.version.split()[0], "platform": platform.platform()}
+    out: dict[str, str | None] = {"tuner": __version__, "python": sys.version.split()[0],
+                                  "platform": platform.platform()}
     for pkg in _PACKAGES:
         try:
             out[pkg] = metadata.version(pkg)
@@ -123,7 +128,8 @@ def _failed(entry, exc, seed, settings, wall_time_s):
                       message=f"{type(exc).__name__}: {exc}")
 
 
-def prepare_study(path, out_dir=None, workers=1):
+def prepare_study(path: str | os.PathLike[str], out_dir: str | os.PathLike[str] | None = None,
+                  workers: int = 1) -> tuple[StudyConfig, Objective, list[EngineEntry]]:
     """Validate a config completely, engines included, without writing anything.
 
     Returns
@@ -152,7 +158,7 @@ def prepare_study(path, out_dir=None, workers=1):
     return cfg, objective, engines
 
 
-def validate_any(path):
+def validate_any(path: str | os.PathLike[str]) -> str:
     """Validate a tuning, map or script-study config without writing anything.
 
     Returns a one-line summary; raises :class:`~tuner.errors.InputError` on bad input.
@@ -203,7 +209,9 @@ def _robot_defaults(cfg, objective):
     return out
 
 
-def run_config(path, out_dir=None, *, resume=False, workers=1, force=False, progress=None):
+def run_config(path: str | os.PathLike[str], out_dir: str | os.PathLike[str] | None = None, *,
+               resume: bool = False, workers: int = 1, force: bool = False,
+               progress: Callable[..., None] | None = None) -> StudyOutcome:
     """Run any study config: tuning studies here, other kinds by their study module.
 
     A config whose ``study`` key names something other than ``"tuning"`` is run
@@ -223,7 +231,7 @@ def run_config(path, out_dir=None, *, resume=False, workers=1, force=False, prog
     return module.run(path, out_dir, resume=resume, workers=workers, force=force, progress=progress)
 
 
-def load_study_script(path, kind):
+def load_study_script(path: str | os.PathLike[str], kind: str) -> ModuleType:
     """The :mod:`tuner.studies` module that runs a config whose ``study:`` is ``kind``."""
     from tuner.studies import get_study
 
@@ -233,7 +241,9 @@ def load_study_script(path, kind):
         raise InputError(f"{path}: study: {exc.args[0]}") from None
 
 
-def run_study(path, out_dir=None, *, resume=False, workers=1, force=False, progress=None):
+def run_study(path: str | os.PathLike[str], out_dir: str | os.PathLike[str] | None = None, *,
+              resume: bool = False, workers: int = 1, force: bool = False,
+              progress: Callable[..., None] | None = None) -> StudyOutcome:
     """Run the study in config file ``path``.
 
     Parameters
