@@ -21,7 +21,9 @@ TYPED = ("tuner.simulator", "tuner.stability", "tuner.frequency", "tuner.design"
          "tuner.export.controller", "tuner.export.formats", "tuner.export.header",
          "tuner.export.margin", "tuner.export.python_module", "tuner.export.relay_step",
          "tuner.export.results", "tuner.export.ros2_yaml", "tuner.export.systems",
-         "tuner.study", "tuner.maps", "tuner.hardware")
+         "tuner.study", "tuner.maps", "tuner.hardware", "tuner.yaml_io", "tuner.labels",
+         "tuner.errors", "tuner.interrupts", "tuner.loop", "tuner.objective", "tuner.result",
+         "tuner.target", "tuner.limits", "tuner.defaults")
 
 
 def _file(module):

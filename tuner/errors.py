@@ -15,7 +15,7 @@ class ConfigError(InputError):
     """A configuration file that cannot be read or does not match its schema."""
 
 
-def interrupted(exc):
+def interrupted(exc: BaseException | None) -> bool:
     """Whether ``exc`` arose while a Ctrl-C was being handled.
 
     Cleanup code can replace the ``KeyboardInterrupt`` with its own error: optuna's

@@ -28,6 +28,7 @@ ignored (a shell starts background jobs so) stays ignored.
 import contextlib
 import signal
 import threading
+from collections.abc import Iterator
 
 from numba.core.event import Listener, install_listener
 
@@ -76,7 +77,7 @@ def _watched(defer):
         _act(before, caught[0])
 
 
-def deferred_sigint():
+def deferred_sigint() -> contextlib.AbstractContextManager[None]:
     """Hold a Ctrl-C that arrives during the block; act on it once the block is done.
 
     A handler, not a blocked signal mask: the kernel may hand the signal to any
@@ -100,7 +101,7 @@ def deferred_sigint():
     return _watched(defer=True)
 
 
-def reraised_sigint():
+def reraised_sigint() -> contextlib.AbstractContextManager[None]:
     """A Ctrl-C in the block interrupts it at once and is raised again when it ends.
 
     For code that catches the ``KeyboardInterrupt`` and carries on (CasADi inside
@@ -155,7 +156,7 @@ class _CompilerLockListener(Listener):
 
 
 @contextlib.contextmanager
-def deferred_during_compiles():
+def deferred_during_compiles() -> Iterator[None]:
     """Within the block, a Ctrl-C during a numba compile (or cache load) acts when it ends.
 
     This module imports numba (about 0.3 s): the command line enters this block

@@ -5,6 +5,9 @@ a study's rows, and the names no engine entry may take because they mean somethi
 else there.
 """
 
+from collections.abc import Mapping, Sequence
+from typing import Any
+
 from tuner.defaults import PAPER_GAINS
 
 __all__ = ["DESIGN_LABELS", "RESERVED_LABELS", "check_label", "engine_labels", "reference_label"]
@@ -17,7 +20,7 @@ RESERVED_LABELS = ("paper gains", "reference gains", "AMIGO design", "SIMC desig
                    "ref")
 
 
-def reference_label(gains):
+def reference_label(gains: Mapping[str, float]) -> str:
     """What the outputs call a study's reference gains.
 
     ``"paper gains"`` when they are the paper's (10.8, 17.7, 3.2), else
@@ -34,7 +37,7 @@ def reference_label(gains):
     return "paper gains" if same else "reference gains"
 
 
-def check_label(text):
+def check_label(text: str) -> str:
     """``text`` if it may label an engine entry, else ``ValueError`` (see
     :data:`RESERVED_LABELS`)."""
     if not text or text != text.strip() or any(not c.isprintable() for c in text):
@@ -69,7 +72,7 @@ def _qualifier(key, value):
     return f"{key}={value}"
 
 
-def engine_labels(engines):
+def engine_labels(engines: Sequence[Any]) -> list[str]:  # the config's engine entries
     """The label of each engine entry: its own ``label``, or a default.
 
     The default is the engine name when the study has one entry of that

@@ -26,6 +26,7 @@ import math
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 
@@ -33,6 +34,7 @@ from tuner.limits import MAX_PLANT_ORDER, MAX_TABLE_BYTES, MAX_TABLE_ROWS
 from tuner.models.actuator import lag_coefficient
 from tuner.numerics import PERIOD, filter_coefficient, stencil_table
 from tuner.plant import PlantError
+from tuner.settings import SimulationSettings
 
 __all__ = ["MAX_PLANT_ORDER", "Dynamics", "Loop", "LoopInputs", "check_order", "describe",
            "loop_inputs", "reference"]
@@ -187,7 +189,7 @@ class Loop:
         return float(self.inputs.ref[-1] - self.x0)
 
 
-def reference(settings):
+def reference(settings: SimulationSettings) -> np.ndarray:
     """Reference ``ref_k`` at the samples ``k = 0 .. N`` for the settings' reference shape.
 
     Parameters
@@ -237,7 +239,7 @@ def _csv_reference(path, t):
     return np.interp(t, ts, rs)
 
 
-def check_order(order):
+def check_order(order: int) -> None:
     """Refuse a plant of more than :data:`~tuner.limits.MAX_PLANT_ORDER` states
     (:class:`~tuner.plant.PlantError`, a ``ValueError``).
 
@@ -253,7 +255,7 @@ def check_order(order):
                          f"{MAX_PLANT_ORDER} states (reduce the model, e.g. control.balred)")
 
 
-def loop_inputs(settings):
+def loop_inputs(settings: SimulationSettings) -> LoopInputs:
     """The gain-independent per-step inputs of one setting (see :class:`LoopInputs`)."""
     return describe(settings).inputs
 
@@ -288,7 +290,7 @@ def _inputs(s):
     return LoopInputs(*arrays)
 
 
-def describe(settings):
+def describe(settings: SimulationSettings) -> Loop:
     """The :class:`Loop` of ``settings`` (memoised per setting).
 
     Raises
@@ -301,7 +303,7 @@ def describe(settings):
     stamp = None
     if settings.reference_shape == "csv":
         # the file is part of the setting: a changed file is a new loop
-        st = Path(settings.reference_csv).stat()
+        st = Path(cast(str, settings.reference_csv)).stat()  # a csv shape has one (settings check)
         stamp = (st.st_mtime_ns, st.st_size)
     return _describe(settings, stamp)
 

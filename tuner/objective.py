@@ -92,7 +92,7 @@ UNCERTAIN_PARAMETERS = ("r", "dt_kin", "motor_tau")
 ROBUST_MODES = ("mean", "worst")
 
 
-def check_uncertainty_range(key, lo, hi):
+def check_uncertainty_range(key: str, lo: float, hi: float) -> None:
     """Raise ``ValueError`` (message starting ``key:``) unless ``[lo, hi]`` is a valid
     range of the sampled parameter ``key``: finite, not empty, and every draw a valid
     setting (``r``, ``dt_kin`` > 0; ``motor_tau`` >= 0)."""
@@ -103,7 +103,7 @@ def check_uncertainty_range(key, lo, hi):
         raise ValueError(f"{key}: low end must be {bound} (got {lo})")
 
 
-def check_bound(key, low, high):
+def check_bound(key: str, low: float | None, high: float | None) -> None:
     """Check one constraint's sides: at least one given, each a positive number (an
     overshoot's max may be 0: no overshoot), and ``low < high``; raises ``ValueError``
     naming ``key`` (the config's and the objective's one check)."""
@@ -290,9 +290,9 @@ class Evaluation:
     scenario_costs: dict
     stable: np.ndarray
     metrics: dict
-    violation: np.ndarray = None
-    base_cost: np.ndarray = None
-    slack: np.ndarray = None
+    violation: np.ndarray | None = None
+    base_cost: np.ndarray | None = None
+    slack: np.ndarray | None = None
 
     @property
     def feasible(self):

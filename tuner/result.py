@@ -1,6 +1,8 @@
 """The one result type every engine returns, and what its status can be."""
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 __all__ = ["FAILED", "FINISHED", "INCOMPLETE", "INFEASIBLE", "OK", "STATUSES", "SUBOPTIMAL",
            "UNSTABLE", "TuneResult", "entry_label"]
@@ -29,7 +31,7 @@ STATUSES = (OK, SUBOPTIMAL, INFEASIBLE, UNSTABLE, INCOMPLETE, FAILED)
 FINISHED = (OK, SUBOPTIMAL, INFEASIBLE, UNSTABLE)
 
 
-def entry_label(entry):
+def entry_label(entry: Mapping[str, Any]) -> str:
     """The label of an engine entry of a results document (its engine name in files
     written before entries had labels)."""
     return entry.get("label") or entry["engine"]

@@ -6,8 +6,10 @@ Configs, plant files, reference models and hardware studies are read here
 from a tag), ``1e-6`` read as a number, a duplicate key an error.
 """
 
+import os
 import re
 from pathlib import Path
+from typing import Any
 
 import yaml
 
@@ -42,7 +44,7 @@ _UniqueKeyLoader.add_implicit_resolver(
     list("-+0123456789"))
 
 
-def load_yaml(path):
+def load_yaml(path: str | os.PathLike[str]) -> dict[str, Any]:
     """Read a YAML mapping; every failure is a one-line :class:`~tuner.errors.ConfigError`.
 
     Examples
@@ -61,7 +63,7 @@ def load_yaml(path):
     return parse_yaml(read_input(path, "a YAML file", ConfigError, limit=MAX_YAML_BYTES), path)
 
 
-def parse_yaml(text, name):
+def parse_yaml(text: str, name: str | os.PathLike[str]) -> dict[str, Any]:
     """:func:`load_yaml` of a text (safe YAML, duplicate keys refused); ``name`` names it
     in errors.
 
