@@ -23,7 +23,8 @@ TYPED = ("tuner.simulator", "tuner.stability", "tuner.frequency", "tuner.design"
          "tuner.export.results", "tuner.export.ros2_yaml", "tuner.export.systems",
          "tuner.study", "tuner.maps", "tuner.hardware", "tuner.yaml_io", "tuner.labels",
          "tuner.errors", "tuner.interrupts", "tuner.loop", "tuner.objective", "tuner.result",
-         "tuner.target", "tuner.limits", "tuner.defaults")
+         "tuner.target", "tuner.limits", "tuner.defaults", "tuner.io", "tuner.plots",
+         "tuner.report", "tuner.config_docs", "tuner.cli")
 
 
 def _file(module):

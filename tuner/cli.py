@@ -9,7 +9,9 @@ import math
 import sys
 import traceback
 import warnings
+from collections.abc import Callable, Sequence
 from dataclasses import fields
+from typing import Any
 
 from tuner.defaults import GAINS, PAPER_GAINS
 from tuner.errors import InputError, interrupted
@@ -1019,7 +1021,7 @@ def _show_warning(message, category, filename, lineno, file=None, line=None):
     print(f"tuner: warning: {message}", file=sys.stderr if file is None else file)
 
 
-def main(argv=None):
+def main(argv: Sequence[str] | None = None) -> int:
     """Run the ``tuner`` command; return its exit status."""
     argv = sys.argv[1:] if argv is None else argv
     debug = "--debug" in argv
@@ -1051,7 +1053,7 @@ def main(argv=None):
         return _EXIT_INTERNAL
 
 
-def script_main(run, description, argv=None):
+def script_main(run: Callable[..., Any], description: str, argv: Sequence[str] | None = None) -> int:
     """Command line of a study module: ``python -m tuner.studies.NAME CONFIG [--out DIR] [--force]``.
 
     Parameters

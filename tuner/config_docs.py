@@ -14,7 +14,7 @@ from tuner.config import HardwareConfig, MapConfig, StudyConfig
 __all__ = ["config_reference"]
 
 
-def config_reference():
+def config_reference() -> str:
     """Markdown reference of every config key, generated from the schema."""
     from tuner.relay_experiment import RelayExperiment
 

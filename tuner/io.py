@@ -12,10 +12,13 @@ import hashlib
 import json
 import os
 import tempfile
+from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from tuner.errors import InputError
 from tuner.limits import MAX_TABLE_BYTES
@@ -44,7 +47,7 @@ def _reason(exc):
     return exc.strerror or type(exc).__name__
 
 
-def figure_format(path, option=None):
+def figure_format(path: str | os.PathLike[str], option: str | None = None) -> str:
     """The figure format ``path``'s extension names, one of :data:`FIGURE_FORMATS`.
 
     Parameters
@@ -77,7 +80,8 @@ def figure_format(path, option=None):
     return fmt
 
 
-def read_input(path, what, error=InputError, limit=None):
+def read_input(path: str | os.PathLike[str], what: str, error: type[Exception] = InputError,
+               limit: int | None = None) -> str:
     """The text of an input file, every failure one line naming the file.
 
     Parameters
@@ -117,7 +121,7 @@ def read_input(path, what, error=InputError, limit=None):
         raise error(f"{path}: cannot read ({type(exc).__name__}: {exc})") from None
 
 
-def check_size(path, limit, what, error=InputError):
+def check_size(path: str | os.PathLike[str], limit: int, what: str, error: type[Exception] = InputError) -> None:
     """Refuse an input file larger than ``limit`` bytes, before it is read.
 
     Examples
@@ -138,7 +142,7 @@ def check_size(path, limit, what, error=InputError):
         raise error(f"{path}: {size:,} bytes; {what} may hold at most {limit:,} (tuner.limits)")
 
 
-def _check_target(path, force, option):
+def _check_target(path: str | os.PathLike[str], force: bool, option: str | None) -> Path:
     """The checks on ``path`` itself and its folder that need no writing."""
     if not str(path).strip():
         raise InputError(f"{option or 'output'}: empty path")
@@ -167,7 +171,7 @@ def _temporary(path, option):
     return Path(tmp)
 
 
-def check_output(path, force=False, option=None):
+def check_output(path: str | os.PathLike[str], force: bool = False, option: str | None = None) -> Path:
     """Refuse an output file that could not be written, before anything is computed.
 
     Checks what :func:`atomic_path` will need, including a trial file in the
@@ -199,7 +203,7 @@ def check_output(path, force=False, option=None):
 
 
 @contextmanager
-def atomic_path(path, force=False, option=None):
+def atomic_path(path: str | os.PathLike[str], force: bool = False, option: str | None = None) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it onto ``path`` on success.
 
     Parameters
@@ -239,13 +243,13 @@ def atomic_path(path, force=False, option=None):
         raise
 
 
-def write_text(path, text, force=False, option=None):
+def write_text(path: str | os.PathLike[str], text: str, force: bool = False, option: str | None = None) -> None:
     """Write ``text`` to ``path`` atomically."""
     with atomic_path(path, force=force, option=option) as tmp:
         tmp.write_text(text)
 
 
-def json_default(obj):
+def json_default(obj: Any) -> Any:
     """JSON encoder for numpy scalars and arrays (non-finite floats become null)."""
     if isinstance(obj, np.ndarray):
         return [json_default(v) if isinstance(v, np.generic) else v for v in obj.tolist()]
@@ -275,7 +279,7 @@ def _clean(obj):
     return obj
 
 
-def plain_json(obj, sort_keys=False):
+def plain_json(obj: Any, sort_keys: bool = False) -> str:
     """``obj`` as JSON text with numpy scalars as the numbers they hold, and inf and NaN
     as Python writes them (``Infinity``, ``NaN``; not strict JSON: for tuner's own
     stored files, which read back exactly).
@@ -288,7 +292,7 @@ def plain_json(obj, sort_keys=False):
     return json.dumps(obj, sort_keys=sort_keys, default=_item)
 
 
-def digest(obj):
+def digest(obj: Any) -> str:
     """sha256 (hex) of ``obj``'s :func:`plain_json` with sorted keys: the hash a stored
     file records of its own content, to check it against on reading.
 
@@ -306,17 +310,18 @@ def _item(obj):
     raise TypeError(f"cannot encode {type(obj).__name__} as JSON")
 
 
-def dumps(obj, indent=None):
+def dumps(obj: Any, indent: int | None = None) -> str:
     """Strict JSON text (no NaN/Infinity) of ``obj``."""
     return json.dumps(_clean(obj), indent=indent, default=json_default, allow_nan=False)
 
 
-def write_json(path, obj, force=False, option=None):
+def write_json(path: str | os.PathLike[str], obj: Any, force: bool = False, option: str | None = None) -> None:
     """Write ``obj`` as indented strict JSON, atomically."""
     write_text(path, dumps(obj, indent=2) + "\n", force=force, option=option)
 
 
-def write_csv(path, columns, force=False, option=None):
+def write_csv(path: str | os.PathLike[str], columns: Mapping[str, ArrayLike], force: bool = False,
+              option: str | None = None) -> None:
     """Write named columns of equal length as CSV at full double precision (``%.17g``).
 
     A name with a comma or a double quote is quoted as RFC 4180 says (``"a, b"``),
@@ -335,7 +340,7 @@ def _csv_field(name):
     return name
 
 
-def new_output_dir(path, force=False):
+def new_output_dir(path: str | os.PathLike[str], force: bool = False) -> Path:
     """Create an output folder; refuse an existing one unless ``force``.
 
     The folder must take files: a folder where none can be written (``/proc``,
@@ -364,7 +369,7 @@ def new_output_dir(path, force=False):
     return path
 
 
-def default_out_dir(name, root="runs"):
+def default_out_dir(name: str, root: str | os.PathLike[str] = "runs") -> Path:
     """``runs/<name>-<timestamp>/``, with a numeric suffix if that already exists."""
     from datetime import datetime
 
@@ -378,7 +383,7 @@ def default_out_dir(name, root="runs"):
 
 
 @contextmanager
-def output_folder(path, force=False, resume=False):
+def output_folder(path: str | os.PathLike[str], force: bool = False, resume: bool = False) -> Iterator[Path]:
     """An output folder marked :data:`INCOMPLETE` until the ``with`` block succeeds.
 
     Parameters

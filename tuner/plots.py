@@ -1,13 +1,23 @@
 """Figures: step responses with their metrics marked, identified models against data, relay
 experiments."""
 
+import os
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
 import matplotlib
 
 matplotlib.use("Agg")  # files only; no display on servers and in CI
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
 
 from tuner.io import atomic_path, figure_format  # noqa: E402
+from tuner.logs import ExperimentLog  # noqa: E402
+from tuner.result import TuneResult  # noqa: E402
+
+if TYPE_CHECKING:  # for the annotations only: importing the simulator costs its numba set-up
+    from tuner.simulator import SimulationResult
 
 __all__ = ["SET_POINT", "plot_convergence", "plot_design", "plot_identification", "plot_pareto",
            "plot_relay", "plot_relay_run", "plot_response", "plot_responses", "save_figure"]
@@ -16,7 +26,7 @@ __all__ = ["SET_POINT", "plot_convergence", "plot_design", "plot_identification"
 SET_POINT = "set-point"
 
 
-def save_figure(fig, path, force=False, option=None):
+def save_figure(fig: Figure, path: str | os.PathLike[str], force: bool = False, option: str | None = None) -> None:
     """Write ``fig`` atomically (never half-written) in the format ``path``'s extension names.
 
     ``.png``, ``.svg`` or ``.pdf`` (:data:`tuner.io.FIGURE_FORMATS`); any other
@@ -46,7 +56,9 @@ def _mark_metrics(ax, res, color):
         ax.axvline(m.settling_time, color=color, ls=":", lw=1)
 
 
-def plot_responses(results, labels, path, title=None, force=False, mark=True, option=None):
+def plot_responses(results: "Sequence[SimulationResult]", labels: Sequence[str], path: str | os.PathLike[str],
+                   title: str | None = None, force: bool = False, mark: bool = True,
+                   option: str | None = None) -> Figure:
     """Overlay the responses ``x(t)`` of several runs with the set-point; write the figure.
 
     The format follows ``path``'s extension (see :func:`save_figure`).
@@ -78,7 +90,8 @@ def plot_responses(results, labels, path, title=None, force=False, mark=True, op
     return fig
 
 
-def plot_response(res, path, force=False, option=None):
+def plot_response(res: "SimulationResult", path: str | os.PathLike[str], force: bool = False,
+                  option: str | None = None) -> Figure:
     """Write a figure of one run's ``x(t)`` with set-point, settling band and metrics;
     return the figure."""
     g = res.gains
@@ -89,7 +102,7 @@ def plot_response(res, path, force=False, option=None):
     return plot_responses([res], ["x(t)"], path, title=title, force=force, option=option)
 
 
-def plot_convergence(results, path, force=False):
+def plot_convergence(results: Sequence[TuneResult], path: str | os.PathLike[str], force: bool = False) -> Figure:
     """Best cost so far against evaluations, one line per engine entry (log scale).
 
     Each line is named by the result's label and its final cost; returns the figure.
@@ -119,7 +132,7 @@ def plot_convergence(results, path, force=False):
     return fig
 
 
-def plot_pareto(results, path, force=False):
+def plot_pareto(results: Sequence[TuneResult], path: str | os.PathLike[str], force: bool = False) -> Figure:
     """The Pareto fronts of multi-objective engine results, one line each; return the figure.
 
     Parameters
@@ -153,7 +166,8 @@ def _input_panel(ax, t, u):
     ax.grid(alpha=0.3)
 
 
-def plot_identification(result, log, path, validation=None, force=False):
+def plot_identification(result: Any, log: ExperimentLog, path: str | os.PathLike[str],
+                        validation: ExperimentLog | None = None, force: bool = False) -> Figure:
     """Measured output against the identified model (and the input below), as a PNG.
 
     Parameters
@@ -186,7 +200,8 @@ def plot_identification(result, log, path, validation=None, force=False):
     return fig
 
 
-def plot_design(design, path, force=False, option=None):
+def plot_design(design: Any, path: str | os.PathLike[str], force: bool = False,
+                option: str | None = None) -> Figure:
     """The tuned loop of a :class:`~tuner.design.Design`: its criterion's response and
     command, and the Nyquist curve of ``L`` with the ``Ms`` circle; write the figure."""
     from tuner.frequency import frequency_model
@@ -245,7 +260,7 @@ def plot_design(design, path, force=False, option=None):
     return fig
 
 
-def plot_relay(result, log, path, force=False):
+def plot_relay(result: Any, log: ExperimentLog, path: str | os.PathLike[str], force: bool = False) -> Figure:
     """The relay experiment: the logged cycle, the detected periods and amplitudes, and
     the fitted model's prediction over the log; returns the figure.
 
@@ -300,7 +315,8 @@ def plot_relay(result, log, path, force=False):
     return fig
 
 
-def plot_relay_run(run, path, force=False, option=None):
+def plot_relay_run(run: Any, path: str | os.PathLike[str], force: bool = False,
+                   option: str | None = None) -> Figure:
     """A simulated relay experiment (:class:`tuner.relay_experiment.RelayRun`): the
     output with the set-point and its hysteresis band, the relay output below."""
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(8, 5), dpi=110, sharex=True,

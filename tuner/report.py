@@ -1,5 +1,9 @@
 """report.md: the comparison table and conclusions computed from the numbers."""
 
+import os
+from collections.abc import Mapping
+from typing import Any
+
 import numpy as np
 
 from tuner.defaults import GAINS, STRUCTURE_PARAMETERS
@@ -37,7 +41,7 @@ def _reference_name(doc):
     return ref.get("label") or reference_label(ref["gains"])
 
 
-def conclusions(doc):
+def conclusions(doc: Mapping[str, Any]) -> list[str]:
     """Sentences drawn from a study's numbers (never written in advance).
 
     Results are named by their labels, the reference gains by
@@ -135,7 +139,7 @@ _DESIGN_RULES = {"cvxpy": "largest integral gain under a sensitivity bound",
                  "classical": "tuning rules for integrating processes"}
 
 
-def write_report(path, doc, force=False):
+def write_report(path: str | os.PathLike[str], doc: Mapping[str, Any], force: bool = False) -> None:
     """Write report.md for a results document."""
     lines = [f"# Study `{doc['config']['name']}`", "",
              f"Config `{doc['config_file']}` (sha256 {doc['config_sha256'][:12]}), tuner "

@@ -16,6 +16,7 @@ from dataclasses import dataclass, replace
 from importlib import metadata
 from pathlib import Path
 from types import ModuleType
+from typing import cast
 
 import numpy as np
 
@@ -270,7 +271,8 @@ def run_study(path: str | os.PathLike[str], out_dir: str | os.PathLike[str] | No
     cfg, objective, engines = prepare_study(path, out_dir, workers=workers)
     if resume and out_dir is None:
         raise InputError("--resume needs --out DIR naming the interrupted run's folder")
-    out = Path(out_dir) if out_dir is not None else default_out_dir(cfg.name)
+    # load_config names every config (after its file unless the config names itself)
+    out = Path(out_dir) if out_dir is not None else default_out_dir(cast(str, cfg.name))
     if resume:
         _check_stored(engines, out)
     with output_folder(out, force=force, resume=resume):
