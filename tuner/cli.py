@@ -1053,7 +1053,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _EXIT_INTERNAL
 
 
-def script_main(run: Callable[..., Any], description: str, argv: Sequence[str] | None = None) -> int:
+def script_main(run: Callable[..., Any], description: str,
+                argv: Sequence[str] | None = None) -> int:
     """Command line of a study module: ``python -m tuner.studies.NAME CONFIG [--out DIR] [--force]``.
 
     Parameters

@@ -191,7 +191,8 @@ def design_problem(plant: Any, structure: str = "PID", *, h: float | None = None
     constraints = _constraints(ms, pm, gm, mks, None if two_dof and criterion == "load"
                                else overshoot, criterion)
     scenario = ({"ref": 0.0, "disturbance": 1.0} if criterion == "load" else {"ref": 1.0})
-    base: dict[str, Any] = dict(plant=p, h=h, dt_kin=h, integral=integral, derivative=derivative, **scenario)
+    base: dict[str, Any] = dict(plant=p, h=h, dt_kin=h, integral=integral, derivative=derivative,
+                                **scenario)
     try:
         probe = make_settings(horizon=_MIN_STEPS * h, **base)
         from tuner.loop import describe

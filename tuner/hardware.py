@@ -463,7 +463,8 @@ def _scored_log(study, log_path):
     return log.t[:n] - log.t[0], log.y[:n], log.r[:n], log.u[:n], len(log)
 
 
-def tell(folder: str | os.PathLike[str], trial: int, log_path: str | os.PathLike[str]) -> TellResult:
+def tell(folder: str | os.PathLike[str], trial: int,
+         log_path: str | os.PathLike[str]) -> TellResult:
     """Score the logged run of ``trial`` and complete it in the study.
 
     Parameters
@@ -594,7 +595,8 @@ def _dumps(obj):
     return dumps(obj)
 
 
-def status(config_path: str | os.PathLike[str] | None, folder: str | os.PathLike[str]) -> StudyStatus:
+def status(config_path: str | os.PathLike[str] | None,
+           folder: str | os.PathLike[str]) -> StudyStatus:
     """Trials done, handed out and rejected, the best so far and the safe region's size.
 
     Parameters

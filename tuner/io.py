@@ -121,7 +121,8 @@ def read_input(path: str | os.PathLike[str], what: str, error: type[Exception] =
         raise error(f"{path}: cannot read ({type(exc).__name__}: {exc})") from None
 
 
-def check_size(path: str | os.PathLike[str], limit: int, what: str, error: type[Exception] = InputError) -> None:
+def check_size(path: str | os.PathLike[str], limit: int, what: str,
+               error: type[Exception] = InputError) -> None:
     """Refuse an input file larger than ``limit`` bytes, before it is read.
 
     Examples
@@ -171,7 +172,8 @@ def _temporary(path, option):
     return Path(tmp)
 
 
-def check_output(path: str | os.PathLike[str], force: bool = False, option: str | None = None) -> Path:
+def check_output(path: str | os.PathLike[str], force: bool = False,
+                 option: str | None = None) -> Path:
     """Refuse an output file that could not be written, before anything is computed.
 
     Checks what :func:`atomic_path` will need, including a trial file in the
@@ -203,7 +205,8 @@ def check_output(path: str | os.PathLike[str], force: bool = False, option: str 
 
 
 @contextmanager
-def atomic_path(path: str | os.PathLike[str], force: bool = False, option: str | None = None) -> Iterator[Path]:
+def atomic_path(path: str | os.PathLike[str], force: bool = False,
+                option: str | None = None) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it onto ``path`` on success.
 
     Parameters
@@ -243,7 +246,8 @@ def atomic_path(path: str | os.PathLike[str], force: bool = False, option: str |
         raise
 
 
-def write_text(path: str | os.PathLike[str], text: str, force: bool = False, option: str | None = None) -> None:
+def write_text(path: str | os.PathLike[str], text: str, force: bool = False,
+               option: str | None = None) -> None:
     """Write ``text`` to ``path`` atomically."""
     with atomic_path(path, force=force, option=option) as tmp:
         tmp.write_text(text)
@@ -315,7 +319,8 @@ def dumps(obj: Any, indent: int | None = None) -> str:
     return json.dumps(_clean(obj), indent=indent, default=json_default, allow_nan=False)
 
 
-def write_json(path: str | os.PathLike[str], obj: Any, force: bool = False, option: str | None = None) -> None:
+def write_json(path: str | os.PathLike[str], obj: Any, force: bool = False,
+               option: str | None = None) -> None:
     """Write ``obj`` as indented strict JSON, atomically."""
     write_text(path, dumps(obj, indent=2) + "\n", force=force, option=option)
 
@@ -383,7 +388,8 @@ def default_out_dir(name: str, root: str | os.PathLike[str] = "runs") -> Path:
 
 
 @contextmanager
-def output_folder(path: str | os.PathLike[str], force: bool = False, resume: bool = False) -> Iterator[Path]:
+def output_folder(path: str | os.PathLike[str], force: bool = False,
+                  resume: bool = False) -> Iterator[Path]:
     """An output folder marked :data:`INCOMPLETE` until the ``with`` block succeeds.
 
     Parameters

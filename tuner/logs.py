@@ -190,7 +190,8 @@ def _number(text, name, row, line, column):
     return value
 
 
-def read_columns(path: str | os.PathLike[str], required: Sequence[str], optional: Sequence[str] = (),
+def read_columns(path: str | os.PathLike[str], required: Sequence[str],
+                 optional: Sequence[str] = (),
                  what: str = "a table") -> tuple[dict[str, np.ndarray], list[int]]:
     """Read a CSV file of numbers with a header, checked as :func:`read_log` checks a log.
 

@@ -26,7 +26,8 @@ __all__ = ["SET_POINT", "plot_convergence", "plot_design", "plot_identification"
 SET_POINT = "set-point"
 
 
-def save_figure(fig: Figure, path: str | os.PathLike[str], force: bool = False, option: str | None = None) -> None:
+def save_figure(fig: Figure, path: str | os.PathLike[str], force: bool = False,
+                option: str | None = None) -> None:
     """Write ``fig`` atomically (never half-written) in the format ``path``'s extension names.
 
     ``.png``, ``.svg`` or ``.pdf`` (:data:`tuner.io.FIGURE_FORMATS`); any other
@@ -56,7 +57,8 @@ def _mark_metrics(ax, res, color):
         ax.axvline(m.settling_time, color=color, ls=":", lw=1)
 
 
-def plot_responses(results: "Sequence[SimulationResult]", labels: Sequence[str], path: str | os.PathLike[str],
+def plot_responses(results: "Sequence[SimulationResult]", labels: Sequence[str],
+                   path: str | os.PathLike[str],
                    title: str | None = None, force: bool = False, mark: bool = True,
                    option: str | None = None) -> Figure:
     """Overlay the responses ``x(t)`` of several runs with the set-point; write the figure.
@@ -102,7 +104,8 @@ def plot_response(res: "SimulationResult", path: str | os.PathLike[str], force: 
     return plot_responses([res], ["x(t)"], path, title=title, force=force, option=option)
 
 
-def plot_convergence(results: Sequence[TuneResult], path: str | os.PathLike[str], force: bool = False) -> Figure:
+def plot_convergence(results: Sequence[TuneResult], path: str | os.PathLike[str],
+                     force: bool = False) -> Figure:
     """Best cost so far against evaluations, one line per engine entry (log scale).
 
     Each line is named by the result's label and its final cost; returns the figure.
@@ -132,7 +135,8 @@ def plot_convergence(results: Sequence[TuneResult], path: str | os.PathLike[str]
     return fig
 
 
-def plot_pareto(results: Sequence[TuneResult], path: str | os.PathLike[str], force: bool = False) -> Figure:
+def plot_pareto(results: Sequence[TuneResult], path: str | os.PathLike[str],
+                force: bool = False) -> Figure:
     """The Pareto fronts of multi-objective engine results, one line each; return the figure.
 
     Parameters
@@ -260,7 +264,8 @@ def plot_design(design: Any, path: str | os.PathLike[str], force: bool = False,
     return fig
 
 
-def plot_relay(result: Any, log: ExperimentLog, path: str | os.PathLike[str], force: bool = False) -> Figure:
+def plot_relay(result: Any, log: ExperimentLog, path: str | os.PathLike[str],
+               force: bool = False) -> Figure:
     """The relay experiment: the logged cycle, the detected periods and amplitudes, and
     the fitted model's prediction over the log; returns the figure.
 

@@ -273,7 +273,8 @@ def export_settings(settings: SimulationSettings | Mapping[str, Any] | None) -> 
                     f"(got {type(settings).__name__})")
 
 
-def controller(gains: Mapping[str, float], settings: SimulationSettings | Mapping[str, Any] | None = None,
+def controller(gains: Mapping[str, float],
+               settings: SimulationSettings | Mapping[str, Any] | None = None,
                provenance: Provenance | None = None) -> Controller:
     """The exportable description of tuner's controller for one gain triple.
 
@@ -328,7 +329,8 @@ def controller(gains: Mapping[str, float], settings: SimulationSettings | Mappin
 
 
 def render_statements(statements: Sequence[tuple[Any, ...]], templates: Mapping[str, str | None],
-                      expression: Callable[[str], str], indent: str, step: str = "    ") -> list[str]:
+                      expression: Callable[[str], str], indent: str,
+                      step: str = "    ") -> list[str]:
     """Lines of code for :meth:`Controller.step_statements` in one language.
 
     Parameters

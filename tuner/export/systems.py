@@ -210,7 +210,8 @@ def _rational_sum(terms):
     return num, den
 
 
-def to_control(gains: Mapping[str, float], settings: SimulationSettings | Mapping[str, Any] | None = None) -> Any:
+def to_control(gains: Mapping[str, float],
+               settings: SimulationSettings | Mapping[str, Any] | None = None) -> Any:
     """The controller's exact discrete transfer function (steady state), ``dt = h``.
 
     ``C(z) = kp + ki*I(z) + kd*D(z)`` with ``I`` and ``D`` read off the steady
@@ -615,7 +616,8 @@ def _fictitious_past(lay, ys, refs):
     return past
 
 
-def loop_start(gains: Mapping[str, float], settings: SimulationSettings | Mapping[str, Any] | None = None,
+def loop_start(gains: Mapping[str, float],
+               settings: SimulationSettings | Mapping[str, Any] | None = None,
                plant: Any = None) -> LoopStart:
     """The exact initial state of :func:`loop`'s system (see the module docstring).
 
@@ -664,7 +666,8 @@ def loop_start(gains: Mapping[str, float], settings: SimulationSettings | Mappin
                      states=lay.states)
 
 
-def sampled_plant(settings: SimulationSettings | Mapping[str, Any] | None = None, plant: Any = None) -> Any:
+def sampled_plant(settings: SimulationSettings | Mapping[str, Any] | None = None,
+                  plant: Any = None) -> Any:
     """The actuator and plant from the command ``w`` to ``y`` at the controller step.
 
     Motor lag, input delay and the plant sampled at ``dt_kin``, as one
