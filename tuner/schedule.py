@@ -166,8 +166,9 @@ class GainSchedule:
     def tables(self, columns: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(kp, ki, kd)`` tables of shape ``(runs, breakpoints)`` from parameter columns
         ``{"kp[0]": array, ...}``."""
-        return tuple(np.stack([np.asarray(columns[parameter_name(g, i)], dtype=float)
-                               for i in range(self.size)], axis=-1) for g in GAINS)
+        kp, ki, kd = (np.stack([np.asarray(columns[parameter_name(g, i)], dtype=float)
+                                for i in range(self.size)], axis=-1) for g in GAINS)
+        return kp, ki, kd
 
     def roughness(self, tables: tuple, bounds: dict) -> np.ndarray:
         """The smoothness term (before its weight) of ``tables`` (shape ``(runs,

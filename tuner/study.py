@@ -7,23 +7,28 @@ folder that looks finished. Every file is written atomically.
 """
 
 import hashlib
+import os
 import platform
 import sys
 import time
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 from importlib import metadata
 from pathlib import Path
+from types import ModuleType
+from typing import cast
 
 import numpy as np
 
 from tuner import __version__
 from tuner._optuna_files import OPTUNA_FILES
-from tuner.config import load_config
+from tuner.config import StudyConfig, load_config
 from tuner.errors import InputError, interrupted
 from tuner.interrupts import reraised_sigint
 from tuner.io import default_out_dir, output_folder, write_csv, write_json
-from tuner.objective import Scenario
+from tuner.objective import Objective, Scenario
 from tuner.result import FAILED, TuneResult
+from tuner.settings import SimulationSettings
 
 __all__ = ["OPTUNA_FILES", "EngineEntry", "StudyOutcome", "build_objective", "load_study_script",
            "prepare_study", "run_config", "run_study", "validate_any", "versions"]
@@ -49,7 +54,7 @@ class StudyOutcome:
     results: dict
 
 
-def build_objective(cfg, settings):
+def build_objective(cfg: StudyConfig, settings: Mapping[str, SimulationSettings]) -> Objective:
     """The :class:`~tuner.objective.Objective` a validated config describes."""
     scenarios = [Scenario(sc.name, settings[sc.name], sc.weight, sc.operating_point)
                  for sc in cfg.scenarios]
@@ -107,9 +112,10 @@ def provenance(cfg, path):
     }
 
 
-def versions():
+def versions() -> dict[str, str | None]:
     """tuner, Python and package versions, for results files."""
-    out = {"tuner": __version__, "python": sys.version.split()[0], "platform": platform.platform()}
+    out: dict[str, str | None] = {"tuner": __version__, "python": sys.version.split()[0],
+                                  "platform": platform.platform()}
     for pkg in _PACKAGES:
         try:
             out[pkg] = metadata.version(pkg)
@@ -125,7 +131,8 @@ def _failed(entry, exc, seed, settings, wall_time_s):
                       message=f"{type(exc).__name__}: {exc}")
 
 
-def prepare_study(path, out_dir=None, workers=1):
+def prepare_study(path: str | os.PathLike[str], out_dir: str | os.PathLike[str] | None = None,
+                  workers: int = 1) -> tuple[StudyConfig, Objective, list[EngineEntry]]:
     """Validate a config completely, engines included, without writing anything.
 
     Returns
@@ -154,7 +161,7 @@ def prepare_study(path, out_dir=None, workers=1):
     return cfg, objective, engines
 
 
-def validate_any(path):
+def validate_any(path: str | os.PathLike[str]) -> str:
     """Validate a tuning, map or script-study config without writing anything.
 
     Returns a one-line summary; raises :class:`~tuner.errors.InputError` on bad input.
@@ -205,7 +212,9 @@ def _robot_defaults(cfg, objective):
     return out
 
 
-def run_config(path, out_dir=None, *, resume=False, workers=1, force=False, progress=None):
+def run_config(path: str | os.PathLike[str], out_dir: str | os.PathLike[str] | None = None, *,
+               resume: bool = False, workers: int = 1, force: bool = False,
+               progress: Callable[..., None] | None = None) -> StudyOutcome:
     """Run any study config: tuning studies here, other kinds by their study module.
 
     A config whose ``study`` key names something other than ``"tuning"`` is run
@@ -225,7 +234,7 @@ def run_config(path, out_dir=None, *, resume=False, workers=1, force=False, prog
     return module.run(path, out_dir, resume=resume, workers=workers, force=force, progress=progress)
 
 
-def load_study_script(path, kind):
+def load_study_script(path: str | os.PathLike[str], kind: str) -> ModuleType:
     """The :mod:`tuner.studies` module that runs a config whose ``study:`` is ``kind``."""
     from tuner.studies import get_study
 
@@ -235,7 +244,9 @@ def load_study_script(path, kind):
         raise InputError(f"{path}: study: {exc.args[0]}") from None
 
 
-def run_study(path, out_dir=None, *, resume=False, workers=1, force=False, progress=None):
+def run_study(path: str | os.PathLike[str], out_dir: str | os.PathLike[str] | None = None, *,
+              resume: bool = False, workers: int = 1, force: bool = False,
+              progress: Callable[..., None] | None = None) -> StudyOutcome:
     """Run the study in config file ``path``.
 
     Parameters
@@ -262,9 +273,10 @@ def run_study(path, out_dir=None, *, resume=False, workers=1, force=False, progr
     cfg, objective, engines = prepare_study(path, out_dir, workers=workers)
     if resume and out_dir is None and cfg.output.dir is None:
         raise InputError("--resume needs --out DIR naming the interrupted run's folder")
-    # --out, else the config's output.dir, else a new runs/<name>-<timestamp>/
+    # --out, else the config's output.dir, else a new runs/<name>-<timestamp>/ (load_config
+    # names every config: after its file unless the config names itself)
     given = out_dir if out_dir is not None else cfg.output.dir
-    out = Path(given) if given is not None else default_out_dir(cfg.name)
+    out = Path(given) if given is not None else default_out_dir(cast(str, cfg.name))
     if resume:
         _check_stored(engines, out)
     with output_folder(out, force=force, resume=resume):

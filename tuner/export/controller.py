@@ -24,8 +24,9 @@ Rows repeat with the rule's period from ``tuner.numerics.STEADY_FROM`` on, so th
 state holds a row index that wraps instead of a step counter that would overflow.
 """
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any, cast
 
 import numpy as np
 
@@ -299,7 +300,7 @@ class Controller:
         return out
 
 
-def gain_values(gains):
+def gain_values(gains: Mapping[str, float]) -> list[float]:
     """``[kp, ki, kd]`` of a gains mapping, checked: exactly the keys of
     :data:`tuner.defaults.GAINS`, finite numbers."""
     if not isinstance(gains, Mapping):
@@ -321,7 +322,7 @@ def gain_values(gains):
     return out
 
 
-def export_settings(settings):
+def export_settings(settings: SimulationSettings | Mapping[str, Any] | None) -> SimulationSettings:
     """The :class:`~tuner.settings.SimulationSettings` an export is made for: settings,
     a mapping of them, or ``None`` (paper mode)."""
     if settings is None or isinstance(settings, SimulationSettings):
@@ -361,7 +362,10 @@ def _table_values(gains, schedule):
                        for i in range(schedule.size)) for g in GAINS)
 
 
-def controller(gains, settings=None, provenance=None, schedule=None):
+def controller(gains: Mapping[str, float],
+               settings: SimulationSettings | Mapping[str, Any] | None = None,
+               provenance: Provenance | None = None,
+               schedule: GainSchedule | None = None) -> Controller:
     """The exportable description of tuner's controller for one gain triple.
 
     Parameters
@@ -399,24 +403,30 @@ def controller(gains, settings=None, provenance=None, schedule=None):
         except (TypeError, ValueError) as exc:
             raise ValueError(f"gains: {exc}") from None
     schedule = _schedule_of(s, schedule)
+    kp: Any
+    ki: Any
+    kd: Any
     if schedule is None:
         kp, ki, kd = gain_values(gains)
     else:
         kp, ki, kd = _table_values(gains, schedule)
-    period = PERIOD[s.integral]
+    # integral, start and dt_kin are resolved by SimulationSettings (never None there)
+    integral, start = cast(str, s.integral), cast(str, s.start)
+    period = PERIOD[integral]
     last = STEADY_FROM + period - 1
     # stencil_table rows 1..last are the start-up rows and one period (steady rows only for
     # a running start); later rows repeat them
-    table = stencil_table(s.integral, s.derivative, last, s.h, start=s.start)
+    table = stencil_table(integral, s.derivative, last, s.h, start=start)
     rows = tuple(tuple(float(v) for v in table[m]) for m in range(1, last + 1))
     kb = 0.0
     if s.w_max is not None and s.anti_windup == "back-calculation":
         # the simulator's own rule for Tt (tracking_time, or Astrom's sqrt(Ti*Td)); under a
         # schedule the integral carries ki, so h/(Tt*ki) with ki = 1
-        kb = (s.h / s.tracking_time if schedule is not None else
+        # (a schedule's back-calculation needs a fixed tracking_time: SimulationSettings)
+        kb = (s.h / cast(float, s.tracking_time) if schedule is not None else
               float(back_calculation_gains(np.array([kp]), np.array([ki]), np.array([kd]), s)[0]))
     # as the simulator applies it: the change per controller step is accel_max*dt_kin
-    dw_max = None if s.accel_max is None else float(s.accel_max) * s.dt_kin
+    dw_max = None if s.accel_max is None else float(s.accel_max) * cast(float, s.dt_kin)
     if schedule is None:
         margin = stability_margin(kp, ki, kd, s)
     else:  # the smallest over the frozen breakpoints
@@ -429,7 +439,9 @@ def controller(gains, settings=None, provenance=None, schedule=None):
                       margin=margin, provenance=provenance, schedule=schedule)
 
 
-def render_statements(statements, templates, expression, indent, step="    "):
+def render_statements(statements: Sequence[tuple[Any, ...]], templates: Mapping[str, str | None],
+                      expression: Callable[[str], str], indent: str,
+                      step: str = "    ") -> list[str]:
     """Lines of code for :meth:`Controller.step_statements` in one language.
 
     Parameters
@@ -456,7 +468,7 @@ def render_statements(statements, templates, expression, indent, step="    "):
     for kind, *args in statements:
         template = templates[kind]
         if kind == "if":
-            out.append(indent + template.format(expression(args[0])))
+            out.append(indent + cast(str, template).format(expression(args[0])))  # an if has one
             out += render_statements(args[1], templates, expression, indent + step, step)
             if templates["end"] is not None:
                 out.append(indent + templates["end"])

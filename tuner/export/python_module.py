@@ -13,8 +13,13 @@ no dataclasses, no annotations: it runs on CPython and on MicroPython.
 """
 
 import re
+from collections.abc import Mapping
+from typing import Any
 
 from tuner.export.controller import controller, render_statements
+from tuner.export.results import Provenance
+from tuner.schedule import GainSchedule
+from tuner.settings import SimulationSettings
 from tuner.export.header import documented, header_lines, literal, python_constants, wrap
 
 __all__ = ["PYTHON_STATEMENTS", "python_expression", "python_source"]
@@ -72,7 +77,7 @@ _PYTHON = {**PYTHON_STATEMENTS, "row": "k = STENCIL[self.m - 1]",
            "advance": "self.m = FIRST_PERIODIC if self.m == STENCIL_ROWS else self.m + 1"}
 
 
-def python_expression(x):
+def python_expression(x: str) -> str:
     """A neutral expression in Python: ``.x`` is ``self.x``, ``$NAME`` the module
     constant ``NAME``, ``clip(v, lo, hi)`` ``min(max(v, lo), hi)``."""
     x = re.sub(r"(?<![\w.])\.([A-Za-z_]\w*)", r"self.\1", x)
@@ -120,7 +125,10 @@ def render(c):
 
 
 @documented
-def python_source(gains, settings=None, *, provenance=None, schedule=None):
+def python_source(gains: Mapping[str, float],
+                  settings: SimulationSettings | Mapping[str, Any] | None = None, *,
+                  provenance: Provenance | None = None,
+                  schedule: GainSchedule | None = None) -> str:
     """The controller as a dependency-free Python module.
 
     {shared}
