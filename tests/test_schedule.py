@@ -452,3 +452,37 @@ def test_c_export_of_a_schedule_is_the_simulator(signal, extra, tmp_path):
     want = simulate(*_tables(), settings=s, **structure)
     assert np.max(np.abs(got[:, 0] - want.x)) <= 1e-12 * np.max(np.abs(want.x))
     assert np.max(np.abs(got[:, 1] - want.w)) <= 1e-12 * np.max(np.abs(want.w))
+
+
+def _lag_objective(signal="operating_point"):
+    from tuner.objective import Objective, Scenario
+
+    sc = [Scenario(f"k{k:g}", make_settings(plant={"tf": {"num": [k], "den": [1.0, 3.0, 3.0, 1.0]}},
+                                            h=0.05, horizon=20.0),
+                   operating_point=k if signal == "operating_point" else None)
+          for k in (1.0, 2.0, 4.0)]
+    bp = (1.0, 4.0) if signal == "operating_point" else (0.0, 1.5)
+    return Objective(sc, weights={"iae": 1.0}, schedule=GainSchedule(signal, bp, smoothness=0.01),
+                     bounds={"kp": (0.0, 5.0), "ki": (0.0, 2.0), "kd": (0.0, 3.0)},
+                     constraints={"ms": {"max": 1.6}})
+
+
+def test_casadi_tunes_an_operating_point_schedule_symbolically():
+    """Each scenario's gains are a fixed combination of the table's entries, so casadi's
+    model carries them; it reaches auto's optimum (with Ms and the smoothness term)."""
+    from tuner.engines import make_engine
+
+    obj = _lag_objective()
+    cas = make_engine("casadi", seed=0).tune(obj)
+    auto = make_engine("auto", seed=0).tune(obj)
+    flat = make_engine("auto", seed=0).tune(obj.flat())
+    assert cas.status == "ok" and "held" not in cas.message
+    assert cas.cost <= 1.01 * auto.cost and auto.cost < 0.8 * flat.cost
+    assert cas.feasible and max(m["ms"] for m in cas.metrics.values()) <= 1.6 * (1 + 1e-6)
+
+
+def test_casadi_holds_a_signal_schedule_flat():
+    from tuner.engines import make_engine
+
+    res = make_engine("casadi", seed=0, starts=1).tune(_lag_objective("reference"))
+    assert "held the schedule flat" in res.message and res.status != "ok"

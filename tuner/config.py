@@ -506,8 +506,9 @@ class StudyConfig(Strict):
     schedule: Optional[ScheduleSchema] = Field(None, description=(
         "Gain scheduling: every gain at every breakpoint is tuned jointly over the scenarios "
         "(results name them kp[0], kp[1], ...; bounds and fixed of a gain apply at every "
-        "breakpoint). Engines that tune fixed gains (casadi, classical, cvxpy, vrft) tune one "
-        "triple for every breakpoint and say so. See docs/tuning.md, Gain scheduling."))
+        "breakpoint). casadi tunes a schedule on the operating point; on a signal it, and "
+        "classical, cvxpy and vrft always, tune one triple for every breakpoint and say so. See "
+        "docs/tuning.md, Gain scheduling."))
     reference: Optional[GainsSchema] = Field(None, description=(
         "Reference gains, evaluated and used as a start; named 'paper gains' in the outputs when "
         "they are the paper's, else 'reference gains'. Default: the paper's gains for the "

@@ -110,7 +110,7 @@ class Engine(abc.ABC):
         """
 
 
-def tunes_only(*names):
+def tunes_only(*names, schedules=()):
     """Decorate the ``tune`` of an engine that tunes the parameters ``names`` only.
 
     The other structure parameters an objective tunes (of ``b``, ``c``, ``kff``,
@@ -119,13 +119,14 @@ def tunes_only(*names):
     which it held, and is at best ``suboptimal``: it is not the optimum of the
     problem asked. A gain schedule is held flat: the engine tunes one triple for every
     breakpoint (:meth:`~tuner.objective.Objective.flat`), and the result is that flat
-    table in the scheduled problem, saying so. The wrapper's ``tunes`` attribute names
-    what the engine tunes.
+    table in the scheduled problem, saying so, unless its signal is in ``schedules`` (the
+    schedules the engine tunes). The wrapper's ``tunes`` attribute names what the engine
+    tunes.
     """
     def decorate(tune):
         @functools.wraps(tune)
         def wrapper(self, objective, progress=None):
-            if objective.schedule is not None:
+            if objective.schedule is not None and objective.schedule.signal not in schedules:
                 return _flat_schedule(self, objective, wrapper(self, objective.flat(), progress))
             held = {p: min(max(NEUTRAL_STRUCTURE[p], objective.bounds[p][0]),
                            objective.bounds[p][1])

@@ -92,6 +92,7 @@ from tuner.defaults import GAINS
 from tuner.interrupts import reraised_sigint
 from tuner.loop import describe, loop_inputs
 from tuner.numerics import PERIOD, stencil_table
+from tuner.schedule import interpolate, parameter_name
 from tuner.metrics import step_scale
 
 __all__ = ["CasadiEngine", "CasadiSettings", "SurrogateModel", "SURROGATES"]
@@ -222,7 +223,7 @@ class CasadiEngine(Engine):
                             self.band_softness, self.margin)
 
     # the filter changes the loop's states (held); weights and feedforward act on inputs
-    @tunes_only("kp", "ki", "kd", "b", "c", "kff", "kdff")
+    @tunes_only("kp", "ki", "kd", "b", "c", "kff", "kdff", schedules=("operating_point",))
     def tune(self, objective, progress=None):
         """Minimise the surrogate of ``objective`` with IPOPT from several starts.
 
@@ -402,10 +403,10 @@ def _check_objective(objective):
         if weight != 0 and key not in _SUPPORTED_METRICS:
             problems.append(f"weights.{key}")
     plants = _plants(objective)
-    for name, _, settings_list in plants:
+    for sc, settings_list in plants:
         for s in settings_list:
             for item in _unsupported(s):
-                entry = f"scenario {name!r}: {item}"
+                entry = f"scenario {sc.name!r}: {item}"
                 if entry not in problems:
                     problems.append(entry)
     if problems:
@@ -415,12 +416,12 @@ def _check_objective(objective):
 
 
 def _plants(objective):
-    """``(scenario name, weight, [settings per plant])`` for every scenario."""
+    """``(scenario, [settings per plant])`` for every scenario."""
     out = []
     for sc in objective.scenarios:
         plants = ([sc.settings] if objective.uncertainty is None
                   else objective.uncertainty.plants(sc.settings))
-        out.append((sc.name, sc.weight, plants))
+        out.append((sc, plants))
     return out
 
 
@@ -500,12 +501,35 @@ def _inputs(s):
     return inputs, li.ref
 
 
-def _full_gains(objective, z):
-    """Free gains ``z`` (casadi or numpy vector) -> 3-vector with the fixed ones."""
-    parts = []
+def _full_gains(objective, z, sc=None):
+    """Free gains ``z`` (casadi or numpy vector) -> 3-vector with the fixed ones; under a
+    schedule on the operating point, scenario ``sc``'s interpolated gains (a fixed
+    combination of the table's entries: linear in ``z``)."""
+    def entry(name):
+        return objective.fixed[name] if name in objective.fixed else z[objective.free.index(name)]
+
+    if objective.schedule is None:
+        return ca.vertcat(*(entry(g) for g in GAINS))
+    sch = objective.schedule
+    weights = [float(w) for w in interpolate(sch.breakpoints, np.eye(sch.size),
+                                             sc.operating_point)]
+    return ca.vertcat(*(sum(w * entry(parameter_name(g, i)) for i, w in enumerate(weights)
+                            if w != 0.0) for g in GAINS))
+
+
+def _roughness(objective, z):
+    """The schedule's smoothness term (:meth:`tuner.schedule.GainSchedule.roughness`)."""
+    sch = objective.schedule
+    if sch is None or sch.smoothness == 0:
+        return 0.0
+    out = 0.0
     for g in GAINS:
-        parts.append(objective.fixed[g] if g in objective.fixed else z[objective.free.index(g)])
-    return ca.vertcat(*parts)
+        lo, hi = objective.bounds[g]
+        names = [parameter_name(g, i) for i in range(sch.size)]
+        vals = [objective.fixed[n] if n in objective.fixed else z[objective.free.index(n)]
+                for n in names]
+        out = out + sum(((b - a) / (hi - lo)) ** 2 for a, b in zip(vals, vals[1:]))
+    return sch.smoothness * out
 
 
 def _structure_gains(objective, z, s):
@@ -726,11 +750,12 @@ def _build_model(objective, sharpness, surrogate, band_softness, margin):
     plants = _check_objective(objective)
     d = objective.dimension
     z = ca.MX.sym("z", d)
-    gains = _full_gains(objective, z)
     robust = "mean" if objective.uncertainty is None else objective.uncertainty.robust
     # aux_tight: where each epigraph variable is tight (the worst case it bounds)
     aux, aux_tight, epi, scen_exact, scen_smooth = [], [], [], [], []
-    for name, weight, settings_list in plants:
+    for sc, settings_list in plants:
+        name, weight = sc.name, sc.weight
+        gains = _full_gains(objective, z, sc)
         costs = [_plant_surrogate(s, objective,
                                   ca.vertcat(gains, _structure_gains(objective, z, s)),
                                   sharpness, surrogate, band_softness)
@@ -756,6 +781,8 @@ def _build_model(objective, sharpness, surrogate, band_softness, margin):
     else:
         total_smooth = sum(scen_smooth)
         total_exact = sum(scen_exact)
+    total_smooth = total_smooth + _roughness(objective, z)
+    total_exact = total_exact + _roughness(objective, z)
     t = ca.vertcat(*aux) if aux else ca.MX.zeros(0, 1)
     cost = ca.Function("surrogate", [z], [total_exact])
     nlp_cost = ca.Function("nlp_cost", [z, t], [total_smooth])
@@ -763,14 +790,16 @@ def _build_model(objective, sharpness, surrogate, band_softness, margin):
     aux_start = ca.Function("aux_start", [z], [ca.vertcat(*aux_tight) if aux_tight
                                                 else ca.MX.zeros(0, 1)])
 
-    drop = objective.fixed.get("ki", None) == 0.0
+    kis = ("ki",) if objective.schedule is None else tuple(
+        parameter_name("ki", i) for i in range(objective.schedule.size))
+    drop = all(objective.fixed.get(k, None) == 0.0 for k in kis)
     seen, monos, stab = set(), [], []
     zs = ca.SX.sym("z", d)
     tau = ca.SX.sym("tighten")
-    gs = _full_gains(objective, zs)
-    for _, _, settings_list in plants:
+    for sc, settings_list in plants:
+        gs = _full_gains(objective, zs, sc)
         for s in settings_list:
-            key = _dynamics_key(s)
+            key = (_dynamics_key(s), sc.operating_point)
             if key in seen:
                 continue
             seen.add(key)
