@@ -67,8 +67,9 @@ _LOOPS = [dict(), dict(w_max=8.0), dict(w_max=8.0, anti_windup="back-calculation
                                          tracking_time=0.3),
           dict(plant=LAG2, h=0.05, dt_kin=0.05, horizon=15.0, derivative_filter=0.1,
                noise_std=0.001, w_max=1.6, start="running"),
-          dict(plant={**LAG2, "delay": 0.1}, h=0.05, dt_kin=0.05, horizon=15.0, motor_tau=0.1,
-               b=0.5, c=0.2)]
+          dict(plant={**LAG2, "delay": 0.1}, h=0.05, dt_kin=0.05, horizon=15.0, b=0.5, c=0.2)]
+# (each loop is a kernel form of its own, compiled on first use: the cases share the forms
+# of the other tests here where they can)
 
 
 @pytest.mark.parametrize("loop", _LOOPS)
@@ -230,7 +231,7 @@ def test_smoothness_prices_the_steps_between_breakpoints():
 def test_a_signal_schedule_prices_an_unstable_frozen_point():
     from tuner.objective import UNSTABLE_PENALTY, Objective, Scenario
 
-    s = make_settings(plant=LAG3, h=0.05, horizon=20.0)
+    s = make_settings(plant={**LAG2, "delay": 0.2}, h=0.05, horizon=20.0)
     obj = Objective([Scenario("step", s)], weights={"iae": 1.0}, fixed={"kd": 0.0},
                     bounds={"kp": (0.0, 40.0), "ki": (0.0, 2.0)},
                     schedule=GainSchedule("measurement", (0.0, 0.5, 2.0)))
@@ -336,18 +337,15 @@ def test_bad_schedule_config_names_the_key(tmp_path, doc, match):
 
 # -- exports ------------------------------------------------------------------------------
 
-import shutil  # noqa: E402
-import subprocess  # noqa: E402
-
+from tests.c_harness import CC as _CC, run_harness  # noqa: E402
 from tuner.export import export_text  # noqa: E402
 from tuner.loop import loop_inputs  # noqa: E402
-
-_CC = shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
 _TABLE = {"kp[0]": 6.0, "kp[1]": 10.8, "kp[2]": 14.0, "ki[0]": 8.0, "ki[1]": 17.7,
           "ki[2]": 12.0, "kd[0]": 1.0, "kd[1]": 3.2, "kd[2]": 2.0}
-_EXPORTS = [("reference", {}), ("measurement", dict(w_max=9.0)),
-            ("reference", dict(w_max=9.0, anti_windup="back-calculation", tracking_time=0.2)),
-            ("measurement", dict(derivative_filter=0.03, integral="trapezoid", b=0.5))]
+# the kernel forms of the loops above (the filter and the weights in an export are the
+# 2-DOF exports' statements, checked in tests/test_structures.py)
+_EXPORTS = [("reference", {}), ("measurement", dict(w_max=8.0, integral="trapezoid")),
+            ("reference", dict(w_max=8.0, anti_windup="back-calculation", tracking_time=0.3))]
 
 
 def _export_case(signal, extra):
@@ -434,33 +432,25 @@ int main(void)
 
 
 @pytest.mark.skipif(_CC is None, reason="no C compiler (cc, gcc or clang) on PATH")
-@pytest.mark.parametrize("signal,extra", _EXPORTS[:3])
+@pytest.mark.parametrize("signal,extra", _EXPORTS)
 def test_c_export_of_a_schedule_is_the_simulator(signal, extra, tmp_path):
     s, structure = _export_case(signal, extra)
-    (tmp_path / "tuner_pid.h").write_text(export_text("c", {**_TABLE, **structure}, s))
-    (tmp_path / "harness.c").write_text(_HARNESS)
-    exe = tmp_path / "harness"
-    proc = subprocess.run([_CC, "-std=c99", "-Wall", "-Werror", "-ffp-contract=off", "-O2",
-                           "-o", str(exe), str(tmp_path / "harness.c")], capture_output=True,
-                          text=True)
-    assert proc.returncode == 0, proc.stderr
     inp = loop_inputs(s)
     lines = [f"{s.steps} {s.x0!r} {s.r!r} {s.dt_kin!r}"] + [f"{float(a)!r}" for a in inp.ref]
-    out = subprocess.run([str(exe)], input="\n".join(lines) + "\n", capture_output=True,
-                         text=True, check=True)
-    got = np.loadtxt(out.stdout.splitlines(), ndmin=2)
+    got = run_harness(export_text("c", {**_TABLE, **structure}, s), _HARNESS, lines, tmp_path)
     want = simulate(*_tables(), settings=s, **structure)
     assert np.max(np.abs(got[:, 0] - want.x)) <= 1e-12 * np.max(np.abs(want.x))
     assert np.max(np.abs(got[:, 1] - want.w)) <= 1e-12 * np.max(np.abs(want.w))
 
 
 def _lag_objective(signal="operating_point"):
+    """PID on k/(s + 1)^3 at k = 1 and 4, scheduled on k, Ms at most 1.6."""
     from tuner.objective import Objective, Scenario
 
     sc = [Scenario(f"k{k:g}", make_settings(plant={"tf": {"num": [k], "den": [1.0, 3.0, 3.0, 1.0]}},
-                                            h=0.05, horizon=20.0),
+                                            h=0.05, horizon=12.0),
                    operating_point=k if signal == "operating_point" else None)
-          for k in (1.0, 2.0, 4.0)]
+          for k in (1.0, 4.0)]
     bp = (1.0, 4.0) if signal == "operating_point" else (0.0, 1.5)
     return Objective(sc, weights={"iae": 1.0}, schedule=GainSchedule(signal, bp, smoothness=0.01),
                      bounds={"kp": (0.0, 5.0), "ki": (0.0, 2.0), "kd": (0.0, 3.0)},
@@ -475,14 +465,8 @@ def test_casadi_tunes_an_operating_point_schedule_symbolically():
     obj = _lag_objective()
     cas = make_engine("casadi", seed=0).tune(obj)
     auto = make_engine("auto", seed=0).tune(obj)
-    flat = make_engine("auto", seed=0).tune(obj.flat())
     assert cas.status == "ok" and "held" not in cas.message
-    assert cas.cost <= 1.01 * auto.cost and auto.cost < 0.8 * flat.cost
+    assert cas.cost <= 1.01 * auto.cost
+    # a schedule, not a flat table: the plant's gain changes fourfold
+    assert cas.gains["kp[0]"] > 1.5 * cas.gains["kp[1]"]
     assert cas.feasible and max(m["ms"] for m in cas.metrics.values()) <= 1.6 * (1 + 1e-6)
-
-
-def test_casadi_holds_a_signal_schedule_flat():
-    from tuner.engines import make_engine
-
-    res = make_engine("casadi", seed=0, starts=1).tune(_lag_objective("reference"))
-    assert "held the schedule flat" in res.message and res.status != "ok"

@@ -296,7 +296,7 @@ def test_a_fixed_structure_parameter_is_every_scenarios_setting():
 
 
 @pytest.mark.filterwarnings("ignore::UserWarning")
-@pytest.mark.parametrize("engine,held", [("casadi", "tf"), ("classical", "b"), ("cvxpy", "b")])
+@pytest.mark.parametrize("engine,held", [("classical", "b"), ("cvxpy", "b")])
 def test_engines_say_what_they_held(engine, held):
     obj = _step_objective(tune=(held,), bounds={"kp": (0.0, 5.0), "ki": (0.0, 2.0),
                                                 "kd": (0.0, 4.0), "tf": (0.0, 0.3)},
@@ -316,6 +316,21 @@ def test_casadi_tunes_the_weights_symbolically():
     ref = make_engine("auto", seed=0).tune(_step_objective(tune=("b", "c"), constraints=bound))
     assert two.feasible and "held" not in two.message
     assert two.cost <= ref.cost * 1.01
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_casadi_tunes_the_filter_symbolically():
+    """A bound on the control sensitivity Mks makes a filter pay (kd's high-frequency gain
+    is what Mks limits): casadi's surrogate carries the filter's state and coefficient
+    h/(tf + h), and its frequency constraints the filtered C; it reaches auto's optimum."""
+    bounds = {"kp": (0.0, 5.0), "ki": (0.0, 2.0), "kd": (0.0, 4.0), "tf": (0.0, 0.5)}
+    bound = {"ms": {"max": 1.6}, "mks": {"max": 4.0}}
+    obj = _step_objective(tune=("tf",), bounds=bounds, constraints=bound)
+    cas = make_engine("casadi", seed=0).tune(obj)
+    ref = make_engine("auto", seed=0).tune(obj)
+    assert cas.status == "ok" and cas.feasible and "held" not in cas.message
+    assert cas.cost <= ref.cost * 1.01
+    assert cas.gains["tf"] > 0.01  # an interior optimum: the filter is used
 
 
 def test_black_box_engines_tune_the_weights():
@@ -375,14 +390,11 @@ def test_exports_take_structure_parameters_from_the_gains():
 
 # -- exports of the 2-DOF controller ------------------------------------------------------
 
-import shutil  # noqa: E402
-import subprocess  # noqa: E402
-
+from tests.c_harness import CC as _CC, run_harness  # noqa: E402
 from tuner.export import export_text  # noqa: E402
 from tuner.numerics import PERIOD as PERIOD_OF  # noqa: E402
 from tuner.loop import loop_inputs  # noqa: E402
 
-_CC = shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
 _HARNESS = r"""
 #include <stdio.h>
 #include "tuner_pid.h"
@@ -445,19 +457,10 @@ def test_python_export_of_the_two_dof_controller_is_the_simulator(structure, ext
 def test_c_export_of_the_two_dof_controller_is_the_simulator(structure, extra, tmp_path):
     s = _export_settings(extra)
     gains = {"kp": 10.8, "ki": 17.7, "kd": 3.2, **structure}
-    (tmp_path / "tuner_pid.h").write_text(export_text("c", gains, s))
-    (tmp_path / "harness.c").write_text(_HARNESS)
-    exe = tmp_path / "harness"
-    proc = subprocess.run([_CC, "-std=c99", "-Wall", "-Werror", "-ffp-contract=off", "-O2",
-                           "-o", str(exe), str(tmp_path / "harness.c")], capture_output=True,
-                          text=True)
-    assert proc.returncode == 0, proc.stderr
     inp = loop_inputs(s)
     lines = [f"{s.steps} {s.x0!r} {s.r!r} {s.dt_kin!r}"]
     lines += [f"{float(a)!r} {float(d)!r}" for a, d in zip(inp.ref, inp.dist)]
-    out = subprocess.run([str(exe)], input="\n".join(lines) + "\n", capture_output=True,
-                         text=True, check=True)
-    got = np.loadtxt(out.stdout.splitlines(), ndmin=2)
+    got = run_harness(export_text("c", gains, s), _HARNESS, lines, tmp_path)
     want = simulate(10.8, 17.7, 3.2, settings=s, **structure)
     assert np.max(np.abs(got[:, 0] - want.x)) <= 1e-12 * np.max(np.abs(want.x))
     assert np.max(np.abs(got[:, 1] - want.w)) <= 1e-12 * np.max(np.abs(want.w))

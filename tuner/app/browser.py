@@ -77,7 +77,7 @@ def start_server(*args, cwd=None, timeout=120.0):
     raise RuntimeError(f"tuner app printed no URL within {timeout:g} s")
 
 
-def stop_server(proc, timeout=20.0):
+def stop_server(proc, timeout=60.0):
     """Stop the server (SIGINT, as Ctrl-C would) and return its stderr."""
     import signal
 

@@ -223,7 +223,7 @@ class CasadiEngine(Engine):
                             self.band_softness, self.margin)
 
     # the filter changes the loop's states (held); weights and feedforward act on inputs
-    @tunes_only("kp", "ki", "kd", "b", "c", "kff", "kdff", schedules=("operating_point",))
+    @tunes_only("kp", "ki", "kd", "b", "c", "kff", "kdff", "tf", schedules=("operating_point",))
     def tune(self, objective, progress=None):
         """Minimise the surrogate of ``objective`` with IPOPT from several starts.
 
@@ -425,21 +425,23 @@ def _plants(objective):
     return out
 
 
-def _layout(s):
+def _layout(s, tuned_filter=False):
     """State names of the symbolic loop for settings ``s``: the plant state, the
-    error history, the running sum, the filter, the lag and the delay line."""
+    error history, the running sum, the filter (the settings' or a tuned one), the lag
+    and the delay line."""
     dyn = describe(s).dynamics
     names = [f"z{i}" for i in range(dyn.order)] + ["e1", "e2", "S"]
-    if dyn.has_filter:
+    if dyn.has_filter or tuned_filter:
         names.append("Df")
     if dyn.has_lag:
         names.append("wa")
     return names + [f"u{i + 1}" for i in range(dyn.delay)]
 
 
-def _step_function(s):
+def _step_function(s, tuned_filter=False):
     """SX one-step map ``(state, gains, inputs) -> (state', w)`` of the loop
-    :func:`tuner.loop.describe` gives for ``s`` (the simulator's).
+    :func:`tuner.loop.describe` gives for ``s`` (the simulator's); with ``tuned_filter``
+    the filter coefficient is ``gains[7]``, else the settings'.
 
     ``inputs`` is the stencil row (9), the reference seen by the controller,
     the derivative-on-measurement correction and the disturbance of the step, then
@@ -448,10 +450,10 @@ def _step_function(s):
     """
     dyn = describe(s).dynamics
     a, b, c_out = dyn.matrices()
-    names = _layout(s)
+    names = _layout(s, tuned_filter)
     state = ca.SX.sym("state", len(names))
-    # kp, ki, kd, then 1 - b, 1 - c, kff, kdff (:func:`_structure_gains`)
-    gains = ca.SX.sym("gains", 7)
+    # kp, ki, kd, then 1 - b, 1 - c, kff, kdff, alpha (:func:`_structure_gains`)
+    gains = ca.SX.sym("gains", 8)
     inp = ca.SX.sym("inputs", 15)
     v = {name: state[i] for i, name in enumerate(names)}
     kp, ki, kd = gains[0], gains[1], gains[2]
@@ -469,7 +471,8 @@ def _step_function(s):
     deriv = deriv - gains[4] * dr
     new = {"e1": e, "e2": e1, "S": s_new}
     if "Df" in v:
-        deriv = v["Df"] + dyn.alpha * (deriv - v["Df"])
+        alpha = gains[7] if tuned_filter else dyn.alpha
+        deriv = v["Df"] + alpha * (deriv - v["Df"])
         new["Df"] = deriv
     w = kp * ep + ki * integ + kd * deriv + gains[5] * ref + gains[6] * dm
     applied = w
@@ -533,16 +536,19 @@ def _roughness(objective, z):
 
 
 def _structure_gains(objective, z, s):
-    """``(1 - b, 1 - c, kff, kdff)`` of scenario settings ``s``: tuned ones from ``z``,
-    the others the settings' (where fixed values live)."""
+    """``(1 - b, 1 - c, kff, kdff, alpha)`` of scenario settings ``s``: tuned ones from
+    ``z`` (the filter coefficient ``h/(tf + h)`` of a tuned ``tf``), the others the
+    settings' (where fixed values live)."""
     def value(p, setting):
         return z[objective.free.index(p)] if p in objective.free else getattr(s, setting)
 
     # on the measurement the derivative input already has all of D(r); an unmeasured
     # disturbance is a zero input, whatever kdff
     cw = 0.0 if s.derivative_on == "measurement" else 1.0 - value("c", "derivative_weight")
+    alpha = (s.h / (z[objective.free.index("tf")] + s.h) if "tf" in objective.free
+             else describe(s).dynamics.alpha)
     return ca.vertcat(1.0 - value("b", "setpoint_weight"), cw, value("kff", "feedforward"),
-                      value("kdff", "disturbance_feedforward"))
+                      value("kdff", "disturbance_feedforward"), alpha)
 
 
 def _smooth_abs(a, eps):
@@ -559,9 +565,10 @@ def _soft_max(v, sharpness):
 def _plant_surrogate(s, objective, gains, sharpness, surrogate, band_softness):
     """Smooth surrogate cost (MX) of one plant of one scenario."""
     n = s.steps
-    step = _step_function(s)
+    tuned = "tf" in objective.free
+    step = _step_function(s, tuned)
     inputs, ref = _inputs(s)
-    names = _layout(s)
+    names = _layout(s, tuned)
     loop = describe(s)
     state0 = np.zeros(len(names))
     state0[:loop.z0.shape[0]] = loop.z0
@@ -623,14 +630,16 @@ def _dynamics_key(s):
     return describe(s).dynamics
 
 
-def _monodromy(s, drop_integral):
-    """SX ``gains -> M``: product of the step Jacobians over one stencil period."""
-    step = _step_function(s)
-    names = _layout(s)
+def _monodromy(s, drop_integral, tuned_filter=False):
+    """SX ``gains -> M`` (``(gains, alpha) -> M`` with a tuned filter): product of the
+    step Jacobians over one stencil period."""
+    step = _step_function(s, tuned_filter)
+    names = _layout(s, tuned_filter)
     state = ca.SX.sym("state", len(names))
     gains = ca.SX.sym("gains", 3)
+    alpha = ca.SX.sym("alpha")
     # the weights and feedforward act on the inputs, zero here: no part of the loop
-    full = ca.vertcat(gains, ca.DM.zeros(4))
+    full = ca.vertcat(gains, ca.DM.zeros(4), alpha if tuned_filter else 1.0)
     period = PERIOD.get(s.integral, 1)
     n = max(s.steps, 2 * period + 3)
     table = stencil_table(s.integral, s.derivative, n, s.h)
@@ -645,7 +654,14 @@ def _monodromy(s, drop_integral):
         # ki = 0: the running sum never feeds back and only adds the eigenvalue 1
         keep = [i for i, name in enumerate(names) if name != "S"]
         mono = mono[keep, keep]
+    if tuned_filter:
+        return ca.Function("monodromy", [gains, alpha], [mono])
     return ca.Function("monodromy", [gains], [mono])
+
+
+def _at(mono, gains, alpha):
+    """The monodromy matrix at ``gains`` (and a tuned filter's ``alpha``)."""
+    return mono(gains, alpha) if mono.n_in() == 2 else mono(gains)
 
 
 def _char_poly(mat):
@@ -679,7 +695,7 @@ def _schur_cohn(coeff, radius):
     return out
 
 
-def _constraint_values(objective, s, gains, mono, tighten):
+def _constraint_values(objective, s, gains, mono, tighten, alpha=None):
     """Smooth forms ``>= 0`` of the objective's constraints for one plant's loop, each
     bound tightened by the relative amount ``tighten`` (a number or a symbol).
 
@@ -694,23 +710,32 @@ def _constraint_values(objective, s, gains, mono, tighten):
     at the end point: the loop with gains ``g*(kp, ki, kd)`` is stable (Schur-Cohn
     on its monodromy matrix). Lower bounds on ``ms``/``mt`` and upper bounds on the
     margins have no smooth form here: they are priced in the verified cost only.
+    With a tuned filter (``alpha`` given) ``C`` carries it on the derivative,
+    ``alpha/(1 - (1 - alpha) q)``, ``q = exp(-j omega h)``, and is no longer affine.
     """
     out = []
     lti = [c for c in objective.constraints if c.frequency_domain and c.metric != "gain_margin"]
     if lti:
         from tuner.frequency import frequency_model
+        from tuner.settings import make_settings
 
-        model = frequency_model(s)
+        model = frequency_model(s if alpha is None else make_settings(s, derivative_filter=0.0))
         p, b = model.grid_response
         keep = _design_grid(model.grid)
         p, b = p[keep], b[:, keep]
-        a_re, a_im = 1.0 + 0.0 * p.real, 0.0 * p.imag
-        coef = (b * p[None, :]).T  # L = coef @ gains
-        re = a_re + ca.mtimes(ca.DM(coef.real), gains)
-        im = a_im + ca.mtimes(ca.DM(coef.imag), gains)
+        if alpha is None:
+            a_re, a_im = 1.0 + 0.0 * p.real, 0.0 * p.imag
+            coef = (b * p[None, :]).T  # L = coef @ gains
+            re = a_re + ca.mtimes(ca.DM(coef.real), gains)
+            im = a_im + ca.mtimes(ca.DM(coef.imag), gains)
+            c_re, c_im = ca.mtimes(ca.DM(b.T.real), gains), ca.mtimes(ca.DM(b.T.imag), gains)
+        else:
+            c_re, c_im = _filtered_controller(b, model.grid[keep] * model.h, gains, alpha)
+            p_re, p_im = ca.DM(p.real), ca.DM(p.imag)
+            re = 1.0 + p_re * c_re - p_im * c_im
+            im = p_re * c_im + p_im * c_re
         one_l = re * re + im * im  # |1 + L|^2
         loop = (re - 1.0) * (re - 1.0) + im * im  # |L|^2
-        c_re, c_im = ca.mtimes(ca.DM(b.T.real), gains), ca.mtimes(ca.DM(b.T.imag), gains)
         control = c_re * c_re + c_im * c_im  # |C|^2
         for c in lti:
             if c.metric == "ms" and c.max is not None:
@@ -730,8 +755,23 @@ def _constraint_values(objective, s, gains, mono, tighten):
                 out.append((one_l + away) / (radius * radius) - 1.0)
     for c in objective.constraints:
         if c.metric == "gain_margin" and c.min is not None:
-            out.extend(_schur_cohn(_char_poly(mono(c.min * (1.0 + tighten) * gains)), 1.0))
+            out.extend(_schur_cohn(_char_poly(_at(mono, c.min * (1.0 + tighten) * gains,
+                                                  alpha)), 1.0))
     return [ca.vec(v) for v in out]
+
+
+def _filtered_controller(b, wh, gains, alpha):
+    """Real and imaginary parts of ``C = kp b0 + ki b1 + kd b2 alpha/(1 - (1 - alpha) q)``
+    at ``q = exp(-j wh)`` (``wh``: the grid times h), ``b`` the unfiltered basis (3, m)."""
+    cos, sin = ca.DM(np.cos(wh)), ca.DM(np.sin(wh))
+    d_re, d_im = 1.0 - (1.0 - alpha) * cos, (1.0 - alpha) * sin  # 1 - (1 - alpha) q
+    norm = d_re * d_re + d_im * d_im
+    f_re, f_im = alpha * d_re / norm, -alpha * d_im / norm
+    b_re, b_im = [ca.DM(row.real) for row in b], [ca.DM(row.imag) for row in b]
+    kp, ki, kd = gains[0], gains[1], gains[2]
+    c_re = kp * b_re[0] + ki * b_re[1] + kd * (b_re[2] * f_re - b_im[2] * f_im)
+    c_im = kp * b_im[0] + ki * b_im[1] + kd * (b_re[2] * f_im + b_im[2] * f_re)
+    return c_re, c_im
 
 
 def _design_grid(grid, every=_GRID_STRIDE):
@@ -796,6 +836,7 @@ def _build_model(objective, sharpness, surrogate, band_softness, margin):
     seen, monos, stab = set(), [], []
     zs = ca.SX.sym("z", d)
     tau = ca.SX.sym("tighten")
+    tuned = "tf" in objective.free
     for sc, settings_list in plants:
         gs = _full_gains(objective, zs, sc)
         for s in settings_list:
@@ -803,10 +844,11 @@ def _build_model(objective, sharpness, surrogate, band_softness, margin):
             if key in seen:
                 continue
             seen.add(key)
-            mono = _monodromy(s, drop)
+            mono = _monodromy(s, drop, tuned)
             monos.append(mono)
-            stab.extend(_schur_cohn(_char_poly(mono(gs)), 1.0 - margin))
-            stab.extend(_constraint_values(objective, s, gs, mono, tau))
+            alpha = _structure_gains(objective, zs, s)[4] if tuned else None
+            stab.extend(_schur_cohn(_char_poly(_at(mono, gs, alpha)), 1.0 - margin))
+            stab.extend(_constraint_values(objective, s, gs, mono, tau, alpha))
     tightened = ca.Function("tightened", [zs, tau], [ca.vertcat(*stab)])
     stability = ca.Function("stability", [zs], [tightened(zs, 0.0)])
     return SurrogateModel(cost=cost, nlp_cost=nlp_cost, epigraph=epigraph, n_aux=len(aux),
