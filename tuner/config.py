@@ -502,7 +502,7 @@ class StudyConfig(Strict):
         "Structure parameters tuned with the gains: b and c (2-DOF PID, u = kp (b r - y) + "
         "ki I(r - y) + kd D(c r - y)), kff (reference feedforward kff r), kdff (feedforward of a "
         "measured disturbance), tf (the derivative filter). Engines that tune the gains only "
-        "(casadi, classical, cvxpy, vrft) hold them at 1, 1, 0, 0, 0 and say so."))
+        "(classical, cvxpy, vrft) hold them at 1, 1, 0, 0, 0 and say so."))
     schedule: Optional[ScheduleSchema] = Field(None, description=(
         "Gain scheduling: every gain at every breakpoint is tuned jointly over the scenarios "
         "(results name them kp[0], kp[1], ...; bounds and fixed of a gain apply at every "
