@@ -752,11 +752,14 @@ def _make_general_kernel(order, limits, dynamics, hints):
     ``hints`` of :mod:`tuner._llvm_hints` (the same numbers with any); see :func:`_g_main`."""
     robot = order == "robot"
     nz = 1 if robot else order
+    # the forms of the structure and the schedule have no lean copy of the step: each copy
+    # costs its compile time, and these forms run with sums (their objectives weight IAE)
+    lean_copy = not dynamics & (_STRUCTURE | _SCHEDULE)
 
     @njit(cache=True, nogil=True, error_model="numpy")
     def kernel(b0, b1, gains, table, ref, seen, dref, dist, dr, dm, par, pm, z0, nd, has_lag,
                sums, rise, store, acc, xs, es, ws, sched, bp, width, on_ref):
-        _ = (robot, nz, limits, dynamics, hints)  # in the body: the closures' cache entries differ
+        _ = (robot, nz, limits, dynamics, hints, lean_copy)  # the closures' cache entries differ
         x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, lo10, lo90 = par
         n_runs = gains.shape[1]
         n = ref.shape[0] - 1
@@ -778,7 +781,7 @@ def _make_general_kernel(order, limits, dynamics, hints):
                     _g_rise(st, nb, kf, x0, sgn, lo10, lo90, hints)
                 if store:
                     _g_store_x(st, lo, nb, k, xs)
-                if lean:
+                if lean_copy and lean:
                     _g_main(st, m, nb, table, ref, seen, dref, dist, dr, dm, par, has_lag,
                             _NO_SUMS, False, robot, limits, dynamics, hints, tables, bp,
                             width, on_ref)
