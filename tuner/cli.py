@@ -356,8 +356,9 @@ def _cmd_app(args):
 
     try:
         serve(args.config, args.plant, args.h, host=args.host, port=args.port, ready=ready)
-    except KeyboardInterrupt:
-        print("tuner app: stopped", flush=True)
+    except KeyboardInterrupt:  # before the loop runs (the loop stops itself on Ctrl-C)
+        pass
+    print("tuner app: stopped", flush=True)
 
 
 def _cmd_validate(args):

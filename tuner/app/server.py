@@ -64,13 +64,18 @@ def serve(config=None, plant=None, h=None, *, host="127.0.0.1", port=0, ready=No
     loop = IOLoop.current()
     server = BaseServer(loop, app, http)
     server.start()
-    before = signal.getsignal(signal.SIGTERM)
-    signal.signal(signal.SIGTERM, lambda signum, frame: loop.add_callback_from_signal(loop.stop))
+    # Ctrl-C and SIGTERM stop the loop from the loop itself: a KeyboardInterrupt raised
+    # inside a page's callback (a draw, a compile it deferred) would be caught there by
+    # the server's callback handling, and the server would go on running
+    before = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    for sig in before:
+        signal.signal(sig, lambda signum, frame: loop.add_callback_from_signal(loop.stop))
     if ready is not None:
         ready(f"http://{shown}:{port}/")
     try:
         loop.start()
     finally:
-        signal.signal(signal.SIGTERM, before)
+        for sig, handler in before.items():
+            signal.signal(sig, handler)
         server.stop()
         http.stop()
