@@ -95,3 +95,11 @@ def test_finite_float_parser():
         with pytest.raises(Exception):
             _finite_float(bad)
     assert math.isfinite(_finite_float("-5"))
+
+
+def test_debug_goes_anywhere_on_the_line(capsys):
+    """"rerun with --debug" works wherever the flag is put, before or after the command."""
+    for argv in (["--debug", "simulate", "--kp", "1", "--ki", "0", "--kd", "0", "--horizon", "1"],
+                 ["simulate", "--kp", "1", "--ki", "0", "--kd", "0", "--horizon", "1", "--debug"]):
+        assert main(argv) == 0
+        assert "unrecognized" not in capsys.readouterr().err

@@ -1026,8 +1026,10 @@ def _show_warning(message, category, filename, lineno, file=None, line=None):
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the ``tuner`` command; return its exit status."""
-    argv = sys.argv[1:] if argv is None else argv
+    argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
+    # --debug anywhere on the line (the error message says "rerun with --debug")
+    argv = (["--debug"] if debug else []) + [a for a in argv if a != "--debug"]
     try:
         with warnings.catch_warnings():
             warnings.showwarning = _show_warning
