@@ -470,3 +470,26 @@ def test_casadi_tunes_an_operating_point_schedule_symbolically():
     # a schedule, not a flat table: the plant's gain changes fourfold
     assert cas.gains["kp[0]"] > 1.5 * cas.gains["kp[1]"]
     assert cas.feasible and max(m["ms"] for m in cas.metrics.values()) <= 1.6 * (1 + 1e-6)
+
+
+def test_a_signal_schedule_study_writes_every_output(tmp_path):
+    """A schedule on the set-point, with plots: the figures' labels and the report show the
+    tables, and the report says its stability is per frozen breakpoint."""
+    from tuner.study import run_config
+
+    cfg = tmp_path / "rt.yaml"
+    cfg.write_text(f"""name: rt
+simulation: {{plant: {{tf: {{num: [1.0], den: [1.0, 1.2, 1.0]}}}}, h: 0.05, horizon: 10.0,
+             reference_shape: sine, sine_amplitude: 0.5}}
+scenarios: [{{name: sine}}]
+schedule: {{signal: reference, breakpoints: [0.5, 1.5]}}
+objective: {{weights: {{iae: 1.0}}}}
+bounds: {{kp: [0, 3], ki: [0, 1], kd: [0, 1]}}
+engines: [{{name: auto, samples: 256, polish: 1, polish_budget: 20, final_budget: 20}}]
+output: {{dir: {tmp_path / 'out'}}}
+""")
+    out = run_config(cfg).out_dir
+    assert {"step.png", "convergence.png", "report.md", "results.json",
+            "trajectories.csv"} <= {p.name for p in out.iterdir()}
+    report = (out / "report.md").read_text()
+    assert "frozen breakpoint" in report and " / " in report

@@ -12,7 +12,7 @@ from tuner.io import write_text
 from tuner.result import FAILED, FINISHED, INCOMPLETE, OK, entry_label
 from tuner.settings import START_NOTES
 
-__all__ = ["conclusions", "write_report"]
+__all__ = ["conclusions", "gain_text", "write_report"]
 
 _NEAR_BOUND = 0.01  # fraction of the bound range that counts as "at the bound"
 
@@ -29,9 +29,15 @@ def _fmt(value, digits=4):
     return f"{value:.{digits}g}"
 
 
-def _gain(g, name, digits=4):
+def gain_text(g: dict, name: str, digits: int = 4) -> str:
     """One gain of a gains dict as text: its value, or a schedule's values at the
-    breakpoints (``kp[0]``, ...) as ``a / b / c``."""
+    breakpoints (``kp[0]``, ...) as ``a / b / c``.
+
+    Examples
+    --------
+    >>> gain_text({"kp": 1.5}, "kp"), gain_text({"kp[0]": 1.0, "kp[1]": 2.0}, "kp")
+    ('1.5', '1 / 2')
+    """
     if name in g:
         return _fmt(g[name], digits)
     values = [g[k] for k in sorted((k for k in g if k.startswith(name + "[")),
@@ -86,8 +92,8 @@ def conclusions(doc: Mapping[str, Any]) -> list[str]:
     g = best["gains"]
     more = "".join(f", {k}={v:.4g}" for k, v in g.items() if k in STRUCTURE_PARAMETERS)
     table = " (at the breakpoints)" if "kp" not in g else ""
-    out.append(f"Best: {entry_label(best)} with Kp={_gain(g, 'kp')}, Ki={_gain(g, 'ki')}, "
-               f"Kd={_gain(g, 'kd')}{table}{more}, cost {best['cost']:.4g} against "
+    out.append(f"Best: {entry_label(best)} with Kp={gain_text(g, 'kp')}, Ki={gain_text(g, 'ki')}, "
+               f"Kd={gain_text(g, 'kd')}{table}{more}, cost {best['cost']:.4g} against "
                f"{ref['cost']:.4g} for the "
                f"{ref_name} ({gain:.1f} % lower).")
     worse = [entry_label(e) for e in ok if e["cost"] > ref["cost"] * (1 + 1e-9)]
@@ -96,7 +102,12 @@ def conclusions(doc: Mapping[str, Any]) -> list[str]:
     else:
         out.append(f"Every engine reached a cost no worse than the {ref_name}.")
     unstable = [entry_label(e) for e in ok if not e["stable"]]
-    out.append("Every reported optimum is stable by the exact test." if not unstable else
+    schedule = doc.get("objective", {}).get("schedule") or {}
+    frozen = schedule.get("signal") in ("reference", "measurement")
+    test = ("the exact test of every frozen breakpoint's loop (a gain schedule on a signal "
+            "is time-varying: stability at each frozen point is the check, not a proof)"
+            if frozen else "the exact test")
+    out.append(f"Every reported optimum is stable by {test}." if not unstable else
                f"Unstable optima (penalised): {', '.join(unstable)}.")
     bounds = doc["objective"]["bounds"]
     fixed = doc["objective"]["fixed"]
@@ -112,8 +123,8 @@ def conclusions(doc: Mapping[str, Any]) -> list[str]:
                    "bounds the criteria keep rewarding higher gain, so the bound, not the criteria, "
                    "chose the answer.")
     if small == {"ki", "kd"}:
-        out.append(f"The optimum is nearly proportional (Ki={_gain(g, 'ki', 3)}, "
-                   f"Kd={_gain(g, 'kd', 3)}, both "
+        out.append(f"The optimum is nearly proportional (Ki={gain_text(g, 'ki', 3)}, "
+                   f"Kd={gain_text(g, 'kd', 3)}, both "
                    "within 5 % of their lower bounds): on this integrating plant a P controller "
                    "already removes the step error without overshoot, so integral and derivative "
                    "action do not pay under these criteria.")
@@ -195,7 +206,7 @@ def write_report(path: str | os.PathLike[str], doc: Mapping[str, Any], force: bo
             continue
         m = e["metrics"][first]
         g = e["gains"]
-        cells = [e["label"], e["status"], _gain(g, "kp"), _gain(g, "ki"), _gain(g, "kd")] + [
+        cells = [e["label"], e["status"], gain_text(g, "kp"), gain_text(g, "ki"), gain_text(g, "kd")] + [
                  _fmt(g.get(p)) for p in extra] + [
                  _fmt(e["cost"]), _fmt(m["overshoot"]), _fmt(m["settling_time"]),
                  _fmt(m["steady_state_error"], 3)] + [_fmt(m.get(k)) for k in freq] + [

@@ -23,6 +23,7 @@ import numpy as np
 from tuner import __version__
 from tuner._optuna_files import OPTUNA_FILES
 from tuner.config import StudyConfig, load_config
+from tuner.defaults import GAINS
 from tuner.errors import InputError, interrupted
 from tuner.interrupts import reraised_sigint
 from tuner.io import default_out_dir, output_folder, write_csv, write_json
@@ -382,12 +383,13 @@ def _write_trajectories(path, runs, force):
 
 def _write_plots(out, objective, runs, results):
     from tuner.plots import plot_convergence, plot_pareto, plot_responses
+    from tuner.report import gain_text
 
     for i, sc in enumerate(objective.scenarios):
         mine = [run for run in runs if run.scenario == sc.name]
         fname = "step.png" if i == 0 else f"{sc.name}.png"
-        labels = [f"{run.label}: kp={run.result.gains['kp']:.3g} ki={run.result.gains['ki']:.3g} "
-                  f"kd={run.result.gains['kd']:.3g}" for run in mine]
+        labels = [f"{run.label}: " + " ".join(f"{g}={gain_text(run.result.gains, g, 3)}"
+                                              for g in GAINS) for run in mine]
         plot_responses([run.result for run in mine], labels, out / fname,
                        title=f"scenario {sc.name}", force=True, mark=False)
     plot_convergence(results, out / "convergence.png", force=True)
