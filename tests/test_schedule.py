@@ -443,7 +443,7 @@ def test_c_export_of_a_schedule_is_the_simulator(signal, extra, tmp_path):
     assert np.max(np.abs(got[:, 1] - want.w)) <= 1e-12 * np.max(np.abs(want.w))
 
 
-def _lag_objective(signal="operating_point"):
+def _lag_objective(signal="operating_point", constraints=None):
     """PID on k/(s + 1)^3 at k = 1 and 4, scheduled on k, Ms at most 1.6."""
     from tuner.objective import Objective, Scenario
 
@@ -454,7 +454,7 @@ def _lag_objective(signal="operating_point"):
     bp = (1.0, 4.0) if signal == "operating_point" else (0.0, 1.5)
     return Objective(sc, weights={"iae": 1.0}, schedule=GainSchedule(signal, bp, smoothness=0.01),
                      bounds={"kp": (0.0, 5.0), "ki": (0.0, 2.0), "kd": (0.0, 3.0)},
-                     constraints={"ms": {"max": 1.6}})
+                     constraints={"ms": {"max": 1.6}} if constraints is None else constraints)
 
 
 def test_casadi_tunes_an_operating_point_schedule_symbolically():
@@ -493,3 +493,15 @@ output: {{dir: {tmp_path / 'out'}}}
             "trajectories.csv"} <= {p.name for p in out.iterdir()}
     report = (out / "report.md").read_text()
     assert "frozen breakpoint" in report and " / " in report
+
+
+def test_a_short_search_on_a_schedule_is_suboptimal_not_failed():
+    """The check of an answer names the bound faces it lies on, by each parameter's bounds
+    (kp[0] has kp's): a search cut short is suboptimal, with its gains (it failed with
+    KeyError 'kp[0]' before)."""
+    from tuner.engines import make_engine
+
+    res = make_engine("nelder-mead", seed=0, budget=30, restarts=1).tune(
+        _lag_objective(constraints={}))
+    assert res.status == "suboptimal" and "not a local optimum" in res.message
+    assert set(res.gains) >= {"kp[0]", "kd[1]"}

@@ -38,6 +38,11 @@ def _finite_float(text):
     return value
 
 
+#: Settings with no option: a gain schedule's gains are tables, which --kp/--ki/--kd
+#: cannot give (a study config or a results file carries a schedule).
+_CONFIG_ONLY = ("schedule_signal", "schedule_breakpoints")
+
+
 def _add_settings_options(parser):
     """One option per field of SimulationSettings (``--dt-kin`` for ``dt_kin``)."""
     from tuner.settings import DEPRECATED_SETTINGS, PLANT_DEFAULTS, SimulationSettings
@@ -46,7 +51,7 @@ def _add_settings_options(parser):
     for f in fields(SimulationSettings):
         flag = "--" + f.name.replace("_", "-")
         default = f.default
-        if isinstance(default, bool):
+        if isinstance(default, bool) or f.name in _CONFIG_ONLY:
             continue
         if f.name == "plant":
             group.add_argument(flag, dest=f.name, default=None, metavar="PLANT.yaml",

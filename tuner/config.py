@@ -182,7 +182,11 @@ class ScheduleSchema(Strict):
     @field_validator("breakpoints")
     @classmethod
     def _increasing(cls, value):
-        return list(check_breakpoints("breakpoints", value))
+        try:
+            return list(check_breakpoints("breakpoints", value))
+        except ValueError as exc:
+            # the schema's error names the key and the value itself
+            raise ValueError(re.sub(r" \(got [^)]*\)$", "", str(exc).split(": ", 1)[1])) from None
 
     def to_schedule(self):
         """The :class:`~tuner.schedule.GainSchedule`."""
@@ -483,8 +487,8 @@ class StudyConfig(Strict):
 
     study: Literal["tuning"] = Field("tuning", description=(
         "Kind of study. 'tuning' (this schema) runs engines; 'hardware' is an ask/tell study; "
-        "any other name is a study of tuner.studies (paper_figures, p_vs_pid, numerics, "
-        "robot_from_data, plants), which validates its own keys."))
+        "any other name is a study of tuner.studies (its registry tuner.studies.STUDIES: "
+        "paper_figures, p_vs_pid, gain_schedule, ...), which validates its own keys."))
     name: Optional[str] = Field(None, description="Study name (default: the file name).")
     seed: Seed = Field(0, description="Seed shared by engines that do not set their own.")
     simulation: SimulationSchema = Field(default_factory=SimulationSchema,

@@ -297,7 +297,7 @@ def _faces(objective, z, better):
     """The bound faces ``z`` lies on and ``better`` leaves (``"ki = 0"``)."""
     out = []
     for i, g in enumerate(objective.free):
-        lo, hi = objective.bounds[g]
+        lo, hi = objective.bound(g)  # a scheduled gain has its gain's bounds
         tol = 1e-9 * (hi - lo)
         for side in (lo, hi):
             if abs(z[i] - side) <= tol and abs(better[i] - side) > tol:
