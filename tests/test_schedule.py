@@ -287,7 +287,7 @@ objective: {{weights: {{iae: 1.0}}}}
 bounds: {{kp: [0, 2], ki: [0, 1], kd: [0, 2]}}
 fixed: {{ki: 0}}
 reference: {{kp: 0.2, ki: 0, kd: 0.1}}
-engines: [{{name: auto, samples: 512}}]
+engines: [{{name: auto, samples: 512}}, {{name: classical}}]
 output: {{dir: {tmp_path / 'out'}, plots: false}}
 """)
     outcome = run_config(cfg)
@@ -299,6 +299,9 @@ output: {{dir: {tmp_path / 'out'}, plots: false}}
     assert {f"kd[{i}]" for i in range(3)} <= set(best)
     report = (tmp_path / "out" / "report.md").read_text()
     assert "(at the breakpoints)" in report
+    # classical has no model of a double integrator: the others' sentence says so
+    assert doc["engines"][1]["status"] == "failed"
+    assert "Every engine with a result reached" in report
     # tuner export carries the table; the step takes the operating point
     from tuner.cli import main
     from tuner.loop import loop_inputs
@@ -322,7 +325,7 @@ output: {{dir: {tmp_path / 'out'}, plots: false}}
     ("schedule: {signal: reference, breakpoints: [1, 0]}", "strictly increasing"),
     ("schedule: {signal: reference, breakpoints: [0, 1], smooth: 1}", "schedule.smooth"),
     ("schedule: {signal: operating_point, breakpoints: [0, 1]}", "operating_point: scenario"),
-    ("schedule: {on: reference, breakpoints: [0, 1]}", "schedule"),
+    ("schedule: {on: reference, breakpoints: [0, 1]}", "schedule.on: not a key of schedule"),
 ])
 def test_bad_schedule_config_names_the_key(tmp_path, doc, match):
     from tuner.errors import ConfigError, InputError

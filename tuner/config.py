@@ -179,6 +179,15 @@ class ScheduleSchema(Strict):
         "Weight of the summed squared steps of each gain between breakpoints (relative to its "
         "bounds) added to the cost; 0: none."))
 
+    @model_validator(mode="before")
+    @classmethod
+    def _on(cls, data):
+        # YAML 1.1 reads a bare `on` as the boolean true: the key `on:` arrives as True
+        if isinstance(data, dict) and (True in data or "on" in data):
+            raise ValueError("on: not a key of schedule (YAML reads a bare on as true); the "
+                             "signal is `signal:`, e.g. {signal: reference, breakpoints: [0, 1]}")
+        return data
+
     @field_validator("breakpoints")
     @classmethod
     def _increasing(cls, value):

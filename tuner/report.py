@@ -99,6 +99,8 @@ def conclusions(doc: Mapping[str, Any]) -> list[str]:
     worse = [entry_label(e) for e in ok if e["cost"] > ref["cost"] * (1 + 1e-9)]
     if worse:
         out.append(f"Worse than the {ref_name}: {', '.join(worse)}.")
+    elif len(ok) < len(doc["engines"]):
+        out.append(f"Every engine with a result reached a cost no worse than the {ref_name}.")
     else:
         out.append(f"Every engine reached a cost no worse than the {ref_name}.")
     unstable = [entry_label(e) for e in ok if not e["stable"]]
