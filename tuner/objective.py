@@ -59,7 +59,7 @@ from tuner.frequency import LTI_RULES
 from tuner.metrics import (CONSTRAINABLE, FREQUENCY_METRICS, METRIC_NAMES, TARGET_METRICS,
                            WEIGHTED_FREQUENCY_METRICS, tracking_error)
 from tuner.numerics import PERIOD
-from tuner.schedule import GainSchedule, interpolate, parameter_name
+from tuner.schedule import GainSchedule, interpolate, parameter_name, parameter_parts
 from tuner.settings import SimulationSettings, make_settings
 from tuner.simulator import simulate, simulate_many
 
@@ -540,9 +540,7 @@ class Objective:
         """The scenarios as given: without the schedule settings this objective added."""
         if self.schedule is None or not self.schedule.runtime:
             return self.scenarios
-        return tuple(replace(sc, settings=make_settings(sc.settings, schedule_signal="none",
-                                                        schedule_breakpoints=()))
-                     for sc in self.scenarios)
+        return tuple(replace(sc, settings=sc.settings.without_schedule()) for sc in self.scenarios)
 
     def flat(self):
         """The same problem with fixed gains, one triple for every breakpoint: what an
@@ -552,7 +550,7 @@ class Objective:
             return self
         fixed = {}
         for key, value in self.fixed.items():
-            base = key.split("[")[0]
+            base = parameter_parts(key)[0]
             if base in GAINS:
                 if any(self.fixed.get(parameter_name(base, i)) != value
                        for i in range(self.schedule.size)):
@@ -587,7 +585,7 @@ class Objective:
 
     def bound(self, name):
         """``(low, high)`` of a parameter (a scheduled gain has its gain's bounds)."""
-        return self.bounds[name.split("[")[0]]
+        return self.bounds[parameter_parts(name)[0]]
 
     @property
     def lower(self):
@@ -639,7 +637,7 @@ class Objective:
         a scheduled gain the dict gives by its name only (``kp``) is that value at every
         breakpoint (the flat table)."""
         def value(g):
-            base = g.split("[")[0]
+            base = parameter_parts(g)[0]
             if g in gains or g in GAINS:
                 return float(gains[g])
             if base in GAINS:
@@ -707,7 +705,9 @@ class Objective:
         w = np.array([sc.weight for sc in self.scenarios])[:, None]
         base = (w * stacked).max(axis=0) if self.aggregate == "worst" else (w * stacked).sum(axis=0)
         if self.schedule is not None and self.schedule.smoothness > 0:
-            base = base + self.schedule.smoothness * self.schedule.roughness(tables, self.bounds)
+            # per gain, its values at the breakpoints (first axis)
+            base = base + self.schedule.smoothness * self.schedule.roughness(
+                [t.T for t in tables], self.bounds)
         total = base
         if self.constraints:
             # infeasible points cost more, the further out (finite: never NaN)
@@ -907,7 +907,7 @@ def _frozen_points(kp, ki, kd, tf, s):
     n, m = kp.shape
     return ({"gains": [np.ascontiguousarray(g.ravel()) for g in (kp, ki, kd)],
              "tf": None if tf is None else np.repeat(np.asarray(tf, dtype=float), m),
-             "settings": make_settings(s, schedule_signal="none", schedule_breakpoints=())}, n, m)
+             "settings": s.without_schedule()}, n, m)
 
 
 def _exact_stability(kp, ki, kd, s, tf=None):

@@ -10,6 +10,7 @@ from tuner.defaults import GAINS, STRUCTURE_PARAMETERS
 from tuner.labels import reference_label
 from tuner.io import write_text
 from tuner.result import FAILED, FINISHED, INCOMPLETE, OK, entry_label
+from tuner.schedule import parameter_parts
 from tuner.settings import START_NOTES
 
 __all__ = ["conclusions", "gain_text", "write_report"]
@@ -40,8 +41,8 @@ def gain_text(g: dict, name: str, digits: int = 4) -> str:
     """
     if name in g:
         return _fmt(g[name], digits)
-    values = [g[k] for k in sorted((k for k in g if k.startswith(name + "[")),
-                                   key=lambda k: int(k[len(name) + 1:-1]))]
+    at = {parameter_parts(k)[1]: v for k, v in g.items() if parameter_parts(k)[0] == name}
+    values = [at[i] for i in sorted(i for i in at if i is not None)]
     return " / ".join(_fmt(v, digits) for v in values) if values else "—"
 
 
@@ -114,7 +115,8 @@ def conclusions(doc: Mapping[str, Any]) -> list[str]:
     bounds = doc["objective"]["bounds"]
     fixed = doc["objective"]["fixed"]
     # the gains, or every gain at every breakpoint of a schedule (kp[0], ...)
-    names = {k: k.split("[")[0] for k in g if k.split("[")[0] in GAINS and k not in fixed}
+    names = {k: parameter_parts(k)[0] for k in g
+             if parameter_parts(k)[0] in GAINS and k not in fixed}
     at_upper = [k for k, b in names.items()
                 if g[k] >= bounds[b][1] - _NEAR_BOUND * (bounds[b][1] - bounds[b][0])]
     small = {b for b in ("ki", "kd") if any(v == b for v in names.values()) and all(

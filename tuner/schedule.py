@@ -40,7 +40,7 @@ from tuner._checks import check_number, plain
 from tuner.defaults import GAINS
 
 __all__ = ["RUNTIME_SIGNALS", "SCHEDULE_SIGNALS", "GainSchedule", "check_breakpoints",
-           "interpolate", "parameter_name", "segments"]
+           "interpolate", "parameter_name", "parameter_parts", "segments"]
 
 #: What gains can be scheduled on.
 SCHEDULE_SIGNALS = ("reference", "measurement", "operating_point")
@@ -52,6 +52,14 @@ def parameter_name(gain: str, i: int) -> str:
     """The name of ``gain`` at breakpoint ``i`` in parameter vectors and results:
     ``"kp[0]"``."""
     return f"{gain}[{i}]"
+
+
+def parameter_parts(name: str) -> tuple[str, int | None]:
+    """The gain and breakpoint of a parameter name, the inverse of :func:`parameter_name`:
+    ``"kp[1]"`` is ``("kp", 1)``; a name without a breakpoint (``"kp"``, ``"tf"``) is
+    ``(name, None)``."""
+    base, sep, rest = name.partition("[")
+    return (base, int(rest[:-1])) if sep else (name, None)
 
 
 def check_breakpoints(key: str, breakpoints: Any) -> tuple[float, ...]:
@@ -170,15 +178,18 @@ class GainSchedule:
                                 for i in range(self.size)], axis=-1) for g in GAINS)
         return kp, ki, kd
 
-    def roughness(self, tables: tuple, bounds: dict) -> np.ndarray:
-        """The smoothness term (before its weight) of ``tables`` (shape ``(runs,
-        breakpoints)`` each), the steps relative to each gain's ``bounds``."""
-        out = 0.0
-        for gain, table in zip(GAINS, tables):
+    def roughness(self, values: Any, bounds: dict) -> Any:
+        """The smoothness term (before its weight): ``values`` holds per gain its value at
+        each breakpoint (``values[g][i]``: arrays over runs, or symbols), the steps taken
+        relative to each gain's ``bounds``. Plain arithmetic, so casadi's model computes
+        it with the same code."""
+        out: Any = 0.0
+        for gain, table in zip(GAINS, values):
             lo, hi = bounds[gain]
-            steps = np.diff(np.asarray(table, dtype=float), axis=-1) / (hi - lo)
-            out = out + np.sum(steps * steps, axis=-1)
-        return np.asarray(out, dtype=float)
+            for a, b in zip(table, table[1:]):
+                step = (b - a) / (hi - lo)
+                out = out + step * step
+        return out
 
     def to_config(self) -> dict:
         """The ``schedule:`` mapping of a config."""

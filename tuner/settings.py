@@ -269,6 +269,11 @@ class SimulationSettings:
         """Whether the gains follow a signal at run time (:mod:`tuner.schedule`)."""
         return self.schedule_signal != "none"
 
+    def without_schedule(self):
+        """These settings with fixed gains: a scheduled loop's frozen operating points
+        (each breakpoint's gains held) run in it."""
+        return make_settings(self, schedule_signal="none", schedule_breakpoints=())
+
     @property
     def c_weight(self):
         """The derivative's set-point weight ``c`` in effect: 0 with ``derivative_on =

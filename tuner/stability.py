@@ -1261,7 +1261,7 @@ def frozen_stability(kp: ArrayLike, ki: ArrayLike, kd: ArrayLike, *,
     if not settings.scheduled:
         raise ValueError("schedule_signal: frozen stability is of a gain-scheduled loop; this loop "
                          "has fixed gains (is_stable)")
-    fixed = make_settings(settings, schedule_signal="none", schedule_breakpoints=())
+    fixed = settings.without_schedule()
     tables = np.broadcast_arrays(*(np.asarray(g, dtype=float) for g in (kp, ki, kd)))
     n = len(settings.schedule_breakpoints)
     if tables[0].shape[-1:] != (n,):

@@ -504,20 +504,22 @@ def _inputs(s):
     return inputs, li.ref
 
 
+def _entry(objective, z, name):
+    """Parameter ``name``: its fixed value, or its entry of ``z``."""
+    return objective.fixed[name] if name in objective.fixed else z[objective.free.index(name)]
+
+
 def _full_gains(objective, z, sc=None):
     """Free gains ``z`` (casadi or numpy vector) -> 3-vector with the fixed ones; under a
     schedule on the operating point, scenario ``sc``'s interpolated gains (a fixed
     combination of the table's entries: linear in ``z``)."""
-    def entry(name):
-        return objective.fixed[name] if name in objective.fixed else z[objective.free.index(name)]
-
     if objective.schedule is None:
-        return ca.vertcat(*(entry(g) for g in GAINS))
+        return ca.vertcat(*(_entry(objective, z, g) for g in GAINS))
     sch = objective.schedule
     weights = [float(w) for w in interpolate(sch.breakpoints, np.eye(sch.size),
                                              sc.operating_point)]
-    return ca.vertcat(*(sum(w * entry(parameter_name(g, i)) for i, w in enumerate(weights)
-                            if w != 0.0) for g in GAINS))
+    return ca.vertcat(*(sum(w * _entry(objective, z, parameter_name(g, i))
+                            for i, w in enumerate(weights) if w != 0.0) for g in GAINS))
 
 
 def _roughness(objective, z):
@@ -525,14 +527,9 @@ def _roughness(objective, z):
     sch = objective.schedule
     if sch is None or sch.smoothness == 0:
         return 0.0
-    out = 0.0
-    for g in GAINS:
-        lo, hi = objective.bounds[g]
-        names = [parameter_name(g, i) for i in range(sch.size)]
-        vals = [objective.fixed[n] if n in objective.fixed else z[objective.free.index(n)]
-                for n in names]
-        out = out + sum(((b - a) / (hi - lo)) ** 2 for a, b in zip(vals, vals[1:]))
-    return sch.smoothness * out
+    values = [[_entry(objective, z, parameter_name(g, i)) for i in range(sch.size)]
+              for g in GAINS]
+    return sch.smoothness * sch.roughness(values, objective.bounds)
 
 
 def _structure_gains(objective, z, s):

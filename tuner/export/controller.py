@@ -430,7 +430,7 @@ def controller(gains: Mapping[str, float],
     if schedule is None:
         margin = stability_margin(kp, ki, kd, s)
     else:  # the smallest over the frozen breakpoints
-        frozen = make_settings(s, schedule_signal="none", schedule_breakpoints=())
+        frozen = s.without_schedule()
         margin = min((stability_margin(*g, frozen) for g in zip(kp, ki, kd)),
                      key=lambda m: (m.stable is True, np.inf if m.gain_margin is None
                                     else m.gain_margin))
