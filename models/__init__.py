@@ -7,10 +7,16 @@ ordinary Python for tests and scripts.
 """
 
 from .actuator import lag_coefficient, lag_step, rate_limit, saturate
-from .kinematics import diff_drive_step, straight_line_step
+from .kinematics import (bearing, diff_drive_rates, diff_drive_step, follower_outputs,
+                         follower_rates, hand_in_robot_frame, straight_line_step)
 
 __all__ = [
+    "bearing",
+    "diff_drive_rates",
     "diff_drive_step",
+    "follower_outputs",
+    "follower_rates",
+    "hand_in_robot_frame",
     "lag_coefficient",
     "lag_step",
     "rate_limit",

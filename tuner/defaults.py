@@ -17,7 +17,7 @@ from types import MappingProxyType
 
 __all__ = ["DEFAULT_BOUNDS", "DEFAULT_WEIGHTS", "GAINS", "MIN_STEADY_CYCLES", "PAPER_GAINS",
            "NEUTRAL_STRUCTURE", "PAPER_UNSTABLE_GAINS", "PARAMETERS", "PARAMETER_BOUNDS", "SAFE_GAIN_MARGIN",
-           "STRUCTURE_PARAMETERS", "WHEEL_RADIUS"]
+           "STRUCTURE_PARAMETERS", "TRACK_HALF_WIDTH", "WHEEL_RADIUS"]
 
 #: The gain names, in the order of every gain vector and gain axis.
 GAINS = ("kp", "ki", "kd")
@@ -63,6 +63,10 @@ MIN_STEADY_CYCLES = 3
 
 #: Wheel radius (m) of the paper's robot (its plant ``r/s``).
 WHEEL_RADIUS = 0.05
+
+#: The track-width parameter ``b`` of the paper's kinematic matrix (half the distance
+#: between the wheels, m). The paper gives no value; 0.1 m suits its 5 cm wheels.
+TRACK_HALF_WIDTH = 0.1
 
 #: Smallest exact gain margin a suggestion handed to hardware must have on the model
 #: (the default of ``safety.gain_margin_min`` of ``tuner ask``; the relay's hand-off).

@@ -1,0 +1,283 @@
+"""Several loops and nonlinear plants (issue 22): the network against the single loop,
+python-control's interconnection, scipy's integrator and exact Jacobians."""
+
+import math
+
+import control
+import numpy as np
+import pytest
+from hypothesis import given, settings as hsettings, strategies as st
+from scipy.integrate import solve_ivp
+
+from tuner import simulate
+from tuner.models.kinematics import bearing, follower_rates, hand_in_robot_frame
+from tuner.network import Controller, Network, NetworkError
+from tuner.network_sim import simulate_network, simulate_network_many
+from tuner.nonlinear import integrate, linearize, nonlinear_plant
+from tuner.robot_plane import follower, robot_plant
+
+PAPER = dict(h=0.01, horizon=30.0, dt_kin=0.02, integrator="euler", substeps=1,
+             integral="simpson-paper", start="at-rest")
+
+
+def _pendulum(t, x, u, p):
+    return np.array([x[1], -p[0] * np.sin(x[0]) - p[1] * x[1] + u[0]])
+
+
+# -- the paper's loop is one configuration, bit for bit ---------------------------------
+
+@pytest.mark.parametrize("case", [
+    dict(gains=(10.8, 17.7, 3.2), kw={}),
+    dict(gains=(5.0, 17.7, 3.2), kw={}),
+    dict(gains=(10.8, 17.7, 5.1), kw={}),  # the paper's unstable figure
+    dict(gains=(10.8, 17.7, 3.2), kw=dict(reference_shape="ramp", ramp_speed=0.05)),
+    dict(gains=(10.8, 17.7, 3.2), kw=dict(w_max=8.0, anti_windup="none")),
+], ids=["baseline", "kp5", "kd5.1", "ramp", "wheel-limit"])
+def test_a_hand_on_a_line_ahead_is_the_papers_loop_bit_for_bit(case):
+    ref = simulate(*case["gains"], **case["kw"])
+    w_max = case["kw"].get("w_max", math.inf)
+    net = follower(ref.ref, 0.0, distance=case["gains"], heading=(3.0, 1.0, 0.5),
+                   w_max=w_max, **PAPER)
+    res = simulate_network(net)
+    assert np.array_equal(res.y["x"], ref.x)
+    assert np.array_equal(res.command["distance"], ref.w[:net.steps]) or w_max < math.inf
+    assert not np.any(res.y["y"]) and not np.any(res.y["heading"])
+    if not case["kw"].get("reference_shape"):
+        # a step of the hand: the distance loop's output ahead = R - x mirrors x
+        assert res.metrics["distance"].overshoot == ref.metrics.overshoot
+
+
+# -- a single loop around a linear plant is the single-loop simulator ------------------
+
+_SISO = [
+    ({"tf": {"num": [1.0], "den": [1.0, 1.0]}}, dict(integral="trapezoid", derivative_filter=0.05)),
+    ({"tf": {"num": [2.0], "den": [1.0, 3.0, 3.0, 1.0]}},
+     dict(integral="simpson", derivative="backward2", w_max=1.2, anti_windup="clamping",
+          start="at-rest")),
+    ({"tf": {"num": [1.0, 1.0], "den": [1.0, 0.4, 1.0]}},
+     dict(integral="rectangle", w_max=2.0, anti_windup="none", derivative_filter=0.1, start="running")),
+]
+
+
+@pytest.mark.parametrize("plant,kw", _SISO, ids=["lag-filter", "lag3-clamping", "resonant"])
+def test_one_controller_around_a_linear_plant_is_the_single_loop(plant, kw):
+    gains = (1.3, 0.7, 0.2)
+    ref = simulate(*gains, plant=plant, horizon=12.0, dt_kin=0.01, **kw)
+    s = ref.settings
+    sys = control.tf(plant["tf"]["num"], plant["tf"]["den"], inputs="u", outputs="y")
+    c = Controller("pid", measures="y", setpoint=1.0, drives="u", kp=gains[0], ki=gains[1],
+                   kd=gains[2], integral=s.integral, derivative=s.derivative, tf=s.derivative_filter,
+                   limit=kw.get("w_max", math.inf), anti_windup=kw.get("anti_windup",
+                                                                       "clamping"))
+    res = simulate_network(Network(sys, [c], horizon=12.0, start=s.start))
+    scale = np.max(np.abs(ref.x))
+    assert np.max(np.abs(res.y["y"] - ref.x)) <= 1e-12 * scale
+    assert np.max(np.abs(res.command["pid"] - ref.w[:len(res.command["pid"])])) <= 1e-12 * max(
+        1.0, np.max(np.abs(ref.w)))
+
+
+# -- a cascade is python-control's discrete interconnection ---------------------------
+
+def _cascade_plant():
+    inner = control.tf(3, [1, 2], inputs="v", outputs="y1")
+    outer = control.tf(10, [1, 3, 3, 1], inputs="y1", outputs="y2")
+    load = control.summing_junction(["u", "d"], "v")
+    return control.interconnect([load, inner, outer], inputs=["u", "d"], outputs=["y1", "y2"])
+
+
+def test_a_cascade_is_python_controls_interconnection():
+    h, horizon = 0.05, 40.0
+    outer_g, inner_g = (0.08, 0.05), (0.6, 1.5)
+    n = int(round(horizon / h))
+    t = np.arange(n + 1) * h
+    load = np.where(t >= 20.0, -0.5, 0.0)
+    net = Network(_cascade_plant(), [
+        Controller("outer", measures="y2", setpoint="r", kp=outer_g[0], ki=outer_g[1]),
+        Controller("inner", measures="y1", setpoint="outer", drives="u", kp=inner_g[0],
+                   ki=inner_g[1]),
+    ], signals={"r": 1.0, "load": load}, inputs={"d": "load"}, h=h, horizon=horizon)
+    res = simulate_network(net)
+
+    # independently: the sampled plant and the trapezoid PIs as discrete transfer functions
+    plant_d = control.sample_system(_cascade_plant(), h, method="zoh")
+
+    def pi(kp, ki, e, c):
+        return control.tf([kp + ki * h / 2, -kp + ki * h / 2], [1, -1], h, inputs=e, outputs=c)
+
+    e_out = control.summing_junction(["r", "-y2"], "e2", dt=h)
+    e_in = control.summing_junction(["c2", "-y1"], "e1", dt=h)
+    loop = control.interconnect([plant_d, e_out, e_in, pi(*outer_g, "e2", "c2"),
+                                 pi(*inner_g, "e1", "u")], inputs=["r", "d"],
+                                outputs=["y1", "y2", "u"])
+    want = control.forced_response(loop, t, np.vstack([np.ones_like(t), load]))
+    scale = np.max(np.abs(want.outputs[1]))
+    assert np.max(np.abs(res.y["y2"] - want.outputs[1])) <= 1e-9 * scale
+    assert np.max(np.abs(res.y["y1"] - want.outputs[0])) <= 1e-9 * scale
+    assert np.max(np.abs(res.u["u"] - want.outputs[2][:n])) <= 1e-9 * np.max(np.abs(res.u["u"]))
+    # the inner set-point is the outer command, sample for sample
+    assert np.array_equal(res.setpoint["inner"], res.command["outer"])
+
+
+def test_a_batch_is_each_run():
+    net = Network(_cascade_plant(), [
+        Controller("outer", measures="y2", setpoint=1.0),
+        Controller("inner", measures="y1", setpoint="outer", drives="u", limit=2.0),
+    ], inputs={"d": 0.0}, h=0.05, horizon=20.0)
+    gains = np.array([[[0.08, 0.05, 0.0], [0.6, 1.5, 0.0]],
+                      [[0.1, 0.04, 0.2], [1.0, 2.0, 0.05]],
+                      [[0.3, 0.3, 0.0], [2.0, 0.0, 0.0]]])
+    many = simulate_network_many(net, gains)
+    for g, m in zip(gains, many):
+        one = simulate_network(net, g).metrics
+        for k, v in one.items():  # numpy's sum may split differently by alignment
+            assert v.iae == pytest.approx(m[k].iae, rel=1e-14)
+            assert v.overshoot == pytest.approx(m[k].overshoot, rel=1e-14, abs=1e-14)
+
+
+# -- nonlinear plants between samples -------------------------------------------------
+
+def _held_reference(rhs, x0, u, h):
+    xs = [np.asarray(x0, float)]
+    for k in range(u.shape[0]):
+        sol = solve_ivp(lambda t, x: rhs(t, x, u[k]), (k * h, (k + 1) * h), xs[-1],
+                        method="DOP853", rtol=1e-12, atol=1e-12)
+        xs.append(sol.y[:, -1])
+    return np.asarray(xs)
+
+
+def test_rk4_is_solve_ivp_on_a_pendulum():
+    plant = nonlinear_plant(_pendulum, states=["angle", "rate"], inputs=["torque"],
+                            params=[9.81, 0.2], x0=[2.5, 0.0])
+    assert plant.compiled
+    h = 0.05
+    u = (0.8 * np.sin(0.7 * np.arange(200) * h))[:, None]
+    got = integrate(plant, u, h, substeps=4)
+    want = _held_reference(lambda t, x, uk: _pendulum(t, x, uk, [9.81, 0.2]), [2.5, 0.0], u, h)
+    assert np.max(np.abs(got - want)) <= 1e-6 * np.max(np.abs(want))
+
+
+def test_rk4_is_solve_ivp_on_the_unicycle():
+    plant = robot_plant(x0=(0.2, -0.1, 0.3))
+    h = 0.02
+    k = np.arange(400)
+    u = np.column_stack([12 + 6 * np.sin(0.9 * k * h), 10 - 5 * np.cos(0.4 * k * h),
+                         np.zeros_like(k), np.zeros_like(k)]).astype(float)
+    got = integrate(plant, u, h, substeps=2)
+    p = np.array(plant.params)
+    want = _held_reference(lambda t, x, uk: follower_rates(t, x, uk, p), plant.x0, u, h)
+    assert np.max(np.abs(got - want)) <= 1e-6 * np.max(np.abs(want))
+
+
+def _pendulum_network(plant, **kw):
+    return Network(plant, [Controller("angle", measures="angle", setpoint=0.5, drives="torque",
+                                      kp=30.0, ki=40.0, kd=6.0, limit=8.0, tf=0.02)],
+                   h=0.02, horizon=8.0, **kw)
+
+
+def test_the_numpy_path_and_a_nonlinear_iosystem_are_the_compiled_plant():
+    args = dict(states=["angle", "rate"], inputs=["torque"], params=[9.81, 0.2], x0=[2.5, 0.0])
+    fast = simulate_network(_pendulum_network(nonlinear_plant(_pendulum, **args)))
+    slow_plant = nonlinear_plant(_pendulum, compile=False, **args)
+    assert not slow_plant.compiled and slow_plant.vectorised
+    slow = simulate_network(_pendulum_network(slow_plant))
+    sys = control.nlsys(lambda t, x, u, params: _pendulum(t, x, u, [params["g"], params["c"]]),
+                        None, states=["angle", "rate"], inputs=["torque"],
+                        outputs=["angle", "rate"], params={"g": 9.81, "c": 0.2})
+    nl = simulate_network(_pendulum_network(sys, x0=[2.5, 0.0]))
+    for other in (slow, nl):
+        assert np.max(np.abs(other.y["angle"] - fast.y["angle"])) <= 1e-10
+    assert abs(fast.y["angle"][-1] - 0.5) < 1e-3  # the loop works: it holds the set-point
+
+
+def test_a_function_numba_cannot_compile_warns_and_runs_on_numpy():
+    from scipy.special import erf
+
+    def odd(t, x, u, p):  # scipy.special: numba cannot compile it
+        return np.array([x[1], -erf(x[0]) + u[0]])
+
+    from tuner.nonlinear import NonlinearPlantWarning
+    with pytest.warns(NonlinearPlantWarning, match="numba cannot compile"):
+        plant = nonlinear_plant(odd, states=["angle", "rate"], inputs=["torque"])
+    assert not plant.compiled and plant.compile_error
+    res = simulate_network(Network(plant, [Controller("c", measures="angle", setpoint=0.3,
+                                                      drives="torque", kp=5.0, kd=2.0)],
+                                   h=0.05, horizon=1.0))
+    assert np.all(np.isfinite(res.y["angle"]))
+
+
+# -- linearisation --------------------------------------------------------------------
+
+def test_linearize_is_the_exact_jacobian():
+    plant = nonlinear_plant(_pendulum, states=2, inputs=1, params=[9.81, 0.2])
+    sys = linearize(plant, [0.7, -0.3], [0.4])
+    np.testing.assert_allclose(sys.A, [[0, 1], [-9.81 * math.cos(0.7), -0.2]], atol=1e-8)
+    np.testing.assert_allclose(sys.B, [[0], [1]], atol=1e-9)
+    ref = control.linearize(control.nlsys(lambda t, x, u, p: _pendulum(t, x, u, [9.81, 0.2]),
+                                          None, states=2, inputs=1, outputs=2),
+                            [0.7, -0.3], [0.4])
+    np.testing.assert_allclose(sys.A, ref.A, atol=1e-5)
+
+    robot = robot_plant()
+    x, u = np.array([0.4, 0.2, 0.6]), np.array([9.0, 7.0, 1.5, 0.8])
+    lin = linearize(robot, x, u)
+    r, b = robot.params
+    v = 0.5 * r * (u[0] + u[1])
+    np.testing.assert_allclose(lin.A, [[0, 0, -v * math.sin(0.6)], [0, 0, v * math.cos(0.6)],
+                                       [0, 0, 0]], atol=1e-8)
+    np.testing.assert_allclose(lin.B[:, :2], [[r / 2 * math.cos(0.6)] * 2,
+                                              [r / 2 * math.sin(0.6)] * 2,
+                                              [r / (2 * b), -r / (2 * b)]], atol=1e-8)
+    # the output map: d(ahead)/d(hand_x) = cos(heading)
+    assert abs(lin.D[0, 2] - math.cos(0.6)) < 1e-8
+
+
+@hsettings(max_examples=80, deadline=None)
+@given(st.floats(-3, 3), st.floats(-3, 3), st.floats(-3.1, 3.1), st.floats(-3, 3),
+       st.floats(-3, 3))
+def test_the_hand_seen_from_the_robot_puts_it_back_in_the_plane(x, y, th, hx, hy):
+    ahead, left = hand_in_robot_frame(x, y, th, hx, hy)
+    back = (x + ahead * math.cos(th) - left * math.sin(th),
+            y + ahead * math.sin(th) + left * math.cos(th))
+    assert abs(back[0] - hx) < 1e-12 and abs(back[1] - hy) < 1e-12
+    b = bearing(ahead, left)
+    assert abs(b) <= math.pi / 2 + 1e-15
+    if abs(ahead) > 1e-9:
+        assert abs(b - math.atan(left / ahead)) < 1e-12
+
+
+# -- what cannot be simulated is refused in one line ------------------------------------
+
+def _siso():
+    return control.tf(1, [1, 1], inputs="u", outputs="y")
+
+
+@pytest.mark.parametrize("build,match", [
+    (lambda: Network(_siso(), [Controller("a", measures="y", setpoint="b"),
+                               Controller("b", measures="y", setpoint="a", drives="u")]),
+     "set-points form a cycle"),
+    (lambda: Network(_cascade_plant(), [Controller("c", measures="y2", drives="u")]),
+     "plant input 'd' is unconnected"),
+    (lambda: Network(_siso(), [Controller("c", measures="z", drives="u")]),
+     "measures: unknown output 'z'"),
+    (lambda: Network(control.ss(-1, 1, 1, 0.5, inputs="u", outputs="y"),
+                     [Controller("c", measures="y", drives="u")]), "algebraic loop"),
+    (lambda: Network(_siso(), [Controller("c", measures="y", setpoint="r", drives="u")],
+                     signals={"r": np.ones(5)}, horizon=1.0), "signals: r: expected 101 values"),
+    (lambda: Network(_siso(), [Controller("c", measures="y", drives="u")], inputs={"u": 1.0}),
+     "'u' is driven by controller 'c' and also given a signal"),
+    (lambda: Network(_cascade_plant(), [Controller("o", measures="y2"),
+                                        Controller("c", measures="y1", drives="u")],
+                     inputs={"d": 0.0}), "controller 'o': drives no input and sets no"),
+    (lambda: Network(_siso(), [Controller("c", measures="y", drives="u", limit=-1)]),
+     "limit: expected a value > 0"),
+    (lambda: Network(_siso(), [Controller("c", measures="y", drives="u")], integrator="rk5"),
+     "integrator: unknown method"),
+    (lambda: Network(_siso(), [Controller("c", measures="y", drives="u", kp=float("nan"))]),
+     "kp: expected a finite number"),
+    (lambda: simulate_network(Network(_siso(), [Controller("c", measures="y", drives="u")]),
+                              np.ones((2, 2, 3))), "gains: expected shape"),
+])
+def test_a_network_that_cannot_be_simulated_is_one_line(build, match):
+    with pytest.raises(NetworkError, match=match) as info:
+        build()
+    assert "\n" not in str(info.value)

@@ -1,0 +1,500 @@
+"""Simulation of a :class:`~tuner.network.Network`: one run or a batch of gain sets.
+
+The controllers' arithmetic is the single-loop simulator's (:mod:`tuner.simulator`),
+operation for operation: the same stencil rows, the same zero half of each row
+skipped, the same filter and clamping. A network of one controller around the paper's
+robot therefore runs the paper's loop bit for bit.
+
+Three plant paths share the per-sample controller step (:func:`_controllers`):
+
+- linear plants: the sampled ``(A, B, C, D)``, in one compiled kernel cached on disk;
+- nonlinear plants numba compiled: the same kernel with the plant's functions as
+  arguments (compiled once per plant and process, about a second);
+- nonlinear plants numba cannot compile: a Python loop over the samples, each
+  integrator stage one numpy call over all runs (:func:`tuner.nonlinear.advance_numpy`).
+"""
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numba import njit
+
+from tuner.metrics import compute_metrics
+from tuner.models.actuator import saturate
+from tuner.models.kinematics import follower_outputs, follower_rates
+from tuner.network import GAIN_NAMES, Network, NetworkError, feedthrough
+from tuner.nonlinear import _advance, advance_numpy, rk4_update
+from tuner.numerics import filter_coefficient, stencil_table
+
+__all__ = ["NetworkResult", "simulate_network", "simulate_network_many"]
+
+# per-controller state slots of a run
+_S, _E1, _E2, _DF, _HELD, _IPREV = range(6)
+_NSLOTS = 6
+# set-point sources
+_CONST, _SIGNAL, _CONTROLLER = 0, 1, 2
+# plants the cached kernel knows: linear, and the built-in follower robot
+_LTI, _FOLLOWER = 0, 1
+# runs simulated together (memory of the stored trajectories)
+_CHUNK = 64
+
+
+@dataclass(frozen=True)
+class NetworkResult:
+    """One run of a network.
+
+    Attributes
+    ----------
+    t : ndarray, shape (N + 1,)
+    y : dict of str to ndarray, shape (N + 1,)
+        Every plant output at the samples.
+    u : dict of str to ndarray, shape (N,)
+        Every plant input as applied over ``[t_k, t_{k+1})``.
+    command, error, setpoint : dict of str to ndarray, shape (N,)
+        Each controller's output (before the input limits), error and set-point.
+    x : ndarray, shape (N + 1, n_states)
+        The plant state.
+    metrics : dict of str to Metrics
+        Each loop's metrics (:func:`tuner.metrics.compute_metrics` of its measured
+        output against its set-point, the command as ``w``).
+    gains : dict of str to float
+    """
+
+    t: np.ndarray
+    y: dict
+    u: dict
+    command: dict
+    error: dict
+    setpoint: dict
+    x: np.ndarray
+    metrics: dict
+    gains: dict
+
+
+@dataclass(frozen=True)
+class _Plan:
+    """A network as arrays: what the kernels read."""
+
+    meas: np.ndarray      # (nc,) output index each controller measures
+    sp_kind: np.ndarray   # (nc,) _CONST, _SIGNAL or _CONTROLLER
+    sp_index: np.ndarray  # (nc,)
+    sp_value: np.ndarray  # (nc,)
+    direct: np.ndarray    # (nc,) 1 for e = y - r
+    tables: np.ndarray    # (nc, N + 1, 9) stencil rows
+    alpha: np.ndarray     # (nc,) filter coefficients (1: none)
+    limit: np.ndarray     # (nc,) output limits
+    clamp: np.ndarray     # (nc,) 1 for clamping anti-windup
+    order: np.ndarray     # (nc,) evaluation order
+    mix: np.ndarray       # (m, nc) input = mix @ commands
+    driven: np.ndarray    # (m,) 1 where a controller drives the input
+    exo_kind: np.ndarray  # (m,) _CONST or _SIGNAL for undriven inputs
+    exo_index: np.ndarray
+    exo_value: np.ndarray
+    in_limit: np.ndarray  # (m,)
+    signals: np.ndarray   # (n_signals, N + 1)
+    refresh: bool         # an output reads a driven input: outputs again after the mix
+
+
+def _plan(net: Network) -> _Plan:
+    names = net.names
+    sig_names = list(net.signals)
+    inputs, outputs = net.input_names, net.output_names
+    nc, m = len(net.controllers), len(inputs)
+    sp_kind = np.zeros(nc, np.int64)
+    sp_index = np.zeros(nc, np.int64)
+    sp_value = np.zeros(nc)
+    mix = np.zeros((m, nc))
+    for i, c in enumerate(net.controllers):
+        if isinstance(c.setpoint, str) and c.setpoint in names:
+            sp_kind[i], sp_index[i] = _CONTROLLER, names.index(c.setpoint)
+        elif isinstance(c.setpoint, str):
+            sp_kind[i], sp_index[i] = _SIGNAL, sig_names.index(c.setpoint)
+        else:
+            sp_value[i] = float(c.setpoint)
+        for name, coef in c.drives:
+            mix[inputs.index(name), i] = coef
+    exo_kind = np.zeros(m, np.int64)
+    exo_index = np.zeros(m, np.int64)
+    exo_value = np.zeros(m)
+    for name, source in net.inputs.items():
+        j = inputs.index(name)
+        if isinstance(source, str):
+            exo_kind[j], exo_index[j] = _SIGNAL, sig_names.index(source)
+        else:
+            exo_value[j] = float(source)
+    n = net.steps
+    tables = np.stack([stencil_table(c.integral or net.integral, c.derivative or net.derivative,
+                                     n, net.h, start=net.start) for c in net.controllers])
+    driven = np.array([any(d == name for c in net.controllers for d, _ in c.drives)
+                       for name in inputs], dtype=bool)
+    refresh = bool(np.any(feedthrough(net.plant)[:, driven]))
+    return _Plan(
+        meas=np.array([outputs.index(c.measures) for c in net.controllers], np.int64),
+        sp_kind=sp_kind, sp_index=sp_index, sp_value=sp_value,
+        direct=np.array([c.action == "direct" for c in net.controllers], np.int64),
+        tables=np.ascontiguousarray(tables),
+        alpha=np.array([filter_coefficient(c.tf, net.h) for c in net.controllers]),
+        limit=np.array([float(c.limit) for c in net.controllers]),
+        clamp=np.array([c.anti_windup == "clamping" for c in net.controllers], np.int64),
+        order=np.asarray(net.order, np.int64), mix=mix, driven=driven.astype(np.int64),
+        exo_kind=exo_kind, exo_index=exo_index, exo_value=exo_value,
+        in_limit=np.array([float(net.input_limits.get(name, math.inf)) for name in inputs]),
+        signals=net.signal_table(), refresh=refresh)
+
+
+@njit(cache=True, inline="always")
+def _pid(st, c, m, e, kp, ki, kd, table, alpha, limit, clamp):
+    """Controller ``c``'s command at step ``m`` for error ``e``: the single-loop
+    kernel's arithmetic (:func:`tuner.simulator._g_main` without its structure and
+    schedule parts), which :func:`tuner.simulator._control` equals in paper mode."""
+    c0 = table[c, m, 0]
+    c1 = table[c, m, 1]
+    c2 = table[c, m, 2]
+    carry = c0 == 0.0 and c1 == 0.0 and c2 == 0.0
+    if carry:
+        ca, cb, cc = table[c, m, 3], table[c, m, 4], table[c, m, 5]
+    else:
+        ca, cb, cc = c0, c1, c2
+    e1 = st[c, _E1]
+    e2 = st[c, _E2]
+    s_old = st[c, _S]
+    integ = s_old + ca * e + cb * e1 + cc * e2
+    s_new = s_old if carry else integ
+    deriv = table[c, m, 6] * e + table[c, m, 7] * e1 + table[c, m, 8] * e2
+    if alpha != 1.0:
+        deriv = st[c, _DF] + alpha * (deriv - st[c, _DF])
+        st[c, _DF] = deriv
+    if limit < np.inf:
+        held = st[c, _HELD]
+        u = kp * e + ki * (integ + held) + kd * deriv
+        w = saturate(u, limit)
+        sat = w != u
+        if clamp == 1 and sat and u * e > 0.0:
+            step_i = integ - st[c, _IPREV]
+            held = held - step_i
+            u = u - ki * step_i
+            w = saturate(u, limit)
+        st[c, _IPREV] = integ
+        st[c, _HELD] = held
+    else:
+        w = kp * e + ki * integ + kd * deriv
+    st[c, _S] = s_new
+    st[c, _E2] = e1
+    st[c, _E1] = e
+    return w
+
+
+@njit(cache=True)
+def _controllers(k, y, st, gains, cmd, err, spv, meas, sp_kind, sp_index, sp_value, direct,
+                 tables, alpha, limit, clamp, order, signals):
+    """Every controller of one run at sample ``k`` (step ``m = k + 1``), outer first."""
+    m = k + 1
+    for i in range(order.shape[0]):
+        c = order[i]
+        if sp_kind[c] == _SIGNAL:
+            r = signals[sp_index[c], k]
+        elif sp_kind[c] == _CONTROLLER:
+            r = cmd[sp_index[c]]
+        else:
+            r = sp_value[c]
+        yc = y[meas[c]]
+        e = yc - r if direct[c] == 1 else r - yc
+        cmd[c] = _pid(st, c, m, e, gains[c, 0], gains[c, 1], gains[c, 2], tables, alpha[c],
+                      limit[c], clamp[c])
+        err[c] = e
+        spv[c] = r
+
+
+@njit(cache=True)
+def _inputs(k, u, cmd, mix, driven, exo_kind, exo_index, exo_value, in_limit, signals):
+    """The plant inputs of sample ``k``: the mixed commands, each within its limit, and
+    the signals of the undriven inputs."""
+    for i in range(u.shape[0]):
+        if driven[i] == 1:
+            v = 0.0
+            for c in range(cmd.shape[0]):
+                if mix[i, c] != 0.0:
+                    v = v + mix[i, c] * cmd[c]
+            u[i] = saturate(v, in_limit[i]) if in_limit[i] < np.inf else v
+        elif exo_kind[i] == _SIGNAL:
+            u[i] = signals[exo_index[i], k]
+        else:
+            u[i] = exo_value[i]
+
+
+@njit(cache=True, inline="always")
+def _exogenous(k, u, driven, exo_kind, exo_index, exo_value, signals):
+    for i in range(u.shape[0]):
+        if driven[i] == 0:
+            u[i] = signals[exo_index[i], k] if exo_kind[i] == _SIGNAL else exo_value[i]
+
+
+@njit(cache=True)
+def _matvec(a, x):
+    out = np.zeros(a.shape[0])
+    for i in range(a.shape[0]):
+        v = 0.0
+        for q in range(a.shape[1]):
+            v = v + a[i, q] * x[q]
+        out[i] = v
+    return out
+
+
+@njit(cache=True, inline="always")
+def _store(j, k, x, u, cmd, err, spv, us, cs, es, rs, xs):
+    xs[j, :, k] = x
+    us[j, :, k] = u
+    cs[j, :, k] = cmd
+    es[j, :, k] = err
+    rs[j, :, k] = spv
+
+
+@njit(cache=True, inline="always")
+def _builtin_output(kind, t, x, u, p, lin):
+    if kind == _LTI:
+        return _matvec(lin[2], x) + _matvec(lin[3], u)
+    return follower_outputs(t, x, u, p)
+
+
+@njit(cache=True, inline="always")
+def _builtin_rates(kind, t, x, u, p):
+    return follower_rates(t, x, u, p)
+
+
+@njit(cache=True)
+def _builtin_advance(kind, t, x, u, p, lin, dt, substeps, method):
+    """:func:`tuner.nonlinear._advance` for the built-in models, which it calls by name."""
+    if kind == _LTI:
+        return _matvec(lin[0], x) + _matvec(lin[1], u)
+    h = dt / substeps
+    for i in range(substeps):
+        ti = t + i * h
+        k1 = _builtin_rates(kind, ti, x, u, p)
+        if method == 1:
+            x = x + k1 * h
+            continue
+        k2 = _builtin_rates(kind, ti + 0.5 * h, x + (0.5 * h) * k1, u, p)
+        k3 = _builtin_rates(kind, ti + 0.5 * h, x + (0.5 * h) * k2, u, p)
+        k4 = _builtin_rates(kind, ti + h, x + h * k3, u, p)
+        x = rk4_update(x, h, k1, k2, k3, k4)
+    return x
+
+
+@njit(cache=True)
+def _kernel(kind, p, lin, x0, gains, n, h, dt, substeps, method, refresh, ctl, mixing,
+            ys, us, cs, es, rs, xs):
+    """Runs ``0 .. R-1`` (``gains`` of shape ``(R, nc, 3)``) of a linear plant
+    (``lin = (A, B, C, D)``) or a built-in model (``kind``) over ``n`` steps; stores
+    outputs ``ys (R, p, n+1)``, inputs ``us (R, m, n)``, commands, errors and set-points
+    ``(R, nc, n)`` and the states ``xs (R, n_states, n+1)``. The plant's functions are
+    called by their global names: a function passed as an argument would make numba
+    compile this kernel again in every process (see :func:`_user_kernel`)."""
+    nc, nu = gains.shape[1], us.shape[1]
+    driven, exo_kind, exo_index, exo_value, signals = mixing[1], mixing[2], mixing[3], \
+        mixing[4], mixing[6]
+    for j in range(gains.shape[0]):
+        x = x0.copy()
+        st = np.zeros((nc, _NSLOTS))
+        u, cmd, err, spv = np.zeros(nu), np.zeros(nc), np.zeros(nc), np.zeros(nc)
+        for k in range(n + 1):
+            t = k * h
+            _exogenous(k, u, driven, exo_kind, exo_index, exo_value, signals)
+            ys[j, :, k] = _builtin_output(kind, t, x, u, p, lin)
+            if k == n:
+                xs[j, :, k] = x
+                break
+            _controllers(k, ys[j, :, k], st, gains[j], cmd, err, spv, *ctl, signals)
+            _inputs(k, u, cmd, *mixing)
+            if refresh:
+                ys[j, :, k] = _builtin_output(kind, t, x, u, p, lin)
+            _store(j, k, x, u, cmd, err, spv, us, cs, es, rs, xs)
+            x = _builtin_advance(kind, t, x, u, p, lin, dt, substeps, method)
+
+
+@njit  # not cached: see tuner.nonlinear._advance
+def _user_kernel(f, g, p, x0, gains, n, h, dt, substeps, method, refresh, ctl, mixing,
+                 ys, us, cs, es, rs, xs):
+    """:func:`_kernel` for a plant of the user's compiled functions ``f`` and ``g``
+    (compiled with them once per plant and process)."""
+    nc, nu = gains.shape[1], us.shape[1]
+    driven, exo_kind, exo_index, exo_value, signals = mixing[1], mixing[2], mixing[3], \
+        mixing[4], mixing[6]
+    for j in range(gains.shape[0]):
+        x = x0.copy()
+        st = np.zeros((nc, _NSLOTS))
+        u, cmd, err, spv = np.zeros(nu), np.zeros(nc), np.zeros(nc), np.zeros(nc)
+        for k in range(n + 1):
+            t = k * h
+            _exogenous(k, u, driven, exo_kind, exo_index, exo_value, signals)
+            ys[j, :, k] = np.asarray(g(t, x, u, p), dtype=np.float64)
+            if k == n:
+                xs[j, :, k] = x
+                break
+            _controllers(k, ys[j, :, k], st, gains[j], cmd, err, spv, *ctl, signals)
+            _inputs(k, u, cmd, *mixing)
+            if refresh:
+                ys[j, :, k] = np.asarray(g(t, x, u, p), dtype=np.float64)
+            _store(j, k, x, u, cmd, err, spv, us, cs, es, rs, xs)
+            x = _advance(f, t, x, u, p, dt, substeps, method)
+
+
+def _gain_batch(net, gains):
+    """Gains as ``(R, nc, 3)``: an array of that shape, one ``(nc, 3)`` set, or a list of
+    ``{"loop.kp": ...}`` dicts over the network's own gains."""
+    if gains is None:
+        return net.gain_array()[None]
+    if isinstance(gains, dict):
+        gains = [gains]
+    if isinstance(gains, (list, tuple)) and gains and isinstance(gains[0], dict):
+        return np.stack([net.with_gains(g).gain_array() for g in gains])
+    arr = np.asarray(gains, dtype=float)
+    nc = len(net.controllers)
+    if arr.shape == (nc, 3):
+        arr = arr[None]
+    if arr.ndim != 3 or arr.shape[1:] != (nc, 3):
+        raise NetworkError(f"gains: expected shape (runs, {nc}, 3) (got {arr.shape})")
+    if not np.all(np.isfinite(arr)):
+        raise NetworkError("gains: values must be finite")
+    return np.ascontiguousarray(arr)
+
+
+def _builtin(plant):
+    """The cached kernel's code for a plant, or None (a user's functions)."""
+    if getattr(plant, "rhs", None) is follower_rates and plant.output is follower_outputs:
+        return _FOLLOWER
+    return None
+
+
+def _run(net, gains, plan=None):
+    """Arrays of every run of the ``(R, nc, 3)`` gain batch."""
+    plan = _plan(net) if plan is None else plan
+    plant = net.plant
+    n = net.steps
+    nruns = gains.shape[0]
+    p_out, nu, nc = len(net.output_names), len(net.input_names), len(net.controllers)
+    ys = np.zeros((nruns, p_out, n + 1))
+    us = np.zeros((nruns, nu, n))
+    cs = np.zeros((nruns, nc, n))
+    es = np.zeros((nruns, nc, n))
+    rs = np.zeros((nruns, nc, n))
+    x0 = net.initial_state()
+    xs = np.zeros((nruns, x0.size, n + 1))
+    ctl = (plan.meas, plan.sp_kind, plan.sp_index, plan.sp_value, plan.direct, plan.tables,
+           plan.alpha, plan.limit, plan.clamp, plan.order)
+    mixing = (plan.mix, plan.driven, plan.exo_kind, plan.exo_index, plan.exo_value,
+              plan.in_limit, plan.signals)
+    method = 0 if net.integrator == "rk4" else 1
+    steps = (x0, gains, n, net.h, net.plant_step, net.substeps, method, plan.refresh, ctl,
+             mixing, ys, us, cs, es, rs, xs)
+    empty = np.zeros((0, 0))
+    if net.linear:
+        lin = plant.sampled(net.plant_step)
+        _kernel(_LTI, np.zeros(0), (lin.a, lin.b, lin.c, lin.d), *steps)
+    elif _builtin(plant) is not None:
+        _kernel(_builtin(plant), np.asarray(plant.params, float), (empty,) * 4, *steps)
+    elif plant.compiled:
+        _user_kernel(plant.rhs, plant.output, np.asarray(plant.params, float), *steps)
+    else:
+        _run_numpy(net, plan, gains, x0, ys, us, cs, es, rs, xs)
+    return ys, us, cs, es, rs, xs
+
+
+def _run_numpy(net, plan, gains, x0, ys, us, cs, es, rs, xs):
+    """The numpy path of a plant numba cannot compile: the same sample order."""
+    plant = net.plant
+    nruns, nc = gains.shape[0], gains.shape[1]
+    n = net.steps
+    p = np.asarray(plant.params, float)
+    x = np.repeat(x0[:, None], nruns, axis=1)
+    st = np.zeros((nruns, nc, _NSLOTS))
+    u = np.zeros((nruns, len(net.input_names)))
+    cmd = np.zeros((nruns, nc))
+    err = np.zeros((nruns, nc))
+    spv = np.zeros((nruns, nc))
+
+    def outputs(t):
+        if plant.vectorised:
+            return np.asarray(plant.python_output(t, x, u.T, p), dtype=float).reshape(-1, nruns)
+        return np.stack([plant.measure(t, x[:, j], u[j]) for j in range(nruns)], axis=1)
+
+    for k in range(n + 1):
+        t = k * net.h
+        xs[:, :, k] = x.T
+        for j in range(nruns):
+            _exogenous(k, u[j], plan.driven, plan.exo_kind, plan.exo_index,
+                       plan.exo_value, plan.signals)
+        y = outputs(t)
+        ys[:, :, k] = y.T
+        if k == n:
+            break
+        for j in range(nruns):
+            _controllers(k, np.ascontiguousarray(y[:, j]), st[j], gains[j], cmd[j], err[j],
+                         spv[j], plan.meas, plan.sp_kind, plan.sp_index, plan.sp_value,
+                         plan.direct, plan.tables, plan.alpha, plan.limit, plan.clamp,
+                         plan.order, plan.signals)
+            _inputs(k, u[j], cmd[j], plan.mix, plan.driven, plan.exo_kind, plan.exo_index,
+                    plan.exo_value, plan.in_limit, plan.signals)
+        if plan.refresh:
+            ys[:, :, k] = outputs(t).T
+        us[:, :, k] = u
+        cs[:, :, k] = cmd
+        es[:, :, k] = err
+        rs[:, :, k] = spv
+        x = advance_numpy(plant, t, x, np.ascontiguousarray(u.T), net.plant_step, net.substeps,
+                          net.integrator)
+
+
+def _loop_metrics(net, t, ys, cs, rs, j):
+    out = {}
+    for i, c in enumerate(net.controllers):
+        y = ys[j, net.output_names.index(c.measures)]
+        r = np.append(rs[j, i], rs[j, i, -1])
+        out[c.name] = compute_metrics(t, y, r, cs[j, i])
+    return out
+
+
+def simulate_network(net: Network, gains: Any = None) -> NetworkResult:
+    """One run of ``net`` with its controllers' gains, or ``gains`` given as
+    ``{"loop.kp": value, ...}`` (the rest the network's own) or an ``(nc, 3)`` array.
+
+    Examples
+    --------
+    >>> import control
+    >>> from tuner.network import Controller, Network
+    >>> plant = control.tf(1, [1, 1], inputs="u", outputs="y")
+    >>> net = Network(plant, [Controller("pi", measures="y", setpoint=1.0, drives="u",
+    ...                                  kp=2.0, ki=2.0)], horizon=10.0)
+    >>> res = simulate_network(net)
+    >>> round(float(res.y["y"][-1]), 3), round(res.metrics["pi"].overshoot, 2)
+    (1.0, 0.0)
+    """
+    batch = _gain_batch(net, gains)
+    if batch.shape[0] != 1:
+        raise NetworkError("gains: one gain set for simulate_network; use simulate_network_many")
+    ys, us, cs, es, rs, xs = _run(net, batch)
+    t = np.arange(net.steps + 1) * net.h
+    return NetworkResult(
+        t=t, y={name: ys[0, i] for i, name in enumerate(net.output_names)},
+        u={name: us[0, i] for i, name in enumerate(net.input_names)},
+        command={c.name: cs[0, i] for i, c in enumerate(net.controllers)},
+        error={c.name: es[0, i] for i, c in enumerate(net.controllers)},
+        setpoint={c.name: rs[0, i] for i, c in enumerate(net.controllers)},
+        x=xs[0].T, metrics=_loop_metrics(net, t, ys, cs, rs, 0),
+        gains={f"{c.name}.{g}": float(batch[0, i, q]) for i, c in enumerate(net.controllers)
+               for q, g in enumerate(GAIN_NAMES)})
+
+
+def simulate_network_many(net: Network, gains: Any) -> list:
+    """Each loop's metrics for a batch of gain sets ``(R, nc, 3)``: a list of ``R`` dicts
+    ``{loop: Metrics}``, in chunks of 64 runs."""
+    batch = _gain_batch(net, gains)
+    plan = _plan(net)
+    t = np.arange(net.steps + 1) * net.h
+    out = []
+    for lo in range(0, batch.shape[0], _CHUNK):
+        part = batch[lo:lo + _CHUNK]
+        ys, _, cs, _, rs, _ = _run(net, part, plan)
+        out.extend(_loop_metrics(net, t, ys, cs, rs, j) for j in range(part.shape[0]))
+    return out
