@@ -281,3 +281,89 @@ def test_a_network_that_cannot_be_simulated_is_one_line(build, match):
     with pytest.raises(NetworkError, match=match) as info:
         build()
     assert "\n" not in str(info.value)
+
+
+# -- stability and margins: the single loop's, and python-control's open loop -----------
+
+@pytest.mark.parametrize("integral", ["trapezoid", "simpson-paper", "rectangle"])
+@pytest.mark.parametrize("gains", [(1.3, 0.7, 0.2), (0.5, 0.0, 0.0), (3.0, 2.0, 1.0)])
+def test_one_loops_stability_and_margins_are_the_single_loops(integral, gains):
+    from tuner.frequency import margins
+    from tuner.network_analysis import loop_margins, stability
+    from tuner.stability import spectral_radius
+
+    plant = {"tf": {"num": [2.0], "den": [1.0, 3.0, 3.0, 1.0]}}
+    sys = control.tf([2.0], [1.0, 3.0, 3.0, 1.0], inputs="u", outputs="y")
+    net = Network(sys, [Controller("pid", measures="y", drives="u", kp=gains[0], ki=gains[1],
+                                   kd=gains[2], tf=0.05)], horizon=1.0, integral=integral)
+    settings = dict(plant=plant, dt_kin=0.01, derivative_filter=0.05, integral=integral)
+    st = stability(net)
+    assert st.spectral_radius == pytest.approx(spectral_radius(*gains, **settings), rel=1e-12)
+    assert st.label == "exact"
+    if integral == "simpson-paper":
+        with pytest.raises(NetworkError, match="period 2"):
+            loop_margins(net)
+        return
+    got, want = loop_margins(net)["pid"], margins(*gains, **settings)
+    for key in ("gain_margin", "phase_margin", "ms", "mt"):
+        assert getattr(got, key) == pytest.approx(getattr(want, key), rel=1e-9)
+
+
+def test_a_cascades_margins_are_python_controls_open_loops():
+    from tuner.network_analysis import loop_margins, stability
+
+    h = 0.05
+    outer_g, inner_g = (0.08, 0.05), (0.6, 1.5)
+    net = Network(_cascade_plant(), [
+        Controller("outer", measures="y2", setpoint="r", kp=outer_g[0], ki=outer_g[1]),
+        Controller("inner", measures="y1", setpoint="outer", drives="u", kp=inner_g[0],
+                   ki=inner_g[1]),
+    ], signals={"r": 1.0}, inputs={"d": 0.0}, h=h, horizon=1.0)
+    plant_d = control.sample_system(_cascade_plant(), h, method="zoh")
+
+    def pi(kp, ki, e, c):
+        return control.tf([kp + ki * h / 2, -kp + ki * h / 2], [1, -1], h, inputs=e, outputs=c)
+
+    def system(cut):
+        # the loop opened at `cut`: v drives its consumers, its controller's output is w
+        e_out = control.summing_junction(["r", "-y2"], "e2", dt=h)
+        c2 = "w" if cut == "outer" else "c2"
+        e_in = control.summing_junction(["v" if cut == "outer" else "c2", "-y1"], "e1", dt=h)
+        c1 = "w" if cut == "inner" else "u"
+        parts = [plant_d, e_out, e_in, pi(*outer_g, "e2", c2), pi(*inner_g, "e1", c1)]
+        if cut == "inner":
+            parts.append(control.summing_junction(["v"], "u", dt=h))
+        return control.interconnect(parts, inputs=["v", "r", "d"], outputs=["w", "y2"])
+
+    closed = control.interconnect(
+        [plant_d, control.summing_junction(["r", "-y2"], "e2", dt=h),
+         control.summing_junction(["c2", "-y1"], "e1", dt=h), pi(*outer_g, "e2", "c2"),
+         pi(*inner_g, "e1", "u")], inputs=["r", "d"], outputs=["y2"])
+    assert stability(net).spectral_radius == pytest.approx(np.max(np.abs(closed.poles())),
+                                                           rel=1e-9)
+    got = loop_margins(net)
+    w = np.logspace(-4, np.log10(np.pi / h * (1 - 1e-9)), 20000)
+    for cut in ("outer", "inner"):
+        loop = -control.frequency_response(system(cut)[0, 0], w).complex.ravel()
+        ms = np.max(np.abs(1 / (1 + loop)))
+        assert got[cut].ms == pytest.approx(ms, rel=1e-4)  # a grid of 20000 points
+        assert got[cut].ms >= ms * (1 - 1e-12)  # refined: never below the grid's
+
+
+def test_local_stability_of_a_nonlinear_plant_is_its_linearisations():
+    from tuner.network_analysis import OperatingPoint, stability
+
+    args = dict(states=["angle", "rate"], inputs=["torque"], params=[9.81, 0.2], x0=[0.5, 0.0])
+    plant = nonlinear_plant(_pendulum, **args)
+    hold = 9.81 * math.sin(0.5)  # the torque that holds 0.5 rad
+    op = OperatingPoint(x=(0.5, 0.0), u=(hold,))
+    got = stability(_pendulum_network(plant), operating_point=op)
+    lin = linearize(plant, op.x, op.u)
+    want = stability(_pendulum_network(control.ss(lin.A, lin.B, lin.C, lin.D,
+                                                  inputs=["torque"],
+                                                  outputs=["angle", "rate"])))
+    assert got.local and not want.local and got.label.startswith("local")
+    # RK4's Jacobian against the exact hold of the Jacobian: RK4's error only
+    assert got.spectral_radius == pytest.approx(want.spectral_radius, abs=1e-8)
+    with pytest.raises(NetworkError, match="operating_point: a nonlinear plant"):
+        stability(_pendulum_network(plant))

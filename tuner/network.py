@@ -511,13 +511,14 @@ def _as_plant(value):
 
     if isinstance(value, (_LinearPlant, NonlinearPlant)):
         plant = value
-    elif isinstance(value, control.NonlinearIOSystem):
-        plant = nonlinear_plant(value)
     elif isinstance(value, (control.StateSpace, control.TransferFunction)):
+        # before NonlinearIOSystem: an interconnection of linear systems is both
         sys = control.ss(value)
         plant = _LinearPlant(sys=sys, inputs=tuple(sys.input_labels),
                              outputs=tuple(sys.output_labels), states=tuple(sys.state_labels),
                              x0=tuple([0.0] * sys.nstates))
+    elif isinstance(value, control.NonlinearIOSystem):
+        plant = nonlinear_plant(value)
     else:
         raise NetworkError(f"plant: expected a python-control StateSpace, TransferFunction or "
                            f"NonlinearIOSystem, or a tuner NonlinearPlant (got "

@@ -188,8 +188,13 @@ def _pid(st, c, m, e, kp, ki, kd, table, alpha, limit, clamp):
 
 @njit(cache=True)
 def _controllers(k, y, st, gains, cmd, err, spv, meas, sp_kind, sp_index, sp_value, direct,
-                 tables, alpha, limit, clamp, order, signals):
-    """Every controller of one run at sample ``k`` (step ``m = k + 1``), outer first."""
+                 tables, alpha, limit, clamp, order, signals, brk, opened):
+    """Every controller of one run at sample ``k`` (step ``m = k + 1``), outer first.
+
+    ``brk``: the controller whose output is cut (-1 for none, the simulation): its
+    command goes to ``opened[1]`` and its consumers get ``opened[0]`` instead (a loop
+    opened at the controller's output, :mod:`tuner.network_analysis`).
+    """
     m = k + 1
     for i in range(order.shape[0]):
         c = order[i]
@@ -203,6 +208,9 @@ def _controllers(k, y, st, gains, cmd, err, spv, meas, sp_kind, sp_index, sp_val
         e = yc - r if direct[c] == 1 else r - yc
         cmd[c] = _pid(st, c, m, e, gains[c, 0], gains[c, 1], gains[c, 2], tables, alpha[c],
                       limit[c], clamp[c])
+        if c == brk:
+            opened[1] = cmd[c]
+            cmd[c] = opened[0]
         err[c] = e
         spv[c] = r
 
@@ -298,6 +306,7 @@ def _kernel(kind, p, lin, x0, gains, n, h, dt, substeps, method, refresh, ctl, m
         x = x0.copy()
         st = np.zeros((nc, _NSLOTS))
         u, cmd, err, spv = np.zeros(nu), np.zeros(nc), np.zeros(nc), np.zeros(nc)
+        shut = np.zeros(2)  # no loop opened
         for k in range(n + 1):
             t = k * h
             _exogenous(k, u, driven, exo_kind, exo_index, exo_value, signals)
@@ -305,7 +314,8 @@ def _kernel(kind, p, lin, x0, gains, n, h, dt, substeps, method, refresh, ctl, m
             if k == n:
                 xs[j, :, k] = x
                 break
-            _controllers(k, ys[j, :, k], st, gains[j], cmd, err, spv, *ctl, signals)
+            _controllers(k, ys[j, :, k], st, gains[j], cmd, err, spv, *ctl, signals, -1,
+                         shut)
             _inputs(k, u, cmd, *mixing)
             if refresh:
                 ys[j, :, k] = _builtin_output(kind, t, x, u, p, lin)
@@ -325,6 +335,7 @@ def _user_kernel(f, g, p, x0, gains, n, h, dt, substeps, method, refresh, ctl, m
         x = x0.copy()
         st = np.zeros((nc, _NSLOTS))
         u, cmd, err, spv = np.zeros(nu), np.zeros(nc), np.zeros(nc), np.zeros(nc)
+        shut = np.zeros(2)  # no loop opened
         for k in range(n + 1):
             t = k * h
             _exogenous(k, u, driven, exo_kind, exo_index, exo_value, signals)
@@ -332,7 +343,8 @@ def _user_kernel(f, g, p, x0, gains, n, h, dt, substeps, method, refresh, ctl, m
             if k == n:
                 xs[j, :, k] = x
                 break
-            _controllers(k, ys[j, :, k], st, gains[j], cmd, err, spv, *ctl, signals)
+            _controllers(k, ys[j, :, k], st, gains[j], cmd, err, spv, *ctl, signals, -1,
+                         shut)
             _inputs(k, u, cmd, *mixing)
             if refresh:
                 ys[j, :, k] = np.asarray(g(t, x, u, p), dtype=np.float64)
@@ -413,6 +425,7 @@ def _run_numpy(net, plan, gains, x0, ys, us, cs, es, rs, xs):
     cmd = np.zeros((nruns, nc))
     err = np.zeros((nruns, nc))
     spv = np.zeros((nruns, nc))
+    shut = np.zeros(2)  # no loop opened
 
     def outputs(t):
         if plant.vectorised:
@@ -433,7 +446,7 @@ def _run_numpy(net, plan, gains, x0, ys, us, cs, es, rs, xs):
             _controllers(k, np.ascontiguousarray(y[:, j]), st[j], gains[j], cmd[j], err[j],
                          spv[j], plan.meas, plan.sp_kind, plan.sp_index, plan.sp_value,
                          plan.direct, plan.tables, plan.alpha, plan.limit, plan.clamp,
-                         plan.order, plan.signals)
+                         plan.order, plan.signals, -1, shut)
             _inputs(k, u[j], cmd[j], plan.mix, plan.driven, plan.exo_kind, plan.exo_index,
                     plan.exo_value, plan.in_limit, plan.signals)
         if plan.refresh:
