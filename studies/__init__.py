@@ -19,6 +19,7 @@ STUDIES = {
     "robot_from_data": "tuner.studies.robot_from_data",
     "plants": "tuner.studies.plants",
     "gain_schedule": "tuner.studies.gain_schedule",
+    "cascade": "tuner.studies.cascade",
 }
 
 

@@ -367,3 +367,38 @@ def test_local_stability_of_a_nonlinear_plant_is_its_linearisations():
     assert got.spectral_radius == pytest.approx(want.spectral_radius, abs=1e-8)
     with pytest.raises(NetworkError, match="operating_point: a nonlinear plant"):
         stability(_pendulum_network(plant))
+
+
+def test_the_kernels_metrics_are_compute_metrics_of_the_stored_run():
+    """Each loop's metrics, accumulated inside the kernel, against tuner.metrics'
+    compute_metrics of the stored trajectories (the inner loop's set-point moves with
+    the outer command; one run settles, one does not, one diverges)."""
+    from tuner.metrics import compute_metrics
+
+    net = Network(_cascade_plant(), [
+        Controller("outer", measures="y2", setpoint=1.0),
+        Controller("inner", measures="y1", setpoint="outer", drives="u"),
+    ], inputs={"d": 0.3}, h=0.05, horizon=30.0)
+    gains = np.array([[[0.08, 0.05, 0.0], [0.6, 1.5, 0.0]],    # settles
+                      [[0.02, 0.002, 0.0], [0.3, 0.1, 0.0]],   # too slow to settle
+                      [[3.0, 3.0, 0.0], [5.0, 0.0, 0.0]]])     # diverges
+    many = simulate_network_many(net, gains)
+    assert [m["outer"].settled for m in many] == [True, False, False]
+    assert many[2]["outer"].diverged and not many[0]["outer"].diverged
+    for g, m in zip(gains, many):
+        res = simulate_network(net, g)
+        for i, loop in enumerate(("outer", "inner")):
+            y = res.y["y2" if loop == "outer" else "y1"]
+            r = np.append(res.setpoint[loop], res.setpoint[loop][-1])
+            with np.errstate(all="ignore"):
+                want = compute_metrics(res.t, y, r, res.command[loop])
+            got = m[loop]
+            assert got.settled == want.settled and got.diverged == want.diverged
+            for name in ("overshoot", "peak_time", "settling_time", "rise_time",
+                         "steady_state_error", "iae", "ise", "itae", "effort", "peak_w"):
+                a, b = getattr(got, name), getattr(want, name)
+                if b is None or not np.isfinite(b):
+                    assert a is None or not np.isfinite(a) or a == b, name
+                else:
+                    assert a == pytest.approx(b, rel=1e-12, abs=1e-300), (loop, name)
+            assert got.w_std == pytest.approx(want.w_std, rel=1e-6, abs=1e-12)

@@ -628,3 +628,46 @@ def test_gain_schedule_study_runs_the_shipped_config(tmp_path):
         assert _png_ok(outcome.out_dir / f"{name}.png")
     assert "held out" in (outcome.out_dir / "report.md").read_text()
     assert (outcome.out_dir / "table.csv").read_text().count("\n") == 1 + 3 * 7
+
+
+def test_cascade_study_prices_matlabs_pi_as_python_control_does(tmp_path):
+    """configs/cascade.yaml, shortened (h 0.1, 60 s, a small auto budget): MATLAB's PI's
+    load IAE and Ms are python-control's (the sampled loop built by hand); the tuned
+    designs keep the outer Ms at MATLAB's, and the cascade rejects the load far better."""
+    import control
+    import yaml
+
+    cfg = yaml.safe_load((ROOT / "configs" / "cascade.yaml").read_text())
+    cfg.update(h=0.1, horizon=60.0, engine={"name": "auto", "samples": 256, "polish": 1,
+                                              "polish_budget": 40, "final_budget": 60})
+    path = tmp_path / "cascade.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    outcome = run_config(path, tmp_path / "out")
+    doc = outcome.results
+    rows = {d["name"]: d for d in doc["designs"]}
+    h = 0.1
+    kp = 0.0119
+    ki = kp / 0.849
+    # independently: zoh plant from u + d to y2, the trapezoid PI as a discrete tf
+    plant = control.sample_system(control.tf(3, [1, 2]) * control.tf(10, [1, 3, 3, 1]), h, "zoh")
+    pi = control.tf([kp + ki * h / 2, -kp + ki * h / 2], [1, -1], h)
+    t = np.arange(int(round(60.0 / h)) + 1) * h
+    y = control.forced_response(control.feedback(plant, pi), t, np.ones_like(t)).outputs
+    e = rows["MATLAB PI"]["evaluation"]
+    # the metrics' samples are the horizon's N steps, 0 to N - 1
+    iae = h * np.sum(np.abs(y[:-1]))
+    assert e["scenarios"]["load"]["outer"]["iae"] == pytest.approx(iae, rel=1e-9)
+    w = np.linspace(1e-4, np.pi / h, 200001)
+    ms = np.max(np.abs(1.0 / (1.0 + (pi * plant)(np.exp(1j * w * h)))))
+    assert e["margins"]["outer"]["ms"] == pytest.approx(ms, rel=1e-6)
+    assert doc["ms_max"] == e["margins"]["outer"]["ms"]
+    for name in ("tuner PI", "tuner cascade"):
+        m = rows[name]["evaluation"]
+        assert m["stable"] and m["margins"]["outer"]["ms"] <= doc["ms_max"] * (1 + 1e-6)
+        assert rows[name]["status"] in ("ok", "suboptimal")
+    assert rows["tuner cascade"]["evaluation"]["margins"]["inner"]["ms"] <= 1.5 * (1 + 1e-6)
+    load = {n: rows[n]["evaluation"]["scenarios"]["load"]["outer"]["iae"] for n in rows}
+    assert load["tuner cascade"] < 0.2 * load["tuner PI"] < 0.2 * load["MATLAB PI"]
+    assert _png_ok(outcome.out_dir / "responses.png")
+    assert (outcome.out_dir / "table.csv").read_text().count("\n") == 1 + 3 * 2
+    assert "Load-disturbance IAE" in (outcome.out_dir / "report.md").read_text()

@@ -314,8 +314,9 @@ def from_accumulators(acc: np.ndarray, n: int, h: float, ref_final: float, x0: f
         Number of steps ``N``.
     h : float
         Controller step (s).
-    ref_final, x0 : float
-        Final reference ``ref_N`` and initial position ``x_0``.
+    ref_final, x0 : float or ndarray of shape (runs,)
+        Final reference ``ref_N`` and initial position ``x_0`` (of every run, or each
+        run's).
     names : iterable of str, optional
         The metrics to compute (default: all of :data:`METRIC_NAMES`); fewer
         names mean fewer passes over arrays as long as the batch.
@@ -327,7 +328,11 @@ def from_accumulators(acc: np.ndarray, n: int, h: float, ref_final: float, x0: f
         ``diverged``. Never-reached times are NaN (and ``settled`` False).
     """
     a = {name: acc[:, i] for i, name in enumerate(ACC)}
-    size = step_scale(ref_final, x0)
+    if np.ndim(ref_final) or np.ndim(x0):  # per run (a cascade's inner set-point)
+        size = np.abs(np.asarray(ref_final, dtype=float) - np.asarray(x0, dtype=float))
+        size = np.where(size > 0, size, 1.0)
+    else:
+        size = step_scale(ref_final, x0)
     formulas = {
         "overshoot": lambda: np.maximum(a["lead_max"], 0.0) / size * 100.0,
         "peak_time": lambda: a["k_peak"] * h,

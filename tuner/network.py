@@ -467,6 +467,8 @@ class _LinearPlant:
     outputs: tuple
     states: tuple
     x0: tuple
+    # sampled models by step: the analysis asks for the same one at every gain set
+    _sampled: dict = field(default_factory=dict, compare=False, repr=False)
 
     @property
     def nstates(self):
@@ -479,6 +481,8 @@ class _LinearPlant:
         """``(A, B, C, D)`` at the plant step ``dt`` (python-control's zero-order hold)."""
         import control
 
+        if dt in self._sampled:
+            return self._sampled[dt]
         sys = self.sys
         if sys.isdtime(strict=True):
             if not math.isclose(float(sys.dt), dt, rel_tol=1e-12):
@@ -486,8 +490,10 @@ class _LinearPlant:
                                    f"dt_kin = {float(sys.dt):g} (got {dt:g})")
         else:
             sys = control.sample_system(sys, dt, method="zoh")
-        return _Linear(*(np.ascontiguousarray(np.asarray(m, dtype=float))
-                         for m in (sys.A, sys.B, sys.C, sys.D)))
+        model = _Linear(*(np.ascontiguousarray(np.asarray(m, dtype=float))
+                          for m in (sys.A, sys.B, sys.C, sys.D)))
+        self._sampled[dt] = model
+        return model
 
 
 def _nonlinear_feedthrough(plant):

@@ -25,7 +25,7 @@ crossovers (each crossing found by Brent's method). Margins need time-invariant 
 
 import math
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import Any, Mapping
 
 import numpy as np
 from numba import njit
@@ -36,8 +36,8 @@ from tuner.network_sim import (_DF, _E1, _E2, _S, _builtin, _builtin_advance, _c
 from tuner.nonlinear import _advance, advance_numpy
 from tuner.numerics import PERIOD, STEADY_FROM, filter_coefficient
 
-__all__ = ["LoopMargins", "NetworkStability", "OperatingPoint", "loop_margins", "monodromy",
-           "sampled_model", "stability"]
+__all__ = ["MARGINS", "LoopMargins", "NetworkStability", "OperatingPoint", "loop_margins",
+           "margin_values", "monodromy", "sampled_model", "stability"]
 
 # the frequency grid of the margins: points per decade, its lowest frequency times h,
 # and the refinement rounds at a peak
@@ -176,6 +176,8 @@ def _probe(m, a, b, cm, gains, slots, brk, ctl, mixing, nu):
     n = a.shape[0]
     nz = n + slots.shape[0]
     nc = gains.shape[0]
+    meas, sp_kind, sp_index, sp_value, direct, tables, alpha, limit, clamp, order, signals = ctl
+    mix, driven, exo_kind, exo_index, exo_value, in_limit, _ = mixing
     phi = np.zeros((nz, nz))
     gam = np.zeros(nz)
     psi = np.zeros(nz)
@@ -196,8 +198,9 @@ def _probe(m, a, b, cm, gains, slots, brk, ctl, mixing, nu):
                 y[i] += cm[i, q] * x[q]
         cmd, err, spv = np.zeros(nc), np.zeros(nc), np.zeros(nc)
         u = np.zeros(nu)
-        _controllers(m - 1, y, st, gains, cmd, err, spv, *ctl, brk, opened)
-        _inputs(m - 1, u, cmd, *mixing)
+        _controllers(m - 1, y, st, gains, cmd, err, spv, meas, sp_kind, sp_index, sp_value,
+                     direct, tables, alpha, limit, clamp, order, signals, brk, opened)
+        _inputs(m - 1, u, cmd, mix, driven, exo_kind, exo_index, exo_value, in_limit, signals)
         out = np.zeros(nz)
         for i in range(n):
             v = 0.0
@@ -279,10 +282,50 @@ def _return_ratio(phi, gam, psi, dlt, w, h):
     """``L = -(Psi (zI - Phi)^-1 Gamma + Delta)`` at ``z = exp(j w h)`` (the loop closes
     with ``v = w``: a negative feedback of ``-w``)."""
     z = np.exp(1j * np.atleast_1d(np.asarray(w, dtype=float)) * h)
-    eye = np.eye(phi.shape[0])
-    rhs = np.broadcast_to(gam.astype(complex), (z.size, gam.size))[..., None]
-    sol = np.linalg.solve(z[:, None, None] * eye[None] - phi[None], rhs)[..., 0]
-    return -(sol @ psi + dlt)
+    return _response(phi, gam, psi, float(dlt), z)
+
+
+@njit(cache=True, error_model="numpy")
+def _response(phi, gam, psi, dlt, z):
+    """:func:`_return_ratio`'s solves, one small complex system per frequency by Gaussian
+    elimination with partial pivoting (numpy's batched solve costs ten times more at
+    these sizes)."""
+    n = phi.shape[0]
+    out = np.empty(z.size, np.complex128)
+    a = np.empty((n, n), np.complex128)
+    b = np.empty(n, np.complex128)
+    for k in range(z.size):
+        for i in range(n):
+            for j in range(n):
+                a[i, j] = -phi[i, j]
+            a[i, i] += z[k]
+            b[i] = gam[i]
+        for col in range(n):
+            p = col
+            best = abs(a[col, col])
+            for r in range(col + 1, n):
+                if abs(a[r, col]) > best:
+                    best = abs(a[r, col])
+                    p = r
+            if p != col:
+                for j in range(n):
+                    a[p, j], a[col, j] = a[col, j], a[p, j]
+                b[p], b[col] = b[col], b[p]
+            for r in range(col + 1, n):
+                f = a[r, col] / a[col, col]
+                if f != 0.0:
+                    for j in range(col, n):
+                        a[r, j] -= f * a[col, j]
+                    b[r] -= f * b[col]
+        acc = dlt + 0j
+        for i in range(n - 1, -1, -1):
+            v = b[i]
+            for j in range(i + 1, n):
+                v -= a[i, j] * b[j]
+            b[i] = v / a[i, i]
+            acc += psi[i] * b[i]
+        out[k] = -acc
+    return out
 
 
 def _grid(h):
@@ -290,10 +333,9 @@ def _grid(h):
     return np.logspace(lo, hi, int((hi - lo) * _PER_DECADE) + 1)
 
 
-def _peak(fn, h):
-    """``max fn(omega)`` over ``(0, pi/h]`` on the log grid, refined about its peak."""
-    w = _grid(h)
-    v = fn(w)
+def _peak(fn, w, v):
+    """``max fn(omega)`` over ``(0, pi/h]``: the log grid ``w`` (``v = fn(w)``), refined
+    about its peak."""
     i = int(np.nanargmax(v))
     best = float(v[i])
     for _ in range(_REFINE):
@@ -304,40 +346,27 @@ def _peak(fn, h):
     return best
 
 
-def _roots(fn, w):
-    """The roots of the scalar function ``fn`` between the grid's sign changes (Brent)."""
+def _roots(fn, w, v):
+    """The roots of the scalar function ``fn`` between the sign changes of ``v = fn(w)``
+    on the grid ``w`` (Brent)."""
     from scipy.optimize import brentq
 
-    v = np.array([fn(x) for x in w]) if not hasattr(fn, "vector") else fn.vector(w)
     idx = np.flatnonzero(np.sign(v[:-1]) * np.sign(v[1:]) < 0)
-    return [brentq(fn, w[i], w[i + 1], xtol=1e-14 * w[i], rtol=4 * np.finfo(float).eps)
-            for i in idx]
+    return [brentq(lambda x: float(fn(x)[0]), w[i], w[i + 1], xtol=1e-14 * w[i],
+                   rtol=4 * np.finfo(float).eps) for i in idx]
 
 
-class _Part:
-    """A real part of ``L`` as a scalar function with a vectorised form for the grid."""
-
-    def __init__(self, loop, part):
-        self.loop, self.part = loop, part
-
-    def vector(self, w):
-        return self.part(self.loop(w))
-
-    def __call__(self, x):
-        return float(self.part(self.loop(x))[0])
-
-
-def _crossings(loop, h):
+def _crossings(loop, w, lw):
     """Gain margin (the least factor that puts ``L`` on -1 at a phase crossover), phase
-    margin (the least over the gain crossovers, degrees) and its crossover frequency."""
-    w = _grid(h)
+    margin (the least over the gain crossovers, degrees) and its crossover frequency,
+    from ``L`` on the grid ``w`` (``lw``) refined by root-finding."""
     gm = math.inf
-    for wp in _roots(_Part(loop, np.imag), w):
+    for wp in _roots(lambda x: np.imag(loop(x)), w, np.imag(lw)):
         re = float(np.real(loop(wp))[0])
         if re < 0:
             gm = min(gm, -1.0 / re)
     pm, wc = math.inf, math.nan
-    for wg in _roots(_Part(loop, lambda v: np.abs(v) - 1.0), w):
+    for wg in _roots(lambda x: np.abs(loop(x)) - 1.0, w, np.abs(lw) - 1.0):
         phase = float(np.degrees(np.angle(loop(wg))[0]))
         margin = (phase + 360.0) % 360.0 - 180.0
         if margin < pm:
@@ -345,32 +374,75 @@ def _crossings(loop, h):
     return gm, pm, wc
 
 
-def loop_margins(net: Network, gains: Any = None, *,
-                 operating_point: OperatingPoint | None = None) -> dict:
-    """Each loop's margins, opened at its controller's output with the other loops closed.
+#: What :func:`margin_values` computes, loop by loop.
+MARGINS = ("gain_margin", "phase_margin", "crossover", "ms", "mt")
+
+
+def margin_values(net: Network, gains: Any = None, wanted: Mapping | None = None, *,
+                  operating_point: OperatingPoint | None = None) -> dict:
+    """The margins ``wanted`` (``{loop: names of MARGINS}``; default all of every loop),
+    each loop opened at its controller's output with the other loops closed.
+
+    ``L`` is evaluated once on the grid (200 points a decade from ``1e-4/h`` to the
+    Nyquist frequency) and refined where asked: the peaks of ``|S|`` and ``|T|`` on finer
+    grids about them, the crossovers by Brent's method.
 
     Returns
     -------
-    dict of str to LoopMargins
+    dict of str to dict of str to float
     """
     periodic = sorted({c.integral or net.integral for c in net.controllers
                        if PERIOD[c.integral or net.integral] != 1})
     if periodic:
         raise NetworkError(f"integral: margins are defined for time-invariant loops; the "
                            f"{periodic[0]!r} rule alternates with period 2")
+    if wanted is None:
+        wanted = {c.name: MARGINS for c in net.controllers}
+    for loop, names in wanted.items():
+        if loop not in net.names:
+            raise NetworkError(f"margins: unknown loop {loop!r}; the loops are "
+                               f"{', '.join(net.names)}")
+        bad = sorted(set(names) - set(MARGINS))
+        if bad:
+            raise NetworkError(f"margins: unknown margin {bad[0]!r}; expected one of "
+                               f"{', '.join(MARGINS)}")
     g = _one_gain_set(net, gains)
     lin = sampled_model(net, operating_point)
     h = net.h
+    w = _grid(h)
     out = {}
     for i, c in enumerate(net.controllers):
+        names = set(wanted.get(c.name, ()))
+        if not names:
+            continue
         (phi, gam, psi, dlt), = _maps(net, g, lin, brk=i)
 
-        def loop(w, phi=phi, gam=gam, psi=psi, dlt=dlt):
-            return _return_ratio(phi, gam, psi, dlt, w, h)
+        def loop(x, phi=phi, gam=gam, psi=psi, dlt=dlt):
+            return _return_ratio(phi, gam, psi, dlt, x, h)
 
-        ms = _peak(lambda w: np.abs(1.0 / (1.0 + loop(w))), h)
-        mt = _peak(lambda w: np.abs(loop(w) / (1.0 + loop(w))), h)
-        gm, pm, wc = _crossings(loop, h)
-        out[c.name] = LoopMargins(loop=c.name, gain_margin=gm, phase_margin=pm, ms=ms, mt=mt,
-                                  crossover=wc, local=not net.linear)
+        lw = loop(w)
+        values = {}
+        if "ms" in names:
+            values["ms"] = _peak(lambda x: np.abs(1.0 / (1.0 + loop(x))), w,
+                                 np.abs(1.0 / (1.0 + lw)))
+        if "mt" in names:
+            values["mt"] = _peak(lambda x: np.abs(loop(x) / (1.0 + loop(x))), w,
+                                 np.abs(lw / (1.0 + lw)))
+        if names & {"gain_margin", "phase_margin", "crossover"}:
+            values["gain_margin"], values["phase_margin"], values["crossover"] = \
+                _crossings(loop, w, lw)
+        out[c.name] = {k: values[k] for k in MARGINS if k in names}
     return out
+
+
+def loop_margins(net: Network, gains: Any = None, *,
+                 operating_point: OperatingPoint | None = None) -> dict:
+    """Each loop's margins, opened at its controller's output with the other loops closed
+    (:func:`margin_values` of all of them).
+
+    Returns
+    -------
+    dict of str to LoopMargins
+    """
+    values = margin_values(net, gains, operating_point=operating_point)
+    return {loop: LoopMargins(loop=loop, local=not net.linear, **v) for loop, v in values.items()}

@@ -21,14 +21,15 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from tuner.metrics import compute_metrics
+from tuner._threads import run_blocks
+from tuner.metrics import ACC, METRIC_NAMES, Metrics, from_accumulators
 from tuner.models.actuator import saturate
 from tuner.models.kinematics import follower_outputs, follower_rates
 from tuner.network import GAIN_NAMES, Network, NetworkError, feedthrough
 from tuner.nonlinear import _advance, advance_numpy, rk4_update
 from tuner.numerics import filter_coefficient, stencil_table
 
-__all__ = ["NetworkResult", "simulate_network", "simulate_network_many"]
+__all__ = ["NetworkResult", "network_metrics", "simulate_network", "simulate_network_many"]
 
 # per-controller state slots of a run
 _S, _E1, _E2, _DF, _HELD, _IPREV = range(6)
@@ -39,6 +40,8 @@ _CONST, _SIGNAL, _CONTROLLER = 0, 1, 2
 _LTI, _FOLLOWER = 0, 1
 # runs simulated together (memory of the stored trajectories)
 _CHUNK = 64
+# the settling band of every loop's metrics (tuner.metrics.compute_metrics' default)
+_BAND = 0.02
 
 
 @dataclass(frozen=True)
@@ -57,8 +60,8 @@ class NetworkResult:
     x : ndarray, shape (N + 1, n_states)
         The plant state.
     metrics : dict of str to Metrics
-        Each loop's metrics (:func:`tuner.metrics.compute_metrics` of its measured
-        output against its set-point, the command as ``w``).
+        Each loop's metrics (those of :func:`tuner.metrics.compute_metrics` of its
+        measured output against its set-point, the command as ``w``).
     gains : dict of str to float
     """
 
@@ -215,7 +218,7 @@ def _controllers(k, y, st, gains, cmd, err, spv, meas, sp_kind, sp_index, sp_val
         spv[c] = r
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _inputs(k, u, cmd, mix, driven, exo_kind, exo_index, exo_value, in_limit, signals):
     """The plant inputs of sample ``k``: the mixed commands, each within its limit, and
     the signals of the undriven inputs."""
@@ -252,18 +255,14 @@ def _matvec(a, x):
 
 @njit(cache=True, inline="always")
 def _store(j, k, x, u, cmd, err, spv, us, cs, es, rs, xs):
-    xs[j, :, k] = x
-    us[j, :, k] = u
-    cs[j, :, k] = cmd
-    es[j, :, k] = err
-    rs[j, :, k] = spv
-
-
-@njit(cache=True, inline="always")
-def _builtin_output(kind, t, x, u, p, lin):
-    if kind == _LTI:
-        return _matvec(lin[2], x) + _matvec(lin[3], u)
-    return follower_outputs(t, x, u, p)
+    for i in range(x.shape[0]):
+        xs[j, i, k] = x[i]
+    for i in range(u.shape[0]):
+        us[j, i, k] = u[i]
+    for i in range(cmd.shape[0]):
+        cs[j, i, k] = cmd[i]
+        es[j, i, k] = err[i]
+        rs[j, i, k] = spv[i]
 
 
 @njit(cache=True, inline="always")
@@ -290,48 +289,133 @@ def _builtin_advance(kind, t, x, u, p, lin, dt, substeps, method):
     return x
 
 
+@njit(cache=True, inline="always")
+def _lti_output(c, d, x, u, ys, j, k):
+    for i in range(c.shape[0]):
+        v = 0.0
+        for q in range(c.shape[1]):
+            v = v + c[i, q] * x[q]
+        for q in range(d.shape[1]):
+            v = v + d[i, q] * u[q]
+        ys[j, i, k] = v
+
+
+@njit(cache=True, inline="always")
+def _lti_advance(a, b, x, u, out):
+    for i in range(a.shape[0]):
+        v = 0.0
+        for q in range(a.shape[1]):
+            v = v + a[i, q] * x[q]
+        for q in range(b.shape[1]):
+            v = v + b[i, q] * u[q]
+        out[i] = v
+
+
 @njit(cache=True)
-def _kernel(kind, p, lin, x0, gains, n, h, dt, substeps, method, refresh, ctl, mixing,
-            ys, us, cs, es, rs, xs):
-    """Runs ``0 .. R-1`` (``gains`` of shape ``(R, nc, 3)``) of a linear plant
+def _accumulate(y, r, w, band, acc):
+    """:data:`tuner.metrics.ACC` of one loop's run: output ``y (N + 1,)`` against the
+    set-point ``r (N,)`` (held at its last value at sample N), command ``w (N,)``; the
+    quantities :func:`tuner.metrics.compute_metrics` reads off the whole trajectory."""
+    n = w.shape[0]
+    rf = r[n - 1]
+    x0 = y[0]
+    size = abs(rf - x0)
+    if not size > 0.0:
+        size = 1.0
+    sgn = 1.0 if rf - x0 >= 0.0 else -1.0
+    lead_max, k_peak, k_out, k10, k90 = -np.inf, 0.0, -1.0, np.inf, np.inf
+    iae, ise, itae, err_max = 0.0, 0.0, 0.0, 0.0
+    for k in range(n + 1):
+        rk = r[k] if k < n else rf
+        xk = y[k]
+        lead = sgn * (xk - rk)
+        if lead > lead_max:
+            lead_max, k_peak = lead, float(k)
+        err = abs(rk - xk)
+        if err > band * size or not np.isfinite(xk):
+            k_out = float(k)
+        progress = sgn * (xk - x0)
+        if k10 == np.inf and progress >= 0.1 * size:
+            k10 = float(k)
+        if k90 == np.inf and progress >= 0.9 * size:
+            k90 = float(k)
+        if err > err_max:
+            err_max = err
+        if k < n:
+            iae += err
+            ise += err * err
+            itae += k * err
+    effort, peak_w, w_sum, w_sq = 0.0, 0.0, 0.0, 0.0
+    for k in range(n):
+        v = w[k]
+        effort += abs(v)
+        if abs(v) > peak_w:
+            peak_w = abs(v)
+        w_sum += v
+        w_sq += v * v
+    vals = (lead_max, k_peak, k_out, k10, k90, iae, ise, itae, effort, peak_w, w_sum, w_sq,
+            0.0, y[n], err_max)
+    for q in range(len(vals)):
+        acc[q] = vals[q]
+
+
+@njit(cache=True, nogil=True)
+def _kernel(j0, j1, kind, p, lin, x0, gains, n, h, dt, substeps, method, refresh, ctl, mixing,
+            band, ys, us, cs, es, rs, xs, acc):
+    """Runs ``j0 .. j1-1`` (``gains`` of shape ``(R, nc, 3)``) of a linear plant
     (``lin = (A, B, C, D)``) or a built-in model (``kind``) over ``n`` steps; stores
     outputs ``ys (R, p, n+1)``, inputs ``us (R, m, n)``, commands, errors and set-points
-    ``(R, nc, n)`` and the states ``xs (R, n_states, n+1)``. The plant's functions are
-    called by their global names: a function passed as an argument would make numba
-    compile this kernel again in every process (see :func:`_user_kernel`)."""
+    ``(R, nc, n)``, the states ``xs (R, n_states, n+1)`` and each loop's metric
+    accumulators ``acc (R, nc, len(ACC))``. The plant's functions are called by their
+    global names: a function passed as an argument would make numba compile this kernel
+    again in every process (see :func:`_user_kernel`)."""
     nc, nu = gains.shape[1], us.shape[1]
-    driven, exo_kind, exo_index, exo_value, signals = mixing[1], mixing[2], mixing[3], \
-        mixing[4], mixing[6]
-    for j in range(gains.shape[0]):
+    mix, driven, exo_kind, exo_index, exo_value, in_limit, signals = mixing
+    meas, sp_kind, sp_index, sp_value, direct, tables, alpha, limit, clamp, order = ctl
+    a, b, c, d = lin
+    for j in range(j0, j1):
         x = x0.copy()
+        xn = np.empty_like(x)
         st = np.zeros((nc, _NSLOTS))
         u, cmd, err, spv = np.zeros(nu), np.zeros(nc), np.zeros(nc), np.zeros(nc)
         shut = np.zeros(2)  # no loop opened
         for k in range(n + 1):
             t = k * h
             _exogenous(k, u, driven, exo_kind, exo_index, exo_value, signals)
-            ys[j, :, k] = _builtin_output(kind, t, x, u, p, lin)
+            if kind == _LTI:
+                _lti_output(c, d, x, u, ys, j, k)
+            else:
+                ys[j, :, k] = follower_outputs(t, x, u, p)
             if k == n:
                 xs[j, :, k] = x
                 break
-            _controllers(k, ys[j, :, k], st, gains[j], cmd, err, spv, *ctl, signals, -1,
-                         shut)
-            _inputs(k, u, cmd, *mixing)
+            _controllers(k, ys[j, :, k], st, gains[j], cmd, err, spv, meas, sp_kind, sp_index, sp_value, direct, tables, alpha, limit, clamp,
+                         order, signals, -1, shut)
+            _inputs(k, u, cmd, mix, driven, exo_kind, exo_index, exo_value, in_limit, signals)
             if refresh:
-                ys[j, :, k] = _builtin_output(kind, t, x, u, p, lin)
+                if kind == _LTI:
+                    _lti_output(c, d, x, u, ys, j, k)
+                else:
+                    ys[j, :, k] = follower_outputs(t, x, u, p)
             _store(j, k, x, u, cmd, err, spv, us, cs, es, rs, xs)
-            x = _builtin_advance(kind, t, x, u, p, lin, dt, substeps, method)
+            if kind == _LTI:
+                _lti_advance(a, b, x, u, xn)
+                x, xn = xn, x
+            else:
+                x = _builtin_advance(kind, t, x, u, p, lin, dt, substeps, method)
+        for i in range(nc):
+            _accumulate(ys[j, meas[i]], rs[j, i], cs[j, i], band, acc[j, i])
 
 
-@njit  # not cached: see tuner.nonlinear._advance
-def _user_kernel(f, g, p, x0, gains, n, h, dt, substeps, method, refresh, ctl, mixing,
-                 ys, us, cs, es, rs, xs):
+@njit(nogil=True)  # not cached: see tuner.nonlinear._advance
+def _user_kernel(j0, j1, f, g, p, x0, gains, n, h, dt, substeps, method, refresh, ctl, mixing,
+                 band, ys, us, cs, es, rs, xs, acc):
     """:func:`_kernel` for a plant of the user's compiled functions ``f`` and ``g``
     (compiled with them once per plant and process)."""
     nc, nu = gains.shape[1], us.shape[1]
-    driven, exo_kind, exo_index, exo_value, signals = mixing[1], mixing[2], mixing[3], \
-        mixing[4], mixing[6]
-    for j in range(gains.shape[0]):
+    mix, driven, exo_kind, exo_index, exo_value, in_limit, signals = mixing
+    meas, sp_kind, sp_index, sp_value, direct, tables, alpha, limit, clamp, order = ctl
+    for j in range(j0, j1):
         x = x0.copy()
         st = np.zeros((nc, _NSLOTS))
         u, cmd, err, spv = np.zeros(nu), np.zeros(nc), np.zeros(nc), np.zeros(nc)
@@ -343,13 +427,23 @@ def _user_kernel(f, g, p, x0, gains, n, h, dt, substeps, method, refresh, ctl, m
             if k == n:
                 xs[j, :, k] = x
                 break
-            _controllers(k, ys[j, :, k], st, gains[j], cmd, err, spv, *ctl, signals, -1,
-                         shut)
-            _inputs(k, u, cmd, *mixing)
+            _controllers(k, ys[j, :, k], st, gains[j], cmd, err, spv, meas, sp_kind, sp_index, sp_value, direct, tables, alpha, limit, clamp,
+                         order, signals, -1, shut)
+            _inputs(k, u, cmd, mix, driven, exo_kind, exo_index, exo_value, in_limit, signals)
             if refresh:
                 ys[j, :, k] = np.asarray(g(t, x, u, p), dtype=np.float64)
             _store(j, k, x, u, cmd, err, spv, us, cs, es, rs, xs)
             x = _advance(f, t, x, u, p, dt, substeps, method)
+        for i in range(nc):
+            _accumulate(ys[j, meas[i]], rs[j, i], cs[j, i], band, acc[j, i])
+
+
+@njit(cache=True)
+def _accumulate_all(ys, rs, cs, meas, band, acc):
+    """:func:`_accumulate` of every run and loop (the numpy path's)."""
+    for j in range(ys.shape[0]):
+        for i in range(rs.shape[1]):
+            _accumulate(ys[j, meas[i]], rs[j, i], cs[j, i], band, acc[j, i])
 
 
 def _gain_batch(net, gains):
@@ -380,7 +474,8 @@ def _builtin(plant):
 
 
 def _run(net, gains, plan=None):
-    """Arrays of every run of the ``(R, nc, 3)`` gain batch."""
+    """Arrays of every run of the ``(R, nc, 3)`` gain batch, and each loop's metric
+    accumulators ``(R, nc, len(ACC))``; the runs on numba's threads."""
     plan = _plan(net) if plan is None else plan
     plant = net.plant
     n = net.steps
@@ -391,6 +486,7 @@ def _run(net, gains, plan=None):
     cs = np.zeros((nruns, nc, n))
     es = np.zeros((nruns, nc, n))
     rs = np.zeros((nruns, nc, n))
+    acc = np.zeros((nruns, nc, len(ACC)))
     x0 = net.initial_state()
     xs = np.zeros((nruns, x0.size, n + 1))
     ctl = (plan.meas, plan.sp_kind, plan.sp_index, plan.sp_value, plan.direct, plan.tables,
@@ -399,18 +495,22 @@ def _run(net, gains, plan=None):
               plan.in_limit, plan.signals)
     method = 0 if net.integrator == "rk4" else 1
     steps = (x0, gains, n, net.h, net.plant_step, net.substeps, method, plan.refresh, ctl,
-             mixing, ys, us, cs, es, rs, xs)
+             mixing, _BAND, ys, us, cs, es, rs, xs, acc)
     empty = np.zeros((0, 0))
     if net.linear:
         lin = plant.sampled(net.plant_step)
-        _kernel(_LTI, np.zeros(0), (lin.a, lin.b, lin.c, lin.d), *steps)
+        run_blocks(_kernel, nruns, 1, (_LTI, np.zeros(0), (lin.a, lin.b, lin.c, lin.d))
+                   + steps)
     elif _builtin(plant) is not None:
-        _kernel(_builtin(plant), np.asarray(plant.params, float), (empty,) * 4, *steps)
+        run_blocks(_kernel, nruns, 1, (_builtin(plant), np.asarray(plant.params, float),
+                                       (empty,) * 4) + steps)
     elif plant.compiled:
-        _user_kernel(plant.rhs, plant.output, np.asarray(plant.params, float), *steps)
+        run_blocks(_user_kernel, nruns, 1, (plant.rhs, plant.output,
+                                            np.asarray(plant.params, float)) + steps)
     else:
         _run_numpy(net, plan, gains, x0, ys, us, cs, es, rs, xs)
-    return ys, us, cs, es, rs, xs
+        _accumulate_all(ys, rs, cs, plan.meas, _BAND, acc)
+    return ys, us, cs, es, rs, xs, acc
 
 
 def _run_numpy(net, plan, gains, x0, ys, us, cs, es, rs, xs):
@@ -459,13 +559,24 @@ def _run_numpy(net, plan, gains, x0, ys, us, cs, es, rs, xs):
                           net.integrator)
 
 
-def _loop_metrics(net, t, ys, cs, rs, j):
+def _loop_metrics(net, acc, rs, ys):
+    """``{loop: {metric: (R,) array}}`` from the kernels' accumulators: each loop's
+    output against its set-point (:func:`tuner.metrics.from_accumulators`)."""
     out = {}
     for i, c in enumerate(net.controllers):
-        y = ys[j, net.output_names.index(c.measures)]
-        r = np.append(rs[j, i], rs[j, i, -1])
-        out[c.name] = compute_metrics(t, y, r, cs[j, i])
+        y0 = ys[:, net.output_names.index(c.measures), 0]
+        out[c.name] = from_accumulators(acc[:, i], net.steps, net.h, rs[:, i, -1], y0)
     return out
+
+
+def _metrics_of(arrays, j):
+    """One run's :class:`~tuner.metrics.Metrics` from the arrays of :func:`_loop_metrics`."""
+    values = {}
+    for name in METRIC_NAMES:
+        v = float(arrays[name][j])
+        values[name] = None if name in ("settling_time", "rise_time") and math.isnan(v) else v
+    return Metrics(**values, settled=bool(arrays["settled"][j]),
+                   diverged=bool(arrays["diverged"][j]))
 
 
 def simulate_network(net: Network, gains: Any = None) -> NetworkResult:
@@ -486,28 +597,37 @@ def simulate_network(net: Network, gains: Any = None) -> NetworkResult:
     batch = _gain_batch(net, gains)
     if batch.shape[0] != 1:
         raise NetworkError("gains: one gain set for simulate_network; use simulate_network_many")
-    ys, us, cs, es, rs, xs = _run(net, batch)
+    ys, us, cs, es, rs, xs, acc = _run(net, batch)
     t = np.arange(net.steps + 1) * net.h
+    arrays = _loop_metrics(net, acc, rs, ys)
     return NetworkResult(
         t=t, y={name: ys[0, i] for i, name in enumerate(net.output_names)},
         u={name: us[0, i] for i, name in enumerate(net.input_names)},
         command={c.name: cs[0, i] for i, c in enumerate(net.controllers)},
         error={c.name: es[0, i] for i, c in enumerate(net.controllers)},
         setpoint={c.name: rs[0, i] for i, c in enumerate(net.controllers)},
-        x=xs[0].T, metrics=_loop_metrics(net, t, ys, cs, rs, 0),
+        x=xs[0].T, metrics={loop: _metrics_of(a, 0) for loop, a in arrays.items()},
         gains={f"{c.name}.{g}": float(batch[0, i, q]) for i, c in enumerate(net.controllers)
                for q, g in enumerate(GAIN_NAMES)})
 
 
 def simulate_network_many(net: Network, gains: Any) -> list:
     """Each loop's metrics for a batch of gain sets ``(R, nc, 3)``: a list of ``R`` dicts
-    ``{loop: Metrics}``, in chunks of 64 runs."""
+    ``{loop: Metrics}`` (:func:`network_metrics` holds them as arrays)."""
+    arrays = network_metrics(net, gains)
+    n = next(iter(next(iter(arrays.values())).values())).shape[0]
+    return [{loop: _metrics_of(a, j) for loop, a in arrays.items()} for j in range(n)]
+
+
+def network_metrics(net: Network, gains: Any) -> dict:
+    """Each loop's metrics for a batch of gain sets ``(R, nc, 3)``, as arrays:
+    ``{loop: {metric: (R,) array, "settled": ..., "diverged": ...}}`` (never-reached
+    times NaN); in chunks of 64 runs, each chunk's runs on numba's threads."""
     batch = _gain_batch(net, gains)
     plan = _plan(net)
-    t = np.arange(net.steps + 1) * net.h
-    out = []
+    parts = []
     for lo in range(0, batch.shape[0], _CHUNK):
-        part = batch[lo:lo + _CHUNK]
-        ys, _, cs, _, rs, _ = _run(net, part, plan)
-        out.extend(_loop_metrics(net, t, ys, cs, rs, j) for j in range(part.shape[0]))
-    return out
+        ys, _, _, _, rs, _, acc = _run(net, batch[lo:lo + _CHUNK], plan)
+        parts.append(_loop_metrics(net, acc, rs, ys))
+    return {loop: {k: np.concatenate([p[loop][k] for p in parts]) for k in parts[0][loop]}
+            for loop in parts[0]}

@@ -605,6 +605,12 @@ class Objective:
             return self.schedule.tables(cols)
         return cols["kp"], cols["ki"], cols["kd"]
 
+    def path_point(self, z):
+        """``(kp, ki, kd)`` of a free vector (a schedule's at its first breakpoint): the
+        engines' path of the best point."""
+        kp, ki, kd = (float(np.ravel(g)[0]) for g in self.full(np.atleast_2d(z)))
+        return kp, ki, kd
+
     def scenario_gains(self, kp, ki, kd, sc):
         """The gains scenario ``sc`` runs, from :meth:`full`'s: a schedule on the
         operating point interpolated at the scenario's (fixed gains of shape ``(n,)``);

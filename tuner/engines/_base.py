@@ -204,7 +204,7 @@ class Tracker:
             self.best_cost = float(ev.cost[i])
             self.best_z = z[i].copy()
             # a schedule's path is that of its first breakpoint's gains
-            kp, ki, kd = (np.ravel(g)[0] for g in self.objective.full(self.best_z))
+            kp, ki, kd = self.objective.path_point(self.best_z)
             self.path.append((self.evaluations, float(kp), float(ki), float(kd)))
         self.trace.append((self.evaluations, self.best_cost))
         if self._progress is not None:
@@ -273,7 +273,9 @@ def _verdict(objective, z, ev, extra):
     from tuner.engines._polish import polish
 
     if not ev.stable[0]:
-        return UNSTABLE, "its answer is " + _instability(objective, z)
+        # an objective of several loops says it itself (tuner.network_objective)
+        words = getattr(objective, "instability", None)
+        return UNSTABLE, "its answer is " + (words(z) if words else _instability(objective, z))
     if not ev.feasible[0]:
         return INFEASIBLE, "its answer violates " + _violations(objective, ev)
     cost = float(ev.cost[0])
