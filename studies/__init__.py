@@ -20,6 +20,7 @@ STUDIES = {
     "plants": "tuner.studies.plants",
     "gain_schedule": "tuner.studies.gain_schedule",
     "cascade": "tuner.studies.cascade",
+    "robot_plane": "tuner.studies.robot_plane",
 }
 
 

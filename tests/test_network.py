@@ -402,3 +402,42 @@ def test_the_kernels_metrics_are_compute_metrics_of_the_stored_run():
                 else:
                     assert a == pytest.approx(b, rel=1e-12, abs=1e-300), (loop, name)
             assert got.w_std == pytest.approx(want.w_std, rel=1e-6, abs=1e-12)
+
+
+# -- hand paths --------------------------------------------------------------------------
+
+def test_hand_paths_are_the_curves_they_name():
+    from tuner.robot_plane import hand_path
+
+    t = np.linspace(0.0, 24.0, 2401)
+    x, y = hand_path("circle", t, start=1.0, radius=0.5, period=12.0)
+    assert np.allclose(np.hypot(x - 1.0, y - 0.5), 0.5, rtol=0, atol=1e-12)
+    assert (x[0], y[0]) == (1.0, 0.0)
+    assert (x[300], y[300]) == (pytest.approx(1.5), pytest.approx(0.5))  # a quarter lap
+    x, y = hand_path("figure_eight", t, start=1.0, radius=0.8, period=12.0)
+    u = x - 1.0  # Gerono's lemniscate of half-width a = 0.8: y^2 = u^2 (1 - u^2/a^2)
+    assert np.allclose(y ** 2, u ** 2 * (1 - u ** 2 / 0.64), rtol=0, atol=1e-12)
+    assert np.max(u) == pytest.approx(0.8) and np.max(y) == pytest.approx(0.4)
+    x, y = hand_path("sidestep", t, start=2.0, speed=0.1, offset=-0.2, at=5.0)
+    assert np.all(y[t < 5.0] == 0.0) and np.all(y[t >= 5.0] == -0.2)
+    assert x[-1] == pytest.approx(2.0 + 0.1 * 24.0)
+    for kw, match in ((dict(kind="spiral"), "kind: unknown path 'spiral'"),
+                      (dict(kind="circle", radius=0.0), "radius: expected a finite number > 0"),
+                      (dict(kind="line", speed=float("nan")), "speed: expected a finite")):
+        with pytest.raises(ValueError, match=match):
+            hand_path(t=t, **kw)
+
+
+def test_a_recorded_path_is_interpolated_and_must_cover_the_run(tmp_path):
+    from tuner.errors import InputError
+    from tuner.robot_plane import read_path
+
+    f = tmp_path / "hand.csv"
+    f.write_text("t,x,y\n0,1.0,0.0\n1,2.0,0.5\n2,2.0,1.5\n")
+    x, y = read_path(f, [0.0, 0.5, 1.5, 2.0])
+    assert list(x) == [1.0, 1.5, 2.0, 2.0] and list(y) == [0.0, 0.25, 1.0, 1.5]
+    with pytest.raises(InputError, match="covers t = 0 .. 2 s; the run needs 0 .. 3 s"):
+        read_path(f, [0.0, 3.0])
+    f.write_text("t,x,z\n0,1,0\n1,2,0\n")
+    with pytest.raises(InputError, match="hand.csv"):
+        read_path(f, [0.0, 1.0])

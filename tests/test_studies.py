@@ -671,3 +671,53 @@ def test_cascade_study_prices_matlabs_pi_as_python_control_does(tmp_path):
     assert _png_ok(outcome.out_dir / "responses.png")
     assert (outcome.out_dir / "table.csv").read_text().count("\n") == 1 + 3 * 2
     assert "Load-disturbance IAE" in (outcome.out_dir / "report.md").read_text()
+
+
+def test_robot_plane_study_tunes_both_loops_and_keeps_the_papers_loop(tmp_path):
+    """configs/robot_plane.yaml, shortened (two paths of 8 s, P and PI, a small auto
+    budget): its numbers are the simulator's at the gains it states, the tuned follower
+    is locally stable while following and neutral at rest (the lateral mode), and the
+    straight-line check is the paper's loop bit for bit."""
+    import yaml
+
+    from tuner.network_analysis import OperatingPoint, stability
+    from tuner.network_sim import simulate_network
+    from tuner.robot_plane import follower, hand_path, read_path
+
+    cfg = yaml.safe_load((ROOT / "configs" / "robot_plane.yaml").read_text())
+    cfg.update(horizon=8.0, structures=["P", "PI"],
+               paths={"sidestep": cfg["paths"]["sidestep"], "recorded": cfg["paths"]["recorded"]},
+               engine={"name": "auto", "samples": 64, "polish": 1, "polish_budget": 30,
+                       "final_budget": 30})
+    path = tmp_path / "robot_plane.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    outcome = run_config(path, tmp_path / "out")
+    doc = outcome.results
+    assert doc["paper_check"]["bit_for_bit"] and doc["paper_check"]["lateral_max"] == 0.0
+    t = np.arange(401) * 0.02
+    hands = {"sidestep": hand_path("sidestep", t, start=1.0, speed=0.2, offset=0.3, at=3.0),
+             "recorded": read_path(ROOT / "configs" / "data" / "hand_path.csv", t)}
+    for d in doc["designs"]:
+        g = d["gains"]
+        if d["structure"] == "P":
+            assert g["distance.ki"] == g["heading.ki"] == g["distance.kd"] == 0.0
+        total = 0.0
+        for name, (hx, hy) in hands.items():
+            net = follower(hx, hy, distance=tuple(g[f"distance.{k}"] for k in ("kp", "ki", "kd")),
+                           heading=tuple(g[f"heading.{k}"] for k in ("kp", "ki", "kd")),
+                           follow=0.3, w_max=20.0, h=0.02, horizon=8.0, dt_kin=0.02)
+            res = simulate_network(net)
+            m = d["evaluation"]["paths"][name]
+            assert res.metrics["distance"].iae == pytest.approx(m["distance"]["iae"], rel=1e-12)
+            assert res.metrics["heading"].iae == pytest.approx(m["heading"]["iae"], rel=1e-12)
+            total += res.metrics["distance"].iae + 0.2 * res.metrics["heading"].iae
+        if d["status"] in ("ok", "suboptimal"):  # feasible: the cost is the IAEs alone
+            assert d["cost"] == pytest.approx(total, rel=1e-9)
+        loc = d["evaluation"]["local_stability"]
+        assert loc["moving"]["stable"] and loc["moving"]["label"].startswith("local")
+        assert loc["at_rest"]["spectral_radius"] == pytest.approx(1.0, abs=1e-9)
+        rest = stability(net, operating_point=OperatingPoint((0, 0, 0), (0, 0, 0.3, 0)))
+        assert rest.spectral_radius == pytest.approx(loc["at_rest"]["spectral_radius"], abs=1e-12)
+    for name in ("paths", "errors"):
+        assert _png_ok(outcome.out_dir / f"{name}.png")
+    assert (outcome.out_dir / "table.csv").read_text().count("\n") == 1 + 2 * 2

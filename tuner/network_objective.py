@@ -152,6 +152,11 @@ class NetworkObjective:
                 raise NetworkError(str(exc).replace(f"constraints.{name}",
                                                     f"constraints.{key}")) from None
         self.constraints = tuple(self.constraints)
+        if not any(self._analysable(s) for s in scs):
+            for key in [c.metric for c in self.constraints if c.frequency_domain] + [
+                    k for k, w in self.weights.items() if w and k.rpartition(".")[2] in _FREQUENCY]:
+                raise NetworkError(f"{key}: margins need a linear plant or a scenario with an "
+                                   "operating point (a nonlinear plant is linearised there)")
         self.fixed = {}
         for key, v in dict(fixed or {}).items():
             if key not in self.parameters:
@@ -230,8 +235,54 @@ class NetworkObjective:
         keys |= {c.metric for c in self.constraints if c.frequency_domain}
         return keys
 
-    def _scenario(self, sc, gains):
-        """Metric arrays ``{"loop.metric": (n,)}``, stability and its excess."""
+    @staticmethod
+    def _analysable(sc):
+        """A scenario whose loops have a stability and margins: a linear plant, or a
+        nonlinear one with an operating point."""
+        return sc.network.linear or sc.operating_point is not None
+
+    @staticmethod
+    def _analysis_key(sc):
+        """What a scenario's stability and margins depend on (not its signals): the
+        scenarios that share it share them."""
+        net = sc.network
+        op = sc.operating_point
+        key = (id(net.plant), net.h, net.plant_step, net.substeps, net.integrator,
+               net.integral, net.derivative, net.controllers,
+               None if op is None else (tuple(op.x), tuple(op.u)))
+        try:
+            hash(key)
+        except TypeError:
+            return id(sc)
+        return key
+
+    def _analysis(self, sc, gains, stable):
+        """Stability, its excess and the frequency metrics of the rows ``stable``."""
+        net = sc.network
+        n = gains.shape[0]
+        ok = np.ones(n, dtype=bool)
+        excess = np.zeros(n)
+        for j in range(n):
+            st = stability(net, gains[j], operating_point=sc.operating_point)
+            ok[j] = st.stable
+            excess[j] = max(st.spectral_radius - 1.0, 0.0)
+        wanted = {}
+        m = {}
+        for key in self._frequency_names():
+            loop, _, name = key.rpartition(".")
+            wanted.setdefault(loop, set()).add(name)
+            m[key] = np.full(n, np.nan)
+        if wanted:
+            for j in np.flatnonzero(ok & stable):
+                values = margin_values(net, gains[j], wanted, operating_point=sc.operating_point)
+                for loop, names in wanted.items():
+                    for name in names:
+                        m[f"{loop}.{name}"][j] = values[loop][name]
+        return ok, excess, m
+
+    def _scenario(self, sc, gains, shared):
+        """Metric arrays ``{"loop.metric": (n,)}``, stability and its excess; ``shared``
+        holds the analyses of this batch by :meth:`_analysis_key`."""
         net = sc.network
         n = gains.shape[0]
         arrays = network_metrics(net, gains)
@@ -239,22 +290,14 @@ class NetworkObjective:
              for name in METRIC_NAMES}
         stable = ~np.logical_or.reduce([arrays[loop]["diverged"] for loop in self.loops])
         excess = np.zeros(n)
-        if net.linear or sc.operating_point is not None:
-            for j in range(n):
-                st = stability(net, gains[j], operating_point=sc.operating_point)
-                stable[j] &= st.stable
-                excess[j] = max(st.spectral_radius - 1.0, 0.0)
-        wanted = {}
-        for key in self._frequency_names():
-            loop, _, name = key.rpartition(".")
-            wanted.setdefault(loop, set()).add(name)
-            m[key] = np.full(n, np.nan)
-        if wanted:
-            for j in np.flatnonzero(stable):
-                values = margin_values(net, gains[j], wanted, operating_point=sc.operating_point)
-                for loop, names in wanted.items():
-                    for name in names:
-                        m[f"{loop}.{name}"][j] = values[loop][name]
+        if self._analysable(sc):
+            key = self._analysis_key(sc)
+            if key not in shared:
+                # margins of every row that may be stable: another scenario's runs differ
+                shared[key] = self._analysis(sc, gains, np.ones(n, dtype=bool))
+            ok, excess, freq = shared[key]
+            stable = stable & ok
+            m.update(freq)
         return m, stable, excess
 
     def evaluate(self, z, screen: bool = False) -> Evaluation:
@@ -265,13 +308,13 @@ class NetworkObjective:
         stable = np.ones(n, dtype=bool)
         violation = np.zeros(n)
         slack = np.full((n, len(self.constraints)), np.inf)
-        costs, metrics = {}, {}
+        costs, metrics, shared = {}, {}, {}
         for sc in self.scenarios:
-            m, ok, excess = self._scenario(sc, gains)
+            m, ok, excess = self._scenario(sc, gains, shared)
             cost = np.zeros(n)
             for key, w in self.weights.items():
-                if not w:
-                    continue
+                if not w or key not in m:
+                    continue  # a margin of a scenario without a linearisation
                 value = m[key]
                 if key.endswith(".settling_time"):
                     value = np.where(np.isnan(value), sc.network.horizon, value)
@@ -280,6 +323,8 @@ class NetworkObjective:
             cost = np.where(np.isfinite(cost), cost, UNSTABLE_PENALTY)
             part = np.zeros(n)
             for i, c in enumerate(self.constraints):
+                if c.frequency_domain and not self._analysable(sc):
+                    continue  # a loop without a linearisation here: the others bound it
                 values = m[c.metric]
                 if c.name in ("settling_time", "rise_time"):
                     values = np.where(np.isnan(values), sc.network.horizon, values)

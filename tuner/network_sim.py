@@ -24,9 +24,10 @@ from numba import njit
 from tuner._threads import run_blocks
 from tuner.metrics import ACC, METRIC_NAMES, Metrics, from_accumulators
 from tuner.models.actuator import saturate
-from tuner.models.kinematics import follower_outputs, follower_rates
+from tuner.models.kinematics import (bearing, diff_drive_rates, follower_outputs, follower_rates,
+                                     hand_in_robot_frame)
 from tuner.network import GAIN_NAMES, Network, NetworkError, feedthrough
-from tuner.nonlinear import _advance, advance_numpy, rk4_update
+from tuner.nonlinear import _advance, advance_numpy
 from tuner.numerics import filter_coefficient, stencil_table
 
 __all__ = ["NetworkResult", "network_metrics", "simulate_network", "simulate_network_many"]
@@ -266,27 +267,48 @@ def _store(j, k, x, u, cmd, err, spv, us, cs, es, rs, xs):
 
 
 @njit(cache=True, inline="always")
-def _builtin_rates(kind, t, x, u, p):
-    return follower_rates(t, x, u, p)
+def _follower_step(x, u, p, dt, substeps, method, out):
+    """The follower's pose over one step ``dt`` with the wheels held, into ``out``:
+    :func:`tuner.nonlinear._advance` of :func:`~tuner.models.kinematics.follower_rates`
+    on scalars (its rates read the heading only), the same operations in the same
+    order (RK4 stage by stage, or forward Euler), without an array per stage."""
+    r, b = p[0], p[1]
+    w_r, w_l = u[0], u[1]
+    px, py, th = x[0], x[1], x[2]
+    h = dt / substeps
+    for _ in range(substeps):
+        a0, a1, a2 = diff_drive_rates(th, w_r, w_l, r, b)
+        if method == 1:
+            px, py, th = px + a0 * h, py + a1 * h, th + a2 * h
+            continue
+        b0, b1, b2 = diff_drive_rates(th + (0.5 * h) * a2, w_r, w_l, r, b)
+        c0, c1, c2 = diff_drive_rates(th + (0.5 * h) * b2, w_r, w_l, r, b)
+        d0, d1, d2 = diff_drive_rates(th + h * c2, w_r, w_l, r, b)
+        px = px + (h / 6.0) * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
+        py = py + (h / 6.0) * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
+        th = th + (h / 6.0) * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
+    out[0], out[1], out[2] = px, py, th
+
+
+@njit(cache=True, inline="always")
+def _follower_output(x, u, ys, j, k):
+    """:func:`~tuner.models.kinematics.follower_outputs` into ``ys[j, :, k]``."""
+    ahead, left = hand_in_robot_frame(x[0], x[1], x[2], u[2], u[3])
+    ys[j, 0, k] = ahead
+    ys[j, 1, k] = bearing(ahead, left)
+    ys[j, 2, k] = x[0]
+    ys[j, 3, k] = x[1]
+    ys[j, 4, k] = x[2]
 
 
 @njit(cache=True)
 def _builtin_advance(kind, t, x, u, p, lin, dt, substeps, method):
-    """:func:`tuner.nonlinear._advance` for the built-in models, which it calls by name."""
+    """One plant step of a built-in model (the analysis' Jacobians)."""
     if kind == _LTI:
         return _matvec(lin[0], x) + _matvec(lin[1], u)
-    h = dt / substeps
-    for i in range(substeps):
-        ti = t + i * h
-        k1 = _builtin_rates(kind, ti, x, u, p)
-        if method == 1:
-            x = x + k1 * h
-            continue
-        k2 = _builtin_rates(kind, ti + 0.5 * h, x + (0.5 * h) * k1, u, p)
-        k3 = _builtin_rates(kind, ti + 0.5 * h, x + (0.5 * h) * k2, u, p)
-        k4 = _builtin_rates(kind, ti + h, x + h * k3, u, p)
-        x = rk4_update(x, h, k1, k2, k3, k4)
-    return x
+    out = np.empty(3)
+    _follower_step(x, u, p, dt, substeps, method, out)
+    return out
 
 
 @njit(cache=True, inline="always")
@@ -380,12 +402,11 @@ def _kernel(j0, j1, kind, p, lin, x0, gains, n, h, dt, substeps, method, refresh
         u, cmd, err, spv = np.zeros(nu), np.zeros(nc), np.zeros(nc), np.zeros(nc)
         shut = np.zeros(2)  # no loop opened
         for k in range(n + 1):
-            t = k * h
             _exogenous(k, u, driven, exo_kind, exo_index, exo_value, signals)
             if kind == _LTI:
                 _lti_output(c, d, x, u, ys, j, k)
             else:
-                ys[j, :, k] = follower_outputs(t, x, u, p)
+                _follower_output(x, u, ys, j, k)
             if k == n:
                 xs[j, :, k] = x
                 break
@@ -396,13 +417,13 @@ def _kernel(j0, j1, kind, p, lin, x0, gains, n, h, dt, substeps, method, refresh
                 if kind == _LTI:
                     _lti_output(c, d, x, u, ys, j, k)
                 else:
-                    ys[j, :, k] = follower_outputs(t, x, u, p)
+                    _follower_output(x, u, ys, j, k)
             _store(j, k, x, u, cmd, err, spv, us, cs, es, rs, xs)
             if kind == _LTI:
                 _lti_advance(a, b, x, u, xn)
-                x, xn = xn, x
             else:
-                x = _builtin_advance(kind, t, x, u, p, lin, dt, substeps, method)
+                _follower_step(x, u, p, dt, substeps, method, xn)
+            x, xn = xn, x
         for i in range(nc):
             _accumulate(ys[j, meas[i]], rs[j, i], cs[j, i], band, acc[j, i])
 

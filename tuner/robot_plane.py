@@ -16,14 +16,20 @@ the paper's kinematic step ``dt_kin = 2h``; see tests/test_network.py).
 """
 
 import math
+import os
 from typing import Any
+
+import numpy as np
 
 from tuner.defaults import TRACK_HALF_WIDTH, WHEEL_RADIUS
 from tuner.models.kinematics import follower_outputs, follower_rates
 from tuner.network import Controller, Network
 from tuner.nonlinear import NonlinearPlant, nonlinear_plant
 
-__all__ = ["INPUTS", "OUTPUTS", "follower", "robot_plant"]
+__all__ = ["INPUTS", "OUTPUTS", "PATHS", "follower", "hand_path", "read_path", "robot_plant"]
+
+#: The hand's paths :func:`hand_path` draws, and the file form (:func:`read_path`).
+PATHS = ("line", "sidestep", "circle", "figure_eight", "csv")
 
 #: The plant's inputs and outputs, by name.
 INPUTS = ("w_r", "w_l", "hand_x", "hand_y")
@@ -90,3 +96,83 @@ def follower(hand_x: Any, hand_y: Any, *, distance: tuple = (0.0, 0.0, 0.0),
     return Network(plant, loops, signals={"hand_x": hand_x, "hand_y": hand_y},
                    inputs={"hand_x": "hand_x", "hand_y": "hand_y"}, input_limits=limits,
                    **network)
+
+
+def _positive(key, value, zero=False):
+    ok = isinstance(value, (int, float)) and math.isfinite(value) and (
+        value >= 0 if zero else value > 0)
+    if not ok:
+        raise ValueError(f"{key}: expected a finite number {'>= 0' if zero else '> 0'} "
+                         f"(got {value!r})")
+    return float(value)
+
+
+def hand_path(kind: str, t: Any, *, start: float = 1.0, speed: float = 0.2,
+              offset: float = 0.3, at: float = 3.0, radius: float = 0.8,
+              period: float = 12.0) -> tuple:
+    """The hand's position ``(hand_x, hand_y)`` at the times ``t``; it starts ``start``
+    metres ahead of a robot at the origin facing +x.
+
+    Parameters
+    ----------
+    kind : {"line", "sidestep", "circle", "figure_eight"}
+        ``line``: straight ahead at ``speed``; ``sidestep``: the same, stepping
+        ``offset`` to the left at time ``at``; ``circle``: a circle of ``radius`` once
+        per ``period``, leaving along +x and turning left; ``figure_eight``: a
+        figure-eight (a Gerono lemniscate) of half-width ``radius`` once per ``period``.
+    t : array_like
+        Sample times (s).
+
+    Returns
+    -------
+    (ndarray, ndarray)
+
+    Examples
+    --------
+    >>> x, y = hand_path("circle", [0.0, 3.0], start=1.0, radius=0.5, period=12.0)
+    >>> [round(float(v), 6) for v in (x[1], y[1])]
+    [1.5, 0.5]
+    """
+    t = np.asarray(t, dtype=float)
+    start = float(start)
+    if not math.isfinite(start):
+        raise ValueError(f"start: expected a finite distance (got {start!r})")
+    zero = np.zeros_like(t)
+    if kind == "line":
+        return start + _positive("speed", speed, zero=True) * t, zero
+    if kind == "sidestep":
+        x = start + _positive("speed", speed, zero=True) * t
+        if not (isinstance(offset, (int, float)) and math.isfinite(offset)):
+            raise ValueError(f"offset: expected a finite distance (got {offset!r})")
+        return x, np.where(t >= _positive("at", at, zero=True), float(offset), 0.0)
+    phase = 2.0 * np.pi * t / _positive("period", period)
+    r = _positive("radius", radius)
+    if kind == "circle":
+        return start + r * np.sin(phase), r * (1.0 - np.cos(phase))
+    if kind == "figure_eight":
+        return start + r * np.sin(phase), 0.5 * r * np.sin(2.0 * phase)
+    raise ValueError(f"kind: unknown path {kind!r}; expected one of {', '.join(PATHS)}")
+
+
+def read_path(path: str | os.PathLike[str], t: Any) -> tuple:
+    """A recorded hand path (a CSV of columns ``t,x,y``, checked as logs are) at the
+    times ``t``, interpolated linearly; it must cover them.
+
+    Raises
+    ------
+    tuner.errors.InputError
+        One line naming the file and the problem.
+    """
+    from tuner.errors import InputError
+    from tuner.logs import read_columns
+
+    cols, _ = read_columns(path, ("t", "x", "y"), what="a hand path")
+    tt = cols["t"]
+    if tt.size < 2 or np.any(np.diff(tt) <= 0):
+        raise InputError(f"{path}: column t: times must increase (at least two rows)")
+    t = np.asarray(t, dtype=float)
+    if t[0] < tt[0] or t[-1] > tt[-1]:
+        raise InputError(f"{path}: the path covers t = {tt[0]:g} .. {tt[-1]:g} s; the run "
+                         f"needs {t[0]:g} .. {t[-1]:g} s")
+    return np.interp(t, tt, cols["x"]), np.interp(t, tt, cols["y"])
+
