@@ -21,6 +21,7 @@ STUDIES = {
     "gain_schedule": "tuner.studies.gain_schedule",
     "cascade": "tuner.studies.cascade",
     "robot_plane": "tuner.studies.robot_plane",
+    "network": "tuner.studies.network",
 }
 
 

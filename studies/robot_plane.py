@@ -138,7 +138,7 @@ class RobotPlaneConfig(Strict):
         from tuner.network_objective import ENGINES
 
         if value.name not in ENGINES:
-            raise ValueError(f"engine.name: {value.name!r} does not tune several loops "
+            raise ValueError(f"name: {value.name!r} does not tune several loops "
                              f"jointly; expected one of {', '.join(ENGINES)}")
         return value
 

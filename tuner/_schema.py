@@ -147,7 +147,8 @@ def format_error(err, drop=(), model=None):
     if kind not in ("missing", "union_tag_not_found") and "input" in err and not isinstance(
             err["input"], (dict, BaseModel)):
         got = f" (got {plain(err['input'])!r})"
-    return f"{_loc(loc) or '<top>'}: {msg}{got}"
+    # a whole-config check names its keys itself (a network's "controller 'outer': ...")
+    return f"{_loc(loc)}: {msg}{got}" if _loc(loc) else f"{msg}{got}"
 
 
 def parse(model, values):

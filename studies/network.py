@@ -1,0 +1,293 @@
+"""Study ``network``: several PID loops around one plant, described in YAML and tuned jointly.
+
+The config gives the plant (:mod:`tuner.network_config`: linear blocks joined by name
+as python-control's ``interconnect`` joins them, a Python function named by import
+path, or the paper's robot in the plane), the controllers (each measuring an output,
+its set-point a signal or another controller, driving plant inputs), the network's
+settings, and scenarios: the signals and undriven inputs of each run
+(:func:`tuner.signals.signal_values`: numbers, steps, ramps, sines, CSV columns), its
+weight and, for a nonlinear plant, the operating point its local stability and margins
+are taken about. The objective (:class:`tuner.network_objective.NetworkObjective`)
+weighs and bounds metrics per loop, ``"loop.metric"``; every ``"loop.kp|ki|kd"`` not
+fixed is tuned, within its bounds, by the engine (auto, nelder-mead or optuna).
+
+Run with ``tuner run CONFIG``. Outputs: ``results.json`` (the gains, the engine's
+status and message, every loop's metrics per scenario, the stability and margins),
+``table.csv``, ``responses.png`` (each scenario's measured outputs against their
+set-points) and ``report.md``. ``configs/network_cascade.yaml`` is an example.
+"""
+
+import sys
+import time
+from pathlib import Path
+from typing import Annotated, Any, Literal, Optional, Union
+
+import numpy as np
+from pydantic import Discriminator, Field, PrivateAttr, Tag, field_validator, model_validator
+
+from tuner._schema import Finite, NonNegative, Positive, PositiveInt, Range, Seed, Strict
+from tuner.config import EngineSchema, validate_config
+from tuner.io import default_out_dir, output_folder, write_json, write_text
+from tuner.network_config import (ControllerSchema, FunctionPlantSchema, LinearPlantSchema,
+                                  RobotPlantSchema)
+from tuner.study import StudyOutcome, provenance
+
+__all__ = ["NetworkConfig", "build", "load", "run"]
+
+
+def _plant_kind(value):
+    for cls, key in ((LinearPlantSchema, "blocks"), (FunctionPlantSchema, "function"),
+                     (RobotPlantSchema, "robot")):
+        if isinstance(value, cls):
+            return key
+    if isinstance(value, dict):
+        for key in ("blocks", "function", "robot"):
+            if key in value:
+                return key
+    return None
+
+
+_Plant = Annotated[Union[Annotated[LinearPlantSchema, Tag("blocks")],
+                         Annotated[FunctionPlantSchema, Tag("function")],
+                         Annotated[RobotPlantSchema, Tag("robot")]],
+                   Discriminator(_plant_kind, custom_error_type="plant_kind",
+                                 custom_error_message="give blocks (linear), function (nonlinear) "
+                                                      "or robot")]
+
+
+class SettingsSchema(Strict):
+    """The network's settings shared by every scenario (:class:`tuner.network.Network`)."""
+
+    h: Positive = Field(0.01, description="Controller step (s).")
+    horizon: Positive = Field(30.0, description="Length of each scenario (s).")
+    dt_kin: Optional[Positive] = Field(None, description="Plant step per sample (default h).")
+    integral: Literal["rectangle", "trapezoid", "simpson", "simpson-paper"] = Field(
+        "trapezoid", description="The controllers' integral rule unless they name theirs.")
+    derivative: Literal["backward1", "backward2", "backward3"] = Field(
+        "backward3", description="The controllers' derivative rule unless they name theirs.")
+    start: Literal["at-rest", "running"] = Field("running", description="Controller start-up.")
+    integrator: Literal["rk4", "euler"] = Field("rk4", description="Nonlinear plants.")
+    substeps: PositiveInt = Field(4, description="Integrator steps per plant step.")
+    input_limits: dict[str, Positive] = Field(default_factory=dict, description=(
+        "|u| <= limit of plant inputs after the mixing."))
+
+
+class OperatingPointSchema(Strict):
+    x: list[Finite] = Field(description="Plant state.")
+    u: list[Finite] = Field(description="Plant inputs.")
+
+
+class ScenarioSchema(Strict):
+    """One run: its signals, the undriven inputs, its weight."""
+
+    weight: NonNegative = Field(1.0, description="Weight of the scenario's cost.")
+    signals: dict[str, Any] = Field(default_factory=dict, description=(
+        "Named signals: a number, or {step|ramp|sine|csv: {...}} (tuner.signals)."))
+    inputs: dict[str, Union[str, Finite]] = Field(default_factory=dict, description=(
+        "Plant inputs no controller drives: a signal's name or a number."))
+    operating_point: Optional[OperatingPointSchema] = Field(None, description=(
+        "Nonlinear plants: the point of the local stability and margins."))
+
+
+class NetworkConfig(Strict):
+    """Config of the ``network`` study."""
+
+    study: Literal["network"] = Field(description="Must be 'network'.")
+    name: Optional[str] = Field(None, description="Study name (default: the file name).")
+    seed: Seed = Field(0, description="Seed of the engine.")
+    plant: _Plant = Field(description="The plant (tuner.network_config).")
+    controllers: Annotated[list[ControllerSchema], Field(min_length=1)] = Field(
+        description="The PID loops, each with its name.")
+    settings: SettingsSchema = Field(default_factory=SettingsSchema, description=(
+        "The network's settings."))
+    scenarios: Annotated[dict[str, ScenarioSchema], Field(min_length=1)] = Field(
+        description="The runs the gains must handle, by name.")
+    weights: dict[str, NonNegative] = Field(description="Weights, as loop.metric: w.")
+    constraints: dict[str, dict[Literal["min", "max"], Finite]] = Field(
+        default_factory=dict, description="Bounds, as loop.metric: {min: ..., max: ...}.")
+    bounds: dict[str, Range] = Field(description=(
+        "[low, high] of every tuned parameter (loop.kp, loop.ki, loop.kd)."))
+    fixed: dict[str, Finite] = Field(default_factory=dict, description=(
+        "Parameters held (loop.kd: 0 for a PI)."))
+    engine: EngineSchema = Field(description="auto, nelder-mead or optuna.")
+    _built: Any = PrivateAttr(None)
+
+    @field_validator("engine")
+    @classmethod
+    def _joint(cls, value):
+        from tuner.network_objective import ENGINES
+
+        if value.name not in ENGINES:
+            raise ValueError(f"name: {value.name!r} does not tune several loops "
+                             f"jointly; expected one of {', '.join(ENGINES)}")
+        return value
+
+    @model_validator(mode="after")
+    def _buildable(self):
+        # the network and the objective check names and connections: one line each
+        self._built = build(self)
+        return self
+
+
+def build(cfg):
+    """``(objective, {scenario: Network})`` of a validated config."""
+    from tuner.network import Network
+    from tuner.network_analysis import OperatingPoint
+    from tuner.network_objective import NetworkObjective, NetworkScenario
+    from tuner.signals import signal_values
+
+    plant = cfg.plant.system()
+    controllers = [c.controller() for c in cfg.controllers]
+    s = cfg.settings
+    n = int(round(s.horizon / s.h))
+    t = np.arange(n + 1) * s.h
+    nets, scenarios = {}, []
+    for name, sc in cfg.scenarios.items():
+        signals = {key: signal_values(spec, t, f"scenarios.{name}.signals.{key}")
+                   for key, spec in sc.signals.items()}
+        net = Network(plant, controllers, signals=signals, inputs=dict(sc.inputs),
+                      input_limits=dict(s.input_limits), h=s.h, horizon=s.horizon,
+                      dt_kin=s.dt_kin, integral=s.integral, derivative=s.derivative,
+                      start=s.start, integrator=s.integrator, substeps=s.substeps)
+        op = None if sc.operating_point is None else OperatingPoint(
+            tuple(sc.operating_point.x), tuple(sc.operating_point.u))
+        nets[name] = net
+        scenarios.append(NetworkScenario(name, net, sc.weight, op))
+    objective = NetworkObjective(scenarios, weights=cfg.weights, constraints=cfg.constraints,
+                                 bounds={k: tuple(v) for k, v in cfg.bounds.items()},
+                                 fixed=cfg.fixed)
+    return objective, nets
+
+
+def load(path):
+    """Validate a config; returns ``(config, objective, {scenario: Network})``."""
+    cfg = validate_config(NetworkConfig, path)
+    objective, nets = cfg._built
+    return cfg, objective, nets
+
+
+def _evaluate(objective, gains):
+    """Per scenario every loop's metrics, the stability and (where defined) the margins."""
+    from tuner.network_analysis import loop_margins, stability
+    from tuner.network_sim import simulate_network
+
+    out = {}
+    for sc in objective.scenarios:
+        res = simulate_network(sc.network, gains)
+        row = {"metrics": {loop: m.to_dict() for loop, m in res.metrics.items()}}
+        if sc.network.linear or sc.operating_point is not None:
+            st = stability(sc.network, gains, operating_point=sc.operating_point)
+            row["stability"] = {"spectral_radius": st.spectral_radius, "stable": st.stable,
+                                "label": st.label}
+            try:
+                row["margins"] = ({loop: m.to_dict() for loop, m in loop_margins(
+                    sc.network, gains, operating_point=sc.operating_point).items()}
+                    if st.stable else {})
+            except ValueError as exc:  # a period-2 rule has no margins
+                row["margins"] = {"error": str(exc)}
+        out[sc.name] = row
+    return out
+
+
+def conclusions(doc):
+    """The report's conclusions, from the numbers in ``doc``."""
+    out = [f"{doc['engine']} tuned {', '.join(doc['tuned'])} jointly: status {doc['status']} "
+           f"({doc['message']}); cost {doc['cost']:.6g}."]
+    for name, row in doc["scenarios"].items():
+        parts = [f"{loop} IAE {m['iae']:.4g}" for loop, m in row["metrics"].items()]
+        st = row.get("stability")
+        if st:
+            parts.append(f"spectral radius {st['spectral_radius']:.6g} ({st['label']})")
+        for loop, m in row.get("margins", {}).items():
+            if loop != "error":
+                parts.append(f"{loop} Ms {m['ms']:.4g}")
+        out.append(f"{name}: " + ", ".join(parts) + ".")
+    return out
+
+
+def _report(doc):
+    L = [f"# Network study ({doc['config']['name']})", "",
+         f"Loops: {', '.join(doc['loops'])}. Wall time {doc['wall_time_s']:.1f} s.", "",
+         "## Conclusions", ""] + [f"- {c}" for c in doc["conclusions"]]
+    L += ["", "## Gains", "", "| parameter | value | tuned |", "|---|---|---|"]
+    for k, v in doc["gains"].items():
+        L.append(f"| {k} | {v:.6g} | {'yes' if k in doc['tuned'] else 'fixed'} |")
+    L += ["", "## Metrics", "", "| scenario | loop | IAE | overshoot (%) | settling (s) | "
+          "peak command |", "|---|---|---|---|---|---|"]
+    for name, row in doc["scenarios"].items():
+        for loop, m in row["metrics"].items():
+            settle = "—" if m["settling_time"] is None else f"{m['settling_time']:.3g}"
+            L.append(f"| {name} | {loop} | {m['iae']:.4g} | {m['overshoot']:.3g} | {settle} | "
+                     f"{m['peak_w']:.3g} |")
+    L += ["", "![responses](responses.png)", ""]
+    return "\n".join(L)
+
+
+def _table(doc):
+    import csv
+    import io
+
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["scenario", "loop", "iae", "overshoot", "settling_time", "peak_w"])
+    for name, row in doc["scenarios"].items():
+        for loop, m in row["metrics"].items():
+            w.writerow([name, loop, repr(m["iae"]), repr(m["overshoot"]),
+                        repr(m["settling_time"]), repr(m["peak_w"])])
+    return buf.getvalue()
+
+
+def _plots(objective, gains, out):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from tuner.network_sim import simulate_network
+    from tuner.plots import save_figure
+
+    scs = objective.scenarios
+    loops = objective.loops
+    fig, axes = plt.subplots(len(loops), len(scs), figsize=(3.6 * len(scs), 2.6 * len(loops)),
+                             dpi=110, squeeze=False, sharex=True)
+    for col, sc in enumerate(scs):
+        res = simulate_network(sc.network, gains)
+        for row, c in enumerate(sc.network.controllers):
+            ax = axes[row, col]
+            ax.plot(res.t, res.y[c.measures], label=c.measures)
+            ax.plot(res.t[:-1], res.setpoint[c.name], "k:", lw=0.8, label="set-point")
+            ax.set_title(f"{sc.name}: {c.name}", fontsize=8)
+            ax.legend(fontsize=7)
+        axes[-1, col].set_xlabel("t (s)")
+    fig.tight_layout()
+    save_figure(fig, out / "responses.png", force=True)
+
+
+def run(path, out_dir=None, *, resume=False, workers=1, force=False, progress=None):
+    """Run the study in config ``path``; see the module docstring. ``resume`` and
+    ``workers`` are accepted for the common interface (the engine runs again)."""
+    cfg, objective, _ = load(path)
+    out = Path(out_dir) if out_dir is not None else default_out_dir(cfg.name)
+    t0 = time.perf_counter()
+    with output_folder(out, force=force, resume=resume):
+        engine = cfg.engine.to_engine(seed=cfg.seed)
+        report = None if progress is None else (lambda n, c: progress("network", n, c))
+        res = engine.tune(objective, progress=report)
+        doc = {"study": "network", **provenance(cfg, path), "loops": list(objective.loops),
+               "tuned": list(objective.free), "gains": res.gains, "cost": res.cost,
+               "status": res.status, "message": res.message, "engine": res.engine,
+               "evaluations": res.evaluations, "objective": objective.describe(),
+               "scenarios": _evaluate(objective, res.gains)}
+        doc["conclusions"] = conclusions(doc)
+        doc["wall_time_s"] = time.perf_counter() - t0
+        write_text(out / "table.csv", _table(doc), force=True)
+        _plots(objective, res.gains, out)
+        write_text(out / "report.md", _report(doc), force=True)
+        write_json(out / "results.json", doc, force=True)
+    return StudyOutcome(out_dir=out, results=doc)
+
+
+if __name__ == "__main__":
+    from tuner.cli import script_main
+
+    sys.exit(script_main(run, __doc__))
