@@ -146,3 +146,21 @@ def test_an_unstable_point_is_priced_and_said_unstable():
     words = obj.instability(z[0])
     assert "spectral radius" in words and "exact" in words
     assert math.isfinite(obj(z[0]))
+
+
+def test_an_engine_that_tunes_one_loop_refuses_a_network_in_one_line():
+    """Every engine of the registry either tunes a network jointly (and is listed in
+    ENGINES, from its own declaration) or refuses one with a TypeError naming those that
+    do, before any work (no KeyError from inside)."""
+    from tuner.engines import ENGINES as REGISTRY
+
+    obj = _cascade_objective()
+    assert set(ENGINES) == {n for n, cls in REGISTRY.items() if cls.tunes_networks}
+    for name, cls in REGISTRY.items():
+        if cls.tunes_networks:
+            continue
+        engine = object.__new__(cls)  # the check comes before the engine's own settings
+        engine.name = name
+        with pytest.raises(TypeError, match=f"{name}: tunes one loop; the loops of a network "
+                                            f"are tuned jointly by {', '.join(ENGINES)}"):
+            engine.tune(obj)

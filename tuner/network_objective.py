@@ -27,6 +27,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from tuner._checks import did_you_mean
+from tuner.engines import ENGINES as _REGISTRY
 from tuner.metrics import CONSTRAINABLE, METRIC_NAMES
 from tuner.network import GAIN_NAMES, Network, NetworkError
 from tuner.network_analysis import OperatingPoint, margin_values, stability
@@ -35,8 +36,9 @@ from tuner.objective import CONSTRAINT_PENALTY, UNSTABLE_PENALTY, Constraint, Ev
 
 __all__ = ["ENGINES", "LoopConstraint", "NetworkObjective", "NetworkScenario"]
 
-#: Engines that tune a network's gains jointly (the black-box ones).
-ENGINES = ("nelder-mead", "optuna", "auto")
+#: Engines that tune a network's gains jointly (those of the registry that declare
+#: ``tunes_networks``: the black-box ones).
+ENGINES = tuple(name for name, cls in _REGISTRY.items() if cls.tunes_networks)
 #: Metrics of the loop opened at its controller (the rest are the simulation's).
 _FREQUENCY = ("gain_margin", "phase_margin", "ms", "mt")
 _WEIGHTED = tuple(m for m in METRIC_NAMES if m != "saturation") + ("ms", "mt")

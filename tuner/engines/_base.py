@@ -75,6 +75,27 @@ class Engine(abc.ABC):
     config_defaults = {}
     config_types = {}
     scratch_settings = {}
+    #: Whether the engine tunes several loops jointly (a
+    #: :class:`~tuner.network_objective.NetworkObjective`); the others refuse one.
+    tunes_networks = False
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        tune = cls.__dict__.get("tune")
+        if tune is None or cls.tunes_networks or getattr(tune, "_checks_networks", False):
+            return
+
+        @functools.wraps(tune)
+        def checked(self, objective, progress=None):
+            if getattr(objective, "loops", None) is not None:
+                from tuner.network_objective import ENGINES
+
+                raise TypeError(f"{self.name}: tunes one loop; the loops of a network are "
+                                f"tuned jointly by {', '.join(ENGINES)}")
+            return tune(self, objective, progress)
+
+        checked._checks_networks = True
+        cls.tune = checked
 
     def __init__(self, **settings):
         self.config = parse(self.Settings, settings)

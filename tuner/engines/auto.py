@@ -70,6 +70,7 @@ class AutoEngine(Engine):
     ('ok', True, True)
     """
 
+    tunes_networks = True
     name = "auto"
     Settings = AutoSettings
 

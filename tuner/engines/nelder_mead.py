@@ -28,6 +28,7 @@ class NelderMead(Engine):
     ``fatol``, ``seed``, ``start``).
     """
 
+    tunes_networks = True
     name = "nelder-mead"
     Settings = NelderMeadSettings
 

@@ -175,6 +175,7 @@ class OptunaEngine(Engine):
     the priced cost only, and the best trial is the best feasible one.
     """
 
+    tunes_networks = True
     name = "optuna"
     Settings = OptunaSettings
     # the run supplies these (its folder, its name, the command line)
