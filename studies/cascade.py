@@ -34,7 +34,7 @@ from typing import Annotated, Any, Literal, Optional
 from pydantic import Field, field_validator
 
 from tuner._schema import Positive, Range, Seed, Strict
-from tuner.config import EngineSchema, validate_config
+from tuner.config import NetworkEngineSchema, validate_config
 from tuner.io import default_out_dir, output_folder, write_json, write_text
 from tuner.study import StudyOutcome, provenance
 
@@ -93,7 +93,7 @@ class CascadeConfig(Strict):
         "Largest outer-loop Ms of the tuned designs; null: MATLAB's design's."))
     inner_ms_max: Positive = Field(1.5, description="Largest inner-loop Ms of the cascade.")
     bounds: CascadeBounds = Field(description="Bounds of the tuned gains.")
-    engine: EngineSchema = Field(description=(
+    engine: NetworkEngineSchema = Field(description=(
         "The engine of both tuned designs: auto, nelder-mead or optuna (those that tune a "
         "network's gains jointly)."))
 
@@ -107,15 +107,6 @@ class CascadeConfig(Strict):
             raise ValueError(f"{info.field_name}.delay: not supported in a cascade")
         return value
 
-    @field_validator("engine")
-    @classmethod
-    def _joint(cls, value):
-        from tuner.network_objective import ENGINES
-
-        if value.name not in ENGINES:
-            raise ValueError(f"name: {value.name!r} does not tune several loops "
-                             f"jointly; expected one of {', '.join(ENGINES)}")
-        return value
 
 
 def load(path):

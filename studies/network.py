@@ -23,10 +23,10 @@ from pathlib import Path
 from typing import Annotated, Any, Literal, Optional, Union
 
 import numpy as np
-from pydantic import Discriminator, Field, PrivateAttr, Tag, field_validator, model_validator
+from pydantic import Discriminator, Field, PrivateAttr, Tag, model_validator
 
 from tuner._schema import Finite, NonNegative, Positive, PositiveInt, Range, Seed, Strict
-from tuner.config import EngineSchema, validate_config
+from tuner.config import NetworkEngineSchema, validate_config
 from tuner.io import default_out_dir, output_folder, write_json, write_text
 from tuner.network_config import (ControllerSchema, FunctionPlantSchema, LinearPlantSchema,
                                   RobotPlantSchema)
@@ -109,18 +109,9 @@ class NetworkConfig(Strict):
         "[low, high] of every tuned parameter (loop.kp, loop.ki, loop.kd)."))
     fixed: dict[str, Finite] = Field(default_factory=dict, description=(
         "Parameters held (loop.kd: 0 for a PI)."))
-    engine: EngineSchema = Field(description="auto, nelder-mead or optuna.")
+    engine: NetworkEngineSchema = Field(description="auto, nelder-mead or optuna.")
     _built: Any = PrivateAttr(None)
 
-    @field_validator("engine")
-    @classmethod
-    def _joint(cls, value):
-        from tuner.network_objective import ENGINES
-
-        if value.name not in ENGINES:
-            raise ValueError(f"name: {value.name!r} does not tune several loops "
-                             f"jointly; expected one of {', '.join(ENGINES)}")
-        return value
 
     @model_validator(mode="after")
     def _buildable(self):

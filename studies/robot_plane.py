@@ -37,10 +37,10 @@ from pathlib import Path
 from typing import Annotated, Literal, Optional
 
 import numpy as np
-from pydantic import Field, field_validator, model_validator
+from pydantic import Field, model_validator
 
 from tuner._schema import NonNegative, Positive, PositiveInt, Range, Seed, Strict
-from tuner.config import EngineSchema, validate_config
+from tuner.config import NetworkEngineSchema, validate_config
 from tuner.defaults import TRACK_HALF_WIDTH, WHEEL_RADIUS
 from tuner.io import default_out_dir, output_folder, write_json, write_text
 from tuner.study import StudyOutcome, provenance
@@ -128,19 +128,10 @@ class RobotPlaneConfig(Strict):
             "(local), the others the paths' (tuner.network_objective)."))
     operating_speed: NonNegative = Field(0.2, description=(
         "Speed (m/s) of the steady following the local stability is computed about."))
-    engine: EngineSchema = Field(description=(
+    engine: NetworkEngineSchema = Field(description=(
         "The engine of every structure: auto, nelder-mead or optuna (those that tune a "
         "network's gains jointly)."))
 
-    @field_validator("engine")
-    @classmethod
-    def _joint(cls, value):
-        from tuner.network_objective import ENGINES
-
-        if value.name not in ENGINES:
-            raise ValueError(f"name: {value.name!r} does not tune several loops "
-                             f"jointly; expected one of {', '.join(ENGINES)}")
-        return value
 
     @model_validator(mode="after")
     def _complete(self):

@@ -483,6 +483,19 @@ ENGINE_NAMES = tuple(ENGINE_ENTRIES)
 EngineSchema = Annotated[Union[tuple(ENGINE_ENTRIES.values())], Field(discriminator="name")]
 
 
+def _joint_engine(entry):
+    from tuner.network_objective import ENGINES
+
+    if entry.name not in ENGINES:
+        raise ValueError(f"name: {entry.name!r} does not tune several loops jointly; "
+                         f"expected one of {', '.join(ENGINES)}")
+    return entry
+
+
+#: An engine entry of the studies of several loops: one that tunes them jointly.
+NetworkEngineSchema = Annotated[EngineSchema, AfterValidator(_joint_engine)]
+
+
 class OutputSchema(Strict):
     """Where results go."""
 
