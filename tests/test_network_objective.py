@@ -7,9 +7,9 @@ import control
 import numpy as np
 import pytest
 
-from tuner.engines import make_engine
+from tuner.engines import NETWORK_ENGINES as ENGINES, make_engine
 from tuner.network import Controller, Network, NetworkError
-from tuner.network_objective import ENGINES, NetworkObjective, NetworkScenario
+from tuner.network_objective import NetworkObjective, NetworkScenario
 from tuner.objective import UNSTABLE_PENALTY, Objective, Scenario
 from tuner.settings import make_settings
 

@@ -484,11 +484,11 @@ EngineSchema = Annotated[Union[tuple(ENGINE_ENTRIES.values())], Field(discrimina
 
 
 def _joint_engine(entry):
-    from tuner.network_objective import ENGINES
+    from tuner.engines import NETWORK_ENGINES
 
-    if entry.name not in ENGINES:
+    if entry.name not in NETWORK_ENGINES:
         raise ValueError(f"name: {entry.name!r} does not tune several loops jointly; "
-                         f"expected one of {', '.join(ENGINES)}")
+                         f"expected one of {', '.join(NETWORK_ENGINES)}")
     return entry
 
 

@@ -17,7 +17,7 @@ ones; a diverged simulation for a nonlinear plant without one) costs
 ``UNSTABLE_PENALTY * (1 + excess)``; a violated constraint adds ``CONSTRAINT_PENALTY``
 times its relative violation. Its parameters are ``"loop.kp"``, ``"loop.ki"``,
 ``"loop.kd"`` of every controller; the engines nelder-mead, optuna and auto tune them
-all jointly (:data:`ENGINES`).
+all jointly (:data:`tuner.engines.NETWORK_ENGINES`).
 """
 
 import math
@@ -27,18 +27,14 @@ from typing import Any, Mapping
 import numpy as np
 
 from tuner._checks import did_you_mean
-from tuner.engines import ENGINES as _REGISTRY
 from tuner.metrics import CONSTRAINABLE, METRIC_NAMES
 from tuner.network import GAIN_NAMES, Network, NetworkError
 from tuner.network_analysis import OperatingPoint, margin_values, stability
 from tuner.network_sim import network_metrics, simulate_network
 from tuner.objective import CONSTRAINT_PENALTY, UNSTABLE_PENALTY, Constraint, Evaluation
 
-__all__ = ["ENGINES", "LoopConstraint", "NetworkObjective", "NetworkScenario"]
+__all__ = ["LoopConstraint", "NetworkObjective", "NetworkScenario"]
 
-#: Engines that tune a network's gains jointly (those of the registry that declare
-#: ``tunes_networks``: the black-box ones).
-ENGINES = tuple(name for name, cls in _REGISTRY.items() if cls.tunes_networks)
 #: Metrics of the loop opened at its controller (the rest are the simulation's).
 _FREQUENCY = ("gain_margin", "phase_margin", "ms", "mt")
 _WEIGHTED = tuple(m for m in METRIC_NAMES if m != "saturation") + ("ms", "mt")

@@ -15,12 +15,14 @@ from tuner.engines.nelder_mead import NelderMead
 from tuner.engines.optuna_engine import OptunaEngine
 from tuner.engines.vrft_engine import VRFTEngine
 
-__all__ = ["ENGINES", "AutoEngine", "CasadiEngine", "ClassicalEngine", "CvxpyEngine", "NelderMead",
-           "OptunaEngine", "VRFTEngine", "make_engine"]
+__all__ = ["ENGINES", "NETWORK_ENGINES", "AutoEngine", "CasadiEngine", "ClassicalEngine",
+           "CvxpyEngine", "NelderMead", "OptunaEngine", "VRFTEngine", "make_engine"]
 
 ENGINES: dict[str, type[Engine]] = {
     "auto": AutoEngine, "nelder-mead": NelderMead, "optuna": OptunaEngine, "casadi": CasadiEngine,
     "cvxpy": CvxpyEngine, "classical": ClassicalEngine, "vrft": VRFTEngine}
+#: The engines that tune a network's loops jointly (each class's own ``tunes_networks``).
+NETWORK_ENGINES = tuple(name for name, cls in ENGINES.items() if cls.tunes_networks)
 
 
 def make_engine(name: str, **settings: Any) -> Engine:

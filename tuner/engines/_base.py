@@ -88,10 +88,10 @@ class Engine(abc.ABC):
         @functools.wraps(tune)
         def checked(self, objective, progress=None):
             if getattr(objective, "loops", None) is not None:
-                from tuner.network_objective import ENGINES
+                from tuner.engines import NETWORK_ENGINES
 
                 raise TypeError(f"{self.name}: tunes one loop; the loops of a network are "
-                                f"tuned jointly by {', '.join(ENGINES)}")
+                                f"tuned jointly by {', '.join(NETWORK_ENGINES)}")
             return tune(self, objective, progress)
 
         checked._checks_networks = True
