@@ -194,7 +194,8 @@ class Network:
     controllers : sequence of Controller
     signals : mapping of str to float or array_like, optional
         Named signals: a constant or the values at the samples ``k = 0 .. N`` (see
-        :mod:`tuner.signals` for steps, ramps, sines, CSV files and paths).
+        :mod:`tuner.signals` for steps, ramps, sines and CSV columns, and
+        :func:`tuner.robot_plane.hand_path` for a hand's paths).
     inputs : mapping of str to str or float, optional
         Plant inputs no controller drives: the signal (or constant) each takes.
     input_limits : mapping of str to float, optional

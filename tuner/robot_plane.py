@@ -70,7 +70,7 @@ def follower(hand_x: Any, hand_y: Any, *, distance: tuple = (0.0, 0.0, 0.0),
     Parameters
     ----------
     hand_x, hand_y : float or array_like
-        The hand's path at the samples (:mod:`tuner.signals`).
+        The hand's path at the samples (:func:`hand_path`, :func:`read_path`).
     distance, heading : (kp, ki, kd)
         The loops' gains.
     follow : float
