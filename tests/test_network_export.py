@@ -1,0 +1,100 @@
+"""The Python export of a network: one class per controller and the mixing, run around
+the sampled plant, equals the simulator (1e-12)."""
+
+import math
+import re
+
+import control
+import numpy as np
+import pytest
+
+from tuner.export.network_module import network_python_source
+from tuner.network import Controller, Network
+from tuner.network_sim import simulate_network
+
+
+def _closed_loop(net, source):
+    """The exported module's Network around the plant sampled by python-control (zoh),
+    sample for sample as the simulator orders them."""
+    ns = {}
+    exec(source, ns)
+    ctl = ns["Network"]()
+    sys = control.sample_system(net.plant.sys, net.plant_step, method="zoh")
+    a, b, c, d = (np.asarray(m, float) for m in (sys.A, sys.B, sys.C, sys.D))
+    n = net.steps
+    x = np.zeros(a.shape[0])
+    inputs, outputs = net.input_names, net.output_names
+    signals = {k: np.broadcast_to(np.asarray(v, float), (n + 1,)) for k, v in net.signals.items()}
+    u = np.zeros(len(inputs))
+    for name, src in net.inputs.items():
+        u[inputs.index(name)] = float(src) if not isinstance(src, str) else 0.0
+    ys, us = [], []
+    for k in range(n):
+        for name, src in net.inputs.items():
+            if isinstance(src, str):
+                u[inputs.index(name)] = signals[src][k]
+        y = c @ x + d @ u
+        got = ctl.step(dict(zip(outputs, y)), {s: float(v[k]) for s, v in signals.items()})
+        for name, value in got.items():
+            u[inputs.index(name)] = value
+        ys.append(y)
+        us.append(u.copy())
+        x = a @ x + b @ u
+    return np.array(ys), np.array(us)
+
+
+def _cascade_plant():
+    inner = control.tf(3, [1, 2], inputs="v", outputs="y1")
+    outer = control.tf(10, [1, 3, 3, 1], inputs="y1", outputs="y2")
+    load = control.summing_junction(["u", "d"], "v")
+    return control.interconnect([load, inner, outer], inputs=["u", "d"], outputs=["y1", "y2"])
+
+
+def _mimo_plant():
+    a = [[-1.0, 0.0, 0.0], [0.0, -2.0, 0.5], [0.0, 0.0, -0.5]]
+    b = [[1.0, 0.0], [0.0, 1.0], [0.5, 1.0]]
+    c = [[1.0, 0.0, 0.3], [0.0, 1.0, 0.4]]
+    return control.ss(a, b, c, np.zeros((2, 2)), inputs=["ua", "ub"], outputs=["ya", "yb"])
+
+
+@pytest.mark.parametrize("build", [
+    lambda: Network(_cascade_plant(), [
+        Controller("outer", measures="y2", setpoint="r", kp=0.13, ki=0.02, kd=0.05, tf=0.5),
+        Controller("inner", measures="y1", setpoint="outer", drives="u", kp=3.2, ki=14.8,
+                   limit=1.5)],
+        signals={"r": 1.0, "load": np.where(np.arange(601) * 0.05 >= 10.0, 1.0, 0.0)},
+        inputs={"d": "load"}, h=0.05, horizon=30.0),
+    lambda: Network(_mimo_plant(), [
+        Controller("sum", measures="ya", setpoint=1.0, drives={"ua": 0.5, "ub": 0.5}, kp=1.0,
+                   ki=0.8, integral="simpson", derivative="backward2", kd=0.1),
+        Controller("diff", measures="yb", setpoint=-0.5, drives={"ua": 1.0, "ub": -1.0},
+                   kp=0.6, ki=0.5, action="reverse", anti_windup="none", limit=2.0)],
+        input_limits={"ua": 1.2}, h=0.02, horizon=20.0, start="at-rest"),
+], ids=["cascade-filter-clamping-load", "mimo-mixing-limits"])
+def test_the_exported_network_is_the_simulator(build):
+    net = build()
+    res = simulate_network(net)
+    ys, us = _closed_loop(net, network_python_source(net))
+    for i, name in enumerate(net.input_names):
+        want = res.u[name]
+        assert np.max(np.abs(us[:, i] - want)) <= 1e-12 * max(1.0, np.max(np.abs(want))), name
+    for i, name in enumerate(net.output_names):
+        want = res.y[name][:-1]
+        assert np.max(np.abs(ys[:, i] - want)) <= 1e-12 * max(1.0, np.max(np.abs(want))), name
+
+
+def test_the_export_takes_the_tuned_gains_and_names_each_controller():
+    net = Network(_cascade_plant(), [
+        Controller("outer", measures="y2", setpoint="r"),
+        Controller("inner", measures="y1", setpoint="outer", drives="u")],
+        signals={"r": 1.0}, inputs={"d": 0.0}, h=0.05, horizon=5.0)
+    gains = {"outer.kp": 0.1, "outer.ki": 0.02, "outer.kd": 0.0, "inner.kp": 2.0,
+             "inner.ki": 5.0, "inner.kd": 0.0}
+    src = network_python_source(net, gains)
+    assert "OUTER_KP = 0.1" in src and "INNER_KI = 5.0" in src
+    assert "class OuterPID" in src and "class InnerPID" in src
+    assert not re.search(r"^\s*(import|from) ", src, re.M)  # dependency-free
+    res = simulate_network(net, gains)
+    _, us = _closed_loop(net, src)
+    assert np.max(np.abs(us[:, 0] - res.u["u"])) <= 1e-12 * np.max(np.abs(res.u["u"]))
+    assert math.isfinite(us[-1, 0])
