@@ -8,7 +8,8 @@ import control
 import numpy as np
 import pytest
 
-from tuner.export.network_module import network_python_source
+from tests.c_harness import CC, run_harness
+from tuner.export.network_module import network_c_source, network_python_source
 from tuner.network import Controller, Network
 from tuner.network_sim import simulate_network
 
@@ -57,7 +58,7 @@ def _mimo_plant():
     return control.ss(a, b, c, np.zeros((2, 2)), inputs=["ua", "ub"], outputs=["ya", "yb"])
 
 
-@pytest.mark.parametrize("build", [
+_CASES = [
     lambda: Network(_cascade_plant(), [
         Controller("outer", measures="y2", setpoint="r", kp=0.13, ki=0.02, kd=0.05, tf=0.5),
         Controller("inner", measures="y1", setpoint="outer", drives="u", kp=3.2, ki=14.8,
@@ -70,7 +71,11 @@ def _mimo_plant():
         Controller("diff", measures="yb", setpoint=-0.5, drives={"ua": 1.0, "ub": -1.0},
                    kp=0.6, ki=0.5, action="reverse", anti_windup="none", limit=2.0)],
         input_limits={"ua": 1.2}, h=0.02, horizon=20.0, start="at-rest"),
-], ids=["cascade-filter-clamping-load", "mimo-mixing-limits"])
+]
+_IDS = ["cascade-filter-clamping-load", "mimo-mixing-limits"]
+
+
+@pytest.mark.parametrize("build", _CASES, ids=_IDS)
 def test_the_exported_network_is_the_simulator(build):
     net = build()
     res = simulate_network(net)
@@ -98,3 +103,41 @@ def test_the_export_takes_the_tuned_gains_and_names_each_controller():
     _, us = _closed_loop(net, src)
     assert np.max(np.abs(us[:, 0] - res.u["u"])) <= 1e-12 * np.max(np.abs(res.u["u"]))
     assert math.isfinite(us[-1, 0])
+
+
+@pytest.mark.skipif(CC is None, reason="no C compiler")
+@pytest.mark.parametrize("build", _CASES, ids=_IDS)
+def test_the_c_header_replays_the_simulators_commands(build, tmp_path):
+    """tuner_network_step fed the simulator's outputs and signals sample by sample returns
+    the simulator's inputs (1e-12): every controller and the mixing, compiled as C99 with
+    warnings as errors."""
+    net = build()
+    res = simulate_network(net)
+    ny, nu, ns = len(net.output_names), len(net.input_names), len(net.signals)
+    harness = f"""#include <stdio.h>
+#include "tuner_pid.h"
+int main(void)
+{{
+    tuner_network n;
+    double y[{ny}], s[{max(ns, 1)}], u[{nu}] = {{0}};
+    int i;
+    tuner_network_init(&n);
+    for (;;) {{
+        for (i = 0; i < {ny}; i++) if (scanf("%lf", &y[i]) != 1) return 0;
+        for (i = 0; i < {ns}; i++) if (scanf("%lf", &s[i]) != 1) return 0;
+        tuner_network_step(&n, y, s, u);
+        for (i = 0; i < {nu}; i++) printf("%.17g ", u[i]);
+        printf("\\n");
+    }}
+}}
+"""
+    sig = {k: np.broadcast_to(np.asarray(v, float), (net.steps + 1,)) for k, v in net.signals.items()}
+    lines = [" ".join(repr(float(res.y[o][k])) for o in net.output_names) + " "
+             + " ".join(repr(float(sig[name][k])) for name in net.signals)
+             for k in range(net.steps)]
+    out = run_harness(network_c_source(net), harness, lines, tmp_path)
+    for j, name in enumerate(net.input_names):
+        if not any(d == name for c in net.controllers for d, _ in c.drives):
+            continue
+        want = res.u[name]
+        assert np.max(np.abs(out[:, j] - want)) <= 1e-12 * max(1.0, np.max(np.abs(want))), name

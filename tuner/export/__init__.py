@@ -32,7 +32,7 @@ from tuner.export.control_module import control_source
 from tuner.export.controller import Controller, controller
 from tuner.export.formats import FORMATS, ExportFormat, export_text
 from tuner.export.margin import StabilityMargin, stability_margin
-from tuner.export.network_module import network_python_source
+from tuner.export.network_module import network_c_source, network_python_source
 from tuner.export.python_module import python_source
 from tuner.export.relay_step import RELAY_FORMATS, relay_c_source, relay_python_source, relay_text
 from tuner.export.results import ExportSource, Provenance, load_results
@@ -55,6 +55,7 @@ __all__ = [
     "load_results",
     "loop",
     "loop_start",
+    "network_c_source",
     "network_python_source",
     "python_source",
     "relay_c_source",
