@@ -441,3 +441,35 @@ def test_a_recorded_path_is_interpolated_and_must_cover_the_run(tmp_path):
     f.write_text("t,x,z\n0,1,0\n1,2,0\n")
     with pytest.raises(InputError, match="hand.csv"):
         read_path(f, [0.0, 1.0])
+
+
+@hsettings(max_examples=60)
+@given(st.integers(min_value=2, max_value=40), st.integers(min_value=0, max_value=2 ** 31),
+       st.sampled_from(["step", "still", "reverse", "moving"]))
+def test_the_kernels_accumulators_are_compute_metrics(n, seed, shape):
+    """tuner.network_sim._accumulate (what the kernel sums per loop) against
+    compute_metrics on random trajectories: a step up, a reference that does not move,
+    a step down, a reference that moves every sample."""
+    from tuner.metrics import compute_metrics, from_accumulators
+    from tuner.network_sim import _BAND, _accumulate
+
+    rng = np.random.default_rng(seed)
+    h = 0.1
+    t = np.arange(n + 1) * h
+    r = {"step": np.ones(n), "still": np.zeros(n), "reverse": -2.0 * np.ones(n),
+         "moving": rng.normal(size=n)}[shape]
+    y = np.cumsum(rng.normal(scale=0.3, size=n + 1)) + (r[-1] if rng.random() < 0.5 else 0.0)
+    w = rng.normal(size=n)
+    acc = np.zeros(15)
+    _accumulate(y, r, w, _BAND, acc)
+    got = from_accumulators(acc[None], n, h, r[-1], y[0])
+    want = compute_metrics(t, y, np.append(r, r[-1]), w, band=_BAND)
+    for name in ("overshoot", "peak_time", "steady_state_error", "iae", "ise", "itae", "effort",
+                 "peak_w"):
+        assert got[name][0] == pytest.approx(getattr(want, name), rel=1e-12, abs=1e-12), name
+    for name in ("settling_time", "rise_time"):
+        value = getattr(want, name)
+        assert (np.isnan(got[name][0]) if value is None else
+                got[name][0] == pytest.approx(value, rel=1e-12)), name
+    assert bool(got["settled"][0]) == want.settled
+    assert got["w_std"][0] == pytest.approx(want.w_std, rel=1e-9, abs=1e-12)
