@@ -24,7 +24,10 @@ TYPED = ("tuner.simulator", "tuner.stability", "tuner.frequency", "tuner.design"
          "tuner.study", "tuner.maps", "tuner.hardware", "tuner.yaml_io", "tuner.labels",
          "tuner.errors", "tuner.interrupts", "tuner.loop", "tuner.objective", "tuner.result",
          "tuner.target", "tuner.limits", "tuner.defaults", "tuner.io", "tuner.plots",
-         "tuner.report", "tuner.config_docs", "tuner.cli", "tuner.schedule")
+         "tuner.report", "tuner.config_docs", "tuner.cli", "tuner.schedule",
+         "tuner.network", "tuner.network_sim", "tuner.network_analysis", "tuner.network_objective",
+         "tuner.nonlinear", "tuner.robot_plane", "tuner.signals", "tuner.network_config",
+         "tuner.export.network_module")
 
 
 def _file(module):

@@ -36,7 +36,7 @@ a driven input at the same instant (an algebraic loop), a dimension mismatch.
 import math
 import numbers
 from dataclasses import dataclass, field, replace
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -221,7 +221,7 @@ class Network:
     """
 
     plant: Any
-    controllers: tuple
+    controllers: Sequence[Controller]
     signals: Mapping = field(default_factory=dict)
     inputs: Mapping = field(default_factory=dict)
     input_limits: Mapping = field(default_factory=dict)
@@ -533,7 +533,7 @@ def _as_plant(value):
     return plant
 
 
-def feedthrough(plant) -> np.ndarray:
+def feedthrough(plant: Any) -> np.ndarray:
     """Boolean ``(n_outputs, n_inputs)``: which output reads which input directly."""
     if isinstance(plant, _LinearPlant):
         return plant.feedthrough()

@@ -33,6 +33,7 @@ The built-in robot of the paper in the plane is ``plant: {robot: {r: 0.05, b: 0.
 """
 
 import importlib
+from collections.abc import Callable
 from typing import Annotated, Literal, Optional, Union
 
 from pydantic import Field, model_validator
@@ -130,7 +131,7 @@ class LinearPlantSchema(Strict):
                 raise ValueError(f"plant.blocks: {first}") from None
 
 
-def load_function(ref: str, where: str):
+def load_function(ref: str, where: str) -> Callable:
     """The function an import path ``"package.module:name"`` names (imported, never
     evaluated); errors are one line naming ``where``."""
     module, sep, name = str(ref).partition(":")

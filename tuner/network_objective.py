@@ -138,18 +138,17 @@ class NetworkObjective:
             self.weights[key] = float(w)
         if not any(self.weights.values()):
             raise NetworkError("weights: give at least one positive weight (loop.metric: w)")
-        self.constraints = []
+        bounded = []
         for key, spec in dict(constraints or {}).items():
             loop, name = _split(key, self.loops, CONSTRAINABLE, "constraints")
             if not isinstance(spec, Mapping) or set(spec) - {"min", "max"} or not spec:
                 raise NetworkError(f"constraints.{key}: expected a mapping with min and/or max")
             try:
-                self.constraints.append(LoopConstraint(loop, name, spec.get("min"),
-                                                       spec.get("max")))
+                bounded.append(LoopConstraint(loop, name, spec.get("min"), spec.get("max")))
             except ValueError as exc:
                 raise NetworkError(str(exc).replace(f"constraints.{name}",
                                                     f"constraints.{key}")) from None
-        self.constraints = tuple(self.constraints)
+        self.constraints = tuple(bounded)
         if not any(self._analysable(s) for s in scs):
             for key in [c.metric for c in self.constraints if c.frequency_domain] + [
                     k for k, w in self.weights.items() if w and k.rpartition(".")[2] in _FREQUENCY]:
@@ -306,7 +305,9 @@ class NetworkObjective:
         stable = np.ones(n, dtype=bool)
         violation = np.zeros(n)
         slack = np.full((n, len(self.constraints)), np.inf)
-        costs, metrics, shared = {}, {}, {}
+        costs: dict = {}
+        metrics: dict = {}
+        shared: dict = {}
         for sc in self.scenarios:
             m, ok, excess = self._scenario(sc, gains, shared)
             cost = np.zeros(n)
@@ -335,7 +336,9 @@ class NetworkObjective:
             stable &= ok
             costs[sc.name] = cost
             metrics[sc.name] = m
-        base = sum(sc.weight * costs[sc.name] for sc in self.scenarios)
+        base = np.zeros(n)
+        for sc in self.scenarios:
+            base = base + sc.weight * costs[sc.name]
         total = base
         if self.constraints:
             priced = total + CONSTRAINT_PENALTY * np.minimum(violation, UNSTABLE_PENALTY)

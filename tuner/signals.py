@@ -7,7 +7,7 @@ reads the mapping form a config gives (``{"step": {"at": 1.0, "size": 2.0}}``).
 
 import math
 import os
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
@@ -15,7 +15,7 @@ import numpy as np
 __all__ = ["KINDS", "SignalError", "csv_column", "ramp", "signal_values", "sine", "step"]
 
 #: The forms :func:`signal_values` reads, with their parameters and defaults.
-KINDS = {
+KINDS: dict[str, dict[str, Any]] = {
     "step": {"at": 0.0, "size": 1.0, "initial": 0.0},
     "ramp": {"at": 0.0, "slope": 1.0, "initial": 0.0},
     "sine": {"amplitude": 1.0, "period": 1.0, "phase": 0.0, "offset": 0.0},
@@ -117,4 +117,6 @@ def signal_values(spec: Any, t: Any, where: str = "signal") -> np.ndarray | floa
             raise SignalError(f"{where}.csv: {exc}") from None
     for key, value in values.items():
         values[key] = _number(f"{where}.{kind}.{key}", value, positive=key == "period")
-    return {"step": step, "ramp": ramp, "sine": sine}[kind](t, **values)
+    formulas: dict[str, Callable[..., np.ndarray]] = {"step": step, "ramp": ramp,
+                                                      "sine": sine}
+    return formulas[kind](t, **values)
