@@ -234,6 +234,16 @@ class Network:
     start: str = PLANT_DEFAULTS["start"][1]
     integrator: str = "rk4"
     substeps: int = 4
+    # what the back-ends derive from the network alone (its plan, a linearisation), kept
+    # for the next gain set; not copied by dataclasses.replace
+    _derived: dict = field(default_factory=dict, init=False, compare=False, repr=False)
+
+    def derived(self, key: Any, make: Any) -> Any:
+        """``make()`` once per network and ``key``: what a back-end derives from the
+        network alone (its arrays, a linearisation), for every gain set after."""
+        if key not in self._derived:
+            self._derived[key] = make()
+        return self._derived[key]
 
     def __post_init__(self):
         object.__setattr__(self, "controllers", tuple(self.controllers))

@@ -120,6 +120,13 @@ def sampled_model(net: Network, operating_point: OperatingPoint | None = None) -
     x = np.asarray(operating_point.x, dtype=float).reshape(-1)
     u = np.asarray(operating_point.u if len(operating_point.u) else np.zeros(plant.ninputs),
                    dtype=float).reshape(-1)
+    return net.derived(("linearised", x.tobytes(), u.tobytes()),
+                       lambda: _linearised(net, x, u))
+
+
+def _linearised(net, x, u):
+    """:func:`sampled_model` of a nonlinear plant about ``(x, u)``."""
+    plant = net.plant
     if x.size != plant.nstates or u.size != plant.ninputs or not (
             np.all(np.isfinite(x)) and np.all(np.isfinite(u))):
         raise NetworkError(f"operating_point: expected {plant.nstates} finite states and "
@@ -226,7 +233,7 @@ def _period(net):
 
 def _maps(net, gains, lin, brk=-1):
     """The one-step maps of the steady steps of one period (see :func:`_probe`)."""
-    plan = _small_signal(_plan(net))
+    plan = net.derived("small-signal plan", lambda: _small_signal(_plan(net)))
     ctl = (plan.meas, plan.sp_kind, plan.sp_index, plan.sp_value, plan.direct, plan.tables,
            plan.alpha, plan.limit, plan.clamp, plan.order, plan.signals)
     mixing = (plan.mix, plan.driven, plan.exo_kind, plan.exo_index, plan.exo_value,

@@ -102,6 +102,11 @@ class _Plan:
 
 
 def _plan(net: Network) -> _Plan:
+    """The network as the kernels' arrays (once per network)."""
+    return net.derived("plan", lambda: _make_plan(net))
+
+
+def _make_plan(net: Network) -> _Plan:
     names = net.names
     sig_names = list(net.signals)
     inputs, outputs = net.input_names, net.output_names
