@@ -75,6 +75,37 @@ def _controller_class(net, c, gains):
     return consts, body, cls
 
 
+def _wiring(net, cmd, signal, output, number, clip):
+    """The network's wiring spelled by a language: per controller in the network's order
+    ``(index, setpoint, error)`` and per driven input ``(index, expression)``; ``cmd(i)``,
+    ``signal(name)``, ``output(name)``, ``number(x)`` and ``clip(v, limit)`` spell the
+    parts. The mixing sums in the kernel's order: ``0.0 + coef * cmd`` controller by
+    controller in definition order, then the input's limit."""
+    steps = []
+    for i in net.order:
+        c = net.controllers[i]
+        if isinstance(c.setpoint, str) and c.setpoint in net.names:
+            ref = cmd(net.names.index(c.setpoint))
+        elif isinstance(c.setpoint, str):
+            ref = signal(c.setpoint)
+        else:
+            ref = number(c.setpoint)
+        y = output(c.measures)
+        steps.append((i, ref, f"{y} - r" if c.action == "direct" else f"r - {y}"))
+    mixing = []
+    for j, name in enumerate(net.input_names):
+        terms = [(i, coef) for i, c in enumerate(net.controllers) for d, coef in c.drives
+                 if d == name]
+        if not terms:
+            continue
+        expr = "0.0"
+        for i, coef in terms:
+            expr = f"{expr} + {number(coef)} * {cmd(i)}"
+        limit = net.input_limits.get(name, math.inf)
+        mixing.append((j, expr if math.isinf(limit) else clip(expr, literal(limit))))
+    return steps, mixing
+
+
 def network_python_source(net: Any, gains: Any = None) -> str:
     """The controllers of ``net`` (at ``gains``, default their own: ``{"loop.kp": ...}``
     or an ``(n_loops, 3)`` array) and its mixing as one Python module's text.
@@ -108,7 +139,6 @@ def network_python_source(net: Any, gains: Any = None) -> str:
         classes += [""] + body + [""]
         names[c.name] = cls
     lines += classes
-    order = [net.controllers[i] for i in net.order]
     lines += ["", "class Network:",
               '    """Every controller, in the network\'s order, and the mixing to the plant '
               'inputs."""', "",
@@ -118,53 +148,22 @@ def network_python_source(net: Any, gains: Any = None) -> str:
               '        """One sample: the plant outputs and the signals (dicts by name) -> the',
               '        driven plant inputs (a dict), each within its limit."""',
               "        cmd = {}"]
-    for c in order:
-        if isinstance(c.setpoint, str) and c.setpoint in net.names:
-            ref = f"cmd[{c.setpoint!r}]"
-        elif isinstance(c.setpoint, str):
-            ref = f"signals[{c.setpoint!r}]"
-        else:
-            ref = literal(c.setpoint)
-        y = f"outputs[{c.measures!r}]"
-        err = f"{y} - r" if c.action == "direct" else f"r - {y}"
-        lines += [f"        r = {ref}", f"        cmd[{c.name!r}] = self.{c.name}.step({err})"]
+    names_ = net.names
+    steps, mixing = _wiring(net, lambda i: f"cmd[{names_[i]!r}]", lambda n: f"signals[{n!r}]",
+                            lambda n: f"outputs[{n!r}]", literal,
+                            lambda v, lim: f"min(max({v}, -{lim}), {lim})")
+    for i, ref, err in steps:
+        name = net.controllers[i].name
+        lines += [f"        r = {ref}", f"        cmd[{name!r}] = self.{name}.step({err})"]
     lines.append("        u = {}")
-    for name in net.input_names:
-        terms = [(c.name, coef) for c in net.controllers for d, coef in c.drives if d == name]
-        if not terms:
-            continue
-        # the kernel's order: controllers in definition order, v = v + coef * cmd
-        expr = "0.0"
-        for cname, coef in terms:
-            expr = f"{expr} + {literal(coef)} * cmd[{cname!r}]"
-        limit = net.input_limits.get(name, math.inf)
-        if math.isinf(limit):
-            lines.append(f"        u[{name!r}] = {expr}")
-        else:
-            lines.append(f"        u[{name!r}] = min(max({expr}, -{literal(limit)}), "
-                         f"{literal(limit)})")
+    for j, expr in mixing:
+        lines.append(f"        u[{net.input_names[j]!r}] = {expr}")
     lines += ["        return u", ""]
     return "\n".join(lines)
 
 
 def _c_name(name):
     return re.sub(r"\W", "_", name)
-
-
-def _sources(net):
-    """``(setpoint expression, error expression)`` of each controller, in C, from the
-    arrays ``outputs``, ``signals`` and the commands ``cmd``."""
-    out = {}
-    for c in net.controllers:
-        if isinstance(c.setpoint, str) and c.setpoint in net.names:
-            ref = f"cmd[{net.names.index(c.setpoint)}]"
-        elif isinstance(c.setpoint, str):
-            ref = f"signals[TUNER_NETWORK_SIGNAL_{_c_name(c.setpoint).upper()}]"
-        else:
-            ref = literal(c.setpoint)
-        y = f"outputs[TUNER_NETWORK_OUTPUT_{_c_name(c.measures).upper()}]"
-        out[c.name] = (ref, f"{y} - r" if c.action == "direct" else f"r - {y}")
-    return out
 
 
 def network_c_source(net: Any, gains: Any = None) -> str:
@@ -225,25 +224,15 @@ def network_c_source(net: Any, gains: Any = None) -> str:
               f"    double cmd[{len(net.controllers)}];",
               "    double r;",
               "    (void)signals;"]
-    src = _sources(net)
-    for i in net.order:
-        c = net.controllers[i]
-        ref, err = src[c.name]
-        lines += [f"    r = {ref};",
-                  f"    cmd[{i}] = tuner_{_c_name(c.name)}_step(&n->{_c_name(c.name)}, {err});"]
-    for j, name in enumerate(net.input_names):
-        terms = [(i, coef) for i, c in enumerate(net.controllers) for d, coef in c.drives
-                 if d == name]
-        if not terms:
-            continue
-        # the kernel's order: controllers in definition order, v = v + coef * cmd
-        expr = "0.0"
-        for i, coef in terms:
-            expr = f"{expr} + {c_number(coef)} * cmd[{i}]"
-        limit = net.input_limits.get(name, math.inf)
-        if not math.isinf(limit):
-            lim = literal(limit)
-            expr = f"tuner_network_clip_({expr}, -{lim}, {lim})"
+    steps, mixing = _wiring(
+        net, lambda i: f"cmd[{i}]",
+        lambda n: f"signals[TUNER_NETWORK_SIGNAL_{_c_name(n).upper()}]",
+        lambda n: f"outputs[TUNER_NETWORK_OUTPUT_{_c_name(n).upper()}]", c_number,
+        lambda v, lim: f"tuner_network_clip_({v}, -{lim}, {lim})")
+    for i, ref, err in steps:
+        name = _c_name(net.controllers[i].name)
+        lines += [f"    r = {ref};", f"    cmd[{i}] = tuner_{name}_step(&n->{name}, {err});"]
+    for j, expr in mixing:
         lines.append(f"    inputs[{j}] = {expr};")
     lines += ["}", "", "#endif /* TUNER_NETWORK_INCLUDED */", ""]
     return "\n".join(lines)
