@@ -26,7 +26,8 @@ import numpy as np
 from pydantic import Discriminator, Field, PrivateAttr, Tag, model_validator
 
 from tuner._schema import Finite, NonNegative, Positive, PositiveInt, Range, Seed, Strict
-from tuner.config import NetworkEngineSchema, validate_config
+from tuner._schema import validate_file
+from tuner.config import ENGINE_NAMES, NetworkEngineSchema
 from tuner.io import default_out_dir, output_folder, write_json, write_text
 from tuner.network_config import (ControllerSchema, FunctionPlantSchema, LinearPlantSchema,
                                   RobotPlantSchema)
@@ -35,21 +36,26 @@ from tuner.study import StudyOutcome, provenance
 __all__ = ["NetworkConfig", "build", "load", "run"]
 
 
+#: The plant forms, by the key that marks each and the tag of its schema (a tag no config
+#: key spells: error paths leave it out).
+_PLANT_TAGS = {"blocks": "linear-plant", "function": "function-plant", "robot": "robot-plant"}
+
+
 def _plant_kind(value):
     for cls, key in ((LinearPlantSchema, "blocks"), (FunctionPlantSchema, "function"),
                      (RobotPlantSchema, "robot")):
         if isinstance(value, cls):
-            return key
+            return _PLANT_TAGS[key]
     if isinstance(value, dict):
-        for key in ("blocks", "function", "robot"):
+        for key, tag in _PLANT_TAGS.items():
             if key in value:
-                return key
+                return tag
     return None
 
 
-_Plant = Annotated[Union[Annotated[LinearPlantSchema, Tag("blocks")],
-                         Annotated[FunctionPlantSchema, Tag("function")],
-                         Annotated[RobotPlantSchema, Tag("robot")]],
+_Plant = Annotated[Union[Annotated[LinearPlantSchema, Tag("linear-plant")],
+                         Annotated[FunctionPlantSchema, Tag("function-plant")],
+                         Annotated[RobotPlantSchema, Tag("robot-plant")]],
                    Discriminator(_plant_kind, custom_error_type="plant_kind",
                                  custom_error_message="give blocks (linear), function (nonlinear) "
                                                       "or robot")]
@@ -127,7 +133,11 @@ def build(cfg):
     from tuner.network_objective import NetworkObjective, NetworkScenario
     from tuner.signals import signal_values
 
-    plant = cfg.plant.system()
+    try:
+        plant = cfg.plant.system()
+    except ValueError as exc:
+        msg = str(exc)
+        raise ValueError(msg if msg.startswith("plant") else f"plant.{msg}") from None
     controllers = [c.controller() for c in cfg.controllers]
     s = cfg.settings
     n = int(round(s.horizon / s.h))
@@ -152,7 +162,7 @@ def build(cfg):
 
 def load(path):
     """Validate a config; returns ``(config, objective, {scenario: Network})``."""
-    cfg = validate_config(NetworkConfig, path)
+    cfg = validate_file(NetworkConfig, path, drop=ENGINE_NAMES + tuple(_PLANT_TAGS.values()))
     objective, nets = cfg._built
     return cfg, objective, nets
 
@@ -188,7 +198,7 @@ def conclusions(doc):
         parts = [f"{loop} IAE {m['iae']:.4g}" for loop, m in row["metrics"].items()]
         st = row.get("stability")
         if st:
-            parts.append(f"spectral radius {st['spectral_radius']:.6g} ({st['label']})")
+            parts.append(f"spectral radius {st['spectral_radius']:.6g}, {st['label']}")
         for loop, m in row.get("margins", {}).items():
             if loop != "error":
                 parts.append(f"{loop} Ms {m['ms']:.4g}")

@@ -121,6 +121,12 @@ def test_the_network_study_tunes_the_yaml_cascade(tmp_path, capsys):
      "controller 'outer': measures: unknown output 'y9'"),
     (lambda c: c.update(engine={"name": "cvxpy"}), "engine.name: 'cvxpy' does not tune"),
     (lambda c: c["bounds"].pop("inner.ki"), "bounds.inner.ki: required"),
+    (lambda c: c["controllers"][0].update(meassures=c["controllers"][0].pop("measures")),
+     r"controllers\[0\]\.meassures: unknown key \(did you mean 'measures'\?\)"),
+    (lambda c: c["fixed"].update({"outer.kp": 0.1}), "bounds.outer.kp: the parameter is fixed"),
+    (lambda c: c["scenarios"]["setpoint"]["signals"].update(
+        r={"csv": {"file": "no_such.csv", "column": "r"}}),
+     "scenarios.setpoint.signals.r.csv: no_such.csv: no such file"),
 ])
 def test_a_bad_network_config_is_one_line_and_writes_nothing(tmp_path, capsys, change, match):
     import re
@@ -134,3 +140,17 @@ def test_a_bad_network_config_is_one_line_and_writes_nothing(tmp_path, capsys, c
     line = out.err.strip()
     assert "\n" not in line and "Traceback" not in line and re.search(match, line), line
     assert not (tmp_path / "out").exists()
+
+
+def test_an_operating_point_of_the_wrong_size_is_one_line_naming_its_scenario():
+    from tuner.network import NetworkError
+    from tuner.network_analysis import OperatingPoint
+    from tuner.network_objective import NetworkObjective, NetworkScenario
+    from tuner.robot_plane import follower
+
+    net = follower(1.0, 0.0, follow=0.3, h=0.02, horizon=2.0)
+    bad = NetworkScenario("still", net, 1.0, OperatingPoint((0.0, 0.0), (0.0, 0.0, 0.3, 0.0)))
+    with pytest.raises(NetworkError, match=r"scenarios\.still\.operating_point: expected 3 "
+                                           r"finite states and 4 inputs \(got 2 and 4\)"):
+        NetworkObjective([bad], weights={"distance.iae": 1.0},
+                         bounds={p: (0, 1) for p in net.parameters})

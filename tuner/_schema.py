@@ -181,4 +181,7 @@ def validate_file(model, path, drop=()):
     try:
         return model.model_validate(data)
     except ValidationError as exc:
-        raise ConfigError(f"{path}: {format_error(exc.errors()[0], drop, model)}") from None
+        errors = exc.errors()
+        # a misspelt key is both unknown and the missing one: name the misspelling
+        first = next((e for e in errors if e["type"] == "extra_forbidden"), errors[0])
+        raise ConfigError(f"{path}: {format_error(first, drop, model)}") from None

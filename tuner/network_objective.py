@@ -29,7 +29,7 @@ import numpy as np
 from tuner._checks import did_you_mean
 from tuner.metrics import CONSTRAINABLE, METRIC_NAMES
 from tuner.network import GAIN_NAMES, Network, NetworkError
-from tuner.network_analysis import OperatingPoint, margin_values, stability
+from tuner.network_analysis import OperatingPoint, margin_values, sampled_model, stability
 from tuner.network_sim import network_metrics, simulate_network
 from tuner.objective import CONSTRAINT_PENALTY, UNSTABLE_PENALTY, Constraint, Evaluation
 
@@ -127,6 +127,12 @@ class NetworkObjective:
                 raise NetworkError(f"scenario {s.name!r}: its controllers "
                                    f"({', '.join(s.network.names)}) are not the first "
                                    f"scenario's ({', '.join(first.names)})")
+        for s in scs:
+            if s.operating_point is not None and not s.network.linear:
+                try:  # its size and values, once (the linearisation is kept)
+                    sampled_model(s.network, s.operating_point)
+                except NetworkError as exc:
+                    raise NetworkError(f"scenarios.{s.name}.{exc}") from None
         self.scenarios = tuple(scs)
         self.loops = first.names
         self.parameters = first.parameters
@@ -150,8 +156,10 @@ class NetworkObjective:
                                                     f"constraints.{key}")) from None
         self.constraints = tuple(bounded)
         if not any(self._analysable(s) for s in scs):
-            for key in [c.metric for c in self.constraints if c.frequency_domain] + [
-                    k for k, w in self.weights.items() if w and k.rpartition(".")[2] in _FREQUENCY]:
+            for key in [f"constraints.{c.metric}" for c in self.constraints
+                        if c.frequency_domain] + [
+                    f"weights.{k}" for k, w in self.weights.items()
+                    if w and k.rpartition(".")[2] in _FREQUENCY]:
                 raise NetworkError(f"{key}: margins need a linear plant or a scenario with an "
                                    "operating point (a nonlinear plant is linearised there)")
         self.fixed = {}
@@ -169,6 +177,10 @@ class NetworkObjective:
             if key not in self.parameters:
                 raise NetworkError(f"bounds.{key}: unknown parameter; expected one of "
                                    f"{', '.join(self.parameters)}")
+        both = [p for p in bounds if p in self.fixed]
+        if both:
+            raise NetworkError(f"bounds.{both[0]}: the parameter is fixed (fixed.{both[0]}); "
+                               "give it in one of them")
         missing = [p for p in self.free if p not in bounds]
         if missing:
             raise NetworkError(f"bounds.{missing[0]}: required (a network has no default "

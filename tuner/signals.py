@@ -113,7 +113,7 @@ def signal_values(spec: Any, t: Any, where: str = "signal") -> np.ndarray | floa
                 raise SignalError(f"{where}.csv.{key}: expected a string (got {values[key]!r})")
         try:
             return csv_column(values["file"], values["column"], t)
-        except SignalError as exc:
+        except (ValueError, OSError) as exc:  # tuner.errors.InputError is a ValueError
             raise SignalError(f"{where}.csv: {exc}") from None
     for key, value in values.items():
         values[key] = _number(f"{where}.{kind}.{key}", value, positive=key == "period")
