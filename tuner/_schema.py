@@ -181,7 +181,20 @@ def validate_file(model, path, drop=()):
     try:
         return model.model_validate(data)
     except ValidationError as exc:
-        errors = exc.errors()
-        # a misspelt key is both unknown and the missing one: name the misspelling
-        first = next((e for e in errors if e["type"] == "extra_forbidden"), errors[0])
-        raise ConfigError(f"{path}: {format_error(first, drop, model)}") from None
+        raise ConfigError(f"{path}: {format_error(_first(exc.errors()), drop, model)}") from None
+
+
+def _first(errors):
+    """The error to report: a misspelt key is both unknown and the missing key it stands
+    for, so an unknown key close to a missing one beside it comes first."""
+    import difflib
+
+    missing = {(tuple(e["loc"][:-1]), str(e["loc"][-1])) for e in errors
+               if e["type"] == "missing" and e["loc"]}
+    for e in errors:
+        if e["type"] == "extra_forbidden" and e["loc"]:
+            parent, name = tuple(e["loc"][:-1]), str(e["loc"][-1])
+            near = [m for p, m in missing if p == parent]
+            if difflib.get_close_matches(name, near, n=1, cutoff=0.75):
+                return e
+    return errors[0]
