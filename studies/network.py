@@ -17,6 +17,7 @@ status and message, every loop's metrics per scenario, the stability and margins
 set-points) and ``report.md``. ``configs/network_cascade.yaml`` is an example.
 """
 
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -29,6 +30,10 @@ from tuner._schema import Finite, NonNegative, Positive, PositiveInt, Range, See
 from tuner._schema import validate_file
 from tuner.config import ENGINE_NAMES, NetworkEngineSchema
 from tuner.io import default_out_dir, output_folder, write_json, write_text
+from tuner.network import Network
+from tuner.nonlinear import INTEGRATORS
+from tuner.numerics import DERIVATIVE_RULES, INTEGRAL_RULES
+from tuner.settings import STARTS
 from tuner.network_config import (ControllerSchema, FunctionPlantSchema, LinearPlantSchema,
                                   RobotPlantSchema)
 from tuner.study import StudyOutcome, provenance
@@ -61,19 +66,28 @@ _Plant = Annotated[Union[Annotated[LinearPlantSchema, Tag("linear-plant")],
                                                       "or robot")]
 
 
+def _default(name):
+    """A setting's default: the one of :class:`tuner.network.Network`."""
+    return {f.name: f.default for f in dataclasses.fields(Network)}[name]
+
+
 class SettingsSchema(Strict):
     """The network's settings shared by every scenario (:class:`tuner.network.Network`)."""
 
-    h: Positive = Field(0.01, description="Controller step (s).")
-    horizon: Positive = Field(30.0, description="Length of each scenario (s).")
+    h: Positive = Field(_default("h"), description="Controller step (s).")
+    horizon: Positive = Field(_default("horizon"), description="Length of each scenario (s).")
     dt_kin: Optional[Positive] = Field(None, description="Plant step per sample (default h).")
-    integral: Literal["rectangle", "trapezoid", "simpson", "simpson-paper"] = Field(
-        "trapezoid", description="The controllers' integral rule unless they name theirs.")
-    derivative: Literal["backward1", "backward2", "backward3"] = Field(
-        "backward3", description="The controllers' derivative rule unless they name theirs.")
-    start: Literal["at-rest", "running"] = Field("running", description="Controller start-up.")
-    integrator: Literal["rk4", "euler"] = Field("rk4", description="Nonlinear plants.")
-    substeps: PositiveInt = Field(4, description="Integrator steps per plant step.")
+    integral: Literal[tuple(INTEGRAL_RULES)] = Field(  # type: ignore[valid-type]
+        _default("integral"), description="The controllers' integral rule unless they name theirs.")
+    derivative: Literal[tuple(DERIVATIVE_RULES)] = Field(  # type: ignore[valid-type]
+        _default("derivative"), description=(
+            "The controllers' derivative rule unless they name theirs."))
+    start: Literal[tuple(STARTS)] = Field(  # type: ignore[valid-type]
+        _default("start"), description="Controller start-up.")
+    integrator: Literal[tuple(INTEGRATORS)] = Field(  # type: ignore[valid-type]
+        _default("integrator"), description="Nonlinear plants.")
+    substeps: PositiveInt = Field(_default("substeps"), description=(
+        "Integrator steps per plant step."))
     input_limits: dict[str, Positive] = Field(default_factory=dict, description=(
         "|u| <= limit of plant inputs after the mixing."))
 
@@ -128,7 +142,6 @@ class NetworkConfig(Strict):
 
 def build(cfg):
     """``(objective, {scenario: Network})`` of a validated config."""
-    from tuner.network import Network
     from tuner.network_analysis import OperatingPoint
     from tuner.network_objective import NetworkObjective, NetworkScenario
     from tuner.signals import signal_values

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from tests.c_harness import CC, run_harness
+from tests.test_network import _cascade_plant
 from tuner.export.network_module import network_c_source, network_python_source
 from tuner.network import Controller, Network
 from tuner.network_sim import simulate_network
@@ -42,13 +43,6 @@ def _closed_loop(net, source):
         us.append(u.copy())
         x = a @ x + b @ u
     return np.array(ys), np.array(us)
-
-
-def _cascade_plant():
-    inner = control.tf(3, [1, 2], inputs="v", outputs="y1")
-    outer = control.tf(10, [1, 3, 3, 1], inputs="y1", outputs="y2")
-    load = control.summing_junction(["u", "d"], "v")
-    return control.interconnect([load, inner, outer], inputs=["u", "d"], outputs=["y1", "y2"])
 
 
 def _mimo_plant():

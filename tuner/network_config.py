@@ -32,6 +32,7 @@ A **nonlinear plant** names Python functions by import path, ``"package.module:n
 The built-in robot of the paper in the plane is ``plant: {robot: {r: 0.05, b: 0.1}}``.
 """
 
+import dataclasses
 import importlib
 from collections.abc import Callable
 from typing import Annotated, Literal, Optional, Union
@@ -39,6 +40,8 @@ from typing import Annotated, Literal, Optional, Union
 from pydantic import Field, model_validator
 
 from tuner._schema import Finite, NonNegative, Positive, Strict
+from tuner.defaults import TRACK_HALF_WIDTH, WHEEL_RADIUS
+from tuner.network import ACTIONS, ANTI_WINDUP, Controller
 
 __all__ = ["BlockSchema", "ControllerSchema", "FunctionPlantSchema", "LinearPlantSchema",
            "PlantSchema", "RobotPlantSchema", "load_function"]
@@ -171,8 +174,8 @@ class FunctionPlantSchema(Strict):
 
 
 class _Robot(Strict):
-    r: Positive = Field(0.05, description="Wheel radius (m).")
-    b: Positive = Field(0.1, description="Half the wheel separation (m).")
+    r: Positive = Field(WHEEL_RADIUS, description="Wheel radius (m).")
+    b: Positive = Field(TRACK_HALF_WIDTH, description="Half the wheel separation (m).")
 
 
 class RobotPlantSchema(Strict):
@@ -189,6 +192,10 @@ class RobotPlantSchema(Strict):
 PlantSchema = Union[LinearPlantSchema, FunctionPlantSchema, RobotPlantSchema]
 
 
+#: Controller's own defaults (the schema's where it has the same key).
+_DEFAULTS = {f.name: f.default for f in dataclasses.fields(Controller)}
+
+
 class ControllerSchema(Strict):
     """One PID loop (:class:`tuner.network.Controller`)."""
 
@@ -202,18 +209,17 @@ class ControllerSchema(Strict):
     kp: Finite = Field(0.0, description="Proportional gain (the start and fixed value).")
     ki: Finite = Field(0.0, description="Integral gain.")
     kd: Finite = Field(0.0, description="Derivative gain.")
-    action: Literal["reverse", "direct"] = Field("reverse", description=(
+    action: Literal[ACTIONS] = Field(_DEFAULTS["action"], description=(  # type: ignore[valid-type]
         "reverse: e = r - y; direct: e = y - r."))
     integral: Optional[str] = Field(None, description="Integral rule (default the network's).")
     derivative: Optional[str] = Field(None, description="Derivative rule (default the network's).")
     tf: NonNegative = Field(0.0, description="Derivative filter time constant (s); 0: none.")
     limit: Optional[Positive] = Field(None, description="Output limit |c| <= limit (null: none).")
-    anti_windup: Literal["clamping", "none"] = Field("clamping", description="At the limit.")
+    anti_windup: Literal[ANTI_WINDUP] = Field(  # type: ignore[valid-type]
+        _DEFAULTS["anti_windup"], description="At the limit.")
 
     def controller(self):
         import math
-
-        from tuner.network import Controller
 
         kw = self.model_dump()
         kw["limit"] = math.inf if kw["limit"] is None else kw["limit"]
