@@ -29,6 +29,7 @@ from pydantic import Discriminator, Field, PrivateAttr, Tag, model_validator
 from tuner._schema import Finite, NonNegative, Positive, PositiveInt, Range, Seed, Strict
 from tuner._schema import validate_file
 from tuner.config import ENGINE_NAMES, NetworkEngineSchema
+from tuner.errors import InputError
 from tuner.io import default_out_dir, output_folder, write_json, write_text
 from tuner.network import Network
 from tuner.nonlinear import INTEGRATORS
@@ -299,6 +300,85 @@ def run(path, out_dir=None, *, resume=False, workers=1, force=False, progress=No
         write_text(out / "report.md", _report(doc), force=True)
         write_json(out / "results.json", doc, force=True)
     return StudyOutcome(out_dir=out, results=doc)
+
+
+
+#: What ``tuner export`` makes of a network study's results (the single loop's other
+#: formats, ROS 2 and python-control, carry one controller).
+EXPORT_FORMATS = ("c", "python")
+
+
+def _finite_gains(path, gains):
+    import math
+
+    if not isinstance(gains, dict) or not gains or not all(
+            isinstance(k, str) and isinstance(v, (int, float)) and not isinstance(v, bool)
+            and math.isfinite(v) for k, v in gains.items()):
+        raise InputError(f"{path}: not a network results file (gains must be finite numbers "
+                         "by 'loop.gain')")
+    return {k: float(v) for k, v in gains.items()}
+
+
+def load_results(path, scenario=None, force=False):
+    """The network of one scenario and the tuned gains of a ``study: network`` results file.
+
+    The network is built again from the config the results name, which must be
+    unchanged since the run (its SHA-256 is recorded); gains of a failed or
+    interrupted run, or unstable in a scenario, are refused. ``force`` exports them
+    anyway (and with a changed config).
+
+    Returns ``(network, gains, description)``; raises :class:`tuner.errors.InputError`.
+    """
+    import hashlib
+    import json
+
+    from tuner.io import read_input
+    from tuner.result import INCOMPLETE, FAILED
+
+    try:
+        doc = json.loads(read_input(path, "a results file"))
+    except ValueError as exc:
+        raise InputError(f"{path}: not JSON ({exc})") from None
+    if not isinstance(doc, dict) or doc.get("study") != "network":
+        raise InputError(f"{path}: not a network study's results file (no study: network)")
+    gains = _finite_gains(path, doc.get("gains"))
+    config = doc.get("config_file")
+    if not isinstance(config, str) or not isinstance(doc.get("config_sha256"), str):
+        raise InputError(f"{path}: not a network results file (no config_file and "
+                         "config_sha256)")
+    where = Path(config)
+    try:
+        data = where.read_bytes()
+    except OSError as exc:
+        raise InputError(f"{path}: config_file {config}: cannot read it ({exc.strerror}); the "
+                         "network is built again from its config") from None
+    if hashlib.sha256(data).hexdigest() != doc["config_sha256"] and not force:
+        raise InputError(f"{path}: config_file {config} changed since the run (its SHA-256 "
+                         "differs); --force exports with the config as it is now")
+    status = doc.get("status")
+    unstable = [name for name, row in (doc.get("scenarios") or {}).items()
+                if isinstance(row, dict) and isinstance(row.get("stability"), dict)
+                and row["stability"].get("stable") is False]
+    if not force and (status in (FAILED, INCOMPLETE) or unstable):
+        why = (f"the engine's status is {status}" if status in (FAILED, INCOMPLETE)
+               else f"its gains are unstable in scenario {unstable[0]}")
+        raise InputError(f"{path}: refusing to export: {why}; --force exports them anyway")
+    _, objective, nets = load(where)
+    names = [sc.name for sc in objective.scenarios]
+    if scenario is None:
+        scenario = names[0]
+    elif scenario not in nets:
+        raise InputError(f"--scenario-name {scenario}: no such scenario in {path} "
+                         f"(scenarios: {', '.join(names)})")
+    want = set(objective.parameters)
+    if set(gains) != want:
+        odd = sorted(set(gains) ^ want)[0]
+        raise InputError(f"{path}: gains do not match the config's parameters ({odd!r}; "
+                         f"expected {', '.join(sorted(want))})")
+    net = nets[scenario]
+    description = (f"{doc.get('engine', 'the engine')} in {path}, scenario {scenario}, "
+                   f"status {status}")
+    return net, gains, description
 
 
 if __name__ == "__main__":

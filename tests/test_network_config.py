@@ -111,6 +111,49 @@ def test_the_network_study_tunes_the_yaml_cascade(tmp_path, capsys):
             assert doc["scenarios"][name]["metrics"][loop]["iae"] == pytest.approx(m.iae, rel=1e-12)
     assert doc["status"] in ("ok", "suboptimal", "infeasible", "budget")
     assert (tmp_path / "out" / "responses.png").stat().st_size > 1000
+    _check_export_of_the_results(tmp_path, capsys, path, nets, doc)
+
+
+def _check_export_of_the_results(tmp_path, capsys, config, nets, doc):
+    """``tuner export`` of a network study's results: the exports of the network the config
+    builds, at the gains the results report (tests/test_network_export.py checks those
+    against the simulator); a changed config, an unstable result, a single-loop format are
+    refused in one line, and nothing is written."""
+    import json
+
+    from tuner.export import network_c_source, network_python_source
+
+    results = tmp_path / "out" / "results.json"
+    first, last = list(nets)[0], list(nets)[-1]
+    for fmt, render, scenario in (("python", network_python_source, None),
+                                  ("c", network_c_source, last)):
+        out = tmp_path / f"net.{fmt}"
+        extra = [] if scenario is None else ["--scenario-name", scenario]
+        code, io = _run(capsys, "export", str(results), "--format", fmt, "--out", str(out), *extra)
+        assert code == 0, io.err
+        assert out.read_text() == render(nets[scenario or first], doc["gains"])
+        assert "2 controllers" in io.out
+    unstable = copy.deepcopy(doc)
+    unstable["scenarios"][first]["stability"] = {"stable": False, "spectral_radius": 1.2}
+    bad = tmp_path / "unstable.json"
+    bad.write_text(json.dumps(unstable))
+    cases = [([str(results), "--format", "ros2"], "--format ros2: a network exports as c or python"),
+             ([str(results), "--format", "c", "--kp", "1"], "--kp: a network's results file"),
+             ([str(results), "--format", "c", "--scenario-name", "nope"],
+              "--scenario-name nope: no such scenario"),
+             ([str(bad), "--format", "c"], f"gains are unstable in scenario {first}")]
+    for argv, match in cases:
+        out = tmp_path / "refused.h"
+        code, io = _run(capsys, "export", *argv, "--out", str(out))
+        assert code == 2 and match in io.err and len(io.err.strip().splitlines()) == 1, io.err
+        assert not out.exists()
+    config.write_text(config.read_text() + "\n# edited after the run\n")
+    out = tmp_path / "changed.py"
+    code, io = _run(capsys, "export", str(results), "--format", "python", "--out", str(out))
+    assert code == 2 and "changed since the run" in io.err and not out.exists()
+    code, io = _run(capsys, "export", str(results), "--format", "python", "--out", str(out),
+                    "--force")
+    assert code == 0 and out.read_text() == network_python_source(nets[first], doc["gains"])
 
 
 @pytest.mark.parametrize("change,match", [

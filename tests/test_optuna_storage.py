@@ -553,3 +553,34 @@ def test_postgresql_resume_and_two_workers(objective):
     finally:
         with contextlib.suppress(Exception):  # cleanup must not hide the real failure
             optuna.delete_study(study_name=name, storage=url)
+
+
+def test_a_cursor_closed_by_ctrl_c_logs_no_traceback_but_other_pool_errors_do(caplog):
+    # SQLAlchemy logs "Error closing cursor" with a traceback when a Ctrl-C lands in a
+    # sqlite query; the run says "interrupted" in one line instead. Real errors still log.
+    import sqlalchemy.pool
+
+    from tuner.engines.optuna_engine import quiet_optuna
+
+    logger = sqlalchemy.pool.QueuePool(lambda: None).logger
+
+    def close_fails(during_ctrl_c):
+        try:
+            try:
+                if during_ctrl_c:
+                    raise KeyboardInterrupt
+                raise OSError("disk")
+            except BaseException:
+                raise RuntimeError("cannot close the cursor")
+        except RuntimeError:
+            logger.error("Error closing cursor", exc_info=True)
+
+    with caplog.at_level("ERROR"), quiet_optuna():
+        close_fails(during_ctrl_c=True)
+        assert not caplog.records
+        close_fails(during_ctrl_c=False)
+        assert [r.getMessage() for r in caplog.records] == ["Error closing cursor"]
+    caplog.clear()
+    with caplog.at_level("ERROR"):
+        close_fails(during_ctrl_c=True)  # outside a run: untouched
+    assert len(caplog.records) == 1

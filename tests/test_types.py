@@ -51,7 +51,7 @@ def test_every_public_function_is_annotated(module):
 
 def test_mypy_finds_no_error_in_the_typed_modules(tmp_path):
     if shutil.which("mypy") is None and importlib.util.find_spec("mypy") is None:
-        pytest.fail("mypy is a test dependency (pip install '.[test]')")
+        pytest.fail("mypy is a test dependency (pip install -e '.[test]')")
     files = [str(_file(m)) for m in TYPED]
     proc = subprocess.run([sys.executable, "-m", "mypy", "--ignore-missing-imports",
                            "--follow-imports=silent", "--cache-dir", str(tmp_path / "cache"),

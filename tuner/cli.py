@@ -11,6 +11,7 @@ import traceback
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import fields
+from pathlib import Path
 from typing import Any
 
 from tuner.defaults import GAINS, PAPER_GAINS
@@ -540,6 +541,8 @@ def _cmd_export(args):
         return _export_relay(args, settings)
     gains = {g: getattr(args, g) for g in ("kp", "ki", "kd")}
     given = [g for g, v in gains.items() if v is not None]
+    if args.results is not None and _network_results(args.results):
+        return _export_network(args, settings, given)
     provenance = schedule = None
     if args.results is not None:
         if given:
@@ -573,6 +576,42 @@ def _cmd_export(args):
     origin = (f"{provenance.engine} in {provenance.results_file}, scenario {provenance.scenario}"
               if provenance is not None else "the given gains")
     print(f"{args.out}: {FORMATS[args.format].description} ({origin})")
+
+
+def _network_results(path):
+    """Whether ``path`` is a ``study: network`` results file (any doubt: no, and the
+    single-loop reader says what is wrong with it)."""
+    import json
+
+    try:
+        doc = json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(doc, dict) and doc.get("study") == "network"
+
+
+def _export_network(args, settings, given):
+    """``tuner export RESULTS.json`` of a network study: every controller and the mixing
+    (tuner.export.network_c_source / network_python_source)."""
+    from tuner.export import network_c_source, network_python_source
+    from tuner.io import write_text
+    from tuner.studies.network import EXPORT_FORMATS, load_results
+
+    if given or settings:
+        flag = f"--{given[0]}" if given else "--" + next(iter(settings)).replace("_", "-")
+        raise InputError(f"{flag}: a network's results file brings its gains and settings")
+    if args.engine is not None:
+        raise InputError("--engine: a network study's results have one engine")
+    if args.format not in EXPORT_FORMATS:
+        raise InputError(f"--format {args.format}: a network exports as "
+                         f"{' or '.join(EXPORT_FORMATS)} (the other formats carry one "
+                         "controller)")
+    net, gains, origin = load_results(args.results, scenario=args.scenario_name,
+                                      force=args.force)
+    render = network_c_source if args.format == "c" else network_python_source
+    write_text(args.out, render(net, gains), force=args.force)
+    print(f"{args.out}: {len(net.controllers)} controllers and their wiring, "
+          f"{args.format} ({origin})")
 
 
 def _export_relay(args, settings):

@@ -771,17 +771,26 @@ def _make_general_kernel(order, limits, dynamics, hints):
             tables = sched[:, lo:lo + nb]
             delay_line = _aligned_zeros(max(nd, 1) * _BLOCK)
             rising = rise
-            for m in range(1, n + 1):
+            # samples 0 .. n; the last is observed, and its command computed (stored
+            # runs) but not applied, so it is not a saturated step. One call site of
+            # the step for it and the others: each inlined copy costs compile time
+            for m in range(1, n + 2):
                 k = m - 1
                 kf = float(k)
+                last = m == n + 1
                 # rise tracking only while some triple has not reached 90 %
-                if rising and k % _RISE_CHUNK == 0:
+                if rising and k % _RISE_CHUNK == 0 and not last:
                     rising = _still_rising(st, nb, _GK90)
-                if rising:
+                if rising or (last and rise):
                     _g_rise(st, nb, kf, x0, sgn, lo10, lo90, hints)
                 if store:
                     _g_store_x(st, lo, nb, k, xs)
-                if lean_copy and lean:
+                if last:
+                    n_sat = st[_GNSAT:_GNSAT + nb].copy()
+                    x_last = st[_GX:_GX + nb].copy()
+                    iae = st[_GIAE:_GIAE + nb].copy()
+                    peak_w = st[_GPEAKW:_GPEAKW + nb].copy()
+                if lean_copy and lean and not last:
                     _g_main(st, m, nb, table, ref, seen, dref, dist, dr, dm, par, has_lag,
                             _NO_SUMS, False, robot, limits, dynamics, hints, tables, bp,
                             width, on_ref)
@@ -791,30 +800,18 @@ def _make_general_kernel(order, limits, dynamics, hints):
                             on_ref)
                 if store:
                     _g_store_command(st, lo, nb, k, es, ws)
+                if last:
+                    st[_GX:_GX + nb] = x_last
+                    st[_GNSAT:_GNSAT + nb] = n_sat
+                    st[_GIAE:_GIAE + nb] = iae
+                    st[_GPEAKW:_GPEAKW + nb] = peak_w
+                    break
                 if sums == _ALL_SUMS:
                     _g_sums(st, nb, kf, sums, hints)
                 if not robot:
                     if nd > 0:
                         _g_delay(st, delay_line, m, nb, nd, hints)
                     _plant_step(st, nb, pm, nz, m % 2 == 1, hints)
-            # the last sample: observed, and its command computed (stored runs)
-            # but not applied, so it is not a saturated step
-            if rise:
-                _g_rise(st, nb, float(n), x0, sgn, lo10, lo90, hints)
-            if store:
-                _g_store_x(st, lo, nb, n, xs)
-            n_sat = st[_GNSAT:_GNSAT + nb].copy()
-            x_last = st[_GX:_GX + nb].copy()
-            iae = st[_GIAE:_GIAE + nb].copy()
-            peak_w = st[_GPEAKW:_GPEAKW + nb].copy()
-            _g_main(st, n + 1, nb, table, ref, seen, dref, dist, dr, dm, par, has_lag, sums, True,
-                    robot, limits, dynamics, hints, tables, bp, width, on_ref)
-            st[_GX:_GX + nb] = x_last
-            st[_GNSAT:_GNSAT + nb] = n_sat
-            st[_GIAE:_GIAE + nb] = iae
-            st[_GPEAKW:_GPEAKW + nb] = peak_w
-            if store:
-                _g_store_command(st, lo, nb, n, es, ws)
             for q in range(_NACC):
                 for j in range(nb):
                     acc[q, lo + j] = st[_G_ACC_ROWS[q] + j]

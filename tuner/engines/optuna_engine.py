@@ -41,17 +41,57 @@ _TRIALS_PER_GAIN = 150
 _MULTI = ("overshoot", "settling_time")
 
 
+def _interrupted(record):
+    """Whether a log record's error happened while a Ctrl-C was unwinding."""
+    exc = record.exc_info[1] if record.exc_info else None
+    while exc is not None:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        exc = exc.__context__
+    return False
+
+
+class _DropInterrupted:
+    """A logging filter: SQLAlchemy logs "Error closing cursor" with a traceback when a
+    Ctrl-C lands in a sqlite query (closing the interrupted cursor fails too); the run
+    reports the interrupt in one line, so that record goes."""
+
+    def filter(self, record):
+        return not _interrupted(record)
+
+
+def _pool_loggers():
+    """The loggers of SQLAlchemy's connection pools (each pool class logs under its own
+    name, where a filter on a parent logger would not see its records)."""
+    import logging
+
+    try:
+        from sqlalchemy import pool
+    except ImportError:  # optuna without SQLAlchemy: journal and memory storages only
+        return []
+    classes = [getattr(pool, name) for name in ("QueuePool", "SingletonThreadPool", "NullPool",
+                                                "StaticPool", "AssertionPool")
+               if hasattr(pool, name)]
+    return [logging.getLogger(f"{cls.__module__}.{cls.__name__}") for cls in classes]
+
+
 @contextlib.contextmanager
 def quiet_optuna():
-    """Silence optuna's per-trial INFO logging while we run, then restore it."""
+    """Silence optuna's per-trial INFO logging while we run, and SQLAlchemy's traceback
+    of a cursor closed by a Ctrl-C, then restore both."""
     import optuna
 
     before = optuna.logging.get_verbosity()
     optuna.logging.set_verbosity(optuna.logging.WARNING)
+    drop, loggers = _DropInterrupted(), _pool_loggers()
+    for logger in loggers:
+        logger.addFilter(drop)
     try:
         yield
     finally:
         optuna.logging.set_verbosity(before)
+        for logger in loggers:
+            logger.removeFilter(drop)
 
 
 def open_storage(spec, batched=False):
