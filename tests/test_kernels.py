@@ -71,9 +71,9 @@ class _Seen:
         self.factory = factory
         self.taken = []
 
-    def __call__(self, order, limits, dynamics, hints):
+    def __call__(self, order, limits, dynamics, hints, lean=False):
         self.taken.append((order, limits, dynamics))
-        return self.factory(order, limits, dynamics, hints)
+        return self.factory(order, limits, dynamics, hints, lean)
 
 
 @pytest.mark.parametrize("key", sorted(sim._GENERAL_FORMS, key=repr), ids=repr)
@@ -99,8 +99,8 @@ def test_kernel_equals_the_slow_loop(key, monkeypatch):
     assert _rel_err(res.w, w) <= 1e-12
     if limits != sim._NO_LIMIT:
         assert res.metrics.saturation > 0
-    # a batch without sums or trajectories runs the kernel's lean copy of the step: the
-    # same numbers as the full copy, which a batch with every metric runs
+    # a batch without sums or trajectories runs the form's lean kernel: the same numbers
+    # as the full kernel, which a batch with every metric runs
     batch = {m: simulate_many(*([g] for g in gains), plant=case.given, horizon=HORIZON,
                               metrics=m, **settings) for m in (LEAN, None)}
     for name in LEAN:

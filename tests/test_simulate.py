@@ -163,8 +163,8 @@ def test_every_kernel_has_its_own_cache_key():
     hints = range(ALL_HINTS + 1)
     kernels = [sim._make_plain_kernel(sums, rise, h) for sums in (sim._NO_SUMS, sim._BASIC_SUMS,
                sim._ALL_SUMS) for rise in (False, True) for h in hints]
-    kernels += [sim._make_general_kernel(*form, h) for form in sim._GENERAL_FORMS
-                for h in (NO_HINTS, ALL_HINTS)]
+    kernels += [sim._make_general_kernel(*form, h, lean) for form in sim._GENERAL_FORMS
+                for h in (NO_HINTS, ALL_HINTS) for lean in (False, True)]
     cells = {tuple((type(c.cell_contents), c.cell_contents) for c in k.py_func.__closure__)
              for k in kernels}
     assert len(cells) == len(kernels)

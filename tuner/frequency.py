@@ -304,11 +304,10 @@ def frequency_metrics(kp: np.ndarray, ki: np.ndarray, kd: np.ndarray, settings: 
     >>> {k: round(float(v[0]), 3) for k, v in m.items()}
     {'gain_margin': 3.099, 'phase_margin': 34.404, 'ms': 1.691, 'mt': 1.978, 'mks': 1905.802}
     """
-    from tuner.stability import loop_gain_margin
+    from tuner.stability import loop_gain_margin, small_signal
 
     kp, ki, kd = (np.atleast_1d(np.asarray(v, dtype=float)) for v in (kp, ki, kd))
-    lin = (settings if settings.w_max is None and settings.accel_max is None
-           else make_settings(settings, w_max=None, accel_max=None))
+    lin = small_signal(settings)
     out = {}
     rest = [n for n in names if n != "gain_margin"]
     if rest:

@@ -557,9 +557,9 @@ def _g_main(st, m, nb, table, ref, seen, dref, dist, dr, dm, par, has_lag, sums,
     kernel does not have. Within a part, the feature flags are
     selects, not branches: the loop stays one straight line and vectorises.
     ``keep`` keeps the command and |e| of the step for the passes that read them
-    (every sum, stored runs); the kernel calls a second copy of this step with
-    ``sums`` and ``keep`` constant for runs that need neither (LLVM predicates a
-    runtime condition inside the loop instead of hoisting it). ``hints``: see
+    (every sum, stored runs); runs that need neither take a kernel of their own,
+    whose step has ``sums`` and ``keep`` constant (LLVM predicates a runtime
+    condition inside the loop instead of hoisting it: 25-50 % of the throughput). ``hints``: see
     :mod:`tuner._llvm_hints` (inlined by numba, so the width hint lands on the kernel).
     """
     _prefer_wide_vectors(hints)
@@ -667,7 +667,7 @@ def _g_main(st, m, nb, table, ref, seen, dref, dist, dr, dm, par, has_lag, sums,
             st[_GAK + j] = aet
         # the basic sums in the same pass (one pass less over the block); LLVM
         # predicates this condition rather than taking it out of the loop, hence
-        # the kernel's lean copy with sums constant
+        # the lean kernels with sums constant
         if sums != _NO_SUMS:
             st[_GIAE + j] += aet
             st[_GPEAKW + j] = _running_max(st[_GPEAKW + j], abs(w), hints)
@@ -744,26 +744,26 @@ def _g_store_command(st, lo, nb, k, es, ws):
         ws[lo + j, k] = st[_GWK + j]
 
 
-def _make_general_kernel(order, limits, dynamics, hints):
+def _make_general_kernel(order, limits, dynamics, hints, lean=False):
     """Compile-on-first-use general kernel for one plant kind, ``"robot"`` (the
     exact integrator) or a state space of ``order`` states, with or without the
     saturation part (``limits``: none, clamping or back-calculation) and the
     filter and actuator parts (``dynamics``), compiled with the code-generation
-    ``hints`` of :mod:`tuner._llvm_hints` (the same numbers with any); see :func:`_g_main`."""
+    ``hints`` of :mod:`tuner._llvm_hints` (the same numbers with any); see :func:`_g_main`.
+
+    ``lean``: the kernel of runs with neither sums nor stored trajectories, its step
+    compiled with both constant (one inlined copy of the step per kernel: a kernel
+    holding both copies compiled 60-80 % longer, and most uses need one)."""
     robot = order == "robot"
     nz = 1 if robot else order
-    # the forms of the structure and the schedule have no lean copy of the step: each copy
-    # costs its compile time, and these forms run with sums (their objectives weight IAE)
-    lean_copy = not dynamics & (_STRUCTURE | _SCHEDULE)
 
     @njit(cache=True, nogil=True, error_model="numpy")
     def kernel(b0, b1, gains, table, ref, seen, dref, dist, dr, dm, par, pm, z0, nd, has_lag,
                sums, rise, store, acc, xs, es, ws, sched, bp, width, on_ref):
-        _ = (robot, nz, limits, dynamics, hints, lean_copy)  # the closures' cache entries differ
+        _ = (robot, nz, limits, dynamics, hints, lean)  # the closures' cache entries differ
         x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, lo10, lo90 = par
         n_runs = gains.shape[1]
         n = ref.shape[0] - 1
-        lean = sums == _NO_SUMS and not store
         for blk in range(b0, b1):
             lo = blk * _BLOCK
             nb = min(n_runs, lo + _BLOCK) - lo
@@ -790,7 +790,7 @@ def _make_general_kernel(order, limits, dynamics, hints):
                     x_last = st[_GX:_GX + nb].copy()
                     iae = st[_GIAE:_GIAE + nb].copy()
                     peak_w = st[_GPEAKW:_GPEAKW + nb].copy()
-                if lean_copy and lean and not last:
+                if lean:
                     _g_main(st, m, nb, table, ref, seen, dref, dist, dr, dm, par, has_lag,
                             _NO_SUMS, False, robot, limits, dynamics, hints, tables, bp,
                             width, on_ref)
@@ -977,8 +977,11 @@ def _run(kp, ki, kd, s, store, sums=_ALL_SUMS, rise=True, hints=None, structure=
         dynamics = ((_FILTER if d.has_filter or filtered else 0)
                     | (_ACTUATOR if d.has_lag or not np.isinf(loop.dw_max) else 0)
                     | (_STRUCTURE if two_dof else 0) | (_SCHEDULE if s.scheduled else 0))
+        # the forms of the structure and the schedule have no lean kernel: they run with
+        # sums (their objectives weight IAE)
+        lean = sums == _NO_SUMS and not store and not dynamics & (_STRUCTURE | _SCHEDULE)
         kernel = _general_kernel(order, limits, dynamics,
-                                 _hints.chosen("general") if hints is None else hints)
+                                 _hints.chosen("general") if hints is None else hints, lean)
         args = (gains, i.table, i.ref, i.seen, i.dref, i.dist, i.dr, i.dm, par, pm, z0, d.delay,
                 d.has_lag, int(sums), bool(rise), bool(store), acc, xs, es, ws,
                 *_schedule_args(tables, s, n_runs))
