@@ -126,8 +126,9 @@ class NetworkConfig(Strict):
     weights: dict[str, NonNegative] = Field(description="Weights, as loop.metric: w.")
     constraints: dict[str, dict[Literal["min", "max"], Finite]] = Field(
         default_factory=dict, description="Bounds, as loop.metric: {min: ..., max: ...}.")
-    bounds: dict[str, Range] = Field(description=(
-        "[low, high] of every tuned parameter (loop.kp, loop.ki, loop.kd)."))
+    bounds: dict[str, Range] = Field(default_factory=dict, description=(
+        "[low, high] of tuned parameters (loop.kp, loop.ki, loop.kd); the ones not given are "
+        "derived by sequential loop closing (tuner.network_design)."))
     fixed: dict[str, Finite] = Field(default_factory=dict, description=(
         "Parameters held (loop.kd: 0 for a PI)."))
     engine: NetworkEngineSchema = Field(description="auto, nelder-mead or optuna.")
@@ -168,10 +169,30 @@ def build(cfg):
             tuple(sc.operating_point.x), tuple(sc.operating_point.u))
         nets[name] = net
         scenarios.append(NetworkScenario(name, net, sc.weight, op))
+    bounds = {k: tuple(v) for k, v in cfg.bounds.items()}
+    derived = _derived_bounds(scenarios, bounds, cfg.fixed)
+    bounds.update({k: v for d in derived for k, v in d.bounds.items()})
     objective = NetworkObjective(scenarios, weights=cfg.weights, constraints=cfg.constraints,
-                                 bounds={k: tuple(v) for k, v in cfg.bounds.items()},
-                                 fixed=cfg.fixed)
+                                 bounds=bounds, fixed=cfg.fixed, derived_bounds=derived)
     return objective, nets
+
+
+def _derived_bounds(scenarios, bounds, fixed):
+    """The bounds the config leaves out, derived on the first scenario that can be
+    analysed (a linear plant, or an operating point): ``LoopScales`` of the loops."""
+    from tuner.network_design import derive_bounds
+
+    net = scenarios[0].network
+    missing = [p for p in net.parameters if p not in bounds and p not in fixed]
+    if not missing:
+        return ()
+    at = next((sc for sc in scenarios if sc.network.linear or sc.operating_point is not None),
+              None)
+    if at is None:
+        raise ValueError(f"bounds.{missing[0]}: required for a nonlinear plant unless a scenario "
+                         "gives an operating_point to derive it about")
+    return derive_bounds(at.network, fixed=fixed, free=missing,
+                         operating_point=at.operating_point)
 
 
 def load(path):
@@ -227,6 +248,15 @@ def _report(doc):
     L += ["", "## Gains", "", "| parameter | value | tuned |", "|---|---|---|"]
     for k, v in doc["gains"].items():
         L.append(f"| {k} | {v:.6g} | {'yes' if k in doc['tuned'] else 'fixed'} |")
+    derived = doc["objective"].get("derived_bounds") or []
+    if derived:
+        L += ["", "## Derived bounds", "", "Sequential loop closing, inner loops first "
+              "(tuner.network_design): each loop's ultimate point with the loops inside it "
+              "closed at their Tyreus–Luyben PI.", "",
+              "| loop | Ku | Tu (s) | bounds |", "|---|---|---|---|"]
+        for d in derived:
+            box = ", ".join(f"{k} [{lo:.4g}, {hi:.4g}]" for k, (lo, hi) in d["bounds"].items())
+            L.append(f"| {d['loop']} | {d['ku']:.6g} | {d['tu']:.6g} | {box or 'given'} |")
     L += ["", "## Metrics", "", "| scenario | loop | IAE | overshoot (%) | settling (s) | "
           "peak command |", "|---|---|---|---|---|---|"]
     for name, row in doc["scenarios"].items():

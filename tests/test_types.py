@@ -25,8 +25,8 @@ TYPED = ("tuner.simulator", "tuner.stability", "tuner.frequency", "tuner.design"
          "tuner.errors", "tuner.interrupts", "tuner.loop", "tuner.objective", "tuner.result",
          "tuner.target", "tuner.limits", "tuner.defaults", "tuner.io", "tuner.plots",
          "tuner.report", "tuner.config_docs", "tuner.cli", "tuner.schedule",
-         "tuner.network", "tuner.network_sim", "tuner.network_analysis", "tuner.network_objective",
-         "tuner.nonlinear", "tuner.robot_plane", "tuner.signals", "tuner.network_config",
+         "tuner.network", "tuner.network_sim", "tuner.network_analysis", "tuner.network_design",
+         "tuner.network_objective", "tuner.nonlinear", "tuner.robot_plane", "tuner.signals", "tuner.network_config",
          "tuner.export.network_module")
 
 

@@ -15,12 +15,17 @@ Examples
 
 from types import MappingProxyType
 
-__all__ = ["DEFAULT_BOUNDS", "DEFAULT_WEIGHTS", "GAINS", "MIN_STEADY_CYCLES", "PAPER_GAINS",
+__all__ = ["BOUND_FACTORS", "DEFAULT_BOUNDS", "DEFAULT_WEIGHTS", "GAINS", "MIN_STEADY_CYCLES", "PAPER_GAINS",
            "NEUTRAL_STRUCTURE", "PAPER_UNSTABLE_GAINS", "PARAMETERS", "PARAMETER_BOUNDS", "SAFE_GAIN_MARGIN",
            "STRUCTURE_PARAMETERS", "TRACK_HALF_WIDTH", "WHEEL_RADIUS"]
 
 #: The gain names, in the order of every gain vector and gain axis.
 GAINS = ("kp", "ki", "kd")
+
+#: Derived bounds from a plant's ultimate gain Ku and period Tu: ``kp <= 1.0 Ku``,
+#: ``ki <= 2.0 Ku/Tu``, ``kd <= 0.3 Ku Tu`` (tuner.design for one loop,
+#: tuner.network_design for each loop of a network).
+BOUND_FACTORS = MappingProxyType({"kp": 1.0, "ki": 2.0, "kd": 0.3})
 
 #: The controller's parameters beyond the three gains (2-DOF PID, feedforward, a tuned
 #: derivative filter), by the name gains dicts, bounds and results give them -> the

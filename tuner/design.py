@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from tuner._checks import check_number
-from tuner.defaults import GAINS
+from tuner.defaults import BOUND_FACTORS, GAINS
 from tuner.errors import InputError
 from tuner.plant import PlantError, as_plant
 
@@ -64,8 +64,6 @@ TAIL_TOL = 1e-4
 _HORIZON_PERIODS = 40.0
 _MIN_STEPS = 200
 _MAX_STEPS = 1_000_000
-#: Scale factors of the derived bounds: kp <= Ku, ki <= 2 Ku/Tu, kd <= 0.3 Ku Tu.
-_BOUND_FACTORS = {"kp": 1.0, "ki": 2.0, "kd": 0.3}
 #: A gain within this fraction of its range of an upper bound sits on it.
 _ON_BOUND = 1e-3
 #: Engines that need more than a plant (a log).
@@ -259,7 +257,7 @@ def derive_bounds(derived: Mapping[str, Any], structure: str,
     for g in GAINS:
         if g in STRUCTURES[structure]:
             continue
-        hi = _BOUND_FACTORS[g] * scale[g]
+        hi = BOUND_FACTORS[g] * scale[g]
         for name in ("amigo", "simc"):
             gains = derived.get(name)
             if isinstance(gains, dict):

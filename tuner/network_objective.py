@@ -102,16 +102,22 @@ class NetworkObjective:
     constraints : mapping of str to mapping
         ``{"outer.ms": {"max": 1.6}}``.
     bounds : mapping of str to (low, high)
-        Of every tuned parameter (``"outer.kp"``, ...): a network has no default bounds.
+        Of every tuned parameter (``"outer.kp"``, ...); :func:`tuner.network_design.
+        derive_bounds` derives them by sequential loop closing.
     fixed : mapping of str to float
         Parameters held (``{"inner.kd": 0.0}``: PI).
+    derived_bounds : sequence of LoopScales, optional
+        Where bounds came from :func:`tuner.network_design.derive_bounds`: reported by
+        :meth:`describe`.
     """
 
     schedule = None
     uncertainty = None
 
     def __init__(self, scenarios: Any, *, weights: Mapping, constraints: Mapping | None = None,
-                 bounds: Mapping | None = None, fixed: Mapping | None = None):
+                 bounds: Mapping | None = None, fixed: Mapping | None = None,
+                 derived_bounds: Any = ()):
+        self.derived_bounds = tuple(derived_bounds)
         scs = [s if isinstance(s, NetworkScenario) else NetworkScenario(f"case{i}", s)
                for i, s in enumerate(scenarios)]
         if not scs:
@@ -390,4 +396,5 @@ class NetworkObjective:
                               for s in self.scenarios],
                 "weights": dict(self.weights),
                 "constraints": {c.metric: {"min": c.min, "max": c.max} for c in self.constraints},
-                "bounds": {p: list(b) for p, b in self.bounds.items()}, "fixed": dict(self.fixed)}
+                "bounds": {p: list(b) for p, b in self.bounds.items()}, "fixed": dict(self.fixed),
+                "derived_bounds": [d.to_dict() for d in self.derived_bounds]}

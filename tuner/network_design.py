@@ -1,0 +1,169 @@
+"""Default bounds of a network's gains, by sequential loop closing (inner loops first).
+
+A single loop's ``tuner tune`` derives its box from the plant's ultimate gain ``Ku``
+and period ``Tu`` (:func:`tuner.design.derive_bounds`). A network has one such point
+per loop, and each depends on the loops already closed: a cascade's outer loop sees
+the plant through its closed inner loop. :func:`derive_bounds` takes the controllers
+inner first (the reverse of the evaluation order, where every set-point's source
+comes first) and, for each,
+
+1. closes the loops already taken at their Tyreus–Luyben PI (:func:`tuner.rules.
+   tyreus_luyben`; P only where the config fixes ``ki``) and leaves the ones not yet
+   taken open (gains zero); fixed gains keep their values throughout;
+2. finds ``Ku``, where the network loses stability as this controller's ``kp`` grows
+   (``ki = kd = 0``): the exact spectral radius of the network's one-period map
+   (:func:`tuner.network_analysis.stability`; local about the operating point for a
+   nonlinear plant), scanned over ``kp`` from 1e-6 to 1e6 and refined by Brent's
+   method (the upper end of the stable range, as for one loop);
+3. takes ``Tu`` from the critical eigenvalue ``lambda`` there: ``Tu = 2 pi p h /
+   |arg lambda|`` (``p`` the rules' period; for ``p = 2`` the slower of the two
+   frequencies the map over two steps cannot tell apart);
+4. bounds ``kp <= Ku``, ``ki <= 2 Ku/Tu``, ``kd <= 0.3 Ku Tu``
+   (:data:`tuner.defaults.BOUND_FACTORS`, the single loop's factors), lower bounds 0.
+"""
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.optimize import brentq
+
+from tuner.defaults import BOUND_FACTORS, GAINS
+from tuner.network import Network
+from tuner.network_analysis import OperatingPoint, monodromy
+
+__all__ = ["LoopScales", "derive_bounds"]
+
+#: The scan of each controller's kp for its ultimate gain.
+_SCAN = np.geomspace(1e-6, 1e6, 241)
+
+
+@dataclass(frozen=True)
+class LoopScales:
+    """One loop's ultimate point with the loops before it closed.
+
+    Attributes
+    ----------
+    loop : str
+    ku : float
+        Ultimate gain (the controller's output per unit of its error).
+    tu : float
+        Ultimate period (s).
+    closed : dict
+        The gains the loops taken before it were closed with (``"loop.kp"``...).
+    bounds : dict
+        ``{"loop.gain": (0, high)}`` of its free gains.
+    """
+
+    loop: str
+    ku: float
+    tu: float
+    closed: dict
+    bounds: dict
+
+    def to_dict(self) -> dict:
+        return {"loop": self.loop, "ku": self.ku, "tu": self.tu, "closed": dict(self.closed),
+                "bounds": {k: list(v) for k, v in self.bounds.items()}}
+
+
+def _radius_and_angle(net, gains, op):
+    """The spectral radius of the one-period map and the angle of its largest eigenvalue."""
+    mono = monodromy(net, gains, operating_point=op)
+    if not mono.size:
+        return 0.0, 0.0
+    lam = np.linalg.eigvals(mono)
+    i = int(np.argmax(np.abs(lam)))
+    return float(abs(lam[i])), float(abs(np.angle(lam[i])))
+
+
+def _ultimate(net, name, gains, op, period):
+    key = f"{name}.kp"
+
+    def excess(kp):
+        return _radius_and_angle(net, {**gains, key: float(kp)}, op)[0] - 1.0
+
+    rho = np.array([excess(k) for k in _SCAN])
+    if not np.any(rho < 0):
+        raise ValueError(f"bounds: cannot derive {name}'s: no kp of {name} from "
+                         f"{_SCAN[0]:.0e} to {_SCAN[-1]:.0e} makes the network stable with the "
+                         "loops inside it closed (and the others open); give bounds for it")
+    lost = np.flatnonzero((rho[:-1] < 0) & (rho[1:] >= 0))
+    if lost.size == 0:
+        raise ValueError(f"bounds: cannot derive {name}'s: the network does not lose "
+                         f"stability for kp of {name} up to {_SCAN[-1]:.0e}; give bounds for it")
+    i = int(lost[0])
+    ku = brentq(excess, _SCAN[i], _SCAN[i + 1], xtol=1e-14 * _SCAN[i],
+                rtol=4 * np.finfo(float).eps)
+    _, angle = _radius_and_angle(net, {**gains, key: ku * (1 + 1e-9)}, op)
+    if angle <= 1e-12:
+        raise ValueError(f"bounds: cannot derive {name}'s: at its ultimate gain {ku:.6g} the "
+                         "network's critical mode does not oscillate (z = 1); give bounds for it")
+    return float(ku), float(2.0 * math.pi * period * net.h / angle)
+
+
+def derive_bounds(net: Network, *, fixed: Mapping[str, float] | None = None,
+                  free: Any = None,
+                  operating_point: OperatingPoint | None = None) -> tuple[LoopScales, ...]:
+    """Each loop's ultimate point and the bounds of its free gains (module docstring).
+
+    Parameters
+    ----------
+    net : Network
+        A network with a linear plant, or a nonlinear one with ``operating_point``.
+    fixed : mapping, optional
+        Parameters held (``{"inner.kd": 0.0}``); their loops keep them while the
+        others are taken.
+    free : iterable of str, optional
+        The parameters to bound (default: every parameter not fixed).
+    operating_point : OperatingPoint, optional
+        Where a nonlinear plant is linearised.
+
+    Returns
+    -------
+    tuple of LoopScales
+        Inner loops first.
+
+    Raises
+    ------
+    ValueError
+        A loop with no ultimate point (never stable, never losing stability, or losing
+        it without oscillating): one line naming the loop.
+
+    Examples
+    --------
+    >>> import control
+    >>> from tuner.network import Controller
+    >>> plant = control.tf(1, [1, 2, 1], inputs="u", outputs="y")
+    >>> net = Network(plant, [Controller("pi", measures="y", drives="u")], h=0.1)
+    >>> (scales,) = derive_bounds(net)
+    >>> round(scales.ku, 4), round(scales.tu, 4), scales.bounds["pi.kp"][1] == scales.ku
+    (41.4133, 0.9971, True)
+    """
+    from tuner.network_analysis import _period
+    from tuner.rules import tyreus_luyben
+
+    if not net.linear and operating_point is None:
+        raise ValueError("bounds: a nonlinear plant's are derived about an operating point; "
+                         "give the scenario one, or give bounds")
+    fixed = dict(fixed or {})
+    want = set(net.parameters) - set(fixed) if free is None else set(free)
+    period = _period(net)
+    gains = {p: 0.0 for p in net.parameters}
+    gains.update(fixed)
+    out = []
+    for index in reversed(net.order):
+        name = net.controllers[index].name
+        trial = {**gains, **{f"{name}.{g}": fixed.get(f"{name}.{g}", 0.0) for g in ("ki", "kd")}}
+        ku, tu = _ultimate(net, name, trial, operating_point, period)
+        scale = {"kp": ku, "ki": ku / tu, "kd": ku * tu}
+        bounds = {f"{name}.{g}": (0.0, float(BOUND_FACTORS[g] * scale[g])) for g in GAINS
+                  if f"{name}.{g}" in want}
+        closed = dict(gains)
+        design = tyreus_luyben(ku, tu, "PI").gains
+        for g in GAINS:
+            key = f"{name}.{g}"
+            gains[key] = fixed[key] if key in fixed else (design[g] if g != "kd" else 0.0)
+        out.append(LoopScales(loop=name, ku=ku, tu=tu, closed=closed, bounds=bounds))
+    return tuple(out)
