@@ -407,7 +407,7 @@ def load_results(path, scenario=None, force=False):
                          f"expected {', '.join(sorted(want))})")
     net = nets[scenario]
     description = (f"{doc.get('engine', 'the engine')} in {path}, scenario {scenario}, "
-                   f"status {status}")
+                   f"status {status}, config {config} (sha256 {doc['config_sha256'][:12]})")
     return net, gains, description
 
 

@@ -131,7 +131,10 @@ def _check_export_of_the_results(tmp_path, capsys, config, nets, doc):
         extra = [] if scenario is None else ["--scenario-name", scenario]
         code, io = _run(capsys, "export", str(results), "--format", fmt, "--out", str(out), *extra)
         assert code == 0, io.err
-        assert out.read_text() == render(nets[scenario or first], doc["gains"])
+        text = out.read_text()
+        origin = next(line for line in text.splitlines() if "From: " in line).split("From: ")[1]
+        assert text == render(nets[scenario or first], doc["gains"], origin=origin)
+        assert str(results) in origin and f"scenario {scenario or first}" in origin
         assert "2 controllers" in io.out
     unstable = copy.deepcopy(doc)
     unstable["scenarios"][first]["stability"] = {"stable": False, "spectral_radius": 1.2}
@@ -153,7 +156,9 @@ def _check_export_of_the_results(tmp_path, capsys, config, nets, doc):
     assert code == 2 and "changed since the run" in io.err and not out.exists()
     code, io = _run(capsys, "export", str(results), "--format", "python", "--out", str(out),
                     "--force")
-    assert code == 0 and out.read_text() == network_python_source(nets[first], doc["gains"])
+    text = out.read_text()
+    origin = next(line for line in text.splitlines() if "From: " in line).split("From: ")[1]
+    assert code == 0 and text == network_python_source(nets[first], doc["gains"], origin=origin)
 
 
 @pytest.mark.parametrize("change,match", [

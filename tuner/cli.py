@@ -609,7 +609,7 @@ def _export_network(args, settings, given):
     net, gains, origin = load_results(args.results, scenario=args.scenario_name,
                                       force=args.force)
     render = network_c_source if args.format == "c" else network_python_source
-    write_text(args.out, render(net, gains), force=args.force)
+    write_text(args.out, render(net, gains, origin=origin), force=args.force)
     print(f"{args.out}: {len(net.controllers)} controllers and their wiring, "
           f"{args.format} ({origin})")
 
