@@ -332,7 +332,6 @@ def run(path, out_dir=None, *, resume=False, workers=1, force=False, progress=No
     return StudyOutcome(out_dir=out, results=doc)
 
 
-
 #: What ``tuner export`` makes of a network study's results (the single loop's other
 #: formats, ROS 2 and python-control, carry one controller).
 EXPORT_FORMATS = ("c", "python")

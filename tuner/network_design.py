@@ -155,8 +155,8 @@ def derive_bounds(net: Network, *, fixed: Mapping[str, float] | None = None,
     out = []
     for index in reversed(net.order):
         name = net.controllers[index].name
-        trial = {**gains, **{f"{name}.{g}": fixed.get(f"{name}.{g}", 0.0) for g in ("ki", "kd")}}
-        ku, tu = _ultimate(net, name, trial, operating_point, period)
+        # this loop's gains are still their start (0, or fixed): ki = kd = 0 unless fixed
+        ku, tu = _ultimate(net, name, gains, operating_point, period)
         scale = {"kp": ku, "ki": ku / tu, "kd": ku * tu}
         bounds = {f"{name}.{g}": (0.0, float(BOUND_FACTORS[g] * scale[g])) for g in GAINS
                   if f"{name}.{g}" in want}

@@ -559,8 +559,9 @@ def _g_main(st, m, nb, table, ref, seen, dref, dist, dr, dm, par, has_lag, sums,
     ``keep`` keeps the command and |e| of the step for the passes that read them
     (every sum, stored runs); runs that need neither take a kernel of their own,
     whose step has ``sums`` and ``keep`` constant (LLVM predicates a runtime
-    condition inside the loop instead of hoisting it: 25-50 % of the throughput). ``hints``: see
-    :mod:`tuner._llvm_hints` (inlined by numba, so the width hint lands on the kernel).
+    condition inside the loop instead of hoisting it: 25-50 % of the throughput).
+    ``hints``: see :mod:`tuner._llvm_hints` (inlined by numba, so the width hint lands on
+    the kernel).
     """
     _prefer_wide_vectors(hints)
     x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, lo10, lo90 = par
