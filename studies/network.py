@@ -321,7 +321,7 @@ def run(path, out_dir=None, *, resume=False, workers=1, force=False, progress=No
         doc = {"study": "network", **provenance(cfg, path), "loops": list(objective.loops),
                "tuned": list(objective.free), "gains": res.gains, "cost": res.cost,
                "status": res.status, "message": res.message, "engine": res.engine,
-               "evaluations": res.evaluations, "objective": objective.describe(),
+               "stable": res.stable, "feasible": res.feasible, "evaluations": res.evaluations, "objective": objective.describe(),
                "scenarios": _evaluate(objective, res.gains)}
         doc["conclusions"] = conclusions(doc)
         doc["wall_time_s"] = time.perf_counter() - t0
@@ -353,7 +353,8 @@ def load_results(path, scenario=None, force=False):
 
     The network is built again from the config the results name, which must be
     unchanged since the run (its SHA-256 is recorded); gains of a failed or
-    interrupted run, or unstable in a scenario, are refused. ``force`` exports them
+    interrupted run, gains that violate the constraints, or unstable in a scenario, are
+    refused (:func:`tuner.export.results.unsound`, as for one loop). ``force`` exports them
     anyway (and with a changed config).
 
     Returns ``(network, gains, description)``; raises :class:`tuner.errors.InputError`.
@@ -361,8 +362,9 @@ def load_results(path, scenario=None, force=False):
     import hashlib
     import json
 
+    from tuner.export.results import unsound
     from tuner.io import read_input
-    from tuner.result import INCOMPLETE, FAILED
+    from tuner.result import FAILED
 
     try:
         doc = json.loads(read_input(path, "a results file"))
@@ -388,9 +390,10 @@ def load_results(path, scenario=None, force=False):
     unstable = [name for name, row in (doc.get("scenarios") or {}).items()
                 if isinstance(row, dict) and isinstance(row.get("stability"), dict)
                 and row["stability"].get("stable") is False]
-    if not force and (status in (FAILED, INCOMPLETE) or unstable):
-        why = (f"the engine's status is {status}" if status in (FAILED, INCOMPLETE)
-               else f"its gains are unstable in scenario {unstable[0]}")
+    # the single loop's refusals (incomplete, unstable, infeasible), then a network's own
+    why = (unsound(doc) or (f"the engine's status is {status}" if status == FAILED else None)
+           or (f"its gains are unstable in scenario {unstable[0]}" if unstable else None))
+    if why and not force:
         raise InputError(f"{path}: refusing to export: {why}; --force exports them anyway")
     _, objective, nets = load(where)
     names = [sc.name for sc in objective.scenarios]

@@ -1,14 +1,16 @@
 """Every compiled form of the general simulation kernel against the slow loop.
 
-The general kernel is compiled per (plant order, saturation part, dynamic parts):
+The general kernel is compiled per (plant family, saturation part, dynamic parts):
 each form keeps only its own code, so each is its own piece of machine code and
-needs its own check. The oracle is ``test_plants._reference_run``, the loop as
-issue 10 words it, one step at a time, sharing no code with ``tuner``.
+needs its own check; a linear kernel runs a plant of any order through that order's
+step function, so each order is checked too. The oracle is
+``test_plants._reference_run``, the loop as issue 10 words it, one step at a time,
+sharing no code with ``tuner``.
 
-The default run checks a set of forms that covers every order, every saturation
+The default run checks a set of cases that covers every order, every saturation
 part and every dynamic part (most of which the rest of the suite compiles
-anyway); ``TUNER_TEST_ALL_KERNELS=1`` checks the whole matrix, which compiles
-every form (a few minutes on a cold cache).
+anyway); ``TUNER_TEST_ALL_KERNELS=1`` checks every order in every form, which
+compiles every form (a few minutes on a cold cache).
 """
 
 import os
@@ -52,16 +54,28 @@ LEAN = ("overshoot", "settling_time", "steady_state_error", "saturation")
 HORIZON = 5.0
 
 
+def _family(order):
+    return "robot" if order == "robot" else "linear"
+
+
+#: Every case: each order (the robot's integrator, or a linear plant's step) in each form.
+CASES = sorted({(order, limits, dynamics) for order in PLANTS for limits in LIMITS
+                for dynamics in DYNAMICS}, key=repr)
+
+
 def test_the_matrix_is_every_kernel():
     # each form also with the structure rows (2-DOF, feedforward, a filter per triple)
     # and with a gain schedule: those are checked against python-control and slow
     # transcriptions in tests/test_structures.py and tests/test_schedule.py
-    assert set(sim._GENERAL_FORMS) == {(order, limits, dynamics | extra) for order in PLANTS
-                                       for limits in LIMITS for dynamics in DYNAMICS
+    assert set(sim._GENERAL_FORMS) == {(_family(order), limits, dynamics | extra)
+                                       for order in PLANTS for limits in LIMITS
+                                       for dynamics in DYNAMICS
                                        for extra in (0, sim._STRUCTURE, sim._SCHEDULE,
                                                      sim._STRUCTURE | sim._SCHEDULE)}
     assert len(sim._GENERAL_FORMS) == len(set(sim._GENERAL_FORMS))
-    assert DEFAULT <= set(sim._GENERAL_FORMS)
+    assert DEFAULT <= set(CASES)
+    # the linear orders are the step functions' orders
+    assert set(PLANTS) - {"robot"} == set(sim._ORDERS)
 
 
 class _Seen:
@@ -71,15 +85,13 @@ class _Seen:
         self.factory = factory
         self.taken = []
 
-    def __call__(self, order, limits, dynamics, hints, lean=False):
-        self.taken.append((order, limits, dynamics))
-        return self.factory(order, limits, dynamics, hints, lean)
+    def __call__(self, family, limits, dynamics, hints, lean=False):
+        self.taken.append((family, limits, dynamics))
+        return self.factory(family, limits, dynamics, hints, lean)
 
 
-@pytest.mark.parametrize("key", sorted(sim._GENERAL_FORMS, key=repr), ids=repr)
+@pytest.mark.parametrize("key", CASES, ids=repr)
 def test_kernel_equals_the_slow_loop(key, monkeypatch):
-    if key[2] & (sim._STRUCTURE | sim._SCHEDULE):
-        pytest.skip("structure and schedule forms: tests/test_structures.py, test_schedule.py")
     if key not in DEFAULT and not ALL:
         pytest.skip("the full kernel matrix: set TUNER_TEST_ALL_KERNELS=1")
     order, limits, dynamics = key
@@ -92,7 +104,7 @@ def test_kernel_equals_the_slow_loop(key, monkeypatch):
     seen = _Seen(sim._general_kernel)
     monkeypatch.setattr(sim, "_general_kernel", seen)
     res = simulate(*gains, plant=case.given, horizon=HORIZON, **settings)
-    assert seen.taken == [key]
+    assert seen.taken == [(_family(order), limits, dynamics)]
     x, w = _reference_run(*gains, case, horizon=HORIZON, **settings)
     assert np.all(np.isfinite(x))
     assert _rel_err(res.x, x) <= 1e-12

@@ -117,8 +117,8 @@ def test_the_network_study_tunes_the_yaml_cascade(tmp_path, capsys):
 def _check_export_of_the_results(tmp_path, capsys, config, nets, doc):
     """``tuner export`` of a network study's results: the exports of the network the config
     builds, at the gains the results report (tests/test_network_export.py checks those
-    against the simulator); a changed config, an unstable result, a single-loop format are
-    refused in one line, and nothing is written."""
+    against the simulator); a changed config, an unstable or infeasible result, a single-loop
+    format are refused in one line, and nothing is written."""
     import json
 
     from tuner.export import network_c_source, network_python_source
@@ -140,11 +140,16 @@ def _check_export_of_the_results(tmp_path, capsys, config, nets, doc):
     unstable["scenarios"][first]["stability"] = {"stable": False, "spectral_radius": 1.2}
     bad = tmp_path / "unstable.json"
     bad.write_text(json.dumps(unstable))
+    # a result that violates its constraints is refused as a single loop's is
+    infeasible = dict(doc, status="infeasible", feasible=False, message="ms 2.1 against max 1.4")
+    over = tmp_path / "infeasible.json"
+    over.write_text(json.dumps(infeasible))
     cases = [([str(results), "--format", "ros2"], "--format ros2: a network exports as c or python"),
              ([str(results), "--format", "c", "--kp", "1"], "--kp: a network's results file"),
              ([str(results), "--format", "c", "--scenario-name", "nope"],
               "--scenario-name nope: no such scenario"),
-             ([str(bad), "--format", "c"], f"gains are unstable in scenario {first}")]
+             ([str(bad), "--format", "c"], f"gains are unstable in scenario {first}"),
+             ([str(over), "--format", "python"], "violate the objective's constraints (ms 2.1")]
     for argv, match in cases:
         out = tmp_path / "refused.h"
         code, io = _run(capsys, "export", *argv, "--out", str(out))

@@ -475,18 +475,24 @@ _STRUCTURE = 4
 _SCHEDULE = 8
 _DYNAMICS = tuple(range(16))
 
-#: Plant orders with a kernel of their own; a plant takes the smallest that fits.
+#: Plant orders with a step function of their own; a plant takes the smallest that fits.
 _ORDERS = ORDERS
+#: The general kernels' plant families: the robot's exact integrator, or a linear plant
+#: of any order (the order is a runtime value, :func:`_plant_step`).
+_FAMILIES = ("robot", "linear")
+#: Length of the packed plant coefficients of the largest order (A, B, C).
+_PM_SIZE = _ORDERS[-1] * (_ORDERS[-1] + 2)
 if _ORDERS != (1, 2, 3, 4, 8):
     raise ImportError("tuner._codegen.ORDERS changed: give _plant_step a branch per order")
 
 
 @njit(cache=True, nogil=True, inline="always")
 def _plant_step(st, nb, pm, nz, odd, hints):
-    """The plant's step for ``nz`` states (a compile-time constant of the kernel, so
-    the compiler keeps one branch). The step functions are called by their global
-    names, not captured by the kernel's closure: numba keys a closure's disk cache
-    on its captured values, and a captured dispatcher pickles with a per-process
+    """The plant's step for ``nz`` states, a runtime value: one kernel serves every
+    order (the branch, the same at every step, costs nothing measurable; a kernel per
+    order compiled the same step five times). The step functions are called by their
+    global names, not captured by the kernel's closure: numba keys a closure's disk
+    cache on its captured values, and a captured dispatcher pickles with a per-process
     id, which made every process compile the general kernels again."""
     if nz == 1:
         if odd:
@@ -745,9 +751,10 @@ def _g_store_command(st, lo, nb, k, es, ws):
         ws[lo + j, k] = st[_GWK + j]
 
 
-def _make_general_kernel(order, limits, dynamics, hints, lean=False):
-    """Compile-on-first-use general kernel for one plant kind, ``"robot"`` (the
-    exact integrator) or a state space of ``order`` states, with or without the
+def _make_general_kernel(family, limits, dynamics, hints, lean=False):
+    """Compile-on-first-use general kernel for one plant family, ``"robot"`` (the
+    exact integrator) or ``"linear"`` (a state space of any order of
+    :data:`_ORDERS`, the order read from ``z0``), with or without the
     saturation part (``limits``: none, clamping or back-calculation) and the
     filter and actuator parts (``dynamics``), compiled with the code-generation
     ``hints`` of :mod:`tuner._llvm_hints` (the same numbers with any); see :func:`_g_main`.
@@ -755,13 +762,15 @@ def _make_general_kernel(order, limits, dynamics, hints, lean=False):
     ``lean``: the kernel of runs with neither sums nor stored trajectories, its step
     compiled with both constant (one inlined copy of the step per kernel: a kernel
     holding both copies compiled 60-80 % longer, and most uses need one)."""
-    robot = order == "robot"
-    nz = 1 if robot else order
+    if family not in _FAMILIES:
+        raise ValueError(f"family: expected one of {_FAMILIES}, got {family!r}")
+    robot = family == "robot"
 
     @njit(cache=True, nogil=True, error_model="numpy")
     def kernel(b0, b1, gains, table, ref, seen, dref, dist, dr, dm, par, pm, z0, nd, has_lag,
                sums, rise, store, acc, xs, es, ws, sched, bp, width, on_ref):
-        _ = (robot, nz, limits, dynamics, hints, lean)  # the closures' cache entries differ
+        _ = (robot, limits, dynamics, hints, lean)  # the closures' cache entries differ
+        nz = 1 if robot else z0.shape[0]
         x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, lo10, lo90 = par
         n_runs = gains.shape[1]
         n = ref.shape[0] - 1
@@ -820,8 +829,8 @@ def _make_general_kernel(order, limits, dynamics, hints, lean=False):
     return kernel
 
 
-#: Every form of the general kernel, as (order, limits, dynamics).
-_GENERAL_FORMS = tuple((order, limits, dynamics) for order in ("robot",) + _ORDERS
+#: Every form of the general kernel, as (family, limits, dynamics).
+_GENERAL_FORMS = tuple((family, limits, dynamics) for family in _FAMILIES
                        for limits in _LIMITS for dynamics in _DYNAMICS)
 # The general kernels by (order, limits, dynamics, hints), made on first use.
 _general_kernel = functools.lru_cache(maxsize=None)(_make_general_kernel)
@@ -897,9 +906,11 @@ def _structure_in_play(s, structure):
 
 
 def _plant_args(loop):
-    """Kernel order, packed coefficients (A by rows, B, C, padded) and initial state."""
+    """Kernel order, packed coefficients (A by rows, B, C, padded to the order; then
+    zeros to :data:`_PM_SIZE`, so that the tuple's type, and the kernel, are one for
+    every order) and initial state."""
     if loop.robot:
-        return "robot", (0.0,), np.ascontiguousarray(loop.z0, dtype=float)
+        return "robot", (0.0,) * _PM_SIZE, np.ascontiguousarray(loop.z0, dtype=float)
     dyn = loop.dynamics
     a, b, c = dyn.matrices()
     n = b.shape[0]
@@ -908,7 +919,9 @@ def _plant_args(loop):
     pa[:n, :n] = a
     pb, pc, z0 = np.zeros(order), np.zeros(order), np.zeros(order)
     pb[:n], pc[:n], z0[:n] = b, c, loop.z0
-    return order, tuple(float(v) for v in np.concatenate([pa.ravel(), pb, pc])), z0
+    pm = np.zeros(_PM_SIZE)
+    pm[:order * (order + 2)] = np.concatenate([pa.ravel(), pb, pc])
+    return order, tuple(float(v) for v in pm), z0
 
 
 def _as_gain_tables(kp, ki, kd, s):
@@ -981,7 +994,7 @@ def _run(kp, ki, kd, s, store, sums=_ALL_SUMS, rise=True, hints=None, structure=
         # the forms of the structure and the schedule have no lean kernel: they run with
         # sums (their objectives weight IAE)
         lean = sums == _NO_SUMS and not store and not dynamics & (_STRUCTURE | _SCHEDULE)
-        kernel = _general_kernel(order, limits, dynamics,
+        kernel = _general_kernel("robot" if order == "robot" else "linear", limits, dynamics,
                                  _hints.chosen("general") if hints is None else hints, lean)
         args = (gains, i.table, i.ref, i.seen, i.dref, i.dist, i.dr, i.dm, par, pm, z0, d.delay,
                 d.has_lag, int(sums), bool(rise), bool(store), acc, xs, es, ws,
