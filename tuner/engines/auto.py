@@ -5,6 +5,12 @@ Global then local, for objectives of a few gains:
 1. **Global.** A scrambled Sobol sequence of ``samples`` points over the bounds (the
    start gains, when given, first) is evaluated in one batch: the batch simulator and
    the exact stability test price every point, the constraints are computed for all.
+   The first half of the points fills the box uniformly; the second half is
+   log-uniform over the ``decades`` below the upper bound of every parameter whose
+   range starts at or near 0 (:func:`_spread`). Derived bounds span decades (a loop's
+   ultimate gain, times a factor), and good gains of a loop inside another, or of a
+   lightly damped plant, are often a small fraction of them: a uniform batch leaves
+   that corner almost empty.
 2. **Zoom.** The best points (feasible ones by cost, then the least infeasible) span
    a smaller box, enlarged by a quarter of its size; half as many Sobol points fill it.
 3. **Polish.** From the best distinct points of both batches (``polish`` of them, each
@@ -12,7 +18,9 @@ Global then local, for objectives of a few gains:
    (:func:`tuner.engines._polish.polish`: the cost before the constraint
    price, every constraint's slack ``>= 0``; SLSQP, then COBYQA where SLSQP stalls) runs
    at most ``polish_budget`` evaluations; from the best point they reach, one more runs
-   ``final_budget``.
+   ``final_budget``, and again from its answer (up to ``restarts`` times) while a run
+   improves the best cost by more than the check's tolerance: SLSQP's quasi-Newton
+   model, built along a curved constraint, can stop it short, and a fresh start walks on.
 
 The answer is the feasible point of lowest cost among everything evaluated (the
 infeasible point of lowest priced cost when none is feasible); like every engine's
@@ -24,7 +32,7 @@ from pydantic import Field
 from scipy.stats import qmc
 
 from tuner._schema import PositiveInt
-from tuner.engines._base import Engine, EngineSettings, Tracker, finish
+from tuner.engines._base import CHECK_TOL, Engine, EngineSettings, Tracker, finish
 from tuner.engines._polish import polish
 
 __all__ = ["AutoEngine", "AutoSettings"]
@@ -45,16 +53,23 @@ class AutoSettings(EngineSettings):
     polish_budget: PositiveInt = Field(100, description="Evaluations of each local search.")
     final_budget: PositiveInt = Field(300, description=(
         "Evaluations of a last local search from the best point the others found."))
+    restarts: int = Field(2, ge=0, description=(
+        "Further last searches, each from the answer of the one before, while one improves "
+        "the best cost by more than the check's tolerance (1 %)."))
     spacing: float = Field(0.05, gt=0, lt=1, description=(
         "Least distance between two polish starts, as a fraction of each gain's range "
         "(largest over the gains)."))
+    decades: float = Field(3.0, ge=0, le=12, description=(
+        "Decades below each upper bound that the second half of the global batch covers "
+        "log-uniformly (for parameters whose range starts at or near 0); 0 = the whole "
+        "batch uniform."))
 
 
 class AutoEngine(Engine):
     """Global then local search: Sobol batch, zoom, COBYQA polish (module docstring).
 
     Settings: :class:`AutoSettings` (``samples``, ``polish``, ``polish_budget``,
-    ``final_budget``, ``spacing``, ``seed``, ``start``).
+    ``final_budget``, ``restarts``, ``spacing``, ``decades``, ``seed``, ``start``).
 
     Examples
     --------
@@ -88,8 +103,8 @@ class AutoEngine(Engine):
             evals.append(ev)
             return ev
 
-        first = qmc.Sobol(d, scramble=True, seed=self.seed).random(n)
-        z = lo + first * (hi - lo)
+        z = _spread(qmc.Sobol(d, scramble=True, seed=self.seed).random(n), lo, hi,
+                    self.decades)
         if self.start is not None:
             z = np.vstack([objective.free_vector(self.start)[None, :], z])
         run(z, screen=True)
@@ -114,6 +129,15 @@ class AutoEngine(Engine):
         z_all, merit = self._gather(points, evals)
         runs.append(self._polish(objective, z_all[int(np.argmin(merit))], self.final_budget, run))
         z_all, merit = self._gather(points, evals)
+        for _ in range(self.restarts):
+            before = float(np.min(merit))
+            if before >= _INFEASIBLE:
+                break  # nothing feasible to walk on from
+            runs.append(self._polish(objective, z_all[int(np.argmin(merit))], self.final_budget,
+                                     run))
+            z_all, merit = self._gather(points, evals)
+            if not before - float(np.min(merit)) > CHECK_TOL * abs(before):
+                break
         best = z_all[int(np.argmin(merit))]
         extra = {"samples": n, "zoom_box": {g: [float(a), float(b)] for g, a, b in
                                             zip(objective.free, zlo, zhi)},
@@ -157,6 +181,30 @@ class AutoEngine(Engine):
                 if len(chosen) == self.polish:
                     break
         return chosen
+
+
+def _spread(u, lo, hi, decades):
+    """Points of the unit cube ``u`` (Sobol, rows) over the box ``[lo, hi]``: the first
+    half uniform, the rest log-uniform over ``[hi 10^-decades, hi]`` in every
+    coordinate whose range starts at or near 0 (``0 <= lo < hi 10^-1``; uniform in the
+    others).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> z = _spread(np.array([[0.5, 0.5], [0.5, 0.5]]), np.array([0.0, -1.0]),
+    ...             np.array([10.0, 1.0]), 2.0)
+    >>> np.round(z, 12).tolist()
+    [[5.0, 0.0], [1.0, 0.0]]
+    """
+    z = lo + u * (hi - lo)
+    wide = (lo >= 0) & (lo < 0.1 * hi)
+    if decades > 0 and np.any(wide):
+        k = u.shape[0] // 2
+        floor = np.maximum(lo, hi * 10.0 ** -decades)
+        logs = np.exp(np.log(floor) + u[k:] * (np.log(hi) - np.log(floor)))
+        z[k:] = np.where(wide, logs, z[k:])
+    return z
 
 
 #: Merit offset of infeasible or unstable points: above any cost a feasible point has.
