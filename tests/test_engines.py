@@ -270,3 +270,25 @@ def test_a_point_on_a_bound_face_is_called_so():
     res = _Fixed([0.5, 0.0]).tune(_pi_load(5))
     assert res.status == "suboptimal" and "on the ki = 0 face" in res.message
     assert res.extra["check"]["gains"]["ki"] > 0
+
+
+def test_auto_spreads_half_its_batch_over_the_decades_below_each_bound():
+    """The global batch of ``auto``: the first half uniform over the box; the second
+    log-uniform over ``[hi 10^-decades, hi]`` where a range starts at (or near) 0, and
+    uniform elsewhere. Checked on counts of the points (a Sobol batch balances them)."""
+    from scipy.stats import qmc
+
+    from tuner.engines.auto import _spread
+
+    lo, hi = np.array([0.0, 2.0, -1.0]), np.array([100.0, 4.0, 1.0])
+    u = qmc.Sobol(3, scramble=True, seed=0).random(1024)
+    z = _spread(u, lo, hi, 3.0)
+    np.testing.assert_array_equal(z[:512], lo + u[:512] * (hi - lo))
+    logs = z[512:, 0]
+    assert logs.min() >= 0.1 and logs.max() <= 100.0
+    # log-uniform: each decade holds a third of the points
+    for a in (0.1, 1.0, 10.0):
+        assert abs(np.mean((logs >= a) & (logs < 10 * a)) - 1 / 3) < 0.01
+    # ranges that do not start near 0 stay uniform in the second half too
+    np.testing.assert_array_equal(z[512:, 1:], lo[1:] + u[512:, 1:] * (hi - lo)[1:])
+    np.testing.assert_array_equal(_spread(u, lo, hi, 0.0), lo + u * (hi - lo))

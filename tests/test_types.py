@@ -53,7 +53,8 @@ def test_mypy_finds_no_error_in_the_typed_modules(tmp_path):
     if shutil.which("mypy") is None and importlib.util.find_spec("mypy") is None:
         pytest.fail("mypy is a test dependency (pip install -e '.[test]')")
     files = [str(_file(m)) for m in TYPED]
-    proc = subprocess.run([sys.executable, "-m", "mypy", "--ignore-missing-imports",
-                           "--follow-imports=silent", "--cache-dir", str(tmp_path / "cache"),
+    # the options are pyproject.toml's [tool.mypy] (which libraries are analysed)
+    proc = subprocess.run([sys.executable, "-m", "mypy", "--config-file",
+                           str(ROOT / "pyproject.toml"), "--cache-dir", str(tmp_path / "cache"),
                            *files], capture_output=True, text=True, cwd=ROOT)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-1000:]
