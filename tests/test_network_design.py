@@ -154,3 +154,40 @@ engine: {name: nelder-mead}
     assert code == 2 and len(err.strip().splitlines()) == 1, err
     assert "bounds.distance.kp: required for a nonlinear plant unless a scenario" in err
     assert not out.exists()
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_classical_designs_a_cascade_loop_by_loop_with_ziegler_nichols():
+    """The classical engine on a network: the inner PI from Ziegler-Nichols on the inner
+    loop's ultimate point (outer open), the outer PI from the rule on the ultimate point
+    of the loop through the inner one closed at those gains, both from python-control's
+    closed-loop poles of the same discrete loops; the result is checked as every
+    engine's and says it went loop by loop."""
+    from tuner.engines import NETWORK_ENGINES, make_engine
+    from tuner.network_objective import NetworkObjective
+    from tuner.rules import ziegler_nichols
+
+    assert "classical" in NETWORK_ENGINES
+    net = _cascade()
+    obj = NetworkObjective([net], weights={"outer.iae": 1.0},
+                           fixed={"outer.kd": 0.0, "inner.kd": 0.0},
+                           bounds={"outer.kp": (0, 50), "outer.ki": (0, 50),
+                                   "inner.kp": (0, 50), "inner.ki": (0, 500)})
+    res = make_engine("classical", rule="zn-pi").tune(obj)
+    plant_d = control.sample_system(_cascade_plant(), H, method="zoh")
+    zn_inner = ziegler_nichols(*_ultimate(plant_d[0, 0]), "PI").gains
+    closed = control.interconnect(
+        [plant_d, control.summing_junction(["c2", "-y1"], "e1", dt=H),
+         _pi(zn_inner["kp"], zn_inner["ki"], "e1", "u")], inputs=["c2", "d"], outputs=["y2"])
+    zn_outer = ziegler_nichols(*_ultimate(closed[0, 0]), "PI").gains
+    for loop, zn in (("inner", zn_inner), ("outer", zn_outer)):
+        for g in ("kp", "ki"):
+            assert res.gains[f"{loop}.{g}"] == pytest.approx(zn[g], rel=1e-6), (loop, g)
+        assert res.gains[f"{loop}.kd"] == 0.0
+    assert [loop["loop"] for loop in res.extra["loops"]] == ["inner", "outer"]
+    assert res.extra["loop_by_loop"] and "loop by loop, inner first" in res.message
+    assert res.cost == pytest.approx(obj(obj.free_vector(res.gains)), rel=1e-12)
+    assert res.status in ("ok", "suboptimal", "infeasible", "unstable")
+    # a model-based rule has no network form: said, not guessed
+    failed = make_engine("classical", rule="simc").tune(obj)
+    assert failed.status == "failed" and "first-order model" in failed.message

@@ -162,5 +162,5 @@ def test_an_engine_that_tunes_one_loop_refuses_a_network_in_one_line():
         engine = object.__new__(cls)  # the check comes before the engine's own settings
         engine.name = name
         with pytest.raises(TypeError, match=f"{name}: tunes one loop; the loops of a network "
-                                            f"are tuned jointly by {', '.join(ENGINES)}"):
+                                            f"are tuned by {', '.join(ENGINES)}"):
             engine.tune(obj)

@@ -20,10 +20,14 @@ comes first) and, for each,
    frequencies the map over two steps cannot tell apart);
 4. bounds ``kp <= Ku``, ``ki <= 2 Ku/Tu``, ``kd <= 0.3 Ku Tu``
    (:data:`tuner.defaults.BOUND_FACTORS`, the single loop's factors), lower bounds 0.
+
+:func:`close_loops` is the same walk with the loops closed at the gains of another
+ultimate-point rule (Ziegler–Nichols, say): the ``classical`` engine's design of a
+network, loop by loop.
 """
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -34,7 +38,7 @@ from tuner.defaults import BOUND_FACTORS, GAINS
 from tuner.network import Network
 from tuner.network_analysis import OperatingPoint, monodromy
 
-__all__ = ["LoopScales", "derive_bounds"]
+__all__ = ["LoopScales", "close_loops", "derive_bounds"]
 
 #: The scan of each controller's kp for its ultimate gain.
 _SCAN = np.geomspace(1e-6, 1e6, 241)
@@ -55,6 +59,8 @@ class LoopScales:
         The gains the loops taken before it were closed with (``"loop.kp"``...).
     bounds : dict
         ``{"loop.gain": (0, high)}`` of its free gains.
+    gains : dict
+        The gains this loop was then closed with (``"loop.kp"``...; fixed ones kept).
     """
 
     loop: str
@@ -62,10 +68,12 @@ class LoopScales:
     tu: float
     closed: dict
     bounds: dict
+    gains: dict
 
     def to_dict(self) -> dict:
         return {"loop": self.loop, "ku": self.ku, "tu": self.tu, "closed": dict(self.closed),
-                "bounds": {k: list(v) for k, v in self.bounds.items()}}
+                "bounds": {k: list(v) for k, v in self.bounds.items()},
+                "gains": dict(self.gains)}
 
 
 def _radius_and_angle(net, gains, op):
@@ -141,8 +149,61 @@ def derive_bounds(net: Network, *, fixed: Mapping[str, float] | None = None,
     >>> round(scales.ku, 4), round(scales.tu, 4), scales.bounds["pi.kp"][1] == scales.ku
     (41.4133, 0.9971, True)
     """
-    from tuner.network_analysis import _period
     from tuner.rules import tyreus_luyben
+
+    def cautious(name, ku, tu, free):
+        # the inner loops at their Tyreus-Luyben PI: a slow, well-damped closing
+        design = tyreus_luyben(ku, tu, "PI").gains
+        return {"kp": design["kp"], "ki": design["ki"], "kd": 0.0}
+
+    return close_loops(net, cautious, fixed=fixed, free=free, operating_point=operating_point)
+
+
+def close_loops(net: Network, design: Callable[[str, float, float, frozenset], Mapping],
+                *, fixed: Mapping[str, float] | None = None, free: Any = None,
+                operating_point: OperatingPoint | None = None) -> tuple[LoopScales, ...]:
+    """Sequential loop closing, inner loops first (module docstring).
+
+    Each loop's ultimate point is found with the loops before it closed at the gains
+    ``design`` gave them and the loops after it open; then the loop is closed at
+    ``design(name, ku, tu, free)`` (a mapping of ``"kp"``, ``"ki"``, ``"kd"``; ``free``
+    the loop's gains that are not fixed, as ``{"kp", "ki"}``). Fixed gains keep their
+    values throughout.
+
+    Parameters
+    ----------
+    net : Network
+        A network with a linear plant, or a nonlinear one with ``operating_point``.
+    design : callable
+        The rule the loops are closed with.
+    fixed, free, operating_point
+        As for :func:`derive_bounds`.
+
+    Returns
+    -------
+    tuple of LoopScales
+        Inner loops first; ``gains`` of each are the ones ``design`` gave it.
+
+    Raises
+    ------
+    ValueError
+        A loop with no ultimate point: one line naming the loop.
+
+    Examples
+    --------
+    Ziegler–Nichols' PI on every loop of a one-loop network is the rule on its ``Ku``:
+
+    >>> import control
+    >>> from tuner.network import Controller
+    >>> from tuner.rules import ziegler_nichols
+    >>> plant = control.tf(1, [1, 2, 1], inputs="u", outputs="y")
+    >>> net = Network(plant, [Controller("pi", measures="y", drives="u")], h=0.1)
+    >>> zn = lambda name, ku, tu, free: ziegler_nichols(ku, tu, "PI").gains
+    >>> (pi,) = close_loops(net, zn, fixed={"pi.kd": 0.0})
+    >>> round(pi.gains["pi.kp"] / pi.ku, 6), pi.gains["pi.kd"]
+    (0.45, 0.0)
+    """
+    from tuner.network_analysis import _period
 
     if not net.linear and operating_point is None:
         raise ValueError("bounds: a nonlinear plant's are derived about an operating point; "
@@ -161,9 +222,10 @@ def derive_bounds(net: Network, *, fixed: Mapping[str, float] | None = None,
         bounds = {f"{name}.{g}": (0.0, float(BOUND_FACTORS[g] * scale[g])) for g in GAINS
                   if f"{name}.{g}" in want}
         closed = dict(gains)
-        design = tyreus_luyben(ku, tu, "PI").gains
+        rule = design(name, ku, tu, frozenset(g for g in GAINS if f"{name}.{g}" not in fixed))
         for g in GAINS:
             key = f"{name}.{g}"
-            gains[key] = fixed[key] if key in fixed else (design[g] if g != "kd" else 0.0)
-        out.append(LoopScales(loop=name, ku=ku, tu=tu, closed=closed, bounds=bounds))
+            gains[key] = fixed[key] if key in fixed else float(rule.get(g, 0.0))
+        own = {f"{name}.{g}": gains[f"{name}.{g}"] for g in GAINS}
+        out.append(LoopScales(loop=name, ku=ku, tu=tu, closed=closed, bounds=bounds, gains=own))
     return tuple(out)

@@ -21,7 +21,8 @@ __all__ = ["ENGINES", "NETWORK_ENGINES", "AutoEngine", "CasadiEngine", "Classica
 ENGINES: dict[str, type[Engine]] = {
     "auto": AutoEngine, "nelder-mead": NelderMead, "optuna": OptunaEngine, "casadi": CasadiEngine,
     "cvxpy": CvxpyEngine, "classical": ClassicalEngine, "vrft": VRFTEngine}
-#: The engines that tune a network's loops jointly (each class's own ``tunes_networks``).
+#: The engines that tune a network's loops (each class's own ``tunes_networks``): jointly,
+#: or loop by loop where the class says ``loop_by_loop`` (classical).
 NETWORK_ENGINES = tuple(name for name, cls in ENGINES.items() if cls.tunes_networks)
 
 

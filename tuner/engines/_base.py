@@ -75,9 +75,11 @@ class Engine(abc.ABC):
     config_defaults = {}
     config_types = {}
     scratch_settings = {}
-    #: Whether the engine tunes several loops jointly (a
+    #: Whether the engine tunes several loops (a
     #: :class:`~tuner.network_objective.NetworkObjective`); the others refuse one.
     tunes_networks = False
+    #: ... and whether it does so loop by loop (sequential loop closing) rather than jointly.
+    loop_by_loop = False
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)
@@ -91,7 +93,7 @@ class Engine(abc.ABC):
                 from tuner.engines import NETWORK_ENGINES
 
                 raise TypeError(f"{self.name}: tunes one loop; the loops of a network are "
-                                f"tuned jointly by {', '.join(NETWORK_ENGINES)}")
+                                f"tuned by {', '.join(NETWORK_ENGINES)}")
             return tune(self, objective, progress)
 
         checked._checks_networks = True
@@ -147,6 +149,8 @@ def tunes_only(*names, schedules=()):
     def decorate(tune):
         @functools.wraps(tune)
         def wrapper(self, objective, progress=None):
+            if getattr(objective, "loops", None) is not None:
+                return tune(self, objective, progress)  # a network's parameters are gains
             if objective.schedule is not None and objective.schedule.signal not in schedules:
                 return _flat_schedule(self, objective, wrapper(self, objective.flat(), progress))
             held = {p: min(max(NEUTRAL_STRUCTURE[p], objective.bounds[p][0]),

@@ -309,6 +309,9 @@ class ClassicalEngine(Engine):
 
     name = "classical"
     Settings = ClassicalSettings
+    #: A network's loops are designed loop by loop (:meth:`tune_network`), not jointly.
+    tunes_networks = True
+    loop_by_loop = True
 
     def rule_gains(self, objective, rule, tau_c=None):
         """Unclipped gains of one rule (fixed gains applied) and what they came from.
@@ -397,10 +400,87 @@ class ClassicalEngine(Engine):
 
         Parameters
         ----------
-        objective : Objective
+        objective : Objective or NetworkObjective
+            A network's loops are designed loop by loop (:meth:`tune_network`).
         progress : callable, optional
             ``progress(evaluations, best_cost)`` after the batch.
         """
+        if getattr(objective, "loops", None) is not None:
+            return self.tune_network(objective, progress)
+        return self._tune_loop(objective, progress)
+
+    def tune_network(self, objective, progress=None):
+        """Sequential loop closing, inner loops first, with an ultimate-point rule.
+
+        Each loop's ``Ku`` and ``Tu`` are found with the loops inside it closed at their
+        rule's gains and the others open (:func:`tuner.network_design.close_loops`, on
+        the first scenario's network, about its operating point for a nonlinear plant);
+        the loop is then closed at Ziegler–Nichols' gains for them: PID where its ``kd``
+        is free (``zn-pid``), else PI, P where its ``ki`` is fixed. ``"best"`` designs the
+        network with ``zn-pid`` and with ``zn-pi`` and keeps the cheaper. SIMC and AMIGO
+        need a first-order model of the plant each loop sees, which a network does not
+        give: asked for, the result is ``failed`` and says so. The gains are clipped to
+        the objective's bounds (``extra["clipped"]``) and checked as every engine's
+        (:func:`~tuner.engines._base.finish`): a rule's design is rarely the optimum,
+        and the status says whether it is.
+
+        Parameters
+        ----------
+        objective : NetworkObjective
+        progress : callable, optional
+        """
+        from tuner.network_design import close_loops
+
+        tracker = Tracker(objective, progress)
+        if self.rule in ("simc", "amigo"):
+            return finish(tracker, self.name, self.settings(), self.seed, status=FAILED,
+                          message=f"rule {self.rule}: needs a first-order model of the plant "
+                                  "each loop sees, which a network does not give; a network is "
+                                  "designed loop by loop with zn-pid, zn-pi or best")
+        sc = objective.scenarios[0]
+        candidates, unavailable = [], []
+        for rule in (("zn-pid", "zn-pi") if self.rule == "best" else (self.rule,)):
+            structures = {}
+
+            def design(name, ku, tu, free, rule=rule, structures=structures):
+                structures[name] = ("P" if "ki" not in free else
+                                    "PID" if rule == "zn-pid" and "kd" in free else "PI")
+                return ziegler_nichols(ku, tu, structures[name]).gains
+            try:
+                scales = close_loops(sc.network, design, fixed=objective.fixed,
+                                     operating_point=sc.operating_point)
+            except ValueError as exc:  # a loop without an ultimate point
+                unavailable.append(f"{rule}: {exc}")
+                continue
+            raw = {p: v for loop in scales for p, v in loop.gains.items()}
+            if any(c["raw_gains"] == raw for c in candidates):
+                continue  # zn-pid where every kd is fixed: zn-pi's design again
+            z = objective.free_vector(raw)
+            clipped = objective.clip(z)
+            candidates.append({"rule": rule, "raw_gains": raw, "z": clipped,
+                               "clipped": bool(np.any(clipped != z)),
+                               "loops": [dict(loop.to_dict(), structure=structures[loop.loop])
+                                         for loop in scales]})
+        if not candidates:
+            return finish(tracker, self.name, self.settings(), self.seed, status=FAILED,
+                          message="; ".join(unavailable), extra={"unavailable": unavailable})
+        costs = tracker.costs(np.array([c["z"] for c in candidates]))
+        for c, cost in zip(candidates, costs):
+            c["cost"] = float(cost)
+            c["gains"] = objective.gains_dict(c.pop("z"))
+        best = candidates[int(np.argmin(costs))]
+        steps = ", then ".join(f"{loop['loop']} {loop['structure']} (Ku {loop['ku']:.4g}, "
+                               f"Tu {loop['tu']:.4g} s)" for loop in best["loops"])
+        message = (f"loop by loop, inner first (sequential loop closing), rule {best['rule']}: "
+                   f"{steps}" + ("; gains clipped to the bounds" if best["clipped"] else ""))
+        extra = {"rule": best["rule"], "loop_by_loop": True, "clipped": best["clipped"],
+                 "raw_gains": best["raw_gains"], "loops": best["loops"],
+                 "candidates": candidates, "unavailable": unavailable}
+        return finish(tracker, self.name, self.settings(), self.seed,
+                      z=objective.free_vector(best["gains"]), message=message, extra=extra)
+
+    def _tune_loop(self, objective, progress=None):
+        """:meth:`tune` of one loop."""
         tracker = Tracker(objective, progress)
         if self.rule == "best":
             plan = [("simc", None), ("simc", "auto"), ("amigo", None), ("zn-pid", None),
