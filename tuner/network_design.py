@@ -32,11 +32,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy.optimize import brentq
 
 from tuner.defaults import BOUND_FACTORS, GAINS
 from tuner.network import Network
 from tuner.network_analysis import OperatingPoint, monodromy
+from tuner.stability import NoLossOfStability, first_loss
 
 __all__ = ["LoopScales", "close_loops", "derive_bounds"]
 
@@ -92,18 +92,15 @@ def _ultimate(net, name, gains, op, period):
     def excess(kp):
         return _radius_and_angle(net, {**gains, key: float(kp)}, op)[0] - 1.0
 
-    rho = np.array([excess(k) for k in _SCAN])
-    if not np.any(rho < 0):
-        raise ValueError(f"bounds: cannot derive {name}'s: no kp of {name} from "
-                         f"{_SCAN[0]:.0e} to {_SCAN[-1]:.0e} makes the network stable with the "
-                         "loops inside it closed (and the others open); give bounds for it")
-    lost = np.flatnonzero((rho[:-1] < 0) & (rho[1:] >= 0))
-    if lost.size == 0:
-        raise ValueError(f"bounds: cannot derive {name}'s: the network does not lose "
-                         f"stability for kp of {name} up to {_SCAN[-1]:.0e}; give bounds for it")
-    i = int(lost[0])
-    ku = brentq(excess, _SCAN[i], _SCAN[i + 1], xtol=1e-14 * _SCAN[i],
-                rtol=4 * np.finfo(float).eps)
+    try:
+        ku = first_loss(excess, _SCAN)
+    except NoLossOfStability as exc:
+        raise ValueError(
+            f"bounds: cannot derive {name}'s: no kp of {name} from {_SCAN[0]:.0e} to "
+            f"{_SCAN[-1]:.0e} makes the network stable with the loops inside it closed (and the "
+            "others open); give bounds for it" if not exc.stable_anywhere else
+            f"bounds: cannot derive {name}'s: the network does not lose stability for kp of "
+            f"{name} up to {_SCAN[-1]:.0e}; give bounds for it") from None
     _, angle = _radius_and_angle(net, {**gains, key: ku * (1 + 1e-9)}, op)
     if angle <= 1e-12:
         raise ValueError(f"bounds: cannot derive {name}'s: at its ultimate gain {ku:.6g} the "

@@ -50,10 +50,12 @@ from tuner.settings import SimulationSettings, make_settings
 __all__ = [
     "Boundary",
     "FrozenStability",
+    "NoLossOfStability",
     "StabilityReport",
     "analyze",
     "boundary",
     "characteristic_polynomial",
+    "first_loss",
     "frozen_stability",
     "gain_margin",
     "is_linear",
@@ -312,6 +314,57 @@ def is_linear(settings: SimulationSettings) -> bool:
     is linear.
     """
     return settings.w_max is None and settings.accel_max is None and not settings.scheduled
+
+
+class NoLossOfStability(ValueError):
+    """A scan of a gain (:func:`first_loss`) in which the loop is never stable
+    (``stable_anywhere`` false) or never loses stability."""
+
+    def __init__(self, message: str, stable_anywhere: bool) -> None:
+        super().__init__(message)
+        self.stable_anywhere = stable_anywhere
+
+
+def first_loss(excess: Any, grid: ArrayLike, values: ArrayLike | None = None) -> float:
+    """The gain at which a loop first loses stability along an increasing scan.
+
+    ``excess(k)`` is the loop's spectral radius minus one at gain ``k``. The answer is
+    its root in the first interval of ``grid`` where it turns from ``< 0`` to
+    ``>= 0`` (the upper end of the first stable range), by Brent's method to
+    ``1e-14`` of the gain: the ultimate gain of a P loop, a single loop's
+    (:func:`tuner.engines.classical.ultimate_gain`) or a network's
+    (:mod:`tuner.network_design`).
+
+    Parameters
+    ----------
+    excess : callable
+        ``excess(k) -> float``.
+    grid : array_like
+        Increasing gains to scan.
+    values : array_like, optional
+        ``excess`` on ``grid`` when the caller computed it in one batch.
+
+    Raises
+    ------
+    NoLossOfStability
+        No point of the scan is stable, or none after a stable one is unstable.
+
+    Examples
+    --------
+    >>> round(first_loss(lambda k: abs(1.0 - 0.1 * k) - 1.0, [1.0, 10.0, 30.0]), 12)
+    20.0
+    """
+    grid = np.asarray(grid, dtype=float)
+    rho = (np.array([excess(k) for k in grid]) if values is None
+           else np.asarray(values, dtype=float))
+    if not np.any(rho < 0):
+        raise NoLossOfStability("not stable at any gain of the scan", False)
+    lost = np.flatnonzero((rho[:-1] < 0) & (rho[1:] >= 0))
+    if lost.size == 0:
+        raise NoLossOfStability("does not lose stability in the scan", True)
+    i = int(lost[0])
+    return float(brentq(excess, grid[i], grid[i + 1], xtol=1e-14 * grid[i],
+                        rtol=4 * np.finfo(float).eps))
 
 
 def require_linear(settings: SimulationSettings, need: str) -> SimulationSettings:

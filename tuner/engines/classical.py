@@ -6,7 +6,6 @@ from typing import Literal, Optional, Union
 
 import numpy as np
 from pydantic import Field
-from scipy.optimize import brentq
 from scipy.signal import BadCoefficients
 
 from tuner._schema import NonNegative, Positive
@@ -64,23 +63,20 @@ def ultimate_gain(settings):
     (2000.0, 0.02)
     """
     from tuner.modes import StepMode
-    from tuner.stability import analyze, spectral_radius
+    from tuner.stability import NoLossOfStability, analyze, first_loss, spectral_radius
 
     s = settings
     guess = 1.0 / describe(s).dynamics.crossover_gain()  # the robot: exactly Ku = 2/g
     kp = np.geomspace(guess * 1e-4, guess * 1e4, _SCAN)
     zero = np.zeros_like(kp)
     rho = spectral_radius(kp, zero, zero, settings=s) - 1.0
-    stable = np.flatnonzero(rho < 0)
-    if stable.size == 0:
-        raise ValueError("the P-only loop is not stable for any kp; no ultimate gain")
-    lost = np.flatnonzero((rho[:-1] < 0) & (rho[1:] >= 0))
-    if lost.size == 0:
-        raise ValueError("the P-only loop does not lose stability for kp up to "
-                         f"{kp[-1]:.3g}; no finite ultimate gain")
-    i = lost[0]
-    ku = brentq(lambda k: spectral_radius(k, 0.0, 0.0, settings=s) - 1.0, kp[i], kp[i + 1],
-                xtol=1e-14 * kp[i], rtol=4 * np.finfo(float).eps)
+    try:
+        ku = first_loss(lambda k: spectral_radius(k, 0.0, 0.0, settings=s) - 1.0, kp, rho)
+    except NoLossOfStability as exc:
+        raise ValueError("the P-only loop is not stable for any kp; no ultimate gain"
+                         if not exc.stable_anywhere else
+                         "the P-only loop does not lose stability for kp up to "
+                         f"{kp[-1]:.3g}; no finite ultimate gain") from None
     report = analyze(ku, 0.0, 0.0, settings=s)
     mode = StepMode.from_period(report.critical_eigenvalue, report.step_ratios, h=s.h)
     return float(ku), float(2.0 * np.pi / mode.frequency)
