@@ -44,11 +44,14 @@ DYNAMICS = {0: {}, sim._FILTER: dict(derivative_filter=0.03),
             sim._ACTUATOR: dict(motor_tau=0.05, accel_max=20.0),
             sim._FILTER | sim._ACTUATOR: dict(derivative_filter=0.03, motor_tau=0.05,
                                               accel_max=20.0)}
-# every order, saturation part and dynamic part at least once, all of the robot's
-DEFAULT = ({("robot", limits, dynamics) for limits in LIMITS for dynamics in DYNAMICS}
-           | {(1, sim._CLAMPING, sim._FILTER), (2, sim._BACK_CALCULATION, sim._ACTUATOR),
-              (3, sim._NO_LIMIT, sim._FILTER | sim._ACTUATOR), (4, sim._CLAMPING, 0),
-              (8, sim._CLAMPING, sim._FILTER | sim._ACTUATOR)})
+# every order, and every saturation part and dynamic part of each family at least once
+# (each case compiles a full and a lean kernel, ~9 s cold; the whole matrix is 72 cases)
+DEFAULT = {("robot", sim._NO_LIMIT, 0), ("robot", sim._CLAMPING, sim._FILTER),
+           ("robot", sim._BACK_CALCULATION, sim._ACTUATOR),
+           ("robot", sim._CLAMPING, sim._FILTER | sim._ACTUATOR),
+           (1, sim._CLAMPING, sim._FILTER), (2, sim._BACK_CALCULATION, sim._ACTUATOR),
+           (3, sim._NO_LIMIT, sim._FILTER | sim._ACTUATOR), (4, sim._CLAMPING, 0),
+           (8, sim._CLAMPING, sim._FILTER | sim._ACTUATOR)}
 ALL = os.environ.get("TUNER_TEST_ALL_KERNELS") == "1"
 LEAN = ("overshoot", "settling_time", "steady_state_error", "saturation")
 HORIZON = 5.0
@@ -74,6 +77,9 @@ def test_the_matrix_is_every_kernel():
                                                      sim._STRUCTURE | sim._SCHEDULE)}
     assert len(sim._GENERAL_FORMS) == len(set(sim._GENERAL_FORMS))
     assert DEFAULT <= set(CASES)
+    for family in ("robot", "linear"):
+        mine = [c for c in DEFAULT if _family(c[0]) == family]
+        assert {c[1] for c in mine} == set(LIMITS) and {c[2] for c in mine} == set(DYNAMICS)
     # the linear orders are the step functions' orders
     assert set(PLANTS) - {"robot"} == set(sim._ORDERS)
 
