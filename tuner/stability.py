@@ -36,7 +36,6 @@ from typing import Any
 import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike
-from scipy.optimize import brentq
 
 from tuner._checks import check_number, plain, real_array
 from tuner.modes import StepMode, mode_fields
@@ -363,6 +362,8 @@ def first_loss(excess: Any, grid: ArrayLike, values: ArrayLike | None = None) ->
     if lost.size == 0:
         raise NoLossOfStability("does not lose stability in the scan", True)
     i = int(lost[0])
+    from scipy.optimize import brentq  # 0.6 s of import: not at every command's start
+
     return float(brentq(excess, grid[i], grid[i + 1], xtol=1e-14 * grid[i],
                         rtol=4 * np.finfo(float).eps))
 
@@ -1211,6 +1212,8 @@ def boundary(axis: str, lo: float | None = None, hi: float | None = None, *,
 
     def excess(x):
         return float(_radius(model, *gains_at(np.array([x])))[0]) - 1.0
+
+    from scipy.optimize import brentq
 
     xs = np.linspace(lo, hi, samples)
     f = _radius(model, *gains_at(xs)) - 1.0

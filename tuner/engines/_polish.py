@@ -21,7 +21,6 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import Bounds, NonlinearConstraint, minimize
 
 __all__ = ["Polished", "polish"]
 
@@ -151,6 +150,8 @@ def polish(objective, z0, *, budget, evaluate=None, ftol=_FTOL, enough=None):
     -------
     Polished
     """
+    from scipy.optimize import Bounds, minimize  # 0.6 s of import: not at every command's start
+
     points = _Points(objective, evaluate or objective.evaluate, budget, enough)
     d = objective.dimension
     u0 = np.clip((np.asarray(z0, dtype=float) - points.lo) / points.width, 0.0, 1.0)
@@ -239,6 +240,8 @@ def _strict(record):
 
 def _cobyqa(objective, points, box):
     """COBYQA from the best point so far, with what is left of the budget."""
+    from scipy.optimize import NonlinearConstraint, minimize
+
     z = points.best()[0]
     u0 = np.clip((z - points.lo) / points.width, 0.0, 1.0)
 

@@ -29,7 +29,6 @@ it is then re-simulated and checked (:func:`~tuner.engines._base.finish`).
 
 import numpy as np
 from pydantic import Field
-from scipy.stats import qmc
 
 from tuner._schema import PositiveInt
 from tuner.engines._base import CHECK_TOL, Engine, EngineSettings, Tracker, finish
@@ -91,6 +90,8 @@ class AutoEngine(Engine):
 
     def tune(self, objective, progress=None):
         """Minimise ``objective``; return a :class:`~tuner.result.TuneResult`."""
+        from scipy.stats import qmc  # 1.1 s of import: not for every command that lists engines
+
         tracker = Tracker(objective, progress)
         d = objective.dimension
         lo, hi = objective.lower, objective.upper

@@ -6,7 +6,6 @@ from typing import Literal, Optional, Union
 
 import numpy as np
 from pydantic import Field
-from scipy.signal import BadCoefficients
 
 from tuner._schema import NonNegative, Positive
 from tuner.result import FAILED
@@ -130,6 +129,7 @@ def first_order_model(settings, order=1):
         FOPDT (for PI) or SOPDT (for PID).
     """
     import control
+    from scipy.signal import BadCoefficients  # scipy.signal: 0.9 s of every command's start
 
     s = settings
     scale = s.h / s.dt_kin

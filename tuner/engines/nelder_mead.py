@@ -1,7 +1,6 @@
 """Bounded Nelder–Mead (scipy) with restarts from a seeded set of starts."""
 
 import numpy as np
-from scipy.optimize import minimize
 
 from pydantic import Field
 
@@ -34,6 +33,8 @@ class NelderMead(Engine):
 
     def tune(self, objective, progress=None):
         """Minimise ``objective``; return a :class:`~tuner.result.TuneResult`."""
+        from scipy.optimize import minimize  # imported here: not at every command's start
+
         tracker = Tracker(objective, progress)
         rng = np.random.default_rng(self.seed)
         lo, hi = objective.lower, objective.upper
