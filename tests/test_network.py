@@ -390,8 +390,10 @@ def test_the_kernels_metrics_are_compute_metrics_of_the_stored_run():
         for i, loop in enumerate(("outer", "inner")):
             y = res.y["y2" if loop == "outer" else "y1"]
             r = np.append(res.setpoint[loop], res.setpoint[loop][-1])
+            # the inner loop's set-point is the outer command: its step is its excursion
+            size = None if loop == "outer" else float(np.max(np.abs(r - y[0])))
             with np.errstate(all="ignore"):
-                want = compute_metrics(res.t, y, r, res.command[loop])
+                want = compute_metrics(res.t, y, r, res.command[loop], size=size)
             got = m[loop]
             assert got.settled == want.settled and got.diverged == want.diverged
             for name in ("overshoot", "peak_time", "settling_time", "rise_time",
@@ -445,11 +447,12 @@ def test_a_recorded_path_is_interpolated_and_must_cover_the_run(tmp_path):
 
 @hsettings(max_examples=60)
 @given(st.integers(min_value=2, max_value=40), st.integers(min_value=0, max_value=2 ** 31),
-       st.sampled_from(["step", "still", "reverse", "moving"]))
-def test_the_kernels_accumulators_are_compute_metrics(n, seed, shape):
+       st.sampled_from(["step", "still", "reverse", "moving"]), st.booleans())
+def test_the_kernels_accumulators_are_compute_metrics(n, seed, shape, inner):
     """tuner.network_sim._accumulate (what the kernel sums per loop) against
     compute_metrics on random trajectories: a step up, a reference that does not move,
-    a step down, a reference that moves every sample."""
+    a step down, a reference that moves every sample; as an outer loop (its step
+    ``|r_N - y_0|``) and as a cascade's inner loop (its set-point's excursion)."""
     from tuner.metrics import compute_metrics, from_accumulators
     from tuner.network_sim import _BAND, _accumulate
 
@@ -461,9 +464,11 @@ def test_the_kernels_accumulators_are_compute_metrics(n, seed, shape):
     y = np.cumsum(rng.normal(scale=0.3, size=n + 1)) + (r[-1] if rng.random() < 0.5 else 0.0)
     w = rng.normal(size=n)
     acc = np.zeros(15)
-    _accumulate(y, r, w, _BAND, acc)
-    got = from_accumulators(acc[None], n, h, r[-1], y[0])
-    want = compute_metrics(t, y, np.append(r, r[-1]), w, band=_BAND)
+    _accumulate(y, r, w, _BAND, acc, inner)
+    size = float(np.max(np.abs(r - y[0]))) if inner else None
+    got = from_accumulators(acc[None], n, h, r[-1], y[0],
+                            size=None if size is None else np.array([size]))
+    want = compute_metrics(t, y, np.append(r, r[-1]), w, band=_BAND, size=size)
     for name in ("overshoot", "peak_time", "steady_state_error", "iae", "ise", "itae", "effort",
                  "peak_w"):
         assert got[name][0] == pytest.approx(getattr(want, name), rel=1e-12, abs=1e-12), name

@@ -174,7 +174,8 @@ def _check_convention(convention):
 
 
 def compute_metrics(t: ArrayLike, x: ArrayLike, ref: ArrayLike, w: ArrayLike, band: float = 0.02,
-                    convention: str = "reference", saturation: float = 0.0) -> "Metrics":
+                    convention: str = "reference", saturation: float = 0.0,
+                    size: float | None = None) -> "Metrics":
     """Metrics of one sampled trajectory.
 
     Parameters
@@ -190,6 +191,11 @@ def compute_metrics(t: ArrayLike, x: ArrayLike, ref: ArrayLike, w: ArrayLike, ba
     saturation : float
         Fraction of steps on which the actuator limit was active (known only to
         the simulator, which sees the unsaturated demand).
+    size : float, optional
+        The step the reference convention's relative metrics and the divergence test
+        are measured against; default ``|ref_N - x_0|`` (:func:`step_scale`). A
+        cascade's inner loop is measured against its set-point's excursion
+        (:mod:`tuner.network_sim`). 0 is a unit step.
 
     Returns
     -------
@@ -207,14 +213,14 @@ def compute_metrics(t: ArrayLike, x: ArrayLike, ref: ArrayLike, w: ArrayLike, ba
     x0 = x[0]
     e = ref - x
     err = np.abs(e)
+    scale = step_scale(ref[-1], x0) if size is None else (float(size) if size > 0 else 1.0)
     with np.errstate(invalid="ignore", over="ignore"):
-        diverged = bool(not np.isfinite(x[-1])
-                        or np.nanmax(err) > DIVERGENCE_LIMIT * step_scale(ref[-1], x0))
+        diverged = bool(not np.isfinite(x[-1]) or np.nanmax(err) > DIVERGENCE_LIMIT * scale)
 
         if convention == "reference":
             step = ref[-1] - x0
             target = ref
-            size = step_scale(ref[-1], x0)
+            size = scale
         else:
             step = x[-1] - x0
             target = np.full_like(x, x[-1])
@@ -303,7 +309,8 @@ def _std(mean, mean_sq):
 
 
 def from_accumulators(acc: np.ndarray, n: int, h: float, ref_final: float, x0: float,
-                      names: Sequence[str] | None = None) -> dict[str, np.ndarray]:
+                      names: Sequence[str] | None = None,
+                      size: ArrayLike | None = None) -> dict[str, np.ndarray]:
     """Metric arrays from the batch kernel's per-run accumulators.
 
     Parameters
@@ -320,6 +327,10 @@ def from_accumulators(acc: np.ndarray, n: int, h: float, ref_final: float, x0: f
     names : iterable of str, optional
         The metrics to compute (default: all of :data:`METRIC_NAMES`); fewer
         names mean fewer passes over arrays as long as the batch.
+    size : ndarray of shape (runs,), optional
+        The step each run's relative metrics are measured against, where it is not
+        ``|ref_final - x0|`` (a cascade's inner loop, :mod:`tuner.network_sim`); 0 is a
+        unit step.
 
     Returns
     -------
@@ -328,9 +339,10 @@ def from_accumulators(acc: np.ndarray, n: int, h: float, ref_final: float, x0: f
         ``diverged``. Never-reached times are NaN (and ``settled`` False).
     """
     a = {name: acc[:, i] for i, name in enumerate(ACC)}
-    if np.ndim(ref_final) or np.ndim(x0):  # per run (a cascade's inner set-point)
-        size = np.abs(np.asarray(ref_final, dtype=float) - np.asarray(x0, dtype=float))
-        size = np.where(size > 0, size, 1.0)
+    if size is not None or np.ndim(ref_final) or np.ndim(x0):  # per run (a cascade's)
+        if size is None:
+            size = np.abs(np.asarray(ref_final, dtype=float) - np.asarray(x0, dtype=float))
+        size = np.where(np.asarray(size) > 0, size, 1.0)
     else:
         size = step_scale(ref_final, x0)
     formulas = {

@@ -339,14 +339,19 @@ def _lti_advance(a, b, x, u, out):
 
 
 @njit(cache=True)
-def _accumulate(y, r, w, band, acc):
+def _accumulate(y, r, w, band, acc, moving):
     """:data:`tuner.metrics.ACC` of one loop's run: output ``y (N + 1,)`` against the
     set-point ``r (N,)`` (held at its last value at sample N), command ``w (N,)``; the
-    quantities :func:`tuner.metrics.compute_metrics` reads off the whole trajectory."""
+    quantities :func:`tuner.metrics.compute_metrics` reads off the whole trajectory.
+    ``moving``: the set-point is another controller's command, and the step the
+    metrics are measured against is its excursion (:func:`_step_sizes`)."""
     n = w.shape[0]
     rf = r[n - 1]
     x0 = y[0]
     size = abs(rf - x0)
+    if moving:
+        for k in range(n):
+            size = max(size, abs(r[k] - x0))
     if not size > 0.0:
         size = 1.0
     sgn = 1.0 if rf - x0 >= 0.0 else -1.0
@@ -430,7 +435,8 @@ def _kernel(j0, j1, kind, p, lin, x0, gains, n, h, dt, substeps, method, refresh
                 _follower_step(x, u, p, dt, substeps, method, xn)
             x, xn = xn, x
         for i in range(nc):
-            _accumulate(ys[j, meas[i]], rs[j, i], cs[j, i], band, acc[j, i])
+            _accumulate(ys[j, meas[i]], rs[j, i], cs[j, i], band, acc[j, i],
+                        sp_kind[i] == _CONTROLLER)
 
 
 @njit(nogil=True)  # not cached: see tuner.nonlinear._advance
@@ -461,15 +467,17 @@ def _user_kernel(j0, j1, f, g, p, x0, gains, n, h, dt, substeps, method, refresh
             _store(j, k, x, u, cmd, err, spv, us, cs, es, rs, xs)
             x = _advance(f, t, x, u, p, dt, substeps, method)
         for i in range(nc):
-            _accumulate(ys[j, meas[i]], rs[j, i], cs[j, i], band, acc[j, i])
+            _accumulate(ys[j, meas[i]], rs[j, i], cs[j, i], band, acc[j, i],
+                        sp_kind[i] == _CONTROLLER)
 
 
 @njit(cache=True)
-def _accumulate_all(ys, rs, cs, meas, band, acc):
+def _accumulate_all(ys, rs, cs, meas, sp_kind, band, acc):
     """:func:`_accumulate` of every run and loop (the numpy path's)."""
     for j in range(ys.shape[0]):
         for i in range(rs.shape[1]):
-            _accumulate(ys[j, meas[i]], rs[j, i], cs[j, i], band, acc[j, i])
+            _accumulate(ys[j, meas[i]], rs[j, i], cs[j, i], band, acc[j, i],
+                        sp_kind[i] == _CONTROLLER)
 
 
 def _gain_batch(net, gains):
@@ -535,7 +543,7 @@ def _run(net, gains, plan=None):
                                             np.asarray(plant.params, float)) + steps)
     else:
         _run_numpy(net, plan, gains, x0, ys, us, cs, es, rs, xs)
-        _accumulate_all(ys, rs, cs, plan.meas, _BAND, acc)
+        _accumulate_all(ys, rs, cs, plan.meas, plan.sp_kind, _BAND, acc)
     return ys, us, cs, es, rs, xs, acc
 
 
@@ -585,13 +593,26 @@ def _run_numpy(net, plan, gains, x0, ys, us, cs, es, rs, xs):
                           net.integrator)
 
 
+def _step_sizes(net, rs, y0, i):
+    """The step loop ``i``'s metrics are measured against, per run: ``|r_N - y_0|`` as for
+    one loop, or, where the set-point is another controller's command (a cascade's inner
+    loop), its largest excursion ``max_k |r_k - y_0|``: that set-point moves and may end
+    where it started (an inner loop rejecting a load), and a step of ``1e-12`` would make
+    every excursion a divergence and every overshoot enormous. (0: a unit step.)"""
+    size = np.abs(rs[:, i, -1] - y0)
+    if _plan(net).sp_kind[i] == _CONTROLLER:
+        size = np.maximum(size, np.max(np.abs(rs[:, i, :] - y0[:, None]), axis=1))
+    return size
+
+
 def _loop_metrics(net, acc, rs, ys):
     """``{loop: {metric: (R,) array}}`` from the kernels' accumulators: each loop's
     output against its set-point (:func:`tuner.metrics.from_accumulators`)."""
     out = {}
     for i, c in enumerate(net.controllers):
         y0 = ys[:, net.output_names.index(c.measures), 0]
-        out[c.name] = from_accumulators(acc[:, i], net.steps, net.h, rs[:, i, -1], y0)
+        out[c.name] = from_accumulators(acc[:, i], net.steps, net.h, rs[:, i, -1], y0,
+                                        size=_step_sizes(net, rs, y0, i))
     return out
 
 
