@@ -172,7 +172,7 @@ def _check_export_of_the_results(tmp_path, capsys, config, nets, doc):
     (lambda c: c.update(plant={"tf": {"num": [1], "den": [1, 1]}}), "plant: give blocks"),
     (lambda c: c["controllers"][0].update(measures="y9"),
      "controller 'outer': measures: unknown output 'y9'"),
-    (lambda c: c.update(engine={"name": "cvxpy"}), "engine.name: 'cvxpy' does not tune"),
+    (lambda c: c.update(engine={"name": "casadi"}), "engine.name: 'casadi' does not tune"),
     (lambda c: c["bounds"].update({"inner.ki": [5.0, 1.0]}),
      r"bounds.inner.ki: expected finite low < high"),
     (lambda c: c["controllers"][0].update(meassures=c["controllers"][0].pop("measures")),

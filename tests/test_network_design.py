@@ -43,11 +43,11 @@ def _ultimate(open_loop):
     return ku, 2.0 * math.pi * H / angle
 
 
-def _cascade(**kw):
+def _cascade(horizon=1.0, **kw):
     return Network(_cascade_plant(), [
         Controller("outer", measures="y2", setpoint="r"),
         Controller("inner", measures="y1", setpoint="outer", drives="u"),
-    ], signals={"r": 1.0}, inputs={"d": 0.0}, h=H, horizon=1.0, **kw)
+    ], signals={"r": 1.0}, inputs={"d": 0.0}, h=H, horizon=horizon, **kw)
 
 
 @pytest.mark.filterwarnings("ignore::UserWarning")
@@ -191,3 +191,90 @@ def test_classical_designs_a_cascade_loop_by_loop_with_ziegler_nichols():
     # a model-based rule has no network form: said, not guessed
     failed = make_engine("classical", rule="simc").tune(obj)
     assert failed.status == "failed" and "first-order model" in failed.message
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_a_loops_basis_is_python_controls_loop_per_unit_gain():
+    """tuner.network_analysis.loop_basis: opened at its controller's output, the inner
+    loop (outer open) is the sampled plant u -> y1 per unit kp; the outer loop (inner closed
+    at a PI) is python-control's closed inner loop c2 -> y2; and the return ratio at any
+    gains is the basis times them (python-control's frequency response of C P)."""
+    from tuner.network_analysis import loop_basis
+
+    net = _cascade()
+    plant_d = control.sample_system(_cascade_plant(), H, method="zoh")
+    omega = np.geomspace(1e-2, 0.99 * math.pi / H, 25)
+    inner = loop_basis(net, "inner", omega=omega)
+    want = plant_d[0, 0](np.exp(1j * omega * H))
+    np.testing.assert_allclose(inner[0], want, rtol=1e-9)
+    kp, ki = 2.0, 6.0
+    outer = loop_basis(net, "outer", {"inner.kp": kp, "inner.ki": ki}, omega)
+    closed = control.interconnect(
+        [plant_d, control.summing_junction(["c2", "-y1"], "e1", dt=H), _pi(kp, ki, "e1", "u")],
+        inputs=["c2", "d"], outputs=["y2"])
+    np.testing.assert_allclose(outer[0], closed[0, 0](np.exp(1j * omega * H)), rtol=1e-9)
+    # L of the outer PI (0.3, 0.1) is C(z) P(z): the trapezoid PI times the kp part
+    c = _pi(0.3, 0.1, "e", "c")(np.exp(1j * omega * H))
+    np.testing.assert_allclose(outer.T @ np.array([0.3, 0.1, 0.0]), c * outer[0], rtol=1e-9)
+
+
+def _pid_network(**kw):
+    s = dict(integral="trapezoid", derivative="backward2")
+    return Network(control.tf([1.0], [1.0, 3.0, 3.0, 1.0], inputs="u", outputs="y"),
+                   [Controller("pid", measures="y", drives="u", **s)], h=H, horizon=20.0,
+                   **kw), s
+
+
+def test_cvxpy_designs_one_loop_of_a_network_as_the_single_loop_engine():
+    """The convex design of a one-loop network (its return ratio from the network's maps)
+    reaches the single-loop engine's design at the same Ms (its own frequency model)."""
+    from tuner.engines import make_engine
+    from tuner.network_objective import NetworkObjective
+    from tuner.objective import Objective, Scenario
+    from tuner.settings import make_settings
+
+    s = make_settings(plant={"tf": {"num": [1.0], "den": [1.0, 3.0, 3.0, 1.0]}}, h=H,
+                      dt_kin=H, horizon=20.0, integral="trapezoid", derivative="backward2")
+    net, _ = _pid_network(start=s.start)
+    box = (0.0, 10.0)
+    single = make_engine("cvxpy", sweep=[], select="ms", ms=1.4).tune(
+        Objective([Scenario("step", s)], weights={"iae": 1.0},
+                  bounds={g: box for g in ("kp", "ki", "kd")}))
+    joint = make_engine("cvxpy", ms=1.4).tune(
+        NetworkObjective([net], weights={"pid.iae": 1.0},
+                         bounds={f"pid.{g}": box for g in ("kp", "ki", "kd")}))
+    for g in ("kp", "ki", "kd"):
+        assert joint.gains[f"pid.{g}"] == pytest.approx(single.gains[g], rel=1e-6), g
+    assert joint.extra["loop_by_loop"] and "loop by loop, inner first" in joint.message
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_cvxpy_designs_a_cascade_loop_by_loop_at_each_loops_ms():
+    """Inner first at its Ms bound with the outer loop open, then the outer at its bound
+    through the closed inner loop: each loop's exact Ms (tuner.network_analysis) as
+    designed; an Mks bound is refused in words."""
+    from tuner.engines import make_engine
+    from tuner.network_analysis import loop_margins
+    from tuner.network_objective import NetworkObjective
+
+    net = _cascade(horizon=30.0)
+    obj = NetworkObjective([net], weights={"outer.iae": 1.0},
+                           constraints={"inner.ms": {"max": 1.3}, "outer.ms": {"max": 1.6}},
+                           fixed={"outer.kd": 0.0, "inner.kd": 0.0},
+                           bounds={"outer.kp": (0, 5), "outer.ki": (0, 5),
+                                   "inner.kp": (0, 50), "inner.ki": (0, 500)})
+    res = make_engine("cvxpy", ms=1.4).tune(obj)
+    assert [row["loop"] for row in res.extra["loops"]] == ["inner", "outer"]
+    assert [row["ms"] for row in res.extra["loops"]] == [1.3, 1.4]  # min(ms, the bound)
+    inner_alone = dict(res.gains, **{"outer.kp": 0.0, "outer.ki": 0.0})
+    assert loop_margins(net, inner_alone)["inner"].ms == pytest.approx(1.3, rel=2e-3)
+    assert loop_margins(net, res.gains)["outer"].ms == pytest.approx(1.4, rel=2e-3)
+    assert "loop by loop, inner first" in res.message
+    # the constraints see each loop with the others closed: the inner loop's Ms moves when
+    # the outer closes, which a loop-by-loop design does not see, and the status says so
+    ms = loop_margins(net, res.gains)
+    assert (res.status == "infeasible") == (ms["inner"].ms > 1.3 * (1 + 1e-6))
+    if res.status == "infeasible":
+        assert "inner.ms" in res.message
+    refused = make_engine("cvxpy", mks=5.0).tune(obj)
+    assert refused.status == "failed" and "mks" in refused.message

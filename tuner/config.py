@@ -487,7 +487,7 @@ def _joint_engine(entry):
     from tuner.engines import NETWORK_ENGINES
 
     if entry.name not in NETWORK_ENGINES:
-        raise ValueError(f"name: {entry.name!r} does not tune several loops jointly; "
+        raise ValueError(f"name: {entry.name!r} does not tune several loops; "
                          f"expected one of {', '.join(NETWORK_ENGINES)}")
     return entry
 

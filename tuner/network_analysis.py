@@ -36,8 +36,8 @@ from tuner.network_sim import (_DF, _E1, _E2, _S, _builtin, _builtin_advance, _c
 from tuner.nonlinear import _advance, advance_numpy
 from tuner.numerics import PERIOD, STEADY_FROM, filter_coefficient
 
-__all__ = ["MARGINS", "LoopMargins", "NetworkStability", "OperatingPoint", "loop_margins",
-           "margin_values", "monodromy", "sampled_model", "stability"]
+__all__ = ["MARGINS", "LoopMargins", "NetworkStability", "OperatingPoint", "loop_basis",
+           "loop_margins", "margin_values", "monodromy", "sampled_model", "stability"]
 
 # the frequency grid of the margins: points per decade, its lowest frequency times h,
 # and the refinement rounds at a peak
@@ -398,11 +398,7 @@ def margin_values(net: Network, gains: Any = None, wanted: Mapping | None = None
     -------
     dict of str to dict of str to float
     """
-    periodic = sorted({c.integral or net.integral for c in net.controllers
-                       if PERIOD[c.integral or net.integral] != 1})
-    if periodic:
-        raise NetworkError(f"integral: margins are defined for time-invariant loops; the "
-                           f"{periodic[0]!r} rule alternates with period 2")
+    _require_time_invariant(net)
     if wanted is None:
         wanted = {c.name: MARGINS for c in net.controllers}
     for loop, names in wanted.items():
@@ -439,6 +435,67 @@ def margin_values(net: Network, gains: Any = None, wanted: Mapping | None = None
             values["gain_margin"], values["phase_margin"], values["crossover"] = \
                 _crossings(loop, w, lw)
         out[c.name] = {k: values[k] for k in MARGINS if k in names}
+    return out
+
+
+def _require_time_invariant(net):
+    periodic = sorted({c.integral or net.integral for c in net.controllers
+                       if PERIOD[c.integral or net.integral] != 1})
+    if periodic:
+        raise NetworkError(f"integral: margins are defined for time-invariant loops; the "
+                           f"{periodic[0]!r} rule alternates with period 2")
+
+
+def loop_basis(net: Network, loop: str, gains: Any = None, omega: Any = None, *,
+               operating_point: OperatingPoint | None = None) -> np.ndarray:
+    """The return ratio of ``loop``, opened at its controller's output with the other
+    loops closed at ``gains``, per unit of each of its own gains.
+
+    The loop is broken where its command leaves the controller, so the rest of the
+    network does not depend on the loop's gains, and its return ratio is linear in them:
+    ``L(omega) = kp B[0] + ki B[1] + kd B[2]`` (the convex design of
+    :class:`tuner.engines.CvxpyEngine` needs that form).
+
+    Parameters
+    ----------
+    net : Network
+    loop : str
+        The controller's name.
+    gains : optional
+        The network's gains (this loop's own are ignored).
+    omega : array_like
+        Frequencies (rad/s), up to the Nyquist ``pi/h``.
+    operating_point : OperatingPoint, optional
+        Where a nonlinear plant is linearised.
+
+    Returns
+    -------
+    ndarray, shape (3, len(omega)), complex
+
+    Examples
+    --------
+    >>> import control
+    >>> from tuner.network import Controller, Network
+    >>> plant = control.tf(1, [1, 1], inputs="u", outputs="y")
+    >>> net = Network(plant, [Controller("pi", measures="y", drives="u")], h=0.1)
+    >>> b = loop_basis(net, "pi", omega=[1.0])
+    >>> z = np.exp(0.1j); p = (1 - np.exp(-0.1)) / (z - np.exp(-0.1))  # ZOH of 1/(s + 1)
+    >>> bool(np.isclose(b[0, 0], p))  # kp's part is the sampled plant
+    True
+    """
+    _require_time_invariant(net)
+    if loop not in net.names:
+        raise NetworkError(f"loop: unknown loop {loop!r}; the loops are {', '.join(net.names)}")
+    i = net.names.index(loop)
+    w = np.atleast_1d(np.asarray(omega, dtype=float))
+    g = _one_gain_set(net, gains).copy()
+    lin = sampled_model(net, operating_point)
+    out = np.empty((3, w.size), complex)
+    for k in range(3):
+        g[i] = 0.0
+        g[i, k] = 1.0
+        (phi, gam, psi, dlt), = _maps(net, g, lin, brk=i)
+        out[k] = _return_ratio(phi, gam, psi, dlt, w, net.h)
     return out
 
 

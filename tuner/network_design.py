@@ -148,7 +148,7 @@ def derive_bounds(net: Network, *, fixed: Mapping[str, float] | None = None,
     """
     from tuner.rules import tyreus_luyben
 
-    def cautious(name, ku, tu, free):
+    def cautious(name, ku, tu, free, gains):
         # the inner loops at their Tyreus-Luyben PI: a slow, well-damped closing
         design = tyreus_luyben(ku, tu, "PI").gains
         return {"kp": design["kp"], "ki": design["ki"], "kd": 0.0}
@@ -156,16 +156,17 @@ def derive_bounds(net: Network, *, fixed: Mapping[str, float] | None = None,
     return close_loops(net, cautious, fixed=fixed, free=free, operating_point=operating_point)
 
 
-def close_loops(net: Network, design: Callable[[str, float, float, frozenset], Mapping],
+def close_loops(net: Network, design: Callable[[str, float, float, frozenset, dict], Mapping],
                 *, fixed: Mapping[str, float] | None = None, free: Any = None,
                 operating_point: OperatingPoint | None = None) -> tuple[LoopScales, ...]:
     """Sequential loop closing, inner loops first (module docstring).
 
     Each loop's ultimate point is found with the loops before it closed at the gains
     ``design`` gave them and the loops after it open; then the loop is closed at
-    ``design(name, ku, tu, free)`` (a mapping of ``"kp"``, ``"ki"``, ``"kd"``; ``free``
-    the loop's gains that are not fixed, as ``{"kp", "ki"}``). Fixed gains keep their
-    values throughout.
+    ``design(name, ku, tu, free, gains)`` (a mapping of ``"kp"``, ``"ki"``, ``"kd"``;
+    ``free`` the loop's gains that are not fixed, as ``{"kp", "ki"}``; ``gains`` the
+    network's gains as they stand, ``"loop.kp"``...). Fixed gains keep their values
+    throughout.
 
     Parameters
     ----------
@@ -195,7 +196,7 @@ def close_loops(net: Network, design: Callable[[str, float, float, frozenset], M
     >>> from tuner.rules import ziegler_nichols
     >>> plant = control.tf(1, [1, 2, 1], inputs="u", outputs="y")
     >>> net = Network(plant, [Controller("pi", measures="y", drives="u")], h=0.1)
-    >>> zn = lambda name, ku, tu, free: ziegler_nichols(ku, tu, "PI").gains
+    >>> zn = lambda name, ku, tu, free, gains: ziegler_nichols(ku, tu, "PI").gains
     >>> (pi,) = close_loops(net, zn, fixed={"pi.kd": 0.0})
     >>> round(pi.gains["pi.kp"] / pi.ku, 6), pi.gains["pi.kd"]
     (0.45, 0.0)
@@ -219,7 +220,8 @@ def close_loops(net: Network, design: Callable[[str, float, float, frozenset], M
         bounds = {f"{name}.{g}": (0.0, float(BOUND_FACTORS[g] * scale[g])) for g in GAINS
                   if f"{name}.{g}" in want}
         closed = dict(gains)
-        rule = design(name, ku, tu, frozenset(g for g in GAINS if f"{name}.{g}" not in fixed))
+        rule = design(name, ku, tu, frozenset(g for g in GAINS if f"{name}.{g}" not in fixed),
+                      dict(gains))
         for g in GAINS:
             key = f"{name}.{g}"
             gains[key] = fixed[key] if key in fixed else float(rule.get(g, 0.0))

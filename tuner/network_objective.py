@@ -17,7 +17,7 @@ ones; a diverged simulation for a nonlinear plant without one) costs
 ``UNSTABLE_PENALTY * (1 + excess)``; a violated constraint adds ``CONSTRAINT_PENALTY``
 times its relative violation. Its parameters are ``"loop.kp"``, ``"loop.ki"``,
 ``"loop.kd"`` of every controller; the engines nelder-mead, optuna and auto tune them
-all jointly, classical loop by loop (:data:`tuner.engines.NETWORK_ENGINES`).
+all jointly, classical and cvxpy loop by loop (:data:`tuner.engines.NETWORK_ENGINES`).
 """
 
 import math

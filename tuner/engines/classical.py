@@ -438,7 +438,7 @@ class ClassicalEngine(Engine):
         for rule in (("zn-pid", "zn-pi") if self.rule == "best" else (self.rule,)):
             structures = {}
 
-            def design(name, ku, tu, free, rule=rule, structures=structures):
+            def design(name, ku, tu, free, gains, rule=rule, structures=structures):
                 structures[name] = ("P" if "ki" not in free else
                                     "PID" if rule == "zn-pid" and "kd" in free else "PI")
                 return ziegler_nichols(ku, tu, structures[name]).gains

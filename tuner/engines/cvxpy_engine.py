@@ -116,6 +116,9 @@ class CvxpyEngine(Engine):
     """
 
     name = "cvxpy"
+    #: A network's loops are designed loop by loop (:meth:`tune_network`), not jointly.
+    tunes_networks = True
+    loop_by_loop = True
     Settings = CvxpySettings
 
     def _prepare(self):
@@ -131,12 +134,15 @@ class CvxpyEngine(Engine):
 
         Parameters
         ----------
-        objective : Objective
+        objective : Objective or NetworkObjective
+            A network's loops are designed loop by loop (:meth:`tune_network`).
         progress : callable, optional
             ``progress(evaluations, best_cost)`` after each time-domain batch.
         """
+        if getattr(objective, "loops", None) is not None:
+            return self.tune_network(objective, progress)
         tracker = Tracker(objective, progress)
-        design = _Design(objective, self)
+        design = _Design.of_loop(objective, self)
         z0 = design.start_point(self.start)
         if design.radius(z0) >= 1.0:
             return finish(tracker, self.name, self.settings(), self.seed, status=FAILED,
@@ -205,6 +211,85 @@ class CvxpyEngine(Engine):
                       message=message, extra=extra)
 
 
+    def tune_network(self, objective, progress=None):
+        """Sequential loop closing, inner loops first, each loop by the convex design.
+
+        The loops are taken as :func:`tuner.network_design.close_loops` takes them (on
+        the first scenario's network, about its operating point for a nonlinear plant):
+        each with the loops inside it closed at their designs and the others open. A
+        loop's return ratio, opened at its controller's output, is linear in its own
+        gains (:func:`tuner.network_analysis.loop_basis`), which is the form the design
+        needs; its exact stability is the network's spectral radius. Each loop is
+        designed at one ``Ms``: its ``loop.ms`` constraint's bound if the objective has
+        one, else ``ms`` (``sweep`` and ``select`` compare designs of one loop in the time
+        domain, and are not used here; ``mks`` needs the controller alone, which the
+        network form does not separate: refused). The gains are then checked as every
+        engine's (:func:`~tuner.engines._base.finish`); the message says it went loop by
+        loop.
+
+        Parameters
+        ----------
+        objective : NetworkObjective
+        progress : callable, optional
+        """
+        from tuner.network_analysis import loop_basis, stability
+        from tuner.network_design import close_loops
+
+        tracker = Tracker(objective, progress)
+        if self.mks is not None:
+            return finish(tracker, self.name, self.settings(), self.seed, status=FAILED,
+                          message="mks: bounds |C S| of one loop; a network's loops are designed "
+                                  "without it (leave mks null)")
+        sc = objective.scenarios[0]
+        net, op = sc.network, sc.operating_point
+        caps = {c.loop: c.max for c in objective.constraints if c.name == "ms" and c.max}
+        rows = []
+
+        def design(name, ku, tu, free, gains):
+            keys = {g: f"{name}.{g}" for g in GAINS}
+            names = tuple(g for g in GAINS if g in free)
+            lower = np.array([objective.bounds[keys[g]][0] for g in names])
+            upper = np.array([objective.bounds[keys[g]][1] for g in names])
+            fixed = {g: objective.fixed[keys[g]] for g in GAINS if g not in free}
+            base = np.array([fixed.get(g, 0.0) for g in GAINS])
+            cols = [GAINS.index(g) for g in names]
+
+            def block(n):
+                omega = frequency_grid(net.h, n)
+                b = loop_basis(net, name, gains, omega, operating_point=op)
+                zero = np.zeros((omega.size, len(names)))
+                return 1.0 + b.T @ base, b[cols].T, np.zeros(omega.size), zero
+
+            def radius(z):
+                trial = dict(gains, **{keys[g]: float(v) for g, v in zip(names, z)})
+                return stability(net, trial, operating_point=op).spectral_radius
+
+            loop = _Design(self, names, lower, upper, fixed, [block(self.n_freq)],
+                           [block(_FINE_GRID)], radius, 0.01 * ku)
+            ms = min(self.ms, caps.get(name, np.inf))
+            row = loop.solve(ms, loop.start_point(None))
+            rows.append({"loop": name, "ku": ku, "tu": tu, "ms": ms, "ok": row["ok"],
+                         "status": row["status"], "iterations": row["iterations"],
+                         "max_abs_s": row["max_s"], "max_abs_s_fine": row["max_s_fine"],
+                         "radius": row["radius"],
+                         "gains": {keys[g]: float(v) for g, v in zip(names, row["z"])}})
+            if not row["ok"]:
+                raise _LoopFailed(f"loop {name}: {row['status']}")
+            return dict(fixed, **dict(zip(names, row["z"])))
+
+        try:
+            scales = close_loops(net, design, fixed=objective.fixed, operating_point=op)
+        except (_LoopFailed, ValueError) as exc:
+            return finish(tracker, self.name, self.settings(), self.seed, status=FAILED,
+                          message=f"loop by loop, inner first: {exc}", extra={"loops": rows})
+        gains = {p: v for loop in scales for p, v in loop.gains.items()}
+        z = objective.free_vector(gains)
+        tracker.evaluate(z[None, :])
+        steps = ", then ".join(f"{r['loop']} at Ms {r['ms']:g} ({r['status']})" for r in rows)
+        return finish(tracker, self.name, self.settings(), self.seed, z=z,
+                      message=f"loop by loop, inner first (sequential loop closing): {steps}",
+                      extra={"loop_by_loop": True, "loops": rows})
+
     @staticmethod
     def _within_cap(design, tracker, row, ev, cap):
         """The design at the objective's Ms bound (``ev``: its evaluation), redesigned at
@@ -231,39 +316,27 @@ class CvxpyEngine(Engine):
 
 
 class _Design:
-    """The convex-concave subproblem of one objective, built once (DPP) and re-solved."""
+    """The convex-concave subproblem of one loop, built once (DPP) and re-solved.
 
-    def __init__(self, objective, engine):
+    ``blocks`` and ``fine`` hold ``(a, A, c, C)`` per model on the design grid and on
+    the fine grid: ``1 + L = a + A @ z`` and the controller ``C = c + C @ z`` at the
+    free gains ``z``; ``radius(z)`` is the loop's exact spectral radius there and
+    ``first_kp`` the default start's ``kp`` (a slow, stable P loop)."""
+
+    def __init__(self, engine, free, lower, upper, fixed, blocks, fine, radius, first_kp):
         import cvxpy as cp
 
-        self.objective = objective
         self.engine = engine
-        self.free = objective.free
-        self.lower, self.upper = objective.lower, objective.upper
+        self.free = tuple(free)
+        self.lower, self.upper = np.asarray(lower, float), np.asarray(upper, float)
+        self.fixed = dict(fixed)
         self.target = next(g for g in ("ki", "kp", "kd") if g in self.free)
         self.target_index = self.free.index(self.target)
-        seen, self.models = set(), []
-        for sc in objective.scenarios:
-            # the loop's own frequency model; Simpson designs with the trapezoid rule
-            model = frequency_model(sc.settings, approximate=True)
-            if model.dynamics not in seen:
-                seen.add(model.dynamics)
-                self.models.append(model)
-        fixed = np.array([objective.fixed.get(g, 0.0) for g in GAINS])
-        cols = [GAINS.index(g) for g in self.free]
-        # 1 + L = a + A@z and C = c + Cm@z on each model's grid, stacked
-        self.a, self.amat, self.c, self.cmat = [], [], [], []
-        self.fine = []
-        for model in self.models:
-            omega = frequency_grid(model.h, engine.n_freq)
-            self._append(model, omega, fixed, cols, self.a, self.amat, self.c, self.cmat)
-            fine = ([], [], [], [])
-            self._append(model, frequency_grid(model.h, _FINE_GRID), fixed, cols, *fine)
-            self.fine.append(tuple(np.concatenate(f) for f in fine))
-        self.a, self.amat = np.concatenate(self.a), np.concatenate(self.amat)
-        self.c, self.cmat = np.concatenate(self.c), np.concatenate(self.cmat)
-        self.fixed_vector = fixed
-        self.cols = cols
+        self.a, self.amat, self.c, self.cmat = (np.concatenate([b[k] for b in blocks])
+                                                for k in range(4))
+        self.fine = [tuple(b) for b in fine]
+        self.radius = radius
+        self.first_kp = first_kp
 
         n, d = self.a.shape[0], len(self.free)
         self._z = cp.Variable(d)
@@ -289,31 +362,51 @@ class _Design:
         self._phase1 = cp.Problem(cp.Maximize(self._t - prox),
                                   [lin >= self._t, self._t <= self._inv_ms] + box)
 
+    @classmethod
+    def of_loop(cls, objective, engine):
+        """The design of a single-loop objective: each scenario's own frequency model
+        (Simpson designs with the trapezoid rule)."""
+        seen, models = set(), []
+        for sc in objective.scenarios:
+            model = frequency_model(sc.settings, approximate=True)
+            if model.dynamics not in seen:
+                seen.add(model.dynamics)
+                models.append(model)
+        fixed = np.array([objective.fixed.get(g, 0.0) for g in GAINS])
+        cols = [GAINS.index(g) for g in objective.free]
+        blocks, fine = [], []
+        for model in models:
+            blocks.append(cls._block(model, frequency_grid(model.h, engine.n_freq), fixed, cols))
+            fine.append(cls._block(model, frequency_grid(model.h, _FINE_GRID), fixed, cols))
+
+        def radius(z):
+            gains = fixed.copy()
+            gains[cols] = z
+            return max(m.spectral_radius(gains) for m in models)
+
+        # a slow, stable P loop: 1% of the gain at which P alone goes unstable
+        # (the robot: g*kp = 0.02 with g = r*dt_kin)
+        first_kp = 0.01 / max(m.dynamics.crossover_gain() for m in models)
+        design = cls(engine, objective.free, objective.lower, objective.upper, objective.fixed,
+                     blocks, fine, radius, first_kp)
+        design.models = models
+        return design
+
     @staticmethod
-    def _append(model, omega, fixed, cols, a, amat, c, cmat):
+    def _block(model, omega, fixed, cols):
         p, b = model.response(omega)
         c0 = b.T @ fixed
-        a.append(1.0 + p * c0)
-        amat.append(p[:, None] * b[cols].T)
-        c.append(c0)
-        cmat.append(b[cols].T)
+        return 1.0 + p * c0, p[:, None] * b[cols].T, c0, b[cols].T
 
     def start_point(self, start):
-        """Free-gain start vector (see the class docstring)."""
+        """Free-gain start vector: ``start``'s gains, else a slow, stable P loop
+        (``first_kp``, the other free gains at their lower bounds)."""
         if start is not None:
-            z = np.array([start.get(g, self.objective.fixed.get(g, 0.0)) for g in self.free])
+            z = np.array([start.get(g, self.fixed.get(g, 0.0)) for g in self.free])
         else:
-            # a slow, stable P loop: 1% of the gain at which P alone goes unstable
-            # (the robot: g*kp = 0.02 with g = r*dt_kin)
-            kp0 = 0.01 / max(m.dynamics.crossover_gain() for m in self.models)
-            z = np.array([kp0 if g == "kp" else self.objective.bounds[g][0] for g in self.free])
+            z = np.array([self.first_kp if g == "kp" else self.lower[i]
+                          for i, g in enumerate(self.free)])
         return np.clip(z, self.lower, self.upper)
-
-    def radius(self, z):
-        """Worst closed-loop spectral radius of the design models at free gains ``z``."""
-        gains = self.fixed_vector.copy()
-        gains[self.cols] = z
-        return max(m.spectral_radius(gains) for m in self.models)
 
     def margins(self, z, fine=False):
         """``(max |S|, max |C*S|)`` at ``z`` on the design grid or the fine grid."""
@@ -395,6 +488,10 @@ class _Design:
         return {"ms": ms, "z": z, "ok": ok, "iterations": iterations, "converged": converged,
                 "status": status, "max_s": max_s, "max_cs": max_cs, "max_s_fine": max_s_fine,
                 "max_cs_fine": max_cs_fine, "radius": self.radius(z)}
+
+
+class _LoopFailed(ValueError):
+    """A loop of a network whose design found no gains."""
 
 
 def _public(row, objective):
