@@ -460,11 +460,7 @@ class ClassicalEngine(Engine):
         if not candidates:
             return finish(tracker, self.name, self.settings(), self.seed, status=FAILED,
                           message="; ".join(unavailable), extra={"unavailable": unavailable})
-        costs = tracker.costs(np.array([c["z"] for c in candidates]))
-        for c, cost in zip(candidates, costs):
-            c["cost"] = float(cost)
-            c["gains"] = objective.gains_dict(c.pop("z"))
-        best = candidates[int(np.argmin(costs))]
+        best = candidates[_price(tracker, objective, candidates)]
         steps = ", then ".join(f"{loop['loop']} {loop['structure']} (Ku {loop['ku']:.4g}, "
                                f"Tu {loop['tu']:.4g} s)" for loop in best["loops"])
         message = (f"loop by loop, inner first (sequential loop closing), rule {best['rule']}: "
@@ -501,17 +497,23 @@ class ClassicalEngine(Engine):
         if not candidates:
             return finish(tracker, self.name, self.settings(), self.seed, status=FAILED,
                           message="; ".join(unavailable), extra={"unavailable": unavailable})
-        costs = tracker.costs(np.array([c["z"] for c in candidates]))
-        for c, cost in zip(candidates, costs):
-            c["cost"] = float(cost)
-            c["gains"] = objective.gains_dict(c.pop("z"))
-        best = int(np.argmin(costs))
+        best = _price(tracker, objective, candidates)
         extra = {"rule": candidates[best]["rule"], "clipped": candidates[best]["clipped"],
                  "raw_gains": candidates[best]["raw_gains"], "info": candidates[best]["info"],
                  "candidates": candidates, "unavailable": unavailable}
         return finish(tracker, self.name, self.settings(), self.seed,
                       z=objective.free_vector(candidates[best]["gains"]),
                       message=f"rule {candidates[best]['rule']}", extra=extra)
+
+
+def _price(tracker, objective, candidates):
+    """Each candidate's cost and gains (one batch of their clipped points ``z``); the
+    index of the cheapest."""
+    costs = tracker.costs(np.array([c["z"] for c in candidates]))
+    for c, cost in zip(candidates, costs):
+        c["cost"] = float(cost)
+        c["gains"] = objective.gains_dict(c.pop("z"))
+    return int(np.argmin(costs))
 
 
 class _Unavailable(ValueError):
