@@ -278,3 +278,31 @@ def test_cvxpy_designs_a_cascade_loop_by_loop_at_each_loops_ms():
         assert "inner.ms" in res.message
     refused = make_engine("cvxpy", mks=5.0).tune(obj)
     assert refused.status == "failed" and "mks" in refused.message
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_loop_by_loop_engines_keep_a_held_loop_and_design_the_others():
+    """Every gain of the inner loop fixed: classical and cvxpy design only the outer loop,
+    through the inner one closed at the fixed gains; classical's outer PI is Ziegler-Nichols
+    on python-control's ultimate point of that loop, and the message says the inner is held."""
+    from tuner.engines import make_engine
+    from tuner.network_objective import NetworkObjective
+    from tuner.rules import ziegler_nichols
+
+    kp, ki = 2.0, 6.0
+    obj = NetworkObjective([_cascade(horizon=30.0)], weights={"outer.iae": 1.0},
+                           fixed={"outer.kd": 0.0, "inner.kp": kp, "inner.ki": ki,
+                                  "inner.kd": 0.0},
+                           bounds={"outer.kp": (0, 5), "outer.ki": (0, 5)})
+    plant_d = control.sample_system(_cascade_plant(), H, method="zoh")
+    closed = control.interconnect(
+        [plant_d, control.summing_junction(["c2", "-y1"], "e1", dt=H), _pi(kp, ki, "e1", "u")],
+        inputs=["c2", "d"], outputs=["y2"])
+    zn = ziegler_nichols(*_ultimate(closed[0, 0]), "PI").gains
+    res = make_engine("classical", rule="zn-pi").tune(obj)
+    assert res.gains["outer.kp"] == pytest.approx(zn["kp"], rel=1e-6)
+    assert res.gains["outer.ki"] == pytest.approx(zn["ki"], rel=1e-6)
+    assert "inner held" in res.message
+    res = make_engine("cvxpy").tune(obj)
+    assert (res.gains["inner.kp"], res.gains["inner.ki"]) == (kp, ki)
+    assert [row["loop"] for row in res.extra["loops"]] == ["outer"]

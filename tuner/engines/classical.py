@@ -1,5 +1,6 @@
 """Rule-based PID baselines for any plant: SIMC (half rule) and Ziegler–Nichols (exact Ku)."""
 
+import math
 import warnings
 from dataclasses import dataclass
 from typing import Literal, Optional, Union
@@ -439,9 +440,16 @@ class ClassicalEngine(Engine):
             structures = {}
 
             def design(name, ku, tu, free, gains, rule=rule, structures=structures):
+                if not free:
+                    structures[name] = "held"  # every gain fixed: the rule sets nothing
+                    return {}
                 structures[name] = ("P" if "ki" not in free else
                                     "PID" if rule == "zn-pid" and "kd" in free else "PI")
-                return ziegler_nichols(ku, tu, structures[name]).gains
+                zn = ziegler_nichols(ku, tu, structures[name])
+                # a fixed kp is used with the rule's Ti and Td, as for one loop
+                kp = zn.kc if "kp" in free else gains[f"{name}.kp"]
+                return {"kp": kp, "ki": kp / zn.ti if math.isfinite(zn.ti) else 0.0,
+                        "kd": kp * zn.td}
             try:
                 scales = close_loops(sc.network, design, fixed=objective.fixed,
                                      operating_point=sc.operating_point)

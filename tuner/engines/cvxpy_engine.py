@@ -251,6 +251,8 @@ class CvxpyEngine(Engine):
             lower = np.array([objective.bounds[keys[g]][0] for g in names])
             upper = np.array([objective.bounds[keys[g]][1] for g in names])
             fixed = {g: objective.fixed[keys[g]] for g in GAINS if g not in free}
+            if not names:
+                return fixed  # every gain of the loop held: nothing to design
             base = np.array([fixed.get(g, 0.0) for g in GAINS])
             cols = [GAINS.index(g) for g in names]
 
