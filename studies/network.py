@@ -1,4 +1,5 @@
-"""Study ``network``: several PID loops around one plant, described in YAML and tuned jointly.
+"""Study ``network``: several PID loops around one plant, described in YAML and tuned (jointly,
+or loop by loop by the engines that say so).
 
 The config gives the plant (:mod:`tuner.network_config`: linear blocks joined by name
 as python-control's ``interconnect`` joins them, a Python function named by import
@@ -227,7 +228,13 @@ def _evaluate(objective, gains):
 
 def conclusions(doc):
     """The report's conclusions, from the numbers in ``doc``."""
-    out = [f"{doc['engine']} tuned {', '.join(doc['tuned'])} jointly: status {doc['status']} "
+    from tuner.engines import ENGINES
+
+    by_loop = getattr(ENGINES.get(doc["engine"]), "loop_by_loop", False)
+    how = "loop by loop" if by_loop else "jointly"
+    if not doc["gains"]:
+        return [f"{doc['engine']} gave no gains: status {doc['status']} ({doc['message']})."]
+    out = [f"{doc['engine']} tuned {', '.join(doc['tuned'])} {how}: status {doc['status']} "
            f"({doc['message']}); cost {doc['cost']:.6g}."]
     for name, row in doc["scenarios"].items():
         parts = [f"{loop} IAE {m['iae']:.4g}" for loop, m in row["metrics"].items()]
@@ -264,7 +271,7 @@ def _report(doc):
             settle = "—" if m["settling_time"] is None else f"{m['settling_time']:.3g}"
             L.append(f"| {name} | {loop} | {m['iae']:.4g} | {m['overshoot']:.3g} | {settle} | "
                      f"{m['peak_w']:.3g} |")
-    L += ["", "![responses](responses.png)", ""]
+    L += ["", "![responses](responses.png)" if doc["gains"] else "No gains, no responses.", ""]
     return "\n".join(L)
 
 
@@ -321,12 +328,15 @@ def run(path, out_dir=None, *, resume=False, workers=1, force=False, progress=No
         doc = {"study": "network", **provenance(cfg, path), "loops": list(objective.loops),
                "tuned": list(objective.free), "gains": res.gains, "cost": res.cost,
                "status": res.status, "message": res.message, "engine": res.engine,
-               "stable": res.stable, "feasible": res.feasible, "evaluations": res.evaluations, "objective": objective.describe(),
-               "scenarios": _evaluate(objective, res.gains)}
+               "stable": res.stable, "feasible": res.feasible, "evaluations": res.evaluations,
+               "objective": objective.describe(),
+               # no gains (a failed engine): nothing to evaluate, and no numbers at zero gains
+               "scenarios": _evaluate(objective, res.gains) if res.gains else {}}
         doc["conclusions"] = conclusions(doc)
         doc["wall_time_s"] = time.perf_counter() - t0
         write_text(out / "table.csv", _table(doc), force=True)
-        _plots(objective, res.gains, out)
+        if res.gains:
+            _plots(objective, res.gains, out)
         write_text(out / "report.md", _report(doc), force=True)
         write_json(out / "results.json", doc, force=True)
     return StudyOutcome(out_dir=out, results=doc)
@@ -372,6 +382,9 @@ def load_results(path, scenario=None, force=False):
         raise InputError(f"{path}: not JSON ({exc})") from None
     if not isinstance(doc, dict) or doc.get("study") != "network":
         raise InputError(f"{path}: not a network study's results file (no study: network)")
+    if doc.get("status") == FAILED and not doc.get("gains") and not force:
+        raise InputError(f"{path}: refusing to export: the engine's status is failed "
+                         f"({doc.get('message') or 'no gains'}); it gave no gains")
     gains = _finite_gains(path, doc.get("gains"))
     config = doc.get("config_file")
     if not isinstance(config, str) or not isinstance(doc.get("config_sha256"), str):

@@ -172,7 +172,13 @@ def _check_export_of_the_results(tmp_path, capsys, config, nets, doc):
     (lambda c: c.update(plant={"tf": {"num": [1], "den": [1, 1]}}), "plant: give blocks"),
     (lambda c: c["controllers"][0].update(measures="y9"),
      "controller 'outer': measures: unknown output 'y9'"),
-    (lambda c: c.update(engine={"name": "casadi"}), "engine.name: 'casadi' does not tune"),
+    (lambda c: c.update(engine={"name": "casadi"}),
+     "engine.name: 'casadi': does not tune several loops"),
+    # refused by name before its own keys (vrft's required log) are read
+    (lambda c: c.update(engine={"name": "vrft"}),
+     "engine.name: 'vrft': does not tune several loops"),
+    (lambda c: c.update(engine={"name": "bogus"}),
+     "engine.name: 'bogus': unknown engine; a network is tuned by auto"),
     (lambda c: c["bounds"].update({"inner.ki": [5.0, 1.0]}),
      r"bounds.inner.ki: expected finite low < high"),
     (lambda c: c["controllers"][0].update(meassures=c["controllers"][0].pop("measures")),
@@ -208,3 +214,24 @@ def test_an_operating_point_of_the_wrong_size_is_one_line_naming_its_scenario():
                                            r"finite states and 4 inputs \(got 2 and 4\)"):
         NetworkObjective([bad], weights={"distance.iae": 1.0},
                          bounds={p: (0, 1) for p in net.parameters})
+
+
+def test_a_failed_engine_reports_no_numbers_and_its_export_says_why(tmp_path, capsys):
+    """An engine that gives no gains (classical's SIMC has no network form): status failed,
+    no scenario evaluated at zero gains, no figure, and the export refused as failed."""
+    import json
+
+    cfg = yaml.safe_load(CONFIG.read_text())
+    cfg["engine"] = {"name": "classical", "rule": "simc"}
+    path = tmp_path / "net.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    code, _ = _run(capsys, "run", str(path), "--out", str(tmp_path / "out"))
+    assert code == 0
+    doc = json.loads((tmp_path / "out" / "results.json").read_text())
+    assert doc["status"] == "failed" and doc["gains"] == {} and doc["scenarios"] == {}
+    assert doc["feasible"] is False and "gave no gains" in doc["conclusions"][0]
+    assert not (tmp_path / "out" / "responses.png").exists()
+    out = tmp_path / "x.h"
+    code, io = _run(capsys, "export", str(tmp_path / "out" / "results.json"), "--format", "c",
+                    "--out", str(out))
+    assert code == 2 and "the engine's status is failed" in io.err and not out.exists()

@@ -15,7 +15,8 @@ from pathlib import Path
 from typing import Annotated, Literal, Optional, Union
 
 import numpy as np
-from pydantic import AfterValidator, BaseModel, Field, field_validator, model_validator
+from pydantic import (AfterValidator, BaseModel, BeforeValidator, Field, field_validator,
+                      model_validator)
 
 from tuner.yaml_io import load_yaml as _load_yaml, parse_yaml as _parse_yaml
 from tuner.defaults import (DEFAULT_BOUNDS, DEFAULT_WEIGHTS, GAINS, PAPER_GAINS, PAPER_UNSTABLE_GAINS,
@@ -483,17 +484,22 @@ ENGINE_NAMES = tuple(ENGINE_ENTRIES)
 EngineSchema = Annotated[Union[tuple(ENGINE_ENTRIES.values())], Field(discriminator="name")]
 
 
-def _joint_engine(entry):
+def _network_engine(value):
+    """Refuse, before the engine's own keys are read, an engine that does not tune
+    several loops (its missing keys would be the wrong complaint)."""
     from tuner.engines import NETWORK_ENGINES
 
-    if entry.name not in NETWORK_ENGINES:
-        raise ValueError(f"name: {entry.name!r} does not tune several loops; "
-                         f"expected one of {', '.join(NETWORK_ENGINES)}")
-    return entry
+    name = value.get("name") if isinstance(value, dict) else getattr(value, "name", None)
+    if isinstance(name, str) and name not in NETWORK_ENGINES:
+        what = "does not tune several loops" if name in ENGINE_NAMES else "unknown engine"
+        raise ValueError(f"name: {name!r}: {what}; a network is tuned by "
+                         f"{', '.join(NETWORK_ENGINES)}")
+    return value
 
 
-#: An engine entry of the studies of several loops: one that tunes them jointly.
-NetworkEngineSchema = Annotated[EngineSchema, AfterValidator(_joint_engine)]
+#: An engine entry of the studies of several loops: one that tunes them (jointly, or loop
+#: by loop).
+NetworkEngineSchema = Annotated[EngineSchema, BeforeValidator(_network_engine)]
 
 
 class OutputSchema(Strict):

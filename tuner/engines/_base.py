@@ -274,7 +274,8 @@ def finish(tracker, engine, settings, seed, z=None, status=OK, message="", extra
     wall = time.perf_counter() - tracker.started
     if z is None:
         return TuneResult(engine=engine, gains={}, cost=float("nan"), metrics={}, stable=False,
-                          evaluations=tracker.evaluations, wall_time_s=wall, settings=settings,
+                          feasible=False, evaluations=tracker.evaluations, wall_time_s=wall,
+                          settings=settings,
                           seed=seed, trace=tuple(tracker.trace), path=tuple(tracker.path),
                           status=FAILED,
                           message=message or "no point evaluated", extra=extra or {})

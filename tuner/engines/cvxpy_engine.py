@@ -220,9 +220,9 @@ class CvxpyEngine(Engine):
         loop's return ratio, opened at its controller's output, is linear in its own
         gains (:func:`tuner.network_analysis.loop_basis`), which is the form the design
         needs; its exact stability is the network's spectral radius. Each loop is
-        designed at one ``Ms``: its ``loop.ms`` constraint's bound if the objective has
-        one, else ``ms`` (``sweep`` and ``select`` compare designs of one loop in the time
-        domain, and are not used here; ``mks`` needs the controller alone, which the
+        designed at one ``Ms``: ``ms``, capped by the loop's ``loop.ms`` constraint where
+        the objective has one (``sweep`` and ``select`` compare designs of one loop in the
+        time domain, and are not used here; ``mks`` needs the controller alone, which the
         network form does not separate: refused). The gains are then checked as every
         engine's (:func:`~tuner.engines._base.finish`); the message says it went loop by
         loop.
