@@ -148,3 +148,19 @@ def test_generated_configs_never_traceback(tmp_path, capsys, data):
 def test_config_docs_are_generated_from_the_schema():
     with open("docs/config.md") as fh:
         assert fh.read() == config_reference(), "regenerate: python -m tuner.config_docs > docs/config.md"
+
+
+@pytest.mark.parametrize("engine,typo,meant", [("nelder-mead", "budgett", "budget"),
+                                               ("optuna", "trails", "trials"),
+                                               ("auto", "sampels", "samples")])
+def test_a_misspelt_engine_setting_says_what_was_meant(tmp_path, capsys, engine, typo, meant):
+    """An engine entry is one model of a union chosen by its name: an unknown key in it is
+    matched against that engine's own settings (the did-you-mean every other key gets)."""
+    doc = copy.deepcopy(BASE)
+    doc["engines"] = [{"name": engine, typo: 5}]
+    path = tmp_path / "c.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    assert main(["validate", str(path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert f"engines[0].{typo}: unknown key (did you mean '{meant}'?); expected one of" in err
+    assert len(err.splitlines()) == 1

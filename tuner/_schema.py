@@ -80,6 +80,9 @@ def _model_at(model, loc):
     for part in loc[:-1]:
         if isinstance(part, int) or part == "[key]":
             continue
+        if isinstance(current, list):  # a union of models: the tag in the path picks one
+            current = next((m for m in current if _tagged(m, part)), None)
+            continue
         if not (isinstance(current, type) and issubclass(current, BaseModel)):
             return None
         f = current.model_fields.get(part)
@@ -87,19 +90,33 @@ def _model_at(model, loc):
             continue
         kind = f.annotation
         # unwrap Optional[X], list[X], Annotated[X, ...] down to a model
-        for _ in range(4):
+        for _ in range(6):
             args = [a for a in typing.get_args(kind) if a is not type(None)]
             if isinstance(kind, type) and issubclass(kind, BaseModel):
                 break
+            if typing.get_origin(kind) is typing.Annotated:
+                kind = typing.get_args(kind)[0]
+                continue
             models = [a for a in args if isinstance(a, type) and issubclass(a, BaseModel)]
             if len(models) == 1:
                 kind = models[0]
+                break
+            if len(models) > 1:  # a discriminated union (the engines): the next part is its tag
+                kind = models
                 break
             kind = args[0] if len(args) == 1 or typing.get_origin(kind) is list else None
             if kind is None:
                 return None
         current = kind
     return current if isinstance(current, type) and issubclass(current, BaseModel) else None
+
+
+def _tagged(model, tag):
+    """Whether a model of a discriminated union carries ``tag`` (a ``Literal`` field)."""
+    import typing
+
+    return any(typing.get_origin(f.annotation) is typing.Literal
+               and tag in typing.get_args(f.annotation) for f in model.model_fields.values())
 
 
 def _unknown_key(model, loc):
