@@ -906,9 +906,9 @@ def _structure_in_play(s, structure):
 
 
 def _plant_args(loop):
-    """Kernel order, packed coefficients (A by rows, B, C, padded to the order; then
-    zeros to :data:`_PM_SIZE`, so that the tuple's type, and the kernel, are one for
-    every order) and initial state."""
+    """Kernel family (:data:`_FAMILIES`), packed coefficients (A by rows, B, C, padded to
+    the step function's order; then zeros to :data:`_PM_SIZE`, so that the tuple's type,
+    and the kernel, are one for every order) and initial state (its length the order)."""
     if loop.robot:
         return "robot", (0.0,) * _PM_SIZE, np.ascontiguousarray(loop.z0, dtype=float)
     dyn = loop.dynamics
@@ -921,7 +921,7 @@ def _plant_args(loop):
     pb[:n], pc[:n], z0[:n] = b, c, loop.z0
     pm = np.zeros(_PM_SIZE)
     pm[:order * (order + 2)] = np.concatenate([pa.ravel(), pb, pc])
-    return order, tuple(float(v) for v in pm), z0
+    return "linear", tuple(float(v) for v in pm), z0
 
 
 def _as_gain_tables(kp, ki, kd, s):
@@ -981,7 +981,7 @@ def _run(kp, ki, kd, s, store, sums=_ALL_SUMS, rise=True, hints=None, structure=
         x0, r, dt_kin, _, _, _, _, _, band_abs, sgn, size = p.scalars
         args = (gains, i.table, i.ref, x0, r, dt_kin, band_abs, sgn, size, acc)
     else:
-        order, pm, z0 = _plant_args(loop)
+        family, pm, z0 = _plant_args(loop)
         x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, size = p.scalars
         par = (x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, 0.1 * size,
                0.9 * size)
@@ -994,7 +994,7 @@ def _run(kp, ki, kd, s, store, sums=_ALL_SUMS, rise=True, hints=None, structure=
         # the forms of the structure and the schedule have no lean kernel: they run with
         # sums (their objectives weight IAE)
         lean = sums == _NO_SUMS and not store and not dynamics & (_STRUCTURE | _SCHEDULE)
-        kernel = _general_kernel("robot" if order == "robot" else "linear", limits, dynamics,
+        kernel = _general_kernel(family, limits, dynamics,
                                  _hints.chosen("general") if hints is None else hints, lean)
         args = (gains, i.table, i.ref, i.seen, i.dref, i.dist, i.dr, i.dm, par, pm, z0, d.delay,
                 d.has_lag, int(sums), bool(rise), bool(store), acc, xs, es, ws,

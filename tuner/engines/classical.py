@@ -1,6 +1,6 @@
 """Rule-based PID baselines for any plant: SIMC (half rule) and Ziegler–Nichols (exact Ku)."""
 
-import math
+import dataclasses
 import warnings
 from dataclasses import dataclass
 from typing import Literal, Optional, Union
@@ -448,8 +448,7 @@ class ClassicalEngine(Engine):
                 zn = ziegler_nichols(ku, tu, structures[name])
                 # a fixed kp is used with the rule's Ti and Td, as for one loop
                 kp = zn.kc if "kp" in free else gains[f"{name}.kp"]
-                return {"kp": kp, "ki": kp / zn.ti if math.isfinite(zn.ti) else 0.0,
-                        "kd": kp * zn.td}
+                return dataclasses.replace(zn, kc=kp).gains
             try:
                 scales = close_loops(sc.network, design, fixed=objective.fixed,
                                      operating_point=sc.operating_point)

@@ -248,11 +248,11 @@ class CvxpyEngine(Engine):
         def design(name, ku, tu, free, gains):
             keys = {g: f"{name}.{g}" for g in GAINS}
             names = tuple(g for g in GAINS if g in free)
-            lower = np.array([objective.bounds[keys[g]][0] for g in names])
-            upper = np.array([objective.bounds[keys[g]][1] for g in names])
             fixed = {g: objective.fixed[keys[g]] for g in GAINS if g not in free}
             if not names:
                 return fixed  # every gain of the loop held: nothing to design
+            lower = np.array([objective.bounds[keys[g]][0] for g in names])
+            upper = np.array([objective.bounds[keys[g]][1] for g in names])
             base = np.array([fixed.get(g, 0.0) for g in GAINS])
             cols = [GAINS.index(g) for g in names]
 
@@ -281,7 +281,7 @@ class CvxpyEngine(Engine):
 
         try:
             scales = close_loops(net, design, fixed=objective.fixed, operating_point=op)
-        except (_LoopFailed, ValueError) as exc:
+        except ValueError as exc:  # _LoopFailed, or a loop without an ultimate point
             return finish(tracker, self.name, self.settings(), self.seed, status=FAILED,
                           message=f"loop by loop, inner first: {exc}", extra={"loops": rows})
         gains = {p: v for loop in scales for p, v in loop.gains.items()}
