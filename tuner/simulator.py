@@ -486,7 +486,7 @@ if _ORDERS != (1, 2, 3, 4, 8):
     raise ImportError("tuner._codegen.ORDERS changed: give _plant_step a branch per order")
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def _plant_step(st, nb, pm, nz, odd, hints):
     """The plant's step for ``nz`` states, a runtime value: one kernel serves every
     order (the branch, the same at every step, costs nothing measurable; a kernel per
@@ -494,6 +494,8 @@ def _plant_step(st, nb, pm, nz, odd, hints):
     global names, not captured by the kernel's closure: numba keys a closure's disk
     cache on its captured values, and a captured dispatcher pickles with a per-process
     id, which made every process compile the general kernels again."""
+    literally(hints)
+    _inline_into_callers(hints)
     if nz == 1:
         if odd:
             _plant_steps.step_1_odd(st, nb, pm, hints)
@@ -546,8 +548,8 @@ def _g_start(gains, lo, nb, x0, z0, nz):
     return st
 
 
-@njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _g_main(st, m, nb, table, ref, seen, dref, dist, dr, dm, par, has_lag, sums, keep, robot,
+@njit(cache=True, nogil=True, error_model="numpy")
+def _g_main(st, m, nb, table, ref, seen, dref, dist, dr, dm, par, has_lag, sums, lean, robot,
             limits, dynamics, hints, sched, bp, width, on_ref):
     """Step m of a block: observe sample ``k = m - 1``, the controller and the
     actuator; the plant input goes to row ``_GV`` (the robot moves at once).
@@ -562,14 +564,27 @@ def _g_main(st, m, nb, table, ref, seen, dref, dist, dr, dm, par, has_lag, sums,
     are constants of each kernel: the compiler drops the parts a
     kernel does not have. Within a part, the feature flags are
     selects, not branches: the loop stays one straight line and vectorises.
-    ``keep`` keeps the command and |e| of the step for the passes that read them
+    Unless ``lean``, the step keeps the command and |e| for the passes that read them
     (every sum, stored runs); runs that need neither take a kernel of their own,
-    whose step has ``sums`` and ``keep`` constant (LLVM predicates a runtime
-    condition inside the loop instead of hoisting it: 25-50 % of the throughput).
-    ``hints``: see :mod:`tuner._llvm_hints` (inlined by numba, so the width hint lands on
-    the kernel).
+    whose step has no sums and keeps nothing (LLVM predicates a runtime condition
+    inside the loop instead of hoisting it: 25-50 % of the throughput).
+    ``hints``: see :mod:`tuner._llvm_hints`.
+
+    The constants are literals (``numba.literally``): one specialisation per kernel
+    form, which LLVM inlines into the kernel after vectorising its loop. numba's own
+    ``inline="always"`` copied this function's IR into each kernel before typing it,
+    a third of a kernel's compile time.
     """
+    literally(lean)
+    literally(robot)
+    literally(limits)
+    literally(dynamics)
+    literally(hints)
     _prefer_wide_vectors(hints)
+    _inline_into_callers(hints)
+    keep = not lean
+    if lean:
+        sums = _NO_SUMS
     x0, r, dt_kin, alpha, w_max, aw, dw_max, beta, band_abs, sgn, lo10, lo90 = par
     k = m - 1
     kf = float(k)
@@ -800,14 +815,8 @@ def _make_general_kernel(family, limits, dynamics, hints, lean=False):
                     x_last = st[_GX:_GX + nb].copy()
                     iae = st[_GIAE:_GIAE + nb].copy()
                     peak_w = st[_GPEAKW:_GPEAKW + nb].copy()
-                if lean:
-                    _g_main(st, m, nb, table, ref, seen, dref, dist, dr, dm, par, has_lag,
-                            _NO_SUMS, False, robot, limits, dynamics, hints, tables, bp,
-                            width, on_ref)
-                else:
-                    _g_main(st, m, nb, table, ref, seen, dref, dist, dr, dm, par, has_lag,
-                            sums, True, robot, limits, dynamics, hints, tables, bp, width,
-                            on_ref)
+                _g_main(st, m, nb, table, ref, seen, dref, dist, dr, dm, par, has_lag,
+                        sums, lean, robot, limits, dynamics, hints, tables, bp, width, on_ref)
                 if store:
                     _g_store_command(st, lo, nb, k, es, ws)
                 if last:
