@@ -820,10 +820,13 @@ def _make_general_kernel(family, limits, dynamics, hints, lean=False):
                 if store:
                     _g_store_command(st, lo, nb, k, es, ws)
                 if last:
-                    st[_GX:_GX + nb] = x_last
-                    st[_GNSAT:_GNSAT + nb] = n_sat
-                    st[_GIAE:_GIAE + nb] = iae
-                    st[_GPEAKW:_GPEAKW + nb] = peak_w
+                    # element by element: an array assigned to a slice compiles numba's
+                    # shape-mismatch error, 3-4 s of the first kernel's compile
+                    for j in range(nb):
+                        st[_GX + j] = x_last[j]
+                        st[_GNSAT + j] = n_sat[j]
+                        st[_GIAE + j] = iae[j]
+                        st[_GPEAKW + j] = peak_w[j]
                     break
                 if sums == _ALL_SUMS:
                     _g_sums(st, nb, kf, sums, hints)
