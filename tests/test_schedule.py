@@ -508,3 +508,62 @@ def test_a_short_search_on_a_schedule_is_suboptimal_not_failed():
         _lag_objective(constraints={}))
     assert res.status == "suboptimal" and "not a local optimum" in res.message
     assert set(res.gains) >= {"kp[0]", "kd[1]"}
+
+
+# -- ask/tell with a schedule ---------------------------------------------------------------
+
+def test_ask_tell_hands_out_tables_each_breakpoint_safe_and_checks_the_interpolated_command(
+        tmp_path, capsys):
+    """Suggestions are tables on the measurement; every breakpoint's frozen loop stays stable
+    along the gain ray up to the safety factor (eigenvalues, not ask's scan); the log of the
+    scheduled controller is accepted, the same table's first breakpoint held flat refused;
+    a schedule on the operating point is refused in one line."""
+    import contextlib
+    import io
+    import json
+
+    from tuner.cli import main
+    from tuner.io import write_csv
+    from tuner.schedule import parameter_name
+
+    bp = [0.2, 0.8]
+    doc = ("study: hardware\nname: sched\nseed: 2\nsimulation: {horizon: 6.0}\n"
+           "objective: {weights: {iae: 1.0}}\n"
+           "bounds: {kp: [0.0, 30.0], ki: [0.0, 40.0], kd: [0.0, 4.0]}\n"
+           "safety: {gain_margin_min: 2.0, samples: 64}\n"
+           "schedule: {signal: measurement, breakpoints: [0.2, 0.8]}\n")
+    config = tmp_path / "sched.yaml"
+    config.write_text(doc)
+    study = tmp_path / "study"
+    kappa = np.linspace(1.0, 2.0, 201)
+    for i in range(3):
+        out = io.StringIO()
+        with contextlib.redirect_stdout(out):
+            assert main(["ask", str(config), "--study", str(study)]) == 0
+        s = json.loads(out.getvalue())
+        g = s["gains"]
+        assert set(g) == {parameter_name(k, j) for k in ("kp", "ki", "kd") for j in (0, 1)}
+        assert s["schedule"]["signal"] == "measurement" and s["schedule"]["breakpoints"] == bp
+        table = [np.array([g[parameter_name(k, j)] for j in (0, 1)]) for k in ("kp", "ki", "kd")]
+        for j in (0, 1):
+            rho = spectral_radius(kappa * table[0][j], kappa * table[1][j], kappa * table[2][j],
+                                  horizon=6.0)
+            assert np.all(rho < 1.0)
+        res = simulate(*table, horizon=6.0, schedule_signal="measurement",
+                       schedule_breakpoints=bp)
+        if i == 2:  # the first breakpoint's gains throughout: not this trial's controller
+            res = simulate(*(t[0] for t in table), horizon=6.0)
+            assert np.max(np.abs(table[0] - table[0][0])) > 0.5  # the table is not flat
+        log = tmp_path / f"log{i}.csv"
+        write_csv(log, {"t": res.t, "u": res.w, "y": res.x, "r": res.ref})
+        with contextlib.redirect_stdout(io.StringIO()):
+            code = main(["tell", str(log), "--study", str(study), "--trial", str(s["trial"])])
+        assert code == (2 if i == 2 else 0), capsys.readouterr().err
+    assert "column u is not what trial" in capsys.readouterr().err
+    assert main(["ask", "--study", str(study), "--status"]) == 0
+    assert "best so far: trial " in capsys.readouterr().out  # a table, printed by its names
+    config.write_text(doc.replace("signal: measurement", "signal: operating_point"))
+    assert main(["ask", str(config), "--study", str(tmp_path / "s2")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "schedule.signal: operating_point: a trial is one run" in err[0]
+    assert not (tmp_path / "s2").exists()

@@ -824,8 +824,8 @@ def _cmd_ask(args):
           f"{st.unsafe} rejected as unsafe")
     if st.best is not None:
         g = st.best["gains"]
-        print(f"best so far: trial {st.best['trial']}, kp={g['kp']:.6g} ki={g['ki']:.6g} "
-              f"kd={g['kd']:.6g}, cost {st.best['cost']:.6g}")
+        gains = " ".join(f"{k}={v:.6g}" for k, v in g.items())  # a table under a schedule
+        print(f"best so far: trial {st.best['trial']}, {gains}, cost {st.best['cost']:.6g}")
     if st.safe_fraction is not None:
         print(f"safe region: {100 * st.safe_fraction:.1f} % of the search box "
               f"(+- {100 * st.safe_fraction_se:.1f} %, {st.samples} sampled points)")

@@ -27,7 +27,7 @@ from tuner.errors import ConfigError
 from tuner.labels import DESIGN_LABELS, check_label, engine_labels, reference_label
 from tuner.metrics import CONVENTIONS, METRIC_NAMES, TARGET_METRICS
 from tuner.numerics import DERIVATIVE_RULES, INTEGRAL_RULES
-from tuner.schedule import SCHEDULE_SIGNALS, GainSchedule, check_breakpoints
+from tuner.schedule import RUNTIME_SIGNALS, SCHEDULE_SIGNALS, GainSchedule, check_breakpoints
 from tuner.objective import (ROBUST_MODES, UNCERTAIN_PARAMETERS, WEIGHTABLE, Objective,
                              Uncertainty, check_bound, check_uncertainty_range)
 from tuner.settings import (ANTI_WINDUP, DERIVATIVE_INPUTS, PLANT_DEFAULTS, REFERENCE_SHAPES,
@@ -678,10 +678,10 @@ class HardwareObjectiveSchema(Strict):
     effort_weight: NonNegative = Field(0.0, description="Weight of the control effort h*sum|w|.")
     target: Optional[TargetSchema] = Field(None, description="Target response of the tracking metric.")
 
-    def to_objective(self, scenarios, *, bounds=None, fixed=None, tune=()):
+    def to_objective(self, scenarios, *, bounds=None, fixed=None, tune=(), schedule=None):
         """The :class:`~tuner.objective.Objective` of the logged runs (the arguments as
         for :meth:`ObjectiveSchema.to_objective`)."""
-        return _to_objective(self, scenarios, bounds, fixed, tune=tuple(tune))
+        return _to_objective(self, scenarios, bounds, fixed, tune=tuple(tune), schedule=schedule)
 
 
 class SafetySchema(Strict):
@@ -717,7 +717,12 @@ class HardwareConfig(Strict):
         "them; the log's command is checked with them): b, c, kff, tf. kdff needs the "
         "disturbance, which a log does not hold."))
     start: Optional[GainsSchema] = Field(None, description=(
-        "The gains the robot runs now: the first suggestion (if safe)."))
+        "The gains the robot runs now: the first suggestion (if safe; a flat table under a "
+        "schedule)."))
+    schedule: Optional[ScheduleSchema] = Field(None, description=(
+        "Gains scheduled on the reference or the measurement: each suggestion is a table, "
+        "every breakpoint's gains checked by safety as a frozen loop, and the log's command "
+        "checked with the interpolated gains (docs/tuning.md, Gain scheduling)."))
     safety: Optional[SafetySchema] = Field(None, description=(
         "Check suggestions on a known model; null hands out unchecked suggestions."))
     sampler: Literal["tpe", "random"] = Field("tpe", description="optuna sampler.")
@@ -726,6 +731,9 @@ class HardwareConfig(Strict):
 
     @model_validator(mode="after")
     def _start_inside(self):
+        if self.schedule is not None and self.schedule.signal not in RUNTIME_SIGNALS:
+            raise ValueError(f"schedule.signal: {self.schedule.signal}: a trial is one run at "
+                             f"one operating point; schedule on {' or '.join(RUNTIME_SIGNALS)}")
         for g in ("kp", "ki", "kd"):
             lo, hi = getattr(self.bounds, g)
             if self.start is not None and getattr(self.fixed, g) is None:

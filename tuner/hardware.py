@@ -75,22 +75,32 @@ class Suggestion:
     gains : dict
     gain_margin : float or None
         Exact gain margin on the known model (``None`` without ``safety``; inf
-        when stable for every factor searched).
+        when stable for every factor searched); under a gain schedule the smallest
+        of the breakpoints' frozen loops (a frozen-point check, not a proof for the
+        varying loop).
     rejected : int
         Unsafe suggestions rejected (told as failed) before this one.
+    schedule : dict or None
+        The study's gain schedule (``signal``, ``breakpoints``): the gains are then a
+        table, ``kp[i]`` the value at breakpoint ``i``, interpolated linearly between
+        them and held beyond the ends (:mod:`tuner.schedule`).
     """
 
     trial: int
     gains: dict
     gain_margin: float | None
     rejected: int
+    schedule: dict | None = None
 
     def to_dict(self):
         """Plain dict for JSON."""
         gm = self.gain_margin
-        return {"trial": self.trial, "gains": dict(self.gains),
-                "gain_margin": gm if gm is None or math.isfinite(gm) else None,
-                "rejected_unsafe": self.rejected}
+        out = {"trial": self.trial, "gains": dict(self.gains),
+               "gain_margin": gm if gm is None or math.isfinite(gm) else None,
+               "rejected_unsafe": self.rejected}
+        if self.schedule is not None:
+            out["schedule"] = dict(self.schedule, gain_margin="frozen breakpoints")
+        return out
 
 
 @dataclass(frozen=True)
@@ -184,8 +194,9 @@ def _build(cfg, settings, folder):
     from tuner.settings import make_settings
 
     try:
-        objective = cfg.objective.to_objective([Scenario("run", settings)], bounds=cfg.bounds,
-                                               fixed=cfg.fixed.as_dict(), tune=cfg.tune)
+        objective = cfg.objective.to_objective(
+            [Scenario("run", settings)], bounds=cfg.bounds, fixed=cfg.fixed.as_dict(),
+            tune=cfg.tune, schedule=None if cfg.schedule is None else cfg.schedule.to_schedule())
     except ValueError as exc:
         raise InputError(f"objective.{exc}") from None
     model = None
@@ -332,25 +343,39 @@ def _optuna_study(study, storage, seed=None):
 def _distributions(objective):
     import optuna
 
-    return {g: optuna.distributions.FloatDistribution(*objective.bounds[g]) for g in objective.free}
+    return {g: optuna.distributions.FloatDistribution(*objective.bound(g)) for g in objective.free}
 
 
-def _margins(study, kp, ki, kd, kappa_max=1e4, tf=None):
+def _margins(study, z, kappa_max=1e4):
+    """The exact gain margin on the model of each free vector (rows of ``z``): under a gain
+    schedule the smallest of its breakpoints' frozen loops. A tuned derivative filter is
+    in the loop; the weights and feedforward act outside it and change no margin."""
     from tuner.stability import gain_margin
 
-    return np.atleast_1d(np.asarray(gain_margin(kp, ki, kd, kappa_max=kappa_max,
-                                                settings=study.model, tf=tf), dtype=float))
+    o = study.objective
+    z = np.atleast_2d(z)
+    kp, ki, kd = (np.asarray(g, dtype=float).reshape(z.shape[0], -1) for g in o.full(z))
+    points = kp.shape[1]
+    tf = np.repeat(o.columns(z)["tf"], points) if "tf" in o.tuned else None
+    gm = gain_margin(kp.ravel(), ki.ravel(), kd.ravel(), kappa_max=kappa_max,
+                     settings=study.model, tf=tf)
+    return np.atleast_1d(np.asarray(gm, dtype=float)).reshape(z.shape[0], points).min(axis=1)
 
 
-def _safe(study, kp, ki, kd, tf=None):
-    """Whether each gain triple passes the safety check (exact gain margin >= the minimum);
-    ``tf``: a tuned derivative filter per triple (the weights and feedforward act outside
-    the loop and change no margin)."""
+def _safe(study, z):
+    """Whether each free vector (rows of ``z``) passes the safety check (gain margin, of
+    :func:`_margins`, >= the minimum)."""
     need = study.cfg.safety.gain_margin_min
     # the scan only needs to reach the minimum: beyond it the answer is "safe"
-    gm = _margins(study, np.atleast_1d(kp), np.atleast_1d(ki), np.atleast_1d(kd), kappa_max=need,
-                  tf=None if tf is None else np.atleast_1d(tf))
-    return gm >= need
+    return _margins(study, z, kappa_max=need) >= need
+
+
+def _handed(objective, params):
+    """The free vector and the gains dict of a trial's parameters (the fixed ones the
+    objective's): every gain (each breakpoint's under a schedule) and the structure
+    parameters in play."""
+    z = objective.free_vector({**objective.fixed, **params})
+    return z, objective.gains_dict(z)
 
 
 # -- ask, tell, status --------------------------------------------------------------
@@ -407,14 +432,11 @@ def ask(config_path: str | os.PathLike[str], folder: str | os.PathLike[str]) -> 
                     opt.enqueue_trial({g: float(rng.uniform(d.low, d.high))
                                        for g, d in dist.items()})
                 trial = opt.ask(dist)
-                gains = study.objective.gains_dict(
-                    study.objective.free_vector({**study.objective.fixed, **trial.params}))
+                z, gains = _handed(study.objective, trial.params)
                 margin = None
                 if study.cfg.safety is not None:
-                    kp, ki, kd = (np.array([gains[g]]) for g in GAINS)
-                    tf = np.array([gains["tf"]]) if "tf" in study.objective.tuned else None
-                    margin = float(_margins(study, kp, ki, kd, tf=tf)[0])
-                    if not bool(_safe(study, kp, ki, kd, tf=tf)[0]):
+                    margin = float(_margins(study, z)[0])
+                    if not bool(_safe(study, z)[0]):
                         trial.set_user_attr("unsafe", True)
                         trial.set_user_attr("gain_margin", margin if math.isfinite(margin) else None)
                         trial.set_user_attr("gains", gains)
@@ -424,8 +446,11 @@ def ask(config_path: str | os.PathLike[str], folder: str | os.PathLike[str]) -> 
                 trial.set_user_attr("handed_out", time.time())
                 if margin is not None:
                     trial.set_user_attr("gain_margin", margin if math.isfinite(margin) else None)
+                sch = study.objective.schedule
                 return Suggestion(trial=trial.number, gains=gains, gain_margin=margin,
-                                  rejected=rejected)
+                                  rejected=rejected, schedule=None if sch is None else {
+                                      "signal": sch.signal,
+                                      "breakpoints": list(sch.breakpoints)})
     # only safety rejects suggestions, so the safe fraction exists here
     fraction = cast(float, status(None, folder).safe_fraction)
     raise InputError(f"--study {folder}: no safe suggestion in {draws} draws (about "
@@ -523,9 +548,8 @@ def tell(folder: str | os.PathLike[str], trial: int,
             raise InputError(f"--trial {trial}: {what}")
         # the handed-out controller: the gains and the tuned structure parameters (fixed
         # ones are the study's settings)
-        handed = {g: float(tr.params.get(g, study.objective.fixed.get(g, 0.0)))
-                  for g in GAINS + tuple(study.objective.tuned)}
-        _check_command(log_path, trial, handed, t, y, r, u, s)
+        handed = _handed(study.objective, tr.params)[1]
+        _check_command(log_path, trial, handed, t, y, r, u, s, study.objective.schedule)
         trial_id = storage.get_trial_id_from_study_id_trial_number(
             storage.get_study_id_from_name(study.cfg.name), trial)
         try:
@@ -545,14 +569,17 @@ def tell(folder: str | os.PathLike[str], trial: int,
 COMMAND_TOL = 0.02
 
 
-def _check_command(log_path, trial, gains, t, y, r, u, s):
+def _check_command(log_path, trial, gains, t, y, r, u, s, schedule=None):
     """Refuse a log whose command ``u`` is not what ``gains`` command from its errors.
 
     The trial's controller is replayed on the logged ``e = r - y`` with the study's rules,
-    start, derivative input, set-point weights, feedforward and filter; samples from the
-    first saturation on are left out (the anti-windup takes over there).
+    start, derivative input, set-point weights, feedforward and filter, and under a gain
+    ``schedule`` with the gains interpolated at each sample's ``r`` or ``y`` (the integral
+    rule integrating ``ki*e``, as the simulator does); samples from the first saturation
+    on are left out (the anti-windup takes over there).
     """
     from tuner.numerics import run_stencils, filter_coefficient, stencil_table
+    from tuner.schedule import interpolate, parameter_name
 
     # the trial's structure parameters, else the study's settings
     b = gains.get("b", s.setpoint_weight)
@@ -564,6 +591,16 @@ def _check_command(log_path, trial, gains, t, y, r, u, s):
     e = r - y
     table = stencil_table(s.integral, s.derivative, e.shape[0], s.h, start=s.start)
     integ, deriv = run_stencils(table, np.ascontiguousarray(e, dtype=float))
+    if schedule is None:
+        kp, ki, kd = (gains[g] for g in GAINS)
+    else:
+        sigma = r if schedule.signal == "reference" else y
+        kp, ki, kd = (interpolate(schedule.breakpoints, [gains[parameter_name(g, i)] for i in
+                                                         range(schedule.size)], sigma)
+                      for g in GAINS)
+        # bumpless: the integral rule integrates ki*e, and carries ki
+        integ = run_stencils(table, np.ascontiguousarray(ki * e, dtype=float))[0]
+        ki = 1.0
     if c != 1.0:  # D(c r - y); c = 0 is the derivative on the measurement
         deriv = run_stencils(table, np.ascontiguousarray(c * r - y, dtype=float))[1]
     if tf > 0:
@@ -572,7 +609,7 @@ def _check_command(log_path, trial, gains, t, y, r, u, s):
             df = df + alpha * (deriv[k] - df)
             deriv[k] = df
     ep = e if b == 1.0 else b * r - y
-    want = gains["kp"] * ep + gains["ki"] * integ + gains["kd"] * deriv + kff * r
+    want = kp * ep + ki * integ + kd * deriv + kff * r
     keep = np.ones(want.shape, dtype=bool)
     if s.w_max is not None:
         over = np.flatnonzero(np.abs(want) >= s.w_max)
@@ -631,9 +668,7 @@ def status(config_path: str | os.PathLike[str] | None,
         n = study.cfg.safety.samples
         rng = np.random.default_rng(study.cfg.seed)
         o = study.objective
-        z = rng.uniform(o.lower, o.upper, size=(n, o.dimension))
-        kp, ki, kd = o.full(z)
-        ok = _safe(study, kp, ki, kd, tf=o.columns(z)["tf"] if "tf" in o.tuned else None)
+        ok = _safe(study, rng.uniform(o.lower, o.upper, size=(n, o.dimension)))
         fraction = float(np.mean(ok))
         se = float(np.sqrt(fraction * (1.0 - fraction) / n))
     return StudyStatus(done=len(done), pending=len(pending), unsafe=len(unsafe), best=best,
