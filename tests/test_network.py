@@ -56,10 +56,14 @@ _SISO = [
           start="at-rest")),
     ({"tf": {"num": [1.0, 1.0], "den": [1.0, 0.4, 1.0]}},
      dict(integral="rectangle", w_max=2.0, anti_windup="none", derivative_filter=0.1, start="running")),
+    # the actuator: a rate limit that binds, then a lag
+    ({"tf": {"num": [2.0], "den": [1.0, 3.0, 3.0, 1.0]}},
+     dict(integral="trapezoid", w_max=1.5, accel_max=3.0, motor_tau=0.2, derivative_filter=0.05)),
 ]
 
 
-@pytest.mark.parametrize("plant,kw", _SISO, ids=["lag-filter", "lag3-clamping", "resonant"])
+@pytest.mark.parametrize("plant,kw", _SISO, ids=["lag-filter", "lag3-clamping", "resonant",
+                                                  "rate-lag"])
 def test_one_controller_around_a_linear_plant_is_the_single_loop(plant, kw):
     gains = (1.3, 0.7, 0.2)
     ref = simulate(*gains, plant=plant, horizon=12.0, dt_kin=0.01, **kw)
@@ -68,8 +72,12 @@ def test_one_controller_around_a_linear_plant_is_the_single_loop(plant, kw):
     c = Controller("pid", measures="y", setpoint=1.0, drives="u", kp=gains[0], ki=gains[1],
                    kd=gains[2], integral=s.integral, derivative=s.derivative, tf=s.derivative_filter,
                    limit=kw.get("w_max", math.inf), anti_windup=kw.get("anti_windup",
-                                                                       "clamping"))
+                                                                       "clamping"),
+                   rate_limit=kw.get("accel_max", math.inf), lag=kw.get("motor_tau", 0.0))
     res = simulate_network(Network(sys, [c], horizon=12.0, start=s.start))
+    if "accel_max" in kw:  # the rate limit binds: the command jumps, the input cannot
+        assert res.command["pid"][0] == 1.5
+        assert np.max(np.abs(np.diff(res.u["u"], prepend=0.0))) <= 3.0 * 0.01 * (1 + 1e-12)
     scale = np.max(np.abs(ref.x))
     assert np.max(np.abs(res.y["y"] - ref.x)) <= 1e-12 * scale
     assert np.max(np.abs(res.command["pid"] - ref.w[:len(res.command["pid"])])) <= 1e-12 * max(
@@ -307,6 +315,23 @@ def test_one_loops_stability_and_margins_are_the_single_loops(integral, gains):
     got, want = loop_margins(net)["pid"], margins(*gains, **settings)
     for key in ("gain_margin", "phase_margin", "ms", "mt"):
         assert getattr(got, key) == pytest.approx(getattr(want, key), rel=1e-9)
+
+
+def test_an_actuator_lag_is_in_the_loops_stability_as_the_single_loops():
+    """A lag (a state of the loop) moves the spectral radius exactly as the single loop's
+    motor lag does; a rate limit is left out (small signal), as the single loop's."""
+    from tuner.network_analysis import stability
+    from tuner.stability import spectral_radius
+
+    plant = {"tf": {"num": [2.0], "den": [1.0, 3.0, 3.0, 1.0]}}
+    sys = control.tf([2.0], [1.0, 3.0, 3.0, 1.0], inputs="u", outputs="y")
+    for gains in ((1.3, 0.7, 0.2), (3.0, 2.0, 1.0)):
+        net = Network(sys, [Controller("pid", measures="y", drives="u", kp=gains[0],
+                                       ki=gains[1], kd=gains[2], lag=0.3, rate_limit=5.0)],
+                      horizon=1.0)
+        want = spectral_radius(*gains, plant=plant, dt_kin=0.01, motor_tau=0.3)
+        assert want != pytest.approx(spectral_radius(*gains, plant=plant, dt_kin=0.01), rel=1e-6)
+        assert stability(net).spectral_radius == pytest.approx(want, rel=1e-12)
 
 
 def test_a_cascades_margins_are_python_controls_open_loops():

@@ -34,6 +34,16 @@ def test_blocks_joined_by_name_are_python_controls_interconnection():
     assert np.array_equal(a.y["y2"], b.y["y2"]) and np.array_equal(a.u["u"], b.u["u"])
 
 
+def test_a_controllers_actuator_comes_from_its_keys():
+    from tuner.network_config import ControllerSchema
+
+    c = ControllerSchema(name="inner", measures="y1", drives="u", rate_limit=0.5,
+                         lag=0.1).controller()
+    assert (c.rate_limit, c.lag) == (0.5, 0.1)
+    c = ControllerSchema(name="inner", measures="y1", drives="u").controller()
+    assert (c.rate_limit, c.lag) == (float("inf"), 0.0)
+
+
 def test_a_function_named_by_import_path_is_that_function():
     spec = FunctionPlantSchema(function="tuner.models.kinematics:follower_rates",
                                output="tuner.models.kinematics:follower_outputs",
@@ -184,6 +194,9 @@ def _check_export_of_the_results(tmp_path, capsys, config, nets, doc):
     (lambda c: c["controllers"][0].update(meassures=c["controllers"][0].pop("measures")),
      r"controllers\[0\]\.meassures: unknown key \(did you mean 'measures'\?\)"),
     (lambda c: c["fixed"].update({"outer.kp": 0.1}), "bounds.outer.kp: the parameter is fixed"),
+    (lambda c: c["controllers"][1].update(rate_limit=0.0),
+     r"controllers\[1\]\.rate_limit: must be > 0"),
+    (lambda c: c["controllers"][1].update(lag=-0.1), r"controllers\[1\]\.lag: .*0"),
     (lambda c: c["scenarios"]["setpoint"]["signals"].update(
         r={"csv": {"file": "no_such.csv", "column": "r"}}),
      "scenarios.setpoint.signals.r.csv: no_such.csv: no such file"),

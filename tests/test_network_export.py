@@ -3,6 +3,7 @@ the sampled plant, equals the simulator (1e-12)."""
 
 import math
 import re
+from dataclasses import replace
 
 import control
 import numpy as np
@@ -65,8 +66,14 @@ _CASES = [
         Controller("diff", measures="yb", setpoint=-0.5, drives={"ua": 1.0, "ub": -1.0},
                    kp=0.6, ki=0.5, action="reverse", anti_windup="none", limit=2.0)],
         input_limits={"ua": 1.2}, h=0.02, horizon=20.0, start="at-rest"),
+    # rate limits that bind: the outer's on the inner set-point, the inner's on the input
+    lambda: Network(_cascade_plant(), [
+        Controller("outer", measures="y2", setpoint="r", kp=0.5, ki=0.1, rate_limit=0.2),
+        Controller("inner", measures="y1", setpoint="outer", drives="u", kp=3.2, ki=14.8,
+                   limit=1.5, rate_limit=0.8)],
+        signals={"r": 1.0}, inputs={"d": 0.0}, h=0.05, horizon=20.0),
 ]
-_IDS = ["cascade-filter-clamping-load", "mimo-mixing-limits"]
+_IDS = ["cascade-filter-clamping-load", "mimo-mixing-limits", "cascade-rate-limits"]
 
 
 @pytest.mark.parametrize("build", _CASES, ids=_IDS)
@@ -80,6 +87,28 @@ def test_the_exported_network_is_the_simulator(build):
     for i, name in enumerate(net.output_names):
         want = res.y[name][:-1]
         assert np.max(np.abs(ys[:, i] - want)) <= 1e-12 * max(1.0, np.max(np.abs(want))), name
+
+
+def test_an_actuator_lag_is_left_to_the_actuator_and_said_so():
+    """The export carries no lag: the header says so for a controller driving an input
+    (the lag is the actuator's physics), and one that only sets a set-point is refused."""
+    from tuner.network import NetworkError
+    from tuner.network_sim import simulate_network
+
+    base = dict(signals={"r": 1.0}, inputs={"d": 0.0}, h=0.05, horizon=5.0)
+    net = Network(_cascade_plant(), [
+        Controller("outer", measures="y2", setpoint="r", kp=0.5, ki=0.1),
+        Controller("inner", measures="y1", setpoint="outer", drives="u", kp=3.2, lag=0.1)],
+        **base)
+    lagged = simulate_network(net).u["u"]
+    free = simulate_network(replace(net, controllers=(
+        net.controllers[0], replace(net.controllers[1], lag=0.0)))).u["u"]
+    assert np.max(np.abs(lagged - free)) > 1e-3  # the lag is in the simulated loop
+    assert "Not inside: controller 'inner''s actuator lag tau = 0.1 s" in network_python_source(net)
+    assert "Not inside: controller 'inner''s actuator lag" in network_c_source(net)
+    net = replace(net, controllers=(replace(net.controllers[0], lag=0.2), net.controllers[1]))
+    with pytest.raises(NetworkError, match="controller 'outer': lag: .* drives no plant input"):
+        network_python_source(net)
 
 
 def test_the_export_takes_the_tuned_gains_and_names_each_controller():

@@ -96,6 +96,16 @@ class Controller:
     limit : float
         Output limit ``|c| <= limit`` (inf: none).
     anti_windup : {"clamping", "none"}
+    rate_limit : float
+        Largest rate of change of the command (units per second; inf: none), applied
+        after the limit as the single loop's ``accel_max``: at most ``rate_limit*dt_kin``
+        per step.
+    lag : float
+        Time constant (s) of a first-order actuator lag after the rate limit (0: none),
+        exact for the held command over ``dt_kin`` as the single loop's ``motor_tau``.
+        What the plant inputs and a cascade's inner set-point read is the command after
+        the rate limit and the lag; the stored command (and the loop's metrics' ``w``) is
+        the controller's output before them, as in the single loop.
     """
 
     name: str
@@ -111,6 +121,8 @@ class Controller:
     tf: float = 0.0
     limit: float = math.inf
     anti_windup: str = "clamping"
+    rate_limit: float = math.inf
+    lag: float = 0.0
 
     def __post_init__(self):
         where = f"controller {self.name!r}"
@@ -134,6 +146,11 @@ class Controller:
         limit = _finite(self.limit, f"{where}: limit", allow_inf=True)
         if not limit > 0:
             raise NetworkError(f"{where}: limit: expected a value > 0 (got {plain(self.limit)!r})")
+        rate = _finite(self.rate_limit, f"{where}: rate_limit", allow_inf=True)
+        if not rate > 0:
+            raise NetworkError(f"{where}: rate_limit: expected a value > 0 (got "
+                               f"{plain(self.rate_limit)!r})")
+        _finite(self.lag, f"{where}: lag", minimum=0.0)
         if self.anti_windup not in ANTI_WINDUP:
             raise NetworkError(f"{where}: anti_windup: unknown value {self.anti_windup!r}; "
                                f"expected one of {', '.join(ANTI_WINDUP)}")

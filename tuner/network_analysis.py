@@ -31,8 +31,8 @@ import numpy as np
 from numba import njit
 
 from tuner.network import Network, NetworkError, _Linear
-from tuner.network_sim import (_DF, _E1, _E2, _S, _builtin, _builtin_advance, _controllers,
-                               _gain_batch, _inputs, _plan)
+from tuner.network_sim import (_DF, _E1, _E2, _LAG, _NSLOTS, _S, _builtin, _builtin_advance,
+                               _controllers, _gain_batch, _inputs, _plan)
 from tuner.nonlinear import _advance, advance_numpy
 from tuner.numerics import PERIOD, STEADY_FROM, filter_coefficient
 
@@ -158,6 +158,7 @@ def _small_signal(plan):
                    signals=np.zeros_like(plan.signals),
                    exo_value=np.zeros_like(plan.exo_value),
                    limit=np.full_like(plan.limit, np.inf),
+                   rate=np.full_like(plan.rate, np.inf),
                    in_limit=np.full_like(plan.in_limit, np.inf))
 
 
@@ -172,6 +173,8 @@ def _state_slots(net, gains):
         slots += [(i, _E1), (i, _E2)]
         if filter_coefficient(c.tf, net.h) != 1.0:
             slots.append((i, _DF))
+        if c.lag > 0:
+            slots.append((i, _LAG))
     return np.array(slots, dtype=np.int64).reshape(-1, 2)
 
 
@@ -183,7 +186,8 @@ def _probe(m, a, b, cm, gains, slots, brk, ctl, mixing, nu):
     n = a.shape[0]
     nz = n + slots.shape[0]
     nc = gains.shape[0]
-    meas, sp_kind, sp_index, sp_value, direct, tables, alpha, limit, clamp, order, signals = ctl
+    (meas, sp_kind, sp_index, sp_value, direct, tables, alpha, limit, clamp, rate, beta, order,
+     signals) = ctl
     mix, driven, exo_kind, exo_index, exo_value, in_limit, _ = mixing
     phi = np.zeros((nz, nz))
     gam = np.zeros(nz)
@@ -191,7 +195,7 @@ def _probe(m, a, b, cm, gains, slots, brk, ctl, mixing, nu):
     dlt = 0.0
     for col in range(nz + 1):
         x = np.zeros(n)
-        st = np.zeros((nc, 6))
+        st = np.zeros((nc, _NSLOTS))
         opened = np.zeros(2)
         if col < n:
             x[col] = 1.0
@@ -203,11 +207,12 @@ def _probe(m, a, b, cm, gains, slots, brk, ctl, mixing, nu):
         for i in range(cm.shape[0]):
             for q in range(n):
                 y[i] += cm[i, q] * x[q]
-        cmd, err, spv = np.zeros(nc), np.zeros(nc), np.zeros(nc)
+        cmd, act, err, spv = np.zeros(nc), np.zeros(nc), np.zeros(nc), np.zeros(nc)
         u = np.zeros(nu)
-        _controllers(m - 1, y, st, gains, cmd, err, spv, meas, sp_kind, sp_index, sp_value,
-                     direct, tables, alpha, limit, clamp, order, signals, brk, opened)
-        _inputs(m - 1, u, cmd, mix, driven, exo_kind, exo_index, exo_value, in_limit, signals)
+        _controllers(m - 1, y, st, gains, cmd, act, err, spv, meas, sp_kind, sp_index,
+                     sp_value, direct, tables, alpha, limit, clamp, rate, beta, order, signals,
+                     brk, opened)
+        _inputs(m - 1, u, act, mix, driven, exo_kind, exo_index, exo_value, in_limit, signals)
         out = np.zeros(nz)
         for i in range(n):
             v = 0.0
@@ -235,7 +240,7 @@ def _maps(net, gains, lin, brk=-1):
     """The one-step maps of the steady steps of one period (see :func:`_probe`)."""
     plan = net.derived("small-signal plan", lambda: _small_signal(_plan(net)))
     ctl = (plan.meas, plan.sp_kind, plan.sp_index, plan.sp_value, plan.direct, plan.tables,
-           plan.alpha, plan.limit, plan.clamp, plan.order, plan.signals)
+           plan.alpha, plan.limit, plan.clamp, plan.rate, plan.beta, plan.order, plan.signals)
     mixing = (plan.mix, plan.driven, plan.exo_kind, plan.exo_index, plan.exo_value,
               plan.in_limit, plan.signals)
     slots = _state_slots(net, gains)

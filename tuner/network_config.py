@@ -217,10 +217,15 @@ class ControllerSchema(Strict):
     limit: Optional[Positive] = Field(None, description="Output limit |c| <= limit (null: none).")
     anti_windup: Literal[ANTI_WINDUP] = Field(  # type: ignore[valid-type]
         _DEFAULTS["anti_windup"], description="At the limit.")
+    rate_limit: Optional[Positive] = Field(None, description=(
+        "Largest rate of change of the command, per second, after the limit (null: none)."))
+    lag: NonNegative = Field(_DEFAULTS["lag"], description=(
+        "Time constant (s) of a first-order actuator lag after the rate limit; 0: none."))
 
     def controller(self):
         import math
 
         kw = self.model_dump()
-        kw["limit"] = math.inf if kw["limit"] is None else kw["limit"]
+        for key in ("limit", "rate_limit"):
+            kw[key] = math.inf if kw[key] is None else kw[key]
         return Controller(**kw)

@@ -23,7 +23,7 @@ from numba import njit
 
 from tuner._threads import run_blocks
 from tuner.metrics import ACC, METRIC_NAMES, Metrics, from_accumulators
-from tuner.models.actuator import saturate
+from tuner.models.actuator import lag_coefficient, saturate
 from tuner.models.kinematics import (bearing, diff_drive_rates, follower_outputs, follower_rates,
                                      hand_in_robot_frame)
 from tuner.network import GAIN_NAMES, Network, NetworkError, feedthrough
@@ -32,9 +32,9 @@ from tuner.numerics import filter_coefficient, stencil_table
 
 __all__ = ["NetworkResult", "network_metrics", "simulate_network", "simulate_network_many"]
 
-# per-controller state slots of a run
-_S, _E1, _E2, _DF, _HELD, _IPREV = range(6)
-_NSLOTS = 6
+# per-controller state slots of a run (the last two: the actuator's rate limit and lag)
+_S, _E1, _E2, _DF, _HELD, _IPREV, _WPREV, _LAG = range(8)
+_NSLOTS = 8
 # set-point sources
 _CONST, _SIGNAL, _CONTROLLER = 0, 1, 2
 # plants the cached kernel knows: linear, and the built-in follower robot
@@ -90,6 +90,8 @@ class _Plan:
     alpha: np.ndarray     # (nc,) filter coefficients (1: none)
     limit: np.ndarray     # (nc,) output limits
     clamp: np.ndarray     # (nc,) 1 for clamping anti-windup
+    rate: np.ndarray      # (nc,) largest change of the command per step (inf: none)
+    beta: np.ndarray      # (nc,) actuator lag coefficients (1: none)
     order: np.ndarray     # (nc,) evaluation order
     mix: np.ndarray       # (m, nc) input = mix @ commands
     driven: np.ndarray    # (m,) 1 where a controller drives the input
@@ -147,6 +149,8 @@ def _make_plan(net: Network) -> _Plan:
         alpha=np.array([filter_coefficient(c.tf, net.h) for c in net.controllers]),
         limit=np.array([float(c.limit) for c in net.controllers]),
         clamp=np.array([c.anti_windup == "clamping" for c in net.controllers], np.int64),
+        rate=np.array([float(c.rate_limit) * net.plant_step for c in net.controllers]),
+        beta=np.array([lag_coefficient(float(c.lag), net.plant_step) for c in net.controllers]),
         order=np.asarray(net.order, np.int64), mix=mix, driven=driven.astype(np.int64),
         exo_kind=exo_kind, exo_index=exo_index, exo_value=exo_value,
         in_limit=np.array([float(net.input_limits.get(name, math.inf)) for name in inputs]),
@@ -196,13 +200,17 @@ def _pid(st, c, m, e, kp, ki, kd, table, alpha, limit, clamp):
 
 
 @njit(cache=True)
-def _controllers(k, y, st, gains, cmd, err, spv, meas, sp_kind, sp_index, sp_value, direct,
-                 tables, alpha, limit, clamp, order, signals, brk, opened):
-    """Every controller of one run at sample ``k`` (step ``m = k + 1``), outer first.
+def _controllers(k, y, st, gains, cmd, act, err, spv, meas, sp_kind, sp_index, sp_value,
+                 direct, tables, alpha, limit, clamp, rate, beta, order, signals, brk, opened):
+    """Every controller of one run at sample ``k`` (step ``m = k + 1``), outer first:
+    ``cmd`` its output, ``act`` that after its actuator (the rate limit, then the lag, as
+    :func:`tuner.models.actuator.rate_limit` and :func:`~tuner.models.actuator.lag_step`
+    compute them for the single loop), which the plant inputs and the loops it sets the
+    set-point of read.
 
     ``brk``: the controller whose output is cut (-1 for none, the simulation): its
-    command goes to ``opened[1]`` and its consumers get ``opened[0]`` instead (a loop
-    opened at the controller's output, :mod:`tuner.network_analysis`).
+    actuated command goes to ``opened[1]`` and its consumers get ``opened[0]`` instead
+    (a loop opened at the controller's output, :mod:`tuner.network_analysis`).
     """
     m = k + 1
     for i in range(order.shape[0]):
@@ -210,16 +218,26 @@ def _controllers(k, y, st, gains, cmd, err, spv, meas, sp_kind, sp_index, sp_val
         if sp_kind[c] == _SIGNAL:
             r = signals[sp_index[c], k]
         elif sp_kind[c] == _CONTROLLER:
-            r = cmd[sp_index[c]]
+            r = act[sp_index[c]]
         else:
             r = sp_value[c]
         yc = y[meas[c]]
         e = yc - r if direct[c] == 1 else r - yc
         cmd[c] = _pid(st, c, m, e, gains[c, 0], gains[c, 1], gains[c, 2], tables, alpha[c],
                       limit[c], clamp[c])
+        # the actuator, written out here: a call taking st, even one never made, made
+        # every network kernel several times slower
+        w = cmd[c]
+        if rate[c] < np.inf:
+            w = min(max(w, st[c, _WPREV] - rate[c]), st[c, _WPREV] + rate[c])
+            st[c, _WPREV] = w
+        if beta[c] != 1.0:
+            w = st[c, _LAG] + beta[c] * (w - st[c, _LAG])
+            st[c, _LAG] = w
+        act[c] = w
         if c == brk:
-            opened[1] = cmd[c]
-            cmd[c] = opened[0]
+            opened[1] = act[c]
+            act[c] = opened[0]
         err[c] = e
         spv[c] = r
 
@@ -403,13 +421,14 @@ def _kernel(j0, j1, kind, p, lin, x0, gains, n, h, dt, substeps, method, refresh
     again in every process (see :func:`_user_kernel`)."""
     nc, nu = gains.shape[1], us.shape[1]
     mix, driven, exo_kind, exo_index, exo_value, in_limit, signals = mixing
-    meas, sp_kind, sp_index, sp_value, direct, tables, alpha, limit, clamp, order = ctl
+    meas, sp_kind, sp_index, sp_value, direct, tables, alpha, limit, clamp, rate, beta, order = ctl
     a, b, c, d = lin
     for j in range(j0, j1):
         x = x0.copy()
         xn = np.empty_like(x)
         st = np.zeros((nc, _NSLOTS))
         u, cmd, err, spv = np.zeros(nu), np.zeros(nc), np.zeros(nc), np.zeros(nc)
+        act = np.zeros(nc)
         shut = np.zeros(2)  # no loop opened
         for k in range(n + 1):
             _exogenous(k, u, driven, exo_kind, exo_index, exo_value, signals)
@@ -420,9 +439,10 @@ def _kernel(j0, j1, kind, p, lin, x0, gains, n, h, dt, substeps, method, refresh
             if k == n:
                 xs[j, :, k] = x
                 break
-            _controllers(k, ys[j, :, k], st, gains[j], cmd, err, spv, meas, sp_kind, sp_index, sp_value, direct, tables, alpha, limit, clamp,
+            _controllers(k, ys[j, :, k], st, gains[j], cmd, act, err, spv, meas, sp_kind,
+                         sp_index, sp_value, direct, tables, alpha, limit, clamp, rate, beta,
                          order, signals, -1, shut)
-            _inputs(k, u, cmd, mix, driven, exo_kind, exo_index, exo_value, in_limit, signals)
+            _inputs(k, u, act, mix, driven, exo_kind, exo_index, exo_value, in_limit, signals)
             if refresh:
                 if kind == _LTI:
                     _lti_output(c, d, x, u, ys, j, k)
@@ -446,11 +466,12 @@ def _user_kernel(j0, j1, f, g, p, x0, gains, n, h, dt, substeps, method, refresh
     (compiled with them once per plant and process)."""
     nc, nu = gains.shape[1], us.shape[1]
     mix, driven, exo_kind, exo_index, exo_value, in_limit, signals = mixing
-    meas, sp_kind, sp_index, sp_value, direct, tables, alpha, limit, clamp, order = ctl
+    meas, sp_kind, sp_index, sp_value, direct, tables, alpha, limit, clamp, rate, beta, order = ctl
     for j in range(j0, j1):
         x = x0.copy()
         st = np.zeros((nc, _NSLOTS))
         u, cmd, err, spv = np.zeros(nu), np.zeros(nc), np.zeros(nc), np.zeros(nc)
+        act = np.zeros(nc)
         shut = np.zeros(2)  # no loop opened
         for k in range(n + 1):
             t = k * h
@@ -459,9 +480,10 @@ def _user_kernel(j0, j1, f, g, p, x0, gains, n, h, dt, substeps, method, refresh
             if k == n:
                 xs[j, :, k] = x
                 break
-            _controllers(k, ys[j, :, k], st, gains[j], cmd, err, spv, meas, sp_kind, sp_index, sp_value, direct, tables, alpha, limit, clamp,
+            _controllers(k, ys[j, :, k], st, gains[j], cmd, act, err, spv, meas, sp_kind,
+                         sp_index, sp_value, direct, tables, alpha, limit, clamp, rate, beta,
                          order, signals, -1, shut)
-            _inputs(k, u, cmd, mix, driven, exo_kind, exo_index, exo_value, in_limit, signals)
+            _inputs(k, u, act, mix, driven, exo_kind, exo_index, exo_value, in_limit, signals)
             if refresh:
                 ys[j, :, k] = np.asarray(g(t, x, u, p), dtype=np.float64)
             _store(j, k, x, u, cmd, err, spv, us, cs, es, rs, xs)
@@ -524,7 +546,7 @@ def _run(net, gains, plan=None):
     x0 = net.initial_state()
     xs = np.zeros((nruns, x0.size, n + 1))
     ctl = (plan.meas, plan.sp_kind, plan.sp_index, plan.sp_value, plan.direct, plan.tables,
-           plan.alpha, plan.limit, plan.clamp, plan.order)
+           plan.alpha, plan.limit, plan.clamp, plan.rate, plan.beta, plan.order)
     mixing = (plan.mix, plan.driven, plan.exo_kind, plan.exo_index, plan.exo_value,
               plan.in_limit, plan.signals)
     method = 0 if net.integrator == "rk4" else 1
@@ -557,6 +579,7 @@ def _run_numpy(net, plan, gains, x0, ys, us, cs, es, rs, xs):
     st = np.zeros((nruns, nc, _NSLOTS))
     u = np.zeros((nruns, len(net.input_names)))
     cmd = np.zeros((nruns, nc))
+    act = np.zeros((nruns, nc))
     err = np.zeros((nruns, nc))
     spv = np.zeros((nruns, nc))
     shut = np.zeros(2)  # no loop opened
@@ -577,11 +600,11 @@ def _run_numpy(net, plan, gains, x0, ys, us, cs, es, rs, xs):
         if k == n:
             break
         for j in range(nruns):
-            _controllers(k, np.ascontiguousarray(y[:, j]), st[j], gains[j], cmd[j], err[j],
-                         spv[j], plan.meas, plan.sp_kind, plan.sp_index, plan.sp_value,
-                         plan.direct, plan.tables, plan.alpha, plan.limit, plan.clamp,
-                         plan.order, plan.signals, -1, shut)
-            _inputs(k, u[j], cmd[j], plan.mix, plan.driven, plan.exo_kind, plan.exo_index,
+            _controllers(k, np.ascontiguousarray(y[:, j]), st[j], gains[j], cmd[j], act[j],
+                         err[j], spv[j], plan.meas, plan.sp_kind, plan.sp_index,
+                         plan.sp_value, plan.direct, plan.tables, plan.alpha, plan.limit,
+                         plan.clamp, plan.rate, plan.beta, plan.order, plan.signals, -1, shut)
+            _inputs(k, u[j], act[j], plan.mix, plan.driven, plan.exo_kind, plan.exo_index,
                     plan.exo_value, plan.in_limit, plan.signals)
         if plan.refresh:
             ys[:, :, k] = outputs(t).T
