@@ -522,6 +522,7 @@ def test_ask_tell_hands_out_tables_each_breakpoint_safe_and_checks_the_interpola
     import io
     import json
 
+    from tests.test_hardware import _json
     from tuner.cli import main
     from tuner.io import write_csv
     from tuner.schedule import parameter_name
@@ -537,10 +538,9 @@ def test_ask_tell_hands_out_tables_each_breakpoint_safe_and_checks_the_interpola
     study = tmp_path / "study"
     kappa = np.linspace(1.0, 2.0, 201)
     for i in range(3):
-        out = io.StringIO()
-        with contextlib.redirect_stdout(out):
-            assert main(["ask", str(config), "--study", str(study)]) == 0
-        s = json.loads(out.getvalue())
+        code, out = _json(["ask", config, "--study", study])
+        assert code == 0
+        s = json.loads(out)
         g = s["gains"]
         assert set(g) == {parameter_name(k, j) for k in ("kp", "ki", "kd") for j in (0, 1)}
         assert s["schedule"]["signal"] == "measurement" and s["schedule"]["breakpoints"] == bp

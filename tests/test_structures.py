@@ -476,6 +476,7 @@ def test_ask_tell_suggests_and_checks_tuned_weights_and_filter(tmp_path):
     import io
     import json
 
+    from tests.test_hardware import _json
     from tuner.cli import main
     from tuner.io import write_csv
 
@@ -488,10 +489,9 @@ def test_ask_tell_suggests_and_checks_tuned_weights_and_filter(tmp_path):
         "tune: [b, tf]\nsafety: {gain_margin_min: 2.0, samples: 256}\n")
     study = tmp_path / "study"
     for i in range(3):
-        out = io.StringIO()
-        with contextlib.redirect_stdout(out):
-            assert main(["ask", str(config), "--study", str(study)]) == 0
-        s = json.loads(out.getvalue())
+        code, out = _json(["ask", config, "--study", study])
+        assert code == 0
+        s = json.loads(out)
         g = s["gains"]
         assert set(g) == {"kp", "ki", "kd", "b", "tf"}
         kappa = np.linspace(1.0, 2.0, 201)
