@@ -2,6 +2,7 @@
 python-control's interconnection, scipy's integrator and exact Jacobians."""
 
 import math
+from dataclasses import replace
 
 import control
 import numpy as np
@@ -503,3 +504,59 @@ def test_the_kernels_accumulators_are_compute_metrics(n, seed, shape, inner):
                 got[name][0] == pytest.approx(value, rel=1e-12)), name
     assert bool(got["settled"][0]) == want.settled
     assert got["w_std"][0] == pytest.approx(want.w_std, rel=1e-9, abs=1e-12)
+
+
+# -- multi-rate: a controller stepping every few samples ---------------------------------
+
+def _slow_cascade(every, h, horizon=12.0, **inner):
+    outer = Controller("outer", measures="y2", setpoint="r", kp=0.5, ki=0.1, kd=0.3, tf=0.2,
+                       every=every)
+    inner = Controller("inner", measures="y1", setpoint="outer", drives="u", kp=3.2, ki=14.8,
+                       limit=1.5, **{"every": every, "rate_limit": 4.0, **inner})
+    return Network(_cascade_plant(), [outer, inner], signals={"r": 1.0}, inputs={"d": 0.0},
+                   h=h, horizon=horizon, integral="trapezoid")
+
+
+def test_controllers_all_every_three_samples_are_the_network_at_three_times_h():
+    """Every controller stepping every 3 samples of h is the network sampled at 3h at the
+    common samples: the plant's zero-order hold over 3h either way (to rounding), the
+    rules, filter and rate limit at the controller's own step; the commands are held in
+    between, and the lifted stability is the same."""
+    from tuner.network_analysis import stability
+
+    fine, coarse = _slow_cascade(3, 0.01), _slow_cascade(1, 0.03)
+    a, b = simulate_network(fine), simulate_network(coarse)
+    for name in ("y1", "y2"):
+        scale = np.max(np.abs(b.y[name]))
+        assert np.max(np.abs(a.y[name][::3] - b.y[name])) <= 1e-9 * scale
+    held = a.command["inner"].reshape(-1, 3)
+    assert np.array_equal(held, np.repeat(held[:, :1], 3, axis=1))
+    assert np.max(np.abs(np.diff(b.u["u"], prepend=0.0))) == pytest.approx(4.0 * 0.03)  # binds
+    for gains in (None, {"outer.kp": 3.0, "inner.kp": 9.0}):
+        want = stability(coarse, gains).spectral_radius
+        assert stability(fine, gains).spectral_radius == pytest.approx(want, rel=1e-9)
+
+
+def test_a_mixed_rate_cascades_lifted_stability_is_what_its_simulation_does():
+    """An outer loop 4 times slower than the inner one: the lifted map's spectral radius
+    over the period decides whether the free response decays (checked by simulating far
+    past the transient), on both sides of the boundary; margins are refused in one line."""
+    from tuner.network_analysis import loop_margins, stability
+
+    net = _slow_cascade(1, 0.02, horizon=60.0)
+    net = replace(net, controllers=(replace(net.controllers[0], every=4, tf=0.0),
+                                    replace(net.controllers[1], rate_limit=math.inf,
+                                            limit=math.inf)))
+    seen = set()
+    for kp in (0.2, 0.5, 1.0, 2.0, 4.0):
+        gains = {"outer.kp": kp, "outer.kd": 0.0}
+        rho = stability(net, gains).spectral_radius
+        if abs(rho - 1.0) < 1e-3:
+            continue
+        y = simulate_network(net, gains).y["y2"] - 1.0
+        late = np.max(np.abs(y[-1000:])), np.max(np.abs(y[-2000:-1000]))
+        assert (late[0] < late[1]) == (rho < 1.0), (kp, rho, late)
+        seen.add(rho < 1.0)
+    assert seen == {True, False}
+    with pytest.raises(NetworkError, match="every: margins are defined for loops of one rate"):
+        loop_margins(net)

@@ -38,10 +38,10 @@ def test_a_controllers_actuator_comes_from_its_keys():
     from tuner.network_config import ControllerSchema
 
     c = ControllerSchema(name="inner", measures="y1", drives="u", rate_limit=0.5,
-                         lag=0.1).controller()
-    assert (c.rate_limit, c.lag) == (0.5, 0.1)
+                         lag=0.1, every=3).controller()
+    assert (c.rate_limit, c.lag, c.every) == (0.5, 0.1, 3)
     c = ControllerSchema(name="inner", measures="y1", drives="u").controller()
-    assert (c.rate_limit, c.lag) == (float("inf"), 0.0)
+    assert (c.rate_limit, c.lag, c.every) == (float("inf"), 0.0, 1)
 
 
 def test_a_function_named_by_import_path_is_that_function():
@@ -197,6 +197,8 @@ def _check_export_of_the_results(tmp_path, capsys, config, nets, doc):
     (lambda c: c["controllers"][1].update(rate_limit=0.0),
      r"controllers\[1\]\.rate_limit: must be > 0"),
     (lambda c: c["controllers"][1].update(lag=-0.1), r"controllers\[1\]\.lag: .*0"),
+    (lambda c: c["controllers"][0].update(every=0), r"controllers\[0\]\.every: .*0"),
+    (lambda c: c["controllers"][0].update(every=1.5), r"controllers\[0\]\.every: "),
     (lambda c: c["scenarios"]["setpoint"]["signals"].update(
         r={"csv": {"file": "no_such.csv", "column": "r"}}),
      "scenarios.setpoint.signals.r.csv: no_such.csv: no such file"),

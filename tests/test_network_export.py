@@ -72,8 +72,16 @@ _CASES = [
         Controller("inner", measures="y1", setpoint="outer", drives="u", kp=3.2, ki=14.8,
                    limit=1.5, rate_limit=0.8)],
         signals={"r": 1.0}, inputs={"d": 0.0}, h=0.05, horizon=20.0),
+    # multi-rate: the outer loop every 4 samples, its filter and rate limit at its own step
+    lambda: Network(_cascade_plant(), [
+        Controller("outer", measures="y2", setpoint="r", kp=0.5, ki=0.1, kd=0.2, tf=0.3,
+                   rate_limit=0.2, every=4),
+        Controller("inner", measures="y1", setpoint="outer", drives="u", kp=3.2, ki=14.8,
+                   limit=1.5)],
+        signals={"r": 1.0}, inputs={"d": 0.0}, h=0.02, horizon=20.0),
 ]
-_IDS = ["cascade-filter-clamping-load", "mimo-mixing-limits", "cascade-rate-limits"]
+_IDS = ["cascade-filter-clamping-load", "mimo-mixing-limits", "cascade-rate-limits",
+        "multi-rate"]
 
 
 @pytest.mark.parametrize("build", _CASES, ids=_IDS)

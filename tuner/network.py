@@ -96,10 +96,14 @@ class Controller:
     limit : float
         Output limit ``|c| <= limit`` (inf: none).
     anti_windup : {"clamping", "none"}
+    every : int
+        The controller's own step is ``every*h`` (a multi-rate network): its PID, rules,
+        filter and rate limit run at the samples ``k`` with ``k % every == 0`` (its step
+        ``k // every + 1``) and its output is held between them; 1: every sample.
     rate_limit : float
         Largest rate of change of the command (units per second; inf: none), applied
-        after the limit as the single loop's ``accel_max``: at most ``rate_limit*dt_kin``
-        per step.
+        after the limit as the single loop's ``accel_max``: at most
+        ``rate_limit*every*dt_kin`` per controller step.
     lag : float
         Time constant (s) of a first-order actuator lag after the rate limit (0: none),
         exact for the held command over ``dt_kin`` as the single loop's ``motor_tau``.
@@ -121,6 +125,7 @@ class Controller:
     tf: float = 0.0
     limit: float = math.inf
     anti_windup: str = "clamping"
+    every: int = 1
     rate_limit: float = math.inf
     lag: float = 0.0
 
@@ -146,6 +151,10 @@ class Controller:
         limit = _finite(self.limit, f"{where}: limit", allow_inf=True)
         if not limit > 0:
             raise NetworkError(f"{where}: limit: expected a value > 0 (got {plain(self.limit)!r})")
+        if (isinstance(self.every, bool) or not isinstance(self.every, numbers.Integral)
+                or self.every < 1):
+            raise NetworkError(f"{where}: every: expected an integer >= 1 (got "
+                               f"{plain(self.every)!r})")
         rate = _finite(self.rate_limit, f"{where}: rate_limit", allow_inf=True)
         if not rate > 0:
             raise NetworkError(f"{where}: rate_limit: expected a value > 0 (got "

@@ -31,8 +31,9 @@ import numpy as np
 from numba import njit
 
 from tuner.network import Network, NetworkError, _Linear
-from tuner.network_sim import (_DF, _E1, _E2, _LAG, _NSLOTS, _S, _builtin, _builtin_advance,
-                               _controllers, _gain_batch, _inputs, _plan)
+from tuner.network_sim import (_DF, _E1, _E2, _LAG, _NSLOTS, _PHASE, _S, _STEPS, _WPREV,
+                               _builtin, _builtin_advance, _controllers, _gain_batch, _inputs,
+                               _plan)
 from tuner.nonlinear import _advance, advance_numpy
 from tuner.numerics import PERIOD, STEADY_FROM, filter_coefficient
 
@@ -171,10 +172,12 @@ def _state_slots(net, gains):
         if gains[i, 1] != 0.0:
             slots.append((i, _S))
         slots += [(i, _E1), (i, _E2)]
-        if filter_coefficient(c.tf, net.h) != 1.0:
+        if filter_coefficient(c.tf, c.every * net.h) != 1.0:
             slots.append((i, _DF))
         if c.lag > 0:
             slots.append((i, _LAG))
+        if c.every > 1:  # the output it holds between its samples
+            slots.append((i, _WPREV))
     return np.array(slots, dtype=np.int64).reshape(-1, 2)
 
 
@@ -186,8 +189,8 @@ def _probe(m, a, b, cm, gains, slots, brk, ctl, mixing, nu):
     n = a.shape[0]
     nz = n + slots.shape[0]
     nc = gains.shape[0]
-    (meas, sp_kind, sp_index, sp_value, direct, tables, alpha, limit, clamp, rate, beta, order,
-     signals) = ctl
+    (meas, sp_kind, sp_index, sp_value, direct, tables, alpha, limit, clamp, rate, beta, every,
+     order, signals) = ctl
     mix, driven, exo_kind, exo_index, exo_value, in_limit, _ = mixing
     phi = np.zeros((nz, nz))
     gam = np.zeros(nz)
@@ -197,6 +200,9 @@ def _probe(m, a, b, cm, gains, slots, brk, ctl, mixing, nu):
         x = np.zeros(n)
         st = np.zeros((nc, _NSLOTS))
         opened = np.zeros(2)
+        for i in range(nc):  # a slower controller's counters at sample m - 1
+            st[i, _PHASE] = (m - 1) % every[i]
+            st[i, _STEPS] = (m - 1 + every[i] - 1) // every[i]
         if col < n:
             x[col] = 1.0
         elif col < nz:
@@ -210,8 +216,8 @@ def _probe(m, a, b, cm, gains, slots, brk, ctl, mixing, nu):
         cmd, act, err, spv = np.zeros(nc), np.zeros(nc), np.zeros(nc), np.zeros(nc)
         u = np.zeros(nu)
         _controllers(m - 1, y, st, gains, cmd, act, err, spv, meas, sp_kind, sp_index,
-                     sp_value, direct, tables, alpha, limit, clamp, rate, beta, order, signals,
-                     brk, opened)
+                     sp_value, direct, tables, alpha, limit, clamp, rate, beta, every, order,
+                     signals, brk, opened)
         _inputs(m - 1, u, act, mix, driven, exo_kind, exo_index, exo_value, in_limit, signals)
         out = np.zeros(nz)
         for i in range(n):
@@ -233,23 +239,34 @@ def _probe(m, a, b, cm, gains, slots, brk, ctl, mixing, nu):
 
 
 def _period(net):
-    return max(PERIOD[c.integral or net.integral] for c in net.controllers)
+    """Samples after which the loop's one-step maps repeat: the least common multiple of
+    each controller's rule period times its step ``every``."""
+    return math.lcm(*(PERIOD[c.integral or net.integral] * c.every for c in net.controllers))
+
+
+def _steady_from(net):
+    """The first sample of the maps' steady period: every controller's stencil rows from
+    :data:`~tuner.numerics.STEADY_FROM` on, at a multiple of the period (its phase)."""
+    period = _period(net)
+    first = STEADY_FROM * max(c.every for c in net.controllers)
+    return -(-first // period) * period
 
 
 def _maps(net, gains, lin, brk=-1):
     """The one-step maps of the steady steps of one period (see :func:`_probe`)."""
     plan = net.derived("small-signal plan", lambda: _small_signal(_plan(net)))
     ctl = (plan.meas, plan.sp_kind, plan.sp_index, plan.sp_value, plan.direct, plan.tables,
-           plan.alpha, plan.limit, plan.clamp, plan.rate, plan.beta, plan.order, plan.signals)
+           plan.alpha, plan.limit, plan.clamp, plan.rate, plan.beta, plan.every, plan.order,
+           plan.signals)
     mixing = (plan.mix, plan.driven, plan.exo_kind, plan.exo_index, plan.exo_value,
               plan.in_limit, plan.signals)
     slots = _state_slots(net, gains)
-    period = _period(net)
-    if net.steps < STEADY_FROM + period:
-        raise NetworkError(f"horizon: the analysis needs at least {STEADY_FROM + period} steps")
+    period, first = _period(net), _steady_from(net)
+    if net.steps < first + period:
+        raise NetworkError(f"horizon: the analysis needs at least {first + period} steps")
     return [_probe(k, lin.a, lin.b, lin.c, np.ascontiguousarray(gains), slots, brk, ctl,
                    mixing, len(net.input_names))
-            for k in range(STEADY_FROM, STEADY_FROM + period)]
+            for k in range(first, first + period)]
 
 
 def _one_gain_set(net, gains):
@@ -444,6 +461,11 @@ def margin_values(net: Network, gains: Any = None, wanted: Mapping | None = None
 
 
 def _require_time_invariant(net):
+    slow = [c.name for c in net.controllers if c.every > 1]
+    if slow:
+        raise NetworkError(f"every: margins are defined for loops of one rate; controller "
+                           f"{slow[0]!r} runs every {net.controllers[net.names.index(slow[0])].every} "
+                           "samples (the lifted stability is exact for it)")
     periodic = sorted({c.integral or net.integral for c in net.controllers
                        if PERIOD[c.integral or net.integral] != 1})
     if periodic:

@@ -37,7 +37,7 @@ import importlib
 from collections.abc import Callable
 from typing import Annotated, Literal, Optional, Union
 
-from pydantic import Field, model_validator
+from pydantic import Field, PositiveInt, model_validator
 
 from tuner._schema import Finite, NonNegative, Positive, Strict
 from tuner.defaults import TRACK_HALF_WIDTH, WHEEL_RADIUS
@@ -217,6 +217,9 @@ class ControllerSchema(Strict):
     limit: Optional[Positive] = Field(None, description="Output limit |c| <= limit (null: none).")
     anti_windup: Literal[ANTI_WINDUP] = Field(  # type: ignore[valid-type]
         _DEFAULTS["anti_windup"], description="At the limit.")
+    every: PositiveInt = Field(_DEFAULTS["every"], description=(
+        "The controller runs every `every` samples (its step every*h) and holds its output "
+        "between them; 1: every sample."))
     rate_limit: Optional[Positive] = Field(None, description=(
         "Largest rate of change of the command, per second, after the limit (null: none)."))
     lag: NonNegative = Field(_DEFAULTS["lag"], description=(

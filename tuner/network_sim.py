@@ -32,9 +32,12 @@ from tuner.numerics import filter_coefficient, stencil_table
 
 __all__ = ["NetworkResult", "network_metrics", "simulate_network", "simulate_network_many"]
 
-# per-controller state slots of a run (the last two: the actuator's rate limit and lag)
-_S, _E1, _E2, _DF, _HELD, _IPREV, _WPREV, _LAG = range(8)
-_NSLOTS = 8
+# per-controller state slots of a run; the last five:
+# the actuator's rate limit and lag; a slower controller's held output, the samples since
+# its last step and its steps so far (counters: an integer % or // in the step loop made
+# the network kernels several times slower)
+_S, _E1, _E2, _DF, _HELD, _IPREV, _WPREV, _LAG, _OUT, _PHASE, _STEPS = range(11)
+_NSLOTS = 11
 # set-point sources
 _CONST, _SIGNAL, _CONTROLLER = 0, 1, 2
 # plants the cached kernel knows: linear, and the built-in follower robot
@@ -90,8 +93,9 @@ class _Plan:
     alpha: np.ndarray     # (nc,) filter coefficients (1: none)
     limit: np.ndarray     # (nc,) output limits
     clamp: np.ndarray     # (nc,) 1 for clamping anti-windup
-    rate: np.ndarray      # (nc,) largest change of the command per step (inf: none)
+    rate: np.ndarray      # (nc,) largest change of the command per its step (inf: none)
     beta: np.ndarray      # (nc,) actuator lag coefficients (1: none)
+    every: np.ndarray     # (nc,) each controller's step in samples
     order: np.ndarray     # (nc,) evaluation order
     mix: np.ndarray       # (m, nc) input = mix @ commands
     driven: np.ndarray    # (m,) 1 where a controller drives the input
@@ -137,7 +141,8 @@ def _make_plan(net: Network) -> _Plan:
             exo_value[j] = float(source)
     n = net.steps
     tables = np.stack([stencil_table(c.integral or net.integral, c.derivative or net.derivative,
-                                     n, net.h, start=net.start) for c in net.controllers])
+                                     n, c.every * net.h, start=net.start)
+                       for c in net.controllers])
     driven = np.array([any(d == name for c in net.controllers for d, _ in c.drives)
                        for name in inputs], dtype=bool)
     refresh = bool(np.any(feedthrough(net.plant)[:, driven]))
@@ -146,11 +151,12 @@ def _make_plan(net: Network) -> _Plan:
         sp_kind=sp_kind, sp_index=sp_index, sp_value=sp_value,
         direct=np.array([c.action == "direct" for c in net.controllers], np.int64),
         tables=np.ascontiguousarray(tables),
-        alpha=np.array([filter_coefficient(c.tf, net.h) for c in net.controllers]),
+        alpha=np.array([filter_coefficient(c.tf, c.every * net.h) for c in net.controllers]),
         limit=np.array([float(c.limit) for c in net.controllers]),
         clamp=np.array([c.anti_windup == "clamping" for c in net.controllers], np.int64),
-        rate=np.array([float(c.rate_limit) * net.plant_step for c in net.controllers]),
+        rate=np.array([float(c.rate_limit) * c.every * net.plant_step for c in net.controllers]),
         beta=np.array([lag_coefficient(float(c.lag), net.plant_step) for c in net.controllers]),
+        every=np.array([c.every for c in net.controllers], np.int64),
         order=np.asarray(net.order, np.int64), mix=mix, driven=driven.astype(np.int64),
         exo_kind=exo_kind, exo_index=exo_index, exo_value=exo_value,
         in_limit=np.array([float(net.input_limits.get(name, math.inf)) for name in inputs]),
@@ -158,7 +164,7 @@ def _make_plan(net: Network) -> _Plan:
 
 
 @njit(cache=True, inline="always")
-def _pid(st, c, m, e, kp, ki, kd, table, alpha, limit, clamp):
+def _pid(st, c, m, e, kp, ki, kd, table, alpha, limit, clamp, tick):
     """Controller ``c``'s command at step ``m`` for error ``e``: the single-loop
     kernel's arithmetic (:func:`tuner.simulator._g_main` without its structure and
     schedule parts), which :func:`tuner.simulator._control` equals in paper mode."""
@@ -178,7 +184,7 @@ def _pid(st, c, m, e, kp, ki, kd, table, alpha, limit, clamp):
     deriv = table[c, m, 6] * e + table[c, m, 7] * e1 + table[c, m, 8] * e2
     if alpha != 1.0:
         deriv = st[c, _DF] + alpha * (deriv - st[c, _DF])
-        st[c, _DF] = deriv
+        st[c, _DF] = deriv if tick else st[c, _DF]
     if limit < np.inf:
         held = st[c, _HELD]
         u = kp * e + ki * (integ + held) + kd * deriv
@@ -189,21 +195,25 @@ def _pid(st, c, m, e, kp, ki, kd, table, alpha, limit, clamp):
             held = held - step_i
             u = u - ki * step_i
             w = saturate(u, limit)
-        st[c, _IPREV] = integ
-        st[c, _HELD] = held
+        st[c, _IPREV] = integ if tick else st[c, _IPREV]
+        st[c, _HELD] = held if tick else st[c, _HELD]
     else:
         w = kp * e + ki * integ + kd * deriv
-    st[c, _S] = s_new
-    st[c, _E2] = e1
-    st[c, _E1] = e
+    # a slower controller between its samples (not tick) keeps its state: selects, not a
+    # branch around this step, which made the network kernels several times slower
+    st[c, _S] = s_new if tick else s_old
+    st[c, _E2] = e1 if tick else e2
+    st[c, _E1] = e if tick else e1
     return w
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _controllers(k, y, st, gains, cmd, act, err, spv, meas, sp_kind, sp_index, sp_value,
-                 direct, tables, alpha, limit, clamp, rate, beta, order, signals, brk, opened):
+                 direct, tables, alpha, limit, clamp, rate, beta, every, order, signals, brk,
+                 opened):
     """Every controller of one run at sample ``k`` (step ``m = k + 1``), outer first:
-    ``cmd`` its output, ``act`` that after its actuator (the rate limit, then the lag, as
+    ``cmd`` its output (held between the samples of a controller with ``every > 1``),
+    ``act`` that after its actuator (the rate limit at its steps, then the lag, as
     :func:`tuner.models.actuator.rate_limit` and :func:`~tuner.models.actuator.lag_step`
     compute them for the single loop), which the plant inputs and the loops it sets the
     set-point of read.
@@ -223,14 +233,27 @@ def _controllers(k, y, st, gains, cmd, act, err, spv, meas, sp_kind, sp_index, s
             r = sp_value[c]
         yc = y[meas[c]]
         e = yc - r if direct[c] == 1 else r - yc
-        cmd[c] = _pid(st, c, m, e, gains[c, 0], gains[c, 1], gains[c, 2], tables, alpha[c],
-                      limit[c], clamp[c])
         # the actuator, written out here: a call taking st, even one never made, made
         # every network kernel several times slower
-        w = cmd[c]
+        if every[c] == 1:
+            tick, mc = True, m
+        else:  # its step k // every + 1 at k % every == 0, from its counters
+            phase = st[c, _PHASE]
+            tick = phase == 0.0
+            mc = int(st[c, _STEPS]) + 1
+            st[c, _PHASE] = 0.0 if phase + 1.0 == every[c] else phase + 1.0
+            st[c, _STEPS] = st[c, _STEPS] + (1.0 if tick else 0.0)
+        out = _pid(st, c, mc, e, gains[c, 0],
+                   gains[c, 1], gains[c, 2], tables, alpha[c], limit[c], clamp[c], tick)
+        # a slower controller holds its output, and its rate limit's, between its samples
+        out = out if tick else st[c, _OUT]
+        st[c, _OUT] = out
+        cmd[c] = out
+        w = out
         if rate[c] < np.inf:
             w = min(max(w, st[c, _WPREV] - rate[c]), st[c, _WPREV] + rate[c])
-            st[c, _WPREV] = w
+        w = w if tick else st[c, _WPREV]
+        st[c, _WPREV] = w
         if beta[c] != 1.0:
             w = st[c, _LAG] + beta[c] * (w - st[c, _LAG])
             st[c, _LAG] = w
@@ -421,7 +444,8 @@ def _kernel(j0, j1, kind, p, lin, x0, gains, n, h, dt, substeps, method, refresh
     again in every process (see :func:`_user_kernel`)."""
     nc, nu = gains.shape[1], us.shape[1]
     mix, driven, exo_kind, exo_index, exo_value, in_limit, signals = mixing
-    meas, sp_kind, sp_index, sp_value, direct, tables, alpha, limit, clamp, rate, beta, order = ctl
+    (meas, sp_kind, sp_index, sp_value, direct, tables, alpha, limit, clamp, rate, beta, every,
+     order) = ctl
     a, b, c, d = lin
     for j in range(j0, j1):
         x = x0.copy()
@@ -441,7 +465,7 @@ def _kernel(j0, j1, kind, p, lin, x0, gains, n, h, dt, substeps, method, refresh
                 break
             _controllers(k, ys[j, :, k], st, gains[j], cmd, act, err, spv, meas, sp_kind,
                          sp_index, sp_value, direct, tables, alpha, limit, clamp, rate, beta,
-                         order, signals, -1, shut)
+                         every, order, signals, -1, shut)
             _inputs(k, u, act, mix, driven, exo_kind, exo_index, exo_value, in_limit, signals)
             if refresh:
                 if kind == _LTI:
@@ -466,7 +490,8 @@ def _user_kernel(j0, j1, f, g, p, x0, gains, n, h, dt, substeps, method, refresh
     (compiled with them once per plant and process)."""
     nc, nu = gains.shape[1], us.shape[1]
     mix, driven, exo_kind, exo_index, exo_value, in_limit, signals = mixing
-    meas, sp_kind, sp_index, sp_value, direct, tables, alpha, limit, clamp, rate, beta, order = ctl
+    (meas, sp_kind, sp_index, sp_value, direct, tables, alpha, limit, clamp, rate, beta, every,
+     order) = ctl
     for j in range(j0, j1):
         x = x0.copy()
         st = np.zeros((nc, _NSLOTS))
@@ -482,7 +507,7 @@ def _user_kernel(j0, j1, f, g, p, x0, gains, n, h, dt, substeps, method, refresh
                 break
             _controllers(k, ys[j, :, k], st, gains[j], cmd, act, err, spv, meas, sp_kind,
                          sp_index, sp_value, direct, tables, alpha, limit, clamp, rate, beta,
-                         order, signals, -1, shut)
+                         every, order, signals, -1, shut)
             _inputs(k, u, act, mix, driven, exo_kind, exo_index, exo_value, in_limit, signals)
             if refresh:
                 ys[j, :, k] = np.asarray(g(t, x, u, p), dtype=np.float64)
@@ -546,7 +571,8 @@ def _run(net, gains, plan=None):
     x0 = net.initial_state()
     xs = np.zeros((nruns, x0.size, n + 1))
     ctl = (plan.meas, plan.sp_kind, plan.sp_index, plan.sp_value, plan.direct, plan.tables,
-           plan.alpha, plan.limit, plan.clamp, plan.rate, plan.beta, plan.order)
+           plan.alpha, plan.limit, plan.clamp, plan.rate, plan.beta, plan.every,
+           plan.order)
     mixing = (plan.mix, plan.driven, plan.exo_kind, plan.exo_index, plan.exo_value,
               plan.in_limit, plan.signals)
     method = 0 if net.integrator == "rk4" else 1
@@ -603,7 +629,8 @@ def _run_numpy(net, plan, gains, x0, ys, us, cs, es, rs, xs):
             _controllers(k, np.ascontiguousarray(y[:, j]), st[j], gains[j], cmd[j], act[j],
                          err[j], spv[j], plan.meas, plan.sp_kind, plan.sp_index,
                          plan.sp_value, plan.direct, plan.tables, plan.alpha, plan.limit,
-                         plan.clamp, plan.rate, plan.beta, plan.order, plan.signals, -1, shut)
+                         plan.clamp, plan.rate, plan.beta, plan.every, plan.order, plan.signals,
+                         -1, shut)
             _inputs(k, u[j], act[j], plan.mix, plan.driven, plan.exo_kind, plan.exo_index,
                     plan.exo_value, plan.in_limit, plan.signals)
         if plan.refresh:

@@ -29,14 +29,14 @@ __all__ = ["network_c_source", "network_python_source"]
 
 def _settings(net, c):
     """The single-loop settings whose controller step is network controller ``c``'s."""
-    kw = dict(h=net.h, integral=c.integral or net.integral,
+    kw = dict(h=c.every * net.h, integral=c.integral or net.integral,
               derivative=c.derivative or net.derivative, derivative_filter=float(c.tf),
               start=net.start, plant={"tf": {"num": [1.0], "den": [1.0, 1.0]}})
     if not math.isinf(c.limit):
         kw.update(w_max=float(c.limit), anti_windup=c.anti_windup)
     if not math.isinf(c.rate_limit):
         # the single loop's slew limit: accel_max*dt_kin per step
-        kw.update(accel_max=float(c.rate_limit), dt_kin=net.plant_step)
+        kw.update(accel_max=float(c.rate_limit), dt_kin=c.every * net.plant_step)
     return kw
 
 
@@ -84,7 +84,7 @@ def _controller_class(net, c, gains):
     cls = "".join(part.capitalize() for part in c.name.split("_")) + "PID"
     body = [f"class {cls}:",
             f'    """Controller {c.name!r}: measures {c.measures}; step(error) once every '
-            f'{literal(net.h)} s."""', "",
+            f'{literal(c.every * net.h)} s."""', "",
             "    def __init__(self):",
             "        self.reset()", "",
             "    def reset(self):",
@@ -126,6 +126,16 @@ def _wiring(net, cmd, signal, output, number, clip):
         limit = net.input_limits.get(name, math.inf)
         mixing.append((j, expr if math.isinf(limit) else clip(expr, literal(limit))))
     return steps, mixing
+
+
+def _held_step(every, step, cmd, held, guard, indent, end):
+    """One controller's step in a language's spelling: ``cmd = step`` at every sample,
+    or, stepping ``every > 1`` samples, ``held = step`` under ``guard(every)`` (the
+    sample counter's test) and ``cmd = held``; statements end with ``end``."""
+    if every == 1:
+        return [f"{indent}{cmd} = {step}{end}"]
+    return [f"{indent}{guard(every)}", f"{indent}    {held} = {step}{end}",
+            f"{indent}{cmd} = {held}{end}"]
 
 
 def _origin(origin, lead):
@@ -177,6 +187,10 @@ def network_python_source(net: Any, gains: Any = None, *, origin: str | None = N
               'inputs."""', "",
               "    def __init__(self):"]
     lines += [f"        self.{c.name} = {names[c.name]}()" for c in net.controllers]
+    slow = [c for c in net.controllers if c.every > 1]
+    if slow:  # a slower controller steps every `every` samples and holds its command
+        lines += ["        self.k = 0  # samples so far"]
+        lines += [f"        self.{c.name}_held = 0.0" for c in slow]
     lines += ["", "    def step(self, outputs, signals):",
               '        """One sample: the plant outputs and the signals (dicts by name) -> the',
               '        driven plant inputs (a dict), each within its limit."""',
@@ -187,10 +201,15 @@ def network_python_source(net: Any, gains: Any = None, *, origin: str | None = N
                             lambda v, lim: f"min(max({v}, -{lim}), {lim})")
     for i, ref, err in steps:
         name = net.controllers[i].name
-        lines += [f"        r = {ref}", f"        cmd[{name!r}] = self.{name}.step({err})"]
+        lines.append(f"        r = {ref}")
+        lines += _held_step(net.controllers[i].every, f"self.{name}.step({err})",
+                            f"cmd[{name!r}]", f"self.{name}_held",
+                            lambda every: f"if self.k % {every} == 0:", " " * 8, "")
     lines.append("        u = {}")
     for j, expr in mixing:
         lines.append(f"        u[{net.input_names[j]!r}] = {expr}")
+    if slow:
+        lines.append("        self.k += 1")
     lines += ["        return u", ""]
     return "\n".join(lines)
 
@@ -243,9 +262,15 @@ def network_c_source(net: Any, gains: Any = None, *, origin: str | None = None) 
         lines += [f"/* -- controller {c.name!r}: measures {c.measures} -- */", body.strip(), ""]
     lines += ["typedef struct {"]
     lines += [f"    tuner_{_c_name(c.name)} {_c_name(c.name)};" for c in net.controllers]
+    slow = [i for i, c in enumerate(net.controllers) if c.every > 1]
+    if slow:  # a slower controller steps every `every` samples and holds its command
+        lines += ["    long k;  /* samples so far */",
+                  f"    double held[{len(net.controllers)}];"]
     lines += ["} tuner_network;", "",
               "static inline void tuner_network_init(tuner_network *n)", "{"]
     lines += [f"    tuner_{_c_name(c.name)}_init(&n->{_c_name(c.name)});" for c in net.controllers]
+    if slow:
+        lines += ["    n->k = 0;"] + [f"    n->held[{i}] = 0.0;" for i in slow]
     lines += ["}", ""]
     if any(not math.isinf(v) for v in net.input_limits.values()):
         lines += ["static inline double tuner_network_clip_(double v, double lo, double hi)",
@@ -265,8 +290,13 @@ def network_c_source(net: Any, gains: Any = None, *, origin: str | None = None) 
         lambda v, lim: f"tuner_network_clip_({v}, -{lim}, {lim})")
     for i, ref, err in steps:
         name = _c_name(net.controllers[i].name)
-        lines += [f"    r = {ref};", f"    cmd[{i}] = tuner_{name}_step(&n->{name}, {err});"]
+        lines.append(f"    r = {ref};")
+        lines += _held_step(net.controllers[i].every, f"tuner_{name}_step(&n->{name}, {err})",
+                            f"cmd[{i}]", f"n->held[{i}]",
+                            lambda every: f"if (n->k % {every} == 0)", " " * 4, ";")
     for j, expr in mixing:
         lines.append(f"    inputs[{j}] = {expr};")
+    if slow:
+        lines.append("    n->k += 1;")
     lines += ["}", "", "#endif /* TUNER_NETWORK_INCLUDED */", ""]
     return "\n".join(lines)
