@@ -249,8 +249,11 @@ def conclusions(doc):
 
 
 def _report(doc):
+    every = {c["name"]: c.get("every", 1) for c in doc["config"].get("controllers", [])}
+    loops = ", ".join(f"{n} (steps every {every[n]} samples)" if every.get(n, 1) > 1 else n
+                      for n in doc["loops"])
     L = [f"# Network study ({doc['config']['name']})", "",
-         f"Loops: {', '.join(doc['loops'])}. Wall time {doc['wall_time_s']:.1f} s.", "",
+         f"Loops: {loops}. Wall time {doc['wall_time_s']:.1f} s.", "",
          "## Conclusions", ""] + [f"- {c}" for c in doc["conclusions"]]
     L += ["", "## Gains", "", "| parameter | value | tuned |", "|---|---|---|"]
     for k, v in doc["gains"].items():

@@ -199,6 +199,9 @@ def _check_export_of_the_results(tmp_path, capsys, config, nets, doc):
     (lambda c: c["controllers"][1].update(lag=-0.1), r"controllers\[1\]\.lag: .*0"),
     (lambda c: c["controllers"][0].update(every=0), r"controllers\[0\]\.every: .*0"),
     (lambda c: c["controllers"][0].update(every=1.5), r"controllers\[0\]\.every: "),
+    (lambda c: c["controllers"][0].update(every=4),
+     r"constraints\.(inner|outer)\.ms: margins are defined for loops of one rate; "
+     r"controller 'outer'"),
     (lambda c: c["scenarios"]["setpoint"]["signals"].update(
         r={"csv": {"file": "no_such.csv", "column": "r"}}),
      "scenarios.setpoint.signals.r.csv: no_such.csv: no such file"),

@@ -168,6 +168,16 @@ class NetworkObjective:
                     if w and k.rpartition(".")[2] in _FREQUENCY]:
                 raise NetworkError(f"{key}: margins need a linear plant or a scenario with an "
                                    "operating point (a nonlinear plant is linearised there)")
+        slow = [c for c in first.controllers if c.every > 1]
+        for key in [f"constraints.{c.metric}" for c in self.constraints
+                    if c.frequency_domain] + [
+                f"weights.{k}" for k, w in self.weights.items()
+                if w and k.rpartition(".")[2] in _FREQUENCY]:
+            if slow:
+                raise NetworkError(f"{key}: margins are defined for loops of one rate; "
+                                   f"controller {slow[0].name!r} steps every {slow[0].every} "
+                                   "samples (its lifted stability is exact, and priced; bound "
+                                   "the time-domain metrics)")
         self.fixed = {}
         for key, v in dict(fixed or {}).items():
             if key not in self.parameters:
