@@ -202,6 +202,9 @@ def _check_export_of_the_results(tmp_path, capsys, config, nets, doc):
     (lambda c: c["controllers"][0].update(every=4),
      r"constraints\.(inner|outer)\.ms: margins are defined for loops of one rate; "
      r"controller 'outer'"),
+    (lambda c: c["settings"].update(integral="simpson"),
+     r"constraints\.(inner|outer)\.ms: margins are defined for time-invariant loops; the "
+     r"'simpson' rule alternates"),
     (lambda c: c["scenarios"]["setpoint"]["signals"].update(
         r={"csv": {"file": "no_such.csv", "column": "r"}}),
      "scenarios.setpoint.signals.r.csv: no_such.csv: no such file"),

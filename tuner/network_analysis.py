@@ -38,7 +38,8 @@ from tuner.nonlinear import _advance, advance_numpy
 from tuner.numerics import PERIOD, STEADY_FROM, filter_coefficient
 
 __all__ = ["MARGINS", "LoopMargins", "NetworkStability", "OperatingPoint", "loop_basis",
-           "loop_margins", "margin_values", "monodromy", "sampled_model", "stability"]
+           "loop_margins", "margin_values", "monodromy", "require_time_invariant",
+           "sampled_model", "stability"]
 
 # the frequency grid of the margins: points per decade, its lowest frequency times h,
 # and the refinement rounds at a peak
@@ -244,10 +245,9 @@ def _period(net):
     return math.lcm(*(PERIOD[c.integral or net.integral] * c.every for c in net.controllers))
 
 
-def _steady_from(net):
-    """The first sample of the maps' steady period: every controller's stencil rows from
-    :data:`~tuner.numerics.STEADY_FROM` on, at a multiple of the period (its phase)."""
-    period = _period(net)
+def _steady_from(net, period):
+    """The first sample of the maps' steady ``period``: every controller's stencil rows
+    from :data:`~tuner.numerics.STEADY_FROM` on, at a multiple of the period (its phase)."""
     first = STEADY_FROM * max(c.every for c in net.controllers)
     return -(-first // period) * period
 
@@ -261,7 +261,8 @@ def _maps(net, gains, lin, brk=-1):
     mixing = (plan.mix, plan.driven, plan.exo_kind, plan.exo_index, plan.exo_value,
               plan.in_limit, plan.signals)
     slots = _state_slots(net, gains)
-    period, first = _period(net), _steady_from(net)
+    period = _period(net)
+    first = _steady_from(net, period)
     if net.steps < first + period:
         raise NetworkError(f"horizon: the analysis needs at least {first + period} steps")
     return [_probe(k, lin.a, lin.b, lin.c, np.ascontiguousarray(gains), slots, brk, ctl,
@@ -420,7 +421,7 @@ def margin_values(net: Network, gains: Any = None, wanted: Mapping | None = None
     -------
     dict of str to dict of str to float
     """
-    _require_time_invariant(net)
+    require_time_invariant(net)
     if wanted is None:
         wanted = {c.name: MARGINS for c in net.controllers}
     for loop, names in wanted.items():
@@ -460,17 +461,20 @@ def margin_values(net: Network, gains: Any = None, wanted: Mapping | None = None
     return out
 
 
-def _require_time_invariant(net):
-    slow = [c.name for c in net.controllers if c.every > 1]
+def require_time_invariant(net: Network, key: str | None = None) -> None:
+    """Refuse, naming ``key`` (default the network's setting at fault), a network whose
+    loops have no margins: a controller of another rate (``every > 1``) or a rule that
+    alternates (period 2). Its lifted stability is exact all the same."""
+    slow = [c for c in net.controllers if c.every > 1]
     if slow:
-        raise NetworkError(f"every: margins are defined for loops of one rate; controller "
-                           f"{slow[0]!r} runs every {net.controllers[net.names.index(slow[0])].every} "
-                           "samples (the lifted stability is exact for it)")
+        raise NetworkError(f"{key or 'every'}: margins are defined for loops of one rate; "
+                           f"controller {slow[0].name!r} steps every {slow[0].every} samples "
+                           "(its lifted stability is exact; bound time-domain metrics instead)")
     periodic = sorted({c.integral or net.integral for c in net.controllers
                        if PERIOD[c.integral or net.integral] != 1})
     if periodic:
-        raise NetworkError(f"integral: margins are defined for time-invariant loops; the "
-                           f"{periodic[0]!r} rule alternates with period 2")
+        raise NetworkError(f"{key or 'integral'}: margins are defined for time-invariant "
+                           f"loops; the {periodic[0]!r} rule alternates with period 2")
 
 
 def loop_basis(net: Network, loop: str, gains: Any = None, omega: Any = None, *,
@@ -510,7 +514,7 @@ def loop_basis(net: Network, loop: str, gains: Any = None, omega: Any = None, *,
     >>> bool(np.isclose(b[0, 0], p))  # kp's part is the sampled plant
     True
     """
-    _require_time_invariant(net)
+    require_time_invariant(net)
     if loop not in net.names:
         raise NetworkError(f"loop: unknown loop {loop!r}; the loops are {', '.join(net.names)}")
     i = net.names.index(loop)

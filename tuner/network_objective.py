@@ -29,7 +29,8 @@ import numpy as np
 from tuner._checks import did_you_mean
 from tuner.metrics import CONSTRAINABLE, METRIC_NAMES
 from tuner.network import GAIN_NAMES, Network, NetworkError
-from tuner.network_analysis import OperatingPoint, margin_values, sampled_model, stability
+from tuner.network_analysis import (OperatingPoint, margin_values, require_time_invariant,
+                                    sampled_model, stability)
 from tuner.network_sim import network_metrics, simulate_network
 from tuner.objective import CONSTRAINT_PENALTY, UNSTABLE_PENALTY, Constraint, Evaluation
 
@@ -161,23 +162,15 @@ class NetworkObjective:
                 raise NetworkError(str(exc).replace(f"constraints.{name}",
                                                     f"constraints.{key}")) from None
         self.constraints = tuple(bounded)
-        if not any(self._analysable(s) for s in scs):
-            for key in [f"constraints.{c.metric}" for c in self.constraints
-                        if c.frequency_domain] + [
-                    f"weights.{k}" for k, w in self.weights.items()
-                    if w and k.rpartition(".")[2] in _FREQUENCY]:
-                raise NetworkError(f"{key}: margins need a linear plant or a scenario with an "
-                                   "operating point (a nonlinear plant is linearised there)")
-        slow = [c for c in first.controllers if c.every > 1]
-        for key in [f"constraints.{c.metric}" for c in self.constraints
-                    if c.frequency_domain] + [
-                f"weights.{k}" for k, w in self.weights.items()
-                if w and k.rpartition(".")[2] in _FREQUENCY]:
-            if slow:
-                raise NetworkError(f"{key}: margins are defined for loops of one rate; "
-                                   f"controller {slow[0].name!r} steps every {slow[0].every} "
-                                   "samples (its lifted stability is exact, and priced; bound "
-                                   "the time-domain metrics)")
+        margins = [f"constraints.{c.metric}" for c in self.constraints if c.frequency_domain] + [
+            f"weights.{k}" for k, w in self.weights.items()
+            if w and k.rpartition(".")[2] in _FREQUENCY]
+        if margins and not any(self._analysable(s) for s in scs):
+            raise NetworkError(f"{margins[0]}: margins need a linear plant or a scenario with an "
+                               "operating point (a nonlinear plant is linearised there)")
+        if margins:
+            for s in scs:  # the loops margins are defined for, refused before any run
+                require_time_invariant(s.network, margins[0])
         self.fixed = {}
         for key, v in dict(fixed or {}).items():
             if key not in self.parameters:

@@ -233,8 +233,6 @@ def _controllers(k, y, st, gains, cmd, act, err, spv, meas, sp_kind, sp_index, s
             r = sp_value[c]
         yc = y[meas[c]]
         e = yc - r if direct[c] == 1 else r - yc
-        # the actuator, written out here: a call taking st, even one never made, made
-        # every network kernel several times slower
         if every[c] == 1:
             tick, mc = True, m
         else:  # its step k // every + 1 at k % every == 0, from its counters
@@ -249,6 +247,8 @@ def _controllers(k, y, st, gains, cmd, act, err, spv, meas, sp_kind, sp_index, s
         out = out if tick else st[c, _OUT]
         st[c, _OUT] = out
         cmd[c] = out
+        # the actuator, written out here: a call taking st, even one never made, made
+        # every network kernel several times slower
         w = out
         if rate[c] < np.inf:
             w = min(max(w, st[c, _WPREV] - rate[c]), st[c, _WPREV] + rate[c])
