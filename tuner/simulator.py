@@ -572,8 +572,8 @@ def _g_main(st, m, nb, table, ref, seen, dref, dist, dr, dm, par, has_lag, sums,
 
     The constants are literals (``numba.literally``): one specialisation per kernel
     form, which LLVM inlines into the kernel after vectorising its loop. numba's own
-    ``inline="always"`` copied this function's IR into each kernel before typing it,
-    a third of a kernel's compile time.
+    ``inline="always"`` copied this function's IR into each kernel before typing it
+    (the copy was ~a fifth of a further kernel form's compile time).
     """
     literally(lean)
     literally(robot)
